@@ -1,0 +1,190 @@
+"""The evaluation protocol: split, fit on the training part, estimate, score the test part.
+
+Every observer goes through exactly this code, so that their numbers are comparable.
+
+* Observers run over each *whole* recording (as a deployed observer runs continuously; filters
+  and recurrent networks keep their state across block boundaries) and only samples of the
+  scored part are counted. Inputs are in-car measurements only, so running over training blocks
+  leaks nothing.
+* Samples whose reference speed is below ``min_speed_mps`` (default 3 m/s) are not scored
+  (β = atan2(vy, vx) is undefined at standstill); how many is reported.
+* Scenarios (paper Section VI): *overall* = every scored sample; *normal* = samples of scored
+  blocks whose smoothed |ay| stays below 0.5 g; *dynamic* = blocks whose |ay| exceeds 0.5 g.
+* Error per 0.1 g bin of the sample's smoothed |ay|.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import SideslipError
+from ..observers.base import Estimate, Observer
+from ..signals.derived import MIN_SPEED_MPS, smoothed_abs_ay, usable_reference
+from ..signals.recording import Recording
+from ..units import G_MPS2
+from .metrics import ErrorStats, error_stats
+from .split import DYNAMIC_AY_MPS2, GUARD, TEST, DatasetSplit, SplitConfig, split_recordings
+
+SCENARIOS = ("overall", "normal", "dynamic")
+
+
+@dataclass(frozen=True)
+class ProtocolConfig:
+    split: SplitConfig = field(default_factory=SplitConfig)
+    min_speed_mps: float = MIN_SPEED_MPS
+    dynamic_ay_mps2: float = DYNAMIC_AY_MPS2
+    bin_width_g: float = 0.1
+
+
+@dataclass(frozen=True)
+class SegmentResult:
+    recording: str
+    block: int
+    t0_s: float
+    t1_s: float
+    max_ay_g: float
+    scenario: str
+    stats: ErrorStats
+
+
+@dataclass(frozen=True)
+class EvaluationResult:
+    observer: str
+    data: str
+    part: str
+    scenarios: dict[str, ErrorStats]
+    bins: list[dict[str, Any]]
+    segments: list[SegmentResult]
+    counts: dict[str, int]
+    timings: dict[str, float]
+    observer_info: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "observer": self.observer,
+            "data": self.data,
+            "part": self.part,
+            "scenarios": {k: v.to_dict() for k, v in self.scenarios.items()},
+            "bins": [{**{k: v for k, v in b.items() if k != "stats"}, **b["stats"].to_dict()}
+                     for b in self.bins],
+            "segments": [
+                {"recording": s.recording, "block": s.block, "t0_s": s.t0_s, "t1_s": s.t1_s,
+                 "max_ay_g": s.max_ay_g, "scenario": s.scenario, **s.stats.to_dict()}
+                for s in self.segments
+            ],
+            "counts": self.counts,
+            "timings": self.timings,
+            "observer_info": self.observer_info,
+        }
+
+
+def score(observer_name: str, split: DatasetSplit, estimates: Sequence[Estimate], *,
+          config: ProtocolConfig | None = None, part: str = "test", data: str = "",
+          timings: dict[str, float] | None = None,
+          observer_info: dict[str, Any] | None = None) -> EvaluationResult:
+    """Score estimates (one per recording of ``split``, same order) on ``part`` (test|all)."""
+    cfg = config or ProtocolConfig()
+    if len(estimates) != len(split.recordings):
+        raise SideslipError(f"{len(estimates)} estimates for {len(split.recordings)} recordings")
+    errors: list[np.ndarray] = []
+    ays: list[np.ndarray] = []
+    segments: list[SegmentResult] = []
+    per_scenario: dict[str, list[np.ndarray]] = {s: [] for s in SCENARIOS}
+    counts = {"n_part": 0, "n_scored": 0, "n_low_speed_excluded": 0, "n_guard": 0,
+              "n_flagged_invalid": 0}
+    for rs, est in zip(split.recordings, estimates, strict=True):
+        rec = rs.recording
+        if len(est) != len(rec):
+            raise SideslipError(f"{observer_name}: estimate of {rec.meta.name} has {len(est)} "
+                                f"samples, the recording {len(rec)}")
+        in_part = (rs.part == TEST) if part == "test" else (rs.part != GUARD if part == "guarded"
+                                                            else np.ones(len(rec), dtype=bool))
+        usable = usable_reference(rec, cfg.min_speed_mps)
+        counts["n_part"] += int(in_part.sum())
+        counts["n_guard"] += int(np.sum(rs.part == GUARD))
+        counts["n_low_speed_excluded"] += int(np.sum(in_part & ~usable))
+        m = in_part & usable
+        beta = est.beta_rad
+        bad = m & ~np.isfinite(beta)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise SideslipError(f"{observer_name} returned a non-finite β̂ on {rec.meta.name} at "
+                                f"t={rec.t_s[i]:.3f} s ({int(bad.sum())} samples): an observer "
+                                "must always give a finite estimate (flag it invalid instead)")
+        assert est.valid is not None
+        counts["n_flagged_invalid"] += int(np.sum(m & ~est.valid))
+        e = beta - rec["beta_ref_rad"]
+        ay = smoothed_abs_ay(rec)
+        errors.append(e[m])
+        ays.append(ay[m])
+        per_scenario["overall"].append(e[m])
+        blocks_in_part = np.unique(rs.block[m])
+        for bid in blocks_in_part:
+            sel = m & (rs.block == bid)
+            max_ay = float(rs.block_max_ay_mps2[bid])
+            scen = "dynamic" if max_ay > cfg.dynamic_ay_mps2 else "normal"
+            per_scenario[scen].append(e[sel])
+            idx = np.flatnonzero(rs.block == bid)
+            segments.append(SegmentResult(rec.meta.name, int(bid), float(rec.t_s[idx[0]]),
+                                          float(rec.t_s[idx[-1]]), max_ay / G_MPS2, scen,
+                                          error_stats(e[sel])))
+    counts["n_scored"] = int(sum(x.size for x in errors))
+    scen_stats = {s: error_stats(np.concatenate(v) if v else np.empty(0))
+                  for s, v in per_scenario.items()}
+    e_all = np.concatenate(errors) if errors else np.empty(0)
+    ay_all = np.concatenate(ays) if ays else np.empty(0)
+    bins: list[dict[str, Any]] = []
+    w = cfg.bin_width_g * G_MPS2
+    if ay_all.size:
+        k = np.floor(ay_all / w).astype(int)
+        for b in range(int(k.max()) + 1):
+            sel = k == b
+            if sel.any():
+                bins.append({"ay_lo_g": round(b * cfg.bin_width_g, 6),
+                             "ay_hi_g": round((b + 1) * cfg.bin_width_g, 6),
+                             "stats": error_stats(e_all[sel])})
+    return EvaluationResult(observer_name, data, part, scen_stats, bins, segments, counts,
+                            dict(timings or {}), dict(observer_info or {}))
+
+
+def run_protocol(observer: Observer, recordings: Sequence[Recording], *,
+                 config: ProtocolConfig | None = None, part: str = "test", fit: bool = True,
+                 data: str = "", split: DatasetSplit | None = None,
+                 log: Callable[[str], None] | None = None) -> EvaluationResult:
+    """Split ``recordings``, fit ``observer`` on the training part, score ``part``.
+
+    ``part="all"`` scores every sample (only meaningful for observers that learn nothing).
+    """
+    cfg = config or ProtocolConfig()
+    sp = split or split_recordings(recordings, cfg.split)
+    timings: dict[str, float] = {}
+    if fit:
+        t0 = time.perf_counter()
+        observer.fit(sp.train, sp.validation)
+        timings["fit_s"] = time.perf_counter() - t0
+        if log:
+            log(f"fitted {observer.name} in {timings['fit_s']:.1f} s")
+    t0 = time.perf_counter()
+    estimates = [observer.estimate(rs.recording) for rs in sp.recordings]
+    dt = time.perf_counter() - t0
+    n = sum(len(rs.recording) for rs in sp.recordings)
+    timings["estimate_s"] = dt
+    timings["estimate_samples_per_s"] = n / dt if dt > 0 else float("inf")
+    info = observer.describe() if hasattr(observer, "describe") else {}
+    return score(observer.name, sp, estimates, config=cfg, part=part, data=data,
+                 timings=timings, observer_info=info)
+
+
+def closest_segment(result: EvaluationResult, target_ay_g: float,
+                    scenario: str | None = None) -> SegmentResult | None:
+    """The scored segment whose max |ay| is closest to ``target_ay_g`` (paper's maneuvers)."""
+    cands = [s for s in result.segments if scenario is None or s.scenario == scenario]
+    cands = [s for s in cands if s.stats.n > 0]
+    if not cands:
+        return None
+    return min(cands, key=lambda s: abs(s.max_ay_g - target_ay_g))

@@ -1,0 +1,184 @@
+"""The deterministic train/validation/test split: contiguous blocks, never random samples.
+
+Neighbouring samples at 50 Hz are nearly equal, so a random per-sample split leaks the test set
+into training. Here each recording is cut into contiguous blocks (default 30 s; or each whole
+file is one block); blocks are stratified by whether their |ay| exceeds 0.5 g, and within each
+stratum a seeded permutation assigns ``test_fraction`` of them to the test part and
+``validation_fraction`` of the rest to validation. Samples within ``guard_s`` of a boundary
+between blocks of different parts are dropped from both ("guard"), so that no test sample has a
+training sample a few milliseconds away.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import ConfigError
+from ..signals.derived import smoothed_abs_ay
+from ..signals.recording import Recording
+from ..signals.validation import runs
+from ..units import G_MPS2
+
+TRAIN, TEST, VALIDATION, GUARD = 0, 1, 2, -1
+PART_NAMES = {TRAIN: "train", TEST: "test", VALIDATION: "validation", GUARD: "guard"}
+
+#: The paper's boundary between "normal" and "dynamic" driving (Section VI-B/C): 0.5 g.
+DYNAMIC_AY_MPS2 = 0.5 * G_MPS2
+
+
+@dataclass(frozen=True)
+class SplitConfig:
+    """How to split. The defaults are the protocol of every number this package reports."""
+
+    method: Literal["blocks", "files"] = "blocks"
+    block_s: float = 30.0
+    guard_s: float = 1.0
+    test_fraction: float = 0.2
+    validation_fraction: float = 0.1
+    seed: int = 0
+    #: Stratification threshold on a block's max smoothed |ay|, m/s².
+    stratify_ay_mps2: float = DYNAMIC_AY_MPS2
+
+    def __post_init__(self) -> None:
+        if self.method not in ("blocks", "files"):
+            raise ConfigError(f"split method must be 'blocks' or 'files', got {self.method!r}")
+        if not 0 < self.test_fraction < 1 or not 0 <= self.validation_fraction < 1:
+            raise ConfigError("test_fraction must be in (0, 1) and validation_fraction in [0, 1)")
+        if self.block_s <= 0 or self.guard_s < 0:
+            raise ConfigError("block_s must be positive and guard_s non-negative")
+
+
+@dataclass(frozen=True, eq=False)
+class RecordingSplit:
+    """Per-sample part labels (TRAIN/TEST/VALIDATION/GUARD) and block ids of one recording."""
+
+    recording: Recording
+    part: NDArray[np.int8]
+    block: NDArray[np.int32]
+    #: Per block: max smoothed |ay|, m/s².
+    block_max_ay_mps2: NDArray[np.float64]
+    block_part: NDArray[np.int8]
+
+    def mask(self, part: int) -> NDArray[np.bool_]:
+        return self.part == part
+
+    def pieces(self, part: int) -> list[Recording]:
+        """Contiguous runs of ``part`` as recordings (for training and validation)."""
+        out = []
+        for a, b in runs(self.part == part):
+            if b - a >= 2:
+                out.append(self.recording.slice(
+                    a, b, name=f"{self.recording.meta.name}[{PART_NAMES[part]}@"
+                    f"{self.recording.t_s[a]:.1f}s]"))
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class DatasetSplit:
+    config: SplitConfig
+    recordings: list[RecordingSplit] = field(default_factory=list)
+
+    def pieces(self, part: int) -> list[Recording]:
+        return [p for rs in self.recordings for p in rs.pieces(part)]
+
+    @property
+    def train(self) -> list[Recording]:
+        return self.pieces(TRAIN)
+
+    @property
+    def validation(self) -> list[Recording]:
+        return self.pieces(VALIDATION)
+
+    @property
+    def test(self) -> list[Recording]:
+        return self.pieces(TEST)
+
+    def counts(self) -> dict[str, int]:
+        out = {n: 0 for n in PART_NAMES.values()}
+        for rs in self.recordings:
+            for code, n in PART_NAMES.items():
+                out[n] += int(np.sum(rs.part == code))
+        return out
+
+    def block_counts(self) -> dict[str, dict[str, int]]:
+        """Blocks per part and stratum (``low``/``high`` |ay|)."""
+        thr = self.config.stratify_ay_mps2
+        out: dict[str, dict[str, int]] = {}
+        for rs in self.recordings:
+            for p, a in zip(rs.block_part, rs.block_max_ay_mps2, strict=True):
+                d = out.setdefault(PART_NAMES[int(p)], {"low": 0, "high": 0})
+                d["high" if a > thr else "low"] += 1
+        return out
+
+
+def _blocks(rec: Recording, cfg: SplitConfig) -> NDArray[np.int32]:
+    n = len(rec)
+    if cfg.method == "files":
+        return np.zeros(n, dtype=np.int32)
+    per = max(1, int(round(cfg.block_s * rec.meta.rate_hz)))
+    block = np.arange(n, dtype=np.int64) // per
+    # a short tail (< half a block) joins the previous block
+    n_full = n // per
+    if n_full >= 1 and n - n_full * per < per // 2:
+        block[block == n_full] = n_full - 1
+    return block.astype(np.int32)
+
+
+def _take(n: int, fraction: float) -> int:
+    if n <= 1:
+        return 0
+    return int(min(n - 1, max(1, round(fraction * n))))
+
+
+def split_recordings(recordings: Sequence[Recording],
+                     config: SplitConfig | None = None) -> DatasetSplit:
+    """Split recordings into train / validation / test by stratified contiguous blocks."""
+    cfg = config or SplitConfig()
+    if not recordings:
+        raise ConfigError("nothing to split: no recordings")
+    # 1. blocks and their strata over the whole data set
+    blocks = [_blocks(r, cfg) for r in recordings]
+    keys: list[tuple[int, int]] = []  # (recording index, block id)
+    max_ay: list[float] = []
+    for ri, (r, b) in enumerate(zip(recordings, blocks, strict=True)):
+        ay = smoothed_abs_ay(r) if "ay_mps2" in r else np.zeros(len(r))
+        for bid in range(int(b.max()) + 1 if b.size else 0):
+            sel = b == bid
+            keys.append((ri, bid))
+            max_ay.append(float(np.nanmax(ay[sel])) if sel.any() else 0.0)
+    high = np.array(max_ay) > cfg.stratify_ay_mps2
+    # 2. seeded assignment within each stratum
+    rng = np.random.default_rng(cfg.seed)
+    assign = np.full(len(keys), TRAIN, dtype=np.int8)
+    for stratum in (False, True):
+        idx = np.flatnonzero(high == stratum)
+        if idx.size == 0:
+            continue
+        perm = idx[rng.permutation(idx.size)]
+        n_test = _take(idx.size, cfg.test_fraction)
+        assign[perm[:n_test]] = TEST
+        rest = perm[n_test:]
+        n_val = _take(rest.size, cfg.validation_fraction) if cfg.validation_fraction > 0 else 0
+        assign[rest[:n_val]] = VALIDATION
+    # 3. per-sample labels with guard bands at part changes
+    lookup = {k: i for i, k in enumerate(keys)}
+    out: list[RecordingSplit] = []
+    for ri, (r, b) in enumerate(zip(recordings, blocks, strict=True)):
+        nb = int(b.max()) + 1 if b.size else 0
+        bpart = np.array([assign[lookup[(ri, j)]] for j in range(nb)], dtype=np.int8)
+        part = bpart[b].astype(np.int8) if b.size else np.zeros(0, dtype=np.int8)
+        g = int(round(cfg.guard_s * r.meta.rate_hz))
+        if g > 0 and part.size:
+            change = np.flatnonzero(np.diff(part) != 0) + 1
+            guard = np.zeros(part.size, dtype=bool)
+            for c in change:
+                guard[max(0, c - g):min(part.size, c + g)] = True
+            part = np.where(guard, GUARD, part).astype(np.int8)
+        bmax = np.array([max_ay[lookup[(ri, j)]] for j in range(nb)])
+        out.append(RecordingSplit(r, part, b, bmax, bpart))
+    return DatasetSplit(cfg, out)

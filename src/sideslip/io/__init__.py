@@ -1,0 +1,100 @@
+"""Readers: one module per format, each a table column -> channel / unit / sign / scale.
+
+:func:`read` recognises the format and returns validated recordings at the log's native rate;
+:func:`load` does the same and resamples to the observers' rate (50 Hz, like the paper).
+
+=====================================  ==========================================
+source                                 module
+=====================================  ==========================================
+folder of one-signal text files        :mod:`sideslip.io.stanford`
+ME227 MATLAB struct logs (.mat)        :mod:`sideslip.io.me227`
+CSV / Parquet / flat .mat + mapping    :mod:`sideslip.io.tabular` (:mod:`.mapping`)
+MDF4 + mapping                         :mod:`sideslip.io.mdf`
+canonical Parquet (ours)               :mod:`sideslip.io.canonical`
+=====================================  ==========================================
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import ReaderError
+from ..signals.recording import Recording
+from ..signals.resample import resample_recording
+from .canonical import is_canonical, read_canonical, write_canonical
+from .me227 import is_me227_mat, read_me227
+from .stanford import is_stanford_dir, read_stanford
+
+#: The observers' rate (paper: in-car sensors at 50 Hz).
+OBSERVER_RATE_HZ = 50.0
+
+MAPPED_SUFFIXES = (".csv", ".parquet", ".pq", ".mat", ".mf4", ".mdf", ".dat")
+
+
+def detect_format(path: str | Path) -> str:
+    """``stanford``, ``me227``, ``canonical``, ``mapped`` or ``folder`` (raises if unknown)."""
+    p = Path(path)
+    if not p.exists():
+        raise ReaderError(f"{p}: no such file or folder")
+    if p.is_dir():
+        return "stanford" if is_stanford_dir(p) else "folder"
+    if is_canonical(p):
+        return "canonical"
+    if is_me227_mat(p):
+        return "me227"
+    if p.suffix.lower() in MAPPED_SUFFIXES:
+        return "mapped"
+    raise ReaderError(f"{p}: unknown log format {p.suffix!r}; supported: a folder of one-signal "
+                      ".txt files, ME227 .mat, canonical .parquet, or CSV/Parquet/.mat/MDF4 with "
+                      "a mapping file (--mapping)")
+
+
+def read(path: str | Path, *, mapping: str | Path | None = None, vehicle: str | None = None,
+         interpolate_nan_s: float = 0.0) -> list[Recording]:
+    """Read a log file or a folder of logs into validated recordings at their native rate.
+
+    ``mapping`` is a TOML mapping file for CSV, Parquet, flat MATLAB and MDF4 logs. ``vehicle``
+    overrides the vehicle preset name stored in the recordings' metadata.
+    """
+    p = Path(path)
+    fmt = detect_format(p)
+    recs: list[Recording]
+    if mapping is not None and fmt in ("mapped", "me227", "canonical"):
+        fmt = "mapped"
+    if fmt == "stanford":
+        recs = read_stanford(p, interpolate_nan_s=interpolate_nan_s)
+    elif fmt == "me227":
+        recs = read_me227(p, interpolate_nan_s=interpolate_nan_s)
+    elif fmt == "canonical":
+        recs = [read_canonical(p)]
+    elif fmt == "mapped":
+        if mapping is None:
+            raise ReaderError(f"{p}: a {p.suffix} log needs a mapping file (--mapping FILE.toml) "
+                              "that says which column is which channel, in which unit; see "
+                              "README, 'Bring your own log'")
+        from .tabular import read_mapped
+
+        recs = read_mapped(p, mapping, interpolate_nan_s=interpolate_nan_s)
+    else:  # folder of logs
+        files = sorted(f for f in p.iterdir() if f.is_file() and not f.name.startswith("."))
+        logs = [f for f in files if f.suffix.lower() in MAPPED_SUFFIXES or is_canonical(f)]
+        subdirs = sorted(d for d in p.iterdir() if d.is_dir() and is_stanford_dir(d))
+        if not logs and not subdirs:
+            raise ReaderError(f"{p}: the folder holds no readable log")
+        recs = []
+        for f in [*logs, *subdirs]:
+            recs.extend(read(f, mapping=mapping, vehicle=vehicle,
+                             interpolate_nan_s=interpolate_nan_s))
+        return recs
+    if vehicle is not None:
+        recs = [r.with_meta(vehicle=vehicle) for r in recs]
+    return recs
+
+
+def load(path: str | Path, *, rate_hz: float = OBSERVER_RATE_HZ, **kwargs: object) -> list[Recording]:
+    """:func:`read`, then resample every recording to ``rate_hz`` (anti-aliased)."""
+    return [resample_recording(r, rate_hz) for r in read(path, **kwargs)]  # type: ignore[arg-type]
+
+
+__all__ = ["OBSERVER_RATE_HZ", "detect_format", "load", "read", "read_canonical", "read_me227",
+           "read_stanford", "write_canonical"]

@@ -1,0 +1,196 @@
+"""The observer interface that every side-slip estimator implements.
+
+* configured at construction (constructors only store configuration, scikit-learn style);
+* ``fit(train, validation=None)`` learns from training recordings (a no-op for physics
+  observers that need nothing);
+* ``estimate(recording) -> Estimate``: β̂ per sample, optional σ, validity, diagnostics;
+* streaming ``reset()`` / ``step(sample) -> StepResult`` giving the same numbers as
+  ``estimate`` (tested for every observer);
+* ``save(path)`` / :func:`load_observer`: an artifact with arrays + config, never a pickle.
+"""
+
+from __future__ import annotations
+
+import importlib
+from abc import ABC, abstractmethod
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar, NamedTuple, Self
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..artifacts import load_artifact, save_artifact
+from ..errors import ArtifactError, ConfigError, NotFittedError
+from ..signals.recording import Recording
+from ..vehicle.presets import VehicleParams, get_vehicle
+
+FloatArray = NDArray[np.float64]
+
+
+class StepResult(NamedTuple):
+    """One streaming output."""
+
+    beta_rad: float
+    sigma_rad: float = float("nan")
+    valid: bool = True
+
+
+@dataclass(frozen=True, eq=False)
+class Estimate:
+    """Batch output of an observer over one recording."""
+
+    t_s: FloatArray
+    beta_rad: FloatArray
+    sigma_rad: FloatArray | None = None
+    #: Per-sample validity: False where the observer knows its output is not to be trusted
+    #: (input outside its envelope, filter in a fallback mode, sensor fault suspected…).
+    valid: NDArray[np.bool_] | None = None
+    diagnostics: Mapping[str, FloatArray] = field(default_factory=dict)
+    observer: str = ""
+
+    def __post_init__(self) -> None:
+        n = self.t_s.shape[0]
+        if self.beta_rad.shape != (n,):
+            raise ValueError(f"beta_rad has shape {self.beta_rad.shape}, expected ({n},)")
+        if self.valid is None:
+            object.__setattr__(self, "valid", np.ones(n, dtype=bool))
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+
+_REGISTRY: dict[str, str] = {
+    # name -> "module:Class", imported lazily (torch is heavy and not needed for physics)
+    "kinematic": "sideslip.observers.kinematic:KinematicObserver",
+    "ekf-dbm": "sideslip.observers.filters.ekf:EKFDBMObserver",
+    "hybrid-mlp": "sideslip.observers.learned.mlp:HybridMLPObserver",
+    "hybrid-mlp-stage1": "sideslip.observers.learned.mlp:HybridMLPStage1Observer",
+    "hybrid-gru": "sideslip.observers.learned.gru:HybridGRUObserver",
+}
+
+
+def observer_names() -> tuple[str, ...]:
+    return tuple(_REGISTRY)
+
+
+def observer_class(name: str) -> type[Observer]:
+    try:
+        target = _REGISTRY[name]
+    except KeyError:
+        raise ConfigError(f"unknown observer {name!r}; available: {', '.join(_REGISTRY)}") from None
+    module, cls = target.split(":")
+    try:
+        return getattr(importlib.import_module(module), cls)
+    except (ImportError, AttributeError) as e:
+        raise ConfigError(f"observer {name!r} is not available in this installation: {e}") from e
+
+
+def make_observer(name: str, vehicle: VehicleParams | str, **config: Any) -> Observer:
+    """Construct a registered observer by name."""
+    return observer_class(name)(get_vehicle(vehicle), **config)
+
+
+class Observer(ABC):
+    """Base class of every observer. Subclasses set ``name`` and implement the abstract methods."""
+
+    name: ClassVar[str] = "observer"
+    #: Whether :meth:`estimate` needs a prior :meth:`fit`.
+    needs_fit: ClassVar[bool] = False
+
+    def __init__(self, vehicle: VehicleParams) -> None:
+        self.vehicle = vehicle
+        self._fitted = not self.needs_fit
+
+    # ------------------------------------------------------------ learning
+    def fit(self, train: Sequence[Recording],
+            validation: Sequence[Recording] | None = None) -> Self:
+        """Learn from training recordings. Physics observers: nothing to learn."""
+        self._fitted = True
+        return self
+
+    @property
+    def is_fitted(self) -> bool:
+        return self._fitted
+
+    def _check_fitted(self) -> None:
+        if not self._fitted:
+            raise NotFittedError(f"observer {self.name!r} must be fitted (trained) before use; "
+                                 "call fit(train_recordings) or load a trained artifact")
+
+    # ------------------------------------------------------------ estimation
+    @abstractmethod
+    def estimate(self, recording: Recording) -> Estimate:
+        """β̂ over a whole recording (vectorised where the observer allows it)."""
+
+    @abstractmethod
+    def reset(self) -> None:
+        """Reset the streaming state to the start of a drive."""
+
+    @abstractmethod
+    def step(self, sample: Mapping[str, float]) -> StepResult:
+        """Process one sample (``{channel: value}`` incl. ``t_s``) and return β̂ at that time."""
+
+    def estimate_streaming(self, recording: Recording) -> Estimate:
+        """:meth:`estimate` computed by :meth:`reset` + :meth:`step` over every sample."""
+        self.reset()
+        out = [self.step(s) for s in recording.samples()]
+        beta = np.array([o.beta_rad for o in out], dtype=np.float64)
+        sigma = np.array([o.sigma_rad for o in out], dtype=np.float64)
+        valid = np.array([o.valid for o in out], dtype=bool)
+        return Estimate(recording.t_s, beta, None if np.all(np.isnan(sigma)) else sigma, valid,
+                        observer=self.name)
+
+    # ------------------------------------------------------------ persistence
+    def get_config(self) -> dict[str, Any]:
+        """JSON-serialisable constructor arguments (besides the vehicle)."""
+        return {}
+
+    def input_channels(self) -> tuple[str, ...]:
+        """Channels this observer reads (stored in artifacts)."""
+        return ()
+
+    def _get_state(self) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
+        """Fitted arrays and JSON info to persist. Default: nothing fitted."""
+        return {}, {}
+
+    def _set_state(self, arrays: dict[str, NDArray[Any]], info: dict[str, Any]) -> None:
+        """Restore what :meth:`_get_state` returned."""
+
+    def save(self, path: str | Path) -> Path:
+        self._check_fitted()
+        arrays, info = self._get_state()
+        return save_artifact(path, observer=self.name, config=self.get_config(),
+                             vehicle=self.vehicle.to_dict(), channels=list(self.input_channels()),
+                             arrays=arrays, info=info)
+
+
+def load_observer(path: str | Path) -> Observer:
+    """Rebuild an observer from an artifact written by :meth:`Observer.save`."""
+    art = load_artifact(path)
+    cls = observer_class(art.observer)
+    try:
+        vehicle = VehicleParams.from_dict(art.vehicle, origin=str(path))
+        obs = cls(vehicle, **art.config)
+    except (TypeError, ValueError) as e:
+        raise ArtifactError(f"{path}: artifact configuration does not fit observer "
+                            f"{art.observer!r}: {e}") from None
+    obs._set_state(art.arrays, art.info)
+    obs._fitted = True
+    if tuple(art.channels) != tuple(obs.input_channels()):
+        raise ArtifactError(f"{path}: artifact channels {art.channels} do not match the "
+                            f"observer's {list(obs.input_channels())}")
+    return obs
+
+
+def check_compatible(obs: Observer, recording: Recording, *,
+                     vehicle_strict: bool = True) -> None:
+    """Fail clearly when a trained observer is used on data it was not built for."""
+    recording.require(*obs.input_channels())
+    v = recording.meta.vehicle
+    if vehicle_strict and v and v != obs.vehicle.name:
+        raise ArtifactError(
+            f"{recording.meta.name}: recorded with vehicle {v!r}, but the observer was built "
+            f"for {obs.vehicle.name!r}; retrain on this vehicle or pass the right model"
+        )

@@ -1,0 +1,54 @@
+"""The kinematic bicycle side-slip angle (paper, Section V-A, eq. 1): the one implementation.
+
+    β_kin = atan( lr · tan δ / (lf + lr) )
+
+with δ the front road-wheel angle and lf, lr the CoG-to-axle distances. It is exact for
+rolling without lateral tire slip (low speed) and wrong at higher lateral acceleration, where
+the tires' slip angles make β smaller (and eventually negative in a left turn).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..signals.recording import Recording
+from ..vehicle.presets import VehicleParams
+from .base import Estimate, Observer, StepResult
+
+
+def kinematic_sideslip(steer_angle_rad: ArrayLike, lf_m: float, lr_m: float) -> NDArray[np.float64]:
+    """β_kin = atan(lr·tan δ / (lf + lr)), rad (paper eq. 1). Works on scalars and arrays."""
+    d = np.asarray(steer_angle_rad, dtype=np.float64)
+    return np.arctan(lr_m * np.tan(d) / (lf_m + lr_m))
+
+
+def kinematic_sideslip_for(vehicle: VehicleParams, steer_angle_rad: ArrayLike) -> NDArray[np.float64]:
+    """:func:`kinematic_sideslip` with the geometry of ``vehicle``."""
+    return kinematic_sideslip(steer_angle_rad, vehicle.lf_m, vehicle.lr_m)
+
+
+class KinematicObserver(Observer):
+    """β̂ = β_kin(δ). Needs only the steering angle; nothing to fit; stateless."""
+
+    name = "kinematic"
+
+    def __init__(self, vehicle: VehicleParams) -> None:
+        super().__init__(vehicle)
+
+    def input_channels(self) -> tuple[str, ...]:
+        return ("steer_angle_rad",)
+
+    def estimate(self, recording: Recording) -> Estimate:
+        d = recording["steer_angle_rad"]
+        beta = kinematic_sideslip_for(self.vehicle, d)
+        return Estimate(recording.t_s, beta, valid=np.isfinite(beta), observer=self.name)
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, sample: Mapping[str, float]) -> StepResult:
+        b = float(kinematic_sideslip_for(self.vehicle, sample["steer_angle_rad"]))
+        return StepResult(b, float("nan"), bool(np.isfinite(b)))

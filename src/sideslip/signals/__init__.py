@@ -1,0 +1,40 @@
+"""Signals: the channel schema, :class:`Recording`, validation and resampling."""
+
+from .derived import (
+    MIN_SPEED_MPS,
+    reference_speed,
+    smoothed_abs_ay,
+    usable_reference,
+    vehicle_speed,
+)
+from .recording import Recording, RecordingMeta
+from .resample import align_channels, lowpass, resample_recording, to_uniform_grid
+from .schema import (
+    CHANNELS,
+    IN_CAR,
+    PAPER_INPUTS,
+    PAPER_INPUTS_SPEED,
+    REFERENCE,
+    WHEEL_SPEEDS,
+    Channel,
+    input_channels,
+)
+from .validation import (
+    check_consistency,
+    check_finite,
+    check_ranges,
+    check_time_base,
+    find_gaps,
+    runs,
+    split_at_gaps,
+    validate,
+)
+
+__all__ = [
+    "CHANNELS", "IN_CAR", "MIN_SPEED_MPS", "PAPER_INPUTS", "PAPER_INPUTS_SPEED", "REFERENCE",
+    "WHEEL_SPEEDS", "Channel", "Recording", "RecordingMeta", "align_channels",
+    "check_consistency", "check_finite", "check_ranges", "check_time_base", "find_gaps",
+    "input_channels", "lowpass", "reference_speed", "resample_recording", "runs",
+    "smoothed_abs_ay", "split_at_gaps", "to_uniform_grid", "usable_reference", "validate",
+    "vehicle_speed",
+]

@@ -1,0 +1,96 @@
+"""Quantities derived from channels, each computed in one place.
+
+* :func:`vehicle_speed` — the speed input of the physics observers.
+* :func:`reference_speed` and :func:`usable_reference` — which samples can be scored.
+* :func:`smoothed_abs_ay` — the |ay| used for scenario selection and binning.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import ChannelMissingError
+from ..vehicle.presets import VehicleParams
+from .recording import Recording
+from .schema import WHEEL_SPEEDS
+
+#: Default minimum speed for scoring, m/s (issue 2: samples below it are excluded from metrics).
+MIN_SPEED_MPS = 3.0
+
+
+def speed_wheels(vehicle: VehicleParams | None) -> tuple[str, ...]:
+    """Wheel-speed channels that best measure vx at the CoG.
+
+    The non-driven axle's wheels carry no drive slip, and for the rear (non-steered) axle the
+    mean of left and right equals vx exactly for a rigid body (the ±r·b/2 terms cancel). For the
+    front axle the mean measures vx·cosδ + (vy + lf·r)·sinδ, off by < 1 % below δ = 8°. For an
+    all-wheel-drive car the mean of all four is used.
+    """
+    axle = vehicle.driven_axle if vehicle is not None else "all"
+    if axle == "front":
+        return WHEEL_SPEEDS[2:]
+    if axle == "rear":
+        return WHEEL_SPEEDS[:2]
+    return WHEEL_SPEEDS
+
+
+def vehicle_speed(rec: Recording, vehicle: VehicleParams | None = None) -> NDArray[np.float64]:
+    """Vehicle speed from in-car sensors, m/s: non-driven wheels, else the ``speed_mps`` channel."""
+    if rec.has_wheel_speeds:
+        wheels = speed_wheels(vehicle)
+        return np.mean([rec[w] for w in wheels], axis=0)
+    if "speed_mps" in rec:
+        return np.asarray(rec["speed_mps"])
+    raise ChannelMissingError(
+        f"{rec.meta.name}: no speed input: needs the four wheel speeds "
+        f"({', '.join(WHEEL_SPEEDS)}) or speed_mps; present: {', '.join(rec.names)}"
+    )
+
+
+def sample_speed(sample: dict[str, float], vehicle: VehicleParams | None = None) -> float:
+    """:func:`vehicle_speed` for one streaming sample."""
+    if all(w in sample for w in WHEEL_SPEEDS):
+        wheels = speed_wheels(vehicle)
+        return float(sum(sample[w] for w in wheels) / len(wheels))
+    if "speed_mps" in sample:
+        return float(sample["speed_mps"])
+    raise ChannelMissingError(
+        f"sample at t={sample.get('t_s', float('nan')):.3f} s has no speed input (four wheel "
+        f"speeds or speed_mps); keys: {', '.join(sample)}"
+    )
+
+
+def reference_speed(rec: Recording, vehicle: VehicleParams | None = None) -> NDArray[np.float64]:
+    """Speed for scoring decisions: the reference |v| where present, else the in-car speed."""
+    if rec.has("vx_ref_mps", "vy_ref_mps"):
+        return np.hypot(rec["vx_ref_mps"], rec["vy_ref_mps"])
+    if "vx_ref_mps" in rec:
+        return np.abs(rec["vx_ref_mps"])
+    return np.abs(vehicle_speed(rec, vehicle))
+
+
+def usable_reference(rec: Recording, min_speed_mps: float = MIN_SPEED_MPS,
+                     vehicle: VehicleParams | None = None) -> NDArray[np.bool_]:
+    """Samples whose reference β can be trusted: finite, and moving at ≥ ``min_speed_mps``.
+
+    At standstill β = atan2(vy, vx) is the angle of sensor noise; such samples are neither
+    trained on nor scored.
+    """
+    rec.require("beta_ref_rad")
+    return np.isfinite(rec["beta_ref_rad"]) & (reference_speed(rec, vehicle) >= min_speed_mps)
+
+
+def smoothed_abs_ay(rec: Recording, window_s: float = 0.5) -> NDArray[np.float64]:
+    """|ay| after a centred moving average of ``window_s``, m/s².
+
+    Scenario selection ("|ay| below 0.5 g") should not be decided by single noisy samples.
+    """
+    ay = np.asarray(rec["ay_mps2"], dtype=np.float64)
+    n = max(1, int(round(window_s * rec.meta.rate_hz)))
+    if n == 1 or ay.size < n:
+        return np.abs(ay)
+    kernel = np.ones(n) / n
+    pad = n // 2
+    padded = np.pad(ay, (pad, n - 1 - pad), mode="edge")
+    return np.abs(np.convolve(padded, kernel, mode="valid"))

@@ -1,0 +1,231 @@
+"""Validation that names the problem: channel, time span, values, and the fix to try.
+
+Nothing here repairs silently. :func:`validate` raises on the first problem;
+:func:`split_at_gaps` is the one documented repair (its notes travel in the metadata).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import NonFiniteError, TimeBaseError, UnitError
+from ..units import G_MPS2
+from .recording import Recording
+from .schema import CHANNELS, WHEEL_SPEEDS
+
+
+@dataclass(frozen=True)
+class Gap:
+    """A gap in a time base: samples ``index`` and ``index + 1`` are ``t1 - t0`` apart."""
+
+    index: int
+    t0_s: float
+    t1_s: float
+
+    @property
+    def length_s(self) -> float:
+        return self.t1_s - self.t0_s
+
+
+def runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
+    """Half-open index ranges ``[start, stop)`` where ``mask`` is True."""
+    m = np.asarray(mask, dtype=np.int8)
+    if m.size == 0:
+        return []
+    edges = np.diff(np.concatenate(([0], m, [0])))
+    starts = np.flatnonzero(edges == 1)
+    stops = np.flatnonzero(edges == -1)
+    return list(zip(starts.tolist(), stops.tolist(), strict=True))
+
+
+def _span(t: NDArray[np.float64], start: int, stop: int) -> str:
+    return f"t={t[start]:.3f}-{t[stop - 1]:.3f} s"
+
+
+def check_finite(rec: Recording, names: Iterable[str] | None = None) -> None:
+    """Raise :class:`NonFiniteError` naming the first channel with NaN/inf and its runs."""
+    for name in names if names is not None else rec.names:
+        v = rec[name]
+        bad = ~np.isfinite(v)
+        if bad.any():
+            r = runs(bad)
+            spans = "; ".join(_span(rec.t_s, a, b) for a, b in r[:3])
+            more = f" and {len(r) - 3} more runs" if len(r) > 3 else ""
+            raise NonFiniteError(
+                f"{rec.meta.name}: channel {name} has {int(bad.sum())} NaN/inf samples in "
+                f"{len(r)} run(s): {spans}{more}. Fix the log, cut these spans, or (readers) "
+                "pass interpolate_nan_s to fill short runs (the filled samples are reported)."
+            )
+
+
+def find_gaps(t_s: NDArray[np.float64], rate_hz: float, tolerance: float = 1.5) -> list[Gap]:
+    """Steps of the time base longer than ``tolerance`` nominal sample periods."""
+    t = np.asarray(t_s, dtype=np.float64)
+    if t.size < 2:
+        return []
+    dt = np.diff(t)
+    idx = np.flatnonzero(dt > tolerance / rate_hz)
+    return [Gap(int(i), float(t[i]), float(t[i + 1])) for i in idx]
+
+
+def check_time_base(rec: Recording, tolerance: float = 1.5) -> None:
+    """Raise :class:`TimeBaseError` if the time base has gaps or is off its nominal rate."""
+    gaps = find_gaps(rec.t_s, rec.meta.rate_hz, tolerance)
+    if gaps:
+        g = gaps[0]
+        raise TimeBaseError(
+            f"{rec.meta.name}: {len(gaps)} time gap(s) in a {rec.meta.rate_hz:g} Hz log, the first "
+            f"{g.length_s * 1e3:.0f} ms long at t={g.t0_s:.3f}-{g.t1_s:.3f} s. Split the log at "
+            "its gaps (sideslip.signals.split_at_gaps) or resample it onto a uniform grid."
+        )
+    if len(rec) >= 3:
+        dt = np.median(np.diff(rec.t_s))
+        if abs(dt * rec.meta.rate_hz - 1.0) > 0.01:
+            raise TimeBaseError(
+                f"{rec.meta.name}: median sample period {dt * 1e3:.3f} ms does not match the "
+                f"declared rate {rec.meta.rate_hz:g} Hz; is t_s in seconds?"
+            )
+
+
+def split_at_gaps(rec: Recording, tolerance: float = 1.5,
+                  min_length_s: float = 1.0) -> list[Recording]:
+    """Split a recording at its time gaps into segments (a documented repair).
+
+    Each segment's metadata gets ``segment`` = its index and a note naming the gap; segments
+    shorter than ``min_length_s`` are dropped and that is noted too.
+    """
+    gaps = find_gaps(rec.t_s, rec.meta.rate_hz, tolerance)
+    if not gaps:
+        return [rec]
+    bounds = [0, *[g.index + 1 for g in gaps], len(rec)]
+    out: list[Recording] = []
+    dropped: list[str] = []
+    for k, (a, b) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
+        if b - a < 2 or (rec.t_s[b - 1] - rec.t_s[a]) < min_length_s:
+            dropped.append(_span(rec.t_s, a, b))
+            continue
+        out.append(rec.slice(a, b))
+    notes = [f"split at {len(gaps)} time gap(s) (first at t={gaps[0].t0_s:.3f} s, "
+             f"{gaps[0].length_s * 1e3:.0f} ms) into {len(out)} segment(s)"]
+    if dropped:
+        notes.append(f"dropped {len(dropped)} segment(s) shorter than {min_length_s} s: "
+                     + ", ".join(dropped[:3]))
+    return [
+        seg.with_meta(segment=i, name=f"{rec.meta.name}#{i}", notes=(*rec.meta.notes, *notes))
+        for i, seg in enumerate(out)
+    ]
+
+
+def check_ranges(rec: Recording) -> None:
+    """Raise :class:`UnitError` where a channel exceeds what is plausible in its SI unit."""
+    hints = {
+        "rad": "degrees (multiply by π/180) or a steering-wheel angle (divide by the ratio)",
+        "rad/s": "deg/s (multiply by π/180)",
+        "m/s": "km/h (divide by 3.6)",
+        "m/s^2": "a wrong scale",
+    }
+    for name in rec.names:
+        ch = CHANNELS[name]
+        v = rec[name]
+        finite = np.isfinite(v)
+        if not finite.any():
+            continue
+        i = int(np.nanargmax(np.where(finite, np.abs(v), -np.inf)))
+        if abs(v[i]) > ch.plausible_max:
+            raise UnitError(
+                f"{rec.meta.name}: channel {name} reaches {v[i]:.4g} {ch.unit} at "
+                f"t={rec.t_s[i]:.3f} s, above the plausible {ch.plausible_max:g} {ch.unit}; "
+                f"the source is probably in {hints.get(ch.unit, 'another unit')}. Declare its "
+                "unit in the mapping file."
+            )
+
+
+def _consistency_ratio(a: NDArray[np.float64], b: NDArray[np.float64],
+                       select: NDArray[np.bool_]) -> float | None:
+    if select.sum() < 50:
+        return None
+    return float(np.median(a[select] / b[select]))
+
+
+def check_consistency(rec: Recording, min_samples: int = 50) -> None:
+    """Physics cross-checks that catch wrong units and flipped signs.
+
+    * Lateral: in a turn ay ≈ v·r (the dvy/dt term averages out); the median of ay/(v·r) over
+      samples with |v·r| > 2 m/s² must be near +1. ≈ 0.1 means ay in g, ≈ 0.28 speed in km/h,
+      ≈ −1 a flipped sign of ay or yaw rate (ISO 8855: y left, yaw rate counter-clockwise).
+    * Steering: δ and r have the same sign when driving forward (left turn = left steer).
+    """
+    from .derived import vehicle_speed
+
+    if not rec.has("ay_mps2", "yaw_rate_radps") or not (
+        rec.has_wheel_speeds or "speed_mps" in rec
+    ):
+        return
+    v = vehicle_speed(rec)
+    r = rec["yaw_rate_radps"]
+    ay = rec["ay_mps2"]
+    vr = v * r
+    sel = np.isfinite(vr) & np.isfinite(ay) & (np.abs(vr) > 2.0) & (v > 3.0)
+    k = _consistency_ratio(ay, vr, sel)
+    if k is not None and not 0.6 < k < 1.6:
+        idx = np.flatnonzero(sel)
+        span = f"t={rec.t_s[idx[0]]:.1f}-{rec.t_s[idx[-1]]:.1f} s"
+        candidates = {
+            "ay_mps2 is in g (multiply by 9.80665)": 1.0 / G_MPS2,
+            "the speed channels are in km/h (divide by 3.6)": 1.0 / 3.6,
+            "ay_mps2 or yaw_rate_radps has the wrong sign (ISO 8855: y left, yaw CCW)": -1.0,
+            "the speed channels are in mph": 1 / 0.44704,
+        }
+        best = min(candidates, key=lambda c: abs(np.log(abs(k) / abs(candidates[c])))
+                   + (0 if np.sign(k) == np.sign(candidates[c]) else 10))
+        raise UnitError(
+            f"{rec.meta.name}: ay_mps2 / (speed · yaw_rate_radps) has median {k:.3g} over "
+            f"{int(sel.sum())} cornering samples ({span}); a consistent log gives ≈ 1. "
+            f"Most likely {best}."
+        )
+    if "steer_angle_rad" in rec:
+        d = rec["steer_angle_rad"]
+        sel2 = (v > 3.0) & (np.abs(r) > 0.1) & (np.abs(d) > 0.02)
+        if sel2.sum() >= min_samples:
+            agree = float(np.mean(np.sign(d[sel2]) == np.sign(r[sel2])))
+            if agree < 0.3:
+                raise UnitError(
+                    f"{rec.meta.name}: steer_angle_rad and yaw_rate_radps have opposite signs in "
+                    f"{(1 - agree) * 100:.0f} % of {int(sel2.sum())} turning samples; the steering "
+                    "sign is probably flipped (ISO 8855: left steer positive). Set sign = -1 for "
+                    "the steering column in the mapping file."
+                )
+
+
+def check_wheel_speeds(rec: Recording) -> None:
+    """Wheel speeds must agree with each other within a factor (one in rad/s, one in km/h…)."""
+    if not rec.has_wheel_speeds:
+        return
+    w = np.column_stack([rec[n] for n in WHEEL_SPEEDS])
+    moving = np.all(np.isfinite(w), axis=1) & (np.median(w, axis=1) > 3.0)
+    if moving.sum() < 50:
+        return
+    med = np.median(w[moving], axis=0)
+    ref = np.median(med)
+    for name, m in zip(WHEEL_SPEEDS, med, strict=True):
+        if not 0.7 < m / ref < 1.4:
+            raise UnitError(
+                f"{rec.meta.name}: {name} has median {m:.3g} m/s while moving, the four wheels' "
+                f"median is {ref:.3g} m/s (ratio {m / ref:.3g}); check its unit and scale."
+            )
+
+
+def validate(rec: Recording, *, require: Iterable[str] = (), gaps: bool = True) -> Recording:
+    """Run every check; return ``rec`` unchanged or raise the first problem found."""
+    rec.require(*require)
+    check_finite(rec)
+    if gaps:
+        check_time_base(rec)
+    check_ranges(rec)
+    check_wheel_speeds(rec)
+    check_consistency(rec)
+    return rec
