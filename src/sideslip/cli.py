@@ -1,0 +1,222 @@
+"""The ``sideslip`` command line: parse -> configuration -> one library call per subcommand.
+
+Errors print one line and exit with status 2; ``--debug`` shows the traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import click
+import numpy as np
+
+from .errors import SideslipError
+
+
+class _Ctx:
+    debug = False
+
+
+def _fmt(x: float | None, nd: int = 2) -> str:
+    return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{nd}f}"
+
+
+class SideslipGroup(click.Group):
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except SideslipError as e:
+            if _Ctx.debug:
+                raise
+            click.echo(f"error: {e}", err=True)
+            ctx.exit(2)
+        except (OSError, MemoryError) as e:
+            if _Ctx.debug:
+                raise
+            click.echo(f"error: {type(e).__name__}: {e}", err=True)
+            ctx.exit(2)
+
+
+@click.group(cls=SideslipGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.option("--debug", is_flag=True, help="Show tracebacks on errors.")
+@click.version_option(package_name="sideslip")
+def main(debug: bool) -> None:
+    """Side-slip angle estimation: kinematic, EKF and hybrid learned observers."""
+    _Ctx.debug = debug
+
+
+# ---------------------------------------------------------------------------------- helpers
+def _read(path: str, mapping: str | None, vehicle: str | None, rate: float | None = 50.0,
+          interpolate_nan_s: float = 0.0) -> list:
+    from . import io as sio
+
+    kw: dict[str, Any] = {"mapping": mapping, "vehicle": vehicle,
+                          "interpolate_nan_s": interpolate_nan_s}
+    if rate is None:
+        return sio.read(path, **kw)
+    return sio.load(path, rate_hz=rate, **kw)
+
+
+def _vehicle_for(recs: Sequence, vehicle: str | None):  # noqa: ANN202
+    from .errors import VehicleError
+    from .vehicle.presets import get_vehicle
+
+    if vehicle:
+        return get_vehicle(vehicle)
+    names = sorted({r.meta.vehicle for r in recs if r.meta.vehicle})
+    if len(names) == 1:
+        return get_vehicle(names[0])
+    if not names:
+        raise VehicleError("the log does not say which vehicle it is: pass --vehicle PRESET or "
+                           "--vehicle FILE.toml")
+    raise VehicleError(f"the logs are from several vehicles ({', '.join(names)}); evaluate them "
+                       "separately or pass --vehicle")
+
+
+def _print_result(res: Any) -> None:
+    d = res.to_dict()
+    click.echo(f"observer {d['observer']} on {d['data']} ({d['part']} part)")
+    click.echo(f"{'scenario':<10}{'MAE mrad':>10}{'RMSE mrad':>11}{'max mrad':>10}"
+               f"{'MAE deg':>9}{'n':>9}")
+    for name, s in d["scenarios"].items():
+        click.echo(f"{name:<10}{_fmt(s['mae_mrad']):>10}{_fmt(s['rmse_mrad']):>11}"
+                   f"{_fmt(s['max_mrad'], 1):>10}{_fmt(s['mae_deg'], 3):>9}{s['n']:>9}")
+    c = d["counts"]
+    click.echo(f"scored {c['n_scored']} samples; excluded {c['n_low_speed_excluded']} below the "
+               f"minimum speed and {c['n_guard']} in guard bands; "
+               f"{c['n_flagged_invalid']} scored samples flagged invalid by the observer")
+    if d.get("observer_info"):
+        click.echo("observer: " + json.dumps(d["observer_info"], default=float))
+
+
+# ---------------------------------------------------------------------------------- info
+@main.command()
+@click.argument("path", type=click.Path(exists=True))
+@click.option("--mapping", type=click.Path(exists=True), help="Mapping TOML for CSV/Parquet/MAT/MDF4.")
+def info(path: str, mapping: str | None) -> None:
+    """Summarise a log or folder of logs: duration, rates, channels, speed, |ay|, β ranges."""
+    from .signals.derived import vehicle_speed
+    from .units import mps2_to_g, rad_to_deg
+
+    recs = _read(path, mapping, None, rate=None)
+    total = sum(r.duration_s for r in recs)
+    n = sum(len(r) for r in recs)
+    rates = sorted({r.meta.rate_hz for r in recs})
+    click.echo(f"{path}: {len(recs)} recording(s), {total:.1f} s, {n} samples at "
+               f"{', '.join(f'{x:g}' for x in rates)} Hz")
+    chans = sorted({c for r in recs for c in r.names})
+    from .signals.schema import CHANNELS
+
+    click.echo("channels: " + ", ".join(c for c in CHANNELS if c in chans))
+    wheel = all(r.has_wheel_speeds for r in recs)
+    click.echo("wheel speeds: " + ("yes (fl, fr, rl, rr)" if wheel else "no"))
+    srcs = sorted({r.meta.speed_source for r in recs if r.meta.speed_source})
+    if srcs:
+        click.echo("speed_mps source: " + "; ".join(srcs))
+    veh = sorted({r.meta.vehicle for r in recs if r.meta.vehicle})
+    if veh:
+        click.echo("vehicle preset: " + ", ".join(veh))
+
+    def rng(vals: list[np.ndarray]) -> tuple[float, float]:
+        v = np.concatenate(vals)
+        return float(np.nanmin(v)), float(np.nanmax(v))
+
+    try:
+        speeds = [vehicle_speed(r) for r in recs]
+        lo, hi = rng(speeds)
+        click.echo(f"speed: {lo:.1f} to {hi:.1f} m/s ({lo * 3.6:.0f} to {hi * 3.6:.0f} km/h)")
+    except SideslipError:
+        pass
+    if all("ay_mps2" in r for r in recs):
+        ay = np.concatenate([np.abs(r["ay_mps2"]) for r in recs])
+        click.echo(f"|ay|: max {mps2_to_g(ay.max()):.2f} g, 99th percentile "
+                   f"{mps2_to_g(np.percentile(ay, 99)):.2f} g, median "
+                   f"{mps2_to_g(np.median(ay)):.2f} g")
+    if all("beta_ref_rad" in r for r in recs):
+        lo, hi = rng([r["beta_ref_rad"] for r in recs])
+        click.echo(f"beta_ref: {rad_to_deg(lo):.1f} to {rad_to_deg(hi):.1f} deg")
+    notes = sorted({note for r in recs for note in r.meta.notes})
+    for note in notes[:10]:
+        click.echo(f"note: {note}")
+    if len(recs) > 1:
+        for r in recs[:40]:
+            click.echo(f"  {r.meta.name}: {r.duration_s:.1f} s at {r.meta.rate_hz:g} Hz"
+                       + (f", scenario {r.meta.scenario}" if r.meta.scenario else ""))
+        if len(recs) > 40:
+            click.echo(f"  … and {len(recs) - 40} more")
+
+
+# ---------------------------------------------------------------------------------- evaluate
+def _protocol_config(split: str, block_s: float, seed: int, min_speed: float):  # noqa: ANN202
+    from .evaluation import ProtocolConfig, SplitConfig
+
+    method = "files" if split == "files" else "blocks"
+    return ProtocolConfig(split=SplitConfig(method=method, block_s=block_s, seed=seed),
+                          min_speed_mps=min_speed)
+
+
+@main.command()
+@click.argument("path", type=click.Path(exists=True))
+@click.option("--observer", "observer_name", help="Observer to fit on the train split and score.")
+@click.option("--model", type=click.Path(exists=True), help="A trained model artifact.")
+@click.option("--vehicle", help="Vehicle preset name or TOML file (default: from the log).")
+@click.option("--mapping", type=click.Path(exists=True), help="Mapping TOML for CSV/Parquet/MAT/MDF4.")
+@click.option("--split", "part", type=click.Choice(["test", "all"]), default="test",
+              show_default=True, help="Score the test split, or every sample (--observer only "
+                                      "for observers that learn nothing).")
+@click.option("--split-by", type=click.Choice(["blocks", "files"]), default="blocks",
+              show_default=True)
+@click.option("--block-s", type=float, default=30.0, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True, help="Split seed.")
+@click.option("--min-speed", type=float, default=3.0, show_default=True, help="m/s")
+@click.option("--preset", type=click.Choice(["paper", "quick"]), default="paper",
+              show_default=True, help="Training preset of learned observers.")
+@click.option("--json", "json_path", type=click.Path(), help="Write the results as JSON.")
+def evaluate(path: str, observer_name: str | None, model: str | None, vehicle: str | None,
+             mapping: str | None, part: str, split_by: str, block_s: float, seed: int,
+             min_speed: float, preset: str, json_path: str | None) -> None:
+    """Score an observer on a log with the evaluation protocol (MAE overall/normal/dynamic)."""
+    from .errors import ConfigError
+    from .evaluation import run_protocol
+    from .observers.base import check_compatible, load_observer, make_observer
+
+    if (observer_name is None) == (model is None):
+        raise ConfigError("give exactly one of --observer NAME or --model FILE")
+    recs = _read(path, mapping, vehicle)
+    cfg = _protocol_config(split_by, block_s, seed, min_speed)
+    if model is not None:
+        obs = load_observer(model)
+        for r in recs:
+            check_compatible(obs, r, vehicle_strict=vehicle is None)
+        fit = False
+    else:
+        assert observer_name is not None
+        veh = _vehicle_for(recs, vehicle)
+        kwargs = _observer_kwargs(observer_name, preset)
+        obs = make_observer(observer_name, veh, **kwargs)
+        fit = True
+        if part == "all" and obs.needs_fit:
+            raise ConfigError(f"--split all scores training samples too: not allowed for "
+                              f"{observer_name}, which learns from data")
+    res = run_protocol(obs, recs, config=cfg, part=part, fit=fit, data=str(path),
+                       log=lambda s: click.echo(s, err=True))
+    _print_result(res)
+    if json_path:
+        d = res.to_dict()
+        Path(json_path).write_text(json.dumps(d, indent=2, default=float))
+        click.echo(f"wrote {json_path}")
+
+
+def _observer_kwargs(name: str, preset: str) -> dict[str, Any]:
+    if name in ("hybrid-mlp", "hybrid-mlp-stage1", "hybrid-gru"):
+        return {"preset": preset}
+    return {}
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,55 @@
+"""Shared fixtures. Fixtures are generated in code; real logs only via ../shared/data."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sideslip.signals import Recording, RecordingMeta
+
+SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+def shared_path(*parts: str) -> Path:
+    """A path below ../shared/data, or skip the test with a message when it is absent."""
+    p = SHARED_DATA.joinpath(*parts)
+    if not p.exists():
+        pytest.skip(f"real logs not available at {p} (they live in ../shared/data beside the "
+                    "project; CI has them)")
+    return p
+
+
+def turning_recording(n: int = 3000, rate_hz: float = 50.0, v_mps: float = 15.0,
+                      seed: int = 0, name: str = "synthetic", vehicle: str = "stadtpilot-a6",
+                      amplitude_rad: float = 0.04, period_s: float = 8.0) -> Recording:
+    """A physically consistent drive: sinusoidal steering at constant speed.
+
+    Kinematic relations hold (ay = v·r, r = v·δ/L), so validation passes; β_ref is the
+    kinematic value plus a speed-dependent term so observers have something to learn.
+    """
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / rate_hz
+    L, lr = 2.712, 1.578
+    delta = amplitude_rad * np.sin(2 * np.pi * t / period_s)
+    r = v_mps * delta / L
+    ay = v_mps * r
+    beta = np.arctan(lr * np.tan(delta) / L) - 0.004 * ay
+    chans = {
+        "ax_mps2": 0.05 * rng.standard_normal(n),
+        "ay_mps2": ay + 0.05 * rng.standard_normal(n),
+        "yaw_rate_radps": r + 0.002 * rng.standard_normal(n),
+        "steer_angle_rad": delta,
+        "wheel_speed_fl_mps": np.full(n, v_mps), "wheel_speed_fr_mps": np.full(n, v_mps),
+        "wheel_speed_rl_mps": np.full(n, v_mps), "wheel_speed_rr_mps": np.full(n, v_mps),
+        "vx_ref_mps": v_mps * np.cos(beta), "vy_ref_mps": v_mps * np.sin(beta),
+        "beta_ref_rad": beta,
+    }
+    return Recording(t, chans, RecordingMeta(name=name, source="test", vehicle=vehicle,
+                                             rate_hz=rate_hz))
+
+
+@pytest.fixture
+def turning() -> Recording:
+    return turning_recording()

@@ -1,0 +1,84 @@
+import json
+
+import numpy as np
+import pytest
+
+from sideslip.errors import SideslipError
+from sideslip.evaluation import error_stats, run_protocol, score, split_recordings
+from sideslip.observers import Estimate, KinematicObserver
+from sideslip.units import G_MPS2
+from sideslip.vehicle import get_vehicle
+from tests.conftest import turning_recording
+
+
+def test_error_stats_in_mrad():
+    s = error_stats(np.array([0.001, -0.003, 0.002]))
+    assert s.mae_mrad == pytest.approx(2.0)
+    assert s.rmse_mrad == pytest.approx(np.sqrt((1 + 9 + 4) / 3))
+    assert s.max_mrad == pytest.approx(3.0)
+    assert s.bias_mrad == pytest.approx(0.0)
+    assert s.mae_deg == pytest.approx(2e-3 * 180 / np.pi)
+    assert error_stats(np.empty(0)).to_dict()["mae_mrad"] is None
+
+
+class _Constant(KinematicObserver):
+    """Always answers β̂ = β_ref + 1 mrad: its MAE is 1 mrad by construction."""
+
+    name = "constant"
+
+    def estimate(self, recording):
+        return Estimate(recording.t_s, recording["beta_ref_rad"] + 1e-3)
+
+
+def _recs():
+    gentle = [turning_recording(n=3000, v_mps=10, amplitude_rad=0.02, seed=i, name=f"g{i}")
+              for i in range(5)]
+    hard = [turning_recording(n=3000, v_mps=20, amplitude_rad=0.06, seed=i, name=f"h{i}")
+            for i in range(5)]
+    return gentle + hard
+
+
+def test_known_error_is_reported_exactly_per_scenario():
+    res = run_protocol(_Constant(get_vehicle("stadtpilot-a6")), _recs())
+    for s in ("overall", "normal", "dynamic"):
+        assert res.scenarios[s].mae_mrad == pytest.approx(1.0)
+        assert res.scenarios[s].n > 0
+    assert res.scenarios["overall"].n == res.scenarios["normal"].n + res.scenarios["dynamic"].n
+    for seg in res.segments:
+        assert (seg.scenario == "dynamic") == (seg.max_ay_g > 0.5)
+    assert all(b["stats"].mae_mrad == pytest.approx(1.0) for b in res.bins)
+    json.dumps(res.to_dict())  # serialisable
+
+
+def test_low_speed_samples_are_excluded_and_counted():
+    rec = turning_recording(n=3000, v_mps=2.0)
+    res = run_protocol(KinematicObserver(get_vehicle("stadtpilot-a6")), [rec] * 1, part="all")
+    assert res.counts["n_scored"] == 0
+    assert res.counts["n_low_speed_excluded"] == 3000
+
+
+def test_kinematic_error_grows_with_lateral_acceleration():
+    # β_ref = β_kin − 0.004·ay in the fixture: the kinematic error is 4 mrad per m/s² of |ay|
+    res = run_protocol(KinematicObserver(get_vehicle("stadtpilot-a6")), _recs(), part="all")
+    maes = [b["stats"].mae_mrad for b in res.bins]
+    assert maes[-1] > maes[0]
+    assert res.scenarios["dynamic"].mae_mrad > res.scenarios["normal"].mae_mrad
+
+
+def test_non_finite_estimate_is_an_error():
+    class _Nan(_Constant):
+        def estimate(self, recording):
+            b = np.full(len(recording), np.nan)
+            return Estimate(recording.t_s, b)
+
+    recs = _recs()
+    sp = split_recordings(recs)
+    obs = _Nan(get_vehicle("stadtpilot-a6"))
+    with pytest.raises(SideslipError, match="non-finite"):
+        score("nan", sp, [obs.estimate(r) for r in recs])
+
+
+def test_dynamic_threshold_is_half_g():
+    from sideslip.evaluation import DYNAMIC_AY_MPS2
+
+    assert DYNAMIC_AY_MPS2 == pytest.approx(0.5 * G_MPS2)

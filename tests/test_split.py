@@ -1,0 +1,71 @@
+import numpy as np
+import pytest
+
+from sideslip.evaluation import GUARD, TEST, TRAIN, VALIDATION, SplitConfig, split_recordings
+from sideslip.units import G_MPS2
+from tests.conftest import turning_recording
+
+
+def _dataset():
+    # 10 gentle and 10 hard 60 s drives: each 2 blocks of 30 s
+    gentle = [turning_recording(n=3000, v_mps=10.0, amplitude_rad=0.02, seed=i,
+                                name=f"g{i}") for i in range(10)]
+    hard = [turning_recording(n=3000, v_mps=20.0, amplitude_rad=0.06, seed=i, name=f"h{i}")
+            for i in range(10)]
+    return gentle + hard
+
+
+def test_blocks_never_in_two_parts_and_guards_at_changes():
+    sp = split_recordings(_dataset(), SplitConfig(guard_s=1.0))
+    for rs in sp.recordings:
+        for b in np.unique(rs.block):
+            parts = set(np.unique(rs.part[rs.block == b])) - {GUARD}
+            assert len(parts) == 1, f"block {b} of {rs.recording.meta.name} in parts {parts}"
+        change = np.flatnonzero(np.diff(rs.block_part[rs.block]) != 0)
+        for c in change:  # 50 guard samples each side of a part change
+            assert np.all(rs.part[c - 49:c + 51] == GUARD)
+
+
+def test_both_parts_have_high_ay_blocks_and_fractions():
+    sp = split_recordings(_dataset())
+    bc = sp.block_counts()
+    assert bc["test"]["high"] >= 1 and bc["test"]["low"] >= 1
+    assert bc["train"]["high"] >= 1 and bc["train"]["low"] >= 1
+    assert bc["test"]["high"] == 4 and bc["test"]["low"] == 4  # 20 % of 20 blocks per stratum
+    ay_test = max(rs.block_max_ay_mps2[rs.block_part == TEST].max(initial=0)
+                  for rs in sp.recordings)
+    assert ay_test > 0.5 * G_MPS2
+
+
+def test_deterministic_by_seed_and_seed_matters():
+    a = split_recordings(_dataset(), SplitConfig(seed=3))
+    b = split_recordings(_dataset(), SplitConfig(seed=3))
+    c = split_recordings(_dataset(), SplitConfig(seed=4))
+    pa = np.concatenate([r.part for r in a.recordings])
+    assert np.array_equal(pa, np.concatenate([r.part for r in b.recordings]))
+    assert not np.array_equal(pa, np.concatenate([r.part for r in c.recordings]))
+
+
+def test_pieces_are_contiguous_and_disjoint():
+    sp = split_recordings(_dataset())
+    train_t = {(p.meta.name.split("[")[0], t) for p in sp.train for t in p.t_s}
+    test_t = {(p.meta.name.split("[")[0], t) for p in sp.test for t in p.t_s}
+    val_t = {(p.meta.name.split("[")[0], t) for p in sp.validation for t in p.t_s}
+    assert not train_t & test_t and not val_t & test_t and not train_t & val_t
+    for p in sp.train:
+        assert np.allclose(np.diff(p.t_s), 0.02)
+    counts = sp.counts()
+    assert counts["validation"] > 0 and counts["test"] > 0 and counts["train"] > counts["test"]
+    assert TRAIN == 0 and VALIDATION == 2
+
+
+def test_split_by_files():
+    sp = split_recordings(_dataset(), SplitConfig(method="files"))
+    for rs in sp.recordings:
+        assert len(set(rs.part.tolist())) == 1
+    assert sum(rs.part[0] == TEST for rs in sp.recordings) == 4
+
+
+def test_bad_config():
+    with pytest.raises(ValueError, match="test_fraction"):
+        SplitConfig(test_fraction=1.5)

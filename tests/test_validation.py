@@ -1,0 +1,74 @@
+import numpy as np
+import pytest
+
+from sideslip.errors import NonFiniteError, TimeBaseError, UnitError
+from sideslip.signals import Recording, split_at_gaps, validate
+from sideslip.units import G_MPS2
+from tests.conftest import turning_recording
+
+
+def _replace(rec: Recording, **chans) -> Recording:
+    return rec.with_channels(**chans)
+
+
+def test_good_recording_passes(turning):
+    assert validate(turning) is turning
+
+
+def test_nan_run_names_channel_and_span(turning):
+    ay = turning["ay_mps2"].copy()
+    ay[100:110] = np.nan
+    with pytest.raises(NonFiniteError, match=r"ay_mps2 has 10 NaN/inf samples .* t=2\.000-2\.180 s"):
+        validate(_replace(turning, ay_mps2=ay))
+
+
+def test_steering_in_degrees_is_caught(turning):
+    with pytest.raises(UnitError, match=r"steer_angle_rad reaches .*degrees"):
+        validate(_replace(turning, steer_angle_rad=np.degrees(turning["steer_angle_rad"])))
+
+
+def test_yaw_rate_in_deg_per_s_is_caught():
+    rec = turning_recording(amplitude_rad=0.08)
+    with pytest.raises(UnitError, match=r"yaw_rate_radps reaches .*deg/s"):
+        validate(_replace(rec, yaw_rate_radps=np.degrees(rec["yaw_rate_radps"])))
+
+
+def test_speed_in_kmh_is_caught_by_physics(turning):
+    wheels = {k: turning[k] * 3.6 for k in turning.names if k.startswith("wheel_speed")}
+    with pytest.raises(UnitError, match=r"median 0\.27.*km/h"):
+        validate(_replace(turning, **wheels))
+
+
+def test_acceleration_in_g_is_caught_by_physics(turning):
+    with pytest.raises(UnitError, match=r"ay_mps2 / \(speed · yaw_rate_radps\).*in g"):
+        validate(_replace(turning, ay_mps2=turning["ay_mps2"] / G_MPS2))
+
+
+def test_flipped_ay_sign_is_caught(turning):
+    with pytest.raises(UnitError, match="wrong sign"):
+        validate(_replace(turning, ay_mps2=-turning["ay_mps2"]))
+
+
+def test_flipped_steering_sign_is_caught(turning):
+    with pytest.raises(UnitError, match="steering sign is probably flipped"):
+        validate(_replace(turning, steer_angle_rad=-turning["steer_angle_rad"]))
+
+
+def test_one_wheel_in_other_unit_is_caught(turning):
+    with pytest.raises(UnitError, match="wheel_speed_rr_mps"):
+        validate(_replace(turning, wheel_speed_rr_mps=turning["wheel_speed_rr_mps"] / 0.334))
+
+
+def test_gap_raises_then_split_repairs():
+    rec = turning_recording(n=1000)
+    t = rec.t_s.copy()
+    t[500:] += 2.0  # a 2 s gap
+    gappy = Recording(t, rec.channels, rec.meta)
+    with pytest.raises(TimeBaseError, match=r"1 time gap.*2020 ms long at t=9\.980-12\.000 s"):
+        validate(gappy)
+    segs = split_at_gaps(gappy)
+    assert [len(s) for s in segs] == [500, 500]
+    assert [s.meta.segment for s in segs] == [0, 1]
+    assert "split at 1 time gap" in segs[1].meta.notes[-1]
+    for s in segs:
+        validate(s)
