@@ -194,6 +194,11 @@ def evaluate(path: str, observer_name: str | None, model: str | None, vehicle: s
         for r in recs:
             check_compatible(obs, r, vehicle_strict=vehicle is None)
         fit = False
+        stored = obs.training_info.get("split")
+        if stored:  # the test split of the same protocol the model was trained with
+            from .evaluation import ProtocolConfig, SplitConfig
+
+            cfg = ProtocolConfig(split=SplitConfig.from_dict(stored), min_speed_mps=min_speed)
     else:
         assert observer_name is not None
         veh = _vehicle_for(recs, vehicle)
@@ -216,6 +221,85 @@ def _observer_kwargs(name: str, preset: str) -> dict[str, Any]:
     if name in ("hybrid-mlp", "hybrid-mlp-stage1", "hybrid-gru"):
         return {"preset": preset}
     return {}
+
+
+# ---------------------------------------------------------------------------------- train
+@main.command()
+@click.argument("path", type=click.Path(exists=True))
+@click.option("--observer", "observer_name", required=True,
+              type=click.Choice(["hybrid-mlp", "hybrid-mlp-stage1", "hybrid-gru", "ekf-dbm",
+                                 "kinematic"]))
+@click.option("--out", "out_path", required=True, type=click.Path(), help="Model artifact to write.")
+@click.option("--vehicle", help="Vehicle preset name or TOML file (default: from the log).")
+@click.option("--mapping", type=click.Path(exists=True), help="Mapping TOML for CSV/Parquet/MAT/MDF4.")
+@click.option("--preset", type=click.Choice(["paper", "quick"]), default="paper",
+              show_default=True, help="Training preset of learned observers.")
+@click.option("--split-by", type=click.Choice(["blocks", "files"]), default="blocks",
+              show_default=True)
+@click.option("--block-s", type=float, default=30.0, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True, help="Split seed.")
+def train(path: str, observer_name: str, out_path: str, vehicle: str | None,
+          mapping: str | None, preset: str, split_by: str, block_s: float, seed: int) -> None:
+    """Fit an observer on the train split of PATH and write a model artifact."""
+    import time
+
+    from .evaluation import split_recordings
+    from .observers.base import make_observer
+
+    recs = _read(path, mapping, vehicle)
+    cfg = _protocol_config(split_by, block_s, seed, 3.0)
+    sp = split_recordings(recs, cfg.split)
+    veh = _vehicle_for(recs, vehicle)
+    obs = make_observer(observer_name, veh, **_observer_kwargs(observer_name, preset))
+    counts = sp.counts()
+    click.echo(f"training {observer_name} on {counts['train']} samples "
+               f"({counts['validation']} validation, {counts['test']} test held out)", err=True)
+    t0 = time.perf_counter()
+    obs.fit(sp.train, sp.validation)
+    fit_s = time.perf_counter() - t0
+    training = {"data": str(path), "split": cfg.split.to_dict(), "counts": counts,
+                "fit_s": fit_s, "preset": preset}
+    p = obs.save(out_path, training=training)
+    click.echo(f"trained in {fit_s:.1f} s; wrote {p}")
+    if hasattr(obs, "describe"):
+        click.echo("observer: " + json.dumps(obs.describe(), default=float))
+
+
+# ---------------------------------------------------------------------------------- estimate
+@main.command()
+@click.argument("path", type=click.Path(exists=True))
+@click.option("--model", type=click.Path(exists=True), help="A trained model artifact.")
+@click.option("--observer", "observer_name", help="A physics observer with preset parameters "
+                                                  "(kinematic, ekf-dbm) instead of --model.")
+@click.option("--vehicle", help="Vehicle preset or TOML (with --observer; default: from the log).")
+@click.option("--mapping", type=click.Path(exists=True), help="Mapping TOML for CSV/Parquet/MAT/MDF4.")
+@click.option("--out", "out_path", required=True, type=click.Path(),
+              help="Output file, .parquet or .csv.")
+def estimate(path: str, model: str | None, observer_name: str | None, vehicle: str | None,
+             mapping: str | None, out_path: str) -> None:
+    """Run an observer over a log (no reference needed) and write β̂, σ and validity."""
+    from .errors import ConfigError
+    from .observers.base import check_compatible, load_observer, make_observer
+    from .report.estimates import write_estimates
+
+    if (observer_name is None) == (model is None):
+        raise ConfigError("give exactly one of --model FILE or --observer NAME")
+    recs = _read(path, mapping, vehicle)
+    if model is not None:
+        obs = load_observer(model)
+        for r in recs:
+            check_compatible(obs, r, vehicle_strict=vehicle is None)
+    else:
+        assert observer_name is not None
+        obs = make_observer(observer_name, _vehicle_for(recs, vehicle))
+        if obs.needs_fit:
+            raise ConfigError(f"{observer_name} must be trained first: sideslip train "
+                              f"--observer {observer_name} DATA --out MODEL, then --model MODEL")
+    ests = [obs.estimate(r) for r in recs]
+    p = write_estimates(recs, ests, out_path)
+    n = sum(len(e) for e in ests)
+    flagged = sum(int((~e.valid).sum()) for e in ests)  # type: ignore[operator]
+    click.echo(f"wrote {p}: {n} samples from {len(recs)} recording(s), {flagged} flagged invalid")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -11,6 +11,7 @@ training sample a few milliseconds away.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
@@ -51,6 +52,17 @@ class SplitConfig:
             raise ConfigError("test_fraction must be in (0, 1) and validation_fraction in [0, 1)")
         if self.block_s <= 0 or self.guard_s < 0:
             raise ConfigError("block_s must be positive and guard_s non-negative")
+
+    def to_dict(self) -> dict[str, object]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, object]) -> SplitConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ConfigError(f"unknown split settings {sorted(unknown)}")
+        return cls(**d)  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True, eq=False)

@@ -102,6 +102,8 @@ class Observer(ABC):
     def __init__(self, vehicle: VehicleParams) -> None:
         self.vehicle = vehicle
         self._fitted = not self.needs_fit
+        #: How the loaded artifact was trained (data, split); empty for a fresh observer.
+        self.training_info: dict[str, Any] = {}
 
     # ------------------------------------------------------------ learning
     def fit(self, train: Sequence[Recording],
@@ -158,9 +160,12 @@ class Observer(ABC):
     def _set_state(self, arrays: dict[str, NDArray[Any]], info: dict[str, Any]) -> None:
         """Restore what :meth:`_get_state` returned."""
 
-    def save(self, path: str | Path) -> Path:
+    def save(self, path: str | Path, *, training: dict[str, Any] | None = None) -> Path:
+        """Write an artifact; ``training`` (data, split, timings) is stored beside the state."""
         self._check_fitted()
         arrays, info = self._get_state()
+        if training is not None:
+            info = {**info, "training": training}
         return save_artifact(path, observer=self.name, config=self.get_config(),
                              vehicle=self.vehicle.to_dict(), channels=list(self.input_channels()),
                              arrays=arrays, info=info)
@@ -176,8 +181,9 @@ def load_observer(path: str | Path) -> Observer:
     except (TypeError, ValueError) as e:
         raise ArtifactError(f"{path}: artifact configuration does not fit observer "
                             f"{art.observer!r}: {e}") from None
-    obs._set_state(art.arrays, art.info)
+    obs._set_state(art.arrays, {k: v for k, v in art.info.items() if k != "training"})
     obs._fitted = True
+    obs.training_info = dict(art.info.get("training", {}))
     if tuple(art.channels) != tuple(obs.input_channels()):
         raise ArtifactError(f"{path}: artifact channels {art.channels} do not match the "
                             f"observer's {list(obs.input_channels())}")

@@ -145,18 +145,20 @@ def check_ranges(rec: Recording) -> None:
 
 
 def _consistency_ratio(a: NDArray[np.float64], b: NDArray[np.float64],
-                       select: NDArray[np.bool_]) -> float | None:
-    if select.sum() < 50:
+                       select: NDArray[np.bool_], min_samples: int) -> float | None:
+    if select.sum() < min_samples:
         return None
     return float(np.median(a[select] / b[select]))
 
 
-def check_consistency(rec: Recording, min_samples: int = 50) -> None:
+def check_consistency(rec: Recording, min_cornering_s: float = 2.0) -> None:
     """Physics cross-checks that catch wrong units and flipped signs.
 
     * Lateral: in a turn ay ≈ v·r (the dvy/dt term averages out); the median of ay/(v·r) over
-      samples with |v·r| > 2 m/s² must be near +1. ≈ 0.1 means ay in g, ≈ 0.28 speed in km/h,
-      ≈ −1 a flipped sign of ay or yaw rate (ISO 8855: y left, yaw rate counter-clockwise).
+      samples with |v·r| > 2 m/s² must be near +1 (accepted: 0.45-1.8; the 31 ME227 runs give
+      0.91-1.03). ≈ 0.1 means ay in g, ≈ 0.28 speed in km/h, ≈ 2.2 speed in mph, ≈ −1 a
+      flipped sign of ay or yaw rate (ISO 8855: y left, yaw rate counter-clockwise). Needs at
+      least ``min_cornering_s`` of cornering; a log with less is not judged.
     * Steering: δ and r have the same sign when driving forward (left turn = left steer).
     """
     from .derived import vehicle_speed
@@ -170,8 +172,9 @@ def check_consistency(rec: Recording, min_samples: int = 50) -> None:
     ay = rec["ay_mps2"]
     vr = v * r
     sel = np.isfinite(vr) & np.isfinite(ay) & (np.abs(vr) > 2.0) & (v > 3.0)
-    k = _consistency_ratio(ay, vr, sel)
-    if k is not None and not 0.6 < k < 1.6:
+    min_samples = max(50, int(min_cornering_s * rec.meta.rate_hz))
+    k = _consistency_ratio(ay, vr, sel, min_samples)
+    if k is not None and not 0.45 < k < 1.8:
         idx = np.flatnonzero(sel)
         span = f"t={rec.t_s[idx[0]]:.1f}-{rec.t_s[idx[-1]]:.1f} s"
         candidates = {
