@@ -302,5 +302,107 @@ def estimate(path: str, model: str | None, observer_name: str | None, vehicle: s
     click.echo(f"wrote {p}: {n} samples from {len(recs)} recording(s), {flagged} flagged invalid")
 
 
+# ---------------------------------------------------------------------------------- simulate
+@main.command()
+@click.option("--preset", type=click.Choice(["paper", "quick"]), default="paper", show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--out", "out_dir", type=click.Path(), default="data/simulated", show_default=True)
+def simulate(preset: str, seed: int, out_dir: str) -> None:
+    """Build the simulated twin of the paper's data set and write it as canonical Parquet."""
+    import time
+
+    from . import sim
+
+    t0 = time.perf_counter()
+    recs = sim.build_dataset(preset, seed=seed, progress=True)
+    p = sim.write_dataset(recs, Path(out_dir) / f"{preset}-seed{seed}")
+    n = sum(len(r) for r in recs)
+    click.echo(f"wrote {len(recs)} recordings, {n} samples "
+               f"({sum(r.duration_s for r in recs) / 3600:.2f} h) to {p} in "
+               f"{time.perf_counter() - t0:.1f} s")
+
+
+@main.command("plot-dataset")
+@click.argument("path", type=click.Path(exists=True))
+@click.option("--mapping", type=click.Path(exists=True), help="Mapping TOML for CSV/Parquet/MAT/MDF4.")
+@click.option("--out", "out_dir", type=click.Path(), default="plots", show_default=True)
+def plot_dataset_cmd(path: str, mapping: str | None, out_dir: str) -> None:
+    """Friction circle (paper Fig. 3) and β histogram (Fig. 4) of any data set."""
+    from .report.dataset_plots import plot_dataset
+
+    recs = _read(path, mapping, None)
+    for p in plot_dataset(recs, Path(out_dir)):
+        click.echo(f"wrote {p}")
+
+
+# ---------------------------------------------------------------------------------- benchmark
+#: Rough single-core costs used for the up-front run-time estimate (measured on the dev box).
+_COST_S_PER_SAMPLE = {"kinematic": 0.0, "ekf-dbm": 2e-5, "hybrid-gru": 1.5e-4,
+                      "hybrid-mlp": 3e-4, "hybrid-mlp-stage1": 3e-4}
+
+
+@main.command()
+@click.option("--preset", type=click.Choice(["paper", "quick"]), default="paper", show_default=True,
+              help="paper: the full experiment (≤ 15 min on 2 cores); quick: ≤ 2 min.")
+@click.option("--data", "data_path", type=click.Path(exists=True),
+              help="Run on a log or folder of logs instead of the simulated data set.")
+@click.option("--vehicle", help="Vehicle preset or TOML for --data (default: from the log).")
+@click.option("--mapping", type=click.Path(exists=True), help="Mapping TOML for --data.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Data set and split seed.")
+@click.option("--observers", default=",".join(
+    ["kinematic", "ekf-dbm", "hybrid-gru", "hybrid-mlp", "hybrid-mlp-stage1"]),
+    show_default=True, help="Comma-separated observers to run.")
+@click.option("--out", "out_dir", type=click.Path(), default=None,
+              help="Report folder (default: report-<preset> or report-<data name>).")
+@click.option("--cache", "cache_dir", type=click.Path(), default=None,
+              help="Cache folder for the simulated data set (default: ~/.cache/sideslip).")
+def benchmark(preset: str, data_path: str | None, vehicle: str | None, mapping: str | None,
+              seed: int, observers: str, out_dir: str | None, cache_dir: str | None) -> None:
+    """Re-run the paper's experiment end to end and write its tables and figures."""
+    import os
+    import time
+
+    from .evaluation.benchmark import BenchmarkConfig, run_benchmark
+    from .evaluation.protocol import ProtocolConfig
+    from .evaluation.split import SplitConfig
+    from .report.document import write_report
+    from .vehicle.presets import get_vehicle
+
+    t_start = time.perf_counter()
+    names = tuple(n.strip() for n in observers.split(",") if n.strip())
+    if data_path is None:
+        from . import sim
+
+        cache = Path(cache_dir or os.environ.get("SIDESLIP_CACHE",
+                                                 Path.home() / ".cache" / "sideslip"))
+        click.echo(f"[data] simulated twin, preset {preset}, seed {seed} (cache {cache})")
+        recs = sim.load_or_build(preset, seed, cache)
+        veh = get_vehicle(vehicle or recs[0].meta.vehicle or "stadtpilot-a6")
+        info = {"source": f"simulated twin of the paper's data set (preset {preset}, seed {seed})"}
+        default_out = f"report-{preset}"
+    else:
+        recs = _read(data_path, mapping, vehicle)
+        veh = _vehicle_for(recs, vehicle)
+        info = {"source": str(data_path)}
+        default_out = f"report-{Path(data_path).name}"
+    n = sum(len(r) for r in recs)
+    scale = 1.0 if preset == "paper" else 0.1
+    est = sum(_COST_S_PER_SAMPLE.get(o, 1e-4) for o in names) * n * 0.8 * scale
+    click.echo(f"[data] {len(recs)} recordings, {n} samples; estimated run time "
+               f"{(est + 30) / 60:.0f} min on one core")
+    cfg = BenchmarkConfig(preset=preset, observers=names,
+                          protocol=ProtocolConfig(split=SplitConfig(seed=seed)))
+    res = run_benchmark(recs, veh, cfg, log=click.echo, data_info=info)
+    paths = write_report(res, Path(out_dir or default_out))
+    js = res.to_json()
+    click.echo("")
+    click.echo(f"{'MAE mrad':<22}{'overall':>9}{'normal':>9}{'dynamic':>9}")
+    for name, d in js["observers"].items():
+        click.echo(f"{name:<22}{_fmt(d['overall']['mae_mrad']):>9}"
+                   f"{_fmt(d['normal']['mae_mrad']):>9}{_fmt(d['dynamic']['mae_mrad']):>9}")
+    click.echo(f"wrote {paths['markdown'].parent}/ (report.md, report.html, results.json, "
+               f"{len(paths) - 3} figures) in {time.perf_counter() - t_start:.0f} s")
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

@@ -1,0 +1,154 @@
+"""Figures of the benchmark report (paper Figs. 3-9 and the binned errors).
+
+Results in, PNG files out: no estimation or scoring happens here.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ..evaluation.benchmark import LABELS, BenchmarkResult, ManeuverTrace  # noqa: E402
+from ..units import G_MPS2, rad_to_deg  # noqa: E402
+
+STYLE = {
+    "reference": {"color": "black", "lw": 2.0, "label": "Reference"},
+    "kinematic": {"color": "tab:gray", "ls": "--", "lw": 1.2},
+    "ekf-dbm": {"color": "tab:orange", "lw": 1.2},
+    "hybrid-gru": {"color": "tab:green", "lw": 1.2},
+    "hybrid-mlp": {"color": "tab:blue", "lw": 1.6},
+    "hybrid-mlp-stage1": {"color": "tab:purple", "ls": ":", "lw": 1.2},
+}
+FIGSIZE = (7.0, 3.6)
+DPI = 130
+
+
+def _style(name: str) -> dict[str, Any]:
+    st = dict(STYLE.get(name, {"lw": 1.2}))
+    st.setdefault("label", LABELS.get(name, name))
+    return st
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def _beta_plot(tr: ManeuverTrace, sl: slice, names: list[str], title: str, path: Path,
+               mark: int | None = None) -> Path:
+    fig, ax = plt.subplots(figsize=FIGSIZE)
+    t = tr.t_s[sl] - tr.t_s[0]
+    ax.plot(t, rad_to_deg(tr.beta_ref_rad[sl]), **_style("reference"))
+    for n in names:
+        if n in tr.beta_hat_rad:
+            ax.plot(t, rad_to_deg(tr.beta_hat_rad[n][sl]), **_style(n))
+    if mark is not None:
+        ax.axvline(tr.t_s[mark] - tr.t_s[0], color="red", lw=0.8, alpha=0.6,
+                   label="max |ay|")
+    ax.set_xlabel(f"time in segment (s), {tr.recording} from t = {tr.t0_s:.0f} s")
+    ax.set_ylabel("side-slip angle β (deg)")
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=2)
+    return _save(fig, path)
+
+
+def fig6_normal_rise(res: BenchmarkResult, path: Path) -> Path | None:
+    tr = res.traces.get("normal")
+    if tr is None:
+        return None
+    a, b = tr.rise
+    return _beta_plot(tr, slice(a, b), list(res.results),
+                      f"Fig. 6: largest β rise of the normal maneuver (max |ay| "
+                      f"{tr.max_ay_g:.2f} g)", path)
+
+
+def fig7_dynamic_errors(res: BenchmarkResult, path: Path) -> Path | None:
+    tr = res.traces.get("dynamic")
+    if tr is None:
+        return None
+    fig, ax = plt.subplots(figsize=FIGSIZE)
+    t = tr.t_s - tr.t_s[0]
+    for n, b in tr.beta_hat_rad.items():
+        e = np.where(tr.scored, np.abs(b - tr.beta_ref_rad), np.nan)
+        ax.plot(t, e * 1e3, **_style(n))
+    ax.set_xlabel(f"time in segment (s), {tr.recording} from t = {tr.t0_s:.0f} s")
+    ax.set_ylabel("absolute error |β̂ − β_ref| (mrad)")
+    ax2 = ax.twinx()
+    ax2.fill_between(t, np.abs(tr.ay_mps2) / G_MPS2, color="red", alpha=0.12, lw=0)
+    ax2.set_ylabel("|ay| (g)", color="tab:red")
+    ax2.set_ylim(0, max(1.0, float(np.abs(tr.ay_mps2).max() / G_MPS2) * 1.1))
+    ax.set_zorder(ax2.get_zorder() + 1)
+    ax.patch.set_visible(False)
+    ax.set_title(f"Fig. 7: errors along the dynamic maneuver (max |ay| {tr.max_ay_g:.2f} g; "
+                 "shaded: |ay|)", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=2, loc="upper left")
+    return _save(fig, path)
+
+
+def fig8_dynamic_peak(res: BenchmarkResult, path: Path, half_window_s: float = 4.0) -> Path | None:
+    tr = res.traces.get("dynamic")
+    if tr is None:
+        return None
+    dt = float(np.median(np.diff(tr.t_s)))
+    w = int(half_window_s / dt)
+    sl = slice(max(0, tr.peak_index - w), min(tr.t_s.size, tr.peak_index + w))
+    return _beta_plot(tr, sl, list(res.results),
+                      "Fig. 8: β around the highest-|ay| moment of the dynamic maneuver", path,
+                      mark=tr.peak_index)
+
+
+def fig9_kinematic_vs_hybrid(res: BenchmarkResult, path: Path) -> Path | None:
+    tr = res.traces.get("dynamic") or res.traces.get("normal")
+    if tr is None:
+        return None
+    names = [n for n in ("kinematic", "hybrid-mlp") if n in tr.beta_hat_rad]
+    return _beta_plot(tr, slice(None), names,
+                      "Fig. 9: kinematic side-slip vs hybrid MLP vs reference", path)
+
+
+def fig_bins(res: BenchmarkResult, path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=FIGSIZE)
+    for n, r in res.results.items():
+        if not r.bins:
+            continue
+        mid = [0.5 * (b["ay_lo_g"] + b["ay_hi_g"]) for b in r.bins]
+        mae = [b["stats"].mae_mrad for b in r.bins]
+        ax.plot(mid, mae, marker="o", ms=3, **_style(n))
+    ax.set_xlabel("|ay| bin centre (g), 0.1 g bins")
+    ax.set_ylabel("MAE (mrad)")
+    ax.set_yscale("log")
+    ax.set_title("MAE per lateral-acceleration bin (test split)", fontsize=10)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8, ncol=2)
+    return _save(fig, path)
+
+
+def dataset_figures(res: BenchmarkResult, out: Path) -> list[Path]:
+    """Figs. 3 and 4 of the data set (friction circle, β histogram)."""
+    from .dataset_plots import plot_beta_histogram, plot_friction_circle
+
+    return [plot_friction_circle(res.recordings, out / "fig3_friction_circle.png"),
+            plot_beta_histogram(res.recordings, out / "fig4_beta_histogram.png")]
+
+
+def all_figures(res: BenchmarkResult, out: Path) -> dict[str, Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    figs: dict[str, Path | None] = {}
+    f3, f4 = dataset_figures(res, out)
+    figs["fig3"], figs["fig4"] = f3, f4
+    figs["fig6"] = fig6_normal_rise(res, out / "fig6_normal_rise.png")
+    figs["fig7"] = fig7_dynamic_errors(res, out / "fig7_dynamic_errors.png")
+    figs["fig8"] = fig8_dynamic_peak(res, out / "fig8_dynamic_peak.png")
+    figs["fig9"] = fig9_kinematic_vs_hybrid(res, out / "fig9_kinematic_vs_hybrid.png")
+    figs["bins"] = fig_bins(res, out / "mae_per_ay_bin.png")
+    return {k: v for k, v in figs.items() if v is not None}

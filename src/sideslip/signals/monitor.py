@@ -1,0 +1,159 @@
+"""Causal input monitor: per-sample flags for sensor faults, shared by every observer.
+
+A side-slip observer that prints a confident wrong β feeds stability control and planning;
+better to say "don't trust me now". The monitor checks the in-car inputs sample by sample,
+using only the past (so the streaming ``step`` and the batch ``flags`` agree exactly), and
+raises one bit per fault:
+
+=====================  ===========================================================  =======
+bit                    condition                                                    source
+=====================  ===========================================================  =======
+``NONFINITE``          an input is NaN/inf                                          any
+``WHEEL_SPEED``        a wheel differs from the median of the four by more than     wheels
+                       max(1 m/s, 15 %) while moving (frozen or dropped wheel)
+``STUCK``              ax, ay or yaw rate exactly constant for ≥ 1 s while moving   IMU
+``SPIKE``              |ay| or |ax| above 2 µ_max·g, or a jump > 15 m/s² in one     IMU
+                       sample
+``IMU_CONSISTENCY``    2 s average of ay − v·r beyond 2 m/s² (bias step in ay or    IMU
+                       yaw rate: in a real turn ay = v·r + v·β̇, and β̇ averages out)
+``STEERING``           10 s average of δ − L·r/v − K·ay beyond 0.025 rad while      steering
+                       cornering gently (|ay| < 2 m/s², v > 5 m/s): an offset
+=====================  ===========================================================  =======
+
+Thresholds are deliberately loose (a flag is a strong statement); they were chosen so that
+the shared real logs (race car at the limit, ME227 passenger car) raise almost none.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from ..units import G_MPS2
+from ..vehicle.presets import VehicleParams
+from .derived import speed_wheels
+from .recording import Recording
+from .schema import WHEEL_SPEEDS
+
+NONFINITE, WHEEL_SPEED, STUCK, SPIKE, IMU_CONSISTENCY, STEERING = (1, 2, 4, 8, 16, 32)
+FLAG_NAMES = {NONFINITE: "nonfinite", WHEEL_SPEED: "wheel_speed", STUCK: "stuck",
+              SPIKE: "spike", IMU_CONSISTENCY: "imu_consistency", STEERING: "steering"}
+
+# column layout of the kernel input
+_AX, _AY, _R, _D, _V, _W0 = 0, 1, 2, 3, 4, 5  # wheels at 5..8 (NaN where absent)
+_NSTATE = 8
+
+
+@numba.njit(cache=True)
+def _kernel(x, state, dt, wheelbase, understeer, spike_mps2, has_wheels):  # noqa: ANN001, ANN201
+    n = x.shape[0]
+    out = np.zeros(n, dtype=np.int32)
+    a_imu = dt / (2.0 + dt)
+    a_steer = dt / (10.0 + dt)
+    stuck_n = int(round(1.0 / dt))
+    for i in range(n):
+        f = 0
+        ax = x[i, _AX]
+        ay = x[i, _AY]
+        r = x[i, _R]
+        d = x[i, _D]
+        v = x[i, _V]
+        finite = np.isfinite(ax) and np.isfinite(ay) and np.isfinite(r) and np.isfinite(d) \
+            and np.isfinite(v)
+        if has_wheels:
+            for k in range(4):
+                if not np.isfinite(x[i, _W0 + k]):
+                    finite = False
+        if not finite:
+            out[i] = 1
+            continue
+        moving = v > 3.0
+        if has_wheels and moving:
+            w = np.sort(x[i, _W0:_W0 + 4].copy())
+            med = 0.5 * (w[1] + w[2])
+            tol = max(1.0, 0.15 * med)
+            for k in range(4):
+                if abs(x[i, _W0 + k] - med) > tol:
+                    f |= 2
+        # stuck: state[0..2] previous values, state[3..5] run lengths
+        for k in range(3):
+            val = x[i, k]
+            if moving and val == state[k]:
+                state[3 + k] += 1.0
+            else:
+                state[3 + k] = 0.0
+            state[k] = val
+            if state[3 + k] >= stuck_n:
+                f |= 4
+        if abs(ay) > spike_mps2 or abs(ax) > spike_mps2:
+            f |= 8
+        # consistency and steering EMAs (state[6], state[7])
+        if moving:
+            state[6] += a_imu * ((ay - v * r) - state[6])
+            if abs(state[6]) > 2.0:
+                f |= 16
+            if abs(ay) < 2.0 and v > 5.0:
+                state[7] += a_steer * ((d - wheelbase * r / v - understeer * ay) - state[7])
+            if abs(state[7]) > 0.025:
+                f |= 32
+        out[i] = f
+    return out
+
+
+@dataclass
+class InputMonitor:
+    """Streaming and batch fault flags for a vehicle's inputs (see the module docstring)."""
+
+    vehicle: VehicleParams
+    rate_hz: float = 50.0
+
+    def __post_init__(self) -> None:
+        self._wheels = speed_wheels(self.vehicle)
+        self.reset()
+
+    @property
+    def _params(self) -> tuple[float, float, float, float]:
+        spike = 2.0 * max(self.vehicle.mu_nominal, 1.0) * G_MPS2
+        return (1.0 / self.rate_hz, self.vehicle.wheelbase_m,
+                self.vehicle.understeer_gradient_rad_per_mps2, spike)
+
+    def reset(self) -> None:
+        self._state = np.zeros(_NSTATE)
+        self._state[:3] = np.nan
+
+    def _matrix(self, get, has_wheels: bool, n: int) -> NDArray[np.float64]:  # noqa: ANN001
+        x = np.full((n, 5 + 4), np.nan)
+        for col, name in ((_AX, "ax_mps2"), (_AY, "ay_mps2"), (_R, "yaw_rate_radps"),
+                          (_D, "steer_angle_rad")):
+            x[:, col] = get(name)
+        if has_wheels:
+            w = np.column_stack([get(k) for k in WHEEL_SPEEDS])
+            x[:, _W0:_W0 + 4] = w
+            idx = [WHEEL_SPEEDS.index(k) for k in self._wheels]
+            x[:, _V] = w[:, idx].mean(axis=1)
+        else:
+            x[:, _V] = get("speed_mps")
+        return x
+
+    def flags(self, rec: Recording) -> NDArray[np.int32]:
+        """Fault bits per sample over a whole recording (from a fresh state)."""
+        self.reset()
+        has_wheels = rec.has_wheel_speeds
+        x = self._matrix(lambda k: np.asarray(rec[k]), has_wheels, len(rec))
+        dt, L, K, spike = self._params
+        out = _kernel(x, self._state, dt, L, K, spike, has_wheels)
+        return out
+
+    def step(self, sample: Mapping[str, float]) -> int:
+        has_wheels = all(k in sample for k in WHEEL_SPEEDS)
+        x = self._matrix(lambda k: np.array([sample[k]], dtype=np.float64), has_wheels, 1)
+        dt, L, K, spike = self._params
+        return int(_kernel(x, self._state, dt, L, K, spike, has_wheels)[0])
+
+
+def describe_flags(bits: int) -> list[str]:
+    return [name for b, name in FLAG_NAMES.items() if bits & b]
