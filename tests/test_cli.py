@@ -1,10 +1,10 @@
 import json
 
 from click.testing import CliRunner
+from tests.conftest import shared_path, turning_recording
 
 from sideslip.cli import main
 from sideslip.io import write_canonical
-from tests.conftest import shared_path, turning_recording
 
 
 def test_info_and_evaluate_on_canonical(tmp_path):

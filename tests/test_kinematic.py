@@ -2,10 +2,10 @@ import math
 
 import numpy as np
 import pytest
+from tests.conftest import turning_recording
 
 from sideslip.observers import KinematicObserver, kinematic_sideslip
 from sideslip.vehicle import get_vehicle
-from tests.conftest import turning_recording
 
 
 @pytest.mark.parametrize(

@@ -1,8 +1,8 @@
 import pytest
+from tests.conftest import shared_path
 
 from sideslip.errors import VehicleError
 from sideslip.vehicle import PRESETS, VehicleParams, get_vehicle
-from tests.conftest import shared_path
 
 
 def test_paper_table_one():

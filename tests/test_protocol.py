@@ -2,13 +2,13 @@ import json
 
 import numpy as np
 import pytest
+from tests.conftest import turning_recording
 
 from sideslip.errors import SideslipError
 from sideslip.evaluation import error_stats, run_protocol, score, split_recordings
 from sideslip.observers import Estimate, KinematicObserver
 from sideslip.units import G_MPS2
 from sideslip.vehicle import get_vehicle
-from tests.conftest import turning_recording
 
 
 def test_error_stats_in_mrad():

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
+from tests.conftest import turning_recording
 
 from sideslip.errors import ChannelMissingError, TimeBaseError
 from sideslip.signals import CHANNELS, PAPER_INPUTS, Recording, RecordingMeta, input_channels
-from tests.conftest import turning_recording
 
 
 def test_schema_names_carry_units_and_frames():

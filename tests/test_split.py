@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
+from tests.conftest import turning_recording
 
 from sideslip.evaluation import GUARD, TEST, TRAIN, VALIDATION, SplitConfig, split_recordings
 from sideslip.units import G_MPS2
-from tests.conftest import turning_recording
 
 
 def _dataset():

@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
+from tests.conftest import turning_recording
 
 from sideslip.errors import NonFiniteError, TimeBaseError, UnitError
 from sideslip.signals import Recording, split_at_gaps, validate
 from sideslip.units import G_MPS2
-from tests.conftest import turning_recording
 
 
 def _replace(rec: Recording, **chans) -> Recording:

@@ -157,8 +157,8 @@ class Observer(ABC):
         """Fitted arrays and JSON info to persist. Default: nothing fitted."""
         return {}, {}
 
-    def _set_state(self, arrays: dict[str, NDArray[Any]], info: dict[str, Any]) -> None:
-        """Restore what :meth:`_get_state` returned."""
+    def _set_state(self, arrays: dict[str, NDArray[Any]], info: dict[str, Any]) -> None:  # noqa: B027
+        """Restore what :meth:`_get_state` returned (default: nothing to restore)."""
 
     def save(self, path: str | Path, *, training: dict[str, Any] | None = None) -> Path:
         """Write an artifact; ``training`` (data, split, timings) is stored beside the state."""

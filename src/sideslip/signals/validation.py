@@ -104,7 +104,7 @@ def split_at_gaps(rec: Recording, tolerance: float = 1.5,
     bounds = [0, *[g.index + 1 for g in gaps], len(rec)]
     out: list[Recording] = []
     dropped: list[str] = []
-    for k, (a, b) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
         if b - a < 2 or (rec.t_s[b - 1] - rec.t_s[a]) < min_length_s:
             dropped.append(_span(rec.t_s, a, b))
             continue

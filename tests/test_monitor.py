@@ -1,0 +1,73 @@
+import numpy as np
+import pytest
+from tests.conftest import turning_recording
+
+from sideslip.signals.monitor import (
+    IMU_CONSISTENCY,
+    SPIKE,
+    STEERING,
+    STUCK,
+    WHEEL_SPEED,
+    InputMonitor,
+)
+from sideslip.vehicle import get_vehicle
+
+
+@pytest.fixture
+def monitor():
+    return InputMonitor(get_vehicle("stadtpilot-a6"))
+
+
+def _stream(m, rec):
+    m.reset()
+    return np.array([m.step(s) for s in rec.samples()])
+
+
+def test_clean_drive_raises_no_flag(monitor):
+    rec = turning_recording(n=3000, amplitude_rad=0.03)
+    assert not monitor.flags(rec).any()
+
+
+def test_streaming_equals_batch(monitor):
+    rec = turning_recording(n=1500)
+    w = rec["wheel_speed_rl_mps"].copy()
+    w[500:900] = 0.0
+    rec = rec.with_channels(wheel_speed_rl_mps=w)
+    np.testing.assert_array_equal(monitor.flags(rec), _stream(monitor, rec))
+
+
+@pytest.mark.parametrize("fault, bit", [
+    ("wheel_drop", WHEEL_SPEED), ("wheel_freeze", WHEEL_SPEED), ("ay_stuck", STUCK),
+    ("ay_bias", IMU_CONSISTENCY), ("ay_spike", SPIKE), ("steer_offset", STEERING),
+])
+def test_injected_faults_are_flagged(monitor, fault, bit):
+    rec = turning_recording(n=3000, amplitude_rad=0.03, v_mps=12.0)
+    a, b = 1000, 2000
+    ch = {}
+    if fault == "wheel_drop":
+        w = rec["wheel_speed_fl_mps"].copy()
+        w[a:b] = 0.0
+        ch["wheel_speed_fl_mps"] = w
+    elif fault == "wheel_freeze":
+        w = rec["wheel_speed_fl_mps"].copy()
+        w[a:b] = 5.0  # frozen at a value it had when slower
+        ch["wheel_speed_fl_mps"] = w
+    elif fault == "ay_stuck":
+        ay = rec["ay_mps2"].copy()
+        ay[a:b] = ay[a]
+        ch["ay_mps2"] = ay
+    elif fault == "ay_bias":
+        ay = rec["ay_mps2"].copy()
+        ay[a:b] += 3.0
+        ch["ay_mps2"] = ay
+    elif fault == "ay_spike":
+        ay = rec["ay_mps2"].copy()
+        ay[a + 10] = 60.0
+        ch["ay_mps2"] = ay
+    else:
+        d = rec["steer_angle_rad"].copy()
+        d[a:b] += np.radians(3.0)
+        ch["steer_angle_rad"] = d
+    flags = monitor.flags(rec.with_channels(**ch))
+    assert np.any(flags[a:b] & bit), fault
+    assert not np.any(flags[:a]), "no flag before the fault"
