@@ -63,7 +63,7 @@ def read_canonical(path: str | Path) -> Recording:
                           "other Parquet files)")
     try:
         meta = RecordingMeta.from_dict(json.loads(md[META_KEY]))
-    except (KeyError, json.JSONDecodeError, TypeError) as e:
+    except (KeyError, json.JSONDecodeError, TypeError, AttributeError, ValueError) as e:
         raise ReaderError(f"{p}: recording metadata unreadable: {e}") from None
     names = table.column_names
     if "t_s" not in names:
@@ -71,6 +71,9 @@ def read_canonical(path: str | Path) -> Recording:
     unknown = [n for n in names if n not in CHANNELS]
     if unknown:
         raise ReaderError(f"{p}: unknown columns {unknown}")
-    data = {n: table.column(n).to_numpy() for n in names}
+    try:
+        data = {n: np.asarray(table.column(n).to_numpy(), dtype=np.float64) for n in names}
+    except (TypeError, ValueError) as e:
+        raise ReaderError(f"{p}: a column is not float64 as the format requires: {e}") from None
     t = data.pop("t_s")
     return Recording(t, data, meta)

@@ -71,13 +71,20 @@ def _field(m: dict[str, Any], dotted: str, path: Path) -> np.ndarray:
             obj = obj[part] if isinstance(obj, dict) else getattr(obj, part)
         except (KeyError, AttributeError):
             raise ReaderError(f"{path}: field {dotted} is missing (an ME227 log has it)") from None
-    return np.atleast_1d(np.asarray(obj, dtype=np.float64))
+    try:
+        return np.atleast_1d(np.asarray(obj, dtype=np.float64))
+    except (TypeError, ValueError):
+        raise ReaderError(f"{path}: field {dotted} is not numeric ({type(obj).__name__})") \
+            from None
 
 
 def vehicle_params_from_mat(path: str | Path) -> dict[str, float]:
     """The ``params.vehicle`` struct of a log as a plain dict (to check the preset)."""
     m = _loadmat(Path(path))
-    pv = m["params"].vehicle
+    try:
+        pv = m["params"].vehicle
+    except (KeyError, AttributeError):
+        raise ReaderError(f"{path}: no params.vehicle struct (an ME227 log has one)") from None
     return {f: getattr(pv, f) for f in pv._fieldnames}
 
 

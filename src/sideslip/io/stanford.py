@@ -12,6 +12,7 @@ recorded in the metadata as ``speed_source``.
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -50,7 +51,11 @@ def is_stanford_dir(path: Path) -> bool:
 
 def _load_column(p: Path) -> np.ndarray:
     try:
-        v = np.loadtxt(p, dtype=np.float64, ndmin=1)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", UserWarning)  # numpy warns on an empty file
+            v = np.loadtxt(p, dtype=np.float64, ndmin=1)
+    except UserWarning:
+        raise ReaderError(f"{p}: the file holds no values (empty?)") from None
     except ValueError as e:
         raise ReaderError(f"{p}: not one number per line: {e}") from None
     if v.ndim != 1:
