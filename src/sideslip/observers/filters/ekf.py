@@ -1,0 +1,499 @@
+"""``ekf-dbm``: EKF on the dynamic bicycle model with augmented cornering stiffness.
+
+The classical baseline of the paper (Bou Ghosn et al., Section II-A and Tables II-IV, "DBM"):
+G. Reina, A. Messina, "Vehicle dynamics estimation via augmented extended Kalman filtering",
+Measurement 133 (2019) 383-395. The motion states of a single-track model are augmented with
+the axle cornering stiffnesses (random walks), so that the filter adapts the tire model while
+it estimates β from the lateral acceleration and the yaw rate. Models and Jacobians:
+:mod:`.models`; the loop: :mod:`.kernels`.
+
+Inputs and why
+--------------
+* ``steer_angle_rad``: front road-wheel angle δ (rad).
+* speed v from :func:`sideslip.signals.derived.vehicle_speed`: the mean of the **non-driven
+  axle's** wheel speeds (free of drive slip; on the rear axle the left/right mean is exactly vx
+  at the CoG), or the log's ``speed_mps`` channel where a log has no wheel speeds (the
+  Stanford 250 LM export: there it is the INS vx, a reference-sensor quantity — stated in the
+  recording's ``speed_source``).
+* measurements ``ay_mps2`` and ``yaw_rate_radps``.
+
+Low speed
+---------
+The model's 1/v terms blow up near standstill and the model is meaningless in reverse. Below
+``v_kinematic_enter_mps`` (default 2.5 m/s) the filter switches to a kinematic prediction —
+β = β_kin(δ) from :func:`sideslip.observers.kinematic.kinematic_sideslip` (paper eq. 1, the one
+implementation) and r = the measured yaw rate — and returns to the EKF above
+``v_kinematic_exit_mps`` (default 3.0 m/s): a hysteresis, so that noise on v near the threshold
+does not toggle the mode. ``Estimate.diagnostics["mode"]`` holds the mode per sample (1 =
+dynamic EKF, 0 = kinematic, 2 = initialised at this sample); ``Estimate.valid`` is True only in
+the dynamic mode.
+
+Tuning
+------
+By default the initial stiffnesses are the vehicle preset's; the noise parameters are generic
+values for a car's in-car IMU (class constants ``DEFAULT_*``). :meth:`EKFDBMObserver.fit` tunes
+the log-noise parameters and log-initial stiffness (and µ for the Pacejka tire) with
+Nelder-Mead on the **training** recordings only, minimising the mean absolute error of β̂
+against ``beta_ref_rad`` over :func:`~sideslip.signals.derived.usable_reference` samples
+(``fit_objective="mae"``, default: the protocol's metric, so the baseline gets its best shot at
+what it is scored on) or the innovation negative log-likelihood (``"nll"``: needs no reference
+β). The validation recordings are only scored (before and after), and reported by
+:meth:`describe`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, replace
+from typing import Any, ClassVar, Self
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ...errors import ConfigError
+from ...signals.derived import sample_speed, usable_reference, vehicle_speed
+from ...signals.recording import Recording
+from ...units import G_MPS2
+from ...vehicle.presets import VehicleParams
+from ..base import Estimate, Observer, StepResult
+from ..kinematic import kinematic_sideslip_for
+from . import kernels as kn
+from .models import TIRE_CODES, static_axle_loads
+
+FloatArray = NDArray[np.float64]
+#: One tuning piece: kernel inputs, scoring mask, reference β (None for the NLL objective).
+_Piece = tuple[tuple[FloatArray, ...], NDArray[np.bool_], FloatArray | None]
+
+
+@dataclass(frozen=True)
+class NoiseParams:
+    """The tunable parameters of the filter (all SI; process noises are continuous-time).
+
+    ``Q = Δt·diag(q_beta, q_yaw_rate, q_stiffness, q_stiffness)`` on the scaled state
+    ``[β, r, Cf/Cf_nom, Cr/Cr_nom]`` (``Cf_nom``, ``Cr_nom``: the preset's stiffnesses), and
+    ``R = diag(sigma_ay², sigma_yaw_rate²)``.
+    """
+
+    #: σ of the lateral-acceleration measurement, m/s².
+    sigma_ay_mps2: float
+    #: σ of the yaw-rate measurement, rad/s.
+    sigma_yaw_rate_radps: float
+    #: Random-walk intensity of β (model error of β̇), rad²/s.
+    q_beta_rad2ps: float
+    #: Random-walk intensity of r (model error of ṙ), rad²/s³.
+    q_yaw_rate_rad2ps3: float
+    #: Random-walk intensity of the relative stiffness, 1/s.
+    q_stiffness_rel_ps: float
+    #: Initial front axle cornering stiffness, N/rad.
+    stiffness_front_npr: float
+    #: Initial rear axle cornering stiffness, N/rad.
+    stiffness_rear_npr: float
+    #: Tire-road friction coefficient of the Pacejka tire (peak force µ·Fz).
+    mu: float
+
+    def to_dict(self) -> dict[str, float]:
+        return {k: float(v) for k, v in asdict(self).items()}
+
+
+class EKFDBMObserver(Observer):
+    """EKF on the dynamic bicycle model, state ``[β, r, Cf, Cr]`` (Reina & Messina 2019).
+
+    Parameters
+    ----------
+    vehicle:
+        Mass, inertia, geometry and nominal cornering stiffnesses.
+    tire:
+        ``"linear"`` (``Fy = Cα·α``) or ``"pacejka"`` (``Fy = µFz·sin(C·atan(B·α))`` with
+        ``B = Cα/(C·µFz)``) in the prediction and measurement model.
+    stiffness:
+        ``"axle"``: Cf and Cr are independent random walks. ``"scale"``: a single stiffness
+        scale factor — the stiffness block of P0 and Q is rank one along ``[Cf_nom, Cr_nom]``,
+        so every correction moves Cf and Cr by the same factor.
+    pacejka_shape:
+        Magic-formula shape factor C (dimensionless; 1.3 is the classical lateral value).
+    v_kinematic_enter_mps, v_kinematic_exit_mps:
+        Low-speed switch with hysteresis, m/s (see the module docstring).
+    sigma_kinematic_rad:
+        σ attached to β̂ in kinematic mode, rad (and the initial σ of β).
+    sigma_stiffness0_rel:
+        Initial σ of the stiffness states relative to the preset values (0 with
+        ``q_stiffness_rel_ps = 0`` freezes the stiffness: the filter is then a linear KF).
+    substeps:
+        Explicit-Euler sub-steps of the prediction over one sample interval (the filter runs
+        at the recording rate, one predict/update per sample; 0.02 s at 50 Hz). Default 4: on a
+        simulated linear plant, 1 sub-step biases the stiffness estimates by 4-8 % through the
+        Euler error of the fast lateral modes (eigenvalues ≈ −(Cf+Cr)/(m·v)); 4 bring it to
+        ≤ 2 % at ~1.3 M samples/s.
+    input_hold:
+        Input over the interval ``[t_{k−1}, t_k]``: ``"mean"`` (default) uses
+        ``(u_{k−1} + u_k)/2`` (first-order hold, second-order accurate for smooth steering);
+        ``"zoh"`` holds ``u_{k−1}``. Both are causal: sample k brings ``u_k``.
+    fit_objective:
+        ``"mae"`` or ``"nll"`` (see the module docstring).
+    fit_max_evals:
+        Budget of filter runs for Nelder-Mead in :meth:`fit`.
+    fit_max_samples:
+        At most this many training samples are used per objective evaluation (whole training
+        pieces are taken, evenly spread over the list), to keep ``fit`` within ~30 s.
+    noise:
+        Overrides of :class:`NoiseParams` fields (e.g. ``{"sigma_ay_mps2": 0.3}``); what is not
+        given comes from the defaults and the vehicle preset.
+    """
+
+    name = "ekf-dbm"
+    needs_fit: ClassVar[bool] = False
+
+    DEFAULT_SIGMA_AY_MPS2: ClassVar[float] = 0.5
+    DEFAULT_SIGMA_YAW_RATE_RADPS: ClassVar[float] = 0.01
+    DEFAULT_Q_BETA_RAD2PS: ClassVar[float] = 0.02**2
+    DEFAULT_Q_YAW_RATE_RAD2PS3: ClassVar[float] = 0.1**2
+    DEFAULT_Q_STIFFNESS_REL_PS: ClassVar[float] = 0.05**2
+    #: Initial σ of the yaw rate, rad/s.
+    P0_YAW_RATE_RADPS: ClassVar[float] = 0.02
+    #: Stiffness states are kept within these multiples of the preset values.
+    STIFFNESS_BOUNDS_REL: ClassVar[tuple[float, float]] = (0.05, 10.0)
+    #: fit() searches the initial stiffnesses within the start value ×/÷ this factor.
+    FIT_STIFFNESS_FACTOR: ClassVar[float] = 5.0
+    #: A time step longer than this restarts the filter (a gap in the log), s.
+    DT_MAX_S: ClassVar[float] = 0.5
+
+    def __init__(self, vehicle: VehicleParams, *, tire: str = "linear", stiffness: str = "axle",
+                 pacejka_shape: float = 1.3, v_kinematic_enter_mps: float = 2.5,
+                 v_kinematic_exit_mps: float = 3.0, sigma_kinematic_rad: float = 0.02,
+                 sigma_stiffness0_rel: float = 0.3, substeps: int = 4,
+                 input_hold: str = "mean",
+                 fit_objective: str = "mae", fit_max_evals: int = 600,
+                 fit_max_samples: int = 200_000,
+                 noise: Mapping[str, float] | None = None) -> None:
+        super().__init__(vehicle)
+        if tire not in TIRE_CODES:
+            raise ConfigError(f"ekf-dbm: tire must be one of {sorted(TIRE_CODES)}, got {tire!r}")
+        if stiffness not in ("axle", "scale"):
+            raise ConfigError(f"ekf-dbm: stiffness must be 'axle' or 'scale', got {stiffness!r}")
+        if fit_objective not in ("mae", "nll"):
+            raise ConfigError(f"ekf-dbm: fit_objective must be 'mae' or 'nll', "
+                              f"got {fit_objective!r}")
+        if not 0.0 < v_kinematic_enter_mps <= v_kinematic_exit_mps:
+            raise ConfigError("ekf-dbm: need 0 < v_kinematic_enter_mps <= v_kinematic_exit_mps, "
+                              f"got {v_kinematic_enter_mps} and {v_kinematic_exit_mps} m/s")
+        if not (pacejka_shape > 1.0 and sigma_kinematic_rad > 0.0 and sigma_stiffness0_rel >= 0.0
+                and fit_max_evals >= 0 and fit_max_samples > 0):
+            raise ConfigError(f"ekf-dbm: pacejka_shape must be > 1 (got {pacejka_shape}), "
+                              f"sigma_kinematic_rad > 0 (got {sigma_kinematic_rad}), "
+                              f"sigma_stiffness0_rel >= 0 (got {sigma_stiffness0_rel}), "
+                              f"fit_max_evals >= 0 (got {fit_max_evals}), fit_max_samples > 0 "
+                              f"(got {fit_max_samples})")
+        self.tire = tire
+        self.stiffness = stiffness
+        self.pacejka_shape = float(pacejka_shape)
+        self.v_kinematic_enter_mps = float(v_kinematic_enter_mps)
+        self.v_kinematic_exit_mps = float(v_kinematic_exit_mps)
+        self.sigma_kinematic_rad = float(sigma_kinematic_rad)
+        self.sigma_stiffness0_rel = float(sigma_stiffness0_rel)
+        if not (isinstance(substeps, int) and 1 <= substeps <= 50):
+            raise ConfigError(f"ekf-dbm: substeps must be an integer in 1..50, got {substeps!r}")
+        self.substeps = substeps
+        if input_hold not in ("mean", "zoh"):
+            raise ConfigError(f"ekf-dbm: input_hold must be 'mean' or 'zoh', got {input_hold!r}")
+        self.input_hold = input_hold
+        self.fit_objective = fit_objective
+        self.fit_max_evals = int(fit_max_evals)
+        self.fit_max_samples = int(fit_max_samples)
+        self.noise_overrides = {k: float(v) for k, v in dict(noise or {}).items()}
+        defaults = self.default_params()
+        unknown = set(self.noise_overrides) - set(defaults.to_dict())
+        if unknown:
+            raise ConfigError(f"ekf-dbm: unknown noise parameter(s) {sorted(unknown)}; known: "
+                              f"{sorted(defaults.to_dict())}")
+        bad = {k: v for k, v in self.noise_overrides.items()
+               if not (math.isfinite(v) and (v > 0 or (v == 0 and k == "q_stiffness_rel_ps")))}
+        if bad:
+            raise ConfigError(f"ekf-dbm: noise parameters must be positive and finite "
+                              f"(q_stiffness_rel_ps may be 0: frozen stiffness), got {bad}")
+        #: The parameters in use: defaults + overrides, replaced by :meth:`fit`.
+        self.params: NoiseParams = replace(defaults, **self.noise_overrides)
+        self.fit_info: dict[str, Any] = {}
+        self._prm = self._param_vector(self.params)
+        self._stream = kn.new_state()
+        self._out1 = np.empty((kn.N_OUT, 1))
+
+    # ------------------------------------------------------------ parameters
+    def default_params(self) -> NoiseParams:
+        """Defaults: generic IMU noise, the preset's stiffnesses and friction coefficient."""
+        v = self.vehicle
+        return NoiseParams(
+            sigma_ay_mps2=self.DEFAULT_SIGMA_AY_MPS2,
+            sigma_yaw_rate_radps=self.DEFAULT_SIGMA_YAW_RATE_RADPS,
+            q_beta_rad2ps=self.DEFAULT_Q_BETA_RAD2PS,
+            q_yaw_rate_rad2ps3=self.DEFAULT_Q_YAW_RATE_RAD2PS3,
+            q_stiffness_rel_ps=self.DEFAULT_Q_STIFFNESS_REL_PS,
+            stiffness_front_npr=v.cornering_stiffness_front_npr,
+            stiffness_rear_npr=v.cornering_stiffness_rear_npr,
+            mu=v.mu_nominal,
+        )
+
+    def _param_vector(self, p: NoiseParams) -> FloatArray:
+        """The kernel's parameter vector (layout: :mod:`.kernels`, ``P_*``)."""
+        v = self.vehicle
+        fzf, fzr = static_axle_loads(v.mass_kg, v.lf_m, v.lr_m, G_MPS2)
+        cfn, crn = v.cornering_stiffness_front_npr, v.cornering_stiffness_rear_npr
+        prm = np.zeros(kn.N_PRM)
+        prm[kn.P_MASS] = v.mass_kg
+        prm[kn.P_IZ] = v.yaw_inertia_kgm2
+        prm[kn.P_LF] = v.lf_m
+        prm[kn.P_LR] = v.lr_m
+        prm[kn.P_CF_NOM] = cfn
+        prm[kn.P_CR_NOM] = crn
+        prm[kn.P_PEAK_F] = p.mu * fzf
+        prm[kn.P_PEAK_R] = p.mu * fzr
+        prm[kn.P_SHAPE] = self.pacejka_shape
+        prm[kn.P_TIRE] = TIRE_CODES[self.tire]
+        prm[kn.P_Q_BETA] = p.q_beta_rad2ps
+        prm[kn.P_Q_R] = p.q_yaw_rate_rad2ps3
+        prm[kn.P_Q_C] = p.q_stiffness_rel_ps
+        prm[kn.P_TIED] = 1.0 if self.stiffness == "scale" else 0.0
+        prm[kn.P_R_AY] = p.sigma_ay_mps2**2
+        prm[kn.P_R_R] = p.sigma_yaw_rate_radps**2
+        prm[kn.P_V_ENTER] = self.v_kinematic_enter_mps
+        prm[kn.P_V_EXIT] = self.v_kinematic_exit_mps
+        prm[kn.P_SIGMA_KIN] = self.sigma_kinematic_rad
+        prm[kn.P_C_MIN], prm[kn.P_C_MAX] = self.STIFFNESS_BOUNDS_REL
+        prm[kn.P_C0_F] = p.stiffness_front_npr / cfn
+        prm[kn.P_C0_R] = p.stiffness_rear_npr / crn
+        if self.stiffness == "scale":  # one factor: start on the preset's Cf/Cr ratio
+            prm[kn.P_C0_R] = prm[kn.P_C0_F]
+        prm[kn.P_P0_BETA] = self.sigma_kinematic_rad**2
+        prm[kn.P_P0_R] = self.P0_YAW_RATE_RADPS**2
+        prm[kn.P_P0_C] = self.sigma_stiffness0_rel**2
+        prm[kn.P_DT_MAX] = self.DT_MAX_S
+        prm[kn.P_SUBSTEPS] = self.substeps
+        prm[kn.P_INPUT_HOLD] = 1.0 if self.input_hold == "mean" else 0.0
+        return prm
+
+    def set_params(self, params: NoiseParams) -> None:
+        """Use ``params`` from now on (what :meth:`fit` does with the tuned values)."""
+        self.params = params
+        self._prm = self._param_vector(params)
+
+    # ------------------------------------------------------------ estimation
+    def input_channels(self) -> tuple[str, ...]:
+        """Channels always read; the speed comes from wheel speeds or ``speed_mps``."""
+        return ("steer_angle_rad", "ay_mps2", "yaw_rate_radps")
+
+    def _inputs(self, rec: Recording) -> tuple[FloatArray, ...]:
+        rec.require(*self.input_channels())
+        d = np.ascontiguousarray(rec["steer_angle_rad"], dtype=np.float64)
+        return (np.ascontiguousarray(rec.t_s, dtype=np.float64), d,
+                np.ascontiguousarray(vehicle_speed(rec, self.vehicle), dtype=np.float64),
+                np.ascontiguousarray(rec["ay_mps2"], dtype=np.float64),
+                np.ascontiguousarray(rec["yaw_rate_radps"], dtype=np.float64),
+                np.ascontiguousarray(kinematic_sideslip_for(self.vehicle, d), dtype=np.float64))
+
+    def _run(self, inputs: tuple[FloatArray, ...], prm: FloatArray) -> FloatArray:
+        out = np.empty((kn.N_OUT, inputs[0].shape[0]))
+        kn.ekf_run(*inputs, prm, kn.new_state(), out)  # type: ignore[call-arg]  # numba
+        return out
+
+    def estimate(self, recording: Recording) -> Estimate:
+        out = self._run(self._inputs(recording), self._prm)
+        mode = out[kn.O_MODE]
+        beta = out[kn.O_BETA]
+        valid = (mode == kn.MODE_DYNAMIC) & np.isfinite(beta)
+        diag = {
+            "mode": mode.copy(),
+            "yaw_rate_radps": out[kn.O_R].copy(),
+            "stiffness_front_npr": out[kn.O_CF].copy(),
+            "stiffness_rear_npr": out[kn.O_CR].copy(),
+            "innovation_ay_mps2": out[kn.O_INNOV_AY].copy(),
+            "innovation_yaw_rate_radps": out[kn.O_INNOV_R].copy(),
+            "nis": out[kn.O_NIS].copy(),
+            "log_det_s": out[kn.O_LOGDET_S].copy(),
+        }
+        return Estimate(recording.t_s, beta.copy(), out[kn.O_SIGMA].copy(), valid, diag,
+                        observer=self.name)
+
+    def reset(self) -> None:
+        self._stream = kn.new_state()
+
+    def step(self, sample: Mapping[str, float]) -> StepResult:
+        d = np.array([sample["steer_angle_rad"]], dtype=np.float64)
+        one = (np.array([sample["t_s"]], dtype=np.float64), d,
+               np.array([sample_speed(dict(sample), self.vehicle)], dtype=np.float64),
+               np.array([sample["ay_mps2"]], dtype=np.float64),
+               np.array([sample["yaw_rate_radps"]], dtype=np.float64),
+               np.ascontiguousarray(kinematic_sideslip_for(self.vehicle, d), dtype=np.float64))
+        kn.ekf_run(*one, self._prm, self._stream, self._out1)  # type: ignore[call-arg]
+        o = self._out1[:, 0]
+        b = float(o[kn.O_BETA])
+        return StepResult(b, float(o[kn.O_SIGMA]),
+                          bool(o[kn.O_MODE] == kn.MODE_DYNAMIC and math.isfinite(b)))
+
+    # ------------------------------------------------------------ tuning
+    def _tuned_names(self) -> list[str]:
+        names = ["sigma_ay_mps2", "sigma_yaw_rate_radps", "q_beta_rad2ps", "q_yaw_rate_rad2ps3",
+                 "q_stiffness_rel_ps", "stiffness_front_npr"]
+        if self.stiffness == "axle":
+            names.append("stiffness_rear_npr")
+        if self.tire == "pacejka":
+            names.append("mu")
+        return names
+
+    def _params_from_theta(self, base: NoiseParams, names: Sequence[str],
+                           theta: FloatArray) -> NoiseParams:
+        vals = {n: float(math.exp(t)) for n, t in zip(names, theta, strict=True)}
+        if self.stiffness == "scale":  # one factor on both axles
+            vals["stiffness_rear_npr"] = (vals["stiffness_front_npr"]
+                                          / self.vehicle.cornering_stiffness_front_npr
+                                          * self.vehicle.cornering_stiffness_rear_npr)
+        return replace(base, **vals)
+
+    def _fit_data(self, recs: Sequence[Recording]) -> list[_Piece]:
+        """Inputs and scoring masks of the pieces used for tuning (at most fit_max_samples)."""
+        usable = [r for r in recs if len(r) >= 2]
+        total = sum(len(r) for r in usable)
+        if total > self.fit_max_samples:
+            # whole pieces, evenly spread over the list, until the budget is used
+            stride = total / self.fit_max_samples
+            picked: list[Recording] = []
+            budget = 0
+            for i in np.unique(np.floor(np.arange(0, len(usable), stride)).astype(int)):
+                if budget + len(usable[i]) > self.fit_max_samples and picked:
+                    break
+                picked.append(usable[i])
+                budget += len(usable[i])
+            usable = picked
+        data = []
+        for r in usable:
+            mask = (usable_reference(r, vehicle=self.vehicle) if self.fit_objective == "mae"
+                    else np.ones(len(r), dtype=bool))
+            if mask.any():
+                ref = np.asarray(r["beta_ref_rad"]) if self.fit_objective == "mae" else None
+                data.append((self._inputs(r), mask, ref))
+        return data
+
+    def _objective(self, data: Sequence[_Piece], prm: FloatArray) -> float:
+        """Training objective: MAE of β̂ (rad) or mean innovation NLL per dynamic sample."""
+        total, count = 0.0, 0
+        for inp, mask, ref in data:
+            out = self._run(inp, prm)
+            if ref is not None:
+                e = np.abs(out[kn.O_BETA][mask] - ref[mask])
+            else:
+                sel = out[kn.O_MODE] == kn.MODE_DYNAMIC
+                e = 0.5 * (out[kn.O_NIS][sel] + out[kn.O_LOGDET_S][sel])
+            if not np.all(np.isfinite(e)):
+                return float("inf")
+            total += float(e.sum())
+            count += e.size
+        return total / count if count else float("inf")
+
+    def score_mae_rad(self, recs: Sequence[Recording], params: NoiseParams | None = None) -> float:
+        """MAE of β̂ against ``beta_ref_rad`` over usable samples of ``recs``, rad."""
+        prm = self._param_vector(params or self.params)
+        err, n = 0.0, 0
+        for r in recs:
+            if len(r) < 2 or "beta_ref_rad" not in r:
+                continue
+            m = usable_reference(r, vehicle=self.vehicle)
+            out = self._run(self._inputs(r), prm)
+            err += float(np.abs(out[kn.O_BETA][m] - r["beta_ref_rad"][m]).sum())
+            n += int(m.sum())
+        return err / n if n else float("nan")
+
+    def fit(self, train: Sequence[Recording],
+            validation: Sequence[Recording] | None = None) -> Self:
+        """Tune log-noise parameters and log-initial stiffness on ``train`` (Nelder-Mead).
+
+        Parameters not tuned: the mode thresholds and σ_kin (configuration). User overrides
+        given as ``noise=`` are starting points like the defaults. ``validation`` is only
+        scored. With ``fit_max_evals=0`` nothing is tuned.
+        """
+        from scipy.optimize import minimize
+
+        t0 = time.perf_counter()
+        start = replace(self.default_params(), **self.noise_overrides)
+        # a parameter the user set to 0 (frozen stiffness) stays 0: log-scale cannot move it
+        names = [n for n in self._tuned_names() if getattr(start, n) > 0]
+        data = self._fit_data(train)
+        if self.fit_max_evals == 0 or not data:
+            self.set_params(start)
+            self.fit_info = {"tuned": False, "reason": "fit_max_evals=0" if data else
+                             "no training samples with a usable reference"}
+            self._fitted = True
+            return self
+        theta0 = np.log([getattr(start, n) for n in names])
+        # bounds: noise within 1e-3..1e3 × the start, stiffness ×/÷ FIT_STIFFNESS_FACTOR, µ 0.3..2
+        lo, hi = theta0 - math.log(1e3), theta0 + math.log(1e3)
+        for i, n in enumerate(names):
+            if n.startswith("stiffness"):
+                f = math.log(self.FIT_STIFFNESS_FACTOR)
+                lo[i], hi[i] = theta0[i] - f, theta0[i] + f
+            elif n == "mu":
+                lo[i], hi[i] = math.log(0.3), math.log(2.0)
+
+        def obj(theta: FloatArray) -> float:
+            p = self._params_from_theta(start, names, np.clip(theta, lo, hi))
+            return self._objective(data, self._param_vector(p))
+
+        f0 = obj(theta0)
+        # Nelder-Mead, then one restart from the best point with a smaller simplex (a restart
+        # is the standard cure for a simplex that collapsed early in a valley)
+        best, fbest, nfev = theta0, f0, 0
+        for step, share in ((math.log(3.0), 0.6), (math.log(1.5), 0.4)):
+            budget = max(1, int(round(share * self.fit_max_evals)))
+            simplex = np.vstack([best] + [best + np.eye(len(names))[i] * step
+                                          for i in range(len(names))])
+            res = minimize(obj, best, method="Nelder-Mead",
+                           bounds=list(zip(lo, hi, strict=True)),
+                           options={"maxfev": budget, "initial_simplex": np.clip(simplex, lo, hi),
+                                    "xatol": 1e-3, "fatol": 1e-9})
+            nfev += int(res.nfev)
+            if res.fun < fbest:
+                best, fbest = np.asarray(res.x, dtype=np.float64), float(res.fun)
+        tuned = self._params_from_theta(start, names, np.clip(best, lo, hi))
+        self.set_params(tuned)
+        info: dict[str, Any] = {
+            "tuned": True, "objective": self.fit_objective, "optimizer": "Nelder-Mead (log-scale)",
+            "tuned_parameters": names, "n_evaluations": nfev,
+            "n_train_pieces": len(data), "n_train_samples": int(sum(len(d[0][0]) for d in data)),
+            "objective_start": f0, "objective_tuned": fbest,
+            "fit_s": time.perf_counter() - t0,
+        }
+        if validation:
+            info["validation_mae_mrad_start"] = 1e3 * self.score_mae_rad(validation, start)
+            info["validation_mae_mrad_tuned"] = 1e3 * self.score_mae_rad(validation, tuned)
+        self.fit_info = info
+        self._fitted = True
+        return self
+
+    # ------------------------------------------------------------ description and persistence
+    def describe(self) -> dict[str, Any]:
+        """The configuration and the parameters in use (tuned or default), JSON-able."""
+        return {"observer": self.name, "config": self.get_config(),
+                "params": self.params.to_dict(), "fit": dict(self.fit_info)}
+
+    def get_config(self) -> dict[str, Any]:
+        return {"tire": self.tire, "stiffness": self.stiffness,
+                "pacejka_shape": self.pacejka_shape,
+                "v_kinematic_enter_mps": self.v_kinematic_enter_mps,
+                "v_kinematic_exit_mps": self.v_kinematic_exit_mps,
+                "sigma_kinematic_rad": self.sigma_kinematic_rad,
+                "sigma_stiffness0_rel": self.sigma_stiffness0_rel, "substeps": self.substeps,
+                "input_hold": self.input_hold,
+                "fit_objective": self.fit_objective, "fit_max_evals": self.fit_max_evals,
+                "fit_max_samples": self.fit_max_samples, "noise": dict(self.noise_overrides)}
+
+    def _get_state(self) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
+        p = self.params.to_dict()
+        names = sorted(p)
+        return ({"params": np.array([p[n] for n in names], dtype=np.float64)},
+                {"param_names": names, "fit": self.fit_info})
+
+    def _set_state(self, arrays: dict[str, NDArray[Any]], info: dict[str, Any]) -> None:
+        names = list(info["param_names"])
+        vals = np.asarray(arrays["params"], dtype=np.float64)
+        self.set_params(replace(self.params, **{n: float(v)
+                                                for n, v in zip(names, vals, strict=True)}))
+        self.fit_info = dict(info.get("fit", {}))
