@@ -302,6 +302,61 @@ def estimate(path: str, model: str | None, observer_name: str | None, vehicle: s
     click.echo(f"wrote {p}: {n} samples from {len(recs)} recording(s), {flagged} flagged invalid")
 
 
+# ---------------------------------------------------------------------------------- tune
+@main.command()
+@click.argument("path", type=click.Path(exists=True))
+@click.option("--observer", "observer_name", default="hybrid-mlp", show_default=True,
+              type=click.Choice(["hybrid-mlp", "hybrid-mlp-stage1", "hybrid-gru"]))
+@click.option("--grid", "grid_spec", default=None,
+              help="KEY=V1,V2;KEY2=… e.g. 'stage1=16-32-64-128,32-64-128;stage2=32-16,64-32' "
+                   "(default: the layer-size grid around the paper's choice).")
+@click.option("--vehicle", help="Vehicle preset name or TOML file (default: from the log).")
+@click.option("--mapping", type=click.Path(exists=True), help="Mapping TOML for CSV/Parquet/MAT/MDF4.")
+@click.option("--preset", type=click.Choice(["paper", "quick"]), default="paper", show_default=True)
+@click.option("--backend", type=click.Choice(["sequential", "optuna"]), default="sequential",
+              show_default=True)
+@click.option("--storage", help="optuna RDB storage URL shared by several machines "
+                                "(e.g. postgresql://… or sqlite:///study.db).")
+@click.option("--study-name", help="optuna study name (the same on every machine).")
+@click.option("--n-trials", type=int, help="At most this many grid points (in this process).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Split seed.")
+@click.option("--json", "json_path", type=click.Path(), help="Write all trials as JSON.")
+def tune(path: str, observer_name: str, grid_spec: str | None, vehicle: str | None,
+         mapping: str | None, preset: str, backend: str, storage: str | None,
+         study_name: str | None, n_trials: int | None, seed: int, json_path: str | None) -> None:
+    """Grid search over layer sizes, selected on the validation part of the training split."""
+    from .evaluation import split_recordings
+    from .training.tune import grid_search, parse_grid
+
+    recs = _read(path, mapping, vehicle)
+    sp = split_recordings(recs, _protocol_config("blocks", 30.0, seed, 3.0).split)
+    veh = _vehicle_for(recs, vehicle)
+    res = grid_search(sp.train, sp.validation, parse_grid(grid_spec) if grid_spec else None,
+                      vehicle=veh, observer=observer_name, base_config={"preset": preset},
+                      backend=backend, storage=storage, study_name=study_name,
+                      n_trials=n_trials, log=click.echo)
+    click.echo(f"best {json.dumps(res.to_dict()['best_params'])}: validation MAE "
+               f"{res.best_val_mae_mrad:.3f} mrad over {len(res.trials)} trial(s) "
+               "(the test split was not used)")
+    if json_path:
+        Path(json_path).write_text(json.dumps(res.to_dict(), indent=2, default=float))
+        click.echo(f"wrote {json_path}")
+
+
+# ---------------------------------------------------------------------------------- export
+@main.command()
+@click.option("--model", required=True, type=click.Path(exists=True), help="A trained artifact.")
+@click.option("--format", "fmt", type=click.Choice(["onnx"]), default="onnx", show_default=True)
+@click.option("--out", "out_path", required=True, type=click.Path(), help="Output .onnx file.")
+def export(model: str, fmt: str, out_path: str) -> None:
+    """Export a trained learned observer (standardisation and β_kin inside the graph)."""
+    from .export.onnx import export_onnx
+    from .observers.base import load_observer
+
+    p = export_onnx(load_observer(model), Path(out_path))
+    click.echo(f"wrote {p} ({fmt}); raw SI measurements in, beta_rad out (see its metadata)")
+
+
 # ---------------------------------------------------------------------------------- simulate
 @main.command()
 @click.option("--preset", type=click.Choice(["paper", "quick"]), default="paper", show_default=True)
