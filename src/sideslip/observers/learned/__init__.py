@@ -1,0 +1,12 @@
+"""Learned observers: the paper's hybrid MLP (and its stage-1 ablation) and the hybrid GRU.
+
+Importing this package imports torch; the registry in :mod:`sideslip.observers.base` imports
+the observer modules lazily, so physics-only users never pay for it.
+"""
+
+from .gru import HybridGRUObserver
+from .mlp import HybridMLPObserver, HybridMLPStage1Observer
+from .networks import HybridGRU, HybridMLP
+
+__all__ = ["HybridGRU", "HybridGRUObserver", "HybridMLP", "HybridMLPObserver",
+           "HybridMLPStage1Observer"]

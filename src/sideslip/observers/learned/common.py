@@ -1,0 +1,160 @@
+"""What the learned observers share: channels, compatibility checks, statistics, validity.
+
+A learned observer is bound to the input channel set it was trained on (the paper's eight
+measurements, or five with ``speed_mps`` where a log has no wheel speeds) and to its vehicle
+(β_kin uses its lf, lr). Using it on anything else raises :class:`~sideslip.errors.ArtifactError`
+with both channel lists, rather than silently feeding a wrong input vector.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from ...errors import ArtifactError, ChannelMissingError, ConfigError
+from ...signals.derived import MIN_SPEED_MPS, sample_speed, vehicle_speed
+from ...signals.recording import Recording
+from ...signals.schema import input_channels as schema_input_channels
+from ...training.config import TRAIN_FIELDS, TrainConfig, resolve
+from ...training.features import Standardizer
+from ...vehicle.presets import VehicleParams
+from ..base import Observer, check_compatible
+
+
+def channel_set(names: Iterable[str]) -> tuple[str, ...]:
+    """The paper's input vector available in ``names`` (schema rule: wheel speeds, else speed)."""
+    return schema_input_channels(tuple(names))
+
+
+def common_channels(recordings: Sequence[Recording]) -> tuple[str, ...]:
+    """The one input channel set of all ``recordings``; raises if they differ."""
+    if not recordings:
+        raise ConfigError("no training recordings")
+    sets = {r.meta.name: channel_set(r.names) for r in recordings}
+    distinct = set(sets.values())
+    if len(distinct) > 1:
+        detail = "; ".join(f"{n}: {', '.join(c)}" for n, c in list(sets.items())[:6])
+        raise ConfigError("training recordings have different input channel sets (some with "
+                          f"wheel speeds, some with speed_mps only): {detail}. Train one model "
+                          "per channel set.")
+    return next(iter(distinct))
+
+
+def state_arrays(model: torch.nn.Module, prefix: str = "net.") -> dict[str, NDArray[Any]]:
+    """The module's weights as NumPy arrays (what an artifact stores)."""
+    return {prefix + k: v.detach().cpu().numpy().copy() for k, v in model.state_dict().items()}
+
+
+def load_state_arrays(model: torch.nn.Module, arrays: Mapping[str, NDArray[Any]],
+                      prefix: str = "net.") -> None:
+    """Load weights stored by :func:`state_arrays`; ArtifactError on any mismatch."""
+    state = {k[len(prefix):]: torch.from_numpy(np.array(v)) for k, v in arrays.items()
+             if k.startswith(prefix)}
+    expected = model.state_dict()
+    missing = sorted(set(expected) - set(state))
+    extra = sorted(set(state) - set(expected))
+    bad = [f"{k}: {tuple(state[k].shape)} vs {tuple(v.shape)}" for k, v in expected.items()
+           if k in state and tuple(state[k].shape) != tuple(v.shape)]
+    if missing or extra or bad:
+        raise ArtifactError(f"artifact weights do not fit the configured network: missing "
+                            f"{missing}, unexpected {extra}, shape mismatches {bad}")
+    model.load_state_dict({k: v.to(expected[k].dtype) for k, v in state.items()})
+
+
+class LearnedObserver(Observer):
+    """Base of the hybrid MLP and GRU observers (configuration, channels, validity)."""
+
+    needs_fit = True
+    #: Training presets of this observer family.
+    presets: ClassVar[dict[str, TrainConfig]] = {}
+    #: Architecture/feature keyword arguments and their defaults (besides training fields).
+    model_defaults: ClassVar[dict[str, Any]] = {}
+
+    def __init__(self, vehicle: VehicleParams, *, preset: str = "paper", **config: Any) -> None:
+        super().__init__(vehicle)
+        unknown = sorted(set(config) - TRAIN_FIELDS - set(self.model_defaults))
+        if unknown:
+            raise ConfigError(f"{self.name}: unknown configuration {unknown}; known: "
+                              f"{sorted(TRAIN_FIELDS | set(self.model_defaults))}")
+        self.preset = preset
+        self.train_config = resolve(self.presets, preset, config)
+        self.options: dict[str, Any] = {**self.model_defaults,
+                                        **{k: v for k, v in config.items()
+                                           if k in self.model_defaults}}
+        self._channels: tuple[str, ...] = ()
+        self._in_stats: Standardizer | None = None
+        self._y_stats: Standardizer | None = None
+        self._info: dict[str, Any] = {}
+        self._checked_stream = False
+
+    # ------------------------------------------------------------ configuration
+    def get_config(self) -> dict[str, Any]:
+        opts = {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.options.items()}
+        return {"preset": self.preset, **opts, **self.train_config.to_dict()}
+
+    def input_channels(self) -> tuple[str, ...]:
+        return self._channels
+
+    @property
+    def min_speed_mps(self) -> float:
+        return float(self.options.get("min_speed_mps", MIN_SPEED_MPS))
+
+    def describe(self) -> dict[str, Any]:
+        return {"channels": list(self._channels), "config": self.get_config(),
+                **{k: v for k, v in self._info.items() if k != "history"},
+                "best_epoch": self._info.get("history", {}).get("best_epoch")}
+
+    # ------------------------------------------------------------ compatibility
+    def _check_recording(self, rec: Recording) -> None:
+        self._check_fitted()
+        trained = ", ".join(self._channels)
+        missing = [c for c in self._channels if c not in rec]
+        if missing:
+            raise ArtifactError(
+                f"{rec.meta.name}: {self.name} was trained on channels {trained}; this "
+                f"recording lacks {', '.join(missing)} (present: {', '.join(rec.names)}); "
+                "retrain on data with the same channels")
+        have = channel_set(rec.names)
+        if have != self._channels:
+            raise ArtifactError(
+                f"{rec.meta.name}: {self.name} was trained on channels {trained} but this "
+                f"recording's input set is {', '.join(have)}; retrain on data with the same "
+                "channels")
+        check_compatible(self, rec)
+
+    def _check_sample(self, sample: Mapping[str, float]) -> None:
+        if self._checked_stream:
+            return
+        self._check_fitted()
+        missing = [c for c in self._channels if c not in sample]
+        try:
+            have = channel_set(sample.keys())
+        except ChannelMissingError:
+            have = ()
+        if missing or have != self._channels:
+            raise ArtifactError(f"sample at t={sample.get('t_s', float('nan')):.3f} s: "
+                                f"{self.name} was trained on channels "
+                                f"{', '.join(self._channels)}; the sample has "
+                                f"{', '.join(k for k in sample if k != 't_s')}")
+        self._checked_stream = True
+
+    # ------------------------------------------------------------ validity
+    def _valid(self, xs: NDArray[np.float64], speed_mps: NDArray[np.float64],
+               beta: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """Inside the training envelope (every standardised input within
+        [min − k, max + k] of its training range, k = ``envelope_margin_sigma``), at least
+        the training minimum speed, and a finite output."""
+        assert self._in_stats is not None
+        margin = float(self.options.get("envelope_margin_sigma", 1.0))
+        return (self._in_stats.inside(xs, margin) & (np.abs(speed_mps) >= self.min_speed_mps)
+                & np.isfinite(beta))
+
+    def _speed(self, rec: Recording) -> NDArray[np.float64]:
+        return vehicle_speed(rec, self.vehicle)
+
+    def _sample_speed(self, sample: Mapping[str, float]) -> float:
+        return sample_speed(dict(sample), self.vehicle)

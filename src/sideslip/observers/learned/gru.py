@@ -1,0 +1,222 @@
+"""The hybrid GRU baseline (Graber et al. 2019), the paper's second reference observer.
+
+T. Graber, S. Lupberger, M. Unterreiner, D. Schramm, "A hybrid approach to side-slip angle
+estimation with recurrent neural networks and kinematic vehicle models", IEEE Transactions on
+Intelligent Vehicles 4(1):39–47, 2019. Its idea: a recurrent network gets the measurements
+*and* the side-slip rate of the kinematic single-track model, which it can integrate::
+
+    β̇_kin,k = (a_y,k cos β_k − a_x,k sin β_k) / v_k − ψ̇_k
+    f_k     = standardise([a_x, a_y, ψ̇, W_fl, W_fr, W_rl, W_rr, δ, β̇_kin])  (or v for W_ij)
+    p_k     = tanh(P f_k + p)                          input projection (dense)
+    h_k     = GRU(p_k, h_{k−1})                        one layer, hidden 64
+    β̂_k    = out(tanh(H h_k + c))                     regression head (dense 32, linear)
+
+Choices the public description leaves open, made here (all configurable):
+
+* **β in β̇_kin** is β_kin(δ_k) of eq. 1 (:func:`~sideslip.observers.kinematic.kinematic_sideslip`),
+  not the network's running estimate: it keeps the input a function of the measurements at k,
+  so training needs no feedback of predictions and streaming equals batch exactly.
+  ``small_angle=True`` uses β̇ ≈ (a_y − a_x β)/v − ψ̇.
+* **v** is the in-car speed (non-driven wheels, else ``speed_mps``), floored at
+  ``rate_min_speed_mps`` = 3 m/s in the division (β̇ stays bounded at standstill).
+* **Sizes**: projection 64, GRU hidden 64, head (32,), tanh; Xavier init, zero biases.
+* **Training**: contiguous chunks of ``chunk_len`` = 100 steps (2 s at 50 Hz) cut from every
+  training piece at a random offset per epoch, zero initial hidden state per chunk, MSE at
+  every step with a usable reference after a burn-in of ``burn_in`` = 10 steps (0.2 s),
+  truncated BPTT within the chunk, Adam (lr 2e-3, coupled L2 1e-5), batch 16 chunks, 40
+  epochs, gradient norm clipped at 1; no early stopping. Inputs and target standardised with
+  training-split statistics, as for the MLP. The burn-in keeps the steps right after the
+  artificial zero state (never seen at inference, where the state is warm) out of the loss;
+  on the validation parts it lowered the MAE from 8.76 to 8.32 mrad (race log) and from 2.11
+  to 1.92 mrad (me227), while chunks of 200 steps were worse (9.19, 2.45 mrad).
+* **Inference** carries the hidden state over the whole recording (batch and streaming alike,
+  float64 NumPy, :class:`~.kernels.GRUWeights`). Validity: ``valid=False`` in the first
+  ``warmup_steps`` (25 = 0.5 s) after a reset, outside the training input envelope
+  (``envelope_margin_sigma``) and below 3 m/s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any, ClassVar, Self
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ...errors import ArtifactError, ConfigError
+from ...signals.recording import Recording
+from ...training.config import GRU_PRESETS, TrainConfig
+from ...training.features import (
+    Standardizer,
+    rate_input,
+    sample_rate_input,
+    training_mask,
+)
+from ...training.loop import SequenceData, TrainHistory, seed_everything, train_sequence
+from ...vehicle.presets import VehicleParams
+from ..base import Estimate, StepResult
+from .common import LearnedObserver, common_channels, load_state_arrays, state_arrays
+from .kernels import GRUWeights
+from .networks import HybridGRU
+
+
+class HybridGRUObserver(LearnedObserver):
+    """The hybrid GRU of Graber et al. (2019); see the module docstring.
+
+    Keyword arguments: ``preset`` (``"paper"`` | ``"quick"``), the training fields of
+    :class:`~sideslip.training.config.TrainConfig`, and ``hidden``, ``projection``, ``head``,
+    ``chunk_len``, ``burn_in``, ``small_angle``, ``rate_min_speed_mps``,
+    ``standardize_target``, ``min_speed_mps``, ``envelope_margin_sigma``, ``warmup_steps``.
+    """
+
+    name: ClassVar[str] = "hybrid-gru"
+    presets: ClassVar[dict[str, TrainConfig]] = GRU_PRESETS
+    model_defaults: ClassVar[dict[str, Any]] = {
+        "hidden": 64, "projection": 64, "head": (32,), "chunk_len": 100, "burn_in": 10,
+        "small_angle": False, "rate_min_speed_mps": 3.0, "standardize_target": True,
+        "min_speed_mps": 3.0, "envelope_margin_sigma": 1.0, "warmup_steps": 25,
+    }
+
+    def __init__(self, vehicle: VehicleParams, **config: Any) -> None:
+        super().__init__(vehicle, **config)
+        o = self.options
+        o["head"] = tuple(int(s) for s in o["head"])
+        if int(o["chunk_len"]) < 2 or not 0 <= int(o["burn_in"]) < int(o["chunk_len"]):
+            raise ConfigError(f"chunk_len must be ≥ 2 and 0 ≤ burn_in < chunk_len, got "
+                              f"{o['chunk_len']}, {o['burn_in']}")
+        self.model: HybridGRU | None = None
+        self._weights: GRUWeights | None = None
+        self.history: TrainHistory | None = None
+        self._h = np.zeros(0)
+        self._k = 0
+
+    # ------------------------------------------------------------ features
+    def _rate(self, rec: Recording) -> NDArray[np.float64]:
+        return rate_input(rec, self.vehicle, small_angle=bool(self.options["small_angle"]),
+                          min_speed_mps=float(self.options["rate_min_speed_mps"]))
+
+    def _features(self, rec: Recording) -> NDArray[np.float64]:
+        """Raw inputs [channels..., β̇_kin] per sample, (n, n_channels + 1)."""
+        return np.column_stack([rec.matrix(self._channels), self._rate(rec)])
+
+    def _new_model(self) -> HybridGRU:
+        o = self.options
+        return HybridGRU(len(self._channels) + 1, int(o["hidden"]), int(o["projection"]),
+                         o["head"])
+
+    def _refresh_inference(self) -> None:
+        assert self.model is not None
+        state = {k: v.detach().numpy() for k, v in self.model.state_dict().items()}
+        self._weights = GRUWeights.from_state(state, len(self.options["head"]))
+
+    def _sequence(self, rec: Recording) -> SequenceData:
+        assert self._in_stats is not None and self._y_stats is not None
+        f = self._features(rec)
+        mask = training_mask(rec, f, self.min_speed_mps)
+        xs = np.nan_to_num(self._in_stats.transform(f), nan=0.0, posinf=0.0, neginf=0.0)
+        ys = np.nan_to_num(self._y_stats.transform(np.asarray(rec["beta_ref_rad"])[:, None])[:, 0])
+        return SequenceData(xs.astype(np.float32), ys.astype(np.float32), mask)
+
+    # ------------------------------------------------------------ learning
+    def fit(self, train: Sequence[Recording],
+            validation: Sequence[Recording] | None = None) -> Self:
+        """Train on chunks of the ``train`` pieces (each a contiguous recording)."""
+        self._channels = common_channels(train)
+        feats, targets = [], []
+        for r in train:
+            f = self._features(r)
+            m = training_mask(r, f, self.min_speed_mps)
+            feats.append(f[m])
+            targets.append(np.asarray(r["beta_ref_rad"])[m])
+        x, y = np.concatenate(feats), np.concatenate(targets)
+        if x.shape[0] < 2:
+            raise ConfigError(f"{self.name}: only {x.shape[0]} usable training samples")
+        self._in_stats = Standardizer.fit(x)
+        self._y_stats = (Standardizer.fit(y) if self.options["standardize_target"] else
+                         Standardizer(np.zeros(1), np.ones(1), np.full(1, -np.inf),
+                                      np.full(1, np.inf)))
+        rng = seed_everything(self.train_config.seed)
+        self.model = self._new_model()
+        seqs = [self._sequence(r) for r in train]
+        vseqs = [self._sequence(r) for r in (validation or ())
+                 if common_channels([r]) == self._channels]
+        self.history = train_sequence(self.model, seqs, vseqs or None, self.train_config,
+                                      chunk_len=int(self.options["chunk_len"]),
+                                      burn_in=int(self.options["burn_in"]), rng=rng,
+                                      desc=self.name)
+        self._refresh_inference()
+        self._info = {"n_train": int(x.shape[0]),
+                      "n_validation": int(sum(int(s.mask.sum()) for s in vseqs)),
+                      "speed_source": sorted({r.meta.speed_source for r in train
+                                              if r.meta.speed_source}),
+                      "history": self.history.to_dict()}
+        self._fitted = True
+        return self
+
+    # ------------------------------------------------------------ estimation
+    def _out(self, raw: NDArray[np.float64]) -> NDArray[np.float64]:
+        assert self._y_stats is not None
+        return self._y_stats.inverse(raw[:, None])[:, 0]
+
+    def estimate(self, recording: Recording) -> Estimate:
+        self._check_recording(recording)
+        assert self._in_stats is not None and self._weights is not None
+        f = self._features(recording)
+        xs = self._in_stats.transform(f)
+        inside = self._valid(xs, self._speed(recording), np.zeros(len(recording)))
+        raw, _ = self._weights.run(np.nan_to_num(xs, nan=0.0, posinf=0.0, neginf=0.0))
+        beta = self._out(raw)
+        valid = inside & np.isfinite(beta)
+        valid[:int(self.options["warmup_steps"])] = False
+        return Estimate(recording.t_s, beta, None, valid,
+                        diagnostics={"beta_dot_kin_radps": f[:, -1]}, observer=self.name)
+
+    def reset(self) -> None:
+        self._checked_stream = False
+        self._h = np.zeros(int(self.options["hidden"]))
+        self._k = 0
+
+    def step(self, sample: Mapping[str, float]) -> StepResult:
+        self._check_sample(sample)
+        assert self._in_stats is not None and self._weights is not None
+        if self._h.size != self._weights.hidden:
+            self.reset()
+            self._checked_stream = True
+        rate = sample_rate_input(sample, self.vehicle,
+                                 small_angle=bool(self.options["small_angle"]),
+                                 min_speed_mps=float(self.options["rate_min_speed_mps"]))
+        f = np.array([[*(sample[c] for c in self._channels), rate]])
+        xs = self._in_stats.transform(f)
+        inside = self._valid(xs, np.array([self._sample_speed(sample)]), np.zeros(1))
+        gi = self._weights.input_gates(np.nan_to_num(xs, nan=0.0, posinf=0.0, neginf=0.0))
+        self._h = self._weights.cell(gi[0], self._h)
+        beta = float(self._out(self._weights.output(self._h[None, :]))[0])
+        valid = bool(inside[0]) and np.isfinite(beta) and self._k >= self.options["warmup_steps"]
+        self._k += 1
+        return StepResult(beta, float("nan"), bool(valid))
+
+    # ------------------------------------------------------------ persistence
+    def _get_state(self) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
+        assert self.model is not None and self._in_stats is not None
+        assert self._y_stats is not None
+        arrays = {**state_arrays(self.model), **self._in_stats.to_arrays("inputs"),
+                  **self._y_stats.to_arrays("target")}
+        return arrays, {**self._info, "channels": list(self._channels)}
+
+    def _set_state(self, arrays: dict[str, NDArray[Any]], info: dict[str, Any]) -> None:
+        try:
+            self._channels = tuple(info["channels"])
+            self._in_stats = Standardizer.from_arrays(arrays, "inputs")
+            self._y_stats = Standardizer.from_arrays(arrays, "target")
+        except KeyError as e:
+            raise ArtifactError(f"{self.name} artifact lacks {e}") from None
+        if self._in_stats.mean.shape != (len(self._channels) + 1,):
+            raise ArtifactError(f"{self.name} artifact: input statistics for "
+                                f"{self._in_stats.mean.shape} columns, channels "
+                                f"{list(self._channels)} + β̇_kin")
+        self.model = self._new_model()
+        load_state_arrays(self.model, arrays)
+        self.model.eval()
+        self._refresh_inference()
+        self._info = {k: v for k, v in info.items() if k != "channels"}
+        self._fitted = True

@@ -1,0 +1,116 @@
+"""NumPy float64 inference of the learned networks, shared by batch and streaming estimation.
+
+Batch :meth:`estimate` and streaming :meth:`step` call the same functions, so they give the
+same numbers; tests check these functions against the ``nn.Module`` forward passes in
+:mod:`.networks` (two formulations of one network). Weights are plain arrays taken from the
+module's ``state_dict``; nothing here imports torch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+Dense = tuple[FloatArray, FloatArray]  # (W (n_in, n_out), b (n_out,)): y = x W + b
+
+
+def dense_layers(state: Mapping[str, NDArray[np.floating]], prefixes: Sequence[str],
+                 dtype: type = np.float64) -> list[Dense]:
+    """``[(weight.T, bias), ...]`` for the Linear layers named ``prefix.weight/.bias``."""
+    return [(np.ascontiguousarray(np.asarray(state[f"{p}.weight"], dtype=dtype).T),
+             np.asarray(state[f"{p}.bias"], dtype=dtype).copy()) for p in prefixes]
+
+
+def mlp_forward(layers: Sequence[Dense], inject_at: int, x: FloatArray,
+                extra: FloatArray) -> FloatArray:
+    """Hybrid MLP forward: tanh after every layer but the last; ``extra`` (n, 1) is appended to
+    the input of layer ``inject_at``. ``x`` is (n, n_in); returns (n,)."""
+    a = x
+    last = len(layers) - 1
+    for i, (w, b) in enumerate(layers):
+        if i == inject_at:
+            a = np.concatenate([a, extra], axis=1)
+        a = a @ w + b
+        if i != last:
+            a = np.tanh(a)
+    return a[:, 0]
+
+
+def _sigmoid(x: FloatArray) -> FloatArray:
+    return 0.5 * (1.0 + np.tanh(0.5 * x))  # = 1/(1+e^-x), without overflow warnings
+
+
+@dataclass(frozen=True)
+class GRUWeights:
+    """Weights of :class:`~.networks.HybridGRU` as float64 arrays.
+
+    PyTorch's GRU (gates r, z, n stacked in that order)::
+
+        r = σ(W_ir x + b_ir + W_hr h + b_hr)
+        z = σ(W_iz x + b_iz + W_hz h + b_hz)
+        n = tanh(W_in x + b_in + r ⊙ (W_hn h + b_hn))
+        h' = (1 − z) ⊙ n + z ⊙ h
+    """
+
+    projection: Dense
+    w_ih: FloatArray  # (in, 3H)
+    b_ih: FloatArray
+    w_hh: FloatArray  # (H, 3H)
+    b_hh: FloatArray
+    head: tuple[Dense, ...]  # tanh layers then the linear output
+
+    @property
+    def hidden(self) -> int:
+        return int(self.w_hh.shape[0])
+
+    @classmethod
+    def from_state(cls, state: Mapping[str, NDArray[np.floating]], n_head: int) -> GRUWeights:
+        f = np.float64
+        proj = dense_layers(state, ["projection.0"])[0]
+        head_names = [f"head.{2 * i}" for i in range(n_head)] + ["output"]
+        return cls(
+            projection=proj,
+            w_ih=np.ascontiguousarray(np.asarray(state["gru.weight_ih_l0"], dtype=f).T),
+            b_ih=np.asarray(state["gru.bias_ih_l0"], dtype=f).copy(),
+            w_hh=np.ascontiguousarray(np.asarray(state["gru.weight_hh_l0"], dtype=f).T),
+            b_hh=np.asarray(state["gru.bias_hh_l0"], dtype=f).copy(),
+            head=tuple(dense_layers(state, head_names)),
+        )
+
+    def input_gates(self, x: FloatArray) -> FloatArray:
+        """W_i· (tanh(x P + p)) + b_i· for all rows of ``x`` (n, in) -> (n, 3H)."""
+        w, b = self.projection
+        return np.tanh(x @ w + b) @ self.w_ih + self.b_ih
+
+    def cell(self, gi: FloatArray, h: FloatArray) -> FloatArray:
+        """One GRU step from precomputed input gates ``gi`` (3H,) and state ``h`` (H,)."""
+        n_h = self.hidden
+        gh = h @ self.w_hh + self.b_hh
+        r = _sigmoid(gi[:n_h] + gh[:n_h])
+        z = _sigmoid(gi[n_h:2 * n_h] + gh[n_h:2 * n_h])
+        n = np.tanh(gi[2 * n_h:] + r * gh[2 * n_h:])
+        return (1.0 - z) * n + z * h
+
+    def output(self, hs: FloatArray) -> FloatArray:
+        """Regression head on hidden states ``hs`` (n, H) -> (n,)."""
+        a = hs
+        last = len(self.head) - 1
+        for i, (w, b) in enumerate(self.head):
+            a = a @ w + b
+            if i != last:
+                a = np.tanh(a)
+        return a[:, 0]
+
+    def run(self, x: FloatArray, h0: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+        """The GRU over a whole sequence ``x`` (n, in): (β̂ (n,), final hidden state)."""
+        gi = self.input_gates(x)
+        h = np.zeros(self.hidden) if h0 is None else np.asarray(h0, dtype=np.float64)
+        hs = np.empty((x.shape[0], self.hidden))
+        for k in range(x.shape[0]):
+            h = self.cell(gi[k], h)
+            hs[k] = h
+        return self.output(hs), h

@@ -1,0 +1,212 @@
+"""The paper's hybrid MLP observer (Bou Ghosn et al., Section V-B).
+
+At each time step k, independently of the past::
+
+    u_k   = standardise([a_x, a_y, ψ̇, W_fl, W_fr, W_rl, W_rr, δ])     (or v instead of the W_ij)
+    b_k   = standardise(β_kin(δ_k)),  β_kin = atan(l_r tan δ / (l_f + l_r))      (eq. 1)
+    h_k   = stage1(u_k)                        dense 16, 32, 64, 128, tanh
+    β̂_k  = out(stage2([h_k, b_k]))            dense 32, 16, tanh; linear output
+    loss  = MSE(β̂, β_ref) + L2 (rate 1e-5);   Adam, 30 epochs, batch 64, Xavier init
+
+Choices the paper leaves open, made here (all configurable):
+
+* **Standardisation.** Inputs (incl. β_kin) and the target are standardised with the mean and
+  standard deviation of the *training* samples (``standardize_target=False`` trains on β in
+  rad). β in rad is ~0.01–0.1, so without it the MSE is ~1e-4 and the L2 term would dominate.
+* **L2.** λ = 1e-5 as Adam's coupled ``weight_decay`` on every parameter (gradient += λθ, i.e.
+  the loss MSE + (λ/2)·‖θ‖²), computed on the standardised target.
+* **Learning rate** 1e-3 (Adam's default), constant; no early stopping in the paper preset.
+* **Training samples**: usable reference only (finite, reference speed ≥ 3 m/s).
+* **Ablation** ``kin_stage=1`` (class :class:`HybridMLPStage1Observer`): β_kin appended to
+  the measurements at the input of stage 1.
+* **Validity**: ``valid=False`` where a standardised input leaves the training range by more
+  than ``envelope_margin_sigma`` (default 1 σ), or the in-car speed is below 3 m/s.
+
+Inference runs in float64 NumPy with exact tanh (:mod:`.kernels`), identical for
+:meth:`estimate` and :meth:`step`. Training runs the fused float32 loop of
+:func:`sideslip.training.loop.train_mlp` (by default one numba-compiled epoch whose tanh is a
+rational approximation with 2.6e-7 maximum error, ``mlp_kernel="numpy"`` for exact tanh).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any, ClassVar, Self
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ...errors import ArtifactError, ConfigError
+from ...observers.kinematic import kinematic_sideslip_for
+from ...signals.recording import Recording
+from ...training.config import MLP_PRESETS, TrainConfig
+from ...training.features import Standardizer, kinematic_input, training_mask
+from ...training.loop import MLPData, TrainHistory, seed_everything, train_mlp
+from ...vehicle.presets import VehicleParams
+from ..base import Estimate, StepResult
+from .common import LearnedObserver, common_channels, load_state_arrays, state_arrays
+from .kernels import Dense, dense_layers, mlp_forward
+from .networks import PAPER_STAGE1, PAPER_STAGE2, HybridMLP
+
+
+class HybridMLPObserver(LearnedObserver):
+    """The hybrid MLP of the paper; see the module docstring.
+
+    Keyword arguments: ``preset`` (``"paper"`` | ``"quick"``), the training fields of
+    :class:`~sideslip.training.config.TrainConfig` (``epochs``, ``batch_size``, ``lr``,
+    ``weight_decay``, ``seed``, ``num_threads``, ``early_stopping_patience``, ``progress``,
+    ``mlp_kernel``), and
+    ``stage1``, ``stage2`` (layer sizes), ``kin_stage`` (2 paper, 1 ablation),
+    ``standardize_target``, ``min_speed_mps``, ``envelope_margin_sigma``.
+    """
+
+    name: ClassVar[str] = "hybrid-mlp"
+    presets: ClassVar[dict[str, TrainConfig]] = MLP_PRESETS
+    model_defaults: ClassVar[dict[str, Any]] = {
+        "stage1": PAPER_STAGE1, "stage2": PAPER_STAGE2, "kin_stage": 2,
+        "standardize_target": True, "min_speed_mps": 3.0, "envelope_margin_sigma": 1.0,
+    }
+
+    def __init__(self, vehicle: VehicleParams, **config: Any) -> None:
+        super().__init__(vehicle, **config)
+        self.options["stage1"] = tuple(int(s) for s in self.options["stage1"])
+        self.options["stage2"] = tuple(int(s) for s in self.options["stage2"])
+        if self.options["kin_stage"] not in (1, 2):
+            raise ConfigError(f"kin_stage must be 1 or 2, got {self.options['kin_stage']!r}")
+        self.model: HybridMLP | None = None
+        self._layers: list[Dense] = []
+        self.history: TrainHistory | None = None
+
+    # ------------------------------------------------------------ model
+    def _new_model(self) -> HybridMLP:
+        return HybridMLP(len(self._channels), self.options["stage1"], self.options["stage2"],
+                         self.options["kin_stage"])
+
+    def _refresh_inference(self) -> None:
+        assert self.model is not None
+        state = {k: v.detach().numpy() for k, v in self.model.state_dict().items()}
+        n1, n2 = len(self.options["stage1"]), len(self.options["stage2"])
+        names = ([f"stage1.{2 * i}" for i in range(n1)] + [f"stage2.{2 * i}" for i in range(n2)]
+                 + ["output"])
+        self._layers = dense_layers(state, names)
+
+    def _features(self, rec: Recording) -> NDArray[np.float64]:
+        """Raw inputs [channels..., β_kin] per sample, (n, n_channels + 1)."""
+        return np.column_stack([rec.matrix(self._channels), kinematic_input(rec, self.vehicle)])
+
+    def _predict(self, xs: NDArray[np.float64]) -> NDArray[np.float64]:
+        assert self._y_stats is not None and self.model is not None
+        out = mlp_forward(self._layers, self.model.inject_layer, xs[:, :-1], xs[:, -1:])
+        return self._y_stats.inverse(out[:, None])[:, 0]
+
+    # ------------------------------------------------------------ learning
+    def _dataset(self, recs: Sequence[Recording]) -> tuple[NDArray[np.float64],
+                                                           NDArray[np.float64]]:
+        xs, ys = [], []
+        for r in recs:
+            f = self._features(r)
+            m = training_mask(r, f, self.min_speed_mps)
+            xs.append(f[m])
+            ys.append(np.asarray(r["beta_ref_rad"])[m])
+        n_cols = len(self._channels) + 1
+        return (np.concatenate(xs) if xs else np.empty((0, n_cols)),
+                np.concatenate(ys) if ys else np.empty(0))
+
+    def fit(self, train: Sequence[Recording],
+            validation: Sequence[Recording] | None = None) -> Self:
+        """Train on the usable samples of ``train``; ``validation`` is only reported (and
+        used for early stopping when ``early_stopping_patience`` is set)."""
+        self._channels = common_channels(train)
+        x, y = self._dataset(train)
+        if x.shape[0] < 2:
+            raise ConfigError(f"{self.name}: only {x.shape[0]} usable training samples (speed "
+                              f"≥ {self.min_speed_mps} m/s with a finite reference)")
+        self._in_stats = Standardizer.fit(x)
+        self._y_stats = (Standardizer.fit(y) if self.options["standardize_target"] else
+                         Standardizer(np.zeros(1), np.ones(1), np.full(1, -np.inf),
+                                      np.full(1, np.inf)))
+        rng = seed_everything(self.train_config.seed)
+        self.model = self._new_model()
+        xs = self._in_stats.transform(x)
+        data = MLPData.of(xs[:, :-1], xs[:, -1], self._y_stats.transform(y[:, None]))
+        val = None
+        if validation:
+            vrecs = [r for r in validation if common_channels([r]) == self._channels]
+            xv, yv = self._dataset(vrecs)
+            if xv.shape[0]:
+                xvs = self._in_stats.transform(xv)
+                val = MLPData.of(xvs[:, :-1], xvs[:, -1], self._y_stats.transform(yv[:, None]))
+        self.history = train_mlp(self.model, data, val, self.train_config, rng=rng,
+                                 desc=self.name)
+        self.model.eval()
+        self._refresh_inference()
+        self._info = {"n_train": int(x.shape[0]), "n_validation": 0 if val is None else len(val),
+                      "speed_source": sorted({r.meta.speed_source for r in train
+                                              if r.meta.speed_source}),
+                      "history": self.history.to_dict()}
+        self._fitted = True
+        return self
+
+    # ------------------------------------------------------------ estimation
+    def estimate(self, recording: Recording) -> Estimate:
+        self._check_recording(recording)
+        assert self._in_stats is not None
+        f = self._features(recording)
+        xs = self._in_stats.transform(f)
+        beta = self._predict(xs)
+        valid = self._valid(xs, self._speed(recording), beta)
+        return Estimate(recording.t_s, beta, None, valid,
+                        diagnostics={"beta_kin_rad": f[:, -1]}, observer=self.name)
+
+    def reset(self) -> None:
+        self._checked_stream = False
+
+    def step(self, sample: Mapping[str, float]) -> StepResult:
+        self._check_sample(sample)
+        assert self._in_stats is not None
+        f = np.array([[*(sample[c] for c in self._channels),
+                       float(kinematic_sideslip_for(self.vehicle, sample["steer_angle_rad"]))]])
+        xs = self._in_stats.transform(f)
+        beta = self._predict(xs)
+        valid = self._valid(xs, np.array([self._sample_speed(sample)]), beta)
+        return StepResult(float(beta[0]), float("nan"), bool(valid[0]))
+
+    # ------------------------------------------------------------ persistence
+    def _get_state(self) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
+        assert self.model is not None and self._in_stats is not None
+        assert self._y_stats is not None
+        arrays = {**state_arrays(self.model), **self._in_stats.to_arrays("inputs"),
+                  **self._y_stats.to_arrays("target")}
+        return arrays, {**self._info, "channels": list(self._channels)}
+
+    def _set_state(self, arrays: dict[str, NDArray[Any]], info: dict[str, Any]) -> None:
+        try:
+            self._channels = tuple(info["channels"])
+            self._in_stats = Standardizer.from_arrays(arrays, "inputs")
+            self._y_stats = Standardizer.from_arrays(arrays, "target")
+        except KeyError as e:
+            raise ArtifactError(f"{self.name} artifact lacks {e}") from None
+        if self._in_stats.mean.shape != (len(self._channels) + 1,):
+            raise ArtifactError(f"{self.name} artifact: input statistics for "
+                                f"{self._in_stats.mean.shape} columns, channels "
+                                f"{list(self._channels)} + β_kin")
+        self.model = self._new_model()
+        load_state_arrays(self.model, arrays)
+        self.model.eval()
+        self._refresh_inference()
+        self._info = {k: v for k, v in info.items() if k != "channels"}
+        self._fitted = True
+
+
+class HybridMLPStage1Observer(HybridMLPObserver):
+    """The paper's ablation: β_kin fed into stage 1 together with the measurements."""
+
+    name: ClassVar[str] = "hybrid-mlp-stage1"
+    model_defaults: ClassVar[dict[str, Any]] = {**HybridMLPObserver.model_defaults,
+                                                "kin_stage": 1}
+
+    def __init__(self, vehicle: VehicleParams, **config: Any) -> None:
+        if config.get("kin_stage", 1) != 1:
+            raise ConfigError(f"{self.name} feeds β_kin into stage 1 (kin_stage=1); use "
+                              "hybrid-mlp for kin_stage=2")
+        super().__init__(vehicle, **config)

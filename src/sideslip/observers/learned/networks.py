@@ -1,0 +1,128 @@
+"""Network architectures of the learned observers (``nn.Module``s: architecture only).
+
+The modules know nothing of devices, files, channels or normalisation statistics: they map
+already standardised inputs to a standardised β. The observers (:mod:`.mlp`, :mod:`.gru`) own
+the statistics, the training loop (:mod:`sideslip.training.loop`) owns the device.
+
+* :class:`HybridMLP` — the paper's proposal (Bou Ghosn et al., Section V-B, Fig. 5): stage 1 is
+  dense 16-32-64-128 with tanh, its 128 outputs are concatenated with the kinematic side-slip
+  angle β_kin(k) (eq. 1), stage 2 is dense 32-16 with tanh, then a linear output. With
+  ``kin_stage=1`` β_kin is appended to the measurements at the input of stage 1 instead (the
+  paper's ablation, "up to 18 % higher testing errors").
+* :class:`HybridGRU` — the hybrid recurrent baseline of Graber et al., "A hybrid approach to
+  side-slip angle estimation with recurrent neural networks and kinematic vehicle models",
+  IEEE T-IV 4(1), 2019: dense input projection -> GRU -> dense regression head.
+
+Initialisation: Xavier/Glorot uniform for every weight matrix (gain 1, Glorot & Bengio 2010:
+the paper says "Xavier initialization"), zero biases. The GRU's recurrent matrices get the same
+Xavier init per gate block.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+#: The paper's layer sizes (Section V-B).
+PAPER_STAGE1: tuple[int, ...] = (16, 32, 64, 128)
+PAPER_STAGE2: tuple[int, ...] = (32, 16)
+
+
+def xavier_init_(module: nn.Module) -> None:
+    """Xavier-uniform weights (gain 1), zero biases, for every Linear and GRU in ``module``."""
+    for m in module.modules():
+        if isinstance(m, nn.Linear):
+            nn.init.xavier_uniform_(m.weight)
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
+        elif isinstance(m, nn.GRU):
+            for name, p in m.named_parameters():
+                if name.startswith("weight"):
+                    # one Xavier init per gate block (r, z, n), each (hidden, in)
+                    for block in p.data.chunk(3, dim=0):
+                        nn.init.xavier_uniform_(block)
+                else:
+                    nn.init.zeros_(p)
+
+
+def _dense_tanh(sizes: Sequence[int], n_in: int) -> tuple[nn.Sequential, int]:
+    layers: list[nn.Module] = []
+    for n_out in sizes:
+        layers += [nn.Linear(n_in, int(n_out)), nn.Tanh()]
+        n_in = int(n_out)
+    return nn.Sequential(*layers), n_in
+
+
+class HybridMLP(nn.Module):
+    """The hybrid MLP: ``β̂ = out(stage2([stage1(x), β_kin]))`` (paper Fig. 5).
+
+    Parameters
+    ----------
+    n_inputs:
+        Number of (standardised) measurement inputs at step k (8 with wheel speeds, 5 with a
+        speed channel instead).
+    stage1, stage2:
+        Hidden sizes of the two stages, each layer followed by tanh.
+    kin_stage:
+        2 (paper): β_kin joins the output of stage 1; 1 (ablation): β_kin is appended to the
+        measurements at the input of stage 1.
+
+    ``forward(x, beta_kin)`` takes ``x`` of shape (n, n_inputs) and ``beta_kin`` of shape (n, 1)
+    (both standardised) and returns (n,) standardised β̂.
+    """
+
+    def __init__(self, n_inputs: int, stage1: Sequence[int] = PAPER_STAGE1,
+                 stage2: Sequence[int] = PAPER_STAGE2, kin_stage: int = 2) -> None:
+        super().__init__()
+        if kin_stage not in (1, 2):
+            raise ValueError(f"kin_stage must be 1 or 2, got {kin_stage!r}")
+        if not stage1 or not stage2:
+            raise ValueError(f"both stages need at least one layer, got stage1={list(stage1)}, "
+                             f"stage2={list(stage2)}")
+        self.n_inputs = int(n_inputs)
+        self.kin_stage = int(kin_stage)
+        self.stage1, n1 = _dense_tanh(stage1, self.n_inputs + (1 if kin_stage == 1 else 0))
+        self.stage2, n2 = _dense_tanh(stage2, n1 + (1 if kin_stage == 2 else 0))
+        self.output = nn.Linear(n2, 1)
+        xavier_init_(self)
+
+    def forward(self, x: torch.Tensor, beta_kin: torch.Tensor) -> torch.Tensor:
+        if self.kin_stage == 1:
+            h = self.stage2(self.stage1(torch.cat([x, beta_kin], dim=-1)))
+        else:
+            h = self.stage2(torch.cat([self.stage1(x), beta_kin], dim=-1))
+        return self.output(h).squeeze(-1)
+
+    def linear_layers(self) -> list[nn.Linear]:
+        """The dense layers in order (stage 1, stage 2, output)."""
+        return [m for m in (*self.stage1, *self.stage2, self.output) if isinstance(m, nn.Linear)]
+
+    @property
+    def inject_layer(self) -> int:
+        """Index (into :meth:`linear_layers`) of the layer whose input includes β_kin."""
+        return 0 if self.kin_stage == 1 else len(self.stage1) // 2
+
+
+class HybridGRU(nn.Module):
+    """Graber et al. (2019) style recurrent observer: projection -> GRU -> head.
+
+    ``forward(x, h0=None)``: ``x`` (batch, time, n_inputs) standardised features, ``h0``
+    (1, batch, hidden) or None (zeros). Returns (β̂ (batch, time) standardised, h_n).
+    """
+
+    def __init__(self, n_inputs: int, hidden: int = 64, projection: int = 64,
+                 head: Sequence[int] = (32,)) -> None:
+        super().__init__()
+        self.n_inputs = int(n_inputs)
+        self.projection = nn.Sequential(nn.Linear(self.n_inputs, int(projection)), nn.Tanh())
+        self.gru = nn.GRU(int(projection), int(hidden), num_layers=1, batch_first=True)
+        self.head, n = _dense_tanh(head, int(hidden))
+        self.output = nn.Linear(n, 1)
+        xavier_init_(self)
+
+    def forward(self, x: torch.Tensor,
+                h0: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        seq, h_n = self.gru(self.projection(x), h0)
+        return self.output(self.head(seq)).squeeze(-1), h_n

@@ -1,0 +1,94 @@
+"""Training configuration: one frozen dataclass, named presets, nothing global.
+
+Presets (``preset="paper"`` or ``"quick"`` in the observers' constructors; every field can be
+overridden by a keyword argument):
+
+* ``"paper"`` — hybrid MLP as in the paper (Section V-B): Adam, 30 epochs, batch 64, L2 rate
+  1e-5; learning rate 1e-3 (Adam's default: the paper gives none); no early stopping.
+* ``"quick"`` — a few epochs, for tests and quick benchmarks (seconds on ~40 k samples).
+
+The hybrid GRU has its own presets (:data:`GRU_PRESETS`): the paper does not say how it trained
+its GRU baseline, so the values are ours (see :mod:`sideslip.observers.learned.gru`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+from ..errors import ConfigError
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """How a network is trained (not what it is: layer sizes live with the observer)."""
+
+    #: Passes over the training samples.
+    epochs: int = 30
+    #: Samples (MLP) or chunks (GRU) per optimiser step.
+    batch_size: int = 64
+    #: Adam step size.
+    lr: float = 1e-3
+    #: L2 regularisation rate λ. Implemented as Adam's (coupled) ``weight_decay``: λ·θ is added
+    #: to the gradient of every parameter, i.e. the loss MSE + (λ/2)·Σθ².
+    weight_decay: float = 1e-5
+    #: Seed of the initialisation, the shuffling and the chunk offsets.
+    seed: int = 0
+    #: Intra-op threads while training (1: small nets are faster on one thread).
+    num_threads: int = 1
+    #: Stop when the validation loss has not improved for this many epochs (None: never; the
+    #: best-validation weights are restored when it stops).
+    early_stopping_patience: int | None = None
+    #: Global gradient-norm clip (None: none). Used by the GRU.
+    grad_clip: float | None = None
+    #: Show a tqdm progress bar with the loss.
+    progress: bool = True
+    #: MLP training kernel: "numba" (one compiled epoch, rational float32 tanh), "numpy"
+    #: (the same steps from Python, exact tanh), or "auto" (numba where installed).
+    mlp_kernel: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.batch_size < 1:
+            raise ConfigError(f"epochs and batch_size must be ≥ 1, got {self.epochs}, "
+                              f"{self.batch_size}")
+        if not self.lr > 0 or self.weight_decay < 0:
+            raise ConfigError(f"lr must be > 0 and weight_decay ≥ 0, got {self.lr}, "
+                              f"{self.weight_decay}")
+        if self.num_threads < 1:
+            raise ConfigError(f"num_threads must be ≥ 1, got {self.num_threads}")
+        if self.mlp_kernel not in ("auto", "numba", "numpy"):
+            raise ConfigError(f"mlp_kernel must be 'auto', 'numba' or 'numpy', got "
+                              f"{self.mlp_kernel!r}")
+        if self.early_stopping_patience is not None and self.early_stopping_patience < 1:
+            raise ConfigError("early_stopping_patience must be None or ≥ 1")
+
+    def replace(self, **changes: Any) -> TrainConfig:
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+TRAIN_FIELDS = frozenset(f.name for f in dataclasses.fields(TrainConfig))
+
+MLP_PRESETS: dict[str, TrainConfig] = {
+    "paper": TrainConfig(epochs=30, batch_size=64, lr=1e-3, weight_decay=1e-5),
+    "quick": TrainConfig(epochs=4, batch_size=64, lr=2e-3, weight_decay=1e-5),
+}
+
+GRU_PRESETS: dict[str, TrainConfig] = {
+    "paper": TrainConfig(epochs=40, batch_size=16, lr=2e-3, weight_decay=1e-5, grad_clip=1.0),
+    "quick": TrainConfig(epochs=3, batch_size=16, lr=3e-3, weight_decay=1e-5, grad_clip=1.0),
+}
+
+
+def resolve(presets: dict[str, TrainConfig], preset: str,
+            overrides: dict[str, Any]) -> TrainConfig:
+    """The preset ``preset`` with the training fields of ``overrides`` applied."""
+    try:
+        base = presets[preset]
+    except KeyError:
+        raise ConfigError(f"unknown training preset {preset!r}; available: "
+                          f"{', '.join(presets)}") from None
+    return base.replace(**{k: v for k, v in overrides.items() if k in TRAIN_FIELDS})
