@@ -112,9 +112,15 @@ def test_inputs_outside_the_training_envelope_are_flagged(trained):
     rec = turning_recording(n=400, seed=6)
     ay = np.array(rec["ay_mps2"])
     ay[100:120] = 25.0  # ~2.5 g: far outside a training range of ±3.4 m/s²
-    est = trained.estimate(rec.with_channels(ay_mps2=ay))
+    bad = rec.with_channels(ay_mps2=ay)
+    est = trained.estimate(bad)
     assert not est.valid[100:120].any()
-    assert est.valid[:100].all() and est.valid[130:].all()
+    # the envelope check alone (the observer's own validity) clears right after the fault;
+    # the shared input monitor keeps flagging while its 2 s ay − v·r average decays
+    own = trained._estimate(bad)
+    assert own.valid[:100].all() and own.valid[130:].all()
+    assert est.valid[:100].all() and est.valid[300:].all()
+    assert est.diagnostics["input_faults"][120:130].any()
 
 
 def test_statistics_come_from_the_training_split_only():

@@ -23,8 +23,13 @@ from numpy.typing import NDArray
 
 from ..artifacts import load_artifact, save_artifact
 from ..errors import ArtifactError, ConfigError, NotFittedError
+from ..signals.monitor import ALL_FAULTS, NONFINITE, InputMonitor
 from ..signals.recording import Recording
+from ..signals.schema import IN_CAR, WHEEL_SPEEDS
 from ..vehicle.presets import VehicleParams, get_vehicle
+
+#: The rate observers run at (paper: 50 Hz in-car sensors); streaming assumes it.
+OBSERVER_RATE_HZ = 50.0
 
 FloatArray = NDArray[np.float64]
 
@@ -122,17 +127,91 @@ class Observer(ABC):
                                  "call fit(train_recordings) or load a trained artifact")
 
     # ------------------------------------------------------------ estimation
-    @abstractmethod
+    #: Input-monitor bits that make this observer's output invalid (see
+    #: :mod:`sideslip.signals.monitor`); subclasses that read fewer inputs narrow it.
+    monitor_bits: ClassVar[int] = ALL_FAULTS
+
     def estimate(self, recording: Recording) -> Estimate:
-        """β̂ over a whole recording (vectorised where the observer allows it)."""
+        """β̂ over a whole recording, with the shared input monitor's verdict in ``valid``.
 
-    @abstractmethod
+        ``diagnostics["input_faults"]`` holds the monitor's fault bits per sample. A recording
+        with non-finite inputs is run sample by sample (:meth:`step` holds the last estimate
+        over such samples and flags them), so batch and streaming always agree.
+        """
+        self._check_fitted()
+        if not self._inputs_finite(recording):
+            est = self.estimate_streaming(recording)
+        else:
+            est = self._estimate(recording)
+        flags = self._monitor_flags(recording)
+        bad = (flags & self.monitor_bits) != 0
+        assert est.valid is not None
+        diags = dict(est.diagnostics)
+        diags["input_faults"] = flags.astype(np.float64)
+        return Estimate(est.t_s, est.beta_rad, est.sigma_rad, est.valid & ~bad, diags,
+                        observer=est.observer or self.name)
+
     def reset(self) -> None:
-        """Reset the streaming state to the start of a drive."""
+        """Reset the streaming state (observer and input monitor) to the start of a drive."""
+        self._monitor = None
+        self._last_beta = 0.0
+        self._reset()
+
+    def step(self, sample: Mapping[str, float]) -> StepResult:
+        """Process one sample (``{channel: value}`` incl. ``t_s``); return β̂ at that time.
+
+        A sample with a non-finite input is not passed to the observer: the last estimate is
+        held and flagged invalid.
+        """
+        self._check_fitted()
+        if getattr(self, "_monitor", None) is None:
+            self._monitor = self._new_monitor(sample)
+        bits = self._monitor.step(sample) if self._monitor is not None else 0
+        if bits & NONFINITE or not self._sample_finite(sample):
+            return StepResult(float(getattr(self, "_last_beta", 0.0)), float("nan"), False)
+        out = self._step(sample)
+        self._last_beta = out.beta_rad
+        return StepResult(out.beta_rad, out.sigma_rad,
+                          bool(out.valid) and not (bits & self.monitor_bits))
 
     @abstractmethod
-    def step(self, sample: Mapping[str, float]) -> StepResult:
-        """Process one sample (``{channel: value}`` incl. ``t_s``) and return β̂ at that time."""
+    def _estimate(self, recording: Recording) -> Estimate:
+        """The observer's own batch estimate (vectorised where it allows it)."""
+
+    @abstractmethod
+    def _reset(self) -> None:
+        """Reset the observer's own streaming state."""
+
+    @abstractmethod
+    def _step(self, sample: Mapping[str, float]) -> StepResult:
+        """The observer's own streaming step (inputs are finite here)."""
+
+    def _monitored_channels(self, names: tuple[str, ...] | set[str]) -> bool:
+        have = set(names)
+        speed = set(WHEEL_SPEEDS) <= have or "speed_mps" in have
+        return speed and {"ax_mps2", "ay_mps2", "yaw_rate_radps", "steer_angle_rad"} <= have
+
+    def _new_monitor(self, sample: Mapping[str, float]) -> InputMonitor | None:
+        if not self._monitored_channels(set(sample)):
+            return None
+        return InputMonitor(self.vehicle, OBSERVER_RATE_HZ)
+
+    def _monitor_flags(self, recording: Recording) -> NDArray[np.int32]:
+        if not self._monitored_channels(recording.names):
+            return np.zeros(len(recording), dtype=np.int32)
+        return InputMonitor(self.vehicle, recording.meta.rate_hz).flags(recording)
+
+    def _read_channels(self, names: tuple[str, ...] | list[str]) -> list[str]:
+        chans = list(self.input_channels())
+        return chans if chans else [n for n in names if n in IN_CAR]
+
+    def _inputs_finite(self, recording: Recording) -> bool:
+        return all(bool(np.all(np.isfinite(recording[c])))
+                   for c in self._read_channels(recording.names) if c in recording)
+
+    def _sample_finite(self, sample: Mapping[str, float]) -> bool:
+        return all(np.isfinite(sample[c]) for c in self._read_channels(list(sample))
+                   if c in sample)
 
     def estimate_streaming(self, recording: Recording) -> Estimate:
         """:meth:`estimate` computed by :meth:`reset` + :meth:`step` over every sample."""

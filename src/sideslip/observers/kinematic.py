@@ -14,6 +14,7 @@ from collections.abc import Mapping
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..signals.monitor import NONFINITE, STEERING
 from ..signals.recording import Recording
 from ..vehicle.presets import VehicleParams
 from .base import Estimate, Observer, StepResult
@@ -34,6 +35,8 @@ class KinematicObserver(Observer):
     """β̂ = β_kin(δ). Needs only the steering angle; nothing to fit; stateless."""
 
     name = "kinematic"
+    #: β_kin reads only δ: only a steering fault makes it invalid.
+    monitor_bits = STEERING | NONFINITE
 
     def __init__(self, vehicle: VehicleParams) -> None:
         super().__init__(vehicle)
@@ -41,14 +44,14 @@ class KinematicObserver(Observer):
     def input_channels(self) -> tuple[str, ...]:
         return ("steer_angle_rad",)
 
-    def estimate(self, recording: Recording) -> Estimate:
+    def _estimate(self, recording: Recording) -> Estimate:
         d = recording["steer_angle_rad"]
         beta = kinematic_sideslip_for(self.vehicle, d)
         return Estimate(recording.t_s, beta, valid=np.isfinite(beta), observer=self.name)
 
-    def reset(self) -> None:
+    def _reset(self) -> None:
         pass
 
-    def step(self, sample: Mapping[str, float]) -> StepResult:
+    def _step(self, sample: Mapping[str, float]) -> StepResult:
         b = float(kinematic_sideslip_for(self.vehicle, sample["steer_angle_rad"]))
         return StepResult(b, float("nan"), bool(np.isfinite(b)))

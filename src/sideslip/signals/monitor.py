@@ -40,6 +40,7 @@ from .recording import Recording
 from .schema import WHEEL_SPEEDS
 
 NONFINITE, WHEEL_SPEED, STUCK, SPIKE, IMU_CONSISTENCY, STEERING = (1, 2, 4, 8, 16, 32)
+ALL_FAULTS = NONFINITE | WHEEL_SPEED | STUCK | SPIKE | IMU_CONSISTENCY | STEERING
 FLAG_NAMES = {NONFINITE: "nonfinite", WHEEL_SPEED: "wheel_speed", STUCK: "stuck",
               SPIKE: "spike", IMU_CONSISTENCY: "imu_consistency", STEERING: "steering"}
 

@@ -42,6 +42,11 @@ class TrainConfig:
     early_stopping_patience: int | None = None
     #: Global gradient-norm clip (None: none). Used by the GRU.
     grad_clip: float | None = None
+    #: Training budget in sample-steps (samples × epochs); the number of epochs is reduced
+    #: to fit it on large data sets (None: no budget). Used by the GRU, whose epochs cost
+    #: ≈ 40 µs per sample on one core: the budget keeps the paper-sized benchmark within its
+    #: time limit while leaving the small real logs at their full epoch count.
+    max_samples_seen: int | None = None
     #: Show a tqdm progress bar with the loss.
     progress: bool = True
     #: MLP training kernel: "numba" (one compiled epoch, rational float32 tanh), "numpy"
@@ -60,6 +65,8 @@ class TrainConfig:
         if self.mlp_kernel not in ("auto", "numba", "numpy"):
             raise ConfigError(f"mlp_kernel must be 'auto', 'numba' or 'numpy', got "
                               f"{self.mlp_kernel!r}")
+        if self.max_samples_seen is not None and self.max_samples_seen < 1:
+            raise ConfigError("max_samples_seen must be None or ≥ 1")
         if self.early_stopping_patience is not None and self.early_stopping_patience < 1:
             raise ConfigError("early_stopping_patience must be None or ≥ 1")
 
@@ -78,7 +85,8 @@ MLP_PRESETS: dict[str, TrainConfig] = {
 }
 
 GRU_PRESETS: dict[str, TrainConfig] = {
-    "paper": TrainConfig(epochs=40, batch_size=16, lr=2e-3, weight_decay=1e-5, grad_clip=1.0),
+    "paper": TrainConfig(epochs=40, batch_size=16, lr=2e-3, weight_decay=1e-5, grad_clip=1.0,
+                         max_samples_seen=6_000_000),
     "quick": TrainConfig(epochs=3, batch_size=16, lr=3e-3, weight_decay=1e-5, grad_clip=1.0),
 }
 

@@ -323,7 +323,10 @@ def train_mlp(model: Any, train: MLPData, validation: MLPData | None, config: Tr
     epoch_kernel = _numba_epoch(config.mlp_kernel)
     t0 = time.perf_counter()
     with thread_limit(config.num_threads):
-        bar = tqdm(range(config.epochs), desc=desc, disable=not config.progress, leave=False)
+        epochs = config.epochs
+        if config.max_samples_seen is not None:
+            epochs = max(1, min(epochs, config.max_samples_seen // hist.n_train))
+        bar = tqdm(range(epochs), desc=desc, disable=not config.progress, leave=False)
         for epoch in bar:
             perm = rng.permutation(n)
             xs, es, ys = train.x[perm], train.extra[perm], train.y[perm]
@@ -468,7 +471,10 @@ def train_sequence(model: torch.nn.Module, train: Sequence[SequenceData],
     t0 = time.perf_counter()
     n_seen = 0
     with thread_limit(config.num_threads):
-        bar = tqdm(range(config.epochs), desc=desc, disable=not config.progress, leave=False)
+        epochs = config.epochs
+        if config.max_samples_seen is not None:
+            epochs = max(1, min(epochs, config.max_samples_seen // hist.n_train))
+        bar = tqdm(range(epochs), desc=desc, disable=not config.progress, leave=False)
         for epoch in bar:
             model.train()
             xc, yc, mc = make_chunks(train, chunk_len, rng)

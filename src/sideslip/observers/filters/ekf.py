@@ -296,7 +296,7 @@ class EKFDBMObserver(Observer):
         kn.ekf_run(*inputs, prm, kn.new_state(), out)  # type: ignore[call-arg]  # numba
         return out
 
-    def estimate(self, recording: Recording) -> Estimate:
+    def _estimate(self, recording: Recording) -> Estimate:
         out = self._run(self._inputs(recording), self._prm)
         mode = out[kn.O_MODE]
         beta = out[kn.O_BETA]
@@ -314,10 +314,10 @@ class EKFDBMObserver(Observer):
         return Estimate(recording.t_s, beta.copy(), out[kn.O_SIGMA].copy(), valid, diag,
                         observer=self.name)
 
-    def reset(self) -> None:
+    def _reset(self) -> None:
         self._stream = kn.new_state()
 
-    def step(self, sample: Mapping[str, float]) -> StepResult:
+    def _step(self, sample: Mapping[str, float]) -> StepResult:
         d = np.array([sample["steer_angle_rad"]], dtype=np.float64)
         one = (np.array([sample["t_s"]], dtype=np.float64), d,
                np.array([sample_speed(dict(sample), self.vehicle)], dtype=np.float64),

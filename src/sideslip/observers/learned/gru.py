@@ -158,7 +158,7 @@ class HybridGRUObserver(LearnedObserver):
         assert self._y_stats is not None
         return self._y_stats.inverse(raw[:, None])[:, 0]
 
-    def estimate(self, recording: Recording) -> Estimate:
+    def _estimate(self, recording: Recording) -> Estimate:
         self._check_recording(recording)
         assert self._in_stats is not None and self._weights is not None
         f = self._features(recording)
@@ -171,16 +171,16 @@ class HybridGRUObserver(LearnedObserver):
         return Estimate(recording.t_s, beta, None, valid,
                         diagnostics={"beta_dot_kin_radps": f[:, -1]}, observer=self.name)
 
-    def reset(self) -> None:
+    def _reset(self) -> None:
         self._checked_stream = False
         self._h = np.zeros(int(self.options["hidden"]))
         self._k = 0
 
-    def step(self, sample: Mapping[str, float]) -> StepResult:
+    def _step(self, sample: Mapping[str, float]) -> StepResult:
         self._check_sample(sample)
         assert self._in_stats is not None and self._weights is not None
         if self._h.size != self._weights.hidden:
-            self.reset()
+            self._reset()
             self._checked_stream = True
         rate = sample_rate_input(sample, self.vehicle,
                                  small_angle=bool(self.options["small_angle"]),

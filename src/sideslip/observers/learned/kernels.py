@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -40,8 +41,33 @@ def mlp_forward(layers: Sequence[Dense], inject_at: int, x: FloatArray,
     return a[:, 0]
 
 
-def _sigmoid(x: FloatArray) -> FloatArray:
-    return 0.5 * (1.0 + np.tanh(0.5 * x))  # = 1/(1+e^-x), without overflow warnings
+@numba.njit(cache=True)
+def _gru_scan(gi, h0, w_hh, b_hh):  # noqa: ANN001, ANN202 - numba kernel
+    """The GRU recurrence over precomputed input gates ``gi`` (n, 3H) from state ``h0`` (H,).
+
+    Written out as loops (one compiled kernel for batch and streaming, so both give the same
+    bits; ≈ 40× faster than a Python loop over NumPy cells). Returns the states (n, H).
+    """
+    n, h3 = gi.shape
+    nh = h3 // 3
+    hs = np.empty((n, nh))
+    h = h0.copy()
+    gh = np.empty(h3)
+    for k in range(n):
+        for j in range(h3):
+            gh[j] = b_hh[j]
+        for i in range(nh):
+            hi = h[i]
+            for j in range(h3):
+                gh[j] += hi * w_hh[i, j]
+        for j in range(nh):
+            r = 0.5 * (1.0 + np.tanh(0.5 * (gi[k, j] + gh[j])))
+            z = 0.5 * (1.0 + np.tanh(0.5 * (gi[k, nh + j] + gh[nh + j])))
+            c = np.tanh(gi[k, 2 * nh + j] + r * gh[2 * nh + j])
+            hs[k, j] = (1.0 - z) * c + z * h[j]
+        for j in range(nh):
+            h[j] = hs[k, j]
+    return hs
 
 
 @dataclass(frozen=True)
@@ -88,12 +114,8 @@ class GRUWeights:
 
     def cell(self, gi: FloatArray, h: FloatArray) -> FloatArray:
         """One GRU step from precomputed input gates ``gi`` (3H,) and state ``h`` (H,)."""
-        n_h = self.hidden
-        gh = h @ self.w_hh + self.b_hh
-        r = _sigmoid(gi[:n_h] + gh[:n_h])
-        z = _sigmoid(gi[n_h:2 * n_h] + gh[n_h:2 * n_h])
-        n = np.tanh(gi[2 * n_h:] + r * gh[2 * n_h:])
-        return (1.0 - z) * n + z * h
+        return _gru_scan(np.ascontiguousarray(gi, dtype=np.float64)[None, :],
+                         np.asarray(h, dtype=np.float64), self.w_hh, self.b_hh)[0]
 
     def output(self, hs: FloatArray) -> FloatArray:
         """Regression head on hidden states ``hs`` (n, H) -> (n,)."""
@@ -107,10 +129,7 @@ class GRUWeights:
 
     def run(self, x: FloatArray, h0: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
         """The GRU over a whole sequence ``x`` (n, in): (β̂ (n,), final hidden state)."""
-        gi = self.input_gates(x)
+        gi = np.ascontiguousarray(self.input_gates(x))
         h = np.zeros(self.hidden) if h0 is None else np.asarray(h0, dtype=np.float64)
-        hs = np.empty((x.shape[0], self.hidden))
-        for k in range(x.shape[0]):
-            h = self.cell(gi[k], h)
-            hs[k] = h
-        return self.output(hs), h
+        hs = _gru_scan(gi, h, self.w_hh, self.b_hh)
+        return self.output(hs), (hs[-1].copy() if hs.shape[0] else h)

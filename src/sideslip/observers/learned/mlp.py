@@ -148,7 +148,7 @@ class HybridMLPObserver(LearnedObserver):
         return self
 
     # ------------------------------------------------------------ estimation
-    def estimate(self, recording: Recording) -> Estimate:
+    def _estimate(self, recording: Recording) -> Estimate:
         self._check_recording(recording)
         assert self._in_stats is not None
         f = self._features(recording)
@@ -158,10 +158,10 @@ class HybridMLPObserver(LearnedObserver):
         return Estimate(recording.t_s, beta, None, valid,
                         diagnostics={"beta_kin_rad": f[:, -1]}, observer=self.name)
 
-    def reset(self) -> None:
+    def _reset(self) -> None:
         self._checked_stream = False
 
-    def step(self, sample: Mapping[str, float]) -> StepResult:
+    def _step(self, sample: Mapping[str, float]) -> StepResult:
         self._check_sample(sample)
         assert self._in_stats is not None
         f = np.array([[*(sample[c] for c in self._channels),
