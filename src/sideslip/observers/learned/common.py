@@ -73,6 +73,8 @@ class LearnedObserver(Observer):
     presets: ClassVar[dict[str, TrainConfig]] = {}
     #: Architecture/feature keyword arguments and their defaults (besides training fields).
     model_defaults: ClassVar[dict[str, Any]] = {}
+    #: Name of the model-derived input appended to the measurements (in messages).
+    extra_feature: ClassVar[str] = "β_kin"
 
     def __init__(self, vehicle: VehicleParams, *, preset: str = "paper", **config: Any) -> None:
         super().__init__(vehicle)
@@ -158,3 +160,35 @@ class LearnedObserver(Observer):
 
     def _sample_speed(self, sample: Mapping[str, float]) -> float:
         return sample_speed(dict(sample), self.vehicle)
+
+    # ------------------------------------------------------------ persistence
+    def _new_model(self) -> torch.nn.Module:
+        raise NotImplementedError
+
+    def _refresh_inference(self) -> None:
+        raise NotImplementedError
+
+    def _get_state(self) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
+        assert self.model is not None and self._in_stats is not None
+        assert self._y_stats is not None
+        arrays = {**state_arrays(self.model), **self._in_stats.to_arrays("inputs"),
+                  **self._y_stats.to_arrays("target")}
+        return arrays, {**self._info, "channels": list(self._channels)}
+
+    def _set_state(self, arrays: dict[str, NDArray[Any]], info: dict[str, Any]) -> None:
+        try:
+            self._channels = tuple(info["channels"])
+            self._in_stats = Standardizer.from_arrays(arrays, "inputs")
+            self._y_stats = Standardizer.from_arrays(arrays, "target")
+        except KeyError as e:
+            raise ArtifactError(f"{self.name} artifact lacks {e}") from None
+        if self._in_stats.mean.shape != (len(self._channels) + 1,):
+            raise ArtifactError(f"{self.name} artifact: input statistics for "
+                                f"{self._in_stats.mean.shape} columns, channels "
+                                f"{list(self._channels)} + {self.extra_feature}")
+        self.model = self._new_model()
+        load_state_arrays(self.model, arrays)
+        self.model.eval()
+        self._refresh_inference()
+        self._info = {k: v for k, v in info.items() if k != "channels"}
+        self._fitted = True

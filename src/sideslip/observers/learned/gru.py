@@ -43,7 +43,7 @@ from typing import Any, ClassVar, Self
 import numpy as np
 from numpy.typing import NDArray
 
-from ...errors import ArtifactError, ConfigError
+from ...errors import ConfigError
 from ...signals.recording import Recording
 from ...training.config import GRU_PRESETS, TrainConfig
 from ...training.features import (
@@ -55,7 +55,7 @@ from ...training.features import (
 from ...training.loop import SequenceData, TrainHistory, seed_everything, train_sequence
 from ...vehicle.presets import VehicleParams
 from ..base import Estimate, StepResult
-from .common import LearnedObserver, common_channels, load_state_arrays, state_arrays
+from .common import LearnedObserver, common_channels
 from .kernels import GRUWeights
 from .networks import HybridGRU
 
@@ -70,6 +70,7 @@ class HybridGRUObserver(LearnedObserver):
     """
 
     name: ClassVar[str] = "hybrid-gru"
+    extra_feature: ClassVar[str] = "β̇_kin"
     presets: ClassVar[dict[str, TrainConfig]] = GRU_PRESETS
     model_defaults: ClassVar[dict[str, Any]] = {
         "hidden": 64, "projection": 64, "head": (32,), "chunk_len": 100, "burn_in": 10,
@@ -194,29 +195,3 @@ class HybridGRUObserver(LearnedObserver):
         valid = bool(inside[0]) and np.isfinite(beta) and self._k >= self.options["warmup_steps"]
         self._k += 1
         return StepResult(beta, float("nan"), bool(valid))
-
-    # ------------------------------------------------------------ persistence
-    def _get_state(self) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
-        assert self.model is not None and self._in_stats is not None
-        assert self._y_stats is not None
-        arrays = {**state_arrays(self.model), **self._in_stats.to_arrays("inputs"),
-                  **self._y_stats.to_arrays("target")}
-        return arrays, {**self._info, "channels": list(self._channels)}
-
-    def _set_state(self, arrays: dict[str, NDArray[Any]], info: dict[str, Any]) -> None:
-        try:
-            self._channels = tuple(info["channels"])
-            self._in_stats = Standardizer.from_arrays(arrays, "inputs")
-            self._y_stats = Standardizer.from_arrays(arrays, "target")
-        except KeyError as e:
-            raise ArtifactError(f"{self.name} artifact lacks {e}") from None
-        if self._in_stats.mean.shape != (len(self._channels) + 1,):
-            raise ArtifactError(f"{self.name} artifact: input statistics for "
-                                f"{self._in_stats.mean.shape} columns, channels "
-                                f"{list(self._channels)} + β̇_kin")
-        self.model = self._new_model()
-        load_state_arrays(self.model, arrays)
-        self.model.eval()
-        self._refresh_inference()
-        self._info = {k: v for k, v in info.items() if k != "channels"}
-        self._fitted = True

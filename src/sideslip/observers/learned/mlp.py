@@ -36,7 +36,7 @@ from typing import Any, ClassVar, Self
 import numpy as np
 from numpy.typing import NDArray
 
-from ...errors import ArtifactError, ConfigError
+from ...errors import ConfigError
 from ...observers.kinematic import kinematic_sideslip_for
 from ...signals.recording import Recording
 from ...training.config import MLP_PRESETS, TrainConfig
@@ -44,7 +44,7 @@ from ...training.features import Standardizer, kinematic_input, training_mask
 from ...training.loop import MLPData, TrainHistory, seed_everything, train_mlp
 from ...vehicle.presets import VehicleParams
 from ..base import Estimate, StepResult
-from .common import LearnedObserver, common_channels, load_state_arrays, state_arrays
+from .common import LearnedObserver, common_channels
 from .kernels import Dense, dense_layers, mlp_forward
 from .networks import PAPER_STAGE1, PAPER_STAGE2, HybridMLP
 
@@ -170,32 +170,6 @@ class HybridMLPObserver(LearnedObserver):
         beta = self._predict(xs)
         valid = self._valid(xs, np.array([self._sample_speed(sample)]), beta)
         return StepResult(float(beta[0]), float("nan"), bool(valid[0]))
-
-    # ------------------------------------------------------------ persistence
-    def _get_state(self) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
-        assert self.model is not None and self._in_stats is not None
-        assert self._y_stats is not None
-        arrays = {**state_arrays(self.model), **self._in_stats.to_arrays("inputs"),
-                  **self._y_stats.to_arrays("target")}
-        return arrays, {**self._info, "channels": list(self._channels)}
-
-    def _set_state(self, arrays: dict[str, NDArray[Any]], info: dict[str, Any]) -> None:
-        try:
-            self._channels = tuple(info["channels"])
-            self._in_stats = Standardizer.from_arrays(arrays, "inputs")
-            self._y_stats = Standardizer.from_arrays(arrays, "target")
-        except KeyError as e:
-            raise ArtifactError(f"{self.name} artifact lacks {e}") from None
-        if self._in_stats.mean.shape != (len(self._channels) + 1,):
-            raise ArtifactError(f"{self.name} artifact: input statistics for "
-                                f"{self._in_stats.mean.shape} columns, channels "
-                                f"{list(self._channels)} + β_kin")
-        self.model = self._new_model()
-        load_state_arrays(self.model, arrays)
-        self.model.eval()
-        self._refresh_inference()
-        self._info = {k: v for k, v in info.items() if k != "channels"}
-        self._fitted = True
 
 
 class HybridMLPStage1Observer(HybridMLPObserver):
