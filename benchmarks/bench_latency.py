@@ -4,7 +4,28 @@ Targets (issue 7): hybrid MLP streaming ≤ 20 µs per step via onnxruntime, bat
 samples/s; EKF step ≤ 10 µs. Prints medians of several repeats and the ratio against each
 target measured in the same run.
 
-    python benchmarks/bench_latency.py [--repeats 5] [--steps 2000]
+    python benchmarks/bench_latency.py [--repeats 5] [--steps 2000] [--batch-n 200000]
+
+Every figure is given twice: wall-clock time and the CPU time of the benchmarking thread
+(``time.thread_time``; onnxruntime runs with one intra-op thread, i.e. in the calling thread,
+numba's kernels are single-threaded). On a machine shared with other jobs the wall clock
+includes time when the process was not scheduled; the CPU time is what one core of this
+machine spends. Two reference rows calibrate the machine: an onnxruntime graph with a single
+Identity node (the floor of one ``run``), and a plain float32 MLP with the paper's layer sizes
+(8-16-32-64-128-32-16-1, tanh; no standardisation, β_kin or validity) run the same way — the
+"single-sample run of a similar MLP" that the issue quotes at 13.6 µs, so ``ref ×`` in the
+last column shows how much slower this machine is than the one the targets were set on.
+
+Rows "(onnxruntime)" are files written by :func:`sideslip.export.onnx.export_onnx` and run by
+:class:`~sideslip.export.onnx.OnnxStepper` (IOBinding, preallocated buffers): "step" is
+``OnnxStepper.step(sample_dict)`` incl. copying the dict into the input buffer, "batch" is
+``run_batch(recording)``. "+valid" graphs also compute the observer's validity flags; "β only"
+graphs were exported with ``validity=False``; "opset 20" reduces the validity flags with a
+bool ReduceMin (two nodes fewer than the int32 detour that opset 17 needs); "input monitor"
+runs the shared causal input monitor beside the graph (``OnnxStepper(monitor=True)``), so that
+``valid`` equals the observer's. The default export is float32, opset 17, with validity.
+The Python ``step()`` rows of the observers include that input monitor (the base class runs
+it on every step).
 """
 
 from __future__ import annotations
@@ -15,21 +36,28 @@ import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from conftest import turning_recording  # noqa: E402
+from sideslip.errors import ConfigError  # noqa: E402
 from sideslip.observers import make_observer  # noqa: E402
 from sideslip.signals import Recording  # noqa: E402
 
 torch.set_num_threads(1)
-TARGET_STEP_US = {"hybrid-mlp (onnxruntime)": 20.0, "ekf-dbm": 10.0}
-TARGET_BATCH = {"hybrid-mlp": 1e6}
+_MLP_ORT = ("hybrid-mlp (onnxruntime, +valid)", "hybrid-mlp (onnxruntime, +valid, opset 20)",
+            "hybrid-mlp (onnxruntime, β only)")
+TARGET_STEP_US = {**dict.fromkeys(_MLP_ORT, 20.0), "ekf-dbm": 10.0}
+TARGET_BATCH = dict.fromkeys(_MLP_ORT, 1e6)
+#: The issue's single-sample figure of a similar plain MLP via onnxruntime, µs.
+REFERENCE_MLP_US = 13.6
 LEARNED = ("hybrid-mlp", "hybrid-gru")
 
 
@@ -38,6 +66,94 @@ def _long(n: int) -> Recording:
     t = np.arange(sum(len(p) for p in parts)) * 0.02
     chans = {k: np.concatenate([p[k] for p in parts]) for k in parts[0].names}
     return Recording(t, chans, parts[0].meta)
+
+
+def _timed(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
+    """Median (wall s, thread-CPU s) of ``repeats`` calls of ``fn`` (after one warm-up)."""
+    fn()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        c0, t0 = time.thread_time(), time.perf_counter()
+        fn()
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
+    return statistics.median(wall), statistics.median(cpu)
+
+
+def _per_step(step: Callable[[dict[str, float]], object], reset: Callable[[], object],
+              samples: list[dict[str, float]], repeats: int) -> tuple[float, float]:
+    def run() -> None:
+        reset()
+        for s in samples:
+            step(s)
+
+    wall, cpu = _timed(run, repeats)
+    return wall / len(samples) * 1e6, cpu / len(samples) * 1e6
+
+
+def _throughput(fn: Callable[[], object], n: int, repeats: int) -> tuple[float, float]:
+    wall, cpu = _timed(fn, repeats)
+    return n / wall, n / max(cpu, 1e-12)
+
+
+def _reference_rows(repeats: int, d: Path) -> list[tuple[str, float, float, float, float]]:
+    """The Identity-graph floor and the plain paper-size MLP, single sample via IOBinding."""
+    import onnx
+    import onnxruntime as ort
+    from onnx import TensorProto, helper, numpy_helper
+
+    rng = np.random.default_rng(0)
+    sizes = [8, 16, 32, 64, 128, 32, 16, 1]
+    nodes, inits, a = [], [], "x"
+    for i in range(len(sizes) - 1):
+        inits += [numpy_helper.from_array(
+            (rng.standard_normal((sizes[i], sizes[i + 1])) / np.sqrt(sizes[i])).astype(
+                np.float32), f"w{i}"),
+            numpy_helper.from_array(np.zeros(sizes[i + 1], np.float32), f"b{i}")]
+        nodes.append(helper.make_node("Gemm", [a, f"w{i}", f"b{i}"], [f"g{i}"]))
+        a = f"g{i}"
+        if i < len(sizes) - 2:
+            nodes.append(helper.make_node("Tanh", [a], [f"t{i}"]))
+            a = f"t{i}"
+    graphs = {
+        "ref: onnxruntime Identity": ([helper.make_node("Identity", ["x"], ["y"])], [], "y", 8),
+        "ref: plain MLP (issue 13.6)": (nodes, inits, a, 1),
+    }
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = opts.inter_op_num_threads = 1
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    rows = []
+    batch_x = rng.standard_normal((4096, 8)).astype(np.float32)
+    for name, (nds, ins, out, n_out) in graphs.items():
+        g = helper.make_graph(nds, "ref", [helper.make_tensor_value_info(
+            "x", TensorProto.FLOAT, ["N", 8])], [helper.make_tensor_value_info(
+                out, TensorProto.FLOAT, ["N", n_out])], ins)
+        m = helper.make_model(g, opset_imports=[helper.make_opsetid("", 17)])
+        m.ir_version = 9
+        p = d / f"ref{len(rows)}.onnx"
+        onnx.save(m, str(p))
+        sess = ort.InferenceSession(str(p), opts, providers=["CPUExecutionProvider"])
+        x = np.zeros((1, 8), np.float32)
+        y = np.zeros((1, n_out), np.float32)
+        b = sess.io_binding()
+        b.bind_input("x", "cpu", 0, np.float32, [1, 8], x.ctypes.data)
+        b.bind_output(out, "cpu", 0, np.float32, [1, n_out], y.ctypes.data)
+        c_run, c_b = sess._sess.run_with_iobinding, b._iobinding
+        n = 2000
+
+        def loop(c_run=c_run, c_b=c_b, n=n) -> None:
+            for _ in range(n):
+                c_run(c_b, None)
+
+        wall, cpu = _timed(loop, repeats)
+
+        def batch(sess=sess, out=out) -> None:
+            for _ in range(25):
+                sess.run([out], {"x": batch_x})
+
+        thr = _throughput(batch, 25 * len(batch_x), repeats)
+        rows.append((name, wall / n * 1e6, cpu / n * 1e6, *thr))
+    return rows
 
 
 def main() -> None:
@@ -49,55 +165,82 @@ def main() -> None:
     train = [turning_recording(n=3000, seed=i, v_mps=8 + 3 * i) for i in range(4)]
     rec = _long(a.batch_n)
     samples = list(rec.slice(0, a.steps).samples())
-    rows = []
+    rows: list[tuple[str, float, float, float, float]] = []
+    notes: list[str] = []
+    tmp = tempfile.TemporaryDirectory()
+    d = Path(tmp.name)
+    rows += _reference_rows(a.repeats, d)
     for name in ("kinematic", "ekf-dbm", "hybrid-mlp", "hybrid-gru"):
-        kw = {"preset": "quick"} if name in LEARNED else {}
-        obs = make_observer(name, "stadtpilot-a6", **kw).fit(train[:3], train[3:])
-        step_us = []
-        for _ in range(a.repeats):
-            obs.reset()
-            t0 = time.perf_counter()
-            for s in samples:
-                obs.step(s)
-            step_us.append((time.perf_counter() - t0) / len(samples) * 1e6)
+        kw = {"preset": "quick", "progress": False} if name in LEARNED else {}
+        try:
+            obs = make_observer(name, "stadtpilot-a6", **kw).fit(train[:3], train[3:])
+        except (ConfigError, ImportError) as e:
+            notes.append(f"{name}: skipped, not importable here ({e})")
+            continue
+        step_us = _per_step(obs.step, obs.reset, samples, a.repeats)
         obs.estimate(rec.slice(0, 1000))  # warm-up (JIT)
-        batch = []
-        for _ in range(a.repeats):
-            t0 = time.perf_counter()
-            obs.estimate(rec)
-            batch.append(len(rec) / (time.perf_counter() - t0))
-        rows.append((name, statistics.median(step_us), statistics.median(batch)))
-        if name in ("hybrid-mlp", "hybrid-gru"):
+        thr = _throughput(lambda obs=obs: obs.estimate(rec), len(rec), a.repeats)
+        rows.append((name, *step_us, *thr))
+        if name == "hybrid-mlp":
+            model = obs.model
+            x1 = torch.zeros(1, len(obs.input_channels()))
+            b1 = torch.zeros(1, 1)
+
+            def eager(model=model, x1=x1, b1=b1) -> None:
+                with torch.no_grad():
+                    for _ in range(500):
+                        model(x1, b1)
+
+            wall, cpu = _timed(eager, a.repeats)
+            rows.append(("hybrid-mlp (torch eager net)", wall / 500 * 1e6, cpu / 500 * 1e6,
+                         float("nan"), float("nan")))
+        if name in LEARNED:
             try:
                 from sideslip.export.onnx import OnnxStepper, export_onnx
-            except ImportError:
+            except ImportError as e:
+                notes.append(f"{name} (onnxruntime): skipped ({e})")
                 continue
-            with tempfile.TemporaryDirectory() as d:
-                p = export_onnx(obs, Path(d) / "m.onnx")
-                runner = OnnxStepper(p)
-                us = []
-                for _ in range(a.repeats):
-                    runner.reset()
-                    t0 = time.perf_counter()
-                    for s in samples:
-                        runner.step(s)
-                    us.append((time.perf_counter() - t0) / len(samples) * 1e6)
-                thr = []
-                for _ in range(a.repeats):
-                    t0 = time.perf_counter()
-                    runner.run_batch(rec)
-                    thr.append(len(rec) / (time.perf_counter() - t0))
-                rows.append((f"{name} (onnxruntime)", statistics.median(us),
-                             statistics.median(thr)))
-    print(f"{'observer':<28}{'step µs':>10}{'batch samples/s':>18}   targets (ratio)")
-    for name, us, thr in rows:
-        notes = []
+            variants = [("+valid", {}), ("β only", {"validity": False})]
+            if name == "hybrid-mlp":
+                variants += [("+valid, opset 20", {"opset": 20}),
+                             ("float64 +valid", {"dtype": "float64"})]
+            else:
+                variants.append(("sequence +valid", {"sequence": True}))
+            variants.append(("+valid, input monitor", {"monitor": True}))
+            for label, opts in variants:
+                monitor = bool(opts.pop("monitor", False))
+                p = export_onnx(obs, d / f"{name}-{len(rows)}.onnx", **opts)
+                runner = OnnxStepper(p, monitor=monitor)
+                us = _per_step(runner.step, runner.reset, samples, a.repeats)
+                # the GRU cell steps through every sample: time it over a shorter log
+                brec = rec.slice(0, 20_000) if runner.is_gru and not runner.is_sequence else rec
+                thr = _throughput(lambda r=runner, b=brec: r.run_batch(b), len(brec), a.repeats)
+                rows.append((f"{name} (onnxruntime, {label})", *us, *thr))
+    tmp.cleanup()
+    ref = next(r for r in rows if r[0].startswith("ref: plain MLP"))
+    factor_wall, factor_cpu = ref[1] / REFERENCE_MLP_US, ref[2] / REFERENCE_MLP_US
+    print(f"{'observer':<50}{'step µs':>9}{'(cpu)':>8}{'batch /s':>11}{'(cpu)':>10}   "
+          "targets: ratio wall / cpu (≤ 1 meets it)")
+    for name, us, us_cpu, thr, thr_cpu in rows:
+        parts = []
         if name in TARGET_STEP_US:
-            notes.append(f"step ≤ {TARGET_STEP_US[name]:g} µs ({us / TARGET_STEP_US[name]:.2f}×)")
-        base = name.split(" ")[0]
-        if base in TARGET_BATCH and "onnx" in name or name in TARGET_BATCH:
-            notes.append(f"batch ≥ {TARGET_BATCH[base]:.0e}/s ({thr / TARGET_BATCH[base]:.2f}×)")
-        print(f"{name:<28}{us:>10.1f}{thr:>18.3g}   {'; '.join(notes)}")
+            t = TARGET_STEP_US[name]
+            parts.append(f"step ≤ {t:g} µs: {us / t:.2f}× / {us_cpu / t:.2f}×")
+        if name in TARGET_BATCH:
+            t = TARGET_BATCH[name]
+            parts.append(f"batch ≥ {t:.0e}/s: {t / thr:.2f}× / {t / thr_cpu:.2f}×")
+        print(f"{name:<50}{us:>9.1f}{us_cpu:>8.1f}{thr:>11.3g}{thr_cpu:>10.3g}   "
+              f"{'; '.join(parts)}")
+    print(f"\nmachine factor: the plain MLP takes {ref[1]:.1f} µs wall / {ref[2]:.1f} µs cpu here "
+          f"vs {REFERENCE_MLP_US} µs quoted in the issue ({factor_wall:.2f}× / "
+          f"{factor_cpu:.2f}×). Step targets scaled by it (cpu):")
+    for name, t in TARGET_STEP_US.items():
+        row = next((r for r in rows if r[0] == name), None)
+        if row is not None:
+            print(f"  {name:<50} {row[2]:.1f} µs cpu ≤ {t * factor_cpu:.1f} µs "
+                  f"({row[2] / (t * factor_cpu):.2f}×)")
+    for n in notes:
+        print("note:", n)
 
 
 if __name__ == "__main__":

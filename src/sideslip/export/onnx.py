@@ -1,0 +1,842 @@
+"""ONNX export of the learned observers, and an onnxruntime runner for the exported files.
+
+:func:`export_onnx` writes a self-contained graph that a consumer (an ECU, a C++ node) feeds
+with **raw SI measurements**: everything between the sensors and β̂ is inside the graph.
+
+Hybrid MLP (``hybrid-mlp``, ``hybrid-mlp-stage1``; paper Section V-B, Fig. 5)::
+
+    inputs   measurements (N, C)  raw SI, columns in the observer's channel order
+    graph    β_kin = atan(l_r tan δ / (l_f + l_r))                          (paper eq. 1)
+             x_s   = ([measurements, β_kin] − mean) / std                  (training split)
+             β̂_s  = out(stage2([stage1(x_s[:, :C]), x_s[:, C]]))          (or kin_stage 1)
+             β̂    = β̂_s · std_β + mean_β                      (target de-standardisation)
+    outputs  beta_rad (N,) rad;  valid (N,) bool
+
+Hybrid GRU (``hybrid-gru``; Graber et al. 2019) as a **single-step cell**; row i of the batch
+is an independent stream with its own hidden state::
+
+    inputs   measurements (N, C) raw SI;  hidden_in (1, N, H)  (zeros at the start of a drive)
+    graph    v      = max(|mean of the non-driven wheel speeds (or speed_mps)|, v_min)
+             β̇_kin = (a_y cos β_kin − a_x sin β_kin) / v − ψ̇          (small_angle: a_y − a_x β)
+             f_s    = nan_to_num(([measurements, β̇_kin] − mean) / std)
+             p      = tanh(P f_s + p₀);  h' = GRU(p, h)  (PyTorch gate order r, z, n)
+             β̂     = out(tanh(H h' + c)) · std_β + mean_β
+    outputs  beta_rad (N,) rad;  hidden_out (1, N, H);  valid (N,) bool
+
+``export_onnx(gru, path, sequence=True)`` (float32) writes the same network as a sequence
+graph instead: its T input rows are T consecutive steps of one stream (``hidden_in`` /
+``hidden_out`` (1, 1, H) the state before the first and after the last row), for batch runs
+over whole logs in a few calls (:meth:`OnnxStepper.run_batch`).
+
+``valid`` is the observer's validity without the GRU's warm-up: every standardised input inside
+the training envelope ± ``envelope_margin_sigma``, in-car speed ≥ ``min_speed_mps``, finite β̂.
+The GRU observer additionally marks its first ``warmup_steps`` steps after a reset invalid;
+a graph cannot count steps, so :class:`OnnxStepper` does (the number is in the metadata).
+
+Precision (``dtype``). The network was trained in float32; the observers infer in float64
+NumPy. ``dtype="float32"`` (default) runs the whole graph in float32: its deviation from the
+observer is ~1e-8 rad (measured: ≤ 8e-9 rad on synthetic drives, ≤ 2.9e-8 rad over the race log;
+the tests require < 1e-6 rad), so float64 is not needed for the 1e-6 rad parity, and float32
+is 1.5× faster per step and 3× in batch. ``dtype="float64"`` reproduces the observer to
+~1e-16 rad. onnxruntime has no float64 ``Atan``/``Tan`` kernel, so there β_kin is
+t = (l_r/L)·sin δ / cos δ in float64, β₀ = atan(t) in float32, and one Newton step on
+tan β − t in float64 (squares the float32 error: ~1e-8 → ~1e-16 rad); the float64 GRU cell is
+written out in elementary ops (onnxruntime's ``GRU`` is float32 only).
+
+Graph simplifications that keep the function: the target de-standardisation is folded into
+the output layer (W·std_β, b·std_β + mean_β); in kin_stage 2 the injection layer is split into
+a Gemm on h and a Gemm on the raw β_kin (with its standardisation folded in) instead of a
+concatenation; onnxruntime fuses each Gemm with its tanh. Fewer nodes: lower latency.
+
+Everything the consumer needs to know is in the model's ``metadata_props`` (keys
+``sideslip.*``, JSON values): input/output names, shapes, units and channel order, the
+vehicle, the observer and its configuration, the standardisation statistics and their origin
+(the training split), the validity rule and the package version. See :func:`read_metadata`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import operator
+import struct
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .. import __version__
+from ..errors import ArtifactError, ChannelMissingError, ConfigError, NotFittedError
+from ..signals.derived import speed_wheels
+from ..signals.recording import Recording
+from ..signals.schema import CHANNELS, WHEEL_SPEEDS
+
+FloatArray = NDArray[np.float64]
+
+#: Version of the graph interface (input/output names and metadata keys) written here.
+FORMAT_VERSION = 1
+#: Prefix of every metadata key written by :func:`export_onnx`.
+META_PREFIX = "sideslip."
+SUPPORTED = ("hybrid-mlp", "hybrid-mlp-stage1", "hybrid-gru")
+_DTYPES = ("float64", "float32")
+
+
+# ====================================================================== graph building
+class _Builder:
+    """A minimal ONNX graph builder: typed constants and auto-named nodes."""
+
+    def __init__(self, dtype: str, opset: int) -> None:
+        from onnx import TensorProto
+
+        self.np_dtype = np.dtype(dtype)
+        self.elem = TensorProto.DOUBLE if dtype == "float64" else TensorProto.FLOAT
+        self.opset = opset
+        self.nodes: list[Any] = []
+        self.inits: list[Any] = []
+        self._names: set[str] = set()
+        self._count = 0
+
+    def const(self, name: str, value: Any, dtype: Any = None) -> str:
+        """An initializer ``name`` holding ``value`` (in the graph dtype unless given)."""
+        from onnx import numpy_helper
+
+        arr = np.asarray(value, dtype=self.np_dtype if dtype is None else dtype)
+        if name in self._names:
+            raise ValueError(f"duplicate initializer {name}")
+        self._names.add(name)
+        self.inits.append(numpy_helper.from_array(np.ascontiguousarray(arr), name))
+        return name
+
+    def op(self, op_type: str, *inputs: str, n_out: int = 1, name: str | None = None,
+           **attrs: Any) -> Any:
+        from onnx import helper
+
+        self._count += 1
+        base = name or f"{op_type.lower()}_{self._count}"
+        outs = [base] if n_out == 1 else [f"{base}_{i}" for i in range(n_out)]
+        self.nodes.append(helper.make_node(op_type, list(inputs), outs, name=f"n_{base}",
+                                           **attrs))
+        return outs[0] if n_out == 1 else outs
+
+    def column(self, x: str, index: int) -> str:
+        """Column ``index`` of a (N, C) tensor as (N, 1)."""
+        key = f"col{index}"
+        if f"{key}.start" not in self._names:
+            self.const(f"{key}.start", [index], np.int64)
+            self.const(f"{key}.end", [index + 1], np.int64)
+        return self.op("Slice", x, f"{key}.start", f"{key}.end", self.axis1())
+
+    def axis1(self) -> str:
+        """The int64 constant [1] (an axes input)."""
+        if "axis1" not in self._names:
+            self.const("axis1", [1], np.int64)
+        return "axis1"
+
+    def reduce_min(self, x: str, axis: int, name: str | None = None) -> str:
+        if self.opset >= 18:
+            return self.op("ReduceMin", x, self.const(f"axes{self._count}", [axis], np.int64),
+                           keepdims=0, name=name)
+        return self.op("ReduceMin", x, axes=[axis], keepdims=0, name=name)
+
+    def dense(self, x: str, w_t: FloatArray, b: FloatArray, prefix: str, tanh: bool) -> str:
+        """x W + b as one Gemm (W stored transposed, (n_in, n_out)), then tanh
+        (onnxruntime fuses Gemm + Tanh into one kernel)."""
+        y = self.op("Gemm", x, self.const(f"{prefix}.weight_t", w_t),
+                    self.const(f"{prefix}.bias", b))
+        return self.op("Tanh", y) if tanh else y
+
+
+def _linear_arrays(layer: Any) -> tuple[FloatArray, FloatArray]:
+    """(Wᵀ, b) of an ``nn.Linear`` as float64 (exact copies of the float32 weights)."""
+    w = layer.weight.detach().cpu().numpy().astype(np.float64)
+    b = layer.bias.detach().cpu().numpy().astype(np.float64)
+    return np.ascontiguousarray(w.T), b
+
+
+def _output_layer(layer: Any, y_stats: Any) -> tuple[FloatArray, FloatArray]:
+    """The linear output layer with the target de-standardisation folded in:
+    β̂ = (h W + b)·std + mean = h (W·std) + (b·std + mean)."""
+    w, b = _linear_arrays(layer)
+    return w * y_stats.std[None, :], b * y_stats.std + y_stats.mean
+
+
+def _beta_kin(g: _Builder, delta: str, lf_m: float, lr_m: float) -> str:
+    """β_kin = atan(l_r tan δ / (l_f + l_r)) (paper eq. 1) of a (N, 1) steering angle, rad.
+
+    float32: atan(k·tan δ), k = l_r/(l_f + l_r). float64: onnxruntime lacks float64 Atan/Tan,
+    so t = k·sin δ / cos δ in float64, β₀ = atan(t) in float32, then one Newton step on
+    g(β) = tan β − t in float64: β₁ = β₀ − (tan β₀ − t)·cos²β₀ = β₀ − cos β₀·(sin β₀ − t cos β₀)
+    (quadratic convergence: ~1e-8 → ~1e-16 rad).
+    """
+    from onnx import TensorProto
+
+    k = g.const("vehicle.lr_over_wheelbase", lr_m / (lf_m + lr_m))
+    if g.np_dtype == np.float32:
+        return g.op("Atan", g.op("Mul", k, g.op("Tan", delta)), name="beta_kin_rad")
+    t = g.op("Mul", k, g.op("Div", g.op("Sin", delta), g.op("Cos", delta)))
+    b0 = g.op("Cast", g.op("Atan", g.op("Cast", t, to=TensorProto.FLOAT)),
+              to=TensorProto.DOUBLE)
+    cb = g.op("Cos", b0)
+    corr = g.op("Mul", cb, g.op("Sub", g.op("Sin", b0), g.op("Mul", t, cb)))
+    return g.op("Sub", b0, corr, name="beta_kin_rad")
+
+
+def _wheel_sum(g: _Builder, x: str, channels: tuple[str, ...], vehicle: Any) -> tuple[str, int]:
+    """Sum S of the speed wheels (N, 1), m/s, and their number n: the in-car speed of
+    :func:`sideslip.signals.derived.vehicle_speed` is S/n (non-driven axle's wheels, else
+    ``speed_mps`` with n = 1)."""
+    if all(w in channels for w in WHEEL_SPEEDS):
+        idx = [channels.index(w) for w in speed_wheels(vehicle)]
+        if idx == list(range(idx[0], idx[0] + len(idx))) and len(idx) == 2:
+            # adjacent pair (rl, rr or fl, fr): one Slice, one add — exactly a + b
+            sl = g.op("Slice", x, g.const("wheels.start", [idx[0]], np.int64),
+                      g.const("wheels.end", [idx[-1] + 1], np.int64), g.axis1())
+            return g.op("ReduceSum", sl, g.axis1(), keepdims=1), 2
+        acc = g.column(x, idx[0])
+        for i in idx[1:]:
+            acc = g.op("Add", acc, g.column(x, i))
+        return acc, len(idx)
+    return g.column(x, channels.index("speed_mps")), 1
+
+
+def _standardise(g: _Builder, f: str, stats: Any, prefix: str) -> str:
+    """(f − mean) / std with the training-split statistics (Sub, Div: as the observer)."""
+    return g.op("Div", g.op("Sub", f, g.const(f"{prefix}.mean", stats.mean[None, :])),
+                g.const(f"{prefix}.std", stats.std[None, :]), name=f"{prefix}_standardised")
+
+
+def _flat(g: _Builder, y: str, name: str) -> str:
+    if "shape.flat" not in g._names:
+        g.const("shape.flat", [-1], np.int64)
+    return g.op("Reshape", y, "shape.flat", name=name)
+
+
+def _envelope(stats: Any, margin: float, n_wheels: int,
+              min_speed: float) -> tuple[FloatArray, FloatArray]:
+    """Bounds of the check vector [x_s, |S|]: [lo − margin, n·v_min] and [hi + margin, ∞]."""
+    if not (np.all(np.isfinite(stats.lo)) and np.all(np.isfinite(stats.hi))):
+        raise ConfigError("input statistics have non-finite training ranges; cannot export "
+                          "the validity check")
+    return (np.append(stats.lo - margin, n_wheels * min_speed)[None, :],
+            np.append(stats.hi + margin, np.inf)[None, :])
+
+
+def _inside(g: _Builder, chk: str, lo: FloatArray, hi: FloatArray, name: str = "inside") -> str:
+    """(N,) bool: lo ≤ chk ≤ hi in every column, chk = [x_s, |S|] (:meth:`LearnedObserver._valid`:
+    every standardised input within the training range ± margin, and |S|/n ≥ v_min ⇔
+    |S| ≥ n·v_min, exact for n a power of two). Comparisons with NaN are false, so a NaN input
+    is invalid; ±inf inputs are outside the finite bounds. The all-columns reduction is a bool
+    ReduceMin from opset 20 on, before that via int32."""
+    from onnx import TensorProto
+
+    ok = g.op("And", g.op("GreaterOrEqual", chk, g.const("envelope.lo", lo)),
+              g.op("LessOrEqual", chk, g.const("envelope.hi", hi)))
+    if g.opset >= 20:
+        return g.reduce_min(ok, 1, name=name)
+    return g.op("Cast", g.reduce_min(g.op("Cast", ok, to=TensorProto.INT32), 1),
+                to=TensorProto.BOOL, name=name)
+
+
+def _speed_selector(channels: tuple[str, ...], vehicle: Any) -> tuple[FloatArray, int]:
+    """(C, 1) 0/1 column with x·sel = S, the sum of the speed wheels (non-driven axle, else
+    ``speed_mps``), and their number n (the in-car speed is S/n). The zeros add exactly;
+    0·NaN = NaN only where an input is non-finite, and such a sample is invalid anyway."""
+    names = (speed_wheels(vehicle) if all(w in channels for w in WHEEL_SPEEDS)
+             else ("speed_mps",))
+    sel = np.zeros((len(channels), 1))
+    sel[[channels.index(c) for c in names], 0] = 1.0
+    return sel, len(names)
+
+
+def _mlp_graph(g: _Builder, obs: Any, validity: bool) -> tuple[list[str], list[str]]:
+    """The hybrid MLP from raw measurements.
+
+    kin_stage 2 (paper): instead of concatenating [h, β_kin,s] before the injection layer, that
+    layer is split, h W_h + β_kin,s w_k + b with β_kin,s = (β_kin − m)/s, and the β_kin part
+    is one Gemm on the raw β_kin, β_kin (w_k/s) + (b − m w_k/s), fed as the bias input of the
+    Gemm on h: fewer graph nodes (latency), the same function. Stage 1 reads the standardised
+    measurements (without validity: the centred ones, 1/std folded into its first weights).
+    With validity, one standardised vector [x_s, β_kin,s, |S|] (|S| with mean 0,
+    std 1, i.e. unchanged) feeds both the envelope test and stage 1, which gets zero weight
+    rows for the columns it does not use (0·x is exactly 0).
+    """
+    from ..training.features import Standardizer  # (imports torch: export time only)
+
+    channels = tuple(obs.input_channels())
+    x = "measurements"
+    n_c = len(channels)
+    st = obs._in_stats
+    bk = _beta_kin(g, g.column(x, channels.index("steer_angle_rad")), obs.vehicle.lf_m,
+                   obs.vehicle.lr_m)
+    model = obs.model
+    if validity:
+        sel, n_w = _speed_selector(channels, obs.vehicle)
+        abs_s = g.op("Abs", g.op("MatMul", x, g.const("speed.selector", sel)))
+        chk_stats = Standardizer(np.append(st.mean, 0.0), np.append(st.std, 1.0),
+                                 st.lo, st.hi)
+        xs = _standardise(g, g.op("Concat", x, bk, abs_s, axis=1), chk_stats, "inputs")
+        unused = 1 if model.kin_stage == 1 else 2  # trailing columns stage 1 does not read
+    elif model.kin_stage == 1:
+        xs = _standardise(g, g.op("Concat", x, bk, axis=1), st, "inputs")
+        unused = 0
+    else:
+        # β only, kin_stage 2: x_s is only the input of the first layer, so the division by
+        # std goes into its weights, (x − mean)/std · W = (x − mean) · (W/std): one node less,
+        # no cancellation (the subtraction stays explicit)
+        xs = g.op("Sub", x, g.const("inputs.mean", st.mean[None, :n_c]), name="inputs_centred")
+        unused = 0
+    layers = model.linear_layers()
+    names = ([f"stage1.{2 * i}" for i in range(len(model.stage1) // 2)]
+             + [f"stage2.{2 * i}" for i in range(len(model.stage2) // 2)] + ["output"])
+    a = xs
+    for i, (layer, name) in enumerate(zip(layers, names, strict=True)):
+        last = i == len(layers) - 1
+        w, b = _output_layer(layer, obs._y_stats) if last else _linear_arrays(layer)
+        if i == 0 and unused:
+            w = np.vstack([w, np.zeros((unused, w.shape[1]))])
+        if i == 0 and not validity and model.kin_stage == 2:
+            w = w / st.std[:n_c, None]
+        if i == model.inject_layer and model.kin_stage == 2:
+            w_k = w[-1:] / st.std[n_c]
+            c = g.op("Gemm", bk, g.const(f"{name}.weight_t.beta_kin", w_k),
+                     g.const(f"{name}.bias.beta_kin", b - st.mean[n_c] * w_k[0]))
+            y = g.op("Gemm", a, g.const(f"{name}.weight_t", w[:-1]), c)
+            a = y if last else g.op("Tanh", y)
+        else:
+            a = g.dense(a, w, b, name, tanh=not last)
+    beta = _flat(g, a, "beta_rad")
+    if not validity:
+        return [beta], ["beta_rad"]
+    # β̂ is finite wherever every input is: the output layer is linear in tanh outputs and
+    # the (finite) β_kin, so no separate finiteness test is needed
+    lo, hi = _envelope(st, float(obs.options["envelope_margin_sigma"]), n_w, obs.min_speed_mps)
+    return [beta, _inside(g, xs, lo, hi, name="valid")], ["beta_rad", "valid"]
+
+
+def _gru_weights(gru: Any) -> dict[str, FloatArray]:
+    f = np.float64
+    return {k: getattr(gru, k).detach().cpu().numpy().astype(f)
+            for k in ("weight_ih_l0", "weight_hh_l0", "bias_ih_l0", "bias_hh_l0")}
+
+
+def _gru_cell(g: _Builder, p: str, gru: Any, n_h: int,
+              sequence: bool = False) -> tuple[str, str]:
+    """One GRU step (PyTorch gate order r, z, n): (h' as (N, H), hidden_out (1, N, H)).
+
+    ``sequence`` (float32 only): the N rows of ``p`` are N consecutive time steps of one
+    stream; returns (every step's h as (N, H), the last state (1, 1, H)).
+
+    float32: the ONNX ``GRU`` operator with ``linear_before_reset=1`` (PyTorch's variant);
+    its gate order is z, r, h, so the blocks are reordered. float64 (onnxruntime's GRU has no
+    float64 kernel): the equations of :class:`~sideslip.observers.learned.kernels.GRUWeights`.
+    """
+    wt = _gru_weights(gru)
+    if g.np_dtype == np.float32:
+        def zrh(a: FloatArray) -> FloatArray:
+            r, z, n = np.split(a, 3, axis=0)
+            return np.concatenate([z, r, n], axis=0)
+
+        w = g.const("gru.W", zrh(wt["weight_ih_l0"])[None])
+        r = g.const("gru.R", zrh(wt["weight_hh_l0"])[None])
+        b = g.const("gru.B", np.concatenate([zrh(wt["bias_ih_l0"]), zrh(wt["bias_hh_l0"])])[None])
+        # X of the ONNX GRU is (time, batch, in): a cell is 1 step of N streams, a sequence
+        # N steps of 1 stream
+        x3 = g.op("Unsqueeze", p, g.const("axes.step", [1 if sequence else 0], np.int64))
+        y, h_out = g.op("GRU", x3, w, r, b, "", "hidden_in", n_out=2, name="gru",
+                        hidden_size=n_h, linear_before_reset=1)
+        hidden_out = g.op("Identity", h_out, name="hidden_out")
+        return g.op("Reshape", y if sequence else hidden_out,
+                    g.const("shape.hidden2d", [-1, n_h], np.int64)), hidden_out
+    gi = g.dense(p, np.ascontiguousarray(wt["weight_ih_l0"].T), wt["bias_ih_l0"], "gru.ih",
+                 tanh=False)
+    h = g.op("Reshape", "hidden_in", g.const("shape.hidden2d", [-1, n_h], np.int64))
+    gh = g.dense(h, np.ascontiguousarray(wt["weight_hh_l0"].T), wt["bias_hh_l0"], "gru.hh",
+                 tanh=False)
+    split = g.const("split.rz_n", [2 * n_h, n_h], np.int64)
+    gi_rz, gi_n = g.op("Split", gi, split, n_out=2, axis=1)
+    gh_rz, gh_n = g.op("Split", gh, split, n_out=2, axis=1)
+    rz = g.op("Sigmoid", g.op("Add", gi_rz, gh_rz))
+    r_, z = g.op("Split", rz, g.const("split.r_z", [n_h, n_h], np.int64), n_out=2, axis=1)
+    n = g.op("Tanh", g.op("Add", gi_n, g.op("Mul", r_, gh_n)))
+    # h' = (1 − z) n + z h
+    h_new = g.op("Add", g.op("Mul", g.op("Sub", g.const("one", 1.0), z), n), g.op("Mul", z, h))
+    hidden_out = g.op("Reshape", h_new, g.const("shape.hidden3d", [1, -1, n_h], np.int64),
+                      name="hidden_out")
+    return h_new, hidden_out
+
+
+def _gru_graph(g: _Builder, obs: Any, validity: bool,
+               sequence: bool = False) -> tuple[list[str], list[str]]:
+    channels = tuple(obs.input_channels())
+    o = obs.options
+    x = "measurements"
+    n_h = int(o["hidden"])
+    col = {c: g.column(x, channels.index(c)) for c in ("ax_mps2", "ay_mps2", "yaw_rate_radps",
+                                                        "steer_angle_rad")}
+    bk = _beta_kin(g, col["steer_angle_rad"], obs.vehicle.lf_m, obs.vehicle.lr_m)
+    s, n_w = _wheel_sum(g, x, channels, obs.vehicle)
+    abs_s = g.op("Abs", s)
+    # v = max(|S/n|, v_min) = max(|S|/n, v_min): division by a power of two is exact
+    v = abs_s if n_w == 1 else g.op("Div", abs_s, g.const("speed.n_wheels", float(n_w)))
+    v = g.op("Max", v, g.const("rate.min_speed_mps", float(o["rate_min_speed_mps"])))
+    if o["small_angle"]:
+        lateral = g.op("Sub", col["ay_mps2"], g.op("Mul", col["ax_mps2"], bk))
+    else:
+        lateral = g.op("Sub", g.op("Mul", col["ay_mps2"], g.op("Cos", bk)),
+                       g.op("Mul", col["ax_mps2"], g.op("Sin", bk)))
+    rate = g.op("Sub", g.op("Div", lateral, v), col["yaw_rate_radps"],
+                name="beta_dot_kin_radps")
+    xs = _standardise(g, g.op("Concat", x, rate, axis=1), obs._in_stats, "inputs")
+    # nan_to_num(nan=0, posinf=0, neginf=0), as the observer does before the network:
+    # x − x is 0 for finite x and NaN for ±inf and NaN
+    finite = g.op("Equal", g.op("Sub", xs, xs), g.const("zero", 0.0))
+    xs0 = g.op("Where", finite, xs, "zero")
+    model = obs.model
+    w, b = _linear_arrays(model.projection[0])
+    p = g.dense(xs0, w, b, "projection.0", tanh=True)
+    a, hidden_out = _gru_cell(g, p, model.gru, n_h, sequence)
+    head = [m for m in model.head if hasattr(m, "weight")]
+    for i, layer in enumerate([*head, model.output]):
+        last = i == len(head)
+        w, b = _output_layer(layer, obs._y_stats) if last else _linear_arrays(layer)
+        a = g.dense(a, w, b, "output" if last else f"head.{2 * i}", tanh=not last)
+    beta = _flat(g, a, "beta_rad")
+    if not validity:
+        return [beta, hidden_out], ["beta_rad", "hidden_out"]
+    lo, hi = _envelope(obs._in_stats, float(o["envelope_margin_sigma"]), n_w, obs.min_speed_mps)
+    inside = _inside(g, g.op("Concat", xs, abs_s, axis=1), lo, hi)
+    # a NaN/inf hidden_in would reach β̂ without touching the inputs: test β̂ itself
+    fin = g.op("Less", g.op("Abs", beta), g.const("inf", np.inf))
+    valid = g.op("And", inside, fin, name="valid")
+    return [beta, hidden_out, valid], ["beta_rad", "hidden_out", "valid"]
+
+
+# ====================================================================== metadata
+def _channel_doc(name: str) -> dict[str, str]:
+    c = CHANNELS[name]
+    return {"channel": name, "unit": c.unit, "description": c.description}
+
+
+def _interface(obs: Any, kind: str, dtype: str,
+               validity: bool) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    channels = list(obs.input_channels())
+    rows = {"mlp": "one row per sample", "gru": "one row per independent stream (one step)",
+            "gru-sequence": "one row per time step of one stream, in time order"}[kind]
+    n = "T" if kind == "gru-sequence" else "N"
+    inputs: list[dict[str, Any]] = [{
+        "name": "measurements", "dtype": dtype, "shape": [n, len(channels)],
+        "unit": "SI, per column", "columns": [_channel_doc(c) for c in channels],
+        "description": f"raw in-car measurements, {rows}, columns in this order",
+    }]
+    outputs: list[dict[str, Any]] = [{
+        "name": "beta_rad", "dtype": dtype, "shape": [n], "unit": "rad",
+        "description": "side-slip angle at the CoG, β = atan2(vy, vx), ISO 8855",
+    }]
+    if kind != "mlp":
+        h = int(obs.options["hidden"])
+        streams = 1 if kind == "gru-sequence" else "N"
+        inputs.append({"name": "hidden_in", "dtype": dtype, "shape": [1, streams, h],
+                       "unit": "1", "description": "GRU hidden state before this step (the "
+                       "first row); zeros at the start of a drive (after a reset)"})
+        outputs.append({"name": "hidden_out", "dtype": dtype, "shape": [1, streams, h],
+                        "unit": "1", "description": "GRU hidden state after this step (the "
+                        "last row); feed it back as hidden_in at the next call"})
+    if validity:
+        outputs.append({"name": "valid", "dtype": "bool", "shape": [n], "unit": "1",
+                        "description": "inputs inside the training envelope, speed above "
+                                       "the minimum, finite output (GRU: the consumer also "
+                                       "discards the first warmup_steps steps after a "
+                                       "reset)"})
+    return inputs, outputs
+
+
+def _metadata(obs: Any, kind: str, dtype: str, validity: bool) -> dict[str, Any]:
+    from ..io import OBSERVER_RATE_HZ
+
+    inputs, outputs = _interface(obs, kind, dtype, validity)
+    in_cols = [*obs.input_channels(), "beta_kin_rad" if kind == "mlp" else "beta_dot_kin_radps"]
+    o = obs.options
+    validity_rule: dict[str, Any] = {
+        "envelope_margin_sigma": float(o["envelope_margin_sigma"]),
+        "min_speed_mps": obs.min_speed_mps,
+        "warmup_steps": int(o.get("warmup_steps", 0)) if kind != "mlp" else 0,
+    }
+    return {
+        "format_version": FORMAT_VERSION,
+        "package_version": __version__,
+        "observer": obs.name,
+        "graph": {"mlp": "mlp", "gru": "gru-cell", "gru-sequence": "gru-sequence"}[kind],
+        "config": obs.get_config(),
+        "vehicle": obs.vehicle.to_dict(),
+        "channels": list(obs.input_channels()),
+        "inputs": inputs,
+        "outputs": outputs,
+        "dtype": dtype,
+        # the rate sideslip.io.load resamples every log to, and the observers are trained at
+        # (the GRU's dynamics, the warm-up length in steps assume it)
+        "rate_hz": OBSERVER_RATE_HZ,
+        "standardisation": {
+            "origin": "training split",
+            "n_train_samples": obs._info.get("n_train"),
+            "input_columns": in_cols,
+            "inputs": {"mean": obs._in_stats.mean.tolist(), "std": obs._in_stats.std.tolist(),
+                       "lo": obs._in_stats.lo.tolist(), "hi": obs._in_stats.hi.tolist()},
+            "target": {"column": "beta_rad", "mean": obs._y_stats.mean.tolist(),
+                       "std": obs._y_stats.std.tolist()},
+        },
+        "validity": validity_rule if validity else None,
+        # input-monitor fault bits (sideslip.signals.monitor) that invalidate this observer's
+        # output; the monitor is causal NumPy/numba code beside the graph, not in it
+        "monitor_bits": int(getattr(obs, "monitor_bits", 0)),
+        "training": obs.training_info or None,
+    }
+
+
+def read_metadata(path: str | Path) -> dict[str, Any]:
+    """The ``sideslip.*`` metadata of an exported file, JSON-decoded, without the prefix."""
+    import onnx
+
+    model = onnx.load(str(path), load_external_data=False)
+    return _decode_metadata({p.key: p.value for p in model.metadata_props}, path)
+
+
+def _decode_metadata(props: Mapping[str, str], origin: Any) -> dict[str, Any]:
+    meta = {k[len(META_PREFIX):]: json.loads(v) for k, v in props.items()
+            if k.startswith(META_PREFIX)}
+    if "graph" not in meta or "channels" not in meta:
+        raise ArtifactError(f"{origin}: not an ONNX file exported by sideslip (no "
+                            f"{META_PREFIX}graph / {META_PREFIX}channels metadata); found keys "
+                            f"{sorted(props)}")
+    return meta
+
+
+# ====================================================================== export
+def _kind(observer: Any) -> str:
+    from ..observers.learned.gru import HybridGRUObserver
+    from ..observers.learned.mlp import HybridMLPObserver
+
+    if isinstance(observer, HybridMLPObserver):
+        return "mlp"
+    if isinstance(observer, HybridGRUObserver):
+        return "gru"
+    raise ConfigError(f"cannot export observer {getattr(observer, 'name', type(observer))!r} to "
+                      f"ONNX: only the learned observers ({', '.join(SUPPORTED)}) have a "
+                      "network graph; the kinematic and EKF observers are closed-form / "
+                      "recursive NumPy code to run as is")
+
+
+def export_onnx(observer: Any, path: str | Path, *, opset: int = 17,
+                dtype: str = "float32", validity: bool = True, sequence: bool = False) -> Path:
+    """Write ``observer`` (a fitted hybrid MLP or GRU) as an ONNX model to ``path``.
+
+    Parameters
+    ----------
+    observer:
+        A fitted :class:`~sideslip.observers.learned.mlp.HybridMLPObserver` (either
+        ``kin_stage``) or :class:`~sideslip.observers.learned.gru.HybridGRUObserver`.
+    path:
+        Output file (``.onnx``); parent folders are created.
+    opset:
+        ONNX opset of the default domain, 17–21.
+    dtype:
+        ``"float32"`` (default: the precision the network was trained in; deviation from the
+        observer's float64 inference of order 1e-8 rad, faster) or ``"float64"`` (matches
+        the observer to ~1e-16 rad).
+    validity:
+        Also output ``valid`` (the observer's validity flags, see the module docstring).
+        ``False`` gives a smaller graph (lower latency) with β̂ (and the hidden state) only.
+    sequence:
+        GRU, float32 only: instead of the single-step cell, a graph whose T input rows are T
+        consecutive steps of one stream (``hidden_in``/``hidden_out`` (1, 1, H): the state
+        before the first and after the last row), for whole-log batch runs in one call.
+
+    Returns the path written. Raises :class:`~sideslip.errors.ConfigError` for an observer
+    without a network, or a bad ``opset``/``dtype``; :class:`~sideslip.errors.NotFittedError`
+    for an unfitted one. The graph's interface is described in the module docstring and in the
+    file's metadata (:func:`read_metadata`).
+    """
+    kind = _kind(observer)
+    if not observer.is_fitted or observer.model is None or observer._in_stats is None:
+        raise NotFittedError(f"cannot export {observer.name!r}: it is not fitted; train it "
+                             "(fit) or load a trained artifact (load_observer) first")
+    if dtype not in _DTYPES:
+        raise ConfigError(f"dtype must be one of {_DTYPES}, got {dtype!r}")
+    if not 17 <= int(opset) <= 21:
+        raise ConfigError(f"opset must be between 17 and 21, got {opset}")
+    if sequence and (kind != "gru" or dtype != "float32"):
+        raise ConfigError(f"sequence=True exists for the hybrid GRU in float32 only (the ONNX "
+                          f"GRU operator); got {observer.name} in {dtype}")
+    try:
+        import onnx
+        from onnx import helper
+    except ImportError as e:  # pragma: no cover - optional dependency
+        raise ConfigError(f"ONNX export needs the 'export' extra (pip install "
+                          f"'sideslip[export]'): {e}") from None
+
+    g = _Builder(dtype, int(opset))
+    n_c = len(observer.input_channels())
+    if kind == "mlp":
+        outs, out_names = _mlp_graph(g, observer, validity)
+    else:
+        outs, out_names = _gru_graph(g, observer, validity, sequence)
+        kind = "gru-sequence" if sequence else "gru"
+    assert outs == out_names, (outs, out_names)
+    rows, streams = ("T", 1) if sequence else ("N", "N")
+    n_h = int(observer.options.get("hidden", 0))
+    inputs = [helper.make_tensor_value_info("measurements", g.elem, [rows, n_c])]
+    if kind != "mlp":
+        inputs.append(helper.make_tensor_value_info("hidden_in", g.elem, [1, streams, n_h]))
+    from onnx import TensorProto
+
+    shapes: dict[str, tuple[int, list[Any]]] = {
+        "beta_rad": (g.elem, [rows]), "valid": (TensorProto.BOOL, [rows]),
+              "hidden_out": (g.elem, [1, streams, n_h])}
+    outputs = [helper.make_tensor_value_info(n, *shapes[n]) for n in out_names]
+    meta = _metadata(observer, kind, dtype, validity)
+    doc = (f"sideslip {observer.name} observer for vehicle {observer.vehicle.name}: raw SI "
+           f"measurements ({', '.join(observer.input_channels())}) -> beta_rad (rad). See "
+           f"metadata keys {META_PREFIX}*.")
+    graph = helper.make_graph(g.nodes, f"sideslip_{observer.name.replace('-', '_')}", inputs,
+                              outputs, g.inits, doc_string=doc)
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", int(opset))],
+                              producer_name="sideslip", producer_version=__version__,
+                              doc_string=doc)
+    # the lowest IR version of the opset: readable by older runtimes
+    model.ir_version = 8 if opset <= 18 else 9 if opset <= 20 else 10
+    helper.set_model_props(model, {META_PREFIX + k: json.dumps(v) for k, v in meta.items()})
+    onnx.checker.check_model(model, full_check=True)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    onnx.save(model, str(path))
+    return path
+
+
+# ====================================================================== running
+class OnnxStepper:
+    """Runs an exported file with onnxruntime, one thread, all graph optimisations.
+
+    * :meth:`step` — streaming: one sample dict ``{channel: value}`` (SI) -> β̂ in rad; carries
+      the GRU hidden state between calls; :attr:`valid` holds the last step's validity (incl.
+      the GRU warm-up). Inputs and outputs are preallocated and bound once (IOBinding), so a
+      step costs one ``run_with_iobinding`` plus copying the sample into the input buffer.
+    * :meth:`run_batch` — a whole recording: MLP in calls over chunks of samples; GRU cell by
+      stepping through the samples (the cell's N rows are N independent streams, not N time
+      steps); a GRU exported with ``sequence=True`` in chunks of time steps.
+    * :meth:`reset` — start of a drive (GRU: zero hidden state, warm-up counter 0).
+
+    As :meth:`sideslip.observers.base.Observer.step`: a sample with a non-finite input is not
+    run; the last estimate (0 after a reset) is held and flagged invalid (and the GRU state
+    and warm-up count do not advance). ``monitor=True`` also runs the shared causal input
+    monitor (:class:`sideslip.signals.monitor.InputMonitor`, numba, beside the graph) and
+    clears ``valid`` where it raises one of the observer's ``monitor_bits`` (in the
+    metadata): then ``valid`` equals the observer's ``Estimate.valid`` exactly. Without it,
+    ``valid`` is the graph's (envelope, speed, finite output; GRU warm-up).
+    """
+
+    def __init__(self, path: str | Path, *, monitor: bool = False) -> None:
+        import onnxruntime as ort
+
+        self.path = Path(path)
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = 1
+        opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        try:
+            self.session = ort.InferenceSession(str(self.path), sess_options=opts,
+                                                providers=["CPUExecutionProvider"])
+        except Exception as e:  # onnxruntime raises its own (non-sideslip) exception types
+            raise ArtifactError(f"{self.path}: onnxruntime cannot load the model: {e}") from None
+        self.metadata = _decode_metadata(self.session.get_modelmeta().custom_metadata_map,
+                                         self.path)
+        self.channels: tuple[str, ...] = tuple(self.metadata["channels"])
+        self.is_gru = self.metadata["graph"] in ("gru-cell", "gru-sequence")
+        self.is_sequence = self.metadata["graph"] == "gru-sequence"
+        self.dtype = np.dtype(self.metadata["dtype"])
+        self.has_valid = self.metadata.get("validity") is not None
+        self.warmup_steps = int(self.metadata["validity"]["warmup_steps"]) if (
+            self.has_valid) else int(self.metadata["config"].get("warmup_steps", 0))
+        self.hidden = int(self.metadata["config"]["hidden"]) if self.is_gru else 0
+        self._get = operator.itemgetter(*self.channels)
+        n_c = len(self.channels)
+        self._x = np.zeros((1, n_c), dtype=self.dtype)
+        # struct.pack_into writes the sample straight into the bound input buffer
+        self._pack = struct.Struct(f"={n_c}{'f' if self.dtype == np.float32 else 'd'}").pack_into
+        self._beta = np.zeros(1, dtype=self.dtype)
+        self._valid = np.ones(1, dtype=bool)
+        # memoryviews index to Python float / bool without creating NumPy scalars
+        self._beta_mv: Any = self._beta.data
+        self._valid_mv: Any = self._valid.data
+        self._xbuf: Any = self._x.data
+        self._h = [np.zeros((1, 1, self.hidden), dtype=self.dtype) for _ in range(2)]
+        self._bindings = [self._bind(i) for i in range(2 if self.is_gru else 1)]
+        self._run = self._runner()
+        #: Validity of the last :meth:`step` (True where the file has no ``valid`` output,
+        #: apart from the GRU warm-up).
+        self.valid = False
+        self.monitor_bits = int(self.metadata.get("monitor_bits", 0))
+        self._monitor: Any = None
+        if monitor:
+            from ..signals.monitor import InputMonitor
+            from ..vehicle.presets import VehicleParams
+
+            vehicle = VehicleParams.from_dict(self.metadata["vehicle"], origin=str(self.path))
+            self._monitor = InputMonitor(vehicle, float(self.metadata["rate_hz"]))
+        self._b0 = self._bindings[0]
+        if not self.is_gru and self._monitor is None:
+            self.step = self._step_mlp  # type: ignore[method-assign]
+        self.reset()
+
+    def _bind(self, i: int) -> Any:
+        b = self.session.io_binding()
+        self._bind_in(b, "measurements", self._x)
+        self._bind_out(b, "beta_rad", self._beta)
+        if self.has_valid:
+            self._bind_out(b, "valid", self._valid)
+        if self.is_gru:
+            self._bind_in(b, "hidden_in", self._h[i])
+            self._bind_out(b, "hidden_out", self._h[1 - i])
+        return b
+
+    def _runner(self) -> Any:
+        """``run(binding)``: the C++ session's ``run_with_iobinding`` called directly where
+        this onnxruntime exposes it (the public wrapper adds a Python frame and argument
+        handling that cost about as much as a small graph), else the public method."""
+        c_sess = getattr(self.session, "_sess", None)
+        c_bind = [getattr(b, "_iobinding", None) for b in self._bindings]
+        if c_sess is not None and hasattr(c_sess, "run_with_iobinding") and all(c_bind):
+            self._bindings = c_bind
+            run = c_sess.run_with_iobinding
+            return lambda b: run(b, None)
+        return self.session.run_with_iobinding
+
+    @staticmethod
+    def _bind_in(b: Any, name: str, arr: np.ndarray) -> None:
+        # by pointer: each run reads the buffer as it is then (no copy at bind time)
+        b.bind_input(name, "cpu", 0, arr.dtype, list(arr.shape), arr.ctypes.data)
+
+    @staticmethod
+    def _bind_out(b: Any, name: str, arr: np.ndarray) -> None:
+        b.bind_output(name, "cpu", 0, arr.dtype, list(arr.shape), arr.ctypes.data)
+
+    def reset(self) -> None:
+        """Start of a drive: zero hidden state, warm-up counter 0, held estimate 0."""
+        for h in self._h:
+            h[...] = 0.0
+        self._cur = 0
+        self._k = 0
+        self._last = 0.0
+        if self._monitor is not None:
+            self._monitor.reset()
+
+    def _missing(self, sample: Mapping[str, float]) -> ChannelMissingError:
+        missing = [c for c in self.channels if c not in sample]
+        return ChannelMissingError(
+            f"sample at t={sample.get('t_s', float('nan'))} s lacks channel(s) "
+            f"{', '.join(missing)} needed by {self.path.name} (channels "
+            f"{', '.join(self.channels)}, SI units)")
+
+    def step(self, sample: Mapping[str, float]) -> float:
+        """β̂ (rad) for one sample ``{channel: value}`` (SI); sets :attr:`valid`."""
+        try:
+            vals = self._get(sample)
+        except KeyError:
+            raise self._missing(sample) from None
+        bits = self._monitor.step(sample) if self._monitor is not None else 0
+        if not math.isfinite(sum(vals)):  # NaN/inf anywhere: hold the last estimate
+            self.valid = False
+            return self._last
+        self._pack(self._xbuf, 0, *vals)
+        if self.is_gru:
+            self._run(self._bindings[self._cur])
+            self._cur ^= 1  # hidden_out of this step is hidden_in of the next
+            self.valid = self._valid_mv[0] and self._k >= self.warmup_steps
+            self._k += 1
+        else:
+            self._run(self._bindings[0])
+            self.valid = self._valid_mv[0]
+        if bits & self.monitor_bits:
+            self.valid = False
+        self._last = beta = self._beta_mv[0]
+        return beta
+
+    def _step_mlp(self, sample: Mapping[str, float]) -> float:
+        """:meth:`step` for an MLP file without the monitor: the same, fewer branches (this
+        is the latency-critical path; installed as ``self.step`` by ``__init__``)."""
+        try:
+            vals = self._get(sample)
+        except KeyError:
+            raise self._missing(sample) from None
+        if not math.isfinite(sum(vals)):
+            self.valid = False
+            return self._last
+        self._pack(self._xbuf, 0, *vals)
+        self._run(self._b0)
+        self.valid = self._valid_mv[0]
+        self._last = beta = self._beta_mv[0]
+        return beta
+
+    def run_batch(self, recording: Recording, *, with_valid: bool = False,
+                  chunk_rows: int = 4096) -> FloatArray | tuple[FloatArray, NDArray[np.bool_]]:
+        """β̂ over a whole recording, rad (and the validity flags with ``with_valid``).
+
+        MLP: runs over chunks of ``chunk_rows`` samples (activations stay in cache: faster
+        than one call over the whole log). GRU sequence graph: the same chunks, the hidden
+        state carried from one to the next. GRU cell: a reset, then one run per sample.
+        """
+        missing = [c for c in self.channels if c not in recording]
+        if missing:
+            raise ChannelMissingError(f"{recording.meta.name}: {self.path.name} needs channels "
+                                      f"{', '.join(missing)}; present: "
+                                      f"{', '.join(recording.names)}")
+        x = np.ascontiguousarray(recording.matrix(self.channels), dtype=self.dtype)
+        n = x.shape[0]
+        finite: NDArray[np.bool_] = np.asarray(np.isfinite(x).all(axis=1))
+        beta = np.empty(n, dtype=self.dtype)
+        valid = np.ones(n, dtype=bool)
+        if not self.is_gru or (self.is_sequence and finite.all()):
+            names = ["beta_rad", "valid"] if self.has_valid else ["beta_rad"]
+            if self.is_sequence:
+                names.append("hidden_out")
+            h = np.zeros((1, 1, self.hidden), dtype=self.dtype)
+            run = self.session.run
+            for i in range(0, n, chunk_rows):
+                feeds = {"measurements": x[i:i + chunk_rows]}
+                if self.is_sequence:
+                    feeds["hidden_in"] = h
+                res = run(names, feeds)
+                beta[i:i + chunk_rows] = res[0]
+                if self.has_valid:
+                    valid[i:i + chunk_rows] = res[1]
+                if self.is_sequence:
+                    h = res[-1]
+            if self.is_gru:
+                valid[:self.warmup_steps] = False
+            elif not finite.all():
+                # hold the last finite sample's estimate (0 before the first), as streaming
+                last = np.maximum.accumulate(np.where(finite, np.arange(n), -1))
+                beta = np.where(last >= 0, beta[np.maximum(last, 0)], 0.0).astype(self.dtype)
+                valid &= finite
+        else:
+            self.reset()
+            cell, bindings, xbuf = self._run, self._bindings, self._x
+            held, k = 0.0, 0
+            for i in range(n):
+                if not finite[i]:
+                    beta[i], valid[i] = held, False
+                    continue
+                xbuf[0] = x[i]
+                cell(bindings[k & 1])
+                beta[i] = held = self._beta[0]
+                valid[i] = self._valid[0] and k >= self.warmup_steps
+                k += 1
+            self._cur, self._k, self._last = k & 1, k, float(held)
+        if self._monitor is not None:
+            from ..signals.monitor import InputMonitor
+
+            flags = InputMonitor(self._monitor.vehicle, recording.meta.rate_hz).flags(recording)
+            valid &= (flags & self.monitor_bits) == 0
+        out = beta.astype(np.float64)
+        return (out, valid) if with_valid else out

@@ -1,0 +1,392 @@
+"""ONNX export of the learned observers: parity with the observers (float64 NumPy) and with
+PyTorch, the graph interface and its metadata, the GRU cell's explicit hidden state, errors."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+from tests.conftest import shared_path, turning_recording
+
+from sideslip import __version__
+from sideslip.errors import (
+    ArtifactError,
+    ChannelMissingError,
+    ConfigError,
+    NotFittedError,
+    SideslipError,
+)
+from sideslip.export import OnnxStepper, export_onnx, read_metadata
+from sideslip.observers import make_observer
+from sideslip.signals import Recording
+from sideslip.vehicle import get_vehicle
+
+# sideslip.export imports onnx / onnxruntime only when used
+onnx = pytest.importorskip("onnx", reason="ONNX export needs the 'export' extra")
+ort = pytest.importorskip("onnxruntime", reason="ONNX export needs the 'export' extra")
+
+VEHICLE = "stadtpilot-a6"
+LEARNED = ("hybrid-mlp", "hybrid-mlp-stage1", "hybrid-gru")
+TOL_RAD = 1e-6  # issue 7: max |Δβ| over a recorded drive
+
+
+def _concat(parts: list[Recording]) -> Recording:
+    t = np.arange(sum(len(p) for p in parts)) / parts[0].meta.rate_hz
+    return Recording(t, {k: np.concatenate([p[k] for p in parts]) for k in parts[0].names},
+                     parts[0].meta)
+
+
+def _train_recs() -> list[Recording]:
+    return [turning_recording(n=1200, seed=0, name="a"),
+            turning_recording(n=800, seed=1, name="b", v_mps=11.0, period_s=6.0)]
+
+
+def _drive() -> Recording:
+    """A drive partly inside the training envelope (13 m/s), partly outside (larger steering,
+    faster) and partly below 3 m/s (the low-speed guard of β̇_kin, invalid samples)."""
+    return _concat([turning_recording(n=600, seed=7, v_mps=13.0),
+                    turning_recording(n=300, seed=8, v_mps=19.0, amplitude_rad=0.07),
+                    turning_recording(n=200, seed=9, v_mps=1.5, amplitude_rad=0.3)])
+
+
+def _fit(name: str, vehicle=VEHICLE, recs=None):
+    torch.set_num_threads(1)
+    obs = make_observer(name, vehicle, preset="quick", epochs=2, progress=False)
+    return obs.fit(recs or _train_recs())
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    return {name: _fit(name) for name in LEARNED}
+
+
+@pytest.fixture(scope="module")
+def files(fitted, tmp_path_factory):
+    d = tmp_path_factory.mktemp("onnx")
+    return {(name, dt): export_onnx(obs, d / f"{name}-{dt}.onnx", dtype=dt)
+            for name, obs in fitted.items() for dt in ("float32", "float64")}
+
+
+@pytest.fixture(scope="module")
+def drive():
+    return _drive()
+
+
+def _stream(stepper: OnnxStepper, rec: Recording) -> tuple[np.ndarray, np.ndarray]:
+    stepper.reset()
+    beta, valid = [], []
+    for s in rec.samples():
+        beta.append(stepper.step(s))
+        valid.append(stepper.valid)
+    return np.array(beta), np.array(valid)
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+@pytest.mark.parametrize("name", LEARNED)
+def test_onnx_equals_the_observer_over_a_drive(fitted, files, drive, name, dtype):
+    est = fitted[name].estimate(drive)
+    # with the shared input monitor beside the graph, valid is the observer's exactly
+    stepper = OnnxStepper(files[name, dtype], monitor=True)
+    beta_s, valid_s = _stream(stepper, drive)
+    beta_b, valid_b = stepper.run_batch(drive, with_valid=True)
+    # the drive exercises both sides of the validity rule
+    assert 0.2 < est.valid.mean() < 0.8
+    tol = TOL_RAD if dtype == "float32" else 1e-12
+    assert np.max(np.abs(beta_s - est.beta_rad)) < tol
+    assert np.max(np.abs(beta_b - est.beta_rad)) < tol
+    np.testing.assert_array_equal(valid_s, est.valid)
+    np.testing.assert_array_equal(valid_b, est.valid)
+    # float32 is not the observer's arithmetic: the deviation is real but tiny
+    if dtype == "float32":
+        assert np.max(np.abs(beta_b - est.beta_rad)) > 0.0
+
+
+@pytest.mark.parametrize("name", ["hybrid-mlp", "hybrid-mlp-stage1"])
+def test_mlp_graph_equals_the_pytorch_module(fitted, files, drive, name):
+    """Two formulations: the float32 nn.Module on standardised inputs vs the float32 graph
+    fed with raw measurements (β_kin and both standardisations inside the graph)."""
+    obs = fitted[name]
+    f = obs._features(drive)
+    xs = torch.from_numpy(obs._in_stats.transform(f).astype(np.float32))
+    with torch.no_grad():
+        raw = obs.model(xs[:, :-1], xs[:, -1:]).double().numpy()
+    beta_torch = obs._y_stats.inverse(raw[:, None])[:, 0]
+    beta_onnx = OnnxStepper(files[name, "float32"]).run_batch(drive)
+    assert np.max(np.abs(beta_onnx - beta_torch)) < TOL_RAD
+
+
+def test_gru_cell_equals_the_pytorch_module(fitted, files, drive):
+    """The exported cell stepped through the drive equals nn.GRU over the whole sequence."""
+    obs = fitted["hybrid-gru"]
+    xs = np.nan_to_num(obs._in_stats.transform(obs._features(drive)), nan=0.0, posinf=0.0,
+                       neginf=0.0)
+    with torch.no_grad():
+        raw, _ = obs.model(torch.from_numpy(xs.astype(np.float32))[None])
+    beta_torch = obs._y_stats.inverse(raw[0].double().numpy()[:, None])[:, 0]
+    beta_onnx = OnnxStepper(files["hybrid-gru", "float32"]).run_batch(drive)
+    assert np.max(np.abs(beta_onnx - beta_torch)) < TOL_RAD
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_gru_hidden_state_is_explicit_and_rows_are_independent_streams(files, dtype):
+    """Raw onnxruntime: zeros in -> state out; two streams in one call equal two calls."""
+    meta = read_metadata(files["hybrid-gru", dtype])
+    sess = ort.InferenceSession(str(files["hybrid-gru", dtype]),
+                                providers=["CPUExecutionProvider"])
+    f = np.dtype(dtype)
+    atol = 1e-14 if dtype == "float64" else 1e-6
+    n_h = meta["config"]["hidden"]
+    a = np.array([[s[c] for c in meta["channels"]] for s in
+                  list(turning_recording(n=40, seed=3, v_mps=12.0).samples())])
+    b = np.array([[s[c] for c in meta["channels"]] for s in
+                  list(turning_recording(n=40, seed=4, v_mps=14.0).samples())])
+    a, b = a.astype(f), b.astype(f)
+    h2 = np.zeros((1, 2, n_h), dtype=f)
+    ha = np.zeros((1, 1, n_h), dtype=f)
+    for k in range(40):
+        beta2, h2, _ = sess.run(None, {"measurements": np.stack([a[k], b[k]]), "hidden_in": h2})
+        beta_a, ha_new, _ = sess.run(None, {"measurements": a[k:k + 1], "hidden_in": ha})
+        assert ha_new.shape == (1, 1, n_h) and h2.shape == (1, 2, n_h)
+        assert not np.array_equal(ha_new, ha)  # the state moves
+        ha = ha_new
+        np.testing.assert_allclose(beta2[0], beta_a[0], rtol=0, atol=atol)
+        np.testing.assert_allclose(h2[0, 0], ha[0, 0], rtol=0, atol=atol)
+    assert abs(beta2[0] - beta2[1]) > 1e-6  # the second stream is a different drive
+
+
+def test_stepper_reset_restarts_the_drive(files, drive):
+    st = OnnxStepper(files["hybrid-gru", "float32"])
+    first, valid = _stream(st, drive.slice(0, 100))
+    again, _ = _stream(st, drive.slice(0, 100))
+    np.testing.assert_array_equal(first, again)
+    # the GRU warm-up (25 steps = 0.5 s) is invalid after every reset
+    assert not valid[:st.warmup_steps].any() and valid[st.warmup_steps:].any()
+
+
+@pytest.mark.parametrize("axle", ["rear", "all"])
+def test_gru_speed_uses_the_non_driven_wheels(tmp_path, axle):
+    """β̇_kin divides by the in-car speed and the validity tests it: rear-driven cars use the
+    front wheels, all-wheel drive the mean of four; with unequal wheel speeds a wrong choice
+    would show."""
+    vehicle = dataclasses.replace(get_vehicle(VEHICLE), driven_axle=axle)
+    rng = np.random.default_rng(0)
+
+    def skew(rec):
+        ch = {k: rec[k] for k in rec.names}
+        for i, w in enumerate(("fl", "fr", "rl", "rr")):
+            ch[f"wheel_speed_{w}_mps"] = ch[f"wheel_speed_{w}_mps"] * (1 + 0.03 * i) \
+                + 0.05 * rng.standard_normal(len(rec))
+        return Recording(rec.t_s, ch, rec.meta)
+
+    rec = skew(_drive())
+    for name in ("hybrid-gru", "hybrid-mlp"):
+        obs = _fit(name, vehicle, [skew(r) for r in _train_recs()])
+        path = export_onnx(obs, tmp_path / f"{name}.onnx", dtype="float64")
+        beta, valid = OnnxStepper(path).run_batch(rec, with_valid=True)
+        est = obs.estimate(rec)
+        assert np.max(np.abs(beta - est.beta_rad)) < 1e-12
+        np.testing.assert_array_equal(valid, est.valid)
+        if name == "hybrid-gru":
+            assert np.ptp(est.diagnostics["beta_dot_kin_radps"]) > 0.1
+
+
+@pytest.mark.parametrize("opset", [18, 20, 21])
+def test_other_opsets_give_the_same_graph_function(fitted, drive, tmp_path, opset):
+    """Opset 18 moved reduction axes to an input, 20 allows a bool ReduceMin (used for the
+    validity reduction): the results do not change."""
+    for name in ("hybrid-mlp", "hybrid-gru"):
+        p = export_onnx(fitted[name], tmp_path / f"{name}.onnx", dtype="float64", opset=opset)
+        assert onnx.load(str(p)).opset_import[0].version == opset
+        beta, valid = OnnxStepper(p).run_batch(drive, with_valid=True)
+        est = fitted[name].estimate(drive)
+        assert np.max(np.abs(beta - est.beta_rad)) < 1e-12
+        np.testing.assert_array_equal(valid, est.valid)
+
+
+def test_non_finite_input_holds_the_last_estimate(fitted, files):
+    """A NaN sensor value: as Observer.step, the sample is not run, the last estimate is held
+    and flagged invalid, and the GRU state does not advance (batch and streaming alike)."""
+    rec = turning_recording(n=80, seed=5, v_mps=13.0)
+    ax = rec["ax_mps2"].copy()
+    ax[[40, 41, 60]] = [np.nan, np.inf, np.nan]
+    bad = rec.with_channels(ax_mps2=ax)
+    for name in ("hybrid-mlp", "hybrid-gru"):
+        est = fitted[name].estimate(bad)
+        for dtype in ("float32", "float64"):
+            st = OnnxStepper(files[name, dtype])
+            beta, valid = st.run_batch(bad, with_valid=True)
+            beta_s, valid_s = _stream(st, bad)
+            for b, v in ((beta, valid), (beta_s, valid_s)):
+                assert not v[[40, 41, 60]].any()
+                assert b[40] == b[41] == b[39] and b[60] == b[59]
+                assert np.max(np.abs(b - est.beta_rad)) < TOL_RAD, (name, dtype)
+                np.testing.assert_array_equal(v, est.valid)
+
+
+def test_with_the_input_monitor_valid_equals_the_observer(fitted, files, drive):
+    """A frozen yaw-rate sensor while moving: the shared input monitor flags it (STUCK) and
+    the observer's Estimate.valid is cleared; OnnxStepper(monitor=True) does the same."""
+    r = drive["yaw_rate_radps"].copy()
+    r[100:300] = r[100]
+    rec = drive.with_channels(yaw_rate_radps=r)
+    for name in ("hybrid-mlp", "hybrid-gru"):
+        est = fitted[name].estimate(rec)
+        plain = OnnxStepper(files[name, "float32"]).run_batch(rec, with_valid=True)[1]
+        st = OnnxStepper(files[name, "float32"], monitor=True)
+        assert st.monitor_bits == fitted[name].monitor_bits != 0
+        beta, valid = st.run_batch(rec, with_valid=True)
+        assert np.max(np.abs(beta - est.beta_rad)) < TOL_RAD
+        np.testing.assert_array_equal(valid, est.valid)
+        np.testing.assert_array_equal(_stream(st, rec)[1], est.valid)
+        # the monitor is what makes the difference
+        assert (plain & ~valid).sum() > 20
+
+
+@pytest.mark.parametrize("name", ["hybrid-mlp", "hybrid-gru"])
+def test_metadata_documents_the_interface(fitted, files, name):
+    path = files[name, "float32"]
+    model = onnx.load(str(path))
+    onnx.checker.check_model(model)
+    obs = fitted[name]
+    ins = [i.name for i in model.graph.input]
+    outs = [o.name for o in model.graph.output]
+    gru = name == "hybrid-gru"
+    assert ins == (["measurements", "hidden_in"] if gru else ["measurements"])
+    assert outs == (["beta_rad", "hidden_out", "valid"] if gru else ["beta_rad", "valid"])
+    raw = {p.key: p.value for p in model.metadata_props}
+    assert all(json.loads(v) is not None or k.endswith("training") for k, v in raw.items())
+    meta = read_metadata(path)
+    assert meta["observer"] == name and meta["package_version"] == __version__
+    assert meta["vehicle"]["name"] == VEHICLE
+    assert meta["vehicle"]["lf_m"] == obs.vehicle.lf_m
+    assert meta["config"] == obs.get_config()
+    cols = meta["inputs"][0]["columns"]
+    assert [c["channel"] for c in cols] == list(obs.input_channels()) == meta["channels"]
+    units = {c["channel"]: c["unit"] for c in cols}
+    assert units["ay_mps2"] == "m/s^2" and units["yaw_rate_radps"] == "rad/s"
+    assert units["steer_angle_rad"] == "rad" and units["wheel_speed_fl_mps"] == "m/s"
+    by_name = {o["name"]: o for o in meta["outputs"]}
+    assert by_name["beta_rad"]["unit"] == "rad" and by_name["beta_rad"]["shape"] == ["N"]
+    std = meta["standardisation"]
+    assert std["origin"] == "training split"
+    np.testing.assert_array_equal(std["inputs"]["mean"], obs._in_stats.mean)
+    assert std["input_columns"][-1] == ("beta_dot_kin_radps" if gru else "beta_kin_rad")
+    if gru:
+        assert meta["inputs"][1]["shape"] == [1, "N", obs.options["hidden"]]
+        assert meta["validity"]["warmup_steps"] == obs.options["warmup_steps"]
+
+
+def test_export_without_validity_has_beta_only(fitted, tmp_path, drive):
+    p = export_onnx(fitted["hybrid-mlp"], tmp_path / "m.onnx", validity=False)
+    assert [o.name for o in onnx.load(str(p)).graph.output] == ["beta_rad"]
+    st = OnnxStepper(p)
+    est = fitted["hybrid-mlp"].estimate(drive)
+    assert np.max(np.abs(st.run_batch(drive) - est.beta_rad)) < TOL_RAD
+    assert read_metadata(p)["validity"] is None
+
+
+def test_export_refuses_what_it_cannot_export(fitted, tmp_path):
+    with pytest.raises(NotFittedError, match="not fitted"):
+        export_onnx(make_observer("hybrid-mlp", VEHICLE, preset="quick"), tmp_path / "u.onnx")
+    with pytest.raises(ConfigError, match="cannot export observer 'kinematic'"):
+        export_onnx(make_observer("kinematic", VEHICLE), tmp_path / "k.onnx")
+    with pytest.raises(ConfigError, match="dtype"):
+        export_onnx(fitted["hybrid-mlp"], tmp_path / "d.onnx", dtype="float16")
+    with pytest.raises(ConfigError, match="opset"):
+        export_onnx(fitted["hybrid-mlp"], tmp_path / "o.onnx", opset=11)
+    assert not list(tmp_path.iterdir())
+
+
+def test_stepper_errors_name_the_problem(files, tmp_path):
+    st = OnnxStepper(files["hybrid-mlp", "float32"])
+    sample = next(turning_recording(n=5).samples())
+    del sample["yaw_rate_radps"]
+    with pytest.raises(ChannelMissingError, match="yaw_rate_radps"):
+        st.step(sample)
+    # an ONNX file that was not written by export_onnx
+    g = onnx.helper.make_graph(
+        [onnx.helper.make_node("Identity", ["x"], ["y"])], "g",
+        [onnx.helper.make_tensor_value_info("x", onnx.TensorProto.FLOAT, [1])],
+        [onnx.helper.make_tensor_value_info("y", onnx.TensorProto.FLOAT, [1])])
+    foreign = tmp_path / "foreign.onnx"
+    onnx.save(onnx.helper.make_model(g, opset_imports=[onnx.helper.make_opsetid("", 17)]),
+              str(foreign))
+    with pytest.raises(ArtifactError, match="not an ONNX file exported by sideslip"):
+        OnnxStepper(foreign)
+    (tmp_path / "junk.onnx").write_bytes(b"not a model")
+    with pytest.raises(SideslipError, match="cannot load"):
+        OnnxStepper(tmp_path / "junk.onnx")
+
+
+@pytest.mark.shared_data
+def test_parity_on_the_race_log(tmp_path):
+    """The real race-car log (speed_mps instead of wheel speeds, β up to ~0.2 rad): trained
+    on the protocol's training split, exported, run over the whole log."""
+    import sideslip.io as sio
+    from sideslip import SplitConfig, split_recordings
+
+    race = sio.load(shared_path("stanford-250lm"))
+    split = split_recordings(race, SplitConfig())
+    rec = race[0]
+    for name in ("hybrid-mlp", "hybrid-gru"):
+        obs = make_observer(name, "revs-250lm", preset="quick", epochs=1, progress=False)
+        obs.fit(split.train[:8] if name == "hybrid-gru" else split.train)
+        est = obs.estimate(rec)
+        st = OnnxStepper(export_onnx(obs, tmp_path / f"{name}.onnx"), monitor=True)
+        beta, valid = st.run_batch(rec, with_valid=True)
+        assert "speed_mps" in st.channels
+        assert np.max(np.abs(beta - est.beta_rad)) < TOL_RAD, name
+        assert np.mean(valid != est.valid) < 1e-3, name
+        # streaming over the first 20 s equals the batch run
+        head = rec.slice(0, 1000)
+        np.testing.assert_allclose(_stream(st, head)[0], beta[:1000], rtol=0, atol=1e-7)
+
+
+def test_gru_sequence_graph_equals_the_cell(fitted, files, drive, tmp_path):
+    """sequence=True: T rows = T steps of one stream in one call, state carried across calls
+    (chunks); equals the observer like the cell does."""
+    obs = fitted["hybrid-gru"]
+    seq = OnnxStepper(export_onnx(obs, tmp_path / "seq.onnx", sequence=True))
+    assert read_metadata(seq.path)["graph"] == "gru-sequence"
+    est = obs.estimate(drive)
+    beta, valid = seq.run_batch(drive, with_valid=True, chunk_rows=128)
+    assert np.max(np.abs(beta - est.beta_rad)) < TOL_RAD
+    np.testing.assert_array_equal(valid, est.valid)
+    # its single-row steps are cell steps
+    np.testing.assert_allclose(_stream(seq, drive.slice(0, 50))[0], beta[:50], atol=1e-7)
+    # a non-finite sample: the sequence graph is stepped row by row, holding over it
+    ax = drive["ax_mps2"].copy()
+    ax[500] = np.nan
+    bad = drive.with_channels(ax_mps2=ax)
+    beta, valid = seq.run_batch(bad, with_valid=True)
+    est = obs.estimate(bad)
+    assert beta[500] == beta[499] and not valid[500]
+    assert np.max(np.abs(beta - est.beta_rad)) < TOL_RAD
+    np.testing.assert_array_equal(valid, est.valid)
+    with pytest.raises(ConfigError, match="sequence"):
+        export_onnx(obs, tmp_path / "s64.onnx", sequence=True, dtype="float64")
+
+
+def test_export_of_a_saved_artifact(fitted, tmp_path, drive):
+    """What `sideslip export --model MODEL` does: load_observer(artifact) -> export_onnx."""
+    from sideslip.observers import load_observer
+
+    for name in ("hybrid-mlp", "hybrid-gru"):
+        art = fitted[name].save(tmp_path / f"{name}.safetensors")
+        path = export_onnx(load_observer(art), tmp_path / f"{name}.onnx", dtype="float64")
+        beta = OnnxStepper(path).run_batch(drive)
+        assert np.max(np.abs(beta - fitted[name].estimate(drive).beta_rad)) < 1e-12
+
+
+def test_running_an_exported_file_needs_no_torch(files):
+    """A consumer runs the file with onnxruntime alone: OnnxStepper does not import torch."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from sideslip.export import OnnxStepper; "
+            f"s = OnnxStepper({str(files['hybrid-mlp', 'float32'])!r}); "
+            "print(s.step({c: 1.0 for c in s.channels}), 'torch' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=60).stdout.split()
+    assert np.isfinite(float(out[0])) and out[1] == "False"
