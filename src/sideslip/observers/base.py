@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import importlib
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -155,6 +156,7 @@ class Observer(ABC):
         """Reset the streaming state (observer and input monitor) to the start of a drive."""
         self._monitor = None
         self._last_beta = 0.0
+        self._stream_channels: list[str] | None = None
         self._reset()
 
     def step(self, sample: Mapping[str, float]) -> StepResult:
@@ -165,6 +167,7 @@ class Observer(ABC):
         """
         self._check_fitted()
         if getattr(self, "_monitor", None) is None:
+            self._stream_channels = None
             self._monitor = self._new_monitor(sample)
         bits = self._monitor.step(sample) if self._monitor is not None else 0
         if bits & NONFINITE or not self._sample_finite(sample):
@@ -210,8 +213,9 @@ class Observer(ABC):
                    for c in self._read_channels(recording.names) if c in recording)
 
     def _sample_finite(self, sample: Mapping[str, float]) -> bool:
-        return all(np.isfinite(sample[c]) for c in self._read_channels(list(sample))
-                   if c in sample)
+        if self._stream_channels is None:
+            self._stream_channels = [c for c in self._read_channels(list(sample)) if c in sample]
+        return all(math.isfinite(sample[c]) for c in self._stream_channels)
 
     def estimate_streaming(self, recording: Recording) -> Estimate:
         """:meth:`estimate` computed by :meth:`reset` + :meth:`step` over every sample."""

@@ -50,58 +50,58 @@ _NSTATE = 8
 
 
 @numba.njit(cache=True)
+def _sample_flags(ax, ay, r, d, v, w0, w1, w2, w3, state, dt, wheelbase, understeer,  # noqa: ANN001, ANN201
+                  spike_mps2, has_wheels):
+    """Fault bits of one sample; ``state`` (8,) carries the causal memory between samples."""
+    finite = np.isfinite(ax) and np.isfinite(ay) and np.isfinite(r) and np.isfinite(d) \
+        and np.isfinite(v)
+    if has_wheels:
+        finite = finite and np.isfinite(w0) and np.isfinite(w1) and np.isfinite(w2) \
+            and np.isfinite(w3)
+    if not finite:
+        return 1
+    f = 0
+    moving = v > 3.0
+    if has_wheels and moving:
+        w = np.sort(np.array([w0, w1, w2, w3]))
+        med = 0.5 * (w[1] + w[2])
+        tol = max(1.0, 0.15 * med)
+        if (abs(w0 - med) > tol or abs(w1 - med) > tol or abs(w2 - med) > tol
+                or abs(w3 - med) > tol):
+            f |= 2
+    # stuck: state[0..2] previous ax, ay, r; state[3..5] run lengths
+    stuck_n = int(round(1.0 / dt))
+    vals = (ax, ay, r)
+    for k in range(3):
+        if moving and vals[k] == state[k]:
+            state[3 + k] += 1.0
+        else:
+            state[3 + k] = 0.0
+        state[k] = vals[k]
+        if state[3 + k] >= stuck_n:
+            f |= 4
+    if abs(ay) > spike_mps2 or abs(ax) > spike_mps2:
+        f |= 8
+    # consistency (2 s average) and steering (10 s average) residuals: state[6], state[7]
+    if moving:
+        state[6] += dt / (2.0 + dt) * ((ay - v * r) - state[6])
+        if abs(state[6]) > 2.0:
+            f |= 16
+        if abs(ay) < 2.0 and v > 5.0:
+            state[7] += dt / (10.0 + dt) * ((d - wheelbase * r / v - understeer * ay) - state[7])
+        if abs(state[7]) > 0.025:
+            f |= 32
+    return f
+
+
+@numba.njit(cache=True)
 def _kernel(x, state, dt, wheelbase, understeer, spike_mps2, has_wheels):  # noqa: ANN001, ANN201
     n = x.shape[0]
     out = np.zeros(n, dtype=np.int32)
-    a_imu = dt / (2.0 + dt)
-    a_steer = dt / (10.0 + dt)
-    stuck_n = int(round(1.0 / dt))
     for i in range(n):
-        f = 0
-        ax = x[i, _AX]
-        ay = x[i, _AY]
-        r = x[i, _R]
-        d = x[i, _D]
-        v = x[i, _V]
-        finite = np.isfinite(ax) and np.isfinite(ay) and np.isfinite(r) and np.isfinite(d) \
-            and np.isfinite(v)
-        if has_wheels:
-            for k in range(4):
-                if not np.isfinite(x[i, _W0 + k]):
-                    finite = False
-        if not finite:
-            out[i] = 1
-            continue
-        moving = v > 3.0
-        if has_wheels and moving:
-            w = np.sort(x[i, _W0:_W0 + 4].copy())
-            med = 0.5 * (w[1] + w[2])
-            tol = max(1.0, 0.15 * med)
-            for k in range(4):
-                if abs(x[i, _W0 + k] - med) > tol:
-                    f |= 2
-        # stuck: state[0..2] previous values, state[3..5] run lengths
-        for k in range(3):
-            val = x[i, k]
-            if moving and val == state[k]:
-                state[3 + k] += 1.0
-            else:
-                state[3 + k] = 0.0
-            state[k] = val
-            if state[3 + k] >= stuck_n:
-                f |= 4
-        if abs(ay) > spike_mps2 or abs(ax) > spike_mps2:
-            f |= 8
-        # consistency and steering EMAs (state[6], state[7])
-        if moving:
-            state[6] += a_imu * ((ay - v * r) - state[6])
-            if abs(state[6]) > 2.0:
-                f |= 16
-            if abs(ay) < 2.0 and v > 5.0:
-                state[7] += a_steer * ((d - wheelbase * r / v - understeer * ay) - state[7])
-            if abs(state[7]) > 0.025:
-                f |= 32
-        out[i] = f
+        out[i] = _sample_flags(x[i, _AX], x[i, _AY], x[i, _R], x[i, _D], x[i, _V],
+                               x[i, _W0], x[i, _W0 + 1], x[i, _W0 + 2], x[i, _W0 + 3],
+                               state, dt, wheelbase, understeer, spike_mps2, has_wheels)
     return out
 
 
@@ -114,6 +114,8 @@ class InputMonitor:
 
     def __post_init__(self) -> None:
         self._wheels = speed_wheels(self.vehicle)
+        self._wheel_idx = [WHEEL_SPEEDS.index(k) for k in self._wheels]
+        self._consts = self._params
         self.reset()
 
     @property
@@ -150,10 +152,20 @@ class InputMonitor:
         return out
 
     def step(self, sample: Mapping[str, float]) -> int:
-        has_wheels = all(k in sample for k in WHEEL_SPEEDS)
-        x = self._matrix(lambda k: np.array([sample[k]], dtype=np.float64), has_wheels, 1)
-        dt, L, K, spike = self._params
-        return int(_kernel(x, self._state, dt, L, K, spike, has_wheels)[0])
+        """Fault bits of one streaming sample (same numbers as :meth:`flags`)."""
+        dt, L, K, spike = self._consts
+        try:
+            w = [float(sample[k]) for k in WHEEL_SPEEDS]
+            has_wheels = True
+            v = sum(w[i] for i in self._wheel_idx) / len(self._wheel_idx)
+        except KeyError:
+            w = [np.nan] * 4
+            has_wheels = False
+            v = float(sample["speed_mps"])
+        return int(_sample_flags(float(sample["ax_mps2"]), float(sample["ay_mps2"]),
+                                 float(sample["yaw_rate_radps"]), float(sample["steer_angle_rad"]),
+                                 v, w[0], w[1], w[2], w[3], self._state, dt, L, K, spike,
+                                 has_wheels))
 
 
 def describe_flags(bits: int) -> list[str]:

@@ -316,15 +316,18 @@ class EKFDBMObserver(Observer):
 
     def _reset(self) -> None:
         self._stream = kn.new_state()
+        # one-sample input buffers, reused by every step (t, δ, v, ay, r)
+        self._buf = [np.empty(1, dtype=np.float64) for _ in range(5)]
 
     def _step(self, sample: Mapping[str, float]) -> StepResult:
-        d = np.array([sample["steer_angle_rad"]], dtype=np.float64)
-        one = (np.array([sample["t_s"]], dtype=np.float64), d,
-               np.array([sample_speed(dict(sample), self.vehicle)], dtype=np.float64),
-               np.array([sample["ay_mps2"]], dtype=np.float64),
-               np.array([sample["yaw_rate_radps"]], dtype=np.float64),
-               np.ascontiguousarray(kinematic_sideslip_for(self.vehicle, d), dtype=np.float64))
-        kn.ekf_run(*one, self._prm, self._stream, self._out1)  # type: ignore[call-arg]
+        t, d, v, ay, r = self._buf
+        t[0] = sample["t_s"]
+        d[0] = sample["steer_angle_rad"]
+        v[0] = sample_speed(sample, self.vehicle)
+        ay[0] = sample["ay_mps2"]
+        r[0] = sample["yaw_rate_radps"]
+        kin = np.ascontiguousarray(kinematic_sideslip_for(self.vehicle, d), dtype=np.float64)
+        kn.ekf_run(t, d, v, ay, r, kin, self._prm, self._stream, self._out1)  # type: ignore[call-arg]
         o = self._out1[:, 0]
         b = float(o[kn.O_BETA])
         return StepResult(b, float(o[kn.O_SIGMA]),
