@@ -42,3 +42,46 @@ def test_info_on_race_log():
     assert out.exit_code == 0, out.output
     assert "550.0 s" in out.output and "100 Hz" in out.output
     assert "|ay|: max 1.69 g" in out.output
+
+
+def test_train_estimate_file_round_trip_and_export(tmp_path):
+    """estimate -> file -> read back gives exactly the β̂ the evaluation sees."""
+    import numpy as np
+    import onnx
+
+    from sideslip.observers import load_observer
+    from sideslip.report.estimates import read_estimates
+
+    d = tmp_path / "data"
+    recs = [turning_recording(n=3000, seed=i, name=f"r{i}", v_mps=8 + 2 * i) for i in range(6)]
+    for r in recs:
+        write_canonical(r, d / f"{r.meta.name}.parquet")
+    runner = CliRunner()
+    model = tmp_path / "mlp.sideslip"
+    out = runner.invoke(main, ["train", "--observer", "hybrid-mlp", "--preset", "quick", str(d),
+                               "--out", str(model)])
+    assert out.exit_code == 0, out.output
+    obs = load_observer(model)
+    assert obs.training_info["split"]["block_s"] == 30.0
+    for suffix in ("parquet", "csv"):
+        f = tmp_path / f"beta.{suffix}"
+        out = runner.invoke(main, ["estimate", "--model", str(model), str(d), "--out", str(f)])
+        assert out.exit_code == 0, out.output
+        df = read_estimates(f)
+        for r in recs:
+            got = df[df["recording"] == r.meta.name]
+            est = obs.estimate(r)
+            np.testing.assert_array_equal(got["beta_hat_rad"].to_numpy(), est.beta_rad)
+            np.testing.assert_array_equal(got["valid"].to_numpy().astype(bool), est.valid)
+    # a log without reference channels can be estimated too
+    bare = recs[0].without("beta_ref_rad", "vx_ref_mps", "vy_ref_mps")
+    write_canonical(bare, tmp_path / "bare.parquet")
+    out = runner.invoke(main, ["estimate", "--model", str(model), str(tmp_path / "bare.parquet"),
+                               "--out", str(tmp_path / "bare.csv")])
+    assert out.exit_code == 0, out.output
+    onnx_path = tmp_path / "mlp.onnx"
+    out = runner.invoke(main, ["export", "--model", str(model), "--out", str(onnx_path)])
+    assert out.exit_code == 0, out.output
+    onnx.checker.check_model(onnx.load(str(onnx_path)))
+    out = runner.invoke(main, ["evaluate", "--model", str(model), str(d)])
+    assert out.exit_code == 0 and "overall" in out.output

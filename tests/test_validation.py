@@ -72,3 +72,32 @@ def test_gap_raises_then_split_repairs():
     assert "split at 1 time gap" in segs[1].meta.notes[-1]
     for s in segs:
         validate(s)
+
+
+def test_dead_channel_is_caught():
+    from sideslip.errors import SignalError
+
+    rec = turning_recording(n=3000)
+    with pytest.raises(SignalError, match=r"yaw_rate_radps is constant at 0 over all 3000"):
+        validate(rec.with_channels(yaw_rate_radps=np.zeros(3000)))
+
+
+def test_clipped_channel_is_caught():
+    from sideslip.errors import SignalError
+
+    rec = turning_recording(n=3000, amplitude_rad=0.06, v_mps=20.0)  # |ay| up to ~9 m/s²
+    clipped = np.clip(rec["ay_mps2"], -6.0, 6.0)
+    with pytest.raises(SignalError, match=r"ay_mps2 sits at its extreme value 6 .*saturates"):
+        validate(rec.with_channels(ay_mps2=clipped))
+
+
+def test_standstill_and_reverse_logs_validate():
+    rec = turning_recording(n=3000, v_mps=12.0)
+    n = len(rec)
+    v = np.concatenate([np.linspace(12, 0, n // 3), np.zeros(n // 3),
+                        np.linspace(0, 4, n - 2 * (n // 3))])
+    chans = {k: v for k in ("wheel_speed_fl_mps", "wheel_speed_fr_mps", "wheel_speed_rl_mps",
+                            "wheel_speed_rr_mps")}
+    ay = rec["ay_mps2"] * v / 12.0
+    validate(rec.with_channels(ay_mps2=ay, yaw_rate_radps=rec["yaw_rate_radps"] * v / 12.0,
+                               **chans))

@@ -14,14 +14,16 @@ bit                    condition                                                
 ``STUCK``              ax, ay or yaw rate exactly constant for ≥ 1 s while moving   IMU
 ``SPIKE``              |ay| or |ax| above 2 µ_max·g, or a jump > 15 m/s² in one     IMU
                        sample
-``IMU_CONSISTENCY``    2 s average of ay − v·r beyond 2 m/s² (bias step in ay or    IMU
+``IMU_CONSISTENCY``    2 s average of ay − v·r beyond 1.2 m/s² (bias step in ay or  IMU
                        yaw rate: in a real turn ay = v·r + v·β̇, and β̇ averages out)
-``STEERING``           10 s average of δ − L·r/v − K·ay beyond 0.025 rad while      steering
+``STEERING``           2 s average of δ − L·r/v − K·ay beyond 0.02 rad while        steering
                        cornering gently (|ay| < 2 m/s², v > 5 m/s): an offset
 =====================  ===========================================================  =======
 
-Thresholds are deliberately loose (a flag is a strong statement); they were chosen so that
-the shared real logs (race car at the limit, ME227 passenger car) raise almost none.
+Thresholds are deliberately loose (a flag is a strong statement). They were set on clean
+data: with them the shared real logs (race car at the limit, 27 501 samples; ME227 passenger
+car, 96 125 samples at 50 Hz) raise no consistency or steering flag, and the simulated paper
+set 0.02 %. What they cannot see: a yaw-rate bias below ≈ 1.2 m/s² / v (0.15 rad/s at 8 m/s).
 """
 
 from __future__ import annotations
@@ -82,14 +84,14 @@ def _sample_flags(ax, ay, r, d, v, w0, w1, w2, w3, state, dt, wheelbase, underst
             f |= 4
     if abs(ay) > spike_mps2 or abs(ax) > spike_mps2:
         f |= 8
-    # consistency (2 s average) and steering (10 s average) residuals: state[6], state[7]
+    # consistency and steering residuals, each a 2 s causal average: state[6], state[7]
     if moving:
         state[6] += dt / (2.0 + dt) * ((ay - v * r) - state[6])
-        if abs(state[6]) > 2.0:
+        if abs(state[6]) > 1.2:
             f |= 16
         if abs(ay) < 2.0 and v > 5.0:
-            state[7] += dt / (10.0 + dt) * ((d - wheelbase * r / v - understeer * ay) - state[7])
-        if abs(state[7]) > 0.025:
+            state[7] += dt / (2.0 + dt) * ((d - wheelbase * r / v - understeer * ay) - state[7])
+        if abs(state[7]) > 0.02:
             f |= 32
     return f
 

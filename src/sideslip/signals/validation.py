@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import NonFiniteError, TimeBaseError, UnitError
+from ..errors import NonFiniteError, SignalError, TimeBaseError, UnitError
 from ..units import G_MPS2
 from .recording import Recording
 from .schema import CHANNELS, WHEEL_SPEEDS
@@ -222,6 +222,55 @@ def check_wheel_speeds(rec: Recording) -> None:
             )
 
 
+#: Channels checked for a dead (constant) or saturating sensor: the inertial ones, whose noise
+#: never repeats one value over a whole drive. (A steering angle or a speed may legitimately
+#: be constant for a whole straight drive at constant speed.)
+_LIVE_CHANNELS = ("ax_mps2", "ay_mps2", "yaw_rate_radps")
+
+
+def check_live(rec: Recording, min_moving_s: float = 10.0, clip_fraction: float = 0.02) -> None:
+    """Raise :class:`SignalError` for a channel that is dead or clipped while the car moves.
+
+    * *stuck*: exactly one value over the whole log although the car moved for at least
+      ``min_moving_s`` (a dead sensor, or a mapping pointing at a constant column);
+    * *clipped*: more than ``clip_fraction`` of the moving samples (and at least 0.5 s) sit
+      exactly at the channel's extreme value — the sensor saturates, and β estimated from a
+      clipped ay or yaw rate is silently wrong.
+    """
+    from .derived import vehicle_speed
+
+    try:
+        v = np.abs(vehicle_speed(rec))
+    except KeyError:
+        return
+    moving = np.isfinite(v) & (v > 3.0)
+    if moving.sum() < min_moving_s * rec.meta.rate_hz:
+        return
+    idx = np.flatnonzero(moving)
+    span = f"t={rec.t_s[idx[0]]:.1f}-{rec.t_s[idx[-1]]:.1f} s"
+    for name in _LIVE_CHANNELS:
+        if name not in rec:
+            continue
+        x = rec[name][moving]
+        if np.all(x == x[0]):
+            raise SignalError(
+                f"{rec.meta.name}: channel {name} is constant at {x[0]:.6g} over all "
+                f"{x.size} moving samples ({span}): a dead sensor or a constant column. Check "
+                "the mapping, or leave the channel out."
+            )
+        for extreme in (x.max(), x.min()):
+            at = np.flatnonzero(x == extreme)
+            if at.size >= max(clip_fraction * x.size, 0.5 * rec.meta.rate_hz) \
+                    and extreme != 0:
+                t_at = rec.t_s[idx[at]]
+                raise SignalError(
+                    f"{rec.meta.name}: channel {name} sits at its extreme value "
+                    f"{extreme:.6g} for {at.size} samples ({at.size / x.size * 100:.1f} % of "
+                    f"the moving samples, first at t={t_at[0]:.2f} s): the sensor saturates. "
+                    "Use a sensor with a larger range or cut the clipped spans."
+                )
+
+
 def validate(rec: Recording, *, require: Iterable[str] = (), gaps: bool = True) -> Recording:
     """Run every check; return ``rec`` unchanged or raise the first problem found."""
     rec.require(*require)
@@ -231,4 +280,5 @@ def validate(rec: Recording, *, require: Iterable[str] = (), gaps: bool = True) 
     check_ranges(rec)
     check_wheel_speeds(rec)
     check_consistency(rec)
+    check_live(rec)
     return rec
