@@ -91,6 +91,18 @@ def test_clipped_channel_is_caught():
         validate(rec.with_channels(ay_mps2=clipped))
 
 
+def test_steady_circle_is_not_mistaken_for_clipping():
+    # a steady circle logged by a quantising sensor repeats its extreme value for a long time
+    rec = turning_recording(n=3000, amplitude_rad=0.0)
+    n, v, radius = len(rec), 15.0, 60.0
+    rng = np.random.default_rng(1)
+    ay = np.round((v * v / radius + 0.02 * rng.standard_normal(n)) / 0.1) * 0.1
+    chans = {"ay_mps2": ay, "yaw_rate_radps": np.full(n, v / radius) + 1e-4 * rng.random(n),
+             "steer_angle_rad": np.full(n, 2.712 / radius + 0.002)}
+    assert np.mean(ay == ay.max()) > 0.02
+    validate(rec.with_channels(**chans))
+
+
 def test_standstill_and_reverse_logs_validate():
     rec = turning_recording(n=3000, v_mps=12.0)
     n = len(rec)

@@ -229,13 +229,16 @@ _LIVE_CHANNELS = ("ax_mps2", "ay_mps2", "yaw_rate_radps")
 
 
 def check_live(rec: Recording, min_moving_s: float = 10.0, clip_fraction: float = 0.02) -> None:
-    """Raise :class:`SignalError` for a channel that is dead or clipped while the car moves.
+    """Raise :class:`SignalError` for an inertial channel that is dead or clipped while moving.
 
     * *stuck*: exactly one value over the whole log although the car moved for at least
-      ``min_moving_s`` (a dead sensor, or a mapping pointing at a constant column);
-    * *clipped*: more than ``clip_fraction`` of the moving samples (and at least 0.5 s) sit
-      exactly at the channel's extreme value — the sensor saturates, and β estimated from a
-      clipped ay or yaw rate is silently wrong.
+      ``min_moving_s`` and the other channels show the value should have changed (a dead
+      sensor, or a mapping pointing at a constant column);
+    * *clipped* (ay and yaw rate): more than ``clip_fraction`` of the moving samples (and at
+      least 0.5 s) sit exactly at the channel's extreme value *and* physics says the true value
+      was beyond it there: the median of |v·r| (for ay) or |ay/v| (for the yaw rate) over those
+      samples exceeds the plateau by more than 15 %. (A steady circle also repeats its extreme
+      value, but there v·r = ay.) β estimated from a clipped ay or yaw rate is silently wrong.
     """
     from .derived import vehicle_speed
 
@@ -248,26 +251,45 @@ def check_live(rec: Recording, min_moving_s: float = 10.0, clip_fraction: float 
         return
     idx = np.flatnonzero(moving)
     span = f"t={rec.t_s[idx[0]]:.1f}-{rec.t_s[idx[-1]]:.1f} s"
+    # A constant channel is only "dead" when physics says it should have moved: ax while the
+    # speed changed by more than 2 m/s, ay while |v·r| exceeded 1 m/s² for 2 s, the yaw rate
+    # while |ay| did. (An ideal simulated sensor at constant speed may well be constant.)
+    vm = v[moving]
+    evidence = {"ax_mps2": float(np.ptp(vm)) > 2.0}
+    if rec.has("ay_mps2", "yaw_rate_radps"):
+        two_s = 2.0 * rec.meta.rate_hz
+        evidence["ay_mps2"] = np.sum(np.abs(vm * rec["yaw_rate_radps"][moving]) > 1.0) > two_s
+        evidence["yaw_rate_radps"] = np.sum(np.abs(rec["ay_mps2"][moving]) > 1.0) > two_s
     for name in _LIVE_CHANNELS:
         if name not in rec:
             continue
         x = rec[name][moving]
-        if np.all(x == x[0]):
+        if np.all(x == x[0]) and evidence.get(name, False):
             raise SignalError(
                 f"{rec.meta.name}: channel {name} is constant at {x[0]:.6g} over all "
-                f"{x.size} moving samples ({span}): a dead sensor or a constant column. Check "
-                "the mapping, or leave the channel out."
+                f"{x.size} moving samples ({span}) although the other channels show it "
+                "should change: a dead sensor or a constant column. Check the mapping, or "
+                "leave the channel out."
             )
+    if not rec.has("ay_mps2", "yaw_rate_radps"):
+        return
+    ay, r = rec["ay_mps2"][moving], rec["yaw_rate_radps"][moving]
+    implied = {"ay_mps2": (ay, np.abs(vm * r), "|v·r|"),
+               "yaw_rate_radps": (r, np.abs(ay / vm), "|ay/v|")}
+    for name, (x, truth, label) in implied.items():
         for extreme in (x.max(), x.min()):
             at = np.flatnonzero(x == extreme)
-            if at.size >= max(clip_fraction * x.size, 0.5 * rec.meta.rate_hz) \
-                    and extreme != 0:
+            if extreme == 0 or at.size < max(clip_fraction * x.size, 0.5 * rec.meta.rate_hz):
+                continue
+            ratio = float(np.median(truth[at]) / abs(extreme))
+            if ratio > 1.15:
                 t_at = rec.t_s[idx[at]]
                 raise SignalError(
-                    f"{rec.meta.name}: channel {name} sits at its extreme value "
-                    f"{extreme:.6g} for {at.size} samples ({at.size / x.size * 100:.1f} % of "
-                    f"the moving samples, first at t={t_at[0]:.2f} s): the sensor saturates. "
-                    "Use a sensor with a larger range or cut the clipped spans."
+                    f"{rec.meta.name}: channel {name} sits at its extreme value {extreme:.6g} "
+                    f"for {at.size} samples ({at.size / x.size * 100:.1f} % of the moving "
+                    f"samples, first at t={t_at[0]:.2f} s) while {label} there is "
+                    f"{ratio:.2f}× larger: the sensor saturates. Use a sensor with a larger "
+                    "range or cut the clipped spans."
                 )
 
 
