@@ -106,8 +106,8 @@ def main() -> None:
                          false_alarm))
     print(f"data {a.data}: {sum(int(w.sum()) for w in windows)} fault-window samples "
           f"(middle 10 s of every test block)")
-    print(f"| fault | observer | MAE clean (mrad) | MAE with fault (mrad) | flagged in fault | "
-          f"flagged same windows clean | flagged outside (clean) |")
+    print("| fault | observer | MAE clean (mrad) | MAE with fault (mrad) | flagged in fault | "
+          "flagged same windows clean | flagged outside (clean) |")
     print("|---|---|---|---|---|---|---|")
     for fault, name, base, m, fl, flc, fa in rows:
         print(f"| {fault} | {name} | {base:.2f} | {m:.2f} | {fl * 100:.0f} % | {flc * 100:.0f} % "
