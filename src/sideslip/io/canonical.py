@@ -65,7 +65,10 @@ def read_canonical(path: str | Path) -> Recording:
         meta = RecordingMeta.from_dict(json.loads(md[META_KEY]))
     except (KeyError, json.JSONDecodeError, TypeError, AttributeError, ValueError) as e:
         raise ReaderError(f"{p}: recording metadata unreadable: {e}") from None
-    names = table.column_names
+    try:
+        names = table.column_names
+    except UnicodeDecodeError as e:  # a corrupted column name in the file's schema
+        raise ReaderError(f"{p}: column names unreadable (corrupt file?): {e}") from None
     if "t_s" not in names:
         raise ReaderError(f"{p}: no t_s column")
     unknown = [n for n in names if n not in CHANNELS]

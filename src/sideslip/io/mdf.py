@@ -35,7 +35,7 @@ from ..errors import (
     TimeBaseError,
     UnitError,
 )
-from ..signals.recording import Recording
+from ..signals.recording import Recording, time_stamp_problem
 from ..signals.resample import align_channels
 from ..signals.validation import runs
 from ..units import canonical_unit
@@ -161,17 +161,15 @@ def _check_unit(p: Path, ch: str, column: str, declared: str, in_file: str) -> N
 
 
 def _check_stream_time(p: Path, ch: str, column: str, t: FloatArray) -> None:
-    bad = np.flatnonzero(~np.isfinite(t))
-    if bad.size:
+    problem = time_stamp_problem(t)
+    if problem is None:
+        return
+    kind, i, _ = problem
+    if kind == "non-finite":
         raise TimeBaseError(f"{p}: MDF channel {column!r} (for {ch}) has a non-finite time stamp "
-                            f"at sample {int(bad[0])}")
-    dt = np.diff(t)
-    bad = np.flatnonzero(~(dt > 0))
-    if bad.size:
-        i = int(bad[0])
-        kind = "duplicate" if dt[i] == 0 else "decreasing"
-        raise TimeBaseError(f"{p}: MDF channel {column!r} (for {ch}) has {kind} time stamps "
-                            f"t={t[i]:.6g} s -> {t[i + 1]:.6g} s at samples {i}-{i + 1}")
+                            f"at sample {i}")
+    raise TimeBaseError(f"{p}: MDF channel {column!r} (for {ch}) has {kind} time stamps "
+                        f"t={t[i]:.6g} s -> {t[i + 1]:.6g} s at samples {i}-{i + 1}")
 
 
 def _align_and_finish(p: Path, m: ColumnMapping, streams: dict[str, tuple[FloatArray, Any]],

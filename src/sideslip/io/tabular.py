@@ -36,7 +36,7 @@ from ..errors import (
     TimeBaseError,
     UnitError,
 )
-from ..signals.recording import Recording, RecordingMeta
+from ..signals.recording import Recording, RecordingMeta, time_stamp_problem
 from ..signals.resample import resample_recording
 from ..vehicle.presets import VehicleParams
 from .common import build_recordings
@@ -116,20 +116,17 @@ def check_time_column(t_s: FloatArray, path: Path | str, column: str) -> None:
     t = np.asarray(t_s, dtype=np.float64)
     if t.size < 2:
         raise ReaderError(f"{path}: a log needs at least 2 samples, found {t.size}")
-    bad = np.flatnonzero(~np.isfinite(t))
-    if bad.size:
-        i = int(bad[0])
+    problem = time_stamp_problem(t)
+    if problem is None:
+        return
+    kind, i, count = problem
+    if kind == "non-finite":
         raise TimeBaseError(f"{path}: time column {column!r} holds {t[i]} at row {i} "
-                            f"({bad.size} non-finite time stamp(s)); every sample needs a time")
-    dt = np.diff(t)
-    bad = np.flatnonzero(~(dt > 0))
-    if bad.size:
-        i = int(bad[0])
-        kind = "duplicate" if dt[i] == 0 else "decreasing"
-        raise TimeBaseError(
-            f"{path}: time column {column!r} is not strictly increasing: {kind} time stamps "
-            f"t={t[i]:.6g} s -> {t[i + 1]:.6g} s at rows {i}-{i + 1} ({bad.size} such step(s)). "
-            "Sort or de-duplicate the log, or check that the time column and its unit are right.")
+                            f"({count} non-finite time stamp(s)); every sample needs a time")
+    raise TimeBaseError(
+        f"{path}: time column {column!r} is not strictly increasing: {kind} time stamps "
+        f"t={t[i]:.6g} s -> {t[i + 1]:.6g} s at rows {i}-{i + 1} ({count} such step(s)). "
+        "Sort or de-duplicate the log, or check that the time column and its unit are right.")
 
 
 def convert_channels(m: ColumnMapping, raw: Mapping[str, FloatArray]) -> dict[str, FloatArray]:

@@ -20,6 +20,28 @@ from .schema import CHANNELS, WHEEL_SPEEDS
 FloatArray = NDArray[np.float64]
 
 
+def time_stamp_problem(t_s: NDArray[np.float64]) -> tuple[str, int, int] | None:
+    """The first problem of a time base, or None: ``(kind, index, count)``.
+
+    ``kind`` is ``"non-finite"`` (``t[index]`` is NaN/inf), ``"duplicate"`` or
+    ``"decreasing"`` (between ``t[index]`` and ``t[index + 1]``); ``count`` is how many
+    such samples or steps there are. The one home of this check for the Recording and every
+    reader (each words its own message with the file, column and row).
+    """
+    t = np.asarray(t_s, dtype=np.float64)
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        return "non-finite", int(bad[0]), int(bad.size)
+    if t.size < 2:
+        return None
+    dt = np.diff(t)
+    bad = np.flatnonzero(~(dt > 0))
+    if bad.size:
+        i = int(bad[0])
+        return ("duplicate" if dt[i] == 0 else "decreasing"), i, int(bad.size)
+    return None
+
+
 @dataclass(frozen=True)
 class RecordingMeta:
     """Descriptive metadata of a recording. Strings and numbers only (serialisable)."""
@@ -106,17 +128,17 @@ class Recording:
                 )
             v.setflags(write=False)
             chans[name] = v
-        if t.size >= 2:
-            dt = np.diff(t)
-            bad = np.flatnonzero(~(dt > 0))
-            if bad.size:
-                i = int(bad[0])
-                kind = "duplicate" if dt[i] == 0 else "decreasing"
-                raise TimeBaseError(
-                    f"{self.meta.name}: t_s is not strictly increasing: {kind} timestamps at "
-                    f"t={t[i]:.6g} s -> {t[i + 1]:.6g} s (index {i}; {bad.size} such steps). "
-                    "Sort or de-duplicate the log, or split it into segments."
-                )
+        problem = time_stamp_problem(t)
+        if problem is not None:
+            kind, i, count = problem
+            if kind == "non-finite":
+                raise TimeBaseError(f"{self.meta.name}: t_s[{i}] is {t[i]} ({count} non-finite "
+                                    "time stamps); every sample needs a time")
+            raise TimeBaseError(
+                f"{self.meta.name}: t_s is not strictly increasing: {kind} timestamps at "
+                f"t={t[i]:.6g} s -> {t[i + 1]:.6g} s (index {i}; {count} such steps). "
+                "Sort or de-duplicate the log, or split it into segments."
+            )
         t.setflags(write=False)
         # ordered as in the schema, for reproducible iteration
         ordered = {n: chans[n] for n in CHANNELS if n in chans}
