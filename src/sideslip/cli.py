@@ -368,8 +368,14 @@ def simulate(preset: str, seed: int, out_dir: str) -> None:
 
     from . import sim
 
+    import warnings
+
     t0 = time.perf_counter()
-    recs = sim.build_dataset(preset, seed=seed, progress=True)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        recs = sim.build_dataset(preset, seed=seed, progress=True)
+    for w in caught:
+        click.echo(f"note: {w.message}")
     p = sim.write_dataset(recs, Path(out_dir) / f"{preset}-seed{seed}")
     n = sum(len(r) for r in recs)
     click.echo(f"wrote {len(recs)} recordings, {n} samples "
@@ -431,7 +437,13 @@ def benchmark(preset: str, data_path: str | None, vehicle: str | None, mapping: 
         cache = Path(cache_dir or os.environ.get("SIDESLIP_CACHE",
                                                  Path.home() / ".cache" / "sideslip"))
         click.echo(f"[data] simulated twin, preset {preset}, seed {seed} (cache {cache})")
-        recs = sim.load_or_build(preset, seed, cache)
+        import warnings
+
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            recs = sim.load_or_build(preset, seed, cache)
+        for w in caught:
+            click.echo(f"[data] note: {w.message}")
         veh = get_vehicle(vehicle or recs[0].meta.vehicle or "stadtpilot-a6")
         info = {"source": f"simulated twin of the paper's data set (preset {preset}, seed {seed})"}
         default_out = f"report-{preset}"
