@@ -35,6 +35,11 @@ class SideslipGroup(click.Group):
                 raise
             click.echo(f"error: {e}", err=True)
             ctx.exit(2)
+        except BrokenPipeError:  # output piped into `head` etc.: stop quietly
+            import os
+
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            ctx.exit(0)
         except (OSError, MemoryError) as e:
             if _Ctx.debug:
                 raise
