@@ -71,3 +71,25 @@ def test_injected_faults_are_flagged(monitor, fault, bit):
     flags = monitor.flags(rec.with_channels(**ch))
     assert np.any(flags[a:b] & bit), fault
     assert not np.any(flags[:a]), "no flag before the fault"
+
+
+def test_samples_interpolated_by_a_reader_are_flagged_and_survive_the_round_trip(tmp_path):
+    from sideslip.io import read_canonical, write_canonical
+    from sideslip.io.common import build_recordings
+    from sideslip.observers import make_observer
+    from sideslip.signals.monitor import FILLED
+
+    rec = turning_recording(n=2000, amplitude_rad=0.03)
+    ay = np.array(rec["ay_mps2"])
+    ay[700:705] = np.nan  # a 0.1 s dropout of one channel
+    chans = {**rec.channels, "ay_mps2": ay}
+    (fixed,) = build_recordings(rec.t_s, chans, rec.meta, interpolate_nan_s=0.2)
+    assert fixed.meta.filled_spans == ((rec.t_s[700], rec.t_s[704]),)
+    assert np.all(np.isfinite(fixed["ay_mps2"]))
+    again = read_canonical(write_canonical(fixed, tmp_path / "r.parquet"))
+    assert again.equals(fixed)
+    for name in ("kinematic", "ekf-dbm"):
+        est = make_observer(name, "stadtpilot-a6").fit([rec]).estimate(again)
+        faults = est.diagnostics["input_faults"].astype(int)
+        assert np.all(faults[700:705] & FILLED) and not np.any(faults[:700] & FILLED)
+        assert not est.valid[700:705].any()

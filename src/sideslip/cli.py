@@ -370,10 +370,9 @@ def export(model: str, fmt: str, out_path: str) -> None:
 def simulate(preset: str, seed: int, out_dir: str) -> None:
     """Build the simulated twin of the paper's data set and write it as canonical Parquet."""
     import time
+    import warnings
 
     from . import sim
-
-    import warnings
 
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:

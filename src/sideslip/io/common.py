@@ -59,8 +59,9 @@ def build_recordings(
     cols = {k: np.asarray(v, dtype=np.float64) for k, v in channels.items()}
     notes: list[str] = []
     if interpolate_nan_s > 0:
-        cols, filled = _fill_short_nan_runs(t, cols, interpolate_nan_s)
+        cols, filled, filled_spans = _fill_short_nan_runs(t, cols, interpolate_nan_s)
         notes.extend(filled)
+        meta = meta.replace(filled_spans=(*meta.filled_spans, *filled_spans))
     else:
         # Check NaN before gridding so the message names the original time span.
         check_finite(Recording(t, cols, meta) if np.all(np.diff(t) > 0) else
@@ -93,9 +94,13 @@ def _sorted_error(t: NDArray[np.float64], meta: RecordingMeta) -> Recording:
 
 
 def _fill_short_nan_runs(t: NDArray[np.float64], cols: dict[str, NDArray[np.float64]],
-                         max_s: float) -> tuple[dict[str, NDArray[np.float64]], list[str]]:
+                         max_s: float) -> tuple[dict[str, NDArray[np.float64]], list[str],
+                                                list[tuple[float, float]]]:
+    """Interpolate interior NaN runs up to ``max_s``; returns the columns, notes and the time
+    spans filled (observers flag samples in them invalid)."""
     notes = []
     out = {}
+    spans: list[tuple[float, float]] = []
     for k, v in cols.items():
         bad = ~np.isfinite(v)
         if not bad.any():
@@ -111,8 +116,9 @@ def _fill_short_nan_runs(t: NDArray[np.float64], cols: dict[str, NDArray[np.floa
                     f"{'at the edge of the log' if a == 0 or b == t.size else f'{span:.3f} s long'}"
                     f"; only interior runs up to {max_s} s are interpolated. Cut the log there."
                 )
+            spans.append((float(t[a]), float(t[b - 1])))
         v[bad] = np.interp(t[bad], t[good], v[good])
         notes.append(f"{k}: interpolated {int(bad.sum())} NaN/inf sample(s) (runs ≤ {max_s} s, "
                      "on request)")
         out[k] = v
-    return out, notes
+    return out, notes, sorted(set(spans))

@@ -176,6 +176,7 @@ def _align_and_finish(p: Path, m: ColumnMapping, streams: dict[str, tuple[FloatA
                       notes: list[str], interpolate_nan_s: float) -> list[Recording]:
     rates: dict[str, float] = {}
     si: dict[str, tuple[FloatArray, FloatArray]] = {}
+    filled_spans: list[tuple[float, float]] = []
     for ch, (t, v) in streams.items():
         col = m.channels[ch].column
         _check_stream_time(p, ch, col, t)
@@ -185,11 +186,13 @@ def _align_and_finish(p: Path, m: ColumnMapping, streams: dict[str, tuple[FloatA
         if bad.any():
             if interpolate_nan_s > 0:
                 try:
-                    filled, fill_notes = _fill_short_nan_runs(t, {ch: vs}, interpolate_nan_s)
+                    filled, fill_notes, spans = _fill_short_nan_runs(t, {ch: vs},
+                                                                     interpolate_nan_s)
                 except ReaderError as e:
                     raise with_context(e, p, m) from None
                 vs = filled[ch]
                 notes.extend(fill_notes)
+                filled_spans.extend(spans)
             else:
                 r = runs(bad)
                 spans = "; ".join(f"t={t[a]:.3f}-{t[b - 1]:.3f} s" for a, b in r[:3])
@@ -216,8 +219,11 @@ def _align_and_finish(p: Path, m: ColumnMapping, streams: dict[str, tuple[FloatA
         ok &= np.isfinite(v)
     if ok.sum() < 2:
         raise ReaderError(f"{p}: the mapped MDF signals have fewer than 2 common samples")
-    return finish(p, m, grid[ok], {k: v[ok] for k, v in aligned.items()}, converted=True,
+    recs = finish(p, m, grid[ok], {k: v[ok] for k, v in aligned.items()}, converted=True,
                   notes=notes, rate_hz=rate, interpolate_nan_s=0.0)
+    if filled_spans:
+        recs = [r.with_meta(filled_spans=tuple(sorted(set(filled_spans)))) for r in recs]
+    return recs
 
 
 __all__ = ["read_mdf"]

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from ..artifacts import load_artifact, save_artifact
 from ..errors import ArtifactError, ConfigError, NotFittedError
-from ..signals.monitor import ALL_FAULTS, NONFINITE, InputMonitor
+from ..signals.monitor import ALL_FAULTS, FILLED, NONFINITE, InputMonitor
 from ..signals.recording import Recording
 from ..signals.schema import IN_CAR, WHEEL_SPEEDS
 from ..vehicle.presets import VehicleParams, get_vehicle
@@ -156,6 +156,7 @@ class Observer(ABC):
         """Reset the streaming state (observer and input monitor) to the start of a drive."""
         self._monitor = None
         self._last_beta = 0.0
+        self._input_bits = 0
         self._stream_channels: list[str] | None = None
         self._reset()
 
@@ -172,6 +173,7 @@ class Observer(ABC):
         bits = self._monitor.step(sample) if self._monitor is not None else 0
         if bits & NONFINITE or not self._sample_finite(sample):
             return StepResult(float(getattr(self, "_last_beta", 0.0)), float("nan"), False)
+        self._input_bits = bits  # observers that act on faults read it in _step
         out = self._step(sample)
         self._last_beta = out.beta_rad
         return StepResult(out.beta_rad, out.sigma_rad,
@@ -201,8 +203,12 @@ class Observer(ABC):
 
     def _monitor_flags(self, recording: Recording) -> NDArray[np.int32]:
         if not self._monitored_channels(recording.names):
-            return np.zeros(len(recording), dtype=np.int32)
-        return InputMonitor(self.vehicle, recording.meta.rate_hz).flags(recording)
+            flags = np.zeros(len(recording), dtype=np.int32)
+        else:
+            flags = InputMonitor(self.vehicle, recording.meta.rate_hz).flags(recording)
+        if recording.meta.filled_spans:
+            flags = flags | np.where(recording.meta.filled_mask(recording.t_s), FILLED, 0)
+        return flags.astype(np.int32)
 
     def _read_channels(self, names: tuple[str, ...] | list[str]) -> list[str]:
         chans = list(self.input_channels())

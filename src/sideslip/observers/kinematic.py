@@ -14,7 +14,7 @@ from collections.abc import Mapping
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..signals.monitor import NONFINITE, STEERING
+from ..signals.monitor import FILLED, NONFINITE, STEERING
 from ..signals.recording import Recording
 from ..vehicle.presets import VehicleParams
 from .base import Estimate, Observer, StepResult
@@ -36,7 +36,7 @@ class KinematicObserver(Observer):
 
     name = "kinematic"
     #: β_kin reads only δ: only a steering fault makes it invalid.
-    monitor_bits = STEERING | NONFINITE
+    monitor_bits = STEERING | NONFINITE | FILLED
 
     def __init__(self, vehicle: VehicleParams) -> None:
         super().__init__(vehicle)

@@ -42,7 +42,11 @@ from .recording import Recording
 from .schema import WHEEL_SPEEDS
 
 NONFINITE, WHEEL_SPEED, STUCK, SPIKE, IMU_CONSISTENCY, STEERING = (1, 2, 4, 8, 16, 32)
-ALL_FAULTS = NONFINITE | WHEEL_SPEED | STUCK | SPIKE | IMU_CONSISTENCY | STEERING
+#: Not a sensor fault: the sample was interpolated by a reader on request (see
+#: :attr:`sideslip.signals.RecordingMeta.filled_spans`); set by batch estimation only, since a
+#: live stream has no repaired samples.
+FILLED = 64
+ALL_FAULTS = NONFINITE | WHEEL_SPEED | STUCK | SPIKE | IMU_CONSISTENCY | STEERING | FILLED
 FLAG_NAMES = {NONFINITE: "nonfinite", WHEEL_SPEED: "wheel_speed", STUCK: "stuck",
               SPIKE: "spike", IMU_CONSISTENCY: "imu_consistency", STEERING: "steering"}
 

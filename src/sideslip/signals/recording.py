@@ -65,9 +65,20 @@ class RecordingMeta:
     notes: tuple[str, ...] = ()
     #: Free-form string-valued extras (format-specific).
     extra: tuple[tuple[str, str], ...] = ()
+    #: Time spans ``(t0, t1)`` (s, inclusive) whose samples a reader interpolated on request
+    #: (NaN runs); every observer flags the samples in them invalid.
+    filled_spans: tuple[tuple[float, float], ...] = ()
 
     def replace(self, **changes: Any) -> RecordingMeta:
         return dataclasses.replace(self, **changes)
+
+    def filled_mask(self, t_s: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """Samples of ``t_s`` inside :attr:`filled_spans`."""
+        t = np.asarray(t_s, dtype=np.float64)
+        m = np.zeros(t.shape, dtype=bool)
+        for a, b in self.filled_spans:
+            m |= (t >= a - 1e-9) & (t <= b + 1e-9)
+        return m
 
     def with_note(self, note: str) -> RecordingMeta:
         return dataclasses.replace(self, notes=(*self.notes, note))
@@ -76,6 +87,7 @@ class RecordingMeta:
         d = dataclasses.asdict(self)
         d["notes"] = list(self.notes)
         d["extra"] = dict(self.extra)
+        d["filled_spans"] = [list(sp) for sp in self.filled_spans]
         return d
 
     @classmethod
@@ -84,6 +96,7 @@ class RecordingMeta:
         kw = {k: v for k, v in d.items() if k in known}
         kw["notes"] = tuple(kw.get("notes", ()))
         kw["extra"] = tuple(sorted(dict(kw.get("extra", {})).items()))
+        kw["filled_spans"] = tuple((float(a), float(b)) for a, b in kw.get("filled_spans", ()))
         if kw.get("mu") is None:
             kw["mu"] = float("nan")
         return cls(**kw)

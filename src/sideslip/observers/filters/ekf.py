@@ -54,6 +54,7 @@ from numpy.typing import NDArray
 
 from ...errors import ConfigError
 from ...signals.derived import sample_speed, usable_reference, vehicle_speed
+from ...signals.monitor import IMU_CONSISTENCY, SPIKE, STUCK
 from ...signals.recording import Recording
 from ...units import G_MPS2
 from ...vehicle.presets import VehicleParams
@@ -61,6 +62,10 @@ from ..base import Estimate, Observer, StepResult
 from ..kinematic import kinematic_sideslip_for
 from . import kernels as kn
 from .models import TIRE_CODES, static_axle_loads
+
+#: Input-monitor faults during which the measurement update is skipped (the IMU is suspect):
+#: the filter runs on its model and its σ grows.
+GATED_FAULTS = STUCK | SPIKE | IMU_CONSISTENCY
 
 FloatArray = NDArray[np.float64]
 #: One tuning piece: kernel inputs, scoring mask, reference β (None for the NLL objective).
@@ -289,7 +294,8 @@ class EKFDBMObserver(Observer):
                 np.ascontiguousarray(vehicle_speed(rec, self.vehicle), dtype=np.float64),
                 np.ascontiguousarray(rec["ay_mps2"], dtype=np.float64),
                 np.ascontiguousarray(rec["yaw_rate_radps"], dtype=np.float64),
-                np.ascontiguousarray(kinematic_sideslip_for(self.vehicle, d), dtype=np.float64))
+                np.ascontiguousarray(kinematic_sideslip_for(self.vehicle, d), dtype=np.float64),
+                ((self._monitor_flags(rec) & GATED_FAULTS) == 0).astype(np.float64))
 
     def _run(self, inputs: tuple[FloatArray, ...], prm: FloatArray) -> FloatArray:
         out = np.empty((kn.N_OUT, inputs[0].shape[0]))
@@ -316,18 +322,20 @@ class EKFDBMObserver(Observer):
 
     def _reset(self) -> None:
         self._stream = kn.new_state()
-        # one-sample input buffers, reused by every step (t, δ, v, ay, r)
-        self._buf = [np.empty(1, dtype=np.float64) for _ in range(5)]
+        # one-sample input buffers, reused by every step (t, δ, v, ay, r, measurement ok)
+        self._buf = [np.empty(1, dtype=np.float64) for _ in range(6)]
 
     def _step(self, sample: Mapping[str, float]) -> StepResult:
-        t, d, v, ay, r = self._buf
+        t, d, v, ay, r, ok = self._buf
         t[0] = sample["t_s"]
         d[0] = sample["steer_angle_rad"]
         v[0] = sample_speed(sample, self.vehicle)
         ay[0] = sample["ay_mps2"]
         r[0] = sample["yaw_rate_radps"]
+        ok[0] = 0.0 if self._input_bits & GATED_FAULTS else 1.0
         kin = np.ascontiguousarray(kinematic_sideslip_for(self.vehicle, d), dtype=np.float64)
-        kn.ekf_run(t, d, v, ay, r, kin, self._prm, self._stream, self._out1)  # type: ignore[call-arg]
+        kn.ekf_run(t, d, v, ay, r, kin, ok, self._prm, self._stream,  # type: ignore[call-arg]
+                   self._out1)
         o = self._out1[:, 0]
         b = float(o[kn.O_BETA])
         return StepResult(b, float(o[kn.O_SIGMA]),

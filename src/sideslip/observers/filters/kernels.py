@@ -77,8 +77,8 @@ def _init_covariance(P: np.ndarray, prm: np.ndarray, keep_stiffness: bool) -> No
 
 @njit(cache=True)
 def ekf_run(t_s: np.ndarray, delta_rad: np.ndarray, speed_mps: np.ndarray, ay_mps2: np.ndarray,
-            yaw_rate_radps: np.ndarray, beta_kin_rad: np.ndarray, prm: np.ndarray,
-            state: np.ndarray, out: np.ndarray) -> None:
+            yaw_rate_radps: np.ndarray, beta_kin_rad: np.ndarray, meas_ok: np.ndarray,
+            prm: np.ndarray, state: np.ndarray, out: np.ndarray) -> None:
     """Run the filter over ``n`` samples, updating ``state`` in place and writing ``out``.
 
     Per sample k (inputs ``u_k = (δ_k, v_k)``, measurements ``z_k = (ay_k, r_k)``):
@@ -93,7 +93,10 @@ def ekf_run(t_s: np.ndarray, delta_rad: np.ndarray, speed_mps: np.ndarray, ay_mp
        explicit Euler in ``n_sub`` sub-steps, ``F = Π(I + Δt/n_sub·J_i)``,
        ``Q = Δt·diag(qβ, qr, qc, qc)`` (a rank-one stiffness block ``qc·11ᵀ`` when tied);
        then update with ``z_k`` at ``u_k`` (Joseph form). Stiffness states are clipped to
-       ``[c_min, c_max]`` × nominal.
+       ``[c_min, c_max]`` × nominal. Where ``meas_ok[k]`` is 0 (the input monitor suspects the
+       IMU: stuck, spiking or inconsistent ay / yaw rate) the update is skipped: the state runs
+       on the model and P — hence σ — grows with Q until the measurements are trusted again.
+       Innovations and NIS are still reported.
     """
     n = t_s.shape[0]
     x = np.empty(4)
@@ -259,35 +262,36 @@ def ekf_run(t_s: np.ndarray, delta_rad: np.ndarray, speed_mps: np.ndarray, ay_mp
                 nis = (innov_ay * (i00 * innov_ay + i01 * innov_r)
                        + innov_r * (i01 * innov_ay + i11 * innov_r))
                 logdet = math.log(det) if det > 0.0 else nan
-                for i in range(4):
-                    a0 = K[i, 0]
-                    a1 = K[i, 1]
-                    K[i, 0] = a0 * i00 + a1 * i01
-                    K[i, 1] = a0 * i01 + a1 * i11
-                for i in range(4):
-                    x[i] += K[i, 0] * innov_ay + K[i, 1] * innov_r
-                # Joseph form P = A·P·Aᵀ + K·R·Kᵀ with A = I − K·H
-                for i in range(4):
-                    for j in range(4):
-                        A[i, j] = -K[i, 0] * h[j]
-                    A[i, 1] -= K[i, 1]
-                    A[i, i] += 1.0
-                for i in range(4):
-                    for j in range(4):
-                        G[i, j] = (A[i, 0] * P[0, j] + A[i, 1] * P[1, j]
-                                   + A[i, 2] * P[2, j] + A[i, 3] * P[3, j])
-                for i in range(4):
-                    for j in range(i, 4):
-                        pij = (G[i, 0] * A[j, 0] + G[i, 1] * A[j, 1] + G[i, 2] * A[j, 2]
-                               + G[i, 3] * A[j, 3]
-                               + K[i, 0] * r_ay * K[j, 0] + K[i, 1] * r_r * K[j, 1])
-                        P[i, j] = pij
-                        P[j, i] = pij
-                for i in range(2, 4):
-                    if x[i] < prm[P_C_MIN]:
-                        x[i] = prm[P_C_MIN]
-                    elif x[i] > prm[P_C_MAX]:
-                        x[i] = prm[P_C_MAX]
+                if meas_ok[k] != 0.0:
+                    for i in range(4):
+                        a0 = K[i, 0]
+                        a1 = K[i, 1]
+                        K[i, 0] = a0 * i00 + a1 * i01
+                        K[i, 1] = a0 * i01 + a1 * i11
+                    for i in range(4):
+                        x[i] += K[i, 0] * innov_ay + K[i, 1] * innov_r
+                    # Joseph form P = A·P·Aᵀ + K·R·Kᵀ with A = I − K·H
+                    for i in range(4):
+                        for j in range(4):
+                            A[i, j] = -K[i, 0] * h[j]
+                        A[i, 1] -= K[i, 1]
+                        A[i, i] += 1.0
+                    for i in range(4):
+                        for j in range(4):
+                            G[i, j] = (A[i, 0] * P[0, j] + A[i, 1] * P[1, j]
+                                       + A[i, 2] * P[2, j] + A[i, 3] * P[3, j])
+                    for i in range(4):
+                        for j in range(i, 4):
+                            pij = (G[i, 0] * A[j, 0] + G[i, 1] * A[j, 1] + G[i, 2] * A[j, 2]
+                                   + G[i, 3] * A[j, 3]
+                                   + K[i, 0] * r_ay * K[j, 0] + K[i, 1] * r_r * K[j, 1])
+                            P[i, j] = pij
+                            P[j, i] = pij
+                    for i in range(2, 4):
+                        if x[i] < prm[P_C_MIN]:
+                            x[i] = prm[P_C_MIN]
+                        elif x[i] > prm[P_C_MAX]:
+                            x[i] = prm[P_C_MAX]
                 ok = P[0, 0] > 0.0 and P[1, 1] > 0.0 and P[2, 2] >= 0.0 and P[3, 3] >= 0.0
                 for i in range(4):
                     ok = ok and math.isfinite(x[i])
