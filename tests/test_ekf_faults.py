@@ -1,4 +1,4 @@
-"""The EKF under an IMU fault: the measurement update is gated and σ grows (issue 8)."""
+"""The EKF under an IMU fault: it falls back to the kinematic model and its σ grows (issue 8)."""
 
 import numpy as np
 from tests.conftest import turning_recording
@@ -8,6 +8,7 @@ from sideslip.signals.monitor import IMU_CONSISTENCY
 
 
 def test_sigma_grows_while_the_imu_is_suspect_and_recovers():
+    """An accelerometer bias step: flagged, kinematic fallback, σ up, then back to normal."""
     train = [turning_recording(n=3000, seed=i, v_mps=10 + 3 * i) for i in range(3)]
     ekf = make_observer("ekf-dbm", "stadtpilot-a6").fit(train)
     rec = turning_recording(n=3000, seed=7, v_mps=14.0)
@@ -20,12 +21,13 @@ def test_sigma_grows_while_the_imu_is_suspect_and_recovers():
     gated = np.flatnonzero(flags & IMU_CONSISTENCY)
     assert gated.size > 200 and gated[0] >= a
     assert not est.valid[gated].any()
-    # σ grows over the gated span (towards the model-only steady state), well above its
-    # clean value at the same samples
-    s = est.sigma_rad[gated[0]:gated[-1] + 1]
-    assert np.all(np.diff(s[:50]) > 0)
-    assert s[-1] > 1.2 * s[0]
-    assert np.all(s > 1.3 * clean.sigma_rad[gated[0]:gated[-1] + 1])
+    # while gated it reports the kinematic model's β with that model's (larger) σ
+    from sideslip.observers.kinematic import kinematic_sideslip_for
+
+    kin = kinematic_sideslip_for(ekf.vehicle, faulty["steer_angle_rad"])
+    np.testing.assert_array_equal(est.beta_rad[gated], kin[gated])
+    assert np.all(est.sigma_rad[gated] > 2 * clean.sigma_rad[gated])
+    assert np.all(np.isfinite(est.beta_rad)) and np.abs(est.beta_rad).max() < 0.5
     # and comes back once the measurements are trusted again
     end = gated[-1] + 300
     assert est.sigma_rad[end] < 1.2 * clean.sigma_rad[end]

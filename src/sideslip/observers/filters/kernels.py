@@ -93,10 +93,13 @@ def ekf_run(t_s: np.ndarray, delta_rad: np.ndarray, speed_mps: np.ndarray, ay_mp
        explicit Euler in ``n_sub`` sub-steps, ``F = Π(I + Δt/n_sub·J_i)``,
        ``Q = Δt·diag(qβ, qr, qc, qc)`` (a rank-one stiffness block ``qc·11ᵀ`` when tied);
        then update with ``z_k`` at ``u_k`` (Joseph form). Stiffness states are clipped to
-       ``[c_min, c_max]`` × nominal. Where ``meas_ok[k]`` is 0 (the input monitor suspects the
-       IMU: stuck, spiking or inconsistent ay / yaw rate) the update is skipped: the state runs
-       on the model and P — hence σ — grows with Q until the measurements are trusted again.
-       Innovations and NIS are still reported.
+       ``[c_min, c_max]`` × nominal.
+    4. where ``meas_ok[k]`` is 0 (the input monitor suspects the IMU: stuck, spiking or
+       inconsistent ay / yaw rate) the sample is treated like the kinematic mode of step 2:
+       β = β_kin with its larger σ, stiffnesses held, no update from the suspect
+       measurements. (Running the bicycle model open-loop instead can diverge when a fault
+       has already pulled the stiffness states towards oversteer.) The hysteresis state is
+       not changed, so the filter resumes in its previous mode when the fault clears.
     """
     n = t_s.shape[0]
     x = np.empty(4)
@@ -162,8 +165,9 @@ def ekf_run(t_s: np.ndarray, delta_rad: np.ndarray, speed_mps: np.ndarray, ay_mp
                 mode = MODE_KINEMATIC
             elif mode == MODE_KINEMATIC and vk > v_exit:
                 mode = MODE_DYNAMIC
-            out_mode = mode
-            if mode == MODE_KINEMATIC:
+            gated = meas_ok[k] == 0.0
+            out_mode = MODE_KINEMATIC if gated else mode
+            if mode == MODE_KINEMATIC or gated:
                 x[0] = beta_kin_rad[k]
                 x[1] = yaw_rate_radps[k]
                 for j in range(4):
@@ -262,36 +266,35 @@ def ekf_run(t_s: np.ndarray, delta_rad: np.ndarray, speed_mps: np.ndarray, ay_mp
                 nis = (innov_ay * (i00 * innov_ay + i01 * innov_r)
                        + innov_r * (i01 * innov_ay + i11 * innov_r))
                 logdet = math.log(det) if det > 0.0 else nan
-                if meas_ok[k] != 0.0:
-                    for i in range(4):
-                        a0 = K[i, 0]
-                        a1 = K[i, 1]
-                        K[i, 0] = a0 * i00 + a1 * i01
-                        K[i, 1] = a0 * i01 + a1 * i11
-                    for i in range(4):
-                        x[i] += K[i, 0] * innov_ay + K[i, 1] * innov_r
-                    # Joseph form P = A·P·Aᵀ + K·R·Kᵀ with A = I − K·H
-                    for i in range(4):
-                        for j in range(4):
-                            A[i, j] = -K[i, 0] * h[j]
-                        A[i, 1] -= K[i, 1]
-                        A[i, i] += 1.0
-                    for i in range(4):
-                        for j in range(4):
-                            G[i, j] = (A[i, 0] * P[0, j] + A[i, 1] * P[1, j]
-                                       + A[i, 2] * P[2, j] + A[i, 3] * P[3, j])
-                    for i in range(4):
-                        for j in range(i, 4):
-                            pij = (G[i, 0] * A[j, 0] + G[i, 1] * A[j, 1] + G[i, 2] * A[j, 2]
-                                   + G[i, 3] * A[j, 3]
-                                   + K[i, 0] * r_ay * K[j, 0] + K[i, 1] * r_r * K[j, 1])
-                            P[i, j] = pij
-                            P[j, i] = pij
-                    for i in range(2, 4):
-                        if x[i] < prm[P_C_MIN]:
-                            x[i] = prm[P_C_MIN]
-                        elif x[i] > prm[P_C_MAX]:
-                            x[i] = prm[P_C_MAX]
+                for i in range(4):
+                    a0 = K[i, 0]
+                    a1 = K[i, 1]
+                    K[i, 0] = a0 * i00 + a1 * i01
+                    K[i, 1] = a0 * i01 + a1 * i11
+                for i in range(4):
+                    x[i] += K[i, 0] * innov_ay + K[i, 1] * innov_r
+                # Joseph form P = A·P·Aᵀ + K·R·Kᵀ with A = I − K·H
+                for i in range(4):
+                    for j in range(4):
+                        A[i, j] = -K[i, 0] * h[j]
+                    A[i, 1] -= K[i, 1]
+                    A[i, i] += 1.0
+                for i in range(4):
+                    for j in range(4):
+                        G[i, j] = (A[i, 0] * P[0, j] + A[i, 1] * P[1, j]
+                                   + A[i, 2] * P[2, j] + A[i, 3] * P[3, j])
+                for i in range(4):
+                    for j in range(i, 4):
+                        pij = (G[i, 0] * A[j, 0] + G[i, 1] * A[j, 1] + G[i, 2] * A[j, 2]
+                               + G[i, 3] * A[j, 3]
+                               + K[i, 0] * r_ay * K[j, 0] + K[i, 1] * r_r * K[j, 1])
+                        P[i, j] = pij
+                        P[j, i] = pij
+                for i in range(2, 4):
+                    if x[i] < prm[P_C_MIN]:
+                        x[i] = prm[P_C_MIN]
+                    elif x[i] > prm[P_C_MAX]:
+                        x[i] = prm[P_C_MAX]
                 ok = P[0, 0] > 0.0 and P[1, 1] > 0.0 and P[2, 2] >= 0.0 and P[3, 3] >= 0.0
                 for i in range(4):
                     ok = ok and math.isfinite(x[i])
