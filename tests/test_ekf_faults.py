@@ -4,22 +4,22 @@ import numpy as np
 from tests.conftest import turning_recording
 
 from sideslip.observers import make_observer
-from sideslip.signals.monitor import IMU_CONSISTENCY
+from sideslip.signals.monitor import STUCK
 
 
 def test_sigma_grows_while_the_imu_is_suspect_and_recovers():
-    """An accelerometer bias step: flagged, kinematic fallback, σ up, then back to normal."""
+    """A frozen accelerometer: flagged, kinematic fallback, σ up, then back to normal."""
     train = [turning_recording(n=3000, seed=i, v_mps=10 + 3 * i) for i in range(3)]
     ekf = make_observer("ekf-dbm", "stadtpilot-a6").fit(train)
     rec = turning_recording(n=3000, seed=7, v_mps=14.0)
     a, b = 1000, 1600
     ay = np.array(rec["ay_mps2"])
-    ay[a:b] += 3.0  # an accelerometer bias step
+    ay[a:b] = ay[a]  # the accelerometer freezes
     faulty = rec.with_channels(ay_mps2=ay)
     clean, est = ekf.estimate(rec), ekf.estimate(faulty)
     flags = est.diagnostics["input_faults"].astype(int)
-    gated = np.flatnonzero(flags & IMU_CONSISTENCY)
-    assert gated.size > 200 and gated[0] >= a
+    gated = np.flatnonzero(flags & STUCK)
+    assert gated.size > 400 and gated[0] >= a
     assert not est.valid[gated].any()
     # while gated it reports the kinematic model's β with that model's (larger) σ
     from sideslip.observers.kinematic import kinematic_sideslip_for

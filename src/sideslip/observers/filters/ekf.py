@@ -54,7 +54,7 @@ from numpy.typing import NDArray
 
 from ...errors import ConfigError
 from ...signals.derived import sample_speed, usable_reference, vehicle_speed
-from ...signals.monitor import IMU_CONSISTENCY, SPIKE, STUCK
+from ...signals.monitor import SPIKE, STUCK
 from ...signals.recording import Recording
 from ...units import G_MPS2
 from ...vehicle.presets import VehicleParams
@@ -63,9 +63,11 @@ from ..kinematic import kinematic_sideslip_for
 from . import kernels as kn
 from .models import TIRE_CODES, static_axle_loads
 
-#: Input-monitor faults during which the measurement update is skipped (the IMU is suspect):
-#: the filter runs on its model and its σ grows.
-GATED_FAULTS = STUCK | SPIKE | IMU_CONSISTENCY
+#: Input-monitor faults during which the filter falls back to the kinematic model (the IMU is
+#: certainly wrong: stuck or spiking). The ay − v·r consistency flag is not among them: at the
+#: limit ay − v·r = v·β̇ is large for real, and falling back there (tried) cost the EKF 13 mrad
+#: on the simulated 0.86 g maneuver; that flag only marks the output invalid.
+GATED_FAULTS = STUCK | SPIKE
 
 FloatArray = NDArray[np.float64]
 #: One tuning piece: kernel inputs, scoring mask, reference β (None for the NLL objective).

@@ -94,8 +94,7 @@ def ekf_run(t_s: np.ndarray, delta_rad: np.ndarray, speed_mps: np.ndarray, ay_mp
        ``Q = Δt·diag(qβ, qr, qc, qc)`` (a rank-one stiffness block ``qc·11ᵀ`` when tied);
        then update with ``z_k`` at ``u_k`` (Joseph form). Stiffness states are clipped to
        ``[c_min, c_max]`` × nominal.
-    4. where ``meas_ok[k]`` is 0 (the input monitor suspects the IMU: stuck, spiking or
-       inconsistent ay / yaw rate) the sample is treated like the kinematic mode of step 2:
+    4. where ``meas_ok[k]`` is 0 (the input monitor finds the IMU stuck or spiking) the sample is treated like the kinematic mode of step 2:
        β = β_kin with its larger σ, stiffnesses held, no update from the suspect
        measurements. (Running the bicycle model open-loop instead can diverge when a fault
        has already pulled the stiffness states towards oversteer.) The hysteresis state is
