@@ -76,6 +76,19 @@ def _init_covariance(P: np.ndarray, prm: np.ndarray, keep_stiffness: bool) -> No
 
 
 @njit(cache=True)
+def _restart(x: np.ndarray, P: np.ndarray, prm: np.ndarray, beta_kin: float, r_meas: float,
+             keep_stiffness: bool) -> None:
+    """(Re)start from the kinematic state: β = β_kin, r measured; stiffnesses from the prior
+    unless ``keep_stiffness`` (a restart after a time gap keeps what was learned)."""
+    if not keep_stiffness:
+        x[2] = prm[P_C0_F]
+        x[3] = prm[P_C0_R]
+    _init_covariance(P, prm, keep_stiffness)
+    x[0] = beta_kin
+    x[1] = r_meas
+
+
+@njit(cache=True)
 def ekf_run(t_s: np.ndarray, delta_rad: np.ndarray, speed_mps: np.ndarray, ay_mps2: np.ndarray,
             yaw_rate_radps: np.ndarray, beta_kin_rad: np.ndarray, meas_ok: np.ndarray,
             prm: np.ndarray, state: np.ndarray, out: np.ndarray) -> None:
@@ -94,7 +107,8 @@ def ekf_run(t_s: np.ndarray, delta_rad: np.ndarray, speed_mps: np.ndarray, ay_mp
        ``Q = Δt·diag(qβ, qr, qc, qc)`` (a rank-one stiffness block ``qc·11ᵀ`` when tied);
        then update with ``z_k`` at ``u_k`` (Joseph form). Stiffness states are clipped to
        ``[c_min, c_max]`` × nominal.
-    4. where ``meas_ok[k]`` is 0 (the input monitor finds the IMU stuck or spiking) the sample is treated like the kinematic mode of step 2:
+    4. where ``meas_ok[k]`` is 0 (the input monitor finds the IMU stuck or spiking) the
+       sample is treated like the kinematic mode of step 2:
        β = β_kin with its larger σ, stiffnesses held, no update from the suspect
        measurements. (Running the bicycle model open-loop instead can diverge when a fault
        has already pulled the stiffness states towards oversteer.) The hysteresis state is
@@ -150,12 +164,7 @@ def ekf_run(t_s: np.ndarray, delta_rad: np.ndarray, speed_mps: np.ndarray, ay_mp
         if (not init) or not (dt > 0.0 and dt <= prm[P_DT_MAX]):
             # start (or restart after a time gap): kinematic β, measured r; stiffnesses are
             # kept across a gap (they are properties of the car, not of the manoeuvre)
-            if not init:
-                x[2] = prm[P_C0_F]
-                x[3] = prm[P_C0_R]
-            _init_covariance(P, prm, init)
-            x[0] = beta_kin_rad[k]
-            x[1] = yaw_rate_radps[k]
+            _restart(x, P, prm, beta_kin_rad[k], yaw_rate_radps[k], init)
             init = True
             out_mode = MODE_INIT
             mode = MODE_DYNAMIC if vk > v_exit else MODE_KINEMATIC
@@ -299,11 +308,7 @@ def ekf_run(t_s: np.ndarray, delta_rad: np.ndarray, speed_mps: np.ndarray, ay_mp
                     ok = ok and math.isfinite(x[i])
                 if not ok:
                     # numerical breakdown (should not happen): restart from the kinematic state
-                    x[2] = prm[P_C0_F]
-                    x[3] = prm[P_C0_R]
-                    _init_covariance(P, prm, False)
-                    x[0] = beta_kin_rad[k]
-                    x[1] = yaw_rate_radps[k]
+                    _restart(x, P, prm, beta_kin_rad[k], yaw_rate_radps[k], False)
                     out_mode = MODE_INIT
         out[O_BETA, k] = x[0]
         out[O_SIGMA, k] = math.sqrt(P[0, 0]) if P[0, 0] > 0.0 else 0.0

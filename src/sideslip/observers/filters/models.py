@@ -112,6 +112,21 @@ def dbm_derivative(beta_rad: float, r_radps: float, cf_npr: float, cr_npr: float
 
 
 @_jit
+def _jacobian_rows(af: float, gf: float, ar: float, gr: float, cd: float, v_mps: float,
+                   mass_kg: float, iz_kgm2: float, lf_m: float, lr_m: float
+                   ) -> tuple[float, float, float, float, float, float, float, float]:
+    """The equations of :func:`dbm_jacobian` from the axle slopes (one home for both forms)."""
+    afc = af * cd
+    mv = mass_kg * v_mps
+    dy_db = -afc - ar
+    dy_dr = (-lf_m * afc + lr_m * ar) / v_mps
+    dm_db = -lf_m * afc + lr_m * ar
+    dm_dr = -(lf_m * lf_m * afc + lr_m * lr_m * ar) / v_mps
+    return (dy_db / mv, dy_dr / mv - 1.0, gf * cd / mv, gr / mv,
+            dm_db / iz_kgm2, dm_dr / iz_kgm2, lf_m * gf * cd / iz_kgm2, -lr_m * gr / iz_kgm2)
+
+
+@_jit
 def dbm_jacobian(beta_rad: float, r_radps: float, cf_npr: float, cr_npr: float,
                  delta_rad: float, v_mps: float, mass_kg: float, iz_kgm2: float,
                  lf_m: float, lr_m: float, peak_f_n: float, peak_r_n: float,
@@ -132,15 +147,8 @@ def dbm_jacobian(beta_rad: float, r_radps: float, cf_npr: float, cr_npr: float,
     """
     _, _, _, af, gf, _, ar, gr = axle_forces(beta_rad, r_radps, cf_npr, cr_npr, delta_rad, v_mps,
                                              lf_m, lr_m, peak_f_n, peak_r_n, shape_c, tire)
-    cd = math.cos(delta_rad)
-    afc = af * cd
-    mv = mass_kg * v_mps
-    dy_db = -afc - ar
-    dy_dr = (-lf_m * afc + lr_m * ar) / v_mps
-    dm_db = -lf_m * afc + lr_m * ar
-    dm_dr = -(lf_m * lf_m * afc + lr_m * lr_m * ar) / v_mps
-    return (dy_db / mv, dy_dr / mv - 1.0, gf * cd / mv, gr / mv,
-            dm_db / iz_kgm2, dm_dr / iz_kgm2, lf_m * gf * cd / iz_kgm2, -lr_m * gr / iz_kgm2)
+    return _jacobian_rows(af, gf, ar, gr, math.cos(delta_rad), v_mps, mass_kg, iz_kgm2, lf_m,
+                          lr_m)
 
 
 @_jit
@@ -187,15 +195,10 @@ def dbm_rates_and_jacobian(beta_rad: float, r_radps: float, cf_npr: float, cr_np
                                                  v_mps, lf_m, lr_m, peak_f_n, peak_r_n, shape_c,
                                                  tire)
     cd = math.cos(delta_rad)
-    afc = af * cd
-    mv = mass_kg * v_mps
-    dy_db = -afc - ar
-    dy_dr = (-lf_m * afc + lr_m * ar) / v_mps
-    dm_db = -lf_m * afc + lr_m * ar
-    dm_dr = -(lf_m * lf_m * afc + lr_m * lr_m * ar) / v_mps
-    return ((fyf * cd + fyr) / mv - r_radps, (lf_m * fyf * cd - lr_m * fyr) / iz_kgm2,
-            dy_db / mv, dy_dr / mv - 1.0, gf * cd / mv, gr / mv,
-            dm_db / iz_kgm2, dm_dr / iz_kgm2, lf_m * gf * cd / iz_kgm2, -lr_m * gr / iz_kgm2)
+    j = _jacobian_rows(af, gf, ar, gr, cd, v_mps, mass_kg, iz_kgm2, lf_m, lr_m)
+    return ((fyf * cd + fyr) / (mass_kg * v_mps) - r_radps,
+            (lf_m * fyf * cd - lr_m * fyr) / iz_kgm2,
+            j[0], j[1], j[2], j[3], j[4], j[5], j[6], j[7])
 
 
 @_jit
