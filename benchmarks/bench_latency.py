@@ -15,6 +15,9 @@ Identity node (the floor of one ``run``), and a plain float32 MLP with the paper
 (8-16-32-64-128-32-16-1, tanh; no standardisation, β_kin or validity) run the same way — the
 "single-sample run of a similar MLP" that the issue quotes at 13.6 µs, so ``ref ×`` in the
 last column shows how much slower this machine is than the one the targets were set on.
+Each reference is run as ``run_with_iobinding(binding, None)`` (onnxruntime then builds
+default run options on every call) and, ", RunOptions", with one preallocated
+``RunOptions`` as :class:`~sideslip.export.onnx.OnnxStepper` does (≈ 3 µs less per run).
 
 Rows "(onnxruntime)" are files written by :func:`sideslip.export.onnx.export_onnx` and run by
 :class:`~sideslip.export.onnx.OnnxStepper` (IOBinding, preallocated buffers): "step" is
@@ -141,18 +144,18 @@ def _reference_rows(repeats: int, d: Path) -> list[tuple[str, float, float, floa
         c_run, c_b = sess._sess.run_with_iobinding, b._iobinding
         n = 2000
 
-        def loop(c_run=c_run, c_b=c_b, n=n) -> None:
-            for _ in range(n):
-                c_run(c_b, None)
-
-        wall, cpu = _timed(loop, repeats)
-
         def batch(sess=sess, out=out) -> None:
             for _ in range(25):
                 sess.run([out], {"x": batch_x})
 
         thr = _throughput(batch, 25 * len(batch_x), repeats)
-        rows.append((name, wall / n * 1e6, cpu / n * 1e6, *thr))
+        for label, ro in (("", None), (", RunOptions", ort.RunOptions())):
+            def loop(c_run=c_run, c_b=c_b, n=n, ro=ro) -> None:
+                for _ in range(n):
+                    c_run(c_b, ro)
+
+            wall, cpu = _timed(loop, repeats)
+            rows.append((name + label, wall / n * 1e6, cpu / n * 1e6, *thr))
     return rows
 
 
@@ -217,7 +220,7 @@ def main() -> None:
                 thr = _throughput(lambda r=runner, b=brec: r.run_batch(b), len(brec), a.repeats)
                 rows.append((f"{name} (onnxruntime, {label})", *us, *thr))
     tmp.cleanup()
-    ref = next(r for r in rows if r[0].startswith("ref: plain MLP"))
+    ref = next(r for r in rows if r[0] == "ref: plain MLP (issue 13.6)")
     factor_wall, factor_cpu = ref[1] / REFERENCE_MLP_US, ref[2] / REFERENCE_MLP_US
     print(f"{'observer':<50}{'step µs':>9}{'(cpu)':>8}{'batch /s':>11}{'(cpu)':>10}   "
           "targets: ratio wall / cpu (≤ 1 meets it)")

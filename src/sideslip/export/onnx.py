@@ -56,6 +56,7 @@ vehicle, the observer and its configuration, the standardisation statistics and 
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import operator
@@ -183,6 +184,20 @@ def _beta_kin(g: _Builder, delta: str, lf_m: float, lr_m: float) -> str:
     return g.op("Sub", b0, corr, name="beta_kin_rad")
 
 
+def _beta_kin_row(g: _Builder, x: str, index: int, n_c: int, lf_m: float, lr_m: float) -> str:
+    """β_kin (N, 1) from the measurement row, δ in column ``index``. float32:
+    atan(tan(x) · k e_δ) — a Tan over the row and a MatMul with the column k·e_δ, two nodes
+    where a Slice and a Mul would be three (the other columns' tangents meet exact zeros:
+    finite tangents add 0; a non-finite input makes β_kin NaN, as it makes β̂ invalid).
+    float64: :func:`_beta_kin` of the sliced column."""
+    if g.np_dtype != np.float32:
+        return _beta_kin(g, g.column(x, index), lf_m, lr_m)
+    sel = np.zeros((n_c, 1))
+    sel[index, 0] = lr_m / (lf_m + lr_m)
+    t = g.op("MatMul", g.op("Tan", x), g.const("vehicle.lr_over_wheelbase.column", sel))
+    return g.op("Atan", t, name="beta_kin_rad")
+
+
 def _wheel_sum(g: _Builder, x: str, channels: tuple[str, ...], vehicle: Any) -> tuple[str, int]:
     """Sum S of the speed wheels (N, 1), m/s, and their number n: the in-car speed of
     :func:`sideslip.signals.derived.vehicle_speed` is S/n (non-driven axle's wheels, else
@@ -215,7 +230,7 @@ def _flat(g: _Builder, y: str, name: str) -> str:
 
 def _envelope(stats: Any, margin: float, n_wheels: int,
               min_speed: float) -> tuple[FloatArray, FloatArray]:
-    """Bounds of the check vector [x_s, |S|]: [lo − margin, n·v_min] and [hi + margin, ∞]."""
+    """Bounds of the check vector [x_s, S]: [lo − margin, n·v_min] and [hi + margin, ∞]."""
     if not (np.all(np.isfinite(stats.lo)) and np.all(np.isfinite(stats.hi))):
         raise ConfigError("input statistics have non-finite training ranges; cannot export "
                           "the validity check")
@@ -224,9 +239,9 @@ def _envelope(stats: Any, margin: float, n_wheels: int,
 
 
 def _inside(g: _Builder, chk: str, lo: FloatArray, hi: FloatArray, name: str = "inside") -> str:
-    """(N,) bool: lo ≤ chk ≤ hi in every column, chk = [x_s, |S|] (:meth:`LearnedObserver._valid`:
-    every standardised input within the training range ± margin, and |S|/n ≥ v_min ⇔
-    |S| ≥ n·v_min, exact for n a power of two). Comparisons with NaN are false, so a NaN input
+    """(N,) bool: lo ≤ chk ≤ hi in every column, chk = [x_s, S] (:meth:`LearnedObserver._valid`:
+    every standardised input within the training range ± margin, and S/n ≥ v_min ⇔
+    S ≥ n·v_min, exact for n a power of two; the GRU graph's test). Comparisons with NaN are false, so a NaN input
     is invalid; ±inf inputs are outside the finite bounds. The all-columns reduction is a bool
     ReduceMin from opset 20 on, before that via int32."""
     from onnx import TensorProto
@@ -250,69 +265,99 @@ def _speed_selector(channels: tuple[str, ...], vehicle: Any) -> tuple[FloatArray
     return sel, len(names)
 
 
-def _mlp_graph(g: _Builder, obs: Any, validity: bool) -> tuple[list[str], list[str]]:
-    """The hybrid MLP from raw measurements.
+def _envelope_slack(obs: Any, channels: tuple[str, ...]) -> tuple[FloatArray, FloatArray]:
+    """(A, c) with ``x A + c ≥ 0`` in every column ⇔ the MLP observer's validity rule
+    (:meth:`LearnedObserver._valid`) for a raw measurement row x:
 
-    kin_stage 2 (paper): instead of concatenating [h, β_kin,s] before the injection layer, that
-    layer is split, h W_h + β_kin,s w_k + b with β_kin,s = (β_kin − m)/s, and the β_kin part
-    is one Gemm on the raw β_kin, β_kin (w_k/s) + (b − m w_k/s), fed as the bias input of the
-    Gemm on h: fewer graph nodes (latency), the same function. Stage 1 reads the standardised
-    measurements (without validity: the centred ones, 1/std folded into its first weights).
-    With validity, one standardised vector [x_s, β_kin,s, |S|] (|S| with mean 0,
-    std 1, i.e. unchanged) feeds both the envelope test and stage 1, which gets zero weight
-    rows for the columns it does not use (0·x is exactly 0).
+    * every standardised input within its training range ± margin: in raw units
+      μ + σ(lo − m) ≤ x_j ≤ μ + σ(hi + m) (σ > 0), columns x_j − lo_j and hi_j − x_j;
+    * β_kin,s within its range: β_kin = atan(k tan δ) is increasing in δ on (−π/2, π/2), so
+      its bounds are bounds on δ, atan(tan(β_bound)/k), intersected with δ's own;
+    * in-car speed ≥ v_min: S − n·v_min with S the sum of the n speed wheels (or
+      ``speed_mps``, n = 1);
+    * a finite β̂: it is finite wherever every input is, and a non-finite input makes every
+      column NaN (each is a dot product over the whole row, 0·NaN = 0·inf = NaN), so the
+      test ``min ≥ 0`` fails.
+
+    The rewritten bounds equal the observer's up to rounding at the boundary itself.
     """
-    from ..training.features import Standardizer  # (imports torch: export time only)
+    st = obs._in_stats
+    margin = float(obs.options["envelope_margin_sigma"])
+    if not (np.all(np.isfinite(st.lo)) and np.all(np.isfinite(st.hi))):
+        raise ConfigError("input statistics have non-finite training ranges; cannot export "
+                          "the validity check")
+    lo = st.mean + st.std * (st.lo - margin)
+    hi = st.mean + st.std * (st.hi + margin)
+    n_c = len(channels)
+    k = obs.vehicle.lr_m / (obs.vehicle.lf_m + obs.vehicle.lr_m)
+    i_d = channels.index("steer_angle_rad")
+    half_pi = 0.5 * math.pi
+    d_lo = math.atan(math.tan(lo[n_c]) / k) if lo[n_c] > -half_pi else -half_pi
+    d_hi = math.atan(math.tan(hi[n_c]) / k) if hi[n_c] < half_pi else half_pi
+    lo_x, hi_x = lo[:n_c].copy(), hi[:n_c].copy()
+    lo_x[i_d] = max(lo_x[i_d], d_lo)
+    hi_x[i_d] = min(hi_x[i_d], d_hi)
+    sel, n_w = _speed_selector(channels, obs.vehicle)
+    eye = np.eye(n_c)
+    a_mat = np.hstack([eye, -eye, sel])
+    c = np.concatenate([-lo_x, hi_x, [-n_w * obs.min_speed_mps]])
+    return a_mat, c
 
+
+def _mlp_graph(g: _Builder, obs: Any, validity: bool) -> tuple[list[str], list[str]]:
+    """The hybrid MLP from raw measurements, in as few nodes as keep the function (each node
+    costs ≈ 1 µs of onnxruntime overhead in a single-sample run):
+
+    * the input standardisation is folded into the first layer:
+      (x − μ)/σ · W + b = x (W/σ) + (b − (μ/σ) W);
+    * the layer whose input includes β_kin (stage 2's first, or stage 1's in the ablation) is
+      split instead of fed a concatenation: h W_h + β_kin,s w_k + b, with
+      β_kin,s = (β_kin − μ_k)/σ_k, is one Gemm on h whose bias input is the Gemm
+      β_kin (w_k/σ_k) + (b − μ_k w_k/σ_k);
+    * β_kin = atan(k · tan(x) e_δ) (float32): a Tan over the whole row and a MatMul with the
+      column k·e_δ instead of a Slice and a Mul (the other columns' tangents are multiplied by
+      exact zeros);
+    * validity is one Gemm to the slack columns of :func:`_envelope_slack`, a ReduceMin and a
+      comparison.
+    onnxruntime fuses each Gemm with its tanh.
+    """
     channels = tuple(obs.input_channels())
     x = "measurements"
     n_c = len(channels)
     st = obs._in_stats
-    bk = _beta_kin(g, g.column(x, channels.index("steer_angle_rad")), obs.vehicle.lf_m,
-                   obs.vehicle.lr_m)
+    bk = _beta_kin_row(g, x, channels.index("steer_angle_rad"), n_c, obs.vehicle.lf_m,
+                       obs.vehicle.lr_m)
     model = obs.model
-    if validity:
-        sel, n_w = _speed_selector(channels, obs.vehicle)
-        abs_s = g.op("Abs", g.op("MatMul", x, g.const("speed.selector", sel)))
-        chk_stats = Standardizer(np.append(st.mean, 0.0), np.append(st.std, 1.0),
-                                 st.lo, st.hi)
-        xs = _standardise(g, g.op("Concat", x, bk, abs_s, axis=1), chk_stats, "inputs")
-        unused = 1 if model.kin_stage == 1 else 2  # trailing columns stage 1 does not read
-    elif model.kin_stage == 1:
-        xs = _standardise(g, g.op("Concat", x, bk, axis=1), st, "inputs")
-        unused = 0
-    else:
-        # β only, kin_stage 2: x_s is only the input of the first layer, so the division by
-        # std goes into its weights, (x − mean)/std · W = (x − mean) · (W/std): one node less,
-        # no cancellation (the subtraction stays explicit)
-        xs = g.op("Sub", x, g.const("inputs.mean", st.mean[None, :n_c]), name="inputs_centred")
-        unused = 0
     layers = model.linear_layers()
     names = ([f"stage1.{2 * i}" for i in range(len(model.stage1) // 2)]
              + [f"stage2.{2 * i}" for i in range(len(model.stage2) // 2)] + ["output"])
-    a = xs
+    a = x
     for i, (layer, name) in enumerate(zip(layers, names, strict=True)):
         last = i == len(layers) - 1
         w, b = _output_layer(layer, obs._y_stats) if last else _linear_arrays(layer)
-        if i == 0 and unused:
-            w = np.vstack([w, np.zeros((unused, w.shape[1]))])
-        if i == 0 and not validity and model.kin_stage == 2:
-            w = w / st.std[:n_c, None]
-        if i == model.inject_layer and model.kin_stage == 2:
+        if i == model.inject_layer:
+            # β_kin's row: standardisation folded in, fed as the bias input
             w_k = w[-1:] / st.std[n_c]
+            b = b - st.mean[n_c] * w_k[0]
+            w = w[:-1]
+        if i == 0:
+            w_x = w / st.std[:n_c, None]
+            w, b = w_x, b - (st.mean[:n_c] / st.std[:n_c]) @ w
+        if i == model.inject_layer:
             c = g.op("Gemm", bk, g.const(f"{name}.weight_t.beta_kin", w_k),
-                     g.const(f"{name}.bias.beta_kin", b - st.mean[n_c] * w_k[0]))
-            y = g.op("Gemm", a, g.const(f"{name}.weight_t", w[:-1]), c)
+                     g.const(f"{name}.bias", b))
+            y = g.op("Gemm", a, g.const(f"{name}.weight_t", w), c)
             a = y if last else g.op("Tanh", y)
         else:
             a = g.dense(a, w, b, name, tanh=not last)
     beta = _flat(g, a, "beta_rad")
     if not validity:
         return [beta], ["beta_rad"]
-    # β̂ is finite wherever every input is: the output layer is linear in tanh outputs and
-    # the (finite) β_kin, so no separate finiteness test is needed
-    lo, hi = _envelope(st, float(obs.options["envelope_margin_sigma"]), n_w, obs.min_speed_mps)
-    return [beta, _inside(g, xs, lo, hi, name="valid")], ["beta_rad", "valid"]
+    a_mat, c = _envelope_slack(obs, channels)
+    slack = g.op("Gemm", x, g.const("envelope.weight_t", a_mat),
+                 g.const("envelope.bias", c[None, :]), name="envelope_slack")
+    valid = g.op("GreaterOrEqual", g.reduce_min(slack, 1), g.const("zero", 0.0), name="valid")
+    return [beta, valid], ["beta_rad", "valid"]
 
 
 def _gru_weights(gru: Any) -> dict[str, FloatArray]:
@@ -406,7 +451,7 @@ def _gru_graph(g: _Builder, obs: Any, validity: bool,
     if not validity:
         return [beta, hidden_out], ["beta_rad", "hidden_out"]
     lo, hi = _envelope(obs._in_stats, float(o["envelope_margin_sigma"]), n_w, obs.min_speed_mps)
-    inside = _inside(g, g.op("Concat", xs, abs_s, axis=1), lo, hi)
+    inside = _inside(g, g.op("Concat", xs, s, axis=1), lo, hi)
     # a NaN/inf hidden_in would reach β̂ without touching the inputs: test β̂ itself
     fin = g.op("Less", g.op("Abs", beta), g.const("inf", np.inf))
     valid = g.op("And", inside, fin, name="valid")
@@ -686,7 +731,7 @@ class OnnxStepper:
             self._monitor = InputMonitor(vehicle, float(self.metadata["rate_hz"]))
         self._b0 = self._bindings[0]
         if not self.is_gru and self._monitor is None:
-            self.step = self._step_mlp  # type: ignore[method-assign]
+            self.step = self._mlp_stepper()  # type: ignore[method-assign]
         self.reset()
 
     def _bind(self, i: int) -> Any:
@@ -703,14 +748,22 @@ class OnnxStepper:
     def _runner(self) -> Any:
         """``run(binding)``: the C++ session's ``run_with_iobinding`` called directly where
         this onnxruntime exposes it (the public wrapper adds a Python frame and argument
-        handling that cost about as much as a small graph), else the public method."""
+        handling), else the public method; both with one preallocated ``RunOptions``."""
+        import onnxruntime as ort
+
         c_sess = getattr(self.session, "_sess", None)
         c_bind = [getattr(b, "_iobinding", None) for b in self._bindings]
+        # one RunOptions for every run: passing None makes onnxruntime build a default one
+        # per call, ≈ 3 µs (measured: 16.0 → 13.5 µs per single-sample run of the MLP)
+        run_options = ort.RunOptions()
         if c_sess is not None and hasattr(c_sess, "run_with_iobinding") and all(c_bind):
             self._bindings = c_bind
             run = c_sess.run_with_iobinding
-            return lambda b: run(b, None)
-        return self.session.run_with_iobinding
+        else:
+            run = self.session.run_with_iobinding
+        self._run_raw, self._run_options = run, run_options
+        return lambda b: run(b, run_options)
+        return lambda b: self.session.run_with_iobinding(b, run_options)
 
     @staticmethod
     def _bind_in(b: Any, name: str, arr: np.ndarray) -> None:
@@ -762,21 +815,32 @@ class OnnxStepper:
         self._last = beta = self._beta_mv[0]
         return beta
 
-    def _step_mlp(self, sample: Mapping[str, float]) -> float:
-        """:meth:`step` for an MLP file without the monitor: the same, fewer branches (this
-        is the latency-critical path; installed as ``self.step`` by ``__init__``)."""
-        try:
-            vals = self._get(sample)
-        except KeyError:
-            raise self._missing(sample) from None
-        if not math.isfinite(sum(vals)):
-            self.valid = False
-            return self._last
-        self._pack(self._xbuf, 0, *vals)
-        self._run(self._b0)
-        self.valid = self._valid_mv[0]
-        self._last = beta = self._beta_mv[0]
-        return beta
+    def _mlp_stepper(self) -> Any:
+        """:meth:`step` for an MLP file without the monitor: the same, as a closure over its
+        buffers (no attribute look-ups, no extra frame: this is the latency-critical path;
+        installed as ``self.step`` by ``__init__``)."""
+        get, pack, xbuf = self._get, self._pack, self._xbuf
+        beta_mv, valid_mv = self._beta_mv, self._valid_mv
+        fire = functools.partial(self._run_raw, self._b0, self._run_options)
+        isfinite = math.isfinite
+        stepper = self
+
+        def step(sample: Mapping[str, float]) -> float:
+            """β̂ (rad) for one sample ``{channel: value}`` (SI); sets :attr:`valid`."""
+            try:
+                vals = get(sample)
+            except KeyError:
+                raise stepper._missing(sample) from None
+            if not isfinite(sum(vals)):  # NaN/inf anywhere: hold the last estimate
+                stepper.valid = False
+                return stepper._last
+            pack(xbuf, 0, *vals)
+            fire()
+            stepper.valid = valid_mv[0]
+            stepper._last = beta = beta_mv[0]
+            return beta
+
+        return step
 
     def run_batch(self, recording: Recording, *, with_valid: bool = False,
                   chunk_rows: int = 4096) -> FloatArray | tuple[FloatArray, NDArray[np.bool_]]:

@@ -98,6 +98,19 @@ def make_observer(name: str, vehicle: VehicleParams | str, **config: Any) -> Obs
     return observer_class(name)(get_vehicle(vehicle), **config)
 
 
+class _NoMonitor:
+    """Stands in for the input monitor on a stream without the channels it needs."""
+
+    def prepare(self, sample: Mapping[str, float]) -> tuple[str, ...]:
+        return ()
+
+    def step(self, sample: Mapping[str, float]) -> int:
+        return 0
+
+    def reset(self) -> None:
+        pass
+
+
 class Observer(ABC):
     """Base class of every observer. Subclasses set ``name`` and implement the abstract methods."""
 
@@ -154,7 +167,7 @@ class Observer(ABC):
 
     def reset(self) -> None:
         """Reset the streaming state (observer and input monitor) to the start of a drive."""
-        self._monitor = None
+        self._monitor: InputMonitor | _NoMonitor | None = None  # made by the first step
         self._last_beta = 0.0
         self._input_bits = 0
         self._stream_channels: list[str] | None = None
@@ -164,20 +177,36 @@ class Observer(ABC):
         """Process one sample (``{channel: value}`` incl. ``t_s``); return β̂ at that time.
 
         A sample with a non-finite input is not passed to the observer: the last estimate is
-        held and flagged invalid.
+        held and flagged invalid. (Latency-critical: a few µs of Python around the
+        observer's own step; see ``benchmarks/bench_latency.py``.)
         """
-        self._check_fitted()
-        if getattr(self, "_monitor", None) is None:
-            self._stream_channels = None
-            self._monitor = self._new_monitor(sample)
-        bits = self._monitor.step(sample) if self._monitor is not None else 0
-        if bits & NONFINITE or not self._sample_finite(sample):
-            return StepResult(float(getattr(self, "_last_beta", 0.0)), float("nan"), False)
+        if not self._fitted:
+            self._check_fitted()
+        mon = getattr(self, "_monitor", None)
+        if mon is None:
+            mon = self._start_stream(sample)
+        bits = mon.step(sample)
+        if bits & NONFINITE or (self._stream_channels and not self._sample_finite(sample)):
+            return StepResult(self._last_beta, math.nan, False)
         self._input_bits = bits  # observers that act on faults read it in _step
         out = self._step(sample)
         self._last_beta = out.beta_rad
-        return StepResult(out.beta_rad, out.sigma_rad,
-                          bool(out.valid) and not (bits & self.monitor_bits))
+        if bits & self.monitor_bits:
+            return StepResult(out.beta_rad, out.sigma_rad, False)
+        return out if out.valid is True else StepResult(out.beta_rad, out.sigma_rad,
+                                                        bool(out.valid))
+
+    def _start_stream(self, sample: Mapping[str, float]) -> InputMonitor | _NoMonitor:
+        """The first step after a reset: the input monitor for this stream's channels, and
+        the channels whose finiteness it does not check (tested here on every step)."""
+        if not hasattr(self, "_last_beta"):
+            self.reset()
+        mon = self._new_monitor(sample)
+        self._monitor = mon if mon is not None else _NoMonitor()
+        seen = set(self._monitor.prepare(sample))
+        self._stream_channels = [c for c in self._read_channels(list(sample))
+                                 if c in sample and c not in seen]
+        return self._monitor
 
     @abstractmethod
     def _estimate(self, recording: Recording) -> Estimate:
@@ -219,9 +248,7 @@ class Observer(ABC):
                    for c in self._read_channels(recording.names) if c in recording)
 
     def _sample_finite(self, sample: Mapping[str, float]) -> bool:
-        if self._stream_channels is None:
-            self._stream_channels = [c for c in self._read_channels(list(sample)) if c in sample]
-        return all(math.isfinite(sample[c]) for c in self._stream_channels)
+        return all(math.isfinite(sample[c]) for c in self._stream_channels or ())
 
     def estimate_streaming(self, recording: Recording) -> Estimate:
         """:meth:`estimate` computed by :meth:`reset` + :meth:`step` over every sample."""

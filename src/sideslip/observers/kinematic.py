@@ -9,9 +9,11 @@ the tires' slip angles make β smaller (and eventually negative in a left turn).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from ..signals.monitor import FILLED, NONFINITE, STEERING
@@ -20,10 +22,29 @@ from ..vehicle.presets import VehicleParams
 from .base import Estimate, Observer, StepResult
 
 
+@njit(cache=True)
+def kinematic_sideslip_scalar(steer_angle_rad: float, lf_m: float, lr_m: float) -> float:
+    """β_kin = atan(lr·tan δ / (lf + lr)) of one angle, rad (paper eq. 1): the formula's one
+    home. Compiled, so that the EKF kernel calls the very same machine code as
+    :func:`kinematic_sideslip` (batch and streaming then agree to the bit); from Python it
+    costs one numba dispatch (≈ 0.3 µs)."""
+    return math.atan(lr_m * math.tan(steer_angle_rad) / (lf_m + lr_m))
+
+
+@njit(cache=True)
+def _kinematic_sideslip_into(d: np.ndarray, lf_m: float, lr_m: float, out: np.ndarray) -> None:
+    for i in range(d.shape[0]):
+        out[i] = kinematic_sideslip_scalar(d[i], lf_m, lr_m)
+
+
 def kinematic_sideslip(steer_angle_rad: ArrayLike, lf_m: float, lr_m: float) -> NDArray[np.float64]:
-    """β_kin = atan(lr·tan δ / (lf + lr)), rad (paper eq. 1). Works on scalars and arrays."""
+    """β_kin = atan(lr·tan δ / (lf + lr)), rad (paper eq. 1). Works on scalars and arrays
+    (any shape; a scalar gives a NumPy float64)."""
     d = np.asarray(steer_angle_rad, dtype=np.float64)
-    return np.arctan(lr_m * np.tan(d) / (lf_m + lr_m))
+    flat = np.ascontiguousarray(d).reshape(-1)
+    out = np.empty(flat.shape[0], dtype=np.float64)
+    _kinematic_sideslip_into(flat, float(lf_m), float(lr_m), out)
+    return out.reshape(d.shape)[()]
 
 
 def kinematic_sideslip_for(vehicle: VehicleParams, steer_angle_rad: ArrayLike) -> NDArray[np.float64]:
@@ -53,5 +74,6 @@ class KinematicObserver(Observer):
         pass
 
     def _step(self, sample: Mapping[str, float]) -> StepResult:
-        b = float(kinematic_sideslip_for(self.vehicle, sample["steer_angle_rad"]))
-        return StepResult(b, float("nan"), bool(np.isfinite(b)))
+        v = self.vehicle
+        b = kinematic_sideslip_scalar(float(sample["steer_angle_rad"]), v.lf_m, v.lr_m)
+        return StepResult(b, math.nan, math.isfinite(b))

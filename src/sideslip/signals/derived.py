@@ -7,6 +7,9 @@
 
 from __future__ import annotations
 
+import operator
+from collections.abc import Callable, Mapping
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -48,17 +51,25 @@ def vehicle_speed(rec: Recording, vehicle: VehicleParams | None = None) -> NDArr
     )
 
 
-def sample_speed(sample: dict[str, float], vehicle: VehicleParams | None = None) -> float:
-    """:func:`vehicle_speed` for one streaming sample."""
+def sample_speed_getter(sample: Mapping[str, float],
+                        vehicle: VehicleParams | None = None) -> Callable[[Mapping[str, float]], float]:
+    """A fast ``f(sample) -> speed`` for streams whose samples have the keys of ``sample``:
+    :func:`vehicle_speed` for one sample (the same sum and division, so the same bits)."""
     if all(w in sample for w in WHEEL_SPEEDS):
-        wheels = speed_wheels(vehicle)
-        return float(sum(sample[w] for w in wheels) / len(wheels))
+        get = operator.itemgetter(*speed_wheels(vehicle))
+        n = len(speed_wheels(vehicle))
+        return lambda s: float(sum(get(s)) / n)
     if "speed_mps" in sample:
-        return float(sample["speed_mps"])
+        return lambda s: float(s["speed_mps"])
     raise ChannelMissingError(
         f"sample at t={sample.get('t_s', float('nan')):.3f} s has no speed input (four wheel "
         f"speeds or speed_mps); keys: {', '.join(sample)}"
     )
+
+
+def sample_speed(sample: Mapping[str, float], vehicle: VehicleParams | None = None) -> float:
+    """:func:`vehicle_speed` for one streaming sample."""
+    return sample_speed_getter(sample, vehicle)(sample)
 
 
 def reference_speed(rec: Recording, vehicle: VehicleParams | None = None) -> NDArray[np.float64]:

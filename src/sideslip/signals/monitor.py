@@ -12,8 +12,7 @@ bit                    condition                                                
 ``WHEEL_SPEED``        a wheel differs from the median of the four by more than     wheels
                        max(1 m/s, 15 %) while moving (frozen or dropped wheel)
 ``STUCK``              ax, ay or yaw rate exactly constant for ≥ 1 s while moving   IMU
-``SPIKE``              |ay| or |ax| above 2 µ_max·g, or a jump > 15 m/s² in one     IMU
-                       sample
+``SPIKE``              |ay| or |ax| above 2 µ_max·g (no tire can give that)         IMU
 ``IMU_CONSISTENCY``    2 s average of ay − v·r beyond 1.2 m/s² (bias step in ay or  IMU
                        yaw rate: in a real turn ay = v·r + v·β̇, and β̇ averages out)
 ``STEERING``           2 s average of δ − L·r/v − K·ay beyond 0.02 rad while        steering
@@ -28,8 +27,11 @@ set 0.02 %. What they cannot see: a yaw-rate bias below ≈ 1.2 m/s² / v (0.15 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import operator
+import struct
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numba
 import numpy as np
@@ -111,6 +113,22 @@ def _kernel(x, state, dt, wheelbase, understeer, spike_mps2, has_wheels):  # noq
     return out
 
 
+@numba.njit(cache=True)
+def _step_kernel(x, state, prm):  # noqa: ANN001, ANN201
+    """:func:`_sample_flags` of one streaming sample ``x`` = [ax, ay, r, δ, w_fl, w_fr, w_rl,
+    w_rr] (or [ax, ay, r, δ, v]); ``prm`` = [dt, L, K, spike, n_speed_wheels, wheel indices]:
+    the speed is the mean of the speed wheels, summed in the order :func:`vehicle_speed` sums."""
+    n_w = int(prm[4])
+    if n_w == 0:
+        return _sample_flags(x[0], x[1], x[2], x[3], x[4], np.nan, np.nan, np.nan, np.nan,
+                             state, prm[0], prm[1], prm[2], prm[3], False)
+    s = 0.0
+    for j in range(n_w):
+        s += x[4 + int(prm[5 + j])]
+    return _sample_flags(x[0], x[1], x[2], x[3], s / n_w, x[4], x[5], x[6], x[7],
+                         state, prm[0], prm[1], prm[2], prm[3], True)
+
+
 @dataclass
 class InputMonitor:
     """Streaming and batch fault flags for a vehicle's inputs (see the module docstring)."""
@@ -133,6 +151,7 @@ class InputMonitor:
     def reset(self) -> None:
         self._state = np.zeros(_NSTATE)
         self._state[:3] = np.nan
+        self._pack: Callable[..., None] | None = None
 
     def _matrix(self, get, has_wheels: bool, n: int) -> NDArray[np.float64]:  # noqa: ANN001
         x = np.full((n, 5 + 4), np.nan)
@@ -158,20 +177,35 @@ class InputMonitor:
         return out
 
     def step(self, sample: Mapping[str, float]) -> int:
-        """Fault bits of one streaming sample (same numbers as :meth:`flags`)."""
-        dt, L, K, spike = self._consts
+        """Fault bits of one streaming sample (same numbers as :meth:`flags`).
+
+        The channels are looked up as in the first sample after :meth:`reset` (wheel speeds
+        where it has all four, else ``speed_mps``), and written straight into a float64
+        buffer for one compiled call (≈ 1.5 µs a step)."""
+        if self._pack is None:
+            self.prepare(sample)
         try:
-            w = [float(sample[k]) for k in WHEEL_SPEEDS]
-            has_wheels = True
-            v = sum(w[i] for i in self._wheel_idx) / len(self._wheel_idx)
-        except KeyError:
-            w = [np.nan] * 4
-            has_wheels = False
-            v = float(sample["speed_mps"])
-        return int(_sample_flags(float(sample["ax_mps2"]), float(sample["ay_mps2"]),
-                                 float(sample["yaw_rate_radps"]), float(sample["steer_angle_rad"]),
-                                 v, w[0], w[1], w[2], w[3], self._state, dt, L, K, spike,
-                                 has_wheels))
+            vals = self._get(sample)
+        except KeyError:  # the stream changed its channel set: look them up again
+            self.prepare(sample)
+            vals = self._get(sample)
+        self._pack(self._buf_mv, 0, *vals)
+        return int(_step_kernel(self._buf, self._state, self._step_prm))
+
+    def prepare(self, sample: Mapping[str, float]) -> tuple[str, ...]:
+        """Set up :meth:`step` for a stream whose samples have the keys of ``sample`` (done by
+        the first step after :meth:`reset`); returns the channels it reads."""
+        base = ("ax_mps2", "ay_mps2", "yaw_rate_radps", "steer_angle_rad")
+        if all(k in sample for k in WHEEL_SPEEDS):
+            names, n_w = base + WHEEL_SPEEDS, len(self._wheel_idx)
+        else:
+            names, n_w = base + ("speed_mps",), 0
+        self._get: Callable[[Mapping[str, float]], Any] = operator.itemgetter(*names)
+        self._pack = struct.Struct(f"={len(names)}d").pack_into
+        self._buf = np.zeros(len(names))
+        self._buf_mv = self._buf.data
+        self._step_prm = np.array([*self._consts, n_w, *self._wheel_idx[:n_w]], dtype=np.float64)
+        return names
 
 
 def describe_flags(bits: int) -> list[str]:

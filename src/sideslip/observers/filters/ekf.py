@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from typing import Any, ClassVar, Self
 
@@ -53,7 +53,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import ConfigError
-from ...signals.derived import sample_speed, usable_reference, vehicle_speed
+from ...signals.derived import sample_speed_getter, usable_reference, vehicle_speed
 from ...signals.monitor import SPIKE, STUCK
 from ...signals.recording import Recording
 from ...units import G_MPS2
@@ -324,24 +324,18 @@ class EKFDBMObserver(Observer):
 
     def _reset(self) -> None:
         self._stream = kn.new_state()
-        # one-sample input buffers, reused by every step (t, δ, v, ay, r, measurement ok)
-        self._buf = [np.empty(1, dtype=np.float64) for _ in range(6)]
+        self._inp1 = np.empty((7, 1))  # kn.ekf_step's one-sample input buffer
+        self._speed: Callable[[Mapping[str, float]], float] | None = None
 
     def _step(self, sample: Mapping[str, float]) -> StepResult:
-        t, d, v, ay, r, ok = self._buf
-        t[0] = sample["t_s"]
-        d[0] = sample["steer_angle_rad"]
-        v[0] = sample_speed(sample, self.vehicle)
-        ay[0] = sample["ay_mps2"]
-        r[0] = sample["yaw_rate_radps"]
-        ok[0] = 0.0 if self._input_bits & GATED_FAULTS else 1.0
-        kin = np.ascontiguousarray(kinematic_sideslip_for(self.vehicle, d), dtype=np.float64)
-        kn.ekf_run(t, d, v, ay, r, kin, ok, self._prm, self._stream,  # type: ignore[call-arg]
-                   self._out1)
-        o = self._out1[:, 0]
-        b = float(o[kn.O_BETA])
-        return StepResult(b, float(o[kn.O_SIGMA]),
-                          bool(o[kn.O_MODE] == kn.MODE_DYNAMIC and math.isfinite(b)))
+        if self._speed is None:
+            self._speed = sample_speed_getter(sample, self.vehicle)
+        b, sigma, mode = kn.ekf_step(  # type: ignore[call-arg]  # numba
+            float(sample["t_s"]), float(sample["steer_angle_rad"]), self._speed(sample),
+            float(sample["ay_mps2"]), float(sample["yaw_rate_radps"]),
+            0.0 if self._input_bits & GATED_FAULTS else 1.0, self._prm, self._stream,
+            self._inp1, self._out1)
+        return StepResult(b, sigma, mode == kn.MODE_DYNAMIC and math.isfinite(b))
 
     # ------------------------------------------------------------ tuning
     def _tuned_names(self) -> list[str]:

@@ -3,8 +3,9 @@
 The physics is not written here: the compiled scalar functions of :mod:`.models` are called
 from the loop, so the kernel, the tests and the filterpy reference all evaluate the same
 equations. Batch ``estimate()`` calls :func:`ekf_run` once over a whole
-recording; streaming ``step()`` calls it with one sample and the carried state vector, so both
-paths execute the same machine code and give identical numbers.
+recording; streaming ``step()`` calls :func:`ekf_step`, which runs :func:`ekf_run` on one
+sample with the carried state vector (one numba call with scalar inputs: no NumPy work in
+Python per step), so both paths execute the same code and give identical numbers.
 
 Layouts (indices are module constants so that Python and the kernel agree):
 
@@ -23,6 +24,7 @@ import math
 import numpy as np
 from numba import njit
 
+from ..kinematic import kinematic_sideslip_scalar
 from .models import dbm_measurement_and_jacobian, dbm_rates_and_jacobian
 
 # ---------------------------------------------------------------- parameter vector
@@ -333,3 +335,21 @@ def ekf_run(t_s: np.ndarray, delta_rad: np.ndarray, speed_mps: np.ndarray, ay_mp
     state[S_V] = v_prev
     state[S_T] = t_prev
     state[S_INIT] = 1.0 if init else 0.0
+
+
+@njit(cache=True)
+def ekf_step(t_s: float, delta_rad: float, speed_mps: float, ay_mps2: float,
+             yaw_rate_radps: float, meas_ok: float, prm: np.ndarray, state: np.ndarray,
+             inp: np.ndarray, out: np.ndarray) -> tuple[float, float, float]:
+    """One streaming sample: :func:`ekf_run` over it, β_kin computed here by the same compiled
+    function as the batch path's. ``inp`` (7, 1) and ``out`` (N_OUT, 1) are scratch buffers.
+    Returns (β̂, σ_β, mode)."""
+    inp[0, 0] = t_s
+    inp[1, 0] = delta_rad
+    inp[2, 0] = speed_mps
+    inp[3, 0] = ay_mps2
+    inp[4, 0] = yaw_rate_radps
+    inp[5, 0] = kinematic_sideslip_scalar(delta_rad, prm[P_LF], prm[P_LR])
+    inp[6, 0] = meas_ok
+    ekf_run(inp[0], inp[1], inp[2], inp[3], inp[4], inp[5], inp[6], prm, state, out)
+    return out[O_BETA, 0], out[O_SIGMA, 0], out[O_MODE, 0]

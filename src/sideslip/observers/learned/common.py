@@ -148,11 +148,13 @@ class LearnedObserver(Observer):
     def _valid(self, xs: NDArray[np.float64], speed_mps: NDArray[np.float64],
                beta: NDArray[np.float64]) -> NDArray[np.bool_]:
         """Inside the training envelope (every standardised input within
-        [min − k, max + k] of its training range, k = ``envelope_margin_sigma``), at least
-        the training minimum speed, and a finite output."""
+        [min − k, max + k] of its training range, k = ``envelope_margin_sigma``), driving
+        forward at ``min_speed_mps`` or more (the networks learn from forward driving; a
+        signed speed below it, reversing included, is outside what they saw), and a finite
+        output."""
         assert self._in_stats is not None
         margin = float(self.options.get("envelope_margin_sigma", 1.0))
-        return (self._in_stats.inside(xs, margin) & (np.abs(speed_mps) >= self.min_speed_mps)
+        return (self._in_stats.inside(xs, margin) & (speed_mps >= self.min_speed_mps)
                 & np.isfinite(beta))
 
     def _speed(self, rec: Recording) -> NDArray[np.float64]:
