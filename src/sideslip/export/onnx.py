@@ -241,9 +241,9 @@ def _envelope(stats: Any, margin: float, n_wheels: int,
 def _inside(g: _Builder, chk: str, lo: FloatArray, hi: FloatArray, name: str = "inside") -> str:
     """(N,) bool: lo ≤ chk ≤ hi in every column, chk = [x_s, S] (:meth:`LearnedObserver._valid`:
     every standardised input within the training range ± margin, and S/n ≥ v_min ⇔
-    S ≥ n·v_min, exact for n a power of two; the GRU graph's test). Comparisons with NaN are false, so a NaN input
-    is invalid; ±inf inputs are outside the finite bounds. The all-columns reduction is a bool
-    ReduceMin from opset 20 on, before that via int32."""
+    S ≥ n·v_min, exact for n a power of two; the GRU graph's test). Comparisons with NaN
+    are false, so a NaN input is invalid; ±inf inputs are outside the finite bounds. The
+    all-columns reduction is a bool ReduceMin from opset 20 on, before that via int32."""
     from onnx import TensorProto
 
     ok = g.op("And", g.op("GreaterOrEqual", chk, g.const("envelope.lo", lo)),
