@@ -224,6 +224,27 @@ def test_non_finite_input_holds_the_last_estimate(fitted, files):
                 np.testing.assert_array_equal(v, est.valid)
 
 
+@pytest.mark.parametrize("name", ["hybrid-mlp", "hybrid-mlp-stage1", "hybrid-gru"])
+def test_the_graph_itself_flags_non_finite_inputs(fitted, files, drive, name):
+    """A consumer that feeds the file directly (no OnnxStepper): a NaN or ±inf in any input
+    column makes ``valid`` False for that row, and only that row."""
+    st = OnnxStepper(files[name, "float32"])
+    x = np.ascontiguousarray(drive.matrix(st.channels)[:64], dtype=np.float32)
+    feeds = {"measurements": x}
+    if st.is_gru:
+        feeds["hidden_in"] = np.zeros((1, len(x), st.hidden), np.float32)
+    clean = st.session.run(["valid"], feeds)[0][:, 0]
+    assert clean.any()
+    row = int(np.flatnonzero(clean)[0])
+    for col in range(x.shape[1]):
+        for bad in (np.nan, np.inf, -np.inf):
+            xb = x.copy()
+            xb[row, col] = bad
+            out = st.session.run(["valid"], {**feeds, "measurements": xb})[0][:, 0]
+            assert not out[row], (st.channels[col], bad)
+            np.testing.assert_array_equal(np.delete(out, row), np.delete(clean, row))
+
+
 def test_with_the_input_monitor_valid_equals_the_observer(fitted, files, drive):
     """A frozen yaw-rate sensor while moving: the shared input monitor flags it (STUCK) and
     the observer's Estimate.valid is cleared; OnnxStepper(monitor=True) does the same."""
@@ -267,7 +288,7 @@ def test_metadata_documents_the_interface(fitted, files, name):
     assert units["ay_mps2"] == "m/s^2" and units["yaw_rate_radps"] == "rad/s"
     assert units["steer_angle_rad"] == "rad" and units["wheel_speed_fl_mps"] == "m/s"
     by_name = {o["name"]: o for o in meta["outputs"]}
-    assert by_name["beta_rad"]["unit"] == "rad" and by_name["beta_rad"]["shape"] == ["N"]
+    assert by_name["beta_rad"]["unit"] == "rad" and by_name["beta_rad"]["shape"] == ["N", 1]
     std = meta["standardisation"]
     assert std["origin"] == "training split"
     np.testing.assert_array_equal(std["inputs"]["mean"], obs._in_stats.mean)

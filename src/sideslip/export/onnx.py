@@ -10,7 +10,7 @@ Hybrid MLP (``hybrid-mlp``, ``hybrid-mlp-stage1``; paper Section V-B, Fig. 5)::
              x_s   = ([measurements, β_kin] − mean) / std                  (training split)
              β̂_s  = out(stage2([stage1(x_s[:, :C]), x_s[:, C]]))          (or kin_stage 1)
              β̂    = β̂_s · std_β + mean_β                      (target de-standardisation)
-    outputs  beta_rad (N,) rad;  valid (N,) bool
+    outputs  beta_rad (N, 1) rad;  valid (N, 1) bool
 
 Hybrid GRU (``hybrid-gru``; Graber et al. 2019) as a **single-step cell**; row i of the batch
 is an independent stream with its own hidden state::
@@ -21,7 +21,7 @@ is an independent stream with its own hidden state::
              f_s    = nan_to_num(([measurements, β̇_kin] − mean) / std)
              p      = tanh(P f_s + p₀);  h' = GRU(p, h)  (PyTorch gate order r, z, n)
              β̂     = out(tanh(H h' + c)) · std_β + mean_β
-    outputs  beta_rad (N,) rad;  hidden_out (1, N, H);  valid (N,) bool
+    outputs  beta_rad (N, 1) rad;  hidden_out (1, N, H);  valid (N, 1) bool
 
 ``export_onnx(gru, path, sequence=True)`` (float32) writes the same network as a sequence
 graph instead: its T input rows are T consecutive steps of one stream (``hidden_in`` /
@@ -29,7 +29,8 @@ graph instead: its T input rows are T consecutive steps of one stream (``hidden_
 over whole logs in a few calls (:meth:`OnnxStepper.run_batch`).
 
 ``valid`` is the observer's validity without the GRU's warm-up: every standardised input inside
-the training envelope ± ``envelope_margin_sigma``, in-car speed ≥ ``min_speed_mps``, finite β̂.
+the training envelope ± ``envelope_margin_sigma``, driving forward at ≥ ``min_speed_mps``
+(in-car speed), finite inputs (a NaN or ±inf in any column makes its row invalid).
 The GRU observer additionally marks its first ``warmup_steps`` steps after a reset invalid;
 a graph cannot count steps, so :class:`OnnxStepper` does (the number is in the metadata).
 
@@ -43,10 +44,13 @@ t = (l_r/L)·sin δ / cos δ in float64, β₀ = atan(t) in float32, and one New
 tan β − t in float64 (squares the float32 error: ~1e-8 → ~1e-16 rad); the float64 GRU cell is
 written out in elementary ops (onnxruntime's ``GRU`` is float32 only).
 
-Graph simplifications that keep the function: the target de-standardisation is folded into
-the output layer (W·std_β, b·std_β + mean_β); in kin_stage 2 the injection layer is split into
-a Gemm on h and a Gemm on the raw β_kin (with its standardisation folded in) instead of a
-concatenation; onnxruntime fuses each Gemm with its tanh. Fewer nodes: lower latency.
+Graph simplifications that keep the function (the MLP's are listed in :func:`_mlp_graph`;
+each node costs ≈ 1 µs in a single-sample run): the target de-standardisation is folded into
+the output layer (W·std_β, b·std_β + mean_β) and the input standardisation into the first
+layer; the layer that reads β_kin is a Gemm on h plus a Gemm on the raw β_kin instead of a
+concatenation; the MLP's validity rides on its first tanh layer; onnxruntime fuses each Gemm
+with its tanh. File format 2 (``format_version``): ``beta_rad`` and ``valid`` are (N, 1)
+(format 1 had (N,)).
 
 Everything the consumer needs to know is in the model's ``metadata_props`` (keys
 ``sideslip.*``, JSON values): input/output names, shapes, units and channel order, the
@@ -77,10 +81,13 @@ from ..signals.schema import CHANNELS, WHEEL_SPEEDS
 FloatArray = NDArray[np.float64]
 
 #: Version of the graph interface (input/output names and metadata keys) written here.
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 #: Prefix of every metadata key written by :func:`export_onnx`.
 META_PREFIX = "sideslip."
 SUPPORTED = ("hybrid-mlp", "hybrid-mlp-stage1", "hybrid-gru")
+#: Scale of the envelope slacks inside the MLP's first tanh layer: tanh(2⁴⁰·s) is ±1 for
+#: |s| > 1e-11, far below the float32 rounding of the slack itself (see :func:`_mlp_graph`).
+SIGN_SCALE = 2.0**40
 _DTYPES = ("float64", "float32")
 
 
@@ -136,17 +143,20 @@ class _Builder:
         return "axis1"
 
     def reduce_min(self, x: str, axis: int, name: str | None = None) -> str:
+        """Minimum over ``axis``, kept as a dimension of size 1."""
         if self.opset >= 18:
             return self.op("ReduceMin", x, self.const(f"axes{self._count}", [axis], np.int64),
-                           keepdims=0, name=name)
-        return self.op("ReduceMin", x, axes=[axis], keepdims=0, name=name)
+                           keepdims=1, name=name)
+        return self.op("ReduceMin", x, axes=[axis], keepdims=1, name=name)
 
-    def dense(self, x: str, w_t: FloatArray, b: FloatArray, prefix: str, tanh: bool) -> str:
+    def dense(self, x: str, w_t: FloatArray, b: FloatArray, prefix: str, tanh: bool,
+              out: str | None = None) -> str:
         """x W + b as one Gemm (W stored transposed, (n_in, n_out)), then tanh
-        (onnxruntime fuses Gemm + Tanh into one kernel)."""
-        y = self.op("Gemm", x, self.const(f"{prefix}.weight_t", w_t),
-                    self.const(f"{prefix}.bias", b))
-        return self.op("Tanh", y) if tanh else y
+        (onnxruntime fuses Gemm + Tanh into one kernel); ``out`` names the output."""
+        w, c = self.const(f"{prefix}.weight_t", w_t), self.const(f"{prefix}.bias", b)
+        if not tanh:
+            return self.op("Gemm", x, w, c, name=out)
+        return self.op("Tanh", self.op("Gemm", x, w, c), name=out)
 
 
 def _linear_arrays(layer: Any) -> tuple[FloatArray, FloatArray]:
@@ -222,12 +232,6 @@ def _standardise(g: _Builder, f: str, stats: Any, prefix: str) -> str:
                 g.const(f"{prefix}.std", stats.std[None, :]), name=f"{prefix}_standardised")
 
 
-def _flat(g: _Builder, y: str, name: str) -> str:
-    if "shape.flat" not in g._names:
-        g.const("shape.flat", [-1], np.int64)
-    return g.op("Reshape", y, "shape.flat", name=name)
-
-
 def _envelope(stats: Any, margin: float, n_wheels: int,
               min_speed: float) -> tuple[FloatArray, FloatArray]:
     """Bounds of the check vector [x_s, S]: [lo − margin, n·v_min] and [hi + margin, ∞]."""
@@ -239,7 +243,7 @@ def _envelope(stats: Any, margin: float, n_wheels: int,
 
 
 def _inside(g: _Builder, chk: str, lo: FloatArray, hi: FloatArray, name: str = "inside") -> str:
-    """(N,) bool: lo ≤ chk ≤ hi in every column, chk = [x_s, S] (:meth:`LearnedObserver._valid`:
+    """(N, 1) bool: lo ≤ chk ≤ hi in every column, chk = [x_s, S] (:meth:`LearnedObserver._valid`:
     every standardised input within the training range ± margin, and S/n ≥ v_min ⇔
     S ≥ n·v_min, exact for n a power of two; the GRU graph's test). Comparisons with NaN
     are false, so a NaN input is invalid; ±inf inputs are outside the finite bounds. The
@@ -317,8 +321,12 @@ def _mlp_graph(g: _Builder, obs: Any, validity: bool) -> tuple[list[str], list[s
     * β_kin = atan(k · tan(x) e_δ) (float32): a Tan over the whole row and a MatMul with the
       column k·e_δ instead of a Slice and a Mul (the other columns' tangents are multiplied by
       exact zeros);
-    * validity is one Gemm to the slack columns of :func:`_envelope_slack`, a ReduceMin and a
-      comparison.
+    * validity rides on the first layer: its Gemm also computes the slack columns of
+      :func:`_envelope_slack`, scaled by ``2**40``, so that its tanh turns each into a sign,
+      +1 inside and −1 outside (NaN for a non-finite input); the next layer reads those
+      columns with zero weights (0·(±1) is exactly 0), and ``valid`` is one Gemm summing the
+      signs and one comparison, sum ≥ n − ½. Two nodes where a separate Gemm, a ReduceMin
+      and a comparison cost three (measured: ≈ 1.2 µs less per single-sample run).
     onnxruntime fuses each Gemm with its tanh.
     """
     channels = tuple(obs.input_channels())
@@ -331,7 +339,9 @@ def _mlp_graph(g: _Builder, obs: Any, validity: bool) -> tuple[list[str], list[s
     layers = model.linear_layers()
     names = ([f"stage1.{2 * i}" for i in range(len(model.stage1) // 2)]
              + [f"stage2.{2 * i}" for i in range(len(model.stage2) // 2)] + ["output"])
-    a = x
+    a_mat, c_slack = _envelope_slack(obs, channels) if validity else (None, None)
+    a = h1 = x
+    n_net = 0  # width of the first layer's network part (the sign columns follow it)
     for i, (layer, name) in enumerate(zip(layers, names, strict=True)):
         last = i == len(layers) - 1
         w, b = _output_layer(layer, obs._y_stats) if last else _linear_arrays(layer)
@@ -343,20 +353,32 @@ def _mlp_graph(g: _Builder, obs: Any, validity: bool) -> tuple[list[str], list[s
         if i == 0:
             w_x = w / st.std[:n_c, None]
             w, b = w_x, b - (st.mean[:n_c] / st.std[:n_c]) @ w
+            n_net = w.shape[1]
+            if a_mat is not None:
+                w = np.hstack([w, SIGN_SCALE * a_mat])
+                b = np.concatenate([b, SIGN_SCALE * c_slack])
+                if i == model.inject_layer:
+                    w_k = np.hstack([w_k, np.zeros((1, a_mat.shape[1]))])
+        elif i == 1 and a_mat is not None:
+            w = np.vstack([w, np.zeros((a_mat.shape[1], w.shape[1]))])
         if i == model.inject_layer:
             c = g.op("Gemm", bk, g.const(f"{name}.weight_t.beta_kin", w_k),
                      g.const(f"{name}.bias", b))
             y = g.op("Gemm", a, g.const(f"{name}.weight_t", w), c)
             a = y if last else g.op("Tanh", y)
         else:
-            a = g.dense(a, w, b, name, tanh=not last)
-    beta = _flat(g, a, "beta_rad")
-    if not validity:
+            a = g.dense(a, w, b, name, tanh=not last, out="beta_rad" if last else None)
+        if i == 0:
+            h1 = a
+    beta = a
+    if a_mat is None:
         return [beta], ["beta_rad"]
-    a_mat, c = _envelope_slack(obs, channels)
-    slack = g.op("Gemm", x, g.const("envelope.weight_t", a_mat),
-                 g.const("envelope.bias", c[None, :]), name="envelope_slack")
-    valid = g.op("GreaterOrEqual", g.reduce_min(slack, 1), g.const("zero", 0.0), name="valid")
+    n_sign = a_mat.shape[1]
+    pick = np.zeros((n_net + n_sign, 1))
+    pick[n_net:] = 1.0
+    total = g.op("Gemm", h1, g.const("envelope.sign_sum", pick), name="envelope_signs")
+    valid = g.op("GreaterOrEqual", total, g.const("envelope.all_inside", n_sign - 0.5),
+                 name="valid")
     return [beta, valid], ["beta_rad", "valid"]
 
 
@@ -446,8 +468,9 @@ def _gru_graph(g: _Builder, obs: Any, validity: bool,
     for i, layer in enumerate([*head, model.output]):
         last = i == len(head)
         w, b = _output_layer(layer, obs._y_stats) if last else _linear_arrays(layer)
-        a = g.dense(a, w, b, "output" if last else f"head.{2 * i}", tanh=not last)
-    beta = _flat(g, a, "beta_rad")
+        a = g.dense(a, w, b, "output" if last else f"head.{2 * i}", tanh=not last,
+                    out="beta_rad" if last else None)
+    beta = a
     if not validity:
         return [beta, hidden_out], ["beta_rad", "hidden_out"]
     lo, hi = _envelope(obs._in_stats, float(o["envelope_margin_sigma"]), n_w, obs.min_speed_mps)
@@ -476,7 +499,7 @@ def _interface(obs: Any, kind: str, dtype: str,
         "description": f"raw in-car measurements, {rows}, columns in this order",
     }]
     outputs: list[dict[str, Any]] = [{
-        "name": "beta_rad", "dtype": dtype, "shape": [n], "unit": "rad",
+        "name": "beta_rad", "dtype": dtype, "shape": [n, 1], "unit": "rad",
         "description": "side-slip angle at the CoG, β = atan2(vy, vx), ISO 8855",
     }]
     if kind != "mlp":
@@ -489,7 +512,7 @@ def _interface(obs: Any, kind: str, dtype: str,
                         "unit": "1", "description": "GRU hidden state after this step (the "
                         "last row); feed it back as hidden_in at the next call"})
     if validity:
-        outputs.append({"name": "valid", "dtype": "bool", "shape": [n], "unit": "1",
+        outputs.append({"name": "valid", "dtype": "bool", "shape": [n, 1], "unit": "1",
                         "description": "inputs inside the training envelope, speed above "
                                        "the minimum, finite output (GRU: the consumer also "
                                        "discards the first warmup_steps steps after a "
@@ -636,7 +659,7 @@ def export_onnx(observer: Any, path: str | Path, *, opset: int = 17,
     from onnx import TensorProto
 
     shapes: dict[str, tuple[int, list[Any]]] = {
-        "beta_rad": (g.elem, [rows]), "valid": (TensorProto.BOOL, [rows]),
+        "beta_rad": (g.elem, [rows, 1]), "valid": (TensorProto.BOOL, [rows, 1]),
               "hidden_out": (g.elem, [1, streams, n_h])}
     outputs = [helper.make_tensor_value_info(n, *shapes[n]) for n in out_names]
     meta = _metadata(observer, kind, dtype, validity)
@@ -709,11 +732,11 @@ class OnnxStepper:
         self._x = np.zeros((1, n_c), dtype=self.dtype)
         # struct.pack_into writes the sample straight into the bound input buffer
         self._pack = struct.Struct(f"={n_c}{'f' if self.dtype == np.float32 else 'd'}").pack_into
-        self._beta = np.zeros(1, dtype=self.dtype)
-        self._valid = np.ones(1, dtype=bool)
+        self._beta = np.zeros((1, 1), dtype=self.dtype)
+        self._valid = np.ones((1, 1), dtype=bool)
         # memoryviews index to Python float / bool without creating NumPy scalars
-        self._beta_mv: Any = self._beta.data
-        self._valid_mv: Any = self._valid.data
+        self._beta_mv: Any = self._beta.reshape(-1).data
+        self._valid_mv: Any = self._valid.reshape(-1).data
         self._xbuf: Any = self._x.data
         self._h = [np.zeros((1, 1, self.hidden), dtype=self.dtype) for _ in range(2)]
         self._bindings = [self._bind(i) for i in range(2 if self.is_gru else 1)]
@@ -871,9 +894,9 @@ class OnnxStepper:
                 if self.is_sequence:
                     feeds["hidden_in"] = h
                 res = run(names, feeds)
-                beta[i:i + chunk_rows] = res[0]
+                beta[i:i + chunk_rows] = res[0][:, 0]
                 if self.has_valid:
-                    valid[i:i + chunk_rows] = res[1]
+                    valid[i:i + chunk_rows] = res[1][:, 0]
                 if self.is_sequence:
                     h = res[-1]
             if self.is_gru:
@@ -893,8 +916,8 @@ class OnnxStepper:
                     continue
                 xbuf[0] = x[i]
                 cell(bindings[k & 1])
-                beta[i] = held = self._beta[0]
-                valid[i] = self._valid[0] and k >= self.warmup_steps
+                beta[i] = held = self._beta[0, 0]
+                valid[i] = self._valid[0, 0] and k >= self.warmup_steps
                 k += 1
             self._cur, self._k, self._last = k & 1, k, float(held)
         if self._monitor is not None:
