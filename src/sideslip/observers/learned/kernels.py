@@ -3,7 +3,9 @@
 Batch :meth:`estimate` and streaming :meth:`step` call the same functions, so they give the
 same numbers; tests check these functions against the ``nn.Module`` forward passes in
 :mod:`.networks` (two formulations of one network). Weights are plain arrays taken from the
-module's ``state_dict``; nothing here imports torch.
+module's ``state_dict``. The tanh of the dense layers is torch's vectorised float64 kernel run
+in place on the NumPy buffers (:func:`tanh_inplace`): 7.8 ns per element here against
+NumPy's 29 ns, which made ``np.tanh`` most of the MLP's batch time.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+import torch
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
@@ -26,10 +29,15 @@ def dense_layers(state: Mapping[str, NDArray[np.floating]], prefixes: Sequence[s
              np.asarray(state[f"{p}.bias"], dtype=dtype).copy()) for p in prefixes]
 
 
-#: Rows per block of :func:`mlp_forward`: the widest activation block (rows × 128 float64)
-#: then stays in the L2 cache (over a whole log at once the forward pass is memory-bound:
-#: measured 3.7× slower for 200 000 samples).
-FORWARD_BLOCK_ROWS = 2048
+def tanh_inplace(a: FloatArray) -> FloatArray:
+    """tanh of a float64 array, in place (torch's vectorised kernel, ≤ 1 ulp; returns ``a``)."""
+    torch.from_numpy(a).tanh_()
+    return a
+
+
+#: Rows per block of :func:`mlp_forward`: the activations then stay in the L2 cache
+#: (measured over 200 000 samples: 218 k samples/s in blocks of 1024 rows, 141 k/s in one pass).
+FORWARD_BLOCK_ROWS = 1024
 
 
 def mlp_forward(layers: Sequence[Dense], inject_at: int, x: FloatArray,
@@ -49,7 +57,7 @@ def mlp_forward(layers: Sequence[Dense], inject_at: int, x: FloatArray,
             a = a @ w
             a += b
             if i != last:
-                np.tanh(a, out=a)
+                tanh_inplace(a)
         out[r0:r0 + a.shape[0]] = a[:, 0]
     return out
 
@@ -123,7 +131,9 @@ class GRUWeights:
     def input_gates(self, x: FloatArray) -> FloatArray:
         """W_i· (tanh(x P + p)) + b_i· for all rows of ``x`` (n, in) -> (n, 3H)."""
         w, b = self.projection
-        return np.tanh(x @ w + b) @ self.w_ih + self.b_ih
+        p = x @ w
+        p += b
+        return tanh_inplace(p) @ self.w_ih + self.b_ih
 
     def cell(self, gi: FloatArray, h: FloatArray) -> FloatArray:
         """One GRU step from precomputed input gates ``gi`` (3H,) and state ``h`` (H,)."""
@@ -135,9 +145,10 @@ class GRUWeights:
         a = hs
         last = len(self.head) - 1
         for i, (w, b) in enumerate(self.head):
-            a = a @ w + b
+            a = a @ w
+            a += b
             if i != last:
-                a = np.tanh(a)
+                tanh_inplace(a)
         return a[:, 0]
 
     def run(self, x: FloatArray, h0: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
