@@ -78,3 +78,45 @@ def test_standstill_and_reverse_are_finite(name):
     chans["yaw_rate_radps"] = chans["yaw_rate_radps"] * v / 12.0
     est = obs.estimate(Recording(rec.t_s, chans, rec.meta))
     assert np.all(np.isfinite(est.beta_rad)), name
+
+
+def _with_dropouts(rec: Recording) -> Recording:
+    """NaN/inf in several channels: at the start, single samples, a run, and a wheel speed."""
+    chans = {k: np.array(v) for k, v in rec.channels.items()}
+    chans["ax_mps2"][[0, 1, 300]] = np.nan
+    chans["ay_mps2"][120:135] = np.nan
+    chans["steer_angle_rad"][200] = np.inf
+    chans["yaw_rate_radps"][250] = -np.inf
+    chans["wheel_speed_rl_mps"][[60, 61, 62, 380]] = np.nan
+    return Recording(rec.t_s, chans, rec.meta)
+
+
+@pytest.mark.parametrize("name", OBSERVERS)
+def test_batch_over_dropouts_equals_streaming(name):
+    """A log with non-finite samples is estimated in batch (the observer runs over the finite
+    samples only) and gives what streaming gives: held estimate, σ NaN, invalid (to the bit
+    for the physics observers; the networks' one-row and many-row matrix products may round
+    differently, ≤ 1e-12 rad as in their own streaming tests)."""
+    obs = fitted(name)
+    rec = _with_dropouts(turning_recording(n=400, seed=3, v_mps=12.0))
+    batch = obs.estimate(rec)
+    stream = obs.estimate_streaming(rec)
+    atol = 1e-12 if name in LEARNED else 0.0
+    np.testing.assert_allclose(batch.beta_rad, stream.beta_rad, rtol=0, atol=atol)
+    np.testing.assert_array_equal(batch.valid, stream.valid & ~(
+        (batch.diagnostics["input_faults"].astype(int) & obs.monitor_bits) != 0))
+    if stream.sigma_rad is not None:
+        np.testing.assert_array_equal(batch.sigma_rad, stream.sigma_rad)
+    else:
+        assert batch.sigma_rad is None
+    skipped = ~np.isfinite(rec.matrix([c for c in rec.names if c in PAPER_INPUTS])).all(axis=1)
+    if name != "kinematic":  # β_kin reads only δ: the others skip every non-finite sample
+        assert not batch.valid[skipped].any()
+        assert batch.beta_rad[0] == 0.0 and batch.beta_rad[121] == batch.beta_rad[119]
+
+
+def test_a_log_without_any_finite_sample_holds_zero():
+    obs = fitted("ekf-dbm")
+    rec = turning_recording(n=50)
+    est = obs.estimate(rec.with_channels(ay_mps2=np.full(50, np.nan)))
+    assert np.all(est.beta_rad == 0.0) and not est.valid.any()

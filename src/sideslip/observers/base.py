@@ -148,16 +148,16 @@ class Observer(ABC):
     def estimate(self, recording: Recording) -> Estimate:
         """β̂ over a whole recording, with the shared input monitor's verdict in ``valid``.
 
-        ``diagnostics["input_faults"]`` holds the monitor's fault bits per sample. A recording
-        with non-finite inputs is run sample by sample (:meth:`step` holds the last estimate
-        over such samples and flags them), so batch and streaming always agree.
+        ``diagnostics["input_faults"]`` holds the monitor's fault bits per sample. Samples with
+        a non-finite input are treated as :meth:`step` treats them: the observer runs over the
+        other samples only (its state does not advance over a skipped one), and a skipped
+        sample holds the last estimate (0 before the first), with σ NaN and flagged invalid;
+        so batch and streaming agree, and a log with dropouts is still estimated in batch.
         """
         self._check_fitted()
-        if not self._inputs_finite(recording):
-            est = self.estimate_streaming(recording)
-        else:
-            est = self._estimate(recording)
         flags = self._monitor_flags(recording)
+        skip = ((flags & NONFINITE) != 0) | ~self._rows_finite(recording)
+        est = self._estimate_skipping(recording, skip) if skip.any() else self._estimate(recording)
         bad = (flags & self.monitor_bits) != 0
         assert est.valid is not None
         diags = dict(est.diagnostics)
@@ -243,9 +243,42 @@ class Observer(ABC):
         chans = list(self.input_channels())
         return chans if chans else [n for n in names if n in IN_CAR]
 
-    def _inputs_finite(self, recording: Recording) -> bool:
-        return all(bool(np.all(np.isfinite(recording[c])))
-                   for c in self._read_channels(recording.names) if c in recording)
+    def _rows_finite(self, recording: Recording) -> NDArray[np.bool_]:
+        """Samples whose inputs (the channels this observer reads) are all finite."""
+        ok = np.ones(len(recording), dtype=bool)
+        for c in self._read_channels(recording.names):
+            if c in recording:
+                ok &= np.isfinite(recording[c])
+        return ok
+
+    def _estimate_skipping(self, recording: Recording, skip: NDArray[np.bool_]) -> Estimate:
+        """:meth:`_estimate` over the samples not in ``skip``; skipped samples hold the last
+        estimate (0 before the first), σ NaN, invalid; diagnostics NaN there."""
+        keep = ~skip
+        n = len(recording)
+        last = np.maximum.accumulate(np.where(keep, np.arange(n), -1))
+        src = np.cumsum(keep) - 1  # row of the kept sub-recording for each kept sample
+        held = last >= 0
+        beta = np.zeros(n)
+        valid = np.zeros(n, dtype=bool)
+        sigma: FloatArray | None = None
+        diags: dict[str, Any] = {}
+        if keep.any():
+            sub = self._estimate(Recording(
+                recording.t_s[keep], {k: v[keep] for k, v in recording.channels.items()},
+                recording.meta))
+            beta[held] = sub.beta_rad[src[last[held]]]
+            assert sub.valid is not None
+            valid[keep] = sub.valid
+            if sub.sigma_rad is not None:
+                sigma = np.full(n, np.nan)
+                sigma[keep] = sub.sigma_rad
+            for k, v in sub.diagnostics.items():
+                if np.shape(v) == (int(keep.sum()),):
+                    full = np.full(n, np.nan)
+                    full[keep] = v
+                    diags[k] = full
+        return Estimate(recording.t_s, beta, sigma, valid, diags, observer=self.name)
 
     def _sample_finite(self, sample: Mapping[str, float]) -> bool:
         return all(math.isfinite(sample[c]) for c in self._stream_channels or ())
