@@ -16,7 +16,7 @@ import torch
 from numpy.typing import NDArray
 
 from ...errors import ArtifactError, ChannelMissingError, ConfigError
-from ...signals.derived import MIN_SPEED_MPS, sample_speed, vehicle_speed
+from ...signals.derived import MIN_SPEED_MPS, sample_speed_getter, vehicle_speed
 from ...signals.recording import Recording
 from ...signals.schema import input_channels as schema_input_channels
 from ...training.config import TRAIN_FIELDS, TrainConfig, resolve
@@ -161,7 +161,10 @@ class LearnedObserver(Observer):
         return vehicle_speed(rec, self.vehicle)
 
     def _sample_speed(self, sample: Mapping[str, float]) -> float:
-        return sample_speed(dict(sample), self.vehicle)
+        get = getattr(self, "_speed_get", None)
+        if get is None:
+            get = self._speed_get = sample_speed_getter(sample, self.vehicle)
+        return get(sample)
 
     # ------------------------------------------------------------ persistence
     def _new_model(self) -> torch.nn.Module:

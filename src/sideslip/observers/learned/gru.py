@@ -174,6 +174,7 @@ class HybridGRUObserver(LearnedObserver):
 
     def _reset(self) -> None:
         self._checked_stream = False
+        self._speed_get = None  # the stream's speed channels are looked up again
         self._h = np.zeros(int(self.options["hidden"]))
         self._k = 0
 

@@ -10,6 +10,7 @@ NumPy's 29 ns, which made ``np.tanh`` most of the MLP's batch time.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -60,6 +61,74 @@ def mlp_forward(layers: Sequence[Dense], inject_at: int, x: FloatArray,
                 tanh_inplace(a)
         out[r0:r0 + a.shape[0]] = a[:, 0]
     return out
+
+
+@dataclass(frozen=True)
+class PackedMLP:
+    """The MLP's layers in three flat arrays for :func:`mlp_step_row` (a compiled kernel
+    takes no list of arrays of different shapes cheaply): ``w``/``b`` all weights and biases,
+    ``layout`` (L, 4) int64 rows [weight offset, bias offset, n_in, n_out]."""
+
+    w: FloatArray
+    b: FloatArray
+    layout: NDArray[np.int64]
+    width: int
+
+    @classmethod
+    def of(cls, layers: Sequence[Dense]) -> PackedMLP:
+        layout = np.zeros((len(layers), 4), dtype=np.int64)
+        wo = bo = 0
+        for i, (w, b) in enumerate(layers):
+            layout[i] = (wo, bo, w.shape[0], w.shape[1])
+            wo += w.size
+            bo += b.size
+        width = int(max(max(w.shape) for w, _ in layers)) + 1
+        return cls(np.concatenate([np.ascontiguousarray(w).ravel() for w, _ in layers]),
+                   np.concatenate([b for _, b in layers]), layout, width)
+
+
+@numba.njit(cache=True)
+def mlp_step_row(x, n_meas, mean, std, lo, hi, margin, w, b, layout, inject_at, y_mean,
+                 y_std, speed, min_speed, h, acc):  # noqa: ANN001, ANN201 - numba kernel
+    """One streaming sample of the hybrid MLP observer, start to end in one compiled call.
+
+    ``x`` (n_meas + 1,) holds the raw inputs [channels..., β_kin]; ``h``/``acc`` are scratch
+    vectors. Standardisation, envelope test, forward pass (:func:`mlp_forward`'s network:
+    tanh after every layer but the last, β_kin appended to the input of ``inject_at``) and
+    target de-standardisation, as the batch path computes them (the element-wise steps to
+    the bit; the matrix products may differ from NumPy's by rounding, ~1e-16).
+    Returns (β̂ rad, valid).
+    """
+    inside = True
+    for j in range(n_meas + 1):
+        xs = (x[j] - mean[j]) / std[j]
+        h[j] = xs
+        if not (xs >= lo[j] - margin and xs <= hi[j] + margin):  # False for NaN and ±inf
+            inside = False
+    n_in = n_meas + 1 if inject_at == 0 else n_meas
+    extra = h[n_meas]
+    n_layers = layout.shape[0]
+    out = 0.0
+    for layer in range(n_layers):
+        wo, bo, k_all, n_out = layout[layer, 0], layout[layer, 1], layout[layer, 2], layout[layer, 3]
+        if layer == inject_at and inject_at > 0:
+            h[n_in] = extra
+            n_in += 1
+        for j in range(n_out):
+            acc[j] = 0.0
+        for k in range(k_all):
+            hk = h[k]
+            row = wo + k * n_out
+            for j in range(n_out):
+                acc[j] += hk * w[row + j]
+        if layer == n_layers - 1:
+            out = acc[0] + b[bo]
+        else:
+            for j in range(n_out):
+                h[j] = math.tanh(acc[j] + b[bo + j])
+            n_in = n_out
+    beta = out * y_std + y_mean
+    return beta, inside and speed >= min_speed and math.isfinite(beta)
 
 
 @numba.njit(cache=True)

@@ -30,6 +30,9 @@ rational approximation with 2.6e-7 maximum error, ``mlp_kernel="numpy"`` for exa
 
 from __future__ import annotations
 
+import math
+import operator
+import struct
 from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar, Self
 
@@ -37,7 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import ConfigError
-from ...observers.kinematic import kinematic_sideslip_for
+from ...observers.kinematic import kinematic_sideslip_scalar
 from ...signals.recording import Recording
 from ...training.config import MLP_PRESETS, TrainConfig
 from ...training.features import Standardizer, kinematic_input, training_mask
@@ -45,7 +48,7 @@ from ...training.loop import MLPData, TrainHistory, seed_everything, train_mlp
 from ...vehicle.presets import VehicleParams
 from ..base import Estimate, StepResult
 from .common import LearnedObserver, common_channels
-from .kernels import Dense, dense_layers, mlp_forward
+from .kernels import Dense, PackedMLP, dense_layers, mlp_forward, mlp_step_row
 from .networks import PAPER_STAGE1, PAPER_STAGE2, HybridMLP
 
 
@@ -89,6 +92,16 @@ class HybridMLPObserver(LearnedObserver):
         names = ([f"stage1.{2 * i}" for i in range(n1)] + [f"stage2.{2 * i}" for i in range(n2)]
                  + ["output"])
         self._layers = dense_layers(state, names)
+        self._packed = PackedMLP.of(self._layers)
+        n = len(self._channels)
+        # streaming buffers: raw inputs [channels..., β_kin], written by struct from a sample
+        self._x1 = np.zeros(n + 1)
+        self._x1_mv = self._x1.data
+        self._pack_row = struct.Struct(f"={n}d").pack_into
+        self._get_row = operator.itemgetter(*self._channels)
+        self._i_delta = self._channels.index("steer_angle_rad")
+        self._h1 = np.zeros(self._packed.width + n)
+        self._acc1 = np.zeros(self._packed.width + n)
 
     def _features(self, rec: Recording) -> NDArray[np.float64]:
         """Raw inputs [channels..., β_kin] per sample, (n, n_channels + 1)."""
@@ -160,16 +173,23 @@ class HybridMLPObserver(LearnedObserver):
 
     def _reset(self) -> None:
         self._checked_stream = False
+        self._speed_get = None  # the stream's speed channels are looked up again
 
     def _step(self, sample: Mapping[str, float]) -> StepResult:
+        """One sample in one compiled call (:func:`~.kernels.mlp_step_row`): the batch path's
+        arithmetic on one row (validity to the bit, β̂ to ~1e-16 rad), ≈ 10 µs."""
         self._check_sample(sample)
-        assert self._in_stats is not None
-        f = np.array([[*(sample[c] for c in self._channels),
-                       float(kinematic_sideslip_for(self.vehicle, sample["steer_angle_rad"]))]])
-        xs = self._in_stats.transform(f)
-        beta = self._predict(xs)
-        valid = self._valid(xs, np.array([self._sample_speed(sample)]), beta)
-        return StepResult(float(beta[0]), float("nan"), bool(valid[0]))
+        st, ys, pk, x = self._in_stats, self._y_stats, self._packed, self._x1
+        assert st is not None and ys is not None and self.model is not None
+        self._pack_row(self._x1_mv, 0, *self._get_row(sample))
+        v = self.vehicle
+        x[-1] = kinematic_sideslip_scalar(x[self._i_delta], v.lf_m, v.lr_m)
+        beta, valid = mlp_step_row(
+            x, len(self._channels), st.mean, st.std, st.lo, st.hi,
+            float(self.options.get("envelope_margin_sigma", 1.0)), pk.w, pk.b, pk.layout,
+            self.model.inject_layer, float(ys.mean[0]), float(ys.std[0]),
+            self._sample_speed(sample), self.min_speed_mps, self._h1, self._acc1)
+        return StepResult(beta, math.nan, valid)
 
 
 class HybridMLPStage1Observer(HybridMLPObserver):
