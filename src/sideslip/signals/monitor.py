@@ -71,8 +71,9 @@ def _sample_flags(ax, ay, r, d, v, w0, w1, w2, w3, state, dt, wheelbase, underst
     f = 0
     moving = v > 3.0
     if has_wheels and moving:
-        w = np.sort(np.array([w0, w1, w2, w3]))
-        med = 0.5 * (w[1] + w[2])
+        # median of four without allocating: the two middle values of the sorted four are
+        # max(min(w0, w1), min(w2, w3)) and min(max(w0, w1), max(w2, w3))
+        med = 0.5 * (max(min(w0, w1), min(w2, w3)) + min(max(w0, w1), max(w2, w3)))
         tol = max(1.0, 0.15 * med)
         if (abs(w0 - med) > tol or abs(w1 - med) > tol or abs(w2 - med) > tol
                 or abs(w3 - med) > tol):

@@ -3,9 +3,10 @@
 Batch :meth:`estimate` and streaming :meth:`step` call the same functions, so they give the
 same numbers; tests check these functions against the ``nn.Module`` forward passes in
 :mod:`.networks` (two formulations of one network). Weights are plain arrays taken from the
-module's ``state_dict``. The tanh of the dense layers is torch's vectorised float64 kernel run
-in place on the NumPy buffers (:func:`tanh_inplace`): 7.8 ns per element here against
-NumPy's 29 ns, which made ``np.tanh`` most of the MLP's batch time.
+module's ``state_dict``; nothing here imports torch. tanh is :func:`tanh_scalar` (compiled,
+single-threaded, 8.9 ns per element here against NumPy's 29 ns, which had made ``np.tanh``
+most of the MLP's batch time; torch's kernel was as fast alone but fought OpenBLAS for the
+two cores when both used their thread pools).
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-import torch
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
@@ -30,9 +30,26 @@ def dense_layers(state: Mapping[str, NDArray[np.floating]], prefixes: Sequence[s
              np.asarray(state[f"{p}.bias"], dtype=dtype).copy()) for p in prefixes]
 
 
+@numba.njit(cache=True)
+def tanh_scalar(x: float) -> float:
+    """tanh(x) = (1 − e)/(1 + e), e = exp(−2|x|), sign restored: within 3e-16 of ``np.tanh``
+    in absolute terms (what a network's next layer sees), and 3× faster than libm's tanh
+    here. Every inference kernel of this module uses it."""
+    e = math.exp(-2.0 * abs(x))
+    t = (1.0 - e) / (1.0 + e)
+    return t if x >= 0.0 else -t
+
+
+@numba.njit(cache=True)
+def _tanh_flat(f: np.ndarray) -> None:
+    for i in range(f.shape[0]):
+        f[i] = tanh_scalar(f[i])
+
+
 def tanh_inplace(a: FloatArray) -> FloatArray:
-    """tanh of a float64 array, in place (torch's vectorised kernel, ≤ 1 ulp; returns ``a``)."""
-    torch.from_numpy(a).tanh_()
+    """:func:`tanh_scalar` over a C-contiguous float64 array, in place (returns ``a``);
+    8.9 ns per element against 29 ns for ``np.tanh`` on this machine, single-threaded."""
+    _tanh_flat(a.reshape(-1))
     return a
 
 
@@ -125,7 +142,7 @@ def mlp_step_row(x, n_meas, mean, std, lo, hi, margin, w, b, layout, inject_at, 
             out = acc[0] + b[bo]
         else:
             for j in range(n_out):
-                h[j] = math.tanh(acc[j] + b[bo + j])
+                h[j] = tanh_scalar(acc[j] + b[bo + j])
             n_in = n_out
     beta = out * y_std + y_mean
     return beta, inside and speed >= min_speed and math.isfinite(beta)
@@ -151,9 +168,9 @@ def _gru_scan(gi, h0, w_hh, b_hh):  # noqa: ANN001, ANN202 - numba kernel
             for j in range(h3):
                 gh[j] += hi * w_hh[i, j]
         for j in range(nh):
-            r = 0.5 * (1.0 + np.tanh(0.5 * (gi[k, j] + gh[j])))
-            z = 0.5 * (1.0 + np.tanh(0.5 * (gi[k, nh + j] + gh[nh + j])))
-            c = np.tanh(gi[k, 2 * nh + j] + r * gh[2 * nh + j])
+            r = 0.5 * (1.0 + tanh_scalar(0.5 * (gi[k, j] + gh[j])))
+            z = 0.5 * (1.0 + tanh_scalar(0.5 * (gi[k, nh + j] + gh[nh + j])))
+            c = tanh_scalar(gi[k, 2 * nh + j] + r * gh[2 * nh + j])
             hs[k, j] = (1.0 - z) * c + z * h[j]
         for j in range(nh):
             h[j] = hs[k, j]
