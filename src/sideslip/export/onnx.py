@@ -36,9 +36,9 @@ a graph cannot count steps, so :class:`OnnxStepper` does (the number is in the m
 
 Precision (``dtype``). The network was trained in float32; the observers infer in float64
 NumPy. ``dtype="float32"`` (default) runs the whole graph in float32: its deviation from the
-observer is ~1e-8 rad (measured: ≤ 8e-9 rad on synthetic drives, ≤ 2.9e-8 rad over the race log;
+observer is ~1e-8 rad (measured: ≤ 8e-9 rad on synthetic drives, ≤ 3.2e-8 rad over the race log;
 the tests require < 1e-6 rad), so float64 is not needed for the 1e-6 rad parity, and float32
-is 1.5× faster per step and 3× in batch. ``dtype="float64"`` reproduces the observer to
+is 2.2× faster per step and 2.8× in batch (bench_latency.py). ``dtype="float64"`` reproduces the observer to
 ~1e-16 rad. onnxruntime has no float64 ``Atan``/``Tan`` kernel, so there β_kin is
 t = (l_r/L)·sin δ / cos δ in float64, β₀ = atan(t) in float32, and one Newton step on
 tan β − t in float64 (squares the float32 error: ~1e-8 → ~1e-16 rad); the float64 GRU cell is
