@@ -20,7 +20,7 @@ from ...signals.derived import MIN_SPEED_MPS, sample_speed_getter, vehicle_speed
 from ...signals.recording import Recording
 from ...signals.schema import input_channels as schema_input_channels
 from ...training.config import TRAIN_FIELDS, TrainConfig, resolve
-from ...training.features import Standardizer
+from ...training.features import Standardizer, training_mask
 from ...vehicle.presets import VehicleParams
 from ..base import Observer, check_compatible
 
@@ -143,6 +143,23 @@ class LearnedObserver(Observer):
                                 f"{', '.join(self._channels)}; the sample has "
                                 f"{', '.join(k for k in sample if k != 't_s')}")
         self._checked_stream = True
+
+    def _features(self, rec: Recording) -> NDArray[np.float64]:
+        raise NotImplementedError
+
+    def _training_samples(self, recs: Sequence[Recording]) -> tuple[NDArray[np.float64],
+                                                                    NDArray[np.float64]]:
+        """Feature rows and β_ref of the samples usable for training (:func:`training_mask`),
+        over all ``recs``."""
+        xs, ys = [], []
+        for r in recs:
+            f = self._features(r)
+            m = training_mask(r, f, self.min_speed_mps)
+            xs.append(f[m])
+            ys.append(np.asarray(r["beta_ref_rad"])[m])
+        n_cols = len(self._channels) + 1
+        return (np.concatenate(xs) if xs else np.empty((0, n_cols)),
+                np.concatenate(ys) if ys else np.empty(0))
 
     # ------------------------------------------------------------ validity
     def _valid(self, xs: NDArray[np.float64], speed_mps: NDArray[np.float64],

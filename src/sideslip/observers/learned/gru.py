@@ -123,13 +123,7 @@ class HybridGRUObserver(LearnedObserver):
             validation: Sequence[Recording] | None = None) -> Self:
         """Train on chunks of the ``train`` pieces (each a contiguous recording)."""
         self._channels = common_channels(train)
-        feats, targets = [], []
-        for r in train:
-            f = self._features(r)
-            m = training_mask(r, f, self.min_speed_mps)
-            feats.append(f[m])
-            targets.append(np.asarray(r["beta_ref_rad"])[m])
-        x, y = np.concatenate(feats), np.concatenate(targets)
+        x, y = self._training_samples(train)
         if x.shape[0] < 2:
             raise ConfigError(f"{self.name}: only {x.shape[0]} usable training samples")
         self._in_stats = Standardizer.fit(x)

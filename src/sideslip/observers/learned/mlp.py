@@ -43,7 +43,7 @@ from ...errors import ConfigError
 from ...observers.kinematic import kinematic_sideslip_scalar
 from ...signals.recording import Recording
 from ...training.config import MLP_PRESETS, TrainConfig
-from ...training.features import Standardizer, kinematic_input, training_mask
+from ...training.features import Standardizer, kinematic_input
 from ...training.loop import MLPData, TrainHistory, seed_everything, train_mlp
 from ...vehicle.presets import VehicleParams
 from ..base import Estimate, StepResult
@@ -115,15 +115,7 @@ class HybridMLPObserver(LearnedObserver):
     # ------------------------------------------------------------ learning
     def _dataset(self, recs: Sequence[Recording]) -> tuple[NDArray[np.float64],
                                                            NDArray[np.float64]]:
-        xs, ys = [], []
-        for r in recs:
-            f = self._features(r)
-            m = training_mask(r, f, self.min_speed_mps)
-            xs.append(f[m])
-            ys.append(np.asarray(r["beta_ref_rad"])[m])
-        n_cols = len(self._channels) + 1
-        return (np.concatenate(xs) if xs else np.empty((0, n_cols)),
-                np.concatenate(ys) if ys else np.empty(0))
+        return self._training_samples(recs)
 
     def fit(self, train: Sequence[Recording],
             validation: Sequence[Recording] | None = None) -> Self:
