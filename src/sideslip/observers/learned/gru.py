@@ -37,6 +37,9 @@ Choices the public description leaves open, made here (all configurable):
 
 from __future__ import annotations
 
+import math
+import operator
+import struct
 from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar, Self
 
@@ -56,7 +59,7 @@ from ...training.loop import SequenceData, TrainHistory, seed_everything, train_
 from ...vehicle.presets import VehicleParams
 from ..base import Estimate, StepResult
 from .common import LearnedObserver, common_channels
-from .kernels import GRUWeights
+from .kernels import GRUWeights, PackedMLP, gru_step_row
 from .networks import HybridGRU
 
 
@@ -108,7 +111,16 @@ class HybridGRUObserver(LearnedObserver):
     def _refresh_inference(self) -> None:
         assert self.model is not None
         state = {k: v.detach().numpy() for k, v in self.model.state_dict().items()}
-        self._weights = GRUWeights.from_state(state, len(self.options["head"]))
+        self._weights = w = GRUWeights.from_state(state, len(self.options["head"]))
+        self._gates_pack = PackedMLP.of([w.projection, (w.w_ih, w.b_ih)])
+        self._head_pack = PackedMLP.of(list(w.head))
+        n = len(self._channels)
+        self._x1 = np.zeros(n + 1)  # streaming buffer: [channels..., β̇_kin]
+        self._x1_mv = self._x1.data
+        self._pack_row = struct.Struct(f"={n}d").pack_into
+        self._get_row = operator.itemgetter(*self._channels)
+        width = max(self._gates_pack.width, self._head_pack.width) + n + 1
+        self._h1, self._acc1 = np.zeros(width), np.zeros(width)
 
     def _sequence(self, rec: Recording) -> SequenceData:
         assert self._in_stats is not None and self._y_stats is not None
@@ -173,20 +185,24 @@ class HybridGRUObserver(LearnedObserver):
         self._k = 0
 
     def _step(self, sample: Mapping[str, float]) -> StepResult:
+        """One sample in one compiled call (:func:`~.kernels.gru_step_row`) after β̇_kin:
+        the batch path's arithmetic on one row (validity to the bit, β̂ to ~1e-16 rad)."""
         self._check_sample(sample)
-        assert self._in_stats is not None and self._weights is not None
-        if self._h.size != self._weights.hidden:
+        st, ys, w, x = self._in_stats, self._y_stats, self._weights, self._x1
+        assert st is not None and ys is not None and w is not None
+        if self._h.size != w.hidden:
             self._reset()
             self._checked_stream = True
-        rate = sample_rate_input(sample, self.vehicle,
-                                 small_angle=bool(self.options["small_angle"]),
-                                 min_speed_mps=float(self.options["rate_min_speed_mps"]))
-        f = np.array([[*(sample[c] for c in self._channels), rate]])
-        xs = self._in_stats.transform(f)
-        inside = self._valid(xs, np.array([self._sample_speed(sample)]), np.zeros(1))
-        gi = self._weights.input_gates(np.nan_to_num(xs, nan=0.0, posinf=0.0, neginf=0.0))
-        self._h = self._weights.cell(gi[0], self._h)
-        beta = float(self._out(self._weights.output(self._h[None, :]))[0])
-        valid = bool(inside[0]) and np.isfinite(beta) and self._k >= self.options["warmup_steps"]
+        self._pack_row(self._x1_mv, 0, *self._get_row(sample))
+        x[-1] = sample_rate_input(sample, self.vehicle,
+                                  small_angle=bool(self.options["small_angle"]),
+                                  min_speed_mps=float(self.options["rate_min_speed_mps"]))
+        g, hd = self._gates_pack, self._head_pack
+        beta, ok = gru_step_row(
+            x, st.mean, st.std, st.lo, st.hi, float(self.options["envelope_margin_sigma"]),
+            g.w, g.b, g.layout, w.w_hh, w.b_hh, hd.w, hd.b, hd.layout, self._h,
+            float(ys.mean[0]), float(ys.std[0]), self._sample_speed(sample),
+            self.min_speed_mps, self._h1, self._acc1)
+        valid = ok and self._k >= self.options["warmup_steps"]
         self._k += 1
-        return StepResult(beta, float("nan"), bool(valid))
+        return StepResult(beta, math.nan, bool(valid))

@@ -105,6 +105,48 @@ class PackedMLP:
 
 
 @numba.njit(cache=True)
+def _dense_chain(h, acc, w, b, layout, inject_at, extra):  # noqa: ANN001, ANN201 - numba
+    """Dense layers of a :class:`PackedMLP` on the vector in ``h``: tanh after every layer
+    but the last, ``extra`` appended to the input of layer ``inject_at`` (none if < 0). The
+    last layer's output (bias added, no tanh) is left in ``acc``; returns its width."""
+    n_layers = layout.shape[0]
+    n_in = layout[0, 2] if inject_at != 0 else layout[0, 2] - 1
+    n_out = 0
+    for layer in range(n_layers):
+        wo, bo, k_all, n_out = layout[layer, 0], layout[layer, 1], layout[layer, 2], layout[layer, 3]
+        if layer == inject_at:
+            h[n_in] = extra
+        for j in range(n_out):
+            acc[j] = 0.0
+        for k in range(k_all):
+            hk = h[k]
+            row = wo + k * n_out
+            for j in range(n_out):
+                acc[j] += hk * w[row + j]
+        if layer == n_layers - 1:
+            for j in range(n_out):
+                acc[j] += b[bo + j]
+        else:
+            for j in range(n_out):
+                h[j] = tanh_scalar(acc[j] + b[bo + j])
+            n_in = n_out
+    return n_out
+
+
+@numba.njit(cache=True)
+def _standardise_row(x, mean, std, lo, hi, margin, h):  # noqa: ANN001, ANN201 - numba
+    """h = (x − mean)/std; returns whether every entry lies in [lo − margin, hi + margin]
+    (False for NaN and ±inf), as :meth:`Standardizer.inside` decides it."""
+    inside = True
+    for j in range(x.shape[0]):
+        xs = (x[j] - mean[j]) / std[j]
+        h[j] = xs
+        if not (xs >= lo[j] - margin and xs <= hi[j] + margin):
+            inside = False
+    return inside
+
+
+@numba.njit(cache=True)
 def mlp_step_row(x, n_meas, mean, std, lo, hi, margin, w, b, layout, inject_at, y_mean,
                  y_std, speed, min_speed, h, acc):  # noqa: ANN001, ANN201 - numba kernel
     """One streaming sample of the hybrid MLP observer, start to end in one compiled call.
@@ -116,35 +158,36 @@ def mlp_step_row(x, n_meas, mean, std, lo, hi, margin, w, b, layout, inject_at, 
     the bit; the matrix products may differ from NumPy's by rounding, ~1e-16).
     Returns (β̂ rad, valid).
     """
-    inside = True
-    for j in range(n_meas + 1):
-        xs = (x[j] - mean[j]) / std[j]
-        h[j] = xs
-        if not (xs >= lo[j] - margin and xs <= hi[j] + margin):  # False for NaN and ±inf
-            inside = False
-    n_in = n_meas + 1 if inject_at == 0 else n_meas
-    extra = h[n_meas]
-    n_layers = layout.shape[0]
-    out = 0.0
-    for layer in range(n_layers):
-        wo, bo, k_all, n_out = layout[layer, 0], layout[layer, 1], layout[layer, 2], layout[layer, 3]
-        if layer == inject_at and inject_at > 0:
-            h[n_in] = extra
-            n_in += 1
-        for j in range(n_out):
-            acc[j] = 0.0
-        for k in range(k_all):
-            hk = h[k]
-            row = wo + k * n_out
-            for j in range(n_out):
-                acc[j] += hk * w[row + j]
-        if layer == n_layers - 1:
-            out = acc[0] + b[bo]
-        else:
-            for j in range(n_out):
-                h[j] = tanh_scalar(acc[j] + b[bo + j])
-            n_in = n_out
-    beta = out * y_std + y_mean
+    inside = _standardise_row(x, mean, std, lo, hi, margin, h)
+    _dense_chain(h, acc, w, b, layout, inject_at, h[n_meas])
+    beta = acc[0] * y_std + y_mean
+    return beta, inside and speed >= min_speed and math.isfinite(beta)
+
+
+@numba.njit(cache=True)
+def gru_step_row(x, mean, std, lo, hi, margin, gates_w, gates_b, gates_layout, w_hh, b_hh,
+                 head_w, head_b, head_layout, state, y_mean, y_std, speed, min_speed, h,
+                 acc):  # noqa: ANN001, ANN201 - numba kernel
+    """One streaming sample of the hybrid GRU observer in one compiled call: standardise and
+    test the envelope, zero non-finite inputs (``nan_to_num``), input gates
+    gi = tanh(x_s P + p) W_i + b_i (``gates_*``: those two layers packed), one
+    :func:`_gru_scan` step from ``state`` (updated in place), the head, de-standardise.
+    Returns (β̂ rad, inside envelope and speed and finite β̂) — the warm-up is the caller's."""
+    inside = _standardise_row(x, mean, std, lo, hi, margin, h)
+    for j in range(x.shape[0]):
+        if not math.isfinite(h[j]):
+            h[j] = 0.0
+    n3 = _dense_chain(h, acc, gates_w, gates_b, gates_layout, -1, 0.0)
+    gi = np.empty((1, n3))
+    for j in range(n3):
+        gi[0, j] = acc[j]
+    hs = _gru_scan(gi, state, w_hh, b_hh)
+    nh = state.shape[0]
+    for j in range(nh):
+        state[j] = hs[0, j]
+        h[j] = hs[0, j]
+    _dense_chain(h, acc, head_w, head_b, head_layout, -1, 0.0)
+    beta = acc[0] * y_std + y_mean
     return beta, inside and speed >= min_speed and math.isfinite(beta)
 
 
