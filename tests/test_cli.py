@@ -82,6 +82,17 @@ def test_train_estimate_file_round_trip_and_export(tmp_path):
     onnx_path = tmp_path / "mlp.onnx"
     out = runner.invoke(main, ["export", "--model", str(model), "--out", str(onnx_path)])
     assert out.exit_code == 0, out.output
-    onnx.checker.check_model(onnx.load(str(onnx_path)))
+    m = onnx.load(str(onnx_path))
+    onnx.checker.check_model(m)
+    assert [o.name for o in m.graph.output] == ["beta_rad", "valid"]
+    lean = tmp_path / "mlp64.onnx"
+    out = runner.invoke(main, ["export", "--model", str(model), "--out", str(lean),
+                               "--dtype", "float64", "--no-validity"])
+    assert out.exit_code == 0, out.output
+    m = onnx.load(str(lean))
+    assert [o.name for o in m.graph.output] == ["beta_rad"]
+    assert m.graph.output[0].type.tensor_type.elem_type == onnx.TensorProto.DOUBLE
+    out = runner.invoke(main, ["export", "--model", str(model), "--out", str(lean), "--sequence"])
+    assert out.exit_code == 2 and "sequence=True exists for the hybrid GRU" in out.output
     out = runner.invoke(main, ["evaluate", "--model", str(model), str(d)])
     assert out.exit_code == 0 and "overall" in out.output

@@ -353,13 +353,26 @@ def tune(path: str, observer_name: str, grid_spec: str | None, vehicle: str | No
 @click.option("--model", required=True, type=click.Path(exists=True), help="A trained artifact.")
 @click.option("--format", "fmt", type=click.Choice(["onnx"]), default="onnx", show_default=True)
 @click.option("--out", "out_path", required=True, type=click.Path(), help="Output .onnx file.")
-def export(model: str, fmt: str, out_path: str) -> None:
-    """Export a trained learned observer (standardisation and β_kin inside the graph)."""
+@click.option("--dtype", type=click.Choice(["float32", "float64"]), default="float32",
+              show_default=True, help="Arithmetic of the graph (float64 reproduces the observer "
+              "to ~1e-16 rad, float32 to ~1e-8 rad and runs 2× faster).")
+@click.option("--validity/--no-validity", default=True, show_default=True,
+              help="Also output the observer's envelope validity flag (costs ≈ 2.6 µs a step).")
+@click.option("--sequence", is_flag=True,
+              help="GRU only: a sequence graph (rows are time steps) for fast batch runs.")
+@click.option("--opset", type=click.IntRange(17, 21), default=17, show_default=True)
+def export(model: str, fmt: str, out_path: str, dtype: str, validity: bool, sequence: bool,
+           opset: int) -> None:
+    """Export a trained learned observer: raw SI measurements in, β̂ (and validity) out, with
+    β_kin and the standardisation inside the graph; names, units and statistics in its
+    metadata."""
     from .export.onnx import export_onnx
     from .observers.base import load_observer
 
-    p = export_onnx(load_observer(model), Path(out_path))
-    click.echo(f"wrote {p} ({fmt}); raw SI measurements in, beta_rad out (see its metadata)")
+    p = export_onnx(load_observer(model), Path(out_path), dtype=dtype, validity=validity,
+                    sequence=sequence, opset=opset)
+    click.echo(f"wrote {p} ({fmt}, {dtype}, opset {opset}); raw SI measurements in, beta_rad"
+               f"{' and valid' if validity else ''} out (see its metadata)")
 
 
 # ---------------------------------------------------------------------------------- simulate
