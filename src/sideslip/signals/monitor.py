@@ -182,7 +182,7 @@ class InputMonitor:
 
         The channels are looked up as in the first sample after :meth:`reset` (wheel speeds
         where it has all four, else ``speed_mps``), and written straight into a float64
-        buffer for one compiled call (≈ 1.5 µs a step)."""
+        buffer for one compiled call (≈ 2.5 µs a step here)."""
         if self._pack is None:
             self.prepare(sample)
         try:
