@@ -369,7 +369,23 @@ def test_fit_respects_its_sample_budget() -> None:
     pieces = [simulate_linear_plant(10.0, seed=s) for s in range(6)]  # 6 × 500 samples
     obs = make_observer("ekf-dbm", VEH, fit_max_evals=10, fit_max_samples=1200).fit(pieces)
     assert 500 <= obs.fit_info["n_train_samples"] <= 1200
-    assert obs.fit_info["n_evaluations"] <= 10 + 2  # Nelder-Mead may overshoot maxfev by a step
+    # per start; Nelder-Mead may overshoot maxfev by a step
+    assert obs.fit_info["n_evaluations"] <= obs.fit_starts * (10 + 2)
+
+
+def test_fit_keeps_the_best_of_its_starts() -> None:
+    """Several seeded starts: the kept parameters are those of the lowest training objective,
+    never worse than the single start from the defaults; refitting gives the same result."""
+    pieces = [simulate_linear_plant(10.0, seed=s) for s in range(3)]
+    one = make_observer("ekf-dbm", VEH, fit_max_evals=40, fit_starts=1).fit(pieces)
+    three = make_observer("ekf-dbm", VEH, fit_max_evals=40, fit_starts=3).fit(pieces)
+    per_start = three.fit_info["objective_per_start"]
+    assert len(per_start) == 3
+    assert three.fit_info["objective_tuned"] == min(per_start)
+    assert per_start[0] == one.fit_info["objective_tuned"]
+    assert three.fit_info["objective_tuned"] <= one.fit_info["objective_tuned"]
+    again = make_observer("ekf-dbm", VEH, fit_max_evals=40, fit_starts=3).fit(pieces)
+    assert again.params == three.params
 
 
 @pytest.mark.parametrize(("kwargs", "match"), [
@@ -380,6 +396,7 @@ def test_fit_respects_its_sample_budget() -> None:
     ({"noise": {"sigma_ay_mps2": -1.0}}, "positive and finite"),
     ({"substeps": 0}, "substeps"),
     ({"fit_objective": "mse"}, "fit_objective"),
+    ({"fit_starts": 0}, "fit_starts"),
 ])
 def test_bad_configuration_is_rejected(kwargs: dict, match: str) -> None:
     with pytest.raises(ConfigError, match=match):

@@ -140,7 +140,13 @@ class EKFDBMObserver(Observer):
     fit_objective:
         ``"mae"`` or ``"nll"`` (see the module docstring).
     fit_max_evals:
-        Budget of filter runs for Nelder-Mead in :meth:`fit`.
+        Budget of filter runs for Nelder-Mead in :meth:`fit`, per start.
+    fit_starts:
+        Starting points of :meth:`fit` (default 3): the defaults, then ``fit_starts − 1``
+        seeded random log-perturbations of them (each parameter ×/÷ up to 3); the start with
+        the lowest *training* objective wins. On the ME227 training split five single starts
+        ended between 2.32e-3 and 2.45e-3 rad training MAE: one start makes the baseline's
+        number depend on where the simplex happened to begin.
     fit_max_samples:
         At most this many training samples are used per objective evaluation (whole training
         pieces are taken, evenly spread over the list), to keep ``fit`` within ~30 s.
@@ -172,7 +178,7 @@ class EKFDBMObserver(Observer):
                  sigma_stiffness0_rel: float = 0.3, substeps: int = 4,
                  input_hold: str = "mean",
                  fit_objective: str = "mae", fit_max_evals: int = 600,
-                 fit_max_samples: int = 200_000,
+                 fit_max_samples: int = 200_000, fit_starts: int = 3,
                  noise: Mapping[str, float] | None = None) -> None:
         super().__init__(vehicle)
         if tire not in TIRE_CODES:
@@ -207,6 +213,9 @@ class EKFDBMObserver(Observer):
         self.input_hold = input_hold
         self.fit_objective = fit_objective
         self.fit_max_evals = int(fit_max_evals)
+        if not (isinstance(fit_starts, int) and fit_starts >= 1):
+            raise ConfigError(f"ekf-dbm: fit_starts must be an integer >= 1, got {fit_starts!r}")
+        self.fit_starts = fit_starts
         self.fit_max_samples = int(fit_max_samples)
         self.noise_overrides = {k: float(v) for k, v in dict(noise or {}).items()}
         defaults = self.default_params()
@@ -411,7 +420,8 @@ class EKFDBMObserver(Observer):
 
     def fit(self, train: Sequence[Recording],
             validation: Sequence[Recording] | None = None) -> Self:
-        """Tune log-noise parameters and log-initial stiffness on ``train`` (Nelder-Mead).
+        """Tune log-noise parameters and log-initial stiffness on ``train`` (Nelder-Mead from
+        ``fit_starts`` starting points, the best training objective kept).
 
         Parameters not tuned: the mode thresholds and σ_kin (configuration). User overrides
         given as ``noise=`` are starting points like the defaults. ``validation`` is only
@@ -445,20 +455,31 @@ class EKFDBMObserver(Observer):
             return self._objective(data, self._param_vector(p))
 
         f0 = obj(theta0)
-        # Nelder-Mead, then one restart from the best point with a smaller simplex (a restart
-        # is the standard cure for a simplex that collapsed early in a valley)
+        rng = np.random.default_rng(0)  # the extra starts are seeded: fit() is reproducible
+        starts = [theta0] + [np.clip(theta0 + rng.uniform(-math.log(3.0), math.log(3.0),
+                                                          len(names)), lo, hi)
+                             for _ in range(self.fit_starts - 1)]
         best, fbest, nfev = theta0, f0, 0
-        for step, share in ((math.log(3.0), 0.6), (math.log(1.5), 0.4)):
-            budget = max(1, int(round(share * self.fit_max_evals)))
-            simplex = np.vstack([best] + [best + np.eye(len(names))[i] * step
-                                          for i in range(len(names))])
-            res = minimize(obj, best, method="Nelder-Mead",
-                           bounds=list(zip(lo, hi, strict=True)),
-                           options={"maxfev": budget, "initial_simplex": np.clip(simplex, lo, hi),
-                                    "xatol": 1e-3, "fatol": 1e-9})
-            nfev += int(res.nfev)
-            if res.fun < fbest:
-                best, fbest = np.asarray(res.x, dtype=np.float64), float(res.fun)
+        start_objectives = []
+        for s0 in starts:
+            # Nelder-Mead, then one restart from its best point with a smaller simplex (a
+            # restart is the standard cure for a simplex that collapsed early in a valley)
+            cur, fcur = s0, (f0 if s0 is theta0 else obj(s0))
+            for step, share in ((math.log(3.0), 0.6), (math.log(1.5), 0.4)):
+                budget = max(1, int(round(share * self.fit_max_evals)))
+                simplex = np.vstack([cur] + [cur + np.eye(len(names))[i] * step
+                                             for i in range(len(names))])
+                res = minimize(obj, cur, method="Nelder-Mead",
+                               bounds=list(zip(lo, hi, strict=True)),
+                               options={"maxfev": budget,
+                                        "initial_simplex": np.clip(simplex, lo, hi),
+                                        "xatol": 1e-3, "fatol": 1e-9})
+                nfev += int(res.nfev)
+                if res.fun < fcur:
+                    cur, fcur = np.asarray(res.x, dtype=np.float64), float(res.fun)
+            start_objectives.append(fcur)
+            if fcur < fbest:
+                best, fbest = cur, fcur
         tuned = self._params_from_theta(start, names, np.clip(best, lo, hi))
         self.set_params(tuned)
         info: dict[str, Any] = {
@@ -466,6 +487,7 @@ class EKFDBMObserver(Observer):
             "tuned_parameters": names, "n_evaluations": nfev,
             "n_train_pieces": len(data), "n_train_samples": int(sum(len(d[0][0]) for d in data)),
             "objective_start": f0, "objective_tuned": fbest,
+            "objective_per_start": start_objectives,
             "fit_s": time.perf_counter() - t0,
         }
         if validation:
@@ -490,7 +512,8 @@ class EKFDBMObserver(Observer):
                 "sigma_stiffness0_rel": self.sigma_stiffness0_rel, "substeps": self.substeps,
                 "input_hold": self.input_hold,
                 "fit_objective": self.fit_objective, "fit_max_evals": self.fit_max_evals,
-                "fit_max_samples": self.fit_max_samples, "noise": dict(self.noise_overrides)}
+                "fit_max_samples": self.fit_max_samples, "fit_starts": self.fit_starts,
+                "noise": dict(self.noise_overrides)}
 
     def _get_state(self) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
         p = self.params.to_dict()
