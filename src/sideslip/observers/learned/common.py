@@ -161,6 +161,21 @@ class LearnedObserver(Observer):
         return (np.concatenate(xs) if xs else np.empty((0, n_cols)),
                 np.concatenate(ys) if ys else np.empty(0))
 
+    def _fit_statistics(self, train: Sequence[Recording]) -> tuple[NDArray[np.float64],
+                                                                   NDArray[np.float64]]:
+        """Fix the channel set, collect the training samples and fit the input (and, with
+        ``standardize_target``, target) standardisation on them; returns (features, β_ref)."""
+        self._channels = common_channels(train)
+        x, y = self._training_samples(train)
+        if x.shape[0] < 2:
+            raise ConfigError(f"{self.name}: only {x.shape[0]} usable training samples (speed "
+                              f"≥ {self.min_speed_mps} m/s with a finite reference)")
+        self._in_stats = Standardizer.fit(x)
+        self._y_stats = (Standardizer.fit(y) if self.options["standardize_target"] else
+                         Standardizer(np.zeros(1), np.ones(1), np.full(1, -np.inf),
+                                      np.full(1, np.inf)))
+        return x, y
+
     # ------------------------------------------------------------ validity
     def _valid(self, xs: NDArray[np.float64], speed_mps: NDArray[np.float64],
                beta: NDArray[np.float64]) -> NDArray[np.bool_]:

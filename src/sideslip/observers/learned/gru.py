@@ -50,7 +50,6 @@ from ...errors import ConfigError
 from ...signals.recording import Recording
 from ...training.config import GRU_PRESETS, TrainConfig
 from ...training.features import (
-    Standardizer,
     rate_input,
     sample_rate_input,
     training_mask,
@@ -134,14 +133,7 @@ class HybridGRUObserver(LearnedObserver):
     def fit(self, train: Sequence[Recording],
             validation: Sequence[Recording] | None = None) -> Self:
         """Train on chunks of the ``train`` pieces (each a contiguous recording)."""
-        self._channels = common_channels(train)
-        x, y = self._training_samples(train)
-        if x.shape[0] < 2:
-            raise ConfigError(f"{self.name}: only {x.shape[0]} usable training samples")
-        self._in_stats = Standardizer.fit(x)
-        self._y_stats = (Standardizer.fit(y) if self.options["standardize_target"] else
-                         Standardizer(np.zeros(1), np.ones(1), np.full(1, -np.inf),
-                                      np.full(1, np.inf)))
+        x, _ = self._fit_statistics(train)
         rng = seed_everything(self.train_config.seed)
         self.model = self._new_model()
         seqs = [self._sequence(r) for r in train]

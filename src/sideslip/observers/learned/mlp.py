@@ -43,7 +43,7 @@ from ...errors import ConfigError
 from ...observers.kinematic import kinematic_sideslip_scalar
 from ...signals.recording import Recording
 from ...training.config import MLP_PRESETS, TrainConfig
-from ...training.features import Standardizer, kinematic_input
+from ...training.features import kinematic_input
 from ...training.loop import MLPData, TrainHistory, seed_everything, train_mlp
 from ...vehicle.presets import VehicleParams
 from ..base import Estimate, StepResult
@@ -121,15 +121,7 @@ class HybridMLPObserver(LearnedObserver):
             validation: Sequence[Recording] | None = None) -> Self:
         """Train on the usable samples of ``train``; ``validation`` is only reported (and
         used for early stopping when ``early_stopping_patience`` is set)."""
-        self._channels = common_channels(train)
-        x, y = self._dataset(train)
-        if x.shape[0] < 2:
-            raise ConfigError(f"{self.name}: only {x.shape[0]} usable training samples (speed "
-                              f"≥ {self.min_speed_mps} m/s with a finite reference)")
-        self._in_stats = Standardizer.fit(x)
-        self._y_stats = (Standardizer.fit(y) if self.options["standardize_target"] else
-                         Standardizer(np.zeros(1), np.ones(1), np.full(1, -np.inf),
-                                      np.full(1, np.inf)))
+        x, y = self._fit_statistics(train)
         rng = seed_everything(self.train_config.seed)
         self.model = self._new_model()
         xs = self._in_stats.transform(x)
