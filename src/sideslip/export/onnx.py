@@ -863,7 +863,24 @@ class OnnxStepper:
             stepper._last = beta = beta_mv[0]
             return beta
 
-        return step
+        def step_checked_by_graph(sample: Mapping[str, float]) -> float:
+            """As ``step``; the graph's validity columns make β̂ NaN for any non-finite input
+            (0·NaN and 0·inf are NaN, :func:`_mlp_graph`), so the check comes after the run."""
+            try:
+                vals = get(sample)
+            except KeyError:
+                raise stepper._missing(sample) from None
+            pack(xbuf, 0, *vals)
+            fire()
+            beta = beta_mv[0]
+            if beta != beta:  # a non-finite input: hold the last estimate
+                stepper.valid = False
+                return stepper._last
+            stepper.valid = valid_mv[0]
+            stepper._last = beta
+            return beta
+
+        return step_checked_by_graph if self.has_valid else step
 
     def run_batch(self, recording: Recording, *, with_valid: bool = False,
                   chunk_rows: int = 4096) -> FloatArray | tuple[FloatArray, NDArray[np.bool_]]:
