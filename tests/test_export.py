@@ -319,6 +319,17 @@ def test_export_refuses_what_it_cannot_export(fitted, tmp_path):
     assert not list(tmp_path.iterdir())
 
 
+def test_a_file_of_another_format_version_is_refused(files, tmp_path):
+    m = onnx.load(str(files["hybrid-mlp", "float32"]))
+    for prop in m.metadata_props:
+        if prop.key == "sideslip.format_version":
+            prop.value = "1"
+    old = tmp_path / "old.onnx"
+    onnx.save(m, str(old))
+    with pytest.raises(ArtifactError, match="format 1"):
+        OnnxStepper(old)
+
+
 def test_stepper_errors_name_the_problem(files, tmp_path):
     st = OnnxStepper(files["hybrid-mlp", "float32"])
     sample = next(turning_recording(n=5).samples())

@@ -577,6 +577,12 @@ def _decode_metadata(props: Mapping[str, str], origin: Any) -> dict[str, Any]:
         raise ArtifactError(f"{origin}: not an ONNX file exported by sideslip (no "
                             f"{META_PREFIX}graph / {META_PREFIX}channels metadata); found keys "
                             f"{sorted(props)}")
+    version = meta.get("format_version")
+    if version != FORMAT_VERSION:
+        raise ArtifactError(f"{origin}: exported in sideslip ONNX format {version} (package "
+                            f"{meta.get('package_version', '?')}); this version reads format "
+                            f"{FORMAT_VERSION} only (format 1 had beta_rad/valid of shape (N,), "
+                            "format 2 has (N, 1)); export the model again")
     return meta
 
 
