@@ -73,6 +73,13 @@ class TrainConfig:
     def replace(self, **changes: Any) -> TrainConfig:
         return dataclasses.replace(self, **changes)
 
+    def epochs_for(self, n_train: int) -> int:
+        """Epochs to run on ``n_train`` training samples: :attr:`epochs`, reduced to fit
+        :attr:`max_samples_seen` (at least 1)."""
+        if self.max_samples_seen is None:
+            return self.epochs
+        return max(1, min(self.epochs, self.max_samples_seen // max(n_train, 1)))
+
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 

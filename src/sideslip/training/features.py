@@ -79,7 +79,7 @@ def sample_rate_input(sample: Mapping[str, float], vehicle: VehicleParams, *,
     b = kinematic_sideslip_for(vehicle, sample["steer_angle_rad"])
     return float(kinematic_sideslip_rate(sample["ax_mps2"], sample["ay_mps2"],
                                          sample["yaw_rate_radps"],
-                                         sample_speed(dict(sample), vehicle), b,
+                                         sample_speed(sample, vehicle), b,
                                          min_speed_mps=min_speed_mps, small_angle=small_angle))
 
 

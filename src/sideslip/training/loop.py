@@ -323,10 +323,8 @@ def train_mlp(model: Any, train: MLPData, validation: MLPData | None, config: Tr
     epoch_kernel = _numba_epoch(config.mlp_kernel)
     t0 = time.perf_counter()
     with thread_limit(config.num_threads):
-        epochs = config.epochs
-        if config.max_samples_seen is not None:
-            epochs = max(1, min(epochs, config.max_samples_seen // hist.n_train))
-        bar = tqdm(range(epochs), desc=desc, disable=not config.progress, leave=False)
+        bar = tqdm(range(config.epochs_for(hist.n_train)), desc=desc,
+                   disable=not config.progress, leave=False)
         for epoch in bar:
             perm = rng.permutation(n)
             xs, es, ys = train.x[perm], train.extra[perm], train.y[perm]
@@ -471,10 +469,8 @@ def train_sequence(model: torch.nn.Module, train: Sequence[SequenceData],
     t0 = time.perf_counter()
     n_seen = 0
     with thread_limit(config.num_threads):
-        epochs = config.epochs
-        if config.max_samples_seen is not None:
-            epochs = max(1, min(epochs, config.max_samples_seen // hist.n_train))
-        bar = tqdm(range(epochs), desc=desc, disable=not config.progress, leave=False)
+        bar = tqdm(range(config.epochs_for(hist.n_train)), desc=desc,
+                   disable=not config.progress, leave=False)
         for epoch in bar:
             model.train()
             xc, yc, mc = make_chunks(train, chunk_len, rng)
