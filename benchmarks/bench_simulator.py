@@ -13,9 +13,13 @@ and runs at about 2× real time (it can stall in hard maneuvers, hence a moderat
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 
 def _maneuver_steer(t: np.ndarray) -> np.ndarray:
@@ -25,28 +29,14 @@ def _maneuver_steer(t: np.ndarray) -> np.ndarray:
 
 def bench_multibody(seconds: float) -> float:
     """Real-time factor of commonroad's multi-body model on the maneuver (RK4, 500 Hz)."""
-    from vehiclemodels.init_mb import init_mb
-    from vehiclemodels.parameters_vehicle2 import parameters_vehicle2
-    from vehiclemodels.vehicle_dynamics_mb import vehicle_dynamics_mb
+    from conftest import commonroad_mb_rk4  # the tests' reference integration
 
-    p = parameters_vehicle2()
-    x = np.array(init_mb([0, 0, 0, 15.0, 0, 0, 0], p), dtype=float)
     h = 1.0 / 500.0
     n = int(seconds / h)
     t = np.arange(n) * h
     rate = np.gradient(_maneuver_steer(t), h)
     t0 = time.perf_counter()
-    for k in range(n):
-        u = [rate[k], 0.0]
-
-        def f(xx: np.ndarray, u: list[float] = u) -> np.ndarray:
-            return np.array(vehicle_dynamics_mb(xx, u, p))
-
-        k1 = f(x)
-        k2 = f(x + h / 2 * k1)
-        k3 = f(x + h / 2 * k2)
-        k4 = f(x + h * k3)
-        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    x = commonroad_mb_rk4(15.0, rate, h)[-1]
     dt = time.perf_counter() - t0
     if not np.all(np.isfinite(x)):
         raise RuntimeError("the multi-body model diverged on the reference maneuver")

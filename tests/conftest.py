@@ -21,6 +21,34 @@ def shared_path(*parts: str) -> Path:
     return p
 
 
+def commonroad_mb_rk4(speed_mps: float, steer_rate_radps: np.ndarray,
+                      h_s: float) -> np.ndarray:
+    """The commonroad multi-body model (parameters_vehicle2) from straight driving at
+    ``speed_mps``, integrated by classic RK4 with step ``h_s`` under the steering-rate input
+    ``steer_rate_radps`` per step (no acceleration): its states after every step, (n, 29).
+    The independent reference of tests/test_dynamics.py and benchmarks/bench_simulator.py."""
+    from vehiclemodels.init_mb import init_mb
+    from vehiclemodels.parameters_vehicle2 import parameters_vehicle2
+    from vehiclemodels.vehicle_dynamics_mb import vehicle_dynamics_mb
+
+    p = parameters_vehicle2()
+    x = np.array(init_mb([0, 0, 0, speed_mps, 0, 0, 0], p), dtype=float)
+    out = np.empty((len(steer_rate_radps), x.size))
+    for k, rate in enumerate(steer_rate_radps):
+        u = [float(rate), 0.0]
+
+        def f(xx: np.ndarray, u: list[float] = u) -> np.ndarray:
+            return np.array(vehicle_dynamics_mb(xx, u, p))
+
+        k1 = f(x)
+        k2 = f(x + h_s / 2 * k1)
+        k3 = f(x + h_s / 2 * k2)
+        k4 = f(x + h_s * k3)
+        x = x + h_s / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        out[k] = x
+    return out
+
+
 def turning_recording(n: int = 3000, rate_hz: float = 50.0, v_mps: float = 15.0,
                       seed: int = 0, name: str = "synthetic", vehicle: str = "stadtpilot-a6",
                       amplitude_rad: float = 0.04, period_s: float = 8.0) -> Recording:

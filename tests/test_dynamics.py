@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 import pytest
+from tests.conftest import commonroad_mb_rk4
 
 from sideslip.errors import SimulationError
 from sideslip.sim import Scenario, simulate
@@ -239,9 +240,7 @@ def test_steady_cornering_agrees_with_commonroad_multibody():
     Yaw rate within 2 %; β within 0.2° (the multi-body model also has roll steer and lateral
     compliance, which our equivalent configuration leaves out).
     """
-    from vehiclemodels.init_mb import init_mb
     from vehiclemodels.parameters_vehicle2 import parameters_vehicle2
-    from vehiclemodels.vehicle_dynamics_mb import vehicle_dynamics_mb
 
     from sideslip.vehicle.presets import VehicleParams
 
@@ -261,21 +260,8 @@ def test_steady_cornering_agrees_with_commonroad_multibody():
     t = np.arange(int(duration / h)) * h
     d = np.clip((t - 0.3) / 0.5, 0, 1) * delta
     rate = np.gradient(d, h)
-    x = np.array(init_mb([0, 0, 0, speed, 0, 0, 0], p), dtype=float)
-    r_mb, b_mb = [], []
-    for k in range(t.size):
-        u = [rate[k], 0.0]
-
-        def f(xx: np.ndarray, u: list[float] = u) -> np.ndarray:
-            return np.array(vehicle_dynamics_mb(xx, u, p))
-
-        k1 = f(x)
-        k2 = f(x + h / 2 * k1)
-        k3 = f(x + h / 2 * k2)
-        k4 = f(x + h * k3)
-        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        r_mb.append(x[5])
-        b_mb.append(math.atan2(x[10], x[3]))
+    xs = commonroad_mb_rk4(speed, rate, h)
+    r_mb, b_mb = xs[:, 5], np.arctan2(xs[:, 10], xs[:, 3])
     r_ours, b_ours, _ = _steer_run(plant, speed, d[::5])
     assert np.mean(r_ours[-50:]) == pytest.approx(np.mean(r_mb[-250:]), rel=0.02)
     assert abs(np.mean(b_ours[-50:]) - np.mean(b_mb[-250:])) < math.radians(0.2)
