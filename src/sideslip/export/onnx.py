@@ -208,36 +208,22 @@ def _beta_kin_row(g: _Builder, x: str, index: int, n_c: int, lf_m: float, lr_m: 
     return g.op("Atan", t, name="beta_kin_rad")
 
 
-def _wheel_sum(g: _Builder, x: str, channels: tuple[str, ...], vehicle: Any) -> tuple[str, int]:
-    """Sum S of the speed wheels (N, 1), m/s, and their number n: the in-car speed of
-    :func:`sideslip.signals.derived.vehicle_speed` is S/n (non-driven axle's wheels, else
-    ``speed_mps`` with n = 1)."""
-    if all(w in channels for w in WHEEL_SPEEDS):
-        idx = [channels.index(w) for w in speed_wheels(vehicle)]
-        if idx == list(range(idx[0], idx[0] + len(idx))) and len(idx) == 2:
-            # adjacent pair (rl, rr or fl, fr): one Slice, one add — exactly a + b
-            sl = g.op("Slice", x, g.const("wheels.start", [idx[0]], np.int64),
-                      g.const("wheels.end", [idx[-1] + 1], np.int64), g.axis1())
-            return g.op("ReduceSum", sl, g.axis1(), keepdims=1), 2
-        acc = g.column(x, idx[0])
-        for i in idx[1:]:
-            acc = g.op("Add", acc, g.column(x, i))
-        return acc, len(idx)
-    return g.column(x, channels.index("speed_mps")), 1
-
-
 def _standardise(g: _Builder, f: str, stats: Any, prefix: str) -> str:
     """(f − mean) / std with the training-split statistics (Sub, Div: as the observer)."""
     return g.op("Div", g.op("Sub", f, g.const(f"{prefix}.mean", stats.mean[None, :])),
                 g.const(f"{prefix}.std", stats.std[None, :]), name=f"{prefix}_standardised")
 
 
-def _envelope(stats: Any, margin: float, n_wheels: int,
-              min_speed: float) -> tuple[FloatArray, FloatArray]:
-    """Bounds of the check vector [x_s, S]: [lo − margin, n·v_min] and [hi + margin, ∞]."""
+def _check_ranges(stats: Any) -> None:
     if not (np.all(np.isfinite(stats.lo)) and np.all(np.isfinite(stats.hi))):
         raise ConfigError("input statistics have non-finite training ranges; cannot export "
                           "the validity check")
+
+
+def _envelope(stats: Any, margin: float, n_wheels: int,
+              min_speed: float) -> tuple[FloatArray, FloatArray]:
+    """Bounds of the check vector [x_s, S]: [lo − margin, n·v_min] and [hi + margin, ∞]."""
+    _check_ranges(stats)
     return (np.append(stats.lo - margin, n_wheels * min_speed)[None, :],
             np.append(stats.hi + margin, np.inf)[None, :])
 
@@ -260,8 +246,10 @@ def _inside(g: _Builder, chk: str, lo: FloatArray, hi: FloatArray, name: str = "
 
 def _speed_selector(channels: tuple[str, ...], vehicle: Any) -> tuple[FloatArray, int]:
     """(C, 1) 0/1 column with x·sel = S, the sum of the speed wheels (non-driven axle, else
-    ``speed_mps``), and their number n (the in-car speed is S/n). The zeros add exactly;
-    0·NaN = NaN only where an input is non-finite, and such a sample is invalid anyway."""
+    ``speed_mps``), and their number n (the in-car speed of
+    :func:`sideslip.signals.derived.vehicle_speed` is S/n). The zeros add exactly, so for
+    two wheels S is exactly a + b; 0·NaN = NaN only where an input is non-finite, and such a
+    sample is invalid anyway."""
     names = (speed_wheels(vehicle) if all(w in channels for w in WHEEL_SPEEDS)
              else ("speed_mps",))
     sel = np.zeros((len(channels), 1))
@@ -281,15 +269,13 @@ def _envelope_slack(obs: Any, channels: tuple[str, ...]) -> tuple[FloatArray, Fl
       ``speed_mps``, n = 1);
     * a finite β̂: it is finite wherever every input is, and a non-finite input makes every
       column NaN (each is a dot product over the whole row, 0·NaN = 0·inf = NaN), so the
-      test ``min ≥ 0`` fails.
+      test fails.
 
     The rewritten bounds equal the observer's up to rounding at the boundary itself.
     """
     st = obs._in_stats
     margin = float(obs.options["envelope_margin_sigma"])
-    if not (np.all(np.isfinite(st.lo)) and np.all(np.isfinite(st.hi))):
-        raise ConfigError("input statistics have non-finite training ranges; cannot export "
-                          "the validity check")
+    _check_ranges(st)
     lo = st.mean + st.std * (st.lo - margin)
     hi = st.mean + st.std * (st.hi + margin)
     n_c = len(channels)
@@ -443,7 +429,8 @@ def _gru_graph(g: _Builder, obs: Any, validity: bool,
     col = {c: g.column(x, channels.index(c)) for c in ("ax_mps2", "ay_mps2", "yaw_rate_radps",
                                                         "steer_angle_rad")}
     bk = _beta_kin(g, col["steer_angle_rad"], obs.vehicle.lf_m, obs.vehicle.lr_m)
-    s, n_w = _wheel_sum(g, x, channels, obs.vehicle)
+    sel, n_w = _speed_selector(channels, obs.vehicle)
+    s = g.op("MatMul", x, g.const("speed.selector", sel), name="speed_wheel_sum")
     abs_s = g.op("Abs", s)
     # v = max(|S/n|, v_min) = max(|S|/n, v_min): division by a power of two is exact
     v = abs_s if n_w == 1 else g.op("Div", abs_s, g.const("speed.n_wheels", float(n_w)))
