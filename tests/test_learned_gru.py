@@ -6,7 +6,7 @@ from tests.conftest import turning_recording
 
 from sideslip.errors import ArtifactError
 from sideslip.observers import kinematic_sideslip_for, load_observer, make_observer
-from sideslip.training.features import rate_input
+from sideslip.observers.learned.features import rate_input
 from sideslip.training.loop import SequenceData, make_chunks
 from sideslip.vehicle import get_vehicle
 

@@ -8,7 +8,7 @@ from tests.conftest import turning_recording
 
 from sideslip.errors import ConfigError
 from sideslip.training.config import GRU_PRESETS, MLP_PRESETS, TrainConfig, resolve
-from sideslip.training.features import Standardizer, kinematic_sideslip_rate
+from sideslip.observers.learned.features import Standardizer, kinematic_sideslip_rate
 from sideslip.training.loop import thread_limit
 from sideslip.training.tune import PAPER_GRID, grid_points, grid_search, parse_grid
 

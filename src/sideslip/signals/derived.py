@@ -51,6 +51,24 @@ def vehicle_speed(rec: Recording, vehicle: VehicleParams | None = None) -> NDArr
     )
 
 
+def speed_weights(channels: tuple[str, ...] | list[str],
+                  vehicle: VehicleParams | None = None) -> NDArray[np.float64]:
+    """:func:`vehicle_speed` as weights over ``channels``: speed = row @ weights (the mean of
+    the :func:`speed_wheels`, else ``speed_mps``), for graphs and kernels that take a row."""
+    w = np.zeros(len(channels))
+    names = list(channels)
+    if all(c in names for c in WHEEL_SPEEDS):
+        wheels = speed_wheels(vehicle)
+        for c in wheels:
+            w[names.index(c)] = 1.0 / len(wheels)
+    elif "speed_mps" in names:
+        w[names.index("speed_mps")] = 1.0
+    else:
+        raise ChannelMissingError(f"no speed input among {', '.join(names)}: needs the four "
+                                  f"wheel speeds ({', '.join(WHEEL_SPEEDS)}) or speed_mps")
+    return w
+
+
 def sample_speed_getter(sample: Mapping[str, float],
                         vehicle: VehicleParams | None = None) -> Callable[[Mapping[str, float]], float]:
     """A fast ``f(sample) -> speed`` for streams whose samples have the keys of ``sample``:

@@ -20,7 +20,7 @@ from ...signals.derived import MIN_SPEED_MPS, sample_speed_getter, vehicle_speed
 from ...signals.recording import Recording
 from ...signals.schema import input_channels as schema_input_channels
 from ...training.config import TRAIN_FIELDS, TrainConfig, resolve
-from ...training.features import Standardizer, training_mask
+from .features import Standardizer, training_mask
 from ...vehicle.presets import VehicleParams
 from ..base import Observer, check_compatible
 

@@ -49,7 +49,7 @@ from numpy.typing import NDArray
 from ...errors import ConfigError
 from ...signals.recording import Recording
 from ...training.config import GRU_PRESETS, TrainConfig
-from ...training.features import (
+from .features import (
     rate_input,
     sample_rate_input,
     training_mask,

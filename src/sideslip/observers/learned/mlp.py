@@ -43,7 +43,7 @@ from ...errors import ConfigError
 from ...observers.kinematic import kinematic_sideslip_scalar
 from ...signals.recording import Recording
 from ...training.config import MLP_PRESETS, TrainConfig
-from ...training.features import kinematic_input
+from .features import kinematic_input
 from ...training.loop import MLPData, TrainHistory, seed_everything, train_mlp
 from ...vehicle.presets import VehicleParams
 from ..base import Estimate, StepResult

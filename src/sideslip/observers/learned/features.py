@@ -1,4 +1,5 @@
-"""Features, targets and standardisation statistics of the learned observers.
+"""Features, targets and standardisation statistics of the learned observers (inference and
+training alike: they live with the observers, training reads them through the observers).
 
 Everything a network sees is computed here, in one place, for training and inference alike:
 
@@ -20,11 +21,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import ConfigError
-from ..observers.kinematic import kinematic_sideslip_for
-from ..signals.derived import MIN_SPEED_MPS, sample_speed, usable_reference, vehicle_speed
-from ..signals.recording import Recording
-from ..vehicle.presets import VehicleParams
+from ...errors import ConfigError
+from ...signals.derived import MIN_SPEED_MPS, sample_speed, usable_reference, vehicle_speed
+from ...signals.recording import Recording
+from ...vehicle.presets import VehicleParams
+from ..kinematic import kinematic_sideslip_for
 
 FloatArray = NDArray[np.float64]
 

@@ -1,0 +1,167 @@
+"""The one description of each learned network, and of a trained learned observer for export.
+
+A network is defined once, as a torch ``nn.Module`` in :mod:`.networks` (the architecture and
+the autograd reference). :func:`~.networks.mlp_spec` / :func:`~.networks.gru_spec` read such a
+module (its ``state_dict`` layout is parsed there and nowhere else) into the plain-array
+descriptions below, from which everything else is generated:
+
+* the compiled forward pass (:mod:`.kernels`), used by training and inference alike;
+* the ONNX graph builders (:mod:`sideslip.export`).
+
+Conventions: a dense layer computes ``y = x @ weight + bias`` with ``weight`` of shape
+(n_in, n_out) (the transpose of torch's ``Linear.weight``), then ``tanh`` where ``tanh`` is
+True. A :class:`DenseChain` appends one extra column (β_kin for the hybrid MLP) as the *last*
+input column of layer ``inject_at`` (``-1``: no extra column). PyTorch's GRU gate order
+(r, z, n) is kept::
+
+    r  = σ(g_r + W_hr h + b_hr),  z = σ(g_z + W_hz h + b_hz)
+    n  = tanh(g_n + r ⊙ (W_hn h + b_hn)),  h' = (1 − z) ⊙ n + z ⊙ h
+
+with ``g = gates(x)`` the input chain (projection with tanh, then the linear input gates).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .features import Standardizer
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class DenseLayer:
+    """``y = x @ weight + bias``, then tanh if ``tanh``. ``weight`` (n_in, n_out) float64."""
+
+    weight: FloatArray
+    bias: FloatArray
+    tanh: bool
+
+    def __post_init__(self) -> None:
+        w = np.ascontiguousarray(self.weight, dtype=np.float64)
+        b = np.ascontiguousarray(self.bias, dtype=np.float64).reshape(-1)
+        if w.ndim != 2 or b.shape != (w.shape[1],):
+            raise ValueError(f"dense layer: weight {w.shape} and bias {b.shape} do not fit "
+                             "(expected (n_in, n_out) and (n_out,))")
+        object.__setattr__(self, "weight", w)
+        object.__setattr__(self, "bias", b)
+
+    @property
+    def n_in(self) -> int:
+        return int(self.weight.shape[0])
+
+    @property
+    def n_out(self) -> int:
+        return int(self.weight.shape[1])
+
+
+@dataclass(frozen=True, eq=False)
+class DenseChain:
+    """Dense layers applied in order; the extra column joins the input of ``inject_at``."""
+
+    layers: tuple[DenseLayer, ...]
+    inject_at: int = -1
+
+    def __post_init__(self) -> None:
+        if not self.layers:
+            raise ValueError("a dense chain needs at least one layer")
+        if not -1 <= self.inject_at < len(self.layers):
+            raise ValueError(f"inject_at {self.inject_at} outside the chain's "
+                             f"{len(self.layers)} layers")
+        for i in range(1, len(self.layers)):
+            want = self.layers[i - 1].n_out + (1 if i == self.inject_at else 0)
+            if self.layers[i].n_in != want:
+                raise ValueError(f"layer {i} takes {self.layers[i].n_in} inputs, the chain "
+                                 f"gives it {want}")
+
+    @property
+    def n_inputs(self) -> int:
+        """Inputs of the chain, without the extra column."""
+        return self.layers[0].n_in - (1 if self.inject_at == 0 else 0)
+
+    @property
+    def has_extra(self) -> bool:
+        return self.inject_at >= 0
+
+    @property
+    def n_outputs(self) -> int:
+        return self.layers[-1].n_out
+
+
+@dataclass(frozen=True, eq=False)
+class GRUNet:
+    """A single-layer GRU between an input chain and a regression head (see module doc)."""
+
+    gates: DenseChain  # x (n, n_in) -> input gates (n, 3H), order r, z, n; no extra column
+    w_hh: FloatArray  # (H, 3H)
+    b_hh: FloatArray  # (3H,)
+    head: DenseChain  # h (n, H) -> (n, 1)
+
+    def __post_init__(self) -> None:
+        w = np.ascontiguousarray(self.w_hh, dtype=np.float64)
+        b = np.ascontiguousarray(self.b_hh, dtype=np.float64).reshape(-1)
+        h = w.shape[0]
+        if w.shape != (h, 3 * h) or b.shape != (3 * h,) or self.gates.n_outputs != 3 * h \
+                or self.head.n_inputs != h or self.gates.has_extra or self.head.has_extra:
+            raise ValueError(f"GRU description does not fit together: w_hh {w.shape}, b_hh "
+                             f"{b.shape}, gates → {self.gates.n_outputs}, head ← "
+                             f"{self.head.n_inputs}")
+        object.__setattr__(self, "w_hh", w)
+        object.__setattr__(self, "b_hh", b)
+
+    @property
+    def hidden(self) -> int:
+        return int(self.w_hh.shape[0])
+
+    @property
+    def n_inputs(self) -> int:
+        return self.gates.n_inputs
+
+
+#: The model-derived input column each learned observer appends to its measurements.
+ExtraFeature = Literal["beta_kin_rad", "beta_dot_kin_radps"]
+
+
+@dataclass(frozen=True, eq=False)
+class LearnedExport:
+    """Everything a deployment target needs to reproduce a trained learned observer from raw
+    SI measurements: handed out by ``LearnedObserver.export_description()``, read by
+    :mod:`sideslip.export` (which never reads an observer's private state).
+
+    The observer's computation, in these terms::
+
+        f      = [measurements[channels], extra]        extra: β_kin(δ) or β̇_kin (see ``rate``)
+        f_s    = (f − inputs.mean) / inputs.std
+        β̂      = network(f_s) · target.std + target.mean     (MLP: extra joins at inject_at)
+        valid  = inputs.inside(f_s, envelope_margin_sigma) and speed ≥ min_speed_mps
+                 and β̂ finite; the GRU also: not in its first ``warmup_steps`` after a reset
+
+    ``speed = measurements @ speed_weights`` is the in-car vehicle speed (signed).
+    """
+
+    observer: str
+    kind: Literal["mlp", "gru"]
+    channels: tuple[str, ...]
+    extra_feature: ExtraFeature
+    network: DenseChain | GRUNet
+    inputs: Standardizer
+    target: Standardizer
+    #: VehicleParams.to_dict() of the observer's vehicle (β_kin uses lf_m, lr_m).
+    vehicle: Mapping[str, Any]
+    lf_m: float
+    lr_m: float
+    speed_weights: FloatArray
+    envelope_margin_sigma: float
+    min_speed_mps: float
+    warmup_steps: int = 0
+    #: β̇_kin options of the GRU: {"small_angle": bool, "min_speed_mps": float}; empty for the MLP.
+    rate: Mapping[str, Any] = field(default_factory=dict)
+    #: Constructor configuration (JSON), how it was trained (JSON), and its describe() summary.
+    config: Mapping[str, Any] = field(default_factory=dict)
+    training: Mapping[str, Any] = field(default_factory=dict)
+    n_train_samples: int | None = None
