@@ -16,13 +16,14 @@ import torch
 from numpy.typing import NDArray
 
 from ...errors import ArtifactError, ChannelMissingError, ConfigError
-from ...signals.derived import MIN_SPEED_MPS, sample_speed_getter, vehicle_speed
+from ...signals.derived import MIN_SPEED_MPS, sample_speed_getter, speed_weights, vehicle_speed
 from ...signals.recording import Recording
 from ...signals.schema import input_channels as schema_input_channels
 from ...training.config import TRAIN_FIELDS, TrainConfig, resolve
 from .features import Standardizer, training_mask
 from ...vehicle.presets import VehicleParams
 from ..base import Observer, check_compatible
+from .spec import DenseChain, ExtraFeature, GRUNet, LearnedExport
 
 
 def channel_set(names: Iterable[str]) -> tuple[str, ...]:
@@ -109,6 +110,35 @@ class LearnedObserver(Observer):
         return {"channels": list(self._channels), "config": self.get_config(),
                 **{k: v for k, v in self._info.items() if k != "history"},
                 "best_epoch": self._info.get("history", {}).get("best_epoch")}
+
+    # ------------------------------------------------------------ export
+    #: Kind of network and the extra input column, for :meth:`export_description`.
+    export_kind: ClassVar[str] = "mlp"
+    export_extra: ClassVar[ExtraFeature] = "beta_kin_rad"
+
+    def _network_spec(self) -> DenseChain | GRUNet:
+        raise NotImplementedError
+
+    def _export_extras(self) -> dict[str, Any]:
+        """Observer-specific fields of :class:`~.spec.LearnedExport` (warm-up, rate options)."""
+        return {}
+
+    def export_description(self) -> LearnedExport:
+        """The trained observer as plain arrays and numbers (:class:`~.spec.LearnedExport`):
+        what a deployment target needs to reproduce :meth:`estimate` from raw measurements."""
+        self._check_fitted()
+        assert self._in_stats is not None and self._y_stats is not None
+        v = self.vehicle
+        return LearnedExport(
+            observer=self.name, kind=self.export_kind,  # type: ignore[arg-type]
+            channels=tuple(self._channels), extra_feature=self.export_extra,
+            network=self._network_spec(), inputs=self._in_stats, target=self._y_stats,
+            vehicle=v.to_dict(), lf_m=float(v.lf_m), lr_m=float(v.lr_m),
+            speed_weights=speed_weights(self._channels, v),
+            envelope_margin_sigma=float(self.options.get("envelope_margin_sigma", 1.0)),
+            min_speed_mps=self.min_speed_mps, config=self.get_config(),
+            training=dict(self.training_info), n_train_samples=self._info.get("n_train"),
+            **self._export_extras())
 
     # ------------------------------------------------------------ compatibility
     def _check_recording(self, rec: Recording) -> None:

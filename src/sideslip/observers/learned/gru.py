@@ -59,7 +59,8 @@ from ...vehicle.presets import VehicleParams
 from ..base import Estimate, StepResult
 from .common import LearnedObserver, common_channels
 from .kernels import GRUWeights, PackedMLP, gru_step_row
-from .networks import HybridGRU
+from .networks import HybridGRU, gru_spec
+from .spec import ExtraFeature, GRUNet
 
 
 class HybridGRUObserver(LearnedObserver):
@@ -73,6 +74,8 @@ class HybridGRUObserver(LearnedObserver):
 
     name: ClassVar[str] = "hybrid-gru"
     extra_feature: ClassVar[str] = "β̇_kin"
+    export_kind: ClassVar[str] = "gru"
+    export_extra: ClassVar[ExtraFeature] = "beta_dot_kin_radps"
     presets: ClassVar[dict[str, TrainConfig]] = GRU_PRESETS
     model_defaults: ClassVar[dict[str, Any]] = {
         "hidden": 64, "projection": 64, "head": (32,), "chunk_len": 100, "burn_in": 10,
@@ -101,6 +104,16 @@ class HybridGRUObserver(LearnedObserver):
     def _features(self, rec: Recording) -> NDArray[np.float64]:
         """Raw inputs [channels..., β̇_kin] per sample, (n, n_channels + 1)."""
         return np.column_stack([rec.matrix(self._channels), self._rate(rec)])
+
+    def _network_spec(self) -> GRUNet:
+        assert self.model is not None
+        return gru_spec(self.model)
+
+    def _export_extras(self) -> dict[str, Any]:
+        o = self.options
+        return {"warmup_steps": int(o["warmup_steps"]),
+                "rate": {"small_angle": bool(o["small_angle"]),
+                         "min_speed_mps": float(o["rate_min_speed_mps"])}}
 
     def _new_model(self) -> HybridGRU:
         o = self.options

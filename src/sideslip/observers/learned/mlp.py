@@ -49,7 +49,8 @@ from ...vehicle.presets import VehicleParams
 from ..base import Estimate, StepResult
 from .common import LearnedObserver, common_channels
 from .kernels import Dense, PackedMLP, dense_layers, mlp_forward, mlp_step_row
-from .networks import PAPER_STAGE1, PAPER_STAGE2, HybridMLP
+from .networks import PAPER_STAGE1, PAPER_STAGE2, HybridMLP, mlp_spec
+from .spec import DenseChain
 
 
 class HybridMLPObserver(LearnedObserver):
@@ -102,6 +103,10 @@ class HybridMLPObserver(LearnedObserver):
         self._i_delta = self._channels.index("steer_angle_rad")
         self._h1 = np.zeros(self._packed.width + n)
         self._acc1 = np.zeros(self._packed.width + n)
+
+    def _network_spec(self) -> DenseChain:
+        assert self.model is not None
+        return mlp_spec(self.model)
 
     def _features(self, rec: Recording) -> NDArray[np.float64]:
         """Raw inputs [channels..., β_kin] per sample, (n, n_channels + 1)."""

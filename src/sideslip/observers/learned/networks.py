@@ -22,8 +22,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 from torch import nn
+
+from .spec import DenseChain, DenseLayer, GRUNet
 
 #: The paper's layer sizes (Section V-B).
 PAPER_STAGE1: tuple[int, ...] = (16, 32, 64, 128)
@@ -126,3 +129,50 @@ class HybridGRU(nn.Module):
                 h0: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         seq, h_n = self.gru(self.projection(x), h0)
         return self.output(self.head(seq)).squeeze(-1), h_n
+
+
+# ------------------------------------------------------------------ the one description
+def _dense(linear: nn.Linear, tanh: bool) -> DenseLayer:
+    return DenseLayer(linear.weight.detach().cpu().numpy().astype(np.float64).T,
+                      linear.bias.detach().cpu().numpy().astype(np.float64), tanh)
+
+
+def _chain(seq: nn.Sequential, output: nn.Linear | None) -> list[DenseLayer]:
+    """The ``Linear`` layers of a ``[Linear, Tanh]*`` sequence (tanh), then ``output`` (linear)."""
+    mods = list(seq)
+    layers = [_dense(m, isinstance(nxt, nn.Tanh))
+              for m, nxt in zip(mods, [*mods[1:], None], strict=True) if isinstance(m, nn.Linear)]
+    if output is not None:
+        layers.append(_dense(output, False))
+    return layers
+
+
+def mlp_spec(model: HybridMLP) -> DenseChain:
+    """The :class:`~.spec.DenseChain` of a :class:`HybridMLP` (weights as float64 copies):
+    stage 1, stage 2, output; β_kin joins the input of :attr:`HybridMLP.inject_layer`."""
+    layers = _chain(model.stage1, None) + _chain(model.stage2, model.output)
+    return DenseChain(tuple(layers), model.inject_layer)
+
+
+def load_mlp_spec(model: HybridMLP, chain: DenseChain) -> None:
+    """Write the weights of ``chain`` (e.g. after training) into ``model``'s layers."""
+    linears = model.linear_layers()
+    if len(linears) != len(chain.layers):
+        raise ValueError(f"chain of {len(chain.layers)} layers for a network of {len(linears)}")
+    with torch.no_grad():
+        for lin, layer in zip(linears, chain.layers, strict=True):
+            lin.weight.copy_(torch.from_numpy(np.ascontiguousarray(layer.weight.T)))
+            lin.bias.copy_(torch.from_numpy(layer.bias))
+
+
+def gru_spec(model: HybridGRU) -> GRUNet:
+    """The :class:`~.spec.GRUNet` of a :class:`HybridGRU`: gates = [projection (tanh),
+    input gates W_ih (linear)], the recurrent W_hh, b_hh, and the head (tanh layers, output)."""
+    gru = model.gru
+    w_ih = gru.weight_ih_l0.detach().cpu().numpy().astype(np.float64).T
+    b_ih = gru.bias_ih_l0.detach().cpu().numpy().astype(np.float64)
+    gates = DenseChain((*_chain(model.projection, None), DenseLayer(w_ih, b_ih, False)))
+    return GRUNet(gates=gates,
+                  w_hh=gru.weight_hh_l0.detach().cpu().numpy().astype(np.float64).T,
+                  b_hh=gru.bias_hh_l0.detach().cpu().numpy().astype(np.float64),
+                  head=DenseChain(tuple(_chain(model.head, model.output))))
