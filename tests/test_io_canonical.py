@@ -14,8 +14,9 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 import sideslip.io as sio
-from sideslip.errors import ReaderError, SideslipError
+from sideslip.errors import ReaderError, SideslipError, TimeBaseError
 from sideslip.io.canonical import is_canonical, read_canonical, write_canonical
+from sideslip.signals import OBSERVER_RATE_HZ, check_rate
 from sideslip.signals.recording import Recording, RecordingMeta
 
 
@@ -50,6 +51,21 @@ def test_round_trip_is_exact(tmp_path: Path, mu: float) -> None:
     # and through the dispatcher, alone and as a folder
     assert sio.read(p)[0].equals(rec)
     assert sio.detect_format(p) == "canonical"
+
+
+def test_read_keeps_the_native_rate_and_the_observers_rate_check_names_the_fix(
+        tmp_path: Path) -> None:
+    p = write_canonical(recording(), tmp_path / "r.parquet")
+    native = sio.read(p)[0]
+    assert native.meta.rate_hz == 100.0 and len(native) == 400
+    with pytest.raises(TimeBaseError) as e:
+        check_rate(native)
+    msg = str(e.value)
+    assert "drive#2" in msg and "100 Hz" in msg and f"{OBSERVER_RATE_HZ:g} Hz" in msg
+    assert "sideslip.io.load(path, rate_hz=50)" in msg and "resample_recording(" in msg
+    loaded = sio.load(p)[0]
+    assert loaded.meta.rate_hz == OBSERVER_RATE_HZ == 50.0 and len(loaded) == 200
+    check_rate(loaded)  # passes
 
 
 def test_folder_of_canonical_files(tmp_path: Path) -> None:

@@ -1,4 +1,4 @@
-"""Property (issue 8): a malformed file never raises anything but the package's own errors.
+"""Property: a malformed file never raises anything but the package's own errors.
 
 Each reader gets a good, small, generated file that hypothesis then truncates, overwrites at
 random places and splices. Whatever comes out is either validated recordings or a

@@ -8,7 +8,7 @@ from tests.conftest import shared_path
 
 import sideslip.io as sio
 from sideslip.io.me227 import vehicle_params_from_mat
-from sideslip.io.tabular import check_steering_scale
+from sideslip.signals.validation import check_steering_scale
 from sideslip.units import G_MPS2
 from sideslip.vehicle.presets import ME227_2021, REVS_250LM
 

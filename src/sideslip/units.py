@@ -18,7 +18,7 @@ G_MPS2 = 9.80665
 
 DEG_PER_RAD = 180.0 / math.pi
 
-# unit name -> (SI unit, factor, offset): si = value * factor + offset
+# unit name -> (SI unit, factor): si = value * factor
 _UNITS: dict[str, tuple[str, float]] = {
     # angles
     "rad": ("rad", 1.0),
@@ -66,6 +66,11 @@ def canonical_unit(unit: str) -> str:
 def si_unit(unit: str) -> str:
     """The SI unit that ``unit`` converts to (``"deg/s"`` -> ``"rad/s"``)."""
     return _UNITS[canonical_unit(unit)][0]
+
+
+def units_for(si: str) -> list[str]:
+    """The units (package spelling) that convert to the SI unit ``si``, in table order."""
+    return [u for u, (s, _) in _UNITS.items() if s == si]
 
 
 def factor_to_si(unit: str) -> float:

@@ -1,7 +1,11 @@
-"""Readers: one module per format, each a table column -> channel / unit / sign / scale.
+"""Readers: one module per format, each a table column -> channel / unit / sign / scale; and
+the writer of the estimate file.
 
-:func:`read` recognises the format and returns validated recordings at the log's native rate;
-:func:`load` does the same and resamples to the observers' rate (50 Hz, like the paper).
+:func:`read` recognises the format and returns validated recordings at the log's native rate
+(``meta.rate_hz`` says which); :func:`load` does the same and resamples to the observers' rate
+(:data:`~sideslip.signals.schema.OBSERVER_RATE_HZ`, 50 Hz like the paper).
+:func:`sideslip.signals.validation.check_rate` refuses a recording at another rate where an
+observer needs that rate, naming the fix.
 
 =====================================  ==========================================
 source                                 module
@@ -11,6 +15,7 @@ ME227 MATLAB struct logs (.mat)        :mod:`sideslip.io.me227`
 CSV / Parquet / flat .mat + mapping    :mod:`sideslip.io.tabular` (:mod:`.mapping`)
 MDF4 + mapping                         :mod:`sideslip.io.mdf`
 canonical Parquet (ours)               :mod:`sideslip.io.canonical`
+per-sample estimates (written, read)   :mod:`sideslip.io.estimates`
 =====================================  ==========================================
 """
 
@@ -21,12 +26,10 @@ from pathlib import Path
 from ..errors import ReaderError
 from ..signals.recording import Recording
 from ..signals.resample import resample_recording
+from ..signals.schema import OBSERVER_RATE_HZ
 from .canonical import is_canonical, read_canonical, write_canonical
 from .me227 import is_me227_mat, read_me227
 from .stanford import is_stanford_dir, read_stanford
-
-#: The observers' rate (paper: in-car sensors at 50 Hz).
-OBSERVER_RATE_HZ = 50.0
 
 MAPPED_SUFFIXES = (".csv", ".parquet", ".pq", ".mat", ".mf4", ".mdf", ".dat")
 
@@ -53,8 +56,11 @@ def read(path: str | Path, *, mapping: str | Path | None = None, vehicle: str | 
          interpolate_nan_s: float = 0.0) -> list[Recording]:
     """Read a log file or a folder of logs into validated recordings at their native rate.
 
-    ``mapping`` is a TOML mapping file for CSV, Parquet, flat MATLAB and MDF4 logs. ``vehicle``
-    overrides the vehicle preset name stored in the recordings' metadata.
+    ``meta.rate_hz`` of each recording is that rate. The observers run at
+    :data:`OBSERVER_RATE_HZ`: use :func:`load` (or :func:`sideslip.signals.resample_recording`)
+    to hand them a recording (:func:`sideslip.signals.check_rate` says so). ``mapping`` is a TOML
+    mapping file for CSV, Parquet, flat MATLAB and MDF4 logs. ``vehicle`` overrides the vehicle
+    preset name stored in the recordings' metadata.
     """
     p = Path(path)
     fmt = detect_format(p)
@@ -91,9 +97,11 @@ def read(path: str | Path, *, mapping: str | Path | None = None, vehicle: str | 
     return recs
 
 
-def load(path: str | Path, *, rate_hz: float = OBSERVER_RATE_HZ, **kwargs: object) -> list[Recording]:
+def load(path: str | Path, *, rate_hz: float = OBSERVER_RATE_HZ, mapping: str | Path | None = None,
+         vehicle: str | None = None, interpolate_nan_s: float = 0.0) -> list[Recording]:
     """:func:`read`, then resample every recording to ``rate_hz`` (anti-aliased)."""
-    return [resample_recording(r, rate_hz) for r in read(path, **kwargs)]  # type: ignore[arg-type]
+    recs = read(path, mapping=mapping, vehicle=vehicle, interpolate_nan_s=interpolate_nan_s)
+    return [resample_recording(r, rate_hz) for r in recs]
 
 
 __all__ = ["OBSERVER_RATE_HZ", "detect_format", "load", "read", "read_canonical", "read_me227",

@@ -3,19 +3,37 @@
 :func:`build_recordings` puts the channels on a uniform grid at the log's native rate (short
 dropouts filled by interpolation and reported), splits at longer gaps into segments, and
 validates each segment. Readers only translate names, units and signs.
+
+For the logs read with a mapping file (:mod:`.tabular`, :mod:`.mdf`), :func:`finish` converts
+the mapped columns to SI (:func:`convert_channels`), calls :func:`build_recordings`, checks the
+steering scale and re-raises a validation error with the file and the mapped column of each
+channel it names (:func:`with_context`), so that the user knows which line of the mapping
+file to fix.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import ReaderError
-from ..signals.recording import Recording, RecordingMeta
-from ..signals.resample import nan_runs_to_segments, to_uniform_grid
-from ..signals.validation import check_finite, runs, validate
+from ..errors import (
+    MappingError,
+    NonFiniteError,
+    ReaderError,
+    SideslipError,
+    SignalError,
+    TimeBaseError,
+    UnitError,
+)
+from ..signals.recording import Recording, RecordingMeta, time_stamp_problem
+from ..signals.resample import nan_runs_to_segments, resample_recording, to_uniform_grid
+from ..signals.validation import check_finite, check_steering_scale, runs, validate
+from .mapping import ColumnMapping
+
+FloatArray = NDArray[np.float64]
 
 #: Dropouts up to this length are filled by linear interpolation (and reported).
 MAX_FILL_S = 0.1
@@ -59,7 +77,7 @@ def build_recordings(
     cols = {k: np.asarray(v, dtype=np.float64) for k, v in channels.items()}
     notes: list[str] = []
     if interpolate_nan_s > 0:
-        cols, filled, filled_spans = _fill_short_nan_runs(t, cols, interpolate_nan_s)
+        cols, filled, filled_spans = fill_short_nan_runs(t, cols, interpolate_nan_s)
         notes.extend(filled)
         meta = meta.replace(filled_spans=(*meta.filled_spans, *filled_spans))
     else:
@@ -93,7 +111,7 @@ def _sorted_error(t: NDArray[np.float64], meta: RecordingMeta) -> Recording:
     return Recording(t, {}, meta)
 
 
-def _fill_short_nan_runs(t: NDArray[np.float64], cols: dict[str, NDArray[np.float64]],
+def fill_short_nan_runs(t: NDArray[np.float64], cols: dict[str, NDArray[np.float64]],
                          max_s: float) -> tuple[dict[str, NDArray[np.float64]], list[str],
                                                 list[tuple[float, float]]]:
     """Interpolate interior NaN runs up to ``max_s``; returns the columns, notes and the time
@@ -122,3 +140,89 @@ def _fill_short_nan_runs(t: NDArray[np.float64], cols: dict[str, NDArray[np.floa
                      "on request)")
         out[k] = v
     return out, notes, sorted(set(spans))
+
+
+# ---------------------------------------------------------------------- mapped logs
+def check_time_column(t_s: FloatArray, path: Path | str, column: str) -> None:
+    """Raise :class:`TimeBaseError` naming the column and row for NaN, duplicate or
+    decreasing time stamps (time stamps are never repaired: which sample is right is unknown)."""
+    t = np.asarray(t_s, dtype=np.float64)
+    if t.size < 2:
+        raise ReaderError(f"{path}: a log needs at least 2 samples, found {t.size}")
+    problem = time_stamp_problem(t)
+    if problem is None:
+        return
+    kind, i, count = problem
+    if kind == "non-finite":
+        raise TimeBaseError(f"{path}: time column {column!r} holds {t[i]} at row {i} "
+                            f"({count} non-finite time stamp(s)); every sample needs a time")
+    raise TimeBaseError(
+        f"{path}: time column {column!r} is not strictly increasing: {kind} time stamps "
+        f"t={t[i]:.6g} s -> {t[i + 1]:.6g} s at rows {i}-{i + 1} ({count} such step(s)). "
+        "Sort or de-duplicate the log, or check that the time column and its unit are right.")
+
+
+def convert_channels(m: ColumnMapping, raw: Mapping[str, FloatArray]) -> dict[str, FloatArray]:
+    """Raw columns -> SI channels with each :class:`ColumnSpec` (unit, scale, offset, sign,
+    steering ratio)."""
+    ratio = m.steering_ratio
+    return {name: m.channels[name].apply(v, name, ratio) for name, v in raw.items()}
+
+
+def _mapping_notes(m: ColumnMapping) -> list[str]:
+    notes = [f"mapped by {m.origin}: {m.describe()}"]
+    s = m.channels.get("steer_angle_rad")
+    if s is not None and s.steering_wheel:
+        notes.append(f"steer_angle_rad = steering-wheel angle / {m.steering_ratio:g} "
+                     f"(steering ratio of {'the mapping' if s.steering_ratio else m.vehicle})")
+    return notes
+
+
+def _meta_for(p: Path, m: ColumnMapping, notes: list[str]) -> RecordingMeta:
+    speed = m.channels.get("speed_mps")
+    return RecordingMeta(
+        name=m.name or p.stem, source=str(p), vehicle=m.vehicle, scenario=m.scenario,
+        speed_source=(speed.source or f"column {speed.column!r}") if speed is not None else "",
+        notes=tuple(notes))
+
+
+def with_context(e: SideslipError, p: Path, m: ColumnMapping) -> SideslipError:
+    """The same error, with the file and the mapped column of each channel it names."""
+    msg = str(e)
+    named = [n for n in m.channels if n in msg
+             # the consistency check speaks of "the speed channels"
+             or ("speed" in msg.replace("_speed_", "").replace("speed_mps", "")
+                 and (n == "speed_mps" or n.startswith("wheel_speed_")))]
+    if not named:
+        return type(e)(f"{msg} [file {p}; mapping {m.origin}]")
+    cols = "; ".join(f"{n} <- {m.channels[n].describe()}" for n in named)
+    return type(e)(f"{msg} [file {p}; mapping {m.origin}: {cols}]")
+
+
+def finish(p: Path, m: ColumnMapping, t_s: FloatArray, raw: Mapping[str, FloatArray], *,
+           interpolate_nan_s: float = 0.0, notes: list[str] | None = None,
+           converted: bool = False, rate_hz: float | None = None) -> list[Recording]:
+    """Convert (unless ``converted``), grid, split and validate; errors get the mapping context.
+
+    ``rate_hz`` is the grid rate for :func:`build_recordings` (default: the log's own). A
+    ``[log].rate_hz`` that differs from it is reached by anti-aliased resampling afterwards.
+    """
+    assert m.time is not None or converted
+    if not converted:
+        check_time_column(t_s, p, m.time.column if m.time else "t")
+    chans = dict(raw) if converted else convert_channels(m, raw)
+    meta = _meta_for(p, m, [*_mapping_notes(m), *(notes or [])])
+    try:
+        recs = build_recordings(t_s, chans, meta, rate_hz=rate_hz,
+                                interpolate_nan_s=interpolate_nan_s)
+        if m.vehicle and "steer_angle_rad" in m.channels:
+            vehicle = m.vehicle_params()
+            for rec in recs:
+                check_steering_scale(rec, vehicle, m.steering_ratio)
+        if m.rate_hz is not None and rate_hz is None:
+            recs = [resample_recording(r, m.rate_hz) for r in recs]
+    except MappingError:
+        raise
+    except (UnitError, NonFiniteError, TimeBaseError, SignalError, ReaderError) as e:
+        raise with_context(e, p, m) from None
+    return recs

@@ -50,7 +50,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import MappingError, UnitError, VehicleError
 from ..signals.schema import CHANNELS
-from ..units import canonical_unit, si_unit, to_si
+from ..units import canonical_unit, si_unit, to_si, units_for
 
 #: Keys allowed in each table of a mapping file.
 LOG_KEYS = ("vehicle", "time", "rate_hz", "scenario", "name", "delimiter", "decimal")
@@ -172,16 +172,10 @@ def _validate_unit(unit: Any, expected_si: str, channel: str, origin: str) -> st
     except UnitError as e:
         raise UnitError(f"{origin}: channel {channel}: {e}") from None
     if si_unit(u) != expected_si:
-        fits = sorted(n for n in _units_for(expected_si))
+        fits = sorted(units_for(expected_si))
         raise UnitError(f"{origin}: channel {channel}: unit {unit!r} is a {si_unit(u)!r} unit but "
                         f"{channel} is in {expected_si!r}; use one of {', '.join(fits)}")
     return u
-
-
-def _units_for(si: str) -> list[str]:
-    from ..units import _UNITS  # the one table of units
-
-    return [u for u, (s, _) in _UNITS.items() if s == si]
 
 
 @dataclass(frozen=True)

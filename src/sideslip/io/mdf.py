@@ -39,9 +39,8 @@ from ..signals.recording import Recording, time_stamp_problem
 from ..signals.resample import align_channels
 from ..signals.validation import runs
 from ..units import canonical_unit
-from .common import _fill_short_nan_runs, native_rate_hz
+from .common import convert_channels, fill_short_nan_runs, finish, native_rate_hz, with_context
 from .mapping import ColumnMapping, as_mapping, missing_column_error
-from .tabular import convert_channels, finish, with_context
 
 FloatArray = NDArray[np.float64]
 
@@ -186,7 +185,7 @@ def _align_and_finish(p: Path, m: ColumnMapping, streams: dict[str, tuple[FloatA
         if bad.any():
             if interpolate_nan_s > 0:
                 try:
-                    filled, fill_notes, spans = _fill_short_nan_runs(t, {ch: vs},
+                    filled, fill_notes, spans = fill_short_nan_runs(t, {ch: vs},
                                                                      interpolate_nan_s)
                 except ReaderError as e:
                     raise with_context(e, p, m) from None
@@ -195,10 +194,10 @@ def _align_and_finish(p: Path, m: ColumnMapping, streams: dict[str, tuple[FloatA
                 filled_spans.extend(spans)
             else:
                 r = runs(bad)
-                spans = "; ".join(f"t={t[a]:.3f}-{t[b - 1]:.3f} s" for a, b in r[:3])
+                where = "; ".join(f"t={t[a]:.3f}-{t[b - 1]:.3f} s" for a, b in r[:3])
                 raise with_context(NonFiniteError(
                     f"{p.stem}: channel {ch} has {int(bad.sum())} NaN/inf samples in {len(r)} "
-                    f"run(s): {spans}. Fix the log, cut these spans, or pass interpolate_nan_s "
+                    f"run(s): {where}. Fix the log, cut these spans, or pass interpolate_nan_s "
                     "to fill short runs (the filled samples are reported)."), p, m) from None
         si[ch] = (t, vs)
     rate = m.rate_hz if m.rate_hz is not None else max(rates.values())

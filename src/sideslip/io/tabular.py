@@ -11,7 +11,7 @@ with which sign. This module only gets the columns out of the file, loudly:
   save with ``save(..., '-v7')`` or to install h5py;
 * MDF4 (``.mf4``, ``.mdf``, ``.dat``): :func:`sideslip.io.mdf.read_mdf` (asammdf, extra ``logs``).
 
-Then :func:`finish` converts to SI (:meth:`ColumnSpec.apply`, which calls
+Then :func:`sideslip.io.common.finish` converts to SI (:meth:`ColumnSpec.apply`, which calls
 :func:`sideslip.units.to_si`, the only place with unit factors) and hands the channels to
 :func:`sideslip.io.common.build_recordings`, which grids, splits at gaps and validates. A
 validation error is re-raised with the file and the mapped column of each channel it names,
@@ -20,27 +20,18 @@ so that the user knows which line of the mapping file to fix.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import (
-    MappingError,
-    NonFiniteError,
-    ReaderError,
-    SideslipError,
-    SignalError,
-    TimeBaseError,
-    UnitError,
-)
-from ..signals.recording import Recording, RecordingMeta, time_stamp_problem
-from ..signals.resample import resample_recording
-from ..vehicle.presets import VehicleParams
-from .common import build_recordings
+from ..errors import MappingError, ReaderError, TimeBaseError
+from ..signals.recording import Recording
+from .common import finish
 from .mapping import ColumnMapping, as_mapping, missing_column_error
+from .mdf import read_mdf
 
 FloatArray = NDArray[np.float64]
 
@@ -72,8 +63,6 @@ def read_mapped(path: str | Path, mapping: str | Path | ColumnMapping, *,
         raise ReaderError(f"{p}: not a file")
     kind = file_kind(p)
     if kind == "mdf":
-        from .mdf import read_mdf
-
         return read_mdf(p, m, interpolate_nan_s=interpolate_nan_s)
     if m.time is None:
         raise MappingError(f"{m.origin}: a {p.suffix} log needs [log].time = {{ column = ..., "
@@ -107,142 +96,6 @@ def file_kind(p: Path) -> str:
     raise ReaderError(f"{p}: cannot tell the format from the suffix {p.suffix!r}; mapped logs "
                       f"are CSV {CSV_SUFFIXES}, Parquet {PARQUET_SUFFIXES}, MATLAB {MAT_SUFFIXES} "
                       f"or MDF4 {MDF_SUFFIXES}")
-
-
-# ---------------------------------------------------------------------- SI, grid, validation
-def check_time_column(t_s: FloatArray, path: Path | str, column: str) -> None:
-    """Raise :class:`TimeBaseError` naming the column and row for NaN, duplicate or
-    decreasing time stamps (time stamps are never repaired: which sample is right is unknown)."""
-    t = np.asarray(t_s, dtype=np.float64)
-    if t.size < 2:
-        raise ReaderError(f"{path}: a log needs at least 2 samples, found {t.size}")
-    problem = time_stamp_problem(t)
-    if problem is None:
-        return
-    kind, i, count = problem
-    if kind == "non-finite":
-        raise TimeBaseError(f"{path}: time column {column!r} holds {t[i]} at row {i} "
-                            f"({count} non-finite time stamp(s)); every sample needs a time")
-    raise TimeBaseError(
-        f"{path}: time column {column!r} is not strictly increasing: {kind} time stamps "
-        f"t={t[i]:.6g} s -> {t[i + 1]:.6g} s at rows {i}-{i + 1} ({count} such step(s)). "
-        "Sort or de-duplicate the log, or check that the time column and its unit are right.")
-
-
-def convert_channels(m: ColumnMapping, raw: Mapping[str, FloatArray]) -> dict[str, FloatArray]:
-    """Raw columns -> SI channels with each :class:`ColumnSpec` (unit, scale, offset, sign,
-    steering ratio)."""
-    ratio = m.steering_ratio
-    return {name: m.channels[name].apply(v, name, ratio) for name, v in raw.items()}
-
-
-def mapping_notes(m: ColumnMapping) -> list[str]:
-    notes = [f"mapped by {m.origin}: {m.describe()}"]
-    s = m.channels.get("steer_angle_rad")
-    if s is not None and s.steering_wheel:
-        notes.append(f"steer_angle_rad = steering-wheel angle / {m.steering_ratio:g} "
-                     f"(steering ratio of {'the mapping' if s.steering_ratio else m.vehicle})")
-    return notes
-
-
-def meta_for(p: Path, m: ColumnMapping, notes: list[str]) -> RecordingMeta:
-    speed = m.channels.get("speed_mps")
-    return RecordingMeta(
-        name=m.name or p.stem, source=str(p), vehicle=m.vehicle, scenario=m.scenario,
-        speed_source=(speed.source or f"column {speed.column!r}") if speed is not None else "",
-        notes=tuple(notes))
-
-
-def with_context(e: SideslipError, p: Path, m: ColumnMapping) -> SideslipError:
-    """The same error, with the file and the mapped column of each channel it names."""
-    msg = str(e)
-    named = [n for n in m.channels if n in msg
-             # the consistency check speaks of "the speed channels"
-             or ("speed" in msg.replace("_speed_", "").replace("speed_mps", "")
-                 and (n == "speed_mps" or n.startswith("wheel_speed_")))]
-    if not named:
-        return type(e)(f"{msg} [file {p}; mapping {m.origin}]")
-    cols = "; ".join(f"{n} <- {m.channels[n].describe()}" for n in named)
-    return type(e)(f"{msg} [file {p}; mapping {m.origin}: {cols}]")
-
-
-def finish(p: Path, m: ColumnMapping, t_s: FloatArray, raw: Mapping[str, FloatArray], *,
-           interpolate_nan_s: float = 0.0, notes: list[str] | None = None,
-           converted: bool = False, rate_hz: float | None = None) -> list[Recording]:
-    """Convert (unless ``converted``), grid, split and validate; errors get the mapping context.
-
-    ``rate_hz`` is the grid rate for :func:`build_recordings` (default: the log's own). A
-    ``[log].rate_hz`` that differs from it is reached by anti-aliased resampling afterwards.
-    """
-    assert m.time is not None or converted
-    if not converted:
-        check_time_column(t_s, p, m.time.column if m.time else "t")
-    chans = dict(raw) if converted else convert_channels(m, raw)
-    meta = meta_for(p, m, [*mapping_notes(m), *(notes or [])])
-    try:
-        recs = build_recordings(t_s, chans, meta, rate_hz=rate_hz,
-                                interpolate_nan_s=interpolate_nan_s)
-        if m.vehicle and "steer_angle_rad" in m.channels:
-            vehicle = m.vehicle_params()
-            for rec in recs:
-                check_steering_scale(rec, vehicle, m.steering_ratio)
-        if m.rate_hz is not None and rate_hz is None:
-            recs = [resample_recording(r, m.rate_hz) for r in recs]
-    except MappingError:
-        raise
-    except (UnitError, NonFiniteError, TimeBaseError, SignalError, ReaderError) as e:
-        raise with_context(e, p, m) from None
-    return recs
-
-
-#: Accepted range of δ / δ_kin (see :func:`check_steering_scale`).
-STEER_SCALE_RANGE = (0.4, 5.0)
-
-
-def check_steering_scale(rec: Recording, vehicle: VehicleParams, steering_ratio: float | None,
-                         min_cornering_s: float = 2.0) -> None:
-    """Raise :class:`UnitError` where the road-wheel angle is off the kinematic one by a factor.
-
-    In a turn the road-wheel angle is near the kinematic (Ackermann) angle
-    δ_kin = L·r/v, larger by the understeer term K·ay (Gillespie, eq. 6-15). The median of
-    δ/δ_kin over at least ``min_cornering_s`` of cornering (|r| > 0.1 rad/s, v > 3 m/s,
-    |δ_kin| > 0.01 rad) must lie in :data:`STEER_SCALE_RANGE`. Measured on the real logs:
-    1.10 on each of the 31 ME227 runs, 1.71 on the race car at the limit (stanford-250lm).
-    A steering-wheel angle mapped as a road-wheel angle gives ≈ the steering ratio (12-20);
-    a road-wheel angle declared ``steering_wheel = true`` gives ≈ 1/ratio; degrees declared
-    as rad ≈ 57.
-    """
-    from ..signals.derived import vehicle_speed
-
-    if not (rec.has("steer_angle_rad", "yaw_rate_radps")
-            and (rec.has_wheel_speeds or "speed_mps" in rec)):
-        return
-    v = vehicle_speed(rec, vehicle)
-    r = rec["yaw_rate_radps"]
-    d = rec["steer_angle_rad"]
-    kin = vehicle.wheelbase_m * r / np.maximum(v, 0.1)
-    sel = (v > 3.0) & (np.abs(r) > 0.1) & (np.abs(kin) > 0.01) & np.isfinite(d)
-    if sel.sum() < max(50, int(min_cornering_s * rec.meta.rate_hz)):
-        return
-    k = float(np.median(d[sel] / kin[sel]))
-    lo, hi = STEER_SCALE_RANGE
-    if lo < k < hi or k <= 0:  # k <= 0: a flipped sign, reported by check_consistency
-        return
-    idx = np.flatnonzero(sel)
-    ratio = steering_ratio or vehicle.steering_ratio
-    candidates = {
-        "a steering-wheel angle mapped as the road-wheel angle: set steering_wheel = true "
-        f"(ratio {vehicle.steering_ratio:g} of {vehicle.name})": vehicle.steering_ratio,
-        "a road-wheel angle declared steering_wheel = true (remove it)": 1.0 / ratio,
-        "degrees declared as rad (unit = \"deg\")": 180.0 / np.pi,
-        "rad declared as degrees (unit = \"rad\")": np.pi / 180.0,
-    }
-    best = min(candidates, key=lambda c: abs(np.log(k / candidates[c])))
-    raise UnitError(
-        f"{rec.meta.name}: steer_angle_rad is {k:.3g} × the kinematic angle L·r/v (L = "
-        f"{vehicle.wheelbase_m:g} m) over {int(sel.sum())} cornering samples "
-        f"(t={rec.t_s[idx[0]]:.1f}-{rec.t_s[idx[-1]]:.1f} s); a consistent log gives 1-2. "
-        f"Most likely {best}.")
 
 
 # ---------------------------------------------------------------------- column sources
@@ -506,5 +359,4 @@ def _mat_columns(p: Path, m: ColumnMapping) -> tuple[Callable[[str, bool], Float
     return get, cols[m.time.column].size
 
 
-__all__ = ["check_steering_scale", "check_time_column", "convert_channels", "file_kind", "finish",
-           "read_mapped"]
+__all__ = ["file_kind", "read_mapped"]

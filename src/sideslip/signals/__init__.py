@@ -12,6 +12,7 @@ from .resample import align_channels, lowpass, resample_recording, to_uniform_gr
 from .schema import (
     CHANNELS,
     IN_CAR,
+    OBSERVER_RATE_HZ,
     PAPER_INPUTS,
     PAPER_INPUTS_SPEED,
     REFERENCE,
@@ -23,6 +24,8 @@ from .validation import (
     check_consistency,
     check_finite,
     check_ranges,
+    check_rate,
+    check_steering_scale,
     check_time_base,
     find_gaps,
     runs,
@@ -31,10 +34,10 @@ from .validation import (
 )
 
 __all__ = [
-    "CHANNELS", "IN_CAR", "MIN_SPEED_MPS", "PAPER_INPUTS", "PAPER_INPUTS_SPEED", "REFERENCE",
-    "WHEEL_SPEEDS", "Channel", "Recording", "RecordingMeta", "align_channels",
-    "check_consistency", "check_finite", "check_ranges", "check_time_base", "find_gaps",
-    "input_channels", "lowpass", "reference_speed", "resample_recording", "runs",
-    "smoothed_abs_ay", "split_at_gaps", "to_uniform_grid", "usable_reference", "validate",
-    "vehicle_speed",
+    "CHANNELS", "IN_CAR", "MIN_SPEED_MPS", "OBSERVER_RATE_HZ", "PAPER_INPUTS",
+    "PAPER_INPUTS_SPEED", "REFERENCE", "WHEEL_SPEEDS", "Channel", "Recording", "RecordingMeta",
+    "align_channels", "check_consistency", "check_finite", "check_ranges", "check_rate",
+    "check_steering_scale", "check_time_base", "find_gaps", "input_channels", "lowpass",
+    "reference_speed", "resample_recording", "runs", "smoothed_abs_ay", "split_at_gaps",
+    "to_uniform_grid", "usable_reference", "validate", "vehicle_speed",
 ]

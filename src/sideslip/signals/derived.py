@@ -18,7 +18,8 @@ from ..vehicle.presets import VehicleParams
 from .recording import Recording
 from .schema import WHEEL_SPEEDS
 
-#: Default minimum speed for scoring, m/s (issue 2: samples below it are excluded from metrics).
+#: Minimum speed, m/s, below which β = atan2(vy, vx) is not trusted: samples slower than it are
+#: neither trained on nor scored, and the signal checks treat the car as standing.
 MIN_SPEED_MPS = 3.0
 
 

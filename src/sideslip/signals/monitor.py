@@ -19,10 +19,11 @@ bit                    condition                                                
                        cornering gently (|ay| < 2 m/s², v > 5 m/s): an offset
 =====================  ===========================================================  =======
 
-Thresholds are deliberately loose (a flag is a strong statement). They were set on clean
-data: with them the shared real logs (race car at the limit, 27 501 samples; ME227 passenger
-car, 96 125 samples at 50 Hz) raise no consistency or steering flag, and the simulated paper
-set 0.02 %. What they cannot see: a yaw-rate bias below ≈ 1.2 m/s² / v (0.15 rad/s at 8 m/s).
+"While moving" is v > :data:`sideslip.signals.derived.MIN_SPEED_MPS`. Thresholds are
+deliberately loose (a flag is a strong statement). They were set on clean data: with them the
+shared real logs (race car at the limit, 27 501 samples; ME227 passenger car, 96 125 samples at
+50 Hz) raise no consistency or steering flag, and the simulated paper set 0.02 %. What they
+cannot see: a yaw-rate bias below ≈ 1.2 m/s² / v (0.15 rad/s at 8 m/s).
 """
 
 from __future__ import annotations
@@ -39,9 +40,9 @@ from numpy.typing import NDArray
 
 from ..units import G_MPS2
 from ..vehicle.presets import VehicleParams
-from .derived import speed_wheels
+from .derived import MIN_SPEED_MPS, speed_wheels
 from .recording import Recording
-from .schema import WHEEL_SPEEDS
+from .schema import OBSERVER_RATE_HZ, WHEEL_SPEEDS
 
 NONFINITE, WHEEL_SPEED, STUCK, SPIKE, IMU_CONSISTENCY, STEERING = (1, 2, 4, 8, 16, 32)
 #: Not a sensor fault: the sample was interpolated by a reader on request (see
@@ -59,8 +60,9 @@ _NSTATE = 8
 
 @numba.njit(cache=True)
 def _sample_flags(ax, ay, r, d, v, w0, w1, w2, w3, state, dt, wheelbase, understeer,  # noqa: ANN001, ANN201
-                  spike_mps2, has_wheels):
-    """Fault bits of one sample; ``state`` (8,) carries the causal memory between samples."""
+                  spike_mps2, min_speed_mps, has_wheels):
+    """Fault bits of one sample; ``state`` (8,) carries the causal memory between samples.
+    "Moving" is v > ``min_speed_mps``."""
     finite = np.isfinite(ax) and np.isfinite(ay) and np.isfinite(r) and np.isfinite(d) \
         and np.isfinite(v)
     if has_wheels:
@@ -69,7 +71,7 @@ def _sample_flags(ax, ay, r, d, v, w0, w1, w2, w3, state, dt, wheelbase, underst
     if not finite:
         return 1
     f = 0
-    moving = v > 3.0
+    moving = v > min_speed_mps
     if has_wheels and moving:
         # median of four without allocating: the two middle values of the sorted four are
         # max(min(w0, w1), min(w2, w3)) and min(max(w0, w1), max(w2, w3))
@@ -104,30 +106,33 @@ def _sample_flags(ax, ay, r, d, v, w0, w1, w2, w3, state, dt, wheelbase, underst
 
 
 @numba.njit(cache=True)
-def _kernel(x, state, dt, wheelbase, understeer, spike_mps2, has_wheels):  # noqa: ANN001, ANN201
+def _kernel(x, state, dt, wheelbase, understeer, spike_mps2, min_speed_mps,  # noqa: ANN001, ANN201
+            has_wheels):
     n = x.shape[0]
     out = np.zeros(n, dtype=np.int32)
     for i in range(n):
         out[i] = _sample_flags(x[i, _AX], x[i, _AY], x[i, _R], x[i, _D], x[i, _V],
                                x[i, _W0], x[i, _W0 + 1], x[i, _W0 + 2], x[i, _W0 + 3],
-                               state, dt, wheelbase, understeer, spike_mps2, has_wheels)
+                               state, dt, wheelbase, understeer, spike_mps2, min_speed_mps,
+                               has_wheels)
     return out
 
 
 @numba.njit(cache=True)
 def _step_kernel(x, state, prm):  # noqa: ANN001, ANN201
     """:func:`_sample_flags` of one streaming sample ``x`` = [ax, ay, r, δ, w_fl, w_fr, w_rl,
-    w_rr] (or [ax, ay, r, δ, v]); ``prm`` = [dt, L, K, spike, n_speed_wheels, wheel indices]:
-    the speed is the mean of the speed wheels, summed in the order :func:`vehicle_speed` sums."""
-    n_w = int(prm[4])
+    w_rr] (or [ax, ay, r, δ, v]); ``prm`` = [dt, L, K, spike, v_min, n_speed_wheels, wheel
+    indices]: the speed is the mean of the speed wheels, summed in the order
+    :func:`vehicle_speed` sums."""
+    n_w = int(prm[5])
     if n_w == 0:
         return _sample_flags(x[0], x[1], x[2], x[3], x[4], np.nan, np.nan, np.nan, np.nan,
-                             state, prm[0], prm[1], prm[2], prm[3], False)
+                             state, prm[0], prm[1], prm[2], prm[3], prm[4], False)
     s = 0.0
     for j in range(n_w):
-        s += x[4 + int(prm[5 + j])]
+        s += x[4 + int(prm[6 + j])]
     return _sample_flags(x[0], x[1], x[2], x[3], s / n_w, x[4], x[5], x[6], x[7],
-                         state, prm[0], prm[1], prm[2], prm[3], True)
+                         state, prm[0], prm[1], prm[2], prm[3], prm[4], True)
 
 
 @dataclass
@@ -135,7 +140,7 @@ class InputMonitor:
     """Streaming and batch fault flags for a vehicle's inputs (see the module docstring)."""
 
     vehicle: VehicleParams
-    rate_hz: float = 50.0
+    rate_hz: float = OBSERVER_RATE_HZ
 
     def __post_init__(self) -> None:
         self._wheels = speed_wheels(self.vehicle)
@@ -144,10 +149,11 @@ class InputMonitor:
         self.reset()
 
     @property
-    def _params(self) -> tuple[float, float, float, float]:
+    def _params(self) -> tuple[float, float, float, float, float]:
+        """(dt, L, K, spike threshold, minimum moving speed) for the kernels."""
         spike = 2.0 * max(self.vehicle.mu_nominal, 1.0) * G_MPS2
         return (1.0 / self.rate_hz, self.vehicle.wheelbase_m,
-                self.vehicle.understeer_gradient_rad_per_mps2, spike)
+                self.vehicle.understeer_gradient_rad_per_mps2, spike, MIN_SPEED_MPS)
 
     def reset(self) -> None:
         self._state = np.zeros(_NSTATE)
@@ -173,8 +179,8 @@ class InputMonitor:
         self.reset()
         has_wheels = rec.has_wheel_speeds
         x = self._matrix(lambda k: np.asarray(rec[k]), has_wheels, len(rec))
-        dt, L, K, spike = self._params
-        out = _kernel(x, self._state, dt, L, K, spike, has_wheels)
+        dt, L, K, spike, v_min = self._params
+        out = _kernel(x, self._state, dt, L, K, spike, v_min, has_wheels)
         return out
 
     def step(self, sample: Mapping[str, float]) -> int:
@@ -182,7 +188,7 @@ class InputMonitor:
 
         The channels are looked up as in the first sample after :meth:`reset` (wheel speeds
         where it has all four, else ``speed_mps``), and written straight into a float64
-        buffer for one compiled call (≈ 2.5 µs a step here)."""
+        buffer for one compiled call."""
         if self._pack is None:
             self.prepare(sample)
         try:
@@ -190,7 +196,7 @@ class InputMonitor:
         except KeyError:  # the stream changed its channel set: look them up again
             self.prepare(sample)
             vals = self._get(sample)
-        self._pack(self._buf_mv, 0, *vals)
+        self._pack(self._buf_mv, 0, *vals)  # type: ignore[misc]  # set by prepare() above
         return int(_step_kernel(self._buf, self._state, self._step_prm))
 
     def prepare(self, sample: Mapping[str, float]) -> tuple[str, ...]:

@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ChannelMissingError, TimeBaseError
-from .schema import CHANNELS, WHEEL_SPEEDS
+from .schema import CHANNELS, OBSERVER_RATE_HZ, WHEEL_SPEEDS
 
 FloatArray = NDArray[np.float64]
 
@@ -52,7 +52,7 @@ class RecordingMeta:
     #: Name of the vehicle preset (see :mod:`sideslip.vehicle.presets`) or of a user TOML file.
     vehicle: str = ""
     #: Nominal sample rate of the time base, Hz.
-    rate_hz: float = 50.0
+    rate_hz: float = OBSERVER_RATE_HZ
     #: Scenario label (``"city"``, ``"iso4138-circle"``…), empty when unknown.
     scenario: str = ""
     #: Road friction coefficient where known (simulation), else NaN.

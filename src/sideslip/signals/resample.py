@@ -1,6 +1,7 @@
 """Resampling onto the observers' uniform time base.
 
-The observers run at 50 Hz like the paper; reference sensors log at 100 Hz, 200 Hz or 1 kHz.
+The observers run at :data:`~sideslip.signals.schema.OBSERVER_RATE_HZ` (50 Hz, like the
+paper); reference sensors log at 100 Hz, 200 Hz or 1 kHz.
 Downsampling is anti-aliased (a zero-phase low-pass before taking samples): decimating by
 slicing would fold everything above the new Nyquist frequency back into the band.
 """
@@ -134,7 +135,7 @@ def align_channels(
                             + ", ".join(f"{k} {t[0]:.3f}-{t[-1]:.3f} s"
                                         for k, (t, _) in streams.items()))
     period = 1.0 / rate_hz
-    grid = t0 + np.arange(int(np.floor((t1 - t0) / period + 1e-9)) + 1) * period
+    grid = t0 + np.arange(int(np.floor((t1 - t0) / period + 1e-9)) + 1, dtype=np.float64) * period
     out: dict[str, FloatArray] = {}
     notes: list[str] = []
     for k, (t, v) in streams.items():

@@ -13,6 +13,10 @@ from typing import Literal
 
 Kind = Literal["time", "in_car", "reference"]
 
+#: The rate the observers run at, in Hz: every recording an observer sees is sampled on this
+#: grid (the paper's in-car sensors are sampled at 50 Hz).
+OBSERVER_RATE_HZ = 50.0
+
 
 @dataclass(frozen=True)
 class Channel:

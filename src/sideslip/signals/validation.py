@@ -14,8 +14,10 @@ from numpy.typing import NDArray
 
 from ..errors import NonFiniteError, SignalError, TimeBaseError, UnitError
 from ..units import G_MPS2
+from ..vehicle.presets import VehicleParams
+from .derived import MIN_SPEED_MPS, vehicle_speed
 from .recording import Recording
-from .schema import CHANNELS, WHEEL_SPEEDS
+from .schema import CHANNELS, OBSERVER_RATE_HZ, WHEEL_SPEEDS
 
 
 @dataclass(frozen=True)
@@ -91,6 +93,24 @@ def check_time_base(rec: Recording, tolerance: float = 1.5) -> None:
             )
 
 
+def check_rate(rec: Recording, rate_hz: float = OBSERVER_RATE_HZ) -> None:
+    """Raise :class:`TimeBaseError` unless ``rec`` is sampled at ``rate_hz`` (``meta.rate_hz``).
+
+    The observers run at :data:`~sideslip.signals.schema.OBSERVER_RATE_HZ`: the input
+    monitor's time constants assume it, and fitted observers (a tuned EKF, a trained network)
+    were fitted on data at that rate.
+    A log read at its native rate (:func:`sideslip.io.read`) must be resampled first; the
+    error names the recording, its rate and both ways to do so.
+    """
+    if abs(rec.meta.rate_hz - rate_hz) <= 1e-6 * rate_hz:
+        return
+    raise TimeBaseError(
+        f"{rec.meta.name}: sampled at {rec.meta.rate_hz:g} Hz, but the observers run at "
+        f"{rate_hz:g} Hz. Read the log with sideslip.io.load(path, rate_hz={rate_hz:g}) "
+        "(sideslip.io.read keeps the log's native rate), or resample the recording with "
+        f"sideslip.signals.resample_recording(rec, {rate_hz:g}).")
+
+
 def split_at_gaps(rec: Recording, tolerance: float = 1.5,
                   min_length_s: float = 1.0) -> list[Recording]:
     """Split a recording at its time gaps into segments (a documented repair).
@@ -161,8 +181,6 @@ def check_consistency(rec: Recording, min_cornering_s: float = 2.0) -> None:
       least ``min_cornering_s`` of cornering; a log with less is not judged.
     * Steering: δ and r have the same sign when driving forward (left turn = left steer).
     """
-    from .derived import vehicle_speed
-
     if not rec.has("ay_mps2", "yaw_rate_radps") or not (
         rec.has_wheel_speeds or "speed_mps" in rec
     ):
@@ -171,7 +189,7 @@ def check_consistency(rec: Recording, min_cornering_s: float = 2.0) -> None:
     r = rec["yaw_rate_radps"]
     ay = rec["ay_mps2"]
     vr = v * r
-    sel = np.isfinite(vr) & np.isfinite(ay) & (np.abs(vr) > 2.0) & (v > 3.0)
+    sel = np.isfinite(vr) & np.isfinite(ay) & (np.abs(vr) > 2.0) & (v > MIN_SPEED_MPS)
     min_samples = max(50, int(min_cornering_s * rec.meta.rate_hz))
     k = _consistency_ratio(ay, vr, sel, min_samples)
     if k is not None and not 0.45 < k < 1.8:
@@ -192,7 +210,7 @@ def check_consistency(rec: Recording, min_cornering_s: float = 2.0) -> None:
         )
     if "steer_angle_rad" in rec:
         d = rec["steer_angle_rad"]
-        sel2 = (v > 3.0) & (np.abs(r) > 0.1) & (np.abs(d) > 0.02)
+        sel2 = (v > MIN_SPEED_MPS) & (np.abs(r) > 0.1) & (np.abs(d) > 0.02)
         if sel2.sum() >= min_samples:
             agree = float(np.mean(np.sign(d[sel2]) == np.sign(r[sel2])))
             if agree < 0.3:
@@ -209,7 +227,7 @@ def check_wheel_speeds(rec: Recording) -> None:
     if not rec.has_wheel_speeds:
         return
     w = np.column_stack([rec[n] for n in WHEEL_SPEEDS])
-    moving = np.all(np.isfinite(w), axis=1) & (np.median(w, axis=1) > 3.0)
+    moving = np.all(np.isfinite(w), axis=1) & (np.median(w, axis=1) > MIN_SPEED_MPS)
     if moving.sum() < 50:
         return
     med = np.median(w[moving], axis=0)
@@ -240,13 +258,11 @@ def check_live(rec: Recording, min_moving_s: float = 10.0, clip_fraction: float 
       samples exceeds the plateau by more than 15 %. (A steady circle also repeats its extreme
       value, but there v·r = ay.) β estimated from a clipped ay or yaw rate is silently wrong.
     """
-    from .derived import vehicle_speed
-
     try:
         v = np.abs(vehicle_speed(rec))
     except KeyError:
         return
-    moving = np.isfinite(v) & (v > 3.0)
+    moving = np.isfinite(v) & (v > MIN_SPEED_MPS)
     if moving.sum() < min_moving_s * rec.meta.rate_hz:
         return
     idx = np.flatnonzero(moving)
@@ -258,8 +274,9 @@ def check_live(rec: Recording, min_moving_s: float = 10.0, clip_fraction: float 
     evidence = {"ax_mps2": float(np.ptp(vm)) > 2.0}
     if rec.has("ay_mps2", "yaw_rate_radps"):
         two_s = 2.0 * rec.meta.rate_hz
-        evidence["ay_mps2"] = np.sum(np.abs(vm * rec["yaw_rate_radps"][moving]) > 1.0) > two_s
-        evidence["yaw_rate_radps"] = np.sum(np.abs(rec["ay_mps2"][moving]) > 1.0) > two_s
+        evidence["ay_mps2"] = bool(np.sum(np.abs(vm * rec["yaw_rate_radps"][moving]) > 1.0)
+                                   > two_s)
+        evidence["yaw_rate_radps"] = bool(np.sum(np.abs(rec["ay_mps2"][moving]) > 1.0) > two_s)
     for name in _LIVE_CHANNELS:
         if name not in rec:
             continue
@@ -291,6 +308,55 @@ def check_live(rec: Recording, min_moving_s: float = 10.0, clip_fraction: float 
                     f"{ratio:.2f}× larger: the sensor saturates. Use a sensor with a larger "
                     "range or cut the clipped spans."
                 )
+
+
+#: Accepted range of δ / δ_kin (see :func:`check_steering_scale`).
+STEER_SCALE_RANGE = (0.4, 5.0)
+
+
+def check_steering_scale(rec: Recording, vehicle: VehicleParams, steering_ratio: float | None,
+                         min_cornering_s: float = 2.0) -> None:
+    """Raise :class:`UnitError` where the road-wheel angle is off the kinematic one by a factor.
+
+    In a turn the road-wheel angle is near the kinematic (Ackermann) angle
+    δ_kin = L·r/v, larger by the understeer term K·ay (Gillespie, eq. 6-15). The median of
+    δ/δ_kin over at least ``min_cornering_s`` of cornering (|r| > 0.1 rad/s,
+    v > :data:`~sideslip.signals.derived.MIN_SPEED_MPS`, |δ_kin| > 0.01 rad) must lie in
+    :data:`STEER_SCALE_RANGE`. Measured on the real logs: 1.10 on each of the 31 ME227 runs,
+    1.71 on the race car at the limit (stanford-250lm). A steering-wheel angle mapped as a
+    road-wheel angle gives ≈ the steering ratio (12-20); a road-wheel angle declared
+    ``steering_wheel = true`` gives ≈ 1/ratio; degrees declared as rad ≈ 57.
+    ``steering_ratio`` is the one the mapping divided by (None: the vehicle's).
+    """
+    if not (rec.has("steer_angle_rad", "yaw_rate_radps")
+            and (rec.has_wheel_speeds or "speed_mps" in rec)):
+        return
+    v = vehicle_speed(rec, vehicle)
+    r = rec["yaw_rate_radps"]
+    d = rec["steer_angle_rad"]
+    kin = vehicle.wheelbase_m * r / np.maximum(v, 0.1)
+    sel = (v > MIN_SPEED_MPS) & (np.abs(r) > 0.1) & (np.abs(kin) > 0.01) & np.isfinite(d)
+    if sel.sum() < max(50, int(min_cornering_s * rec.meta.rate_hz)):
+        return
+    k = float(np.median(d[sel] / kin[sel]))
+    lo, hi = STEER_SCALE_RANGE
+    if lo < k < hi or k <= 0:  # k <= 0: a flipped sign, reported by check_consistency
+        return
+    idx = np.flatnonzero(sel)
+    ratio = steering_ratio or vehicle.steering_ratio
+    candidates = {
+        "a steering-wheel angle mapped as the road-wheel angle: set steering_wheel = true "
+        f"(ratio {vehicle.steering_ratio:g} of {vehicle.name})": vehicle.steering_ratio,
+        "a road-wheel angle declared steering_wheel = true (remove it)": 1.0 / ratio,
+        "degrees declared as rad (unit = \"deg\")": 180.0 / np.pi,
+        "rad declared as degrees (unit = \"rad\")": np.pi / 180.0,
+    }
+    best = min(candidates, key=lambda c: abs(np.log(k / candidates[c])))
+    raise UnitError(
+        f"{rec.meta.name}: steer_angle_rad is {k:.3g} × the kinematic angle L·r/v (L = "
+        f"{vehicle.wheelbase_m:g} m) over {int(sel.sum())} cornering samples "
+        f"(t={rec.t_s[idx[0]]:.1f}-{rec.t_s[idx[-1]]:.1f} s); a consistent log gives 1-2. "
+        f"Most likely {best}.")
 
 
 def validate(rec: Recording, *, require: Iterable[str] = (), gaps: bool = True) -> Recording:

@@ -19,9 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, SimulationError
+from ..signals.derived import MIN_SPEED_MPS, usable_reference
 from ..signals.recording import Recording, RecordingMeta
+from ..units import G_MPS2
 from ..vehicle.dynamics import PlantParams
-from .integrate import SimResult, simulate
+from .integrate import TRUTH_COLUMNS, SimResult, simulate
 from .scenarios import MU_DRY, MU_SNOW, MU_WET, TRACK_MANEUVERS, Scenario, city
 from .sensors import IN_CAR_RATE_HZ, SensorConfig, measure
 
@@ -102,7 +104,7 @@ def _plan_jobs(preset: str, seed: int) -> list[Job]:
 def _make_scenario(job: Job, seed: int, index: int, attempt: int) -> Scenario:
     """Scenario ``index`` of a plan; ``attempt`` > 0 re-draws it (a repeated test run)."""
     gen, label, dur, mu = job
-    dur = round(dur * 50.0) / 50.0  # whole 50 Hz samples
+    dur = round(dur * IN_CAR_RATE_HZ) / IN_CAR_RATE_HZ  # whole in-car samples
     name = f"sim-{index:03d}-{label}-mu{mu:.1f}" + (f"-r{attempt}" if attempt else "")
     ss = np.random.SeedSequence([int(seed), 0x51DE, index, attempt])
     return gen(np.random.default_rng(ss), dur, mu, name)
@@ -123,13 +125,14 @@ def _spun_early(r: SimResult) -> bool:
 
 
 def spin_abort_index(truth: np.ndarray) -> int | None:
-    """Row (100 Hz) where a run is cut because the car spun, or None."""
-    from .integrate import TRUTH_COLUMNS
+    """Row (100 Hz) where a run is cut because the car spun, or None.
 
+    A spin is |β| > :data:`SPIN_ABORT_BETA_RAD` while moving faster than
+    :data:`~sideslip.signals.derived.MIN_SPEED_MPS` (at standstill β is undefined)."""
     vx = truth[:, TRUTH_COLUMNS.index("vx_mps")]
     vy = truth[:, TRUTH_COLUMNS.index("vy_mps")]
     spun = np.flatnonzero((np.abs(np.arctan2(vy, np.abs(vx))) > SPIN_ABORT_BETA_RAD)
-                          & (np.hypot(vx, vy) > 3.0))
+                          & (np.hypot(vx, vy) > MIN_SPEED_MPS))
     return max(int(spun[0]) - 100, 0) if spun.size else None
 
 
@@ -291,10 +294,8 @@ def load_or_build(preset: str = "paper", seed: int = 0, cache_dir: str | Path | 
 
 
 def dataset_summary(recordings: list[Recording]) -> dict[str, float]:
-    """Counts and shares: samples, hours, share of |a| < 0.3 g, max |β| (moving, ≥ 3 m/s)."""
-    from ..signals.derived import usable_reference
-    from ..units import G_MPS2
-
+    """Counts and shares: samples, hours, share of |a| < 0.3 g, max |β| (moving:
+    :func:`sideslip.signals.derived.usable_reference`)."""
     a = np.concatenate([np.hypot(r["ax_mps2"], r["ay_mps2"]) for r in recordings]) / G_MPS2
     b = np.concatenate([r["beta_ref_rad"][usable_reference(r)] for r in recordings])
     return {"n_samples": float(a.size), "hours": a.size / IN_CAR_RATE_HZ / 3600.0,

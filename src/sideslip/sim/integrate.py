@@ -55,6 +55,7 @@ from .drivers import (
     pure_pursuit,
     speed_force,
 )
+from .kernel_cache import refresh_kernel_cache
 
 if TYPE_CHECKING:
     from .scenarios import Scenario
@@ -250,6 +251,7 @@ def simulate(scenarios: Sequence[Scenario], plant: PlantParams | None = None) ->
     Returns one :class:`SimResult` per scenario, in order; a scenario that fails the watchdog
     has ``truth=None`` and ``error`` set (the others are unaffected).
     """
+    refresh_kernel_cache()
     plant = plant or PlantParams()
     n = len(scenarios)
     if n == 0:

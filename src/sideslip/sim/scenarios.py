@@ -30,6 +30,7 @@ from ..units import G_MPS2
 from ..vehicle.dynamics import initial_state
 from ..vehicle.presets import STADTPILOT_A6
 from .drivers import PATH_DS_M, DriverParams
+from .kernel_cache import refresh_kernel_cache
 
 FloatArray = NDArray[np.float64]
 
@@ -121,6 +122,7 @@ class PathBuilder:
     def build(self, a_lat_mps2: float, a_acc_mps2: float, a_dec_mps2: float,
               v_start_mps: float = 0.0, psi0_rad: float = 0.0) -> tuple[FloatArray, FloatArray]:
         """(path (n, 4), x0 at the path start)."""
+        refresh_kernel_cache()  # before the first compiled call (_accel_limits)
         kappa = np.concatenate(self.kappa)
         vcap = np.concatenate(self.vcap)
         lat = np.concatenate(self.lat_limited)

@@ -36,15 +36,17 @@ from scipy import signal
 from ..frames import sideslip_from_velocity
 from ..signals.recording import Recording, RecordingMeta
 from ..signals.resample import resample_recording
+from ..signals.schema import OBSERVER_RATE_HZ
 from ..units import G_MPS2
 from ..vehicle.dynamics import PlantParams
 from .integrate import OUTPUT_RATE_HZ, TRUTH_COLUMNS
 
 FloatArray = NDArray[np.float64]
 
-IN_CAR_RATE_HZ = 50.0
+#: The simulated car's in-car sensors sample at the observers' rate, as the paper's do, Hz.
+IN_CAR_RATE_HZ = OBSERVER_RATE_HZ
 #: Below this speed the reference reports β = 0 (assumption; never scored: the evaluation
-#: ignores samples below 3 m/s).
+#: ignores samples below :data:`sideslip.signals.derived.MIN_SPEED_MPS`).
 REF_BETA_MIN_SPEED_MPS = 0.5
 
 

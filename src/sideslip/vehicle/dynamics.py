@@ -72,38 +72,6 @@ from .tires import (
 FloatArray = NDArray[np.float64]
 
 
-def _invalidate_stale_numba_cache() -> None:
-    """Drop numba's on-disk cache of the simulator when any of its sources changed.
-
-    numba invalidates a cached function only when *its own* file changes, not when a compiled
-    callee in another file does; the simulator's kernels inline functions from four files, so a
-    stale cache would silently run old physics. The hash of those sources is kept next to the
-    cache; when it differs, their cache files are removed (they are rebuilt on first use).
-    """
-    import hashlib
-    from pathlib import Path
-
-    here = Path(__file__).resolve().parent
-    sources = [here / "tires.py", here / "dynamics.py", here.parent / "sim" / "drivers.py",
-               here.parent / "sim" / "integrate.py", here.parent / "sim" / "scenarios.py"]
-    digest = hashlib.sha256(b"".join(p.read_bytes() for p in sources if p.is_file())).hexdigest()
-    for folder in {p.parent / "__pycache__" for p in sources}:
-        stamp = folder / "sideslip-sim-sources.sha256"
-        try:
-            if stamp.is_file() and stamp.read_text() == digest:
-                continue
-            folder.mkdir(exist_ok=True)
-            stems = {p.stem for p in sources if p.parent / "__pycache__" == folder}
-            for f in folder.iterdir():
-                if f.suffix in (".nbi", ".nbc") and f.name.split(".")[0] in stems:
-                    f.unlink()
-            stamp.write_text(digest)
-        except OSError:  # read-only install: numba then recompiles in memory
-            pass
-
-
-_invalidate_stale_numba_cache()
-
 # ------------------------------------------------------------------ state / input layout
 X_M, Y_M, PSI, VX, VY, R, SY_FL, SY_FR, SY_RL, SY_RR, AXF, AYF = range(12)
 NX = 12

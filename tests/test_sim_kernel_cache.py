@@ -1,0 +1,69 @@
+"""numba's cache of the simulator's kernels is dropped when any of their sources changes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from numba.core import config
+
+from sideslip.sim.kernel_cache import (
+    KERNEL_MODULES,
+    STAMP_NAME,
+    cache_folders,
+    drop_stale_cache,
+    kernel_sources,
+)
+
+
+@pytest.fixture
+def sources(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> list[Path]:
+    monkeypatch.setattr(config, "CACHE_DIR", "")  # the in-tree __pycache__ only
+    a, b = tmp_path / "tires.py", tmp_path / "integrate.py"
+    a.write_text("X = 1\n")
+    b.write_text("Y = 2\n")
+    (tmp_path / "__pycache__").mkdir()
+    return [a, b]
+
+
+def _cache_file(folder: Path, name: str) -> Path:
+    f = folder / "__pycache__" / name
+    f.write_bytes(b"cached")
+    return f
+
+
+def test_a_changed_source_drops_the_cache_of_every_kernel_source(sources: list[Path]) -> None:
+    folder = sources[0].parent
+    own = [_cache_file(folder, "integrate.simulate_packed-204.py311.nbi"),
+           _cache_file(folder, "integrate.simulate_packed-204.py311.0.nbc"),
+           _cache_file(folder, "tires._mf-10.py311.nbi")]
+    other = _cache_file(folder, "monitor._kernel-99.py311.nbi")  # not a kernel source
+    # no stamp yet: the cache cannot be trusted
+    assert sorted(drop_stale_cache(sources)) == sorted(own)
+    assert other.is_file() and (folder / "__pycache__" / STAMP_NAME).is_file()
+    # unchanged sources: the cache is kept
+    again = _cache_file(folder, "integrate.simulate_packed-204.py311.nbi")
+    assert drop_stale_cache(sources) == []
+    assert again.is_file()
+    # a change in the callee's file (tires) drops the caller's cache (integrate) too
+    sources[0].write_text("X = 3\n")
+    assert drop_stale_cache(sources) == [again]
+    assert other.is_file()
+
+
+def test_the_kernel_sources_are_the_simulators_modules() -> None:
+    paths = kernel_sources()
+    assert [p.stem for p in paths] == [m.rsplit(".", 1)[1] for m in KERNEL_MODULES]
+    assert all(p.is_file() and p.suffix == ".py" for p in paths)
+
+
+def test_the_numba_cache_dir_folder_is_the_one_numba_uses(tmp_path: Path,
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    caching = pytest.importorskip("numba.core.caching")
+    locator = getattr(caching, "UserProvidedCacheLocator", None)
+    if locator is None:
+        pytest.skip("numba without UserProvidedCacheLocator")
+    monkeypatch.setattr(config, "CACHE_DIR", str(tmp_path / "numba-cache"))
+    src = kernel_sources()[-1]
+    expected = tmp_path / "numba-cache" / locator.get_suitable_cache_subpath(str(src))
+    assert cache_folders(src) == [src.parent / "__pycache__", expected]
