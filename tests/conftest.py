@@ -12,6 +12,14 @@ from sideslip.signals import Recording, RecordingMeta
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
 
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Drop numba caches of the simulator's kernels that are older than a source they depend
+    on, before any test compiles them (``sideslip.sim.refresh_kernel_cache``)."""
+    from sideslip.sim import refresh_kernel_cache
+
+    refresh_kernel_cache()
+
+
 def shared_path(*parts: str) -> Path:
     """A path below ../shared/data, or skip the test with a message when it is absent."""
     p = SHARED_DATA.joinpath(*parts)

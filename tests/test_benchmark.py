@@ -6,8 +6,9 @@ import pytest
 from click.testing import CliRunner
 
 from sideslip.cli import main
+from sideslip.observers import observer_names
 
-OBSERVERS = ("kinematic", "ekf-dbm", "hybrid-gru", "hybrid-mlp", "hybrid-mlp-stage1")
+OBSERVERS = observer_names()
 
 
 @pytest.mark.slow

@@ -49,8 +49,8 @@ def test_train_estimate_file_round_trip_and_export(tmp_path):
     import numpy as np
     import onnx
 
-    from sideslip.observers import load_observer
-    from sideslip.report.estimates import read_estimates
+    from sideslip.io.estimates import read_estimates
+    from sideslip.observers import Monitored, load_observer
 
     d = tmp_path / "data"
     recs = [turning_recording(n=3000, seed=i, name=f"r{i}", v_mps=8 + 2 * i) for i in range(6)]
@@ -70,7 +70,7 @@ def test_train_estimate_file_round_trip_and_export(tmp_path):
         df = read_estimates(f)
         for r in recs:
             got = df[df["recording"] == r.meta.name]
-            est = obs.estimate(r)
+            est = Monitored(obs).estimate(r)
             np.testing.assert_array_equal(got["beta_hat_rad"].to_numpy(), est.beta_rad)
             np.testing.assert_array_equal(got["valid"].to_numpy().astype(bool), est.valid)
     # a log without reference channels can be estimated too

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from tests.conftest import turning_recording
 
-from sideslip.observers import KinematicObserver, kinematic_sideslip
+from sideslip.observers import KinematicObserver, Monitored, kinematic_sideslip, stream
 from sideslip.vehicle import get_vehicle
 
 
@@ -31,7 +31,8 @@ def test_small_angle_limit_is_lr_over_l_times_delta():
 def test_observer_streaming_equals_batch():
     obs = KinematicObserver(get_vehicle("stadtpilot-a6"))
     rec = turning_recording(n=500)
-    batch = obs.estimate(rec)
-    stream = obs.estimate_streaming(rec)
-    np.testing.assert_array_equal(batch.beta_rad, stream.beta_rad)
-    np.testing.assert_array_equal(batch.valid, stream.valid)
+    for observer in (obs, Monitored(obs)):
+        batch = observer.estimate(rec)
+        streamed = stream(observer, rec)
+        np.testing.assert_array_equal(batch.beta_rad, streamed.beta_rad)
+        np.testing.assert_array_equal(batch.valid, streamed.valid)

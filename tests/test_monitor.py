@@ -76,7 +76,7 @@ def test_injected_faults_are_flagged(monitor, fault, bit):
 def test_samples_interpolated_by_a_reader_are_flagged_and_survive_the_round_trip(tmp_path):
     from sideslip.io import read_canonical, write_canonical
     from sideslip.io.common import build_recordings
-    from sideslip.observers import make_observer
+    from sideslip.observers import Monitored, make_observer
     from sideslip.signals.monitor import FILLED
 
     rec = turning_recording(n=2000, amplitude_rad=0.03)
@@ -89,7 +89,7 @@ def test_samples_interpolated_by_a_reader_are_flagged_and_survive_the_round_trip
     again = read_canonical(write_canonical(fixed, tmp_path / "r.parquet"))
     assert again.equals(fixed)
     for name in ("kinematic", "ekf-dbm"):
-        est = make_observer(name, "stadtpilot-a6").fit([rec]).estimate(again)
+        est = Monitored(make_observer(name, "stadtpilot-a6").fit([rec])).estimate(again)
         faults = est.diagnostics["input_faults"].astype(int)
         assert np.all(faults[700:705] & FILLED) and not np.any(faults[:700] & FILLED)
         assert not est.valid[700:705].any()

@@ -26,7 +26,7 @@ class _Constant(KinematicObserver):
 
     name = "constant"
 
-    def estimate(self, recording):
+    def _estimate(self, recording, faults):
         return Estimate(recording.t_s, recording["beta_ref_rad"] + 1e-3)
 
 
@@ -67,7 +67,7 @@ def test_kinematic_error_grows_with_lateral_acceleration():
 
 def test_non_finite_estimate_is_an_error():
     class _Nan(_Constant):
-        def estimate(self, recording):
+        def _estimate(self, recording, faults):
             b = np.full(len(recording), np.nan)
             return Estimate(recording.t_s, b)
 

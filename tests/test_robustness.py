@@ -8,20 +8,26 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from tests.conftest import turning_recording
 
-from sideslip.observers import make_observer
+from sideslip.observers import (
+    Monitored,
+    make_observer,
+    observer_config,
+    observer_names,
+    observer_traits,
+    stream,
+)
 from sideslip.signals import Recording, RecordingMeta
+from sideslip.signals.monitor import NONFINITE, WHEEL_SPEED
 from sideslip.signals.schema import PAPER_INPUTS
 
-OBSERVERS = ("kinematic", "ekf-dbm", "hybrid-mlp", "hybrid-mlp-stage1", "hybrid-gru")
-LEARNED = {"hybrid-mlp", "hybrid-mlp-stage1", "hybrid-gru"}
+OBSERVERS = observer_names()
 
 _fitted: dict[str, object] = {}
 
 
 def fitted(name: str):
     if name not in _fitted:
-        kw = {"preset": "quick"} if name in LEARNED else {}
-        obs = make_observer(name, "stadtpilot-a6", **kw)
+        obs = make_observer(name, "stadtpilot-a6", **observer_config(name, "quick"))
         train = [turning_recording(n=1500, seed=i, v_mps=8 + 3 * i) for i in range(3)]
         _fitted[name] = obs.fit(train, [turning_recording(n=500, seed=9)])
     return _fitted[name]
@@ -55,7 +61,7 @@ def drives(draw):
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(rec=drives())
 def test_any_finite_input_gives_finite_output(name, rec):
-    obs = fitted(name)
+    obs = Monitored(fitted(name))
     obs.reset()
     for s in rec.samples():
         out = obs.step(s)
@@ -67,7 +73,7 @@ def test_any_finite_input_gives_finite_output(name, rec):
 
 @pytest.mark.parametrize("name", OBSERVERS)
 def test_standstill_and_reverse_are_finite(name):
-    obs = fitted(name)
+    obs = Monitored(fitted(name))
     rec = turning_recording(n=400, v_mps=12.0)
     v = np.concatenate([np.linspace(12, 0, 150), np.zeros(100), np.linspace(0, -4, 150)])
     chans = dict(rec.channels)
@@ -91,32 +97,76 @@ def _with_dropouts(rec: Recording) -> Recording:
     return Recording(rec.t_s, chans, rec.meta)
 
 
+#: Where :func:`_with_dropouts` puts a non-finite value into an input the observers read.
+DROPOUTS = np.zeros(400, dtype=bool)
+DROPOUTS[[0, 1, 300, 200, 250, 60, 61, 62, 380]] = True
+DROPOUTS[120:135] = True
+
+
 @pytest.mark.parametrize("name", OBSERVERS)
 def test_batch_over_dropouts_equals_streaming(name):
     """A log with non-finite samples is estimated in batch (the observer runs over the finite
     samples only) and gives what streaming gives: held estimate, σ NaN, invalid (to the bit
     for the physics observers; the networks' one-row and many-row matrix products may round
     differently, ≤ 1e-12 rad as in their own streaming tests)."""
-    obs = fitted(name)
+    obs = Monitored(fitted(name))
     rec = _with_dropouts(turning_recording(n=400, seed=3, v_mps=12.0))
     batch = obs.estimate(rec)
-    stream = obs.estimate_streaming(rec)
-    atol = 1e-12 if name in LEARNED else 0.0
-    np.testing.assert_allclose(batch.beta_rad, stream.beta_rad, rtol=0, atol=atol)
-    np.testing.assert_array_equal(batch.valid, stream.valid & ~(
-        (batch.diagnostics["input_faults"].astype(int) & obs.monitor_bits) != 0))
-    if stream.sigma_rad is not None:
-        np.testing.assert_array_equal(batch.sigma_rad, stream.sigma_rad)
+    streamed = stream(obs, rec)
+    atol = 1e-12 if observer_traits(name).learned else 0.0
+    np.testing.assert_allclose(batch.beta_rad, streamed.beta_rad, rtol=0, atol=atol)
+    np.testing.assert_array_equal(batch.valid, streamed.valid)
+    if streamed.sigma_rad is not None:
+        np.testing.assert_array_equal(batch.sigma_rad, streamed.sigma_rad)
     else:
         assert batch.sigma_rad is None
-    skipped = ~np.isfinite(rec.matrix([c for c in rec.names if c in PAPER_INPUTS])).all(axis=1)
-    if name != "kinematic":  # β_kin reads only δ: the others skip every non-finite sample
-        assert not batch.valid[skipped].any()
+    faults = batch.diagnostics["input_faults"].astype(int)
+    np.testing.assert_array_equal((faults & NONFINITE) != 0, DROPOUTS)
+    if name == "kinematic":  # β_kin reads only δ: it skips the non-finite δ only
+        skipped = ~np.isfinite(rec["steer_angle_rad"])
+    else:
+        skipped = DROPOUTS
+    for est in (batch, streamed):
+        assert not est.valid[DROPOUTS].any()  # a non-finite input is a fault for every one
+        assert not est.valid[skipped].any() and np.all(np.isnan(est.sigma_rad[skipped])
+                                                       if est.sigma_rad is not None else True)
+        held = np.flatnonzero(skipped)
+        held = held[held > 0]
+        prev = np.array([max((j for j in range(i) if not skipped[j]), default=-1) for i in held])
+        expect = np.where(prev >= 0, est.beta_rad[np.maximum(prev, 0)], 0.0)
+        np.testing.assert_array_equal(est.beta_rad[held], expect)
+    if name != "kinematic":
         assert batch.beta_rad[0] == 0.0 and batch.beta_rad[121] == batch.beta_rad[119]
 
 
+@pytest.mark.parametrize("name", OBSERVERS)
+def test_streaming_applies_the_input_monitor(name):
+    """A front-left wheel reading 30 % low on samples 150-249 (not a speed wheel of this
+    front-driven car, so the speed and every other check are unaffected): the monitor flags
+    exactly those samples; the monitored stream and batch mark them invalid (where the
+    observer's ``monitor_bits`` include the fault), a raw stream of the observer does not."""
+    span = np.zeros(400, dtype=bool)
+    span[150:250] = True
+    rec = turning_recording(n=400, seed=3, v_mps=12.0)
+    w = np.array(rec["wheel_speed_fl_mps"])
+    w[span] *= 0.7
+    rec = rec.with_channels(wheel_speed_fl_mps=w)
+    obs = fitted(name)
+    raw = stream(obs, rec)
+    streamed = stream(Monitored(obs), rec)
+    batch = Monitored(obs).estimate(rec)
+    faults = batch.diagnostics["input_faults"].astype(int)
+    np.testing.assert_array_equal(faults != 0, span)
+    np.testing.assert_array_equal(faults[span], WHEEL_SPEED)
+    expected = raw.valid & ~span if obs.monitor_bits & WHEEL_SPEED else raw.valid
+    np.testing.assert_array_equal(streamed.valid, expected)
+    np.testing.assert_array_equal(batch.valid, expected)
+    np.testing.assert_array_equal(streamed.beta_rad, raw.beta_rad)
+    assert raw.valid[span].any(), "the observer itself must not see this fault"
+
+
 def test_a_log_without_any_finite_sample_holds_zero():
-    obs = fitted("ekf-dbm")
+    obs = Monitored(fitted("ekf-dbm"))
     rec = turning_recording(n=50)
     est = obs.estimate(rec.with_channels(ay_mps2=np.full(50, np.nan)))
     assert np.all(est.beta_rad == 0.0) and not est.valid.any()

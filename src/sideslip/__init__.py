@@ -4,64 +4,90 @@ Implements Bou Ghosn, Nolte, Polack, de La Fortelle, "A Robust Hybrid Observer f
 Angle Estimation": the hybrid MLP observer, its baselines (kinematic bicycle, EKF on the dynamic
 bicycle model, hybrid GRU) and the evaluation protocol, on simulated and real logs.
 
-Data flow: sources (simulator, readers) -> :class:`Recording` -> observers -> training ->
-evaluation -> report / CLI / export.
+Data flow: sources (simulator, readers) -> :class:`Recording` -> observers (trained by the
+``training`` leaf) -> evaluation -> report / CLI / export; see ``docs/architecture.md``.
 """
 
 from __future__ import annotations
 
+import importlib
+from typing import TYPE_CHECKING, Any
+
 __version__ = "0.1.0"
 
-from .errors import (
-    ArtifactError,
-    ChannelMissingError,
-    ConfigError,
-    MappingError,
-    NonFiniteError,
-    NotFittedError,
-    ReaderError,
-    SideslipError,
-    SignalError,
-    SimulationError,
-    TimeBaseError,
-    UnitError,
-    VehicleError,
-)
-from .evaluation import (
-    EvaluationResult,
-    ProtocolConfig,
-    SplitConfig,
-    error_stats,
-    run_protocol,
-    split_recordings,
-)
-from .frames import sideslip_from_velocity
-from .observers import (
-    Estimate,
-    KinematicObserver,
-    Observer,
-    StepResult,
-    kinematic_sideslip,
-    load_observer,
-    make_observer,
-    observer_names,
-)
-from .signals import CHANNELS, Recording, RecordingMeta, validate
-from .vehicle import PRESETS, VehicleParams, get_vehicle
+# The public API, imported on first use (PEP 562): importing one light module of the package
+# (``sideslip.errors``, the ONNX runtime ``sideslip.export.runtime``) must not pull in numba,
+# scipy or torch.
+_EXPORTS: dict[str, str] = {
+    **{name: "sideslip.errors" for name in (
+        "ArtifactError", "ChannelMissingError", "ConfigError", "MappingError", "NonFiniteError",
+        "NotFittedError", "ReaderError", "SideslipError", "SignalError", "SimulationError",
+        "TimeBaseError", "UnitError", "VehicleError")},
+    **{name: "sideslip.evaluation" for name in (
+        "EvaluationResult", "ProtocolConfig", "SplitConfig", "error_stats", "run_protocol",
+        "split_recordings")},
+    "sideslip_from_velocity": "sideslip.frames",
+    **{name: "sideslip.observers" for name in (
+        "Estimate", "KinematicObserver", "Monitored", "Observer", "StepResult",
+        "kinematic_sideslip", "load_observer", "make_observer", "observer_names")},
+    **{name: "sideslip.signals" for name in ("CHANNELS", "Recording", "RecordingMeta", "validate")},
+    **{name: "sideslip.vehicle" for name in ("PRESETS", "VehicleParams", "get_vehicle")},
+    **{name: "sideslip.io" for name in ("read", "load")},
+}
 
-__all__ = [
-    "CHANNELS", "PRESETS", "ArtifactError", "ChannelMissingError", "ConfigError", "Estimate",
-    "EvaluationResult", "KinematicObserver", "MappingError", "NonFiniteError", "NotFittedError",
-    "Observer", "ProtocolConfig", "ReaderError", "Recording", "RecordingMeta", "SideslipError",
-    "SignalError", "SimulationError", "SplitConfig", "StepResult", "TimeBaseError", "UnitError",
-    "VehicleError", "VehicleParams", "__version__", "error_stats", "get_vehicle",
-    "kinematic_sideslip", "load_observer", "make_observer", "observer_names", "read",
-    "run_protocol", "sideslip_from_velocity", "split_recordings", "validate",
-]
+__all__ = sorted([*_EXPORTS, "__version__"])
 
 
-def read(path, **kwargs):  # noqa: ANN001, ANN201 - thin re-export, documented in io.read
-    """Read any supported log into a list of recordings (see :func:`sideslip.io.read`)."""
-    from .io import read as _read
+def __getattr__(name: str) -> Any:
+    try:
+        module = _EXPORTS[name]
+    except KeyError:
+        raise AttributeError(f"module 'sideslip' has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
 
-    return _read(path, **kwargs)
+
+def __dir__() -> list[str]:
+    return __all__
+
+
+if TYPE_CHECKING:  # what the names are, for type checkers and IDEs
+    from .errors import (
+        ArtifactError,
+        ChannelMissingError,
+        ConfigError,
+        MappingError,
+        NonFiniteError,
+        NotFittedError,
+        ReaderError,
+        SideslipError,
+        SignalError,
+        SimulationError,
+        TimeBaseError,
+        UnitError,
+        VehicleError,
+    )
+    from .evaluation import (
+        EvaluationResult,
+        ProtocolConfig,
+        SplitConfig,
+        error_stats,
+        run_protocol,
+        split_recordings,
+    )
+    from .frames import sideslip_from_velocity
+    from .io import load, read
+    from .observers import (
+        Estimate,
+        KinematicObserver,
+        Monitored,
+        Observer,
+        StepResult,
+        kinematic_sideslip,
+        load_observer,
+        make_observer,
+        observer_names,
+    )
+    from .signals import CHANNELS, Recording, RecordingMeta, validate
+    from .vehicle import PRESETS, VehicleParams, get_vehicle

@@ -1,4 +1,5 @@
-"""Evaluation: metrics, the split, and the protocol every observer goes through."""
+"""Evaluation: metrics, the split, the protocol every observer goes through, and model
+selection (grid search on the validation part)."""
 
 from .metrics import ErrorStats, error_stats
 from .protocol import (
@@ -10,6 +11,7 @@ from .protocol import (
     run_protocol,
     score,
 )
+from .selection import PAPER_GRID, TuneResult, grid_search, parse_grid
 from .split import (
     DYNAMIC_AY_MPS2,
     GUARD,
@@ -23,7 +25,8 @@ from .split import (
 )
 
 __all__ = [
-    "DYNAMIC_AY_MPS2", "GUARD", "SCENARIOS", "TEST", "TRAIN", "VALIDATION", "DatasetSplit",
-    "ErrorStats", "EvaluationResult", "ProtocolConfig", "RecordingSplit", "SegmentResult",
-    "SplitConfig", "closest_segment", "error_stats", "run_protocol", "score", "split_recordings",
+    "DYNAMIC_AY_MPS2", "GUARD", "PAPER_GRID", "SCENARIOS", "TEST", "TRAIN", "VALIDATION",
+    "DatasetSplit", "ErrorStats", "EvaluationResult", "ProtocolConfig", "RecordingSplit",
+    "SegmentResult", "SplitConfig", "TuneResult", "closest_segment", "error_stats",
+    "grid_search", "parse_grid", "run_protocol", "score", "split_recordings",
 ]

@@ -22,7 +22,14 @@ from typing import Any
 
 import numpy as np
 
-from ..observers.base import Estimate, Observer, make_observer
+from ..observers import (
+    Estimate,
+    Monitored,
+    make_observer,
+    observer_config,
+    observer_label,
+    observer_names,
+)
 from ..signals.derived import smoothed_abs_ay, usable_reference
 from ..signals.recording import Recording
 from ..units import G_MPS2
@@ -30,18 +37,6 @@ from ..vehicle.presets import VehicleParams
 from .metrics import error_stats
 from .protocol import EvaluationResult, ProtocolConfig, SegmentResult, closest_segment, score
 from .split import TEST, DatasetSplit, split_recordings
-
-#: Observers of the paper's comparison, in the order of its tables, plus our additions.
-OBSERVERS: tuple[str, ...] = ("kinematic", "ekf-dbm", "hybrid-gru", "hybrid-mlp",
-                              "hybrid-mlp-stage1")
-LABELS = {
-    "kinematic": "Kinematic (eq. 1)",
-    "ekf-dbm": "DBM EKF [Reina]",
-    "hybrid-gru": "Hybrid GRU [Graber]",
-    "hybrid-mlp": "Hybrid MLP (ours)",
-    "hybrid-mlp-stage1": "Hybrid MLP, β_kin in stage 1",
-}
-LEARNED = ("hybrid-mlp", "hybrid-mlp-stage1", "hybrid-gru")
 
 
 def mu_label(mu: float) -> str:
@@ -54,7 +49,8 @@ def mu_label(mu: float) -> str:
 @dataclass(frozen=True)
 class BenchmarkConfig:
     preset: str = "paper"
-    observers: tuple[str, ...] = OBSERVERS
+    #: Observers of the paper's comparison, in the order of its tables, plus our additions.
+    observers: tuple[str, ...] = field(default_factory=observer_names)
     protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
     normal_target_g: float = 0.35
     dynamic_target_g: float = 0.85
@@ -106,7 +102,7 @@ class BenchmarkResult:
             obs[name] = d
         return {
             "observers": obs,
-            "labels": {k: LABELS.get(k, k) for k in self.results},
+            "labels": {k: observer_label(k) for k in self.results},
             "maneuvers": {k: (None if s is None else {
                 "recording": s.recording, "block": s.block, "t0_s": s.t0_s, "t1_s": s.t1_s,
                 "max_ay_g": s.max_ay_g}) for k, s in self.maneuvers.items()},
@@ -170,10 +166,6 @@ def _per_mu(split: DatasetSplit, estimates: Sequence[Estimate],
     return {k: _stats4(error_stats(np.concatenate(v)).to_dict()) for k, v in sorted(groups.items())}
 
 
-def _observer_kwargs(name: str, preset: str) -> dict[str, Any]:
-    return {"preset": preset} if name in LEARNED else {}
-
-
 def _largest_rise(t: np.ndarray, beta: np.ndarray, window_s: float = 6.0) -> tuple[int, int]:
     """Index span of the largest |Δβ| within ``window_s`` (paper Fig. 6)."""
     dt = float(np.median(np.diff(t))) if t.size > 1 else 0.02
@@ -225,7 +217,7 @@ def run_benchmark(recordings: Sequence[Recording], vehicle: VehicleParams,
     n_all = sum(len(r) for r in recordings)
     for name in cfg.observers:
         say(f"[{name}] fitting on the training split")
-        obs: Observer = make_observer(name, vehicle, **_observer_kwargs(name, cfg.preset))
+        obs = Monitored(make_observer(name, vehicle, **observer_config(name, cfg.preset)))
         t0 = time.perf_counter()
         obs.fit(split.train, split.validation)
         fit_s = time.perf_counter() - t0
@@ -234,7 +226,7 @@ def run_benchmark(recordings: Sequence[Recording], vehicle: VehicleParams,
         est_s = time.perf_counter() - t0
         timings[name] = {"fit_s": fit_s, "estimate_s": est_s,
                          "estimate_samples_per_s": n_all / est_s if est_s > 0 else float("inf")}
-        infos[name] = obs.describe() if hasattr(obs, "describe") else {}
+        infos[name] = obs.describe()
         res = score(name, split, ests, config=pc, part="test", data=str(data_info or ""),
                     timings=timings[name], observer_info=infos[name])
         results[name] = res

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import SideslipError
-from ..observers.base import Estimate, Observer
+from ..observers import Estimate, Monitored, Observer
 from ..signals.derived import MIN_SPEED_MPS, smoothed_abs_ay, usable_reference
 from ..signals.recording import Recording
 from ..units import G_MPS2
@@ -152,32 +152,33 @@ def score(observer_name: str, split: DatasetSplit, estimates: Sequence[Estimate]
                             dict(timings or {}), dict(observer_info or {}))
 
 
-def run_protocol(observer: Observer, recordings: Sequence[Recording], *,
+def run_protocol(observer: Observer | Monitored, recordings: Sequence[Recording], *,
                  config: ProtocolConfig | None = None, part: str = "test", fit: bool = True,
                  data: str = "", split: DatasetSplit | None = None,
                  log: Callable[[str], None] | None = None) -> EvaluationResult:
-    """Split ``recordings``, fit ``observer`` on the training part, score ``part``.
+    """Split ``recordings``, fit ``observer`` on the training part, score its monitored
+    estimates (:class:`~sideslip.observers.Monitored`) on ``part``.
 
     ``part="all"`` scores every sample (only meaningful for observers that learn nothing).
     """
     cfg = config or ProtocolConfig()
     sp = split or split_recordings(recordings, cfg.split)
+    monitored = Monitored.wrap(observer)
     timings: dict[str, float] = {}
     if fit:
         t0 = time.perf_counter()
-        observer.fit(sp.train, sp.validation)
+        monitored.fit(sp.train, sp.validation)
         timings["fit_s"] = time.perf_counter() - t0
         if log:
-            log(f"fitted {observer.name} in {timings['fit_s']:.1f} s")
+            log(f"fitted {monitored.name} in {timings['fit_s']:.1f} s")
     t0 = time.perf_counter()
-    estimates = [observer.estimate(rs.recording) for rs in sp.recordings]
+    estimates = [monitored.estimate(rs.recording) for rs in sp.recordings]
     dt = time.perf_counter() - t0
     n = sum(len(rs.recording) for rs in sp.recordings)
     timings["estimate_s"] = dt
     timings["estimate_samples_per_s"] = n / dt if dt > 0 else float("inf")
-    info = observer.describe() if hasattr(observer, "describe") else {}
-    return score(observer.name, sp, estimates, config=cfg, part=part, data=data,
-                 timings=timings, observer_info=info)
+    return score(monitored.name, sp, estimates, config=cfg, part=part, data=data,
+                 timings=timings, observer_info=monitored.describe())
 
 
 def closest_segment(result: EvaluationResult, target_ay_g: float,

@@ -1,18 +1,24 @@
-"""Observers: the common interface, the kinematic model, filters and learned observers."""
+"""Observers: the common interface, the monitoring wrapper, the registry, the kinematic model,
+filters and learned observers."""
 
-from .base import (
-    Estimate,
-    Observer,
-    StepResult,
+from .base import Estimate, Observer, StepResult, check_compatible
+from .kinematic import KinematicObserver, kinematic_sideslip, kinematic_sideslip_for
+from .monitoring import Monitored, input_faults, stream
+from .registry import (
+    ObserverTraits,
     load_observer,
     make_observer,
     observer_class,
+    observer_config,
+    observer_label,
     observer_names,
+    observer_traits,
+    training_presets,
 )
-from .kinematic import KinematicObserver, kinematic_sideslip, kinematic_sideslip_for
 
 __all__ = [
-    "Estimate", "KinematicObserver", "Observer", "StepResult", "kinematic_sideslip",
-    "kinematic_sideslip_for", "load_observer", "make_observer", "observer_class",
-    "observer_names",
+    "Estimate", "KinematicObserver", "Monitored", "Observer", "ObserverTraits", "StepResult",
+    "check_compatible", "input_faults", "kinematic_sideslip", "kinematic_sideslip_for",
+    "load_observer", "make_observer", "observer_class", "observer_config", "observer_label",
+    "observer_names", "observer_traits", "stream", "training_presets",
 ]

@@ -26,8 +26,7 @@ from .base import Estimate, Observer, StepResult
 def kinematic_sideslip_scalar(steer_angle_rad: float, lf_m: float, lr_m: float) -> float:
     """β_kin = atan(lr·tan δ / (lf + lr)) of one angle, rad (paper eq. 1): the formula's one
     home. Compiled, so that the EKF kernel calls the very same machine code as
-    :func:`kinematic_sideslip` (batch and streaming then agree to the bit); from Python it
-    costs one numba dispatch (≈ 0.3 µs)."""
+    :func:`kinematic_sideslip` (batch and streaming then agree to the bit)."""
     return math.atan(lr_m * math.tan(steer_angle_rad) / (lf_m + lr_m))
 
 
@@ -65,7 +64,7 @@ class KinematicObserver(Observer):
     def input_channels(self) -> tuple[str, ...]:
         return ("steer_angle_rad",)
 
-    def _estimate(self, recording: Recording) -> Estimate:
+    def _estimate(self, recording: Recording, faults: NDArray[np.int32]) -> Estimate:
         d = recording["steer_angle_rad"]
         beta = kinematic_sideslip_for(self.vehicle, d)
         return Estimate(recording.t_s, beta, valid=np.isfinite(beta), observer=self.name)
@@ -73,7 +72,7 @@ class KinematicObserver(Observer):
     def _reset(self) -> None:
         pass
 
-    def _step(self, sample: Mapping[str, float]) -> StepResult:
+    def _step(self, sample: Mapping[str, float], faults: int) -> StepResult:
         v = self.vehicle
         b = kinematic_sideslip_scalar(float(sample["steer_angle_rad"]), v.lf_m, v.lr_m)
         return StepResult(b, math.nan, math.isfinite(b))

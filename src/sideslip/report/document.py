@@ -9,7 +9,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from ..evaluation.benchmark import LABELS, BenchmarkResult
+from ..evaluation.benchmark import BenchmarkResult
+from ..observers import observer_label
 from .figures import all_figures
 
 #: The paper's Tables II-IV, MAE in mrad.
@@ -70,7 +71,7 @@ def markdown(res: BenchmarkResult, js: dict[str, Any], figs: dict[str, Path]) ->
                 lines.append(f"\nSegment `{m['recording']}` t = {m['t0_s']:.1f}–{m['t1_s']:.1f} "
                              f"s, max |ay| = {m['max_ay_g']:.2f} g (the scored test block "
                              f"closest to the paper's {0.35 if scen == 'normal' else 0.85} g).\n")
-        lines.append("| MAE (mrad) | " + " | ".join(LABELS.get(n, n) for n in names)
+        lines.append("| MAE (mrad) | " + " | ".join(observer_label(n) for n in names)
                      + " | reference noise floor |")
         lines.append("|---|" + "---|" * (len(names) + 1))
         lines.append("| this run | " + " | ".join(
@@ -85,11 +86,11 @@ def markdown(res: BenchmarkResult, js: dict[str, Any], figs: dict[str, Path]) ->
               "| observer | MAE (mrad) | RMSE (mrad) | max (mrad) | n |", "|---|---|---|---|---|"]
     for n in names:
         o = js["observers"][n]["overall"]
-        lines.append(f"| {LABELS.get(n, n)} | {_f(o['mae_mrad'])} | {_f(o['rmse_mrad'])} | "
+        lines.append(f"| {observer_label(n)} | {_f(o['mae_mrad'])} | {_f(o['rmse_mrad'])} | "
                      f"{_f(o['max_mrad'], 1)} | {o['n']} |")
     lines += ["", "## MAE per |ay| bin (mrad)", ""]
     bins = js["bins"][names[0]]
-    lines.append("| |ay| (g) | " + " | ".join(LABELS.get(n, n) for n in names) + " | n |")
+    lines.append("| |ay| (g) | " + " | ".join(observer_label(n) for n in names) + " | n |")
     lines.append("|---|" + "---|" * (len(names) + 1))
     for i, b in enumerate(bins):
         row = [f"{b['ay_lo_g']:.1f}–{b['ay_hi_g']:.1f}"]
@@ -99,7 +100,7 @@ def markdown(res: BenchmarkResult, js: dict[str, Any], figs: dict[str, Path]) ->
         lines.append("| " + " | ".join(row) + f" | {b['n']} |")
     lines += ["", "## MAE per road surface (mrad)", ""]
     surfaces = sorted({k for v in js["per_mu"].values() for k in v})
-    lines.append("| surface | " + " | ".join(LABELS.get(n, n) for n in names) + " | n |")
+    lines.append("| surface | " + " | ".join(observer_label(n) for n in names) + " | n |")
     lines.append("|---|" + "---|" * (len(names) + 1))
     for s in surfaces:
         nrow = js["per_mu"][names[0]].get(s, {}).get("n", 0)
@@ -109,7 +110,7 @@ def markdown(res: BenchmarkResult, js: dict[str, Any], figs: dict[str, Path]) ->
               "|---|---|---|---|"]
     for n in names:
         t = js["timings"][n]
-        lines.append(f"| {LABELS.get(n, n)} | {t['fit_s']:.1f} | {t['estimate_s']:.2f} | "
+        lines.append(f"| {observer_label(n)} | {t['fit_s']:.1f} | {t['estimate_s']:.2f} | "
                      f"{t['estimate_samples_per_s']:.3g} |")
     lines += ["", f"Reference noise floor: σ ≈ {_f(nf.get('sigma_mrad'))} mrad, MAE floor ≈ "
               f"{_f(nf.get('mae_floor_mrad'))} mrad ({nf.get('method')}).", ""]

@@ -5,6 +5,7 @@ Results in, PNG files out: no estimation or scoring happens here.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -14,25 +15,27 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ..evaluation.benchmark import LABELS, BenchmarkResult, ManeuverTrace  # noqa: E402
+from ..evaluation.benchmark import BenchmarkResult, ManeuverTrace  # noqa: E402
+from ..observers import observer_label, observer_names, observer_traits  # noqa: E402
 from ..units import G_MPS2, rad_to_deg  # noqa: E402
 
-STYLE = {
-    "reference": {"color": "black", "lw": 2.0, "label": "Reference"},
-    "kinematic": {"color": "tab:gray", "ls": "--", "lw": 1.2},
-    "ekf-dbm": {"color": "tab:orange", "lw": 1.2},
-    "hybrid-gru": {"color": "tab:green", "lw": 1.2},
-    "hybrid-mlp": {"color": "tab:blue", "lw": 1.6},
-    "hybrid-mlp-stage1": {"color": "tab:purple", "ls": ":", "lw": 1.2},
-}
+REFERENCE_STYLE = {"color": "black", "lw": 2.0, "label": "Reference"}
+#: Line colours of the registered observers, in registry order.
+COLORS = ("tab:gray", "tab:orange", "tab:green", "tab:blue", "tab:purple", "tab:brown",
+          "tab:pink", "tab:olive", "tab:cyan")
 FIGSIZE = (7.0, 3.6)
 DPI = 130
 
 
 def _style(name: str) -> dict[str, Any]:
-    st = dict(STYLE.get(name, {"lw": 1.2}))
-    st.setdefault("label", LABELS.get(name, name))
-    return st
+    """Line style of an observer: its registry colour, dashed for the physics observers."""
+    if name == "reference":
+        return dict(REFERENCE_STYLE)
+    names = observer_names()
+    if name not in names:
+        return {"lw": 1.2, "label": name}
+    return {"color": COLORS[names.index(name) % len(COLORS)], "lw": 1.2,
+            "ls": "-" if observer_traits(name).learned else "--", "label": observer_label(name)}
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
@@ -42,7 +45,7 @@ def _save(fig: plt.Figure, path: Path) -> Path:
     return path
 
 
-def _beta_plot(tr: ManeuverTrace, sl: slice, names: list[str], title: str, path: Path,
+def _beta_plot(tr: ManeuverTrace, sl: slice, names: Sequence[str], title: str, path: Path,
                mark: int | None = None) -> Path:
     fig, ax = plt.subplots(figsize=FIGSIZE)
     t = tr.t_s[sl] - tr.t_s[0]

@@ -1,8 +1,9 @@
 """Grid search over layer sizes (paper Section V-B: "A grid search was performed to choose the
 sizes of the layers"), selected on the validation part of the training split only.
 
-Each grid point trains a fresh observer on ``train`` and scores the MAE of β̂ on the usable
-samples (reference speed ≥ 3 m/s) of ``validation``; the lowest wins. The test split is never
+Each grid point trains a fresh observer on ``train`` and scores the MAE of its monitored β̂
+(:class:`~sideslip.observers.Monitored`, as the evaluation protocol scores it) on the usable
+samples (reference speed ≥ ``MIN_SPEED_MPS``) of ``validation``; the lowest wins. The test split is never
 seen. Backends:
 
 * ``"sequential"`` (default): one point after the other in this process.
@@ -26,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
+from ..observers import Monitored, Observer, make_observer
 from ..signals.derived import MIN_SPEED_MPS, usable_reference
 from ..signals.recording import Recording
 from ..vehicle.presets import VehicleParams, get_vehicle
@@ -65,14 +67,15 @@ def _jsonable(params: Mapping[str, Any]) -> dict[str, Any]:
     return {k: list(v) if isinstance(v, tuple) else v for k, v in params.items()}
 
 
-def validation_mae_mrad(observer: Any, validation: Sequence[Recording],
+def validation_mae_mrad(observer: Observer | Monitored, validation: Sequence[Recording],
                         min_speed_mps: float = MIN_SPEED_MPS) -> float:
-    """MAE of β̂ over the usable samples of ``validation``, mrad."""
+    """MAE of the monitored β̂ over the usable samples of ``validation``, mrad."""
+    monitored = Monitored.wrap(observer)
     errs = []
     for r in validation:
         m = usable_reference(r, min_speed_mps)
         if m.any():
-            errs.append(observer.estimate(r).beta_rad[m] - r["beta_ref_rad"][m])
+            errs.append(monitored.estimate(r).beta_rad[m] - r["beta_ref_rad"][m])
     if not errs:
         raise ConfigError("the validation recordings have no usable samples (reference speed "
                           f"≥ {min_speed_mps} m/s); cannot select on them")
@@ -142,8 +145,6 @@ def grid_search(train: Sequence[Recording], validation: Sequence[Recording],
     ``grid`` maps constructor keywords to candidate values (default :data:`PAPER_GRID`);
     ``base_config`` holds the other keywords (e.g. ``{"preset": "paper"}``).
     """
-    from ..observers.base import make_observer
-
     if not validation:
         raise ConfigError("grid search needs validation recordings (the validation part of "
                           "the training split); the test split must not be used for selection")

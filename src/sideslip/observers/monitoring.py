@@ -1,0 +1,285 @@
+"""The shared input monitor around any observer: validity, non-finite samples, hold-last.
+
+:class:`Monitored` wraps anything that estimates and steps like an
+:class:`~sideslip.observers.Observer` (a Python observer, the ONNX runtime) and adds, in batch
+and streaming alike:
+
+* the input monitor (:mod:`sideslip.signals.monitor`): its fault bits per sample are passed
+  to the wrapped observer as ``faults`` and returned in ``diagnostics["input_faults"]``
+  (plus :data:`~sideslip.signals.monitor.FILLED` on samples a reader interpolated, batch
+  only);
+* validity: a sample is invalid where the observer says so or where a fault bit of its
+  ``monitor_bits`` is set;
+* non-finite inputs: a sample with a non-finite input is not given to the observer (its state
+  does not advance over it); it holds the last estimate (0 before the first), σ NaN, invalid.
+  So batch and streaming agree, and a log with dropouts is still estimated in batch.
+
+:func:`stream` runs ``reset`` + ``step`` over every sample of a recording.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any, Protocol, Self
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..signals.monitor import FILLED, NONFINITE, InputMonitor
+from ..signals.recording import Recording
+from ..signals.schema import IN_CAR, OBSERVER_RATE_HZ, WHEEL_SPEEDS
+from ..vehicle.presets import VehicleParams
+from .base import Estimate, FloatArray, Observer, StepResult, not_fitted_error
+
+
+class Monitorable(Protocol):
+    """What :class:`Monitored` needs of the object it wraps."""
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def vehicle(self) -> VehicleParams: ...
+
+    @property
+    def monitor_bits(self) -> int: ...
+
+    def input_channels(self) -> tuple[str, ...]: ...
+
+    def estimate(self, recording: Recording,
+                 faults: NDArray[np.int32] | None = None) -> Estimate: ...
+
+    def reset(self) -> None: ...
+
+    def step(self, sample: Mapping[str, float], faults: int = 0) -> StepResult: ...
+
+
+class Streamable(Protocol):
+    """What :func:`stream` needs: a name, ``reset`` and ``step(sample)``."""
+
+    @property
+    def name(self) -> str: ...
+
+    def reset(self) -> None: ...
+
+    def step(self, sample: Mapping[str, float]) -> StepResult: ...
+
+
+def monitored_channels(names: Iterable[str]) -> bool:
+    """Whether channels ``names`` carry what the input monitor reads (ax, ay, yaw rate, δ and
+    the four wheel speeds or ``speed_mps``); without them no sample is monitored."""
+    have = set(names)
+    speed = set(WHEEL_SPEEDS) <= have or "speed_mps" in have
+    return speed and {"ax_mps2", "ay_mps2", "yaw_rate_radps", "steer_angle_rad"} <= have
+
+
+def input_faults(vehicle: VehicleParams, recording: Recording) -> NDArray[np.int32]:
+    """The input monitor's fault bits per sample of ``recording`` (zeros where it lacks the
+    monitored channels), with :data:`~sideslip.signals.monitor.FILLED` on samples a reader
+    interpolated."""
+    if not monitored_channels(recording.names):
+        flags = np.zeros(len(recording), dtype=np.int32)
+    else:
+        flags = InputMonitor(vehicle, recording.meta.rate_hz).flags(recording)
+    if recording.meta.filled_spans:
+        flags = flags | np.where(recording.meta.filled_mask(recording.t_s), FILLED, 0)
+    return flags.astype(np.int32)
+
+
+class _NoMonitor:
+    """Stands in for the input monitor on a stream without the channels it needs."""
+
+    def prepare(self, sample: Mapping[str, float]) -> tuple[str, ...]:
+        return ()
+
+    def step(self, sample: Mapping[str, float]) -> int:
+        return 0
+
+
+class Monitored:
+    """``observer`` with the shared input monitor, validity and hold-last (module docstring).
+
+    ``estimate(recording)``, ``reset()`` and ``step(sample)`` give the monitored numbers; the
+    wrapped object stays reachable as :attr:`observer`. The other members of an
+    :class:`~sideslip.observers.Observer` (fitting, persistence, description) are forwarded.
+    """
+
+    def __init__(self, observer: Monitorable) -> None:
+        self.observer = observer
+        self._monitor: InputMonitor | _NoMonitor | None = None  # made by the first step
+        self._last_beta = 0.0
+        #: Channels the observer reads that the stream's monitor does not check for finiteness.
+        self._unchecked: tuple[str, ...] = ()
+        self._observer_step = observer.step
+        self._monitor_bits = observer.monitor_bits
+
+    @classmethod
+    def wrap(cls, observer: Monitorable | Monitored) -> Monitored:
+        """``observer`` itself when it is monitored already, else ``Monitored(observer)``."""
+        return observer if isinstance(observer, Monitored) else cls(observer)
+
+    # ------------------------------------------------------------ what the observer is
+    @property
+    def name(self) -> str:
+        return self.observer.name
+
+    @property
+    def vehicle(self) -> VehicleParams:
+        return self.observer.vehicle
+
+    @property
+    def monitor_bits(self) -> int:
+        return self._monitor_bits
+
+    def input_channels(self) -> tuple[str, ...]:
+        return self.observer.input_channels()
+
+    def _model(self, what: str) -> Observer:
+        obs = self.observer
+        if not isinstance(obs, Observer):
+            raise TypeError(f"{type(obs).__name__} is not a sideslip Observer: it has no {what}")
+        return obs
+
+    @property
+    def needs_fit(self) -> bool:
+        return isinstance(self.observer, Observer) and self.observer.needs_fit
+
+    @property
+    def is_fitted(self) -> bool:
+        return not isinstance(self.observer, Observer) or self.observer.is_fitted
+
+    @property
+    def training_info(self) -> dict[str, Any]:
+        return self._model("training_info").training_info
+
+    def fit(self, train: Sequence[Recording],
+            validation: Sequence[Recording] | None = None) -> Self:
+        self._model("fit").fit(train, validation)
+        return self
+
+    def get_config(self) -> dict[str, Any]:
+        return self._model("get_config").get_config()
+
+    def describe(self) -> dict[str, Any]:
+        return self.observer.describe() if isinstance(self.observer, Observer) else {}
+
+    def save(self, path: str | Path, *, training: dict[str, Any] | None = None) -> Path:
+        return self._model("save").save(path, training=training)
+
+    # ------------------------------------------------------------ batch
+    def _read_channels(self, names: Iterable[str]) -> list[str]:
+        """The channels the observer reads; all in-car channels of ``names`` if it does not
+        say."""
+        chans = list(self.observer.input_channels())
+        return chans if chans else [n for n in names if n in IN_CAR]
+
+    def _rows_finite(self, recording: Recording) -> NDArray[np.bool_]:
+        """Samples whose inputs (the channels the observer reads) are all finite."""
+        ok = np.ones(len(recording), dtype=bool)
+        for c in self._read_channels(recording.names):
+            if c in recording:
+                ok &= np.isfinite(recording[c])
+        return ok
+
+    def estimate(self, recording: Recording) -> Estimate:
+        """β̂ over a whole recording with the monitor's verdict in ``valid`` and its bits in
+        ``diagnostics["input_faults"]``; samples with a non-finite input are skipped as
+        :meth:`step` skips them."""
+        if not self.is_fitted:
+            raise not_fitted_error(self.name)
+        flags = input_faults(self.vehicle, recording)
+        skip = ((flags & NONFINITE) != 0) | ~self._rows_finite(recording)
+        est = (self._estimate_skipping(recording, skip, flags) if skip.any()
+               else self.observer.estimate(recording, flags))
+        bad = (flags & self._monitor_bits) != 0
+        assert est.valid is not None
+        diags = dict(est.diagnostics)
+        diags["input_faults"] = flags.astype(np.float64)
+        return Estimate(est.t_s, est.beta_rad, est.sigma_rad, est.valid & ~bad, diags,
+                        observer=est.observer or self.name)
+
+    def _estimate_skipping(self, recording: Recording, skip: NDArray[np.bool_],
+                           flags: NDArray[np.int32]) -> Estimate:
+        """The observer's estimate over the samples not in ``skip`` (with their fault bits, in
+        order); skipped samples hold the last estimate (0 before the first), σ NaN, invalid;
+        diagnostics NaN there."""
+        keep = ~skip
+        n = len(recording)
+        last = np.maximum.accumulate(np.where(keep, np.arange(n), -1))
+        src = np.cumsum(keep) - 1  # row of the kept sub-recording for each kept sample
+        held = last >= 0
+        beta = np.zeros(n)
+        valid = np.zeros(n, dtype=bool)
+        sigma: FloatArray | None = None
+        diags: dict[str, Any] = {}
+        if keep.any():
+            sub = self.observer.estimate(Recording(
+                recording.t_s[keep], {k: v[keep] for k, v in recording.channels.items()},
+                recording.meta), flags[keep])
+            beta[held] = sub.beta_rad[src[last[held]]]
+            assert sub.valid is not None
+            valid[keep] = sub.valid
+            if sub.sigma_rad is not None:
+                sigma = np.full(n, np.nan)
+                sigma[keep] = sub.sigma_rad
+            for k, v in sub.diagnostics.items():
+                if np.shape(v) == (int(keep.sum()),):
+                    full = np.full(n, np.nan)
+                    full[keep] = v
+                    diags[k] = full
+        return Estimate(recording.t_s, beta, sigma, valid, diags, observer=self.name)
+
+    # ------------------------------------------------------------ streaming
+    def reset(self) -> None:
+        """Reset the streaming state (observer and input monitor) to the start of a drive."""
+        self.observer.reset()
+        self._monitor = None
+        self._last_beta = 0.0
+
+    def step(self, sample: Mapping[str, float]) -> StepResult:
+        """Process one sample (``{channel: value}`` incl. ``t_s``); return β̂ at that time.
+
+        A sample with a non-finite input is not passed to the observer: the last estimate is
+        held and flagged invalid."""
+        mon = self._monitor
+        if mon is None:
+            mon = self._start_stream(sample)
+        bits = mon.step(sample)
+        if bits & NONFINITE or (self._unchecked and not self._sample_finite(sample)):
+            return StepResult(self._last_beta, math.nan, False)
+        out = self._observer_step(sample, bits)
+        self._last_beta = out.beta_rad
+        if bits & self._monitor_bits:
+            return StepResult(out.beta_rad, out.sigma_rad, False)
+        return out if out.valid is True else StepResult(out.beta_rad, out.sigma_rad,
+                                                        bool(out.valid))
+
+    def _start_stream(self, sample: Mapping[str, float]) -> InputMonitor | _NoMonitor:
+        """The first step after a reset: the input monitor for this stream's channels, and
+        the channels whose finiteness it does not check (tested here on every step)."""
+        if not self.is_fitted:
+            raise not_fitted_error(self.name)
+        mon: InputMonitor | _NoMonitor = (InputMonitor(self.vehicle, OBSERVER_RATE_HZ)
+                                          if monitored_channels(sample) else _NoMonitor())
+        seen = set(mon.prepare(sample))
+        self._unchecked = tuple(c for c in self._read_channels(sample)
+                                if c in sample and c not in seen)
+        self._monitor = mon
+        return mon
+
+    def _sample_finite(self, sample: Mapping[str, float]) -> bool:
+        return all(math.isfinite(sample[c]) for c in self._unchecked)
+
+
+def stream(obj: Streamable, recording: Recording) -> Estimate:
+    """``obj.reset()`` then ``obj.step`` over every sample of ``recording``, as an
+    :class:`Estimate` (σ None when every step's σ is NaN)."""
+    obj.reset()
+    out = [obj.step(s) for s in recording.samples()]
+    beta = np.array([o.beta_rad for o in out], dtype=np.float64)
+    sigma = np.array([o.sigma_rad for o in out], dtype=np.float64)
+    valid = np.array([o.valid for o in out], dtype=bool)
+    return Estimate(recording.t_s, beta, None if np.all(np.isnan(sigma)) else sigma, valid,
+                    observer=obj.name)

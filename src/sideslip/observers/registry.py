@@ -1,0 +1,140 @@
+"""The one list of observers and their traits.
+
+Each observer is named here once, with what the rest of the package needs to know about it
+without importing it (torch is heavy and not needed for physics): the class ("module:Class",
+imported on first use), its label in reports, whether it is learned, exportable to ONNX or needs
+fitting, its training presets and the channels it reads. The command line's choices, the
+benchmark's list, the exporter's list and the report's labels are built from it.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..artifacts import load_artifact
+from ..errors import ConfigError
+from ..vehicle.presets import VehicleParams, get_vehicle
+from .base import Observer
+
+_LEARNED_CHANNELS = ("the paper's eight inputs: ax, ay, yaw rate, δ and the four wheel speeds "
+                     "(or speed_mps instead of the wheel speeds), plus β_kin")
+
+
+@dataclass(frozen=True)
+class ObserverTraits:
+    """What is known about a registered observer without importing it."""
+
+    name: str
+    #: "module:Class" of the observer.
+    target: str
+    #: Its name in tables and figures.
+    label: str
+    learned: bool
+    #: Whether :mod:`sideslip.export` can write it as an ONNX graph.
+    exportable: bool
+    #: Whether :meth:`~sideslip.observers.Observer.estimate` needs a prior ``fit``.
+    needs_fit: bool
+    #: "module:attribute" of its training presets (a dict name -> configuration); "" for
+    #: observers without training presets.
+    presets_target: str
+    #: The channels it reads, in words.
+    channels: str
+    #: Rough single-core cost of fitting and estimating, s per sample of the data set (for
+    #: the benchmark's up-front run-time estimate).
+    cost_s_per_sample: float = 1e-4
+
+    @property
+    def presets(self) -> tuple[str, ...]:
+        """Names of its training presets (``preset=`` of its constructor); () if none."""
+        if not self.presets_target:
+            return ()
+        return tuple(_resolve(self.presets_target, f"the presets of {self.name!r}"))
+
+
+#: In the order of the paper's tables, then our additions.
+_OBSERVERS: tuple[ObserverTraits, ...] = (
+    ObserverTraits("kinematic", "sideslip.observers.kinematic:KinematicObserver",
+                   "Kinematic (eq. 1)", learned=False, exportable=False, needs_fit=False,
+                   presets_target="", channels="steer_angle_rad", cost_s_per_sample=0.0),
+    ObserverTraits("ekf-dbm", "sideslip.observers.filters.ekf:EKFDBMObserver",
+                   "DBM EKF [Reina]", learned=False, exportable=False, needs_fit=False,
+                   presets_target="",
+                   channels="steer_angle_rad, ay_mps2, yaw_rate_radps and the speed (wheel "
+                            "speeds or speed_mps)", cost_s_per_sample=2e-5),
+    ObserverTraits("hybrid-gru", "sideslip.observers.learned.gru:HybridGRUObserver",
+                   "Hybrid GRU [Graber]", learned=True, exportable=True, needs_fit=True,
+                   presets_target="sideslip.training.config:GRU_PRESETS",
+                   channels=_LEARNED_CHANNELS, cost_s_per_sample=1.5e-4),
+    ObserverTraits("hybrid-mlp", "sideslip.observers.learned.mlp:HybridMLPObserver",
+                   "Hybrid MLP (ours)", learned=True, exportable=True, needs_fit=True,
+                   presets_target="sideslip.training.config:MLP_PRESETS",
+                   channels=_LEARNED_CHANNELS, cost_s_per_sample=3e-4),
+    ObserverTraits("hybrid-mlp-stage1", "sideslip.observers.learned.mlp:HybridMLPStage1Observer",
+                   "Hybrid MLP, β_kin in stage 1", learned=True, exportable=True,
+                   needs_fit=True, presets_target="sideslip.training.config:MLP_PRESETS",
+                   channels=_LEARNED_CHANNELS, cost_s_per_sample=3e-4),
+)
+_BY_NAME = {t.name: t for t in _OBSERVERS}
+
+
+def _resolve(target: str, what: str) -> Any:
+    module, attr = target.split(":")
+    try:
+        return getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError) as e:
+        raise ConfigError(f"{what} is not available in this installation: {e}") from e
+
+
+def observer_names(*, learned: bool | None = None,
+                   exportable: bool | None = None) -> tuple[str, ...]:
+    """Names of the registered observers (in the order of the paper's tables), optionally only
+    those that are (not) learned or (not) exportable."""
+    return tuple(t.name for t in _OBSERVERS
+                 if (learned is None or t.learned == learned)
+                 and (exportable is None or t.exportable == exportable))
+
+
+def observer_traits(name: str) -> ObserverTraits:
+    """The traits of observer ``name``; :class:`~sideslip.errors.ConfigError` if unknown."""
+    try:
+        return _BY_NAME[name]
+    except KeyError:
+        raise ConfigError(f"unknown observer {name!r}; available: "
+                          f"{', '.join(observer_names())}") from None
+
+
+def observer_label(name: str) -> str:
+    """The label of observer ``name`` in tables and figures (``name`` if not registered)."""
+    t = _BY_NAME.get(name)
+    return t.label if t is not None else name
+
+
+def training_presets() -> tuple[str, ...]:
+    """Every training preset name of the registered observers, in first-seen order."""
+    return tuple(dict.fromkeys(p for t in _OBSERVERS for p in t.presets))
+
+
+def observer_class(name: str) -> type[Observer]:
+    """The class of observer ``name`` (imported on first use)."""
+    cls: type[Observer] = _resolve(observer_traits(name).target, f"observer {name!r}")
+    return cls
+
+
+def make_observer(name: str, vehicle: VehicleParams | str, **config: Any) -> Observer:
+    """Construct a registered observer by name."""
+    return observer_class(name)(get_vehicle(vehicle), **config)
+
+
+def observer_config(name: str, preset: str) -> dict[str, Any]:
+    """Constructor keywords that select training preset ``preset`` (none for observers
+    without presets)."""
+    return {"preset": preset} if observer_traits(name).presets_target else {}
+
+
+def load_observer(path: str | Path) -> Observer:
+    """Rebuild an observer from an artifact written by :meth:`Observer.save`."""
+    art = load_artifact(path)
+    return observer_class(art.observer).from_artifact(art, origin=str(path))
