@@ -1,8 +1,8 @@
-"""Streaming latency per step and batch throughput of every observer, on one core.
+"""Streaming latency per step and batch throughput of every registered observer, on one core.
 
-Targets (issue 7): hybrid MLP streaming ≤ 20 µs per step via onnxruntime, batch ≥ 1 M
-samples/s; EKF step ≤ 10 µs. Prints medians of several repeats and the ratio against each
-target measured in the same run.
+Targets: hybrid MLP streaming ≤ 20 µs per step via onnxruntime, batch ≥ 1 M samples/s; EKF
+step ≤ 10 µs. Prints medians of several repeats and the ratio against each target measured in
+the same run.
 
     python benchmarks/bench_latency.py [--repeats 5] [--steps 2000] [--batch-n 200000]
 
@@ -13,27 +13,31 @@ includes time when the process was not scheduled; the CPU time is what one core 
 machine spends. Two reference rows calibrate the machine: an onnxruntime graph with a single
 Identity node (the floor of one ``run``), and a plain float32 MLP with the paper's layer sizes
 (8-16-32-64-128-32-16-1, tanh; no standardisation, β_kin or validity) run the same way — the
-"single-sample run of a similar MLP" that the issue quotes at 13.6 µs, so ``ref ×`` in the
-last column shows how much slower this machine is than the one the targets were set on.
-Each reference is run as ``run_with_iobinding(binding, None)`` (onnxruntime then builds
-default run options on every call) and, ", RunOptions", with one preallocated
-``RunOptions`` as :class:`~sideslip.export.onnx.OnnxStepper` does (≈ 3 µs less per run).
+single-sample run of a similar MLP that the step target was set against
+(:data:`REFERENCE_MLP_US`), so ``ref ×`` shows how much slower this machine is than the one
+the targets were set on. Each reference is run through onnxruntime's public
+``run_with_iobinding(binding, None)`` (onnxruntime then builds default run options on every
+call) and, ", RunOptions", with one preallocated ``RunOptions`` as
+:class:`~sideslip.export.runtime.OnnxStepper` does.
 
-Rows "(onnxruntime)" are files written by :func:`sideslip.export.onnx.export_onnx` and run by
-:class:`~sideslip.export.onnx.OnnxStepper` (IOBinding, preallocated buffers): "step" is
+The observers come from the registry (:func:`sideslip.observers.observer_names`); their rows
+run them as the package does, inside :class:`~sideslip.observers.Monitored` (the shared input
+monitor, validity and hold-last): "step" is ``Monitored(obs).step(sample)``, "batch"
+``Monitored(obs).estimate(recording)``. Rows "(onnxruntime)" are files written by
+:func:`sideslip.export.export_onnx` for the exportable observers and run by
+:class:`~sideslip.export.runtime.OnnxStepper` (IOBinding, preallocated buffers): "step" is
 ``OnnxStepper.step(sample_dict)`` incl. copying the dict into the input buffer, "batch" is
 ``run_batch(recording)``. "+valid" graphs also compute the observer's validity flags; "β only"
 graphs were exported with ``validity=False``; "opset 20" reduces the validity flags with a
-bool ReduceMin (two nodes fewer than the int32 detour that opset 17 needs); "input monitor"
-runs the shared causal input monitor beside the graph (``OnnxStepper(monitor=True)``), so that
-``valid`` equals the observer's. The default export is float32, opset 17, with validity.
-The Python ``step()`` rows of the observers include that input monitor (the base class runs
-it on every step).
+bool ReduceMin; "input monitor" runs the file inside ``Monitored``
+(``OnnxStepper(monitor=True)``), so that ``valid`` equals the observer's. The default export
+is float32, opset 17, with validity.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import statistics
 import sys
@@ -41,6 +45,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
@@ -51,7 +56,14 @@ import torch  # noqa: E402
 
 from conftest import turning_recording  # noqa: E402
 from sideslip.errors import ConfigError  # noqa: E402
-from sideslip.observers import make_observer  # noqa: E402
+from sideslip.observers import (  # noqa: E402
+    Monitored,
+    make_observer,
+    observer_names,
+    observer_traits,
+)
+from sideslip.observers.learned.common import LearnedObserver  # noqa: E402
+from sideslip.observers.learned.mlp import HybridMLPObserver  # noqa: E402
 from sideslip.signals import Recording  # noqa: E402
 
 torch.set_num_threads(1)
@@ -59,16 +71,17 @@ _MLP_ORT = ("hybrid-mlp (onnxruntime, +valid)", "hybrid-mlp (onnxruntime, +valid
             "hybrid-mlp (onnxruntime, β only)")
 TARGET_STEP_US = {**dict.fromkeys(_MLP_ORT, 20.0), "ekf-dbm": 10.0}
 TARGET_BATCH = dict.fromkeys(_MLP_ORT, 1e6)
-#: The issue's single-sample figure of a similar plain MLP via onnxruntime, µs.
+#: The single-sample figure of a similar plain MLP via onnxruntime that the step target was
+#: set against, µs.
 REFERENCE_MLP_US = 13.6
-LEARNED = ("hybrid-mlp", "hybrid-gru")
+_REF_MLP = "ref: plain MLP (13.6 µs reference)"
 
 
 def _long(n: int) -> Recording:
     parts = [turning_recording(n=n // 4, seed=i, v_mps=8 + 4 * i) for i in range(4)]
     t = np.arange(sum(len(p) for p in parts)) * 0.02
     chans = {k: np.concatenate([p[k] for p in parts]) for k in parts[0].names}
-    return Recording(t, chans, parts[0].meta)
+    return Recording(t.astype(np.float64), chans, parts[0].meta)
 
 
 def _timed(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
@@ -120,12 +133,13 @@ def _reference_rows(repeats: int, d: Path) -> list[tuple[str, float, float, floa
             a = f"t{i}"
     graphs = {
         "ref: onnxruntime Identity": ([helper.make_node("Identity", ["x"], ["y"])], [], "y", 8),
-        "ref: plain MLP (issue 13.6)": (nodes, inits, a, 1),
+        _REF_MLP: (nodes, inits, a, 1),
     }
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = opts.inter_op_num_threads = 1
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-    rows = []
+    rows: list[tuple[str, float, float, float, float]] = []
     batch_x = rng.standard_normal((4096, 8)).astype(np.float32)
     for name, (nds, ins, out, n_out) in graphs.items():
         g = helper.make_graph(nds, "ref", [helper.make_tensor_value_info(
@@ -141,7 +155,6 @@ def _reference_rows(repeats: int, d: Path) -> list[tuple[str, float, float, floa
         b = sess.io_binding()
         b.bind_input("x", "cpu", 0, np.float32, [1, 8], x.ctypes.data)
         b.bind_output(out, "cpu", 0, np.float32, [1, n_out], y.ctypes.data)
-        c_run, c_b = sess._sess.run_with_iobinding, b._iobinding
         n = 2000
 
         def batch(sess=sess, out=out) -> None:
@@ -149,13 +162,46 @@ def _reference_rows(repeats: int, d: Path) -> list[tuple[str, float, float, floa
                 sess.run([out], {"x": batch_x})
 
         thr = _throughput(batch, 25 * len(batch_x), repeats)
-        for label, ro in (("", None), (", RunOptions", ort.RunOptions())):
-            def loop(c_run=c_run, c_b=c_b, n=n, ro=ro) -> None:
+        run_options = ort.RunOptions()
+        # as OnnxStepper: graph capture off, so the wrapper finds the entry it looks up
+        run_options.add_run_config_entry("gpu_graph_id", "-1")
+        for label, ro in (("", None), (", RunOptions", run_options)):
+            def loop(run=sess.run_with_iobinding, b=b, n=n, ro=ro) -> None:
                 for _ in range(n):
-                    c_run(c_b, ro)
+                    run(b, ro)
 
             wall, cpu = _timed(loop, repeats)
             rows.append((name + label, wall / n * 1e6, cpu / n * 1e6, *thr))
+    return rows
+
+
+def _onnx_rows(obs: LearnedObserver, stem: Path, samples: list[dict[str, float]], rec: Recording,
+               repeats: int, notes: list[str]) -> list[tuple[str, float, float, float, float]]:
+    """The exported variants of a fitted exportable observer, run by OnnxStepper."""
+    name = obs.name
+    try:
+        from sideslip.export import OnnxStepper, export_onnx
+    except ImportError as e:
+        notes.append(f"{name} (onnxruntime): skipped ({e})")
+        return []
+    variants: list[tuple[str, dict[str, Any]]] = [("+valid", {}),
+                                                  ("β only", {"validity": False})]
+    if obs.export_description().kind == "mlp":
+        variants += [("+valid, opset 20", {"opset": 20}),
+                     ("float64 +valid", {"dtype": "float64"})]
+    else:
+        variants.append(("sequence +valid", {"sequence": True}))
+    variants.append(("+valid, input monitor", {"monitor": True}))
+    rows: list[tuple[str, float, float, float, float]] = []
+    for i, (label, opts) in enumerate(variants):
+        monitor = bool(opts.pop("monitor", False))
+        p = export_onnx(obs, stem.with_name(f"{stem.name}-{i}.onnx"), **opts)
+        runner = OnnxStepper(p, monitor=monitor)
+        us = _per_step(runner.step, runner.reset, samples, repeats)
+        # the GRU cell steps through every sample: time it over a shorter log
+        brec = rec.slice(0, 20_000) if runner.is_gru and not runner.is_sequence else rec
+        thr = _throughput(functools.partial(runner.run_batch, brec), len(brec), repeats)
+        rows.append((f"{name} (onnxruntime, {label})", *us, *thr))
     return rows
 
 
@@ -173,18 +219,21 @@ def main() -> None:
     tmp = tempfile.TemporaryDirectory()
     d = Path(tmp.name)
     rows += _reference_rows(a.repeats, d)
-    for name in ("kinematic", "ekf-dbm", "hybrid-mlp", "hybrid-gru"):
-        kw = {"preset": "quick", "progress": False} if name in LEARNED else {}
+    for name in observer_names():
+        traits = observer_traits(name)
+        kw = {"preset": "quick", "progress": False} if traits.learned else {}
         try:
             obs = make_observer(name, "stadtpilot-a6", **kw).fit(train[:3], train[3:])
         except (ConfigError, ImportError) as e:
             notes.append(f"{name}: skipped, not importable here ({e})")
             continue
-        step_us = _per_step(obs.step, obs.reset, samples, a.repeats)
-        obs.estimate(rec.slice(0, 1000))  # warm-up (JIT)
-        thr = _throughput(lambda obs=obs: obs.estimate(rec), len(rec), a.repeats)
+        mon = Monitored(obs)
+        step_us = _per_step(mon.step, mon.reset, samples, a.repeats)
+        mon.estimate(rec.slice(0, 1000))  # warm-up (JIT)
+        thr = _throughput(functools.partial(mon.estimate, rec), len(rec), a.repeats)
         rows.append((name, *step_us, *thr))
-        if name == "hybrid-mlp":
+        if isinstance(obs, HybridMLPObserver) and obs.model is not None \
+                and name == "hybrid-mlp":
             model = obs.model
             x1 = torch.zeros(1, len(obs.input_channels()))
             b1 = torch.zeros(1, 1)
@@ -197,45 +246,25 @@ def main() -> None:
             wall, cpu = _timed(eager, a.repeats)
             rows.append(("hybrid-mlp (torch eager net)", wall / 500 * 1e6, cpu / 500 * 1e6,
                          float("nan"), float("nan")))
-        if name in LEARNED:
-            try:
-                from sideslip.export.onnx import OnnxStepper, export_onnx
-            except ImportError as e:
-                notes.append(f"{name} (onnxruntime): skipped ({e})")
-                continue
-            variants = [("+valid", {}), ("β only", {"validity": False})]
-            if name == "hybrid-mlp":
-                variants += [("+valid, opset 20", {"opset": 20}),
-                             ("float64 +valid", {"dtype": "float64"})]
-            else:
-                variants.append(("sequence +valid", {"sequence": True}))
-            variants.append(("+valid, input monitor", {"monitor": True}))
-            for label, opts in variants:
-                monitor = bool(opts.pop("monitor", False))
-                p = export_onnx(obs, d / f"{name}-{len(rows)}.onnx", **opts)
-                runner = OnnxStepper(p, monitor=monitor)
-                us = _per_step(runner.step, runner.reset, samples, a.repeats)
-                # the GRU cell steps through every sample: time it over a shorter log
-                brec = rec.slice(0, 20_000) if runner.is_gru and not runner.is_sequence else rec
-                thr = _throughput(lambda r=runner, b=brec: r.run_batch(b), len(brec), a.repeats)
-                rows.append((f"{name} (onnxruntime, {label})", *us, *thr))
+        if traits.exportable and isinstance(obs, LearnedObserver):
+            rows += _onnx_rows(obs, d / f"{name}-{len(rows)}", samples, rec, a.repeats, notes)
     tmp.cleanup()
-    ref = next(r for r in rows if r[0] == "ref: plain MLP (issue 13.6)")
+    ref = next(r for r in rows if r[0] == _REF_MLP)
     factor_wall, factor_cpu = ref[1] / REFERENCE_MLP_US, ref[2] / REFERENCE_MLP_US
     print(f"{'observer':<50}{'step µs':>9}{'(cpu)':>8}{'batch /s':>11}{'(cpu)':>10}   "
           "targets: ratio wall / cpu (≤ 1 meets it)")
-    for name, us, us_cpu, thr, thr_cpu in rows:
+    for name, us, us_cpu, per_s, per_s_cpu in rows:
         parts = []
         if name in TARGET_STEP_US:
-            t = TARGET_STEP_US[name]
-            parts.append(f"step ≤ {t:g} µs: {us / t:.2f}× / {us_cpu / t:.2f}×")
+            t_us = TARGET_STEP_US[name]
+            parts.append(f"step ≤ {t_us:g} µs: {us / t_us:.2f}× / {us_cpu / t_us:.2f}×")
         if name in TARGET_BATCH:
             t = TARGET_BATCH[name]
-            parts.append(f"batch ≥ {t:.0e}/s: {t / thr:.2f}× / {t / thr_cpu:.2f}×")
-        print(f"{name:<50}{us:>9.1f}{us_cpu:>8.1f}{thr:>11.3g}{thr_cpu:>10.3g}   "
+            parts.append(f"batch ≥ {t:.0e}/s: {t / per_s:.2f}× / {t / per_s_cpu:.2f}×")
+        print(f"{name:<50}{us:>9.1f}{us_cpu:>8.1f}{per_s:>11.3g}{per_s_cpu:>10.3g}   "
               f"{'; '.join(parts)}")
     print(f"\nmachine factor: the plain MLP takes {ref[1]:.1f} µs wall / {ref[2]:.1f} µs cpu here "
-          f"vs {REFERENCE_MLP_US} µs quoted in the issue ({factor_wall:.2f}× / "
+          f"vs the {REFERENCE_MLP_US} µs reference ({factor_wall:.2f}× / "
           f"{factor_cpu:.2f}×). Step targets scaled by it (cpu):")
     for name, t in TARGET_STEP_US.items():
         row = next((r for r in rows if r[0] == name), None)

@@ -18,7 +18,8 @@ from sideslip.errors import (
     SideslipError,
 )
 from sideslip.export import OnnxStepper, export_onnx, read_metadata
-from sideslip.observers import make_observer
+from sideslip.observers import Monitored, make_observer, observer_names
+from sideslip.observers.learned.features import kinematic_input, rate_input
 from sideslip.signals import Recording
 from sideslip.vehicle import get_vehicle
 
@@ -27,8 +28,8 @@ onnx = pytest.importorskip("onnx", reason="ONNX export needs the 'export' extra"
 ort = pytest.importorskip("onnxruntime", reason="ONNX export needs the 'export' extra")
 
 VEHICLE = "stadtpilot-a6"
-LEARNED = ("hybrid-mlp", "hybrid-mlp-stage1", "hybrid-gru")
-TOL_RAD = 1e-6  # issue 7: max |Δβ| over a recorded drive
+LEARNED = observer_names(exportable=True)
+TOL_RAD = 1e-6  # max |Δβ| over a recorded drive
 
 
 def _concat(parts: list[Recording]) -> Recording:
@@ -73,6 +74,12 @@ def drive():
     return _drive()
 
 
+def _observed(obs, rec: Recording):
+    """The observer's estimate as the package runs it: with the input monitor, validity and
+    hold-last of :class:`Monitored`."""
+    return Monitored(obs).estimate(rec)
+
+
 def _stream(stepper: OnnxStepper, rec: Recording) -> tuple[np.ndarray, np.ndarray]:
     stepper.reset()
     beta, valid = [], []
@@ -85,7 +92,7 @@ def _stream(stepper: OnnxStepper, rec: Recording) -> tuple[np.ndarray, np.ndarra
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
 @pytest.mark.parametrize("name", LEARNED)
 def test_onnx_equals_the_observer_over_a_drive(fitted, files, drive, name, dtype):
-    est = fitted[name].estimate(drive)
+    est = _observed(fitted[name], drive)
     # with the shared input monitor beside the graph, valid is the observer's exactly
     stepper = OnnxStepper(files[name, dtype], monitor=True)
     beta_s, valid_s = _stream(stepper, drive)
@@ -107,11 +114,12 @@ def test_mlp_graph_equals_the_pytorch_module(fitted, files, drive, name):
     """Two formulations: the float32 nn.Module on standardised inputs vs the float32 graph
     fed with raw measurements (β_kin and both standardisations inside the graph)."""
     obs = fitted[name]
-    f = obs._features(drive)
-    xs = torch.from_numpy(obs._in_stats.transform(f).astype(np.float32))
+    desc = obs.export_description()
+    f = np.column_stack([drive.matrix(desc.channels), kinematic_input(drive, obs.vehicle)])
+    xs = torch.from_numpy(desc.inputs.transform(f).astype(np.float32))
     with torch.no_grad():
         raw = obs.model(xs[:, :-1], xs[:, -1:]).double().numpy()
-    beta_torch = obs._y_stats.inverse(raw[:, None])[:, 0]
+    beta_torch = desc.target.inverse(raw[:, None])[:, 0]
     beta_onnx = OnnxStepper(files[name, "float32"]).run_batch(drive)
     assert np.max(np.abs(beta_onnx - beta_torch)) < TOL_RAD
 
@@ -119,11 +127,15 @@ def test_mlp_graph_equals_the_pytorch_module(fitted, files, drive, name):
 def test_gru_cell_equals_the_pytorch_module(fitted, files, drive):
     """The exported cell stepped through the drive equals nn.GRU over the whole sequence."""
     obs = fitted["hybrid-gru"]
-    xs = np.nan_to_num(obs._in_stats.transform(obs._features(drive)), nan=0.0, posinf=0.0,
-                       neginf=0.0)
+    desc = obs.export_description()
+    cfg = obs.get_config()
+    rate = rate_input(drive, obs.vehicle, small_angle=cfg["small_angle"],
+                      min_speed_mps=cfg["rate_min_speed_mps"])
+    f = np.column_stack([drive.matrix(desc.channels), rate])
+    xs = np.nan_to_num(desc.inputs.transform(f), nan=0.0, posinf=0.0, neginf=0.0)
     with torch.no_grad():
         raw, _ = obs.model(torch.from_numpy(xs.astype(np.float32))[None])
-    beta_torch = obs._y_stats.inverse(raw[0].double().numpy()[:, None])[:, 0]
+    beta_torch = desc.target.inverse(raw[0].double().numpy()[:, None])[:, 0]
     beta_onnx = OnnxStepper(files["hybrid-gru", "float32"]).run_batch(drive)
     assert np.max(np.abs(beta_onnx - beta_torch)) < TOL_RAD
 
@@ -184,7 +196,7 @@ def test_gru_speed_uses_the_non_driven_wheels(tmp_path, axle):
         obs = _fit(name, vehicle, [skew(r) for r in _train_recs()])
         path = export_onnx(obs, tmp_path / f"{name}.onnx", dtype="float64")
         beta, valid = OnnxStepper(path).run_batch(rec, with_valid=True)
-        est = obs.estimate(rec)
+        est = _observed(obs, rec)
         assert np.max(np.abs(beta - est.beta_rad)) < 1e-12
         np.testing.assert_array_equal(valid, est.valid)
         if name == "hybrid-gru":
@@ -199,7 +211,7 @@ def test_other_opsets_give_the_same_graph_function(fitted, drive, tmp_path, opse
         p = export_onnx(fitted[name], tmp_path / f"{name}.onnx", dtype="float64", opset=opset)
         assert onnx.load(str(p)).opset_import[0].version == opset
         beta, valid = OnnxStepper(p).run_batch(drive, with_valid=True)
-        est = fitted[name].estimate(drive)
+        est = _observed(fitted[name], drive)
         assert np.max(np.abs(beta - est.beta_rad)) < 1e-12
         np.testing.assert_array_equal(valid, est.valid)
 
@@ -212,7 +224,7 @@ def test_non_finite_input_holds_the_last_estimate(fitted, files):
     ax[[40, 41, 60]] = [np.nan, np.inf, np.nan]
     bad = rec.with_channels(ax_mps2=ax)
     for name in ("hybrid-mlp", "hybrid-gru"):
-        est = fitted[name].estimate(bad)
+        est = _observed(fitted[name], bad)
         for dtype in ("float32", "float64"):
             st = OnnxStepper(files[name, dtype])
             beta, valid = st.run_batch(bad, with_valid=True)
@@ -252,7 +264,7 @@ def test_with_the_input_monitor_valid_equals_the_observer(fitted, files, drive):
     r[100:300] = r[100]
     rec = drive.with_channels(yaw_rate_radps=r)
     for name in ("hybrid-mlp", "hybrid-gru"):
-        est = fitted[name].estimate(rec)
+        est = _observed(fitted[name], rec)
         plain = OnnxStepper(files[name, "float32"]).run_batch(rec, with_valid=True)[1]
         st = OnnxStepper(files[name, "float32"], monitor=True)
         assert st.monitor_bits == fitted[name].monitor_bits != 0
@@ -291,18 +303,19 @@ def test_metadata_documents_the_interface(fitted, files, name):
     assert by_name["beta_rad"]["unit"] == "rad" and by_name["beta_rad"]["shape"] == ["N", 1]
     std = meta["standardisation"]
     assert std["origin"] == "training split"
-    np.testing.assert_array_equal(std["inputs"]["mean"], obs._in_stats.mean)
+    np.testing.assert_array_equal(std["inputs"]["mean"], obs.export_description().inputs.mean)
     assert std["input_columns"][-1] == ("beta_dot_kin_radps" if gru else "beta_kin_rad")
+    assert meta["monitor_bits"] == obs.monitor_bits
     if gru:
-        assert meta["inputs"][1]["shape"] == [1, "N", obs.options["hidden"]]
-        assert meta["validity"]["warmup_steps"] == obs.options["warmup_steps"]
+        assert meta["inputs"][1]["shape"] == [1, "N", obs.get_config()["hidden"]]
+        assert meta["validity"]["warmup_steps"] == obs.get_config()["warmup_steps"]
 
 
 def test_export_without_validity_has_beta_only(fitted, tmp_path, drive):
     p = export_onnx(fitted["hybrid-mlp"], tmp_path / "m.onnx", validity=False)
     assert [o.name for o in onnx.load(str(p)).graph.output] == ["beta_rad"]
     st = OnnxStepper(p)
-    est = fitted["hybrid-mlp"].estimate(drive)
+    est = _observed(fitted["hybrid-mlp"], drive)
     assert np.max(np.abs(st.run_batch(drive) - est.beta_rad)) < TOL_RAD
     assert read_metadata(p)["validity"] is None
 
@@ -364,7 +377,7 @@ def test_parity_on_the_race_log(tmp_path):
     for name in ("hybrid-mlp", "hybrid-gru"):
         obs = make_observer(name, "revs-250lm", preset="quick", epochs=1, progress=False)
         obs.fit(split.train[:8] if name == "hybrid-gru" else split.train)
-        est = obs.estimate(rec)
+        est = _observed(obs, rec)
         st = OnnxStepper(export_onnx(obs, tmp_path / f"{name}.onnx"), monitor=True)
         beta, valid = st.run_batch(rec, with_valid=True)
         assert "speed_mps" in st.channels
@@ -381,7 +394,7 @@ def test_gru_sequence_graph_equals_the_cell(fitted, files, drive, tmp_path):
     obs = fitted["hybrid-gru"]
     seq = OnnxStepper(export_onnx(obs, tmp_path / "seq.onnx", sequence=True))
     assert read_metadata(seq.path)["graph"] == "gru-sequence"
-    est = obs.estimate(drive)
+    est = _observed(obs, drive)
     beta, valid = seq.run_batch(drive, with_valid=True, chunk_rows=128)
     assert np.max(np.abs(beta - est.beta_rad)) < TOL_RAD
     np.testing.assert_array_equal(valid, est.valid)
@@ -392,7 +405,7 @@ def test_gru_sequence_graph_equals_the_cell(fitted, files, drive, tmp_path):
     ax[500] = np.nan
     bad = drive.with_channels(ax_mps2=ax)
     beta, valid = seq.run_batch(bad, with_valid=True)
-    est = obs.estimate(bad)
+    est = _observed(obs, bad)
     assert beta[500] == beta[499] and not valid[500]
     assert np.max(np.abs(beta - est.beta_rad)) < TOL_RAD
     np.testing.assert_array_equal(valid, est.valid)
@@ -408,17 +421,58 @@ def test_export_of_a_saved_artifact(fitted, tmp_path, drive):
         art = fitted[name].save(tmp_path / f"{name}.safetensors")
         path = export_onnx(load_observer(art), tmp_path / f"{name}.onnx", dtype="float64")
         beta = OnnxStepper(path).run_batch(drive)
-        assert np.max(np.abs(beta - fitted[name].estimate(drive).beta_rad)) < 1e-12
+        assert np.max(np.abs(beta - _observed(fitted[name], drive).beta_rad)) < 1e-12
 
 
-def test_running_an_exported_file_needs_no_torch(files):
-    """A consumer runs the file with onnxruntime alone: OnnxStepper does not import torch."""
+#: Run in a fresh interpreter: torch, numba and scipy cannot be imported there.
+_BLOCKED_RUN = """
+import sys
+
+class Blocked:
+    def find_spec(self, name, path=None, target=None):
+        if name.partition(".")[0] in ("torch", "numba", "scipy"):
+            raise ImportError(f"{name} is blocked in this test")
+        return None
+
+sys.meta_path.insert(0, Blocked())
+from sideslip.export.runtime import OnnxStepper
+from sideslip.export import OnnxStepper as Lazy
+assert Lazy is OnnxStepper
+s = OnnxStepper(sys.argv[1])
+first = s.step({c: 1.0 for c in s.channels})
+print(first, s.step({c: float("nan") for c in s.channels}), s.valid)
+"""
+
+
+def test_the_runtime_runs_without_torch_numba_and_scipy(files):
+    """A consumer runs the file with numpy and onnxruntime alone: the runtime imports (and an
+    MLP file steps) in an interpreter where torch, numba and scipy are unimportable."""
     import subprocess
     import sys
 
-    code = ("import sys; from sideslip.export import OnnxStepper; "
-            f"s = OnnxStepper({str(files['hybrid-mlp', 'float32'])!r}); "
-            "print(s.step({c: 1.0 for c in s.channels}), 'torch' in sys.modules)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True, timeout=60).stdout.split()
-    assert np.isfinite(float(out[0])) and out[1] == "False"
+    run = subprocess.run([sys.executable, "-c", _BLOCKED_RUN,
+                          str(files["hybrid-mlp", "float32"])],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    beta, held, valid = run.stdout.split()
+    assert np.isfinite(float(beta)) and float(held) == float(beta) and valid == "False"
+
+
+def test_the_exporter_reads_only_the_export_description(fitted, tmp_path):
+    """An object with nothing but the public export interface (name, is_fitted, monitor_bits,
+    export_description) exports to the same bytes as the observer itself."""
+
+    class OnlyTheDescription:
+        def __init__(self, obs):
+            self.name, self.is_fitted, self.monitor_bits = obs.name, True, obs.monitor_bits
+            self._desc = obs.export_description()
+
+        def export_description(self):
+            return self._desc
+
+    for name in ("hybrid-mlp", "hybrid-gru"):
+        for kw in ({}, {"dtype": "float64"}):
+            real = export_onnx(fitted[name], tmp_path / f"{name}-real.onnx", **kw)
+            bare = export_onnx(OnlyTheDescription(fitted[name]), tmp_path / f"{name}-bare.onnx",
+                               **kw)
+            assert real.read_bytes() == bare.read_bytes()

@@ -209,9 +209,9 @@ def tune(path: str, observer_name: str, grid_spec: str | None, vehicle: str | No
 @click.option("--out", "out_path", required=True, type=click.Path(), help="Output .onnx file.")
 @click.option("--dtype", type=click.Choice(["float32", "float64"]), default="float32",
               show_default=True, help="Arithmetic of the graph (float64 reproduces the observer "
-              "to ~1e-16 rad, float32 to ~1e-8 rad and runs 2× faster).")
+              "to ~1e-16 rad, float32 to ~1e-8 rad and is faster; see bench_latency.py).")
 @click.option("--validity/--no-validity", default=True, show_default=True,
-              help="Also output the observer's envelope validity flag (costs ≈ 2.6 µs a step).")
+              help="Also output the observer's envelope validity flag (a little slower).")
 @click.option("--sequence", is_flag=True,
               help="GRU only: a sequence graph (rows are time steps) for fast batch runs.")
 @click.option("--opset", type=click.IntRange(17, 21), default=17, show_default=True)

@@ -1,11 +1,47 @@
 """Export of trained observers for deployment: ONNX graphs fed with raw SI measurements.
 
-:func:`export_onnx` writes the hybrid MLP (with input standardisation, β_kin and the target
-de-standardisation inside the graph) or the hybrid GRU (as a single-step cell with its hidden
-state as explicit input/output); :class:`OnnxStepper` runs such a file with onnxruntime.
-Needs the ``export`` extra (onnx, onnxruntime), imported only when used.
+:func:`export_onnx` (:mod:`.onnx`) writes the hybrid MLP (with input standardisation, β_kin
+and the target de-standardisation inside the graph) or the hybrid GRU (as a single-step cell
+with its hidden state as explicit input/output, or a sequence graph); the graphs are built by
+:mod:`.graph`, :mod:`.mlp_graph` and :mod:`.gru_graph`, the metadata format lives in
+:mod:`.metadata`. :class:`OnnxStepper` (:mod:`.runtime`) runs such a file with onnxruntime.
+Needs the ``export`` extra (onnx, onnxruntime). The names are imported on first use (PEP 562):
+the runtime must not pull in the exporter's dependencies (torch, numba).
 """
 
-from .onnx import OnnxStepper, export_onnx, read_metadata
+from __future__ import annotations
 
-__all__ = ["OnnxStepper", "export_onnx", "read_metadata"]
+import importlib
+from typing import TYPE_CHECKING, Any
+
+_EXPORTS = {
+    "export_onnx": "sideslip.export.onnx",
+    "exportable_observers": "sideslip.export.onnx",
+    "OnnxGraph": "sideslip.export.runtime",
+    "OnnxStepper": "sideslip.export.runtime",
+    "FORMAT_VERSION": "sideslip.export.metadata",
+    "read_metadata": "sideslip.export.metadata",
+}
+
+__all__ = ["FORMAT_VERSION", "OnnxGraph", "OnnxStepper", "export_onnx", "exportable_observers",
+           "read_metadata"]
+
+
+def __getattr__(name: str) -> Any:
+    try:
+        module = _EXPORTS[name]
+    except KeyError:
+        raise AttributeError(f"module 'sideslip.export' has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return __all__
+
+
+if TYPE_CHECKING:
+    from .metadata import FORMAT_VERSION, read_metadata
+    from .onnx import export_onnx, exportable_observers
+    from .runtime import OnnxGraph, OnnxStepper

@@ -1,0 +1,203 @@
+"""ONNX graph building blocks shared by the MLP and GRU graphs, and the validity rule.
+
+:class:`GraphBuilder` makes typed initializers and auto-named nodes. The helpers below write
+the pieces both graphs need: β_kin (paper eq. 1), a dense chain layer by layer, the input
+standardisation, the target de-standardisation folded into the output layer, and the
+envelope test. :func:`envelope` is the one statement of the learned observers' validity rule
+in the exporter (both graphs realise it, each in its own form).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import ConfigError
+from ..observers.learned.spec import DenseLayer, LearnedExport
+from .metadata import MEASUREMENTS
+
+FloatArray = NDArray[np.float64]
+
+
+class GraphBuilder:
+    """A minimal ONNX graph builder: typed constants and auto-named nodes.
+
+    ``dtype`` ("float32" or "float64") is the arithmetic of the graph; ``opset`` the opset of
+    the default domain (some operators changed their signature between opsets).
+    """
+
+    def __init__(self, dtype: str, opset: int) -> None:
+        from onnx import TensorProto
+
+        self.np_dtype = np.dtype(dtype)
+        self.elem = TensorProto.DOUBLE if dtype == "float64" else TensorProto.FLOAT
+        self.opset = opset
+        self.nodes: list[Any] = []
+        self.inits: list[Any] = []
+        self._names: set[str] = set()
+        self._count = 0
+
+    @property
+    def is_float32(self) -> bool:
+        return self.np_dtype == np.float32
+
+    def const(self, name: str, value: Any, dtype: Any = None) -> str:
+        """An initializer ``name`` holding ``value`` (in the graph dtype unless given)."""
+        from onnx import numpy_helper
+
+        arr = np.asarray(value, dtype=self.np_dtype if dtype is None else dtype)
+        if name in self._names:
+            raise ValueError(f"duplicate initializer {name}")
+        self._names.add(name)
+        self.inits.append(numpy_helper.from_array(np.ascontiguousarray(arr), name))
+        return name
+
+    def op(self, op_type: str, *inputs: str, name: str | None = None, **attrs: Any) -> str:
+        """A node with one output, named ``name`` (or automatically); returns the output."""
+        return self.op_n(op_type, *inputs, n_out=1, name=name, **attrs)[0]
+
+    def op_n(self, op_type: str, *inputs: str, n_out: int, name: str | None = None,
+             **attrs: Any) -> list[str]:
+        """A node with ``n_out`` outputs; returns their names."""
+        from onnx import helper
+
+        self._count += 1
+        base = name or f"{op_type.lower()}_{self._count}"
+        outs = [base] if n_out == 1 else [f"{base}_{i}" for i in range(n_out)]
+        self.nodes.append(helper.make_node(op_type, list(inputs), outs, name=f"n_{base}",
+                                           **attrs))
+        return outs
+
+    def column(self, x: str, index: int) -> str:
+        """Column ``index`` of a (N, C) tensor as (N, 1)."""
+        key = f"col{index}"
+        if f"{key}.start" not in self._names:
+            self.const(f"{key}.start", [index], np.int64)
+            self.const(f"{key}.end", [index + 1], np.int64)
+        return self.op("Slice", x, f"{key}.start", f"{key}.end", self.axis1())
+
+    def axis1(self) -> str:
+        """The int64 constant [1] (an axes input)."""
+        if "axis1" not in self._names:
+            self.const("axis1", [1], np.int64)
+        return "axis1"
+
+    def reduce_min(self, x: str, axis: int, name: str | None = None) -> str:
+        """Minimum over ``axis``, kept as a dimension of size 1."""
+        if self.opset >= 18:
+            return self.op("ReduceMin", x, self.const(f"axes{self._count}", [axis], np.int64),
+                           keepdims=1, name=name)
+        return self.op("ReduceMin", x, axes=[axis], keepdims=1, name=name)
+
+    def dense(self, x: str, weight: FloatArray, bias: FloatArray, prefix: str, tanh: bool,
+              out: str | None = None) -> str:
+        """x W + b as one Gemm (W (n_in, n_out)), then tanh (onnxruntime fuses Gemm + Tanh
+        into one kernel); ``out`` names the output."""
+        w, c = self.const(f"{prefix}.weight", weight), self.const(f"{prefix}.bias", bias)
+        if not tanh:
+            return self.op("Gemm", x, w, c, name=out)
+        return self.op("Tanh", self.op("Gemm", x, w, c), name=out)
+
+    def chain(self, x: str, layers: tuple[DenseLayer, ...], prefix: str) -> str:
+        """The dense ``layers`` applied in order to ``x`` (no extra column)."""
+        for i, layer in enumerate(layers):
+            x = self.dense(x, layer.weight, layer.bias, f"{prefix}.{i}", layer.tanh)
+        return x
+
+
+def output_layer(layer: DenseLayer, desc: LearnedExport) -> tuple[FloatArray, FloatArray]:
+    """The linear output layer with the target de-standardisation folded in:
+    β̂ = (h W + b)·std + mean = h (W·std) + (b·std + mean)."""
+    t = desc.target
+    return layer.weight * t.std[None, :], layer.bias * t.std + t.mean
+
+
+def beta_kin(g: GraphBuilder, delta: str, desc: LearnedExport) -> str:
+    """β_kin = atan(l_r tan δ / (l_f + l_r)) (paper eq. 1) of a (N, 1) steering angle, rad.
+
+    float32: atan(k·tan δ), k = l_r/(l_f + l_r). float64: onnxruntime lacks float64 Atan/Tan,
+    so t = k·sin δ / cos δ in float64, β₀ = atan(t) in float32, then one Newton step on
+    g(β) = tan β − t in float64: β₁ = β₀ − (tan β₀ − t)·cos²β₀ = β₀ − cos β₀·(sin β₀ − t cos β₀)
+    (quadratic convergence: the float32 error squared).
+    """
+    from onnx import TensorProto
+
+    k = g.const("vehicle.lr_over_wheelbase", desc.lr_m / (desc.lf_m + desc.lr_m))
+    if g.is_float32:
+        return g.op("Atan", g.op("Mul", k, g.op("Tan", delta)), name="beta_kin_rad")
+    t = g.op("Mul", k, g.op("Div", g.op("Sin", delta), g.op("Cos", delta)))
+    b0 = g.op("Cast", g.op("Atan", g.op("Cast", t, to=TensorProto.FLOAT)),
+              to=TensorProto.DOUBLE)
+    cb = g.op("Cos", b0)
+    corr = g.op("Mul", cb, g.op("Sub", g.op("Sin", b0), g.op("Mul", t, cb)))
+    return g.op("Sub", b0, corr, name="beta_kin_rad")
+
+
+def beta_kin_row(g: GraphBuilder, desc: LearnedExport) -> str:
+    """β_kin (N, 1) from the measurement row. float32: atan(tan(x) · k e_δ) — a Tan over the
+    row and a MatMul with the column k·e_δ, two nodes where a Slice and a Mul would be three
+    (the other columns' tangents meet exact zeros: finite tangents add 0; a non-finite input
+    makes β_kin NaN, as it makes β̂ invalid). float64: :func:`beta_kin` of the sliced column."""
+    index = desc.channels.index("steer_angle_rad")
+    if not g.is_float32:
+        return beta_kin(g, g.column(MEASUREMENTS, index), desc)
+    sel = np.zeros((len(desc.channels), 1))
+    sel[index, 0] = desc.lr_m / (desc.lf_m + desc.lr_m)
+    t = g.op("MatMul", g.op("Tan", MEASUREMENTS),
+             g.const("vehicle.lr_over_wheelbase.column", sel))
+    return g.op("Atan", t, name="beta_kin_rad")
+
+
+def speed(g: GraphBuilder, desc: LearnedExport) -> str:
+    """The in-car vehicle speed (N, 1), m/s: measurements @ ``desc.speed_weights`` (the mean
+    of the speed wheels, or ``speed_mps``). The zero weights add exactly, so the mean of two
+    wheels is (a + b)/2 to the bit; a non-finite input makes it NaN (such a sample is
+    invalid anyway)."""
+    w = np.asarray(desc.speed_weights, dtype=np.float64)[:, None]
+    return g.op("MatMul", MEASUREMENTS, g.const("speed.weights", w), name="speed_mps")
+
+
+def standardise(g: GraphBuilder, f: str, desc: LearnedExport) -> str:
+    """(f − mean) / std with the training-split input statistics (Sub, Div: as the observer)."""
+    st = desc.inputs
+    return g.op("Div", g.op("Sub", f, g.const("inputs.mean", st.mean[None, :])),
+                g.const("inputs.std", st.std[None, :]), name="inputs_standardised")
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """The learned observers' validity rule: a sample is valid where every standardised
+    input column f_s (the measurements and the extra feature) lies in [lo, hi], the in-car
+    speed is ≥ ``min_speed_mps``, and β̂ is finite (GRU: after its warm-up)."""
+
+    lo: FloatArray
+    hi: FloatArray
+    min_speed_mps: float
+
+
+def envelope(desc: LearnedExport) -> Envelope:
+    """:class:`Envelope` of ``desc``: the training range of each standardised input ± the
+    margin ``envelope_margin_sigma``, and the minimum speed."""
+    st, margin = desc.inputs, desc.envelope_margin_sigma
+    if not (np.all(np.isfinite(st.lo)) and np.all(np.isfinite(st.hi))):
+        raise ConfigError("input statistics have non-finite training ranges; cannot export "
+                          "the validity check")
+    return Envelope(st.lo - margin, st.hi + margin, desc.min_speed_mps)
+
+
+def inside(g: GraphBuilder, chk: str, lo: FloatArray, hi: FloatArray,
+           name: str = "inside") -> str:
+    """(N, 1) bool: lo ≤ chk ≤ hi in every column of ``chk``. Comparisons with NaN are false,
+    so a NaN input is outside; ±inf inputs are outside finite bounds. The all-columns
+    reduction is a bool ReduceMin from opset 20 on, before that via int32."""
+    from onnx import TensorProto
+
+    ok = g.op("And", g.op("GreaterOrEqual", chk, g.const("envelope.lo", lo[None, :])),
+              g.op("LessOrEqual", chk, g.const("envelope.hi", hi[None, :])))
+    if g.opset >= 20:
+        return g.reduce_min(ok, 1, name=name)
+    return g.op("Cast", g.reduce_min(g.op("Cast", ok, to=TensorProto.INT32), 1),
+                to=TensorProto.BOOL, name=name)

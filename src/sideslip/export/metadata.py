@@ -1,0 +1,157 @@
+"""The metadata of an exported ONNX file: what it holds, how it is written, read and checked.
+
+Everything a consumer needs to know is in the model's ``metadata_props``, keys ``sideslip.*``
+with JSON values: the graph kind, input/output names, shapes, units and channel order, the
+vehicle, the observer and its configuration, the standardisation statistics and their origin
+(the training split), the validity rule, the input-monitor bits and the package version.
+
+File format 2 (``format_version``): ``beta_rad`` and ``valid`` are (N, 1) (format 1 had
+(N,)). This module imports nothing heavier than the standard library at import time (the
+runtime reads metadata with it).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from ..errors import ArtifactError
+
+if TYPE_CHECKING:
+    from ..observers.learned.spec import LearnedExport
+
+#: Version of the graph interface (input/output names and metadata keys) written here.
+FORMAT_VERSION = 2
+#: Prefix of every metadata key.
+META_PREFIX = "sideslip."
+#: Graph kinds (metadata key ``graph``).
+GRAPHS = ("mlp", "gru-cell", "gru-sequence")
+#: Input and output names of the graphs.
+MEASUREMENTS, HIDDEN_IN = "measurements", "hidden_in"
+BETA, HIDDEN_OUT, VALID = "beta_rad", "hidden_out", "valid"
+
+
+def _channel_doc(name: str) -> dict[str, str]:
+    from ..signals.schema import CHANNELS
+
+    c = CHANNELS[name]
+    return {"channel": name, "unit": c.unit, "description": c.description}
+
+
+def _interface(desc: LearnedExport, graph: str, dtype: str,
+               validity: bool) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    channels = list(desc.channels)
+    rows = {"mlp": "one row per sample", "gru-cell": "one row per independent stream (one step)",
+            "gru-sequence": "one row per time step of one stream, in time order"}[graph]
+    n = "T" if graph == "gru-sequence" else "N"
+    inputs: list[dict[str, Any]] = [{
+        "name": MEASUREMENTS, "dtype": dtype, "shape": [n, len(channels)],
+        "unit": "SI, per column", "columns": [_channel_doc(c) for c in channels],
+        "description": f"raw in-car measurements, {rows}, columns in this order",
+    }]
+    outputs: list[dict[str, Any]] = [{
+        "name": BETA, "dtype": dtype, "shape": [n, 1], "unit": "rad",
+        "description": "side-slip angle at the CoG, β = atan2(vy, vx), ISO 8855",
+    }]
+    if graph != "mlp":
+        h = hidden_size(desc)
+        streams = 1 if graph == "gru-sequence" else "N"
+        inputs.append({"name": HIDDEN_IN, "dtype": dtype, "shape": [1, streams, h],
+                       "unit": "1", "description": "GRU hidden state before this step (the "
+                       "first row); zeros at the start of a drive (after a reset)"})
+        outputs.append({"name": HIDDEN_OUT, "dtype": dtype, "shape": [1, streams, h],
+                        "unit": "1", "description": "GRU hidden state after this step (the "
+                        "last row); feed it back as hidden_in at the next call"})
+    if validity:
+        outputs.append({"name": VALID, "dtype": "bool", "shape": [n, 1], "unit": "1",
+                        "description": "inputs inside the training envelope, speed above "
+                                       "the minimum, finite output (GRU: the consumer also "
+                                       "discards the first warmup_steps steps after a "
+                                       "reset)"})
+    return inputs, outputs
+
+
+def hidden_size(desc: LearnedExport) -> int:
+    """The GRU's hidden size H (0 for a network without a hidden state)."""
+    return int(getattr(desc.network, "hidden", 0))
+
+
+def build_metadata(desc: LearnedExport, graph: str, dtype: str, validity: bool,
+                   monitor_bits: int) -> dict[str, Any]:
+    """The metadata of a file holding ``desc`` as ``graph`` (one of :data:`GRAPHS`), with
+    ``monitor_bits`` the input-monitor bits that invalidate the observer's output."""
+    from .. import __version__
+    from ..signals.schema import OBSERVER_RATE_HZ
+
+    inputs, outputs = _interface(desc, graph, dtype, validity)
+    st, tg = desc.inputs, desc.target
+    validity_rule: dict[str, Any] = {
+        "envelope_margin_sigma": float(desc.envelope_margin_sigma),
+        "min_speed_mps": float(desc.min_speed_mps),
+        "warmup_steps": int(desc.warmup_steps),
+    }
+    return {
+        "format_version": FORMAT_VERSION,
+        "package_version": __version__,
+        "observer": desc.observer,
+        "graph": graph,
+        "config": dict(desc.config),
+        "vehicle": dict(desc.vehicle),
+        "channels": list(desc.channels),
+        "inputs": inputs,
+        "outputs": outputs,
+        "dtype": dtype,
+        # the rate sideslip.io.load resamples every log to, and the observers are trained at
+        # (the GRU's dynamics, the warm-up length in steps assume it)
+        "rate_hz": OBSERVER_RATE_HZ,
+        "standardisation": {
+            "origin": "training split",
+            "n_train_samples": desc.n_train_samples,
+            "input_columns": [*desc.channels, desc.extra_feature],
+            "inputs": {"mean": st.mean.tolist(), "std": st.std.tolist(),
+                       "lo": st.lo.tolist(), "hi": st.hi.tolist()},
+            "target": {"column": BETA, "mean": tg.mean.tolist(), "std": tg.std.tolist()},
+        },
+        "validity": validity_rule if validity else None,
+        # input-monitor fault bits (sideslip.signals.monitor) that invalidate this observer's
+        # output; the monitor is causal code beside the graph, not in it
+        "monitor_bits": int(monitor_bits),
+        "training": dict(desc.training) or None,
+    }
+
+
+def encode_metadata(meta: Mapping[str, Any]) -> dict[str, str]:
+    """``metadata_props`` entries: the prefixed keys with JSON values."""
+    return {META_PREFIX + k: json.dumps(v) for k, v in meta.items()}
+
+
+def decode_metadata(props: Mapping[str, str], origin: Any) -> dict[str, Any]:
+    """The ``sideslip.*`` entries of ``props`` JSON-decoded, without the prefix; raises
+    :class:`~sideslip.errors.ArtifactError` for a file not written by sideslip or written in
+    another format version (``origin`` names the file in the message)."""
+    meta = {k[len(META_PREFIX):]: json.loads(v) for k, v in props.items()
+            if k.startswith(META_PREFIX)}
+    if "graph" not in meta or "channels" not in meta:
+        raise ArtifactError(f"{origin}: not an ONNX file exported by sideslip (no "
+                            f"{META_PREFIX}graph / {META_PREFIX}channels metadata); found keys "
+                            f"{sorted(props)}")
+    version = meta.get("format_version")
+    if version != FORMAT_VERSION:
+        raise ArtifactError(f"{origin}: exported in sideslip ONNX format {version} (package "
+                            f"{meta.get('package_version', '?')}); this version reads format "
+                            f"{FORMAT_VERSION} only (format 1 had beta_rad/valid of shape (N,), "
+                            "format 2 has (N, 1)); export the model again")
+    if meta["graph"] not in GRAPHS:
+        raise ArtifactError(f"{origin}: unknown graph kind {meta['graph']!r}; known: "
+                            f"{', '.join(GRAPHS)}")
+    return meta
+
+
+def read_metadata(path: str | Path) -> dict[str, Any]:
+    """The ``sideslip.*`` metadata of an exported file, JSON-decoded, without the prefix."""
+    import onnx
+
+    model = onnx.load(str(path), load_external_data=False)
+    return decode_metadata({p.key: p.value for p in model.metadata_props}, path)

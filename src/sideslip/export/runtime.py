@@ -1,0 +1,380 @@
+"""Running an exported file with onnxruntime: :class:`OnnxStepper` and its core :class:`OnnxGraph`.
+
+This module imports only numpy, onnxruntime and light package modules (errors, the metadata
+format), so that a consumer runs an exported file without torch, numba or scipy. The shared
+input monitor (``OnnxStepper(path, monitor=True)``) is the package's
+:class:`~sideslip.observers.monitoring.Monitored` around the core, imported only then.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import operator
+import struct
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import ArtifactError, ChannelMissingError
+from .metadata import BETA, HIDDEN_IN, HIDDEN_OUT, MEASUREMENTS, VALID, decode_metadata
+
+if TYPE_CHECKING:
+    from ..observers.base import Estimate, StepResult
+    from ..observers.monitoring import Monitored
+    from ..signals.recording import Recording
+    from ..vehicle.presets import VehicleParams
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+class OnnxGraph:
+    """One exported file in an onnxruntime session (one thread, all graph optimisations):
+    the graph's own numbers, without the input monitor or any handling of non-finite inputs.
+
+    It has what :class:`~sideslip.observers.monitoring.Monitored` wraps (``name``,
+    ``vehicle``, ``monitor_bits``, :meth:`input_channels`, :meth:`estimate`, :meth:`reset`,
+    :meth:`step`). Streaming runs through IOBinding on preallocated buffers bound once; a GRU
+    carries its hidden state between steps (two bindings that swap ``hidden_in`` and
+    ``hidden_out``) and counts its warm-up steps, which the graph cannot. Inputs must be
+    finite (a non-finite value is the caller's to skip).
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        import onnxruntime as ort
+
+        self.path = Path(path)
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = 1
+        opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        try:
+            self.session = ort.InferenceSession(str(self.path), sess_options=opts,
+                                                providers=["CPUExecutionProvider"])
+        except Exception as e:  # onnxruntime raises its own (non-sideslip) exception types
+            raise ArtifactError(f"{self.path}: onnxruntime cannot load the model: {e}") from None
+        self.metadata = decode_metadata(self.session.get_modelmeta().custom_metadata_map,
+                                        self.path)
+        meta = self.metadata
+        self.channels: tuple[str, ...] = tuple(meta["channels"])
+        self.is_gru = meta["graph"] != "mlp"
+        self.is_sequence = meta["graph"] == "gru-sequence"
+        self.dtype = np.dtype(meta["dtype"])
+        self.has_valid = meta.get("validity") is not None
+        self.warmup_steps = int(meta["validity"]["warmup_steps"]) if self.has_valid else int(
+            meta["config"].get("warmup_steps", 0))
+        self.hidden = int(meta["config"]["hidden"]) if self.is_gru else 0
+        #: Input-monitor bits that invalidate the output (used by ``Monitored``).
+        self.monitor_bits = int(meta.get("monitor_bits", 0))
+        self.get_values = operator.itemgetter(*self.channels)
+        n_c = len(self.channels)
+        self._x = np.zeros((1, n_c), dtype=self.dtype)
+        # struct.pack_into writes the sample straight into the bound input buffer
+        self._pack = struct.Struct(f"={n_c}{'f' if self.dtype == np.float32 else 'd'}").pack_into
+        self._beta = np.zeros((1, 1), dtype=self.dtype)
+        self._valid = np.ones((1, 1), dtype=bool)
+        # memoryviews index to Python float / bool without creating NumPy scalars
+        self._beta_mv: Any = self._beta.reshape(-1).data
+        self._valid_mv: Any = self._valid.reshape(-1).data
+        self._h = [np.zeros((1, 1, self.hidden), dtype=self.dtype) for _ in range(2)]
+        self._bindings = [self._bind(i) for i in range(2 if self.is_gru else 1)]
+        # one RunOptions for every run (passing None makes onnxruntime build one per call),
+        # with graph capture explicitly off: without the entry, onnxruntime's Python wrapper
+        # looks the key up through an exception on every run
+        self._run_options = ort.RunOptions()
+        self._run_options.add_run_config_entry("gpu_graph_id", "-1")
+        self._cur = 0
+        self._k = 0
+        #: Rows per onnxruntime call in batch runs of an MLP or GRU sequence graph.
+        self.chunk_rows = 4096
+
+    # ------------------------------------------------------------ what it is
+    @property
+    def name(self) -> str:
+        return str(self.metadata["observer"])
+
+    @functools.cached_property
+    def vehicle(self) -> VehicleParams:
+        """The observer's vehicle (from the metadata)."""
+        from ..vehicle.presets import VehicleParams
+
+        return VehicleParams.from_dict(self.metadata["vehicle"], origin=str(self.path))
+
+    def input_channels(self) -> tuple[str, ...]:
+        return self.channels
+
+    # ------------------------------------------------------------ streaming
+    def _bind(self, i: int) -> Any:
+        b = self.session.io_binding()
+        # by pointer: each run reads the buffer as it is then (no copy at bind time)
+        bufs = [(MEASUREMENTS, self._x, True), (BETA, self._beta, False)]
+        if self.has_valid:
+            bufs.append((VALID, self._valid, False))
+        if self.is_gru:
+            bufs += [(HIDDEN_IN, self._h[i], True), (HIDDEN_OUT, self._h[1 - i], False)]
+        for name, arr, is_input in bufs:
+            bind = b.bind_input if is_input else b.bind_output
+            bind(name, "cpu", 0, arr.dtype, list(arr.shape), arr.ctypes.data)
+        return b
+
+    def reset(self) -> None:
+        """Start of a drive: zero hidden state, warm-up counter 0."""
+        for h in self._h:
+            h[...] = 0.0
+        self._cur = 0
+        self._k = 0
+
+    def missing(self, sample: Mapping[str, float]) -> ChannelMissingError:
+        """The error for a ``sample`` that lacks some of :attr:`channels`."""
+        missing = [c for c in self.channels if c not in sample]
+        return ChannelMissingError(
+            f"sample at t={sample.get('t_s', float('nan'))} s lacks channel(s) "
+            f"{', '.join(missing)} needed by {self.path.name} (channels "
+            f"{', '.join(self.channels)}, SI units)")
+
+    def values(self, sample: Mapping[str, float]) -> tuple[float, ...]:
+        """The sample's values in :attr:`channels` order."""
+        try:
+            return self.get_values(sample)  # type: ignore[no-any-return]
+        except KeyError:
+            raise self.missing(sample) from None
+
+    def single_sample_io(self) -> tuple[Callable[..., None], Any, Callable[[], None], Any, Any]:
+        """``(pack, buffer, run, beta, valid)`` of an MLP file's single-sample binding:
+        ``pack(buffer, 0, *values)`` fills the input row, ``run()`` runs the graph,
+        ``beta[0]`` and ``valid[0]`` are the last run's outputs (memoryviews)."""
+        run = functools.partial(self.session.run_with_iobinding, self._bindings[0],
+                                self._run_options)
+        return self._pack, self._x.data, run, self._beta_mv, self._valid_mv
+
+    def run_values(self, vals: tuple[float, ...] | list[float]) -> tuple[float, bool]:
+        """(β̂ rad, valid) of one finite sample given as its values in :attr:`channels`
+        order; a GRU advances its state and warm-up count."""
+        self._pack(self._x.data, 0, *vals)
+        self.session.run_with_iobinding(self._bindings[self._cur], self._run_options)
+        valid = bool(self._valid_mv[0])
+        if self.is_gru:
+            self._cur ^= 1  # hidden_out of this step is hidden_in of the next
+            valid = valid and self._k >= self.warmup_steps
+            self._k += 1
+        return self._beta_mv[0], valid
+
+    @functools.cached_property
+    def step(self) -> Callable[..., StepResult]:
+        """``step(sample, faults=0) -> StepResult``: one finite sample ``{channel: value}``
+        (SI); ``faults`` (the input monitor's bits) is not used by the graph.
+
+        Made on first use (it imports the package's ``StepResult``); for an MLP file a
+        closure over the single-sample binding (the latency-critical path under
+        ``Monitored``), else :meth:`run_values` on the sample's values."""
+        from ..observers.base import StepResult
+
+        get, missing, nan = self.get_values, self.missing, math.nan
+        if self.is_gru:
+            run_values = self.run_values
+
+            def step(sample: Mapping[str, float], faults: int = 0) -> StepResult:
+                try:
+                    vals = get(sample)
+                except KeyError:
+                    raise missing(sample) from None
+                beta, valid = run_values(vals)
+                return StepResult(beta, nan, valid)
+
+            return step
+        pack, xbuf, run, beta_mv, valid_mv = self.single_sample_io()
+
+        def mlp_step(sample: Mapping[str, float], faults: int = 0) -> StepResult:
+            try:
+                vals = get(sample)
+            except KeyError:
+                raise missing(sample) from None
+            pack(xbuf, 0, *vals)
+            run()
+            return StepResult(beta_mv[0], nan, valid_mv[0])
+
+        return mlp_step
+
+    # ------------------------------------------------------------ batch
+    def matrix(self, recording: Recording) -> NDArray[Any]:
+        """The recording's :attr:`channels` as a (n, C) matrix in the graph's dtype."""
+        missing = [c for c in self.channels if c not in recording]
+        if missing:
+            raise ChannelMissingError(f"{recording.meta.name}: {self.path.name} needs channels "
+                                      f"{', '.join(missing)}; present: "
+                                      f"{', '.join(recording.names)}")
+        return np.ascontiguousarray(recording.matrix(self.channels), dtype=self.dtype)
+
+    def run_rows(self, x: NDArray[Any]) -> tuple[FloatArray, BoolArray]:
+        """(β̂ rad, valid) of the finite rows ``x`` (n, C), consecutive samples of one drive
+        from its start (a GRU is reset first).
+
+        MLP: runs over chunks of :attr:`chunk_rows` samples (activations stay in cache). GRU
+        sequence graph: the same chunks, the hidden state carried from one to the next. GRU
+        cell: one run per sample."""
+        n = x.shape[0]
+        beta = np.empty(n, dtype=self.dtype)
+        valid = np.ones(n, dtype=bool)
+        if self.is_gru and not self.is_sequence:
+            self.reset()
+            for i, row in enumerate(x.tolist()):
+                beta[i], valid[i] = self.run_values(row)
+            return beta.astype(np.float64), valid
+        names = [BETA, VALID] if self.has_valid else [BETA]
+        if self.is_sequence:
+            names.append(HIDDEN_OUT)
+        h = np.zeros((1, 1, self.hidden), dtype=self.dtype)
+        chunk_rows = self.chunk_rows
+        for i in range(0, n, chunk_rows):
+            feeds = {MEASUREMENTS: x[i:i + chunk_rows]}
+            if self.is_sequence:
+                feeds[HIDDEN_IN] = h
+            res = self.session.run(names, feeds)
+            beta[i:i + chunk_rows] = res[0][:, 0]
+            if self.has_valid:
+                valid[i:i + chunk_rows] = res[1][:, 0]
+            if self.is_sequence:
+                h = res[-1]
+        if self.is_gru:
+            valid[:self.warmup_steps] = False
+        return beta.astype(np.float64), valid
+
+    def estimate(self, recording: Recording,
+                 faults: NDArray[np.int32] | None = None) -> Estimate:
+        """:meth:`run_rows` over a recording with finite inputs, as an ``Estimate``."""
+        from ..observers.base import Estimate
+
+        beta, valid = self.run_rows(self.matrix(recording))
+        return Estimate(recording.t_s, beta, None, valid, observer=self.name)
+
+
+class OnnxStepper:
+    """Runs an exported file: :meth:`step` (streaming), :meth:`run_batch`, :meth:`reset`.
+
+    * :meth:`step` — one sample dict ``{channel: value}`` (SI) -> β̂ in rad; carries the GRU
+      hidden state between calls; :attr:`valid` holds the last step's validity (incl. the
+      GRU warm-up).
+    * :meth:`run_batch` — a whole recording (see :meth:`OnnxGraph.run_rows`).
+    * :meth:`reset` — start of a drive (GRU: zero hidden state, warm-up counter 0).
+
+    A sample with a non-finite input is not run: the last estimate (0 after a reset) is held
+    and flagged invalid (and the GRU state and warm-up count do not advance).
+    ``monitor=True`` runs the file as the observers run: inside
+    :class:`~sideslip.observers.monitoring.Monitored`, with the shared causal input monitor
+    beside the graph (``valid`` cleared where it raises one of the file's ``monitor_bits``);
+    then ``valid`` equals the observer's ``Estimate.valid`` exactly. Without it ``valid`` is
+    the graph's (envelope, speed, finite output; GRU warm-up), and nothing beyond numpy and
+    onnxruntime is imported.
+    """
+
+    def __init__(self, path: str | Path, *, monitor: bool = False) -> None:
+        self.graph = OnnxGraph(path)
+        g = self.graph
+        self.path, self.session, self.metadata = g.path, g.session, g.metadata
+        self.channels, self.dtype, self.hidden = g.channels, g.dtype, g.hidden
+        self.is_gru, self.is_sequence = g.is_gru, g.is_sequence
+        self.warmup_steps, self.monitor_bits = g.warmup_steps, g.monitor_bits
+        #: Validity of the last :meth:`step` (True where the file has no ``valid`` output,
+        #: apart from the GRU warm-up).
+        self.valid = False
+        self._last = 0.0
+        self.monitored: Monitored | None = None
+        if monitor:
+            from ..observers.monitoring import Monitored
+
+            self.monitored = Monitored(g)
+        elif not g.is_gru:
+            # the closure stands in for the method on the latency-critical path
+            self.step = self._mlp_step()  # type: ignore[method-assign, assignment]
+        self.reset()
+
+    def reset(self) -> None:
+        """Start of a drive: zero hidden state, warm-up counter 0, held estimate 0."""
+        if self.monitored is not None:
+            self.monitored.reset()
+        else:
+            self.graph.reset()
+        self._last = 0.0
+
+    def step(self, sample: Mapping[str, float]) -> float:
+        """β̂ (rad) for one sample ``{channel: value}`` (SI); sets :attr:`valid`."""
+        if self.monitored is not None:
+            out = self.monitored.step(sample)
+            self.valid = bool(out.valid)
+            return out.beta_rad
+        vals = self.graph.values(sample)
+        if not math.isfinite(sum(vals)):  # NaN/inf anywhere: hold the last estimate
+            self.valid = False
+            return self._last
+        self._last, self.valid = self.graph.run_values(vals)
+        return self._last
+
+    def _mlp_step(self) -> Callable[[Mapping[str, float]], float]:
+        """:meth:`step` of an MLP file without the monitor, as a closure over the graph's
+        buffers (no attribute look-ups, no extra frames: the latency-critical path). With
+        the ``valid`` output a non-finite input makes β̂ NaN (its validity columns are dot
+        products over the whole row, :func:`~.mlp_graph.mlp_graph`), so the check follows
+        the run; without it, it precedes the run."""
+        g, stepper = self.graph, self
+        get = g.get_values
+        pack, xbuf, run, beta_mv, valid_mv = g.single_sample_io()
+        isfinite, check_after = math.isfinite, g.has_valid
+
+        def step(sample: Mapping[str, float]) -> float:
+            """β̂ (rad) for one sample ``{channel: value}`` (SI); sets :attr:`valid`."""
+            try:
+                vals = get(sample)
+            except KeyError:
+                raise g.missing(sample) from None
+            if not (check_after or isfinite(sum(vals))):
+                stepper.valid = False
+                return stepper._last
+            pack(xbuf, 0, *vals)
+            run()
+            beta = beta_mv[0]
+            if beta != beta:  # a non-finite input: hold the last estimate
+                stepper.valid = False
+                return stepper._last
+            stepper.valid = valid_mv[0]
+            stepper._last = beta
+            return beta  # type: ignore[no-any-return]
+
+        return step
+
+    def run_batch(self, recording: Recording, *, with_valid: bool = False,
+                  chunk_rows: int = 4096) -> FloatArray | tuple[FloatArray, BoolArray]:
+        """β̂ over a whole recording, rad (and the validity flags with ``with_valid``), as
+        :meth:`step` over every sample after a :meth:`reset` would give them; ``chunk_rows``
+        sets :attr:`OnnxGraph.chunk_rows`."""
+        self.graph.chunk_rows = chunk_rows
+        if self.monitored is not None:
+            est = self.monitored.estimate(recording)
+            beta, valid = est.beta_rad, est.valid
+            assert valid is not None
+        else:
+            x = self.graph.matrix(recording)
+            keep: BoolArray = np.asarray(np.isfinite(x).all(axis=1))
+            if keep.all():
+                beta, valid = self.graph.run_rows(x)
+            else:
+                beta, valid = self._held(keep, *self.graph.run_rows(x[keep]))
+        return (beta, valid) if with_valid else beta
+
+    @staticmethod
+    def _held(keep: BoolArray, beta_kept: FloatArray,
+              valid_kept: BoolArray) -> tuple[FloatArray, BoolArray]:
+        """Per sample: the kept samples' results; a skipped one holds the last kept estimate
+        (0 before the first), invalid."""
+        n = keep.shape[0]
+        last = np.maximum.accumulate(np.where(keep, np.arange(n), -1))
+        src = np.cumsum(keep) - 1  # index into the kept results of each kept sample
+        beta = np.where(last >= 0, beta_kept[src[np.maximum(last, 0)]] if beta_kept.size
+                        else 0.0, 0.0)
+        valid = np.zeros(n, dtype=bool)
+        valid[keep] = valid_kept
+        return beta, valid
