@@ -170,3 +170,19 @@ def test_a_log_without_any_finite_sample_holds_zero():
     rec = turning_recording(n=50)
     est = obs.estimate(rec.with_channels(ay_mps2=np.full(50, np.nan)))
     assert np.all(est.beta_rad == 0.0) and not est.valid.any()
+
+
+def test_a_log_at_another_rate_is_refused_in_batch_and_streaming():
+    """A log read at its native rate (sideslip.io.read) must not reach an observer silently:
+    the monitor's time constants and every fitted observer assume OBSERVER_RATE_HZ."""
+    from sideslip.errors import TimeBaseError
+    from sideslip.signals.resample import resample_recording
+
+    obs = Monitored(make_observer("ekf-dbm", "stadtpilot-a6"))
+    rec = turning_recording(n=400, rate_hz=100.0)
+    with pytest.raises(TimeBaseError, match=r"100 Hz.*observers run at 50 Hz.*rate_hz=50"):
+        obs.estimate(rec)
+    with pytest.raises(TimeBaseError, match=r"0\.01 s apart.*50 Hz"):
+        stream(obs, rec)
+    at_50 = resample_recording(rec, 50.0)
+    assert np.array_equal(obs.estimate(at_50).beta_rad, stream(obs, at_50).beta_rad)

@@ -27,9 +27,11 @@ from typing import Any, Protocol, Self
 import numpy as np
 from numpy.typing import NDArray
 
+from ..errors import TimeBaseError
 from ..signals.monitor import FILLED, NONFINITE, InputMonitor
 from ..signals.recording import Recording
 from ..signals.schema import IN_CAR, OBSERVER_RATE_HZ, WHEEL_SPEEDS
+from ..signals.validation import check_rate
 from ..vehicle.presets import VehicleParams
 from .base import Estimate, FloatArray, Observer, StepResult, not_fitted_error
 
@@ -110,6 +112,8 @@ class Monitored:
         self.observer = observer
         self._monitor: InputMonitor | _NoMonitor | None = None  # made by the first step
         self._last_beta = 0.0
+        #: Time of a stream's first sample until the second has been checked (then NaN).
+        self._t_first = math.nan
         #: Channels the observer reads that the stream's monitor does not check for finiteness.
         self._unchecked: tuple[str, ...] = ()
         self._observer_step = observer.step
@@ -189,6 +193,7 @@ class Monitored:
         :meth:`step` skips them."""
         if not self.is_fitted:
             raise not_fitted_error(self.name)
+        check_rate(recording)
         flags = input_faults(self.vehicle, recording)
         skip = ((flags & NONFINITE) != 0) | ~self._rows_finite(recording)
         est = (self._estimate_skipping(recording, skip, flags) if skip.any()
@@ -237,6 +242,7 @@ class Monitored:
         self.observer.reset()
         self._monitor = None
         self._last_beta = 0.0
+        self._t_first = math.nan
 
     def step(self, sample: Mapping[str, float]) -> StepResult:
         """Process one sample (``{channel: value}`` incl. ``t_s``); return β̂ at that time.
@@ -246,6 +252,8 @@ class Monitored:
         mon = self._monitor
         if mon is None:
             mon = self._start_stream(sample)
+        elif self._t_first == self._t_first:  # the second sample: the stream's rate
+            self._check_period(sample)
         bits = mon.step(sample)
         if bits & NONFINITE or (self._unchecked and not self._sample_finite(sample)):
             return StepResult(self._last_beta, math.nan, False)
@@ -267,7 +275,19 @@ class Monitored:
         self._unchecked = tuple(c for c in self._read_channels(sample)
                                 if c in sample and c not in seen)
         self._monitor = mon
+        self._t_first = float(sample.get("t_s", math.nan))
         return mon
+
+    def _check_period(self, sample: Mapping[str, float]) -> None:
+        """Raise unless the first two samples of the stream are 1/OBSERVER_RATE_HZ apart (the
+        monitor's time constants and every fitted observer assume that rate)."""
+        dt = float(sample.get("t_s", math.nan)) - self._t_first
+        self._t_first = math.nan
+        if math.isfinite(dt) and abs(dt * OBSERVER_RATE_HZ - 1.0) > 0.25:
+            raise TimeBaseError(
+                f"stream of {self.name}: samples {dt:.4g} s apart ({1.0 / dt:.4g} Hz) at "
+                f"t = {sample['t_s']:.3f} s, but the observers run at {OBSERVER_RATE_HZ:g} Hz; "
+                f"resample the log (sideslip.io.load(path, rate_hz={OBSERVER_RATE_HZ:g}))")
 
     def _sample_finite(self, sample: Mapping[str, float]) -> bool:
         return all(math.isfinite(sample[c]) for c in self._unchecked)
