@@ -2,18 +2,17 @@
 
 Prints samples/s (median of ``--runs`` runs) of
 
-* ``numba``     — :func:`sideslip.training.loop.train_mlp` with its default kernel: one
-  numba-compiled epoch (hand-written float32 forward/backward, flat Adam, pre-shuffled
+* ``compiled``  — :func:`sideslip.training.loop.train_mlp`: one numba-compiled epoch (the
+  shared float32 dense-chain forward pass, hand-written backward, flat Adam, pre-shuffled
   arrays): what the observers use (compiled before timing);
-* ``numpy``     — the same loop stepping from Python (``mlp_kernel="numpy"``);
 * ``eager``     — autograd + ``torch.optim.Adam`` on pre-shuffled tensors sliced per batch;
 * ``dataloader``— the plain baseline: ``DataLoader(TensorDataset, shuffle=True)`` + autograd;
 
 and the ratios against the DataLoader baseline, all measured in this run. Optionally
 (``--gru``) the hybrid GRU loop in samples (time steps) per second.
 
-    python benchmarks/bench_training.py            # ~1 min
-    python benchmarks/bench_training.py --quick    # ~15 s
+    python benchmarks/bench_training.py
+    python benchmarks/bench_training.py --quick    # fewer samples and runs
 """
 
 from __future__ import annotations
@@ -25,7 +24,7 @@ import time
 import numpy as np
 import torch
 
-from sideslip.observers.learned.networks import HybridGRU, HybridMLP
+from sideslip.observers.learned.networks import HybridGRU, HybridMLP, mlp_spec
 from sideslip.training.config import TrainConfig
 from sideslip.training.loop import (
     MLPData,
@@ -44,12 +43,11 @@ def _data(n: int) -> MLPData:
     return MLPData.of(x, rng.standard_normal(n), np.tanh(x[:, 0] - 0.5 * x[:, 3]))
 
 
-def bench_fused(data: MLPData, cfg: TrainConfig, kernel: str) -> float:
+def bench_compiled(data: MLPData, cfg: TrainConfig) -> float:
     torch.manual_seed(0)
-    model = HybridMLP(8)
-    cfg = cfg.replace(mlp_kernel=kernel)
+    chain = mlp_spec(HybridMLP(8))
     t0 = time.perf_counter()
-    train_mlp(model, data, None, cfg)
+    train_mlp(chain, data, None, cfg)
     return len(data) * cfg.epochs / (time.perf_counter() - t0)
 
 
@@ -85,11 +83,10 @@ def main() -> None:
         args.samples, args.runs, args.baseline_steps = 40_000, 3, 600
     cfg = TrainConfig(epochs=1, batch_size=64, progress=False, num_threads=1)
     data = _data(args.samples)
-    bench_fused(MLPData.of(data.x[:256], data.extra[:256], data.y[:256]), cfg, "numba")  # JIT
-    res: dict[str, list[float]] = {"numba": [], "numpy": [], "eager": [], "dataloader": []}
+    bench_compiled(MLPData.of(data.x[:256], data.extra[:256], data.y[:256]), cfg)  # JIT
+    res: dict[str, list[float]] = {"compiled": [], "eager": [], "dataloader": []}
     for _ in range(args.runs):  # interleaved, so that load changes hit every loop alike
-        res["numba"].append(bench_fused(data, cfg, "numba"))
-        res["numpy"].append(bench_fused(data, cfg, "numpy"))
+        res["compiled"].append(bench_compiled(data, cfg))
         res["eager"].append(bench_autograd(data, cfg, False, args.baseline_steps))
         res["dataloader"].append(bench_autograd(data, cfg, True, args.baseline_steps))
     med = {k: statistics.median(v) for k, v in res.items()}
@@ -98,8 +95,8 @@ def main() -> None:
         runs = ", ".join(f"{x / 1e3:.1f}" for x in res[k])
         print(f"  {k:<10s} {v / 1e3:8.1f} k samples/s  (runs: {runs} k)   "
               f"x{v / med['dataloader']:.2f} vs dataloader")
-    mins = PAPER_TRAIN_SAMPLES * 30 / med["numba"] / 60
-    print(f"  paper-sized training (0.82 M samples x 30 epochs) at the numba rate: "
+    mins = PAPER_TRAIN_SAMPLES * 30 / med["compiled"] / 60
+    print(f"  paper-sized training (0.82 M samples x 30 epochs) at the compiled rate: "
           f"{mins:.1f} min")
     if args.gru:
         g = bench_gru(4, TrainConfig(epochs=2, batch_size=16, progress=False, grad_clip=1.0))

@@ -5,7 +5,13 @@ import pytest
 from tests.conftest import turning_recording
 
 from sideslip.errors import ArtifactError
-from sideslip.observers import kinematic_sideslip_for, load_observer, make_observer
+from sideslip.observers import (
+    Monitored,
+    kinematic_sideslip_for,
+    load_observer,
+    make_observer,
+    stream,
+)
 from sideslip.observers.learned.features import rate_input
 from sideslip.training.loop import SequenceData, make_chunks
 from sideslip.vehicle import get_vehicle
@@ -37,12 +43,14 @@ def test_learns_the_correction_to_the_kinematic_model(trained):
 
 def test_streaming_equals_batch_and_carries_the_hidden_state(trained):
     rec = turning_recording(n=300, seed=5)
+    for obs in (trained, Monitored(trained)):
+        batch = obs.estimate(rec)
+        streamed = stream(obs, rec)
+        np.testing.assert_allclose(streamed.beta_rad, batch.beta_rad, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(streamed.valid, batch.valid)
+        # the first warm-up steps after a reset are flagged, the rest is valid
+        assert not batch.valid[:25].any() and batch.valid[25:].all()
     batch = trained.estimate(rec)
-    stream = trained.estimate_streaming(rec)
-    np.testing.assert_allclose(stream.beta_rad, batch.beta_rad, rtol=0, atol=1e-12)
-    np.testing.assert_array_equal(stream.valid, batch.valid)
-    # the first warm-up steps after a reset are flagged, the rest is valid
-    assert not batch.valid[:25].any() and batch.valid[25:].all()
     # a recurrent state: the estimate at k depends on earlier samples
     late = trained.estimate(rec.slice(150, 300)).beta_rad
     assert np.max(np.abs(late[:5] - batch.beta_rad[150:155])) > 1e-6

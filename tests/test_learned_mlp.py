@@ -8,7 +8,14 @@ import torch
 from tests.conftest import turning_recording
 
 from sideslip.errors import ArtifactError, ConfigError
-from sideslip.observers import kinematic_sideslip_for, load_observer, make_observer
+from sideslip.observers import (
+    Monitored,
+    kinematic_sideslip_for,
+    load_observer,
+    make_observer,
+    stream,
+)
+from sideslip.observers.learned.networks import HybridMLP, load_mlp_spec, mlp_spec
 from sideslip.training.config import TrainConfig
 from sideslip.training.loop import MLPData, train_mlp, train_mlp_autograd
 from sideslip.vehicle import get_vehicle
@@ -56,10 +63,11 @@ def test_training_is_deterministic_by_seed():
 
 def test_streaming_equals_batch(trained):
     rec = turning_recording(n=300, seed=5)
-    batch = trained.estimate(rec)
-    stream = trained.estimate_streaming(rec)
-    np.testing.assert_allclose(stream.beta_rad, batch.beta_rad, rtol=0, atol=1e-12)
-    np.testing.assert_array_equal(stream.valid, batch.valid)
+    for obs in (trained, Monitored(trained)):
+        batch = obs.estimate(rec)
+        streamed = stream(obs, rec)
+        np.testing.assert_allclose(streamed.beta_rad, batch.beta_rad, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(streamed.valid, batch.valid)
 
 
 def test_beta_kin_input_is_eq1(trained):
@@ -113,11 +121,12 @@ def test_inputs_outside_the_training_envelope_are_flagged(trained):
     ay = np.array(rec["ay_mps2"])
     ay[100:120] = 25.0  # ~2.5 g: far outside a training range of ±3.4 m/s²
     bad = rec.with_channels(ay_mps2=ay)
-    est = trained.estimate(bad)
+    est = Monitored(trained).estimate(bad)
     assert not est.valid[100:120].any()
     # the envelope check alone (the observer's own validity) clears right after the fault;
     # the shared input monitor keeps flagging while its 2 s ay − v·r average decays
-    own = trained._estimate(bad)
+    own = trained.estimate(bad)
+    assert not own.valid[100:120].any()
     assert own.valid[:100].all() and own.valid[130:].all()
     assert est.valid[:100].all() and est.valid[300:].all()
     assert est.diagnostics["input_faults"][120:130].any()
@@ -130,8 +139,12 @@ def test_statistics_come_from_the_training_split_only():
     a.fit(train, val)
     b = make_observer("hybrid-mlp", VEHICLE, preset="quick", epochs=1, progress=False)
     b.fit(train)
-    np.testing.assert_array_equal(a._in_stats.mean, b._in_stats.mean)
-    np.testing.assert_array_equal(a._y_stats.std, b._y_stats.std)
+    da, db = a.export_description(), b.export_description()
+    np.testing.assert_array_equal(da.inputs.mean, db.inputs.mean)
+    np.testing.assert_array_equal(da.inputs.std, db.inputs.std)
+    np.testing.assert_array_equal(da.target.std, db.target.std)
+    # and they are those of the training samples (β_ref of the usable samples, all usable)
+    np.testing.assert_allclose(da.target.mean, [np.mean(train[0]["beta_ref_rad"])], rtol=1e-12)
 
 
 def test_low_speed_samples_are_not_trained_on():
@@ -157,44 +170,55 @@ def test_ablation_observer_and_config():
     assert paper.early_stopping_patience is None
 
 
-@pytest.mark.parametrize("kernel", ["numba", "numpy"])
-@pytest.mark.parametrize("kin_stage", [1, 2])
-def test_fused_loop_equals_autograd_and_torch_adam(kin_stage, kernel):
-    """The hand-written forward/backward + flat Adam computes what autograd + torch Adam do."""
-    from sideslip.observers.learned.networks import HybridMLP
+def test_retired_training_kernel_setting():
+    """Configurations of earlier versions (artifacts) may name the MLP training kernel: the
+    compiled one is accepted and dropped, the removed NumPy loop is refused clearly."""
+    obs = make_observer("hybrid-mlp", VEHICLE, preset="quick", mlp_kernel="numba")
+    assert "mlp_kernel" not in obs.get_config()
+    assert obs.train_config == make_observer("hybrid-mlp", VEHICLE, preset="quick").train_config
+    with pytest.raises(ConfigError, match="mlp_kernel"):
+        make_observer("hybrid-mlp", VEHICLE, mlp_kernel="numpy")
 
+
+@pytest.mark.parametrize("kin_stage", [1, 2])
+def test_compiled_loop_equals_autograd_and_torch_adam(kin_stage):
+    """The compiled forward/backward + flat Adam computes what autograd + torch Adam do."""
     rng = np.random.default_rng(0)
     # 650 samples: ten full batches and a last one of 10
     x = rng.standard_normal((650, 8))
     data = MLPData.of(x, rng.standard_normal(650), np.tanh(x[:, 0] - x[:, 3]))
-    cfg = TrainConfig(epochs=2, batch_size=64, lr=1e-3, weight_decay=1e-2, progress=False,
-                      mlp_kernel=kernel)
+    cfg = TrainConfig(epochs=2, batch_size=64, lr=1e-3, weight_decay=1e-2, progress=False)
     torch.manual_seed(0)
     a = HybridMLP(8, kin_stage=kin_stage)
     b = HybridMLP(8, kin_stage=kin_stage)
     b.load_state_dict(a.state_dict())
     init = {k: v.clone() for k, v in a.state_dict().items()}
-    train_mlp(a, data, None, cfg, rng=np.random.default_rng(5))
+    chain = mlp_spec(a)
+    weights, hist = train_mlp(chain, data, None, cfg, rng=np.random.default_rng(5))
+    load_mlp_spec(a, chain.with_weights(weights))
     train_mlp_autograd(b, data, cfg, rng=np.random.default_rng(5))
     for (name, pa), pb in zip(a.state_dict().items(), b.state_dict().values(), strict=True):
         np.testing.assert_allclose(pa.numpy(), pb.numpy(), rtol=0, atol=1e-6, err_msg=name)
     moved = max(float((v - init[k]).abs().max()) for k, v in a.state_dict().items())
     assert moved > 1e-3  # the parameters did move (not a vacuous comparison)
+    assert len(hist.train_loss) == 2 and hist.best_epoch == 1 and not hist.stopped_early
 
 
 def test_early_stopping_keeps_the_best_validation_weights():
     train = _train_recs()
     val = [turning_recording(n=500, seed=2, name="val")]
-    obs = make_observer("hybrid-mlp", VEHICLE, preset="quick", epochs=12, lr=5e-2,
-                        early_stopping_patience=2, progress=False).fit(train, val)
+    kw = dict(preset="quick", lr=5e-2, progress=False)
+    obs = make_observer("hybrid-mlp", VEHICLE, epochs=12, early_stopping_patience=2,
+                        **kw).fit(train, val)
     h = obs.history
-    assert h.best_epoch == int(np.argmin(h.val_loss))
-    assert h.stopped_early == (len(h.val_loss) < 12)
-    # the kept weights reproduce the best validation loss
-    from sideslip.training.loop import FusedMLP, _mlp_weights
-
-    xs = obs._in_stats.transform(obs._dataset(val)[0])
-    ys = obs._y_stats.transform(obs._dataset(val)[1][:, None])
-    d = MLPData.of(xs[:, :-1], xs[:, -1], ys)
-    net = FusedMLP(_mlp_weights(obs.model), obs.model.inject_layer)
-    assert net.mse(d.x, d.extra, d.y) == pytest.approx(min(h.val_loss), rel=1e-5)
+    # it did stop early (this set-up overfits at lr 5e-2), two epochs after the best one,
+    # and the best epoch is not the last one run: restoring its weights changes the model
+    assert h.stopped_early and len(h.val_loss) < 12
+    assert h.best_epoch == int(np.argmin(h.val_loss)) == len(h.val_loss) - 3
+    # the kept weights are those after the best epoch: the same training stopped there by
+    # its epoch count (same seed, same shuffles) ends with the same bits
+    short = make_observer("hybrid-mlp", VEHICLE, epochs=h.best_epoch + 1, **kw).fit(train)
+    for (name, w), w_short in zip(obs.model.state_dict().items(),
+                                  short.model.state_dict().values(), strict=True):
+        np.testing.assert_array_equal(w.numpy(), w_short.numpy(), err_msg=name)
+    np.testing.assert_array_equal(short.history.train_loss, h.train_loss[:h.best_epoch + 1])

@@ -1,5 +1,6 @@
-"""Architecture of the learned observers against the paper (inspecting the modules) and the
-NumPy inference kernels against the torch modules (two formulations of one network)."""
+"""Architecture of the learned observers against the paper (inspecting the modules), and the
+compiled kernels (:mod:`sideslip.kernels`, fed by the one network description) against the
+torch modules, the reference (two formulations of one network)."""
 
 import math
 
@@ -8,8 +9,15 @@ import pytest
 import torch
 from torch import nn
 
-from sideslip.observers.learned.kernels import GRUWeights, dense_layers, mlp_forward
-from sideslip.observers.learned.networks import HybridGRU, HybridMLP
+from sideslip.kernels import PackedChain, dense_chain_forward, tanh
+from sideslip.observers.learned.kernels import PackedGRU, pack
+from sideslip.observers.learned.networks import (
+    HybridGRU,
+    HybridMLP,
+    gru_spec,
+    load_mlp_spec,
+    mlp_spec,
+)
 
 
 def _layers(seq: nn.Sequential) -> list[nn.Module]:
@@ -82,20 +90,65 @@ def test_hybrid_gru_structure():
     assert (m.output.in_features, m.output.out_features) == (32, 1)
 
 
+def test_the_description_is_the_modules_layers():
+    torch.manual_seed(4)
+    m = HybridMLP(8)
+    chain = mlp_spec(m)
+    assert [(layer.n_in, layer.n_out, layer.tanh) for layer in chain.layers] == [
+        (8, 16, True), (16, 32, True), (32, 64, True), (64, 128, True), (129, 32, True),
+        (32, 16, True), (16, 1, False)]
+    assert chain.inject_at == m.inject_layer == 4
+    for lin, layer in zip(m.linear_layers(), chain.layers, strict=True):
+        np.testing.assert_array_equal(layer.weight, lin.weight.detach().numpy().T)
+    # and back: new weights written into the module are what it computes with
+    other = HybridMLP(8)
+    load_mlp_spec(other, chain)
+    for a, b in zip(m.state_dict().values(), other.state_dict().values(), strict=True):
+        np.testing.assert_array_equal(a.numpy(), b.numpy())
+
+
+def test_tanh_forms():
+    x = np.linspace(-12.0, 12.0, 4001)
+    f64 = np.array([tanh(v) for v in x])
+    assert np.max(np.abs(f64 - np.tanh(x))) < 3e-16
+    x32 = x.astype(np.float32)
+    f32 = np.array([tanh(v) for v in x32])
+    assert np.max(np.abs(f32 - np.tanh(x32.astype(np.float64)))) < 3e-7
+    assert tanh(0.0) == 0.0 and tanh(-1.5) == -tanh(1.5)
+
+
 @pytest.mark.parametrize("kin_stage", [1, 2])
-def test_numpy_mlp_forward_equals_module(kin_stage):
+def test_compiled_mlp_forward_equals_module(kin_stage):
     torch.manual_seed(2)
     m = HybridMLP(8, kin_stage=kin_stage).double()
     x = torch.randn(50, 8, dtype=torch.float64)
     k = torch.randn(50, 1, dtype=torch.float64)
     ref = m(x, k).detach().numpy()
-    state = {n: v.detach().numpy() for n, v in m.state_dict().items()}
-    names = [f"stage1.{2 * i}" for i in range(4)] + ["stage2.0", "stage2.2", "output"]
-    out = mlp_forward(dense_layers(state, names), m.inject_layer, x.numpy(), k.numpy())
-    np.testing.assert_allclose(out, ref, rtol=0, atol=1e-13)
+    chain = pack(mlp_spec(m))
+    out = chain.forward(x.numpy(), k.numpy())
+    np.testing.assert_allclose(out[:, 0], ref, rtol=0, atol=1e-13)
+    # one row at a time (the streaming step) through the same kernel
+    row = np.array([dense_chain_forward(chain.theta, chain.layout, chain.inject,
+                                        x.numpy()[i:i + 1], k.numpy()[i])[0][0, 0]
+                    for i in range(50)])
+    np.testing.assert_allclose(row, ref, rtol=0, atol=1e-13)
 
 
-def test_numpy_gru_equals_torch_gru():
+def test_compiled_float32_forward_equals_module():
+    """The training precision: float32 weights and the float32 tanh."""
+    torch.manual_seed(5)
+    m = HybridMLP(8)
+    x, k = torch.randn(300, 8), torch.randn(300, 1)
+    ref = m(x, k).detach().numpy()
+    spec = mlp_spec(m)
+    chain = PackedChain.of([(la.weight, la.bias, la.tanh) for la in spec.layers],
+                           spec.inject_at, dtype=np.float32)
+    out = chain.forward(x.numpy(), k.numpy())
+    assert out.dtype == np.float32
+    np.testing.assert_allclose(out[:, 0], ref, rtol=0, atol=2e-6)
+
+
+def test_compiled_gru_equals_torch_gru():
     torch.manual_seed(3)
     m = HybridGRU(9, hidden=16, projection=12, head=(8,)).double()
     # non-zero biases, so that every bias term of the GRU equations is exercised
@@ -104,7 +157,6 @@ def test_numpy_gru_equals_torch_gru():
             p.add_(0.1 * torch.randn_like(p))
     x = torch.randn(1, 80, 9, dtype=torch.float64)
     ref, h_ref = m(x)
-    w = GRUWeights.from_state({n: v.detach().numpy() for n, v in m.state_dict().items()}, 1)
-    out, h = w.run(x[0].numpy())
+    out, h = PackedGRU.of(gru_spec(m)).run(x[0].numpy())
     np.testing.assert_allclose(out, ref[0].detach().numpy(), rtol=0, atol=1e-12)
     np.testing.assert_allclose(h, h_ref[0, 0].detach().numpy(), rtol=0, atol=1e-12)

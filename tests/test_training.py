@@ -7,10 +7,10 @@ import torch
 from tests.conftest import turning_recording
 
 from sideslip.errors import ConfigError
-from sideslip.training.config import GRU_PRESETS, MLP_PRESETS, TrainConfig, resolve
+from sideslip.evaluation.selection import PAPER_GRID, grid_points, grid_search, parse_grid
 from sideslip.observers.learned.features import Standardizer, kinematic_sideslip_rate
+from sideslip.training.config import GRU_PRESETS, MLP_PRESETS, TrainConfig, resolve
 from sideslip.training.loop import thread_limit
-from sideslip.training.tune import PAPER_GRID, grid_points, grid_search, parse_grid
 
 
 def test_rate_is_zero_in_steady_circular_motion_for_any_beta():

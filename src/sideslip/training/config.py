@@ -5,7 +5,7 @@ overridden by a keyword argument):
 
 * ``"paper"`` — hybrid MLP as in the paper (Section V-B): Adam, 30 epochs, batch 64, L2 rate
   1e-5; learning rate 1e-3 (Adam's default: the paper gives none); no early stopping.
-* ``"quick"`` — a few epochs, for tests and quick benchmarks (seconds on ~40 k samples).
+* ``"quick"`` — a few epochs, for tests and quick benchmarks.
 
 The hybrid GRU has its own presets (:data:`GRU_PRESETS`): the paper does not say how it trained
 its GRU baseline, so the values are ours (see :mod:`sideslip.observers.learned.gru`).
@@ -43,15 +43,12 @@ class TrainConfig:
     #: Global gradient-norm clip (None: none). Used by the GRU.
     grad_clip: float | None = None
     #: Training budget in sample-steps (samples × epochs); the number of epochs is reduced
-    #: to fit it on large data sets (None: no budget). Used by the GRU, whose epochs cost
-    #: ≈ 40 µs per sample on one core: the budget keeps the paper-sized benchmark within its
-    #: time limit while leaving the small real logs at their full epoch count.
+    #: to fit it on large data sets (None: no budget). Used by the GRU, whose epochs are
+    #: costly: the budget keeps the paper-sized benchmark within its time limit while leaving
+    #: the small real logs at their full epoch count.
     max_samples_seen: int | None = None
     #: Show a tqdm progress bar with the loss.
     progress: bool = True
-    #: MLP training kernel: "numba" (one compiled epoch, rational float32 tanh), "numpy"
-    #: (the same steps from Python, exact tanh), or "auto" (numba where installed).
-    mlp_kernel: str = "auto"
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1:
@@ -62,9 +59,6 @@ class TrainConfig:
                               f"{self.weight_decay}")
         if self.num_threads < 1:
             raise ConfigError(f"num_threads must be ≥ 1, got {self.num_threads}")
-        if self.mlp_kernel not in ("auto", "numba", "numpy"):
-            raise ConfigError(f"mlp_kernel must be 'auto', 'numba' or 'numpy', got "
-                              f"{self.mlp_kernel!r}")
         if self.max_samples_seen is not None and self.max_samples_seen < 1:
             raise ConfigError("max_samples_seen must be None or ≥ 1")
         if self.early_stopping_patience is not None and self.early_stopping_patience < 1:
@@ -85,6 +79,25 @@ class TrainConfig:
 
 
 TRAIN_FIELDS = frozenset(f.name for f in dataclasses.fields(TrainConfig))
+
+#: Settings of earlier versions that no longer select anything, with the values that meant
+#: what training does now; configurations (saved artifacts among them) may still carry them.
+RETIRED_FIELDS: dict[str, tuple[Any, ...]] = {
+    # the MLP training kernel: "numba"/"auto" were the compiled epoch that always runs now;
+    # "numpy" was a loop stepping from Python with exact float32 tanh, removed
+    "mlp_kernel": ("auto", "numba"),
+}
+
+
+def drop_retired(config: dict[str, Any]) -> dict[str, Any]:
+    """``config`` without the :data:`RETIRED_FIELDS`; ConfigError where one asks for
+    something that no longer exists."""
+    for key, ok in RETIRED_FIELDS.items():
+        if key in config and config[key] not in ok:
+            raise ConfigError(f"{key}={config[key]!r} is no longer available (training always "
+                              f"runs the compiled float32 kernel); remove {key} from the "
+                              "configuration")
+    return {k: v for k, v in config.items() if k not in RETIRED_FIELDS}
 
 MLP_PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(epochs=30, batch_size=64, lr=1e-3, weight_decay=1e-5),

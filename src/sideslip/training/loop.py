@@ -1,17 +1,18 @@
-"""The training loops: plain PyTorch / NumPy, no training framework. The loop owns the device.
+"""The training loops: plain PyTorch / numba, no training framework. The loop owns the device.
 
-Two loops share one configuration (:class:`~.config.TrainConfig`), seeding, thread policy,
-progress bar and history:
+Training is a leaf of the package: it trains anything that satisfies a small protocol
+(:class:`DenseChainParams` for :func:`train_mlp`, :class:`SequenceModel` for
+:func:`train_sequence`) and knows no observer. Two loops share one configuration
+(:class:`~.config.TrainConfig`), seeding, thread policy, progress bar and history:
 
-* :func:`train_mlp` — the hybrid MLP. The net is tiny (≈ 15 k parameters), so at batch 64 an
-  eager autograd step is dominated by per-operation overhead (≈ 45 k samples/s with a
-  DataLoader on one core). This loop instead runs a hand-written float32 forward/backward
-  pass on pre-shuffled arrays sliced per batch, and Adam on one flat parameter vector, with
-  the BLAS held at ``num_threads`` threads: by default one numba-compiled function per epoch
-  (:mod:`._mlp_numba`; compiled once, ~15 s, then cached on disk), else the same steps from
-  Python (:class:`FusedMLP`, :class:`FlatAdam`). Both compute what autograd and
-  ``torch.optim.Adam(weight_decay=λ)`` compute (tested against them step by step); see
-  ``benchmarks/bench_training.py`` for the speed against the DataLoader baseline.
+* :func:`train_mlp` — a chain of dense layers (the hybrid MLP). The net is tiny, so at batch
+  64 an eager autograd step is dominated by per-operation overhead. This loop instead runs
+  one compiled function per epoch (:func:`.mlp_epoch.train_epoch`: the shared float32 forward
+  pass of :mod:`sideslip.kernels.dense`, a hand-written backward pass and Adam on one flat
+  parameter vector) on pre-shuffled arrays, with the BLAS held at ``num_threads`` threads. It
+  computes what autograd and ``torch.optim.Adam(weight_decay=λ)`` compute (tested against
+  :func:`train_mlp_autograd`, the reference loop); see ``benchmarks/bench_training.py`` for
+  the speed against the DataLoader baseline.
 * :func:`train_sequence` — the hybrid GRU, eager PyTorch autograd on contiguous chunks with a
   loss at every (valid) step, truncated back-propagation through time, fused Adam.
 
@@ -26,9 +27,9 @@ import ctypes
 import math
 import re
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -36,9 +37,14 @@ from numpy.typing import NDArray
 from tqdm.auto import tqdm
 
 from ..errors import ConfigError
+from ..kernels.dense import PackedChain
 from .config import TrainConfig
+from .mlp_epoch import chain_sse, train_epoch
 
 F32 = np.float32
+#: Adam's β1, β2 and ε: the defaults of ``torch.optim.Adam``.
+ADAM_BETAS = (0.9, 0.999)
+ADAM_EPS = 1e-8
 
 
 # ------------------------------------------------------------------------------ threads
@@ -74,8 +80,8 @@ def _openblas_setters() -> list[tuple[Callable[[int], None], Callable[[], int]]]
 def thread_limit(n: int) -> Iterator[None]:
     """Hold torch's intra-op threads and NumPy's OpenBLAS threads at ``n``, then restore.
 
-    Small networks train faster on one thread (1.3–1.7× measured on 2 cores), and an
-    unbounded BLAS competes with other processes on a shared machine.
+    Small networks train faster on one thread, and an unbounded BLAS competes with other
+    processes on a shared machine.
     """
     old_torch = torch.get_num_threads()
     blas = _openblas_setters()
@@ -135,128 +141,34 @@ class _EarlyStopper:
 
 
 # ------------------------------------------------------------------------------ MLP
-class FlatAdam:
-    """Adam on one flat float32 vector, the update of ``torch.optim.Adam`` (coupled L2)::
+class DenseLayerParams(Protocol):
+    """One dense layer as :func:`train_mlp` reads it: ``y = x @ weight + bias``, then tanh
+    if ``tanh``; ``weight`` (n_in, n_out)."""
 
-        g ← g + λθ;  m ← β1 m + (1−β1) g;  v ← β2 v + (1−β2) g²
-        θ ← θ − lr/(1−β1^t) · m / (√v / √(1−β2^t) + ε)
-    """
+    @property
+    def weight(self) -> NDArray[Any]: ...
 
-    def __init__(self, theta: NDArray[np.float32], grad: NDArray[np.float32], lr: float,
-                 weight_decay: float, betas: tuple[float, float] = (0.9, 0.999),
-                 eps: float = 1e-8) -> None:
-        self.theta, self.grad = theta, grad
-        self.lr, self.wd, self.b1, self.b2, self.eps = lr, weight_decay, *betas, eps
-        self.m = np.zeros_like(theta)
-        self.v = np.zeros_like(theta)
-        self.tmp = np.empty_like(theta)
-        self.t = 0
+    @property
+    def bias(self) -> NDArray[Any]: ...
 
-    def step(self) -> None:
-        self.t += 1
-        g, m, v, tmp = self.grad, self.m, self.v, self.tmp
-        if self.wd:
-            np.multiply(self.theta, F32(self.wd), out=tmp)
-            g += tmp
-        m *= F32(self.b1)
-        np.multiply(g, F32(1.0 - self.b1), out=tmp)
-        m += tmp
-        v *= F32(self.b2)
-        np.multiply(g, g, out=tmp)
-        tmp *= F32(1.0 - self.b2)
-        v += tmp
-        bc1 = 1.0 - self.b1 ** self.t
-        bc2 = 1.0 - self.b2 ** self.t
-        np.sqrt(v, out=tmp)
-        tmp *= F32(1.0 / math.sqrt(bc2))
-        tmp += F32(self.eps)
-        np.divide(m, tmp, out=tmp)
-        tmp *= F32(-self.lr / bc1)
-        self.theta += tmp
+    @property
+    def tanh(self) -> bool: ...
 
 
-class FusedMLP:
-    """Float32 forward/backward of a tanh MLP with one extra input column at layer ``inject``.
+class DenseChainParams(Protocol):
+    """What :func:`train_mlp` trains: dense layers applied in order, one extra input column
+    appended to the input of layer ``inject_at`` (``-1``: none), e.g. the hybrid MLP's
+    :class:`~sideslip.observers.learned.spec.DenseChain`."""
 
-    Layer i computes ``a_{i+1} = tanh(a_i W_i + b_i)`` (no tanh on the last layer); the input
-    of layer ``inject`` is ``[a_inject, extra]``. Parameters live in one flat vector
-    ``theta`` (views ``W[i]``, ``b[i]``), gradients in ``grad``.
-    """
+    @property
+    def layers(self) -> Sequence[DenseLayerParams]: ...
 
-    def __init__(self, weights: Sequence[tuple[NDArray[Any], NDArray[Any]]], inject: int) -> None:
-        sizes = [w.size + b.size for w, b in weights]
-        self.theta = np.zeros(sum(sizes), dtype=F32)
-        self.grad = np.zeros_like(self.theta)
-        self.W: list[NDArray[np.float32]] = []
-        self.b: list[NDArray[np.float32]] = []
-        self.gW: list[NDArray[np.float32]] = []
-        self.gb: list[NDArray[np.float32]] = []
-        off = 0
-        layout: list[tuple[int, int, int, int]] = []
-        for w, b in weights:
-            n_in, n_out = w.shape
-            layout.append((n_in, n_out, off, off + w.size))
-            for store, gstore, shape, n in ((self.W, self.gW, (n_in, n_out), w.size),
-                                            (self.b, self.gb, (n_out,), b.size)):
-                store.append(self.theta[off:off + n].reshape(shape))
-                gstore.append(self.grad[off:off + n].reshape(shape))
-                off += n
-            self.W[-1][...] = w
-            self.b[-1][...] = b
-        self.inject = inject
-        #: (n_in, n_out, weight offset, bias offset) per layer, for the compiled epoch
-        self.layout = tuple(np.array(col, dtype=np.int64) for col in zip(*layout, strict=True))
+    @property
+    def inject_at(self) -> int: ...
 
-    def forward(self, x: NDArray[np.float32], extra: NDArray[np.float32],
-                keep: bool = False) -> tuple[NDArray[np.float32], list[NDArray[np.float32]]]:
-        inputs: list[NDArray[np.float32]] = []
-        a = x
-        last = len(self.W) - 1
-        for i, (w, b) in enumerate(zip(self.W, self.b, strict=True)):
-            if i == self.inject:
-                a = np.concatenate([a, extra], axis=1)
-            if keep:
-                inputs.append(a)
-            z = a @ w
-            z += b
-            if i != last:
-                np.tanh(z, out=z)
-            a = z
-        return a, inputs
 
-    def loss_and_grad(self, x: NDArray[np.float32], extra: NDArray[np.float32],
-                      y: NDArray[np.float32]) -> float:
-        """MSE(ŷ, y) over the batch; fills ``grad`` with its gradient."""
-        out, inputs = self.forward(x, extra, keep=True)
-        d = out - y
-        loss = float(np.dot(d[:, 0], d[:, 0])) / d.shape[0]
-        d *= F32(2.0 / d.shape[0])
-        for i in range(len(self.W) - 1, -1, -1):
-            a_in = inputs[i]
-            np.matmul(a_in.T, d, out=self.gW[i])
-            np.sum(d, axis=0, out=self.gb[i])
-            if i == 0:
-                break
-            da = d @ self.W[i].T
-            a_prev = a_in
-            if i == self.inject:  # drop the column of the extra input
-                da = da[:, :-1]
-                a_prev = a_in[:, :-1]
-            # d tanh(z)/dz = 1 − tanh²
-            d = da - da * a_prev * a_prev
-        return loss
-
-    def mse(self, x: NDArray[np.float32], extra: NDArray[np.float32], y: NDArray[np.float32],
-            batch: int = 8192) -> float:
-        tot = 0.0
-        for s in range(0, x.shape[0], batch):
-            out, _ = self.forward(x[s:s + batch], extra[s:s + batch])
-            d = (out - y[s:s + batch]).astype(np.float64)
-            tot += float(np.sum(d * d))
-        return tot / max(1, x.shape[0])
-
-    def export(self) -> list[tuple[NDArray[np.float32], NDArray[np.float32]]]:
-        return [(w.copy(), b.copy()) for w, b in zip(self.W, self.b, strict=True)]
+#: Trained parameters of a dense chain: ``[(weight (n_in, n_out), bias (n_out,)), ...]``.
+DenseWeights = list[tuple[NDArray[np.float32], NDArray[np.float32]]]
 
 
 @dataclass(frozen=True)
@@ -277,93 +189,76 @@ class MLPData:
         return int(self.x.shape[0])
 
 
-def _numba_epoch(kernel: str) -> Callable[..., tuple[float, int]] | None:
-    """The compiled epoch of :mod:`._mlp_numba` for ``kernel`` "numba"/"auto", else None."""
-    if kernel == "numpy":
-        return None
-    try:
-        from ._mlp_numba import train_epoch
-    except ImportError:
-        if kernel == "numba":
-            raise ConfigError("mlp_kernel='numba' needs numba (pip install numba)") from None
-        return None
-    return train_epoch  # type: ignore[no-any-return]
+#: Rows per block when the validation loss is computed.
+_VALIDATION_BLOCK_ROWS = 8192
 
 
-def _mlp_weights(model: Any) -> list[tuple[NDArray[np.float32], NDArray[np.float32]]]:
-    return [(lin.weight.detach().numpy().T.astype(F32), lin.bias.detach().numpy().astype(F32))
-            for lin in model.linear_layers()]
+def _mse(chain: PackedChain, data: MLPData) -> float:
+    sse = chain_sse(chain.theta, chain.layout, chain.inject, data.x, data.extra[:, 0],
+                    data.y[:, 0], _VALIDATION_BLOCK_ROWS)
+    return float(sse) / max(1, len(data))
 
 
-def _load_mlp_weights(model: Any, weights: Sequence[tuple[NDArray[Any], NDArray[Any]]]) -> None:
-    with torch.no_grad():
-        for lin, (w, b) in zip(model.linear_layers(), weights, strict=True):
-            lin.weight.copy_(torch.from_numpy(np.ascontiguousarray(w.T)))
-            lin.bias.copy_(torch.from_numpy(b))
-
-
-def train_mlp(model: Any, train: MLPData, validation: MLPData | None, config: TrainConfig, *,
-              rng: np.random.Generator | None = None, desc: str = "hybrid-mlp") -> TrainHistory:
-    """Train a :class:`~sideslip.observers.learned.networks.HybridMLP` in place.
+def train_mlp(net: DenseChainParams, train: MLPData, validation: MLPData | None,
+              config: TrainConfig, *, rng: np.random.Generator | None = None,
+              desc: str = "hybrid-mlp") -> tuple[DenseWeights, TrainHistory]:
+    """Train the dense chain ``net`` (its weights are the initial values, not changed).
 
     Minimises MSE(ŷ, y) with Adam (``config.lr``, L2 ``config.weight_decay`` as coupled
     weight decay) for ``config.epochs`` epochs of shuffled mini-batches of
-    ``config.batch_size`` (the last one may be smaller). ``rng`` drives the shuffling (default:
-    seeded from ``config.seed``). With early stopping, the best-validation weights are kept.
+    ``config.batch_size`` (the last one may be smaller), in float32, one compiled epoch at a
+    time (:func:`.mlp_epoch.train_epoch`). ``rng`` drives the shuffling (default: seeded from
+    ``config.seed``). With early stopping, the best-validation weights are kept. Returns the
+    trained ``[(weight, bias), ...]`` (float32, in the layout of ``net.layers``) and the
+    history.
     """
     if len(train) == 0:
         raise ConfigError("no training samples (all below the minimum speed or non-finite?)")
     rng = rng if rng is not None else np.random.default_rng(config.seed)
     hist = TrainHistory(n_train=len(train), n_val=len(validation) if validation else 0)
-    net = FusedMLP(_mlp_weights(model), model.inject_layer)
-    opt = FlatAdam(net.theta, net.grad, config.lr, config.weight_decay)
+    chain = PackedChain.of([(layer.weight, layer.bias, layer.tanh) for layer in net.layers],
+                           net.inject_at, dtype=F32)
+    theta = chain.theta
+    grad, m1, m2 = np.zeros_like(theta), np.zeros_like(theta), np.zeros_like(theta)
+    t = 0
     stopper = _EarlyStopper(config.early_stopping_patience)
-    best = net.theta.copy()
+    best = theta.copy()
     n, bs = len(train), config.batch_size
-    epoch_kernel = _numba_epoch(config.mlp_kernel)
     t0 = time.perf_counter()
     with thread_limit(config.num_threads):
         bar = tqdm(range(config.epochs_for(hist.n_train)), desc=desc,
                    disable=not config.progress, leave=False)
         for epoch in bar:
             perm = rng.permutation(n)
-            xs, es, ys = train.x[perm], train.extra[perm], train.y[perm]
-            tot = 0.0
-            if epoch_kernel is not None:
-                tot, opt.t = epoch_kernel(net.theta, net.grad, opt.m, opt.v, opt.t, opt.lr,
-                                          opt.b1, opt.b2, opt.eps, opt.wd, *net.layout,
-                                          net.inject, xs, es, ys, bs)
-            else:
-                for s in range(0, n, bs):
-                    e = min(n, s + bs)
-                    tot += net.loss_and_grad(xs[s:e], es[s:e], ys[s:e]) * (e - s)
-                    opt.step()
+            xs, es, ys = train.x[perm], train.extra[perm, 0], train.y[perm, 0]
+            tot, t = train_epoch(theta, grad, m1, m2, t, config.lr,
+                                 *ADAM_BETAS, ADAM_EPS, config.weight_decay, chain.layout,
+                                 chain.inject, xs, es, ys, bs)
             hist.train_loss.append(tot / n)
             post = {"loss": f"{tot / n:.4g}"}
             if validation is not None and len(validation):
-                val = net.mse(validation.x, validation.extra, validation.y)
+                val = _mse(chain, validation)
                 hist.val_loss.append(val)
                 post["val"] = f"{val:.4g}"
                 improved, stop = stopper.update(epoch, val)
                 if improved and config.early_stopping_patience is not None:
-                    best[...] = net.theta
+                    best[...] = theta
                 if stop:
                     hist.stopped_early = True
-                    net.theta[...] = best
+                    theta[...] = best
                     bar.set_postfix(post)
                     break
             bar.set_postfix(post)
         bar.close()
     if config.early_stopping_patience is not None and hist.val_loss and not hist.stopped_early:
-        net.theta[...] = best  # keep the best-validation weights, as when stopping early
+        theta[...] = best  # keep the best-validation weights, as when stopping early
     hist.seconds = time.perf_counter() - t0
     hist.samples_per_s = n * len(hist.train_loss) / hist.seconds if hist.seconds > 0 else 0.0
     hist.best_epoch = stopper.best_epoch if hist.val_loss else len(hist.train_loss) - 1
-    _load_mlp_weights(model, net.export())
-    return hist
+    return [(w.copy(), b.copy()) for w, b in chain.weights()], hist
 
 
-def train_mlp_autograd(model: Any, train: MLPData, config: TrainConfig, *,
+def train_mlp_autograd(model: torch.nn.Module, train: MLPData, config: TrainConfig, *,
                        rng: np.random.Generator | None = None, dataloader: bool = False,
                        max_steps: int | None = None) -> int:
     """Reference loop: eager autograd + ``torch.optim.Adam`` (tests and the benchmark).
@@ -398,6 +293,24 @@ def train_mlp_autograd(model: Any, train: MLPData, config: TrainConfig, *,
 
 
 # ------------------------------------------------------------------------------ sequences
+class SequenceModel(Protocol):
+    """What :func:`train_sequence` trains: a torch module mapping standardised features
+    (batch, time, f) to (ŷ (batch, time), final hidden state), from a zero state."""
+
+    def __call__(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]: ...
+
+    def parameters(self, recurse: bool = True) -> Iterator[torch.nn.Parameter]: ...
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state_dict: Mapping[str, Any], strict: bool = True,
+                        assign: bool = False) -> Any: ...
+
+    def train(self, mode: bool = True) -> Any: ...
+
+    def eval(self) -> Any: ...
+
+
 @dataclass(frozen=True)
 class SequenceData:
     """One contiguous standardised sequence: features (n, f), target (n,), loss mask (n,)."""
@@ -445,7 +358,7 @@ def _masked_mse(pred: torch.Tensor, y: torch.Tensor, m: torch.Tensor) -> torch.T
     return torch.sum(m * (pred - y) ** 2) / torch.clamp(torch.sum(m), min=1.0)
 
 
-def train_sequence(model: torch.nn.Module, train: Sequence[SequenceData],
+def train_sequence(model: SequenceModel, train: Sequence[SequenceData],
                    validation: Sequence[SequenceData] | None, config: TrainConfig, *,
                    chunk_len: int, burn_in: int = 0, rng: np.random.Generator | None = None,
                    desc: str = "hybrid-gru") -> TrainHistory:
@@ -517,7 +430,7 @@ def train_sequence(model: torch.nn.Module, train: Sequence[SequenceData],
     return hist
 
 
-def sequence_mse(model: torch.nn.Module, seqs: Sequence[SequenceData]) -> float:
+def sequence_mse(model: SequenceModel, seqs: Sequence[SequenceData]) -> float:
     """Masked MSE of ``model`` over whole sequences, each from a zero hidden state."""
     model.eval()
     tot, cnt = 0.0, 0.0

@@ -1,7 +1,7 @@
 """Learned observers: the paper's hybrid MLP (and its stage-1 ablation) and the hybrid GRU.
 
-Importing this package imports torch; the registry in :mod:`sideslip.observers.base` imports
-the observer modules lazily, so physics-only users never pay for it.
+Importing this package imports torch; the registry (:mod:`sideslip.observers.registry`)
+imports the observer modules lazily, so physics-only users never pay for it.
 """
 
 from .gru import HybridGRUObserver

@@ -8,8 +8,8 @@ with both channel lists, rather than silently feeding a wrong input vector.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
-from typing import Any, ClassVar
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any, ClassVar, Generic, TypeVar
 
 import numpy as np
 import torch
@@ -19,10 +19,10 @@ from ...errors import ArtifactError, ChannelMissingError, ConfigError
 from ...signals.derived import MIN_SPEED_MPS, sample_speed_getter, speed_weights, vehicle_speed
 from ...signals.recording import Recording
 from ...signals.schema import input_channels as schema_input_channels
-from ...training.config import TRAIN_FIELDS, TrainConfig, resolve
-from .features import Standardizer, training_mask
+from ...training.config import TRAIN_FIELDS, TrainConfig, drop_retired, resolve
 from ...vehicle.presets import VehicleParams
 from ..base import Observer, check_compatible
+from .features import Standardizer, training_mask
 from .spec import DenseChain, ExtraFeature, GRUNet, LearnedExport
 
 
@@ -66,7 +66,11 @@ def load_state_arrays(model: torch.nn.Module, arrays: Mapping[str, NDArray[Any]]
     model.load_state_dict({k: v.to(expected[k].dtype) for k, v in state.items()})
 
 
-class LearnedObserver(Observer):
+#: The torch module (architecture and weights) of a learned observer.
+ModelT = TypeVar("ModelT", bound=torch.nn.Module)
+
+
+class LearnedObserver(Observer, Generic[ModelT]):
     """Base of the hybrid MLP and GRU observers (configuration, channels, validity)."""
 
     needs_fit = True
@@ -79,6 +83,7 @@ class LearnedObserver(Observer):
 
     def __init__(self, vehicle: VehicleParams, *, preset: str = "paper", **config: Any) -> None:
         super().__init__(vehicle)
+        config = drop_retired(config)
         unknown = sorted(set(config) - TRAIN_FIELDS - set(self.model_defaults))
         if unknown:
             raise ConfigError(f"{self.name}: unknown configuration {unknown}; known: "
@@ -88,11 +93,13 @@ class LearnedObserver(Observer):
         self.options: dict[str, Any] = {**self.model_defaults,
                                         **{k: v for k, v in config.items()
                                            if k in self.model_defaults}}
+        self.model: ModelT | None = None
         self._channels: tuple[str, ...] = ()
         self._in_stats: Standardizer | None = None
         self._y_stats: Standardizer | None = None
         self._info: dict[str, Any] = {}
         self._checked_stream = False
+        self._speed_get: Callable[[Mapping[str, float]], float] | None = None
 
     # ------------------------------------------------------------ configuration
     def get_config(self) -> dict[str, Any]:
@@ -223,13 +230,12 @@ class LearnedObserver(Observer):
         return vehicle_speed(rec, self.vehicle)
 
     def _sample_speed(self, sample: Mapping[str, float]) -> float:
-        get = getattr(self, "_speed_get", None)
-        if get is None:
-            get = self._speed_get = sample_speed_getter(sample, self.vehicle)
-        return get(sample)
+        if self._speed_get is None:
+            self._speed_get = sample_speed_getter(sample, self.vehicle)
+        return self._speed_get(sample)
 
     # ------------------------------------------------------------ persistence
-    def _new_model(self) -> torch.nn.Module:
+    def _new_model(self) -> ModelT:
         raise NotImplementedError
 
     def _refresh_inference(self) -> None:

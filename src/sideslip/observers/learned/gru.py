@@ -30,7 +30,9 @@ Choices the public description leaves open, made here (all configurable):
   on the validation parts it lowered the MAE from 8.76 to 8.32 mrad (race log) and from 2.11
   to 1.92 mrad (me227), while chunks of 200 steps were worse (9.19, 2.45 mrad).
 * **Inference** carries the hidden state over the whole recording (batch and streaming alike,
-  float64 NumPy, :class:`~.kernels.GRUWeights`). Validity: ``valid=False`` in the first
+  float64, the compiled kernels of :mod:`sideslip.kernels` through
+  :class:`~.kernels.PackedGRU`: the input gates and the head on the dense-chain forward pass,
+  the one GRU recurrence). Validity: ``valid=False`` in the first
   ``warmup_steps`` (25 = 0.5 s) after a reset, outside the training input envelope
   (``envelope_margin_sigma``) and below 3 m/s.
 """
@@ -47,23 +49,20 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import ConfigError
+from ...signals.derived import MIN_SPEED_MPS
 from ...signals.recording import Recording
 from ...training.config import GRU_PRESETS, TrainConfig
-from .features import (
-    rate_input,
-    sample_rate_input,
-    training_mask,
-)
 from ...training.loop import SequenceData, TrainHistory, seed_everything, train_sequence
 from ...vehicle.presets import VehicleParams
 from ..base import Estimate, StepResult
 from .common import LearnedObserver, common_channels
-from .kernels import GRUWeights, PackedMLP, gru_step_row
+from .features import RATE_MIN_SPEED_MPS, rate_input, sample_rate_input, training_mask
+from .kernels import PackedGRU, gru_step_row
 from .networks import HybridGRU, gru_spec
 from .spec import ExtraFeature, GRUNet
 
 
-class HybridGRUObserver(LearnedObserver):
+class HybridGRUObserver(LearnedObserver[HybridGRU]):
     """The hybrid GRU of Graber et al. (2019); see the module docstring.
 
     Keyword arguments: ``preset`` (``"paper"`` | ``"quick"``), the training fields of
@@ -79,8 +78,9 @@ class HybridGRUObserver(LearnedObserver):
     presets: ClassVar[dict[str, TrainConfig]] = GRU_PRESETS
     model_defaults: ClassVar[dict[str, Any]] = {
         "hidden": 64, "projection": 64, "head": (32,), "chunk_len": 100, "burn_in": 10,
-        "small_angle": False, "rate_min_speed_mps": 3.0, "standardize_target": True,
-        "min_speed_mps": 3.0, "envelope_margin_sigma": 1.0, "warmup_steps": 25,
+        "small_angle": False, "rate_min_speed_mps": RATE_MIN_SPEED_MPS,
+        "standardize_target": True, "min_speed_mps": MIN_SPEED_MPS,
+        "envelope_margin_sigma": 1.0, "warmup_steps": 25,
     }
 
     def __init__(self, vehicle: VehicleParams, **config: Any) -> None:
@@ -90,8 +90,7 @@ class HybridGRUObserver(LearnedObserver):
         if int(o["chunk_len"]) < 2 or not 0 <= int(o["burn_in"]) < int(o["chunk_len"]):
             raise ConfigError(f"chunk_len must be ≥ 2 and 0 ≤ burn_in < chunk_len, got "
                               f"{o['chunk_len']}, {o['burn_in']}")
-        self.model: HybridGRU | None = None
-        self._weights: GRUWeights | None = None
+        self._net: PackedGRU | None = None
         self.history: TrainHistory | None = None
         self._h = np.zeros(0)
         self._k = 0
@@ -122,17 +121,12 @@ class HybridGRUObserver(LearnedObserver):
 
     def _refresh_inference(self) -> None:
         assert self.model is not None
-        state = {k: v.detach().numpy() for k, v in self.model.state_dict().items()}
-        self._weights = w = GRUWeights.from_state(state, len(self.options["head"]))
-        self._gates_pack = PackedMLP.of([w.projection, (w.w_ih, w.b_ih)])
-        self._head_pack = PackedMLP.of(list(w.head))
+        self._net = PackedGRU.of(gru_spec(self.model))
         n = len(self._channels)
         self._x1 = np.zeros(n + 1)  # streaming buffer: [channels..., β̇_kin]
         self._x1_mv = self._x1.data
         self._pack_row = struct.Struct(f"={n}d").pack_into
         self._get_row = operator.itemgetter(*self._channels)
-        width = max(self._gates_pack.width, self._head_pack.width) + n + 1
-        self._h1, self._acc1 = np.zeros(width), np.zeros(width)
 
     def _sequence(self, rec: Recording) -> SequenceData:
         assert self._in_stats is not None and self._y_stats is not None
@@ -170,13 +164,13 @@ class HybridGRUObserver(LearnedObserver):
         assert self._y_stats is not None
         return self._y_stats.inverse(raw[:, None])[:, 0]
 
-    def _estimate(self, recording: Recording) -> Estimate:
+    def _estimate(self, recording: Recording, faults: NDArray[np.int32]) -> Estimate:
         self._check_recording(recording)
-        assert self._in_stats is not None and self._weights is not None
+        assert self._in_stats is not None and self._net is not None
         f = self._features(recording)
         xs = self._in_stats.transform(f)
         inside = self._valid(xs, self._speed(recording), np.zeros(len(recording)))
-        raw, _ = self._weights.run(np.nan_to_num(xs, nan=0.0, posinf=0.0, neginf=0.0))
+        raw, _ = self._net.run(np.nan_to_num(xs, nan=0.0, posinf=0.0, neginf=0.0))
         beta = self._out(raw)
         valid = inside & np.isfinite(beta)
         valid[:int(self.options["warmup_steps"])] = False
@@ -189,11 +183,12 @@ class HybridGRUObserver(LearnedObserver):
         self._h = np.zeros(int(self.options["hidden"]))
         self._k = 0
 
-    def _step(self, sample: Mapping[str, float]) -> StepResult:
+    def _step(self, sample: Mapping[str, float], faults: int) -> StepResult:
         """One sample in one compiled call (:func:`~.kernels.gru_step_row`) after β̇_kin:
-        the batch path's arithmetic on one row (validity to the bit, β̂ to ~1e-16 rad)."""
+        the batch path's arithmetic on one row (validity to the bit, β̂ to the rounding of
+        the BLAS)."""
         self._check_sample(sample)
-        st, ys, w, x = self._in_stats, self._y_stats, self._weights, self._x1
+        st, ys, w, x = self._in_stats, self._y_stats, self._net, self._x1
         assert st is not None and ys is not None and w is not None
         if self._h.size != w.hidden:
             self._reset()
@@ -202,12 +197,12 @@ class HybridGRUObserver(LearnedObserver):
         x[-1] = sample_rate_input(sample, self.vehicle,
                                   small_angle=bool(self.options["small_angle"]),
                                   min_speed_mps=float(self.options["rate_min_speed_mps"]))
-        g, hd = self._gates_pack, self._head_pack
+        g, hd = w.gates, w.head
         beta, ok = gru_step_row(
             x, st.mean, st.std, st.lo, st.hi, float(self.options["envelope_margin_sigma"]),
-            g.w, g.b, g.layout, w.w_hh, w.b_hh, hd.w, hd.b, hd.layout, self._h,
+            g.theta, g.layout, w.w_hh, w.b_hh, hd.theta, hd.layout, self._h,
             float(ys.mean[0]), float(ys.std[0]), self._sample_speed(sample),
-            self.min_speed_mps, self._h1, self._acc1)
+            self.min_speed_mps)
         valid = ok and self._k >= self.options["warmup_steps"]
         self._k += 1
         return StepResult(beta, math.nan, bool(valid))

@@ -22,10 +22,13 @@ Choices the paper leaves open, made here (all configurable):
 * **Validity**: ``valid=False`` where a standardised input leaves the training range by more
   than ``envelope_margin_sigma`` (default 1 σ), or the in-car speed is below 3 m/s.
 
-Inference runs in float64 NumPy with exact tanh (:mod:`.kernels`), identical for
-:meth:`estimate` and :meth:`step`. Training runs the fused float32 loop of
-:func:`sideslip.training.loop.train_mlp` (by default one numba-compiled epoch whose tanh is a
-rational approximation with 2.6e-7 maximum error, ``mlp_kernel="numpy"`` for exact tanh).
+The network is described once (:func:`~.networks.mlp_spec`: the torch module's layers as a
+:class:`~.spec.DenseChain`) and runs on the one compiled dense-chain forward pass of
+:mod:`sideslip.kernels.dense`: inference in float64 (tanh as ``(1 − e)/(1 + e)``,
+``e = exp(−2|x|)``, within 3e-16 of the exact value), the same kernel for :meth:`estimate` (in
+blocks of rows) and :meth:`step` (one row); training in float32 by the compiled epoch of
+:func:`sideslip.training.loop.train_mlp` (tanh as the float32 rational approximation, within
+3e-7). See :mod:`sideslip.kernels.activations`.
 """
 
 from __future__ import annotations
@@ -40,26 +43,27 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import ConfigError
-from ...observers.kinematic import kinematic_sideslip_scalar
+from ...signals.derived import MIN_SPEED_MPS
 from ...signals.recording import Recording
 from ...training.config import MLP_PRESETS, TrainConfig
-from .features import kinematic_input
 from ...training.loop import MLPData, TrainHistory, seed_everything, train_mlp
 from ...vehicle.presets import VehicleParams
 from ..base import Estimate, StepResult
+from ..kinematic import kinematic_sideslip_scalar
 from .common import LearnedObserver, common_channels
-from .kernels import Dense, PackedMLP, dense_layers, mlp_forward, mlp_step_row
-from .networks import PAPER_STAGE1, PAPER_STAGE2, HybridMLP, mlp_spec
+from .features import kinematic_input
+from .kernels import mlp_step_row, pack
+from .networks import PAPER_STAGE1, PAPER_STAGE2, HybridMLP, load_mlp_spec, mlp_spec
 from .spec import DenseChain
 
 
-class HybridMLPObserver(LearnedObserver):
+class HybridMLPObserver(LearnedObserver[HybridMLP]):
     """The hybrid MLP of the paper; see the module docstring.
 
     Keyword arguments: ``preset`` (``"paper"`` | ``"quick"``), the training fields of
     :class:`~sideslip.training.config.TrainConfig` (``epochs``, ``batch_size``, ``lr``,
-    ``weight_decay``, ``seed``, ``num_threads``, ``early_stopping_patience``, ``progress``,
-    ``mlp_kernel``), and
+    ``weight_decay``, ``seed``, ``num_threads``, ``early_stopping_patience``, ``progress``),
+    and
     ``stage1``, ``stage2`` (layer sizes), ``kin_stage`` (2 paper, 1 ablation),
     ``standardize_target``, ``min_speed_mps``, ``envelope_margin_sigma``.
     """
@@ -68,7 +72,7 @@ class HybridMLPObserver(LearnedObserver):
     presets: ClassVar[dict[str, TrainConfig]] = MLP_PRESETS
     model_defaults: ClassVar[dict[str, Any]] = {
         "stage1": PAPER_STAGE1, "stage2": PAPER_STAGE2, "kin_stage": 2,
-        "standardize_target": True, "min_speed_mps": 3.0, "envelope_margin_sigma": 1.0,
+        "standardize_target": True, "min_speed_mps": MIN_SPEED_MPS, "envelope_margin_sigma": 1.0,
     }
 
     def __init__(self, vehicle: VehicleParams, **config: Any) -> None:
@@ -77,8 +81,6 @@ class HybridMLPObserver(LearnedObserver):
         self.options["stage2"] = tuple(int(s) for s in self.options["stage2"])
         if self.options["kin_stage"] not in (1, 2):
             raise ConfigError(f"kin_stage must be 1 or 2, got {self.options['kin_stage']!r}")
-        self.model: HybridMLP | None = None
-        self._layers: list[Dense] = []
         self.history: TrainHistory | None = None
 
     # ------------------------------------------------------------ model
@@ -88,21 +90,14 @@ class HybridMLPObserver(LearnedObserver):
 
     def _refresh_inference(self) -> None:
         assert self.model is not None
-        state = {k: v.detach().numpy() for k, v in self.model.state_dict().items()}
-        n1, n2 = len(self.options["stage1"]), len(self.options["stage2"])
-        names = ([f"stage1.{2 * i}" for i in range(n1)] + [f"stage2.{2 * i}" for i in range(n2)]
-                 + ["output"])
-        self._layers = dense_layers(state, names)
-        self._packed = PackedMLP.of(self._layers)
+        self._packed = pack(mlp_spec(self.model))
         n = len(self._channels)
-        # streaming buffers: raw inputs [channels..., β_kin], written by struct from a sample
+        # streaming buffer: raw inputs [channels..., β_kin], written by struct from a sample
         self._x1 = np.zeros(n + 1)
         self._x1_mv = self._x1.data
         self._pack_row = struct.Struct(f"={n}d").pack_into
         self._get_row = operator.itemgetter(*self._channels)
         self._i_delta = self._channels.index("steer_angle_rad")
-        self._h1 = np.zeros(self._packed.width + n)
-        self._acc1 = np.zeros(self._packed.width + n)
 
     def _network_spec(self) -> DenseChain:
         assert self.model is not None
@@ -113,9 +108,9 @@ class HybridMLPObserver(LearnedObserver):
         return np.column_stack([rec.matrix(self._channels), kinematic_input(rec, self.vehicle)])
 
     def _predict(self, xs: NDArray[np.float64]) -> NDArray[np.float64]:
-        assert self._y_stats is not None and self.model is not None
-        out = mlp_forward(self._layers, self.model.inject_layer, xs[:, :-1], xs[:, -1:])
-        return self._y_stats.inverse(out[:, None])[:, 0]
+        assert self._y_stats is not None
+        out = self._packed.forward(xs[:, :-1], xs[:, -1])
+        return self._y_stats.inverse(out)[:, 0]
 
     # ------------------------------------------------------------ learning
     def _dataset(self, recs: Sequence[Recording]) -> tuple[NDArray[np.float64],
@@ -129,17 +124,21 @@ class HybridMLPObserver(LearnedObserver):
         x, y = self._fit_statistics(train)
         rng = seed_everything(self.train_config.seed)
         self.model = self._new_model()
-        xs = self._in_stats.transform(x)
-        data = MLPData.of(xs[:, :-1], xs[:, -1], self._y_stats.transform(y[:, None]))
+        st, ys = self._in_stats, self._y_stats
+        assert st is not None and ys is not None
+        xs = st.transform(x)
+        data = MLPData.of(xs[:, :-1], xs[:, -1], ys.transform(y[:, None]))
         val = None
         if validation:
             vrecs = [r for r in validation if common_channels([r]) == self._channels]
             xv, yv = self._dataset(vrecs)
             if xv.shape[0]:
-                xvs = self._in_stats.transform(xv)
-                val = MLPData.of(xvs[:, :-1], xvs[:, -1], self._y_stats.transform(yv[:, None]))
-        self.history = train_mlp(self.model, data, val, self.train_config, rng=rng,
-                                 desc=self.name)
+                xvs = st.transform(xv)
+                val = MLPData.of(xvs[:, :-1], xvs[:, -1], ys.transform(yv[:, None]))
+        chain = mlp_spec(self.model)
+        weights, self.history = train_mlp(chain, data, val, self.train_config, rng=rng,
+                                          desc=self.name)
+        load_mlp_spec(self.model, chain.with_weights(weights))
         self.model.eval()
         self._refresh_inference()
         self._info = {"n_train": int(x.shape[0]), "n_validation": 0 if val is None else len(val),
@@ -150,7 +149,7 @@ class HybridMLPObserver(LearnedObserver):
         return self
 
     # ------------------------------------------------------------ estimation
-    def _estimate(self, recording: Recording) -> Estimate:
+    def _estimate(self, recording: Recording, faults: NDArray[np.int32]) -> Estimate:
         self._check_recording(recording)
         assert self._in_stats is not None
         f = self._features(recording)
@@ -164,20 +163,20 @@ class HybridMLPObserver(LearnedObserver):
         self._checked_stream = False
         self._speed_get = None  # the stream's speed channels are looked up again
 
-    def _step(self, sample: Mapping[str, float]) -> StepResult:
+    def _step(self, sample: Mapping[str, float], faults: int) -> StepResult:
         """One sample in one compiled call (:func:`~.kernels.mlp_step_row`): the batch path's
-        arithmetic on one row (validity to the bit, β̂ to ~1e-16 rad), ≈ 10 µs."""
+        arithmetic on one row (validity to the bit, β̂ to the rounding of the BLAS)."""
         self._check_sample(sample)
         st, ys, pk, x = self._in_stats, self._y_stats, self._packed, self._x1
-        assert st is not None and ys is not None and self.model is not None
+        assert st is not None and ys is not None
         self._pack_row(self._x1_mv, 0, *self._get_row(sample))
         v = self.vehicle
         x[-1] = kinematic_sideslip_scalar(x[self._i_delta], v.lf_m, v.lr_m)
         beta, valid = mlp_step_row(
-            x, len(self._channels), st.mean, st.std, st.lo, st.hi,
-            float(self.options.get("envelope_margin_sigma", 1.0)), pk.w, pk.b, pk.layout,
-            self.model.inject_layer, float(ys.mean[0]), float(ys.std[0]),
-            self._sample_speed(sample), self.min_speed_mps, self._h1, self._acc1)
+            x, st.mean, st.std, st.lo, st.hi,
+            float(self.options.get("envelope_margin_sigma", 1.0)), pk.theta, pk.layout,
+            pk.inject, float(ys.mean[0]), float(ys.std[0]), self._sample_speed(sample),
+            self.min_speed_mps)
         return StepResult(beta, math.nan, valid)
 
 

@@ -24,6 +24,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import torch
+from numpy.typing import NDArray
 from torch import nn
 
 from .spec import DenseChain, DenseLayer, GRUNet
@@ -168,11 +169,10 @@ def load_mlp_spec(model: HybridMLP, chain: DenseChain) -> None:
 def gru_spec(model: HybridGRU) -> GRUNet:
     """The :class:`~.spec.GRUNet` of a :class:`HybridGRU`: gates = [projection (tanh),
     input gates W_ih (linear)], the recurrent W_hh, b_hh, and the head (tanh layers, output)."""
-    gru = model.gru
-    w_ih = gru.weight_ih_l0.detach().cpu().numpy().astype(np.float64).T
-    b_ih = gru.bias_ih_l0.detach().cpu().numpy().astype(np.float64)
-    gates = DenseChain((*_chain(model.projection, None), DenseLayer(w_ih, b_ih, False)))
-    return GRUNet(gates=gates,
-                  w_hh=gru.weight_hh_l0.detach().cpu().numpy().astype(np.float64).T,
-                  b_hh=gru.bias_hh_l0.detach().cpu().numpy().astype(np.float64),
+    def param(name: str) -> NDArray[np.float64]:
+        return model.gru.get_parameter(name).detach().cpu().numpy().astype(np.float64)
+
+    gates = DenseChain((*_chain(model.projection, None),
+                        DenseLayer(param("weight_ih_l0").T, param("bias_ih_l0"), False)))
+    return GRUNet(gates=gates, w_hh=param("weight_hh_l0").T, b_hh=param("bias_hh_l0"),
                   head=DenseChain(tuple(_chain(model.head, model.output))))

@@ -5,7 +5,8 @@ the autograd reference). :func:`~.networks.mlp_spec` / :func:`~.networks.gru_spe
 module (its ``state_dict`` layout is parsed there and nowhere else) into the plain-array
 descriptions below, from which everything else is generated:
 
-* the compiled forward pass (:mod:`.kernels`), used by training and inference alike;
+* the compiled forward pass (:mod:`sideslip.kernels.dense`, packed by :func:`.kernels.pack`),
+  used by training and inference alike;
 * the ONNX graph builders (:mod:`sideslip.export`).
 
 Conventions: a dense layer computes ``y = x @ weight + bias`` with ``weight`` of shape
@@ -22,7 +23,7 @@ with ``g = gates(x)`` the input chain (projection with tanh, then the linear inp
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -91,6 +92,15 @@ class DenseChain:
     @property
     def n_outputs(self) -> int:
         return self.layers[-1].n_out
+
+    def with_weights(self, weights: Sequence[tuple[NDArray[Any], NDArray[Any]]]) -> DenseChain:
+        """The same chain with new ``[(weight, bias), ...]`` (e.g. after training)."""
+        if len(weights) != len(self.layers):
+            raise ValueError(f"{len(weights)} (weight, bias) pairs for a chain of "
+                             f"{len(self.layers)} layers")
+        return DenseChain(tuple(DenseLayer(w, b, layer.tanh)
+                                for layer, (w, b) in zip(self.layers, weights, strict=True)),
+                          self.inject_at)
 
 
 @dataclass(frozen=True, eq=False)
