@@ -35,7 +35,14 @@ _EXPORTS: dict[str, str] = {
     **{name: "sideslip.io" for name in ("read", "load")},
 }
 
-__all__ = sorted([*_EXPORTS, "__version__"])
+__all__ = ["ArtifactError", "CHANNELS", "ChannelMissingError", "ConfigError", "Estimate",
+    "EvaluationResult", "KinematicObserver", "MappingError", "Monitored", "NonFiniteError",
+    "NotFittedError", "Observer", "PRESETS", "ProtocolConfig", "ReaderError", "Recording",
+    "RecordingMeta", "SideslipError", "SignalError", "SimulationError", "SplitConfig",
+    "StepResult", "TimeBaseError", "UnitError", "VehicleError", "VehicleParams", "__version__",
+    "error_stats", "get_vehicle", "kinematic_sideslip", "load", "load_observer", "make_observer",
+    "observer_names", "read", "run_protocol", "sideslip_from_velocity", "split_recordings",
+    "validate"]
 
 
 def __getattr__(name: str) -> Any:

@@ -8,20 +8,46 @@
   the shared forward pass of :mod:`sideslip.kernels.dense`.
 """
 
-from .config import GRU_PRESETS, MLP_PRESETS, TrainConfig
-from .loop import (
-    DenseChainParams,
-    DenseLayerParams,
-    MLPData,
-    SequenceData,
-    SequenceModel,
-    TrainHistory,
-    seed_everything,
-    thread_limit,
-    train_mlp,
-    train_sequence,
-)
+from __future__ import annotations
 
-__all__ = ["GRU_PRESETS", "MLP_PRESETS", "DenseChainParams", "DenseLayerParams", "MLPData",
-           "SequenceData", "SequenceModel", "TrainConfig", "TrainHistory", "seed_everything",
-           "thread_limit", "train_mlp", "train_sequence"]
+import importlib
+from typing import TYPE_CHECKING, Any
+
+# Imported on first use (PEP 562): reading the presets of .config (the registry, the CLI's
+# choices) must not import torch.
+_EXPORTS: dict[str, str] = {
+    **{n: ".config" for n in ("GRU_PRESETS", "MLP_PRESETS", "TrainConfig")},
+    **{n: ".loop" for n in ("DenseChainParams", "DenseLayerParams", "MLPData", "SequenceData",
+                            "SequenceModel", "TrainHistory", "seed_everything", "thread_limit",
+                            "train_mlp", "train_sequence")},
+}
+
+__all__ = ["DenseChainParams", "DenseLayerParams", "GRU_PRESETS", "MLPData", "MLP_PRESETS",
+    "SequenceData", "SequenceModel", "TrainConfig", "TrainHistory", "seed_everything",
+    "thread_limit", "train_mlp", "train_sequence"]
+
+
+def __getattr__(name: str) -> Any:
+    try:
+        module = _EXPORTS[name]
+    except KeyError:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(module, __name__), name)
+    globals()[name] = value
+    return value
+
+
+if TYPE_CHECKING:
+    from .config import GRU_PRESETS, MLP_PRESETS, TrainConfig
+    from .loop import (
+        DenseChainParams,
+        DenseLayerParams,
+        MLPData,
+        SequenceData,
+        SequenceModel,
+        TrainHistory,
+        seed_everything,
+        thread_limit,
+        train_mlp,
+        train_sequence,
+    )
