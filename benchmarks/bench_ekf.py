@@ -29,7 +29,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from sideslip import Recording, RecordingMeta, get_vehicle, make_observer  # noqa: E402
-from sideslip.observers.filters import kernels as kn  # noqa: E402
+from sideslip.observers import Monitored  # noqa: E402
 from sideslip.observers.filters.models import (  # noqa: E402
     dbm_derivative,
     dbm_jacobian,
@@ -68,10 +68,10 @@ def filterpy_run(obs, rec: Recording) -> np.ndarray:
     """The same EKF (Euler, zero-order hold, scaled stiffness state) with filterpy."""
     from filterpy.kalman import ExtendedKalmanFilter
 
-    prm = obs._prm
-    m, iz, lf, lr = (prm[kn.P_MASS], prm[kn.P_IZ], prm[kn.P_LF], prm[kn.P_LR])
-    cfn, crn = prm[kn.P_CF_NOM], prm[kn.P_CR_NOM]
-    tire_args = (prm[kn.P_PEAK_F], prm[kn.P_PEAK_R], prm[kn.P_SHAPE], int(prm[kn.P_TIRE]))
+    model, prior, _ = obs.setup()
+    m, iz, lf, lr = model.mass_kg, model.yaw_inertia_kgm2, model.lf_m, model.lr_m
+    cfn, crn = model.stiffness_front_nom_npr, model.stiffness_rear_nom_npr
+    tire_args = (model.peak_front_n, model.peak_rear_n, model.pacejka_shape, model.tire)
     dt = 1.0 / rec.meta.rate_hz
     d, v = rec["steer_angle_rad"], rec["speed_mps"]
     z = np.column_stack([rec["ay_mps2"], rec["yaw_rate_radps"]])
@@ -96,10 +96,13 @@ def filterpy_run(obs, rec: Recording) -> np.ndarray:
         return np.array([[h0, h1, h2 * cfn, h3 * crn], [0.0, 1.0, 0.0, 0.0]])
 
     f = DBM(dim_x=4, dim_z=2)
-    f.x = np.array([[beta_kin[0]], [z[0, 1]], [prm[kn.P_C0_F]], [prm[kn.P_C0_R]]])
-    f.P = np.diag([prm[kn.P_P0_BETA], prm[kn.P_P0_R], prm[kn.P_P0_C], prm[kn.P_P0_C]])
-    f.Q = dt * np.diag([prm[kn.P_Q_BETA], prm[kn.P_Q_R], prm[kn.P_Q_C], prm[kn.P_Q_C]])
-    f.R = np.diag([prm[kn.P_R_AY], prm[kn.P_R_R]])
+    f.x = np.array([[beta_kin[0]], [z[0, 1]], [prior.stiffness_front_rel],
+                    [prior.stiffness_rear_rel]])
+    f.P = np.diag([prior.var_beta_rad2, prior.var_yaw_rate_rad2ps2, prior.var_stiffness_rel,
+                   prior.var_stiffness_rel])
+    f.Q = dt * np.diag([model.q_beta_rad2ps, model.q_yaw_rate_rad2ps3, model.q_stiffness_rel_ps,
+                        model.q_stiffness_rel_ps])
+    f.R = np.diag([model.var_ay_m2ps4, model.var_yaw_rate_rad2ps2])
     out = np.empty(len(rec))
     out[0] = f.x[0, 0]
     for k in range(1, len(rec)):
@@ -142,17 +145,18 @@ def bench(n: int, n_filterpy: int, repeats: int) -> None:
     if not diff < 1e-8:
         raise SystemExit(f"the two filters disagree by {diff:.3g} rad: not the same model")
 
-    obs = make_observer("ekf-dbm", VEHICLE)
+    monitored = Monitored(make_observer("ekf-dbm", VEHICLE))
     step_rec = rec.slice(0, 20_000)
     samples = list(step_rec.samples())
 
     def stream() -> None:
-        obs.reset()
+        monitored.reset()
         for s in samples:
-            obs.step(s)
+            monitored.step(s)
 
     stream()
-    print(f"streaming step(): {median_rate(stream, len(samples), 3) / 1e3:.1f} k samples/s "
+    print(f"streaming step() with the input monitor: "
+          f"{median_rate(stream, len(samples), 3) / 1e3:.1f} k samples/s "
           "(Python call overhead per sample)")
 
 

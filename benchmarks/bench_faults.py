@@ -18,7 +18,7 @@ import numpy as np
 
 import sideslip.io as sio
 from sideslip.evaluation import TEST, split_recordings
-from sideslip.observers import make_observer
+from sideslip.observers import Monitored, make_observer
 from sideslip.signals import Recording, usable_reference
 
 FAULTS = {
@@ -81,7 +81,7 @@ def main() -> None:
     rows = []
     for name in a.observers.split(","):
         kw = {"preset": a.preset, "progress": False} if name.startswith("hybrid") else {}
-        obs = make_observer(name, vehicle, **kw).fit(sp.train, sp.validation)
+        obs = Monitored(make_observer(name, vehicle, **kw).fit(sp.train, sp.validation))
         clean = [obs.estimate(rs.recording) for rs in sp.recordings]
 
         def mae(ests, recs_, sel_list):  # noqa: ANN001, ANN202

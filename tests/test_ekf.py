@@ -13,6 +13,7 @@ import pytest
 
 from sideslip import (
     ConfigError,
+    Monitored,
     Recording,
     RecordingMeta,
     get_vehicle,
@@ -20,6 +21,7 @@ from sideslip import (
     make_observer,
     run_protocol,
 )
+from sideslip.observers import stream
 from sideslip.observers.filters.ekf import EKFDBMObserver
 from sideslip.observers.kinematic import kinematic_sideslip_for
 
@@ -310,11 +312,12 @@ def test_mode_switch_has_hysteresis() -> None:
 def test_streaming_equals_batch(config: dict) -> None:
     rec = _stop_and_reverse(wheel_speeds=True).slice(0, 1500)
     obs = make_observer("ekf-dbm", VEH, **config)
-    batch = obs.estimate(rec)
-    stream = obs.estimate_streaming(rec)
-    np.testing.assert_array_equal(stream.beta_rad, batch.beta_rad)
-    np.testing.assert_array_equal(stream.sigma_rad, batch.sigma_rad)
-    np.testing.assert_array_equal(stream.valid, batch.valid)
+    for runner in (obs, Monitored(obs)):  # the observer's own, and with the input monitor
+        batch = runner.estimate(rec)
+        streamed = stream(runner, rec)
+        np.testing.assert_array_equal(streamed.beta_rad, batch.beta_rad)
+        np.testing.assert_array_equal(streamed.sigma_rad, batch.sigma_rad)
+        np.testing.assert_array_equal(streamed.valid, batch.valid)
 
 
 def test_time_gap_restarts_but_keeps_the_stiffness(plant: Recording) -> None:

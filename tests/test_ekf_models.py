@@ -1,5 +1,6 @@
 """The DBM process / measurement models of ekf-dbm: analytic Jacobians against numerical ones,
-and the tire models against their defining properties."""
+the tire models against their defining properties, the generic EKF steps against the
+textbook matrix formulas, and the packing of the filter's description."""
 
 from __future__ import annotations
 
@@ -8,16 +9,21 @@ import math
 import numpy as np
 import pytest
 
-from sideslip import get_vehicle
+from sideslip import get_vehicle, make_observer
+from sideslip.observers.filters import kernels
+from sideslip.observers.filters.kalman import predict_covariance, update
 from sideslip.observers.filters.models import (
     TIRE_LINEAR,
     TIRE_PACEJKA,
+    DBMParams,
     dbm_derivative,
     dbm_jacobian,
+    dbm_measure,
     dbm_measurement,
     dbm_measurement_and_jacobian,
     dbm_measurement_jacobian,
     dbm_rates_and_jacobian,
+    dbm_transition,
     static_axle_loads,
     tire_force,
 )
@@ -138,3 +144,93 @@ def test_steady_state_cornering_matches_the_linear_bicycle_formula() -> None:
     np.testing.assert_allclose(fixed, [beta_ss, r_ss], rtol=1e-3)
     ay_ss = _h(np.array([*fixed, cf, cr]), np.array([delta, v]), TIRE_LINEAR)[0]
     assert ay_ss == pytest.approx(v * fixed[1], rel=1e-9)  # steady state: ay = v·r
+
+
+# ------------------------------------------------------------------ the model on the scaled state
+def _dbm(tire: str = "pacejka", substeps: int = 3) -> DBMParams:
+    return make_observer("ekf-dbm", VEH, tire=tire, substeps=substeps).setup().model
+
+
+@pytest.mark.parametrize("tire", ["linear", "pacejka"])
+def test_transition_jacobian_matches_central_differences(tire: str) -> None:
+    """F of the sub-stepped Euler transition is the derivative of the propagated state."""
+    p = _dbm(tire)
+
+    def propagate(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        y = np.array(x, dtype=np.float64)
+        dbm_transition(y, np.empty((4, 4)), u[0], u[1], 0.02, p)
+        return y
+
+    for x, u in _states(4, 20):
+        xs = np.array([x[0], x[1], x[2] / p.stiffness_front_nom_npr,
+                       x[3] / p.stiffness_rear_nom_npr])
+        F = np.empty((4, 4))
+        y = xs.copy()
+        dbm_transition(y, F, u[0], u[1], 0.02, p)
+        np.testing.assert_array_equal(y, propagate(xs, u))
+        num = _numerical_jacobian(lambda s, u=u: propagate(s, u), xs)
+        np.testing.assert_allclose(F, num, rtol=1e-5, atol=1e-8 * np.abs(num).max())
+        np.testing.assert_array_equal(F[2:], np.eye(4)[2:])
+
+
+@pytest.mark.parametrize("tire", ["linear", "pacejka"])
+def test_measurement_model_on_the_scaled_state(tire: str) -> None:
+    p = _dbm(tire)
+    for x, u in _states(5, 20):
+        xs = np.array([x[0], x[1], x[2] / p.stiffness_front_nom_npr,
+                       x[3] / p.stiffness_rear_nom_npr])
+        H = np.empty((2, 4))
+        z = np.array(dbm_measure(xs, H, u[0], u[1], p))
+        expected = dbm_measurement(*x, *u, p.mass_kg, p.lf_m, p.lr_m, p.peak_front_n,
+                                   p.peak_rear_n, p.pacejka_shape, p.tire)
+        np.testing.assert_allclose(z, expected, rtol=1e-12)
+
+        def h_scaled(s: np.ndarray, u: np.ndarray = u) -> np.ndarray:
+            return np.array(dbm_measure(s, np.empty((2, 4)), u[0], u[1], p))
+
+        num = _numerical_jacobian(h_scaled, xs)
+        np.testing.assert_allclose(H, num, rtol=1e-5, atol=1e-8 * np.abs(num).max())
+
+
+# ------------------------------------------------------------------ the generic EKF steps
+def _spd(rng: np.random.Generator, n: int) -> np.ndarray:
+    a = rng.standard_normal((n, n))
+    return a @ a.T + n * np.eye(n)
+
+
+@pytest.mark.parametrize("n", [2, 4, 6])
+def test_predict_and_update_equal_the_textbook_formulas(n: int) -> None:
+    """P ← F·P·Fᵀ + Q; S = H·P·Hᵀ + R, K = P·Hᵀ·S⁻¹, x ← x + K·ν, Joseph-form P, NIS and
+    ln det S, written here with dense NumPy matrices."""
+    rng = np.random.default_rng(n)
+    for _ in range(10):
+        P, Q = _spd(rng, n), 0.1 * _spd(rng, n)
+        F = np.eye(n) + 0.1 * rng.standard_normal((n, n))
+        got = P.copy()
+        predict_covariance(got, F, Q, np.empty((n, n)))
+        np.testing.assert_allclose(got, F @ P @ F.T + Q, rtol=1e-12)
+
+        x = rng.standard_normal(n)
+        H = rng.standard_normal((2, n))
+        r = rng.uniform(0.1, 1.0, 2)
+        nu = rng.standard_normal(2)
+        R = np.diag(r)
+        S = H @ P @ H.T + R
+        K = P @ H.T @ np.linalg.inv(S)
+        A = np.eye(n) - K @ H
+        x_new, P_new = x.copy(), P.copy()
+        nis, logdet = update(x_new, P_new, H, r[0], r[1], nu[0], nu[1], np.empty((n, 2)),
+                             np.empty((n, n)), np.empty((n, n)))
+        np.testing.assert_allclose(x_new, x + K @ nu, rtol=1e-10)
+        np.testing.assert_allclose(P_new, A @ P @ A.T + K @ R @ K.T, rtol=1e-10, atol=1e-12)
+        np.testing.assert_array_equal(P_new, P_new.T)
+        assert nis == pytest.approx(nu @ np.linalg.solve(S, nu), rel=1e-10)
+        assert logdet == pytest.approx(math.log(np.linalg.det(S)), rel=1e-10)
+
+
+def test_the_packed_description_unpacks_to_the_same_named_fields() -> None:
+    for config in ({}, {"tire": "pacejka", "stiffness": "scale", "input_hold": "zoh"}):
+        setup = make_observer("ekf-dbm", VEH, **config).setup()
+        vec = kernels.pack(setup)
+        assert vec.shape == (kernels.N_PRM,)
+        assert kernels.unpack(vec) == tuple(setup)

@@ -4,8 +4,10 @@ The classical baseline of the paper (Bou Ghosn et al., Section II-A and Tables I
 G. Reina, A. Messina, "Vehicle dynamics estimation via augmented extended Kalman filtering",
 Measurement 133 (2019) 383-395. The motion states of a single-track model are augmented with
 the axle cornering stiffnesses (random walks), so that the filter adapts the tire model while
-it estimates β from the lateral acceleration and the yaw rate. Models and Jacobians:
-:mod:`.models`; the loop: :mod:`.kernels`.
+it estimates β from the lateral acceleration and the yaw rate. The model (equations,
+Jacobians, noise, named parameters): :mod:`.models`; the filter's algebra: :mod:`.kalman`; the
+compiled loop: :mod:`.kernels`; the parameter search of :meth:`~EKFDBMObserver.fit`:
+:mod:`.tuning`.
 
 Inputs and why
 --------------
@@ -60,8 +62,10 @@ from ...units import G_MPS2
 from ...vehicle.presets import VehicleParams
 from ..base import Estimate, Observer, StepResult
 from ..kinematic import kinematic_sideslip_for
+from ..monitoring import input_faults
 from . import kernels as kn
-from .models import TIRE_CODES, static_axle_loads
+from .models import TIRE_CODES, DBMParams, DBMPrior, static_axle_loads
+from .tuning import FitPiece, mean_error, multistart_nelder_mead, spread_within_budget
 
 #: Input-monitor faults during which the filter falls back to the kinematic model (the IMU is
 #: certainly wrong: stuck or spiking). The ay − v·r consistency flag is not among them: at the
@@ -70,8 +74,6 @@ from .models import TIRE_CODES, static_axle_loads
 GATED_FAULTS = STUCK | SPIKE
 
 FloatArray = NDArray[np.float64]
-#: One tuning piece: kernel inputs, scoring mask, reference β (None for the NLL objective).
-_Piece = tuple[tuple[FloatArray, ...], NDArray[np.bool_], FloatArray | None]
 
 
 @dataclass(frozen=True)
@@ -132,7 +134,7 @@ class EKFDBMObserver(Observer):
         at the recording rate, one predict/update per sample; 0.02 s at 50 Hz). Default 4: on a
         simulated linear plant, 1 sub-step biases the stiffness estimates by 4-8 % through the
         Euler error of the fast lateral modes (eigenvalues ≈ −(Cf+Cr)/(m·v)); 4 bring it to
-        ≤ 2 % at ~1.3 M samples/s.
+        ≤ 2 %.
     input_hold:
         Input over the interval ``[t_{k−1}, t_k]``: ``"mean"`` (default) uses
         ``(u_{k−1} + u_k)/2`` (first-order hold, second-order accurate for smooth steering);
@@ -149,7 +151,7 @@ class EKFDBMObserver(Observer):
         number depend on where the simplex happened to begin.
     fit_max_samples:
         At most this many training samples are used per objective evaluation (whole training
-        pieces are taken, evenly spread over the list), to keep ``fit`` within ~30 s.
+        pieces are taken, evenly spread over the list), to bound the cost of ``fit``.
     noise:
         Overrides of :class:`NoiseParams` fields (e.g. ``{"sigma_ay_mps2": 0.3}``); what is not
         given comes from the defaults and the vehicle preset.
@@ -231,7 +233,7 @@ class EKFDBMObserver(Observer):
         #: The parameters in use: defaults + overrides, replaced by :meth:`fit`.
         self.params: NoiseParams = replace(defaults, **self.noise_overrides)
         self.fit_info: dict[str, Any] = {}
-        self._prm = self._param_vector(self.params)
+        self._prm = kn.pack(self.setup(self.params))
         self._stream = kn.new_state()
         self._out1 = np.empty((kn.N_OUT, 1))
 
@@ -250,85 +252,68 @@ class EKFDBMObserver(Observer):
             mu=v.mu_nominal,
         )
 
-    def _param_vector(self, p: NoiseParams) -> FloatArray:
-        """The kernel's parameter vector (layout: :mod:`.kernels`, ``P_*``)."""
+    def setup(self, params: NoiseParams | None = None) -> kn.EKFSetup:
+        """The filter's description with ``params`` (default: those in use): the model, its
+        prior and the loop settings, as the compiled loop receives them (packed)."""
+        p = params or self.params
         v = self.vehicle
         fzf, fzr = static_axle_loads(v.mass_kg, v.lf_m, v.lr_m, G_MPS2)
         cfn, crn = v.cornering_stiffness_front_npr, v.cornering_stiffness_rear_npr
-        prm = np.zeros(kn.N_PRM)
-        prm[kn.P_MASS] = v.mass_kg
-        prm[kn.P_IZ] = v.yaw_inertia_kgm2
-        prm[kn.P_LF] = v.lf_m
-        prm[kn.P_LR] = v.lr_m
-        prm[kn.P_CF_NOM] = cfn
-        prm[kn.P_CR_NOM] = crn
-        prm[kn.P_PEAK_F] = p.mu * fzf
-        prm[kn.P_PEAK_R] = p.mu * fzr
-        prm[kn.P_SHAPE] = self.pacejka_shape
-        prm[kn.P_TIRE] = TIRE_CODES[self.tire]
-        prm[kn.P_Q_BETA] = p.q_beta_rad2ps
-        prm[kn.P_Q_R] = p.q_yaw_rate_rad2ps3
-        prm[kn.P_Q_C] = p.q_stiffness_rel_ps
-        prm[kn.P_TIED] = 1.0 if self.stiffness == "scale" else 0.0
-        prm[kn.P_R_AY] = p.sigma_ay_mps2**2
-        prm[kn.P_R_R] = p.sigma_yaw_rate_radps**2
-        prm[kn.P_V_ENTER] = self.v_kinematic_enter_mps
-        prm[kn.P_V_EXIT] = self.v_kinematic_exit_mps
-        prm[kn.P_SIGMA_KIN] = self.sigma_kinematic_rad
-        prm[kn.P_C_MIN], prm[kn.P_C_MAX] = self.STIFFNESS_BOUNDS_REL
-        prm[kn.P_C0_F] = p.stiffness_front_npr / cfn
-        prm[kn.P_C0_R] = p.stiffness_rear_npr / crn
-        if self.stiffness == "scale":  # one factor: start on the preset's Cf/Cr ratio
-            prm[kn.P_C0_R] = prm[kn.P_C0_F]
-        prm[kn.P_P0_BETA] = self.sigma_kinematic_rad**2
-        prm[kn.P_P0_R] = self.P0_YAW_RATE_RADPS**2
-        prm[kn.P_P0_C] = self.sigma_stiffness0_rel**2
-        prm[kn.P_DT_MAX] = self.DT_MAX_S
-        prm[kn.P_SUBSTEPS] = self.substeps
-        prm[kn.P_INPUT_HOLD] = 1.0 if self.input_hold == "mean" else 0.0
-        return prm
+        c_min, c_max = self.STIFFNESS_BOUNDS_REL
+        model = DBMParams(
+            mass_kg=v.mass_kg, yaw_inertia_kgm2=v.yaw_inertia_kgm2, lf_m=v.lf_m, lr_m=v.lr_m,
+            stiffness_front_nom_npr=cfn, stiffness_rear_nom_npr=crn,
+            peak_front_n=p.mu * fzf, peak_rear_n=p.mu * fzr, pacejka_shape=self.pacejka_shape,
+            tire=TIRE_CODES[self.tire], substeps=self.substeps,
+            q_beta_rad2ps=p.q_beta_rad2ps, q_yaw_rate_rad2ps3=p.q_yaw_rate_rad2ps3,
+            q_stiffness_rel_ps=p.q_stiffness_rel_ps, stiffness_tied=self.stiffness == "scale",
+            var_ay_m2ps4=p.sigma_ay_mps2**2, var_yaw_rate_rad2ps2=p.sigma_yaw_rate_radps**2,
+            stiffness_min_rel=c_min, stiffness_max_rel=c_max)
+        c0_front = p.stiffness_front_npr / cfn
+        prior = DBMPrior(
+            stiffness_front_rel=c0_front,
+            # one factor: start on the preset's Cf/Cr ratio
+            stiffness_rear_rel=c0_front if self.stiffness == "scale"
+            else p.stiffness_rear_npr / crn,
+            var_beta_rad2=self.sigma_kinematic_rad**2,
+            var_yaw_rate_rad2ps2=self.P0_YAW_RATE_RADPS**2,
+            var_stiffness_rel=self.sigma_stiffness0_rel**2)
+        loop = kn.LoopConfig(
+            v_enter_mps=self.v_kinematic_enter_mps, v_exit_mps=self.v_kinematic_exit_mps,
+            sigma_kinematic_rad=self.sigma_kinematic_rad, dt_max_s=self.DT_MAX_S,
+            input_mean_hold=self.input_hold == "mean")
+        return kn.EKFSetup(model, prior, loop)
 
     def set_params(self, params: NoiseParams) -> None:
         """Use ``params`` from now on (what :meth:`fit` does with the tuned values)."""
         self.params = params
-        self._prm = self._param_vector(params)
+        self._prm = kn.pack(self.setup(params))
 
     # ------------------------------------------------------------ estimation
     def input_channels(self) -> tuple[str, ...]:
         """Channels always read; the speed comes from wheel speeds or ``speed_mps``."""
         return ("steer_angle_rad", "ay_mps2", "yaw_rate_radps")
 
-    def _inputs(self, rec: Recording) -> tuple[FloatArray, ...]:
+    def _inputs(self, rec: Recording, faults: NDArray[np.int32]) -> kn.LogInputs:
+        """The loop's inputs; the measurements are gated where ``faults`` has a
+        :data:`GATED_FAULTS` bit."""
         rec.require(*self.input_channels())
         d = np.ascontiguousarray(rec["steer_angle_rad"], dtype=np.float64)
-        return (np.ascontiguousarray(rec.t_s, dtype=np.float64), d,
-                np.ascontiguousarray(vehicle_speed(rec, self.vehicle), dtype=np.float64),
-                np.ascontiguousarray(rec["ay_mps2"], dtype=np.float64),
-                np.ascontiguousarray(rec["yaw_rate_radps"], dtype=np.float64),
-                np.ascontiguousarray(kinematic_sideslip_for(self.vehicle, d), dtype=np.float64),
-                ((self._monitor_flags(rec) & GATED_FAULTS) == 0).astype(np.float64))
+        return kn.LogInputs(
+            np.ascontiguousarray(rec.t_s, dtype=np.float64), d,
+            np.ascontiguousarray(vehicle_speed(rec, self.vehicle), dtype=np.float64),
+            np.ascontiguousarray(rec["ay_mps2"], dtype=np.float64),
+            np.ascontiguousarray(rec["yaw_rate_radps"], dtype=np.float64),
+            np.ascontiguousarray(kinematic_sideslip_for(self.vehicle, d), dtype=np.float64),
+            ((faults & GATED_FAULTS) == 0).astype(np.float64))
 
-    def _run(self, inputs: tuple[FloatArray, ...], prm: FloatArray) -> FloatArray:
-        out = np.empty((kn.N_OUT, inputs[0].shape[0]))
-        kn.ekf_run(*inputs, prm, kn.new_state(), out)  # type: ignore[call-arg]  # numba
-        return out
-
-    def _estimate(self, recording: Recording) -> Estimate:
-        out = self._run(self._inputs(recording), self._prm)
-        mode = out[kn.O_MODE]
-        beta = out[kn.O_BETA]
-        valid = (mode == kn.MODE_DYNAMIC) & np.isfinite(beta)
-        diag = {
-            "mode": mode.copy(),
-            "yaw_rate_radps": out[kn.O_R].copy(),
-            "stiffness_front_npr": out[kn.O_CF].copy(),
-            "stiffness_rear_npr": out[kn.O_CR].copy(),
-            "innovation_ay_mps2": out[kn.O_INNOV_AY].copy(),
-            "innovation_yaw_rate_radps": out[kn.O_INNOV_R].copy(),
-            "nis": out[kn.O_NIS].copy(),
-            "log_det_s": out[kn.O_LOGDET_S].copy(),
-        }
-        return Estimate(recording.t_s, beta.copy(), out[kn.O_SIGMA].copy(), valid, diag,
+    def _estimate(self, recording: Recording, faults: NDArray[np.int32]) -> Estimate:
+        out = kn.run(self._inputs(recording, faults), self._prm)  # rows of a fresh array
+        valid = (out.mode == kn.MODE_DYNAMIC) & np.isfinite(out.beta_rad)
+        diag = {k: getattr(out, k) for k in (
+            "mode", "yaw_rate_radps", "stiffness_front_npr", "stiffness_rear_npr",
+            "innovation_ay_mps2", "innovation_yaw_rate_radps", "nis", "log_det_s")}
+        return Estimate(recording.t_s, out.beta_rad, out.sigma_rad, valid, diag,
                         observer=self.name)
 
     def _reset(self) -> None:
@@ -336,13 +321,13 @@ class EKFDBMObserver(Observer):
         self._inp1 = np.empty((7, 1))  # kn.ekf_step's one-sample input buffer
         self._speed: Callable[[Mapping[str, float]], float] | None = None
 
-    def _step(self, sample: Mapping[str, float]) -> StepResult:
+    def _step(self, sample: Mapping[str, float], faults: int) -> StepResult:
         if self._speed is None:
             self._speed = sample_speed_getter(sample, self.vehicle)
         b, sigma, mode = kn.ekf_step(  # type: ignore[call-arg]  # numba
             float(sample["t_s"]), float(sample["steer_angle_rad"]), self._speed(sample),
             float(sample["ay_mps2"]), float(sample["yaw_rate_radps"]),
-            0.0 if self._input_bits & GATED_FAULTS else 1.0, self._prm, self._stream,
+            0.0 if faults & GATED_FAULTS else 1.0, self._prm, self._stream,
             self._inp1, self._out1)
         return StepResult(b, sigma, mode == kn.MODE_DYNAMIC and math.isfinite(b))
 
@@ -365,58 +350,30 @@ class EKFDBMObserver(Observer):
                                           * self.vehicle.cornering_stiffness_rear_npr)
         return replace(base, **vals)
 
-    def _fit_data(self, recs: Sequence[Recording]) -> list[_Piece]:
-        """Inputs and scoring masks of the pieces used for tuning (at most fit_max_samples)."""
-        usable = [r for r in recs if len(r) >= 2]
-        total = sum(len(r) for r in usable)
-        if total > self.fit_max_samples:
-            # whole pieces, evenly spread over the list, until the budget is used
-            stride = total / self.fit_max_samples
-            picked: list[Recording] = []
-            budget = 0
-            for i in np.unique(np.floor(np.arange(0, len(usable), stride)).astype(int)):
-                if budget + len(usable[i]) > self.fit_max_samples and picked:
-                    break
-                picked.append(usable[i])
-                budget += len(usable[i])
-            usable = picked
-        data = []
-        for r in usable:
-            mask = (usable_reference(r, vehicle=self.vehicle) if self.fit_objective == "mae"
-                    else np.ones(len(r), dtype=bool))
-            if mask.any():
-                ref = np.asarray(r["beta_ref_rad"]) if self.fit_objective == "mae" else None
-                data.append((self._inputs(r), mask, ref))
-        return data
+    def _piece(self, rec: Recording, objective: str) -> FitPiece:
+        """``rec`` prepared once for any number of filter runs: inputs with the input
+        monitor's gate, and the samples scored (usable reference for ``"mae"``, all for
+        ``"nll"``)."""
+        inputs = self._inputs(rec, input_faults(self.vehicle, rec))
+        if objective == "mae":
+            return FitPiece(inputs, usable_reference(rec, vehicle=self.vehicle),
+                          np.asarray(rec["beta_ref_rad"]))
+        return FitPiece(inputs, np.ones(len(rec), dtype=bool), None)
 
-    def _objective(self, data: Sequence[_Piece], prm: FloatArray) -> float:
-        """Training objective: MAE of β̂ (rad) or mean innovation NLL per dynamic sample."""
-        total, count = 0.0, 0
-        for inp, mask, ref in data:
-            out = self._run(inp, prm)
-            if ref is not None:
-                e = np.abs(out[kn.O_BETA][mask] - ref[mask])
-            else:
-                sel = out[kn.O_MODE] == kn.MODE_DYNAMIC
-                e = 0.5 * (out[kn.O_NIS][sel] + out[kn.O_LOGDET_S][sel])
-            if not np.all(np.isfinite(e)):
-                return float("inf")
-            total += float(e.sum())
-            count += e.size
-        return total / count if count else float("inf")
+    def _fit_data(self, recs: Sequence[Recording]) -> list[FitPiece]:
+        """The pieces used for tuning (whole recordings, at most fit_max_samples)."""
+        usable = [r for r in recs if len(r) >= 2]
+        picked = spread_within_budget([len(r) for r in usable], self.fit_max_samples)
+        pieces = [self._piece(usable[i], self.fit_objective) for i in picked]
+        return [pc for pc in pieces if pc.mask.any()]
+
+    def _scoring_pieces(self, recs: Sequence[Recording]) -> list[FitPiece]:
+        """The recordings of ``recs`` with a reference β, prepared for scoring."""
+        return [self._piece(r, "mae") for r in recs if len(r) >= 2 and "beta_ref_rad" in r]
 
     def score_mae_rad(self, recs: Sequence[Recording], params: NoiseParams | None = None) -> float:
         """MAE of β̂ against ``beta_ref_rad`` over usable samples of ``recs``, rad."""
-        prm = self._param_vector(params or self.params)
-        err, n = 0.0, 0
-        for r in recs:
-            if len(r) < 2 or "beta_ref_rad" not in r:
-                continue
-            m = usable_reference(r, vehicle=self.vehicle)
-            out = self._run(self._inputs(r), prm)
-            err += float(np.abs(out[kn.O_BETA][m] - r["beta_ref_rad"][m]).sum())
-            n += int(m.sum())
-        return err / n if n else float("nan")
+        return mean_error(self._scoring_pieces(recs), kn.pack(self.setup(params)))
 
     def fit(self, train: Sequence[Recording],
             validation: Sequence[Recording] | None = None) -> Self:
@@ -427,8 +384,6 @@ class EKFDBMObserver(Observer):
         given as ``noise=`` are starting points like the defaults. ``validation`` is only
         scored. With ``fit_max_evals=0`` nothing is tuned.
         """
-        from scipy.optimize import minimize
-
         t0 = time.perf_counter()
         start = replace(self.default_params(), **self.noise_overrides)
         # a parameter the user set to 0 (frozen stiffness) stays 0: log-scale cannot move it
@@ -452,47 +407,30 @@ class EKFDBMObserver(Observer):
 
         def obj(theta: FloatArray) -> float:
             p = self._params_from_theta(start, names, np.clip(theta, lo, hi))
-            return self._objective(data, self._param_vector(p))
+            err = mean_error(data, kn.pack(self.setup(p)))
+            return err if math.isfinite(err) else float("inf")
 
         f0 = obj(theta0)
-        rng = np.random.default_rng(0)  # the extra starts are seeded: fit() is reproducible
-        starts = [theta0] + [np.clip(theta0 + rng.uniform(-math.log(3.0), math.log(3.0),
-                                                          len(names)), lo, hi)
-                             for _ in range(self.fit_starts - 1)]
-        best, fbest, nfev = theta0, f0, 0
-        start_objectives = []
-        for s0 in starts:
-            # Nelder-Mead, then one restart from its best point with a smaller simplex (a
-            # restart is the standard cure for a simplex that collapsed early in a valley)
-            cur, fcur = s0, (f0 if s0 is theta0 else obj(s0))
-            for step, share in ((math.log(3.0), 0.6), (math.log(1.5), 0.4)):
-                budget = max(1, int(round(share * self.fit_max_evals)))
-                simplex = np.vstack([cur] + [cur + np.eye(len(names))[i] * step
-                                             for i in range(len(names))])
-                res = minimize(obj, cur, method="Nelder-Mead",
-                               bounds=list(zip(lo, hi, strict=True)),
-                               options={"maxfev": budget,
-                                        "initial_simplex": np.clip(simplex, lo, hi),
-                                        "xatol": 1e-3, "fatol": 1e-9})
-                nfev += int(res.nfev)
-                if res.fun < fcur:
-                    cur, fcur = np.asarray(res.x, dtype=np.float64), float(res.fun)
-            start_objectives.append(fcur)
-            if fcur < fbest:
-                best, fbest = cur, fcur
-        tuned = self._params_from_theta(start, names, np.clip(best, lo, hi))
+        # the extra starts are seeded: fit() is reproducible
+        found = multistart_nelder_mead(obj, theta0, f0, lo, hi, starts=self.fit_starts,
+                                       max_evals=self.fit_max_evals, seed=0)
+        tuned = self._params_from_theta(start, names, np.clip(found.theta, lo, hi))
         self.set_params(tuned)
         info: dict[str, Any] = {
             "tuned": True, "objective": self.fit_objective, "optimizer": "Nelder-Mead (log-scale)",
-            "tuned_parameters": names, "n_evaluations": nfev,
-            "n_train_pieces": len(data), "n_train_samples": int(sum(len(d[0][0]) for d in data)),
-            "objective_start": f0, "objective_tuned": fbest,
-            "objective_per_start": start_objectives,
+            "tuned_parameters": names, "n_evaluations": found.n_evaluations,
+            "n_train_pieces": len(data),
+            "n_train_samples": int(sum(len(pc.inputs.t_s) for pc in data)),
+            "objective_start": f0, "objective_tuned": found.objective,
+            "objective_per_start": found.objective_per_start,
             "fit_s": time.perf_counter() - t0,
         }
         if validation:
-            info["validation_mae_mrad_start"] = 1e3 * self.score_mae_rad(validation, start)
-            info["validation_mae_mrad_tuned"] = 1e3 * self.score_mae_rad(validation, tuned)
+            val = self._scoring_pieces(validation)
+            info["validation_mae_mrad_start"] = 1e3 * mean_error(
+                val, kn.pack(self.setup(start)))
+            info["validation_mae_mrad_tuned"] = 1e3 * mean_error(
+                val, kn.pack(self.setup(tuned)))
         self.fit_info = info
         self._fitted = True
         return self

@@ -36,19 +36,30 @@ Tire models ``Fy(α; Cα)``:
   ``B = Cα/(C·D)``, so that the slope at α = 0 is the cornering stiffness state ``Cα``; the
   stiffness states mean the same thing in both configurations.
 
-Discretisation (in :mod:`.kernels`): one predict/update per sample, 0.02 s at 50 Hz; the
+Discretisation (:func:`dbm_transition`): one predict/update per sample interval; the
 prediction integrates ``ẋ = f(x, ū)`` with n explicit-Euler sub-steps of ``h = Δt/n``::
 
     x ← x + h·f(x, ū),      F ← (I + h·∂f/∂x)·F      (n times; ū the interval's input)
+
+The filter runs on the *scaled* state ``[β, r, Cf/Cf_nom, Cr/Cr_nom]`` (:class:`DBMState`;
+the nominal stiffnesses are the vehicle preset's), so that P is well conditioned: its entries
+would otherwise span 1e-6 rad² to 1e8 N²/rad². The model description the filter works with
+is :class:`DBMParams` (f, h, Q, R and the state bounds) with :class:`DBMPrior` (the
+initial state and covariance); the ``dbm_*`` functions taking ``p: DBMParams`` are that model
+on the scaled state, in the form the generic algebra of :mod:`.kalman` consumes.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
+import numpy as np
 from numba import njit
 
-_jit = njit(cache=True)
+_jit = njit(cache=True, error_model="numpy")
+#: The functions on arrays are inlined into the loop that calls them (constant sizes there).
+_inline = njit(cache=True, inline="always", error_model="numpy")
 
 #: Tire model codes used by the kernel (a string cannot cross into numba cheaply).
 TIRE_LINEAR = 0
@@ -223,3 +234,220 @@ def static_axle_loads(mass_kg: float, lf_m: float, lr_m: float, g_mps2: float
     """Static axle normal loads ``(Fzf, Fzr) = m·g·(lr, lf)/(lf + lr)``, N."""
     wb = lf_m + lr_m
     return mass_kg * g_mps2 * lr_m / wb, mass_kg * g_mps2 * lf_m / wb
+
+
+# ---------------------------------------------------------------- the model on the scaled state
+class DBMState(NamedTuple):
+    """The state vector ``x`` of the augmented DBM, in this order (the vector layout)."""
+
+    #: Side-slip angle at the CoG, rad.
+    beta_rad: float
+    #: Yaw rate, rad/s.
+    yaw_rate_radps: float
+    #: Front axle cornering stiffness over its nominal value, Cf/Cf_nom (dimensionless).
+    stiffness_front_rel: float
+    #: Rear axle cornering stiffness over its nominal value, Cr/Cr_nom (dimensionless).
+    stiffness_rear_rel: float
+
+
+#: Dimension of the state ``x`` (:class:`DBMState`) and of the measurement ``z = [ay, r]``.
+N_X = len(DBMState._fields)
+N_Z = 2
+
+
+class DBMParams(NamedTuple):
+    """The DBM as the filter sees it: parameters of f, h, Q, R and the stiffness bounds (SI).
+
+    ``Q = Δt·diag(q_beta, q_yaw_rate, q_stiffness, q_stiffness)`` on the scaled state, with
+    the stiffness block ``q_stiffness·11ᵀ`` when ``stiffness_tied`` (one scale factor on both
+    axles); ``R = diag(var_ay, var_yaw_rate)``.
+    """
+
+    #: Vehicle mass, kg.
+    mass_kg: float
+    #: Yaw moment of inertia, kg·m².
+    yaw_inertia_kgm2: float
+    #: CoG to front / rear axle, m.
+    lf_m: float
+    lr_m: float
+    #: Nominal axle cornering stiffnesses (the scale of the stiffness states), N/rad.
+    stiffness_front_nom_npr: float
+    stiffness_rear_nom_npr: float
+    #: Pacejka peak axle forces D = µ·Fz, N.
+    peak_front_n: float
+    peak_rear_n: float
+    #: Pacejka shape factor C (dimensionless).
+    pacejka_shape: float
+    #: Tire model code (:data:`TIRE_CODES`).
+    tire: int
+    #: Explicit-Euler sub-steps per prediction.
+    substeps: int
+    #: Random-walk intensities: β (rad²/s), r (rad²/s³), relative stiffness (1/s).
+    q_beta_rad2ps: float
+    q_yaw_rate_rad2ps3: float
+    q_stiffness_rel_ps: float
+    #: One stiffness scale factor (rank-one stiffness block of Q and P0) instead of two.
+    stiffness_tied: bool
+    #: Measurement noise variances: ay ((m/s²)²), yaw rate ((rad/s)²).
+    var_ay_m2ps4: float
+    var_yaw_rate_rad2ps2: float
+    #: Bounds of the relative stiffness states (dimensionless).
+    stiffness_min_rel: float
+    stiffness_max_rel: float
+
+
+class DBMPrior(NamedTuple):
+    """The start of the filter: x0 = [β_kin, r_measured, c0_front, c0_rear] and
+    P0 = diag(var_beta, var_yaw_rate, var_stiffness·I) (var_stiffness·11ᵀ when tied)."""
+
+    #: Initial relative stiffnesses, Cf0/Cf_nom and Cr0/Cr_nom (dimensionless).
+    stiffness_front_rel: float
+    stiffness_rear_rel: float
+    #: Initial variances: β (rad²), r ((rad/s)²), relative stiffness (dimensionless).
+    var_beta_rad2: float
+    var_yaw_rate_rad2ps2: float
+    var_stiffness_rel: float
+
+
+@_inline
+def dbm_transition(x: np.ndarray, F: np.ndarray, delta_rad: float, v_mps: float, dt_s: float,
+                   p: DBMParams) -> None:
+    """Propagate ``x`` over ``dt_s`` in place with the interval's input ``(δ, v)`` and write
+    the transition Jacobian ``F = Π(I + h·J_i)`` (``N_X × N_X``; rows 2, 3 stay unit rows:
+    the stiffnesses are random walks). J is scaled to the state ``c = C/C_nom``."""
+    cfn = p.stiffness_front_nom_npr
+    crn = p.stiffness_rear_nom_npr
+    hs = dt_s / p.substeps
+    cf = x[2] * cfn
+    cr = x[3] * crn
+    for i in range(N_X):
+        for j in range(N_X):
+            F[i, j] = 1.0 if i == j else 0.0
+    for _ in range(p.substeps):
+        (db, dr, j00, j01, j02, j03, j10, j11, j12, j13) = dbm_rates_and_jacobian(
+            x[0], x[1], cf, cr, delta_rad, v_mps, p.mass_kg, p.yaw_inertia_kgm2, p.lf_m,
+            p.lr_m, p.peak_front_n, p.peak_rear_n, p.pacejka_shape, p.tire)
+        x[0] += hs * db
+        x[1] += hs * dr
+        # (I + h·J)·F for the two non-trivial rows
+        a00 = 1.0 + hs * j00
+        a01 = hs * j01
+        a02 = hs * j02 * cfn
+        a03 = hs * j03 * crn
+        a10 = hs * j10
+        a11 = 1.0 + hs * j11
+        a12 = hs * j12 * cfn
+        a13 = hs * j13 * crn
+        for j in range(N_X):
+            f0 = F[0, j]
+            f1 = F[1, j]
+            F[0, j] = a00 * f0 + a01 * f1
+            F[1, j] = a10 * f0 + a11 * f1
+        F[0, 2] += a02
+        F[0, 3] += a03
+        F[1, 2] += a12
+        F[1, 3] += a13
+
+
+@_inline
+def dbm_process_noise(Q: np.ndarray, dt_s: float, p: DBMParams) -> None:
+    """``Q = Δt·diag(qβ, qr, qc, qc)``, the stiffness block ``Δt·qc·11ᵀ`` when tied."""
+    for i in range(N_X):
+        for j in range(N_X):
+            Q[i, j] = 0.0
+    Q[0, 0] = dt_s * p.q_beta_rad2ps
+    Q[1, 1] = dt_s * p.q_yaw_rate_rad2ps3
+    qc = dt_s * p.q_stiffness_rel_ps
+    Q[2, 2] = qc
+    Q[3, 3] = qc
+    if p.stiffness_tied:
+        Q[2, 3] = qc
+        Q[3, 2] = qc
+
+
+@_inline
+def dbm_measure(x: np.ndarray, H: np.ndarray, delta_rad: float, v_mps: float,
+                p: DBMParams) -> tuple[float, float]:
+    """Predicted measurement ``h(x, u) = (ay, r)``, returned, and its Jacobian written to
+    ``H`` (``N_Z × N_X``, scaled to the state ``c = C/C_nom``; the yaw-rate row is
+    [0, 1, 0, 0])."""
+    cfn = p.stiffness_front_nom_npr
+    crn = p.stiffness_rear_nom_npr
+    ay_hat, h0, h1, h2, h3 = dbm_measurement_and_jacobian(
+        x[0], x[1], x[2] * cfn, x[3] * crn, delta_rad, v_mps, p.mass_kg, p.lf_m, p.lr_m,
+        p.peak_front_n, p.peak_rear_n, p.pacejka_shape, p.tire)
+    H[0, 0] = h0
+    H[0, 1] = h1
+    H[0, 2] = h2 * cfn
+    H[0, 3] = h3 * crn
+    for j in range(N_X):
+        H[1, j] = 1.0 if j == 1 else 0.0
+    return ay_hat, x[1]
+
+
+@_inline
+def dbm_measurement_noise(p: DBMParams) -> tuple[float, float]:
+    """The diagonal of ``R``: ``(σ_ay², σ_r²)``."""
+    return p.var_ay_m2ps4, p.var_yaw_rate_rad2ps2
+
+
+@_inline
+def dbm_constrain(x: np.ndarray, p: DBMParams) -> None:
+    """Clip the relative stiffness states to ``[stiffness_min_rel, stiffness_max_rel]``."""
+    for i in range(2, N_X):
+        if x[i] < p.stiffness_min_rel:
+            x[i] = p.stiffness_min_rel
+        elif x[i] > p.stiffness_max_rel:
+            x[i] = p.stiffness_max_rel
+
+
+@_inline
+def dbm_healthy(x: np.ndarray, P: np.ndarray) -> bool:
+    """A finite state with positive motion variances and non-negative stiffness variances
+    (zero: frozen stiffness)."""
+    ok = P[0, 0] > 0.0 and P[1, 1] > 0.0 and P[2, 2] >= 0.0 and P[3, 3] >= 0.0
+    for i in range(N_X):
+        ok = ok and math.isfinite(x[i])
+    return ok
+
+
+@_inline
+def dbm_start(x: np.ndarray, P: np.ndarray, beta_kin_rad: float, r_meas_radps: float,
+              p: DBMParams, prior: DBMPrior, keep_stiffness: bool) -> None:
+    """(Re)start from the kinematic state: β = β_kin, r measured, their covariance from the
+    prior and decoupled from the stiffnesses; the stiffnesses (state and covariance block)
+    from the prior unless ``keep_stiffness`` (a restart after a time gap keeps what was
+    learned: they are properties of the car, not of the manoeuvre)."""
+    if not keep_stiffness:
+        x[2] = prior.stiffness_front_rel
+        x[3] = prior.stiffness_rear_rel
+    for i in range(N_X):
+        for j in range(N_X):
+            if i < 2 or j < 2 or not keep_stiffness:
+                P[i, j] = 0.0
+    P[0, 0] = prior.var_beta_rad2
+    P[1, 1] = prior.var_yaw_rate_rad2ps2
+    if not keep_stiffness:
+        P[2, 2] = prior.var_stiffness_rel
+        P[3, 3] = prior.var_stiffness_rel
+        if p.stiffness_tied:
+            P[2, 3] = prior.var_stiffness_rel
+            P[3, 2] = prior.var_stiffness_rel
+    x[0] = beta_kin_rad
+    x[1] = r_meas_radps
+
+
+@_inline
+def dbm_hold_kinematic(x: np.ndarray, P: np.ndarray, beta_kin_rad: float,
+                       r_meas_radps: float, var_beta_rad2: float, p: DBMParams) -> None:
+    """The kinematic substitute of a predict/update: β = β_kin, r = the measured yaw rate,
+    their covariance ``diag(var_beta, σ_r²)`` decoupled from the stiffnesses, which are held."""
+    x[0] = beta_kin_rad
+    x[1] = r_meas_radps
+    for j in range(N_X):
+        P[0, j] = 0.0
+        P[j, 0] = 0.0
+        P[1, j] = 0.0
+        P[j, 1] = 0.0
+    P[0, 0] = var_beta_rad2
+    P[1, 1] = p.var_yaw_rate_rad2ps2
