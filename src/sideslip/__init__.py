@@ -10,8 +10,9 @@ Data flow: sources (simulator, readers) -> :class:`Recording` -> observers (trai
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from ._lazy import lazy_exports
 
 __version__ = "0.1.0"
 
@@ -44,19 +45,7 @@ __all__ = ["ArtifactError", "CHANNELS", "ChannelMissingError", "ConfigError", "E
     "observer_names", "read", "run_protocol", "sideslip_from_velocity", "split_recordings",
     "validate"]
 
-
-def __getattr__(name: str) -> Any:
-    try:
-        module = _EXPORTS[name]
-    except KeyError:
-        raise AttributeError(f"module 'sideslip' has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return __all__
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
 
 if TYPE_CHECKING:  # what the names are, for type checkers and IDEs

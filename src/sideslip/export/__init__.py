@@ -11,8 +11,9 @@ the runtime must not pull in the exporter's dependencies (torch, numba).
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from .._lazy import lazy_exports
 
 _EXPORTS = {
     "export_onnx": "sideslip.export.onnx",
@@ -26,19 +27,7 @@ _EXPORTS = {
 __all__ = ["FORMAT_VERSION", "OnnxGraph", "OnnxStepper", "export_onnx", "exportable_observers",
            "read_metadata"]
 
-
-def __getattr__(name: str) -> Any:
-    try:
-        module = _EXPORTS[name]
-    except KeyError:
-        raise AttributeError(f"module 'sideslip.export' has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return __all__
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
 
 if TYPE_CHECKING:

@@ -10,8 +10,9 @@
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from .._lazy import lazy_exports
 
 # Imported on first use (PEP 562): reading the presets of .config (the registry, the CLI's
 # choices) must not import torch.
@@ -26,15 +27,7 @@ __all__ = ["DenseChainParams", "DenseLayerParams", "GRU_PRESETS", "MLPData", "ML
     "SequenceData", "SequenceModel", "TrainConfig", "TrainHistory", "seed_everything",
     "thread_limit", "train_mlp", "train_sequence"]
 
-
-def __getattr__(name: str) -> Any:
-    try:
-        module = _EXPORTS[name]
-    except KeyError:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(module, __name__), name)
-    globals()[name] = value
-    return value
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
 
 if TYPE_CHECKING:
