@@ -13,9 +13,9 @@ SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
-    """Drop numba caches of the simulator's kernels that are older than a source they depend
-    on, before any test compiles them (``sideslip.sim.refresh_kernel_cache``)."""
-    from sideslip.sim import refresh_kernel_cache
+    """Drop numba caches of the package's kernels built from other sources than today's,
+    before any test compiles them (``sideslip.kernels.cache.refresh_kernel_cache``)."""
+    from sideslip.kernels.cache import refresh_kernel_cache
 
     refresh_kernel_cache()
 

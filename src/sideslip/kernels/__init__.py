@@ -5,11 +5,12 @@
 * :mod:`.dense` — :class:`~.dense.PackedChain` (the parameters of a chain of dense layers in
   one flat vector) and :func:`~.dense.dense_chain_forward`, its one compiled forward pass.
 * :mod:`.gru` — :func:`~.gru.gru_scan`, the GRU recurrence over precomputed input gates.
+* :mod:`.cache` — :func:`~.cache.refresh_kernel_cache`: numba checks a cached kernel against
+  its own source file only, not against the kernels it calls from other modules; this drops
+  the package's kernel caches when any compiled source changed (called once per process by
+  the observers' and the simulator's entry points, and by the test session).
 
-The kernels are compiled on first use and cached on disk (``cache=True``). numba checks a
-cached kernel against its own source file only, not against the kernels it calls from other
-modules: after editing one of these modules, delete the ``*.nbi``/``*.nbc`` files under the
-package's ``__pycache__`` folders so that the kernels that call it are compiled again.
+The kernels are compiled on first use and cached on disk (``cache=True``).
 """
 
 from .activations import tanh

@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 
 from ..artifacts import Artifact, save_artifact
 from ..errors import ArtifactError, NotFittedError
+from ..kernels.cache import refresh_kernel_cache
 from ..signals.monitor import ALL_FAULTS
 from ..signals.recording import Recording
 from ..vehicle.presets import VehicleParams
@@ -87,6 +88,7 @@ class Observer(ABC):
     monitor_bits: ClassVar[int] = ALL_FAULTS
 
     def __init__(self, vehicle: VehicleParams) -> None:
+        refresh_kernel_cache()  # once per process, before any compiled call of an observer
         self.vehicle = vehicle
         self._fitted = not self.needs_fit
         #: Whether :meth:`reset` started a stream (the first :meth:`step` starts one if not).

@@ -10,8 +10,6 @@ Public API::
 Data flow: :mod:`.scenarios` (what the driver does) → :mod:`.integrate` (two-track plant of
 :mod:`sideslip.vehicle.dynamics`, RK4 at 500 Hz, drivers of :mod:`.drivers` at 100 Hz) →
 :mod:`.sensors` (in-car 50 Hz, reference 100 → 50 Hz) → :class:`sideslip.Recording`.
-:func:`refresh_kernel_cache` (:mod:`.kernel_cache`) keeps numba's cache of the compiled
-kernels in step with their sources.
 """
 
 from .dataset import (
@@ -26,7 +24,6 @@ from .dataset import (
 )
 from .drivers import DriverParams
 from .integrate import TRUTH_COLUMNS, SimResult, simulate
-from .kernel_cache import refresh_kernel_cache
 from .scenarios import TRACK_MANEUVERS, Scenario
 from .sensors import InertialErrors, SensorConfig, measure
 
@@ -34,5 +31,5 @@ __all__ = [
     "DATASET_PRESETS", "TRACK_MANEUVERS", "TRUTH_COLUMNS", "DatasetPreset", "DriverParams",
     "InertialErrors", "Scenario", "SensorConfig", "SimResult", "build_dataset",
     "dataset_summary", "load_or_build", "measure", "plan_scenarios", "read_dataset",
-    "refresh_kernel_cache", "simulate", "write_dataset",
+    "simulate", "write_dataset",
 ]

@@ -28,6 +28,7 @@ from numba import njit, prange
 from numpy.typing import NDArray
 
 from ..errors import SimulationError
+from ..kernels.cache import refresh_kernel_cache
 from ..vehicle.dynamics import (
     NAUX,
     NU,
@@ -55,7 +56,6 @@ from .drivers import (
     pure_pursuit,
     speed_force,
 )
-from .kernel_cache import refresh_kernel_cache
 
 if TYPE_CHECKING:
     from .scenarios import Scenario

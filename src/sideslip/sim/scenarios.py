@@ -26,11 +26,11 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from ..kernels.cache import refresh_kernel_cache
 from ..units import G_MPS2
 from ..vehicle.dynamics import initial_state
 from ..vehicle.presets import STADTPILOT_A6
 from .drivers import PATH_DS_M, DriverParams
-from .kernel_cache import refresh_kernel_cache
 
 FloatArray = NDArray[np.float64]
 

@@ -1,13 +1,15 @@
-"""numba's cache of the simulator's kernels is dropped when any of their sources changes."""
+"""numba's cache of the package's kernels is dropped when any of their sources changes."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
 from numba.core import config
 
-from sideslip.sim.kernel_cache import (
+import sideslip
+from sideslip.kernels.cache import (
     KERNEL_MODULES,
     STAMP_NAME,
     cache_folders,
@@ -51,7 +53,14 @@ def test_a_changed_source_drops_the_cache_of_every_kernel_source(sources: list[P
     assert other.is_file()
 
 
-def test_the_kernel_sources_are_the_simulators_modules() -> None:
+def test_the_kernel_sources_are_the_compiled_modules() -> None:
+    """Every module of the package that compiles a function is a kernel source."""
+    package = Path(sideslip.__file__).parent
+    compiled = {".".join(("sideslip", *f.relative_to(package).with_suffix("").parts))
+                for f in package.rglob("*.py")
+                if re.search(r"^\s*@(numba\.)?(njit|jit|vectorize)\b|@overload\(",
+                             f.read_text(), re.M)}
+    assert compiled <= set(KERNEL_MODULES), sorted(compiled - set(KERNEL_MODULES))
     paths = kernel_sources()
     assert [p.stem for p in paths] == [m.rsplit(".", 1)[1] for m in KERNEL_MODULES]
     assert all(p.is_file() and p.suffix == ".py" for p in paths)

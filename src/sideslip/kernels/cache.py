@@ -1,17 +1,21 @@
-"""Keep numba's on-disk cache of the simulator's compiled code in step with its sources.
+"""Keep numba's on-disk cache of the package's compiled code in step with its sources.
 
 numba (``cache=True``) checks a cached function against its own source file only: a changed
 compiled function that it calls, or a changed global constant that it reads, in another file
 goes unnoticed (numba documentation, "Notes on caching": cache invalidation does not recognise
-changes in functions defined in a different file). The simulator's kernels inline functions and
-constants of every module in :data:`KERNEL_MODULES`; after one of them changes (an edit, a
-``git checkout``) the cached kernels of the others would silently run the old physics.
+changes in functions defined in a different file). The compiled code of the package calls across
+modules (the dense-chain forward of :mod:`sideslip.kernels.dense` from training and from the
+observers, the tire model from the plant, the DBM model from the EKF loop); after one of the
+modules in :data:`KERNEL_MODULES` changes (an edit, a ``git checkout``) the cached kernels of
+the others would silently run the old code.
 
 :func:`refresh_kernel_cache` keeps a SHA-256 of these sources next to their cache and, where it
 differs, removes their cache files; numba rebuilds them on first use. It has to run before the
 first compiled call of the process, since a kernel loaded from a stale cache stays loaded:
-:func:`sideslip.sim.integrate.simulate` and :meth:`sideslip.sim.scenarios.PathBuilder.build`
-call it, and code that calls the plant's kernels directly (the tests) calls it first.
+:class:`sideslip.observers.Observer`'s constructor, :func:`sideslip.sim.integrate.simulate` and
+:meth:`sideslip.sim.scenarios.PathBuilder.build` call it, and the test session calls it first.
+An installed release is not affected (all its files are new together); this is for a checkout
+that is being edited.
 """
 
 from __future__ import annotations
@@ -23,14 +27,19 @@ import threading
 from collections.abc import Sequence
 from pathlib import Path
 
-#: The modules whose compiled functions and constants the simulator's kernels use.
+#: The modules with compiled functions, or constants that compiled functions read (by name,
+#: so that this module imports none of them until asked).
 KERNEL_MODULES: tuple[str, ...] = (
-    "sideslip.units", "sideslip.vehicle.tire_params", "sideslip.vehicle.tires",
-    "sideslip.vehicle.dynamics", "sideslip.sim.drivers", "sideslip.sim.scenarios",
-    "sideslip.sim.integrate",
+    "sideslip.units", "sideslip.kernels.activations", "sideslip.kernels.dense",
+    "sideslip.kernels.gru", "sideslip.vehicle.tire_params", "sideslip.vehicle.tires",
+    "sideslip.vehicle.dynamics", "sideslip.signals.monitor", "sideslip.sim.drivers",
+    "sideslip.sim.scenarios", "sideslip.sim.integrate", "sideslip.sim.dataset",
+    "sideslip.training.mlp_epoch", "sideslip.observers.kinematic",
+    "sideslip.observers.filters.models", "sideslip.observers.filters.kalman",
+    "sideslip.observers.filters.kernels", "sideslip.observers.learned.kernels",
 )
 #: File (in each cache folder) holding the SHA-256 of the sources the cache was built from.
-STAMP_NAME = "sideslip-sim-sources.sha256"
+STAMP_NAME = "sideslip-kernel-sources.sha256"
 
 _lock = threading.Lock()
 _refreshed = False
