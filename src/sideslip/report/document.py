@@ -1,18 +1,28 @@
-"""The benchmark report: ``report.md``, a self-contained ``report.html``, ``results.json``."""
+"""The benchmark report: ``report.md``, a self-contained ``report.html``, ``results.json``.
+
+``report.md`` is CommonMark with GitHub tables, built from ``results.json`` and the figures;
+``report.html`` is the same text rendered by markdown-it-py (:mod:`.markup`), so both show
+the same tables and figures. Results in, files out: nothing is estimated or scored here.
+"""
 
 from __future__ import annotations
 
-import base64
-import html
 import json
 import math
+from collections import Counter
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from ..evaluation.benchmark import BenchmarkResult
-from ..observers import observer_label
+from ..signals.recording import Recording
+from ..units import G_MPS2
+from ..vehicle.presets import PRESETS
 from .figures import all_figures
+from .markup import escape, figure, table, to_html
+from .settings import observer_settings
 
+TITLE = "sideslip benchmark report"
 #: The paper's Tables II-IV, MAE in mrad.
 PAPER = {
     "overall": {"ekf-dbm": 4.27, "hybrid-gru": 3.25, "hybrid-mlp": 2.37},
@@ -24,6 +34,8 @@ TABLES = {
     "normal": "Table III — normal maneuver",
     "dynamic": "Table IV — dynamic maneuver",
 }
+#: The paper's target max |ay| of its normal and dynamic maneuvers, g.
+TARGET_G = {"normal": 0.35, "dynamic": 0.85}
 FIG_CAPTIONS = {
     "fig3": "Fig. 3 — samples on the friction circle (log colour scale).",
     "fig4": "Fig. 4 — distribution of the reference side-slip angle.",
@@ -34,6 +46,8 @@ FIG_CAPTIONS = {
     "fig9": "Fig. 9 — kinematic side-slip, hybrid MLP and reference.",
     "bins": "MAE per 0.1 g |ay| bin (not in the paper).",
 }
+#: Why a figure is absent: the maneuver it draws.
+FIG_NEEDS = {"fig6": "normal", "fig7": "dynamic", "fig8": "dynamic", "fig9": "dynamic or normal"}
 
 
 def _f(x: Any, nd: int = 2) -> str:
@@ -42,138 +56,187 @@ def _f(x: Any, nd: int = 2) -> str:
     return f"{x:.{nd}f}"
 
 
-def markdown(res: BenchmarkResult, js: dict[str, Any], figs: dict[str, Path]) -> str:
-    names = list(js["observers"])
-    lines: list[str] = []
+def _counted(counts: Mapping[str, int], limit: int = 8) -> str:
+    items = sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
+    s = ", ".join(f"{k} ({v})" for k, v in items[:limit])
+    return s + (f" and {len(items) - limit} more" if len(items) > limit else "")
+
+
+def dataset_summary(recordings: Sequence[Recording]) -> dict[str, Any]:
+    """What the report says about the recordings: names, scenarios, speed sources, reader
+    notes (each counted over recordings)."""
+    def count(values: Sequence[str]) -> dict[str, int]:
+        return dict(Counter(v for v in values if v))
+
+    return {
+        "recordings": [r.meta.name for r in recordings],
+        "scenarios": count([r.meta.scenario for r in recordings]),
+        "speed_source": count([r.meta.speed_source for r in recordings]),
+        "notes": count([n for r in recordings for n in r.meta.notes]),
+    }
+
+
+def _data_section(js: dict[str, Any], preset: str, ds: Mapping[str, Any] | None) -> list[str]:
     d = js["data"]
-    lines += [
-        "# sideslip benchmark report", "",
-        f"Data: {d.get('source', '?')} — {d['n_recordings']} recordings, {d['n_samples']} "
-        f"samples ({d['duration_h']:.2f} h) at {', '.join(f'{r:g}' for r in d['rate_hz'])} Hz; "
-        f"vehicle `{d['vehicle']}`; preset `{res.config.preset}`.  ",
-        f"Run {d['date']} on {d['machine']}.", "",
-        "Split: contiguous blocks of "
-        f"{d['split']['block_s']:g} s, {d['split']['test_fraction'] * 100:.0f} % test, "
-        f"stratified by |ay| > 0.5 g, guard {d['split']['guard_s']:g} s; "
-        f"{d['split']['counts']['train']} train / {d['split']['counts']['validation']} "
-        f"validation / {d['split']['counts']['test']} test samples. Samples below "
-        f"{d['min_speed_mps']:g} m/s are not scored ({js['counts'].get('n_low_speed_excluded', 0)}"
-        " test samples).", "",
+    sp = d["split"]
+    veh = str(d.get("vehicle", "?"))
+    vsrc = d.get("vehicle_source") or (PRESETS[veh].source if veh in PRESETS else None)
+    names = list((ds or {}).get("recordings", ()))
+    rec = f"{d['n_recordings']} recording" + ("" if d["n_recordings"] == 1 else "s")
+    if names:
+        rec += ": " + ", ".join(names[:6]) + (f" and {len(names) - 6} more" if len(names) > 6
+                                              else "")
+    items = [
+        f"Source: {d.get('source', '?')}",
+        f"{rec}; {d['n_samples']} samples ({d['duration_h'] * 60:.1f} min) at "
+        f"{', '.join(f'{r:g}' for r in d['rate_hz'])} Hz",
     ]
+    if ds and ds.get("scenarios"):
+        items.append("Scenarios (number of recordings): " + _counted(ds["scenarios"]))
+    if "max_ay_g" in d:
+        items.append(f"Lateral acceleration: max |ay| {d['max_ay_g']:.2f} g; "
+                     f"{d.get('share_ay_below_0.3g', float('nan')) * 100:.0f} % of the samples "
+                     "below 0.3 g")
+    if ds and ds.get("speed_source"):
+        items.append("Speed input taken from: " + _counted(ds["speed_source"]))
+    items.append(f"Vehicle: {veh} — " + (str(vsrc) if vsrc else "source of its parameters not "
+                                         "recorded"))
+    lines = ["## Data", ""] + [f"- {escape(s)}" for s in items] + [""]
+    if ds and ds.get("notes"):
+        lines += ["What the readers did (number of recordings):", ""]
+        lines += [f"- {escape(n)} ({c})" for n, c in sorted(ds["notes"].items())[:10]] + [""]
+    blocks = sp.get("blocks", {}).get("test", {})
+    limit_g = sp.get("stratify_ay_mps2", 0.5 * G_MPS2) / G_MPS2
+    lines += [escape(
+        f"Split: contiguous blocks of {sp['block_s']:g} s, {sp['test_fraction'] * 100:.0f} % "
+        f"test, stratified by max |ay| above {limit_g:.1f} g, guard {sp['guard_s']:g} s; "
+        f"{sp['counts']['train']} train / {sp['counts']['validation']} validation / "
+        f"{sp['counts']['test']} test samples"
+        + (f" (test blocks: {blocks.get('low', 0)} normal, {blocks.get('high', 0)} dynamic)"
+           if blocks else "")
+        + f". Samples below {d['min_speed_mps']:g} m/s are not scored "
+        f"({js['counts'].get('n_low_speed_excluded', 0)} test samples). Preset {preset}."), ""]
+    return lines
+
+
+def _no_maneuver(scen: str, js: dict[str, Any]) -> str:
+    d = js["data"]
+    sp = d["split"]
+    limit = sp.get("stratify_ay_mps2", 0.5 * G_MPS2) / G_MPS2
+    blocks = sp.get("blocks", {}).get("test", {})
+    n_blocks = blocks.get("low", 0) + blocks.get("high", 0)
+    side = "below" if scen == "normal" else "above"
+    if blocks and blocks.get("low" if scen == "normal" else "high", 0) == 0:
+        why = (f"none of the {n_blocks} test blocks of {sp['block_s']:g} s has its max |ay| "
+               f"{side} {limit:.1f} g (this data set's max |ay| is {d.get('max_ay_g', 0):.2f} g)")
+    else:
+        why = f"no test block with max |ay| {side} {limit:.1f} g has scored samples"
+    return f"No {scen} maneuver in this data set: {why}."
+
+
+def _scenario_tables(js: dict[str, Any], names: Sequence[str], labels: Mapping[str, str]
+                     ) -> list[str]:
     nf = js["noise_floor"]
+    obs = js["observers"]
+    header = ["MAE (mrad)", *(escape(labels[n]) for n in names), "reference noise floor"]
+    lines: list[str] = []
     for scen, title in TABLES.items():
+        lines += [f"## {escape(title)}", ""]
         m = js["maneuvers"].get(scen) if scen != "overall" else None
-        lines.append(f"## {title}")
-        if scen != "overall":
-            if m is None:
-                lines.append(f"\nNo {scen} test segment in this data set.\n")
-            else:
-                lines.append(f"\nSegment `{m['recording']}` t = {m['t0_s']:.1f}–{m['t1_s']:.1f} "
-                             f"s, max |ay| = {m['max_ay_g']:.2f} g (the scored test block "
-                             f"closest to the paper's {0.35 if scen == 'normal' else 0.85} g).\n")
-        lines.append("| MAE (mrad) | " + " | ".join(observer_label(n) for n in names)
-                     + " | reference noise floor |")
-        lines.append("|---|" + "---|" * (len(names) + 1))
-        lines.append("| this run | " + " | ".join(
-            _f(js["observers"][n][scen]["mae_mrad"]) for n in names)
-            + f" | {_f(nf.get('mae_floor_mrad'))} |")
-        lines.append("| paper | " + " | ".join(_f(PAPER[scen].get(n)) for n in names) + " | — |")
-        if scen != "overall":
-            lines.append(f"| all {scen} test blocks | " + " | ".join(
-                _f(js["observers"][n][f"{scen}_all"]["mae_mrad"]) for n in names) + " | — |")
-        lines.append("")
-    lines += ["## RMSE and max error, whole test set", "",
-              "| observer | MAE (mrad) | RMSE (mrad) | max (mrad) | n |", "|---|---|---|---|---|"]
-    for n in names:
-        o = js["observers"][n]["overall"]
-        lines.append(f"| {observer_label(n)} | {_f(o['mae_mrad'])} | {_f(o['rmse_mrad'])} | "
-                     f"{_f(o['max_mrad'], 1)} | {o['n']} |")
-    lines += ["", "## MAE per |ay| bin (mrad)", ""]
-    bins = js["bins"][names[0]]
-    lines.append("| |ay| (g) | " + " | ".join(observer_label(n) for n in names) + " | n |")
-    lines.append("|---|" + "---|" * (len(names) + 1))
-    for i, b in enumerate(bins):
-        row = [f"{b['ay_lo_g']:.1f}–{b['ay_hi_g']:.1f}"]
-        for n in names:
-            bb = js["bins"][n][i] if i < len(js["bins"][n]) else {}
-            row.append(_f(bb.get("mae_mrad")))
-        lines.append("| " + " | ".join(row) + f" | {b['n']} |")
-    lines += ["", "## MAE per road surface (mrad)", ""]
-    surfaces = sorted({k for v in js["per_mu"].values() for k in v})
-    lines.append("| surface | " + " | ".join(observer_label(n) for n in names) + " | n |")
-    lines.append("|---|" + "---|" * (len(names) + 1))
-    for s in surfaces:
-        nrow = js["per_mu"][names[0]].get(s, {}).get("n", 0)
-        lines.append(f"| {s} | " + " | ".join(_f(js["per_mu"][n].get(s, {}).get("mae_mrad"))
-                                             for n in names) + f" | {nrow} |")
-    lines += ["", "## Timings", "", "| observer | fit (s) | estimate (s) | samples/s |",
-              "|---|---|---|---|"]
-    for n in names:
-        t = js["timings"][n]
-        lines.append(f"| {observer_label(n)} | {t['fit_s']:.1f} | {t['estimate_s']:.2f} | "
-                     f"{t['estimate_samples_per_s']:.3g} |")
-    lines += ["", f"Reference noise floor: σ ≈ {_f(nf.get('sigma_mrad'))} mrad, MAE floor ≈ "
-              f"{_f(nf.get('mae_floor_mrad'))} mrad ({nf.get('method')}).", ""]
-    lines += ["## Figures", ""]
+        rows = []
+        if scen == "overall" or m is not None:
+            rows.append(["this run", *(_f(obs[n][scen]["mae_mrad"]) for n in names),
+                         _f(nf.get("mae_floor_mrad"))])
+            rows.append(["paper", *(_f(PAPER[scen].get(n)) for n in names), "—"])
+        if m is not None:
+            lines += [escape(f"Segment {m['recording']}, t = {m['t0_s']:.1f}–{m['t1_s']:.1f} s, "
+                             f"max |ay| = {m['max_ay_g']:.2f} g: the scored test block closest "
+                             f"to the paper's {TARGET_G[scen]} g."), ""]
+        elif scen != "overall":
+            lines += [escape(_no_maneuver(scen, js)), ""]
+        if scen != "overall" and any(obs[n][f"{scen}_all"]["n"] for n in names):
+            rows.append([f"all {scen} test blocks",
+                         *(_f(obs[n][f"{scen}_all"]["mae_mrad"]) for n in names), "—"])
+        if rows:
+            lines += table(header, rows)
+    return lines
+
+
+def _error_tables(js: dict[str, Any], names: Sequence[str], labels: Mapping[str, str]
+                  ) -> list[str]:
+    obs, lab = js["observers"], [escape(labels[n]) for n in names]
+    lines = ["## RMSE and max error, whole test set", ""]
+    lines += table(["observer", "MAE (mrad)", "RMSE (mrad)", "max (mrad)", "n"],
+                   [[escape(labels[n]), _f(obs[n]["overall"]["mae_mrad"]),
+                     _f(obs[n]["overall"]["rmse_mrad"]), _f(obs[n]["overall"]["max_mrad"], 1),
+                     str(obs[n]["overall"]["n"])] for n in names])
+    lines += [f"## {escape('MAE per |ay| bin (mrad)')}", ""]
+    bins = js["bins"]
+    ref = bins.get(names[0], [])
+    rows = []
+    for i, b in enumerate(ref):
+        rows.append([f"{b['ay_lo_g']:.1f}–{b['ay_hi_g']:.1f}",
+                     *(_f(bins[n][i]["mae_mrad"] if i < len(bins.get(n, [])) else None)
+                       for n in names), str(b["n"])])
+    lines += table([escape("|ay| (g)"), *lab, "n"], rows)
+    lines += ["## MAE per road surface (mrad)", ""]
+    per_mu = js["per_mu"]
+    surfaces = sorted({k for v in per_mu.values() for k in v})
+    if set(surfaces) <= {"unknown"}:
+        lines += ["The road surface of these recordings is not known (no friction coefficient "
+                  "recorded), so the errors cannot be split by surface.", ""]
+    else:
+        lines += table(["surface", *lab, "n"],
+                       [[escape(s), *(_f(per_mu[n].get(s, {}).get("mae_mrad")) for n in names),
+                         str(per_mu[names[0]].get(s, {}).get("n", 0))] for s in surfaces])
+    lines += ["## Timings", ""]
+    tm = js["timings"]
+    lines += table(["observer", "fit (s)", "estimate (s)", "samples/s"],
+                   [[escape(labels[n]), f"{tm[n]['fit_s']:.1f}", f"{tm[n]['estimate_s']:.2f}",
+                     f"{tm[n]['estimate_samples_per_s']:.3g}"] for n in names])
+    nf = js["noise_floor"]
+    lines += [escape(f"Reference noise floor: σ ≈ {_f(nf.get('sigma_mrad'))} mrad, MAE floor ≈ "
+                     f"{_f(nf.get('mae_floor_mrad'))} mrad ({nf.get('method')})."), ""]
+    return lines
+
+
+def _figures(figs: Mapping[str, Path], js: dict[str, Any]) -> list[str]:
+    lines = ["## Figures", ""]
     for k, p in figs.items():
-        lines += [f"![{FIG_CAPTIONS.get(k, k)}]({p.name})", "", f"*{FIG_CAPTIONS.get(k, k)}*", ""]
-    info = {k: v for k, v in js["observer_info"].items() if v}
-    if info:
-        lines += ["## Observer settings", "", "```json", json.dumps(info, indent=1, default=float),
-                  "```", ""]
+        lines += figure(p.name, FIG_CAPTIONS.get(k, k))
+    for k, scen in FIG_NEEDS.items():
+        if k not in figs:
+            lines += [escape(f"{FIG_CAPTIONS[k].split(' — ')[0]} is not drawn: it needs a "
+                             f"{scen} maneuver, and this data set has none."), ""]
+    return lines
+
+
+def markdown(js: dict[str, Any], figs: Mapping[str, Path], *, preset: str,
+             dataset: Mapping[str, Any] | None = None) -> str:
+    """``report.md`` from the ``results.json`` document ``js``, the figures (key -> PNG path)
+    and the :func:`dataset_summary` of the recordings (optional)."""
+    names = list(js["observers"])
+    labels = {n: str(js.get("labels", {}).get(n, n)) for n in names}
+    d = js["data"]
+    lines = [f"# {TITLE}", "", escape(f"Run {d.get('date', '?')} on {d.get('machine', '?')}."),
+             ""]
+    lines += _data_section(js, preset, dataset)
+    lines += _scenario_tables(js, names, labels)
+    lines += _error_tables(js, names, labels)
+    lines += _figures(figs, js)
+    lines += observer_settings(js.get("observer_info", {}), labels, names)
     return "\n".join(lines)
 
 
-def _html(md_text: str, figs: dict[str, Path]) -> str:
-    """A minimal Markdown-to-HTML rendering with the PNGs embedded (self-contained)."""
-    out = ["<!doctype html><html><head><meta charset='utf-8'><title>sideslip benchmark</title>"
-           "<style>body{font-family:sans-serif;max-width:60em;margin:2em auto;padding:0 1em}"
-           "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;"
-           "padding:3px 8px;text-align:right}td:first-child{text-align:left}"
-           "img{max-width:100%}pre{background:#f4f4f4;padding:1em;overflow:auto}</style>"
-           "</head><body>"]
-    by_name = {p.name: p for p in figs.values()}
-    in_table = in_code = False
-    for line in md_text.splitlines():
-        if line.startswith("```"):
-            out.append("</pre>" if in_code else "<pre>")
-            in_code = not in_code
-            continue
-        if in_code:
-            out.append(html.escape(line))
-            continue
-        if line.startswith("|"):
-            cells = [c.strip() for c in line.strip("|").split("|")]
-            if all(set(c) <= {"-"} for c in cells):
-                continue
-            if not in_table:
-                out.append("<table>")
-                in_table = True
-                out.append("<tr>" + "".join(f"<th>{html.escape(c)}</th>" for c in cells) + "</tr>")
-            else:
-                out.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in cells) + "</tr>")
-            continue
-        if in_table:
-            out.append("</table>")
-            in_table = False
-        if line.startswith("!["):
-            name = line[line.index("(") + 1:line.rindex(")")]
-            p = by_name.get(name)
-            if p is not None:
-                b64 = base64.b64encode(p.read_bytes()).decode()
-                out.append(f"<img alt='{html.escape(name)}' src='data:image/png;base64,{b64}'>")
-        elif line.startswith("## "):
-            out.append(f"<h2>{html.escape(line[3:])}</h2>")
-        elif line.startswith("# "):
-            out.append(f"<h1>{html.escape(line[2:])}</h1>")
-        elif line.startswith("*") and line.endswith("*"):
-            out.append(f"<p><em>{html.escape(line.strip('*'))}</em></p>")
-        elif line.strip():
-            out.append(f"<p>{html.escape(line)}</p>")
-    if in_table:
-        out.append("</table>")
-    out.append("</body></html>")
-    return "\n".join(out)
+def render(js: dict[str, Any], figs: Mapping[str, Path], out_dir: str | Path, *, preset: str,
+           dataset: Mapping[str, Any] | None = None) -> dict[str, Path]:
+    """Write report.md and report.html of ``js`` and ``figs`` into ``out_dir``."""
+    out = Path(out_dir)
+    md = markdown(js, figs, preset=preset, dataset=dataset)
+    (out / "report.md").write_text(md, encoding="utf-8")
+    (out / "report.html").write_text(to_html(md, {p.name: p for p in figs.values()}, TITLE),
+                                     encoding="utf-8")
+    return {"markdown": out / "report.md", "html": out / "report.html"}
 
 
 def write_report(res: BenchmarkResult, out_dir: str | Path) -> dict[str, Path]:
@@ -183,8 +246,6 @@ def write_report(res: BenchmarkResult, out_dir: str | Path) -> dict[str, Path]:
     js = res.to_json()
     (out / "results.json").write_text(json.dumps(js, indent=2, default=float))
     figs = all_figures(res, out)
-    md = markdown(res, js, figs)
-    (out / "report.md").write_text(md)
-    (out / "report.html").write_text(_html(md, figs))
-    return {"results": out / "results.json", "markdown": out / "report.md",
-            "html": out / "report.html", **figs}
+    paths = render(js, figs, out, preset=res.config.preset,
+                   dataset=dataset_summary(res.recordings))
+    return {"results": out / "results.json", **paths, **figs}

@@ -1,0 +1,273 @@
+"""The benchmark report as a reader sees it.
+
+A small benchmark (kinematic observer on synthetic drives, plus a copy of its results under
+an observer name full of Markdown and HTML syntax) is written with ``write_report``; then
+``report.html`` is parsed (every PNG of the folder embedded once with its caption, every table
+rectangular, no Markdown syntax left in the text) and loaded in headless Chromium (every image
+decodes to the size of its PNG, every table row has its header's cell count; a screenshot of
+the page is written next to the report).
+"""
+
+from __future__ import annotations
+
+import base64
+import copy
+import html
+import json
+import re
+import shutil
+import struct
+import subprocess
+from html.parser import HTMLParser
+from pathlib import Path
+
+import pytest
+from matplotlib.image import imread
+from tests.conftest import turning_recording
+
+from sideslip.evaluation.benchmark import BenchmarkConfig, run_benchmark
+from sideslip.report.document import write_report
+from sideslip.vehicle.presets import get_vehicle
+
+#: Names that hold Markdown and HTML syntax: they must come out as plain text.
+ODD_RECORDING = "drive|1 *fast* _a_ <b>x</b> &amp; `c` [l](u) \\ # ~"
+ODD_OBSERVER = "odd|obs **b** <i>&lt;</i> `k` ![x](y)"
+#: Start of the caption of each figure file.
+CAPTION_START = {"fig3_": "Fig. 3", "fig4_": "Fig. 4", "fig6_": "Fig. 6", "fig7_": "Fig. 7",
+                 "fig8_": "Fig. 8", "fig9_": "Fig. 9", "mae_per_ay_bin": "MAE per"}
+
+
+def _recordings(dynamic_only: bool) -> list:
+    """30 s blocks below 0.5 g (15 m/s) and above it (20 m/s), 90 s per recording."""
+    recs = []
+    speeds = [20.0] * 6 if dynamic_only else [15.0, 20.0] * 4
+    for i, v in enumerate(speeds):
+        r = turning_recording(n=4500, v_mps=v, seed=i, name=f"drive-{i}")
+        meta = r.meta.replace(mu=1.0 if i % 2 else 0.3, scenario="city" if v < 18 else "circle")
+        if i == 1:
+            meta = meta.replace(name=ODD_RECORDING)
+        recs.append(type(r)(r.t_s, {c: r[c] for c in r.names}, meta))
+    return recs
+
+
+def _build(tmp: Path, dynamic_only: bool) -> tuple[Path, list[Path]]:
+    cfg = BenchmarkConfig(preset="quick", observers=("kinematic",))
+    res = run_benchmark(_recordings(dynamic_only), get_vehicle("stadtpilot-a6"), cfg,
+                        data_info={"source": "synthetic drives <test> | *"})
+    # a second observer: the kinematic results under an odd name, with fitted parameters
+    res.results[ODD_OBSERVER] = copy.copy(res.results["kinematic"])
+    for d in (res.per_mu, res.timings):
+        d[ODD_OBSERVER] = d["kinematic"]
+    res.observer_info[ODD_OBSERVER] = {
+        "config": {"tire": "linear", "substeps": 4},
+        "params": {"stiffness_front_npr": 8.0e4, "sigma_ay_mps2": 0.5, "mu": 1.0},
+        "fit": {"tuned": True, "tuned_parameters": ["stiffness_front_npr"],
+                "optimizer": "Nelder-Mead", "objective": "mae", "n_evaluations": 10}}
+    out = tmp / "report"
+    write_report(res, out)
+    return out, sorted(out.glob("*.png"))
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[Path]]:
+    return _build(tmp_path_factory.mktemp("report"), dynamic_only=False)
+
+
+@pytest.fixture(scope="module")
+def dynamic_report(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[Path]]:
+    return _build(tmp_path_factory.mktemp("report-dyn"), dynamic_only=True)
+
+
+# ------------------------------------------------------------------------ structure
+class Page(HTMLParser):
+    """report.html as images (with the caption that follows each), tables and text."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.images: list[dict[str, str]] = []
+        self.tables: list[list[list[str]]] = []
+        self.headings: list[str] = []
+        #: Text outside <script>/<style>/<title>.
+        self.text: list[str] = []
+        #: (kind, content) in document order: ("h2", title), ("table", index), ("p", text).
+        self.order: list[tuple[str, str]] = []
+        self._stack: list[str] = []
+        self._cell: list[str] | None = None
+        self._buf: list[str] = []
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        a = dict(attrs)
+        self._stack.append(tag)
+        if tag == "img":
+            self.images.append({"alt": a.get("alt") or "", "src": a.get("src") or "",
+                                "caption": ""})
+            self._stack.pop()
+        elif tag == "table":
+            self.tables.append([])
+            self.order.append(("table", str(len(self.tables) - 1)))
+        elif tag == "tr":
+            self.tables[-1].append([])
+        elif tag in ("td", "th"):
+            self._cell = []
+        elif tag in ("p", "h1", "h2", "h3", "li", "em"):
+            self._buf = []
+
+    def handle_endtag(self, tag: str) -> None:
+        if self._stack and self._stack[-1] == tag:
+            self._stack.pop()
+        if tag in ("td", "th") and self._cell is not None:
+            self.tables[-1][-1].append("".join(self._cell).strip())
+            self._cell = None
+        elif tag == "em" and self.images and not self.images[-1]["caption"]:
+            self.images[-1]["caption"] = "".join(self._buf).strip()
+        elif tag in ("h2", "h3"):
+            self.headings.append("".join(self._buf).strip())
+            self.order.append((tag, self.headings[-1]))
+        elif tag == "p":
+            self.order.append(("p", "".join(self._buf).strip()))
+
+    def handle_data(self, data: str) -> None:
+        if any(t in ("script", "style", "title") for t in self._stack):
+            return
+        self.text.append(data)
+        self._buf.append(data)
+        if self._cell is not None:
+            self._cell.append(data)
+
+
+def _page(out: Path) -> Page:
+    p = Page()
+    p.feed((out / "report.html").read_text(encoding="utf-8"))
+    return p
+
+
+def _png_size(data: bytes) -> tuple[int, int]:
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    return struct.unpack(">II", data[16:24])
+
+
+def test_every_png_of_the_folder_is_embedded_once_with_its_caption(report):
+    out, pngs = report
+    page = _page(out)
+    assert len(pngs) == 7  # Figs. 3, 4, 6, 7, 8, 9 and the |ay| bins
+    embedded = [base64.b64decode(i["src"].split(",", 1)[1]) for i in page.images
+                if i["src"].startswith("data:image/png;base64,")]
+    assert len(embedded) == len(page.images), "an image is not embedded"
+    for png in pngs:
+        data = png.read_bytes()
+        hits = [i for i, e in zip(page.images, embedded, strict=True) if e == data]
+        assert len(hits) == 1, f"{png.name} embedded {len(hits)} times"
+        start = next(v for k, v in CAPTION_START.items() if png.name.startswith(k))
+        assert hits[0]["alt"].startswith(start), (png.name, hits[0]["alt"])
+        assert hits[0]["caption"] == hits[0]["alt"], (png.name, hits[0])
+
+
+def test_every_table_row_has_its_headers_cell_count(report, dynamic_report):
+    for out, _ in (report, dynamic_report):
+        page = _page(out)
+        assert len(page.tables) >= 6
+        for t in page.tables:
+            assert t and t[0], "empty table"
+            for row in t[1:]:
+                assert len(row) == len(t[0]), (t[0], row)
+        bins = next(t for t in page.tables if t[0][0] == "|ay| (g)")
+        assert bins[0][-1] == "n" and all(re.fullmatch(r"\d\.\d–\d\.\d", r[0]) for r in bins[1:])
+
+
+def test_names_come_out_as_text_and_no_markdown_is_left(report):
+    out, _ = report
+    page = _page(out)
+    text = "".join(page.text)
+    assert ODD_RECORDING in text and "synthetic drives <test> | *" in text
+    headers = [c for t in page.tables for c in t[0]]
+    assert headers.count(ODD_OBSERVER) >= 5  # Tables II-IV, the bins, the surfaces
+    assert ODD_OBSERVER in page.headings  # its settings
+    rest = text.replace(ODD_RECORDING, "").replace(ODD_OBSERVER, "")
+    rest = rest.replace("synthetic drives <test> | *", "")
+    for stray in ("![", "](", "`", "**", "|---", "\\", "&amp;", "&lt;", "<b>", "<i>"):
+        assert stray not in rest, f"{stray!r} in the text of report.html"
+    for line in (s.strip() for s in text.splitlines()):
+        assert not re.match(r"(#+|[-*+]|\d+\.) ", line), f"Markdown block syntax: {line!r}"
+        assert not (line.startswith("|") and line.endswith("|") and line.count("|") > 2), line
+
+
+def test_observer_settings_are_tables_not_json(report):
+    out, _ = report
+    page = _page(out)
+    text = "".join(page.text)
+    assert '"config"' not in text and '"params"' not in text
+    kinds = [k for k, _ in page.order]
+    i = page.order.index(("h3", ODD_OBSERVER))
+    t = page.tables[int(page.order[kinds.index("table", i)][1])]
+    assert t[0] == ["parameter", "value", "unit", "how it was set"]
+    rows = {r[0]: r[1:] for r in t[1:]}
+    stiff = next(v for k, v in rows.items() if "stiffness" in k)
+    assert stiff == ["8e+04", "N/rad", "tuned"]
+    assert next(v for k, v in rows.items() if "ay" in k)[1:] == ["m/s²", "fixed (default or vehicle)"]
+    assert json.loads((out / "results.json").read_text())["observer_info"][ODD_OBSERVER]
+
+
+def test_a_data_set_without_normal_maneuver_says_why(dynamic_report):
+    out, pngs = dynamic_report
+    page = _page(out)
+    assert not any(p.name.startswith("fig6_") for p in pngs) and len(pngs) == 6
+    i = page.order.index(("h2", "Table III — normal maneuver"))
+    section = page.order[i + 1:page.order.index(("h2", "Table IV — dynamic maneuver"))]
+    assert [k for k, _ in section] == ["p"], section  # an explanation, no empty table
+    assert "No normal maneuver" in section[0][1] and "0.5 g" in section[0][1]
+    text = "".join(page.text)
+    assert get_vehicle("stadtpilot-a6").source in text  # the vehicle and its source
+    assert "Fig. 6 is not drawn" in text
+
+
+# ------------------------------------------------------------------------ browser
+PROBE = """<script>
+window.addEventListener("load", () => {
+  const imgs = Array.from(document.images, i => [i.alt, i.naturalWidth, i.naturalHeight]);
+  const tables = Array.from(document.querySelectorAll("table"),
+                            t => Array.from(t.rows, r => r.cells.length));
+  const pre = document.createElement("pre");
+  pre.id = "probe";
+  pre.textContent = JSON.stringify({imgs, tables});
+  document.body.appendChild(pre);
+});
+</script>"""
+
+
+def _chromium() -> str:
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        if (path := shutil.which(name)) is not None:
+            return path
+    pytest.skip("no Chromium on this machine (Debian: apt-get install chromium; .ci/run "
+                "installs it)")
+
+
+def _headless(browser: str, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([browser, "--headless", "--disable-gpu", "--no-sandbox",
+                           "--hide-scrollbars", *args], capture_output=True, text=True,
+                          timeout=120, check=False)
+
+
+def test_chromium_shows_every_figure_and_rectangular_tables(report, tmp_path):
+    browser = _chromium()
+    out, pngs = report
+    probe = tmp_path / "probe.html"
+    probe.write_text((out / "report.html").read_text(encoding="utf-8")
+                     .replace("</body>", PROBE + "</body>"), encoding="utf-8")
+    run = _headless(browser, "--virtual-time-budget=20000", "--dump-dom", probe.as_uri())
+    m = re.search(r'<pre id="probe">(.*?)</pre>', run.stdout, re.S)
+    assert m, f"no probe output from Chromium: {run.stderr[-2000:]}"
+    seen = json.loads(html.unescape(m.group(1)))
+    sizes = sorted((w, h) for _, w, h in seen["imgs"])
+    assert all(w > 0 and h > 0 for w, h in sizes), seen["imgs"]
+    assert sizes == sorted(_png_size(p.read_bytes()) for p in pngs)
+    assert seen["tables"] and all(len(set(t)) == 1 for t in seen["tables"]), seen["tables"]
+
+    shot = out / "report-screenshot.png"
+    run = _headless(browser, f"--screenshot={shot}", "--window-size=1280,4000",
+                    (out / "report.html").as_uri())
+    assert shot.is_file(), run.stderr[-2000:]
+    w, h = _png_size(shot.read_bytes())
+    assert (w, h) == (1280, 4000)
+    pixels = imread(shot)[..., :3]
+    assert pixels.std() > 0.05, "the screenshot is a blank page"
