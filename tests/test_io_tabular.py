@@ -437,20 +437,20 @@ def test_road_wheel_angle_declared_steering_wheel(tmp_path: Path) -> None:
 
 def test_kmh_declared_as_mps(tmp_path: Path) -> None:
     text = edit(MAPPING_TOML, 'unit = "km/h"', 'unit = "m/s"')
-    with pytest.raises(UnitError, match=r"median 0\.27.*km/h.*speed_mps <- column 'VehSpd'"):
+    with pytest.raises(UnitError, match=r"slope 0\.27.*km/h.*speed_mps <- column 'VehSpd'"):
         read_mapped(write_csv(tmp_path, raw_table(turn())), write_mapping(tmp_path, text))
 
 
 def test_g_declared_as_mps2(tmp_path: Path) -> None:
     text = edit(MAPPING_TOML, 'unit = "g"', 'unit = "m/s^2"')
-    with pytest.raises(UnitError, match=r"median 0\.10.*ay_mps2 is in g.*LatAcc"):
+    with pytest.raises(UnitError, match=r"slope 0\.10.*ay_mps2 is in g.*LatAcc"):
         read_mapped(write_csv(tmp_path, raw_table(turn())), write_mapping(tmp_path, text))
 
 
 def test_flipped_ay_sign(tmp_path: Path) -> None:
     df = raw_table(turn())
     df["LatAcc"] = -df["LatAcc"]
-    with pytest.raises(UnitError, match=r"median -1.*ay_mps2 or yaw_rate_radps has the wrong sign"):
+    with pytest.raises(UnitError, match=r"slope -1.*the sign of ay_mps2 is flipped.*LatAcc"):
         read_mapped(write_csv(tmp_path, df), write_mapping(tmp_path))
 
 

@@ -35,18 +35,30 @@ def test_yaw_rate_in_deg_per_s_is_caught():
 
 def test_speed_in_kmh_is_caught_by_physics(turning):
     wheels = {k: turning[k] * 3.6 for k in turning.names if k.startswith("wheel_speed")}
-    with pytest.raises(UnitError, match=r"median 0\.27.*km/h"):
+    with pytest.raises(UnitError, match=r"slope 0\.27.*km/h"):
         validate(_replace(turning, **wheels))
 
 
 def test_acceleration_in_g_is_caught_by_physics(turning):
-    with pytest.raises(UnitError, match=r"ay_mps2 / \(speed · yaw_rate_radps\).*in g"):
+    with pytest.raises(UnitError, match=r"ay_mps2 against speed · yaw_rate_radps has slope 0\.1.*in g"):
         validate(_replace(turning, ay_mps2=turning["ay_mps2"] / G_MPS2))
 
 
 def test_flipped_ay_sign_is_caught(turning):
-    with pytest.raises(UnitError, match="wrong sign"):
+    with pytest.raises(UnitError, match=r"slope -1 .*the sign of ay_mps2 is flipped"):
         validate(_replace(turning, ay_mps2=-turning["ay_mps2"]))
+
+
+def test_flipped_yaw_rate_sign_is_named(turning):
+    # the steering angle sides with ay, so the yaw rate is the flipped one
+    with pytest.raises(UnitError, match=r"the sign of yaw_rate_radps is flipped"):
+        validate(_replace(turning, yaw_rate_radps=-turning["yaw_rate_radps"]))
+
+
+def test_flipped_sign_without_steering_names_both(turning):
+    rec = turning.without("steer_angle_rad")
+    with pytest.raises(UnitError, match=r"ay_mps2 or yaw_rate_radps has the wrong sign"):
+        validate(_replace(rec, ay_mps2=-rec["ay_mps2"]))
 
 
 def test_flipped_steering_sign_is_caught(turning):

@@ -27,6 +27,7 @@ from ..errors import ReaderError
 from ..signals.recording import Recording
 from ..signals.resample import resample_recording
 from ..signals.schema import OBSERVER_RATE_HZ
+from ..vehicle.presets import get_vehicle
 from .canonical import is_canonical, read_canonical, write_canonical
 from .me227 import is_me227_mat, read_me227
 from .stanford import is_stanford_dir, read_stanford
@@ -59,8 +60,9 @@ def read(path: str | Path, *, mapping: str | Path | None = None, vehicle: str | 
     ``meta.rate_hz`` of each recording is that rate. The observers run at
     :data:`OBSERVER_RATE_HZ`: use :func:`load` (or :func:`sideslip.signals.resample_recording`)
     to hand them a recording (:func:`sideslip.signals.check_rate` says so). ``mapping`` is a TOML
-    mapping file for CSV, Parquet, flat MATLAB and MDF4 logs. ``vehicle`` overrides the vehicle
-    preset name stored in the recordings' metadata.
+    mapping file for CSV, Parquet, flat MATLAB and MDF4 logs. ``vehicle`` (a preset name or a
+    vehicle TOML file) overrides the vehicle the recordings' metadata name: its name, and its
+    parameters where they are not a preset's (:meth:`RecordingMeta.with_vehicle`).
     """
     p = Path(path)
     fmt = detect_format(p)
@@ -86,15 +88,31 @@ def read(path: str | Path, *, mapping: str | Path | None = None, vehicle: str | 
         logs = [f for f in files if f.suffix.lower() in MAPPED_SUFFIXES or is_canonical(f)]
         subdirs = sorted(d for d in p.iterdir() if d.is_dir() and is_stanford_dir(d))
         if not logs and not subdirs:
-            raise ReaderError(f"{p}: the folder holds no readable log")
+            raise ReaderError(f"{p}: the folder holds no readable log" + _subfolder_hint(p))
         recs = []
         for f in [*logs, *subdirs]:
             recs.extend(read(f, mapping=mapping, vehicle=vehicle,
                              interpolate_nan_s=interpolate_nan_s))
         return recs
     if vehicle is not None:
-        recs = [r.with_meta(vehicle=vehicle) for r in recs]
+        params = get_vehicle(vehicle)
+        recs = [Recording(r.t_s, r.channels, r.meta.with_vehicle(params)) for r in recs]
     return recs
+
+
+def _subfolder_hint(folder: Path) -> str:
+    """``; its subfolder(s) X hold logs: pass one`` where subfolders of ``folder`` hold
+    readable logs (as ``sideslip simulate --out`` writes them), else ""."""
+    found = []
+    for d in sorted(x for x in folder.iterdir() if x.is_dir() and not x.name.startswith(".")):
+        if any(f.is_file() and (f.suffix.lower() in MAPPED_SUFFIXES or is_canonical(f))
+               for f in d.iterdir()):
+            found.append(str(d))
+    if not found:
+        return ""
+    return (f"; the logs are in its subfolder{'s' if len(found) > 1 else ''} "
+            f"{', '.join(found[:5])}{' …' if len(found) > 5 else ''}: pass "
+            f"{'one of them' if len(found) > 1 else 'it'} instead")
 
 
 def load(path: str | Path, *, rate_hz: float = OBSERVER_RATE_HZ, mapping: str | Path | None = None,

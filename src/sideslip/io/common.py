@@ -1,8 +1,10 @@
 """What every reader does after it has mapped columns to channels: one home for it.
 
 :func:`build_recordings` puts the channels on a uniform grid at the log's native rate (short
-dropouts filled by interpolation and reported), splits at longer gaps into segments, and
-validates each segment. Readers only translate names, units and signs.
+dropouts filled by interpolation and reported), splits at longer gaps into segments, derives
+β_ref from the reference velocities where a log gives only those
+(:func:`~sideslip.signals.derived.with_reference_sideslip`) and validates each segment.
+Readers only translate names, units and signs.
 
 For the logs read with a mapping file (:mod:`.tabular`, :mod:`.mdf`), :func:`finish` converts
 the mapped columns to SI (:func:`convert_channels`), calls :func:`build_recordings`, checks the
@@ -28,6 +30,7 @@ from ..errors import (
     TimeBaseError,
     UnitError,
 )
+from ..signals.derived import with_reference_sideslip
 from ..signals.recording import Recording, RecordingMeta, time_stamp_problem
 from ..signals.resample import nan_runs_to_segments, resample_recording, to_uniform_grid
 from ..signals.validation import check_finite, check_steering_scale, runs, validate
@@ -97,7 +100,8 @@ def build_recordings(
             name=f"{meta.name}#{k}", segment=k,
             notes=(*meta.notes, f"segment {k} of {len(pieces)}: split at gaps longer than "
                    f"{max_fill_s * 1e3:.0f} ms"))
-        rec = Recording(grid[a:b], {c: v[a:b] for c, v in gridded.items()}, m)
+        rec = with_reference_sideslip(
+            Recording(grid[a:b], {c: v[a:b] for c, v in gridded.items()}, m))
         if check:
             validate(rec)
         out.append(rec)
@@ -171,6 +175,8 @@ def convert_channels(m: ColumnMapping, raw: Mapping[str, FloatArray]) -> dict[st
 
 def _mapping_notes(m: ColumnMapping) -> list[str]:
     notes = [f"mapped by {m.origin}: {m.describe()}"]
+    if m.vehicle and m.vehicle != m.vehicle_params().name:
+        notes.append(f"vehicle {m.vehicle_params().name!r} from {m.vehicle}")
     s = m.channels.get("steer_angle_rad")
     if s is not None and s.steering_wheel:
         notes.append(f"steer_angle_rad = steering-wheel angle / {m.steering_ratio:g} "
@@ -180,10 +186,11 @@ def _mapping_notes(m: ColumnMapping) -> list[str]:
 
 def _meta_for(p: Path, m: ColumnMapping, notes: list[str]) -> RecordingMeta:
     speed = m.channels.get("speed_mps")
-    return RecordingMeta(
-        name=m.name or p.stem, source=str(p), vehicle=m.vehicle, scenario=m.scenario,
+    meta = RecordingMeta(
+        name=m.name or p.stem, source=str(p), scenario=m.scenario,
         speed_source=(speed.source or f"column {speed.column!r}") if speed is not None else "",
         notes=tuple(notes))
+    return meta.with_vehicle(m.vehicle_params()) if m.vehicle else meta
 
 
 def with_context(e: SideslipError, p: Path, m: ColumnMapping) -> SideslipError:

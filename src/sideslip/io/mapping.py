@@ -3,7 +3,7 @@
 A mapping is a small TOML file (a documented example: ``examples/mapping-example.toml``)::
 
     [log]
-    vehicle = "stadtpilot-a6"                 # preset name or path to a vehicle TOML
+    vehicle = "stadtpilot-a6"                 # preset, or a vehicle TOML (path beside this file)
     time = { column = "Time", unit = "s" }    # or unit = "ms"; scale and offset allowed
     rate_hz = 100.0                           # optional: grid rate (default: the log's own)
 
@@ -185,7 +185,8 @@ class ColumnMapping:
     channels: Mapping[str, ColumnSpec]
     #: The time column; ``None`` only for MDF logs (each MDF signal has its own time base).
     time: TimeSpec | None = None
-    #: Vehicle preset name or path of a vehicle TOML file (stored in the recordings' metadata).
+    #: Vehicle preset name or path of a vehicle TOML file; the recordings' metadata carry the
+    #: vehicle's name and, for a file, its parameters (:meth:`RecordingMeta.with_vehicle`).
     vehicle: str = ""
     #: Grid rate, Hz; ``None``: the log's own rate (MDF: the fastest mapped channel's).
     rate_hz: float | None = None
@@ -305,7 +306,8 @@ class ColumnMapping:
                                f"{vehicle!r}")
         if vehicle and base_dir is not None and vehicle.endswith(".toml"):
             p = Path(vehicle)
-            if not p.is_absolute() and not p.exists() and (base_dir / p).exists():
+            # relative to the mapping file, like every path in it (else to the working folder)
+            if not p.is_absolute() and (base_dir / p).exists():
                 vehicle = str((base_dir / p).resolve())
         rate = log.get("rate_hz")
         if rate is not None:

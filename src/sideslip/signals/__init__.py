@@ -6,8 +6,9 @@ from .derived import (
     smoothed_abs_ay,
     usable_reference,
     vehicle_speed,
+    with_reference_sideslip,
 )
-from .recording import Recording, RecordingMeta
+from .recording import Recording, RecordingMeta, recorded_vehicle
 from .resample import align_channels, lowpass, resample_recording, to_uniform_grid
 from .schema import (
     CHANNELS,
@@ -25,6 +26,7 @@ from .validation import (
     check_finite,
     check_ranges,
     check_rate,
+    check_reference,
     check_steering_scale,
     check_time_base,
     find_gaps,
@@ -37,7 +39,8 @@ __all__ = [
     "CHANNELS", "IN_CAR", "MIN_SPEED_MPS", "OBSERVER_RATE_HZ", "PAPER_INPUTS",
     "PAPER_INPUTS_SPEED", "REFERENCE", "WHEEL_SPEEDS", "Channel", "Recording", "RecordingMeta",
     "align_channels", "check_consistency", "check_finite", "check_ranges", "check_rate",
-    "check_steering_scale", "check_time_base", "find_gaps", "input_channels", "lowpass",
-    "reference_speed", "resample_recording", "runs", "smoothed_abs_ay", "split_at_gaps",
+    "check_reference", "check_steering_scale", "check_time_base", "find_gaps", "input_channels", "lowpass",
+    "recorded_vehicle", "reference_speed", "resample_recording", "runs", "smoothed_abs_ay", "split_at_gaps",
     "to_uniform_grid", "usable_reference", "validate", "vehicle_speed",
+    "with_reference_sideslip",
 ]

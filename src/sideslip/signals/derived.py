@@ -2,6 +2,8 @@
 
 * :func:`vehicle_speed` — the speed input of the physics observers.
 * :func:`reference_speed` and :func:`usable_reference` — which samples can be scored.
+* :func:`with_reference_sideslip` — β_ref from the reference velocities where a log gives
+  only those.
 * :func:`smoothed_abs_ay` — the |ay| used for scenario selection and binning.
 """
 
@@ -14,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ChannelMissingError
+from ..frames import sideslip_from_velocity
 from ..vehicle.presets import VehicleParams
 from .recording import Recording
 from .schema import WHEEL_SPEEDS
@@ -98,6 +101,21 @@ def reference_speed(rec: Recording, vehicle: VehicleParams | None = None) -> NDA
     if "vx_ref_mps" in rec:
         return np.abs(rec["vx_ref_mps"])
     return np.abs(vehicle_speed(rec, vehicle))
+
+
+def with_reference_sideslip(rec: Recording) -> Recording:
+    """``rec`` with ``beta_ref_rad`` = atan2(vy_ref, vx_ref) (:mod:`sideslip.frames`) where it
+    has the reference velocities but no β_ref (an INS or odometry log); else ``rec`` itself.
+
+    The derivation is noted in the metadata. Where all three are given they are checked
+    against each other instead (:func:`sideslip.signals.validation.check_reference`).
+    """
+    if "beta_ref_rad" in rec or not rec.has("vx_ref_mps", "vy_ref_mps"):
+        return rec
+    beta = sideslip_from_velocity(rec["vx_ref_mps"], rec["vy_ref_mps"])
+    note = ("beta_ref_rad = atan2(vy_ref_mps, vx_ref_mps), derived: the log gives the "
+            "reference velocities only")
+    return rec.with_channels(rec.meta.with_note(note), beta_ref_rad=beta)
 
 
 def usable_reference(rec: Recording, min_speed_mps: float = MIN_SPEED_MPS,

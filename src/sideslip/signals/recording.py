@@ -7,14 +7,15 @@ sees a raw column name or a non-SI unit.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import ChannelMissingError, TimeBaseError
+from ..errors import ChannelMissingError, TimeBaseError, VehicleError
+from ..vehicle.presets import PRESETS, VehicleParams
 from .schema import CHANNELS, OBSERVER_RATE_HZ, WHEEL_SPEEDS
 
 FloatArray = NDArray[np.float64]
@@ -44,13 +45,19 @@ def time_stamp_problem(t_s: NDArray[np.float64]) -> tuple[str, int, int] | None:
 
 @dataclass(frozen=True)
 class RecordingMeta:
-    """Descriptive metadata of a recording. Strings and numbers only (serialisable)."""
+    """Descriptive metadata of a recording: strings, numbers and the vehicle's parameters
+    (serialisable with :meth:`to_dict`)."""
 
     name: str = "recording"
     #: Where the data came from: a file path, ``"simulator"``…
     source: str = ""
-    #: Name of the vehicle preset (see :mod:`sideslip.vehicle.presets`) or of a user TOML file.
+    #: Name of the vehicle: a preset's (see :mod:`sideslip.vehicle.presets`) or the name inside
+    #: the user's vehicle TOML file (set both with :meth:`with_vehicle`).
     vehicle: str = ""
+    #: The vehicle's parameters where they are not those of the preset called ``vehicle`` (a
+    #: user's vehicle TOML file), else None. Observers are checked against the recording by
+    #: these parameters (:meth:`vehicle_parameters`), not by the name.
+    vehicle_params: VehicleParams | None = None
     #: Nominal sample rate of the time base, Hz.
     rate_hz: float = OBSERVER_RATE_HZ
     #: Scenario label (``"city"``, ``"iso4138-circle"``…), empty when unknown.
@@ -83,8 +90,24 @@ class RecordingMeta:
     def with_note(self, note: str) -> RecordingMeta:
         return dataclasses.replace(self, notes=(*self.notes, note))
 
+    def with_vehicle(self, vehicle: VehicleParams) -> RecordingMeta:
+        """The metadata of a recording made with ``vehicle``: its name, and its parameters
+        unless they are exactly the preset of that name."""
+        preset = PRESETS.get(vehicle.name)
+        return dataclasses.replace(self, vehicle=vehicle.name,
+                                   vehicle_params=None if preset == vehicle else vehicle)
+
+    def vehicle_parameters(self) -> VehicleParams | None:
+        """The parameters of the recording's vehicle: :attr:`vehicle_params`, else the preset
+        called :attr:`vehicle`; None where neither is known."""
+        if self.vehicle_params is not None:
+            return self.vehicle_params
+        return PRESETS.get(self.vehicle)
+
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
+        d["vehicle_params"] = (self.vehicle_params.to_dict() if self.vehicle_params is not None
+                               else None)
         d["notes"] = list(self.notes)
         d["extra"] = dict(self.extra)
         d["filled_spans"] = [list(sp) for sp in self.filled_spans]
@@ -97,6 +120,9 @@ class RecordingMeta:
         kw["notes"] = tuple(kw.get("notes", ()))
         kw["extra"] = tuple(sorted(dict(kw.get("extra", {})).items()))
         kw["filled_spans"] = tuple((float(a), float(b)) for a, b in kw.get("filled_spans", ()))
+        if kw.get("vehicle_params") is not None:
+            kw["vehicle_params"] = VehicleParams.from_dict(dict(kw["vehicle_params"]),
+                                                           origin="recording metadata")
         if kw.get("mu") is None:
             kw["mu"] = float("nan")
         return cls(**kw)
@@ -268,3 +294,33 @@ class Recording:
         mu_a, mu_b = a.pop("mu"), b.pop("mu")
         same_mu = (np.isnan(mu_a) and np.isnan(mu_b)) or mu_a == mu_b
         return same_mu and a == b
+
+
+def recorded_vehicle(recordings: Sequence[Recording]) -> VehicleParams | None:
+    """The one vehicle that ``recordings`` were made with (:meth:`RecordingMeta.vehicle_parameters`),
+    None where none names a vehicle.
+
+    Recordings of files with other names but the same parameters count as one vehicle (the
+    first one's is returned). Raises :class:`~sideslip.errors.VehicleError` where a recording
+    names a vehicle whose parameters are unknown, or where the parameters differ.
+    """
+    named = [r.meta for r in recordings if r.meta.vehicle]
+    if not named:
+        return None
+    unknown = sorted({m.vehicle for m in named if m.vehicle_parameters() is None})
+    if unknown:
+        raise VehicleError(f"the logs name vehicle(s) {', '.join(map(repr, unknown))}: no preset "
+                           "of that name and no parameters in the recordings; pass --vehicle "
+                           "FILE.toml (or set [log].vehicle in the mapping)")
+    first = named[0].vehicle_parameters()
+    assert first is not None
+    for m in named[1:]:
+        other = m.vehicle_parameters()
+        assert other is not None
+        diffs = first.parameter_differences(other)
+        if diffs:
+            raise VehicleError(
+                f"the logs are from vehicles with different parameters: {named[0].name} "
+                f"({first.name!r}) and {m.name} ({other.name!r}) differ in {'; '.join(diffs[:5])}"
+                "; evaluate them separately or pass --vehicle")
+    return first

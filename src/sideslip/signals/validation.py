@@ -12,10 +12,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import NonFiniteError, SignalError, TimeBaseError, UnitError
+from ..errors import ChannelMissingError, NonFiniteError, SignalError, TimeBaseError, UnitError
+from ..frames import sideslip_from_velocity, wrap_angle
 from ..units import G_MPS2
 from ..vehicle.presets import VehicleParams
-from .derived import MIN_SPEED_MPS, vehicle_speed
+from .derived import MIN_SPEED_MPS, reference_speed, vehicle_speed
 from .recording import Recording
 from .schema import CHANNELS, OBSERVER_RATE_HZ, WHEEL_SPEEDS
 
@@ -152,6 +153,8 @@ def check_ranges(rec: Recording) -> None:
         ch = CHANNELS[name]
         v = rec[name]
         finite = np.isfinite(v)
+        if name == "beta_ref_rad":  # β = atan2(vy, vx) is undefined at standstill
+            finite &= _reference_moving(rec)
         if not finite.any():
             continue
         i = int(np.nanargmax(np.where(finite, np.abs(v), -np.inf)))
@@ -164,22 +167,47 @@ def check_ranges(rec: Recording) -> None:
             )
 
 
-def _consistency_ratio(a: NDArray[np.float64], b: NDArray[np.float64],
-                       select: NDArray[np.bool_], min_samples: int) -> float | None:
-    if select.sum() < min_samples:
-        return None
-    return float(np.median(a[select] / b[select]))
+#: Accepted slope of ay on v·r (see :func:`check_consistency`).
+LATERAL_SLOPE_RANGE = (0.45, 1.8)
+#: A regression judges a log only where it explains the data: |correlation| at least this…
+MIN_CORRELATION = 0.5
+#: …and the regressor varying by at least this (standard deviation over the moving samples):
+#: v·r, m/s² (about 0.03 g: gentle city curves give 1-2 m/s²), and the yaw rate, rad/s.
+MIN_STD_VR_MPS2 = 0.3
+MIN_STD_YAW_RATE_RADPS = 0.02
 
 
-def check_consistency(rec: Recording, min_cornering_s: float = 2.0) -> None:
-    """Physics cross-checks that catch wrong units and flipped signs.
+def _regression(x: NDArray[np.float64], y: NDArray[np.float64]) -> tuple[float, float]:
+    """Least-squares slope of ``y = k·x + c`` and the correlation of x and y (with an
+    intercept: a sensor offset or a banked road moves c, not k)."""
+    dx, dy = x - x.mean(), y - y.mean()
+    sxx, syy = float(dx @ dx), float(dy @ dy)
+    if sxx <= 0 or syy <= 0:
+        return 0.0, 0.0
+    sxy = float(dx @ dy)
+    return sxy / sxx, sxy / np.sqrt(sxx * syy)
 
-    * Lateral: in a turn ay ≈ v·r (the dvy/dt term averages out); the median of ay/(v·r) over
-      samples with |v·r| > 2 m/s² must be near +1 (accepted: 0.45-1.8; the 31 ME227 runs give
-      0.91-1.03). ≈ 0.1 means ay in g, ≈ 0.28 speed in km/h, ≈ 2.2 speed in mph, ≈ −1 a
-      flipped sign of ay or yaw rate (ISO 8855: y left, yaw rate counter-clockwise). Needs at
-      least ``min_cornering_s`` of cornering; a log with less is not judged.
-    * Steering: δ and r have the same sign when driving forward (left turn = left steer).
+
+def _moving_span(rec: Recording, sel: NDArray[np.bool_]) -> str:
+    idx = np.flatnonzero(sel)
+    return f"t={rec.t_s[idx[0]]:.1f}-{rec.t_s[idx[-1]]:.1f} s"
+
+
+def check_consistency(rec: Recording, min_moving_s: float = 2.0) -> None:
+    """Physics cross-checks that catch wrong units and flipped signs, at any excitation.
+
+    * Lateral: ay = v·r + v̇y, and v̇y averages out, so the regression of ay on v·r over all
+      moving samples (v > :data:`~sideslip.signals.derived.MIN_SPEED_MPS`) has slope ≈ +1
+      (accepted: :data:`LATERAL_SLOPE_RANGE`). Slope ≈ 0.1 means ay in g, ≈ 0.28 the speed in
+      km/h, ≈ 2.2 in mph, ≈ −1 a flipped sign of ay or of the yaw rate (ISO 8855: y left, yaw
+      rate counter-clockwise; the steering angle tells which). The log is judged where it
+      moved for ``min_moving_s`` with v·r varying (std ≥ :data:`MIN_STD_VR_MPS2`) and
+      |corr(ay, v·r)| ≥ :data:`MIN_CORRELATION`: a gentle 20 s city drive suffices. Measured:
+      slope 0.85-1.04 at correlation 0.72-0.80 on the ME227 runs (their ay is noisy), 0.99 at
+      0.98 on the race car (stanford-250lm), 0.71-1.11 at ≥ 0.87 on the simulated data sets.
+    * Steering: δ and r rise and fall together when driving forward (left steer = left turn):
+      corr(δ, r) ≤ −:data:`MIN_CORRELATION` over the moving samples (yaw rate std ≥
+      :data:`MIN_STD_YAW_RATE_RADPS`) means a flipped steering sign (the real logs: ≥ 0.97).
     """
     if not rec.has("ay_mps2", "yaw_rate_radps") or not (
         rec.has_wheel_speeds or "speed_mps" in rec
@@ -189,37 +217,117 @@ def check_consistency(rec: Recording, min_cornering_s: float = 2.0) -> None:
     r = rec["yaw_rate_radps"]
     ay = rec["ay_mps2"]
     vr = v * r
-    sel = np.isfinite(vr) & np.isfinite(ay) & (np.abs(vr) > 2.0) & (v > MIN_SPEED_MPS)
-    min_samples = max(50, int(min_cornering_s * rec.meta.rate_hz))
-    k = _consistency_ratio(ay, vr, sel, min_samples)
-    if k is not None and not 0.45 < k < 1.8:
-        idx = np.flatnonzero(sel)
-        span = f"t={rec.t_s[idx[0]]:.1f}-{rec.t_s[idx[-1]]:.1f} s"
+    steer = rec["steer_angle_rad"] if "steer_angle_rad" in rec else None
+    moving = np.isfinite(vr) & np.isfinite(ay) & (v > MIN_SPEED_MPS)
+    if steer is not None:
+        moving &= np.isfinite(steer)
+    n = int(moving.sum())
+    if n < max(50, int(min_moving_s * rec.meta.rate_hz)):
+        return
+    k, rho = _regression(vr[moving], ay[moving])
+    judged = float(np.std(vr[moving])) >= MIN_STD_VR_MPS2 and abs(rho) >= MIN_CORRELATION
+    if judged and not LATERAL_SLOPE_RANGE[0] < k < LATERAL_SLOPE_RANGE[1]:
+        flip = _which_flipped(r[moving], ay[moving], None if steer is None else steer[moving])
         candidates = {
             "ay_mps2 is in g (multiply by 9.80665)": 1.0 / G_MPS2,
             "the speed channels are in km/h (divide by 3.6)": 1.0 / 3.6,
-            "ay_mps2 or yaw_rate_radps has the wrong sign (ISO 8855: y left, yaw CCW)": -1.0,
+            flip: -1.0,
             "the speed channels are in mph": 1 / 0.44704,
         }
         best = min(candidates, key=lambda c: abs(np.log(abs(k) / abs(candidates[c])))
                    + (0 if np.sign(k) == np.sign(candidates[c]) else 10))
         raise UnitError(
-            f"{rec.meta.name}: ay_mps2 / (speed · yaw_rate_radps) has median {k:.3g} over "
-            f"{int(sel.sum())} cornering samples ({span}); a consistent log gives ≈ 1. "
-            f"Most likely {best}."
-        )
-    if "steer_angle_rad" in rec:
-        d = rec["steer_angle_rad"]
-        sel2 = (v > MIN_SPEED_MPS) & (np.abs(r) > 0.1) & (np.abs(d) > 0.02)
-        if sel2.sum() >= min_samples:
-            agree = float(np.mean(np.sign(d[sel2]) == np.sign(r[sel2])))
-            if agree < 0.3:
-                raise UnitError(
-                    f"{rec.meta.name}: steer_angle_rad and yaw_rate_radps have opposite signs in "
-                    f"{(1 - agree) * 100:.0f} % of {int(sel2.sum())} turning samples; the steering "
-                    "sign is probably flipped (ISO 8855: left steer positive). Set sign = -1 for "
-                    "the steering column in the mapping file."
-                )
+            f"{rec.meta.name}: ay_mps2 against speed · yaw_rate_radps has slope {k:.3g} "
+            f"(correlation {rho:.2f}) over {n} moving samples ({_moving_span(rec, moving)}, "
+            f"|ay| up to {float(np.max(np.abs(ay[moving]))):.2g} m/s²); a consistent log gives "
+            f"≈ 1. Most likely {best}.")
+    if steer is not None and float(np.std(r[moving])) >= MIN_STD_YAW_RATE_RADPS:
+        _, rho_d = _regression(r[moving], steer[moving])
+        if rho_d <= -MIN_CORRELATION:
+            raise UnitError(
+                f"{rec.meta.name}: steer_angle_rad and yaw_rate_radps are anti-correlated "
+                f"(correlation {rho_d:.2f} over {n} moving samples, {_moving_span(rec, moving)})"
+                "; the steering sign is probably flipped (ISO 8855: left steer positive). Set "
+                "sign = -1 for the steering column in the mapping file.")
+
+
+def _which_flipped(r: NDArray[np.float64], ay: NDArray[np.float64],
+                   steer: NDArray[np.float64] | None) -> str:
+    """Which sign is flipped when ay opposes v·r: the steering angle sides with the right one."""
+    generic = "ay_mps2 or yaw_rate_radps has the wrong sign (ISO 8855: y left, yaw CCW)"
+    if steer is None or float(np.std(steer)) == 0.0:
+        return generic
+    _, with_r = _regression(r, steer)
+    _, with_ay = _regression(ay, steer)
+    if with_r >= MIN_CORRELATION and with_ay <= -MIN_CORRELATION:
+        return ("the sign of ay_mps2 is flipped (steering and yaw rate agree, ay opposes both; "
+                "ISO 8855: y left): set sign = -1 for its column")
+    if with_ay >= MIN_CORRELATION and with_r <= -MIN_CORRELATION:
+        return ("the sign of yaw_rate_radps is flipped (steering and ay agree, the yaw rate "
+                "opposes both; ISO 8855: counter-clockwise positive): set sign = -1 for its "
+                "column")
+    return generic
+
+
+def _reference_moving(rec: Recording) -> NDArray[np.bool_]:
+    """Samples moving at ≥ :data:`~sideslip.signals.derived.MIN_SPEED_MPS` by the reference
+    speed (else the in-car speed; all samples where a log has neither)."""
+    try:
+        return np.asarray(reference_speed(rec) >= MIN_SPEED_MPS)
+    except ChannelMissingError:
+        return np.ones(len(rec), dtype=bool)
+
+
+#: Largest accepted disagreement between beta_ref_rad and atan2(vy_ref_mps, vx_ref_mps), rad,
+#: and the time it must last to count (see :func:`check_reference`).
+REFERENCE_TOLERANCE_RAD = float(np.radians(1.0))
+REFERENCE_MIN_DISAGREEMENT_S = 0.2
+
+
+def check_reference(rec: Recording) -> None:
+    """Raise :class:`UnitError` where ``beta_ref_rad`` and the reference velocities disagree.
+
+    They are one quantity: β = atan2(vy, vx) at the CoG (:mod:`sideslip.frames`). Over the
+    moving samples (reference speed ≥ :data:`~sideslip.signals.derived.MIN_SPEED_MPS`; at
+    standstill β is undefined) they must agree within :data:`REFERENCE_TOLERANCE_RAD` (1°)
+    except for at most :data:`REFERENCE_MIN_DISAGREEMENT_S` of samples. Why 1°: an INS
+    derives both from one solution (the real logs agree within 0.005°), and anti-aliased
+    resampling moves them apart by far less; a reference that disagrees with itself by more
+    than the observers' typical error (about 1°) cannot score them. A β at another point than
+    the velocities (a lever arm Δx gives Δβ ≈ Δx·r/v, 3° at 1 m, 0.5 rad/s, 10 m/s), a flipped
+    vy or β, or β in degrees is caught; the message names the span, the disagreement and the
+    likely cause.
+    """
+    if not rec.has("vx_ref_mps", "vy_ref_mps", "beta_ref_rad"):
+        return
+    from_v = sideslip_from_velocity(rec["vx_ref_mps"], rec["vy_ref_mps"])
+    beta = rec["beta_ref_rad"]
+    sel = _reference_moving(rec) & np.isfinite(from_v) & np.isfinite(beta)
+    diff = np.where(sel, np.abs(wrap_angle(beta - from_v)), 0.0)
+    bad = diff > REFERENCE_TOLERANCE_RAD
+    if bad.sum() <= REFERENCE_MIN_DISAGREEMENT_S * rec.meta.rate_hz:
+        return
+    first = runs(bad)[0]
+    worst = int(np.argmax(diff))
+    k, rho = _regression(from_v[sel], beta[sel])
+    if rho <= -MIN_CORRELATION and k < 0:
+        cause = ("beta_ref_rad ≈ −atan2(vy, vx): the sign of vy_ref_mps or of beta_ref_rad is "
+                 "flipped (ISO 8855: y left, β positive to the left)")
+    elif rho >= MIN_CORRELATION and 30.0 < k < 100.0:
+        cause = "beta_ref_rad is in degrees (declare unit = \"deg\")"
+    elif rho >= MIN_CORRELATION and (0.2 < k < 0.35 or 2.8 < k < 5.0):
+        cause = "vx_ref_mps and vy_ref_mps are in different units (one in km/h?)"
+    else:
+        cause = ("they come from different sensors or points (β at the sensor, velocities at "
+                 "the CoG) or are shifted in time; map only the one measured at the CoG")
+    raise UnitError(
+        f"{rec.meta.name}: beta_ref_rad and atan2(vy_ref_mps, vx_ref_mps) disagree by more "
+        f"than {np.degrees(REFERENCE_TOLERANCE_RAD):g}° in {int(bad.sum())} of "
+        f"{int(sel.sum())} moving samples, first at {_span(rec.t_s, *first)}; largest "
+        f"{np.degrees(diff[worst]):.2f}° at t={rec.t_s[worst]:.2f} s (β_ref "
+        f"{np.degrees(beta[worst]):.2f}°, from the velocities {np.degrees(from_v[worst]):.2f}°)"
+        f"; regression slope {k:.3g}. They are one quantity (β = atan2(vy, vx) at the CoG). "
+        f"Most likely {cause}.")
 
 
 def check_wheel_speeds(rec: Recording) -> None:
@@ -368,5 +476,6 @@ def validate(rec: Recording, *, require: Iterable[str] = (), gaps: bool = True) 
     check_ranges(rec)
     check_wheel_speeds(rec)
     check_consistency(rec)
+    check_reference(rec)
     check_live(rec)
     return rec
