@@ -82,3 +82,72 @@ def test_dynamic_threshold_is_half_g():
     from sideslip.evaluation import DYNAMIC_AY_MPS2
 
     assert DYNAMIC_AY_MPS2 == pytest.approx(0.5 * G_MPS2)
+
+
+# ------------------------------------------------------------------ nothing fitted on scored data
+class _Spy(KinematicObserver):
+    """The kinematic observer, remembering which recordings it was fitted on."""
+
+    name = "spy"
+
+    def fit(self, train, validation=None):
+        self.fitted_on = [r.meta.name for r in train]
+        self.validated_on = [r.meta.name for r in validation or ()]
+        return super().fit(train, validation)
+
+
+def test_split_all_fits_nothing_and_says_so():
+    from sideslip.observers import make_observer
+
+    ekf = make_observer("ekf-dbm", "stadtpilot-a6", fit_max_evals=20)
+    res = run_protocol(ekf, _recs()[:4], part="all")
+    assert ekf.fit_info == {}  # the EKF's fit records what it tuned; nothing was
+    assert ekf.params == ekf.default_params()
+    assert "preset parameters" in res.trained_on and res.to_dict()["trained_on"] == res.trained_on
+    assert res.counts["n_guard"] == 0  # every sample is in the scored part
+    spy = _Spy(get_vehicle("stadtpilot-a6"))
+    run_protocol(spy, _recs()[:2], part="all")
+    assert not hasattr(spy, "fitted_on")
+
+
+def test_split_all_refuses_an_observer_that_must_learn():
+    from sideslip.errors import ConfigError
+    from sideslip.observers import make_observer
+
+    with pytest.raises(ConfigError, match="nothing may be fitted on scored samples"):
+        run_protocol(make_observer("hybrid-mlp", "stadtpilot-a6", preset="quick"), _recs()[:2],
+                     part="all")
+
+
+def test_transfer_fits_on_the_training_drives_only_and_scores_all_of_the_others():
+    from sideslip.evaluation import run_transfer
+
+    train = [turning_recording(n=3000, v_mps=12, seed=i, name=f"a{i}") for i in range(4)]
+    scored = [turning_recording(n=2000, v_mps=14, seed=10 + i, name=f"b{i}") for i in range(2)]
+    spy = _Spy(get_vehicle("stadtpilot-a6"))
+    res = run_transfer(spy, train, scored, data="B", train_data="A")
+    bases = {n.split("[")[0] for n in spy.fitted_on + spy.validated_on}
+    assert bases == {"a0", "a1", "a2", "a3"} and spy.validated_on  # validation carved from A
+    # every sample of B is scored (all faster than 3 m/s), none of A
+    assert res.counts["n_scored"] == 4000 and res.counts["n_guard"] == 0
+    assert {s.recording for s in res.segments} == {"b0", "b1"}
+    assert res.part == "all" and res.trained_on.startswith("all of A")
+
+
+def test_training_and_scoring_splits():
+    from sideslip.evaluation import TEST, TRAIN, VALIDATION, scoring_split, training_split
+
+    recs = _recs()
+    tr = training_split(recs)
+    c = tr.counts()
+    assert c["test"] == 0 and c["train"] > 0 and c["validation"] > 0
+    parts = np.concatenate([rs.part for rs in tr.recordings])
+    assert set(np.unique(parts)) <= {TRAIN, VALIDATION, -1}
+    sc = scoring_split(recs)
+    assert all((rs.part == TEST).all() for rs in sc.recordings)
+    assert sc.counts()["test"] == sum(len(r) for r in recs)
+    # the scored blocks keep the protocol's scenarios: 30 s blocks, dynamic above 0.5 g
+    res = score("constant", sc, [_Constant(get_vehicle("stadtpilot-a6")).estimate(r)
+                                 for r in recs], part="all")
+    assert res.scenarios["normal"].n > 0 and res.scenarios["dynamic"].n > 0
+    assert res.scenarios["overall"].mae_mrad == pytest.approx(1.0)

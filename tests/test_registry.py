@@ -10,6 +10,7 @@ from sideslip.observers import (
     KinematicObserver,
     Monitored,
     make_observer,
+    missing_channels,
     observer_class,
     observer_config,
     observer_label,
@@ -66,3 +67,55 @@ def test_importing_the_observers_does_not_import_torch():
             "print('torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+WHEELS = ("wheel_speed_fl_mps", "wheel_speed_fr_mps", "wheel_speed_rl_mps", "wheel_speed_rr_mps")
+CAN_LOG = ("ay_mps2", "yaw_rate_radps", "speed_mps", "steer_angle_rad")  # no ax, no reference
+
+
+def test_missing_channels_names_what_each_observer_lacks():
+    full = ("ax_mps2", *CAN_LOG[:2], *WHEELS, "steer_angle_rad", "beta_ref_rad")
+    assert all(missing_channels(n, full) == () for n in observer_names())
+    # a CAN export without ax and without a reference: physics runs, learned cannot train
+    assert missing_channels("kinematic", CAN_LOG) == ()
+    assert missing_channels("ekf-dbm", CAN_LOG) == ()
+    for name in observer_names(learned=True):
+        assert missing_channels(name, CAN_LOG) == ("beta_ref_rad (a reference, to train on)",)
+        assert missing_channels(name, (*CAN_LOG, "beta_ref_rad")) == ()
+    # no yaw rate: the EKF names it; three wheel speeds are no speed
+    lacks = missing_channels("ekf-dbm", ("ay_mps2", "steer_angle_rad", *WHEELS[:3]))
+    assert lacks[0] == "yaw_rate_radps"
+    assert lacks[1].startswith("speed_mps or wheel_speed_fl_mps+") and len(lacks) == 2
+    assert missing_channels("kinematic", ("ay_mps2",)) == ("steer_angle_rad",)
+
+
+@pytest.mark.parametrize("name", observer_names())
+def test_declared_needs_are_what_the_observer_needs_to_run(name):
+    """A log with exactly the declared needs (either speed alternative) runs the observer;
+    without one of them it fails, naming the channel."""
+    from tests.conftest import turning_recording
+
+    from sideslip.errors import SideslipError
+
+    cls = observer_class(name)
+    rec = turning_recording(n=1500, v_mps=12)
+    rec = rec.with_channels(rec.meta, speed_mps=rec["wheel_speed_fl_mps"])
+    for alt in (0, 1):
+        keep = {c for need in cls.required_channels for c in need[min(alt, len(need) - 1)]}
+        if cls.needs_fit:
+            keep.add("beta_ref_rad")
+        log = rec.without(*(c for c in rec.names if c not in keep))
+        assert missing_channels(name, log.names) == ()
+        obs = make_observer(name, "stadtpilot-a6", **observer_config(name, "quick"))
+        if cls.needs_fit:
+            obs.fit([log])
+        assert Monitored(obs).estimate(log).beta_rad.shape == (len(log),)
+        for need in cls.required_channels:
+            channels = {c for a in need for c in a}
+            short = log.without(*(c for c in log.names if c in channels))
+            assert missing_channels(name, short.names)
+            with pytest.raises(SideslipError, match="|".join(sorted(channels & set(log.names)))):
+                fresh = make_observer(name, "stadtpilot-a6", **observer_config(name, "quick"))
+                if cls.needs_fit:
+                    fresh.fit([short])
+                Monitored(fresh).estimate(short)

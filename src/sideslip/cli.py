@@ -60,6 +60,11 @@ def main(debug: bool) -> None:
 def _print_result(res: Any) -> None:
     d = res.to_dict()
     click.echo(f"observer {d['observer']} on {d['data']} ({d['part']} part)")
+    if d.get("trained_on"):
+        scored = "all of" if d["part"] == "all" else f"the {d['part']} part of"
+        click.echo(f"trained on {d['trained_on']}; scored {scored} {d['data']}")
+    if d.get("observer_info", {}).get("channels"):
+        click.echo("inputs: " + ", ".join(d["observer_info"]["channels"]))
     click.echo(f"{'scenario':<10}{'MAE mrad':>10}{'RMSE mrad':>11}{'max mrad':>10}"
                f"{'MAE deg':>9}{'n':>9}")
     for name, s in d["scenarios"].items():
@@ -78,6 +83,16 @@ def _to_stderr(message: str) -> None:
 
 
 _MAPPING_HELP = "Mapping TOML for CSV/Parquet/MAT/MDF4."
+_INPUTS_HELP = ("Comma-separated input channels of learned observers, e.g. "
+                "ay_mps2,yaw_rate_radps,speed_mps,steer_angle_rad (default: the paper's set "
+                "where the log has it).")
+_TRAIN_HELP = ("Fit on all of this log or folder (its validation part carved from it) and "
+               "score all of the data instead of its test split.")
+
+
+def _names(spec: str | None) -> list[str] | None:
+    """``"a, b,c"`` -> ``["a", "b", "c"]``; None stays None."""
+    return None if spec is None else [n.strip() for n in spec.split(",") if n.strip()]
 #: Training presets of the learned observers.
 _PRESETS = click.Choice(training_presets())
 #: Presets of the simulated data set (and of the benchmark's training).
@@ -102,8 +117,9 @@ def info(path: str, mapping: str | None) -> None:
 @click.option("--vehicle", help="Vehicle preset name or TOML file (default: from the log).")
 @click.option("--mapping", type=click.Path(exists=True), help=_MAPPING_HELP)
 @click.option("--split", "part", type=click.Choice(["test", "all"]), default="test",
-              show_default=True, help="Score the test split, or every sample (--observer only "
-                                      "for observers that learn nothing).")
+              show_default=True, help="Score the test split, or every sample (nothing is "
+                                      "fitted: preset parameters; refused for learned "
+                                      "observers).")
 @click.option("--split-by", type=click.Choice(["blocks", "files"]), default="blocks",
               show_default=True)
 @click.option("--block-s", type=float, default=30.0, show_default=True)
@@ -112,14 +128,20 @@ def info(path: str, mapping: str | None) -> None:
 @click.option("--preset", type=_PRESETS, default="paper", show_default=True,
               help="Training preset of learned observers.")
 @click.option("--json", "json_path", type=click.Path(), help="Write the results as JSON.")
+@click.option("--train", "train_path", type=click.Path(exists=True), help=_TRAIN_HELP)
+@click.option("--train-mapping", type=click.Path(exists=True),
+              help="Mapping TOML for --train (default: --mapping).")
+@click.option("--inputs", "inputs", help=_INPUTS_HELP)
 def evaluate(path: str, observer_name: str | None, model: str | None, vehicle: str | None,
              mapping: str | None, part: str, split_by: str, block_s: float, seed: int,
-             min_speed: float, preset: str, json_path: str | None) -> None:
+             min_speed: float, preset: str, json_path: str | None, train_path: str | None,
+             train_mapping: str | None, inputs: str | None) -> None:
     """Score an observer on a log with the evaluation protocol (MAE overall/normal/dynamic)."""
     res = commands.evaluate(path, observer_name=observer_name, model=model, vehicle=vehicle,
                             mapping=mapping, part=part, split_by=split_by, block_s=block_s,
                             seed=seed, min_speed_mps=min_speed, preset=preset,
-                            json_path=json_path, log=_to_stderr)
+                            json_path=json_path, train_path=train_path,
+                            train_mapping=train_mapping, inputs=_names(inputs), log=_to_stderr)
     _print_result(res)
     if json_path:
         click.echo(f"wrote {json_path}")
@@ -138,13 +160,17 @@ def evaluate(path: str, observer_name: str | None, model: str | None, vehicle: s
               show_default=True)
 @click.option("--block-s", type=float, default=30.0, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True, help="Split seed.")
+@click.option("--inputs", "inputs", help=_INPUTS_HELP)
 def train(path: str, observer_name: str, out_path: str, vehicle: str | None,
-          mapping: str | None, preset: str, split_by: str, block_s: float, seed: int) -> None:
+          mapping: str | None, preset: str, split_by: str, block_s: float, seed: int,
+          inputs: str | None) -> None:
     """Fit an observer on the train split of PATH and write a model artifact."""
     done = commands.train(path, observer_name=observer_name, out_path=out_path,
                           vehicle=vehicle, mapping=mapping, preset=preset, split_by=split_by,
-                          block_s=block_s, seed=seed, log=_to_stderr)
+                          block_s=block_s, seed=seed, inputs=_names(inputs), log=_to_stderr)
     click.echo(f"trained in {done.fit_s:.1f} s; wrote {done.path}")
+    if done.inputs:
+        click.echo("inputs: " + ", ".join(done.inputs))
     if done.description:
         click.echo("observer: " + json.dumps(done.description, default=float))
 
@@ -166,6 +192,23 @@ def estimate(path: str, model: str | None, observer_name: str | None, vehicle: s
                              vehicle=vehicle, mapping=mapping)
     click.echo(f"wrote {done.path}: {done.n_samples} samples from {done.n_recordings} "
                f"recording(s), {done.n_flagged_invalid} flagged invalid")
+
+
+# ---------------------------------------------------------------------------------- identify
+@main.command()
+@click.argument("path", type=click.Path(exists=True))
+@click.option("--mapping", type=click.Path(exists=True), help=_MAPPING_HELP)
+@click.option("--vehicle", help="Vehicle preset or TOML to start from: mass and geometry are "
+                                "taken from it (default: from the log).")
+@click.option("--out", "out_path", required=True, type=click.Path(),
+              help="Vehicle TOML to write.")
+def identify(path: str, mapping: str | None, vehicle: str | None, out_path: str) -> None:
+    """Identify the car from a log without a reference sensor (steering zero offset,
+    cornering stiffnesses, wheel-speed scale) and write a vehicle TOML."""
+    done = commands.identify(path, out_path=out_path, mapping=mapping, vehicle=vehicle)
+    for line in done.lines:
+        click.echo(line)
+    click.echo(f"wrote {done.path}")
 
 
 # ---------------------------------------------------------------------------------- tune
@@ -263,15 +306,23 @@ def plot_dataset_cmd(path: str, mapping: str | None, out_dir: str) -> None:
               help="Report folder (default: report-<preset> or report-<data name>).")
 @click.option("--cache", "cache_dir", type=click.Path(), default=None,
               help="Cache folder for the simulated data set (default: ~/.cache/sideslip).")
+@click.option("--train", "train_path", type=click.Path(exists=True), help=_TRAIN_HELP)
+@click.option("--train-mapping", type=click.Path(exists=True),
+              help="Mapping TOML for --train (default: --mapping).")
+@click.option("--inputs", "inputs", help=_INPUTS_HELP)
 def benchmark(preset: str, data_path: str | None, vehicle: str | None, mapping: str | None,
-              seed: int, observers: str, out_dir: str | None, cache_dir: str | None) -> None:
+              seed: int, observers: str, out_dir: str | None, cache_dir: str | None,
+              train_path: str | None, train_mapping: str | None, inputs: str | None) -> None:
     """Re-run the paper's experiment end to end and write its tables and figures."""
     run = commands.benchmark(preset, data_path=data_path, vehicle=vehicle, mapping=mapping,
-                             seed=seed, observers=[n.strip() for n in observers.split(",")
-                                                   if n.strip()],
-                             out_dir=out_dir, cache_dir=cache_dir, log=click.echo)
+                             seed=seed, observers=_names(observers), out_dir=out_dir,
+                             cache_dir=cache_dir, train_path=train_path,
+                             train_mapping=train_mapping, inputs=_names(inputs), log=click.echo)
     js = run.result.to_json()
     click.echo("")
+    if js["data"].get("trained_on"):
+        click.echo(f"trained on {js['data']['trained_on']}; scored all of "
+                   f"{data_path or 'the simulated data set'}")
     click.echo(f"{'MAE mrad':<22}{'overall':>9}{'normal':>9}{'dynamic':>9}")
     for name, d in js["observers"].items():
         click.echo(f"{name:<22}{_fmt(d['overall']['mae_mrad']):>9}"

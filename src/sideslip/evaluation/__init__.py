@@ -9,6 +9,7 @@ from .protocol import (
     SegmentResult,
     closest_segment,
     run_protocol,
+    run_transfer,
     score,
 )
 from .selection import PAPER_GRID, TuneResult, grid_search, parse_grid
@@ -21,12 +22,15 @@ from .split import (
     DatasetSplit,
     RecordingSplit,
     SplitConfig,
+    scoring_split,
     split_recordings,
+    training_split,
 )
 
 __all__ = [
     "DYNAMIC_AY_MPS2", "GUARD", "PAPER_GRID", "SCENARIOS", "TEST", "TRAIN", "VALIDATION",
     "DatasetSplit", "ErrorStats", "EvaluationResult", "ProtocolConfig", "RecordingSplit",
     "SegmentResult", "SplitConfig", "TuneResult", "closest_segment", "error_stats",
-    "grid_search", "parse_grid", "run_protocol", "score", "split_recordings",
+    "grid_search", "parse_grid", "run_protocol", "run_transfer", "score", "scoring_split",
+    "split_recordings", "training_split",
 ]

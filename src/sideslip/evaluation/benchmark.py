@@ -29,6 +29,7 @@ from ..observers import (
     observer_config,
     observer_label,
     observer_names,
+    observer_traits,
 )
 from ..signals.derived import smoothed_abs_ay, usable_reference
 from ..signals.recording import Recording
@@ -36,7 +37,7 @@ from ..units import G_MPS2
 from ..vehicle.presets import VehicleParams
 from .metrics import error_stats
 from .protocol import EvaluationResult, ProtocolConfig, SegmentResult, closest_segment, score
-from .split import TEST, DatasetSplit, split_recordings
+from .split import TEST, DatasetSplit, scoring_split, split_recordings, training_split
 
 
 def mu_label(mu: float) -> str:
@@ -52,6 +53,8 @@ class BenchmarkConfig:
     #: Observers of the paper's comparison, in the order of its tables, plus our additions.
     observers: tuple[str, ...] = field(default_factory=observer_names)
     protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
+    #: Input channels of the learned observers (None: their default).
+    inputs: tuple[str, ...] | None = None
     normal_target_g: float = 0.35
     dynamic_target_g: float = 0.85
 
@@ -201,26 +204,47 @@ def _trace(name: str, seg: SegmentResult | None, split: DatasetSplit,
 def run_benchmark(recordings: Sequence[Recording], vehicle: VehicleParams,
                   config: BenchmarkConfig | None = None, *,
                   log: Callable[[str], None] | None = None,
-                  data_info: dict[str, Any] | None = None) -> BenchmarkResult:
-    """Run every observer through the protocol on ``recordings`` and collect the results."""
+                  data_info: dict[str, Any] | None = None,
+                  train: Sequence[Recording] | None = None) -> BenchmarkResult:
+    """Run every observer through the protocol on ``recordings`` and collect the results.
+
+    With ``train``: every observer is fitted on all of ``train`` (its validation part carved
+    from it) and scored on every sample of ``recordings``
+    (:func:`~.split.training_split`, :func:`~.split.scoring_split`); nothing is fitted or
+    tuned on ``recordings``."""
     cfg = config or BenchmarkConfig()
     say = log or (lambda s: None)
     pc = cfg.protocol
-    split = split_recordings(recordings, pc.split)
-    counts = split.counts()
-    say(f"split: {counts['train']} train, {counts['validation']} validation, "
-        f"{counts['test']} test samples ({counts['guard']} in guard bands)")
+    if train is None:
+        split = fit_split = split_recordings(recordings, pc.split)
+        trained_on = ""
+        counts = split.counts()
+        say(f"split: {counts['train']} train, {counts['validation']} validation, "
+            f"{counts['test']} test samples ({counts['guard']} in guard bands)")
+    else:
+        fit_split, split = training_split(train, pc.split), scoring_split(recordings, pc.split)
+        c = fit_split.counts()
+        counts = {**c, "test": split.counts()["test"]}
+        trained_on = (f"all of {(data_info or {}).get('train_source', 'the training data')}: "
+                      f"{len(train)} recordings, {c['train']} train and {c['validation']} "
+                      f"validation samples ({c['guard']} in guard bands)")
+        say(f"trained on {c['train']} train and {c['validation']} validation samples of the "
+            f"training data ({c['guard']} in guard bands); scoring all {counts['test']} "
+            "samples of the scored data")
     results: dict[str, EvaluationResult] = {}
     estimates: dict[str, list[Estimate]] = {}
     timings: dict[str, dict[str, float]] = {}
     infos: dict[str, dict[str, Any]] = {}
     n_all = sum(len(r) for r in recordings)
     for name in cfg.observers:
-        say(f"[{name}] fitting on the training split")
-        obs = Monitored(make_observer(name, vehicle, **observer_config(name, cfg.preset)))
+        say(f"[{name}] fitting on the training " + ("split" if train is None else "data"))
+        obs = Monitored(make_observer(name, vehicle,
+                                      **observer_config(name, cfg.preset, cfg.inputs)))
         t0 = time.perf_counter()
-        obs.fit(split.train, split.validation)
+        obs.fit(fit_split.train, fit_split.validation)
         fit_s = time.perf_counter() - t0
+        if observer_traits(name).learned:
+            say(f"[{name}] inputs: {', '.join(obs.input_channels())}")
         t0 = time.perf_counter()
         ests = [obs.estimate(rs.recording) for rs in split.recordings]
         est_s = time.perf_counter() - t0
@@ -228,7 +252,7 @@ def run_benchmark(recordings: Sequence[Recording], vehicle: VehicleParams,
                          "estimate_samples_per_s": n_all / est_s if est_s > 0 else float("inf")}
         infos[name] = obs.describe()
         res = score(name, split, ests, config=pc, part="test", data=str(data_info or ""),
-                    timings=timings[name], observer_info=infos[name])
+                    timings=timings[name], observer_info=infos[name], trained_on=trained_on)
         results[name] = res
         estimates[name] = ests
         say(f"[{name}] fit {fit_s:.1f} s, estimate {est_s:.1f} s; test MAE "
@@ -250,8 +274,9 @@ def run_benchmark(recordings: Sequence[Recording], vehicle: VehicleParams,
         "rate_hz": sorted({r.meta.rate_hz for r in recordings}),
         "vehicle": vehicle.name,
         "vehicle_source": vehicle.source,
-        "split": {**pc.split.to_dict(), "counts": counts, "blocks": split.block_counts()},
+        "split": {**split.config.to_dict(), "counts": counts, "blocks": split.block_counts()},
         "min_speed_mps": pc.min_speed_mps,
+        **({"trained_on": trained_on} if trained_on else {}),
         "share_ay_below_0.3g": float(np.mean(ay_all < 0.3 * G_MPS2)),
         "max_ay_g": float(ay_all.max() / G_MPS2),
         "machine": f"{platform.node()} ({platform.machine()}, {platform.processor() or 'cpu'}, "

@@ -22,13 +22,22 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import SideslipError
+from ..errors import ConfigError, SideslipError
 from ..observers import Estimate, Monitored, Observer
 from ..signals.derived import MIN_SPEED_MPS, smoothed_abs_ay, usable_reference
 from ..signals.recording import Recording
 from ..units import G_MPS2
 from .metrics import ErrorStats, error_stats
-from .split import DYNAMIC_AY_MPS2, GUARD, TEST, DatasetSplit, SplitConfig, split_recordings
+from .split import (
+    DYNAMIC_AY_MPS2,
+    GUARD,
+    TEST,
+    DatasetSplit,
+    SplitConfig,
+    scoring_split,
+    split_recordings,
+    training_split,
+)
 
 SCENARIOS = ("overall", "normal", "dynamic")
 
@@ -63,6 +72,8 @@ class EvaluationResult:
     counts: dict[str, int]
     timings: dict[str, float]
     observer_info: dict[str, Any] = field(default_factory=dict)
+    #: What the observer was fitted on, in words ("" when the caller did not say).
+    trained_on: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -80,13 +91,15 @@ class EvaluationResult:
             "counts": self.counts,
             "timings": self.timings,
             "observer_info": self.observer_info,
+            "trained_on": self.trained_on,
         }
 
 
 def score(observer_name: str, split: DatasetSplit, estimates: Sequence[Estimate], *,
           config: ProtocolConfig | None = None, part: str = "test", data: str = "",
           timings: dict[str, float] | None = None,
-          observer_info: dict[str, Any] | None = None) -> EvaluationResult:
+          observer_info: dict[str, Any] | None = None,
+          trained_on: str = "") -> EvaluationResult:
     """Score estimates (one per recording of ``split``, same order) on ``part`` (test|all)."""
     cfg = config or ProtocolConfig()
     if len(estimates) != len(split.recordings):
@@ -106,7 +119,7 @@ def score(observer_name: str, split: DatasetSplit, estimates: Sequence[Estimate]
                                                             else np.ones(len(rec), dtype=bool))
         usable = usable_reference(rec, cfg.min_speed_mps)
         counts["n_part"] += int(in_part.sum())
-        counts["n_guard"] += int(np.sum(rs.part == GUARD))
+        counts["n_guard"] += int(np.sum((rs.part == GUARD) & ~in_part))
         counts["n_low_speed_excluded"] += int(np.sum(in_part & ~usable))
         m = in_part & usable
         beta = est.beta_rad
@@ -149,7 +162,7 @@ def score(observer_name: str, split: DatasetSplit, estimates: Sequence[Estimate]
                              "ay_hi_g": round((b + 1) * cfg.bin_width_g, 6),
                              "stats": error_stats(e_all[sel])})
     return EvaluationResult(observer_name, data, part, scen_stats, bins, segments, counts,
-                            dict(timings or {}), dict(observer_info or {}))
+                            dict(timings or {}), dict(observer_info or {}), trained_on)
 
 
 def run_protocol(observer: Observer | Monitored, recordings: Sequence[Recording], *,
@@ -159,26 +172,62 @@ def run_protocol(observer: Observer | Monitored, recordings: Sequence[Recording]
     """Split ``recordings``, fit ``observer`` on the training part, score its monitored
     estimates (:class:`~sideslip.observers.Monitored`) on ``part``.
 
-    ``part="all"`` scores every sample (only meaningful for observers that learn nothing).
+    ``part="all"`` scores every sample, so nothing is fitted: an observer that works without
+    fitting runs with its preset parameters (``trained_on`` says so), one that must be fitted
+    first is refused (:class:`~sideslip.errors.ConfigError`).
     """
     cfg = config or ProtocolConfig()
     sp = split or split_recordings(recordings, cfg.split)
     monitored = Monitored.wrap(observer)
+    trained_on = ""
+    if part == "all" and fit:
+        if not monitored.is_fitted:
+            raise ConfigError(f"{monitored.name} learns from data and part 'all' scores every "
+                              "sample: nothing may be fitted on scored samples; score the test "
+                              "split, or train on other drives (--train)")
+        fit = False
+        trained_on = ("nothing (every sample is scored, so nothing is fitted: the observer "
+                      "runs with its preset parameters)")
+    return _fit_and_score(monitored, sp if fit else None, sp, cfg, part, data, log, trained_on)
+
+
+def run_transfer(observer: Observer | Monitored, train: Sequence[Recording],
+                 scored: Sequence[Recording], *, config: ProtocolConfig | None = None,
+                 data: str = "", train_data: str = "",
+                 log: Callable[[str], None] | None = None) -> EvaluationResult:
+    """Fit ``observer`` on all of ``train`` (its validation part carved from ``train``:
+    :func:`~.split.training_split`) and score every sample of ``scored``
+    (:func:`~.split.scoring_split`): training on some drives, scoring others. Nothing is
+    fitted, tuned or selected on ``scored``."""
+    cfg = config or ProtocolConfig()
+    fit_split = training_split(train, cfg.split)
+    c = fit_split.counts()
+    trained_on = (f"all of {train_data or 'the training data'}: {c['train']} train and "
+                  f"{c['validation']} validation samples ({c['guard']} in guard bands)")
+    return _fit_and_score(Monitored.wrap(observer), fit_split, scoring_split(scored, cfg.split),
+                          cfg, "all", data, log, trained_on)
+
+
+def _fit_and_score(monitored: Monitored, fit_split: DatasetSplit | None,
+                   score_split: DatasetSplit, cfg: ProtocolConfig, part: str, data: str,
+                   log: Callable[[str], None] | None, trained_on: str) -> EvaluationResult:
+    """Fit on ``fit_split``'s train/validation parts (None: no fit), estimate over every
+    recording of ``score_split`` and score ``part`` of it."""
     timings: dict[str, float] = {}
-    if fit:
+    if fit_split is not None:
         t0 = time.perf_counter()
-        monitored.fit(sp.train, sp.validation)
+        monitored.fit(fit_split.train, fit_split.validation)
         timings["fit_s"] = time.perf_counter() - t0
         if log:
             log(f"fitted {monitored.name} in {timings['fit_s']:.1f} s")
     t0 = time.perf_counter()
-    estimates = [monitored.estimate(rs.recording) for rs in sp.recordings]
+    estimates = [monitored.estimate(rs.recording) for rs in score_split.recordings]
     dt = time.perf_counter() - t0
-    n = sum(len(rs.recording) for rs in sp.recordings)
+    n = sum(len(rs.recording) for rs in score_split.recordings)
     timings["estimate_s"] = dt
     timings["estimate_samples_per_s"] = n / dt if dt > 0 else float("inf")
-    return score(monitored.name, sp, estimates, config=cfg, part=part, data=data,
-                 timings=timings, observer_info=monitored.describe())
+    return score(monitored.name, score_split, estimates, config=cfg, part=part, data=data,
+                 timings=timings, observer_info=monitored.describe(), trained_on=trained_on)
 
 
 def closest_segment(result: EvaluationResult, target_ay_g: float,

@@ -48,8 +48,9 @@ class SplitConfig:
     def __post_init__(self) -> None:
         if self.method not in ("blocks", "files"):
             raise ConfigError(f"split method must be 'blocks' or 'files', got {self.method!r}")
-        if not 0 < self.test_fraction < 1 or not 0 <= self.validation_fraction < 1:
-            raise ConfigError("test_fraction must be in (0, 1) and validation_fraction in [0, 1)")
+        if not 0 <= self.test_fraction < 1 or not 0 <= self.validation_fraction < 1:
+            raise ConfigError("test_fraction and validation_fraction must be in [0, 1) "
+                              f"(got {self.test_fraction} and {self.validation_fraction})")
         if self.block_s <= 0 or self.guard_s < 0:
             raise ConfigError("block_s must be positive and guard_s non-negative")
 
@@ -141,6 +142,14 @@ def _blocks(rec: Recording, cfg: SplitConfig) -> NDArray[np.int32]:
     return block.astype(np.int32)
 
 
+def _block_max_ay(rec: Recording, block: NDArray[np.int32]) -> NDArray[np.float64]:
+    """Per block id 0..max: the block's max smoothed |ay|, m/s² (0 without ay)."""
+    ay = smoothed_abs_ay(rec) if "ay_mps2" in rec else np.zeros(len(rec))
+    nb = int(block.max()) + 1 if block.size else 0
+    return np.array([float(np.nanmax(ay[block == j])) if np.any(block == j) else 0.0
+                     for j in range(nb)], dtype=np.float64)
+
+
 def _take(n: int, fraction: float) -> int:
     if n <= 1:
         return 0
@@ -149,7 +158,8 @@ def _take(n: int, fraction: float) -> int:
 
 def split_recordings(recordings: Sequence[Recording],
                      config: SplitConfig | None = None) -> DatasetSplit:
-    """Split recordings into train / validation / test by stratified contiguous blocks."""
+    """Split recordings into train / validation / test by stratified contiguous blocks
+    (``test_fraction=0``: train and validation only)."""
     cfg = config or SplitConfig()
     if not recordings:
         raise ConfigError("nothing to split: no recordings")
@@ -158,11 +168,9 @@ def split_recordings(recordings: Sequence[Recording],
     keys: list[tuple[int, int]] = []  # (recording index, block id)
     max_ay: list[float] = []
     for ri, (r, b) in enumerate(zip(recordings, blocks, strict=True)):
-        ay = smoothed_abs_ay(r) if "ay_mps2" in r else np.zeros(len(r))
-        for bid in range(int(b.max()) + 1 if b.size else 0):
-            sel = b == bid
+        for bid, a in enumerate(_block_max_ay(r, b)):
             keys.append((ri, bid))
-            max_ay.append(float(np.nanmax(ay[sel])) if sel.any() else 0.0)
+            max_ay.append(float(a))
     high = np.array(max_ay) > cfg.stratify_ay_mps2
     # 2. seeded assignment within each stratum
     rng = np.random.default_rng(cfg.seed)
@@ -172,7 +180,7 @@ def split_recordings(recordings: Sequence[Recording],
         if idx.size == 0:
             continue
         perm = idx[rng.permutation(idx.size)]
-        n_test = _take(idx.size, cfg.test_fraction)
+        n_test = _take(idx.size, cfg.test_fraction) if cfg.test_fraction > 0 else 0
         assign[perm[:n_test]] = TEST
         rest = perm[n_test:]
         n_val = _take(rest.size, cfg.validation_fraction) if cfg.validation_fraction > 0 else 0
@@ -194,3 +202,30 @@ def split_recordings(recordings: Sequence[Recording],
         bmax = np.array([max_ay[lookup[(ri, j)]] for j in range(nb)])
         out.append(RecordingSplit(r, part, b, bmax, bpart))
     return DatasetSplit(cfg, out)
+
+
+def training_split(recordings: Sequence[Recording],
+                   config: SplitConfig | None = None) -> DatasetSplit:
+    """Every block of ``recordings`` for training: train and a validation part carved from
+    them (``config.validation_fraction`` of the blocks, stratified, guard bands between), no
+    test part. For training on some drives and scoring others (:func:`scoring_split`)."""
+    cfg = dataclasses.replace(config or SplitConfig(), test_fraction=0.0)
+    return split_recordings(recordings, cfg)
+
+
+def scoring_split(recordings: Sequence[Recording],
+                  config: SplitConfig | None = None) -> DatasetSplit:
+    """Every sample of ``recordings`` in the test part (no guard bands), cut into the blocks of
+    ``config`` so that scenarios (normal/dynamic blocks) are scored as in the protocol. For
+    data that no observer was fitted on."""
+    cfg = config or SplitConfig()
+    if not recordings:
+        raise ConfigError("nothing to score: no recordings")
+    out: list[RecordingSplit] = []
+    for r in recordings:
+        b = _blocks(r, cfg)
+        bmax = _block_max_ay(r, b)
+        nb = bmax.size
+        out.append(RecordingSplit(r, np.full(len(r), TEST, dtype=np.int8), b, bmax,
+                                  np.full(nb, TEST, dtype=np.int8)))
+    return DatasetSplit(dataclasses.replace(cfg, guard_s=0.0), out)

@@ -8,6 +8,7 @@ from .registry import (
     ObserverTraits,
     load_observer,
     make_observer,
+    missing_channels,
     observer_class,
     observer_config,
     observer_label,
@@ -19,6 +20,6 @@ from .registry import (
 __all__ = [
     "Estimate", "KinematicObserver", "Monitored", "Observer", "ObserverTraits", "StepResult",
     "check_compatible", "input_faults", "kinematic_sideslip", "kinematic_sideslip_for",
-    "load_observer", "make_observer", "observer_class", "observer_config", "observer_label",
-    "observer_names", "observer_traits", "stream", "training_presets",
+    "load_observer", "make_observer", "missing_channels", "observer_class", "observer_config",
+    "observer_label", "observer_names", "observer_traits", "stream", "training_presets",
 ]

@@ -33,9 +33,13 @@ from ..errors import ArtifactError, NotFittedError
 from ..kernels.cache import refresh_kernel_cache
 from ..signals.monitor import ALL_FAULTS
 from ..signals.recording import Recording
+from ..signals.schema import WHEEL_SPEEDS
 from ..vehicle.presets import VehicleParams
 
 FloatArray = NDArray[np.float64]
+
+#: The need for a vehicle speed: the four wheel speeds, or ``speed_mps``.
+SPEED_NEED: tuple[tuple[str, ...], ...] = (WHEEL_SPEEDS, ("speed_mps",))
 
 
 class StepResult(NamedTuple):
@@ -86,6 +90,9 @@ class Observer(ABC):
     #: Input-monitor bits that make this observer's output invalid (see
     #: :mod:`sideslip.signals.monitor`); subclasses that read fewer inputs narrow it.
     monitor_bits: ClassVar[int] = ALL_FAULTS
+    #: What a log must hold for this observer to run: one entry per need, each a tuple of
+    #: alternatives (channel sets, any one of which will do), e.g. :data:`SPEED_NEED`.
+    required_channels: ClassVar[tuple[tuple[tuple[str, ...], ...], ...]] = ()
 
     def __init__(self, vehicle: VehicleParams) -> None:
         refresh_kernel_cache()  # once per process, before any compiled call of an observer
@@ -197,11 +204,31 @@ class Observer(ABC):
 
 def check_compatible(obs: Observer, recording: Recording, *,
                      vehicle_strict: bool = True) -> None:
-    """Fail clearly when a trained observer is used on data it was not built for."""
+    """Fail clearly when a trained observer is used on data it was not built for.
+
+    The recording must hold the observer's input channels. With ``vehicle_strict`` its vehicle
+    must have the observer's vehicle parameters (:meth:`VehicleParams.parameter_differences`:
+    names and citations do not count, so a model of a car's TOML file fits every drive
+    recorded with a file of the same parameters); a vehicle whose parameters the recording
+    does not carry (neither a preset nor a vehicle file) must at least have the same name.
+    """
     recording.require(*obs.input_channels())
-    v = recording.meta.vehicle
-    if vehicle_strict and v and v != obs.vehicle.name:
+    meta = recording.meta
+    if not vehicle_strict or not meta.vehicle:
+        return
+    rec_vehicle = meta.vehicle_parameters()
+    if rec_vehicle is None:
+        if meta.vehicle != obs.vehicle.name:
+            raise ArtifactError(
+                f"{meta.name}: recorded with vehicle {meta.vehicle!r} (no preset of that name "
+                f"and no parameters in the recording), but the observer was built for "
+                f"{obs.vehicle.name!r}; read the log with the vehicle's TOML file (mapping "
+                "[log].vehicle or --vehicle FILE.toml) or pass the right model")
+        return
+    diffs = obs.vehicle.parameter_differences(rec_vehicle)
+    if diffs:
+        shown = "; ".join(diffs[:5]) + (f"; and {len(diffs) - 5} more" if len(diffs) > 5 else "")
         raise ArtifactError(
-            f"{recording.meta.name}: recorded with vehicle {v!r}, but the observer was built "
-            f"for {obs.vehicle.name!r}; retrain on this vehicle or pass the right model"
-        )
+            f"{meta.name}: recorded with vehicle {rec_vehicle.name!r}, whose parameters differ "
+            f"from those the observer was built with ({obs.vehicle.name!r}; observer != "
+            f"recording): {shown}. Retrain on this vehicle or pass the right model")

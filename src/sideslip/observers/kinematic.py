@@ -57,6 +57,7 @@ class KinematicObserver(Observer):
     name = "kinematic"
     #: β_kin reads only δ: only a steering fault makes it invalid.
     monitor_bits = STEERING | NONFINITE | FILLED
+    required_channels = ((("steer_angle_rad",),),)
 
     def __init__(self, vehicle: VehicleParams) -> None:
         super().__init__(vehicle)

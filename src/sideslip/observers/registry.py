@@ -10,6 +10,7 @@ benchmark's list, the exporter's list and the report's labels are built from it.
 from __future__ import annotations
 
 import importlib
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -128,10 +129,33 @@ def make_observer(name: str, vehicle: VehicleParams | str, **config: Any) -> Obs
     return observer_class(name)(get_vehicle(vehicle), **config)
 
 
-def observer_config(name: str, preset: str) -> dict[str, Any]:
+def observer_config(name: str, preset: str,
+                    inputs: Sequence[str] | None = None) -> dict[str, Any]:
     """Constructor keywords that select training preset ``preset`` (none for observers
-    without presets)."""
-    return {"preset": preset} if observer_traits(name).presets_target else {}
+    without presets) and, for learned observers, the input channels ``inputs`` (None: their
+    default; observers that are not learned ignore it)."""
+    t = observer_traits(name)
+    cfg: dict[str, Any] = {"preset": preset} if t.presets_target else {}
+    if inputs is not None and t.learned:
+        cfg["inputs"] = list(inputs)
+    return cfg
+
+
+def missing_channels(name: str, channels: Iterable[str]) -> tuple[str, ...]:
+    """What a log with ``channels`` lacks for observer ``name``, one entry per unmet need of
+    its class (:attr:`~sideslip.observers.Observer.required_channels`) in words: a channel
+    name, or its alternatives (``"speed_mps or wheel_speed_fl_mps+…+wheel_speed_rr_mps"``). An observer that
+    must be fitted also needs the reference ``beta_ref_rad`` to be trained on. Empty: it can
+    run (be trained) on the log."""
+    have = set(channels)
+    out: list[str] = []
+    for need in observer_class(name).required_channels:
+        if any(have.issuperset(alt) for alt in need):
+            continue
+        out.append(" or ".join("+".join(alt) for alt in sorted(need, key=len)))
+    if observer_traits(name).needs_fit and "beta_ref_rad" not in have:
+        out.append("beta_ref_rad (a reference, to train on)")
+    return tuple(out)
 
 
 def load_observer(path: str | Path) -> Observer:

@@ -107,11 +107,15 @@ def _data_section(js: dict[str, Any], preset: str, ds: Mapping[str, Any] | None)
         lines += [f"- {escape(n)} ({c})" for n, c in sorted(ds["notes"].items())[:10]] + [""]
     blocks = sp.get("blocks", {}).get("test", {})
     limit_g = sp.get("stratify_ay_mps2", 0.5 * G_MPS2) / G_MPS2
-    lines += [escape(
+    split_text = (
+        f"Trained on {d['trained_on']}; scored: all {sp['counts']['test']} samples of the data "
+        f"above, in blocks of {sp['block_s']:g} s" if d.get("trained_on") else
         f"Split: contiguous blocks of {sp['block_s']:g} s, {sp['test_fraction'] * 100:.0f} % "
         f"test, stratified by max |ay| above {limit_g:.1f} g, guard {sp['guard_s']:g} s; "
         f"{sp['counts']['train']} train / {sp['counts']['validation']} validation / "
-        f"{sp['counts']['test']} test samples"
+        f"{sp['counts']['test']} test samples")
+    lines += [escape(
+        split_text
         + (f" (test blocks: {blocks.get('low', 0)} normal, {blocks.get('high', 0)} dynamic)"
            if blocks else "")
         + f". Samples below {d['min_speed_mps']:g} m/s are not scored "
@@ -204,6 +208,9 @@ def _figures(figs: Mapping[str, Path], js: dict[str, Any]) -> list[str]:
     lines = ["## Figures", ""]
     for k, p in figs.items():
         lines += figure(p.name, FIG_CAPTIONS.get(k, k))
+    if "fig3" not in figs:
+        lines += [escape(f"{FIG_CAPTIONS['fig3'].split(' — ')[0]} is not drawn: it needs the "
+                         "longitudinal acceleration ax_mps2, which this data set lacks."), ""]
     for k, scen in FIG_NEEDS.items():
         if k not in figs:
             lines += [escape(f"{FIG_CAPTIONS[k].split(' — ')[0]} is not drawn: it needs a "

@@ -136,11 +136,14 @@ def fig_bins(res: BenchmarkResult, path: Path) -> Path:
     return _save(fig, path)
 
 
-def dataset_figures(res: BenchmarkResult, out: Path) -> list[Path]:
-    """Figs. 3 and 4 of the data set (friction circle, β histogram)."""
+def dataset_figures(res: BenchmarkResult, out: Path) -> list[Path | None]:
+    """Figs. 3 and 4 of the data set (friction circle, β histogram); Fig. 3 is None where a
+    recording has no longitudinal acceleration."""
     from .dataset_plots import plot_beta_histogram, plot_friction_circle
 
-    return [plot_friction_circle(res.recordings, out / "fig3_friction_circle.png"),
+    has_ax = all("ax_mps2" in r for r in res.recordings)
+    return [plot_friction_circle(res.recordings, out / "fig3_friction_circle.png") if has_ax
+            else None,
             plot_beta_histogram(res.recordings, out / "fig4_beta_histogram.png")]
 
 

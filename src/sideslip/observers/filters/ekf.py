@@ -60,7 +60,7 @@ from ...signals.monitor import SPIKE, STUCK
 from ...signals.recording import Recording
 from ...units import G_MPS2
 from ...vehicle.presets import VehicleParams
-from ..base import Estimate, Observer, StepResult
+from ..base import SPEED_NEED, Estimate, Observer, StepResult
 from ..kinematic import kinematic_sideslip_for
 from ..monitoring import input_faults
 from . import kernels as kn
@@ -159,6 +159,8 @@ class EKFDBMObserver(Observer):
 
     name = "ekf-dbm"
     needs_fit: ClassVar[bool] = False
+    required_channels = ((("steer_angle_rad",),), (("ay_mps2",),), (("yaw_rate_radps",),),
+                         SPEED_NEED)
 
     DEFAULT_SIGMA_AY_MPS2: ClassVar[float] = 0.5
     DEFAULT_SIGMA_YAW_RATE_RADPS: ClassVar[float] = 0.01

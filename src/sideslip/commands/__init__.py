@@ -1,0 +1,18 @@
+"""What the ``sideslip`` commands do, as library calls (the command line only parses).
+
+One function per command: it reads the logs, resolves the vehicle, runs the observers through
+the library and returns what the command prints (or writes files). Progress goes to a ``log``
+callable. Heavy modules (torch, the simulator, matplotlib, onnx) are imported by the
+function that needs them.
+"""
+
+from .benchmarking import BenchmarkRun, benchmark
+from .common import Log, protocol_config, read_logs, vehicle_for
+from .data import Identified, Simulated, data_summary, identify, plot_dataset, simulate
+from .scoring import Estimated, Trained, estimate, evaluate, export, train, tune
+
+__all__ = [
+    "BenchmarkRun", "Estimated", "Identified", "Log", "Simulated", "Trained", "benchmark",
+    "data_summary", "estimate", "evaluate", "export", "identify", "plot_dataset",
+    "protocol_config", "read_logs", "simulate", "train", "tune", "vehicle_for",
+]

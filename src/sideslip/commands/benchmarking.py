@@ -1,0 +1,81 @@
+"""The ``benchmark`` command: the paper's experiment end to end, report included."""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..evaluation.benchmark import BenchmarkResult
+from ..evaluation.protocol import ProtocolConfig
+from ..evaluation.split import SplitConfig
+from ..observers import observer_names, observer_traits
+from ..vehicle.presets import get_vehicle
+from .common import Log, calibrated, collecting_warnings, quiet, read_logs, vehicle_for
+
+
+@dataclass(frozen=True)
+class BenchmarkRun:
+    """What ``sideslip benchmark`` computed and wrote."""
+
+    result: BenchmarkResult
+    paths: dict[str, Path]
+    elapsed_s: float
+
+
+def benchmark(preset: str = "paper", *, data_path: str | None = None, vehicle: str | None = None,
+              mapping: str | None = None, seed: int = 0,
+              observers: Sequence[str] | None = None,
+              out_dir: str | None = None, cache_dir: str | None = None,
+              train_path: str | None = None, train_mapping: str | None = None,
+              inputs: Sequence[str] | None = None, log: Log = quiet) -> BenchmarkRun:
+    """Re-run the paper's experiment end to end (on the simulated twin, or on the logs at
+    ``data_path``) and write its report (tables, figures, results.json). ``observers``:
+    names of registered observers (default: all). ``train_path``: fit every observer on all
+    of these logs (read with ``train_mapping``, default ``mapping``) and score all of the
+    data instead of its test split. ``inputs``: the input channels of the learned
+    observers."""
+    from ..evaluation.benchmark import BenchmarkConfig, run_benchmark
+    from ..report.document import write_report
+
+    t_start = time.perf_counter()
+    names = observer_names() if observers is None else tuple(observers)
+    if data_path is None:
+        from .. import sim
+
+        cache = Path(cache_dir or os.environ.get("SIDESLIP_CACHE",
+                                                 str(Path.home() / ".cache" / "sideslip")))
+        log(f"[data] simulated twin, preset {preset}, seed {seed} (cache {cache})")
+        recs = collecting_warnings(lambda: sim.load_or_build(preset, seed, cache), log,
+                                   "[data] ")
+        veh = get_vehicle(vehicle or recs[0].meta.vehicle or "stadtpilot-a6")
+        recs = calibrated(recs, veh)
+        info = {"source": f"simulated twin of the paper's data set (preset {preset}, seed {seed})"}
+        default_out = f"report-{preset}"
+    else:
+        recs = read_logs(data_path, mapping, vehicle)
+        veh = vehicle_for(recs, vehicle)
+        info = {"source": str(data_path)}
+        default_out = f"report-{Path(data_path).name}"
+    train = None
+    if train_path is not None:
+        train = calibrated(read_logs(train_path, train_mapping or mapping, vehicle), veh)
+        info = {"source": f"{info['source']} (all of it scored; trained on {train_path})",
+                "train_source": str(train_path)}
+        log(f"[data] training data {train_path}: {len(train)} recordings, "
+            f"{sum(len(r) for r in train)} samples (all for training and validation); "
+            f"scored data {data_path or 'the simulated twin'}: all of it")
+    n = sum(len(r) for r in recs)
+    n_all = n + sum(len(r) for r in train or ())
+    scale = 1.0 if preset == "paper" else 0.1
+    est = sum(observer_traits(o).cost_s_per_sample for o in names) * n_all * 0.8 * scale
+    log(f"[data] {len(recs)} recordings, {n} samples; estimated run time "
+        f"{(est + 30) / 60:.0f} min on one core")
+    cfg = BenchmarkConfig(preset=preset, observers=names,
+                          protocol=ProtocolConfig(split=SplitConfig(seed=seed)),
+                          inputs=None if inputs is None else tuple(inputs))
+    res = run_benchmark(recs, veh, cfg, log=log, data_info=info, train=train)
+    paths = write_report(res, Path(out_dir or default_out))
+    return BenchmarkRun(res, paths, time.perf_counter() - t_start)

@@ -1,0 +1,105 @@
+"""What every command shares: reading logs, resolving the vehicle, the protocol settings."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, Literal
+
+from ..errors import ConfigError, VehicleError
+from ..evaluation.protocol import ProtocolConfig
+from ..evaluation.split import SplitConfig
+from ..observers import Observer, check_compatible, load_observer, observer_traits
+from ..signals.calibration import apply_steer_offset
+from ..signals.derived import MIN_SPEED_MPS
+from ..signals.recording import Recording, recorded_vehicle
+from ..signals.schema import OBSERVER_RATE_HZ
+from ..vehicle.presets import VehicleParams, get_vehicle
+
+Log = Callable[[str], None]
+
+
+def quiet(message: str) -> None:
+    """A ``log`` that drops the message."""
+
+
+def read_logs(path: str | Path, mapping: str | None, vehicle: str | None,
+              rate_hz: float | None = OBSERVER_RATE_HZ, interpolate_nan_s: float = 0.0, *,
+              calibrate: bool = True) -> list[Recording]:
+    """The recordings of a log or folder, resampled to ``rate_hz`` (None: the native rate).
+
+    With ``calibrate`` and a vehicle known (``vehicle``, else the one the logs name) that
+    carries a steering zero offset, ``steer_angle_rad`` is corrected by it
+    (:func:`~sideslip.signals.calibration.apply_steer_offset`)."""
+    from .. import io as sio
+
+    kw: dict[str, Any] = {"mapping": mapping, "vehicle": vehicle,
+                          "interpolate_nan_s": interpolate_nan_s}
+    recs = sio.read(path, **kw) if rate_hz is None else sio.load(path, rate_hz=rate_hz, **kw)
+    if calibrate:
+        try:
+            veh = vehicle_for(recs, vehicle)
+        except VehicleError:  # no single vehicle: nothing to calibrate with
+            return recs
+        recs = calibrated(recs, veh)
+    return recs
+
+
+def calibrated(recordings: Sequence[Recording], vehicle: VehicleParams) -> list[Recording]:
+    """``recordings`` with the steering zero offset of ``vehicle`` applied (once)."""
+    return [apply_steer_offset(r, vehicle) for r in recordings]
+
+
+def vehicle_for(recordings: Sequence[Recording], vehicle: str | None) -> VehicleParams:
+    """The vehicle named by ``vehicle`` (preset or TOML), else the one the logs name."""
+    if vehicle:
+        return get_vehicle(vehicle)
+    found = recorded_vehicle(recordings)  # by parameters; raises for mixed or unknown ones
+    if found is None:
+        raise VehicleError("the log does not say which vehicle it is: pass --vehicle PRESET or "
+                           "--vehicle FILE.toml")
+    return found
+
+
+def protocol_config(split_by: str = "blocks", block_s: float = 30.0, seed: int = 0,
+                    min_speed_mps: float = MIN_SPEED_MPS) -> ProtocolConfig:
+    """The evaluation protocol with a split by ``"blocks"`` of ``block_s`` or by ``"files"``."""
+    method: Literal["blocks", "files"] = "files" if split_by == "files" else "blocks"
+    return ProtocolConfig(split=SplitConfig(method=method, block_s=block_s, seed=seed),
+                          min_speed_mps=min_speed_mps)
+
+
+def check_inputs(observer_name: str, inputs: Sequence[str] | None) -> None:
+    """``--inputs`` is for learned observers only: ConfigError for another one."""
+    if inputs is not None and not observer_traits(observer_name).learned:
+        raise ConfigError(f"--inputs chooses the inputs of a learned observer; {observer_name} "
+                          "reads fixed channels: drop --inputs")
+
+
+def load_trained(model: str | Path, recordings: Sequence[Recording],
+                 vehicle: str | None) -> tuple[Observer, list[Recording]]:
+    """A trained artifact, checked against every recording (the vehicle strictly unless one
+    was named), and the recordings calibrated for its vehicle."""
+    obs = load_observer(model)
+    recs = calibrated(recordings, obs.vehicle)
+    for r in recs:
+        check_compatible(obs, r, vehicle_strict=vehicle is None)
+    return obs, recs
+
+
+def write_json(path: str | Path, document: dict[str, Any]) -> None:
+    """``document`` as indented JSON."""
+    Path(path).write_text(json.dumps(document, indent=2, default=float))
+
+
+def collecting_warnings(build: Callable[[], list[Recording]],
+                        log: Log, prefix: str) -> list[Recording]:
+    """``build()``, logging each warning it raised as ``{prefix}note: message``."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        recs = build()
+    for w in caught:
+        log(f"{prefix}note: {w.message}")
+    return recs

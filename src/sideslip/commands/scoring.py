@@ -1,0 +1,193 @@
+"""The observer commands: ``evaluate``, ``train``, ``estimate``, ``tune`` and ``export``."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..evaluation.protocol import EvaluationResult, ProtocolConfig
+from ..evaluation.selection import TuneResult
+from ..evaluation.split import SplitConfig
+from ..observers import Monitored, load_observer, make_observer, observer_config
+from ..signals.derived import MIN_SPEED_MPS
+from .common import (
+    Log,
+    check_inputs,
+    load_trained,
+    protocol_config,
+    quiet,
+    read_logs,
+    vehicle_for,
+    write_json,
+)
+
+
+# ---------------------------------------------------------------------------------- evaluate
+def evaluate(path: str | Path, *, observer_name: str | None = None, model: str | None = None,
+             vehicle: str | None = None, mapping: str | None = None, part: str = "test",
+             split_by: str = "blocks", block_s: float = 30.0, seed: int = 0,
+             min_speed_mps: float = MIN_SPEED_MPS, preset: str = "paper",
+             json_path: str | None = None, train_path: str | Path | None = None,
+             train_mapping: str | None = None, inputs: Sequence[str] | None = None,
+             log: Log = quiet) -> EvaluationResult:
+    """Score an observer on a log with the evaluation protocol: fitted on the train split
+    here, or a trained ``model`` on the test split it was trained with, or (``train_path``)
+    fitted on all of the logs at ``train_path`` (read with ``train_mapping``, default
+    ``mapping``) and scored on all of ``path``. ``part="all"`` fits nothing. Write the result
+    as JSON to ``json_path`` if given."""
+    from ..evaluation.protocol import run_protocol, run_transfer
+
+    if (observer_name is None) == (model is None):
+        raise ConfigError("give exactly one of --observer NAME or --model FILE")
+    if model is not None and (train_path is not None or inputs is not None):
+        raise ConfigError("--train and --inputs fit an observer: use them with --observer NAME, "
+                          "not with --model (a model is trained already)")
+    recs = read_logs(path, mapping, vehicle)
+    cfg = protocol_config(split_by, block_s, seed, min_speed_mps)
+    if model is not None:
+        obs, recs = load_trained(model, recs, vehicle)
+        trained_on = obs.training_info.get("data")
+        if part == "all" and trained_on and Path(trained_on).resolve() == Path(path).resolve():
+            raise ConfigError(f"{model} was trained on the train split of {path}: --split all "
+                              "would score its training samples; score its test split "
+                              "(--split test) or another log")
+        stored = obs.training_info.get("split")
+        if stored:  # the test split of the same protocol the model was trained with
+            cfg = ProtocolConfig(split=SplitConfig.from_dict(stored), min_speed_mps=min_speed_mps)
+        res = run_protocol(obs, recs, config=cfg, part=part, fit=False, data=str(path), log=log)
+    else:
+        assert observer_name is not None
+        check_inputs(observer_name, inputs)
+        train_recs = ([] if train_path is None else
+                      read_logs(train_path, train_mapping or mapping, vehicle))
+        veh = vehicle_for([*train_recs, *recs], vehicle)
+        obs = make_observer(observer_name, veh, **observer_config(observer_name, preset, inputs))
+        if part == "all" and train_path is None and obs.needs_fit:
+            raise ConfigError(f"--split all scores every sample, so nothing may be fitted on "
+                              f"them, and {observer_name} learns from data: score its test split "
+                              "(--split test) or fit it on other drives (--train DATA)")
+        if train_path is not None:
+            res = run_transfer(obs, train_recs, recs, config=cfg, data=str(path),
+                               train_data=str(train_path), log=log)
+        else:
+            res = run_protocol(obs, recs, config=cfg, part=part, fit=True, data=str(path),
+                               log=log)
+    if json_path:
+        write_json(json_path, res.to_dict())
+    return res
+
+
+# ---------------------------------------------------------------------------------- train
+@dataclass(frozen=True)
+class Trained:
+    """What ``sideslip train`` did."""
+
+    path: Path
+    fit_s: float
+    description: dict[str, Any]
+    #: The channels the observer reads.
+    inputs: tuple[str, ...] = ()
+
+
+def train(path: str | Path, *, observer_name: str, out_path: str | Path,
+          vehicle: str | None = None, mapping: str | None = None, preset: str = "paper",
+          split_by: str = "blocks", block_s: float = 30.0, seed: int = 0,
+          inputs: Sequence[str] | None = None, log: Log = quiet) -> Trained:
+    """Fit an observer on the train split of ``path`` and write a model artifact (with the
+    data, split and counts it was trained with). ``inputs``: the input channels of a learned
+    observer (None: its default)."""
+    from ..evaluation.split import split_recordings
+
+    check_inputs(observer_name, inputs)
+    recs = read_logs(path, mapping, vehicle)
+    cfg = protocol_config(split_by, block_s, seed)
+    sp = split_recordings(recs, cfg.split)
+    obs = make_observer(observer_name, vehicle_for(recs, vehicle),
+                        **observer_config(observer_name, preset, inputs))
+    counts = sp.counts()
+    log(f"training {observer_name} on {counts['train']} samples "
+        f"({counts['validation']} validation, {counts['test']} test held out)")
+    t0 = time.perf_counter()
+    obs.fit(sp.train, sp.validation)
+    fit_s = time.perf_counter() - t0
+    training = {"data": str(path), "split": cfg.split.to_dict(), "counts": counts,
+                "fit_s": fit_s, "preset": preset}
+    return Trained(obs.save(out_path, training=training), fit_s, obs.describe(),
+                   tuple(obs.input_channels()))
+
+
+# ---------------------------------------------------------------------------------- estimate
+@dataclass(frozen=True)
+class Estimated:
+    """What ``sideslip estimate`` wrote."""
+
+    path: Path
+    n_samples: int
+    n_recordings: int
+    n_flagged_invalid: int
+
+
+def estimate(path: str | Path, *, out_path: str | Path, model: str | None = None,
+             observer_name: str | None = None, vehicle: str | None = None,
+             mapping: str | None = None) -> Estimated:
+    """Run a trained ``model`` or a physics observer over a log (no reference needed) and
+    write β̂, σ and validity (monitored, as the evaluation scores them)."""
+    from ..io.estimates import write_estimates
+
+    if (observer_name is None) == (model is None):
+        raise ConfigError("give exactly one of --model FILE or --observer NAME")
+    recs = read_logs(path, mapping, vehicle)
+    if model is not None:
+        obs, recs = load_trained(model, recs, vehicle)
+    else:
+        assert observer_name is not None
+        obs = make_observer(observer_name, vehicle_for(recs, vehicle))
+        if obs.needs_fit:
+            raise ConfigError(f"{observer_name} must be trained first: sideslip train "
+                              f"--observer {observer_name} DATA --out MODEL, then --model MODEL")
+    monitored = Monitored(obs)
+    ests = [monitored.estimate(r) for r in recs]
+    p = write_estimates(recs, ests, out_path)
+    flagged = 0
+    for e in ests:
+        assert e.valid is not None
+        flagged += int(np.count_nonzero(~e.valid))
+    return Estimated(p, sum(len(e) for e in ests), len(recs), flagged)
+
+
+# ---------------------------------------------------------------------------------- tune
+def tune(path: str | Path, *, observer_name: str = "hybrid-mlp", grid_spec: str | None = None,
+         vehicle: str | None = None, mapping: str | None = None, preset: str = "paper",
+         backend: str = "sequential", storage: str | None = None,
+         study_name: str | None = None, n_trials: int | None = None, seed: int = 0,
+         json_path: str | None = None, log: Log = quiet) -> TuneResult:
+    """Grid search over layer sizes on the validation part of the training split of ``path``
+    (the test split is not used); write every trial as JSON to ``json_path`` if given."""
+    from ..evaluation.selection import grid_search, parse_grid
+    from ..evaluation.split import split_recordings
+
+    recs = read_logs(path, mapping, vehicle)
+    sp = split_recordings(recs, protocol_config(seed=seed).split)
+    res = grid_search(sp.train, sp.validation, parse_grid(grid_spec) if grid_spec else None,
+                      vehicle=vehicle_for(recs, vehicle), observer=observer_name,
+                      base_config={"preset": preset}, backend=backend, storage=storage,
+                      study_name=study_name, n_trials=n_trials, log=log)
+    if json_path:
+        write_json(json_path, res.to_dict())
+    return res
+
+
+# ---------------------------------------------------------------------------------- export
+def export(model: str | Path, out_path: str | Path, *, dtype: str = "float32",
+           validity: bool = True, sequence: bool = False, opset: int = 17) -> Path:
+    """Export a trained learned observer as an ONNX graph (raw SI measurements in)."""
+    from ..export import export_onnx
+
+    return export_onnx(load_observer(model), Path(out_path), dtype=dtype, validity=validity,
+                       sequence=sequence, opset=opset)
