@@ -38,12 +38,12 @@ def _concat(parts: list[Recording]) -> Recording:
                      parts[0].meta)
 
 
-def _train_recs() -> list[Recording]:
+def train_recs() -> list[Recording]:
     return [turning_recording(n=1200, seed=0, name="a"),
             turning_recording(n=800, seed=1, name="b", v_mps=11.0, period_s=6.0)]
 
 
-def _drive() -> Recording:
+def make_drive() -> Recording:
     """A drive partly inside the training envelope (13 m/s), partly outside (larger steering,
     faster) and partly below 3 m/s (the low-speed guard of β̇_kin, invalid samples)."""
     return _concat([turning_recording(n=600, seed=7, v_mps=13.0),
@@ -54,7 +54,7 @@ def _drive() -> Recording:
 def _fit(name: str, vehicle=VEHICLE, recs=None):
     torch.set_num_threads(1)
     obs = make_observer(name, vehicle, preset="quick", epochs=2, progress=False)
-    return obs.fit(recs or _train_recs())
+    return obs.fit(recs or train_recs())
 
 
 @pytest.fixture(scope="module")
@@ -71,16 +71,16 @@ def files(fitted, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def drive():
-    return _drive()
+    return make_drive()
 
 
-def _observed(obs, rec: Recording):
+def observed(obs, rec: Recording):
     """The observer's estimate as the package runs it: with the input monitor, validity and
     hold-last of :class:`Monitored`."""
     return Monitored(obs).estimate(rec)
 
 
-def _stream(stepper: OnnxStepper, rec: Recording) -> tuple[np.ndarray, np.ndarray]:
+def stream_file(stepper: OnnxStepper, rec: Recording) -> tuple[np.ndarray, np.ndarray]:
     stepper.reset()
     beta, valid = [], []
     for s in rec.samples():
@@ -92,10 +92,10 @@ def _stream(stepper: OnnxStepper, rec: Recording) -> tuple[np.ndarray, np.ndarra
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
 @pytest.mark.parametrize("name", LEARNED)
 def test_onnx_equals_the_observer_over_a_drive(fitted, files, drive, name, dtype):
-    est = _observed(fitted[name], drive)
+    est = observed(fitted[name], drive)
     # with the shared input monitor beside the graph, valid is the observer's exactly
     stepper = OnnxStepper(files[name, dtype], monitor=True)
-    beta_s, valid_s = _stream(stepper, drive)
+    beta_s, valid_s = stream_file(stepper, drive)
     beta_b, valid_b = stepper.run_batch(drive, with_valid=True)
     # the drive exercises both sides of the validity rule
     assert 0.2 < est.valid.mean() < 0.8
@@ -169,8 +169,8 @@ def test_gru_hidden_state_is_explicit_and_rows_are_independent_streams(files, dt
 
 def test_stepper_reset_restarts_the_drive(files, drive):
     st = OnnxStepper(files["hybrid-gru", "float32"])
-    first, valid = _stream(st, drive.slice(0, 100))
-    again, _ = _stream(st, drive.slice(0, 100))
+    first, valid = stream_file(st, drive.slice(0, 100))
+    again, _ = stream_file(st, drive.slice(0, 100))
     np.testing.assert_array_equal(first, again)
     # the GRU warm-up (25 steps = 0.5 s) is invalid after every reset
     assert not valid[:st.warmup_steps].any() and valid[st.warmup_steps:].any()
@@ -181,7 +181,9 @@ def test_gru_speed_uses_the_non_driven_wheels(tmp_path, axle):
     """β̇_kin divides by the in-car speed and the validity tests it: rear-driven cars use the
     front wheels, all-wheel drive the mean of four; with unequal wheel speeds a wrong choice
     would show."""
-    vehicle = dataclasses.replace(get_vehicle(VEHICLE), driven_axle=axle)
+    # a car of its own name: the preset's parameters with another driven axle
+    vehicle = dataclasses.replace(get_vehicle(VEHICLE), driven_axle=axle,
+                                  name=f"{VEHICLE}-{axle}-driven")
     rng = np.random.default_rng(0)
 
     def skew(rec):
@@ -189,14 +191,14 @@ def test_gru_speed_uses_the_non_driven_wheels(tmp_path, axle):
         for i, w in enumerate(("fl", "fr", "rl", "rr")):
             ch[f"wheel_speed_{w}_mps"] = ch[f"wheel_speed_{w}_mps"] * (1 + 0.03 * i) \
                 + 0.05 * rng.standard_normal(len(rec))
-        return Recording(rec.t_s, ch, rec.meta)
+        return Recording(rec.t_s, ch, rec.meta.replace(vehicle=vehicle.name))
 
-    rec = skew(_drive())
+    rec = skew(make_drive())
     for name in ("hybrid-gru", "hybrid-mlp"):
-        obs = _fit(name, vehicle, [skew(r) for r in _train_recs()])
+        obs = _fit(name, vehicle, [skew(r) for r in train_recs()])
         path = export_onnx(obs, tmp_path / f"{name}.onnx", dtype="float64")
         beta, valid = OnnxStepper(path).run_batch(rec, with_valid=True)
-        est = _observed(obs, rec)
+        est = observed(obs, rec)
         assert np.max(np.abs(beta - est.beta_rad)) < 1e-12
         np.testing.assert_array_equal(valid, est.valid)
         if name == "hybrid-gru":
@@ -211,7 +213,7 @@ def test_other_opsets_give_the_same_graph_function(fitted, drive, tmp_path, opse
         p = export_onnx(fitted[name], tmp_path / f"{name}.onnx", dtype="float64", opset=opset)
         assert onnx.load(str(p)).opset_import[0].version == opset
         beta, valid = OnnxStepper(p).run_batch(drive, with_valid=True)
-        est = _observed(fitted[name], drive)
+        est = observed(fitted[name], drive)
         assert np.max(np.abs(beta - est.beta_rad)) < 1e-12
         np.testing.assert_array_equal(valid, est.valid)
 
@@ -224,11 +226,11 @@ def test_non_finite_input_holds_the_last_estimate(fitted, files):
     ax[[40, 41, 60]] = [np.nan, np.inf, np.nan]
     bad = rec.with_channels(ax_mps2=ax)
     for name in ("hybrid-mlp", "hybrid-gru"):
-        est = _observed(fitted[name], bad)
+        est = observed(fitted[name], bad)
         for dtype in ("float32", "float64"):
             st = OnnxStepper(files[name, dtype])
             beta, valid = st.run_batch(bad, with_valid=True)
-            beta_s, valid_s = _stream(st, bad)
+            beta_s, valid_s = stream_file(st, bad)
             for b, v in ((beta, valid), (beta_s, valid_s)):
                 assert not v[[40, 41, 60]].any()
                 assert b[40] == b[41] == b[39] and b[60] == b[59]
@@ -264,14 +266,14 @@ def test_with_the_input_monitor_valid_equals_the_observer(fitted, files, drive):
     r[100:300] = r[100]
     rec = drive.with_channels(yaw_rate_radps=r)
     for name in ("hybrid-mlp", "hybrid-gru"):
-        est = _observed(fitted[name], rec)
+        est = observed(fitted[name], rec)
         plain = OnnxStepper(files[name, "float32"]).run_batch(rec, with_valid=True)[1]
         st = OnnxStepper(files[name, "float32"], monitor=True)
         assert st.monitor_bits == fitted[name].monitor_bits != 0
         beta, valid = st.run_batch(rec, with_valid=True)
         assert np.max(np.abs(beta - est.beta_rad)) < TOL_RAD
         np.testing.assert_array_equal(valid, est.valid)
-        np.testing.assert_array_equal(_stream(st, rec)[1], est.valid)
+        np.testing.assert_array_equal(stream_file(st, rec)[1], est.valid)
         # the monitor is what makes the difference
         assert (plain & ~valid).sum() > 20
 
@@ -315,7 +317,7 @@ def test_export_without_validity_has_beta_only(fitted, tmp_path, drive):
     p = export_onnx(fitted["hybrid-mlp"], tmp_path / "m.onnx", validity=False)
     assert [o.name for o in onnx.load(str(p)).graph.output] == ["beta_rad"]
     st = OnnxStepper(p)
-    est = _observed(fitted["hybrid-mlp"], drive)
+    est = observed(fitted["hybrid-mlp"], drive)
     assert np.max(np.abs(st.run_batch(drive) - est.beta_rad)) < TOL_RAD
     assert read_metadata(p)["validity"] is None
 
@@ -377,7 +379,7 @@ def test_parity_on_the_race_log(tmp_path):
     for name in ("hybrid-mlp", "hybrid-gru"):
         obs = make_observer(name, "revs-250lm", preset="quick", epochs=1, progress=False)
         obs.fit(split.train[:8] if name == "hybrid-gru" else split.train)
-        est = _observed(obs, rec)
+        est = observed(obs, rec)
         st = OnnxStepper(export_onnx(obs, tmp_path / f"{name}.onnx"), monitor=True)
         beta, valid = st.run_batch(rec, with_valid=True)
         assert "speed_mps" in st.channels
@@ -385,7 +387,7 @@ def test_parity_on_the_race_log(tmp_path):
         assert np.mean(valid != est.valid) < 1e-3, name
         # streaming over the first 20 s equals the batch run
         head = rec.slice(0, 1000)
-        np.testing.assert_allclose(_stream(st, head)[0], beta[:1000], rtol=0, atol=1e-7)
+        np.testing.assert_allclose(stream_file(st, head)[0], beta[:1000], rtol=0, atol=1e-7)
 
 
 def test_gru_sequence_graph_equals_the_cell(fitted, files, drive, tmp_path):
@@ -394,18 +396,18 @@ def test_gru_sequence_graph_equals_the_cell(fitted, files, drive, tmp_path):
     obs = fitted["hybrid-gru"]
     seq = OnnxStepper(export_onnx(obs, tmp_path / "seq.onnx", sequence=True))
     assert read_metadata(seq.path)["graph"] == "gru-sequence"
-    est = _observed(obs, drive)
+    est = observed(obs, drive)
     beta, valid = seq.run_batch(drive, with_valid=True, chunk_rows=128)
     assert np.max(np.abs(beta - est.beta_rad)) < TOL_RAD
     np.testing.assert_array_equal(valid, est.valid)
     # its single-row steps are cell steps
-    np.testing.assert_allclose(_stream(seq, drive.slice(0, 50))[0], beta[:50], atol=1e-7)
+    np.testing.assert_allclose(stream_file(seq, drive.slice(0, 50))[0], beta[:50], atol=1e-7)
     # a non-finite sample: the sequence graph is stepped row by row, holding over it
     ax = drive["ax_mps2"].copy()
     ax[500] = np.nan
     bad = drive.with_channels(ax_mps2=ax)
     beta, valid = seq.run_batch(bad, with_valid=True)
-    est = _observed(obs, bad)
+    est = observed(obs, bad)
     assert beta[500] == beta[499] and not valid[500]
     assert np.max(np.abs(beta - est.beta_rad)) < TOL_RAD
     np.testing.assert_array_equal(valid, est.valid)
@@ -421,7 +423,7 @@ def test_export_of_a_saved_artifact(fitted, tmp_path, drive):
         art = fitted[name].save(tmp_path / f"{name}.safetensors")
         path = export_onnx(load_observer(art), tmp_path / f"{name}.onnx", dtype="float64")
         beta = OnnxStepper(path).run_batch(drive)
-        assert np.max(np.abs(beta - _observed(fitted[name], drive).beta_rad)) < 1e-12
+        assert np.max(np.abs(beta - observed(fitted[name], drive).beta_rad)) < 1e-12
 
 
 #: Run in a fresh interpreter: torch, numba and scipy cannot be imported there.

@@ -6,6 +6,7 @@ As a **single-step cell**, row i of the batch an independent stream with its own
     graph    v      = measurements @ speed_weights                  (in-car speed, signed)
              β̇_kin = (a_y cos β_kin − a_x sin β_kin) / max(|v|, v_rate) − ψ̇
                                                         (small_angle: a_y − a_x β_kin)
+                      (without a_x among the channels: its term dropped, as the observer)
              f_s    = nan_to_num(([measurements, β̇_kin] − mean) / std)
              g      = gates(f_s);  h' = GRU(g, h)           (PyTorch gate order r, z, n)
              β̂     = head(h') · std_β + mean_β
@@ -84,17 +85,24 @@ def gru_cell(g: GraphBuilder, x: str, net: GRUNet, sequence: bool) -> tuple[str,
 
 def _rate(g: GraphBuilder, desc: LearnedExport, v: str) -> str:
     """β̇_kin (N, 1), rad/s, with β = β_kin(δ) and the speed ``v`` floored at the rate's
-    minimum speed."""
+    minimum speed; without ``ax_mps2`` among the channels the a_x term is left out
+    (:func:`~sideslip.observers.learned.features.kinematic_sideslip_rate`)."""
+    needed = ("ay_mps2", "yaw_rate_radps", "steer_angle_rad")
+    lacking = [c for c in needed if c not in desc.channels]
+    if lacking:
+        raise ConfigError(f"{desc.observer}: β̇_kin needs {', '.join(lacking)} among the "
+                          f"channels {', '.join(desc.channels)}")
+    with_ax = "ax_mps2" in desc.channels
     col = {c: g.column(MEASUREMENTS, desc.channels.index(c))
-           for c in ("ax_mps2", "ay_mps2", "yaw_rate_radps", "steer_angle_rad")}
+           for c in (*(("ax_mps2",) if with_ax else ()), *needed)}
     bk = beta_kin(g, col["steer_angle_rad"], desc)
     v_rate = g.op("Max", g.op("Abs", v),
                   g.const("rate.min_speed_mps", float(desc.rate["min_speed_mps"])))
-    if desc.rate["small_angle"]:
-        lateral = g.op("Sub", col["ay_mps2"], g.op("Mul", col["ax_mps2"], bk))
-    else:
-        lateral = g.op("Sub", g.op("Mul", col["ay_mps2"], g.op("Cos", bk)),
-                       g.op("Mul", col["ax_mps2"], g.op("Sin", bk)))
+    small = desc.rate["small_angle"]
+    lateral = col["ay_mps2"] if small else g.op("Mul", col["ay_mps2"], g.op("Cos", bk))
+    if with_ax:
+        lateral = g.op("Sub", lateral, g.op("Mul", col["ax_mps2"],
+                                            bk if small else g.op("Sin", bk)))
     return g.op("Sub", g.op("Div", lateral, v_rate), col["yaw_rate_radps"],
                 name="beta_dot_kin_radps")
 

@@ -8,6 +8,7 @@ training targets and for evaluation.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -87,16 +88,82 @@ def channel(name: str) -> Channel:
         ) from None
 
 
-def input_channels(available: tuple[str, ...] | list[str] | set[str]) -> tuple[str, ...]:
-    """The paper's input vector for a log: wheel speeds if all four exist, else ``speed_mps``."""
+#: What every learned observer's inputs must hold: the steering angle (β_kin) and a speed.
+SPEED_SOURCES = "the four wheel speeds (" + ", ".join(WHEEL_SPEEDS) + ") or speed_mps"
+
+
+def speed_inputs(available: Iterable[str]) -> tuple[str, ...]:
+    """The speed channels of ``available`` an observer reads: the four wheel speeds where all
+    four are there, else ``speed_mps``, else ()."""
+    avail = set(available)
+    if avail.issuperset(WHEEL_SPEEDS):
+        return WHEEL_SPEEDS
+    return ("speed_mps",) if "speed_mps" in avail else ()
+
+
+def input_channels(available: Iterable[str]) -> tuple[str, ...]:
+    """The learned observers' automatic input vector for a log that has ``available``.
+
+    The paper's measurement vector (:data:`PAPER_INPUTS`; with ``speed_mps`` instead of the
+    wheel speeds where a log lacks one of them, :data:`PAPER_INPUTS_SPEED`) where the log has
+    it; else that vector restricted to the channels the log has (a log without ``ax_mps2``:
+    ay, yaw rate, speed, δ). It always holds ``steer_angle_rad`` and a speed
+    (:func:`speed_inputs`); a log without them raises
+    :class:`~sideslip.errors.ChannelMissingError`. Wheel speeds count as a set of four: with
+    fewer, ``speed_mps`` is the speed and the single wheels are not inputs.
+    """
     from ..errors import ChannelMissingError
 
     avail = set(available)
     for candidate in (PAPER_INPUTS, PAPER_INPUTS_SPEED):
         if avail.issuperset(candidate):
             return candidate
-    missing = sorted(set(PAPER_INPUTS_SPEED) - avail)
-    raise ChannelMissingError(
-        f"the observer inputs need {', '.join(PAPER_INPUTS)} (or speed_mps instead of the four "
-        f"wheel speeds); missing: {', '.join(missing)}"
-    )
+    speed = speed_inputs(avail)
+    if "steer_angle_rad" not in avail or not speed:
+        missing = [*(() if "steer_angle_rad" in avail else ("steer_angle_rad",)),
+                   *(() if speed else ("a speed: " + SPEED_SOURCES,))]
+        raise ChannelMissingError(
+            f"the observer inputs need steer_angle_rad and {SPEED_SOURCES} (the paper's set "
+            f"is {', '.join(PAPER_INPUTS)}); missing: {'; '.join(missing)}; present: "
+            f"{', '.join(sorted(avail & set(IN_CAR))) or 'no in-car channel'}")
+    return tuple(c for c in ("ax_mps2", "ay_mps2", "yaw_rate_radps", *speed, "steer_angle_rad")
+                 if c in avail)
+
+
+def check_inputs(names: object, required: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """An explicit input list, validated: distinct in-car channels of the schema that hold
+    ``steer_angle_rad``, a speed (:func:`speed_inputs`) and every channel of ``required``;
+    returned as a tuple in the given order. Raises :class:`~sideslip.errors.ConfigError`
+    naming what is wrong."""
+    from ..errors import ConfigError
+
+    if isinstance(names, str) or not isinstance(names, list | tuple):
+        raise ConfigError(f"inputs must be a list of channel names (e.g. ['ay_mps2', "
+                          f"'yaw_rate_radps', 'speed_mps', 'steer_angle_rad']), got {names!r}")
+    chosen = tuple(names)
+    problems = []
+    for n in chosen:
+        if not isinstance(n, str):
+            problems.append(f"{n!r} is not a channel name")
+        elif n not in CHANNELS:
+            import difflib
+
+            close = difflib.get_close_matches(n, IN_CAR, n=2)
+            problems.append(f"{n!r} is not a channel of the schema"
+                            + (f" (did you mean {' or '.join(close)}?)" if close else ""))
+        elif CHANNELS[n].kind != "in_car":
+            problems.append(f"{n!r} is a {CHANNELS[n].kind} channel, not an in-car measurement "
+                            "(observers may not read it)")
+    dup = sorted({n for n in chosen if chosen.count(n) > 1}, key=str)
+    if dup:
+        problems.append(f"{', '.join(map(str, dup))} given more than once")
+    have = {n for n in chosen if isinstance(n, str)}
+    lacking = [c for c in dict.fromkeys(("steer_angle_rad", *required)) if c not in have]
+    if lacking:
+        problems.append(f"{', '.join(lacking)} missing")
+    if not speed_inputs(have):
+        problems.append(f"no speed: needs {SPEED_SOURCES}")
+    if problems:
+        raise ConfigError(f"inputs {list(chosen)}: {'; '.join(problems)}. In-car channels: "
+                          f"{', '.join(IN_CAR)}")
+    return chosen

@@ -1,9 +1,18 @@
-"""What the learned observers share: channels, compatibility checks, statistics, validity.
+"""What the learned observers share: inputs, compatibility checks, statistics, validity.
 
-A learned observer is bound to the input channel set it was trained on (the paper's eight
-measurements, or five with ``speed_mps`` where a log has no wheel speeds) and to its vehicle
-(β_kin uses its lf, lr). Using it on anything else raises :class:`~sideslip.errors.ArtifactError`
-with both channel lists, rather than silently feeding a wrong input vector.
+**Inputs.** The configuration key ``inputs`` chooses the measurement channels a learned
+observer reads. ``None`` (default): automatic, by
+:func:`~sideslip.signals.schema.input_channels` over the channels every training log has —
+the paper's eight measurements (or five with ``speed_mps`` where the logs have no wheel
+speeds) where the logs have them, else the paper's vector restricted to what they have (e.g.
+without ``ax_mps2``). A list: exactly those channels, in that order
+(:func:`~sideslip.signals.schema.check_inputs`: in-car channels with ``steer_angle_rad`` and a
+speed). The speed the observer uses (validity, β̇_kin) is read from its inputs only.
+
+A fitted observer is bound to its inputs (stored in artifacts) and to its vehicle (β_kin uses
+its lf, lr): a log that lacks one of its inputs, or comes from another vehicle, raises
+:class:`~sideslip.errors.ArtifactError` naming the missing channels, rather than silently
+feeding a wrong input vector; further channels of a log are ignored.
 """
 
 from __future__ import annotations
@@ -16,33 +25,60 @@ import torch
 from numpy.typing import NDArray
 
 from ...errors import ArtifactError, ChannelMissingError, ConfigError
-from ...signals.derived import MIN_SPEED_MPS, sample_speed_getter, speed_weights, vehicle_speed
+from ...signals.derived import MIN_SPEED_MPS, speed_weights
 from ...signals.recording import Recording
+from ...signals.schema import IN_CAR, PAPER_INPUTS, PAPER_INPUTS_SPEED, check_inputs
 from ...signals.schema import input_channels as schema_input_channels
 from ...training.config import TRAIN_FIELDS, TrainConfig, drop_retired, resolve
 from ...vehicle.presets import VehicleParams
-from ..base import Observer, check_compatible
-from .features import Standardizer, training_mask
+from ..base import SPEED_NEED, Observer, check_compatible
+from .features import Standardizer, input_speed, input_speed_getter, training_mask
 from .spec import DenseChain, ExtraFeature, GRUNet, LearnedExport
 
 
-def channel_set(names: Iterable[str]) -> tuple[str, ...]:
-    """The paper's input vector available in ``names`` (schema rule: wheel speeds, else speed)."""
-    return schema_input_channels(tuple(names))
+def training_inputs(recordings: Sequence[Recording],
+                    inputs: tuple[str, ...] | None = None) -> tuple[tuple[str, ...], str]:
+    """The input channels to train on and a sentence saying how they were chosen.
 
-
-def common_channels(recordings: Sequence[Recording]) -> tuple[str, ...]:
-    """The one input channel set of all ``recordings``; raises if they differ."""
+    ``inputs`` given: those, which every recording must have (else
+    :class:`~sideslip.errors.ChannelMissingError` naming recording and channels). None: the
+    automatic rule (:func:`~sideslip.signals.schema.input_channels`) over the in-car channels
+    all ``recordings`` have."""
     if not recordings:
         raise ConfigError("no training recordings")
-    sets = {r.meta.name: channel_set(r.names) for r in recordings}
-    distinct = set(sets.values())
-    if len(distinct) > 1:
+    if inputs is not None:
+        lacking = {r.meta.name: [c for c in inputs if c not in r] for r in recordings}
+        lacking = {n: m for n, m in lacking.items() if m}
+        if lacking:
+            detail = "; ".join(f"{n} lacks {', '.join(m)}" for n, m in list(lacking.items())[:6])
+            raise ChannelMissingError(f"training recordings lack configured inputs: {detail} "
+                                      f"(inputs {', '.join(inputs)}); choose inputs that "
+                                      "every training log has, or inputs=None (automatic)")
+        return inputs, "explicit (configuration key inputs)"
+    common = [c for c in IN_CAR if all(c in r for r in recordings)]
+    try:
+        chosen = schema_input_channels(common)
+    except ChannelMissingError:
+        sets = {}
+        for r in recordings:
+            try:
+                sets[r.meta.name] = schema_input_channels(r.names)
+            except ChannelMissingError as e:
+                raise ChannelMissingError(f"{r.meta.name}: cannot train on it: {e}") from None
         detail = "; ".join(f"{n}: {', '.join(c)}" for n, c in list(sets.items())[:6])
         raise ConfigError("training recordings have different input channel sets (some with "
-                          f"wheel speeds, some with speed_mps only): {detail}. Train one model "
-                          "per channel set.")
-    return next(iter(distinct))
+                          "wheel speeds, some with speed_mps only) and no speed in common: "
+                          f"{detail}. Train one model per channel set, or give inputs "
+                          "explicitly.") from None
+    if chosen in (PAPER_INPUTS, PAPER_INPUTS_SPEED):
+        return chosen, "automatic: the paper's measurement vector"
+    absent = [c for c in PAPER_INPUTS if c not in chosen and not
+              (c.startswith("wheel_speed") and "speed_mps" in chosen)]
+    where = [r.meta.name for r in recordings if any(c not in r for c in absent)]
+    return chosen, (f"automatic: the paper's measurement vector without {', '.join(absent)} "
+                    + ("(not in the training logs)" if len(where) == len(recordings) else
+                       f"(missing in {len(where)} of {len(recordings)} training recordings: "
+                       f"{', '.join(where[:3])}{' …' if len(where) > 3 else ''})"))
 
 
 def state_arrays(model: torch.nn.Module, prefix: str = "net.") -> dict[str, NDArray[Any]]:
@@ -74,6 +110,9 @@ class LearnedObserver(Observer, Generic[ModelT]):
     """Base of the hybrid MLP and GRU observers (configuration, channels, validity)."""
 
     needs_fit = True
+    #: The least set of inputs (the ``inputs`` configuration chooses more).
+    required_channels: ClassVar[tuple[tuple[tuple[str, ...], ...], ...]] = (
+        (("steer_angle_rad",),), SPEED_NEED)
     #: Training presets of this observer family.
     presets: ClassVar[dict[str, TrainConfig]] = {}
     #: Architecture/feature keyword arguments and their defaults (besides training fields).
@@ -81,13 +120,17 @@ class LearnedObserver(Observer, Generic[ModelT]):
     #: Name of the model-derived input appended to the measurements (in messages).
     extra_feature: ClassVar[str] = "β_kin"
 
-    def __init__(self, vehicle: VehicleParams, *, preset: str = "paper", **config: Any) -> None:
+    def __init__(self, vehicle: VehicleParams, *, preset: str = "paper",
+                 inputs: Sequence[str] | None = None, **config: Any) -> None:
         super().__init__(vehicle)
         config = drop_retired(config)
         unknown = sorted(set(config) - TRAIN_FIELDS - set(self.model_defaults))
         if unknown:
             raise ConfigError(f"{self.name}: unknown configuration {unknown}; known: "
-                              f"{sorted(TRAIN_FIELDS | set(self.model_defaults))}")
+                              f"{sorted(TRAIN_FIELDS | set(self.model_defaults) | {'inputs'})}")
+        #: The configured input channels (None: chosen from the training logs at fit).
+        self.inputs: tuple[str, ...] | None = (
+            None if inputs is None else self._checked_inputs(inputs))
         self.preset = preset
         self.train_config = resolve(self.presets, preset, config)
         self.options: dict[str, Any] = {**self.model_defaults,
@@ -102,19 +145,45 @@ class LearnedObserver(Observer, Generic[ModelT]):
         self._speed_get: Callable[[Mapping[str, float]], float] | None = None
 
     # ------------------------------------------------------------ configuration
+    @classmethod
+    def _required_single(cls) -> tuple[str, ...]:
+        """The channels of :attr:`required_channels` that have no alternative."""
+        return tuple(alt[0] for need in cls.required_channels if len(need) == 1
+                     for alt in need if len(alt) == 1)
+
+    @classmethod
+    def _checked_inputs(cls, inputs: object) -> tuple[str, ...]:
+        """An explicit ``inputs`` list validated for this observer (ConfigError naming what is
+        wrong): in-car channels with δ, a speed and the single channels it requires."""
+        try:
+            return check_inputs(inputs, required=cls._required_single())
+        except ConfigError as e:
+            raise ConfigError(f"{cls.name}: {e}") from None
+
     def get_config(self) -> dict[str, Any]:
         opts = {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.options.items()}
-        return {"preset": self.preset, **opts, **self.train_config.to_dict()}
+        # inputs only where configured: None is the default, and configurations (artifacts)
+        # written before the key existed stay as they were
+        chosen = {} if self.inputs is None else {"inputs": list(self.inputs)}
+        return {"preset": self.preset, **chosen, **opts, **self.train_config.to_dict()}
 
     def input_channels(self) -> tuple[str, ...]:
-        return self._channels
+        """The measurement channels the network reads, in its column order: after fit (or
+        load) those it was trained on; before, the configured ``inputs`` (() if automatic)."""
+        return self._channels or (self.inputs or ())
 
     @property
     def min_speed_mps(self) -> float:
         return float(self.options.get("min_speed_mps", MIN_SPEED_MPS))
 
     def describe(self) -> dict[str, Any]:
-        return {"channels": list(self._channels), "config": self.get_config(),
+        """Configuration and what was fitted; ``channels`` are the inputs it uses and
+        ``inputs_chosen`` says how they were chosen."""
+        how = self._info.get("inputs_chosen") or (
+            "explicit (configuration key inputs)" if self.inputs is not None else
+            "automatic" if not self._fitted else "as stored in the artifact")
+        return {"channels": list(self._channels), "inputs_chosen": how,
+                "config": self.get_config(),
                 **{k: v for k, v in self._info.items() if k != "history"},
                 "best_epoch": self._info.get("history", {}).get("best_epoch")}
 
@@ -148,21 +217,17 @@ class LearnedObserver(Observer, Generic[ModelT]):
             **self._export_extras())
 
     # ------------------------------------------------------------ compatibility
+    def _missing_message(self, where: str, missing: Sequence[str], present: Iterable[str]) -> str:
+        return (f"{where}: {self.name} was trained on channels {', '.join(self._channels)}; "
+                f"this log lacks {', '.join(missing)} (present: "
+                f"{', '.join(c for c in present if c != 't_s')}); map the missing channel(s) "
+                "or retrain with inputs this log has")
+
     def _check_recording(self, rec: Recording) -> None:
         self._check_fitted()
-        trained = ", ".join(self._channels)
         missing = [c for c in self._channels if c not in rec]
         if missing:
-            raise ArtifactError(
-                f"{rec.meta.name}: {self.name} was trained on channels {trained}; this "
-                f"recording lacks {', '.join(missing)} (present: {', '.join(rec.names)}); "
-                "retrain on data with the same channels")
-        have = channel_set(rec.names)
-        if have != self._channels:
-            raise ArtifactError(
-                f"{rec.meta.name}: {self.name} was trained on channels {trained} but this "
-                f"recording's input set is {', '.join(have)}; retrain on data with the same "
-                "channels")
+            raise ArtifactError(self._missing_message(rec.meta.name, missing, rec.names))
         check_compatible(self, rec)
 
     def _check_sample(self, sample: Mapping[str, float]) -> None:
@@ -170,16 +235,15 @@ class LearnedObserver(Observer, Generic[ModelT]):
             return
         self._check_fitted()
         missing = [c for c in self._channels if c not in sample]
-        try:
-            have = channel_set(sample.keys())
-        except ChannelMissingError:
-            have = ()
-        if missing or have != self._channels:
-            raise ArtifactError(f"sample at t={sample.get('t_s', float('nan')):.3f} s: "
-                                f"{self.name} was trained on channels "
-                                f"{', '.join(self._channels)}; the sample has "
-                                f"{', '.join(k for k in sample if k != 't_s')}")
+        if missing:
+            raise ArtifactError(self._missing_message(
+                f"sample at t={sample.get('t_s', float('nan')):.3f} s", missing, sample))
         self._checked_stream = True
+
+    def _usable(self, recordings: Sequence[Recording] | None) -> list[Recording]:
+        """The ``recordings`` that hold every input (validation logs without one are left
+        out)."""
+        return [r for r in recordings or () if all(c in r for c in self._channels)]
 
     def _features(self, rec: Recording) -> NDArray[np.float64]:
         raise NotImplementedError
@@ -202,7 +266,15 @@ class LearnedObserver(Observer, Generic[ModelT]):
                                                                    NDArray[np.float64]]:
         """Fix the channel set, collect the training samples and fit the input (and, with
         ``standardize_target``, target) standardisation on them; returns (features, β_ref)."""
-        self._channels = common_channels(train)
+        self._channels, how = training_inputs(train, self.inputs)
+        lacking = [c for c in self._required_single() if c not in self._channels]
+        if lacking:
+            raise ChannelMissingError(
+                f"{self.name}: the training logs lack {', '.join(lacking)}, which its "
+                f"{self.extra_feature} input needs (inputs found: {', '.join(self._channels)});"
+                " map the channel or train another observer (hybrid-mlp needs only "
+                "steer_angle_rad and a speed)")
+        self._info = {"inputs_chosen": how}
         x, y = self._training_samples(train)
         if x.shape[0] < 2:
             raise ConfigError(f"{self.name}: only {x.shape[0]} usable training samples (speed "
@@ -227,11 +299,11 @@ class LearnedObserver(Observer, Generic[ModelT]):
                 & np.isfinite(beta))
 
     def _speed(self, rec: Recording) -> NDArray[np.float64]:
-        return vehicle_speed(rec, self.vehicle)
+        return input_speed(rec, self._channels, self.vehicle)
 
     def _sample_speed(self, sample: Mapping[str, float]) -> float:
         if self._speed_get is None:
-            self._speed_get = sample_speed_getter(sample, self.vehicle)
+            self._speed_get = input_speed_getter(self._channels, self.vehicle)
         return self._speed_get(sample)
 
     # ------------------------------------------------------------ persistence

@@ -5,8 +5,12 @@ Everything a network sees is computed here, in one place, for training and infer
 
 * :func:`kinematic_input` — β_kin(k) from :func:`sideslip.observers.kinematic.kinematic_sideslip`
   (paper eq. 1, the one implementation).
+* :func:`input_speed`, :func:`input_speed_getter` — the in-car speed a learned observer
+  reads: from its own input channels (the four wheel speeds where they are inputs, else
+  ``speed_mps``), whatever else a log holds.
 * :func:`kinematic_sideslip_rate` — β̇_kin, the side-slip rate of the kinematic single-track
-  model fed to the hybrid GRU (Graber et al. 2019).
+  model fed to the hybrid GRU (Graber et al. 2019); without ``ax_mps2`` among the inputs its
+  a_x term is dropped.
 * :class:`Standardizer` — per-column mean / standard deviation, computed on the *training*
   split only (never on validation or test data), stored in model artifacts.
 * :func:`training_mask` — which samples are trained on: a usable reference (finite, reference
@@ -15,15 +19,22 @@ Everything a network sees is computed here, in one place, for training and infer
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import ConfigError
-from ...signals.derived import MIN_SPEED_MPS, sample_speed, usable_reference, vehicle_speed
+from ...signals.derived import (
+    MIN_SPEED_MPS,
+    sample_speed,
+    sample_speed_getter,
+    usable_reference,
+    vehicle_speed,
+)
 from ...signals.recording import Recording
+from ...signals.schema import WHEEL_SPEEDS, speed_inputs
 from ...vehicle.presets import VehicleParams
 from ..kinematic import kinematic_sideslip_for
 
@@ -39,7 +50,25 @@ def kinematic_input(rec: Recording, vehicle: VehicleParams) -> FloatArray:
     return kinematic_sideslip_for(vehicle, rec["steer_angle_rad"])
 
 
-def kinematic_sideslip_rate(ax_mps2: FloatArray | float, ay_mps2: FloatArray | float,
+def input_speed(rec: Recording, channels: Sequence[str],
+                vehicle: VehicleParams) -> FloatArray:
+    """In-car speed, m/s, read from the input ``channels`` only: the vehicle's speed wheels
+    (:func:`~sideslip.signals.derived.vehicle_speed`) where the four wheel speeds are inputs,
+    else ``speed_mps`` (:func:`~sideslip.signals.schema.speed_inputs`; the
+    ``speed_weights`` of the export description weight the same channels)."""
+    if speed_inputs(channels) == WHEEL_SPEEDS:
+        return vehicle_speed(rec, vehicle)
+    return np.asarray(rec["speed_mps"])
+
+
+def input_speed_getter(channels: Sequence[str],
+                       vehicle: VehicleParams) -> Callable[[Mapping[str, float]], float]:
+    """:func:`input_speed` for one streaming sample: a fast ``f(sample) -> speed`` (the same
+    arithmetic, so the same bits)."""
+    return sample_speed_getter(dict.fromkeys(channels, 0.0), vehicle)
+
+
+def kinematic_sideslip_rate(ax_mps2: FloatArray | float | None, ay_mps2: FloatArray | float,
                             yaw_rate_radps: FloatArray | float, speed_mps: FloatArray | float,
                             beta_rad: FloatArray | float, *,
                             min_speed_mps: float = RATE_MIN_SPEED_MPS,
@@ -53,34 +82,55 @@ def kinematic_sideslip_rate(ax_mps2: FloatArray | float, ay_mps2: FloatArray | f
     The formula divides by v: below ``min_speed_mps`` the speed is replaced by
     ``min_speed_mps`` (bounded input at standstill; such samples are neither trained on nor
     scored).
+
+    ``ax_mps2=None`` (an observer without a_x among its inputs) drops the a_x term:
+    β̇ ≈ a_y cos β / v − ψ̇ (``small_angle``: a_y / v − ψ̇). The term left out is
+    a_x sin β / v, i.e. |a_x / a_y|·|tan β| of the a_y term: zero at constant speed, and with
+    β = β_kin (a few hundredths of a radian in road driving) a few per cent of it where braking
+    or accelerating as hard as cornering (|a_x| ≈ |a_y|). It is a function of the
+    measurements the network does not see, so the network cannot learn it back; it adds input
+    noise of that size.
     """
     v = np.maximum(np.abs(np.asarray(speed_mps, dtype=np.float64)), min_speed_mps)
     b = np.asarray(beta_rad, dtype=np.float64)
-    ax = np.asarray(ax_mps2, dtype=np.float64)
     ay = np.asarray(ay_mps2, dtype=np.float64)
-    if small_angle:
-        lateral = ay - ax * b
+    if ax_mps2 is None:
+        lateral = ay if small_angle else ay * np.cos(b)
     else:
-        lateral = ay * np.cos(b) - ax * np.sin(b)
+        ax = np.asarray(ax_mps2, dtype=np.float64)
+        lateral = ay - ax * b if small_angle else ay * np.cos(b) - ax * np.sin(b)
     return lateral / v - np.asarray(yaw_rate_radps, dtype=np.float64)
 
 
 def rate_input(rec: Recording, vehicle: VehicleParams, *, small_angle: bool = False,
-               min_speed_mps: float = RATE_MIN_SPEED_MPS) -> FloatArray:
-    """β̇_kin per sample of ``rec`` with β = β_kin(δ) and v = in-car vehicle speed."""
-    return kinematic_sideslip_rate(rec["ax_mps2"], rec["ay_mps2"], rec["yaw_rate_radps"],
-                                   vehicle_speed(rec, vehicle), kinematic_input(rec, vehicle),
+               min_speed_mps: float = RATE_MIN_SPEED_MPS,
+               channels: Sequence[str] | None = None) -> FloatArray:
+    """β̇_kin per sample of ``rec`` with β = β_kin(δ) and v = in-car vehicle speed.
+
+    ``channels``: the observer's inputs; a_x and the speed are read from them only
+    (:func:`input_speed`; without ``ax_mps2`` the a_x term is dropped, see
+    :func:`kinematic_sideslip_rate`). None: every channel of ``rec``."""
+    ax: FloatArray | None
+    if channels is None:
+        ax, v = rec["ax_mps2"], vehicle_speed(rec, vehicle)
+    else:
+        ax = rec["ax_mps2"] if "ax_mps2" in channels else None
+        v = input_speed(rec, channels, vehicle)
+    return kinematic_sideslip_rate(ax, rec["ay_mps2"], rec["yaw_rate_radps"], v,
+                                   kinematic_input(rec, vehicle),
                                    min_speed_mps=min_speed_mps, small_angle=small_angle)
 
 
 def sample_rate_input(sample: Mapping[str, float], vehicle: VehicleParams, *,
                       small_angle: bool = False,
-                      min_speed_mps: float = RATE_MIN_SPEED_MPS) -> float:
-    """:func:`rate_input` for one streaming sample."""
+                      min_speed_mps: float = RATE_MIN_SPEED_MPS,
+                      speed_mps: float | None = None, with_ax: bool = True) -> float:
+    """:func:`rate_input` for one streaming sample; ``speed_mps``: its in-car speed where the
+    caller has it (:func:`input_speed_getter`), ``with_ax=False``: without the a_x term."""
     b = kinematic_sideslip_for(vehicle, sample["steer_angle_rad"])
-    return float(kinematic_sideslip_rate(sample["ax_mps2"], sample["ay_mps2"],
-                                         sample["yaw_rate_radps"],
-                                         sample_speed(sample, vehicle), b,
+    v = sample_speed(sample, vehicle) if speed_mps is None else speed_mps
+    return float(kinematic_sideslip_rate(sample["ax_mps2"] if with_ax else None,
+                                         sample["ay_mps2"], sample["yaw_rate_radps"], v, b,
                                          min_speed_mps=min_speed_mps, small_angle=small_angle))
 
 

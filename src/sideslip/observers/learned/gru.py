@@ -17,8 +17,14 @@ Choices the public description leaves open, made here (all configurable):
   not the network's running estimate: it keeps the input a function of the measurements at k,
   so training needs no feedback of predictions and streaming equals batch exactly.
   ``small_angle=True`` uses β̇ ≈ (a_y − a_x β)/v − ψ̇.
-* **v** is the in-car speed (non-driven wheels, else ``speed_mps``), floored at
-  ``rate_min_speed_mps`` = 3 m/s in the division (β̇ stays bounded at standstill).
+* **v** is the in-car speed (non-driven wheels, else ``speed_mps``, whichever the inputs
+  hold), floored at ``rate_min_speed_mps`` = 3 m/s in the division (β̇ stays bounded at
+  standstill).
+* **Inputs** (``inputs``, :mod:`~.common`): the paper's vector where the training logs have it,
+  else the channels of it they have, or the configured list; a_y, ψ̇, δ and a speed are
+  required (β̇_kin). Without a_x among the inputs, β̇_kin drops its a_x term:
+  β̇_kin ≈ a_y cos β_kin / v − ψ̇ (the approximation and its size:
+  :func:`~.features.kinematic_sideslip_rate`); the ONNX graph computes the same.
 * **Sizes**: projection 64, GRU hidden 64, head (32,), tanh; Xavier init, zero biases.
 * **Training**: contiguous chunks of ``chunk_len`` = 100 steps (2 s at 50 Hz) cut from every
   training piece at a random offset per epoch, zero initial hidden state per chunk, MSE at
@@ -54,8 +60,8 @@ from ...signals.recording import Recording
 from ...training.config import GRU_PRESETS, TrainConfig
 from ...training.loop import SequenceData, TrainHistory, seed_everything, train_sequence
 from ...vehicle.presets import VehicleParams
-from ..base import Estimate, StepResult
-from .common import LearnedObserver, common_channels
+from ..base import SPEED_NEED, Estimate, StepResult
+from .common import LearnedObserver
 from .features import RATE_MIN_SPEED_MPS, rate_input, sample_rate_input, training_mask
 from .kernels import PackedGRU, gru_step_row
 from .networks import HybridGRU, gru_spec
@@ -67,11 +73,15 @@ class HybridGRUObserver(LearnedObserver[HybridGRU]):
 
     Keyword arguments: ``preset`` (``"paper"`` | ``"quick"``), the training fields of
     :class:`~sideslip.training.config.TrainConfig`, and ``hidden``, ``projection``, ``head``,
-    ``chunk_len``, ``burn_in``, ``small_angle``, ``rate_min_speed_mps``,
+    ``inputs`` (None: automatic; or a list of in-car channels with a_y and ψ̇), ``chunk_len``,
+    ``burn_in``, ``small_angle``, ``rate_min_speed_mps``,
     ``standardize_target``, ``min_speed_mps``, ``envelope_margin_sigma``, ``warmup_steps``.
     """
 
     name: ClassVar[str] = "hybrid-gru"
+    #: β̇_kin needs a_y and ψ̇ besides δ and a speed (a_x is optional).
+    required_channels = ((("steer_angle_rad",),), (("ay_mps2",),), (("yaw_rate_radps",),),
+                         SPEED_NEED)
     extra_feature: ClassVar[str] = "β̇_kin"
     export_kind: ClassVar[str] = "gru"
     export_extra: ClassVar[ExtraFeature] = "beta_dot_kin_radps"
@@ -98,7 +108,8 @@ class HybridGRUObserver(LearnedObserver[HybridGRU]):
     # ------------------------------------------------------------ features
     def _rate(self, rec: Recording) -> NDArray[np.float64]:
         return rate_input(rec, self.vehicle, small_angle=bool(self.options["small_angle"]),
-                          min_speed_mps=float(self.options["rate_min_speed_mps"]))
+                          min_speed_mps=float(self.options["rate_min_speed_mps"]),
+                          channels=self._channels)
 
     def _features(self, rec: Recording) -> NDArray[np.float64]:
         """Raw inputs [channels..., β̇_kin] per sample, (n, n_channels + 1)."""
@@ -127,6 +138,7 @@ class HybridGRUObserver(LearnedObserver[HybridGRU]):
         self._x1_mv = self._x1.data
         self._pack_row = struct.Struct(f"={n}d").pack_into
         self._get_row = operator.itemgetter(*self._channels)
+        self._with_ax = "ax_mps2" in self._channels
 
     def _sequence(self, rec: Recording) -> SequenceData:
         assert self._in_stats is not None and self._y_stats is not None
@@ -144,18 +156,17 @@ class HybridGRUObserver(LearnedObserver[HybridGRU]):
         rng = seed_everything(self.train_config.seed)
         self.model = self._new_model()
         seqs = [self._sequence(r) for r in train]
-        vseqs = [self._sequence(r) for r in (validation or ())
-                 if common_channels([r]) == self._channels]
+        vseqs = [self._sequence(r) for r in self._usable(validation)]
         self.history = train_sequence(self.model, seqs, vseqs or None, self.train_config,
                                       chunk_len=int(self.options["chunk_len"]),
                                       burn_in=int(self.options["burn_in"]), rng=rng,
                                       desc=self.name)
         self._refresh_inference()
-        self._info = {"n_train": int(x.shape[0]),
-                      "n_validation": int(sum(int(s.mask.sum()) for s in vseqs)),
-                      "speed_source": sorted({r.meta.speed_source for r in train
-                                              if r.meta.speed_source}),
-                      "history": self.history.to_dict()}
+        self._info.update({"n_train": int(x.shape[0]),
+                           "n_validation": int(sum(int(s.mask.sum()) for s in vseqs)),
+                           "speed_source": sorted({r.meta.speed_source for r in train
+                                                   if r.meta.speed_source}),
+                           "history": self.history.to_dict()})
         self._fitted = True
         return self
 
@@ -194,15 +205,16 @@ class HybridGRUObserver(LearnedObserver[HybridGRU]):
             self._reset()
             self._checked_stream = True
         self._pack_row(self._x1_mv, 0, *self._get_row(sample))
+        speed = self._sample_speed(sample)
         x[-1] = sample_rate_input(sample, self.vehicle,
                                   small_angle=bool(self.options["small_angle"]),
-                                  min_speed_mps=float(self.options["rate_min_speed_mps"]))
+                                  min_speed_mps=float(self.options["rate_min_speed_mps"]),
+                                  speed_mps=speed, with_ax=self._with_ax)
         g, hd = w.gates, w.head
         beta, ok = gru_step_row(
             x, st.mean, st.std, st.lo, st.hi, float(self.options["envelope_margin_sigma"]),
             g.theta, g.layout, w.w_hh, w.b_hh, hd.theta, hd.layout, self._h,
-            float(ys.mean[0]), float(ys.std[0]), self._sample_speed(sample),
-            self.min_speed_mps)
+            float(ys.mean[0]), float(ys.std[0]), speed, self.min_speed_mps)
         valid = ok and self._k >= self.options["warmup_steps"]
         self._k += 1
         return StepResult(beta, math.nan, bool(valid))

@@ -17,6 +17,9 @@ Choices the paper leaves open, made here (all configurable):
   the loss MSE + (λ/2)·‖θ‖²), computed on the standardised target.
 * **Learning rate** 1e-3 (Adam's default), constant; no early stopping in the paper preset.
 * **Training samples**: usable reference only (finite, reference speed ≥ 3 m/s).
+* **Inputs** (``inputs``): u_k is the paper's vector where the training logs have it, else the
+  channels of it they have (e.g. without a_x), or the configured list
+  (:mod:`~.common`); δ and a speed are always among them.
 * **Ablation** ``kin_stage=1`` (class :class:`HybridMLPStage1Observer`): β_kin appended to
   the measurements at the input of stage 1.
 * **Validity**: ``valid=False`` where a standardised input leaves the training range by more
@@ -50,7 +53,7 @@ from ...training.loop import MLPData, TrainHistory, seed_everything, train_mlp
 from ...vehicle.presets import VehicleParams
 from ..base import Estimate, StepResult
 from ..kinematic import kinematic_sideslip_scalar
-from .common import LearnedObserver, common_channels
+from .common import LearnedObserver
 from .features import kinematic_input
 from .kernels import mlp_step_row, pack
 from .networks import PAPER_STAGE1, PAPER_STAGE2, HybridMLP, load_mlp_spec, mlp_spec
@@ -64,6 +67,7 @@ class HybridMLPObserver(LearnedObserver[HybridMLP]):
     :class:`~sideslip.training.config.TrainConfig` (``epochs``, ``batch_size``, ``lr``,
     ``weight_decay``, ``seed``, ``num_threads``, ``early_stopping_patience``, ``progress``),
     and
+    ``inputs`` (None: automatic; or a list of in-car channels, see :mod:`~.common`),
     ``stage1``, ``stage2`` (layer sizes), ``kin_stage`` (2 paper, 1 ablation),
     ``standardize_target``, ``min_speed_mps``, ``envelope_margin_sigma``.
     """
@@ -130,8 +134,7 @@ class HybridMLPObserver(LearnedObserver[HybridMLP]):
         data = MLPData.of(xs[:, :-1], xs[:, -1], ys.transform(y[:, None]))
         val = None
         if validation:
-            vrecs = [r for r in validation if common_channels([r]) == self._channels]
-            xv, yv = self._dataset(vrecs)
+            xv, yv = self._dataset(self._usable(validation))
             if xv.shape[0]:
                 xvs = st.transform(xv)
                 val = MLPData.of(xvs[:, :-1], xvs[:, -1], ys.transform(yv[:, None]))
@@ -141,10 +144,11 @@ class HybridMLPObserver(LearnedObserver[HybridMLP]):
         load_mlp_spec(self.model, chain.with_weights(weights))
         self.model.eval()
         self._refresh_inference()
-        self._info = {"n_train": int(x.shape[0]), "n_validation": 0 if val is None else len(val),
-                      "speed_source": sorted({r.meta.speed_source for r in train
-                                              if r.meta.speed_source}),
-                      "history": self.history.to_dict()}
+        self._info.update({"n_train": int(x.shape[0]),
+                           "n_validation": 0 if val is None else len(val),
+                           "speed_source": sorted({r.meta.speed_source for r in train
+                                                   if r.meta.speed_source}),
+                           "history": self.history.to_dict()})
         self._fitted = True
         return self
 
