@@ -54,6 +54,11 @@ class VehicleParams:
     mu_nominal: float = 1.0
     #: Which axle is driven (decides which wheel speeds are free of drive slip).
     driven_axle: DrivenAxle = "front"
+    #: Zero offset of the logged steering angle, rad of road-wheel angle (left positive): the
+    #: ``steer_angle_rad`` a log reads while the front wheels point straight ahead. Observers
+    #: see δ = steer_angle_rad − steer_offset_rad, applied once to a recording by
+    #: :func:`sideslip.signals.calibration.apply_steer_offset`; ``sideslip identify`` estimates it.
+    steer_offset_rad: float = 0.0
     #: Field names whose values are assumptions, not from the cited source.
     assumptions: tuple[str, ...] = field(default=())
 
@@ -66,6 +71,11 @@ class VehicleParams:
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise VehicleError(f"vehicle {self.name!r}: {name} must be a positive finite "
                                    f"number in SI units, got {v!r}")
+        if not (isinstance(self.steer_offset_rad, int | float) and math.isfinite(self.steer_offset_rad)
+                and abs(self.steer_offset_rad) < 0.35):
+            raise VehicleError(f"vehicle {self.name!r}: steer_offset_rad must be a finite road-wheel "
+                               f"angle in rad below 0.35 (20°), got {self.steer_offset_rad!r}; "
+                               "is it in degrees, or a steering-wheel angle?")
         if self.driven_axle not in ("front", "rear", "all"):
             raise VehicleError(f"vehicle {self.name!r}: driven_axle must be front, rear or all, "
                                f"got {self.driven_axle!r}")
@@ -92,6 +102,28 @@ class VehicleParams:
 
     def replace(self, **changes: Any) -> VehicleParams:
         return dataclasses.replace(self, **changes)
+
+    def parameter_differences(self, other: VehicleParams, rel_tol: float = 1e-9) -> list[str]:
+        """The parameters in which ``other`` differs, as ``"field a != b"`` lines.
+
+        Every field counts except the descriptive ``name``, ``source`` and ``assumptions``:
+        two files of the same car with other names or citations describe the same vehicle.
+        Numbers are equal within ``rel_tol`` (relative).
+        """
+        out = []
+        for f in dataclasses.fields(self):
+            if f.name in ("name", "source", "assumptions"):
+                continue
+            a, b = getattr(self, f.name), getattr(other, f.name)
+            same = (math.isclose(a, b, rel_tol=rel_tol, abs_tol=0.0)
+                    if isinstance(a, int | float) and isinstance(b, int | float) else a == b)
+            if not same:
+                out.append(f"{f.name} {a!r} != {b!r}")
+        return out
+
+    def same_parameters(self, other: VehicleParams) -> bool:
+        """Whether ``other`` has the same parameters (see :meth:`parameter_differences`)."""
+        return not self.parameter_differences(other)
 
     # ------------------------------------------------------------------ TOML
     def to_dict(self) -> dict[str, Any]:
