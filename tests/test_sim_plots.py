@@ -80,3 +80,16 @@ def test_plots_accept_logs_without_reference_and_other_suffixes(tmp_path):
     assert counts.sum() == 0
     q = plot_beta_histogram([rec], tmp_path / "b.png")
     assert _png_size(q.read_bytes()) == (840, 540)
+
+
+def test_a_log_without_ax_gets_the_histogram_and_a_warning_instead_of_the_circle(tmp_path):
+    import pytest
+
+    from sideslip.signals import Recording
+
+    rec = turning_recording()
+    no_ax = Recording(rec.t_s, {k: v for k, v in rec.channels.items() if k != "ax_mps2"},
+                      rec.meta)
+    with pytest.warns(UserWarning, match="friction circle not drawn: no recording has ax_mps2"):
+        paths = plot_dataset([no_ax], tmp_path / "figs")
+    assert [p.name for p in paths] == ["beta_histogram.png"]

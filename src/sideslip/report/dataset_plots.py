@@ -13,6 +13,7 @@ Results in, files out: no computation beyond histogramming (:func:`friction_circ
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -122,7 +123,14 @@ def plot_beta_histogram(recordings: Sequence[Recording], path: str | Path,
 
 
 def plot_dataset(recordings: Sequence[Recording], out_dir: str | Path) -> list[Path]:
-    """Both figures into ``out_dir``: friction_circle.png and beta_histogram.png."""
+    """Both figures into ``out_dir``: friction_circle.png (of the recordings that have
+    ``ax_mps2``; not drawn, with a warning, where none has) and beta_histogram.png."""
     d = Path(out_dir)
-    return [plot_friction_circle(recordings, d / "friction_circle.png"),
-            plot_beta_histogram(recordings, d / "beta_histogram.png")]
+    with_ax = [r for r in recordings if "ax_mps2" in r]
+    out = []
+    if with_ax:
+        out.append(plot_friction_circle(with_ax, d / "friction_circle.png"))
+    else:
+        warnings.warn("friction circle not drawn: no recording has ax_mps2", stacklevel=2)
+    out.append(plot_beta_histogram(recordings, d / "beta_histogram.png"))
+    return out
