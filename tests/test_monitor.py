@@ -36,12 +36,24 @@ def test_streaming_equals_batch(monitor):
     np.testing.assert_array_equal(monitor.flags(rec), _stream(monitor, rec))
 
 
+def _without_ax(rec):
+    from sideslip.signals import Recording
+
+    return Recording(rec.t_s, {k: v for k, v in rec.channels.items() if k != "ax_mps2"},
+                     rec.meta)
+
+
+@pytest.mark.parametrize("with_ax", [True, False], ids=["with-ax", "no-ax"])
 @pytest.mark.parametrize("fault, bit", [
     ("wheel_drop", WHEEL_SPEED), ("wheel_freeze", WHEEL_SPEED), ("ay_stuck", STUCK),
     ("ay_bias", IMU_CONSISTENCY), ("ay_spike", SPIKE), ("steer_offset", STEERING),
 ])
-def test_injected_faults_are_flagged(monitor, fault, bit):
+def test_injected_faults_are_flagged(monitor, fault, bit, with_ax):
+    """Every fault is flagged, from its start on and not before, also on a log that has no ax
+    (many CAN exports): the monitor then watches the other channels, in batch and streaming."""
     rec = turning_recording(n=3000, amplitude_rad=0.03, v_mps=12.0)
+    if not with_ax:
+        rec = _without_ax(rec)
     a, b = 1000, 2000
     ch = {}
     if fault == "wheel_drop":
@@ -68,9 +80,12 @@ def test_injected_faults_are_flagged(monitor, fault, bit):
         d = rec["steer_angle_rad"].copy()
         d[a:b] += np.radians(3.0)
         ch["steer_angle_rad"] = d
-    flags = monitor.flags(rec.with_channels(**ch))
+    faulty = rec.with_channels(**ch)
+    flags = monitor.flags(faulty)
     assert np.any(flags[a:b] & bit), fault
     assert not np.any(flags[:a]), "no flag before the fault"
+    if not with_ax:
+        np.testing.assert_array_equal(flags, _stream(monitor, faulty))
 
 
 def test_samples_interpolated_by_a_reader_are_flagged_and_survive_the_round_trip(tmp_path):

@@ -70,11 +70,12 @@ class Streamable(Protocol):
 
 
 def monitored_channels(names: Iterable[str]) -> bool:
-    """Whether channels ``names`` carry what the input monitor reads (ax, ay, yaw rate, δ and
-    the four wheel speeds or ``speed_mps``); without them no sample is monitored."""
+    """Whether channels ``names`` carry what the input monitor reads (ay, yaw rate, δ and
+    the four wheel speeds or ``speed_mps``; ax where logged); without them no sample is
+    monitored."""
     have = set(names)
     speed = set(WHEEL_SPEEDS) <= have or "speed_mps" in have
-    return speed and {"ax_mps2", "ay_mps2", "yaw_rate_radps", "steer_angle_rad"} <= have
+    return speed and {"ay_mps2", "yaw_rate_radps", "steer_angle_rad"} <= have
 
 
 def input_faults(vehicle: VehicleParams, recording: Recording) -> NDArray[np.int32]:

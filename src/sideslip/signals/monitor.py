@@ -19,7 +19,9 @@ bit                    condition                                                
                        cornering gently (|ay| < 2 m/s², v > 5 m/s): an offset
 =====================  ===========================================================  =======
 
-"While moving" is v > :data:`sideslip.signals.derived.MIN_SPEED_MPS`. Thresholds are
+"While moving" is v > :data:`sideslip.signals.derived.MIN_SPEED_MPS`. A log without ax
+(many CAN exports) is monitored on the other channels: ax takes no part in NONFINITE, STUCK
+and SPIKE there. Thresholds are
 deliberately loose (a flag is a strong statement). They were set on clean data: with them the
 shared real logs (race car at the limit, 27 501 samples; ME227 passenger car, 96 125 samples at
 50 Hz) raise no consistency or steering flag, and the simulated paper set 0.02 %. What they
@@ -60,9 +62,11 @@ _NSTATE = 8
 
 @numba.njit(cache=True)
 def _sample_flags(ax, ay, r, d, v, w0, w1, w2, w3, state, dt, wheelbase, understeer,  # noqa: ANN001, ANN201
-                  spike_mps2, min_speed_mps, has_wheels):
+                  spike_mps2, min_speed_mps, has_wheels, has_ax):
     """Fault bits of one sample; ``state`` (8,) carries the causal memory between samples.
-    "Moving" is v > ``min_speed_mps``."""
+    "Moving" is v > ``min_speed_mps``; without ``has_ax`` the value of ``ax`` is ignored."""
+    if not has_ax:
+        ax = 0.0
     finite = np.isfinite(ax) and np.isfinite(ay) and np.isfinite(r) and np.isfinite(d) \
         and np.isfinite(v)
     if has_wheels:
@@ -83,7 +87,7 @@ def _sample_flags(ax, ay, r, d, v, w0, w1, w2, w3, state, dt, wheelbase, underst
     # stuck: state[0..2] previous ax, ay, r; state[3..5] run lengths
     stuck_n = int(round(1.0 / dt))
     vals = (ax, ay, r)
-    for k in range(3):
+    for k in range(0 if has_ax else 1, 3):
         if moving and vals[k] == state[k]:
             state[3 + k] += 1.0
         else:
@@ -107,32 +111,36 @@ def _sample_flags(ax, ay, r, d, v, w0, w1, w2, w3, state, dt, wheelbase, underst
 
 @numba.njit(cache=True)
 def _kernel(x, state, dt, wheelbase, understeer, spike_mps2, min_speed_mps,  # noqa: ANN001, ANN201
-            has_wheels):
+            has_wheels, has_ax):
     n = x.shape[0]
     out = np.zeros(n, dtype=np.int32)
     for i in range(n):
         out[i] = _sample_flags(x[i, _AX], x[i, _AY], x[i, _R], x[i, _D], x[i, _V],
                                x[i, _W0], x[i, _W0 + 1], x[i, _W0 + 2], x[i, _W0 + 3],
                                state, dt, wheelbase, understeer, spike_mps2, min_speed_mps,
-                               has_wheels)
+                               has_wheels, has_ax)
     return out
 
 
 @numba.njit(cache=True)
 def _step_kernel(x, state, prm):  # noqa: ANN001, ANN201
     """:func:`_sample_flags` of one streaming sample ``x`` = [ax, ay, r, δ, w_fl, w_fr, w_rl,
-    w_rr] (or [ax, ay, r, δ, v]); ``prm`` = [dt, L, K, spike, v_min, n_speed_wheels, wheel
-    indices]: the speed is the mean of the speed wheels, summed in the order
-    :func:`vehicle_speed` sums."""
-    n_w = int(prm[5])
+    w_rr] (or [ax, ay, r, δ, v]; without ax the same less its first entry); ``prm`` = [dt, L,
+    K, spike, v_min, has_ax, n_speed_wheels, wheel indices]: the speed is the mean of the speed
+    wheels, summed in the order :func:`vehicle_speed` sums."""
+    has_ax = prm[5] != 0.0
+    o = 1 if has_ax else 0
+    ax = x[0] if has_ax else 0.0
+    n_w = int(prm[6])
     if n_w == 0:
-        return _sample_flags(x[0], x[1], x[2], x[3], x[4], np.nan, np.nan, np.nan, np.nan,
-                             state, prm[0], prm[1], prm[2], prm[3], prm[4], False)
+        return _sample_flags(ax, x[o], x[o + 1], x[o + 2], x[o + 3], np.nan, np.nan, np.nan,
+                             np.nan, state, prm[0], prm[1], prm[2], prm[3], prm[4], False,
+                             has_ax)
     s = 0.0
     for j in range(n_w):
-        s += x[4 + int(prm[6 + j])]
-    return _sample_flags(x[0], x[1], x[2], x[3], s / n_w, x[4], x[5], x[6], x[7],
-                         state, prm[0], prm[1], prm[2], prm[3], prm[4], True)
+        s += x[o + 3 + int(prm[7 + j])]
+    return _sample_flags(ax, x[o], x[o + 1], x[o + 2], s / n_w, x[o + 3], x[o + 4], x[o + 5],
+                         x[o + 6], state, prm[0], prm[1], prm[2], prm[3], prm[4], True, has_ax)
 
 
 @dataclass
@@ -160,11 +168,13 @@ class InputMonitor:
         self._state[:3] = np.nan
         self._pack: Callable[..., None] | None = None
 
-    def _matrix(self, get, has_wheels: bool, n: int) -> NDArray[np.float64]:  # noqa: ANN001
+    def _matrix(self, get, has_wheels: bool, has_ax: bool,  # noqa: ANN001
+                n: int) -> NDArray[np.float64]:
         x = np.full((n, 5 + 4), np.nan)
         for col, name in ((_AX, "ax_mps2"), (_AY, "ay_mps2"), (_R, "yaw_rate_radps"),
                           (_D, "steer_angle_rad")):
-            x[:, col] = get(name)
+            if col != _AX or has_ax:
+                x[:, col] = get(name)
         if has_wheels:
             w = np.column_stack([get(k) for k in WHEEL_SPEEDS])
             x[:, _W0:_W0 + 4] = w
@@ -177,10 +187,10 @@ class InputMonitor:
     def flags(self, rec: Recording) -> NDArray[np.int32]:
         """Fault bits per sample over a whole recording (from a fresh state)."""
         self.reset()
-        has_wheels = rec.has_wheel_speeds
-        x = self._matrix(lambda k: np.asarray(rec[k]), has_wheels, len(rec))
+        has_wheels, has_ax = rec.has_wheel_speeds, "ax_mps2" in rec
+        x = self._matrix(lambda k: np.asarray(rec[k]), has_wheels, has_ax, len(rec))
         dt, L, K, spike, v_min = self._params
-        out = _kernel(x, self._state, dt, L, K, spike, v_min, has_wheels)
+        out = _kernel(x, self._state, dt, L, K, spike, v_min, has_wheels, has_ax)
         return out
 
     def step(self, sample: Mapping[str, float]) -> int:
@@ -202,7 +212,8 @@ class InputMonitor:
     def prepare(self, sample: Mapping[str, float]) -> tuple[str, ...]:
         """Set up :meth:`step` for a stream whose samples have the keys of ``sample`` (done by
         the first step after :meth:`reset`); returns the channels it reads."""
-        base = ("ax_mps2", "ay_mps2", "yaw_rate_radps", "steer_angle_rad")
+        has_ax = "ax_mps2" in sample
+        base = ("ax_mps2",) * has_ax + ("ay_mps2", "yaw_rate_radps", "steer_angle_rad")
         if all(k in sample for k in WHEEL_SPEEDS):
             names, n_w = base + WHEEL_SPEEDS, len(self._wheel_idx)
         else:
@@ -211,7 +222,8 @@ class InputMonitor:
         self._pack = struct.Struct(f"={len(names)}d").pack_into
         self._buf = np.zeros(len(names))
         self._buf_mv = self._buf.data
-        self._step_prm = np.array([*self._consts, n_w, *self._wheel_idx[:n_w]], dtype=np.float64)
+        self._step_prm = np.array([*self._consts, float(has_ax), n_w, *self._wheel_idx[:n_w]],
+                                  dtype=np.float64)
         return names
 
 
