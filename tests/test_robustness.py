@@ -186,3 +186,24 @@ def test_a_log_at_another_rate_is_refused_in_batch_and_streaming():
         stream(obs, rec)
     at_50 = resample_recording(rec, 50.0)
     assert np.array_equal(obs.estimate(at_50).beta_rad, stream(obs, at_50).beta_rad)
+
+
+def test_a_vehicle_steering_offset_must_have_been_applied_to_the_recording():
+    """Fitted on corrected angles, an observer fed the logged ones would be off by the offset:
+    Monitored refuses a recording whose steering angle lacks the vehicle's offset, and accepts
+    it once apply_steer_offset has subtracted it (the same numbers as an offset-free car on the
+    corrected angle)."""
+    from sideslip.errors import ConfigError
+    from sideslip.signals.calibration import apply_steer_offset
+    from sideslip.vehicle import get_vehicle
+
+    base = get_vehicle("stadtpilot-a6")
+    car = base.replace(name="car-with-offset", steer_offset_rad=0.01)
+    rec = turning_recording(n=400)
+    logged = rec.with_channels(steer_angle_rad=rec["steer_angle_rad"] + 0.01)
+    obs = Monitored(make_observer("kinematic", car))
+    with pytest.raises(ConfigError, match="steering zero offset of 0.01 rad.*apply_steer_offset"):
+        obs.estimate(logged)
+    fixed = obs.estimate(apply_steer_offset(logged, car)).beta_rad
+    np.testing.assert_allclose(fixed, Monitored(make_observer("kinematic", base))
+                               .estimate(rec).beta_rad, atol=1e-15)

@@ -40,6 +40,16 @@ def _channel_doc(name: str) -> dict[str, str]:
     return {"channel": name, "unit": c.unit, "description": c.description}
 
 
+def _steer_doc(doc: dict[str, str], desc: LearnedExport) -> dict[str, str]:
+    """The steering column's doc, with the vehicle's steering zero offset where it has one:
+    the observer was trained on (and the graph expects) the logged angle minus that offset."""
+    offset = float(desc.vehicle.get("steer_offset_rad", 0.0))
+    if doc["channel"] != "steer_angle_rad" or offset == 0.0:
+        return doc
+    return {**doc, "description": f"{doc['description']}; the logged angle minus the "
+            f"vehicle's steering zero offset steer_offset_rad = {offset!r} rad (subtract it)"}
+
+
 def _interface(desc: LearnedExport, graph: str, dtype: str,
                validity: bool) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     channels = list(desc.channels)
@@ -48,7 +58,7 @@ def _interface(desc: LearnedExport, graph: str, dtype: str,
     n = "T" if graph == "gru-sequence" else "N"
     inputs: list[dict[str, Any]] = [{
         "name": MEASUREMENTS, "dtype": dtype, "shape": [n, len(channels)],
-        "unit": "SI, per column", "columns": [_channel_doc(c) for c in channels],
+        "unit": "SI, per column", "columns": [_steer_doc(_channel_doc(c), desc) for c in channels],
         "description": f"raw in-car measurements, {rows}, columns in this order",
     }]
     outputs: list[dict[str, Any]] = [{

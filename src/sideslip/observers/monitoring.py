@@ -27,7 +27,8 @@ from typing import Any, Protocol, Self
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import TimeBaseError
+from ..errors import ConfigError, TimeBaseError
+from ..signals.calibration import steer_offset_applied_rad
 from ..signals.monitor import FILLED, NONFINITE, InputMonitor
 from ..signals.recording import Recording
 from ..signals.schema import IN_CAR, OBSERVER_RATE_HZ, WHEEL_SPEEDS
@@ -195,6 +196,7 @@ class Monitored:
         if not self.is_fitted:
             raise not_fitted_error(self.name)
         check_rate(recording)
+        self._check_steer_offset(recording)
         flags = input_faults(self.vehicle, recording)
         skip = ((flags & NONFINITE) != 0) | ~self._rows_finite(recording)
         est = (self._estimate_skipping(recording, skip, flags) if skip.any()
@@ -205,6 +207,22 @@ class Monitored:
         diags["input_faults"] = flags.astype(np.float64)
         return Estimate(est.t_s, est.beta_rad, est.sigma_rad, est.valid & ~bad, diags,
                         observer=est.observer or self.name)
+
+    def _check_steer_offset(self, recording: Recording) -> None:
+        """Raise unless ``steer_angle_rad`` has had exactly the vehicle's steering zero offset
+        subtracted (:func:`~sideslip.signals.calibration.apply_steer_offset`): fitted on
+        corrected angles, an observer fed the logged ones would be off by the offset."""
+        if "steer_angle_rad" not in recording:
+            return
+        applied = steer_offset_applied_rad(recording)
+        offset = float(self.vehicle.steer_offset_rad)
+        if abs(applied - offset) > 1e-12:
+            raise ConfigError(
+                f"{recording.meta.name}: vehicle {self.vehicle.name!r} has a steering zero "
+                f"offset of {offset!r} rad, but this recording's steer_angle_rad has had "
+                f"{applied!r} rad subtracted; apply the vehicle's offset with "
+                "sideslip.signals.calibration.apply_steer_offset(recording, vehicle) (the "
+                "sideslip commands do it when they read a log with a vehicle)")
 
     def _estimate_skipping(self, recording: Recording, skip: NDArray[np.bool_],
                            flags: NDArray[np.int32]) -> Estimate:
@@ -249,7 +267,9 @@ class Monitored:
         """Process one sample (``{channel: value}`` incl. ``t_s``); return β̂ at that time.
 
         A sample with a non-finite input is not passed to the observer: the last estimate is
-        held and flagged invalid."""
+        held and flagged invalid. ``steer_angle_rad`` is the angle the observer was fitted on:
+        where the vehicle has a steering zero offset, the logged angle minus it (a single
+        sample does not say; :meth:`estimate` checks a recording)."""
         mon = self._monitor
         if mon is None:
             mon = self._start_stream(sample)
