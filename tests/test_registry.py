@@ -36,7 +36,7 @@ def test_traits_agree_with_the_class(name):
     assert cls.needs_fit == t.needs_fit
     assert t.presets == tuple(getattr(cls, "presets", {}))
     assert observer_config(name, "quick") == ({"preset": "quick"} if t.presets else {})
-    assert t.label and t.channels
+    assert t.label
 
 
 def test_labels_and_presets():

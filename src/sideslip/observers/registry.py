@@ -3,7 +3,8 @@
 Each observer is named here once, with what the rest of the package needs to know about it
 without importing it (torch is heavy and not needed for physics): the class ("module:Class",
 imported on first use), its label in reports, whether it is learned, exportable to ONNX or needs
-fitting, its training presets and the channels it reads. The command line's choices, the
+fitting and its training presets; the channels it needs are declared by its class
+(``required_channels``, read by :func:`missing_channels`). The command line's choices, the
 benchmark's list, the exporter's list and the report's labels are built from it.
 """
 
@@ -19,9 +20,6 @@ from ..artifacts import load_artifact
 from ..errors import ConfigError
 from ..vehicle.presets import VehicleParams, get_vehicle
 from .base import Observer
-
-_LEARNED_CHANNELS = ("the paper's eight inputs: ax, ay, yaw rate, δ and the four wheel speeds "
-                     "(or speed_mps instead of the wheel speeds), plus β_kin")
 
 
 @dataclass(frozen=True)
@@ -41,8 +39,6 @@ class ObserverTraits:
     #: "module:attribute" of its training presets (a dict name -> configuration); "" for
     #: observers without training presets.
     presets_target: str
-    #: The channels it reads, in words.
-    channels: str
     #: Rough single-core cost of fitting and estimating, s per sample of the data set (for
     #: the benchmark's up-front run-time estimate).
     cost_s_per_sample: float = 1e-4
@@ -59,24 +55,22 @@ class ObserverTraits:
 _OBSERVERS: tuple[ObserverTraits, ...] = (
     ObserverTraits("kinematic", "sideslip.observers.kinematic:KinematicObserver",
                    "Kinematic (eq. 1)", learned=False, exportable=False, needs_fit=False,
-                   presets_target="", channels="steer_angle_rad", cost_s_per_sample=0.0),
+                   presets_target="", cost_s_per_sample=0.0),
     ObserverTraits("ekf-dbm", "sideslip.observers.filters.ekf:EKFDBMObserver",
                    "DBM EKF [Reina]", learned=False, exportable=False, needs_fit=False,
-                   presets_target="",
-                   channels="steer_angle_rad, ay_mps2, yaw_rate_radps and the speed (wheel "
-                            "speeds or speed_mps)", cost_s_per_sample=2e-5),
+                   presets_target="", cost_s_per_sample=2e-5),
     ObserverTraits("hybrid-gru", "sideslip.observers.learned.gru:HybridGRUObserver",
                    "Hybrid GRU [Graber]", learned=True, exportable=True, needs_fit=True,
                    presets_target="sideslip.training.config:GRU_PRESETS",
-                   channels=_LEARNED_CHANNELS, cost_s_per_sample=1.5e-4),
+                   cost_s_per_sample=1.5e-4),
     ObserverTraits("hybrid-mlp", "sideslip.observers.learned.mlp:HybridMLPObserver",
                    "Hybrid MLP (ours)", learned=True, exportable=True, needs_fit=True,
                    presets_target="sideslip.training.config:MLP_PRESETS",
-                   channels=_LEARNED_CHANNELS, cost_s_per_sample=3e-4),
+                   cost_s_per_sample=3e-4),
     ObserverTraits("hybrid-mlp-stage1", "sideslip.observers.learned.mlp:HybridMLPStage1Observer",
                    "Hybrid MLP, β_kin in stage 1", learned=True, exportable=True,
                    needs_fit=True, presets_target="sideslip.training.config:MLP_PRESETS",
-                   channels=_LEARNED_CHANNELS, cost_s_per_sample=3e-4),
+                   cost_s_per_sample=3e-4),
 )
 _BY_NAME = {t.name: t for t in _OBSERVERS}
 
