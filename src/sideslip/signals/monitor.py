@@ -42,7 +42,7 @@ from numpy.typing import NDArray
 
 from ..units import G_MPS2
 from ..vehicle.presets import VehicleParams
-from .derived import MIN_SPEED_MPS, speed_wheels
+from .derived import MIN_SPEED_MPS, speed_wheels, vehicle_speed
 from .recording import Recording
 from .schema import OBSERVER_RATE_HZ, WHEEL_SPEEDS
 
@@ -168,27 +168,22 @@ class InputMonitor:
         self._state[:3] = np.nan
         self._pack: Callable[..., None] | None = None
 
-    def _matrix(self, get, has_wheels: bool, has_ax: bool,  # noqa: ANN001
-                n: int) -> NDArray[np.float64]:
-        x = np.full((n, 5 + 4), np.nan)
+    def _matrix(self, rec: Recording, has_wheels: bool, has_ax: bool) -> NDArray[np.float64]:
+        x = np.full((len(rec), 5 + 4), np.nan)
         for col, name in ((_AX, "ax_mps2"), (_AY, "ay_mps2"), (_R, "yaw_rate_radps"),
                           (_D, "steer_angle_rad")):
             if col != _AX or has_ax:
-                x[:, col] = get(name)
+                x[:, col] = rec[name]
         if has_wheels:
-            w = np.column_stack([get(k) for k in WHEEL_SPEEDS])
-            x[:, _W0:_W0 + 4] = w
-            idx = [WHEEL_SPEEDS.index(k) for k in self._wheels]
-            x[:, _V] = w[:, idx].mean(axis=1)
-        else:
-            x[:, _V] = get("speed_mps")
+            x[:, _W0:_W0 + 4] = np.column_stack([rec[k] for k in WHEEL_SPEEDS])
+        x[:, _V] = vehicle_speed(rec, self.vehicle)
         return x
 
     def flags(self, rec: Recording) -> NDArray[np.int32]:
         """Fault bits per sample over a whole recording (from a fresh state)."""
         self.reset()
         has_wheels, has_ax = rec.has_wheel_speeds, "ax_mps2" in rec
-        x = self._matrix(lambda k: np.asarray(rec[k]), has_wheels, has_ax, len(rec))
+        x = self._matrix(rec, has_wheels, has_ax)
         dt, L, K, spike, v_min = self._params
         out = _kernel(x, self._state, dt, L, K, spike, v_min, has_wheels, has_ax)
         return out
