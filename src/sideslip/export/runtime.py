@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ArtifactError, ChannelMissingError
+from ..streams import hold_last
 from .metadata import BETA, HIDDEN_IN, HIDDEN_OUT, MEASUREMENTS, VALID, decode_metadata
 
 if TYPE_CHECKING:
@@ -370,11 +371,7 @@ class OnnxStepper:
               valid_kept: BoolArray) -> tuple[FloatArray, BoolArray]:
         """Per sample: the kept samples' results; a skipped one holds the last kept estimate
         (0 before the first), invalid."""
-        n = keep.shape[0]
-        last = np.maximum.accumulate(np.where(keep, np.arange(n), -1))
-        src = np.cumsum(keep) - 1  # index into the kept results of each kept sample
-        beta = np.where(last >= 0, beta_kept[src[np.maximum(last, 0)]] if beta_kept.size
-                        else 0.0, 0.0)
-        valid = np.zeros(n, dtype=bool)
+        beta = hold_last(keep, beta_kept)
+        valid = np.zeros(keep.shape[0], dtype=bool)
         valid[keep] = valid_kept
         return beta, valid

@@ -33,6 +33,7 @@ from ..signals.monitor import FILLED, NONFINITE, InputMonitor
 from ..signals.recording import Recording
 from ..signals.schema import IN_CAR, OBSERVER_RATE_HZ, WHEEL_SPEEDS
 from ..signals.validation import check_rate
+from ..streams import hold_last
 from ..vehicle.presets import VehicleParams
 from .base import Estimate, FloatArray, Observer, StepResult, not_fitted_error
 
@@ -231,9 +232,6 @@ class Monitored:
         diagnostics NaN there."""
         keep = ~skip
         n = len(recording)
-        last = np.maximum.accumulate(np.where(keep, np.arange(n), -1))
-        src = np.cumsum(keep) - 1  # row of the kept sub-recording for each kept sample
-        held = last >= 0
         beta = np.zeros(n)
         valid = np.zeros(n, dtype=bool)
         sigma: FloatArray | None = None
@@ -242,7 +240,7 @@ class Monitored:
             sub = self.observer.estimate(Recording(
                 recording.t_s[keep], {k: v[keep] for k, v in recording.channels.items()},
                 recording.meta), flags[keep])
-            beta[held] = sub.beta_rad[src[last[held]]]
+            beta = hold_last(keep, sub.beta_rad)
             assert sub.valid is not None
             valid[keep] = sub.valid
             if sub.sigma_rad is not None:
