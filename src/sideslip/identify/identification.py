@@ -230,9 +230,10 @@ def identify_vehicle(recordings: Sequence[Recording], base: VehicleParams, *,
     warnings: list[str] = []
     sigs = [steady.signals(r, base) for r in recs]
     scale = _wheel_scale(recs, sigs, base, est, warnings)
-    if scale != 1.0:
-        sigs = [Signals(s.t_s, s.v_mps / scale, s.r_radps, s.delta_rad, s.vdot_mps2 / scale,
-                        s.rdot_radps2) for s in sigs]
+    if scale != 1.0:  # the wheel scale corrects wheel-derived speeds (and v̇ derived from them)
+        sigs = [Signals(s.t_s, s.v_mps / scale, s.r_radps, s.delta_rad,
+                        s.vdot_mps2 if "ax_mps2" in r else s.vdot_mps2 / scale, s.rdot_radps2)
+                if r.has_wheel_speeds else s for s, r in zip(sigs, recs, strict=True)]
     known_bias = _yaw_bias(sigs, recs, est)
     stands = [b is not None for b in known_bias]
     biases = [b or 0.0 for b in known_bias]
