@@ -51,3 +51,21 @@ def test_recording_is_immutable_and_slices():
     assert list(rec.samples())[5] == rec.sample(5)
     with pytest.raises(ChannelMissingError, match="speed_mps.*missing"):
         rec["speed_mps"]
+
+
+def test_reference_speed_without_reference_velocities_is_the_speed_of_the_vehicles_wheels():
+    """Without vx_ref/vy_ref the samples to train on and to score are chosen by the in-car
+    speed the observers use: the non-driven wheels of the recording's own vehicle (not the
+    mean of all four, which a spinning driven axle would raise)."""
+    from sideslip.signals.derived import reference_speed, usable_reference
+    from sideslip.vehicle import get_vehicle
+
+    fwd = get_vehicle("stadtpilot-a6").replace(name="fwd-car", driven_axle="front")
+    rec = turning_recording(n=200, v_mps=3.2)
+    ch = {k: v for k, v in rec.channels.items() if k not in ("vx_ref_mps", "vy_ref_mps")}
+    rear = 0.5 * (ch["wheel_speed_rl_mps"] + ch["wheel_speed_rr_mps"])
+    ch["wheel_speed_fl_mps"] = ch["wheel_speed_fl_mps"] + 1.0  # the driven wheels spin
+    ch["wheel_speed_fr_mps"] = ch["wheel_speed_fr_mps"] + 1.0
+    spun = Recording(rec.t_s, ch, rec.meta.with_vehicle(fwd))
+    np.testing.assert_array_equal(reference_speed(spun), np.abs(rear))
+    np.testing.assert_array_equal(usable_reference(spun, 3.5), np.abs(rear) >= 3.5)

@@ -95,12 +95,15 @@ def sample_speed(sample: Mapping[str, float], vehicle: VehicleParams | None = No
 
 
 def reference_speed(rec: Recording, vehicle: VehicleParams | None = None) -> NDArray[np.float64]:
-    """Speed for scoring decisions: the reference |v| where present, else the in-car speed."""
+    """Speed for scoring decisions: the reference |v| where present, else the in-car speed of
+    ``vehicle`` (default: the recording's own vehicle, so that the speed wheels are those the
+    observers use)."""
     if rec.has("vx_ref_mps", "vy_ref_mps"):
         return np.hypot(rec["vx_ref_mps"], rec["vy_ref_mps"])
     if "vx_ref_mps" in rec:
         return np.abs(rec["vx_ref_mps"])
-    return np.abs(vehicle_speed(rec, vehicle))
+    return np.abs(vehicle_speed(rec, vehicle if vehicle is not None
+                                else rec.meta.vehicle_parameters()))
 
 
 def with_reference_sideslip(rec: Recording) -> Recording:
