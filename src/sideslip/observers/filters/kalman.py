@@ -29,22 +29,35 @@ import numpy as np
 from numba import njit
 
 
+@njit(cache=True, inline="always")
+def _mul_into(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
+    """``out ← A·B`` for n×n arrays (sums in index order)."""
+    n = A.shape[0]
+    for i in range(n):
+        for j in range(n):
+            s = 0.0
+            for m in range(n):
+                s += A[i, m] * B[m, j]
+            out[i, j] = s
+
+
+@njit(cache=True, inline="always")
+def _row_dot(G: np.ndarray, i: int, M: np.ndarray, j: int) -> float:
+    """Entry (i, j) of ``G·Mᵀ``: the dot product of row i of G and row j of M."""
+    s = 0.0
+    for m in range(G.shape[1]):
+        s += G[i, m] * M[j, m]
+    return s
+
+
 @njit(cache=True, inline="always", error_model="numpy")
 def predict_covariance(P: np.ndarray, F: np.ndarray, Q: np.ndarray, G: np.ndarray) -> None:
     """``P ← F·P·Fᵀ + Q`` in place; ``G`` is an n×n scratch array."""
+    _mul_into(F, P, G)
     n = P.shape[0]
     for i in range(n):
         for j in range(n):
-            s = 0.0
-            for m in range(n):
-                s += F[i, m] * P[m, j]
-            G[i, j] = s
-    for i in range(n):
-        for j in range(n):
-            s = 0.0
-            for m in range(n):
-                s += G[i, m] * F[j, m]
-            P[i, j] = s + Q[i, j]
+            P[i, j] = _row_dot(G, i, F, j) + Q[i, j]
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -95,17 +108,10 @@ def update(x: np.ndarray, P: np.ndarray, H: np.ndarray, r0: float, r1: float, nu
         for j in range(n):
             A[i, j] = -(K[i, 0] * H[0, j] + K[i, 1] * H[1, j])
         A[i, i] += 1.0
-    for i in range(n):
-        for j in range(n):
-            s = 0.0
-            for m in range(n):
-                s += A[i, m] * P[m, j]
-            G[i, j] = s
+    _mul_into(A, P, G)
     for i in range(n):
         for j in range(i, n):
-            s = 0.0
-            for m in range(n):
-                s += G[i, m] * A[j, m]
+            s = _row_dot(G, i, A, j)
             s += K[i, 0] * r0 * K[j, 0]
             s += K[i, 1] * r1 * K[j, 1]
             P[i, j] = s
