@@ -194,7 +194,7 @@ def test_frozen_stiffness_equals_an_independent_linear_kf(plant: Recording, n_su
                                                        EKFDBMObserver.P0_YAW_RATE_RADPS),
                                  n_sub, hold)
     np.testing.assert_allclose(est.beta_rad, beta, rtol=1e-8, atol=1e-12)
-    np.testing.assert_allclose(est.sigma_rad, sigma, rtol=1e-7)
+    np.testing.assert_allclose(est.diagnostics["sigma_filter_rad"], sigma, rtol=1e-7)
     np.testing.assert_allclose(est.diagnostics["nis"][1:], nis[1:], rtol=1e-6, atol=1e-10)
     # the stiffness never moved
     assert np.all(est.diagnostics["stiffness_front_npr"] == CF_TRUE)
@@ -246,7 +246,7 @@ def test_nis_is_chi2_consistent_on_the_linear_plant(augmented: bool) -> None:
     assert np.all(np.isfinite(nis))
     half_width = 3.0 * math.sqrt(4.0 / nis.size)
     assert abs(nis.mean() - 2.0) < half_width, nis.mean()
-    nees = ((est.beta_rad - rec["beta_ref_rad"]) / est.sigma_rad)[burn:] ** 2
+    nees = ((est.beta_rad - rec["beta_ref_rad"]) / est.diagnostics["sigma_filter_rad"])[burn:] ** 2
     # β errors are autocorrelated, so the interval is wider than for independent samples
     assert 0.8 < nees.mean() < 1.2, nees.mean()
 

@@ -25,11 +25,12 @@ def test_sigma_grows_while_the_imu_is_suspect_and_recovers():
     # while gated it reports the kinematic model's β with that model's (larger) σ
     kin = kinematic_sideslip_for(ekf.vehicle, faulty["steer_angle_rad"])
     np.testing.assert_array_equal(est.beta_rad[gated], kin[gated])
-    assert np.all(est.sigma_rad[gated] > 2 * clean.sigma_rad[gated])
+    sig, sig_clean = est.diagnostics["sigma_filter_rad"], clean.diagnostics["sigma_filter_rad"]
+    assert np.all(sig[gated] > 2 * sig_clean[gated])
     assert np.all(np.isfinite(est.beta_rad)) and np.abs(est.beta_rad).max() < 0.5
     # and comes back once the measurements are trusted again
     end = gated[-1] + 300
-    assert est.sigma_rad[end] < 1.2 * clean.sigma_rad[end]
+    assert sig[end] < 1.2 * sig_clean[end]
     # streaming equals batch with the gate
     streamed = stream(ekf, faulty)
     np.testing.assert_array_equal(streamed.beta_rad, est.beta_rad)

@@ -58,7 +58,9 @@ def test_make_observer_and_the_monitoring_wrapper_forward_what_callers_need():
     m = Monitored(obs)
     assert m.observer is obs and m.name == "kinematic" and m.vehicle is obs.vehicle
     assert m.input_channels() == ("steer_angle_rad",) and m.monitor_bits == obs.monitor_bits
-    assert m.is_fitted and not m.needs_fit and m.describe() == {}
+    assert m.is_fitted and not m.needs_fit
+    assert m.describe() == {"sigma": {**obs.sigma_model.to_dict(),
+                                      "note": "not calibrated (nothing fitted)"}}
     assert Monitored.wrap(m) is m and Monitored.wrap(obs).observer is obs
 
 

@@ -36,6 +36,7 @@ KERNEL_MODULES: tuple[str, ...] = (
     "sideslip.sim.scenarios", "sideslip.sim.integrate", "sideslip.sim.dataset",
     "sideslip.training.mlp_epoch", "sideslip.observers.kinematic",
     "sideslip.observers.filters.models", "sideslip.observers.filters.kalman",
+    "sideslip.observers.uncertainty",
     "sideslip.observers.filters.kernels", "sideslip.observers.learned.kernels",
 )
 #: File (in each cache folder) holding the SHA-256 of the sources the cache was built from.

@@ -2,9 +2,10 @@
 
 * configured at construction (constructors only store configuration, scikit-learn style);
 * ``fit(train, validation=None)`` learns from training recordings (a no-op for physics
-  observers that need nothing);
-* ``estimate(recording, faults=None) -> Estimate``: β̂ per sample, optional σ, validity,
-  diagnostics;
+  observers that need nothing), then calibrates σ on held-out residuals
+  (:mod:`.uncertainty`);
+* ``estimate(recording, faults=None) -> Estimate``: β̂ per sample, its σ (the observer's own
+  physics σ through its σ model; see :mod:`.uncertainty`), validity, diagnostics;
 * streaming ``reset()`` / ``step(sample, faults=0) -> StepResult`` giving the same numbers as
   ``estimate`` (tested for every observer);
 * ``save(path)``: an artifact with arrays + config, never a pickle (read back by
@@ -19,8 +20,9 @@ monitor itself, the validity it implies and the skipping of non-finite samples a
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar, NamedTuple, Self
@@ -29,12 +31,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..artifacts import Artifact, save_artifact
-from ..errors import ArtifactError, NotFittedError
+from ..errors import ArtifactError, ChannelMissingError, NotFittedError
 from ..kernels.cache import refresh_kernel_cache
-from ..signals.monitor import ALL_FAULTS
+from ..signals.derived import sample_speed_getter, usable_reference, vehicle_speed
+from ..signals.monitor import ALL_FAULTS, NONFINITE, finite_rows, input_faults
 from ..signals.recording import Recording
-from ..signals.schema import WHEEL_SPEEDS
+from ..signals.schema import IN_CAR, WHEEL_SPEEDS
 from ..vehicle.presets import VehicleParams
+from .uncertainty import SigmaModel, calibrate_sigma
 
 FloatArray = NDArray[np.float64]
 
@@ -74,6 +78,10 @@ class Estimate:
         return int(self.t_s.shape[0])
 
 
+def _no_speed(sample: Mapping[str, float]) -> float:
+    return math.nan
+
+
 def not_fitted_error(name: str) -> NotFittedError:
     """The error of using observer ``name`` before it was fitted."""
     return NotFittedError(f"observer {name!r} must be fitted (trained) before use; call "
@@ -93,6 +101,10 @@ class Observer(ABC):
     #: What a log must hold for this observer to run: one entry per need, each a tuple of
     #: alternatives (channel sets, any one of which will do), e.g. :data:`SPEED_NEED`.
     required_channels: ClassVar[tuple[tuple[tuple[str, ...], ...], ...]] = ()
+    #: Whether σ is calibrated on the training recordings as well as on the validation ones:
+    #: True for observers that fit a handful of parameters (their training residuals are as
+    #: honest as held-out ones), False for learned ones (validation residuals only).
+    sigma_calibration_uses_train: ClassVar[bool] = True
 
     def __init__(self, vehicle: VehicleParams) -> None:
         refresh_kernel_cache()  # once per process, before any compiled call of an observer
@@ -102,13 +114,90 @@ class Observer(ABC):
         self._streaming = False
         #: How the loaded artifact was trained (data, split); empty for a fresh observer.
         self.training_info: dict[str, Any] = {}
+        #: σ of β̂ (:mod:`.uncertainty`): the observer's own σ until :meth:`fit` calibrates it.
+        self.sigma_model = SigmaModel.uncalibrated()
+        self._sigma_note = "not calibrated (nothing fitted)"
+        self._sigma_speed: Callable[[Mapping[str, float]], float] | None = None
 
     # ------------------------------------------------------------ learning
     def fit(self, train: Sequence[Recording],
             validation: Sequence[Recording] | None = None) -> Self:
-        """Learn from training recordings. Physics observers: nothing to learn."""
+        """Learn from ``train`` (:meth:`_fit`; ``validation`` is held out), then calibrate σ
+        (:func:`~.uncertainty.calibrate_sigma`) on the residuals of ``validation`` (and of
+        ``train`` where :attr:`sigma_calibration_uses_train`)."""
+        self._fit(train, validation)
         self._fitted = True
+        self._calibrate_sigma(list(validation or ()),
+                              list(train) if self.sigma_calibration_uses_train else [])
         return self
+
+    def _fit(self, train: Sequence[Recording],  # noqa: B027
+             validation: Sequence[Recording] | None) -> None:
+        """Learn from ``train``. Default: nothing to learn."""
+
+    def _calibrate_sigma(self, held_out: Sequence[Recording],
+                         fitted: Sequence[Recording]) -> None:
+        """Fit :attr:`sigma_model` to the residuals over the usable-reference samples of
+        ``held_out`` and ``fitted`` recordings (the scale on ``held_out`` only; see
+        :func:`~.uncertainty.calibrate_sigma`), estimated as the monitored observer estimates
+        them (samples with a non-finite input skipped)."""
+        what = "validation" + (" and training" if fitted else "") + " recordings"
+        errs: list[FloatArray] = []
+        ays: list[FloatArray] = []
+        speeds: list[FloatArray] = []
+        owns: list[FloatArray | None] = []
+        held: list[NDArray[np.bool_]] = []
+        for i, rec in enumerate([*held_out, *fitted]):
+            if "beta_ref_rad" not in rec or len(rec) < 2:
+                continue
+            flags = input_faults(self.vehicle, rec)
+            chans = self.input_channels() or tuple(c for c in rec.names if c in IN_CAR)
+            keep = ((flags & NONFINITE) == 0) & finite_rows(rec, chans)
+            sub = rec if keep.all() else Recording(
+                rec.t_s[keep], {k: v[keep] for k, v in rec.channels.items()}, rec.meta)
+            if len(sub) < 2:
+                continue
+            raw = self._estimate(sub, flags[keep])
+            m = usable_reference(sub, vehicle=self.vehicle) & np.isfinite(raw.beta_rad)
+            ay, v = self._sigma_state(sub)
+            errs.append((raw.beta_rad - sub["beta_ref_rad"])[m])
+            ays.append(ay[m])
+            speeds.append(v[m])
+            owns.append(None if raw.sigma_rad is None else raw.sigma_rad[m])
+            held.append(np.full(int(m.sum()), i < len(held_out)))
+        if not errs:
+            self._sigma_note = f"not calibrated: no {what} with a reference"
+            return
+        own_parts = [o for o in owns if o is not None]
+        own = np.concatenate(own_parts) if len(own_parts) == len(owns) else None
+        model = calibrate_sigma(np.concatenate(errs), np.concatenate(ays),
+                                np.concatenate(speeds), own, what, np.concatenate(held))
+        if model is None:
+            self._sigma_note = f"not calibrated: too few usable samples in the {what}"
+            return
+        self.sigma_model = model
+        self._sigma_note = f"calibrated on {model.n_samples} samples of the {what}"
+
+    def _sigma_state(self, recording: Recording) -> tuple[FloatArray, FloatArray]:
+        """(ay, speed) per sample for σ: the measured ay (0 where the log has none) and
+        :func:`~sideslip.signals.derived.vehicle_speed` (NaN where the log has no speed)."""
+        n = len(recording)
+        ay = (np.asarray(recording["ay_mps2"], dtype=np.float64) if "ay_mps2" in recording
+              else np.zeros(n))
+        try:
+            v = vehicle_speed(recording, self.vehicle)
+        except ChannelMissingError:
+            v = np.full(n, np.nan)
+        return ay, v
+
+    def _sample_sigma_state(self, sample: Mapping[str, float]) -> tuple[float, float]:
+        """:meth:`_sigma_state` of one streaming sample."""
+        if self._sigma_speed is None:
+            try:
+                self._sigma_speed = sample_speed_getter(sample, self.vehicle)
+            except ChannelMissingError:
+                self._sigma_speed = _no_speed
+        return float(sample.get("ay_mps2", 0.0)), self._sigma_speed(sample)
 
     @property
     def is_fitted(self) -> bool:
@@ -125,11 +214,20 @@ class Observer(ABC):
         no monitor, all zeros)."""
         self._check_fitted()
         bits = np.zeros(len(recording), dtype=np.int32) if faults is None else faults
-        return self._estimate(recording, bits)
+        est = self._estimate(recording, bits)
+        if est.sigma_rad is None and self.sigma_model.uses_own_sigma:
+            return est  # no σ of its own and none calibrated
+        ay, v = self._sigma_state(recording)
+        diags = dict(est.diagnostics)
+        if est.sigma_rad is not None:
+            diags["sigma_own_rad"] = est.sigma_rad
+        return Estimate(est.t_s, est.beta_rad, self.sigma_model.sigma(ay, v, est.sigma_rad),
+                        est.valid, diags, est.observer)
 
     def reset(self) -> None:
         """Reset the streaming state to the start of a drive."""
         self._streaming = True
+        self._sigma_speed = None
         self._reset()
 
     def step(self, sample: Mapping[str, float], faults: int = 0) -> StepResult:
@@ -139,7 +237,12 @@ class Observer(ABC):
             self._check_fitted()
         if not self._streaming:
             self.reset()
-        return self._step(sample, faults)
+        out = self._step(sample, faults)
+        if self.sigma_model.uses_own_sigma and out.sigma_rad != out.sigma_rad:
+            return out  # no σ of its own and none calibrated
+        ay, v = self._sample_sigma_state(sample)
+        return StepResult(out.beta_rad, self.sigma_model.sigma_one(ay, v, out.sigma_rad),
+                          out.valid)
 
     @abstractmethod
     def _estimate(self, recording: Recording, faults: NDArray[np.int32]) -> Estimate:
@@ -163,7 +266,13 @@ class Observer(ABC):
         return {}
 
     def describe(self) -> dict[str, Any]:
-        """A JSON-able summary of the configuration and of what was fitted (default: none)."""
+        """A JSON-able summary of the configuration, of what was fitted (:meth:`_describe`)
+        and of the σ model."""
+        return {**self._describe(), "sigma": {**self.sigma_model.to_dict(),
+                                              "note": self._sigma_note}}
+
+    def _describe(self) -> dict[str, Any]:
+        """The observer's own summary (default: nothing)."""
         return {}
 
     def _get_state(self) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
@@ -177,6 +286,7 @@ class Observer(ABC):
         """Write an artifact; ``training`` (data, split, timings) is stored beside the state."""
         self._check_fitted()
         arrays, info = self._get_state()
+        info = {**info, "sigma": {**self.sigma_model.to_dict(), "note": self._sigma_note}}
         if training is not None:
             info = {**info, "training": training}
         return save_artifact(path, observer=self.name, config=self.get_config(),
@@ -193,8 +303,14 @@ class Observer(ABC):
         except (TypeError, ValueError) as e:
             raise ArtifactError(f"{origin}: artifact configuration does not fit observer "
                                 f"{art.observer!r}: {e}") from None
-        obs._set_state(art.arrays, {k: v for k, v in art.info.items() if k != "training"})
+        obs._set_state(art.arrays, {k: v for k, v in art.info.items()
+                                    if k not in ("training", "sigma")})
         obs._fitted = True
+        if "sigma" in art.info:
+            obs.sigma_model = SigmaModel.from_dict(art.info["sigma"], origin)
+            obs._sigma_note = str(art.info["sigma"].get("note", ""))
+        else:
+            obs._sigma_note = "not calibrated (the artifact has no σ model: retrain for one)"
         obs.training_info = dict(art.info.get("training", {}))
         if tuple(art.channels) != tuple(obs.input_channels()):
             raise ArtifactError(f"{origin}: artifact channels {art.channels} do not match the "

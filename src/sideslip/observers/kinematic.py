@@ -5,12 +5,22 @@
 with δ the front road-wheel angle and lf, lr the CoG-to-axle distances. It is exact for
 rolling without lateral tire slip (low speed) and wrong at higher lateral acceleration, where
 the tires' slip angles make β smaller (and eventually negative in a left turn).
+
+What it neglects, for linear tires in a steady turn (small angles, L = lf + lr, axle
+cornering stiffnesses Cf, Cr): the slip angles α_f = m·lr·ay/(L·Cf), α_r = m·lf·ay/(L·Cr)
+turn δ = L/R + α_f − α_r and β = lr/R − α_r, so
+
+    β_kin − β = (lr·α_f + lf·α_r) / L = m·ay/L² · (lr²/Cf + lf²/Cr)
+
+(:func:`kinematic_sideslip_error`): the observer's own σ is this error with a floor for straight
+driving (:attr:`KinematicObserver.SIGMA_STRAIGHT_RAD`).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from typing import ClassVar
 
 import numpy as np
 from numba import njit
@@ -51,8 +61,24 @@ def kinematic_sideslip_for(vehicle: VehicleParams, steer_angle_rad: ArrayLike) -
     return kinematic_sideslip(steer_angle_rad, vehicle.lf_m, vehicle.lr_m)
 
 
+def kinematic_sideslip_error(vehicle: VehicleParams, ay_mps2: ArrayLike) -> NDArray[np.float64]:
+    """β_kin − β of a steady turn at lateral acceleration ``ay_mps2`` for linear tires, rad
+    (module docstring): m·ay/L²·(lr²/Cf + lf²/Cr)."""
+    v = vehicle
+    gain = (v.mass_kg / v.wheelbase_m**2
+            * (v.lr_m**2 / v.cornering_stiffness_front_npr
+               + v.lf_m**2 / v.cornering_stiffness_rear_npr))
+    return gain * np.asarray(ay_mps2, dtype=np.float64)
+
+
 class KinematicObserver(Observer):
-    """β̂ = β_kin(δ). Needs only the steering angle; nothing to fit; stateless."""
+    """β̂ = β_kin(δ). Needs only the steering angle; nothing to fit; stateless. Its own σ:
+    √(σ_straight² + (β_kin − β)²) with the steady-state error of linear tires
+    (:func:`kinematic_sideslip_error`, from ``ay_mps2`` where the log has it)."""
+
+    #: σ of β_kin in straight driving (a steering zero error of ~0.2° and the reference
+    #: sensor's alignment), rad.
+    SIGMA_STRAIGHT_RAD: ClassVar[float] = 3e-3
 
     name = "kinematic"
     #: β_kin reads only δ: only a steering fault makes it invalid.
@@ -68,7 +94,12 @@ class KinematicObserver(Observer):
     def _estimate(self, recording: Recording, faults: NDArray[np.int32]) -> Estimate:
         d = recording["steer_angle_rad"]
         beta = kinematic_sideslip_for(self.vehicle, d)
-        return Estimate(recording.t_s, beta, valid=np.isfinite(beta), observer=self.name)
+        ay = recording["ay_mps2"] if "ay_mps2" in recording else np.zeros(len(recording))
+        return Estimate(recording.t_s, beta, self._own_sigma(ay), np.isfinite(beta),
+                        observer=self.name)
+
+    def _own_sigma(self, ay_mps2: ArrayLike) -> NDArray[np.float64]:
+        return np.hypot(self.SIGMA_STRAIGHT_RAD, kinematic_sideslip_error(self.vehicle, ay_mps2))
 
     def _reset(self) -> None:
         pass
@@ -76,4 +107,5 @@ class KinematicObserver(Observer):
     def _step(self, sample: Mapping[str, float], faults: int) -> StepResult:
         v = self.vehicle
         b = kinematic_sideslip_scalar(float(sample["steer_angle_rad"]), v.lf_m, v.lr_m)
-        return StepResult(b, math.nan, math.isfinite(b))
+        own = float(self._own_sigma(sample.get("ay_mps2", 0.0)))
+        return StepResult(b, own, math.isfinite(b))

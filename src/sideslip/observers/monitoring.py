@@ -29,9 +29,15 @@ from numpy.typing import NDArray
 
 from ..errors import ConfigError, TimeBaseError
 from ..signals.calibration import steer_offset_applied_rad
-from ..signals.monitor import FILLED, NONFINITE, InputMonitor
+from ..signals.monitor import (
+    NONFINITE,
+    InputMonitor,
+    finite_rows,
+    input_faults,
+    monitored_channels,
+)
 from ..signals.recording import Recording
-from ..signals.schema import IN_CAR, OBSERVER_RATE_HZ, WHEEL_SPEEDS
+from ..signals.schema import IN_CAR, OBSERVER_RATE_HZ
 from ..signals.validation import check_rate
 from ..streams import hold_last
 from ..vehicle.presets import VehicleParams
@@ -69,28 +75,6 @@ class Streamable(Protocol):
     def reset(self) -> None: ...
 
     def step(self, sample: Mapping[str, float]) -> StepResult: ...
-
-
-def monitored_channels(names: Iterable[str]) -> bool:
-    """Whether channels ``names`` carry what the input monitor reads (ay, yaw rate, δ and
-    the four wheel speeds or ``speed_mps``; ax where logged); without them no sample is
-    monitored."""
-    have = set(names)
-    speed = set(WHEEL_SPEEDS) <= have or "speed_mps" in have
-    return speed and {"ay_mps2", "yaw_rate_radps", "steer_angle_rad"} <= have
-
-
-def input_faults(vehicle: VehicleParams, recording: Recording) -> NDArray[np.int32]:
-    """The input monitor's fault bits per sample of ``recording`` (zeros where it lacks the
-    monitored channels), with :data:`~sideslip.signals.monitor.FILLED` on samples a reader
-    interpolated."""
-    if not monitored_channels(recording.names):
-        flags = np.zeros(len(recording), dtype=np.int32)
-    else:
-        flags = InputMonitor(vehicle, recording.meta.rate_hz).flags(recording)
-    if recording.meta.filled_spans:
-        flags = flags | np.where(recording.meta.filled_mask(recording.t_s), FILLED, 0)
-    return flags.astype(np.int32)
 
 
 class _NoMonitor:
@@ -182,14 +166,6 @@ class Monitored:
         chans = list(self.observer.input_channels())
         return chans if chans else [n for n in names if n in IN_CAR]
 
-    def _rows_finite(self, recording: Recording) -> NDArray[np.bool_]:
-        """Samples whose inputs (the channels the observer reads) are all finite."""
-        ok = np.ones(len(recording), dtype=bool)
-        for c in self._read_channels(recording.names):
-            if c in recording:
-                ok &= np.isfinite(recording[c])
-        return ok
-
     def estimate(self, recording: Recording) -> Estimate:
         """β̂ over a whole recording with the monitor's verdict in ``valid`` and its bits in
         ``diagnostics["input_faults"]``; samples with a non-finite input are skipped as
@@ -199,7 +175,7 @@ class Monitored:
         check_rate(recording)
         self._check_steer_offset(recording)
         flags = input_faults(self.vehicle, recording)
-        skip = ((flags & NONFINITE) != 0) | ~self._rows_finite(recording)
+        skip = ((flags & NONFINITE) != 0) | ~finite_rows(recording, self._read_channels(recording.names))
         est = (self._estimate_skipping(recording, skip, flags) if skip.any()
                else self.observer.estimate(recording, flags))
         bad = (flags & self._monitor_bits) != 0

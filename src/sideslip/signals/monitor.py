@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import operator
 import struct
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -224,3 +224,34 @@ class InputMonitor:
 
 def describe_flags(bits: int) -> list[str]:
     return [name for b, name in FLAG_NAMES.items() if bits & b]
+
+
+def monitored_channels(names: Iterable[str]) -> bool:
+    """Whether channels ``names`` carry what the input monitor reads (ay, yaw rate, δ and
+    the four wheel speeds or ``speed_mps``; ax where logged); without them no sample is
+    monitored."""
+    have = set(names)
+    speed = set(WHEEL_SPEEDS) <= have or "speed_mps" in have
+    return speed and {"ay_mps2", "yaw_rate_radps", "steer_angle_rad"} <= have
+
+
+def input_faults(vehicle: VehicleParams, recording: Recording) -> NDArray[np.int32]:
+    """The input monitor's fault bits per sample of ``recording`` (zeros where it lacks the
+    monitored channels), with :data:`~sideslip.signals.monitor.FILLED` on samples a reader
+    interpolated."""
+    if not monitored_channels(recording.names):
+        flags = np.zeros(len(recording), dtype=np.int32)
+    else:
+        flags = InputMonitor(vehicle, recording.meta.rate_hz).flags(recording)
+    if recording.meta.filled_spans:
+        flags = flags | np.where(recording.meta.filled_mask(recording.t_s), FILLED, 0)
+    return flags.astype(np.int32)
+
+
+def finite_rows(recording: Recording, channels: Iterable[str]) -> NDArray[np.bool_]:
+    """Samples at which every one of ``channels`` that ``recording`` holds is finite."""
+    ok = np.ones(len(recording), dtype=bool)
+    for c in channels:
+        if c in recording:
+            ok &= np.isfinite(recording[c])
+    return ok

@@ -49,20 +49,19 @@ import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
-from typing import Any, ClassVar, Self
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import ConfigError
 from ...signals.derived import sample_speed_getter, usable_reference, vehicle_speed
-from ...signals.monitor import SPIKE, STUCK
+from ...signals.monitor import SPIKE, STUCK, input_faults
 from ...signals.recording import Recording
 from ...units import G_MPS2
 from ...vehicle.presets import VehicleParams
 from ..base import SPEED_NEED, Estimate, Observer, StepResult
 from ..kinematic import kinematic_sideslip_for
-from ..monitoring import input_faults
 from . import kernels as kn
 from .models import TIRE_CODES, DBMParams, DBMPrior, static_axle_loads
 from .tuning import FitPiece, mean_error, multistart_nelder_mead, spread_within_budget
@@ -314,7 +313,8 @@ class EKFDBMObserver(Observer):
         valid = (out.mode == kn.MODE_DYNAMIC) & np.isfinite(out.beta_rad)
         diag = {k: getattr(out, k) for k in (
             "mode", "yaw_rate_radps", "stiffness_front_npr", "stiffness_rear_npr",
-            "innovation_ay_mps2", "innovation_yaw_rate_radps", "nis", "log_det_s")}
+            "innovation_ay_mps2", "innovation_yaw_rate_radps", "nis", "log_det_s",
+            "sigma_filter_rad")}
         return Estimate(recording.t_s, out.beta_rad, out.sigma_rad, valid, diag,
                         observer=self.name)
 
@@ -377,8 +377,8 @@ class EKFDBMObserver(Observer):
         """MAE of β̂ against ``beta_ref_rad`` over usable samples of ``recs``, rad."""
         return mean_error(self._scoring_pieces(recs), kn.pack(self.setup(params)))
 
-    def fit(self, train: Sequence[Recording],
-            validation: Sequence[Recording] | None = None) -> Self:
+    def _fit(self, train: Sequence[Recording],
+             validation: Sequence[Recording] | None = None) -> None:
         """Tune log-noise parameters and log-initial stiffness on ``train`` (Nelder-Mead from
         ``fit_starts`` starting points, the best training objective kept).
 
@@ -395,8 +395,7 @@ class EKFDBMObserver(Observer):
             self.set_params(start)
             self.fit_info = {"tuned": False, "reason": "fit_max_evals=0" if data else
                              "no training samples with a usable reference"}
-            self._fitted = True
-            return self
+            return
         theta0 = np.log([getattr(start, n) for n in names])
         # bounds: noise within 1e-3..1e3 × the start, stiffness ×/÷ FIT_STIFFNESS_FACTOR, µ 0.3..2
         lo, hi = theta0 - math.log(1e3), theta0 + math.log(1e3)
@@ -434,11 +433,9 @@ class EKFDBMObserver(Observer):
             info["validation_mae_mrad_tuned"] = 1e3 * mean_error(
                 val, kn.pack(self.setup(tuned)))
         self.fit_info = info
-        self._fitted = True
-        return self
 
     # ------------------------------------------------------------ description and persistence
-    def describe(self) -> dict[str, Any]:
+    def _describe(self) -> dict[str, Any]:
         """The configuration and the parameters in use (tuned or default), JSON-able."""
         return {"observer": self.name, "config": self.get_config(),
                 "params": self.params.to_dict(), "fit": dict(self.fit_info)}

@@ -37,6 +37,7 @@ from .models import (
     dbm_hold_kinematic,
     dbm_measure,
     dbm_measurement_noise,
+    dbm_model_variance,
     dbm_process_noise,
     dbm_start,
     dbm_transition,
@@ -78,7 +79,8 @@ class FilterOutputs(NamedTuple):
 
     #: Side-slip angle estimate, rad.
     beta_rad: NDArray[np.float64]
-    #: Its standard deviation √P[0, 0], rad.
+    #: Its standard deviation, rad: √(P[0, 0] + the model's variance,
+    #: :func:`~.models.dbm_model_variance`) after an update of the dynamic mode, else √P[0, 0].
     sigma_rad: NDArray[np.float64]
     #: Yaw-rate estimate, rad/s.
     yaw_rate_radps: NDArray[np.float64]
@@ -93,6 +95,8 @@ class FilterOutputs(NamedTuple):
     log_det_s: NDArray[np.float64]
     #: ``MODE_*`` per sample.
     mode: NDArray[np.float64]
+    #: The filter's own standard deviation √P[0, 0], rad.
+    sigma_filter_rad: NDArray[np.float64]
 
 
 class LogInputs(NamedTuple):
@@ -249,7 +253,11 @@ def ekf_run(t_s: np.ndarray, delta_rad: np.ndarray, speed_mps: np.ndarray, ay_mp
                     dbm_start(x, P, beta_kin_rad[k], yaw_rate_radps[k], p, prior, False)
                     out_mode = MODE_INIT
         out[0, k] = x[0]
-        out[1, k] = math.sqrt(P[0, 0]) if P[0, 0] > 0.0 else 0.0
+        var_b = P[0, 0] if P[0, 0] > 0.0 else 0.0
+        out[10, k] = math.sqrt(var_b)
+        if out_mode == MODE_DYNAMIC:
+            var_b += dbm_model_variance(x[0], yaw_rate_radps[k], ay_mps2[k], vk, p, prior)
+        out[1, k] = math.sqrt(var_b)
         out[2, k] = x[1]
         out[3, k] = x[2] * p.stiffness_front_nom_npr
         out[4, k] = x[3] * p.stiffness_rear_nom_npr

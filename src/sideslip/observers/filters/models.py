@@ -451,3 +451,19 @@ def dbm_hold_kinematic(x: np.ndarray, P: np.ndarray, beta_kin_rad: float,
         P[j, 1] = 0.0
     P[0, 0] = var_beta_rad2
     P[1, 1] = p.var_yaw_rate_rad2ps2
+
+
+@_inline
+def dbm_model_variance(beta_rad: float, r_meas_radps: float, ay_meas_mps2: float, v_mps: float,
+                       p: DBMParams, prior: DBMPrior) -> float:
+    """The variance of β̂ that the filter's √P[0, 0] does not hold: the model's own doubt.
+
+    The rear axle carries ay in a steady turn with the slip angle α_r = m·lf·ay / (L·C_r0)
+    (C_r0 the filter's prior rear stiffness), and its kinematics give β_ss = lr·r/v − α_r
+    (small angles, ISO 8855). Returned: (β̂ − β_ss)² + var_stiffness_rel·α_r² — where the
+    filter's dynamic estimate and the instantaneous steady-state balance disagree the model
+    is unsure; and a stiffness known to a relative σ moves α_r by that share."""
+    c_r0 = prior.stiffness_rear_rel * p.stiffness_rear_nom_npr
+    alpha_r = p.mass_kg * p.lf_m * ay_meas_mps2 / ((p.lf_m + p.lr_m) * c_r0)
+    d = beta_rad - (p.lr_m * r_meas_radps / v_mps - alpha_r)
+    return d * d + prior.var_stiffness_rel * alpha_r * alpha_r

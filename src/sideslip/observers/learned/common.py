@@ -110,6 +110,7 @@ class LearnedObserver(Observer, Generic[ModelT]):
     """Base of the hybrid MLP and GRU observers (configuration, channels, validity)."""
 
     needs_fit = True
+    sigma_calibration_uses_train = False
     #: The least set of inputs (the ``inputs`` configuration chooses more).
     required_channels: ClassVar[tuple[tuple[tuple[str, ...], ...], ...]] = (
         (("steer_angle_rad",),), SPEED_NEED)
@@ -176,7 +177,7 @@ class LearnedObserver(Observer, Generic[ModelT]):
     def min_speed_mps(self) -> float:
         return float(self.options.get("min_speed_mps", MIN_SPEED_MPS))
 
-    def describe(self) -> dict[str, Any]:
+    def _describe(self) -> dict[str, Any]:
         """Configuration and what was fitted; ``channels`` are the inputs it uses and
         ``inputs_chosen`` says how they were chosen."""
         how = self._info.get("inputs_chosen") or (
@@ -214,6 +215,7 @@ class LearnedObserver(Observer, Generic[ModelT]):
             envelope_margin_sigma=float(self.options.get("envelope_margin_sigma", 1.0)),
             min_speed_mps=self.min_speed_mps, config=self.get_config(),
             training=dict(self.training_info), n_train_samples=self._info.get("n_train"),
+            sigma=None if self.sigma_model.uses_own_sigma else self.sigma_model,
             **self._export_extras())
 
     # ------------------------------------------------------------ compatibility
@@ -300,6 +302,18 @@ class LearnedObserver(Observer, Generic[ModelT]):
 
     def _speed(self, rec: Recording) -> NDArray[np.float64]:
         return input_speed(rec, self._channels, self.vehicle)
+
+    def _sigma_state(self, recording: Recording) -> tuple[NDArray[np.float64],
+                                                          NDArray[np.float64]]:
+        """(ay, speed) for σ from the network's own inputs only (ay 0 where it does not read
+        it), as the exported graph computes them."""
+        ay = (np.asarray(recording["ay_mps2"], dtype=np.float64) if "ay_mps2" in self._channels
+              else np.zeros(len(recording)))
+        return ay, self._speed(recording)
+
+    def _sample_sigma_state(self, sample: Mapping[str, float]) -> tuple[float, float]:
+        return (float(sample["ay_mps2"]) if "ay_mps2" in self._channels else 0.0,
+                self._sample_speed(sample))
 
     def _sample_speed(self, sample: Mapping[str, float]) -> float:
         if self._speed_get is None:

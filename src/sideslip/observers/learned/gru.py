@@ -49,7 +49,7 @@ import math
 import operator
 import struct
 from collections.abc import Mapping, Sequence
-from typing import Any, ClassVar, Self
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -149,8 +149,8 @@ class HybridGRUObserver(LearnedObserver[HybridGRU]):
         return SequenceData(xs.astype(np.float32), ys.astype(np.float32), mask)
 
     # ------------------------------------------------------------ learning
-    def fit(self, train: Sequence[Recording],
-            validation: Sequence[Recording] | None = None) -> Self:
+    def _fit(self, train: Sequence[Recording],
+             validation: Sequence[Recording] | None = None) -> None:
         """Train on chunks of the ``train`` pieces (each a contiguous recording)."""
         x, _ = self._fit_statistics(train)
         rng = seed_everything(self.train_config.seed)
@@ -167,8 +167,6 @@ class HybridGRUObserver(LearnedObserver[HybridGRU]):
                            "speed_source": sorted({r.meta.speed_source for r in train
                                                    if r.meta.speed_source}),
                            "history": self.history.to_dict()})
-        self._fitted = True
-        return self
 
     # ------------------------------------------------------------ estimation
     def _out(self, raw: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -40,7 +40,7 @@ import math
 import operator
 import struct
 from collections.abc import Mapping, Sequence
-from typing import Any, ClassVar, Self
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -121,8 +121,8 @@ class HybridMLPObserver(LearnedObserver[HybridMLP]):
                                                            NDArray[np.float64]]:
         return self._training_samples(recs)
 
-    def fit(self, train: Sequence[Recording],
-            validation: Sequence[Recording] | None = None) -> Self:
+    def _fit(self, train: Sequence[Recording],
+             validation: Sequence[Recording] | None = None) -> None:
         """Train on the usable samples of ``train``; ``validation`` is only reported (and
         used for early stopping when ``early_stopping_patience`` is set)."""
         x, y = self._fit_statistics(train)
@@ -149,8 +149,6 @@ class HybridMLPObserver(LearnedObserver[HybridMLP]):
                            "speed_source": sorted({r.meta.speed_source for r in train
                                                    if r.meta.speed_source}),
                            "history": self.history.to_dict()})
-        self._fitted = True
-        return self
 
     # ------------------------------------------------------------ estimation
     def _estimate(self, recording: Recording, faults: NDArray[np.int32]) -> Estimate:

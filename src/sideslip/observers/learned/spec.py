@@ -30,6 +30,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from ..uncertainty import SigmaModel
 from .features import Standardizer
 
 FloatArray = NDArray[np.float64]
@@ -150,6 +151,9 @@ class LearnedExport:
         β̂      = network(f_s) · target.std + target.mean     (MLP: extra joins at inject_at)
         valid  = inputs.inside(f_s, envelope_margin_sigma) and speed ≥ min_speed_mps
                  and β̂ finite; the GRU also: not in its first ``warmup_steps`` after a reset
+        σ      = sigma.scale · exp(c₀ + c₁·a + c₂·a² + c₃·ln(max(speed, 1 m/s) / 10 m/s)),
+                 at least 1e-4 rad; a = |ay|/g from the ``ay_mps2`` column (0 where the
+                 observer does not read ay); see :mod:`sideslip.observers.uncertainty`
 
     ``speed = measurements @ speed_weights`` is the in-car vehicle speed (signed).
     """
@@ -175,3 +179,6 @@ class LearnedExport:
     config: Mapping[str, Any] = field(default_factory=dict)
     training: Mapping[str, Any] = field(default_factory=dict)
     n_train_samples: int | None = None
+    #: The calibrated σ model (four coefficients: learned observers have no own σ); None when
+    #: the observer was not calibrated (no σ output).
+    sigma: SigmaModel | None = None

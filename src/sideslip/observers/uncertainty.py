@@ -1,0 +1,238 @@
+"""σ, the per-sample standard deviation of β̂: one model, calibrated the same way for every
+observer.
+
+    σ = c · exp(w₀ + w₁·a + w₂·a² + w₃·ln(v / 10 m/s) [+ w₄·ln σ_own])
+
+with a = |ay| / g (the measured lateral acceleration), v the observer's speed (at least
+:data:`MIN_SIGMA_SPEED_MPS`) and σ_own the observer's own physics σ where it has one (the EKF's
+filter σ widened by its model discrepancy; the kinematic model's neglected tire slip): errors
+grow with |ay| and shrink with speed, and the physics σ says where the model itself is unsure.
+
+* **Uncalibrated** (an observer used with its preset parameters, nothing fitted): σ = σ_own
+  (w = (0, 0, 0, 0, 1), c = 1); an observer without an own σ (the learned ones, before fitting)
+  has none.
+* **Calibrated** (:func:`calibrate_sigma`, run by :meth:`Observer.fit
+  <sideslip.observers.Observer.fit>` on held-out residuals e = β̂ − β_ref): w minimises the
+  mean Gaussian negative log-likelihood ½ ln(2πσ²) + e²/(2σ²) (a proper scoring rule; convex
+  in w, solved by Newton's method) with a small ridge on w₁… (the intercept is free); then, on
+  the held-out residuals only (those of the validation part), the one factor c for which the
+  shares of |e| ≤ cσ and |e| ≤ 2cσ come closest to the Gaussian 68.27 % and 95.45 % (the
+  larger of the two misses is minimised): errors of real observers are heavier-tailed than a
+  Gaussian, and the NLL fit alone covers more than 68 % at ±1σ.
+
+The one implementation is the compiled :func:`sigma_row` (batch and streaming call the same
+machine code, so they agree to the bit); the ONNX graph writes the same formula in ONNX
+operators (:mod:`sideslip.export.graph`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from statistics import NormalDist
+from typing import Any
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from ..errors import ArtifactError
+from ..units import G_MPS2
+
+FloatArray = NDArray[np.float64]
+
+#: Speeds below this enter the speed feature as this (β̂ is not scored below 3 m/s).
+MIN_SIGMA_SPEED_MPS = 1.0
+#: The speed the feature ln(v / v₀) is centred on.
+SIGMA_SPEED_REF_MPS = 10.0
+#: No σ is smaller than this (rad): a reference sensor is not better than ~0.1 mrad.
+SIGMA_FLOOR_RAD = 1e-4
+#: Share of a Gaussian within ±1σ and ±2σ.
+NOMINAL_1SIGMA = 2.0 * NormalDist().cdf(1.0) - 1.0
+NOMINAL_2SIGMA = 2.0 * NormalDist().cdf(2.0) - 1.0
+#: Number of state features (1, a, a², ln v) before the optional ln σ_own.
+N_STATE_FEATURES = 4
+#: Ridge weight on the feature coefficients of the NLL fit.
+RIDGE = 1e-3
+#: Fewest residuals a calibration uses; with fewer the observer keeps its uncalibrated σ.
+MIN_CALIBRATION_SAMPLES = 200
+
+
+@njit(cache=True)
+def sigma_row(coef: np.ndarray, scale: float, ay_mps2: float, speed_mps: float,
+              own_sigma_rad: float) -> float:
+    """σ of one sample (module docstring): ``coef`` has 4 entries (no own σ) or 5."""
+    a = abs(ay_mps2) / G_MPS2
+    v = max(speed_mps, MIN_SIGMA_SPEED_MPS) if speed_mps == speed_mps else SIGMA_SPEED_REF_MPS
+    z = coef[0] + coef[1] * a + coef[2] * a * a + coef[3] * math.log(v / SIGMA_SPEED_REF_MPS)
+    if coef.shape[0] > N_STATE_FEATURES:
+        z += coef[4] * math.log(max(own_sigma_rad, SIGMA_FLOOR_RAD))
+    return max(scale * math.exp(z), SIGMA_FLOOR_RAD)
+
+
+@njit(cache=True)
+def _sigma_rows(coef: np.ndarray, scale: float, ay: np.ndarray, v: np.ndarray,
+                own: np.ndarray, out: np.ndarray) -> None:
+    for i in range(ay.shape[0]):
+        out[i] = sigma_row(coef, scale, ay[i], v[i], own[i])
+
+
+def _features(ay_mps2: FloatArray, speed_mps: FloatArray,
+              own_sigma_rad: FloatArray | None) -> FloatArray:
+    """The feature matrix [1, a, a², ln(v/v₀) (, ln σ_own)] of :func:`sigma_row`."""
+    a = np.abs(ay_mps2) / G_MPS2
+    v = np.where(np.isfinite(speed_mps), np.maximum(speed_mps, MIN_SIGMA_SPEED_MPS),
+                 SIGMA_SPEED_REF_MPS)
+    cols = [np.ones_like(a), a, a * a, np.log(v / SIGMA_SPEED_REF_MPS)]
+    if own_sigma_rad is not None:
+        cols.append(np.log(np.maximum(own_sigma_rad, SIGMA_FLOOR_RAD)))
+    return np.column_stack(cols)
+
+
+@dataclass(frozen=True)
+class SigmaModel:
+    """The coefficients of σ (module docstring) and how they were obtained."""
+
+    coef: tuple[float, ...]
+    scale: float = 1.0
+    #: "uncalibrated" (σ = σ_own) or the data it was calibrated on, in words.
+    calibrated_on: str = "uncalibrated"
+    n_samples: int = 0
+    #: Shares of the held-out calibration residuals within ±1σ and ±2σ, and their mean NLL.
+    coverage_1sigma: float = math.nan
+    coverage_2sigma: float = math.nan
+    nll: float = math.nan
+
+    @classmethod
+    def uncalibrated(cls) -> SigmaModel:
+        """σ = σ_own."""
+        return cls((0.0, 0.0, 0.0, 0.0, 1.0))
+
+    @property
+    def uses_own_sigma(self) -> bool:
+        return len(self.coef) > N_STATE_FEATURES
+
+    @property
+    def is_calibrated(self) -> bool:
+        return self.calibrated_on != "uncalibrated"
+
+    def sigma(self, ay_mps2: FloatArray, speed_mps: FloatArray,
+              own_sigma_rad: FloatArray | None) -> FloatArray:
+        """σ per sample, rad (NaN where σ_own is needed and not finite)."""
+        n = ay_mps2.shape[0]
+        own = (np.full(n, np.nan) if own_sigma_rad is None
+               else np.ascontiguousarray(own_sigma_rad, dtype=np.float64))
+        out = np.empty(n)
+        _sigma_rows(np.asarray(self.coef), self.scale, np.ascontiguousarray(ay_mps2, np.float64),
+                    np.ascontiguousarray(speed_mps, np.float64), own, out)
+        if self.uses_own_sigma:
+            out[~np.isfinite(own)] = np.nan
+        return out
+
+    def sigma_one(self, ay_mps2: float, speed_mps: float, own_sigma_rad: float) -> float:
+        """σ of one streaming sample (the same compiled arithmetic as :meth:`sigma`)."""
+        if self.uses_own_sigma and not math.isfinite(own_sigma_rad):
+            return math.nan
+        return float(sigma_row(self._coef_array, self.scale, ay_mps2, speed_mps, own_sigma_rad))
+
+    @property
+    def _coef_array(self) -> FloatArray:
+        arr = self.__dict__.get("_arr")
+        if arr is None:
+            arr = np.asarray(self.coef, dtype=np.float64)
+            object.__setattr__(self, "_arr", arr)
+        return arr
+
+    # ------------------------------------------------------------ persistence
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able (NaN as None)."""
+        def num(x: float) -> float | None:
+            return None if not math.isfinite(x) else float(x)
+        return {"coef": [float(c) for c in self.coef], "scale": float(self.scale),
+                "features": ["1", "|ay|/g", "(|ay|/g)^2", "ln(v/10 m/s)",
+                             *(["ln sigma_own"] if self.uses_own_sigma else [])],
+                "calibrated_on": self.calibrated_on, "n_samples": self.n_samples,
+                "coverage_1sigma": num(self.coverage_1sigma),
+                "coverage_2sigma": num(self.coverage_2sigma), "nll": num(self.nll)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], origin: str = "artifact") -> SigmaModel:
+        try:
+            coef = tuple(float(c) for c in d["coef"])
+            if len(coef) not in (N_STATE_FEATURES, N_STATE_FEATURES + 1):
+                raise ValueError(f"{len(coef)} coefficients")
+            def num(x: Any) -> float:
+                return math.nan if x is None else float(x)
+            return cls(coef, float(d["scale"]), str(d["calibrated_on"]), int(d["n_samples"]),
+                       num(d.get("coverage_1sigma")), num(d.get("coverage_2sigma")),
+                       num(d.get("nll")))
+        except (KeyError, TypeError, ValueError) as e:
+            raise ArtifactError(f"{origin}: unreadable σ model ({e})") from None
+
+
+def coverage(error_rad: FloatArray, sigma_rad: FloatArray, k: float) -> float:
+    """Share of |e| ≤ k·σ."""
+    return float(np.mean(np.abs(error_rad) <= k * sigma_rad)) if error_rad.size else math.nan
+
+
+def gaussian_nll(error_rad: FloatArray, sigma_rad: FloatArray) -> float:
+    """Mean Gaussian negative log-likelihood of ``error_rad`` under N(0, σ²), nats."""
+    return float(np.mean(0.5 * np.log(2 * np.pi * sigma_rad**2)
+                         + error_rad**2 / (2 * sigma_rad**2)))
+
+
+def _fit_log_sigma(phi: FloatArray, e: FloatArray) -> FloatArray:
+    """w minimising mean(φw + e²/(2 exp(2φw))) + (RIDGE/2)·|w₁…|² by Newton's method (the
+    Gaussian NLL up to a constant; strictly convex)."""
+    n, k = phi.shape
+    e2 = e * e
+    w = np.zeros(k)
+    w[0] = 0.5 * math.log(max(float(np.mean(e2)), SIGMA_FLOOR_RAD**2))
+    pen = np.full(k, RIDGE)
+    pen[0] = 0.0
+    for _ in range(100):
+        r = e2 * np.exp(-2.0 * (phi @ w))
+        grad = phi.T @ (1.0 - r) / n + pen * w
+        hess = (phi.T * (2.0 * r)) @ phi / n + np.diag(pen) + 1e-12 * np.eye(k)
+        step = np.linalg.solve(hess, grad)
+        # damped: never change log σ by more than 1 per iteration
+        step *= min(1.0, 1.0 / max(float(np.abs(phi @ step).max()), 1e-300))
+        w -= step
+        if float(np.abs(step).max()) < 1e-9:
+            break
+    return w
+
+
+def _coverage_scale(e: FloatArray, s: FloatArray) -> float:
+    """The factor c for which max(|cov(±cσ) − 68.27 %|, |cov(±2cσ) − 95.45 %|) is least."""
+    ratio = np.sort(np.abs(e) / s)
+    n = ratio.size
+    grid = np.exp(np.linspace(-2.0, 2.0, 801))
+    c1 = np.searchsorted(ratio, grid, side="right") / n
+    c2 = np.searchsorted(ratio, 2.0 * grid, side="right") / n
+    miss = np.maximum(np.abs(c1 - NOMINAL_1SIGMA), np.abs(c2 - NOMINAL_2SIGMA))
+    return float(grid[int(np.argmin(miss))])
+
+
+def calibrate_sigma(error_rad: FloatArray, ay_mps2: FloatArray, speed_mps: FloatArray,
+                    own_sigma_rad: FloatArray | None, calibrated_on: str,
+                    held_out: NDArray[np.bool_] | None = None) -> SigmaModel | None:
+    """The σ model fitted to residuals ``error_rad`` (module docstring): the coefficients w on
+    all of them, the factor c on the ``held_out`` ones (residuals of data the observer was not
+    fitted on; all when None or when fewer than :data:`MIN_CALIBRATION_SAMPLES` are held out),
+    so that in-sample optimism of the fitted part does not shrink σ. None with fewer than
+    :data:`MIN_CALIBRATION_SAMPLES` finite residuals."""
+    phi = _features(ay_mps2, speed_mps, own_sigma_rad)
+    ok = np.isfinite(error_rad) & np.all(np.isfinite(phi), axis=1)
+    if int(ok.sum()) < MIN_CALIBRATION_SAMPLES:
+        return None
+    w = _fit_log_sigma(phi[ok], error_rad[ok])
+    shape = SigmaModel(tuple(float(x) for x in w), 1.0, calibrated_on, int(ok.sum()))
+    s = shape.sigma(ay_mps2, speed_mps, own_sigma_rad)
+    held = ok if held_out is None else ok & held_out
+    if int(held.sum()) < MIN_CALIBRATION_SAMPLES:
+        held = ok
+    c = _coverage_scale(error_rad[held], s[held])
+    e, s = error_rad[held], c * s[held]
+    return SigmaModel(shape.coef, c, calibrated_on, int(ok.sum()), coverage(e, s, 1.0),
+                      coverage(e, s, 2.0), gaussian_nll(e, s))
