@@ -23,6 +23,22 @@ def test_info_and_evaluate_on_canonical(tmp_path):
     assert res["observer"] == "kinematic"
     assert set(res["scenarios"]) == {"overall", "normal", "dynamic"}
     assert res["scenarios"]["overall"]["n"] > 0
+    # tail errors and σ scores in the JSON and the printed table
+    for s in res["scenarios"].values():
+        assert {"mae_mrad", "rmse_mrad", "p95_mrad", "max_mrad", "n", "coverage_1sigma",
+                "coverage_2sigma", "nll", "n_sigma"} <= set(s)
+    ov = res["scenarios"]["overall"]
+    assert ov["p95_mrad"] <= ov["max_mrad"]
+    if ov["coverage_1sigma"] is not None:
+        assert 0 <= ov["coverage_1sigma"] <= ov["coverage_2sigma"] <= 1 and ov["n_sigma"] > 0
+    assert {"reliability", "noise_floor", "within_noise_floor", "n_seeds"} <= set(res)
+    assert res["deterministic"] and "seeds" not in ov
+    header = next(line for line in out.output.splitlines() if line.startswith("scenario"))
+    assert header.split() == ["scenario", "MAE", "mrad", "RMSE", "mrad", "P95", "mrad", "max",
+                              "mrad", "MAE", "deg", "n", "cov", "1σ", "cov", "2σ", "NLL"]
+    overall = next(line for line in out.output.splitlines() if line.startswith("overall"))
+    assert f"{ov['p95_mrad']:.2f}" in overall.split()
+    assert "reference noise floor: sigma" in out.output
 
 
 def test_errors_are_one_line_without_traceback(tmp_path):

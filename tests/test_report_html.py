@@ -11,7 +11,6 @@ the page is written next to the report).
 from __future__ import annotations
 
 import base64
-import copy
 import html
 import json
 import re
@@ -21,12 +20,15 @@ import subprocess
 from html.parser import HTMLParser
 from pathlib import Path
 
+import numpy as np
 import pytest
 from matplotlib.image import imread
 from tests.conftest import turning_recording
 
+from sideslip.evaluation import SeededEvaluation, score, split_recordings
 from sideslip.evaluation.benchmark import BenchmarkConfig, run_benchmark
-from sideslip.report.document import write_report
+from sideslip.observers import Estimate
+from sideslip.report.document import markdown, write_report
 from sideslip.vehicle.presets import get_vehicle
 
 #: Names that hold Markdown and HTML syntax: they must come out as plain text.
@@ -34,7 +36,10 @@ ODD_RECORDING = "drive|1 *fast* _a_ <b>x</b> &amp; `c` [l](u) \\ # ~"
 ODD_OBSERVER = "odd|obs **b** <i>&lt;</i> `k` ![x](y)"
 #: Start of the caption of each figure file.
 CAPTION_START = {"fig3_": "Fig. 3", "fig4_": "Fig. 4", "fig6_": "Fig. 6", "fig7_": "Fig. 7",
-                 "fig8_": "Fig. 8", "fig9_": "Fig. 9", "mae_per_ay_bin": "MAE per"}
+                 "fig8_": "Fig. 8", "fig9_": "Fig. 9", "mae_per_ay_bin": "MAE per",
+                 "reliability": "Reliability"}
+#: σ of the odd observer's errors, rad: its σ is calibrated by construction.
+ODD_SIGMA_RAD = 2e-3
 
 
 def _recordings(dynamic_only: bool) -> list:
@@ -50,12 +55,25 @@ def _recordings(dynamic_only: bool) -> list:
     return recs
 
 
+def _odd_results(res, seeds: tuple[int, ...]) -> SeededEvaluation:
+    """An observer with a calibrated σ over ``seeds``: e ~ N(0, σ²) with σ stated exactly."""
+    split = split_recordings(res.recordings, res.config.protocol.split)
+    runs = []
+    for k in seeds:
+        rng = np.random.default_rng(k)
+        ests = [Estimate(r.t_s, r["beta_ref_rad"] + ODD_SIGMA_RAD * rng.standard_normal(len(r)),
+                         np.full(len(r), ODD_SIGMA_RAD)) for r in res.recordings]
+        runs.append(score(ODD_OBSERVER, split, ests, config=res.config.protocol,
+                          timings=res.timings["kinematic"]))
+    return SeededEvaluation(ODD_OBSERVER, seeds, tuple(runs))
+
+
 def _build(tmp: Path, dynamic_only: bool) -> tuple[Path, list[Path]]:
-    cfg = BenchmarkConfig(preset="quick", observers=("kinematic",))
+    cfg = BenchmarkConfig(preset="quick", observers=("kinematic",), n_seeds=2)
     res = run_benchmark(_recordings(dynamic_only), get_vehicle("stadtpilot-a6"), cfg,
                         data_info={"source": "synthetic drives <test> | *"})
-    # a second observer: the kinematic results under an odd name, with fitted parameters
-    res.results[ODD_OBSERVER] = copy.copy(res.results["kinematic"])
+    # a second observer with a calibrated σ over two seeds, an odd name and fitted parameters
+    res.results[ODD_OBSERVER] = _odd_results(res, (0, 1))
     for d in (res.per_mu, res.timings):
         d[ODD_OBSERVER] = d["kinematic"]
     res.observer_info[ODD_OBSERVER] = {
@@ -149,7 +167,7 @@ def _png_size(data: bytes) -> tuple[int, int]:
 def test_every_png_of_the_folder_is_embedded_once_with_its_caption(report):
     out, pngs = report
     page = _page(out)
-    assert len(pngs) == 7  # Figs. 3, 4, 6, 7, 8, 9 and the |ay| bins
+    assert len(pngs) == 8  # Figs. 3, 4, 6, 7, 8, 9, the |ay| bins and the reliability
     embedded = [base64.b64decode(i["src"].split(",", 1)[1]) for i in page.images
                 if i["src"].startswith("data:image/png;base64,")]
     assert len(embedded) == len(page.images), "an image is not embedded"
@@ -180,7 +198,7 @@ def test_names_come_out_as_text_and_no_markdown_is_left(report):
     text = "".join(page.text)
     assert ODD_RECORDING in text and "synthetic drives <test> | *" in text
     headers = [c for t in page.tables for c in t[0]]
-    assert headers.count(ODD_OBSERVER) >= 5  # Tables II-IV, the bins, the surfaces
+    assert headers.count(ODD_OBSERVER) >= 6  # Tables II-IV, the bins (MAE, σ), the surfaces
     assert ODD_OBSERVER in page.headings  # its settings
     rest = text.replace(ODD_RECORDING, "").replace(ODD_OBSERVER, "")
     rest = rest.replace("synthetic drives <test> | *", "")
@@ -210,7 +228,7 @@ def test_observer_settings_are_tables_not_json(report):
 def test_a_data_set_without_normal_maneuver_says_why(dynamic_report):
     out, pngs = dynamic_report
     page = _page(out)
-    assert not any(p.name.startswith("fig6_") for p in pngs) and len(pngs) == 6
+    assert not any(p.name.startswith("fig6_") for p in pngs) and len(pngs) == 7
     i = page.order.index(("h2", "Table III — normal maneuver"))
     section = page.order[i + 1:page.order.index(("h2", "Table IV — dynamic maneuver"))]
     assert [k for k, _ in section] == ["p"], section  # an explanation, no empty table
@@ -218,6 +236,53 @@ def test_a_data_set_without_normal_maneuver_says_why(dynamic_report):
     text = "".join(page.text)
     assert get_vehicle("stadtpilot-a6").source in text  # the vehicle and its source
     assert "Fig. 6 is not drawn" in text
+
+
+def _table_after(page: Page, heading: str) -> list[list[str]]:
+    i = page.order.index(("h2", heading))
+    kind, idx = next(x for x in page.order[i:] if x[0] == "table")
+    return page.tables[int(idx)]
+
+
+def test_tail_errors_and_sigma_scores_are_tabled_with_seed_ranges(report):
+    out, _ = report
+    page = _page(out)
+    t = _table_after(page, "Tail errors and stated σ, whole test set")
+    assert t[0][:9] == ["observer", "MAE (mrad)", "RMSE (mrad)", "P95 (mrad)", "max (mrad)",
+                        "n", "cov 1σ", "cov 2σ", "NLL"]
+    rows = {r[0]: dict(zip(t[0], r, strict=True)) for r in t[1:]}
+    js = json.loads((out / "results.json").read_text())
+    odd = js["observers"][ODD_OBSERVER]["overall"]
+    lo, hi = odd["range"]["coverage_1sigma"]
+    assert rows[ODD_OBSERVER]["cov 1σ"] == f"{odd['coverage_1sigma']:.2f} [{lo:.2f}–{hi:.2f}]"
+    # a calibrated Gaussian σ over some 10⁴ samples covers 0.683 ± 0.02 at ±1σ
+    assert abs(odd["coverage_1sigma"] - 0.683) < 0.02
+    assert abs(odd["coverage_2sigma"] - 0.954) < 0.01
+    kin = js["observers"]["kinematic"]["overall"]
+    assert rows["Kinematic (eq. 1)"]["P95 (mrad)"] == f"{kin['p95_mrad']:.2f}"
+    bins = _table_after(page, "Coverage of the stated σ per |ay| bin (±1σ / ±2σ)")
+    assert bins[0][0] == "|ay| (g)" and ODD_OBSERVER in bins[0]
+    assert len(bins) - 1 == len(js["bins"][ODD_OBSERVER])
+    text = "".join(page.text)
+    assert "median over the seeds" in text and "Reference noise floor" in text
+    assert "median over its seeds" in text  # which seed the figures draw, said
+
+
+def test_a_bin_whose_coverage_misses_is_marked(report):
+    out, _ = report
+    js = json.loads((out / "results.json").read_text())
+    b = js["bins"][ODD_OBSERVER][0]
+    b.update(coverage_1sigma=0.5, coverage_2sigma=0.95)
+    md = markdown(js, {}, preset="quick")
+    line = next(x for x in md.splitlines() if x.startswith(f"| {b['ay_lo_g']:.1f}–")
+                and "/" in x)
+    assert "| 0.50† / 0.95 |" in line
+    b.update(coverage_1sigma=0.68, coverage_2sigma=0.99)
+    md = markdown(js, {}, preset="quick")
+    line = next(x for x in md.splitlines() if x.startswith(f"| {b['ay_lo_g']:.1f}–")
+                and "/" in x)
+    assert "0.68 / 0.99†" in line
+    assert "The reliability figure is not drawn" in md  # no figures were passed
 
 
 # ------------------------------------------------------------------------ browser

@@ -95,7 +95,7 @@ def test_gaussian_nll_and_coverage_closed_forms() -> None:
     e = np.array([0.0, 1e-3, -2e-3])
     s = np.array([1e-3, 1e-3, 1e-3])
     expected = np.mean(0.5 * np.log(2 * np.pi * 1e-6) + np.array([0.0, 0.5, 2.0]))
-    assert gaussian_nll(e, s) == pytest.approx(expected, rel=1e-12)
+    assert float(np.mean(gaussian_nll(e, s))) == pytest.approx(expected, rel=1e-12)
     assert coverage(e, s, 1.0) == pytest.approx(2 / 3)
     assert coverage(e, s, 2.0) == 1.0
 

@@ -14,6 +14,7 @@ import click
 
 from . import commands
 from .errors import SideslipError
+from .evaluation.seeds import BENCHMARK_SEEDS
 from .observers import observer_names, training_presets
 from .signals.derived import MIN_SPEED_MPS
 from .sim.dataset import DATASET_PRESETS
@@ -57,6 +58,44 @@ def main(debug: bool) -> None:
 
 
 # ---------------------------------------------------------------------------------- output
+def _cell(s: dict[str, Any], key: str, nd: int = 2) -> str:
+    """A score of ``s``: its value, and ``[min–max]`` over the seeds where ``s`` has a range."""
+    v = _fmt(s.get(key), nd)
+    lo_hi = (s.get("range") or {}).get(key)
+    return v if not lo_hi else f"{v} [{_fmt(lo_hi[0], nd)}–{_fmt(lo_hi[1], nd)}]"
+
+
+def _table(header: list[str], rows: list[list[str]]) -> list[str]:
+    """Lines of a plain-text table: the first column left-aligned, the others right-aligned."""
+    width = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+    return ["  ".join(c.ljust(w) if i == 0 else c.rjust(w)
+                      for i, (c, w) in enumerate(zip(r, width, strict=True)))
+            for r in [header, *rows]]
+
+
+def _noise_floor_line(nf: dict[str, Any]) -> str:
+    if nf.get("sigma_mrad") is None:
+        return "reference noise floor: not estimated (too few usable reference samples)"
+    return (f"reference noise floor: sigma {_fmt(nf['sigma_mrad'])} mrad, MAE floor "
+            f"{_fmt(nf['mae_floor_mrad'])} mrad (residual of the reference against a "
+            f"{nf['window_s']:g} s local polynomial fit; sample-to-sample differences give "
+            f"sigma {_fmt(nf.get('sigma_difference_mrad'))} mrad, an upper bound)")
+
+
+def _seeds_line(d: dict[str, Any]) -> str | None:
+    """What the scores rest on: one deterministic run, one training seed, or several."""
+    if d.get("deterministic"):
+        return f"{d['observer']} is deterministic: one run"
+    seeds = d.get("seed_values") or []
+    if not seeds:
+        return None
+    if len(seeds) == 1:
+        return (f"one training seed ({seeds[0]}): no range over seeds (--seeds N trains with "
+                "the seeds 0..N-1)")
+    return (f"training seeds {', '.join(map(str, seeds))} (fixed before training): each score "
+            f"is the median over the seeds [min–max]")
+
+
 def _print_result(res: Any) -> None:
     d = res.to_dict()
     click.echo(f"observer {d['observer']} on {d['data']} ({d['part']} part)")
@@ -65,17 +104,54 @@ def _print_result(res: Any) -> None:
         click.echo(f"trained on {d['trained_on']}; scored {scored} {d['data']}")
     if d.get("observer_info", {}).get("channels"):
         click.echo("inputs: " + ", ".join(d["observer_info"]["channels"]))
-    click.echo(f"{'scenario':<10}{'MAE mrad':>10}{'RMSE mrad':>11}{'max mrad':>10}"
-               f"{'MAE deg':>9}{'n':>9}")
-    for name, s in d["scenarios"].items():
-        click.echo(f"{name:<10}{_fmt(s['mae_mrad']):>10}{_fmt(s['rmse_mrad']):>11}"
-                   f"{_fmt(s['max_mrad'], 1):>10}{_fmt(s['mae_deg'], 3):>9}{s['n']:>9}")
+    if (line := _seeds_line(d)) is not None:
+        click.echo(line)
+    header = ["scenario", "MAE mrad", "RMSE mrad", "P95 mrad", "max mrad", "MAE deg", "n",
+              "cov 1σ", "cov 2σ", "NLL"]
+    rows = [[name, _cell(s, "mae_mrad"), _cell(s, "rmse_mrad"), _cell(s, "p95_mrad"),
+             _cell(s, "max_mrad", 1), _cell(s, "mae_deg", 3), str(s["n"]),
+             _cell(s, "coverage_1sigma"), _cell(s, "coverage_2sigma"), _cell(s, "nll")]
+            for name, s in d["scenarios"].items()]
+    for line in _table(header, rows):
+        click.echo(line)
+    if d["scenarios"]["overall"].get("n_sigma") is None:
+        click.echo(f"{d['observer']} states no sigma: no coverage or NLL")
+    else:
+        click.echo("cov kσ: share of errors with |e| ≤ kσ (calibrated Gaussian σ: 0.683, 0.954); "
+                   "NLL: mean Gaussian negative log-likelihood of e given σ, nats (lower is "
+                   "better)")
+    click.echo(_noise_floor_line(d["noise_floor"]))
+    within = d.get("within_noise_floor")
+    if within is not None:
+        click.echo(f"overall MAE {'within' if within else 'above'} the reference's noise floor")
     c = d["counts"]
     click.echo(f"scored {c['n_scored']} samples; excluded {c['n_low_speed_excluded']} below the "
                f"minimum speed and {c['n_guard']} in guard bands; "
                f"{c['n_flagged_invalid']} scored samples flagged invalid by the observer")
     if d.get("observer_info"):
         click.echo("observer: " + json.dumps(d["observer_info"], default=float))
+
+
+def _print_benchmark(js: dict[str, Any]) -> None:
+    """The benchmark's summary table: MAE per scenario, tail errors and σ scores."""
+    n = js["seeds"]["n_seeds"]
+    header = ["observer", "MAE overall", "MAE normal", "MAE dynamic", "P95", "max", "cov 1σ",
+              "cov 2σ", "MAE ≤ floor"]
+    rows = []
+    for name, d in js["observers"].items():
+        o = d["overall"]
+        within = d.get("within_noise_floor")
+        rows.append([name, _cell(o, "mae_mrad"), _cell(d["normal"], "mae_mrad"),
+                     _cell(d["dynamic"], "mae_mrad"), _cell(o, "p95_mrad"),
+                     _cell(o, "max_mrad", 1), _cell(o, "coverage_1sigma"),
+                     _cell(o, "coverage_2sigma"),
+                     "—" if within is None else ("yes" if within else "no")])
+    for line in _table(header, rows):
+        click.echo(line)
+    click.echo("mrad; normal/dynamic: the single maneuvers; cov kσ: share of errors with "
+               "|e| ≤ kσ (— : no σ)" + (f"; learned observers: median [min–max] over training "
+                                        f"seeds 0..{n - 1}" if n > 1 else ""))
+    click.echo(_noise_floor_line(js["noise_floor"]))
 
 
 def _to_stderr(message: str) -> None:
@@ -132,16 +208,21 @@ def info(path: str, mapping: str | None) -> None:
 @click.option("--train-mapping", type=click.Path(exists=True),
               help="Mapping TOML for --train (default: --mapping).")
 @click.option("--inputs", "inputs", help=_INPUTS_HELP)
+@click.option("--seeds", "n_seeds", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Train a learned observer with the seeds 0..N-1 and report the median "
+                   "and range over them (--observer only; physics observers run once).")
 def evaluate(path: str, observer_name: str | None, model: str | None, vehicle: str | None,
              mapping: str | None, part: str, split_by: str, block_s: float, seed: int,
              min_speed: float, preset: str, json_path: str | None, train_path: str | None,
-             train_mapping: str | None, inputs: str | None) -> None:
-    """Score an observer on a log with the evaluation protocol (MAE overall/normal/dynamic)."""
+             train_mapping: str | None, inputs: str | None, n_seeds: int) -> None:
+    """Score an observer on a log with the evaluation protocol: MAE, RMSE, P95 and max error
+    overall/normal/dynamic, and the coverage and NLL of its σ."""
     res = commands.evaluate(path, observer_name=observer_name, model=model, vehicle=vehicle,
                             mapping=mapping, part=part, split_by=split_by, block_s=block_s,
                             seed=seed, min_speed_mps=min_speed, preset=preset,
                             json_path=json_path, train_path=train_path,
-                            train_mapping=train_mapping, inputs=_names(inputs), log=_to_stderr)
+                            train_mapping=train_mapping, inputs=_names(inputs),
+                            n_seeds=n_seeds, log=_to_stderr)
     _print_result(res)
     if json_path:
         click.echo(f"wrote {json_path}")
@@ -310,23 +391,26 @@ def plot_dataset_cmd(path: str, mapping: str | None, out_dir: str) -> None:
 @click.option("--train-mapping", type=click.Path(exists=True),
               help="Mapping TOML for --train (default: --mapping).")
 @click.option("--inputs", "inputs", help=_INPUTS_HELP)
+@click.option("--seeds", "n_seeds", type=click.IntRange(min=1), default=BENCHMARK_SEEDS,
+              show_default=True, help="Train each learned observer with the seeds 0..N-1 "
+                                      "(fixed before training) and report the median and "
+                                      "range over them; physics observers run once.")
 def benchmark(preset: str, data_path: str | None, vehicle: str | None, mapping: str | None,
               seed: int, observers: str, out_dir: str | None, cache_dir: str | None,
-              train_path: str | None, train_mapping: str | None, inputs: str | None) -> None:
+              train_path: str | None, train_mapping: str | None, inputs: str | None,
+              n_seeds: int) -> None:
     """Re-run the paper's experiment end to end and write its tables and figures."""
     run = commands.benchmark(preset, data_path=data_path, vehicle=vehicle, mapping=mapping,
                              seed=seed, observers=_names(observers), out_dir=out_dir,
                              cache_dir=cache_dir, train_path=train_path,
-                             train_mapping=train_mapping, inputs=_names(inputs), log=click.echo)
+                             train_mapping=train_mapping, inputs=_names(inputs),
+                             n_seeds=n_seeds, log=click.echo)
     js = run.result.to_json()
     click.echo("")
     if js["data"].get("trained_on"):
         click.echo(f"trained on {js['data']['trained_on']}; scored all of "
                    f"{data_path or 'the simulated data set'}")
-    click.echo(f"{'MAE mrad':<22}{'overall':>9}{'normal':>9}{'dynamic':>9}")
-    for name, d in js["observers"].items():
-        click.echo(f"{name:<22}{_fmt(d['overall']['mae_mrad']):>9}"
-                   f"{_fmt(d['normal']['mae_mrad']):>9}{_fmt(d['dynamic']['mae_mrad']):>9}")
+    _print_benchmark(js)
     click.echo(f"wrote {run.paths['markdown'].parent}/ (report.md, report.html, results.json, "
                f"{len(run.paths) - 3} figures) in {run.elapsed_s:.0f} s")
 

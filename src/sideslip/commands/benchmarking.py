@@ -10,6 +10,7 @@ from pathlib import Path
 
 from ..evaluation.benchmark import BenchmarkResult
 from ..evaluation.protocol import ProtocolConfig
+from ..evaluation.seeds import BENCHMARK_SEEDS, observer_seeds
 from ..evaluation.split import SplitConfig
 from ..observers import observer_names, observer_traits
 from ..vehicle.presets import get_vehicle
@@ -30,13 +31,15 @@ def benchmark(preset: str = "paper", *, data_path: str | None = None, vehicle: s
               observers: Sequence[str] | None = None,
               out_dir: str | None = None, cache_dir: str | None = None,
               train_path: str | None = None, train_mapping: str | None = None,
-              inputs: Sequence[str] | None = None, log: Log = quiet) -> BenchmarkRun:
+              inputs: Sequence[str] | None = None, n_seeds: int = BENCHMARK_SEEDS,
+              log: Log = quiet) -> BenchmarkRun:
     """Re-run the paper's experiment end to end (on the simulated twin, or on the logs at
     ``data_path``) and write its report (tables, figures, results.json). ``observers``:
     names of registered observers (default: all). ``train_path``: fit every observer on all
     of these logs (read with ``train_mapping``, default ``mapping``) and score all of the
     data instead of its test split. ``inputs``: the input channels of the learned
-    observers."""
+    observers. ``n_seeds``: each learned observer is trained with the seeds 0…N−1 and
+    reported as the median over them with the range (physics observers run once)."""
     from ..evaluation.benchmark import BenchmarkConfig, run_benchmark
     from ..report.document import write_report
 
@@ -70,12 +73,14 @@ def benchmark(preset: str = "paper", *, data_path: str | None = None, vehicle: s
     n = sum(len(r) for r in recs)
     n_all = n + sum(len(r) for r in train or ())
     scale = 1.0 if preset == "paper" else 0.1
-    est = sum(observer_traits(o).cost_s_per_sample for o in names) * n_all * 0.8 * scale
+    runs = {o: len(observer_seeds(o, n_seeds) or (None,)) for o in names}
+    est = sum(observer_traits(o).cost_s_per_sample * runs[o] for o in names) * n_all * 0.8 * scale
     log(f"[data] {len(recs)} recordings, {n} samples; estimated run time "
-        f"{(est + 30) / 60:.0f} min on one core")
+        f"{(est + 30) / 60:.0f} min on one core (learned observers: {n_seeds} training "
+        f"seed{'s' if n_seeds > 1 else ''} each)")
     cfg = BenchmarkConfig(preset=preset, observers=names,
                           protocol=ProtocolConfig(split=SplitConfig(seed=seed)),
-                          inputs=None if inputs is None else tuple(inputs))
+                          inputs=None if inputs is None else tuple(inputs), n_seeds=n_seeds)
     res = run_benchmark(recs, veh, cfg, log=log, data_info=info, train=train)
     paths = write_report(res, Path(out_dir or default_out))
     return BenchmarkRun(res, paths, time.perf_counter() - t_start)

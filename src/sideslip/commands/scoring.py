@@ -12,6 +12,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..evaluation.protocol import EvaluationResult, ProtocolConfig
+from ..evaluation.seeds import SeededEvaluation, observer_seeds, seeded_config
 from ..evaluation.selection import TuneResult
 from ..evaluation.split import SplitConfig
 from ..observers import Monitored, load_observer, make_observer, observer_config
@@ -35,12 +36,14 @@ def evaluate(path: str | Path, *, observer_name: str | None = None, model: str |
              min_speed_mps: float = MIN_SPEED_MPS, preset: str = "paper",
              json_path: str | None = None, train_path: str | Path | None = None,
              train_mapping: str | None = None, inputs: Sequence[str] | None = None,
-             log: Log = quiet) -> EvaluationResult:
+             n_seeds: int = 1, log: Log = quiet) -> SeededEvaluation:
     """Score an observer on a log with the evaluation protocol: fitted on the train split
     here, or a trained ``model`` on the test split it was trained with, or (``train_path``)
     fitted on all of the logs at ``train_path`` (read with ``train_mapping``, default
-    ``mapping``) and scored on all of ``path``. ``part="all"`` fits nothing. Write the result
-    as JSON to ``json_path`` if given."""
+    ``mapping``) and scored on all of ``path``. ``part="all"`` fits nothing. A learned
+    ``observer_name`` is trained once per training seed 0…``n_seeds``−1 and its scores are
+    the medians over the seeds (:mod:`~sideslip.evaluation.seeds`); a physics observer runs
+    once. Write the result as JSON to ``json_path`` if given."""
     from ..evaluation.protocol import run_protocol, run_transfer
 
     if (observer_name is None) == (model is None):
@@ -48,6 +51,10 @@ def evaluate(path: str | Path, *, observer_name: str | None = None, model: str |
     if model is not None and (train_path is not None or inputs is not None):
         raise ConfigError("--train and --inputs fit an observer: use them with --observer NAME, "
                           "not with --model (a model is trained already)")
+    if model is not None and n_seeds != 1:
+        raise ConfigError(f"--seeds {n_seeds} trains the observer once per seed, and {model} "
+                          "is trained already (with one seed): use --seeds with --observer "
+                          "NAME, or drop it")
     recs = read_logs(path, mapping, vehicle)
     cfg = protocol_config(split_by, block_s, seed, min_speed_mps)
     if model is not None:
@@ -60,24 +67,38 @@ def evaluate(path: str | Path, *, observer_name: str | None = None, model: str |
         stored = obs.training_info.get("split")
         if stored:  # the test split of the same protocol the model was trained with
             cfg = ProtocolConfig(split=SplitConfig.from_dict(stored), min_speed_mps=min_speed_mps)
-        res = run_protocol(obs, recs, config=cfg, part=part, fit=False, data=str(path), log=log)
+        run = run_protocol(obs, recs, config=cfg, part=part, fit=False, data=str(path),
+                           log=log)
+        trained_seed = obs.describe().get("config", {}).get("seed")  # None: not learned
+        res = SeededEvaluation(obs.name, None if trained_seed is None else (int(trained_seed),),
+                               (run,))
     else:
         assert observer_name is not None
         check_inputs(observer_name, inputs)
         train_recs = ([] if train_path is None else
                       read_logs(train_path, train_mapping or mapping, vehicle))
         veh = vehicle_for([*train_recs, *recs], vehicle)
-        obs = make_observer(observer_name, veh, **observer_config(observer_name, preset, inputs))
-        if part == "all" and train_path is None and obs.needs_fit:
-            raise ConfigError(f"--split all scores every sample, so nothing may be fitted on "
-                              f"them, and {observer_name} learns from data: score its test split "
-                              "(--split test) or fit it on other drives (--train DATA)")
-        if train_path is not None:
-            res = run_transfer(obs, train_recs, recs, config=cfg, data=str(path),
-                               train_data=str(train_path), log=log)
-        else:
-            res = run_protocol(obs, recs, config=cfg, part=part, fit=True, data=str(path),
-                               log=log)
+        seeds = observer_seeds(observer_name, n_seeds)
+        if seeds is None and n_seeds > 1:
+            log(f"{observer_name} is deterministic: it runs once whatever --seeds")
+        runs: list[EvaluationResult] = []
+        for k in seeds or (None,):
+            if k is not None and len(seeds or ()) > 1:
+                log(f"[{observer_name}] training seed {k}")
+            obs = make_observer(observer_name, veh,
+                                **seeded_config(observer_name, preset, inputs, k))
+            if part == "all" and train_path is None and obs.needs_fit:
+                raise ConfigError(f"--split all scores every sample, so nothing may be fitted "
+                                  f"on them, and {observer_name} learns from data: score its "
+                                  "test split (--split test) or fit it on other drives "
+                                  "(--train DATA)")
+            if train_path is not None:
+                runs.append(run_transfer(obs, train_recs, recs, config=cfg, data=str(path),
+                                         train_data=str(train_path), log=log))
+            else:
+                runs.append(run_protocol(obs, recs, config=cfg, part=part, fit=True,
+                                         data=str(path), log=log))
+        res = SeededEvaluation(observer_name, seeds, tuple(runs))
     if json_path:
         write_json(json_path, res.to_dict())
     return res

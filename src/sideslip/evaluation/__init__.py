@@ -1,7 +1,9 @@
-"""Evaluation: metrics, the split, the protocol every observer goes through, and model
+"""Evaluation: metrics (errors and scores of the stated σ), the split, the protocol every
+observer goes through, results over training seeds, the reference's noise floor, and model
 selection (grid search on the validation part)."""
 
-from .metrics import ErrorStats, error_stats
+from .metrics import RELIABILITY_LEVELS, ErrorStats, error_stats, gaussian_nll, reliability
+from .noise import noise_sigma, reference_noise_floor, within_noise_floor
 from .protocol import (
     SCENARIOS,
     EvaluationResult,
@@ -11,6 +13,14 @@ from .protocol import (
     run_protocol,
     run_transfer,
     score,
+)
+from .seeds import (
+    BENCHMARK_SEEDS,
+    SCORE_KEYS,
+    SeededEvaluation,
+    observer_seeds,
+    over_seeds,
+    seeded_config,
 )
 from .selection import PAPER_GRID, TuneResult, grid_search, parse_grid
 from .split import (
@@ -28,9 +38,12 @@ from .split import (
 )
 
 __all__ = [
-    "DYNAMIC_AY_MPS2", "GUARD", "PAPER_GRID", "SCENARIOS", "TEST", "TRAIN", "VALIDATION",
-    "DatasetSplit", "ErrorStats", "EvaluationResult", "ProtocolConfig", "RecordingSplit",
+    "BENCHMARK_SEEDS", "DYNAMIC_AY_MPS2", "GUARD", "PAPER_GRID", "RELIABILITY_LEVELS",
+    "SCENARIOS", "SCORE_KEYS", "TEST", "TRAIN", "VALIDATION", "DatasetSplit", "ErrorStats",
+    "EvaluationResult", "ProtocolConfig", "RecordingSplit", "SeededEvaluation",
     "SegmentResult", "SplitConfig", "TuneResult", "closest_segment", "error_stats",
-    "grid_search", "parse_grid", "run_protocol", "run_transfer", "score", "scoring_split",
-    "split_recordings", "training_split",
+    "gaussian_nll", "grid_search", "noise_sigma", "observer_seeds", "over_seeds",
+    "parse_grid", "reference_noise_floor", "reliability", "run_protocol", "run_transfer",
+    "score", "scoring_split", "seeded_config", "split_recordings", "training_split",
+    "within_noise_floor",
 ]

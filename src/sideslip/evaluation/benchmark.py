@@ -8,6 +8,10 @@ Tables II-IV of the paper are MAE on the whole test set, on one *normal* maneuve
 maneuvers are the scored test segments (30 s blocks) whose max |ay| is closest to 0.35 g among
 the normal ones and closest to 0.85 g among the dynamic ones; the aggregate over all normal and
 all dynamic test blocks is reported beside them.
+
+Learned observers are trained with the seeds 0…N−1 (:mod:`.seeds`): every number is the median
+over the seeds with its range, each seed's scores kept; the figures draw the estimates of the
+seed whose overall test MAE is the median. Physics observers run once.
 """
 
 from __future__ import annotations
@@ -26,7 +30,6 @@ from ..observers import (
     Estimate,
     Monitored,
     make_observer,
-    observer_config,
     observer_label,
     observer_names,
     observer_traits,
@@ -36,7 +39,16 @@ from ..signals.recording import Recording
 from ..units import G_MPS2
 from ..vehicle.presets import VehicleParams
 from .metrics import error_stats
+from .noise import reference_noise_floor, within_noise_floor
 from .protocol import EvaluationResult, ProtocolConfig, SegmentResult, closest_segment, score
+from .seeds import (
+    BENCHMARK_SEEDS,
+    SCORE_KEYS,
+    SeededEvaluation,
+    observer_seeds,
+    over_seeds,
+    seeded_config,
+)
 from .split import TEST, DatasetSplit, scoring_split, split_recordings, training_split
 
 
@@ -57,6 +69,8 @@ class BenchmarkConfig:
     inputs: tuple[str, ...] | None = None
     normal_target_g: float = 0.35
     dynamic_target_g: float = 0.85
+    #: Training seeds of each learned observer (0…N−1; physics observers run once).
+    n_seeds: int = BENCHMARK_SEEDS
 
 
 @dataclass(frozen=True)
@@ -71,6 +85,7 @@ class ManeuverTrace:
     t_s: np.ndarray
     beta_ref_rad: np.ndarray
     ay_mps2: np.ndarray
+    #: β̂ of each observer (a learned one: its median seed's, :mod:`.seeds`).
     beta_hat_rad: dict[str, np.ndarray]
     scored: np.ndarray
     #: Index span of the largest β rise within 6 s (paper Fig. 6).
@@ -83,12 +98,12 @@ class ManeuverTrace:
 class BenchmarkResult:
     config: BenchmarkConfig
     data: dict[str, Any]
-    results: dict[str, EvaluationResult]
+    results: dict[str, SeededEvaluation]
     maneuvers: dict[str, SegmentResult | None]
     traces: dict[str, ManeuverTrace]
     per_mu: dict[str, dict[str, dict[str, Any]]]
     noise_floor: dict[str, Any]
-    timings: dict[str, dict[str, float]]
+    timings: dict[str, dict[str, Any]]
     observer_info: dict[str, dict[str, Any]]
     recordings: Sequence[Recording] = field(repr=False, default=())
 
@@ -96,77 +111,59 @@ class BenchmarkResult:
         """The ``results.json`` document (every number the report shows)."""
         obs: dict[str, Any] = {}
         for name, res in self.results.items():
-            d: dict[str, Any] = {"overall": _stats4(res.scenarios["overall"].to_dict())}
+            d: dict[str, Any] = {"overall": res.scenario("overall", SCORE_KEYS)}
             for scen in ("normal", "dynamic"):
-                seg = self.maneuvers.get(scen)
-                stats = _segment_stats(res, seg)
-                d[scen] = _stats4(stats)
-                d[f"{scen}_all"] = _stats4(res.scenarios[scen].to_dict())
+                d[scen] = res.segment(self.maneuvers.get(scen), SCORE_KEYS)
+                d[f"{scen}_all"] = res.scenario(scen, SCORE_KEYS)
+            d.update(res.seed_info())
+            d["within_noise_floor"] = within_noise_floor(d["overall"]["mae_mrad"],
+                                                         self.noise_floor)
             obs[name] = d
+        first = next(iter(self.results.values()), None)
         return {
             "observers": obs,
             "labels": {k: observer_label(k) for k in self.results},
+            "seeds": {"n_seeds": self.config.n_seeds,
+                      "values": list(range(self.config.n_seeds)),
+                      "rule": "learned observers are trained once per seed 0..N-1 (fixed "
+                              "before training) and scored on the same test samples; each "
+                              "score is the median over the seeds, with its range and each "
+                              "seed's value; physics observers are deterministic and run once"},
             "maneuvers": {k: (None if s is None else {
                 "recording": s.recording, "block": s.block, "t0_s": s.t0_s, "t1_s": s.t1_s,
                 "max_ay_g": s.max_ay_g}) for k, s in self.maneuvers.items()},
-            "bins": {k: [{"ay_lo_g": b["ay_lo_g"], "ay_hi_g": b["ay_hi_g"],
-                          **_stats4(b["stats"].to_dict())} for b in r.bins]
-                     for k, r in self.results.items()},
+            "bins": {k: r.bins(SCORE_KEYS) for k, r in self.results.items()},
+            "reliability": {k: r.reliability() for k, r in self.results.items()},
             "per_mu": self.per_mu,
             "noise_floor": self.noise_floor,
             "timings": self.timings,
-            "counts": next(iter(self.results.values())).counts if self.results else {},
+            "counts": first.median_run.counts if first else {},
             "observer_info": self.observer_info,
             "data": self.data,
         }
 
 
-def _stats4(d: dict[str, Any]) -> dict[str, Any]:
-    return {k: d.get(k) for k in ("mae_mrad", "rmse_mrad", "max_mrad", "n")}
-
-
-def _segment_stats(res: EvaluationResult, seg: SegmentResult | None) -> dict[str, Any]:
-    if seg is None:
-        return {"mae_mrad": None, "rmse_mrad": None, "max_mrad": None, "n": 0}
-    for s in res.segments:
-        if s.recording == seg.recording and s.block == seg.block:
-            return s.stats.to_dict()
-    return {"mae_mrad": None, "rmse_mrad": None, "max_mrad": None, "n": 0}
-
-
-def reference_noise_floor(recordings: Sequence[Recording], min_speed_mps: float) -> dict[str, Any]:
-    """Estimate the reference sensor's white-noise level from its sample-to-sample differences.
-
-    For white noise of σ on a signal that is smooth at the sample rate, std(Δβ) ≈ σ·√2; the
-    MAE an ideal observer would be charged against such a reference is σ·√(2/π). The signal's
-    own change per sample inflates the estimate, so it is an upper bound. Median over
-    recordings.
-    """
-    sig = []
-    for r in recordings:
-        if "beta_ref_rad" not in r:
-            continue
-        ok = usable_reference(r, min_speed_mps)
-        d = np.diff(r["beta_ref_rad"])[ok[1:] & ok[:-1]]
-        if d.size > 100:
-            # robust std (MAD) so that manoeuvre transients do not dominate
-            sig.append(1.4826 * np.median(np.abs(d - np.median(d))) / math.sqrt(2))
-    if not sig:
-        return {"sigma_mrad": None, "mae_floor_mrad": None, "method": "no reference"}
-    s = float(np.median(sig))
-    return {"sigma_mrad": s * 1e3, "mae_floor_mrad": s * math.sqrt(2 / math.pi) * 1e3,
-            "method": "robust std of sample-to-sample differences / sqrt(2) (upper bound)"}
-
-
 def _per_mu(split: DatasetSplit, estimates: Sequence[Estimate],
             cfg: ProtocolConfig) -> dict[str, dict[str, Any]]:
-    groups: dict[str, list[np.ndarray]] = {}
+    """Scores of the test samples per road surface (:func:`mu_label`)."""
+    groups: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     for rs, est in zip(split.recordings, estimates, strict=True):
         rec = rs.recording
         m = (rs.part == TEST) & usable_reference(rec, cfg.min_speed_mps)
-        groups.setdefault(mu_label(rec.meta.mu), []).append(est.beta_rad[m]
-                                                           - rec["beta_ref_rad"][m])
-    return {k: _stats4(error_stats(np.concatenate(v)).to_dict()) for k, v in sorted(groups.items())}
+        sig = np.full(len(rec), np.nan) if est.sigma_rad is None else est.sigma_rad
+        groups.setdefault(mu_label(rec.meta.mu), []).append(
+            (est.beta_rad[m] - rec["beta_ref_rad"][m], sig[m]))
+    out = {}
+    for k, v in sorted(groups.items()):
+        st = error_stats(np.concatenate([e for e, _ in v]), np.concatenate([x for _, x in v]))
+        out[k] = {key: st.to_dict()[key] for key in SCORE_KEYS}
+    return out
+
+
+def _per_mu_over_seeds(per_seed: Sequence[dict[str, dict[str, Any]]],
+                       seeds: tuple[int, ...] | None) -> dict[str, dict[str, Any]]:
+    """:func:`_per_mu` of each seed as one table over the seeds (:func:`.seeds.over_seeds`)."""
+    return {k: over_seeds([p[k] for p in per_seed], seeds) for k in per_seed[0]}
 
 
 def _largest_rise(t: np.ndarray, beta: np.ndarray, window_s: float = 6.0) -> tuple[int, int]:
@@ -201,6 +198,49 @@ def _trace(name: str, seg: SegmentResult | None, split: DatasetSplit,
     return None
 
 
+def _run_observer(name: str, vehicle: VehicleParams, cfg: BenchmarkConfig,
+                  fit_split: DatasetSplit, split: DatasetSplit, say: Callable[[str], None],
+                  score_info: dict[str, str]) -> tuple[SeededEvaluation, list[list[Estimate]]]:
+    """Fit observer ``name`` on ``fit_split`` once per training seed (once if it is
+    deterministic), estimate every recording of ``split`` and score its test part: the
+    results over the seeds and each seed's estimates."""
+    seeds = observer_seeds(name, cfg.n_seeds)
+    n_all = sum(len(rs.recording) for rs in split.recordings)
+    runs: list[EvaluationResult] = []
+    run_estimates: list[list[Estimate]] = []
+    for seed in seeds or (None,):
+        tag = f"[{name}]" + ("" if seeds is None else f" seed {seed}:")
+        say(f"{tag} fitting on the training " + ("data" if score_info["trained_on"]
+                                                   else "split"))
+        obs = Monitored(make_observer(name, vehicle,
+                                      **seeded_config(name, cfg.preset, cfg.inputs, seed)))
+        t0 = time.perf_counter()
+        obs.fit(fit_split.train, fit_split.validation)
+        fit_s = time.perf_counter() - t0
+        if observer_traits(name).learned and not runs:
+            say(f"[{name}] inputs: {', '.join(obs.input_channels())}")
+        t0 = time.perf_counter()
+        ests = [obs.estimate(rs.recording) for rs in split.recordings]
+        est_s = time.perf_counter() - t0
+        t = {"fit_s": fit_s, "estimate_s": est_s,
+             "estimate_samples_per_s": n_all / est_s if est_s > 0 else float("inf")}
+        res = score(name, split, ests, config=cfg.protocol, part="test",
+                    data=score_info["data"], timings=t, observer_info=obs.describe(),
+                    trained_on=score_info["trained_on"])
+        runs.append(res)
+        run_estimates.append(ests)
+        say(f"{tag} fit {fit_s:.1f} s, estimate {est_s:.1f} s; test MAE "
+            f"{res.scenarios['overall'].mae_mrad:.2f} mrad")
+    seeded = SeededEvaluation(name, seeds, tuple(runs))
+    if seeds is not None and len(seeds) > 1:
+        ov = seeded.scenario("overall")
+        lo, hi = ov["range"]["mae_mrad"]
+        say(f"[{name}] test MAE over seeds {seeds[0]}..{seeds[-1]}: median "
+            f"{ov['mae_mrad']:.2f} mrad, range {lo:.2f}–{hi:.2f} (figures: seed "
+            f"{seeded.seed_info()['median_seed']}, the median)")
+    return seeded, run_estimates
+
+
 def run_benchmark(recordings: Sequence[Recording], vehicle: VehicleParams,
                   config: BenchmarkConfig | None = None, *,
                   log: Callable[[str], None] | None = None,
@@ -231,40 +271,27 @@ def run_benchmark(recordings: Sequence[Recording], vehicle: VehicleParams,
         say(f"trained on {c['train']} train and {c['validation']} validation samples of the "
             f"training data ({c['guard']} in guard bands); scoring all {counts['test']} "
             "samples of the scored data")
-    results: dict[str, EvaluationResult] = {}
+    results: dict[str, SeededEvaluation] = {}
     estimates: dict[str, list[Estimate]] = {}
-    timings: dict[str, dict[str, float]] = {}
-    infos: dict[str, dict[str, Any]] = {}
+    per_mu: dict[str, dict[str, dict[str, Any]]] = {}
     n_all = sum(len(r) for r in recordings)
     for name in cfg.observers:
-        say(f"[{name}] fitting on the training " + ("split" if train is None else "data"))
-        obs = Monitored(make_observer(name, vehicle,
-                                      **observer_config(name, cfg.preset, cfg.inputs)))
-        t0 = time.perf_counter()
-        obs.fit(fit_split.train, fit_split.validation)
-        fit_s = time.perf_counter() - t0
-        if observer_traits(name).learned:
-            say(f"[{name}] inputs: {', '.join(obs.input_channels())}")
-        t0 = time.perf_counter()
-        ests = [obs.estimate(rs.recording) for rs in split.recordings]
-        est_s = time.perf_counter() - t0
-        timings[name] = {"fit_s": fit_s, "estimate_s": est_s,
-                         "estimate_samples_per_s": n_all / est_s if est_s > 0 else float("inf")}
-        infos[name] = obs.describe()
-        res = score(name, split, ests, config=pc, part="test", data=str(data_info or ""),
-                    timings=timings[name], observer_info=infos[name], trained_on=trained_on)
-        results[name] = res
-        estimates[name] = ests
-        say(f"[{name}] fit {fit_s:.1f} s, estimate {est_s:.1f} s; test MAE "
-            f"{res.scenarios['overall'].mae_mrad:.2f} mrad")
-    ref = results[cfg.observers[0]]
+        seeded, run_estimates = _run_observer(name, vehicle, cfg, fit_split, split, say,
+                                              score_info={"data": str(data_info or ""),
+                                                          "trained_on": trained_on})
+        results[name] = seeded
+        estimates[name] = run_estimates[seeded.median_index]
+        per_mu[name] = _per_mu_over_seeds([_per_mu(split, e, pc) for e in run_estimates],
+                                          seeded.seeds)
+    timings = {k: r.timings() for k, r in results.items()}
+    infos = {k: r.median_run.observer_info for k, r in results.items()}
+    ref = results[cfg.observers[0]].median_run
     maneuvers = {
         "normal": closest_segment(ref, cfg.normal_target_g, "normal"),
         "dynamic": closest_segment(ref, cfg.dynamic_target_g, "dynamic"),
     }
     traces = {k: tr for k, s in maneuvers.items()
               if (tr := _trace(k, s, split, estimates, pc)) is not None}
-    per_mu = {name: _per_mu(split, estimates[name], pc) for name in results}
     ay_all = np.concatenate([smoothed_abs_ay(r) for r in recordings])
     data = {
         **(data_info or {}),

@@ -11,13 +11,18 @@ Every observer goes through exactly this code, so that their numbers are compara
 * Scenarios (paper Section VI): *overall* = every scored sample; *normal* = samples of scored
   blocks whose smoothed |ay| stays below 0.5 g; *dynamic* = blocks whose |ay| exceeds 0.5 g.
 * Error per 0.1 g bin of the sample's smoothed |ay|.
+* Where the observer states σ, every score carries its coverage and NLL
+  (:func:`~.metrics.error_stats`), and the result its reliability curve
+  (:func:`~.metrics.reliability`).
+* The result carries the reference's noise floor on the scored recordings
+  (:func:`~.noise.reference_noise_floor`).
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -27,7 +32,8 @@ from ..observers import Estimate, Monitored, Observer
 from ..signals.derived import MIN_SPEED_MPS, smoothed_abs_ay, usable_reference
 from ..signals.recording import Recording
 from ..units import G_MPS2
-from .metrics import ErrorStats, error_stats
+from .metrics import ErrorStats, error_stats, reliability
+from .noise import reference_noise_floor, within_noise_floor
 from .split import (
     DYNAMIC_AY_MPS2,
     GUARD,
@@ -74,6 +80,12 @@ class EvaluationResult:
     observer_info: dict[str, Any] = field(default_factory=dict)
     #: What the observer was fitted on, in words ("" when the caller did not say).
     trained_on: str = ""
+    #: Nominal vs observed coverage of the stated σ over every scored sample
+    #: (:func:`~.metrics.reliability`); None where the observer states no σ.
+    reliability: dict[str, Any] | None = None
+    #: The reference's noise floor on the scored recordings
+    #: (:func:`~.noise.reference_noise_floor`); empty where the caller did not estimate it.
+    noise_floor: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -92,6 +104,10 @@ class EvaluationResult:
             "timings": self.timings,
             "observer_info": self.observer_info,
             "trained_on": self.trained_on,
+            "reliability": self.reliability,
+            "noise_floor": self.noise_floor,
+            "within_noise_floor": within_noise_floor(self.scenarios["overall"].mae_mrad,
+                                                     self.noise_floor),
         }
 
 
@@ -105,9 +121,10 @@ def score(observer_name: str, split: DatasetSplit, estimates: Sequence[Estimate]
     if len(estimates) != len(split.recordings):
         raise SideslipError(f"{len(estimates)} estimates for {len(split.recordings)} recordings")
     errors: list[np.ndarray] = []
+    sigmas: list[np.ndarray] = []
     ays: list[np.ndarray] = []
     segments: list[SegmentResult] = []
-    per_scenario: dict[str, list[np.ndarray]] = {s: [] for s in SCENARIOS}
+    per_scenario: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {s: [] for s in SCENARIOS}
     counts = {"n_part": 0, "n_scored": 0, "n_low_speed_excluded": 0, "n_guard": 0,
               "n_flagged_invalid": 0}
     for rs, est in zip(split.recordings, estimates, strict=True):
@@ -132,24 +149,25 @@ def score(observer_name: str, split: DatasetSplit, estimates: Sequence[Estimate]
         assert est.valid is not None
         counts["n_flagged_invalid"] += int(np.sum(m & ~est.valid))
         e = beta - rec["beta_ref_rad"]
+        sig = np.full(len(rec), np.nan) if est.sigma_rad is None else est.sigma_rad
         ay = smoothed_abs_ay(rec)
         errors.append(e[m])
+        sigmas.append(sig[m])
         ays.append(ay[m])
-        per_scenario["overall"].append(e[m])
+        per_scenario["overall"].append((e[m], sig[m]))
         blocks_in_part = np.unique(rs.block[m])
         for bid in blocks_in_part:
             sel = m & (rs.block == bid)
             max_ay = float(rs.block_max_ay_mps2[bid])
             scen = "dynamic" if max_ay > cfg.dynamic_ay_mps2 else "normal"
-            per_scenario[scen].append(e[sel])
+            per_scenario[scen].append((e[sel], sig[sel]))
             idx = np.flatnonzero(rs.block == bid)
             segments.append(SegmentResult(rec.meta.name, int(bid), float(rec.t_s[idx[0]]),
                                           float(rec.t_s[idx[-1]]), max_ay / G_MPS2, scen,
-                                          error_stats(e[sel])))
+                                          error_stats(e[sel], sig[sel])))
     counts["n_scored"] = int(sum(x.size for x in errors))
-    scen_stats = {s: error_stats(np.concatenate(v) if v else np.empty(0))
-                  for s, v in per_scenario.items()}
-    e_all = np.concatenate(errors) if errors else np.empty(0)
+    scen_stats = {s: error_stats(*_joined(v)) for s, v in per_scenario.items()}
+    e_all, s_all = _joined(list(zip(errors, sigmas, strict=True)))
     ay_all = np.concatenate(ays) if ays else np.empty(0)
     bins: list[dict[str, Any]] = []
     w = cfg.bin_width_g * G_MPS2
@@ -160,9 +178,17 @@ def score(observer_name: str, split: DatasetSplit, estimates: Sequence[Estimate]
             if sel.any():
                 bins.append({"ay_lo_g": round(b * cfg.bin_width_g, 6),
                              "ay_hi_g": round((b + 1) * cfg.bin_width_g, 6),
-                             "stats": error_stats(e_all[sel])})
+                             "stats": error_stats(e_all[sel], s_all[sel])})
     return EvaluationResult(observer_name, data, part, scen_stats, bins, segments, counts,
-                            dict(timings or {}), dict(observer_info or {}), trained_on)
+                            dict(timings or {}), dict(observer_info or {}), trained_on,
+                            reliability(e_all, s_all))
+
+
+def _joined(pairs: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """The errors and σ of ``pairs`` (error, σ) concatenated (empty arrays for none)."""
+    if not pairs:
+        return np.empty(0), np.empty(0)
+    return np.concatenate([e for e, _ in pairs]), np.concatenate([s for _, s in pairs])
 
 
 def run_protocol(observer: Observer | Monitored, recordings: Sequence[Recording], *,
@@ -226,8 +252,10 @@ def _fit_and_score(monitored: Monitored, fit_split: DatasetSplit | None,
     n = sum(len(rs.recording) for rs in score_split.recordings)
     timings["estimate_s"] = dt
     timings["estimate_samples_per_s"] = n / dt if dt > 0 else float("inf")
-    return score(monitored.name, score_split, estimates, config=cfg, part=part, data=data,
-                 timings=timings, observer_info=monitored.describe(), trained_on=trained_on)
+    res = score(monitored.name, score_split, estimates, config=cfg, part=part, data=data,
+                timings=timings, observer_info=monitored.describe(), trained_on=trained_on)
+    return replace(res, noise_floor=reference_noise_floor(
+        [rs.recording for rs in score_split.recordings], cfg.min_speed_mps))
 
 
 def closest_segment(result: EvaluationResult, target_ay_g: float,

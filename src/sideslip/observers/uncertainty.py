@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 from numba import njit
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ArtifactError
 from ..units import G_MPS2
@@ -175,10 +175,12 @@ def coverage(error_rad: FloatArray, sigma_rad: FloatArray, k: float) -> float:
     return float(np.mean(np.abs(error_rad) <= k * sigma_rad)) if error_rad.size else math.nan
 
 
-def gaussian_nll(error_rad: FloatArray, sigma_rad: FloatArray) -> float:
-    """Mean Gaussian negative log-likelihood of ``error_rad`` under N(0, σ²), nats."""
-    return float(np.mean(0.5 * np.log(2 * np.pi * sigma_rad**2)
-                         + error_rad**2 / (2 * sigma_rad**2)))
+def gaussian_nll(error_rad: ArrayLike, sigma_rad: ArrayLike) -> FloatArray:
+    """Negative log-likelihood of each error under N(0, σ²): ½·ln(2πσ²) + e²/(2σ²), nats."""
+    e = np.asarray(error_rad, dtype=np.float64)
+    s = np.asarray(sigma_rad, dtype=np.float64)
+    out: FloatArray = 0.5 * np.log(2.0 * np.pi * s * s) + 0.5 * (e / s) ** 2
+    return out
 
 
 def _fit_log_sigma(phi: FloatArray, e: FloatArray) -> FloatArray:
@@ -235,4 +237,4 @@ def calibrate_sigma(error_rad: FloatArray, ay_mps2: FloatArray, speed_mps: Float
     c = _coverage_scale(error_rad[held], s[held])
     e, s = error_rad[held], c * s[held]
     return SigmaModel(shape.coef, c, calibrated_on, int(ok.sum()), coverage(e, s, 1.0),
-                      coverage(e, s, 2.0), gaussian_nll(e, s))
+                      coverage(e, s, 2.0), float(np.mean(gaussian_nll(e, s))))

@@ -44,8 +44,16 @@ FIG_CAPTIONS = {
     "fig7": "Fig. 7 — each observer's absolute error along the dynamic maneuver, with |ay|.",
     "fig8": "Fig. 8 — the highest-|ay| moment of the dynamic maneuver.",
     "fig9": "Fig. 9 — kinematic side-slip, hybrid MLP and reference.",
-    "bins": "MAE per 0.1 g |ay| bin (not in the paper).",
+    "bins": "MAE per 0.1 g |ay| bin (not in the paper; learned observers: median over "
+            "seeds).",
+    "reliability": "Reliability of the stated σ: for each nominal probability p, the share of "
+                   "test errors inside the central Gaussian interval ±z_p·σ (median over "
+                   "seeds, band: their range); a calibrated σ lies on the dotted diagonal.",
 }
+#: Target coverage bands of a calibrated σ at ±1σ and ±2σ.
+COVERAGE_BANDS = {"coverage_1sigma": (0.63, 0.73), "coverage_2sigma": (0.90, 0.98)}
+#: Marks a coverage outside its band.
+MISS = "†"
 #: Why a figure is absent: the maneuver it draws.
 FIG_NEEDS = {"fig6": "normal", "fig7": "dynamic", "fig8": "dynamic", "fig9": "dynamic or normal"}
 
@@ -54,6 +62,25 @@ def _f(x: Any, nd: int = 2) -> str:
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "—"
     return f"{x:.{nd}f}"
+
+
+def _c(s: Mapping[str, Any], key: str, nd: int = 2) -> str:
+    """A score as a Markdown cell: the value (the median over seeds) and, where ``s`` has a
+    range over seeds, ``[min–max]``."""
+    lo_hi = (s.get("range") or {}).get(key)
+    v = _f(s.get(key), nd)
+    return escape(v if not lo_hi else f"{v} [{_f(lo_hi[0], nd)}–{_f(lo_hi[1], nd)}]")
+
+
+def _coverage(s: Mapping[str, Any]) -> str:
+    """``cov1σ / cov2σ`` of a score, each marked :data:`MISS` outside its band."""
+    if s.get("coverage_1sigma") is None:
+        return "—"
+    parts = []
+    for key, (lo, hi) in COVERAGE_BANDS.items():
+        v = s[key]
+        parts.append(f"{v:.2f}" + ("" if lo <= v <= hi else MISS))
+    return escape(" / ".join(parts))
 
 
 def _counted(counts: Mapping[str, int], limit: int = 8) -> str:
@@ -149,7 +176,7 @@ def _scenario_tables(js: dict[str, Any], names: Sequence[str], labels: Mapping[s
         m = js["maneuvers"].get(scen) if scen != "overall" else None
         rows = []
         if scen == "overall" or m is not None:
-            rows.append(["this run", *(_f(obs[n][scen]["mae_mrad"]) for n in names),
+            rows.append(["this run", *(_c(obs[n][scen], "mae_mrad") for n in names),
                          _f(nf.get("mae_floor_mrad"))])
             rows.append(["paper", *(_f(PAPER[scen].get(n)) for n in names), "—"])
         if m is not None:
@@ -160,21 +187,59 @@ def _scenario_tables(js: dict[str, Any], names: Sequence[str], labels: Mapping[s
             lines += [escape(_no_maneuver(scen, js)), ""]
         if scen != "overall" and any(obs[n][f"{scen}_all"]["n"] for n in names):
             rows.append([f"all {scen} test blocks",
-                         *(_f(obs[n][f"{scen}_all"]["mae_mrad"]) for n in names), "—"])
+                         *(_c(obs[n][f"{scen}_all"], "mae_mrad") for n in names), "—"])
         if rows:
             lines += table(header, rows)
     return lines
 
 
+def _seeds_text(js: dict[str, Any], names: Sequence[str], labels: Mapping[str, str]
+                ) -> list[str]:
+    n = js.get("seeds", {}).get("n_seeds", 1)
+    learned = [labels[k] for k in names if not js["observers"][k].get("deterministic", True)]
+    if n < 2 or not learned:
+        return []
+    return [escape(f"Learned observers ({', '.join(learned)}) were each trained with the seeds "
+                   f"0–{n - 1}, fixed before training, and scored on the same test samples; "
+                   "each of their numbers is the median over the seeds, with the range "
+                   "[min–max]. Nothing was selected per seed on the test split. Physics "
+                   "observers are deterministic and ran once."), ""]
+
+
 def _error_tables(js: dict[str, Any], names: Sequence[str], labels: Mapping[str, str]
                   ) -> list[str]:
     obs, lab = js["observers"], [escape(labels[n]) for n in names]
-    lines = ["## RMSE and max error, whole test set", ""]
-    lines += table(["observer", "MAE (mrad)", "RMSE (mrad)", "max (mrad)", "n"],
-                   [[escape(labels[n]), _f(obs[n]["overall"]["mae_mrad"]),
-                     _f(obs[n]["overall"]["rmse_mrad"]), _f(obs[n]["overall"]["max_mrad"], 1),
-                     str(obs[n]["overall"]["n"])] for n in names])
+    nf = js["noise_floor"]
+    lines = ["## Tail errors and stated σ, whole test set", ""]
+    lines += [escape("P95: 95th percentile of |e|. Coverage: share of the errors inside ±1σ "
+                     "and ±2σ of the observer's stated σ (a calibrated Gaussian σ: 0.683 and "
+                     "0.954). NLL: mean Gaussian negative log-likelihood of e given σ, in "
+                     "nats, e and σ in rad (lower is better). — : the observer states no σ."),
+              ""]
+
+    def floor(n: str) -> str:
+        w = obs[n].get("within_noise_floor")
+        return "—" if w is None else ("yes" if w else "no")
+
+    lines += table(["observer", "MAE (mrad)", "RMSE (mrad)", "P95 (mrad)", "max (mrad)", "n",
+                    "cov 1σ", "cov 2σ", "NLL", escape("MAE ≤ noise floor")],
+                   [[escape(labels[n]), *(_c(obs[n]["overall"], k) for k in
+                                          ("mae_mrad", "rmse_mrad", "p95_mrad")),
+                     _c(obs[n]["overall"], "max_mrad", 1), str(obs[n]["overall"]["n"]),
+                     *(_c(obs[n]["overall"], k) for k in
+                       ("coverage_1sigma", "coverage_2sigma", "nll")), floor(n)]
+                    for n in names])
+    lines += [escape(f"Reference noise floor: σ ≈ {_f(nf.get('sigma_mrad'))} mrad, MAE floor ≈ "
+                     f"{_f(nf.get('mae_floor_mrad'))} mrad ({nf.get('method')}); from "
+                     "sample-to-sample differences σ ≈ "
+                     f"{_f(nf.get('sigma_difference_mrad'))} mrad (an upper bound)."), ""]
+    within = [labels[n] for n in names if obs[n].get("within_noise_floor")]
+    if within:
+        lines += [escape(f"Within the noise floor (overall MAE ≤ the MAE a perfect observer "
+                         f"would be charged against this reference): {', '.join(within)}; "
+                         "their differences are not resolved by this reference."), ""]
     lines += [f"## {escape('MAE per |ay| bin (mrad)')}", ""]
+    lines += _median_note(js)
     bins = js["bins"]
     ref = bins.get(names[0], [])
     rows = []
@@ -183,7 +248,9 @@ def _error_tables(js: dict[str, Any], names: Sequence[str], labels: Mapping[str,
                      *(_f(bins[n][i]["mae_mrad"] if i < len(bins.get(n, [])) else None)
                        for n in names), str(b["n"])])
     lines += table([escape("|ay| (g)"), *lab, "n"], rows)
+    lines += _bin_coverage(js, names, labels)
     lines += ["## MAE per road surface (mrad)", ""]
+    lines += _median_note(js)
     per_mu = js["per_mu"]
     surfaces = sorted({k for v in per_mu.values() for k in v})
     if set(surfaces) <= {"unknown"}:
@@ -195,17 +262,49 @@ def _error_tables(js: dict[str, Any], names: Sequence[str], labels: Mapping[str,
                          str(per_mu[names[0]].get(s, {}).get("n", 0))] for s in surfaces])
     lines += ["## Timings", ""]
     tm = js["timings"]
-    lines += table(["observer", "fit (s)", "estimate (s)", "samples/s"],
+    lines += table(["observer", "fit (s, all seeds)", "estimate (s, all seeds)", "samples/s"],
                    [[escape(labels[n]), f"{tm[n]['fit_s']:.1f}", f"{tm[n]['estimate_s']:.2f}",
                      f"{tm[n]['estimate_samples_per_s']:.3g}"] for n in names])
-    nf = js["noise_floor"]
-    lines += [escape(f"Reference noise floor: σ ≈ {_f(nf.get('sigma_mrad'))} mrad, MAE floor ≈ "
-                     f"{_f(nf.get('mae_floor_mrad'))} mrad ({nf.get('method')})."), ""]
     return lines
+
+
+def _median_note(js: dict[str, Any]) -> list[str]:
+    n = js.get("seeds", {}).get("n_seeds", 1)
+    return ([escape(f"Learned observers: the median over their {n} seeds (each seed's value is "
+                    "in results.json)."), ""] if n > 1 else [])
+
+
+def _bin_coverage(js: dict[str, Any], names: Sequence[str], labels: Mapping[str, str]
+                  ) -> list[str]:
+    """The coverage of the stated σ per |ay| bin, misses marked."""
+    lines = [f"## {escape('Coverage of the stated σ per |ay| bin (±1σ / ±2σ)')}", ""]
+    bins = js["bins"]
+    with_sigma = [n for n in names if js["observers"][n]["overall"].get("coverage_1sigma")
+                  is not None]
+    if not with_sigma:
+        return lines + ["No observer states σ, so there is no coverage to show.", ""]
+    lines += _median_note(js)
+    rows = []
+    for i, b in enumerate(bins[with_sigma[0]]):
+        rows.append([f"{b['ay_lo_g']:.1f}–{b['ay_hi_g']:.1f}",
+                     *(_coverage(bins[n][i]) if i < len(bins.get(n, [])) else "—"
+                       for n in with_sigma), str(b["n"])])
+    lines += [escape(f"{MISS}: outside {COVERAGE_BANDS['coverage_1sigma'][0]:.2f}–"
+                     f"{COVERAGE_BANDS['coverage_1sigma'][1]:.2f} at ±1σ or "
+                     f"{COVERAGE_BANDS['coverage_2sigma'][0]:.2f}–"
+                     f"{COVERAGE_BANDS['coverage_2sigma'][1]:.2f} at ±2σ. Observers without σ "
+                     "are left out."), ""]
+    return lines + table([escape("|ay| (g)"), *(escape(labels[n]) for n in with_sigma), "n"],
+                         rows)
 
 
 def _figures(figs: Mapping[str, Path], js: dict[str, Any]) -> list[str]:
     lines = ["## Figures", ""]
+    if js.get("seeds", {}).get("n_seeds", 1) > 1:
+        lines += [escape("The time series of Figs. 6–9 show, for each learned observer, the "
+                         "estimates of the seed whose overall test MAE is the median over its "
+                         "seeds (a choice of what to draw, not a model selection); the tables "
+                         "give every seed's range."), ""]
     for k, p in figs.items():
         lines += figure(p.name, FIG_CAPTIONS.get(k, k))
     if "fig3" not in figs:
@@ -215,6 +314,8 @@ def _figures(figs: Mapping[str, Path], js: dict[str, Any]) -> list[str]:
         if k not in figs:
             lines += [escape(f"{FIG_CAPTIONS[k].split(' — ')[0]} is not drawn: it needs a "
                              f"{scen} maneuver, and this data set has none."), ""]
+    if "reliability" not in figs:
+        lines += ["The reliability figure is not drawn: no observer states σ.", ""]
     return lines
 
 
@@ -228,6 +329,7 @@ def markdown(js: dict[str, Any], figs: Mapping[str, Path], *, preset: str,
     lines = [f"# {TITLE}", "", escape(f"Run {d.get('date', '?')} on {d.get('machine', '?')}."),
              ""]
     lines += _data_section(js, preset, dataset)
+    lines += _seeds_text(js, names, labels)
     lines += _scenario_tables(js, names, labels)
     lines += _error_tables(js, names, labels)
     lines += _figures(figs, js)

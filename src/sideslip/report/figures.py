@@ -1,4 +1,5 @@
-"""Figures of the benchmark report (paper Figs. 3-9 and the binned errors).
+"""Figures of the benchmark report (paper Figs. 3-9, the binned errors and the reliability of
+the stated σ).
 
 Results in, PNG files out: no estimation or scoring happens here.
 """
@@ -122,17 +123,43 @@ def fig9_kinematic_vs_hybrid(res: BenchmarkResult, path: Path) -> Path | None:
 def fig_bins(res: BenchmarkResult, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=FIGSIZE)
     for n, r in res.results.items():
-        if not r.bins:
+        bins = r.bins()
+        if not bins:
             continue
-        mid = [0.5 * (b["ay_lo_g"] + b["ay_hi_g"]) for b in r.bins]
-        mae = [b["stats"].mae_mrad for b in r.bins]
-        ax.plot(mid, mae, marker="o", ms=3, **_style(n))
+        mid = [0.5 * (b["ay_lo_g"] + b["ay_hi_g"]) for b in bins]
+        ax.plot(mid, [b["mae_mrad"] for b in bins], marker="o", ms=3, **_style(n))
     ax.set_xlabel("|ay| bin centre (g), 0.1 g bins")
     ax.set_ylabel("MAE (mrad)")
     ax.set_yscale("log")
-    ax.set_title("MAE per lateral-acceleration bin (test split)", fontsize=10)
+    ax.set_title("MAE per lateral-acceleration bin (test split; learned: median over seeds)",
+                 fontsize=10)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8, ncol=2)
+    return _save(fig, path)
+
+
+def fig_reliability(res: BenchmarkResult, path: Path) -> Path | None:
+    """Nominal vs observed coverage of each observer's σ (median over seeds), with the
+    diagonal of a calibrated σ; None where no observer states σ."""
+    curves = {n: c for n, r in res.results.items() if (c := r.reliability()) is not None}
+    if not curves:
+        return None
+    fig, ax = plt.subplots(figsize=(4.8, 4.4))
+    ax.plot([0, 1], [0, 1], color="black", lw=0.8, ls=":", label="calibrated")
+    for n, c in curves.items():
+        ax.plot(c["nominal"], c["observed"], marker="o", ms=3, **_style(n))
+        if "range" in c:
+            lo, hi = zip(*c["range"], strict=True)
+            ax.fill_between(c["nominal"], lo, hi, color=_style(n).get("color"), alpha=0.15,
+                            lw=0)
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("nominal coverage p of the central interval ±z_p·σ")
+    ax.set_ylabel("observed share of |e| ≤ z_p·σ (test split)")
+    ax.set_title("Reliability of the stated σ", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
     return _save(fig, path)
 
 
@@ -157,4 +184,5 @@ def all_figures(res: BenchmarkResult, out: Path) -> dict[str, Path]:
     figs["fig8"] = fig8_dynamic_peak(res, out / "fig8_dynamic_peak.png")
     figs["fig9"] = fig9_kinematic_vs_hybrid(res, out / "fig9_kinematic_vs_hybrid.png")
     figs["bins"] = fig_bins(res, out / "mae_per_ay_bin.png")
+    figs["reliability"] = fig_reliability(res, out / "reliability.png")
     return {k: v for k, v in figs.items() if v is not None}

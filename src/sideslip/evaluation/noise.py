@@ -1,0 +1,135 @@
+"""How noisy the reference β itself is: its noise floor, estimated from the data.
+
+An observer is scored against a reference β_ref = β + n. If n is white Gaussian noise of
+standard deviation σ_n, even a perfect observer (β̂ = β) is charged an MAE of σ_n·√(2/π); an
+observer whose MAE is at or below that floor cannot be told apart from a perfect one by this
+reference.
+
+σ_n is estimated from the high-frequency residual of β_ref against a local smooth fit: a
+Savitzky–Golay filter (least-squares polynomial of ``order`` over a centred window of about
+``window_s``; Savitzky & Golay 1964, Anal. Chem. 36(8)) gives the smooth part, and the residual
+r = x − Hx of white noise has variance σ_n²·Σⱼ(δⱼ − hⱼ)² (the filter's noise gain; for a
+least-squares smoother Σⱼ(δⱼ − hⱼ)² = 1 − h₀). The spread of r is taken robustly
+(1.4826·median absolute deviation), so manoeuvre transients that the polynomial cannot follow
+do not dominate it. The same estimate from sample-to-sample differences (kernel [1, −1], gain
+2) is reported beside it as a cross-check: the signal's own change per sample inflates that
+one, so it is an upper bound. Both see only the noise above the fit's bandwidth: noise that
+was low-pass filtered (by the reference sensor or by resampling) is partly hidden from them.
+
+Only samples whose reference is usable (:func:`~sideslip.signals.derived.usable_reference`)
+are used, and only windows that lie wholly inside a run of such samples.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+from scipy.signal import savgol_coeffs
+
+from ..signals.derived import usable_reference
+from ..signals.recording import Recording
+
+#: Length of the local polynomial fit, s.
+WINDOW_S = 0.2
+#: Degree of the local polynomial fit.
+ORDER = 2
+#: Robust standard deviation of a Gaussian from its median absolute deviation.
+MAD_TO_STD = 1.4826
+#: Fewer residuals than this give no estimate.
+MIN_RESIDUALS = 100
+
+
+def smoothing_residual_kernel(rate_hz: float, window_s: float = WINDOW_S,
+                              order: int = ORDER) -> np.ndarray:
+    """The kernel δ − h that maps a signal to its residual against a centred Savitzky–Golay
+    fit of degree ``order`` over the odd number of samples closest to ``window_s`` (at least
+    ``order + 2``)."""
+    n = max(order + 2, int(round(window_s * rate_hz)))
+    n += 1 - n % 2
+    k = -savgol_coeffs(n, order)
+    k[n // 2] += 1.0
+    return np.asarray(k, dtype=np.float64)
+
+
+def _usable_runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Half-open index spans of the runs of True in ``mask``."""
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist(),
+                    strict=True))
+
+
+def highpass_residuals(recordings: Sequence[Recording],
+                       kernel_for: Callable[[float], np.ndarray],
+                       min_speed_mps: float) -> np.ndarray:
+    """The residuals ``(k ⊛ β_ref) / √Σk²`` over every run of usable samples, with the kernel
+    ``k = kernel_for(rate_hz)`` of each recording's rate: white noise of σ_n gives residuals
+    of standard deviation σ_n whatever the kernel."""
+    out: list[np.ndarray] = []
+    for rec in recordings:
+        if "beta_ref_rad" not in rec:
+            continue
+        kernel = kernel_for(rec.meta.rate_hz)
+        gain = float(np.sum(kernel * kernel))
+        beta = rec["beta_ref_rad"]
+        for a, b in _usable_runs(usable_reference(rec, min_speed_mps)):
+            if b - a >= kernel.size:
+                out.append(np.convolve(beta[a:b], kernel[::-1], mode="valid") / math.sqrt(gain))
+    return np.concatenate(out) if out else np.empty(0)
+
+
+def robust_std(x: np.ndarray) -> float:
+    """1.4826 × the median absolute deviation of ``x`` (the standard deviation for a Gaussian)."""
+    return float(MAD_TO_STD * np.median(np.abs(x - np.median(x))))
+
+
+def noise_sigma(recordings: Sequence[Recording], min_speed_mps: float, *,
+                method: str = "smooth-fit", window_s: float = WINDOW_S,
+                order: int = ORDER) -> tuple[float, int]:
+    """σ_n of the reference, rad, and the number of residuals it rests on (NaN, n below
+    :data:`MIN_RESIDUALS`). ``method``: ``"smooth-fit"`` (residual against the local
+    polynomial) or ``"difference"`` (sample-to-sample differences)."""
+    if method == "smooth-fit":
+        def kernel_for(rate_hz: float) -> np.ndarray:
+            return smoothing_residual_kernel(rate_hz, window_s, order)
+    elif method == "difference":
+        def kernel_for(rate_hz: float) -> np.ndarray:
+            return np.array([1.0, -1.0])
+    else:
+        raise ValueError(f"unknown noise-floor method {method!r}: smooth-fit or difference")
+    r = highpass_residuals(recordings, kernel_for, min_speed_mps)
+    if r.size < MIN_RESIDUALS:
+        return float("nan"), int(r.size)
+    return robust_std(r), int(r.size)
+
+
+def reference_noise_floor(recordings: Sequence[Recording], min_speed_mps: float, *,
+                          window_s: float = WINDOW_S, order: int = ORDER) -> dict[str, Any]:
+    """The reference's noise floor over ``recordings``: ``sigma_mrad`` (σ_n from the residual
+    against the local smooth fit), ``mae_floor_mrad`` (σ_n·√(2/π), the MAE of a perfect
+    observer), ``sigma_difference_mrad`` (the cross-check from sample-to-sample differences,
+    an upper bound), ``window_s``, ``order``, ``n_residuals`` and ``method`` in words; the
+    numbers are None where there are too few usable reference samples."""
+    s, n = noise_sigma(recordings, min_speed_mps, window_s=window_s, order=order)
+    s_diff, _ = noise_sigma(recordings, min_speed_mps, method="difference")
+    if not math.isfinite(s):
+        return {"sigma_mrad": None, "mae_floor_mrad": None, "sigma_difference_mrad": None,
+                "window_s": window_s, "order": order, "n_residuals": n,
+                "method": "no usable reference"}
+    return {"sigma_mrad": s * 1e3, "mae_floor_mrad": s * math.sqrt(2 / math.pi) * 1e3,
+            "sigma_difference_mrad": s_diff * 1e3 if math.isfinite(s_diff) else None,
+            "window_s": window_s, "order": order, "n_residuals": n,
+            "method": (f"robust std of the reference's residual against a local degree-{order} "
+                       f"polynomial fit over {window_s:g} s (Savitzky-Golay), corrected for "
+                       "the fit's noise gain; MAE floor = sigma·sqrt(2/pi)")}
+
+
+def within_noise_floor(mae_mrad: float | None, floor: dict[str, Any]) -> bool | None:
+    """Whether an MAE is at or below the reference's MAE floor (None where either is
+    unknown)."""
+    lim = floor.get("mae_floor_mrad")
+    if mae_mrad is None or lim is None or math.isnan(mae_mrad):
+        return None
+    return bool(mae_mrad <= lim)
