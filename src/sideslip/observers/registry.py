@@ -71,6 +71,10 @@ _OBSERVERS: tuple[ObserverTraits, ...] = (
                    "Hybrid MLP, β_kin in stage 1", learned=True, exportable=True,
                    needs_fit=True, presets_target="sideslip.training.config:MLP_PRESETS",
                    cost_s_per_sample=3e-4),
+    ObserverTraits("hybrid-tcn", "sideslip.observers.learned.tcn:HybridTCNObserver",
+                   "Hybrid TCN on the EKF (ours)", learned=True, exportable=False,
+                   needs_fit=True, presets_target="sideslip.training.config:TCN_PRESETS",
+                   cost_s_per_sample=3e-4),
 )
 _BY_NAME = {t.name: t for t in _OBSERVERS}
 

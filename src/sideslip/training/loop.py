@@ -124,7 +124,10 @@ class TrainHistory:
                 "samples_per_s": self.samples_per_s}
 
 
-class _EarlyStopper:
+class EarlyStopper:
+    """Tracks the best validation loss; says when ``patience`` epochs brought no improvement
+    (never with ``patience=None``)."""
+
     def __init__(self, patience: int | None) -> None:
         self.patience = patience
         self.best = math.inf
@@ -221,7 +224,7 @@ def train_mlp(net: DenseChainParams, train: MLPData, validation: MLPData | None,
     theta = chain.theta
     grad, m1, m2 = np.zeros_like(theta), np.zeros_like(theta), np.zeros_like(theta)
     t = 0
-    stopper = _EarlyStopper(config.early_stopping_patience)
+    stopper = EarlyStopper(config.early_stopping_patience)
     best = theta.copy()
     n, bs = len(train), config.batch_size
     t0 = time.perf_counter()
@@ -358,10 +361,19 @@ def _masked_mse(pred: torch.Tensor, y: torch.Tensor, m: torch.Tensor) -> torch.T
     return torch.sum(m * (pred - y) ** 2) / torch.clamp(torch.sum(m), min=1.0)
 
 
+def _gru_forward(model: Any, x: torch.Tensor) -> torch.Tensor:
+    return model(x)[0]
+
+
 def train_sequence(model: SequenceModel, train: Sequence[SequenceData],
                    validation: Sequence[SequenceData] | None, config: TrainConfig, *,
                    chunk_len: int, burn_in: int = 0, rng: np.random.Generator | None = None,
-                   desc: str = "hybrid-gru") -> TrainHistory:
+                   desc: str = "hybrid-gru",
+                   forward: Callable[[Any, torch.Tensor], torch.Tensor] = _gru_forward,
+                   loss: Callable[[torch.Tensor, torch.Tensor, torch.Tensor],
+                                  torch.Tensor] | None = None,
+                   validate: Callable[[Any, Sequence[SequenceData]], float] | None = None
+                   ) -> TrainHistory:
     """Train a recurrent model ``model(x) -> (ŷ, h)`` on chunks of the training sequences.
 
     Each epoch: new random chunk offsets (:func:`make_chunks`), shuffled chunks, batches of
@@ -369,7 +381,13 @@ def train_sequence(model: SequenceModel, train: Sequence[SequenceData],
     masked-in step after the first ``burn_in`` steps, back-propagation through the chunk only
     (truncated BPTT), optional gradient-norm clip, Adam (coupled L2 ``weight_decay``).
     Validation: each validation sequence run whole from a zero state.
+
+    Other models: ``forward(model, x)`` gives the prediction whose ``loss(pred, y, mask)``
+    (default: the masked MSE) is minimised, and ``validate(model, sequences)`` the validation
+    loss (default: :func:`sequence_mse`).
     """
+    loss_of = loss or _masked_mse
+    val_of = validate or sequence_mse
     rng = rng if rng is not None else np.random.default_rng(config.seed)
     hist = TrainHistory(n_train=int(sum(int(s.mask.sum()) for s in train)),
                         n_val=int(sum(int(s.mask.sum()) for s in validation or ())))
@@ -377,7 +395,7 @@ def train_sequence(model: SequenceModel, train: Sequence[SequenceData],
         raise ConfigError("no training samples (all below the minimum speed or non-finite?)")
     opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay,
                            fused=True)
-    stopper = _EarlyStopper(config.early_stopping_patience)
+    stopper = EarlyStopper(config.early_stopping_patience)
     best = {k: v.detach().clone() for k, v in model.state_dict().items()}
     t0 = time.perf_counter()
     n_seen = 0
@@ -395,20 +413,19 @@ def train_sequence(model: SequenceModel, train: Sequence[SequenceData],
             for s in range(0, xt.shape[0], config.batch_size):
                 xb, yb, mb = (a[s:s + config.batch_size] for a in (xt, yt, mt))
                 opt.zero_grad(set_to_none=True)
-                pred, _ = model(xb)
-                loss = _masked_mse(pred, yb, mb)
-                loss.backward()
+                step_loss = loss_of(forward(model, xb), yb, mb)
+                step_loss.backward()
                 if config.grad_clip is not None:
                     torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
                 opt.step()
                 w = float(mb.sum())
-                tot += float(loss.detach()) * w
+                tot += float(step_loss.detach()) * w
                 cnt += w
                 n_seen += int(w)
             hist.train_loss.append(tot / max(cnt, 1.0))
             post = {"loss": f"{hist.train_loss[-1]:.4g}"}
             if validation:
-                val = sequence_mse(model, validation)
+                val = val_of(model, validation)
                 hist.val_loss.append(val)
                 post["val"] = f"{val:.4g}"
                 improved, stop = stopper.update(epoch, val)

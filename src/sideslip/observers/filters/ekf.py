@@ -308,6 +308,25 @@ class EKFDBMObserver(Observer):
             np.ascontiguousarray(kinematic_sideslip_for(self.vehicle, d), dtype=np.float64),
             ((faults & GATED_FAULTS) == 0).astype(np.float64))
 
+    def filter_outputs(self, recording: Recording,
+                       faults: NDArray[np.int32] | None = None) -> kn.FilterOutputs:
+        """The filter's per-sample outputs over ``recording`` (:class:`~.kernels.FilterOutputs`:
+        β̂, its σ, r̂, stiffnesses, innovations, NIS, mode) with the input monitor's bits
+        ``faults`` (None: none); what :meth:`estimate` reports, for observers that build on
+        the filter."""
+        self._check_fitted()
+        bits = np.zeros(len(recording), dtype=np.int32) if faults is None else faults
+        return kn.run(self._inputs(recording, bits), self._prm)  # rows of a fresh array
+
+    def filter_step(self, sample: Mapping[str, float], faults: int = 0) -> NDArray[np.float64]:
+        """One streaming sample of the filter: its outputs as one row in the order of
+        :class:`~.kernels.FilterOutputs` (a view, overwritten by the next step; :meth:`reset`
+        starts a drive). The same numbers as :meth:`filter_outputs`."""
+        if not self._streaming:
+            self.reset()
+        self._step(sample, faults)
+        return self._out1[:, 0]
+
     def _estimate(self, recording: Recording, faults: NDArray[np.int32]) -> Estimate:
         out = kn.run(self._inputs(recording, faults), self._prm)  # rows of a fresh array
         valid = (out.mode == kn.MODE_DYNAMIC) & np.isfinite(out.beta_rad)

@@ -17,9 +17,9 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from ...kernels.dense import PackedChain, dense_chain_forward
+from ...kernels.dense import PackedChain, dense_chain_forward, dense_chain_rows
 from ...kernels.gru import gru_scan
-from .spec import DenseChain, GRUNet
+from .spec import DenseChain, GRUNet, TCNNet
 
 FloatArray = NDArray[np.float64]
 
@@ -106,3 +106,87 @@ def gru_step_row(x, mean, std, lo, hi, margin, gates_theta, gates_layout, w_hh, 
     out, _ = dense_chain_forward(head_theta, head_layout, -1, hs, none)
     beta = out[0, 0] * y_std + y_mean
     return beta, inside and speed >= min_speed and math.isfinite(beta)
+
+
+# ------------------------------------------------------------------ the TCN
+@dataclass(frozen=True, eq=False)
+class PackedTCN:
+    """A :class:`~.spec.TCNNet` for the compiled kernels: every conv layer a one-layer dense
+    chain on its lag-stacked input (the rows of one :class:`PackedChain`, run one at a time),
+    the head a chain; per layer its dilation, kernel size, residual flag and the offset of its
+    input history in a stream's state (:meth:`new_state`)."""
+
+    convs: PackedChain
+    dilation: NDArray[np.int64]
+    kernel: NDArray[np.int64]
+    residual: NDArray[np.int64]
+    hist_off: NDArray[np.int64]
+    head: PackedChain
+
+    @classmethod
+    def of(cls, net: TCNNet) -> PackedTCN:
+        convs = PackedChain.of([(layer.weight, layer.bias, True) for layer in net.layers])
+        sizes = [(layer.history + 1) * layer.n_in for layer in net.layers]
+        return cls(convs, np.array([layer.dilation for layer in net.layers], dtype=np.int64),
+                   np.array([layer.kernel for layer in net.layers], dtype=np.int64),
+                   np.array([int(layer.residual) for layer in net.layers], dtype=np.int64),
+                   np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64), pack(net.head))
+
+    def new_state(self) -> FloatArray:
+        """A stream's state at the start of a drive: zero input histories, step 0 (last)."""
+        return np.zeros(int(self.hist_off[-1]) + 1)
+
+    def run(self, x: FloatArray) -> FloatArray:
+        """The TCN over a whole sequence ``x`` (n, n_in) from zero history: (n, 2)."""
+        a = np.ascontiguousarray(x, dtype=np.float64)
+        n = a.shape[0]
+        none = np.zeros(n)
+        for i in range(self.convs.n_layers):
+            d, k = int(self.dilation[i]), int(self.kernel[i])
+            c = a.shape[1]
+            stacked = np.zeros((n, k * c))
+            for lag in range(k):
+                s = lag * d
+                if s < n:
+                    stacked[s:, lag * c:(lag + 1) * c] = a[:n - s]
+            y = np.empty((n, int(self.convs.layout[i, 1])))
+            dense_chain_rows(self.convs.theta, self.convs.layout[i:i + 1], -1, stacked, none, y)
+            a = a + y if self.residual[i] else y
+        return self.head.forward(a)
+
+
+@numba.njit(cache=True)
+def tcn_step(z, state, conv_theta, conv_layout, dilation, kernel, residual, hist_off,
+             head_theta, head_layout):  # noqa: ANN001, ANN201 - numba kernel
+    """One streaming step of a :class:`PackedTCN` on the standardised input row ``z``:
+    each layer's input goes into its ring of the last (k − 1)·d + 1 inputs in ``state``
+    (updated in place; its last entry counts the steps), the lag-stacked row through the
+    layer's dense chain row (:func:`~sideslip.kernels.dense.dense_chain_forward`, as
+    :meth:`PackedTCN.run` uses it), then the head. Returns the (2,) outputs."""
+    t = int(state[-1])
+    a = np.empty((1, z.shape[0]))
+    a[0, :] = z
+    none = np.empty(1)
+    for i in range(conv_layout.shape[0]):
+        c = a.shape[1]
+        d, k = dilation[i], kernel[i]
+        length = (k - 1) * d + 1
+        off = hist_off[i]
+        slot = t % length
+        for j in range(c):
+            state[off + slot * c + j] = a[0, j]
+        stacked = np.zeros((1, k * c))
+        for lag in range(k):
+            back = lag * d
+            if back <= t:
+                src = off + ((t - back) % length) * c
+                for j in range(c):
+                    stacked[0, lag * c + j] = state[src + j]
+        y, _ = dense_chain_forward(conv_theta, conv_layout[i:i + 1], -1, stacked, none)
+        if residual[i]:
+            for j in range(y.shape[1]):
+                y[0, j] += a[0, j]
+        a = y
+    state[-1] = t + 1
+    out, _ = dense_chain_forward(head_theta, head_layout, -1, a, none)
+    return out[0]

@@ -27,7 +27,7 @@ import torch
 from numpy.typing import NDArray
 from torch import nn
 
-from .spec import DenseChain, DenseLayer, GRUNet
+from .spec import CausalConvLayer, DenseChain, DenseLayer, GRUNet, TCNNet
 
 #: The paper's layer sizes (Section V-B).
 PAPER_STAGE1: tuple[int, ...] = (16, 32, 64, 128)
@@ -132,6 +132,68 @@ class HybridGRU(nn.Module):
         return self.output(self.head(seq)).squeeze(-1), h_n
 
 
+class HybridTCN(nn.Module):
+    """A causal dilated TCN with a two-output head, optionally mirror-symmetric.
+
+    ``forward(x)``: ``x`` (batch, time, n_inputs) standardised features. Layer i is a Conv1d
+    of kernel ``kernel`` and dilation ``dilations[i]`` padded (k − 1)·d on the left only (the
+    output at t sees t and earlier), then tanh; from the second layer on with a residual
+    connection. The head (dense ``head`` tanh layers, linear output) gives (μ, log σ) per
+    step. With ``mirror = (signs, source)`` (:func:`sideslip.signals.mirror.mirror_columns`
+    over the input columns) the network f is made symmetric by construction: μ(x) =
+    (f_μ(x) − f_μ(S·x))/2 is odd, log σ(x) = (f_σ(x) + f_σ(S·x))/2 even.
+    Returns (batch, time, 2).
+    """
+
+    mirror_signs: torch.Tensor
+    mirror_source: torch.Tensor
+
+    def __init__(self, n_inputs: int, channels: int = 32, kernel: int = 3,
+                 dilations: Sequence[int] = (1, 2, 4, 8, 16, 32), head: Sequence[int] = (32,),
+                 mirror: tuple[NDArray[np.float64], NDArray[np.int64]] | None = None) -> None:
+        super().__init__()
+        self.n_inputs, self.kernel = int(n_inputs), int(kernel)
+        self.dilations = tuple(int(d) for d in dilations) or (1,)
+        convs: list[nn.Conv1d] = []
+        n = self.n_inputs
+        for d in self.dilations:
+            convs.append(nn.Conv1d(n, int(channels), self.kernel, dilation=d))
+            n = int(channels)
+        self.convs = nn.ModuleList(convs)
+        self._conv_list = convs
+        self.head, n = _dense_tanh(head, n)
+        self.output = nn.Linear(n, 2)
+        self.symmetric = mirror is not None
+        signs, source = mirror if mirror is not None else (np.ones(n_inputs),
+                                                           np.arange(n_inputs))
+        self.register_buffer("mirror_signs", torch.as_tensor(signs, dtype=torch.float32))
+        self.register_buffer("mirror_source", torch.as_tensor(source, dtype=torch.long))
+        xavier_init_(self)
+        for c in convs:
+            nn.init.xavier_uniform_(c.weight)
+            if c.bias is not None:
+                nn.init.zeros_(c.bias)
+
+    def _branch(self, x: torch.Tensor) -> torch.Tensor:
+        a = x.transpose(1, 2)  # (batch, channels, time)
+        for i, (conv, d) in enumerate(zip(self._conv_list, self.dilations, strict=True)):
+            y = torch.tanh(conv(nn.functional.pad(a, ((self.kernel - 1) * d, 0))))
+            a = a + y if i > 0 else y
+        return self.output(self.head(a.transpose(1, 2)))
+
+    def conv_layers(self) -> list[tuple[nn.Conv1d, int]]:
+        """The conv layers with their dilations, in order."""
+        return list(zip(self._conv_list, self.dilations, strict=True))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out = self._branch(x)
+        if not self.symmetric:
+            return out
+        mirrored = self._branch(x[..., self.mirror_source] * self.mirror_signs)
+        return torch.stack((0.5 * (out[..., 0] - mirrored[..., 0]),
+                            0.5 * (out[..., 1] + mirrored[..., 1])), dim=-1)
+
+
 # ------------------------------------------------------------------ the one description
 def _dense(linear: nn.Linear, tanh: bool) -> DenseLayer:
     return DenseLayer(linear.weight.detach().cpu().numpy().astype(np.float64).T,
@@ -176,3 +238,18 @@ def gru_spec(model: HybridGRU) -> GRUNet:
                         DenseLayer(param("weight_ih_l0").T, param("bias_ih_l0"), False)))
     return GRUNet(gates=gates, w_hh=param("weight_hh_l0").T, b_hh=param("bias_hh_l0"),
                   head=DenseChain(tuple(_chain(model.head, model.output))))
+
+
+def tcn_spec(model: HybridTCN) -> TCNNet:
+    """The :class:`~.spec.TCNNet` of a :class:`HybridTCN` (one branch; the mirror is the
+    observer's): Conv1d weight (out, in, k), tap j at lag (k − 1 − j)·d, stacked lag-major."""
+    layers = []
+    for i, (conv, d) in enumerate(model.conv_layers()):
+        w = conv.weight.detach().cpu().numpy().astype(np.float64)  # (out, in, k)
+        k = w.shape[2]
+        stacked = np.concatenate([w[:, :, k - 1 - lag].T for lag in range(k)], axis=0)
+        bias = conv.bias
+        assert bias is not None
+        layers.append(CausalConvLayer(stacked, bias.detach().cpu().numpy().astype(np.float64),
+                                      d, k, i > 0))
+    return TCNNet(tuple(layers), DenseChain(tuple(_chain(model.head, model.output))))

@@ -182,3 +182,73 @@ class LearnedExport:
     #: The calibrated σ model (four coefficients: learned observers have no own σ); None when
     #: the observer was not calibrated (no σ output).
     sigma: SigmaModel | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class CausalConvLayer:
+    """One causal dilated convolution as a dense layer on lagged inputs::
+
+        y_t = tanh([x_t, x_{t−d}, …, x_{t−(k−1)d}] @ weight + bias)   (+ x_t if residual)
+
+    ``weight`` (k·n_in, n_out): rows ``ℓ·n_in … (ℓ+1)·n_in − 1`` multiply x_{t−ℓ·d}; inputs
+    before the start of a drive are zeros."""
+
+    weight: FloatArray
+    bias: FloatArray
+    dilation: int
+    kernel: int
+    residual: bool
+
+    def __post_init__(self) -> None:
+        w = np.ascontiguousarray(self.weight, dtype=np.float64)
+        b = np.ascontiguousarray(self.bias, dtype=np.float64).reshape(-1)
+        if (w.ndim != 2 or b.shape != (w.shape[1],) or self.kernel < 1 or self.dilation < 1
+                or w.shape[0] % self.kernel or (self.residual and w.shape[0] // self.kernel
+                                                 != w.shape[1])):
+            raise ValueError(f"causal conv layer: weight {w.shape}, bias {b.shape}, kernel "
+                             f"{self.kernel}, dilation {self.dilation}, residual "
+                             f"{self.residual} do not fit")
+        object.__setattr__(self, "weight", w)
+        object.__setattr__(self, "bias", b)
+
+    @property
+    def n_in(self) -> int:
+        return int(self.weight.shape[0]) // self.kernel
+
+    @property
+    def n_out(self) -> int:
+        return int(self.weight.shape[1])
+
+    @property
+    def history(self) -> int:
+        """Past steps the layer reads, (k − 1)·d."""
+        return (self.kernel - 1) * self.dilation
+
+
+@dataclass(frozen=True, eq=False)
+class TCNNet:
+    """A causal temporal convolutional network: conv layers, then a dense head with two
+    outputs per step (the standardised mean and the log-σ of the residual target)."""
+
+    layers: tuple[CausalConvLayer, ...]
+    head: DenseChain
+
+    def __post_init__(self) -> None:
+        if not self.layers:
+            raise ValueError("a TCN needs at least one layer")
+        for i in range(1, len(self.layers)):
+            if self.layers[i].n_in != self.layers[i - 1].n_out:
+                raise ValueError(f"TCN layer {i} takes {self.layers[i].n_in} inputs, layer "
+                                 f"{i - 1} gives {self.layers[i - 1].n_out}")
+        if self.head.n_inputs != self.layers[-1].n_out or self.head.has_extra \
+                or self.head.n_outputs != 2:
+            raise ValueError("the TCN head must map the last layer's outputs to 2 outputs")
+
+    @property
+    def n_inputs(self) -> int:
+        return self.layers[0].n_in
+
+    @property
+    def receptive_field(self) -> int:
+        """Steps that one output depends on, 1 + Σ (k − 1)·d."""
+        return 1 + sum(layer.history for layer in self.layers)

@@ -1,0 +1,360 @@
+"""``hybrid-tcn``: a causal temporal network on the EKF, mirror-symmetric, with its own σ.
+
+Beyond the paper: where the hybrid MLP sees one instant and β_kin, this observer sees the last
+seconds of the measurements *and* of a physics filter running alongside, and corrects the
+filter::
+
+    f_k   = [measurements, β_kin, β̇_kin, β̂_EKF, ln σ_EKF, Cf/Cf0, Cr/Cr0, ν_ay, ν_r, dyn]_k
+    z_k   = standardise(f_k)                                   (mirror-consistent statistics)
+    (μ, s) = TCN(z_{k−R+1…k})                                  causal, receptive field R
+    μ_k   = (μ(z) − μ(S·z)) / 2,   s_k = (s(z) + s(S·z)) / 2   (odd and even under S)
+    β̂_k   = β̂_EKF,k + σ_Δ · μ_k,   σ_own,k = σ_Δ · exp(s_k)
+
+* **Physics as input**: the EKF-DBM (:mod:`~sideslip.observers.filters.ekf`, fitted on the
+  training split first) runs alongside; its β̂, filter σ, cornering-stiffness states and
+  innovations are inputs, and the network learns the residual Δ = β_ref − β̂_EKF (σ_Δ its
+  training-split standard deviation) — where the data say nothing new the estimate stays the
+  filter's. β̇_kin is the Graber side-slip rate (:func:`~.features.kinematic_sideslip_rate`).
+* **Temporal context**: a dilated causal TCN (:class:`~.networks.HybridTCN`, kernel 3,
+  dilations 1…32: R = 127 steps, 2.5 s at 50 Hz, with residual connections), trained on
+  windows whose first R − 1 steps only warm the history (:mod:`sideslip.training.windows`);
+  inference runs over whole drives from a zero history, batch (the lag-stacked dense layers of
+  :class:`~.kernels.PackedTCN`) and streaming (:func:`~.kernels.tcn_step`, ring buffers) alike.
+* **Mirror symmetry by construction** (:mod:`sideslip.signals.mirror`): S negates ay, ψ̇, δ and
+  the odd features (β_kin, β̇_kin, β̂_EKF, the innovations) and swaps left and right wheels;
+  the statistics are those of the training samples and their mirror images (odd columns have
+  mean 0, swapped pairs share theirs), so standardise(S·f) = S·standardise(f) exactly and
+  β̂(S·x) = −β̂(x) wherever the filter is odd.
+* **Its own σ**: the second output is trained with the Gaussian NLL on the residuals of the
+  mean; :meth:`Observer.fit <sideslip.observers.Observer.fit>` then calibrates it on the
+  validation part like every observer's (:mod:`sideslip.observers.uncertainty`).
+* **Ablations** (configuration): ``kernel=1`` (no temporal context), ``ekf_features=False``
+  (β_kin, β̇_kin only; the target is β itself), ``symmetric=False``.
+* **Validity**: inside the training envelope (``envelope_margin_sigma``), speed ≥ 3 m/s, a
+  finite output, the filter in its dynamic mode, and not in the first R − 1 steps of a drive.
+"""
+
+from __future__ import annotations
+
+import operator
+import struct
+from collections.abc import Mapping, Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ...errors import ConfigError
+from ...signals.derived import MIN_SPEED_MPS
+from ...signals.mirror import ODD_CHANNELS, mirror_columns, mirror_rows
+from ...signals.recording import Recording
+from ...training.config import TCN_PRESETS, TrainConfig
+from ...training.loop import SequenceData, TrainHistory, seed_everything, thread_limit
+from ...training.windows import train_windows
+from ...vehicle.presets import VehicleParams
+from ..base import SPEED_NEED, Estimate, StepResult
+from ..filters import kernels as ekf_kn
+from ..filters.ekf import EKFDBMObserver
+from ..kinematic import kinematic_sideslip_scalar
+from .common import LearnedObserver, load_state_arrays, state_arrays, training_inputs
+from .features import (
+    Standardizer,
+    kinematic_input,
+    rate_input,
+    sample_rate_input,
+    training_mask,
+)
+from .kernels import PackedTCN, tcn_step
+from .networks import HybridTCN, tcn_spec
+
+FloatArray = NDArray[np.float64]
+
+#: The filter's outputs used as inputs (names of the feature columns) and their parity.
+EKF_FEATURES = ("ekf_beta_rad", "ekf_log_sigma", "ekf_cf_rel", "ekf_cr_rel",
+                "ekf_innovation_ay_mps2", "ekf_innovation_yaw_rate_radps", "ekf_dynamic")
+ODD_FEATURES = ODD_CHANNELS | {"beta_kin_rad", "beta_dot_kin_radps", "ekf_beta_rad",
+                               "ekf_innovation_ay_mps2", "ekf_innovation_yaw_rate_radps"}
+
+
+def symmetric_standardizer(x: FloatArray, signs: FloatArray,
+                           source: NDArray[np.int64]) -> Standardizer:
+    """Statistics of the rows of ``x`` together with their mirror images, made exactly
+    mirror-consistent: mean m = (m̂ + S·m̂)/2 (0 for odd columns, shared by swapped pairs),
+    variance likewise averaged over swapped pairs, so standardise(S·x) = S·standardise(x)."""
+    both = np.concatenate([x, mirror_rows(x, signs, source)])
+    m = both.mean(axis=0)
+    mean = 0.5 * (m + mirror_rows(m, signs, source))
+    var = np.mean((both - mean) ** 2, axis=0)
+    std = np.sqrt(0.5 * (var + var[source]))
+    std = np.maximum(std, 1e-12 * (1.0 + np.abs(mean)))
+    zs = (both - mean) / std
+    return Standardizer(mean, std, zs.min(axis=0), zs.max(axis=0))
+
+
+class HybridTCNObserver(LearnedObserver[HybridTCN]):
+    """The temporal, physics-informed, mirror-symmetric hybrid observer (module docstring).
+
+    Keyword arguments: ``preset`` (``"paper"`` | ``"quick"``), the training fields of
+    :class:`~sideslip.training.config.TrainConfig`, ``inputs`` (:mod:`~.common`), and
+    ``channels`` (32), ``kernel`` (3), ``dilations`` ((1, 2, 4, 8, 16, 32)), ``head``
+    ((32,)), ``window_len`` (384), ``symmetric`` (True), ``ekf_features`` (True), ``ekf``
+    (keyword arguments of the inner :class:`~sideslip.observers.filters.ekf.EKFDBMObserver`),
+    ``min_speed_mps``, ``envelope_margin_sigma``.
+    """
+
+    name: ClassVar[str] = "hybrid-tcn"
+    presets: ClassVar[dict[str, TrainConfig]] = TCN_PRESETS
+    required_channels: ClassVar[tuple[tuple[tuple[str, ...], ...], ...]] = (
+        (("steer_angle_rad",),), (("ay_mps2",),), (("yaw_rate_radps",),), SPEED_NEED)
+    model_defaults: ClassVar[dict[str, Any]] = {
+        "channels": 32, "kernel": 3, "dilations": (1, 2, 4, 8, 16, 32), "head": (32,),
+        "window_len": 384, "symmetric": True, "ekf_features": True, "ekf": {},
+        "min_speed_mps": MIN_SPEED_MPS, "envelope_margin_sigma": 1.0,
+        "standardize_target": True,
+    }
+    extra_feature: ClassVar[str] = "β_kin, β̇_kin and the EKF's outputs"
+
+    def __init__(self, vehicle: VehicleParams, **config: Any) -> None:
+        super().__init__(vehicle, **config)
+        o = self.options
+        o["dilations"] = tuple(int(d) for d in o["dilations"])
+        o["head"] = tuple(int(h) for h in o["head"])
+        o["ekf"] = dict(o["ekf"])
+        if int(o["kernel"]) < 1 or any(d < 1 for d in o["dilations"]):
+            raise ConfigError(f"{self.name}: kernel and dilations must be ≥ 1")
+        self._ekf = EKFDBMObserver(vehicle, **o["ekf"])
+        self.history: TrainHistory | None = None
+        self._packed: PackedTCN | None = None
+
+    # ------------------------------------------------------------ features
+    @property
+    def feature_names(self) -> tuple[str, ...]:
+        """The columns of f (module docstring) in order."""
+        ekf = EKF_FEATURES if self.options["ekf_features"] else ()
+        return (*self._channels, "beta_kin_rad", "beta_dot_kin_radps", *ekf)
+
+    @property
+    def receptive_field(self) -> int:
+        o = self.options
+        return 1 + (int(o["kernel"]) - 1) * sum(o["dilations"])
+
+    def _mirror(self) -> tuple[FloatArray, NDArray[np.int64]]:
+        return mirror_columns(self.feature_names, ODD_FEATURES)
+
+    @staticmethod
+    def _ekf_columns(out: NDArray[np.float64] | ekf_kn.FilterOutputs) -> list[Any]:
+        """The EKF feature columns from the filter's outputs (rows of :class:`FilterOutputs`,
+        or one row of them): innovations 0 where there was no update."""
+        o = ekf_kn.FilterOutputs(*out)
+        return [o.beta_rad, np.log(np.maximum(o.sigma_filter_rad, 1e-6)),
+                o.stiffness_front_npr, o.stiffness_rear_npr,
+                np.nan_to_num(o.innovation_ay_mps2), np.nan_to_num(o.innovation_yaw_rate_radps),
+                (o.mode == ekf_kn.MODE_DYNAMIC).astype(np.float64)]
+
+    def _ekf_scales(self) -> tuple[float, float]:
+        v = self.vehicle
+        return v.cornering_stiffness_front_npr, v.cornering_stiffness_rear_npr
+
+    def _features_and_filter(self, rec: Recording, faults: NDArray[np.int32] | None
+                             ) -> tuple[FloatArray, ekf_kn.FilterOutputs]:
+        """Raw features f (n, n_features) and the filter's outputs."""
+        filt = self._ekf.filter_outputs(rec, faults)
+        cols = [rec.matrix(self._channels), kinematic_input(rec, self.vehicle)[:, None],
+                rate_input(rec, self.vehicle, channels=self._channels)[:, None]]
+        if self.options["ekf_features"]:
+            e = self._ekf_columns(filt)
+            cf, cr = self._ekf_scales()
+            e[2], e[3] = e[2] / cf, e[3] / cr
+            cols.append(np.column_stack(e))
+        return np.column_stack(cols), filt
+
+    def _standardised(self, f: FloatArray) -> FloatArray:
+        assert self._in_stats is not None
+        return np.nan_to_num(self._in_stats.transform(f), nan=0.0, posinf=0.0, neginf=0.0)
+
+    # ------------------------------------------------------------ learning
+    def _fit(self, train: Sequence[Recording],
+             validation: Sequence[Recording] | None = None) -> None:
+        """Fit the filter on ``train``, then the network on windows of the ``train`` pieces
+        (``validation``: its loss per epoch, and early stopping where configured)."""
+        self._channels, how = training_inputs(train, self.inputs)
+        missing = [c for c in ("ay_mps2", "yaw_rate_radps") if c not in self._channels]
+        if missing:
+            raise ConfigError(f"{self.name}: its inputs must include {', '.join(missing)} "
+                              "(the EKF and β̇_kin read them)")
+        self._info = {"inputs_chosen": how}
+        self._ekf.fit(train, validation)
+        parts = [self._features_and_filter(r, None) for r in train]
+        feats = [f for f, _ in parts]
+        resid = [self._target(r, filt) for r, (_, filt) in zip(train, parts, strict=True)]
+        masks = [training_mask(r, f, self.min_speed_mps) & np.isfinite(y)
+                 for r, f, y in zip(train, feats, resid, strict=True)]
+        x_all = np.concatenate([f[m] for f, m in zip(feats, masks, strict=True)])
+        if x_all.shape[0] < 2:
+            raise ConfigError(f"{self.name}: only {x_all.shape[0]} usable training samples")
+        signs, source = self._mirror()
+        self._in_stats = symmetric_standardizer(x_all, signs, source)
+        y_all = np.concatenate([y[m] for y, m in zip(resid, masks, strict=True)])
+        s = float(np.sqrt(np.mean(y_all**2)))  # mean 0: the target is odd under S
+        self._y_stats = Standardizer(np.zeros(1), np.array([max(s, 1e-6)]),
+                                     np.full(1, -np.inf), np.full(1, np.inf))
+        rng = seed_everything(self.train_config.seed)
+        self.model = self._new_model()
+        seqs = [self._sequence(f, y, m) for f, y, m in zip(feats, resid, masks, strict=True)]
+        vseqs = []
+        for r in self._usable(validation):
+            f, filt = self._features_and_filter(r, None)
+            y = self._target(r, filt)
+            vseqs.append(self._sequence(f, y, training_mask(r, f, self.min_speed_mps)
+                                        & np.isfinite(y)))
+        self.history = train_windows(self.model, seqs, vseqs or None, self.train_config,
+                                     window_len=int(self.options["window_len"]),
+                                     burn_in=self.receptive_field - 1, rng=rng, desc=self.name)
+        self._refresh_inference()
+        self._info.update({"n_train": int(x_all.shape[0]),
+                           "n_validation": int(sum(int(v.mask.sum()) for v in vseqs)),
+                           "receptive_field_steps": self.receptive_field,
+                           "ekf": self._ekf.describe(),
+                           "history": self.history.to_dict()})
+
+    def _target(self, rec: Recording, filt: ekf_kn.FilterOutputs) -> FloatArray:
+        beta = np.asarray(rec["beta_ref_rad"], dtype=np.float64)
+        return beta - filt.beta_rad if self.options["ekf_features"] else beta
+
+    def _sequence(self, f: FloatArray, y: FloatArray, mask: NDArray[np.bool_]) -> SequenceData:
+        assert self._y_stats is not None
+        ys = np.nan_to_num(y / self._y_stats.std[0])
+        return SequenceData(self._standardised(f).astype(np.float32), ys.astype(np.float32),
+                            mask)
+
+    def _new_model(self) -> HybridTCN:
+        o = self.options
+        mirror = self._mirror() if o["symmetric"] else None
+        return HybridTCN(len(self.feature_names), int(o["channels"]), int(o["kernel"]),
+                         o["dilations"], o["head"], mirror)
+
+    def _refresh_inference(self) -> None:
+        assert self.model is not None
+        self._packed = PackedTCN.of(tcn_spec(self.model))
+        self._signs, self._source = self._mirror()
+        n = len(self._channels)
+        self._x1 = np.zeros(len(self.feature_names))
+        self._x1_mv = self._x1.data
+        self._pack_row = struct.Struct(f"={n}d").pack_into
+        self._get_row = operator.itemgetter(*self._channels)
+        self._with_ax = "ax_mps2" in self._channels
+        self._i_delta = self._channels.index("steer_angle_rad")
+
+    def _network_spec(self) -> Any:
+        assert self.model is not None
+        return tcn_spec(self.model)
+
+    # ------------------------------------------------------------ estimation
+    def _combine(self, out: FloatArray, out_m: FloatArray | None,
+                 ekf_beta: FloatArray | float) -> tuple[Any, Any]:
+        """(β̂, σ_own) from the network's outputs on z (and S·z)."""
+        assert self._y_stats is not None
+        s = float(self._y_stats.std[0])
+        if out_m is None:
+            mu, log_sigma = out[..., 0], out[..., 1]
+        else:
+            mu = 0.5 * (out[..., 0] - out_m[..., 0])
+            log_sigma = 0.5 * (out[..., 1] + out_m[..., 1])
+        base = ekf_beta if self.options["ekf_features"] else 0.0
+        return base + s * mu, s * np.exp(log_sigma)
+
+    def _estimate(self, recording: Recording, faults: NDArray[np.int32]) -> Estimate:
+        self._check_recording(recording)
+        assert self._packed is not None
+        f, filt = self._features_and_filter(recording, faults)
+        z = self._standardised(f)
+        with thread_limit(1):  # small products: one BLAS thread, none competing
+            out = self._packed.run(z)
+            out_m = (self._packed.run(mirror_rows(z, self._signs, self._source))
+                     if self.options["symmetric"] else None)
+        beta, sigma = self._combine(out, out_m, filt.beta_rad)
+        assert self._in_stats is not None
+        valid = (self._valid(self._in_stats.transform(f), self._speed(recording), beta)
+                 & (filt.mode == ekf_kn.MODE_DYNAMIC))
+        valid[:self.receptive_field - 1] = False
+        return Estimate(recording.t_s, beta, sigma, valid,
+                        diagnostics={"ekf_beta_rad": filt.beta_rad,
+                                     "beta_kin_rad": f[:, len(self._channels)]},
+                        observer=self.name)
+
+    def _reset(self) -> None:
+        self._checked_stream = False
+        self._speed_get = None
+        self._ekf.reset()
+        if self._packed is not None:
+            self._state = self._packed.new_state()
+            self._state_m = self._packed.new_state()
+        self._k = 0
+
+    def _step(self, sample: Mapping[str, float], faults: int) -> StepResult:
+        """One sample: the filter's step, the feature row, the network's step on z (and on
+        S·z) — the batch path's arithmetic (to the rounding of the BLAS)."""
+        self._check_sample(sample)
+        pk, st, x = self._packed, self._in_stats, self._x1
+        assert pk is not None and st is not None
+        n = len(self._channels)
+        self._pack_row(self._x1_mv, 0, *self._get_row(sample))
+        v = self.vehicle
+        x[n] = kinematic_sideslip_scalar(x[self._i_delta], v.lf_m, v.lr_m)
+        speed = self._sample_speed(sample)
+        x[n + 1] = sample_rate_input(sample, v, speed_mps=speed, with_ax=self._with_ax)
+        row = self._ekf.filter_step(sample, faults)
+        if self.options["ekf_features"]:
+            e = self._ekf_columns(row)
+            cf, cr = self._ekf_scales()
+            e[2], e[3] = e[2] / cf, e[3] / cr
+            x[n + 2:] = e
+        xs = st.transform(x[None, :])
+        z = np.nan_to_num(xs, nan=0.0, posinf=0.0, neginf=0.0)[0]
+        out = self._net_step(z, self._state)
+        out_m = (self._net_step(mirror_rows(z, self._signs, self._source), self._state_m)
+                 if self.options["symmetric"] else None)
+        beta, sigma = self._combine(out, out_m, float(row[0]))
+        valid = (bool(self._valid(xs, np.array([speed]), np.array([beta]))[0])
+                 and row[9] == ekf_kn.MODE_DYNAMIC and self._k >= self.receptive_field - 1)
+        self._k += 1
+        return StepResult(float(beta), float(sigma), valid)
+
+    def _net_step(self, z: FloatArray, state: FloatArray) -> FloatArray:
+        pk = self._packed
+        assert pk is not None
+        out: FloatArray = tcn_step(np.ascontiguousarray(z), state, pk.convs.theta,
+                                   pk.convs.layout, pk.dilation, pk.kernel, pk.residual,
+                                   pk.hist_off, pk.head.theta, pk.head.layout)
+        return out
+
+    # ------------------------------------------------------------ persistence
+    def _get_state(self) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
+        assert self.model is not None and self._in_stats is not None
+        assert self._y_stats is not None
+        arrays = {**state_arrays(self.model), **self._in_stats.to_arrays("inputs"),
+                  **self._y_stats.to_arrays("target")}
+        return arrays, {**self._info, "channels": list(self._channels),
+                        "ekf_params": self._ekf.params.to_dict(),
+                        "ekf_fit": self._ekf.fit_info}
+
+    def _set_state(self, arrays: dict[str, NDArray[Any]], info: dict[str, Any]) -> None:
+        from ...errors import ArtifactError
+        from ..filters.ekf import NoiseParams
+
+        try:
+            self._channels = tuple(info["channels"])
+            self._in_stats = Standardizer.from_arrays(arrays, "inputs")
+            self._y_stats = Standardizer.from_arrays(arrays, "target")
+            self._ekf.set_params(NoiseParams(**info["ekf_params"]))
+        except (KeyError, TypeError) as e:
+            raise ArtifactError(f"{self.name} artifact lacks or garbles {e}") from None
+        self._ekf.fit_info = dict(info.get("ekf_fit", {}))
+        self.model = self._new_model()
+        load_state_arrays(self.model, arrays)
+        self.model.eval()
+        self._refresh_inference()
+        self._info = {k: v for k, v in info.items()
+                      if k not in ("channels", "ekf_params", "ekf_fit")}
+        self._fitted = True
+

@@ -1,0 +1,71 @@
+"""Training of a causal sequence model with a mean and a log-σ output on windows.
+
+The model maps standardised features (batch, time, f) to (batch, time, 2): the standardised
+mean μ and log σ of the target at every step. Each epoch cuts every training sequence into
+windows of ``window_len`` steps at a random offset (:func:`~.loop.make_chunks`); the first
+``burn_in`` steps of a window (the model's history there is padding, never seen at inference)
+are left out of the loss, which is, over the masked-in steps,
+
+    MSE(μ, y) + mean(log σ + (y − sg(μ))² / (2σ²))
+
+— the squared error trains the mean (the protocol's accuracy), the Gaussian negative
+log-likelihood (a proper scoring rule) trains σ on the errors of the mean with the mean's
+gradient stopped (sg), so that σ cannot buy likelihood by moving the mean. Adam with coupled
+L2 (``weight_decay``), optional gradient-norm clip; validation: the masked MSE of μ over whole
+sequences, which picks the epoch kept when ``early_stopping_patience`` is set. The loop is
+:func:`~.loop.train_sequence`'s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+
+from ..errors import ConfigError
+from .config import TrainConfig
+from .loop import SequenceData, TrainHistory, train_sequence
+
+
+def _loss(out: torch.Tensor, y: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+    mu, log_sigma = out[..., 0], out[..., 1]
+    w = torch.clamp(torch.sum(m), min=1.0)
+    mse = torch.sum(m * (mu - y) ** 2) / w
+    r2 = (y - mu.detach()) ** 2
+    nll = torch.sum(m * (log_sigma + 0.5 * r2 * torch.exp(-2.0 * log_sigma))) / w
+    return mse + nll
+
+
+def window_mse(model: torch.nn.Module, seqs: Sequence[SequenceData]) -> float:
+    """Masked MSE of the mean output over whole sequences (from zero history)."""
+    model.eval()
+    tot, cnt = 0.0, 0.0
+    with torch.no_grad():
+        for s in seqs:
+            if not s.mask.any():
+                continue
+            mu = model(torch.from_numpy(s.x)[None])[0, :, 0].numpy().astype(np.float64)
+            d = (mu - s.y)[s.mask]
+            tot += float(np.sum(d * d))
+            cnt += d.size
+    model.train()
+    return tot / max(cnt, 1.0)
+
+
+def _identity_forward(model: torch.nn.Module, x: torch.Tensor) -> torch.Tensor:
+    out: torch.Tensor = model(x)
+    return out
+
+
+def train_windows(model: torch.nn.Module, train: Sequence[SequenceData],
+                  validation: Sequence[SequenceData] | None, config: TrainConfig, *,
+                  window_len: int, burn_in: int, rng: np.random.Generator | None = None,
+                  desc: str = "hybrid-tcn") -> TrainHistory:
+    """Train ``model`` (module docstring) on windows of the training sequences: the loop of
+    :func:`~.loop.train_sequence` with this module's loss and validation."""
+    if burn_in >= window_len:
+        raise ConfigError(f"window_len ({window_len}) must exceed burn_in ({burn_in})")
+    return train_sequence(model, train, validation, config, chunk_len=window_len,
+                          burn_in=burn_in, rng=rng, desc=desc, forward=_identity_forward,
+                          loss=_loss, validate=window_mse)
