@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import turning_recording
 
+from conftest import turning_recording
 from sideslip.evaluation.split import split_recordings
 from sideslip.observers import Monitored, load_observer, make_observer, stream
 from sideslip.observers.learned.kernels import PackedTCN
