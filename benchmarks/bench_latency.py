@@ -27,11 +27,13 @@ monitor, validity and hold-last): "step" is ``Monitored(obs).step(sample)``, "ba
 :func:`sideslip.export.export_onnx` for the exportable observers and run by
 :class:`~sideslip.export.runtime.OnnxStepper` (IOBinding, preallocated buffers): "step" is
 ``OnnxStepper.step(sample_dict)`` incl. copying the dict into the input buffer, "batch" is
-``run_batch(recording)``. "+valid" graphs also compute the observer's validity flags; "β only"
-graphs were exported with ``validity=False``; "opset 20" reduces the validity flags with a
-bool ReduceMin; "input monitor" runs the file inside ``Monitored``
+``run_batch(recording)``. "+valid" graphs also compute the observer's validity flags; every
+graph but "no σ" also its calibrated σ (``sigma_rad``; the learned observers here are fitted
+with validation recordings, so they have a σ model); "β only" graphs were exported with
+``validity=False, sigma=False``, "no σ" ones with ``sigma=False``; "opset 20" reduces the
+validity flags with a bool ReduceMin; "input monitor" runs the file inside ``Monitored``
 (``OnnxStepper(monitor=True)``), so that ``valid`` equals the observer's. The default export
-is float32, opset 17, with validity.
+is float32, opset 17, with validity and σ.
 """
 
 from __future__ import annotations
@@ -67,8 +69,8 @@ from sideslip.observers.learned.mlp import HybridMLPObserver  # noqa: E402
 from sideslip.signals import Recording  # noqa: E402
 
 torch.set_num_threads(1)
-_MLP_ORT = ("hybrid-mlp (onnxruntime, +valid)", "hybrid-mlp (onnxruntime, +valid, opset 20)",
-            "hybrid-mlp (onnxruntime, β only)")
+_MLP_ORT = ("hybrid-mlp (onnxruntime, +valid)", "hybrid-mlp (onnxruntime, +valid, no σ)",
+            "hybrid-mlp (onnxruntime, +valid, opset 20)", "hybrid-mlp (onnxruntime, β only)")
 TARGET_STEP_US = {**dict.fromkeys(_MLP_ORT, 20.0), "ekf-dbm": 10.0}
 TARGET_BATCH = dict.fromkeys(_MLP_ORT, 1e6)
 #: The single-sample figure of a similar plain MLP via onnxruntime that the step target was
@@ -184,8 +186,9 @@ def _onnx_rows(obs: LearnedObserver, stem: Path, samples: list[dict[str, float]]
     except ImportError as e:
         notes.append(f"{name} (onnxruntime): skipped ({e})")
         return []
-    variants: list[tuple[str, dict[str, Any]]] = [("+valid", {}),
-                                                  ("β only", {"validity": False})]
+    variants: list[tuple[str, dict[str, Any]]] = [
+        ("+valid", {}), ("+valid, no σ", {"sigma": False}),
+        ("β only", {"validity": False, "sigma": False})]
     if obs.export_description().kind == "mlp":
         variants += [("+valid, opset 20", {"opset": 20}),
                      ("float64 +valid", {"dtype": "float64"})]

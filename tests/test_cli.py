@@ -100,10 +100,10 @@ def test_train_estimate_file_round_trip_and_export(tmp_path):
     assert out.exit_code == 0, out.output
     m = onnx.load(str(onnx_path))
     onnx.checker.check_model(m)
-    assert [o.name for o in m.graph.output] == ["beta_rad", "valid"]
+    assert [o.name for o in m.graph.output] == ["beta_rad", "valid", "sigma_rad"]
     lean = tmp_path / "mlp64.onnx"
     out = runner.invoke(main, ["export", "--model", str(model), "--out", str(lean),
-                               "--dtype", "float64", "--no-validity"])
+                               "--dtype", "float64", "--no-validity", "--no-sigma"])
     assert out.exit_code == 0, out.output
     m = onnx.load(str(lean))
     assert [o.name for o in m.graph.output] == ["beta_rad"]

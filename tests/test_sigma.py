@@ -109,6 +109,23 @@ def test_uncalibrated_sigma_is_the_own_sigma() -> None:
     assert m.sigma_one(1.0, 5.0, 1e-3) == pytest.approx(1e-3, rel=1e-14)
 
 
+def test_sigma_is_held_at_the_edge_of_the_calibrated_range() -> None:
+    """Outside the |ay| and speed range of the calibration data σ does not extrapolate the
+    fitted polynomial: it is the value at the nearest edge."""
+    e, ay, v, _ = _heteroscedastic(20_000, seed=5)
+    model = calibrate_sigma(e, ay, v, None, "synthetic")
+    assert model is not None
+    assert model.ay_max_mps2 == pytest.approx(np.abs(ay).max())
+    assert model.speed_min_mps == pytest.approx(v.min())
+    assert model.speed_max_mps == pytest.approx(v.max())
+    lo, hi = model.speed_min_mps, model.speed_max_mps
+    edge = model.sigma(np.array([model.ay_max_mps2, 0.0, 0.0]), np.array([10.0, lo, hi]), None)
+    out = model.sigma(np.array([3 * model.ay_max_mps2, 0.0, 0.0]),
+                      np.array([10.0, 0.2 * lo, 5 * hi]), None)
+    np.testing.assert_array_equal(out, edge)
+    assert model.sigma_one(-3 * model.ay_max_mps2, 10.0, math.nan) == edge[0]
+
+
 def test_too_few_residuals_leave_the_model_uncalibrated() -> None:
     e = np.full(50, 1e-3)
     assert calibrate_sigma(e, e, e, None, "x") is None

@@ -336,18 +336,21 @@ def tune(path: str, observer_name: str, grid_spec: str | None, vehicle: str | No
               "to ~1e-16 rad, float32 to ~1e-8 rad and is faster; see bench_latency.py).")
 @click.option("--validity/--no-validity", default=True, show_default=True,
               help="Also output the observer's envelope validity flag (a little slower).")
+@click.option("--sigma/--no-sigma", default=True, show_default=True,
+              help="Also output the calibrated σ of β̂ (sigma_rad), where the model has one.")
 @click.option("--sequence", is_flag=True,
               help="GRU only: a sequence graph (rows are time steps) for fast batch runs.")
 @click.option("--opset", type=click.IntRange(17, 21), default=17, show_default=True)
-def export(model: str, fmt: str, out_path: str, dtype: str, validity: bool, sequence: bool,
-           opset: int) -> None:
-    """Export a trained learned observer: raw SI measurements in, β̂ (and validity) out, with
-    β_kin and the standardisation inside the graph; names, units and statistics in its
-    metadata."""
-    p = commands.export(model, out_path, dtype=dtype, validity=validity, sequence=sequence,
-                        opset=opset)
+def export(model: str, fmt: str, out_path: str, dtype: str, validity: bool, sigma: bool,
+           sequence: bool, opset: int) -> None:
+    """Export a trained learned observer: raw SI measurements in, β̂ (with validity and σ)
+    out, with β_kin and the standardisation inside the graph; names, units and statistics in
+    its metadata."""
+    p = commands.export(model, out_path, dtype=dtype, validity=validity,
+                        sigma="auto" if sigma else False, sequence=sequence, opset=opset)
     click.echo(f"wrote {p} ({fmt}, {dtype}, opset {opset}); raw SI measurements in, beta_rad"
-               f"{' and valid' if validity else ''} out (see its metadata)")
+               f"{' and valid' if validity else ''}{' and sigma_rad' if sigma else ''} out "
+               "(see its metadata)")
 
 
 # ---------------------------------------------------------------------------------- simulate

@@ -6,7 +6,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -206,9 +206,12 @@ def tune(path: str | Path, *, observer_name: str = "hybrid-mlp", grid_spec: str 
 
 # ---------------------------------------------------------------------------------- export
 def export(model: str | Path, out_path: str | Path, *, dtype: str = "float32",
-           validity: bool = True, sequence: bool = False, opset: int = 17) -> Path:
-    """Export a trained learned observer as an ONNX graph (raw SI measurements in)."""
+           validity: bool = True, sigma: bool | Literal["auto"] = "auto",
+           sequence: bool = False,
+           opset: int = 17) -> Path:
+    """Export a trained learned observer as an ONNX graph (raw SI measurements in);
+    ``sigma``: also its calibrated σ ("auto": where the model has one)."""
     from ..export import export_onnx
 
     return export_onnx(load_observer(model), Path(out_path), dtype=dtype, validity=validity,
-                       sequence=sequence, opset=opset)
+                       sigma=sigma, sequence=sequence, opset=opset)

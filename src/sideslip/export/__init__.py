@@ -2,7 +2,8 @@
 
 :func:`export_onnx` (:mod:`.onnx`) writes the hybrid MLP (with input standardisation, β_kin
 and the target de-standardisation inside the graph) or the hybrid GRU (as a single-step cell
-with its hidden state as explicit input/output, or a sequence graph); the graphs are built by
+with its hidden state as explicit input/output, or a sequence graph), each with its validity
+flags and its calibrated σ of β̂ (``sigma_rad``); the graphs are built by
 :mod:`.graph`, :mod:`.mlp_graph` and :mod:`.gru_graph`, the metadata format lives in
 :mod:`.metadata`. :class:`OnnxStepper` (:mod:`.runtime`) runs such a file with onnxruntime.
 Needs the ``export`` extra (onnx, onnxruntime). The names are imported on first use (PEP 562):

@@ -2,9 +2,10 @@
 
 :class:`GraphBuilder` makes typed initializers and auto-named nodes. The helpers below write
 the pieces both graphs need: β_kin (paper eq. 1), a dense chain layer by layer, the input
-standardisation, the target de-standardisation folded into the output layer, and the
-envelope test. :func:`envelope` is the one statement of the learned observers' validity rule
-in the exporter (both graphs realise it, each in its own form).
+standardisation, the target de-standardisation folded into the output layer, the envelope
+test, and the calibrated σ of β̂ (:func:`sigma`, the one ONNX statement of the observers' σ
+model). :func:`envelope` is the one statement of the learned observers' validity rule in the
+exporter (both graphs realise it, each in its own form).
 """
 
 from __future__ import annotations
@@ -17,7 +18,13 @@ from numpy.typing import NDArray
 
 from ..errors import ConfigError
 from ..observers.learned.spec import DenseLayer, LearnedExport
-from .metadata import MEASUREMENTS
+from ..observers.uncertainty import (
+    N_STATE_FEATURES,
+    SIGMA_FLOOR_RAD,
+    SIGMA_SPEED_REF_MPS,
+)
+from ..units import G_MPS2
+from .metadata import MEASUREMENTS, SIGMA
 
 FloatArray = NDArray[np.float64]
 
@@ -85,12 +92,13 @@ class GraphBuilder:
             self.const("axis1", [1], np.int64)
         return "axis1"
 
-    def reduce_min(self, x: str, axis: int, name: str | None = None) -> str:
-        """Minimum over ``axis``, kept as a dimension of size 1."""
+    def reduce(self, op_type: str, x: str, axis: int, name: str | None = None) -> str:
+        """``op_type`` ("ReduceMin", "ReduceMax") over ``axis``, kept as a dimension of size 1
+        (the axes are an input from opset 18 on, an attribute before)."""
         if self.opset >= 18:
-            return self.op("ReduceMin", x, self.const(f"axes{self._count}", [axis], np.int64),
+            return self.op(op_type, x, self.const(f"axes{self._count}", [axis], np.int64),
                            keepdims=1, name=name)
-        return self.op("ReduceMin", x, axes=[axis], keepdims=1, name=name)
+        return self.op(op_type, x, axes=[axis], keepdims=1, name=name)
 
     def dense(self, x: str, weight: FloatArray, bias: FloatArray, prefix: str, tanh: bool,
               out: str | None = None) -> str:
@@ -198,6 +206,58 @@ def inside(g: GraphBuilder, chk: str, lo: FloatArray, hi: FloatArray,
     ok = g.op("And", g.op("GreaterOrEqual", chk, g.const("envelope.lo", lo[None, :])),
               g.op("LessOrEqual", chk, g.const("envelope.hi", hi[None, :])))
     if g.opset >= 20:
-        return g.reduce_min(ok, 1, name=name)
-    return g.op("Cast", g.reduce_min(g.op("Cast", ok, to=TensorProto.INT32), 1),
+        return g.reduce("ReduceMin", ok, 1, name=name)
+    return g.op("Cast", g.reduce("ReduceMin", g.op("Cast", ok, to=TensorProto.INT32), 1),
                 to=TensorProto.BOOL, name=name)
+
+
+#: Bias of the σ graph's placeholder columns: exp of it is 0 (float32 and float64).
+_EXP_ZERO = -1000.0
+
+
+def sigma(g: GraphBuilder, desc: LearnedExport) -> str:
+    """The calibrated σ of β̂ (N, 1), rad, output :data:`~.metadata.SIGMA`: the observer's σ
+    model ``desc.sigma`` (:mod:`sideslip.observers.uncertainty`)::
+
+        σ = max(s·exp(c₀ + c₁·a + c₂·a² + c₃·ln(v / v₀)), σ_min),
+        a = min(|a_y|, a_max) / g,  v = min(max(speed, v_min), v_max),
+        speed = measurements @ speed_weights
+
+    (a_y from the ``ay_mps2`` column, 0 where it is not an input, as the observer), written
+    as max(exp(k + b₁|a_y| + b₂a_y²)·v^c₃, σ_min) with k = ln s + c₀ − c₃ ln v₀, b₁ = c₁/g,
+    b₂ = c₂/g² folded into constants, in nine nodes (in a single-sample run onnxruntime's
+    cost grows with the node count)::
+
+        q = measurements @ [e_ay, e_ay, speed_weights, 0]          (a_y, a_y, speed, 0)
+        p = min(|max(q, [−∞, −∞, v_min, σ_min])|, [a_max, a_max, v_max, σ_min])
+              ^ [1, 2, c₃, 1]                                       (|a_y|, a_y², v^c₃, σ_min)
+        y = exp(p B + [−1000, −1000, k, 0]) ⊙ p                    (0, 0, σ before the floor, σ_min)
+        σ = max over the columns of y
+
+    B is zero but for b₁, b₂ in its third column; exp(−1000) is 0, so the first two columns
+    of y are 0. The zero weights of the MatMul add exactly (a_y to the bit, the speed as
+    :func:`speed`); a non-finite input makes σ NaN or meaningless (such a sample is invalid).
+    """
+    model = desc.sigma
+    if model is None or len(model.coef) != N_STATE_FEATURES:
+        raise ConfigError(f"{desc.observer}: no σ model of {N_STATE_FEATURES} coefficients "
+                          f"to export (got {None if model is None else model.coef})")
+    c0, c1, c2, c3 = model.coef
+    n_c = len(desc.channels)
+    pick = np.zeros((n_c, 4))
+    if "ay_mps2" in desc.channels:
+        pick[desc.channels.index("ay_mps2"), :2] = 1.0
+    pick[:, 2] = desc.speed_weights
+    q = g.op("MatMul", MEASUREMENTS, g.const("sigma.state", pick))
+    lo = g.const("sigma.lower", [[-np.inf, -np.inf, model.speed_min_mps, SIGMA_FLOOR_RAD]])
+    hi = g.const("sigma.upper", [[model.ay_max_mps2, model.ay_max_mps2, model.speed_max_mps,
+                                  SIGMA_FLOOR_RAD]])
+    p = g.op("Pow", g.op("Min", g.op("Abs", g.op("Max", q, lo)), hi),
+             g.const("sigma.powers", [[1.0, 2.0, c3, 1.0]]), name="sigma_features")
+    b = np.zeros((4, 4))
+    b[0, 2], b[1, 2] = c1 / G_MPS2, c2 / G_MPS2**2
+    k = np.log(model.scale) + c0 - c3 * np.log(SIGMA_SPEED_REF_MPS)
+    z = g.op("Gemm", p, g.const("sigma.weight", b),
+             g.const("sigma.bias", [_EXP_ZERO, _EXP_ZERO, k, 0.0]))
+    y = g.op("Mul", g.op("Exp", z), p)
+    return g.reduce("ReduceMax", y, 1, name=SIGMA)

@@ -10,7 +10,9 @@ As a **single-step cell**, row i of the batch an independent stream with its own
              f_s    = nan_to_num(([measurements, β̇_kin] − mean) / std)
              g      = gates(f_s);  h' = GRU(g, h)           (PyTorch gate order r, z, n)
              β̂     = head(h') · std_β + mean_β
-    outputs  beta_rad (N, 1) rad;  hidden_out (1, N, H);  valid (N, 1) bool
+             σ      = the calibrated σ of β̂ of |a_y| and v                (:func:`.graph.sigma`)
+    outputs  beta_rad (N, 1) rad;  hidden_out (1, N, H);  valid (N, 1) bool;
+             sigma_rad (N, 1) rad
 
 As a **sequence** (float32 only), its T input rows are T consecutive steps of one stream
 (``hidden_in`` / ``hidden_out`` (1, 1, H) the state before the first and after the last row).
@@ -25,7 +27,16 @@ from numpy.typing import NDArray
 
 from ..errors import ConfigError
 from ..observers.learned.spec import GRUNet, LearnedExport
-from .graph import GraphBuilder, beta_kin, envelope, inside, output_layer, speed, standardise
+from .graph import (
+    GraphBuilder,
+    beta_kin,
+    envelope,
+    inside,
+    output_layer,
+    sigma,
+    speed,
+    standardise,
+)
 from .metadata import BETA, HIDDEN_IN, HIDDEN_OUT, MEASUREMENTS, VALID
 
 FloatArray = NDArray[np.float64]
@@ -107,10 +118,12 @@ def _rate(g: GraphBuilder, desc: LearnedExport, v: str) -> str:
                 name="beta_dot_kin_radps")
 
 
-def gru_graph(g: GraphBuilder, desc: LearnedExport, validity: bool,
-              sequence: bool) -> list[str]:
-    """Write the hybrid GRU of ``desc`` into ``g`` (cell, or ``sequence``); returns its output
-    names. The target de-standardisation is folded into the output layer."""
+def gru_graph(g: GraphBuilder, desc: LearnedExport, validity: bool, sequence: bool,
+              with_sigma: bool) -> list[str]:
+    """Write the hybrid GRU of ``desc`` into ``g`` (cell, or ``sequence``; with the ``valid``
+    output if ``validity``, the ``sigma_rad`` output of ``desc.sigma`` if ``with_sigma``);
+    returns its output names. The target de-standardisation is folded into the output
+    layer."""
     net = desc.network
     if not isinstance(net, GRUNet):
         raise ConfigError(f"{desc.observer}: a GRU export needs a GRU description, got "
@@ -130,12 +143,14 @@ def gru_graph(g: GraphBuilder, desc: LearnedExport, validity: bool,
         w, b = output_layer(layer, desc) if last else (layer.weight, layer.bias)
         a = g.dense(a, w, b, "output" if last else f"head.{i}", tanh=layer.tanh,
                     out=BETA if last else None)
-    if not validity:
-        return [BETA, HIDDEN_OUT]
-    env = envelope(desc)
-    ok = inside(g, g.op("Concat", xs, v, axis=1), np.append(env.lo, env.min_speed_mps),
-                np.append(env.hi, np.inf))
-    # a NaN/inf hidden_in would reach β̂ without touching the inputs: test β̂ itself
-    fin = g.op("Less", g.op("Abs", BETA), g.const("inf", np.inf))
-    g.op("And", ok, fin, name=VALID)
-    return [BETA, HIDDEN_OUT, VALID]
+    outputs = [BETA, HIDDEN_OUT]
+    if validity:
+        env = envelope(desc)
+        ok = inside(g, g.op("Concat", xs, v, axis=1), np.append(env.lo, env.min_speed_mps),
+                    np.append(env.hi, np.inf))
+        # a NaN/inf hidden_in would reach β̂ without touching the inputs: test β̂ itself
+        fin = g.op("Less", g.op("Abs", BETA), g.const("inf", np.inf))
+        outputs.append(g.op("And", ok, fin, name=VALID))
+    if with_sigma:
+        outputs.append(sigma(g, desc))
+    return outputs

@@ -5,9 +5,11 @@ with JSON values: the graph kind, input/output names, shapes, units and channel 
 vehicle, the observer and its configuration, the standardisation statistics and their origin
 (the training split), the validity rule, the input-monitor bits and the package version.
 
-File format 2 (``format_version``): ``beta_rad`` and ``valid`` are (N, 1) (format 1 had
-(N,)). This module imports nothing heavier than the standard library at import time (the
-runtime reads metadata with it).
+File format 3 (``format_version``): format 2 (``beta_rad`` and ``valid`` of shape (N, 1);
+format 1 had (N,)) plus the output ``sigma_rad`` (N, 1), the calibrated σ of β̂, where the
+observer has one, described by the metadata key ``sigma``. Files of format 2 (no σ) are
+read as well. This module imports nothing heavier than the standard library at import time
+(the runtime reads metadata with it).
 """
 
 from __future__ import annotations
@@ -23,14 +25,16 @@ if TYPE_CHECKING:
     from ..observers.learned.spec import LearnedExport
 
 #: Version of the graph interface (input/output names and metadata keys) written here.
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
+#: The versions :func:`decode_metadata` reads (a format-2 file has no ``sigma_rad``).
+READABLE_FORMATS = (2, 3)
 #: Prefix of every metadata key.
 META_PREFIX = "sideslip."
 #: Graph kinds (metadata key ``graph``).
 GRAPHS = ("mlp", "gru-cell", "gru-sequence")
 #: Input and output names of the graphs.
 MEASUREMENTS, HIDDEN_IN = "measurements", "hidden_in"
-BETA, HIDDEN_OUT, VALID = "beta_rad", "hidden_out", "valid"
+BETA, HIDDEN_OUT, VALID, SIGMA = "beta_rad", "hidden_out", "valid", "sigma_rad"
 
 
 def _channel_doc(name: str) -> dict[str, str]:
@@ -50,8 +54,8 @@ def _steer_doc(doc: dict[str, str], desc: LearnedExport) -> dict[str, str]:
             f"vehicle's steering zero offset steer_offset_rad = {offset!r} rad (subtract it)"}
 
 
-def _interface(desc: LearnedExport, graph: str, dtype: str,
-               validity: bool) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+def _interface(desc: LearnedExport, graph: str, dtype: str, validity: bool,
+               sigma: bool) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     channels = list(desc.channels)
     rows = {"mlp": "one row per sample", "gru-cell": "one row per independent stream (one step)",
             "gru-sequence": "one row per time step of one stream, in time order"}[graph]
@@ -80,6 +84,11 @@ def _interface(desc: LearnedExport, graph: str, dtype: str,
                                        "the minimum, finite output (GRU: the consumer also "
                                        "discards the first warmup_steps steps after a "
                                        "reset)"})
+    if sigma:
+        outputs.append({"name": SIGMA, "dtype": dtype, "shape": [n, 1], "unit": "rad",
+                        "description": "standard deviation of beta_rad, calibrated on the "
+                                       "validation part of the training split (the formula "
+                                       "and its coefficients: metadata key sigma)"})
     return inputs, outputs
 
 
@@ -88,14 +97,35 @@ def hidden_size(desc: LearnedExport) -> int:
     return int(getattr(desc.network, "hidden", 0))
 
 
+def _sigma_doc(desc: LearnedExport) -> dict[str, Any]:
+    """The ``sigma`` entry: the σ model of ``desc`` (coefficients, scale, what it was
+    calibrated on) with its formula and constants."""
+    from ..observers.uncertainty import SIGMA_FLOOR_RAD, SIGMA_SPEED_REF_MPS
+    from ..units import G_MPS2
+
+    assert desc.sigma is not None
+    return {
+        "formula": "sigma_rad = max(scale * exp(coef[0] + coef[1]*a + coef[2]*a^2 + "
+                   "coef[3]*ln(v / speed_ref_mps)), floor_rad); a = min(|ay_mps2|, "
+                   "ay_max_mps2) / g_mps2 (ay_mps2 0 where it is not an input column), "
+                   "v = min(max(speed, speed_min_mps), speed_max_mps), "
+                   "speed = measurements @ speed_weights",
+        **desc.sigma.to_dict(),
+        "g_mps2": G_MPS2,
+        "speed_ref_mps": SIGMA_SPEED_REF_MPS, "floor_rad": SIGMA_FLOOR_RAD,
+        "speed_weights": [float(w) for w in desc.speed_weights],
+    }
+
+
 def build_metadata(desc: LearnedExport, graph: str, dtype: str, validity: bool,
-                   monitor_bits: int) -> dict[str, Any]:
+                   monitor_bits: int, sigma: bool) -> dict[str, Any]:
     """The metadata of a file holding ``desc`` as ``graph`` (one of :data:`GRAPHS`), with
-    ``monitor_bits`` the input-monitor bits that invalidate the observer's output."""
+    ``monitor_bits`` the input-monitor bits that invalidate the observer's output; ``sigma``:
+    the file has the ``sigma_rad`` output (of ``desc.sigma``)."""
     from .. import __version__
     from ..signals.schema import OBSERVER_RATE_HZ
 
-    inputs, outputs = _interface(desc, graph, dtype, validity)
+    inputs, outputs = _interface(desc, graph, dtype, validity, sigma)
     st, tg = desc.inputs, desc.target
     validity_rule: dict[str, Any] = {
         "envelope_margin_sigma": float(desc.envelope_margin_sigma),
@@ -125,6 +155,7 @@ def build_metadata(desc: LearnedExport, graph: str, dtype: str, validity: bool,
             "target": {"column": BETA, "mean": tg.mean.tolist(), "std": tg.std.tolist()},
         },
         "validity": validity_rule if validity else None,
+        "sigma": _sigma_doc(desc) if sigma else None,
         # input-monitor fault bits (sideslip.signals.monitor) that invalidate this observer's
         # output; the monitor is causal code beside the graph, not in it
         "monitor_bits": int(monitor_bits),
@@ -140,7 +171,8 @@ def encode_metadata(meta: Mapping[str, Any]) -> dict[str, str]:
 def decode_metadata(props: Mapping[str, str], origin: Any) -> dict[str, Any]:
     """The ``sideslip.*`` entries of ``props`` JSON-decoded, without the prefix; raises
     :class:`~sideslip.errors.ArtifactError` for a file not written by sideslip or written in
-    another format version (``origin`` names the file in the message)."""
+    a format version not in :data:`READABLE_FORMATS` (``origin`` names the file in the
+    message)."""
     meta = {k[len(META_PREFIX):]: json.loads(v) for k, v in props.items()
             if k.startswith(META_PREFIX)}
     if "graph" not in meta or "channels" not in meta:
@@ -148,11 +180,12 @@ def decode_metadata(props: Mapping[str, str], origin: Any) -> dict[str, Any]:
                             f"{META_PREFIX}graph / {META_PREFIX}channels metadata); found keys "
                             f"{sorted(props)}")
     version = meta.get("format_version")
-    if version != FORMAT_VERSION:
+    if version not in READABLE_FORMATS:
         raise ArtifactError(f"{origin}: exported in sideslip ONNX format {version} (package "
-                            f"{meta.get('package_version', '?')}); this version reads format "
-                            f"{FORMAT_VERSION} only (format 1 had beta_rad/valid of shape (N,), "
-                            "format 2 has (N, 1)); export the model again")
+                            f"{meta.get('package_version', '?')}); this version reads formats "
+                            f"{' and '.join(map(str, READABLE_FORMATS))} (format 1 had "
+                            "beta_rad/valid of shape (N,), format 2 has (N, 1), format 3 adds "
+                            "sigma_rad); export the model again")
     if meta["graph"] not in GRAPHS:
         raise ArtifactError(f"{origin}: unknown graph kind {meta['graph']!r}; known: "
                             f"{', '.join(GRAPHS)}")

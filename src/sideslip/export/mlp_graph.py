@@ -5,7 +5,8 @@
              x_s   = ([measurements, β_kin] − mean) / std                  (training split)
              β̂_s  = chain(x_s)             (β_kin,s joins the input of layer inject_at)
              β̂    = β̂_s · std_β + mean_β                      (target de-standardisation)
-    outputs  beta_rad (N, 1) rad;  valid (N, 1) bool
+             σ     = the calibrated σ of β̂ of |a_y| and the speed          (:func:`.graph.sigma`)
+    outputs  beta_rad (N, 1) rad;  valid (N, 1) bool;  sigma_rad (N, 1) rad
 
 The network is the :class:`~sideslip.observers.learned.spec.DenseChain` of the observer's
 export description, the one the compiled inference kernels run.
@@ -20,7 +21,7 @@ from numpy.typing import NDArray
 
 from ..errors import ConfigError
 from ..observers.learned.spec import DenseChain, LearnedExport
-from .graph import GraphBuilder, beta_kin_row, envelope, output_layer
+from .graph import GraphBuilder, beta_kin_row, envelope, output_layer, sigma
 from .metadata import BETA, MEASUREMENTS, VALID
 
 FloatArray = NDArray[np.float64]
@@ -63,8 +64,11 @@ def envelope_slack(desc: LearnedExport) -> tuple[FloatArray, FloatArray]:
     return a_mat, c
 
 
-def mlp_graph(g: GraphBuilder, desc: LearnedExport, validity: bool) -> list[str]:
-    """Write the hybrid MLP of ``desc`` into ``g``; returns its output names.
+def mlp_graph(g: GraphBuilder, desc: LearnedExport, validity: bool,
+              with_sigma: bool) -> list[str]:
+    """Write the hybrid MLP of ``desc`` into ``g`` (with the ``valid`` output if
+    ``validity``, the ``sigma_rad`` output of ``desc.sigma`` if ``with_sigma``); returns its
+    output names.
 
     The graph has as few nodes as keep the function (in a single-sample run onnxruntime's
     cost grows with the node count):
@@ -132,11 +136,14 @@ def mlp_graph(g: GraphBuilder, desc: LearnedExport, validity: bool) -> list[str]
             a = g.dense(a, w, b, name, tanh=layer.tanh, out=out)
         if i == 0:
             h1 = a
-    if a_mat is None:
-        return [BETA]
-    n_sign = a_mat.shape[1]
-    pick = np.zeros((n_net + n_sign, 1))
-    pick[n_net:] = 1.0
-    total = g.op("Gemm", h1, g.const("envelope.sign_sum", pick), name="envelope_signs")
-    g.op("GreaterOrEqual", total, g.const("envelope.all_inside", n_sign - 0.5), name=VALID)
-    return [BETA, VALID]
+    outputs = [BETA]
+    if a_mat is not None:
+        n_sign = a_mat.shape[1]
+        pick = np.zeros((n_net + n_sign, 1))
+        pick[n_net:] = 1.0
+        total = g.op("Gemm", h1, g.const("envelope.sign_sum", pick), name="envelope_signs")
+        g.op("GreaterOrEqual", total, g.const("envelope.all_inside", n_sign - 0.5), name=VALID)
+        outputs.append(VALID)
+    if with_sigma:
+        outputs.append(sigma(g, desc))
+    return outputs

@@ -2,10 +2,16 @@
 
 The file is a self-contained graph that a consumer (an ECU, a C++ node) feeds with **raw SI
 measurements**: everything between the sensors and β̂ is inside the graph (β_kin or β̇_kin,
-both standardisations, the network, the validity flags). The exporter reads only the
-observer's public :meth:`export_description` (:class:`~sideslip.observers.learned.spec.
-LearnedExport`); the graphs are written by :mod:`.mlp_graph` and :mod:`.gru_graph`, the
-metadata by :mod:`.metadata`, and :mod:`.runtime` runs the files.
+both standardisations, the network, the validity flags, the calibrated σ of β̂). The
+exporter reads only the observer's public :meth:`export_description`
+(:class:`~sideslip.observers.learned.spec.LearnedExport`); the graphs are written by
+:mod:`.mlp_graph` and :mod:`.gru_graph`, the metadata by :mod:`.metadata`, and
+:mod:`.runtime` runs the files.
+
+``sigma_rad`` is the observer's ``Estimate.sigma_rad``: its σ model (calibrated by ``fit`` on
+the residuals of its validation recordings) of |a_y| and the in-car speed
+(:func:`.graph.sigma`); an observer fitted without validation recordings with a reference has
+no σ model, and its file no ``sigma_rad``.
 
 ``valid`` is the observer's validity without the GRU's warm-up (:func:`.graph.envelope`):
 every standardised input inside the training envelope ± ``envelope_margin_sigma``, driving
@@ -16,16 +22,17 @@ metadata).
 
 Precision (``dtype``). The network was trained in float32; the observers infer in float64.
 ``dtype="float32"`` (default) runs the whole graph in float32; its deviation from the
-observer is of order 1e-8 rad (the tests require < 1e-6 rad). ``dtype="float64"`` reproduces
-the observer to about 1e-16 rad. onnxruntime has no float64 ``Atan``/``Tan`` kernel, so there
-β_kin takes one Newton step from a float32 ``Atan`` (:func:`.graph.beta_kin`), and the float64
-GRU cell is written out in elementary operators (onnxruntime's ``GRU`` is float32 only).
+observer is of order 1e-8 rad (the tests require < 1e-6 rad; σ: a relative 1e-5).
+``dtype="float64"`` reproduces the observer to about 1e-16 rad. onnxruntime has no float64
+``Atan``/``Tan`` kernel, so there β_kin takes one Newton step from a float32 ``Atan``
+(:func:`.graph.beta_kin`), and the float64 GRU cell is written out in elementary operators
+(onnxruntime's ``GRU`` is float32 only).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from .. import __version__
 from ..errors import ConfigError, NotFittedError
@@ -38,6 +45,7 @@ from .metadata import (
     HIDDEN_OUT,
     MEASUREMENTS,
     META_PREFIX,
+    SIGMA,
     VALID,
     build_metadata,
     encode_metadata,
@@ -54,7 +62,8 @@ def exportable_observers() -> tuple[str, ...]:
 
 
 def export_onnx(observer: Any, path: str | Path, *, opset: int = 17,
-                dtype: str = "float32", validity: bool = True, sequence: bool = False) -> Path:
+                dtype: str = "float32", validity: bool = True, sequence: bool = False,
+                sigma: bool | Literal["auto"] = "auto") -> Path:
     """Write ``observer`` (a fitted exportable observer: the hybrid MLP, either ``kin_stage``,
     or the hybrid GRU) as an ONNX model to ``path``.
 
@@ -77,10 +86,15 @@ def export_onnx(observer: Any, path: str | Path, *, opset: int = 17,
         GRU, float32 only: instead of the single-step cell, a graph whose T input rows are T
         consecutive steps of one stream (``hidden_in``/``hidden_out`` (1, 1, H): the state
         before the first and after the last row), for whole-log batch runs in one call.
+    sigma:
+        Also output ``sigma_rad``, the observer's calibrated σ of β̂ (rad, see the module
+        docstring). ``"auto"`` (default): where the observer has a σ model; ``True``: it
+        must have one; ``False``: no σ (the graph interface of file format 2).
 
     Returns the path written. Raises :class:`~sideslip.errors.ConfigError` for an observer
-    without a network, or a bad ``opset``/``dtype``; :class:`~sideslip.errors.NotFittedError`
-    for an unfitted one. The graph's interface is described in the file's metadata
+    without a network, a bad ``opset``/``dtype``/``sigma``, or ``sigma=True`` for an
+    observer without a σ model; :class:`~sideslip.errors.NotFittedError` for an unfitted
+    one. The graph's interface is described in the file's metadata
     (:func:`~.metadata.read_metadata`).
     """
     name = getattr(observer, "name", type(observer).__name__)
@@ -97,10 +111,17 @@ def export_onnx(observer: Any, path: str | Path, *, opset: int = 17,
         raise ConfigError(f"dtype must be one of {_DTYPES}, got {dtype!r}")
     if not 17 <= int(opset) <= 21:
         raise ConfigError(f"opset must be between 17 and 21, got {opset}")
+    if sigma not in (True, False, "auto"):
+        raise ConfigError(f"sigma must be True, False or 'auto', got {sigma!r}")
     desc = observer.export_description()
     if sequence and (desc.kind != "gru" or dtype != "float32"):
         raise ConfigError(f"sequence=True exists for the hybrid GRU in float32 only (the ONNX "
                           f"GRU operator); got {name} in {dtype}")
+    if sigma is True and desc.sigma is None:
+        raise ConfigError(f"cannot export the σ of {name!r}: it has no calibrated σ model (fit "
+                          "it with validation recordings that have a beta_ref_rad reference, "
+                          "as the training protocol does), or export with sigma=False")
+    with_sigma = desc.sigma is not None if sigma == "auto" else bool(sigma)
     try:
         import onnx
         from onnx import TensorProto, helper
@@ -109,10 +130,10 @@ def export_onnx(observer: Any, path: str | Path, *, opset: int = 17,
                           f"'sideslip[export]'): {e}") from None
     g = GraphBuilder(dtype, int(opset))
     if desc.kind == "mlp":
-        graph, out_names = "mlp", mlp_graph(g, desc, validity)
+        graph, out_names = "mlp", mlp_graph(g, desc, validity, with_sigma)
     else:
         graph = "gru-sequence" if sequence else "gru-cell"
-        out_names = gru_graph(g, desc, validity, sequence)
+        out_names = gru_graph(g, desc, validity, sequence, with_sigma)
     rows, streams = ("T", 1) if sequence else ("N", "N")
     n_h = hidden_size(desc)
     inputs = [helper.make_tensor_value_info(MEASUREMENTS, g.elem, [rows, len(desc.channels)])]
@@ -120,11 +141,13 @@ def export_onnx(observer: Any, path: str | Path, *, opset: int = 17,
         inputs.append(helper.make_tensor_value_info(HIDDEN_IN, g.elem, [1, streams, n_h]))
     shapes: dict[str, tuple[int, list[Any]]] = {
         BETA: (g.elem, [rows, 1]), VALID: (TensorProto.BOOL, [rows, 1]),
-        HIDDEN_OUT: (g.elem, [1, streams, n_h])}
+        HIDDEN_OUT: (g.elem, [1, streams, n_h]), SIGMA: (g.elem, [rows, 1])}
     outputs = [helper.make_tensor_value_info(n, *shapes[n]) for n in out_names]
-    meta = build_metadata(desc, graph, dtype, validity, int(observer.monitor_bits))
+    meta = build_metadata(desc, graph, dtype, validity, int(observer.monitor_bits),
+                          with_sigma)
     doc = (f"sideslip {name} observer for vehicle {desc.vehicle['name']}: raw SI "
-           f"measurements ({', '.join(desc.channels)}) -> beta_rad (rad). See "
+           f"measurements ({', '.join(desc.channels)}) -> beta_rad (rad)"
+           f"{' and its sigma_rad (rad)' if with_sigma else ''}. See "
            f"metadata keys {META_PREFIX}*.")
     onnx_graph = helper.make_graph(g.nodes, f"sideslip_{name.replace('-', '_')}", inputs,
                                    outputs, g.inits, doc_string=doc)

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from ..errors import ArtifactError, ChannelMissingError
 from ..streams import hold_last
-from .metadata import BETA, HIDDEN_IN, HIDDEN_OUT, MEASUREMENTS, VALID, decode_metadata
+from .metadata import BETA, HIDDEN_IN, HIDDEN_OUT, MEASUREMENTS, SIGMA, VALID, decode_metadata
 
 if TYPE_CHECKING:
     from ..observers.base import Estimate, StepResult
@@ -42,7 +42,8 @@ class OnnxGraph:
     :meth:`step`). Streaming runs through IOBinding on preallocated buffers bound once; a GRU
     carries its hidden state between steps (two bindings that swap ``hidden_in`` and
     ``hidden_out``) and counts its warm-up steps, which the graph cannot. Inputs must be
-    finite (a non-finite value is the caller's to skip).
+    finite (a non-finite value is the caller's to skip). σ is the graph's ``sigma_rad``;
+    NaN where the file has none (format 2, or exported without σ).
     """
 
     def __init__(self, path: str | Path) -> None:
@@ -67,6 +68,8 @@ class OnnxGraph:
         self.is_sequence = meta["graph"] == "gru-sequence"
         self.dtype = np.dtype(meta["dtype"])
         self.has_valid = meta.get("validity") is not None
+        #: Whether the file has the ``sigma_rad`` output.
+        self.has_sigma = SIGMA in {o.name for o in self.session.get_outputs()}
         self.warmup_steps = int(meta["validity"]["warmup_steps"]) if self.has_valid else int(
             meta["config"].get("warmup_steps", 0))
         self.hidden = int(meta["config"]["hidden"]) if self.is_gru else 0
@@ -79,9 +82,12 @@ class OnnxGraph:
         self._pack = struct.Struct(f"={n_c}{'f' if self.dtype == np.float32 else 'd'}").pack_into
         self._beta = np.zeros((1, 1), dtype=self.dtype)
         self._valid = np.ones((1, 1), dtype=bool)
+        # NaN stays there where the file has no sigma_rad to bind
+        self._sigma = np.full((1, 1), np.nan, dtype=self.dtype)
         # memoryviews index to Python float / bool without creating NumPy scalars
         self._beta_mv: Any = self._beta.reshape(-1).data
         self._valid_mv: Any = self._valid.reshape(-1).data
+        self._sigma_mv: Any = self._sigma.reshape(-1).data
         self._h = [np.zeros((1, 1, self.hidden), dtype=self.dtype) for _ in range(2)]
         self._bindings = [self._bind(i) for i in range(2 if self.is_gru else 1)]
         # one RunOptions for every run (passing None makes onnxruntime build one per call),
@@ -116,6 +122,8 @@ class OnnxGraph:
         bufs = [(MEASUREMENTS, self._x, True), (BETA, self._beta, False)]
         if self.has_valid:
             bufs.append((VALID, self._valid, False))
+        if self.has_sigma:
+            bufs.append((SIGMA, self._sigma, False))
         if self.is_gru:
             bufs += [(HIDDEN_IN, self._h[i], True), (HIDDEN_OUT, self._h[1 - i], False)]
         for name, arr, is_input in bufs:
@@ -145,16 +153,18 @@ class OnnxGraph:
         except KeyError:
             raise self.missing(sample) from None
 
-    def single_sample_io(self) -> tuple[Callable[..., None], Any, Callable[[], None], Any, Any]:
-        """``(pack, buffer, run, beta, valid)`` of an MLP file's single-sample binding:
+    def single_sample_io(self) -> tuple[Callable[..., None], Any, Callable[[], None], Any, Any,
+                                        Any]:
+        """``(pack, buffer, run, beta, sigma, valid)`` of an MLP file's single-sample binding:
         ``pack(buffer, 0, *values)`` fills the input row, ``run()`` runs the graph,
-        ``beta[0]`` and ``valid[0]`` are the last run's outputs (memoryviews)."""
+        ``beta[0]``, ``sigma[0]`` (NaN without a σ output) and ``valid[0]`` are the last run's
+        outputs (memoryviews)."""
         run = functools.partial(self.session.run_with_iobinding, self._bindings[0],
                                 self._run_options)
-        return self._pack, self._x.data, run, self._beta_mv, self._valid_mv
+        return self._pack, self._x.data, run, self._beta_mv, self._sigma_mv, self._valid_mv
 
-    def run_values(self, vals: tuple[float, ...] | list[float]) -> tuple[float, bool]:
-        """(β̂ rad, valid) of one finite sample given as its values in :attr:`channels`
+    def run_values(self, vals: tuple[float, ...] | list[float]) -> tuple[float, float, bool]:
+        """(β̂ rad, σ rad, valid) of one finite sample given as its values in :attr:`channels`
         order; a GRU advances its state and warm-up count."""
         self._pack(self._x.data, 0, *vals)
         self.session.run_with_iobinding(self._bindings[self._cur], self._run_options)
@@ -163,7 +173,7 @@ class OnnxGraph:
             self._cur ^= 1  # hidden_out of this step is hidden_in of the next
             valid = valid and self._k >= self.warmup_steps
             self._k += 1
-        return self._beta_mv[0], valid
+        return self._beta_mv[0], self._sigma_mv[0], valid
 
     @functools.cached_property
     def step(self) -> Callable[..., StepResult]:
@@ -175,7 +185,7 @@ class OnnxGraph:
         ``Monitored``), else :meth:`run_values` on the sample's values."""
         from ..observers.base import StepResult
 
-        get, missing, nan = self.get_values, self.missing, math.nan
+        get, missing = self.get_values, self.missing
         if self.is_gru:
             run_values = self.run_values
 
@@ -184,11 +194,10 @@ class OnnxGraph:
                     vals = get(sample)
                 except KeyError:
                     raise missing(sample) from None
-                beta, valid = run_values(vals)
-                return StepResult(beta, nan, valid)
+                return StepResult(*run_values(vals))
 
             return step
-        pack, xbuf, run, beta_mv, valid_mv = self.single_sample_io()
+        pack, xbuf, run, beta_mv, sigma_mv, valid_mv = self.single_sample_io()
 
         def mlp_step(sample: Mapping[str, float], faults: int = 0) -> StepResult:
             try:
@@ -197,7 +206,7 @@ class OnnxGraph:
                 raise missing(sample) from None
             pack(xbuf, 0, *vals)
             run()
-            return StepResult(beta_mv[0], nan, valid_mv[0])
+            return StepResult(beta_mv[0], sigma_mv[0], valid_mv[0])
 
         return mlp_step
 
@@ -211,24 +220,31 @@ class OnnxGraph:
                                       f"{', '.join(recording.names)}")
         return np.ascontiguousarray(recording.matrix(self.channels), dtype=self.dtype)
 
-    def run_rows(self, x: NDArray[Any]) -> tuple[FloatArray, BoolArray]:
-        """(β̂ rad, valid) of the finite rows ``x`` (n, C), consecutive samples of one drive
-        from its start (a GRU is reset first).
+    def run_rows(self, x: NDArray[Any]) -> tuple[FloatArray, FloatArray, BoolArray]:
+        """(β̂ rad, σ rad (NaN without a σ output), valid) of the finite rows ``x`` (n, C),
+        consecutive samples of one drive from its start (a GRU is reset first).
 
         MLP: runs over chunks of :attr:`chunk_rows` samples (activations stay in cache). GRU
         sequence graph: the same chunks, the hidden state carried from one to the next. GRU
         cell: one run per sample."""
         n = x.shape[0]
         beta = np.empty(n, dtype=self.dtype)
+        sigma = np.full(n, np.nan, dtype=self.dtype)
         valid = np.ones(n, dtype=bool)
         if self.is_gru and not self.is_sequence:
             self.reset()
             for i, row in enumerate(x.tolist()):
-                beta[i], valid[i] = self.run_values(row)
-            return beta.astype(np.float64), valid
-        names = [BETA, VALID] if self.has_valid else [BETA]
-        if self.is_sequence:
-            names.append(HIDDEN_OUT)
+                beta[i], sigma[i], valid[i] = self.run_values(row)
+            return beta.astype(np.float64), sigma.astype(np.float64), valid
+        # the graph outputs read, and the arrays they fill (hidden_out is carried instead)
+        names = [BETA, HIDDEN_OUT] if self.is_sequence else [BETA]
+        outs: list[NDArray[Any]] = [beta]
+        if self.has_valid:
+            names.append(VALID)
+            outs.append(valid)
+        if self.has_sigma:
+            names.append(SIGMA)
+            outs.append(sigma)
         h = np.zeros((1, 1, self.hidden), dtype=self.dtype)
         chunk_rows = self.chunk_rows
         for i in range(0, n, chunk_rows):
@@ -236,22 +252,23 @@ class OnnxGraph:
             if self.is_sequence:
                 feeds[HIDDEN_IN] = h
             res = self.session.run(names, feeds)
-            beta[i:i + chunk_rows] = res[0][:, 0]
-            if self.has_valid:
-                valid[i:i + chunk_rows] = res[1][:, 0]
             if self.is_sequence:
-                h = res[-1]
+                h = res.pop(1)
+            for out, r in zip(outs, res, strict=True):
+                out[i:i + chunk_rows] = r[:, 0]
         if self.is_gru:
             valid[:self.warmup_steps] = False
-        return beta.astype(np.float64), valid
+        return beta.astype(np.float64), sigma.astype(np.float64), valid
 
     def estimate(self, recording: Recording,
                  faults: NDArray[np.int32] | None = None) -> Estimate:
-        """:meth:`run_rows` over a recording with finite inputs, as an ``Estimate``."""
+        """:meth:`run_rows` over a recording with finite inputs, as an ``Estimate``
+        (``sigma_rad`` None where the file has no σ output, as an observer without σ)."""
         from ..observers.base import Estimate
 
-        beta, valid = self.run_rows(self.matrix(recording))
-        return Estimate(recording.t_s, beta, None, valid, observer=self.name)
+        beta, sigma, valid = self.run_rows(self.matrix(recording))
+        return Estimate(recording.t_s, beta, sigma if self.has_sigma else None, valid,
+                        observer=self.name)
 
 
 class OnnxStepper:
@@ -259,12 +276,13 @@ class OnnxStepper:
 
     * :meth:`step` — one sample dict ``{channel: value}`` (SI) -> β̂ in rad; carries the GRU
       hidden state between calls; :attr:`valid` holds the last step's validity (incl. the
-      GRU warm-up).
+      GRU warm-up), :attr:`sigma_rad` its σ.
     * :meth:`run_batch` — a whole recording (see :meth:`OnnxGraph.run_rows`).
     * :meth:`reset` — start of a drive (GRU: zero hidden state, warm-up counter 0).
 
-    A sample with a non-finite input is not run: the last estimate (0 after a reset) is held
-    and flagged invalid (and the GRU state and warm-up count do not advance).
+    σ is the file's ``sigma_rad`` output, NaN where it has none. A sample with a non-finite
+    input is not run: the last estimate (0 after a reset) is held and flagged invalid, its σ
+    NaN (and the GRU state and warm-up count do not advance).
     ``monitor=True`` runs the file as the observers run: inside
     :class:`~sideslip.observers.monitoring.Monitored`, with the shared causal input monitor
     beside the graph (``valid`` cleared where it raises one of the file's ``monitor_bits``);
@@ -283,6 +301,9 @@ class OnnxStepper:
         #: Validity of the last :meth:`step` (True where the file has no ``valid`` output,
         #: apart from the GRU warm-up).
         self.valid = False
+        #: σ of the last :meth:`step`, rad (NaN where the file has no σ output or the sample
+        #: was not run).
+        self.sigma_rad = math.nan
         self._last = 0.0
         self.monitored: Monitored | None = None
         if monitor:
@@ -303,16 +324,17 @@ class OnnxStepper:
         self._last = 0.0
 
     def step(self, sample: Mapping[str, float]) -> float:
-        """β̂ (rad) for one sample ``{channel: value}`` (SI); sets :attr:`valid`."""
+        """β̂ (rad) for one sample ``{channel: value}`` (SI); sets :attr:`valid` and
+        :attr:`sigma_rad`."""
         if self.monitored is not None:
             out = self.monitored.step(sample)
-            self.valid = bool(out.valid)
+            self.valid, self.sigma_rad = bool(out.valid), out.sigma_rad
             return out.beta_rad
         vals = self.graph.values(sample)
         if not math.isfinite(sum(vals)):  # NaN/inf anywhere: hold the last estimate
-            self.valid = False
+            self.valid, self.sigma_rad = False, math.nan
             return self._last
-        self._last, self.valid = self.graph.run_values(vals)
+        self._last, self.sigma_rad, self.valid = self.graph.run_values(vals)
         return self._last
 
     def _mlp_step(self) -> Callable[[Mapping[str, float]], float]:
@@ -323,55 +345,69 @@ class OnnxStepper:
         the run; without it, it precedes the run."""
         g, stepper = self.graph, self
         get = g.get_values
-        pack, xbuf, run, beta_mv, valid_mv = g.single_sample_io()
-        isfinite, check_after = math.isfinite, g.has_valid
+        pack, xbuf, run, beta_mv, sigma_mv, valid_mv = g.single_sample_io()
+        isfinite, check_after, nan = math.isfinite, g.has_valid, math.nan
 
         def step(sample: Mapping[str, float]) -> float:
-            """β̂ (rad) for one sample ``{channel: value}`` (SI); sets :attr:`valid`."""
+            """β̂ (rad) for one sample ``{channel: value}`` (SI); sets :attr:`valid` and
+            :attr:`sigma_rad`."""
             try:
                 vals = get(sample)
             except KeyError:
                 raise g.missing(sample) from None
             if not (check_after or isfinite(sum(vals))):
-                stepper.valid = False
+                stepper.valid, stepper.sigma_rad = False, nan
                 return stepper._last
             pack(xbuf, 0, *vals)
             run()
             beta = beta_mv[0]
             if beta != beta:  # a non-finite input: hold the last estimate
-                stepper.valid = False
+                stepper.valid, stepper.sigma_rad = False, nan
                 return stepper._last
             stepper.valid = valid_mv[0]
+            stepper.sigma_rad = sigma_mv[0]
             stepper._last = beta
             return beta  # type: ignore[no-any-return]
 
         return step
 
     def run_batch(self, recording: Recording, *, with_valid: bool = False,
-                  chunk_rows: int = 4096) -> FloatArray | tuple[FloatArray, BoolArray]:
-        """β̂ over a whole recording, rad (and the validity flags with ``with_valid``), as
-        :meth:`step` over every sample after a :meth:`reset` would give them; ``chunk_rows``
-        sets :attr:`OnnxGraph.chunk_rows`."""
+                  with_sigma: bool = False,
+                  chunk_rows: int = 4096) -> FloatArray | tuple[NDArray[Any], ...]:
+        """β̂ over a whole recording, rad, as :meth:`step` over every sample after a
+        :meth:`reset` would give it; with ``with_valid`` and/or ``with_sigma`` a tuple
+        ``(β̂, valid)``, ``(β̂, σ)`` or ``(β̂, valid, σ)`` with the validity flags and σ (rad,
+        NaN where the file has no σ output or a sample was not run). ``chunk_rows`` sets
+        :attr:`OnnxGraph.chunk_rows`."""
         self.graph.chunk_rows = chunk_rows
         if self.monitored is not None:
             est = self.monitored.estimate(recording)
             beta, valid = est.beta_rad, est.valid
+            sigma = (np.full(len(recording), np.nan) if est.sigma_rad is None
+                     else est.sigma_rad)
             assert valid is not None
         else:
             x = self.graph.matrix(recording)
             keep: BoolArray = np.asarray(np.isfinite(x).all(axis=1))
             if keep.all():
-                beta, valid = self.graph.run_rows(x)
+                beta, sigma, valid = self.graph.run_rows(x)
             else:
-                beta, valid = self._held(keep, *self.graph.run_rows(x[keep]))
-        return (beta, valid) if with_valid else beta
+                beta, sigma, valid = self._held(keep, *self.graph.run_rows(x[keep]))
+        out: list[NDArray[Any]] = [beta]
+        if with_valid:
+            out.append(valid)
+        if with_sigma:
+            out.append(sigma)
+        return beta if len(out) == 1 else tuple(out)
 
     @staticmethod
-    def _held(keep: BoolArray, beta_kept: FloatArray,
-              valid_kept: BoolArray) -> tuple[FloatArray, BoolArray]:
+    def _held(keep: BoolArray, beta_kept: FloatArray, sigma_kept: FloatArray,
+              valid_kept: BoolArray) -> tuple[FloatArray, FloatArray, BoolArray]:
         """Per sample: the kept samples' results; a skipped one holds the last kept estimate
-        (0 before the first), invalid."""
+        (0 before the first), invalid, σ NaN."""
         beta = hold_last(keep, beta_kept)
+        sigma = np.full(keep.shape[0], np.nan)
+        sigma[keep] = sigma_kept
         valid = np.zeros(keep.shape[0], dtype=bool)
         valid[keep] = valid_kept
-        return beta, valid
+        return beta, sigma, valid

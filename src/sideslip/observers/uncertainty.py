@@ -3,8 +3,10 @@ observer.
 
     σ = c · exp(w₀ + w₁·a + w₂·a² + w₃·ln(v / 10 m/s) [+ w₄·ln σ_own])
 
-with a = |ay| / g (the measured lateral acceleration), v the observer's speed (at least
-:data:`MIN_SIGMA_SPEED_MPS`) and σ_own the observer's own physics σ where it has one (the EKF's
+with a = |ay| / g (the measured lateral acceleration) and v the observer's speed, both held
+inside the range the model was calibrated on (|ay| ≤ ``ay_max_mps2``, ``speed_min_mps`` ≤ v ≤
+``speed_max_mps``: outside it the fitted polynomial would extrapolate; the speed is at least
+:data:`MIN_SIGMA_SPEED_MPS`), and σ_own the observer's own physics σ where it has one (the EKF's
 filter σ widened by its model discrepancy; the kinematic model's neglected tire slip): errors
 grow with |ay| and shrink with speed, and the physics σ says where the model itself is unsure.
 
@@ -59,11 +61,13 @@ MIN_CALIBRATION_SAMPLES = 200
 
 
 @njit(cache=True)
-def sigma_row(coef: np.ndarray, scale: float, ay_mps2: float, speed_mps: float,
-              own_sigma_rad: float) -> float:
-    """σ of one sample (module docstring): ``coef`` has 4 entries (no own σ) or 5."""
-    a = abs(ay_mps2) / G_MPS2
-    v = max(speed_mps, MIN_SIGMA_SPEED_MPS) if speed_mps == speed_mps else SIGMA_SPEED_REF_MPS
+def sigma_row(coef: np.ndarray, scale: float, bounds: np.ndarray, ay_mps2: float,
+              speed_mps: float, own_sigma_rad: float) -> float:
+    """σ of one sample (module docstring): ``coef`` has 4 entries (no own σ) or 5;
+    ``bounds`` = (ay_max, speed_min, speed_max)."""
+    a = min(abs(ay_mps2), bounds[0]) / G_MPS2
+    v = (min(max(speed_mps, bounds[1]), bounds[2]) if speed_mps == speed_mps
+         else SIGMA_SPEED_REF_MPS)
     z = coef[0] + coef[1] * a + coef[2] * a * a + coef[3] * math.log(v / SIGMA_SPEED_REF_MPS)
     if coef.shape[0] > N_STATE_FEATURES:
         z += coef[4] * math.log(max(own_sigma_rad, SIGMA_FLOOR_RAD))
@@ -71,15 +75,16 @@ def sigma_row(coef: np.ndarray, scale: float, ay_mps2: float, speed_mps: float,
 
 
 @njit(cache=True)
-def _sigma_rows(coef: np.ndarray, scale: float, ay: np.ndarray, v: np.ndarray,
-                own: np.ndarray, out: np.ndarray) -> None:
+def _sigma_rows(coef: np.ndarray, scale: float, bounds: np.ndarray, ay: np.ndarray,
+                v: np.ndarray, own: np.ndarray, out: np.ndarray) -> None:
     for i in range(ay.shape[0]):
-        out[i] = sigma_row(coef, scale, ay[i], v[i], own[i])
+        out[i] = sigma_row(coef, scale, bounds, ay[i], v[i], own[i])
 
 
 def _features(ay_mps2: FloatArray, speed_mps: FloatArray,
               own_sigma_rad: FloatArray | None) -> FloatArray:
-    """The feature matrix [1, a, a², ln(v/v₀) (, ln σ_own)] of :func:`sigma_row`."""
+    """The feature matrix [1, a, a², ln(v/v₀) (, ln σ_own)] of :func:`sigma_row` (inside
+    the data's own range: no bounds)."""
     a = np.abs(ay_mps2) / G_MPS2
     v = np.where(np.isfinite(speed_mps), np.maximum(speed_mps, MIN_SIGMA_SPEED_MPS),
                  SIGMA_SPEED_REF_MPS)
@@ -102,6 +107,11 @@ class SigmaModel:
     coverage_1sigma: float = math.nan
     coverage_2sigma: float = math.nan
     nll: float = math.nan
+    #: The range of the calibration data the state features are held in: |ay| (m/s²) and
+    #: the speed (m/s).
+    ay_max_mps2: float = math.inf
+    speed_min_mps: float = MIN_SIGMA_SPEED_MPS
+    speed_max_mps: float = math.inf
 
     @classmethod
     def uncalibrated(cls) -> SigmaModel:
@@ -123,7 +133,8 @@ class SigmaModel:
         own = (np.full(n, np.nan) if own_sigma_rad is None
                else np.ascontiguousarray(own_sigma_rad, dtype=np.float64))
         out = np.empty(n)
-        _sigma_rows(np.asarray(self.coef), self.scale, np.ascontiguousarray(ay_mps2, np.float64),
+        _sigma_rows(self._coef_array, self.scale, self._bounds,
+                    np.ascontiguousarray(ay_mps2, np.float64),
                     np.ascontiguousarray(speed_mps, np.float64), own, out)
         if self.uses_own_sigma:
             out[~np.isfinite(own)] = np.nan
@@ -133,7 +144,8 @@ class SigmaModel:
         """σ of one streaming sample (the same compiled arithmetic as :meth:`sigma`)."""
         if self.uses_own_sigma and not math.isfinite(own_sigma_rad):
             return math.nan
-        return float(sigma_row(self._coef_array, self.scale, ay_mps2, speed_mps, own_sigma_rad))
+        return float(sigma_row(self._coef_array, self.scale, self._bounds, ay_mps2, speed_mps,
+                               own_sigma_rad))
 
     @property
     def _coef_array(self) -> FloatArray:
@@ -141,6 +153,14 @@ class SigmaModel:
         if arr is None:
             arr = np.asarray(self.coef, dtype=np.float64)
             object.__setattr__(self, "_arr", arr)
+        return arr
+
+    @property
+    def _bounds(self) -> FloatArray:
+        arr = self.__dict__.get("_bnd")
+        if arr is None:
+            arr = np.array([self.ay_max_mps2, self.speed_min_mps, self.speed_max_mps])
+            object.__setattr__(self, "_bnd", arr)
         return arr
 
     # ------------------------------------------------------------ persistence
@@ -153,7 +173,9 @@ class SigmaModel:
                              *(["ln sigma_own"] if self.uses_own_sigma else [])],
                 "calibrated_on": self.calibrated_on, "n_samples": self.n_samples,
                 "coverage_1sigma": num(self.coverage_1sigma),
-                "coverage_2sigma": num(self.coverage_2sigma), "nll": num(self.nll)}
+                "coverage_2sigma": num(self.coverage_2sigma), "nll": num(self.nll),
+                "ay_max_mps2": num(self.ay_max_mps2), "speed_min_mps": float(self.speed_min_mps),
+                "speed_max_mps": num(self.speed_max_mps)}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], origin: str = "artifact") -> SigmaModel:
@@ -163,9 +185,13 @@ class SigmaModel:
                 raise ValueError(f"{len(coef)} coefficients")
             def num(x: Any) -> float:
                 return math.nan if x is None else float(x)
+            def bound(x: Any) -> float:
+                return math.inf if x is None else float(x)
             return cls(coef, float(d["scale"]), str(d["calibrated_on"]), int(d["n_samples"]),
                        num(d.get("coverage_1sigma")), num(d.get("coverage_2sigma")),
-                       num(d.get("nll")))
+                       num(d.get("nll")), bound(d.get("ay_max_mps2")),
+                       float(d.get("speed_min_mps", MIN_SIGMA_SPEED_MPS)),
+                       bound(d.get("speed_max_mps")))
         except (KeyError, TypeError, ValueError) as e:
             raise ArtifactError(f"{origin}: unreadable σ model ({e})") from None
 
@@ -229,7 +255,13 @@ def calibrate_sigma(error_rad: FloatArray, ay_mps2: FloatArray, speed_mps: Float
     if int(ok.sum()) < MIN_CALIBRATION_SAMPLES:
         return None
     w = _fit_log_sigma(phi[ok], error_rad[ok])
-    shape = SigmaModel(tuple(float(x) for x in w), 1.0, calibrated_on, int(ok.sum()))
+    v_ok = speed_mps[ok & np.isfinite(speed_mps)]
+    bounds = {"ay_max_mps2": float(np.max(np.abs(ay_mps2[ok]))),
+              "speed_min_mps": max(float(v_ok.min()), MIN_SIGMA_SPEED_MPS) if v_ok.size
+              else MIN_SIGMA_SPEED_MPS,
+              "speed_max_mps": float(v_ok.max()) if v_ok.size else math.inf}
+    shape = SigmaModel(tuple(float(x) for x in w), 1.0, calibrated_on, int(ok.sum()),
+                       **bounds)
     s = shape.sigma(ay_mps2, speed_mps, own_sigma_rad)
     held = ok if held_out is None else ok & held_out
     if int(held.sum()) < MIN_CALIBRATION_SAMPLES:
@@ -237,4 +269,4 @@ def calibrate_sigma(error_rad: FloatArray, ay_mps2: FloatArray, speed_mps: Float
     c = _coverage_scale(error_rad[held], s[held])
     e, s = error_rad[held], c * s[held]
     return SigmaModel(shape.coef, c, calibrated_on, int(ok.sum()), coverage(e, s, 1.0),
-                      coverage(e, s, 2.0), float(np.mean(gaussian_nll(e, s))))
+                      coverage(e, s, 2.0), float(np.mean(gaussian_nll(e, s))), **bounds)
