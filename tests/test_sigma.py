@@ -193,7 +193,10 @@ def fitted() -> dict[str, Monitored]:
 def test_sigma_is_finite_positive_and_streams_like_batch(fitted: dict[str, Monitored],
                                                           name: str) -> None:
     obs = fitted[name]
-    assert obs.describe()["sigma"]["calibrated_on"].startswith("validation")
+    on = obs.describe()["sigma"]["calibrated_on"]
+    assert on.startswith("validation")
+    # a learned observer with a short validation part adds out-of-fold residuals
+    assert ("out-of-fold" in on) == name.startswith("hybrid")
     rec = turning_recording(n=1200, seed=11, v_mps=13.0)
     batch = obs.estimate(rec)
     assert batch.sigma_rad is not None and batch.valid is not None

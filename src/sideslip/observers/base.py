@@ -38,7 +38,7 @@ from ..signals.monitor import ALL_FAULTS, NONFINITE, finite_rows, input_faults
 from ..signals.recording import Recording
 from ..signals.schema import IN_CAR, WHEEL_SPEEDS
 from ..vehicle.presets import VehicleParams
-from .uncertainty import SigmaModel, calibrate_sigma
+from .uncertainty import MIN_HELD_OUT_SAMPLES, SIGMA_FOLDS, SigmaModel, calibrate_sigma
 
 FloatArray = NDArray[np.float64]
 
@@ -82,6 +82,12 @@ def _no_speed(sample: Mapping[str, float]) -> float:
     return math.nan
 
 
+def _n_reference(recordings: Sequence[Recording]) -> int:
+    """Samples of ``recordings`` with a usable reference."""
+    return sum(int(usable_reference(r).sum()) for r in recordings
+               if "beta_ref_rad" in r and len(r) >= 2)
+
+
 def not_fitted_error(name: str) -> NotFittedError:
     """The error of using observer ``name`` before it was fitted."""
     return NotFittedError(f"observer {name!r} must be fitted (trained) before use; call "
@@ -123,41 +129,73 @@ class Observer(ABC):
     def fit(self, train: Sequence[Recording],
             validation: Sequence[Recording] | None = None) -> Self:
         """Learn from ``train`` (:meth:`_fit`; ``validation`` is held out), then calibrate σ
-        (:func:`~.uncertainty.calibrate_sigma`) on the residuals of ``validation`` (and of
-        ``train`` where :attr:`sigma_calibration_uses_train`)."""
+        (:func:`~.uncertainty.calibrate_sigma`) on held-out residuals: those of
+        ``validation`` (for observers that fit a handful of parameters, with the training
+        residuals for the shape, :attr:`sigma_calibration_uses_train`). A learned observer
+        whose validation part holds fewer than :data:`~.uncertainty.MIN_HELD_OUT_SAMPLES`
+        reference samples also gets out-of-fold residuals of the training part: the
+        training pieces in :data:`~.uncertainty.SIGMA_FOLDS` interleaved folds, each scored
+        by a copy fitted on the others (slightly conservative: each copy learned from
+        less)."""
         self._fit(train, validation)
         self._fitted = True
-        self._calibrate_sigma(list(validation or ()),
-                              list(train) if self.sigma_calibration_uses_train else [])
+        held: list[tuple[Observer, Recording]] = [(self, r) for r in validation or ()]
+        fitted: list[tuple[Observer, Recording]] = []
+        what = "validation recordings"
+        if self.sigma_calibration_uses_train:
+            fitted = [(self, r) for r in train]
+            what = "validation and training recordings"
+        elif _n_reference(validation or ()) < MIN_HELD_OUT_SAMPLES:
+            oof = self._out_of_fold(train, validation)
+            if oof:
+                held += oof
+                what += (f" and out-of-fold residuals of the training recordings "
+                         f"({SIGMA_FOLDS} folds)")
+        self._calibrate_sigma(held, fitted, what)
         return self
 
     def _fit(self, train: Sequence[Recording],  # noqa: B027
              validation: Sequence[Recording] | None) -> None:
         """Learn from ``train``. Default: nothing to learn."""
 
-    def _calibrate_sigma(self, held_out: Sequence[Recording],
-                         fitted: Sequence[Recording]) -> None:
-        """Fit :attr:`sigma_model` to the residuals over the usable-reference samples of
-        ``held_out`` and ``fitted`` recordings (the scale on ``held_out`` only; see
-        :func:`~.uncertainty.calibrate_sigma`), estimated as the monitored observer estimates
-        them (samples with a non-finite input skipped)."""
-        what = "validation" + (" and training" if fitted else "") + " recordings"
+    def _out_of_fold(self, train: Sequence[Recording],
+                     validation: Sequence[Recording] | None) -> list[tuple[Observer, Recording]]:
+        """(copy fitted without the piece, piece) for every training piece with a reference
+        (:meth:`fit`); none with fewer pieces than folds."""
+        pieces = [r for r in train if "beta_ref_rad" in r and len(r) >= 2]
+        if len(pieces) < SIGMA_FOLDS:
+            return []
+        folds = [pieces[k::SIGMA_FOLDS] for k in range(SIGMA_FOLDS)]
+        out: list[tuple[Observer, Recording]] = []
+        for k, fold in enumerate(folds):
+            copy = type(self)(self.vehicle, **self.get_config())
+            copy._fit([p for j, f in enumerate(folds) if j != k for p in f], validation)
+            copy._fitted = True
+            out += [(copy, r) for r in fold]
+        return out
+
+    def _calibrate_sigma(self, held_out: Sequence[tuple[Observer, Recording]],
+                         fitted: Sequence[tuple[Observer, Recording]], what: str) -> None:
+        """Fit :attr:`sigma_model` to the residuals over the usable-reference samples of the
+        (observer, recording) pairs ``held_out`` and ``fitted`` (the scale on ``held_out``
+        only; see :func:`~.uncertainty.calibrate_sigma`), estimated as the monitored observer
+        estimates them (samples with a non-finite input skipped)."""
         errs: list[FloatArray] = []
         ays: list[FloatArray] = []
         speeds: list[FloatArray] = []
         owns: list[FloatArray | None] = []
         held: list[NDArray[np.bool_]] = []
-        for i, rec in enumerate([*held_out, *fitted]):
+        for i, (obs, rec) in enumerate([*held_out, *fitted]):
             if "beta_ref_rad" not in rec or len(rec) < 2:
                 continue
             flags = input_faults(self.vehicle, rec)
-            chans = self.input_channels() or tuple(c for c in rec.names if c in IN_CAR)
+            chans = obs.input_channels() or tuple(c for c in rec.names if c in IN_CAR)
             keep = ((flags & NONFINITE) == 0) & finite_rows(rec, chans)
             sub = rec if keep.all() else Recording(
                 rec.t_s[keep], {k: v[keep] for k, v in rec.channels.items()}, rec.meta)
             if len(sub) < 2:
                 continue
-            raw = self._estimate(sub, flags[keep])
+            raw = obs._estimate(sub, flags[keep])
             m = usable_reference(sub, vehicle=self.vehicle) & np.isfinite(raw.beta_rad)
             ay, v = self._sigma_state(sub)
             errs.append((raw.beta_rad - sub["beta_ref_rad"])[m])

@@ -14,7 +14,8 @@ grow with |ay| and shrink with speed, and the physics σ says where the model it
   (w = (0, 0, 0, 0, 1), c = 1); an observer without an own σ (the learned ones, before fitting)
   has none.
 * **Calibrated** (:func:`calibrate_sigma`, run by :meth:`Observer.fit
-  <sideslip.observers.Observer.fit>` on held-out residuals e = β̂ − β_ref): w minimises the
+  <sideslip.observers.Observer.fit>` on held-out residuals e = β̂ − β_ref — of the validation
+  part, and where that is short, out-of-fold residuals of the training part): w minimises the
   mean Gaussian negative log-likelihood ½ ln(2πσ²) + e²/(2σ²) (a proper scoring rule; convex
   in w, solved by Newton's method) with a small ridge on w₁… (the intercept is free); then, on
   the held-out residuals only (those of the validation part), the one factor c for which the
@@ -58,6 +59,10 @@ N_STATE_FEATURES = 4
 RIDGE = 1e-3
 #: Fewest residuals a calibration uses; with fewer the observer keeps its uncalibrated σ.
 MIN_CALIBRATION_SAMPLES = 200
+#: Fewest held-out reference samples (100 s at 50 Hz) a learned observer's calibration rests
+#: on before it adds out-of-fold residuals of its training part, in this many folds.
+MIN_HELD_OUT_SAMPLES = 5000
+SIGMA_FOLDS = 3
 
 
 @njit(cache=True)
