@@ -114,7 +114,7 @@ GRU_PRESETS: dict[str, TrainConfig] = {
 #: The hybrid TCN (:mod:`sideslip.observers.learned.tcn`): windows per optimiser step.
 TCN_PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(epochs=60, batch_size=32, lr=2e-3, weight_decay=1e-5, grad_clip=1.0,
-                         max_samples_seen=20_000_000),
+                         max_samples_seen=12_000_000),
     "quick": TrainConfig(epochs=3, batch_size=32, lr=3e-3, weight_decay=1e-5, grad_clip=1.0),
 }
 

@@ -11,7 +11,8 @@ filter::
     β̂_k   = β̂_EKF,k + σ_Δ · μ_k,   σ_own,k = σ_Δ · exp(s_k)
 
 * **Physics as input**: the EKF-DBM (:mod:`~sideslip.observers.filters.ekf`, fitted on the
-  training split first) runs alongside; its β̂, filter σ, cornering-stiffness states and
+  training split first, from its default start only: ``ekf={"fit_starts": 1}``) runs
+  alongside; its β̂, filter σ, cornering-stiffness states and
   innovations are inputs, and the network learns the residual Δ = β_ref − β̂_EKF (σ_Δ its
   training-split standard deviation) — where the data say nothing new the estimate stays the
   filter's. β̇_kin is the Graber side-slip rate (:func:`~.features.kinematic_sideslip_rate`).
@@ -108,7 +109,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         (("steer_angle_rad",),), (("ay_mps2",),), (("yaw_rate_radps",),), SPEED_NEED)
     model_defaults: ClassVar[dict[str, Any]] = {
         "channels": 32, "kernel": 3, "dilations": (1, 2, 4, 8, 16, 32), "head": (32,),
-        "window_len": 384, "symmetric": True, "ekf_features": True, "ekf": {},
+        "window_len": 384, "symmetric": True, "ekf_features": True, "ekf": {"fit_starts": 1},
         "min_speed_mps": MIN_SPEED_MPS, "envelope_margin_sigma": 1.0,
         "standardize_target": True,
     }
