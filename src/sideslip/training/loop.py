@@ -447,15 +447,17 @@ def train_sequence(model: SequenceModel, train: Sequence[SequenceData],
     return hist
 
 
-def sequence_mse(model: SequenceModel, seqs: Sequence[SequenceData]) -> float:
-    """Masked MSE of ``model`` over whole sequences, each from a zero hidden state."""
+def sequence_mse(model: SequenceModel, seqs: Sequence[SequenceData],
+                 forward: Callable[[Any, torch.Tensor], torch.Tensor] = _gru_forward) -> float:
+    """Masked MSE of ``model`` over whole sequences, each from a zero state; ``forward(model,
+    x)`` gives the prediction (batch, time)."""
     model.eval()
     tot, cnt = 0.0, 0.0
     with torch.no_grad():
         for s in seqs:
             if not s.mask.any():
                 continue
-            pred, _ = model(torch.from_numpy(s.x)[None])
+            pred = forward(model, torch.from_numpy(s.x)[None])
             d = (pred[0].numpy().astype(np.float64) - s.y)[s.mask]
             tot += float(np.sum(d * d))
             cnt += d.size

@@ -25,7 +25,7 @@ import torch
 
 from ..errors import ConfigError
 from .config import TrainConfig
-from .loop import SequenceData, TrainHistory, train_sequence
+from .loop import SequenceData, TrainHistory, sequence_mse, train_sequence
 
 
 def _loss(out: torch.Tensor, y: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
@@ -37,25 +37,19 @@ def _loss(out: torch.Tensor, y: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
     return mse + nll
 
 
-def window_mse(model: torch.nn.Module, seqs: Sequence[SequenceData]) -> float:
-    """Masked MSE of the mean output over whole sequences (from zero history)."""
-    model.eval()
-    tot, cnt = 0.0, 0.0
-    with torch.no_grad():
-        for s in seqs:
-            if not s.mask.any():
-                continue
-            mu = model(torch.from_numpy(s.x)[None])[0, :, 0].numpy().astype(np.float64)
-            d = (mu - s.y)[s.mask]
-            tot += float(np.sum(d * d))
-            cnt += d.size
-    model.train()
-    return tot / max(cnt, 1.0)
-
-
 def _identity_forward(model: torch.nn.Module, x: torch.Tensor) -> torch.Tensor:
     out: torch.Tensor = model(x)
     return out
+
+
+def _mean_forward(model: torch.nn.Module, x: torch.Tensor) -> torch.Tensor:
+    out: torch.Tensor = model(x)[..., 0]
+    return out
+
+
+def window_mse(model: torch.nn.Module, seqs: Sequence[SequenceData]) -> float:
+    """Masked MSE of the mean output over whole sequences (from zero history)."""
+    return sequence_mse(model, seqs, _mean_forward)
 
 
 def train_windows(model: torch.nn.Module, train: Sequence[SequenceData],
