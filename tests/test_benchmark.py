@@ -7,7 +7,7 @@ import pytest
 from click.testing import CliRunner
 
 from sideslip.cli import main
-from sideslip.evaluation.seeds import BENCHMARK_SEEDS, PAPER_PRESET_SEEDS, default_benchmark_seeds
+from sideslip.evaluation import BENCHMARK_SEEDS
 from sideslip.observers import observer_names
 
 OBSERVERS = observer_names()
@@ -84,8 +84,5 @@ def test_the_benchmark_trains_three_seeds_unless_told_and_evaluate_one():
     def default(command: str) -> object:
         return next(p.default for p in main.commands[command].params if p.name == "n_seeds")
 
-    assert default("benchmark") is None  # resolved by default_benchmark_seeds
-    assert default_benchmark_seeds("paper", on_logs=True) == BENCHMARK_SEEDS == 3
-    assert default_benchmark_seeds("quick", on_logs=False) == 3
-    assert default_benchmark_seeds("paper", on_logs=False) == PAPER_PRESET_SEEDS == 2
+    assert default("benchmark") == BENCHMARK_SEEDS == 3
     assert default("evaluate") == 1

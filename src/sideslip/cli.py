@@ -14,7 +14,7 @@ import click
 
 from . import commands
 from .errors import SideslipError
-from .evaluation.seeds import BENCHMARK_SEEDS, PAPER_PRESET_SEEDS
+from .evaluation.seeds import BENCHMARK_SEEDS
 from .observers import observer_names, training_presets
 from .signals.derived import MIN_SPEED_MPS
 from .sim.dataset import DATASET_PRESETS
@@ -394,15 +394,14 @@ def plot_dataset_cmd(path: str, mapping: str | None, out_dir: str) -> None:
 @click.option("--train-mapping", type=click.Path(exists=True),
               help="Mapping TOML for --train (default: --mapping).")
 @click.option("--inputs", "inputs", help=_INPUTS_HELP)
-@click.option("--seeds", "n_seeds", type=click.IntRange(min=1), default=None,
-              help="Train each learned observer with the seeds 0..N-1 (fixed before "
-                   "training) and report the median and range over them; physics observers "
-                   f"run once. Default: {BENCHMARK_SEEDS}, on the paper preset "
-                   f"{PAPER_PRESET_SEEDS} (its time budget).")
+@click.option("--seeds", "n_seeds", type=click.IntRange(min=1), default=BENCHMARK_SEEDS,
+              show_default=True, help="Train each learned observer with the seeds 0..N-1 "
+                                      "(fixed before training) and report the median and "
+                                      "range over them; physics observers run once.")
 def benchmark(preset: str, data_path: str | None, vehicle: str | None, mapping: str | None,
               seed: int, observers: str, out_dir: str | None, cache_dir: str | None,
               train_path: str | None, train_mapping: str | None, inputs: str | None,
-              n_seeds: int | None) -> None:
+              n_seeds: int) -> None:
     """Re-run the paper's experiment end to end and write its tables and figures."""
     run = commands.benchmark(preset, data_path=data_path, vehicle=vehicle, mapping=mapping,
                              seed=seed, observers=_names(observers), out_dir=out_dir,

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ..evaluation.benchmark import BenchmarkResult
 from ..evaluation.protocol import ProtocolConfig
-from ..evaluation.seeds import default_benchmark_seeds, observer_seeds
+from ..evaluation.seeds import BENCHMARK_SEEDS, observer_seeds
 from ..evaluation.split import SplitConfig
 from ..observers import observer_names, observer_traits
 from ..vehicle.presets import get_vehicle
@@ -31,7 +31,7 @@ def benchmark(preset: str = "paper", *, data_path: str | None = None, vehicle: s
               observers: Sequence[str] | None = None,
               out_dir: str | None = None, cache_dir: str | None = None,
               train_path: str | None = None, train_mapping: str | None = None,
-              inputs: Sequence[str] | None = None, n_seeds: int | None = None,
+              inputs: Sequence[str] | None = None, n_seeds: int = BENCHMARK_SEEDS,
               log: Log = quiet) -> BenchmarkRun:
     """Re-run the paper's experiment end to end (on the simulated twin, or on the logs at
     ``data_path``) and write its report (tables, figures, results.json). ``observers``:
@@ -39,15 +39,12 @@ def benchmark(preset: str = "paper", *, data_path: str | None = None, vehicle: s
     of these logs (read with ``train_mapping``, default ``mapping``) and score all of the
     data instead of its test split. ``inputs``: the input channels of the learned
     observers. ``n_seeds``: each learned observer is trained with the seeds 0…N−1 and
-    reported as the median over them with the range (physics observers run once); None:
-    :func:`~sideslip.evaluation.seeds.default_benchmark_seeds`."""
+    reported as the median over them with the range (physics observers run once)."""
     from ..evaluation.benchmark import BenchmarkConfig, run_benchmark
     from ..report.document import write_report
 
     t_start = time.perf_counter()
     names = observer_names() if observers is None else tuple(observers)
-    if n_seeds is None:
-        n_seeds = default_benchmark_seeds(preset, data_path is not None)
     if data_path is None:
         from .. import sim
 

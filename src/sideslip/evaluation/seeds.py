@@ -26,17 +26,8 @@ from .metrics import json_safe
 from .noise import within_noise_floor
 from .protocol import EvaluationResult, SegmentResult
 
-#: Training seeds of ``sideslip benchmark`` unless told otherwise ...
+#: Training seeds of ``sideslip benchmark`` unless told otherwise.
 BENCHMARK_SEEDS = 3
-#: ... except on the paper-size simulated data set, where three seeds of every learned
-#: observer take longer than the 20 min the main job may take on a 2-core machine.
-PAPER_PRESET_SEEDS = 2
-
-
-def default_benchmark_seeds(preset: str, on_logs: bool) -> int:
-    """The benchmark's training seeds: :data:`PAPER_PRESET_SEEDS` on the simulated paper
-    preset, :data:`BENCHMARK_SEEDS` on logs (``on_logs``) and on smaller presets."""
-    return PAPER_PRESET_SEEDS if preset == "paper" and not on_logs else BENCHMARK_SEEDS
 #: The scores of a scenario, a bin, a segment or a surface in ``results.json``.
 SCORE_KEYS = ("mae_mrad", "rmse_mrad", "p95_mrad", "max_mrad", "bias_mrad", "n",
               "coverage_1sigma", "coverage_2sigma", "nll", "n_sigma")
