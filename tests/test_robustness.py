@@ -117,7 +117,9 @@ def test_batch_over_dropouts_equals_streaming(name):
     np.testing.assert_allclose(batch.beta_rad, streamed.beta_rad, rtol=0, atol=atol)
     np.testing.assert_array_equal(batch.valid, streamed.valid)
     if streamed.sigma_rad is not None:
-        np.testing.assert_array_equal(batch.sigma_rad, streamed.sigma_rad)
+        # σ to the bit, except where a network's own σ (the TCN's head) went through the
+        # same one-row vs many-row products as β̂
+        np.testing.assert_allclose(batch.sigma_rad, streamed.sigma_rad, rtol=1e-12 if atol else 0)
     else:
         assert batch.sigma_rad is None
     faults = batch.diagnostics["input_faults"].astype(int)
