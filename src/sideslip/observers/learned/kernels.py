@@ -190,3 +190,29 @@ def tcn_step(z, state, conv_theta, conv_layout, dilation, kernel, residual, hist
     state[-1] = t + 1
     out, _ = dense_chain_forward(head_theta, head_layout, -1, a, none)
     return out[0]
+
+
+@numba.njit(cache=True)
+def tcn_step_row(x, mean, std, lo, hi, margin, signs, source, symmetric, state, state_m,
+                 conv_theta, conv_layout, dilation, kernel, residual, hist_off, head_theta,
+                 head_layout):  # noqa: ANN001, ANN201 - numba kernel
+    """One streaming sample of the hybrid TCN's network in one compiled call: standardise the
+    raw feature row ``x`` and test the envelope (:func:`_standardise_row`), zero non-finite
+    entries, one :func:`tcn_step` on z and (``symmetric``) one on its mirror image
+    S·z = signs · z[source] with its own state. Returns (outputs on z (2,), on S·z (2,),
+    inside the envelope)."""
+    h, inside = _standardise_row(x, mean, std, lo, hi, margin)
+    z = h[0]
+    for j in range(z.shape[0]):
+        if not math.isfinite(z[j]):
+            z[j] = 0.0
+    out = tcn_step(z, state, conv_theta, conv_layout, dilation, kernel, residual, hist_off,
+                   head_theta, head_layout)
+    out_m = np.zeros(2)
+    if symmetric:
+        zm = np.empty(z.shape[0])
+        for j in range(z.shape[0]):
+            zm[j] = signs[j] * z[source[j]]
+        out_m = tcn_step(zm, state_m, conv_theta, conv_layout, dilation, kernel, residual,
+                         hist_off, head_theta, head_layout)
+    return out, out_m, inside

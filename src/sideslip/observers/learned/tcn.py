@@ -37,6 +37,7 @@ filter::
 
 from __future__ import annotations
 
+import math
 import operator
 import struct
 from collections.abc import Mapping, Sequence
@@ -65,7 +66,7 @@ from .features import (
     sample_rate_input,
     training_mask,
 )
-from .kernels import PackedTCN, tcn_step
+from .kernels import PackedTCN, tcn_step_row
 from .networks import HybridTCN, tcn_spec
 
 FloatArray = NDArray[np.float64]
@@ -142,19 +143,19 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
     def _mirror(self) -> tuple[FloatArray, NDArray[np.int64]]:
         return mirror_columns(self.feature_names, ODD_FEATURES)
 
-    @staticmethod
-    def _ekf_columns(out: NDArray[np.float64] | ekf_kn.FilterOutputs) -> list[Any]:
-        """The EKF feature columns from the filter's outputs (rows of :class:`FilterOutputs`,
-        or one row of them): innovations 0 where there was no update."""
+    def _ekf_columns(self, out: NDArray[np.float64] | ekf_kn.FilterOutputs) -> list[Any]:
+        """The EKF feature columns (:data:`EKF_FEATURES`) from the filter's outputs (rows of
+        :class:`FilterOutputs`, or one row of them): stiffnesses over the vehicle's, innovations
+        0 where there was no update."""
         o = ekf_kn.FilterOutputs(*out)
-        return [o.beta_rad, np.log(np.maximum(o.sigma_filter_rad, 1e-6)),
-                o.stiffness_front_npr, o.stiffness_rear_npr,
-                np.nan_to_num(o.innovation_ay_mps2), np.nan_to_num(o.innovation_yaw_rate_radps),
-                (o.mode == ekf_kn.MODE_DYNAMIC).astype(np.float64)]
-
-    def _ekf_scales(self) -> tuple[float, float]:
         v = self.vehicle
-        return v.cornering_stiffness_front_npr, v.cornering_stiffness_rear_npr
+        return [o.beta_rad, np.log(np.maximum(o.sigma_filter_rad, 1e-6)),
+                o.stiffness_front_npr / v.cornering_stiffness_front_npr,
+                o.stiffness_rear_npr / v.cornering_stiffness_rear_npr,
+                np.where(np.isfinite(o.innovation_ay_mps2), o.innovation_ay_mps2, 0.0),
+                np.where(np.isfinite(o.innovation_yaw_rate_radps),
+                         o.innovation_yaw_rate_radps, 0.0),
+                np.where(o.mode == ekf_kn.MODE_DYNAMIC, 1.0, 0.0)]
 
     def _features_and_filter(self, rec: Recording, faults: NDArray[np.int32] | None
                              ) -> tuple[FloatArray, ekf_kn.FilterOutputs]:
@@ -163,10 +164,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         cols = [rec.matrix(self._channels), kinematic_input(rec, self.vehicle)[:, None],
                 rate_input(rec, self.vehicle, channels=self._channels)[:, None]]
         if self.options["ekf_features"]:
-            e = self._ekf_columns(filt)
-            cf, cr = self._ekf_scales()
-            e[2], e[3] = e[2] / cf, e[3] / cr
-            cols.append(np.column_stack(e))
+            cols.append(np.column_stack(self._ekf_columns(filt)))
         return np.column_stack(cols), filt
 
     def _standardised(self, f: FloatArray) -> FloatArray:
@@ -294,7 +292,8 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
 
     def _step(self, sample: Mapping[str, float], faults: int) -> StepResult:
         """One sample: the filter's step, the feature row, the network's step on z (and on
-        S·z) — the batch path's arithmetic (to the rounding of the BLAS)."""
+        S·z) in one compiled call (:func:`~.kernels.tcn_step_row`) — the batch path's
+        arithmetic (to the rounding of the BLAS)."""
         self._check_sample(sample)
         pk, st, x = self._packed, self._in_stats, self._x1
         assert pk is not None and st is not None
@@ -306,28 +305,18 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         x[n + 1] = sample_rate_input(sample, v, speed_mps=speed, with_ax=self._with_ax)
         row = self._ekf.filter_step(sample, faults)
         if self.options["ekf_features"]:
-            e = self._ekf_columns(row)
-            cf, cr = self._ekf_scales()
-            e[2], e[3] = e[2] / cf, e[3] / cr
-            x[n + 2:] = e
-        xs = st.transform(x[None, :])
-        z = np.nan_to_num(xs, nan=0.0, posinf=0.0, neginf=0.0)[0]
-        out = self._net_step(z, self._state)
-        out_m = (self._net_step(mirror_rows(z, self._signs, self._source), self._state_m)
-                 if self.options["symmetric"] else None)
-        beta, sigma = self._combine(out, out_m, float(row[0]))
-        valid = (bool(self._valid(xs, np.array([speed]), np.array([beta]))[0])
+            x[n + 2:] = self._ekf_columns(row)
+        out, out_m, inside = tcn_step_row(
+            x, st.mean, st.std, st.lo, st.hi, float(self.options["envelope_margin_sigma"]),
+            self._signs, self._source, bool(self.options["symmetric"]), self._state,
+            self._state_m, pk.convs.theta, pk.convs.layout, pk.dilation, pk.kernel,
+            pk.residual, pk.hist_off, pk.head.theta, pk.head.layout)
+        beta, sigma = self._combine(out, out_m if self.options["symmetric"] else None,
+                                    float(row[0]))
+        valid = (inside and speed >= self.min_speed_mps and math.isfinite(beta)
                  and row[9] == ekf_kn.MODE_DYNAMIC and self._k >= self.receptive_field - 1)
         self._k += 1
-        return StepResult(float(beta), float(sigma), valid)
-
-    def _net_step(self, z: FloatArray, state: FloatArray) -> FloatArray:
-        pk = self._packed
-        assert pk is not None
-        out: FloatArray = tcn_step(np.ascontiguousarray(z), state, pk.convs.theta,
-                                   pk.convs.layout, pk.dilation, pk.kernel, pk.residual,
-                                   pk.hist_off, pk.head.theta, pk.head.layout)
-        return out
+        return StepResult(float(beta), float(sigma), bool(valid))
 
     # ------------------------------------------------------------ persistence
     def _get_state(self) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
