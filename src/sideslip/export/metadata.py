@@ -86,9 +86,10 @@ def _interface(desc: LearnedExport, graph: str, dtype: str, validity: bool,
                                        "reset)"})
     if sigma:
         outputs.append({"name": SIGMA, "dtype": dtype, "shape": [n, 1], "unit": "rad",
-                        "description": "standard deviation of beta_rad, calibrated on the "
-                                       "validation part of the training split (the formula "
-                                       "and its coefficients: metadata key sigma)"})
+                        "description": "standard deviation of beta_rad, calibrated on "
+                                       "held-out residuals of the training split (what "
+                                       "exactly: sigma.calibrated_on; the formula and its "
+                                       "coefficients: metadata key sigma)"})
     return inputs, outputs
 
 

@@ -8,10 +8,11 @@ exporter reads only the observer's public :meth:`export_description`
 :mod:`.mlp_graph` and :mod:`.gru_graph`, the metadata by :mod:`.metadata`, and
 :mod:`.runtime` runs the files.
 
-``sigma_rad`` is the observer's ``Estimate.sigma_rad``: its σ model (calibrated by ``fit`` on
-the residuals of its validation recordings) of |a_y| and the in-car speed
-(:func:`.graph.sigma`); an observer fitted without validation recordings with a reference has
-no σ model, and its file no ``sigma_rad``.
+``sigma_rad`` is the observer's ``Estimate.sigma_rad``: its σ model of |a_y| and the in-car
+speed (:func:`.graph.sigma`), calibrated by ``fit`` on held-out residuals of the training data
+(its validation recordings, and out-of-fold residuals of its training pieces where those are
+short; :mod:`sideslip.observers.uncertainty`); an observer whose fit found too few residuals
+with a reference has no σ model, and its file no ``sigma_rad``.
 
 ``valid`` is the observer's validity without the GRU's warm-up (:func:`.graph.envelope`):
 every standardised input inside the training envelope ± ``envelope_margin_sigma``, driving
@@ -119,8 +120,8 @@ def export_onnx(observer: Any, path: str | Path, *, opset: int = 17,
                           f"GRU operator); got {name} in {dtype}")
     if sigma is True and desc.sigma is None:
         raise ConfigError(f"cannot export the σ of {name!r}: it has no calibrated σ model (fit "
-                          "it with validation recordings that have a beta_ref_rad reference, "
-                          "as the training protocol does), or export with sigma=False")
+                          "it on recordings with a beta_ref_rad reference, with a validation "
+                          "part as the training protocol does), or export with sigma=False")
     with_sigma = desc.sigma is not None if sigma == "auto" else bool(sigma)
     try:
         import onnx

@@ -34,9 +34,9 @@ from ..artifacts import Artifact, save_artifact
 from ..errors import ArtifactError, ChannelMissingError, NotFittedError
 from ..kernels.cache import refresh_kernel_cache
 from ..signals.derived import sample_speed_getter, usable_reference, vehicle_speed
-from ..signals.monitor import ALL_FAULTS, NONFINITE, finite_rows, input_faults
+from ..signals.monitor import ALL_FAULTS, estimable_rows, input_faults, read_channels
 from ..signals.recording import Recording
-from ..signals.schema import IN_CAR, WHEEL_SPEEDS
+from ..signals.schema import WHEEL_SPEEDS
 from ..vehicle.presets import VehicleParams
 from .uncertainty import MIN_HELD_OUT_SAMPLES, SIGMA_FOLDS, SigmaModel, calibrate_sigma
 
@@ -188,14 +188,10 @@ class Observer(ABC):
         for i, (obs, rec) in enumerate([*held_out, *fitted]):
             if "beta_ref_rad" not in rec or len(rec) < 2:
                 continue
-            flags = input_faults(self.vehicle, rec)
-            chans = obs.input_channels() or tuple(c for c in rec.names if c in IN_CAR)
-            keep = ((flags & NONFINITE) == 0) & finite_rows(rec, chans)
-            sub = rec if keep.all() else Recording(
-                rec.t_s[keep], {k: v[keep] for k, v in rec.channels.items()}, rec.meta)
+            sub, flags = obs._monitored_view(rec)
             if len(sub) < 2:
                 continue
-            raw = obs._estimate(sub, flags[keep])
+            raw = obs._estimate(sub, flags)
             m = usable_reference(sub, vehicle=self.vehicle) & np.isfinite(raw.beta_rad)
             ay, v = self._sigma_state(sub)
             errs.append((raw.beta_rad - sub["beta_ref_rad"])[m])
@@ -215,6 +211,15 @@ class Observer(ABC):
             return
         self.sigma_model = model
         self._sigma_note = f"calibrated on {model.n_samples} samples of the {what}"
+
+    def _monitored_view(self, recording: Recording) -> tuple[Recording, NDArray[np.int32]]:
+        """``recording`` as :class:`~.monitoring.Monitored` gives it to this observer: the
+        samples it is given (:func:`~sideslip.signals.monitor.estimable_rows`), with the input
+        monitor's bits on them."""
+        flags = input_faults(self.vehicle, recording)
+        keep = estimable_rows(flags, recording,
+                              read_channels(self.input_channels(), recording.names))
+        return (recording, flags) if keep.all() else (recording.select(keep), flags[keep])
 
     def _sigma_state(self, recording: Recording) -> tuple[FloatArray, FloatArray]:
         """(ay, speed) per sample for σ: the measured ay (0 where the log has none) and

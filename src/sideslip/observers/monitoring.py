@@ -32,12 +32,13 @@ from ..signals.calibration import steer_offset_applied_rad
 from ..signals.monitor import (
     NONFINITE,
     InputMonitor,
-    finite_rows,
+    estimable_rows,
     input_faults,
     monitored_channels,
+    read_channels,
 )
 from ..signals.recording import Recording
-from ..signals.schema import IN_CAR, OBSERVER_RATE_HZ
+from ..signals.schema import OBSERVER_RATE_HZ
 from ..signals.validation import check_rate
 from ..streams import hold_last
 from ..vehicle.presets import VehicleParams
@@ -163,8 +164,7 @@ class Monitored:
     def _read_channels(self, names: Iterable[str]) -> list[str]:
         """The channels the observer reads; all in-car channels of ``names`` if it does not
         say."""
-        chans = list(self.observer.input_channels())
-        return chans if chans else [n for n in names if n in IN_CAR]
+        return read_channels(self.observer.input_channels(), names)
 
     def estimate(self, recording: Recording) -> Estimate:
         """β̂ over a whole recording with the monitor's verdict in ``valid`` and its bits in
@@ -175,7 +175,7 @@ class Monitored:
         check_rate(recording)
         self._check_steer_offset(recording)
         flags = input_faults(self.vehicle, recording)
-        skip = ((flags & NONFINITE) != 0) | ~finite_rows(recording, self._read_channels(recording.names))
+        skip = ~estimable_rows(flags, recording, self._read_channels(recording.names))
         est = (self._estimate_skipping(recording, skip, flags) if skip.any()
                else self.observer.estimate(recording, flags))
         bad = (flags & self._monitor_bits) != 0
@@ -213,9 +213,7 @@ class Monitored:
         sigma: FloatArray | None = None
         diags: dict[str, Any] = {}
         if keep.any():
-            sub = self.observer.estimate(Recording(
-                recording.t_s[keep], {k: v[keep] for k, v in recording.channels.items()},
-                recording.meta), flags[keep])
+            sub = self.observer.estimate(recording.select(keep), flags[keep])
             beta = hold_last(keep, sub.beta_rad)
             assert sub.valid is not None
             valid[keep] = sub.valid

@@ -55,10 +55,6 @@ def mirror_rows(x: NDArray[np.float64], signs: NDArray[np.float64],
 def mirror_recording(recording: Recording) -> Recording:
     """The mirror image of ``recording`` (same time base and metadata)."""
     names = list(recording.channels)
-    present = set(names)
-    out = {}
-    for n in names:
-        src = SWAPPED_CHANNELS.get(n, n) if SWAPPED_CHANNELS.get(n) in present else n
-        v = np.asarray(recording[src])
-        out[n] = -v if n in ODD_CHANNELS else v.copy()
+    signs, source = mirror_columns(names)  # raises where a swapped partner is missing
+    out = {n: signs[j] * np.asarray(recording[names[source[j]]]) for j, n in enumerate(names)}
     return Recording(recording.t_s.copy(), out, recording.meta)

@@ -44,7 +44,7 @@ from ..units import G_MPS2
 from ..vehicle.presets import VehicleParams
 from .derived import MIN_SPEED_MPS, speed_wheels, vehicle_speed
 from .recording import Recording
-from .schema import OBSERVER_RATE_HZ, WHEEL_SPEEDS
+from .schema import IN_CAR, OBSERVER_RATE_HZ, WHEEL_SPEEDS
 
 NONFINITE, WHEEL_SPEED, STUCK, SPIKE, IMU_CONSISTENCY, STEERING = (1, 2, 4, 8, 16, 32)
 #: Not a sensor fault: the sample was interpolated by a reader on request (see
@@ -255,3 +255,17 @@ def finite_rows(recording: Recording, channels: Iterable[str]) -> NDArray[np.boo
         if c in recording:
             ok &= np.isfinite(recording[c])
     return ok
+
+
+def read_channels(declared: Iterable[str], names: Iterable[str]) -> list[str]:
+    """The channels an observer reads: those it ``declared``, or every in-car channel among
+    ``names`` where it declares none."""
+    chans = list(declared)
+    return chans if chans else [n for n in names if n in IN_CAR]
+
+
+def estimable_rows(flags: NDArray[np.int32], recording: Recording,
+                   channels: Iterable[str]) -> NDArray[np.bool_]:
+    """The samples an observer is given (the others are skipped, their estimate held): no
+    :data:`NONFINITE` bit in ``flags`` and every channel it reads finite."""
+    return ((flags & NONFINITE) == 0) & finite_rows(recording, channels)

@@ -244,6 +244,11 @@ class Recording:
             self.meta.replace(**meta_changes) if meta_changes else self.meta,
         )
 
+    def select(self, mask: NDArray[np.bool_]) -> Recording:
+        """The samples where ``mask`` is True, in order, as a new recording (same metadata)."""
+        return Recording(self.t_s[mask], {k: v[mask] for k, v in self.channels.items()},
+                         self.meta)
+
     def with_channels(self, meta: RecordingMeta | None = None, **channels: FloatArray) -> Recording:
         """A copy with channels added or replaced (``None`` removes one)."""
         new = dict(self.channels)

@@ -153,7 +153,9 @@ class HybridTCN(nn.Module):
                  mirror: tuple[NDArray[np.float64], NDArray[np.int64]] | None = None) -> None:
         super().__init__()
         self.n_inputs, self.kernel = int(n_inputs), int(kernel)
-        self.dilations = tuple(int(d) for d in dilations) or (1,)
+        self.dilations = tuple(int(d) for d in dilations)
+        if not self.dilations:
+            raise ValueError("a TCN needs at least one dilation")
         convs: list[nn.Conv1d] = []
         n = self.n_inputs
         for d in self.dilations:

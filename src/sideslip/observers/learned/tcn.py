@@ -122,11 +122,13 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         o["dilations"] = tuple(int(d) for d in o["dilations"])
         o["head"] = tuple(int(h) for h in o["head"])
         o["ekf"] = dict(o["ekf"])
-        if int(o["kernel"]) < 1 or any(d < 1 for d in o["dilations"]):
-            raise ConfigError(f"{self.name}: kernel and dilations must be ≥ 1")
+        if int(o["kernel"]) < 1 or not o["dilations"] or any(d < 1 for d in o["dilations"]):
+            raise ConfigError(f"{self.name}: kernel ≥ 1 and at least one dilation, each ≥ 1 "
+                              f"(got kernel {o['kernel']}, dilations {o['dilations']})")
         self._ekf = EKFDBMObserver(vehicle, **o["ekf"])
         self.history: TrainHistory | None = None
         self._packed: PackedTCN | None = None
+        self._rf = 0
 
     # ------------------------------------------------------------ features
     @property
@@ -137,8 +139,9 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
 
     @property
     def receptive_field(self) -> int:
-        o = self.options
-        return 1 + (int(o["kernel"]) - 1) * sum(o["dilations"])
+        """Steps one output depends on (:attr:`~.spec.TCNNet.receptive_field` of the fitted
+        network; 0 before fitting)."""
+        return self._rf
 
     def _mirror(self) -> tuple[FloatArray, NDArray[np.int64]]:
         return mirror_columns(self.feature_names, ODD_FEATURES)
@@ -183,11 +186,15 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
                               "(the EKF and β̇_kin read them)")
         self._info = {"inputs_chosen": how}
         self._ekf.fit(train, validation)
-        parts = [self._features_and_filter(r, None) for r in train]
+        # the pieces as the monitored observer sees them: skipped rows out, the monitor's
+        # bits in (the filter gates on them)
+        views = [self._monitored_view(r) for r in train]
+        pieces = [v for v, _ in views]
+        parts = [self._features_and_filter(v, bits) for v, bits in views]
         feats = [f for f, _ in parts]
-        resid = [self._target(r, filt) for r, (_, filt) in zip(train, parts, strict=True)]
+        resid = [self._target(r, filt) for r, (_, filt) in zip(pieces, parts, strict=True)]
         masks = [training_mask(r, f, self.min_speed_mps) & np.isfinite(y)
-                 for r, f, y in zip(train, feats, resid, strict=True)]
+                 for r, f, y in zip(pieces, feats, resid, strict=True)]
         x_all = np.concatenate([f[m] for f, m in zip(feats, masks, strict=True)])
         if x_all.shape[0] < 2:
             raise ConfigError(f"{self.name}: only {x_all.shape[0]} usable training samples")
@@ -201,14 +208,15 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         self.model = self._new_model()
         seqs = [self._sequence(f, y, m) for f, y, m in zip(feats, resid, masks, strict=True)]
         vseqs = []
-        for r in self._usable(validation):
-            f, filt = self._features_and_filter(r, None)
+        for r, bits in map(self._monitored_view, self._usable(validation)):
+            f, filt = self._features_and_filter(r, bits)
             y = self._target(r, filt)
             vseqs.append(self._sequence(f, y, training_mask(r, f, self.min_speed_mps)
                                         & np.isfinite(y)))
         self.history = train_windows(self.model, seqs, vseqs or None, self.train_config,
                                      window_len=int(self.options["window_len"]),
-                                     burn_in=self.receptive_field - 1, rng=rng, desc=self.name)
+                                     burn_in=tcn_spec(self.model).receptive_field - 1,
+                                     rng=rng, desc=self.name)
         self._refresh_inference()
         self._info.update({"n_train": int(x_all.shape[0]),
                            "n_validation": int(sum(int(v.mask.sum()) for v in vseqs)),
@@ -234,7 +242,9 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
 
     def _refresh_inference(self) -> None:
         assert self.model is not None
-        self._packed = PackedTCN.of(tcn_spec(self.model))
+        spec = tcn_spec(self.model)
+        self._packed = PackedTCN.of(spec)
+        self._rf = spec.receptive_field
         self._signs, self._source = self._mirror()
         n = len(self._channels)
         self._x1 = np.zeros(len(self.feature_names))
@@ -311,10 +321,11 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
             self._signs, self._source, bool(self.options["symmetric"]), self._state,
             self._state_m, pk.convs.theta, pk.convs.layout, pk.dilation, pk.kernel,
             pk.residual, pk.hist_off, pk.head.theta, pk.head.layout)
+        filt = ekf_kn.FilterOutputs(*row)
         beta, sigma = self._combine(out, out_m if self.options["symmetric"] else None,
-                                    float(row[0]))
+                                    float(filt.beta_rad))
         valid = (inside and speed >= self.min_speed_mps and math.isfinite(beta)
-                 and row[9] == ekf_kn.MODE_DYNAMIC and self._k >= self.receptive_field - 1)
+                 and filt.mode == ekf_kn.MODE_DYNAMIC and self._k >= self.receptive_field - 1)
         self._k += 1
         return StepResult(float(beta), float(sigma), bool(valid))
 
