@@ -350,7 +350,7 @@ def test_metadata_documents_the_interface(fitted, files, name):
     by_name = {o["name"]: o for o in meta["outputs"]}
     assert by_name["beta_rad"]["unit"] == "rad" and by_name["beta_rad"]["shape"] == ["N", 1]
     assert by_name["sigma_rad"]["unit"] == "rad" and by_name["sigma_rad"]["shape"] == ["N", 1]
-    assert "validation" in by_name["sigma_rad"]["description"]
+    assert "held-out residuals of the training split" in by_name["sigma_rad"]["description"]
     assert meta["format_version"] == 3
     sig = meta["sigma"]
     assert sig["coef"] == list(obs.sigma_model.coef) and sig["scale"] == obs.sigma_model.scale
@@ -456,7 +456,7 @@ def test_sigma_is_exported_where_the_observer_has_a_model(fitted, tmp_path):
     bare = _with_sigma_model(obs, None)
     outs = [o.name for o in onnx.load(str(export_onnx(bare, tmp_path / "a.onnx"))).graph.output]
     assert outs == ["beta_rad", "valid"]
-    with pytest.raises(ConfigError, match="no calibrated σ model.*validation recordings"):
+    with pytest.raises(ConfigError, match="no calibrated σ model.*beta_ref_rad reference"):
         export_onnx(bare, tmp_path / "t.onnx", sigma=True)
     with pytest.raises(ConfigError, match="sigma must be"):
         export_onnx(obs, tmp_path / "x.onnx", sigma="yes")
