@@ -61,14 +61,19 @@ def kinematic_sideslip_for(vehicle: VehicleParams, steer_angle_rad: ArrayLike) -
     return kinematic_sideslip(steer_angle_rad, vehicle.lf_m, vehicle.lr_m)
 
 
-def kinematic_sideslip_error(vehicle: VehicleParams, ay_mps2: ArrayLike) -> NDArray[np.float64]:
-    """β_kin − β of a steady turn at lateral acceleration ``ay_mps2`` for linear tires, rad
-    (module docstring): m·ay/L²·(lr²/Cf + lf²/Cr)."""
+def kinematic_error_gain(vehicle: VehicleParams) -> float:
+    """(β_kin − β) / ay of a steady turn for linear tires, rad/(m/s²) (module docstring):
+    m/L²·(lr²/Cf + lf²/Cr)."""
     v = vehicle
-    gain = (v.mass_kg / v.wheelbase_m**2
+    return (v.mass_kg / v.wheelbase_m**2
             * (v.lr_m**2 / v.cornering_stiffness_front_npr
                + v.lf_m**2 / v.cornering_stiffness_rear_npr))
-    return gain * np.asarray(ay_mps2, dtype=np.float64)
+
+
+def kinematic_sideslip_error(vehicle: VehicleParams, ay_mps2: ArrayLike) -> NDArray[np.float64]:
+    """β_kin − β of a steady turn at lateral acceleration ``ay_mps2`` for linear tires, rad:
+    :func:`kinematic_error_gain` · ay."""
+    return kinematic_error_gain(vehicle) * np.asarray(ay_mps2, dtype=np.float64)
 
 
 class KinematicObserver(Observer):
@@ -102,10 +107,11 @@ class KinematicObserver(Observer):
         return np.hypot(self.SIGMA_STRAIGHT_RAD, kinematic_sideslip_error(self.vehicle, ay_mps2))
 
     def _reset(self) -> None:
-        pass
+        self._gain = kinematic_error_gain(self.vehicle)
 
     def _step(self, sample: Mapping[str, float], faults: int) -> StepResult:
         v = self.vehicle
         b = kinematic_sideslip_scalar(float(sample["steer_angle_rad"]), v.lf_m, v.lr_m)
-        own = float(self._own_sigma(sample.get("ay_mps2", 0.0)))
+        # the batch path's own σ for one sample (math.hypot: the same correctly rounded value)
+        own = math.hypot(self.SIGMA_STRAIGHT_RAD, self._gain * float(sample.get("ay_mps2", 0.0)))
         return StepResult(b, own, math.isfinite(b))
