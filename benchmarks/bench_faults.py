@@ -71,7 +71,7 @@ def main() -> None:
                                           / "me227-2021"))
     ap.add_argument("--vehicle", default=None)
     ap.add_argument("--preset", default="paper")
-    ap.add_argument("--observers", default="kinematic,ekf-dbm,hybrid-mlp,hybrid-gru")
+    ap.add_argument("--observers", default="kinematic,ekf-dbm,hybrid-mlp,hybrid-gru,hybrid-tcn")
     a = ap.parse_args()
     recs = sio.load(a.data)
     vehicle = a.vehicle or recs[0].meta.vehicle
