@@ -7,7 +7,13 @@ import torch
 from tests.conftest import turning_recording
 
 from sideslip.errors import ConfigError
-from sideslip.evaluation.selection import PAPER_GRID, grid_points, grid_search, parse_grid
+from sideslip.evaluation.selection import (
+    PAPER_GRID,
+    default_grid,
+    grid_points,
+    grid_search,
+    parse_grid,
+)
 from sideslip.observers.learned.features import Standardizer, kinematic_sideslip_rate
 from sideslip.training.config import GRU_PRESETS, MLP_PRESETS, TrainConfig, resolve
 from sideslip.training.loop import thread_limit
@@ -113,6 +119,18 @@ def test_optuna_backend_shares_a_study_through_storage(tmp_path):
                       base_config={"preset": "quick", "epochs": 2})
     assert second.best_params == seq.best_params
     assert second.best_val_mae_mrad == pytest.approx(seq.best_val_mae_mrad, rel=1e-9)
+
+
+def test_every_learned_observer_has_a_default_grid_of_its_own_keywords():
+    """The default grid of each learned observer names only keywords its constructor takes."""
+    from sideslip.observers import make_observer, observer_names
+
+    for name in observer_names(learned=True):
+        grid = default_grid(name)
+        point = {k: v[0] for k, v in grid.items()}
+        make_observer(name, "stadtpilot-a6", **point)  # raises for an unknown keyword
+    with pytest.raises(ConfigError, match="no default grid"):
+        default_grid("kinematic")
 
 
 def test_parse_grid():

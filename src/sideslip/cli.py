@@ -299,7 +299,8 @@ def identify(path: str, mapping: str | None, vehicle: str | None, out_path: str)
               type=click.Choice(observer_names(learned=True)))
 @click.option("--grid", "grid_spec", default=None,
               help="KEY=V1,V2;KEY2=… e.g. 'stage1=16-32-64-128,32-64-128;stage2=32-16,64-32' "
-                   "(default: the layer-size grid around the paper's choice).")
+                   "(default: the observer's grid: for the MLPs the layer sizes around the "
+                   "paper's choice, the GRU's hidden size, the TCN's width and dilations).")
 @click.option("--vehicle", help="Vehicle preset name or TOML file (default: from the log).")
 @click.option("--mapping", type=click.Path(exists=True), help=_MAPPING_HELP)
 @click.option("--preset", type=_PRESETS, default="paper", show_default=True)

@@ -38,6 +38,24 @@ PAPER_GRID: dict[str, list[tuple[int, ...]]] = {
                (64, 64, 64, 64)],
     "stage2": [(32, 16), (64, 32), (16,), (32, 16, 8)],
 }
+#: The default grid of each learned observer: the paper's layer sizes for the MLPs, the
+#: recurrent size of the GRU, the width and the receptive field of the TCN.
+DEFAULT_GRIDS: dict[str, dict[str, list[Any]]] = {
+    "hybrid-mlp": dict(PAPER_GRID), "hybrid-mlp-stage1": dict(PAPER_GRID),
+    "hybrid-gru": {"hidden": [32, 64, 128]},
+    "hybrid-tcn": {"channels": [16, 32, 48],
+                   "dilations": [(1, 2, 4, 8, 16), (1, 2, 4, 8, 16, 32),
+                                 (1, 2, 4, 8, 16, 32, 64)]},
+}
+
+
+def default_grid(observer: str) -> dict[str, list[Any]]:
+    """:data:`DEFAULT_GRIDS` of ``observer``; ConfigError for one without a grid."""
+    try:
+        return dict(DEFAULT_GRIDS[observer])
+    except KeyError:
+        raise ConfigError(f"no default grid for {observer!r}: give one (--grid KEY=V1,V2;…), "
+                          f"defaults exist for {', '.join(DEFAULT_GRIDS)}") from None
 
 
 @dataclass(frozen=True)
@@ -142,14 +160,15 @@ def grid_search(train: Sequence[Recording], validation: Sequence[Recording],
                 log: Callable[[str], None] | None = None) -> TuneResult:
     """Train ``observer`` for every point of ``grid`` and pick the lowest validation MAE.
 
-    ``grid`` maps constructor keywords to candidate values (default :data:`PAPER_GRID`);
+    ``grid`` maps constructor keywords to candidate values (default: the observer's
+    :func:`default_grid`);
     ``base_config`` holds the other keywords (e.g. ``{"preset": "paper"}``).
     """
     if not validation:
         raise ConfigError("grid search needs validation recordings (the validation part of "
                           "the training split); the test split must not be used for selection")
     veh = get_vehicle(vehicle) if isinstance(vehicle, str) else vehicle
-    grid = dict(grid or PAPER_GRID)
+    grid = dict(grid or default_grid(observer))
     base = dict(base_config or {})
     base.setdefault("progress", False)
 
