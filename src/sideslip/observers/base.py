@@ -127,9 +127,10 @@ class Observer(ABC):
 
     # ------------------------------------------------------------ learning
     def fit(self, train: Sequence[Recording],
-            validation: Sequence[Recording] | None = None) -> Self:
+            validation: Sequence[Recording] | None = None, *, calibrate: bool = True) -> Self:
         """Learn from ``train`` (:meth:`_fit`; ``validation`` is held out), then calibrate σ
-        (:func:`~.uncertainty.calibrate_sigma`) on held-out residuals: those of
+        (``calibrate=False``: not, for an observer used inside another one whose σ nobody
+        reads; :func:`~.uncertainty.calibrate_sigma`) on held-out residuals: those of
         ``validation`` (for observers that fit a handful of parameters, with the training
         residuals for the shape, :attr:`sigma_calibration_uses_train`). A learned observer
         whose validation part holds fewer than :data:`~.uncertainty.MIN_HELD_OUT_SAMPLES`
@@ -139,6 +140,9 @@ class Observer(ABC):
         less)."""
         self._fit(train, validation)
         self._fitted = True
+        if not calibrate:
+            self._sigma_note = "not calibrated (fitted with calibrate=False)"
+            return self
         held: list[tuple[Observer, Recording]] = [(self, r) for r in validation or ()]
         fitted: list[tuple[Observer, Recording]] = []
         what = "validation recordings"

@@ -185,7 +185,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
             raise ConfigError(f"{self.name}: its inputs must include {', '.join(missing)} "
                               "(the EKF and β̇_kin read them)")
         self._info = {"inputs_chosen": how}
-        self._ekf.fit(train, validation)
+        self._ekf.fit(train, validation, calibrate=False)  # its own σ is not used here
         # the pieces as the monitored observer sees them: skipped rows out, the monitor's
         # bits in (the filter gates on them)
         views = [self._monitored_view(r) for r in train]
