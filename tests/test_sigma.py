@@ -195,8 +195,10 @@ def test_sigma_is_finite_positive_and_streams_like_batch(fitted: dict[str, Monit
     obs = fitted[name]
     on = obs.describe()["sigma"]["calibrated_on"]
     assert on.startswith("validation")
-    # a learned observer with a short validation part adds out-of-fold residuals
-    assert ("out-of-fold" in on) == name.startswith("hybrid")
+    # a short validation part: an observer that fits anything adds out-of-fold residuals,
+    # the kinematic one (nothing fitted) its training residuals as they are
+    assert ("out-of-fold" in on) == (name != "kinematic")
+    assert ("nothing is fitted" in on) == (name == "kinematic")
     rec = turning_recording(n=1200, seed=11, v_mps=13.0)
     batch = obs.estimate(rec)
     assert batch.sigma_rad is not None and batch.valid is not None

@@ -111,6 +111,9 @@ class Observer(ABC):
     #: True for observers that fit a handful of parameters (their training residuals are as
     #: honest as held-out ones), False for learned ones (validation residuals only).
     sigma_calibration_uses_train: ClassVar[bool] = True
+    #: Whether :meth:`fit` learns anything from the training recordings (False: their
+    #: residuals are as held out as the validation ones).
+    learns_from_data: ClassVar[bool] = True
 
     def __init__(self, vehicle: VehicleParams) -> None:
         refresh_kernel_cache()  # once per process, before any compiled call of an observer
@@ -130,14 +133,17 @@ class Observer(ABC):
             validation: Sequence[Recording] | None = None, *, calibrate: bool = True) -> Self:
         """Learn from ``train`` (:meth:`_fit`; ``validation`` is held out), then calibrate σ
         (``calibrate=False``: not, for an observer used inside another one whose σ nobody
-        reads; :func:`~.uncertainty.calibrate_sigma`) on held-out residuals: those of
-        ``validation`` (for observers that fit a handful of parameters, with the training
-        residuals for the shape, :attr:`sigma_calibration_uses_train`). A learned observer
-        whose validation part holds fewer than :data:`~.uncertainty.MIN_HELD_OUT_SAMPLES`
-        reference samples also gets out-of-fold residuals of the training part: the
-        training pieces in :data:`~.uncertainty.SIGMA_FOLDS` interleaved folds, each scored
-        by a copy fitted on the others (slightly conservative: each copy learned from
-        less)."""
+        reads; :func:`~.uncertainty.calibrate_sigma`): the shape on every residual at hand,
+        the scale on held-out ones only.
+
+        Held out are the residuals of ``validation`` and, for an observer that learns nothing
+        (:attr:`learns_from_data` False), those of ``train`` too. Where the validation part
+        holds fewer than :data:`~.uncertainty.MIN_HELD_OUT_SAMPLES` reference samples (one or
+        two blocks: its errors say more about those blocks than about the next drive), the
+        training pieces add out-of-fold residuals: :data:`~.uncertainty.SIGMA_FOLDS`
+        interleaved folds, each scored by a copy fitted on the others. Observers that fit a
+        handful of parameters (:attr:`sigma_calibration_uses_train`) also give their in-sample
+        training residuals to the shape."""
         self._fit(train, validation)
         self._fitted = True
         if not calibrate:
@@ -146,15 +152,19 @@ class Observer(ABC):
         held: list[tuple[Observer, Recording]] = [(self, r) for r in validation or ()]
         fitted: list[tuple[Observer, Recording]] = []
         what = "validation recordings"
-        if self.sigma_calibration_uses_train:
-            fitted = [(self, r) for r in train]
-            what = "validation and training recordings"
-        elif _n_reference(validation or ()) < MIN_HELD_OUT_SAMPLES:
-            oof = self._out_of_fold(train, validation)
-            if oof:
-                held += oof
-                what += (f" and out-of-fold residuals of the training recordings "
-                         f"({SIGMA_FOLDS} folds)")
+        if not self.learns_from_data:
+            held += [(self, r) for r in train]
+            what = "validation and training recordings (nothing is fitted on them)"
+        else:
+            if self.sigma_calibration_uses_train:
+                fitted = [(self, r) for r in train]
+                what = "validation and training recordings"
+            if _n_reference(validation or ()) < MIN_HELD_OUT_SAMPLES:
+                oof = self._out_of_fold(train, validation)
+                if oof:
+                    held += oof
+                    what += (f", out-of-fold residuals of the training recordings "
+                             f"({SIGMA_FOLDS} folds) for the scale")
         self._calibrate_sigma(held, fitted, what)
         return self
 

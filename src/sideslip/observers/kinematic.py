@@ -86,6 +86,7 @@ class KinematicObserver(Observer):
     SIGMA_STRAIGHT_RAD: ClassVar[float] = 3e-3
 
     name = "kinematic"
+    learns_from_data = False
     #: β_kin reads only δ: only a steering fault makes it invalid.
     monitor_bits = STEERING | NONFINITE | FILLED
     required_channels = ((("steer_angle_rad",),),)
