@@ -13,7 +13,8 @@ from sideslip.observers import observer_names
 OBSERVERS = observer_names()
 #: The keys of every scenario object of results.json.
 SCORES = {"mae_mrad", "rmse_mrad", "p95_mrad", "max_mrad", "bias_mrad", "n", "coverage_1sigma",
-          "coverage_2sigma", "nll", "n_sigma"}
+          "coverage_2sigma", "nll", "n_sigma", "coverage_1sigma_se", "coverage_2sigma_se",
+          "n_blocks"}
 
 
 @pytest.mark.slow

@@ -110,3 +110,31 @@ def test_reliability_of_a_calibrated_sigma_is_the_diagonal():
         assert obs == pytest.approx(math.erf(math.sqrt(2) * z), abs=_tolerance(p)), p
     assert reliability(e, None) is None
     assert reliability(e, np.full(N, np.nan)) is None
+
+
+def test_block_standard_error_of_coverage_when_whole_blocks_hit_or_miss():
+    """Blocks that are all inside or all outside ±1σ: the coverage is a mean of J block
+    outcomes, and its standard error is theirs, std(ddof=1)/√J — not the binomial one of the
+    samples."""
+    rng = np.random.default_rng(3)
+    n_per, j = 200, 12
+    inside = rng.random(j) < 0.6
+    e = np.repeat(np.where(inside, 0.5, 3.0), n_per) * 1e-3
+    s = np.full(e.size, 1e-3)
+    g = np.repeat(np.arange(j), n_per)
+    st = error_stats(e, s, groups=g)
+    assert st.n_blocks == j
+    assert st.coverage_1sigma == pytest.approx(inside.mean())
+    assert st.coverage_1sigma_se == pytest.approx(np.std(inside, ddof=1) / math.sqrt(j))
+    assert st.coverage_1sigma_se > 5 * math.sqrt(0.25 / e.size)
+    assert st.coverage_2sigma == pytest.approx(inside.mean())  # 3σ errors miss ±2σ too
+
+
+def test_block_standard_error_of_independent_samples_is_the_binomial_one():
+    rng = np.random.default_rng(4)
+    e = rng.normal(size=40_000)
+    st = error_stats(e, np.ones(e.size), groups=np.arange(e.size) % 400)
+    p = st.coverage_1sigma
+    assert st.coverage_1sigma_se == pytest.approx(math.sqrt(p * (1 - p) / e.size), rel=0.15)
+    assert math.isnan(error_stats(e, np.ones(e.size), groups=np.zeros(e.size)).coverage_1sigma_se)
+    assert error_stats(e, np.ones(e.size)).n_blocks == 0

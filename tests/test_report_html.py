@@ -254,7 +254,10 @@ def test_tail_errors_and_sigma_scores_are_tabled_with_seed_ranges(report):
     js = json.loads((out / "results.json").read_text())
     odd = js["observers"][ODD_OBSERVER]["overall"]
     lo, hi = odd["range"]["coverage_1sigma"]
-    assert rows[ODD_OBSERVER]["cov 1σ"] == f"{odd['coverage_1sigma']:.2f} [{lo:.2f}–{hi:.2f}]"
+    se = odd["coverage_1sigma_se"]
+    assert odd["n_blocks"] >= 2 and 0 < se < 0.2
+    assert rows[ODD_OBSERVER]["cov 1σ"] == (f"{odd['coverage_1sigma']:.2f} [{lo:.2f}–{hi:.2f}]"
+                                            f" ± {se:.2f}")
     # a calibrated Gaussian σ over some 10⁴ samples covers 0.683 ± 0.02 at ±1σ
     assert abs(odd["coverage_1sigma"] - 0.683) < 0.02
     assert abs(odd["coverage_2sigma"] - 0.954) < 0.01

@@ -18,7 +18,7 @@ from statistics import NormalDist
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from ..observers.uncertainty import coverage, gaussian_nll
 from ..units import DEG_PER_RAD
@@ -47,6 +47,13 @@ class ErrorStats:
     #: Mean of ½·ln(2πσ²) + e²/(2σ²), e and σ in rad, nats per sample.
     nll: float = float("nan")
     n_sigma: int = 0
+    #: Standard errors of the two coverages from their block-to-block spread (errors within
+    #: a block are correlated, so the binomial √(p(1−p)/n) would be far too small): the
+    #: cluster-robust √(J/(J−1)·Σ_j (Σ_i (y_ij − p))²)/N over the J blocks; NaN with < 2.
+    coverage_1sigma_se: float = float("nan")
+    coverage_2sigma_se: float = float("nan")
+    #: Blocks (independent stretches of driving) the σ scores are over; 0 where not given.
+    n_blocks: int = 0
 
     @property
     def mae_deg(self) -> float:
@@ -81,10 +88,26 @@ def scored_sigma(error_rad: np.ndarray, sigma_rad: ArrayLike | None) -> np.ndarr
     return np.isfinite(s) & (s > 0)
 
 
-def error_stats(error_rad: ArrayLike, sigma_rad: ArrayLike | None = None) -> ErrorStats:
+def clustered_share_se(hit: NDArray[np.bool_], groups: NDArray[Any]) -> float:
+    """Standard error of the share ``hit.mean()`` when the samples come in correlated groups
+    (blocks of one drive): √(J/(J−1)·Σ_j (Σ_{i∈j} (y_i − p))²) / N (the cluster-robust
+    variance of a mean); NaN with fewer than two groups."""
+    _, inv = np.unique(groups, return_inverse=True)
+    j = int(inv.max()) + 1 if inv.size else 0
+    if j < 2:
+        return float("nan")
+    r = hit.astype(np.float64) - float(hit.mean())
+    sums = np.bincount(inv, weights=r, minlength=j)
+    return float(math.sqrt(j / (j - 1) * float(np.sum(sums * sums))) / hit.size)
+
+
+def error_stats(error_rad: ArrayLike, sigma_rad: ArrayLike | None = None,
+                groups: ArrayLike | None = None) -> ErrorStats:
     """MAE, RMSE, P95 and max of |e|, and mean e (bias) of an error array in rad, reported in
     mrad; with ``sigma_rad`` (same shape, rad) the coverage of ±1σ and ±2σ and the mean
-    Gaussian NLL over the samples whose σ is finite and positive."""
+    Gaussian NLL over the samples whose σ is finite and positive; with ``groups`` (a block
+    label per sample) the coverages' block-wise standard errors
+    (:func:`clustered_share_se`)."""
     e = np.asarray(error_rad, dtype=np.float64)
     if e.size == 0:
         nan = float("nan")
@@ -97,6 +120,12 @@ def error_stats(error_rad: ArrayLike, sigma_rad: ArrayLike | None = None) -> Err
         sigma = {"coverage_1sigma": coverage(e[ok], s, 1.0),
                  "coverage_2sigma": coverage(e[ok], s, 2.0),
                  "nll": float(np.mean(gaussian_nll(e[ok], s))), "n_sigma": int(ok.sum())}
+        if groups is not None:
+            g = np.asarray(groups)[ok]
+            a_ok = np.abs(e[ok])
+            sigma.update(coverage_1sigma_se=clustered_share_se(a_ok <= s, g),
+                         coverage_2sigma_se=clustered_share_se(a_ok <= 2.0 * s, g),
+                         n_blocks=int(np.unique(g).size))
     return ErrorStats(
         mae_mrad=float(a.mean() * 1e3),
         rmse_mrad=float(np.sqrt(np.mean(e * e)) * 1e3),

@@ -124,10 +124,11 @@ def score(observer_name: str, split: DatasetSplit, estimates: Sequence[Estimate]
     sigmas: list[np.ndarray] = []
     ays: list[np.ndarray] = []
     segments: list[SegmentResult] = []
-    per_scenario: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {s: [] for s in SCENARIOS}
+    # (errors, σ, block labels unique over the recordings) per scenario
+    per_scenario: dict[str, list[tuple[np.ndarray, ...]]] = {s: [] for s in SCENARIOS}
     counts = {"n_part": 0, "n_scored": 0, "n_low_speed_excluded": 0, "n_guard": 0,
               "n_flagged_invalid": 0}
-    for rs, est in zip(split.recordings, estimates, strict=True):
+    for ri, (rs, est) in enumerate(zip(split.recordings, estimates, strict=True)):
         rec = rs.recording
         if len(est) != len(rec):
             raise SideslipError(f"{observer_name}: estimate of {rec.meta.name} has {len(est)} "
@@ -154,13 +155,13 @@ def score(observer_name: str, split: DatasetSplit, estimates: Sequence[Estimate]
         errors.append(e[m])
         sigmas.append(sig[m])
         ays.append(ay[m])
-        per_scenario["overall"].append((e[m], sig[m]))
+        per_scenario["overall"].append((e[m], sig[m], _block_labels(ri, rs.block[m])))
         blocks_in_part = np.unique(rs.block[m])
         for bid in blocks_in_part:
             sel = m & (rs.block == bid)
             max_ay = float(rs.block_max_ay_mps2[bid])
             scen = "dynamic" if max_ay > cfg.dynamic_ay_mps2 else "normal"
-            per_scenario[scen].append((e[sel], sig[sel]))
+            per_scenario[scen].append((e[sel], sig[sel], _block_labels(ri, rs.block[sel])))
             idx = np.flatnonzero(rs.block == bid)
             segments.append(SegmentResult(rec.meta.name, int(bid), float(rec.t_s[idx[0]]),
                                           float(rec.t_s[idx[-1]]), max_ay / G_MPS2, scen,
@@ -184,11 +185,18 @@ def score(observer_name: str, split: DatasetSplit, estimates: Sequence[Estimate]
                             reliability(e_all, s_all))
 
 
-def _joined(pairs: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
-    """The errors and σ of ``pairs`` (error, σ) concatenated (empty arrays for none)."""
-    if not pairs:
+def _joined(parts: Sequence[tuple[np.ndarray, ...]]) -> tuple[np.ndarray, ...]:
+    """The arrays of ``parts`` (tuples of equally long arrays: errors, σ, …) concatenated
+    position by position (two empty arrays for none)."""
+    if not parts:
         return np.empty(0), np.empty(0)
-    return np.concatenate([e for e, _ in pairs]), np.concatenate([s for _, s in pairs])
+    return tuple(np.concatenate(cols) for cols in zip(*parts, strict=True))
+
+
+def _block_labels(recording_index: int, block: np.ndarray) -> np.ndarray:
+    """Block ids made unique over the recordings of a split (recording index in the upper
+    32 bits)."""
+    return (np.int64(recording_index) << np.int64(32)) + block.astype(np.int64)
 
 
 def run_protocol(observer: Observer | Monitored, recordings: Sequence[Recording], *,

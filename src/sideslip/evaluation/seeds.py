@@ -30,7 +30,8 @@ from .protocol import EvaluationResult, SegmentResult
 BENCHMARK_SEEDS = 3
 #: The scores of a scenario, a bin, a segment or a surface in ``results.json``.
 SCORE_KEYS = ("mae_mrad", "rmse_mrad", "p95_mrad", "max_mrad", "bias_mrad", "n",
-              "coverage_1sigma", "coverage_2sigma", "nll", "n_sigma")
+              "coverage_1sigma", "coverage_2sigma", "nll", "n_sigma", "coverage_1sigma_se",
+              "coverage_2sigma_se", "n_blocks")
 
 
 def observer_seeds(name: str, n_seeds: int) -> tuple[int, ...] | None:

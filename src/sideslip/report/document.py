@@ -72,6 +72,14 @@ def _c(s: Mapping[str, Any], key: str, nd: int = 2) -> str:
     return escape(v if not lo_hi else f"{v} [{_f(lo_hi[0], nd)}–{_f(lo_hi[1], nd)}]")
 
 
+def _c_se(s: Mapping[str, Any], key: str) -> str:
+    """A coverage cell: :func:`_c` and, where the score has it, ``± SE`` from the
+    block-to-block spread (``<key>_se``)."""
+    se = s.get(f"{key}_se")
+    cell = _c(s, key)
+    return cell if se is None else f"{cell} ± {_f(se)}"
+
+
 def _coverage(s: Mapping[str, Any]) -> str:
     """``cov1σ / cov2σ`` of a score, each marked :data:`MISS` outside its band."""
     if s.get("coverage_1sigma") is None:
@@ -213,7 +221,10 @@ def _error_tables(js: dict[str, Any], names: Sequence[str], labels: Mapping[str,
     lines = ["## Tail errors and stated σ, whole test set", ""]
     lines += [escape("P95: 95th percentile of |e|. Coverage: share of the errors inside ±1σ "
                      "and ±2σ of the observer's stated σ (a calibrated Gaussian σ: 0.683 and "
-                     "0.954). NLL: mean Gaussian negative log-likelihood of e given σ, in "
+                     "0.954), ± its standard error from the block-to-block spread of the test "
+                     "blocks (errors within a block are correlated; with few blocks a coverage "
+                     "is known to a few points only). NLL: mean Gaussian negative "
+                     "log-likelihood of e given σ, in "
                      "nats, e and σ in rad (lower is better). — : the observer states no σ."),
               ""]
 
@@ -226,8 +237,9 @@ def _error_tables(js: dict[str, Any], names: Sequence[str], labels: Mapping[str,
                    [[escape(labels[n]), *(_c(obs[n]["overall"], k) for k in
                                           ("mae_mrad", "rmse_mrad", "p95_mrad")),
                      _c(obs[n]["overall"], "max_mrad", 1), str(obs[n]["overall"]["n"]),
-                     *(_c(obs[n]["overall"], k) for k in
-                       ("coverage_1sigma", "coverage_2sigma", "nll")), floor(n)]
+                     *(_c_se(obs[n]["overall"], k) for k in
+                       ("coverage_1sigma", "coverage_2sigma")),
+                     _c(obs[n]["overall"], "nll"), floor(n)]
                     for n in names])
     lines += [escape(f"Reference noise floor: σ ≈ {_f(nf.get('sigma_mrad'))} mrad, MAE floor ≈ "
                      f"{_f(nf.get('mae_floor_mrad'))} mrad ({nf.get('method')}); from "
