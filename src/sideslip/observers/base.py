@@ -78,6 +78,24 @@ class Estimate:
         return int(self.t_s.shape[0])
 
 
+class _Scored(NamedTuple):
+    """An (observer, recording) pair whose residuals σ is calibrated on, and the factor its
+    residuals are multiplied by (:meth:`Observer._out_of_fold_factor`)."""
+
+    observer: Observer
+    recording: Recording
+    factor: float = 1.0
+
+
+class _Residuals(NamedTuple):
+    """Residuals β̂ − β_ref (rad) and the σ model's state (ay, speed, own σ) at them."""
+
+    e: FloatArray
+    ay: FloatArray
+    v: FloatArray
+    own: FloatArray | None
+
+
 def _no_speed(sample: Mapping[str, float]) -> float:
     return math.nan
 
@@ -149,22 +167,23 @@ class Observer(ABC):
         if not calibrate:
             self._sigma_note = "not calibrated (fitted with calibrate=False)"
             return self
-        held: list[tuple[Observer, Recording]] = [(self, r) for r in validation or ()]
-        fitted: list[tuple[Observer, Recording]] = []
+        held: list[_Scored] = [_Scored(self, r) for r in validation or ()]
+        fitted: list[_Scored] = []
         what = "validation recordings"
         if not self.learns_from_data:
-            held += [(self, r) for r in train]
+            held += [_Scored(self, r) for r in train]
             what = "validation and training recordings (nothing is fitted on them)"
         else:
             if self.sigma_calibration_uses_train:
-                fitted = [(self, r) for r in train]
+                fitted = [_Scored(self, r) for r in train]
                 what = "validation and training recordings"
             if _n_reference(validation or ()) < MIN_HELD_OUT_SAMPLES:
                 oof = self._out_of_fold(train, validation)
                 if oof:
-                    held += oof
+                    factor = self._out_of_fold_factor(oof, validation or ())
+                    held += [s._replace(factor=factor) for s in oof]
                     what += (f", out-of-fold residuals of the training recordings "
-                             f"({SIGMA_FOLDS} folds) for the scale")
+                             f"({SIGMA_FOLDS} folds, ×{factor:.3f}) for the scale")
         self._calibrate_sigma(held, fitted, what)
         return self
 
@@ -173,53 +192,77 @@ class Observer(ABC):
         """Learn from ``train``. Default: nothing to learn."""
 
     def _out_of_fold(self, train: Sequence[Recording],
-                     validation: Sequence[Recording] | None) -> list[tuple[Observer, Recording]]:
+                     validation: Sequence[Recording] | None) -> list[_Scored]:
         """(copy fitted without the piece, piece) for every training piece with a reference
         (:meth:`fit`); none with fewer pieces than folds."""
         pieces = [r for r in train if "beta_ref_rad" in r and len(r) >= 2]
         if len(pieces) < SIGMA_FOLDS:
             return []
         folds = [pieces[k::SIGMA_FOLDS] for k in range(SIGMA_FOLDS)]
-        out: list[tuple[Observer, Recording]] = []
+        out: list[_Scored] = []
         for k, fold in enumerate(folds):
             copy = type(self)(self.vehicle, **self.get_config())
             copy._fit([p for j, f in enumerate(folds) if j != k for p in f], validation)
             copy._fitted = True
-            out += [(copy, r) for r in fold]
+            out += [_Scored(copy, r) for r in fold]
         return out
 
-    def _calibrate_sigma(self, held_out: Sequence[tuple[Observer, Recording]],
-                         fitted: Sequence[tuple[Observer, Recording]], what: str) -> None:
-        """Fit :attr:`sigma_model` to the residuals over the usable-reference samples of the
-        (observer, recording) pairs ``held_out`` and ``fitted`` (the scale on ``held_out``
-        only; see :func:`~.uncertainty.calibrate_sigma`), estimated as the monitored observer
-        estimates them (samples with a non-finite input skipped)."""
-        errs: list[FloatArray] = []
-        ays: list[FloatArray] = []
-        speeds: list[FloatArray] = []
-        owns: list[FloatArray | None] = []
+    def _out_of_fold_factor(self, oof: Sequence[_Scored],
+                            validation: Sequence[Recording]) -> float:
+        """What the out-of-fold residuals are multiplied by: each copy learned from
+        (F − 1)/F of the training pieces, so it errs more than this observer; the factor is
+        their RMS ratio on the validation recordings, which none of them learned from,
+        √(Σ e²_this / Σ e²_copies) (the block's own difficulty cancels in the ratio), held
+        in [0.5, 1.5]; 1 without validation residuals."""
+        mine = [x.e for r in validation if (x := self._residuals(self, r)) is not None]
+        copies = {id(s.observer): s.observer for s in oof}
+        theirs = [x.e for c in copies.values() for r in validation
+                  if (x := self._residuals(c, r)) is not None]
+        if not mine or not theirs:
+            return 1.0
+        e_m, e_c = np.concatenate(mine), np.concatenate(theirs)
+        if e_m.size < 2 or not np.any(e_c):
+            return 1.0
+        ratio = math.sqrt(float(np.mean(e_m**2)) / float(np.mean(e_c**2)))
+        return min(max(ratio, 0.5), 1.5)
+
+    def _residuals(self, obs: Observer, rec: Recording) -> _Residuals | None:
+        """β̂ − β_ref of ``obs`` on the usable-reference samples of ``rec``, estimated as the
+        monitored observer estimates them (samples with a non-finite input skipped), with the
+        σ model's state there; None without a reference or samples."""
+        if "beta_ref_rad" not in rec or len(rec) < 2:
+            return None
+        sub, flags = obs._monitored_view(rec)
+        if len(sub) < 2:
+            return None
+        raw = obs._estimate(sub, flags)
+        m = usable_reference(sub, vehicle=self.vehicle) & np.isfinite(raw.beta_rad)
+        ay, v = self._sigma_state(sub)
+        return _Residuals((raw.beta_rad - sub["beta_ref_rad"])[m], ay[m], v[m],
+                          None if raw.sigma_rad is None else raw.sigma_rad[m])
+
+    def _calibrate_sigma(self, held_out: Sequence[_Scored], fitted: Sequence[_Scored],
+                         what: str) -> None:
+        """Fit :attr:`sigma_model` to the residuals (:meth:`_residuals`, each times its
+        pair's factor) of the (observer, recording) pairs ``held_out`` and ``fitted`` (the
+        scale on ``held_out`` only; see :func:`~.uncertainty.calibrate_sigma`)."""
+        parts: list[_Residuals] = []
         held: list[NDArray[np.bool_]] = []
-        for i, (obs, rec) in enumerate([*held_out, *fitted]):
-            if "beta_ref_rad" not in rec or len(rec) < 2:
+        for i, sc in enumerate([*held_out, *fitted]):
+            x = self._residuals(sc.observer, sc.recording)
+            if x is None:
                 continue
-            sub, flags = obs._monitored_view(rec)
-            if len(sub) < 2:
-                continue
-            raw = obs._estimate(sub, flags)
-            m = usable_reference(sub, vehicle=self.vehicle) & np.isfinite(raw.beta_rad)
-            ay, v = self._sigma_state(sub)
-            errs.append((raw.beta_rad - sub["beta_ref_rad"])[m])
-            ays.append(ay[m])
-            speeds.append(v[m])
-            owns.append(None if raw.sigma_rad is None else raw.sigma_rad[m])
-            held.append(np.full(int(m.sum()), i < len(held_out)))
-        if not errs:
+            parts.append(x._replace(e=sc.factor * x.e))
+            held.append(np.full(x.e.size, i < len(held_out)))
+        if not parts:
             self._sigma_note = f"not calibrated: no {what} with a reference"
             return
-        own_parts = [o for o in owns if o is not None]
-        own = np.concatenate(own_parts) if len(own_parts) == len(owns) else None
-        model = calibrate_sigma(np.concatenate(errs), np.concatenate(ays),
-                                np.concatenate(speeds), own, what, np.concatenate(held))
+        own_parts = [x.own for x in parts if x.own is not None]
+        own = np.concatenate(own_parts) if len(own_parts) == len(parts) else None
+        model = calibrate_sigma(np.concatenate([x.e for x in parts]),
+                                np.concatenate([x.ay for x in parts]),
+                                np.concatenate([x.v for x in parts]), own, what,
+                                np.concatenate(held))
         if model is None:
             self._sigma_note = f"not calibrated: too few usable samples in the {what}"
             return
