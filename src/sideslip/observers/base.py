@@ -180,7 +180,8 @@ class Observer(ABC):
             if _n_reference(validation or ()) < MIN_HELD_OUT_SAMPLES:
                 oof = self._out_of_fold(train, validation)
                 if oof:
-                    factor = self._out_of_fold_factor(oof, validation or ())
+                    factor = (1.0 if self.sigma_calibration_uses_train
+                              else self._out_of_fold_factor(oof, validation or ()))
                     held += [s._replace(factor=factor) for s in oof]
                     what += (f", out-of-fold residuals of the training recordings "
                              f"({SIGMA_FOLDS} folds, ×{factor:.3f}) for the scale")
@@ -209,11 +210,14 @@ class Observer(ABC):
 
     def _out_of_fold_factor(self, oof: Sequence[_Scored],
                             validation: Sequence[Recording]) -> float:
-        """What the out-of-fold residuals are multiplied by: each copy learned from
-        (F − 1)/F of the training pieces, so it errs more than this observer; the factor is
-        their RMS ratio on the validation recordings, which none of them learned from,
-        √(Σ e²_this / Σ e²_copies) (the block's own difficulty cancels in the ratio), held
-        in [0.5, 1.5]; 1 without validation residuals."""
+        """What a learned observer's out-of-fold residuals are multiplied by: each copy
+        learned from (F − 1)/F of the training pieces, so it errs more than this observer; the
+        factor is their RMS ratio on the validation recordings, which none of them learned
+        from, √(Σ e²_this / Σ e²_copies) (the block's own difficulty cancels in the ratio),
+        held in [0.5, 1.5];
+        1 without validation residuals. (An observer that fits a handful of parameters loses
+        little with fewer pieces; there one copy's divergence on the validation block would
+        only add noise, so its factor is 1: :meth:`fit`.)"""
         mine = [x.e for r in validation if (x := self._residuals(self, r)) is not None]
         copies = {id(s.observer): s.observer for s in oof}
         theirs = [x.e for c in copies.values() for r in validation
