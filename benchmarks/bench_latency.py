@@ -1,10 +1,11 @@
 """Streaming latency per step and batch throughput of every registered observer, on one core.
 
 Targets: hybrid MLP streaming ≤ 20 µs per step via onnxruntime, batch ≥ 1 M samples/s; EKF
-step ≤ 10 µs. Prints medians of several repeats and the ratio against each target measured in
-the same run.
+step ≤ 10 µs; hybrid TCN step ≤ 50 µs (the observer and its ONNX file). Prints medians of
+several repeats and the ratio against each target measured in the same run.
 
     python benchmarks/bench_latency.py [--repeats 5] [--steps 2000] [--batch-n 200000]
+                                       [--observers hybrid-tcn,...]
 
 Every figure is given twice: wall-clock time and the CPU time of the benchmarking thread
 (``time.thread_time``; onnxruntime runs with one intra-op thread, i.e. in the calling thread,
@@ -33,7 +34,10 @@ with validation recordings, so they have a σ model); "β only" graphs were expo
 ``validity=False, sigma=False``, "no σ" ones with ``sigma=False``; "opset 20" reduces the
 validity flags with a bool ReduceMin; "input monitor" runs the file inside ``Monitored``
 (``OnnxStepper(monitor=True)``), so that ``valid`` equals the observer's. The default export
-is float32, opset 17, with validity and σ.
+is float32, opset 17, with validity and σ; the hybrid TCN's is float64 (its rows: "float64
++valid", the default file, and "float32 +valid"); its file steps the EKF-DBM and the network
+in one graph, batch runs step it sample by sample (over the first :data:`STEPPED_BATCH_N`
+samples, as the GRU cell).
 """
 
 from __future__ import annotations
@@ -71,8 +75,12 @@ from sideslip.signals import Recording  # noqa: E402
 torch.set_num_threads(1)
 _MLP_ORT = ("hybrid-mlp (onnxruntime, +valid)", "hybrid-mlp (onnxruntime, +valid, no σ)",
             "hybrid-mlp (onnxruntime, +valid, opset 20)", "hybrid-mlp (onnxruntime, β only)")
-TARGET_STEP_US = {**dict.fromkeys(_MLP_ORT, 20.0), "ekf-dbm": 10.0}
+_TCN_ORT = "hybrid-tcn (onnxruntime, float64 +valid)"
+TARGET_STEP_US = {**dict.fromkeys(_MLP_ORT, 20.0), "ekf-dbm": 10.0, "hybrid-tcn": 50.0,
+                  _TCN_ORT: 50.0}
 TARGET_BATCH = dict.fromkeys(_MLP_ORT, 1e6)
+#: Samples of the batch runs of the files that step sample by sample (GRU cell, TCN).
+STEPPED_BATCH_N = 20_000
 #: The single-sample figure of a similar plain MLP via onnxruntime that the step target was
 #: set against, µs.
 REFERENCE_MLP_US = 13.6
@@ -186,10 +194,14 @@ def _onnx_rows(obs: LearnedObserver, stem: Path, samples: list[dict[str, float]]
     except ImportError as e:
         notes.append(f"{name} (onnxruntime): skipped ({e})")
         return []
+    kind = obs.export_description().kind
     variants: list[tuple[str, dict[str, Any]]] = [
         ("+valid", {}), ("+valid, no σ", {"sigma": False}),
         ("β only", {"validity": False, "sigma": False})]
-    if obs.export_description().kind == "mlp":
+    if kind == "tcn":
+        variants = [("float64 +valid", {}), ("float32 +valid", {"dtype": "float32"}),
+                    ("float64 β only", {"validity": False, "sigma": False})]
+    elif kind == "mlp":
         variants += [("+valid, opset 20", {"opset": 20}),
                      ("float64 +valid", {"dtype": "float64"})]
     else:
@@ -201,8 +213,9 @@ def _onnx_rows(obs: LearnedObserver, stem: Path, samples: list[dict[str, float]]
         p = export_onnx(obs, stem.with_name(f"{stem.name}-{i}.onnx"), **opts)
         runner = OnnxStepper(p, monitor=monitor)
         us = _per_step(runner.step, runner.reset, samples, repeats)
-        # the GRU cell steps through every sample: time it over a shorter log
-        brec = rec.slice(0, 20_000) if runner.is_gru and not runner.is_sequence else rec
+        # the GRU cell and the TCN step through every sample: time them over a shorter log
+        stepped = (runner.is_gru and not runner.is_sequence) or runner.is_tcn
+        brec = rec.slice(0, STEPPED_BATCH_N) if stepped else rec
         thr = _throughput(functools.partial(runner.run_batch, brec), len(brec), repeats)
         rows.append((f"{name} (onnxruntime, {label})", *us, *thr))
     return rows
@@ -213,7 +226,10 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--batch-n", type=int, default=200_000)
+    ap.add_argument("--observers", default="",
+                    help="comma-separated names (default: every registered observer)")
     a = ap.parse_args()
+    names = [n for n in a.observers.split(",") if n] or list(observer_names())
     train = [turning_recording(n=3000, seed=i, v_mps=8 + 3 * i) for i in range(4)]
     rec = _long(a.batch_n)
     samples = list(rec.slice(0, a.steps).samples())
@@ -222,7 +238,7 @@ def main() -> None:
     tmp = tempfile.TemporaryDirectory()
     d = Path(tmp.name)
     rows += _reference_rows(a.repeats, d)
-    for name in observer_names():
+    for name in names:
         traits = observer_traits(name)
         kw = {"preset": "quick", "progress": False} if traits.learned else {}
         try:

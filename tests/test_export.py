@@ -31,7 +31,9 @@ onnx = pytest.importorskip("onnx", reason="ONNX export needs the 'export' extra"
 ort = pytest.importorskip("onnxruntime", reason="ONNX export needs the 'export' extra")
 
 VEHICLE = "stadtpilot-a6"
-LEARNED = observer_names(exportable=True)
+#: The observers whose graph these tests share; the hybrid TCN's streaming graph (its filter
+#: and input histories as state tensors) is tested in test_export_tcn.py.
+LEARNED = tuple(n for n in observer_names(exportable=True) if n != "hybrid-tcn")
 TOL_RAD = 1e-6  # max |Δβ| over a recorded drive
 #: Relative tolerance of σ against the observer's, per graph dtype.
 SIGMA_RTOL = {"float32": 1e-5, "float64": 1e-9}

@@ -26,8 +26,8 @@ def test_names_in_the_order_of_the_paper_tables():
     assert observer_names(learned=True) == ("hybrid-gru", "hybrid-mlp", "hybrid-mlp-stage1",
                                             "hybrid-tcn")
     assert observer_names(learned=False) == ("kinematic", "ekf-dbm")
-    # the TCN has no ONNX graph yet
-    assert observer_names(exportable=True) == ("hybrid-gru", "hybrid-mlp", "hybrid-mlp-stage1")
+    assert observer_names(exportable=True) == ("hybrid-gru", "hybrid-mlp", "hybrid-mlp-stage1",
+                                               "hybrid-tcn")
 
 
 @pytest.mark.parametrize("name", observer_names())

@@ -242,14 +242,35 @@ def evaluate(path: str, observer_name: str | None, model: str | None, vehicle: s
 @click.option("--block-s", type=float, default=30.0, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True, help="Split seed.")
 @click.option("--inputs", "inputs", help=_INPUTS_HELP)
+@click.option("--train-seed", type=int, default=None,
+              help="Training seed of a learned observer (default: its preset's, 0).")
+@click.option("--labelled-every", type=click.IntRange(min=1), default=None,
+              help="Train on the training blocks of every N-th recording only (the N-th, "
+                   "2N-th, …: a 1/N share of the labelled runs); the test split is unchanged.")
+@click.option("--pretrain", default=None, metavar="sim|MODEL",
+              help="sim: pre-train on the simulated twin of the car (its vehicle's parameters, "
+                   "the channels of this log), then fine-tune on the train split; or a model "
+                   "pre-trained so (the *.pretrained.sideslip a run wrote) to fine-tune from. "
+                   "hybrid-tcn only.")
+@click.option("--finetune/--no-finetune", default=True, show_default=True,
+              help="With --pretrain sim: fine-tune on the log's labelled train split, or keep "
+                   "the model trained on the twin alone (no reference sample of the car used; "
+                   "automatic where the log has no beta_ref_rad).")
+@click.option("--twin-preset", type=_DATA_PRESETS, default="paper", show_default=True,
+              help="Size of the simulated twin for --pretrain sim (paper: 1.03 M samples).")
 def train(path: str, observer_name: str, out_path: str, vehicle: str | None,
           mapping: str | None, preset: str, split_by: str, block_s: float, seed: int,
-          inputs: str | None) -> None:
+          inputs: str | None, train_seed: int | None, labelled_every: int | None,
+          pretrain: str | None, finetune: bool, twin_preset: str) -> None:
     """Fit an observer on the train split of PATH and write a model artifact."""
     done = commands.train(path, observer_name=observer_name, out_path=out_path,
                           vehicle=vehicle, mapping=mapping, preset=preset, split_by=split_by,
-                          block_s=block_s, seed=seed, inputs=_names(inputs), log=_to_stderr)
-    click.echo(f"trained in {done.fit_s:.1f} s; wrote {done.path}")
+                          block_s=block_s, seed=seed, inputs=_names(inputs),
+                          train_seed=train_seed, labelled_every=labelled_every,
+                          pretrain=pretrain, finetune=finetune, twin_preset=twin_preset,
+                          log=_to_stderr)
+    click.echo(f"trained in {done.fit_s:.1f} s; wrote {done.path}"
+               + "".join(f" and {p}" for p in done.also_wrote))
     if done.inputs:
         click.echo("inputs: " + ", ".join(done.inputs))
     if done.description:
@@ -332,9 +353,10 @@ def tune(path: str, observer_name: str, grid_spec: str | None, vehicle: str | No
 @click.option("--model", required=True, type=click.Path(exists=True), help="A trained artifact.")
 @click.option("--format", "fmt", type=click.Choice(["onnx"]), default="onnx", show_default=True)
 @click.option("--out", "out_path", required=True, type=click.Path(), help="Output .onnx file.")
-@click.option("--dtype", type=click.Choice(["float32", "float64"]), default="float32",
-              show_default=True, help="Arithmetic of the graph (float64 reproduces the observer "
-              "to ~1e-16 rad, float32 to ~1e-8 rad and is faster; see bench_latency.py).")
+@click.option("--dtype", type=click.Choice(["float32", "float64"]), default=None,
+              help="Arithmetic of the graph (float64 reproduces the observer to ~1e-16 rad, "
+              "float32 to ~1e-8 rad and is faster; see bench_latency.py). Default: float32, "
+              "float64 for the hybrid TCN (its filter's σ needs it).")
 @click.option("--validity/--no-validity", default=True, show_default=True,
               help="Also output the observer's envelope validity flag (a little slower).")
 @click.option("--sigma/--no-sigma", default=True, show_default=True,
@@ -342,14 +364,15 @@ def tune(path: str, observer_name: str, grid_spec: str | None, vehicle: str | No
 @click.option("--sequence", is_flag=True,
               help="GRU only: a sequence graph (rows are time steps) for fast batch runs.")
 @click.option("--opset", type=click.IntRange(17, 21), default=17, show_default=True)
-def export(model: str, fmt: str, out_path: str, dtype: str, validity: bool, sigma: bool,
+def export(model: str, fmt: str, out_path: str, dtype: str | None, validity: bool, sigma: bool,
            sequence: bool, opset: int) -> None:
     """Export a trained learned observer: raw SI measurements in, β̂ (with validity and σ)
     out, with β_kin and the standardisation inside the graph; names, units and statistics in
     its metadata."""
     p = commands.export(model, out_path, dtype=dtype, validity=validity,
                         sigma="auto" if sigma else False, sequence=sequence, opset=opset)
-    click.echo(f"wrote {p} ({fmt}, {dtype}, opset {opset}); raw SI measurements in, beta_rad"
+    click.echo(f"wrote {p} ({fmt}, {dtype or 'default dtype'}, opset {opset}); raw SI "
+               "measurements in, beta_rad"
                f"{' and valid' if validity else ''}{' and sigma_rad' if sigma else ''} out "
                "(see its metadata)")
 

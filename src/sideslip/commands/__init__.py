@@ -7,9 +7,9 @@ function that needs them.
 """
 
 from .benchmarking import BenchmarkRun, benchmark
-from .common import Log, protocol_config, read_logs, vehicle_for
+from .common import Log, Trained, protocol_config, read_logs, vehicle_for
 from .data import Identified, Simulated, data_summary, identify, plot_dataset, simulate
-from .scoring import Estimated, Trained, estimate, evaluate, export, train, tune
+from .scoring import Estimated, estimate, evaluate, export, train, tune
 
 __all__ = [
     "BenchmarkRun", "Estimated", "Identified", "Log", "Simulated", "Trained", "benchmark",

@@ -5,12 +5,13 @@ from __future__ import annotations
 import json
 import warnings
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
 from ..errors import ConfigError, VehicleError
 from ..evaluation.protocol import ProtocolConfig
-from ..evaluation.split import SplitConfig
+from ..evaluation.split import DatasetSplit, SplitConfig
 from ..observers import Observer, check_compatible, load_observer, observer_traits
 from ..signals.calibration import apply_steer_offset
 from ..signals.derived import MIN_SPEED_MPS
@@ -103,3 +104,33 @@ def collecting_warnings(build: Callable[[], list[Recording]],
     for w in caught:
         log(f"{prefix}note: {w.message}")
     return recs
+
+
+@dataclass(frozen=True)
+class Trained:
+    """What ``sideslip train`` did."""
+
+    path: Path
+    fit_s: float
+    description: dict[str, Any]
+    #: The channels the observer reads.
+    inputs: tuple[str, ...] = ()
+    #: Further artifacts written (the pre-trained model of a fine-tuned one).
+    also_wrote: tuple[Path, ...] = ()
+
+
+def labelled_pieces(split: DatasetSplit, every: int | None
+                    ) -> tuple[list[Recording], list[Recording], dict[str, int]]:
+    """The training and validation pieces of ``split`` and their sample counts; with
+    ``every`` = N, only those of every N-th recording (the N-th, 2N-th, … in the order
+    read: a fraction 1/N of the labelled runs, fixed before training). The test part is
+    the split's, whatever ``every``."""
+    if every is None:
+        return split.train, split.validation, split.counts()
+    if every < 1 or every > len(split.recordings):
+        raise ConfigError(f"every {every}-th run: the data have {len(split.recordings)} "
+                          "recording(s); choose 1 to that many")
+    chosen = DatasetSplit(split.config, split.recordings[every - 1::every])
+    counts = {**split.counts(), **{k: chosen.counts()[k] for k in ("train", "validation")},
+              "labelled_runs": len(chosen.recordings), "runs": len(split.recordings)}
+    return chosen.train, chosen.validation, counts

@@ -6,7 +6,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 
@@ -15,11 +15,13 @@ from ..evaluation.protocol import EvaluationResult, ProtocolConfig
 from ..evaluation.seeds import SeededEvaluation, observer_seeds, seeded_config
 from ..evaluation.selection import TuneResult
 from ..evaluation.split import SplitConfig
-from ..observers import Monitored, load_observer, make_observer, observer_config
+from ..observers import Monitored, load_observer, make_observer
 from ..signals.derived import MIN_SPEED_MPS
 from .common import (
     Log,
+    Trained,
     check_inputs,
+    labelled_pieces,
     load_trained,
     protocol_config,
     quiet,
@@ -105,37 +107,45 @@ def evaluate(path: str | Path, *, observer_name: str | None = None, model: str |
 
 
 # ---------------------------------------------------------------------------------- train
-@dataclass(frozen=True)
-class Trained:
-    """What ``sideslip train`` did."""
-
-    path: Path
-    fit_s: float
-    description: dict[str, Any]
-    #: The channels the observer reads.
-    inputs: tuple[str, ...] = ()
-
-
 def train(path: str | Path, *, observer_name: str, out_path: str | Path,
           vehicle: str | None = None, mapping: str | None = None, preset: str = "paper",
           split_by: str = "blocks", block_s: float = 30.0, seed: int = 0,
-          inputs: Sequence[str] | None = None, log: Log = quiet) -> Trained:
+          inputs: Sequence[str] | None = None, train_seed: int | None = None,
+          labelled_every: int | None = None, pretrain: str | None = None,
+          finetune: bool = True, twin_preset: str = "paper",
+          cache_dir: str | Path | None = None, log: Log = quiet) -> Trained:
     """Fit an observer on the train split of ``path`` and write a model artifact (with the
     data, split and counts it was trained with). ``inputs``: the input channels of a learned
-    observer (None: its default)."""
+    observer (None: its default); ``train_seed``: its training seed (None: its preset's);
+    ``labelled_every`` = N: train on every N-th recording's training pieces only
+    (:func:`~.common.labelled_pieces`). ``pretrain`` (``"sim"`` or a pre-trained artifact):
+    pre-train on the simulated twin of the car first (:mod:`.pretrain`), then, with
+    ``finetune`` and a reference in the log, fine-tune on the training split."""
     from ..evaluation.split import split_recordings
 
     check_inputs(observer_name, inputs)
+    if pretrain is None and not finetune:
+        raise ConfigError("--no-finetune keeps a model pre-trained on the simulated twin: "
+                          "use it with --pretrain sim")
     recs = read_logs(path, mapping, vehicle)
     cfg = protocol_config(split_by, block_s, seed)
-    sp = split_recordings(recs, cfg.split)
-    obs = make_observer(observer_name, vehicle_for(recs, vehicle),
-                        **observer_config(observer_name, preset, inputs))
-    counts = sp.counts()
+    veh = vehicle_for(recs, vehicle)
+    config = seeded_config(observer_name, preset, inputs, train_seed)
+    if pretrain is not None:
+        from .pretrain import train_from_twin
+
+        return train_from_twin(recs, str(path), observer_name=observer_name, vehicle=veh,
+                               config=config, split=cfg.split, out_path=Path(out_path),
+                               pretrain=pretrain, finetune=finetune,
+                               labelled_every=labelled_every, twin_preset=twin_preset,
+                               cache_dir=cache_dir, log=log)
+    train_part, validation, counts = labelled_pieces(split_recordings(recs, cfg.split),
+                                                     labelled_every)
+    obs = make_observer(observer_name, veh, **config)
     log(f"training {observer_name} on {counts['train']} samples "
         f"({counts['validation']} validation, {counts['test']} test held out)")
     t0 = time.perf_counter()
-    obs.fit(sp.train, sp.validation)
+    obs.fit(train_part, validation)
     fit_s = time.perf_counter() - t0
     training = {"data": str(path), "split": cfg.split.to_dict(), "counts": counts,
                 "fit_s": fit_s, "preset": preset}
@@ -205,12 +215,13 @@ def tune(path: str | Path, *, observer_name: str = "hybrid-mlp", grid_spec: str 
 
 
 # ---------------------------------------------------------------------------------- export
-def export(model: str | Path, out_path: str | Path, *, dtype: str = "float32",
+def export(model: str | Path, out_path: str | Path, *, dtype: str | None = None,
            validity: bool = True, sigma: bool | Literal["auto"] = "auto",
            sequence: bool = False,
            opset: int = 17) -> Path:
     """Export a trained learned observer as an ONNX graph (raw SI measurements in);
-    ``sigma``: also its calibrated σ ("auto": where the model has one)."""
+    ``sigma``: also its calibrated σ ("auto": where the model has one); ``dtype`` None: the
+    exporter's default for the observer (:func:`~sideslip.export.export_onnx`)."""
     from ..export import export_onnx
 
     return export_onnx(load_observer(model), Path(out_path), dtype=dtype, validity=validity,

@@ -1,10 +1,12 @@
 """Export of trained observers for deployment: ONNX graphs fed with raw SI measurements.
 
 :func:`export_onnx` (:mod:`.onnx`) writes the hybrid MLP (with input standardisation, β_kin
-and the target de-standardisation inside the graph) or the hybrid GRU (as a single-step cell
-with its hidden state as explicit input/output, or a sequence graph), each with its validity
-flags and its calibrated σ of β̂ (``sigma_rad``); the graphs are built by
-:mod:`.graph`, :mod:`.mlp_graph` and :mod:`.gru_graph`, the metadata format lives in
+and the target de-standardisation inside the graph), the hybrid GRU (as a single-step cell
+with its hidden state as explicit input/output, or a sequence graph) or the hybrid TCN (a
+streaming step: its EKF-DBM and the network's input histories as explicit states, the input
+monitor's bits an input), each with its validity flags and its calibrated σ of β̂
+(``sigma_rad``); the graphs are built by :mod:`.graph`, :mod:`.mlp_graph`,
+:mod:`.gru_graph`, :mod:`.tcn_graph` and :mod:`.ekf_graph`, the metadata format lives in
 :mod:`.metadata`. :class:`OnnxStepper` (:mod:`.runtime`) runs such a file with onnxruntime.
 Needs the ``export`` extra (onnx, onnxruntime). The names are imported on first use (PEP 562):
 the runtime must not pull in the exporter's dependencies (torch, numba).

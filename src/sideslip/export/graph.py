@@ -1,11 +1,12 @@
-"""ONNX graph building blocks shared by the MLP and GRU graphs, and the validity rule.
+"""ONNX graph building blocks shared by the MLP, GRU and TCN graphs, and the validity rule.
 
-:class:`GraphBuilder` makes typed initializers and auto-named nodes. The helpers below write
-the pieces both graphs need: β_kin (paper eq. 1), a dense chain layer by layer, the input
-standardisation, the target de-standardisation folded into the output layer, the envelope
-test, and the calibrated σ of β̂ (:func:`sigma`, the one ONNX statement of the observers' σ
-model). :func:`envelope` is the one statement of the learned observers' validity rule in the
-exporter (both graphs realise it, each in its own form).
+:class:`GraphBuilder` makes typed initializers and auto-named nodes (and shape helpers:
+reshape, slice, pad). The helpers below write the pieces the graphs need: β_kin (paper eq. 1)
+and β̇_kin, a dense chain layer by layer, the input standardisation, the target
+de-standardisation folded into the output layer, the envelope test, and the calibrated σ of
+β̂ (:func:`sigma`, the one ONNX statement of the observers' σ model, with or without the
+observer's own σ). :func:`envelope` is the one statement of the learned observers' validity
+rule in the exporter (every graph realises it, each in its own form).
 """
 
 from __future__ import annotations
@@ -77,6 +78,29 @@ class GraphBuilder:
         self.nodes.append(helper.make_node(op_type, list(inputs), outs, name=f"n_{base}",
                                            **attrs))
         return outs
+
+    def shared(self, name: str, value: Any, dtype: Any = None) -> str:
+        """The initializer ``name``, made with ``value`` on first use (a constant that several
+        nodes read)."""
+        return name if name in self._names else self.const(name, value, dtype)
+
+    def reshape(self, x: str, shape: list[int]) -> str:
+        """``x`` reshaped to ``shape`` (−1: inferred, 0: kept)."""
+        key = "shape." + ".".join(str(d) for d in shape)
+        return self.op("Reshape", x, self.shared(key, shape, np.int64))
+
+    def slice(self, x: str, start: int, end: int, axis: int) -> str:
+        """``x[start:end]`` along ``axis``."""
+        key = f"slice.{start}.{end}.{axis}"
+        return self.op("Slice", x, self.shared(key + ".start", [start], np.int64),
+                       self.shared(key + ".end", [end], np.int64),
+                       self.shared(key + ".axis", [axis], np.int64))
+
+    def pad(self, x: str, pads: list[int], value: float = 0.0, name: str | None = None) -> str:
+        """``x`` padded with ``value`` (``pads``: the begins, then the ends, of every axis)."""
+        key = "pad." + ".".join(str(d) for d in pads)
+        return self.op("Pad", x, self.shared(key, pads, np.int64),
+                       self.shared(f"pad_value.{value!r}", value), name=name)
 
     def column(self, x: str, index: int) -> str:
         """Column ``index`` of a (N, C) tensor as (N, 1)."""
@@ -168,6 +192,31 @@ def speed(g: GraphBuilder, desc: LearnedExport) -> str:
     return g.op("MatMul", MEASUREMENTS, g.const("speed.weights", w), name="speed_mps")
 
 
+def kinematic_rate(g: GraphBuilder, desc: LearnedExport, v: str) -> tuple[str, str]:
+    """(β̇_kin, β_kin) (N, 1), rad/s and rad: β̇_kin with β = β_kin(δ) (:func:`beta_kin`) and
+    the speed ``v`` floored at the rate's minimum speed (``desc.rate``); without ``ax_mps2``
+    among the channels the a_x term is left out
+    (:func:`~sideslip.observers.learned.features.kinematic_sideslip_rate`)."""
+    needed = ("ay_mps2", "yaw_rate_radps", "steer_angle_rad")
+    lacking = [c for c in needed if c not in desc.channels]
+    if lacking:
+        raise ConfigError(f"{desc.observer}: β̇_kin needs {', '.join(lacking)} among the "
+                          f"channels {', '.join(desc.channels)}")
+    with_ax = "ax_mps2" in desc.channels
+    col = {c: g.column(MEASUREMENTS, desc.channels.index(c))
+           for c in (*(("ax_mps2",) if with_ax else ()), *needed)}
+    bk = beta_kin(g, col["steer_angle_rad"], desc)
+    v_rate = g.op("Max", g.op("Abs", v),
+                  g.const("rate.min_speed_mps", float(desc.rate["min_speed_mps"])))
+    small = desc.rate["small_angle"]
+    lateral = col["ay_mps2"] if small else g.op("Mul", col["ay_mps2"], g.op("Cos", bk))
+    if with_ax:
+        lateral = g.op("Sub", lateral, g.op("Mul", col["ax_mps2"],
+                                            bk if small else g.op("Sin", bk)))
+    return g.op("Sub", g.op("Div", lateral, v_rate), col["yaw_rate_radps"],
+                name="beta_dot_kin_radps"), bk
+
+
 def standardise(g: GraphBuilder, f: str, desc: LearnedExport) -> str:
     """(f − mean) / std with the training-split input statistics (Sub, Div: as the observer)."""
     st = desc.inputs
@@ -199,12 +248,18 @@ def envelope(desc: LearnedExport) -> Envelope:
 def inside(g: GraphBuilder, chk: str, lo: FloatArray, hi: FloatArray,
            name: str = "inside") -> str:
     """(N, 1) bool: lo ≤ chk ≤ hi in every column of ``chk``. Comparisons with NaN are false,
-    so a NaN input is outside; ±inf inputs are outside finite bounds. The all-columns
-    reduction is a bool ReduceMin from opset 20 on, before that via int32."""
-    from onnx import TensorProto
-
+    so a NaN input is outside; ±inf inputs are outside finite bounds (:func:`all_columns`
+    reduces the columns)."""
     ok = g.op("And", g.op("GreaterOrEqual", chk, g.const("envelope.lo", lo[None, :])),
               g.op("LessOrEqual", chk, g.const("envelope.hi", hi[None, :])))
+    return all_columns(g, ok, name)
+
+
+def all_columns(g: GraphBuilder, ok: str, name: str | None = None) -> str:
+    """(N, 1) bool: every column of the (N, C) bool ``ok`` true. A bool ReduceMin from opset
+    20 on, before that via int32."""
+    from onnx import TensorProto
+
     if g.opset >= 20:
         return g.reduce("ReduceMin", ok, 1, name=name)
     return g.op("Cast", g.reduce("ReduceMin", g.op("Cast", ok, to=TensorProto.INT32), 1),
@@ -215,7 +270,7 @@ def inside(g: GraphBuilder, chk: str, lo: FloatArray, hi: FloatArray,
 _EXP_ZERO = -1000.0
 
 
-def sigma(g: GraphBuilder, desc: LearnedExport) -> str:
+def sigma(g: GraphBuilder, desc: LearnedExport, own: str | None = None) -> str:
     """The calibrated σ of β̂ (N, 1), rad, output :data:`~.metadata.SIGMA`: the observer's σ
     model ``desc.sigma`` (:mod:`sideslip.observers.uncertainty`)::
 
@@ -237,12 +292,18 @@ def sigma(g: GraphBuilder, desc: LearnedExport) -> str:
     B is zero but for b₁, b₂ in its third column; exp(−1000) is 0, so the first two columns
     of y are 0. The zero weights of the MatMul add exactly (a_y to the bit, the speed as
     :func:`speed`); a non-finite input makes σ NaN or meaningless (such a sample is invalid).
+
+    With the observer's own σ (``own``, (N, 1) rad; a model of five coefficients) the Gemm
+    also reads ln max(σ_own, σ_min) as a fifth column, weighted c₄ into the third: the
+    exponent gains c₄·ln max(σ_own, σ_min), as in
+    :func:`~sideslip.observers.uncertainty.sigma_row`.
     """
     model = desc.sigma
-    if model is None or len(model.coef) != N_STATE_FEATURES:
-        raise ConfigError(f"{desc.observer}: no σ model of {N_STATE_FEATURES} coefficients "
-                          f"to export (got {None if model is None else model.coef})")
-    c0, c1, c2, c3 = model.coef
+    n_coef = N_STATE_FEATURES + (own is not None)
+    if model is None or len(model.coef) != n_coef:
+        raise ConfigError(f"{desc.observer}: no σ model of {n_coef} coefficients to export "
+                          f"(got {None if model is None else model.coef})")
+    c0, c1, c2, c3 = model.coef[:N_STATE_FEATURES]
     n_c = len(desc.channels)
     pick = np.zeros((n_c, 4))
     if "ay_mps2" in desc.channels:
@@ -254,10 +315,15 @@ def sigma(g: GraphBuilder, desc: LearnedExport) -> str:
                                   SIGMA_FLOOR_RAD]])
     p = g.op("Pow", g.op("Min", g.op("Abs", g.op("Max", q, lo)), hi),
              g.const("sigma.powers", [[1.0, 2.0, c3, 1.0]]), name="sigma_features")
-    b = np.zeros((4, 4))
+    b = np.zeros((n_coef, 4))
     b[0, 2], b[1, 2] = c1 / G_MPS2, c2 / G_MPS2**2
     k = np.log(model.scale) + c0 - c3 * np.log(SIGMA_SPEED_REF_MPS)
-    z = g.op("Gemm", p, g.const("sigma.weight", b),
+    gemm_in = p
+    if own is not None:
+        b[4, 2] = model.coef[N_STATE_FEATURES]
+        log_own = g.op("Log", g.op("Max", own, g.const("sigma.own_floor", SIGMA_FLOOR_RAD)))
+        gemm_in = g.op("Concat", p, log_own, axis=1)
+    z = g.op("Gemm", gemm_in, g.const("sigma.weight", b),
              g.const("sigma.bias", [_EXP_ZERO, _EXP_ZERO, k, 0.0]))
     y = g.op("Mul", g.op("Exp", z), p)
     return g.reduce("ReduceMax", y, 1, name=SIGMA)

@@ -29,9 +29,9 @@ from ..errors import ConfigError
 from ..observers.learned.spec import GRUNet, LearnedExport
 from .graph import (
     GraphBuilder,
-    beta_kin,
     envelope,
     inside,
+    kinematic_rate,
     output_layer,
     sigma,
     speed,
@@ -94,30 +94,6 @@ def gru_cell(g: GraphBuilder, x: str, net: GRUNet, sequence: bool) -> tuple[str,
     return h_new, hidden_out
 
 
-def _rate(g: GraphBuilder, desc: LearnedExport, v: str) -> str:
-    """β̇_kin (N, 1), rad/s, with β = β_kin(δ) and the speed ``v`` floored at the rate's
-    minimum speed; without ``ax_mps2`` among the channels the a_x term is left out
-    (:func:`~sideslip.observers.learned.features.kinematic_sideslip_rate`)."""
-    needed = ("ay_mps2", "yaw_rate_radps", "steer_angle_rad")
-    lacking = [c for c in needed if c not in desc.channels]
-    if lacking:
-        raise ConfigError(f"{desc.observer}: β̇_kin needs {', '.join(lacking)} among the "
-                          f"channels {', '.join(desc.channels)}")
-    with_ax = "ax_mps2" in desc.channels
-    col = {c: g.column(MEASUREMENTS, desc.channels.index(c))
-           for c in (*(("ax_mps2",) if with_ax else ()), *needed)}
-    bk = beta_kin(g, col["steer_angle_rad"], desc)
-    v_rate = g.op("Max", g.op("Abs", v),
-                  g.const("rate.min_speed_mps", float(desc.rate["min_speed_mps"])))
-    small = desc.rate["small_angle"]
-    lateral = col["ay_mps2"] if small else g.op("Mul", col["ay_mps2"], g.op("Cos", bk))
-    if with_ax:
-        lateral = g.op("Sub", lateral, g.op("Mul", col["ax_mps2"],
-                                            bk if small else g.op("Sin", bk)))
-    return g.op("Sub", g.op("Div", lateral, v_rate), col["yaw_rate_radps"],
-                name="beta_dot_kin_radps")
-
-
 def gru_graph(g: GraphBuilder, desc: LearnedExport, validity: bool, sequence: bool,
               with_sigma: bool) -> list[str]:
     """Write the hybrid GRU of ``desc`` into ``g`` (cell, or ``sequence``; with the ``valid``
@@ -133,7 +109,7 @@ def gru_graph(g: GraphBuilder, desc: LearnedExport, validity: bool, sequence: bo
         raise ConfigError(f"{desc.observer}: the output layer must be linear (the target "
                           "de-standardisation is folded into it)")
     v = speed(g, desc)
-    xs = standardise(g, g.op("Concat", MEASUREMENTS, _rate(g, desc, v), axis=1), desc)
+    xs = standardise(g, g.op("Concat", MEASUREMENTS, kinematic_rate(g, desc, v)[0], axis=1), desc)
     # nan_to_num(nan=0, posinf=0, neginf=0), as the observer does before the network:
     # x − x is 0 for finite x and NaN for ±inf and NaN
     finite = g.op("Equal", g.op("Sub", xs, xs), g.const("zero", 0.0))

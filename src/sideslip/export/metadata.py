@@ -7,7 +7,10 @@ vehicle, the observer and its configuration, the standardisation statistics and 
 
 File format 3 (``format_version``): format 2 (``beta_rad`` and ``valid`` of shape (N, 1);
 format 1 had (N,)) plus the output ``sigma_rad`` (N, 1), the calibrated σ of β̂, where the
-observer has one, described by the metadata key ``sigma``. Files of format 2 (no σ) are
+observer has one, described by the metadata key ``sigma``. The hybrid TCN's step (graph
+``tcn-step``) adds the inputs ``t_s`` and ``faults`` and the state tensors of the key
+``states``; its inner filter is described by the key ``filter``, its mirror map by
+``mirror``. Files of format 2 (no σ) are
 read as well. This module imports nothing heavier than the standard library at import time
 (the runtime reads metadata with it).
 """
@@ -15,7 +18,7 @@ read as well. This module imports nothing heavier than the standard library at i
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -31,10 +34,14 @@ READABLE_FORMATS = (2, 3)
 #: Prefix of every metadata key.
 META_PREFIX = "sideslip."
 #: Graph kinds (metadata key ``graph``).
-GRAPHS = ("mlp", "gru-cell", "gru-sequence")
+GRAPHS = ("mlp", "gru-cell", "gru-sequence", "tcn-step")
 #: Input and output names of the graphs.
 MEASUREMENTS, HIDDEN_IN = "measurements", "hidden_in"
 BETA, HIDDEN_OUT, VALID, SIGMA = "beta_rad", "hidden_out", "valid", "sigma_rad"
+#: The TCN step's further inputs (time, the input monitor's bits) and its filter's state;
+#: its other states are named in the metadata key ``states``.
+T_S, FAULTS = "t_s", "faults"
+FILTER_STATE_IN, FILTER_STATE_OUT = "filter_state_in", "filter_state_out"
 
 
 def _channel_doc(name: str) -> dict[str, str]:
@@ -55,10 +62,12 @@ def _steer_doc(doc: dict[str, str], desc: LearnedExport) -> dict[str, str]:
 
 
 def _interface(desc: LearnedExport, graph: str, dtype: str, validity: bool,
-               sigma: bool) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+               sigma: bool, states: Sequence[Any]
+               ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     channels = list(desc.channels)
     rows = {"mlp": "one row per sample", "gru-cell": "one row per independent stream (one step)",
-            "gru-sequence": "one row per time step of one stream, in time order"}[graph]
+            "gru-sequence": "one row per time step of one stream, in time order",
+            "tcn-step": "one row per independent stream (one step)"}[graph]
     n = "T" if graph == "gru-sequence" else "N"
     inputs: list[dict[str, Any]] = [{
         "name": MEASUREMENTS, "dtype": dtype, "shape": [n, len(channels)],
@@ -78,18 +87,38 @@ def _interface(desc: LearnedExport, graph: str, dtype: str, validity: bool,
         outputs.append({"name": HIDDEN_OUT, "dtype": dtype, "shape": [1, streams, h],
                         "unit": "1", "description": "GRU hidden state after this step (the "
                         "last row); feed it back as hidden_in at the next call"})
+    if graph == "tcn-step":
+        inputs += [
+            {"name": T_S, "dtype": dtype, "shape": [n, 1], "unit": "s",
+             "description": "the sample's time (the filter's step is the difference to the "
+                            "previous sample's; a step outside (0, dt_max_s] restarts it)"},
+            {"name": FAULTS, "dtype": "int32", "shape": [n, 1], "unit": "1",
+             "description": "the input monitor's fault bits of this sample "
+                            "(sideslip.signals.monitor; 0 where nobody monitors): the filter "
+                            "ignores its measurements where one of filter.gated_bits is set"},
+            *({"name": st.input, "dtype": dtype, "shape": [n, *st.shape], "unit": "mixed",
+               "description": f"{st.description}, before this step; zeros at the start of a "
+                              "drive (after a reset)"} for st in states)]
     if validity:
         outputs.append({"name": VALID, "dtype": "bool", "shape": [n, 1], "unit": "1",
                         "description": "inputs inside the training envelope, speed above "
                                        "the minimum, finite output (GRU: the consumer also "
                                        "discards the first warmup_steps steps after a "
-                                       "reset)"})
+                                       "reset)" if graph != "tcn-step" else
+                                       "inputs inside the training envelope, speed above "
+                                       "the minimum, finite output, the filter in its dynamic "
+                                       "mode (the consumer also discards the first "
+                                       "warmup_steps steps after a reset: the network's "
+                                       "receptive field)"})
     if sigma:
         outputs.append({"name": SIGMA, "dtype": dtype, "shape": [n, 1], "unit": "rad",
                         "description": "standard deviation of beta_rad, calibrated on "
                                        "held-out residuals of the training split (what "
                                        "exactly: sigma.calibrated_on; the formula and its "
                                        "coefficients: metadata key sigma)"})
+    outputs += [{"name": st.output, "dtype": dtype, "shape": [n, *st.shape], "unit": "mixed",
+                 "description": f"{st.description}, after this step; feed it back as "
+                                f"{st.input} at the next call"} for st in states]
     return inputs, outputs
 
 
@@ -118,21 +147,43 @@ def _sigma_doc(desc: LearnedExport) -> dict[str, Any]:
     }
 
 
+def _numbers(fields: Mapping[str, Any]) -> dict[str, float]:
+    return {k: float(v) for k, v in fields.items()}
+
+
 def build_metadata(desc: LearnedExport, graph: str, dtype: str, validity: bool,
-                   monitor_bits: int, sigma: bool) -> dict[str, Any]:
+                   monitor_bits: int, sigma: bool,
+                   states: Sequence[Any] = ()) -> dict[str, Any]:
     """The metadata of a file holding ``desc`` as ``graph`` (one of :data:`GRAPHS`), with
     ``monitor_bits`` the input-monitor bits that invalidate the observer's output; ``sigma``:
-    the file has the ``sigma_rad`` output (of ``desc.sigma``)."""
+    the file has the ``sigma_rad`` output (of ``desc.sigma``); ``states``: the TCN step's
+    state tensors (``input``, ``output``, ``shape`` after N, ``description``), described in
+    the key ``states``, its filter in the key ``filter``."""
     from .. import __version__
     from ..signals.schema import OBSERVER_RATE_HZ
 
-    inputs, outputs = _interface(desc, graph, dtype, validity, sigma)
+    inputs, outputs = _interface(desc, graph, dtype, validity, sigma, states)
     st, tg = desc.inputs, desc.target
     validity_rule: dict[str, Any] = {
         "envelope_margin_sigma": float(desc.envelope_margin_sigma),
         "min_speed_mps": float(desc.min_speed_mps),
         "warmup_steps": int(desc.warmup_steps),
     }
+    extra: dict[str, Any] = {}
+    if graph == "tcn-step":
+        assert desc.filter is not None
+        extra = {
+            "states": [{"input": st.input, "output": st.output, "shape": list(st.shape),
+                        "description": st.description} for st in states],
+            "filter": {"observer": "ekf-dbm", "gated_bits": int(desc.filter_gated_bits),
+                       "features": bool(desc.filter_features),
+                       "model": _numbers(desc.filter.model._asdict()),
+                       "prior": _numbers(desc.filter.prior._asdict()),
+                       "loop": _numbers(desc.filter.loop._asdict())},
+            "mirror": None if desc.mirror is None else {
+                "signs": [float(x) for x in desc.mirror[0]],
+                "source": [int(i) for i in desc.mirror[1]]},
+        }
     return {
         "format_version": FORMAT_VERSION,
         "package_version": __version__,
@@ -150,7 +201,7 @@ def build_metadata(desc: LearnedExport, graph: str, dtype: str, validity: bool,
         "standardisation": {
             "origin": "training split",
             "n_train_samples": desc.n_train_samples,
-            "input_columns": [*desc.channels, desc.extra_feature],
+            "input_columns": [*desc.channels, *(desc.feature_names or (desc.extra_feature,))],
             "inputs": {"mean": st.mean.tolist(), "std": st.std.tolist(),
                        "lo": st.lo.tolist(), "hi": st.hi.tolist()},
             "target": {"column": BETA, "mean": tg.mean.tolist(), "std": tg.std.tolist()},
@@ -161,6 +212,7 @@ def build_metadata(desc: LearnedExport, graph: str, dtype: str, validity: bool,
         # output; the monitor is causal code beside the graph, not in it
         "monitor_bits": int(monitor_bits),
         "training": dict(desc.training) or None,
+        **extra,
     }
 
 

@@ -5,8 +5,17 @@ measurements**: everything between the sensors and β̂ is inside the graph (β_
 both standardisations, the network, the validity flags, the calibrated σ of β̂). The
 exporter reads only the observer's public :meth:`export_description`
 (:class:`~sideslip.observers.learned.spec.LearnedExport`); the graphs are written by
-:mod:`.mlp_graph` and :mod:`.gru_graph`, the metadata by :mod:`.metadata`, and
-:mod:`.runtime` runs the files.
+:mod:`.mlp_graph`, :mod:`.gru_graph` and :mod:`.tcn_graph` (with :mod:`.ekf_graph`), the
+metadata by :mod:`.metadata`, and :mod:`.runtime` runs the files.
+
+The hybrid TCN is a streaming step (graph ``"tcn-step"``): besides the measurements it reads
+the sample's time ``t_s`` (its filter integrates over the time step) and the input monitor's
+fault bits ``faults`` (int32; where one of the filter's gated bits is set, the filter ignores
+its measurements, as the observer does with the bits :class:`~sideslip.observers.Monitored`
+hands it; 0 where nobody monitors the inputs), and carries the filter's state and one input
+history per conv layer between steps as explicit state tensors (zeros at the start of a
+drive; names and shapes in the metadata key ``states``). Its σ is the calibrated σ with the
+network's own σ as the fifth feature.
 
 ``sigma_rad`` is the observer's ``Estimate.sigma_rad``: its σ model of |a_y| and the in-car
 speed (:func:`.graph.sigma`), calibrated by ``fit`` on held-out residuals of the training data
@@ -17,9 +26,10 @@ with a reference has no σ model, and its file no ``sigma_rad``.
 ``valid`` is the observer's validity without the GRU's warm-up (:func:`.graph.envelope`):
 every standardised input inside the training envelope ± ``envelope_margin_sigma``, driving
 forward at ≥ ``min_speed_mps`` (in-car speed), finite inputs (a NaN or ±inf in any column
-makes its row invalid). The GRU observer additionally marks its first ``warmup_steps`` steps
-after a reset invalid; a graph cannot count steps, so the runtime does (the number is in the
-metadata).
+makes its row invalid); the TCN's also its filter in the dynamic mode. The GRU observer
+additionally marks its first ``warmup_steps`` steps after a reset invalid, the TCN its first
+R − 1 (its receptive field); a graph cannot count steps, so the runtime does (the number is
+in the metadata).
 
 Precision (``dtype``). The network was trained in float32; the observers infer in float64.
 ``dtype="float32"`` (default) runs the whole graph in float32; its deviation from the
@@ -27,7 +37,10 @@ observer is of order 1e-8 rad (the tests require < 1e-6 rad; σ: a relative 1e-5
 ``dtype="float64"`` reproduces the observer to about 1e-16 rad. onnxruntime has no float64
 ``Atan``/``Tan`` kernel, so there β_kin takes one Newton step from a float32 ``Atan``
 (:func:`.graph.beta_kin`), and the float64 GRU cell is written out in elementary operators
-(onnxruntime's ``GRU`` is float32 only).
+(onnxruntime's ``GRU`` is float32 only). The TCN's file is float64 by default: in float32
+its β̂ stays within 1e-6 rad of the observer, but its σ, whose exponent adds the network's
+own log-σ to terms of several units, only to a relative error of order 1e-5, and the
+filter's time step is the difference of two float32 times.
 """
 
 from __future__ import annotations
@@ -42,17 +55,20 @@ from .graph import GraphBuilder
 from .gru_graph import gru_graph
 from .metadata import (
     BETA,
+    FAULTS,
     HIDDEN_IN,
     HIDDEN_OUT,
     MEASUREMENTS,
     META_PREFIX,
     SIGMA,
+    T_S,
     VALID,
     build_metadata,
     encode_metadata,
     hidden_size,
 )
 from .mlp_graph import mlp_graph
+from .tcn_graph import tcn_graph, tcn_states
 
 _DTYPES = ("float64", "float32")
 
@@ -63,10 +79,10 @@ def exportable_observers() -> tuple[str, ...]:
 
 
 def export_onnx(observer: Any, path: str | Path, *, opset: int = 17,
-                dtype: str = "float32", validity: bool = True, sequence: bool = False,
+                dtype: str | None = None, validity: bool = True, sequence: bool = False,
                 sigma: bool | Literal["auto"] = "auto") -> Path:
     """Write ``observer`` (a fitted exportable observer: the hybrid MLP, either ``kin_stage``,
-    or the hybrid GRU) as an ONNX model to ``path``.
+    the hybrid GRU, or the hybrid TCN) as an ONNX model to ``path``.
 
     Parameters
     ----------
@@ -77,9 +93,10 @@ def export_onnx(observer: Any, path: str | Path, *, opset: int = 17,
     opset:
         ONNX opset of the default domain, 17–21.
     dtype:
-        ``"float32"`` (default: the precision the network was trained in; deviation from the
-        observer's float64 inference of order 1e-8 rad) or ``"float64"`` (matches the
-        observer to about 1e-16 rad).
+        ``"float32"`` (the precision the network was trained in; deviation from the
+        observer's float64 inference of order 1e-8 rad; the default of the MLP and GRU) or
+        ``"float64"`` (matches the observer to about 1e-16 rad; the default of the TCN, whose
+        recursive filter in float32 drifts further, see the module docstring).
     validity:
         Also output ``valid`` (the observer's validity flags, see the module docstring).
         ``False`` gives a smaller graph with β̂ (and the hidden state) only.
@@ -108,13 +125,15 @@ def export_onnx(observer: Any, path: str | Path, *, opset: int = 17,
     if not observer.is_fitted:
         raise NotFittedError(f"cannot export {name!r}: it is not fitted; train it (fit) or "
                              "load a trained artifact (load_observer) first")
+    desc = observer.export_description()
+    if dtype is None:
+        dtype = "float64" if desc.kind == "tcn" else "float32"
     if dtype not in _DTYPES:
         raise ConfigError(f"dtype must be one of {_DTYPES}, got {dtype!r}")
     if not 17 <= int(opset) <= 21:
         raise ConfigError(f"opset must be between 17 and 21, got {opset}")
     if sigma not in (True, False, "auto"):
         raise ConfigError(f"sigma must be True, False or 'auto', got {sigma!r}")
-    desc = observer.export_description()
     if sequence and (desc.kind != "gru" or dtype != "float32"):
         raise ConfigError(f"sequence=True exists for the hybrid GRU in float32 only (the ONNX "
                           f"GRU operator); got {name} in {dtype}")
@@ -130,22 +149,31 @@ def export_onnx(observer: Any, path: str | Path, *, opset: int = 17,
         raise ConfigError(f"ONNX export needs the 'export' extra (pip install "
                           f"'sideslip[export]'): {e}") from None
     g = GraphBuilder(dtype, int(opset))
+    states = tcn_states(desc) if desc.kind == "tcn" else []
     if desc.kind == "mlp":
         graph, out_names = "mlp", mlp_graph(g, desc, validity, with_sigma)
+    elif desc.kind == "tcn":
+        graph, out_names = "tcn-step", tcn_graph(g, desc, validity, with_sigma)
     else:
         graph = "gru-sequence" if sequence else "gru-cell"
         out_names = gru_graph(g, desc, validity, sequence, with_sigma)
     rows, streams = ("T", 1) if sequence else ("N", "N")
     n_h = hidden_size(desc)
     inputs = [helper.make_tensor_value_info(MEASUREMENTS, g.elem, [rows, len(desc.channels)])]
-    if graph != "mlp":
+    if graph.startswith("gru"):
         inputs.append(helper.make_tensor_value_info(HIDDEN_IN, g.elem, [1, streams, n_h]))
+    if states:
+        inputs += [helper.make_tensor_value_info(T_S, g.elem, [rows, 1]),
+                   helper.make_tensor_value_info(FAULTS, TensorProto.INT32, [rows, 1])]
+        inputs += [helper.make_tensor_value_info(st.input, g.elem, [rows, *st.shape])
+                   for st in states]
     shapes: dict[str, tuple[int, list[Any]]] = {
         BETA: (g.elem, [rows, 1]), VALID: (TensorProto.BOOL, [rows, 1]),
-        HIDDEN_OUT: (g.elem, [1, streams, n_h]), SIGMA: (g.elem, [rows, 1])}
+        HIDDEN_OUT: (g.elem, [1, streams, n_h]), SIGMA: (g.elem, [rows, 1]),
+        **{st.output: (g.elem, [rows, *st.shape]) for st in states}}
     outputs = [helper.make_tensor_value_info(n, *shapes[n]) for n in out_names]
     meta = build_metadata(desc, graph, dtype, validity, int(observer.monitor_bits),
-                          with_sigma)
+                          with_sigma, states)
     doc = (f"sideslip {name} observer for vehicle {desc.vehicle['name']}: raw SI "
            f"measurements ({', '.join(desc.channels)}) -> beta_rad (rad)"
            f"{' and its sigma_rad (rad)' if with_sigma else ''}. See "

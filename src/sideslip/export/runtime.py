@@ -21,7 +21,17 @@ from numpy.typing import NDArray
 
 from ..errors import ArtifactError, ChannelMissingError
 from ..streams import hold_last
-from .metadata import BETA, HIDDEN_IN, HIDDEN_OUT, MEASUREMENTS, SIGMA, VALID, decode_metadata
+from .metadata import (
+    BETA,
+    FAULTS,
+    HIDDEN_IN,
+    HIDDEN_OUT,
+    MEASUREMENTS,
+    SIGMA,
+    T_S,
+    VALID,
+    decode_metadata,
+)
 
 if TYPE_CHECKING:
     from ..observers.base import Estimate, StepResult
@@ -40,10 +50,12 @@ class OnnxGraph:
     It has what :class:`~sideslip.observers.monitoring.Monitored` wraps (``name``,
     ``vehicle``, ``monitor_bits``, :meth:`input_channels`, :meth:`estimate`, :meth:`reset`,
     :meth:`step`). Streaming runs through IOBinding on preallocated buffers bound once; a GRU
-    carries its hidden state between steps (two bindings that swap ``hidden_in`` and
-    ``hidden_out``) and counts its warm-up steps, which the graph cannot. Inputs must be
-    finite (a non-finite value is the caller's to skip). σ is the graph's ``sigma_rad``;
-    NaN where the file has none (format 2, or exported without σ).
+    or TCN step carries its states between steps (two bindings that swap each state's input
+    and output: ``hidden_in``/``hidden_out``, or the TCN's filter state and input histories,
+    metadata key ``states``) and counts its warm-up steps, which the graph cannot. A TCN step
+    also reads the sample's ``t_s`` and the input monitor's bits (``faults``, 0 without a
+    monitor). Inputs must be finite (a non-finite value is the caller's to skip). σ is the
+    graph's ``sigma_rad``; NaN where the file has none (format 2, or exported without σ).
     """
 
     def __init__(self, path: str | Path) -> None:
@@ -64,7 +76,9 @@ class OnnxGraph:
                                         self.path)
         meta = self.metadata
         self.channels: tuple[str, ...] = tuple(meta["channels"])
-        self.is_gru = meta["graph"] != "mlp"
+        self.is_mlp = meta["graph"] == "mlp"
+        self.is_gru = meta["graph"].startswith("gru")
+        self.is_tcn = meta["graph"] == "tcn-step"
         self.is_sequence = meta["graph"] == "gru-sequence"
         self.dtype = np.dtype(meta["dtype"])
         self.has_valid = meta.get("validity") is not None
@@ -88,8 +102,17 @@ class OnnxGraph:
         self._beta_mv: Any = self._beta.reshape(-1).data
         self._valid_mv: Any = self._valid.reshape(-1).data
         self._sigma_mv: Any = self._sigma.reshape(-1).data
-        self._h = [np.zeros((1, 1, self.hidden), dtype=self.dtype) for _ in range(2)]
-        self._bindings = [self._bind(i) for i in range(2 if self.is_gru else 1)]
+        # the sample's time and fault bits (TCN)
+        self._t = np.zeros((1, 1), dtype=self.dtype)
+        self._faults = np.zeros((1, 1), dtype=np.int32)
+        #: (input, output, shape of one stream) of every state the graph carries.
+        self.states: list[tuple[str, str, tuple[int, ...]]] = (
+            [(HIDDEN_IN, HIDDEN_OUT, (1, 1, self.hidden))] if self.is_gru else
+            [(st["input"], st["output"], (1, *st["shape"])) for st in meta.get("states", ())])
+        # two buffers per state: one is the input of a step, the other its output
+        self._state_bufs = [[np.zeros(shape, dtype=self.dtype) for _ in range(2)]
+                            for _, _, shape in self.states]
+        self._bindings = [self._bind(i) for i in range(2 if self.states else 1)]
         # one RunOptions for every run (passing None makes onnxruntime build one per call),
         # with graph capture explicitly off: without the entry, onnxruntime's Python wrapper
         # looks the key up through an exception on every run
@@ -124,17 +147,20 @@ class OnnxGraph:
             bufs.append((VALID, self._valid, False))
         if self.has_sigma:
             bufs.append((SIGMA, self._sigma, False))
-        if self.is_gru:
-            bufs += [(HIDDEN_IN, self._h[i], True), (HIDDEN_OUT, self._h[1 - i], False)]
+        if self.is_tcn:
+            bufs += [(T_S, self._t, True), (FAULTS, self._faults, True)]
+        for (name_in, name_out, _), pair in zip(self.states, self._state_bufs, strict=True):
+            bufs += [(name_in, pair[i], True), (name_out, pair[1 - i], False)]
         for name, arr, is_input in bufs:
             bind = b.bind_input if is_input else b.bind_output
             bind(name, "cpu", 0, arr.dtype, list(arr.shape), arr.ctypes.data)
         return b
 
     def reset(self) -> None:
-        """Start of a drive: zero hidden state, warm-up counter 0."""
-        for h in self._h:
-            h[...] = 0.0
+        """Start of a drive: zero states, warm-up counter 0."""
+        for pair in self._state_bufs:
+            for buf in pair:
+                buf[...] = 0.0
         self._cur = 0
         self._k = 0
 
@@ -163,22 +189,35 @@ class OnnxGraph:
                                 self._run_options)
         return self._pack, self._x.data, run, self._beta_mv, self._sigma_mv, self._valid_mv
 
-    def run_values(self, vals: tuple[float, ...] | list[float]) -> tuple[float, float, bool]:
+    def run_values(self, vals: tuple[float, ...] | list[float], t_s: float = math.nan,
+                   faults: int = 0) -> tuple[float, float, bool]:
         """(β̂ rad, σ rad, valid) of one finite sample given as its values in :attr:`channels`
-        order; a GRU advances its state and warm-up count."""
+        order (a TCN step also reads its time ``t_s`` and the monitor's bits ``faults``); a
+        GRU or TCN advances its states and warm-up count."""
         self._pack(self._x.data, 0, *vals)
+        if self.is_tcn:
+            self._t[0, 0] = t_s
+            self._faults[0, 0] = faults
         self.session.run_with_iobinding(self._bindings[self._cur], self._run_options)
         valid = bool(self._valid_mv[0])
-        if self.is_gru:
-            self._cur ^= 1  # hidden_out of this step is hidden_in of the next
+        if self.states:
+            self._cur ^= 1  # each state's output of this step is its input at the next
             valid = valid and self._k >= self.warmup_steps
             self._k += 1
         return self._beta_mv[0], self._sigma_mv[0], valid
 
+    def sample_time(self, sample: Mapping[str, float]) -> float:
+        """The sample's ``t_s`` (a TCN step needs it: ChannelMissingError without it)."""
+        try:
+            return float(sample["t_s"])
+        except KeyError:
+            raise ChannelMissingError(f"sample lacks t_s, which {self.path.name} (a TCN step "
+                                      "with its filter) needs") from None
+
     @functools.cached_property
     def step(self) -> Callable[..., StepResult]:
         """``step(sample, faults=0) -> StepResult``: one finite sample ``{channel: value}``
-        (SI); ``faults`` (the input monitor's bits) is not used by the graph.
+        (SI); ``faults`` (the input monitor's bits) is read by a TCN step's filter only.
 
         Made on first use (it imports the package's ``StepResult``); for an MLP file a
         closure over the single-sample binding (the latency-critical path under
@@ -186,6 +225,17 @@ class OnnxGraph:
         from ..observers.base import StepResult
 
         get, missing = self.get_values, self.missing
+        if self.is_tcn:
+            run_tcn, time_of = self.run_values, self.sample_time
+
+            def tcn_step(sample: Mapping[str, float], faults: int = 0) -> StepResult:
+                try:
+                    vals = get(sample)
+                except KeyError:
+                    raise missing(sample) from None
+                return StepResult(*run_tcn(vals, time_of(sample), faults))
+
+            return tcn_step
         if self.is_gru:
             run_values = self.run_values
 
@@ -220,17 +270,31 @@ class OnnxGraph:
                                       f"{', '.join(recording.names)}")
         return np.ascontiguousarray(recording.matrix(self.channels), dtype=self.dtype)
 
-    def run_rows(self, x: NDArray[Any]) -> tuple[FloatArray, FloatArray, BoolArray]:
+    def run_rows(self, x: NDArray[Any], t_s: FloatArray | None = None,
+                 faults: NDArray[np.int32] | None = None
+                 ) -> tuple[FloatArray, FloatArray, BoolArray]:
         """(β̂ rad, σ rad (NaN without a σ output), valid) of the finite rows ``x`` (n, C),
-        consecutive samples of one drive from its start (a GRU is reset first).
+        consecutive samples of one drive from its start (a GRU or TCN is reset first); a TCN
+        step also reads the times ``t_s`` (n,) and the monitor's bits ``faults`` (n,; None:
+        zeros).
 
         MLP: runs over chunks of :attr:`chunk_rows` samples (activations stay in cache). GRU
         sequence graph: the same chunks, the hidden state carried from one to the next. GRU
-        cell: one run per sample."""
+        cell, TCN step: one run per sample."""
         n = x.shape[0]
         beta = np.empty(n, dtype=self.dtype)
         sigma = np.full(n, np.nan, dtype=self.dtype)
         valid = np.ones(n, dtype=bool)
+        if self.is_tcn:
+            if t_s is None:
+                raise ChannelMissingError(f"{self.path.name} (a TCN step with its filter) "
+                                          "needs the samples' times t_s")
+            self.reset()
+            bits = np.zeros(n, dtype=np.int64) if faults is None else faults
+            for i, (row, t, f) in enumerate(zip(x.tolist(), t_s.tolist(), bits.tolist(),
+                                                strict=True)):
+                beta[i], sigma[i], valid[i] = self.run_values(row, t, f)
+            return beta.astype(np.float64), sigma.astype(np.float64), valid
         if self.is_gru and not self.is_sequence:
             self.reset()
             for i, row in enumerate(x.tolist()):
@@ -266,7 +330,7 @@ class OnnxGraph:
         (``sigma_rad`` None where the file has no σ output, as an observer without σ)."""
         from ..observers.base import Estimate
 
-        beta, sigma, valid = self.run_rows(self.matrix(recording))
+        beta, sigma, valid = self.run_rows(self.matrix(recording), recording.t_s, faults)
         return Estimate(recording.t_s, beta, sigma if self.has_sigma else None, valid,
                         observer=self.name)
 
@@ -274,11 +338,12 @@ class OnnxGraph:
 class OnnxStepper:
     """Runs an exported file: :meth:`step` (streaming), :meth:`run_batch`, :meth:`reset`.
 
-    * :meth:`step` — one sample dict ``{channel: value}`` (SI) -> β̂ in rad; carries the GRU
-      hidden state between calls; :attr:`valid` holds the last step's validity (incl. the
-      GRU warm-up), :attr:`sigma_rad` its σ.
+    * :meth:`step` — one sample dict ``{channel: value}`` (SI; a TCN file also reads its
+      ``t_s``) -> β̂ in rad; carries the GRU hidden state or the TCN's states between calls;
+      :attr:`valid` holds the last step's validity (incl. the warm-up), :attr:`sigma_rad`
+      its σ.
     * :meth:`run_batch` — a whole recording (see :meth:`OnnxGraph.run_rows`).
-    * :meth:`reset` — start of a drive (GRU: zero hidden state, warm-up counter 0).
+    * :meth:`reset` — start of a drive (zero states, warm-up counter 0).
 
     σ is the file's ``sigma_rad`` output, NaN where it has none. A sample with a non-finite
     input is not run: the last estimate (0 after a reset) is held and flagged invalid, its σ
@@ -286,9 +351,10 @@ class OnnxStepper:
     ``monitor=True`` runs the file as the observers run: inside
     :class:`~sideslip.observers.monitoring.Monitored`, with the shared causal input monitor
     beside the graph (``valid`` cleared where it raises one of the file's ``monitor_bits``);
-    then ``valid`` equals the observer's ``Estimate.valid`` exactly. Without it ``valid`` is
-    the graph's (envelope, speed, finite output; GRU warm-up), and nothing beyond numpy and
-    onnxruntime is imported.
+    then ``valid`` equals the observer's ``Estimate.valid`` exactly, and a TCN file's filter
+    receives the monitor's bits as the observer's does. Without it ``valid`` is the graph's
+    (envelope, speed, finite output; warm-up), a TCN file's filter gets no fault bits (0),
+    and nothing beyond numpy and onnxruntime is imported.
     """
 
     def __init__(self, path: str | Path, *, monitor: bool = False) -> None:
@@ -296,7 +362,7 @@ class OnnxStepper:
         g = self.graph
         self.path, self.session, self.metadata = g.path, g.session, g.metadata
         self.channels, self.dtype, self.hidden = g.channels, g.dtype, g.hidden
-        self.is_gru, self.is_sequence = g.is_gru, g.is_sequence
+        self.is_gru, self.is_sequence, self.is_tcn = g.is_gru, g.is_sequence, g.is_tcn
         self.warmup_steps, self.monitor_bits = g.warmup_steps, g.monitor_bits
         #: Validity of the last :meth:`step` (True where the file has no ``valid`` output,
         #: apart from the GRU warm-up).
@@ -310,7 +376,7 @@ class OnnxStepper:
             from ..observers.monitoring import Monitored
 
             self.monitored = Monitored(g)
-        elif not g.is_gru:
+        elif g.is_mlp:
             # the closure stands in for the method on the latency-critical path
             self.step = self._mlp_step()  # type: ignore[method-assign, assignment]
         self.reset()
@@ -334,7 +400,8 @@ class OnnxStepper:
         if not math.isfinite(sum(vals)):  # NaN/inf anywhere: hold the last estimate
             self.valid, self.sigma_rad = False, math.nan
             return self._last
-        self._last, self.sigma_rad, self.valid = self.graph.run_values(vals)
+        t_s = self.graph.sample_time(sample) if self.graph.is_tcn else math.nan
+        self._last, self.sigma_rad, self.valid = self.graph.run_values(vals, t_s)
         return self._last
 
     def _mlp_step(self) -> Callable[[Mapping[str, float]], float]:
@@ -390,9 +457,10 @@ class OnnxStepper:
             x = self.graph.matrix(recording)
             keep: BoolArray = np.asarray(np.isfinite(x).all(axis=1))
             if keep.all():
-                beta, sigma, valid = self.graph.run_rows(x)
+                beta, sigma, valid = self.graph.run_rows(x, recording.t_s)
             else:
-                beta, sigma, valid = self._held(keep, *self.graph.run_rows(x[keep]))
+                beta, sigma, valid = self._held(keep, *self.graph.run_rows(
+                    x[keep], recording.t_s[keep]))
         out: list[NDArray[Any]] = [beta]
         if with_valid:
             out.append(valid)

@@ -72,7 +72,7 @@ _OBSERVERS: tuple[ObserverTraits, ...] = (
                    needs_fit=True, presets_target="sideslip.training.config:MLP_PRESETS",
                    cost_s_per_sample=3e-4),
     ObserverTraits("hybrid-tcn", "sideslip.observers.learned.tcn:HybridTCNObserver",
-                   "Hybrid TCN on the EKF (ours)", learned=True, exportable=False,
+                   "Hybrid TCN on the EKF (ours)", learned=True, exportable=True,
                    needs_fit=True, presets_target="sideslip.training.config:TCN_PRESETS",
                    cost_s_per_sample=3e-4),
 )

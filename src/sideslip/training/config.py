@@ -118,6 +118,15 @@ TCN_PRESETS: dict[str, TrainConfig] = {
     "quick": TrainConfig(epochs=3, batch_size=32, lr=3e-3, weight_decay=1e-5, grad_clip=1.0),
 }
 
+#: The hybrid TCN fine-tuned from a pre-trained model (its ``init``) on the car's labelled
+#: training split: fewer passes, a quarter of the step size, so that the car's few labels
+#: correct the pre-trained network rather than replace it.
+TCN_FINETUNE_PRESETS: dict[str, TrainConfig] = {
+    "paper": TrainConfig(epochs=20, batch_size=32, lr=5e-4, weight_decay=1e-5, grad_clip=1.0,
+                         max_samples_seen=3_000_000),
+    "quick": TrainConfig(epochs=2, batch_size=32, lr=1e-3, weight_decay=1e-5, grad_clip=1.0),
+}
+
 
 def resolve(presets: dict[str, TrainConfig], preset: str,
             overrides: dict[str, Any]) -> TrainConfig:

@@ -17,6 +17,7 @@ feeding a wrong input vector; further channels of a log are ignored.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any, ClassVar, Generic, TypeVar
 
@@ -24,6 +25,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from ...artifacts import load_artifact
 from ...errors import ArtifactError, ChannelMissingError, ConfigError
 from ...signals.derived import MIN_SPEED_MPS, speed_weights
 from ...signals.recording import Recording
@@ -102,6 +104,12 @@ def load_state_arrays(model: torch.nn.Module, arrays: Mapping[str, NDArray[Any]]
     model.load_state_dict({k: v.to(expected[k].dtype) for k, v in state.items()})
 
 
+#: Configuration keys of a warm start (the other model keys describe the network, which a
+#: pre-trained artifact must share): the artifact, its statistics kept or refitted, the
+#: fine-tune's training overrides.
+WARM_START_KEYS = frozenset({"init", "init_statistics", "finetune"})
+
+
 #: The torch module (architecture and weights) of a learned observer.
 ModelT = TypeVar("ModelT", bound=torch.nn.Module)
 
@@ -120,6 +128,9 @@ class LearnedObserver(Observer, Generic[ModelT]):
     model_defaults: ClassVar[dict[str, Any]] = {}
     #: Name of the model-derived input appended to the measurements (in messages).
     extra_feature: ClassVar[str] = "β_kin"
+    #: Fine-tune presets (:meth:`finetune_config`) of observers whose ``fit`` can start from
+    #: a pre-trained artifact (configuration ``init``); empty: it cannot.
+    finetune_presets: ClassVar[dict[str, TrainConfig]] = {}
 
     def __init__(self, vehicle: VehicleParams, *, preset: str = "paper",
                  inputs: Sequence[str] | None = None, **config: Any) -> None:
@@ -144,6 +155,57 @@ class LearnedObserver(Observer, Generic[ModelT]):
         self._info: dict[str, Any] = {}
         self._checked_stream = False
         self._speed_get: Callable[[Mapping[str, float]], float] | None = None
+
+    # ------------------------------------------------------------ warm start
+    @classmethod
+    def can_warm_start(cls) -> bool:
+        """Whether ``fit`` can start from a pre-trained artifact (configuration ``init``)."""
+        return bool(cls.finetune_presets)
+
+    @property
+    def finetune_config(self) -> TrainConfig:
+        """How a fit from ``init`` trains: the fine-tune preset of the observer's preset name,
+        with its seed, threads and progress, and the overrides of the ``finetune``
+        configuration (a dict of :class:`~sideslip.training.config.TrainConfig` fields)."""
+        changes = dict(self.options.get("finetune") or {})
+        unknown = sorted(set(changes) - TRAIN_FIELDS)
+        if unknown:
+            raise ConfigError(f"{self.name}: finetune={changes}: unknown training fields "
+                              f"{unknown}; known: {sorted(TRAIN_FIELDS)}")
+        tc = self.train_config
+        base = resolve(self.finetune_presets, self.preset, {})
+        return base.replace(**{"seed": tc.seed, "num_threads": tc.num_threads,
+                               "progress": tc.progress, **changes})
+
+    def _pretrained_state(self) -> tuple[dict[str, NDArray[Any]], dict[str, Any]] | None:
+        """The fitted state of the artifact named by the configuration ``init`` (None where it
+        names none), which must be of this observer, vehicle and architecture (ConfigError
+        naming what differs)."""
+        path = self.options.get("init")
+        if path is None:
+            return None
+        art = load_artifact(path)
+        if art.observer != self.name:
+            raise ConfigError(f"init={path}: a {art.observer} model; {self.name} starts only "
+                              f"from a {self.name} model")
+        diffs = self.vehicle.parameter_differences(VehicleParams.from_dict(art.vehicle,
+                                                                           origin=str(path)))
+        if diffs:
+            raise ConfigError(f"init={path}: built for another vehicle ({'; '.join(diffs[:3])})")
+        mine = self.get_config()
+        arch = [k for k in self.model_defaults if k not in WARM_START_KEYS
+                and json.dumps(art.config.get(k), default=str) != json.dumps(mine[k], default=str)]
+        if arch:
+            raise ConfigError(f"init={path}: its network differs from this configuration in "
+                              + ", ".join(f"{k} ({art.config.get(k)!r} vs {mine[k]!r})"
+                                          for k in arch))
+        return dict(art.arrays), {k: v for k, v in art.info.items()
+                                  if k not in ("training", "sigma")}
+
+    def record_training(self, **facts: Any) -> None:
+        """Add ``facts`` (JSON-able) about how the observer was trained, e.g. its pre-training
+        data, to what :meth:`describe` reports and the artifact stores."""
+        self._info.update(facts)
 
     # ------------------------------------------------------------ configuration
     @classmethod

@@ -9,6 +9,10 @@ descriptions below, from which everything else is generated:
   used by training and inference alike;
 * the ONNX graph builders (:mod:`sideslip.export`).
 
+:class:`LearnedExport` describes a whole trained observer for export; for the hybrid TCN it
+also carries the inner filter (:class:`~sideslip.observers.filters.kernels.EKFSetup`), the
+mirror map S of its input columns and the names of its feature columns.
+
 Conventions: a dense layer computes ``y = x @ weight + bias`` with ``weight`` of shape
 (n_in, n_out) (the transpose of torch's ``Linear.weight``), then ``tanh`` where ``tanh`` is
 True. A :class:`DenseChain` appends one extra column (β_kin for the hybrid MLP) as the *last*
@@ -30,6 +34,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from ..filters.kernels import EKFSetup
 from ..uncertainty import SigmaModel
 from .features import Standardizer
 
@@ -156,13 +161,25 @@ class LearnedExport:
                  observer does not read ay); see :mod:`sideslip.observers.uncertainty`
 
     ``speed = measurements @ speed_weights`` is the in-car vehicle speed (signed).
+
+    The hybrid TCN (``kind="tcn"``, network a :class:`TCNNet`) extends this: its extra
+    columns are ``feature_names`` after the channels (β_kin, β̇_kin and, with
+    ``filter_features``, the outputs of the inner filter ``filter``, fed with the same speed
+    and the input monitor's bits); z = nan_to_num(f_s); its network runs on z and, with
+    ``mirror`` = (signs, source), on S·z = signs · z[source]; with the outputs (μ, s) on z and
+    (μ_m, s_m) on S·z (or μ, s alone without ``mirror``)::
+
+        β̂      = [β̂_filter +] target.std · (μ − μ_m)/2,   σ_own = target.std · exp((s + s_m)/2)
+        σ      = the σ above · max(σ_own, 1e-4 rad)^c₄      (``sigma`` has five coefficients)
+        valid  = as above, and the filter in its dynamic mode, and not in the first
+                 ``warmup_steps`` (R − 1) steps after a reset
     """
 
     observer: str
-    kind: Literal["mlp", "gru"]
+    kind: Literal["mlp", "gru", "tcn"]
     channels: tuple[str, ...]
     extra_feature: ExtraFeature
-    network: DenseChain | GRUNet
+    network: DenseChain | GRUNet | TCNNet
     inputs: Standardizer
     target: Standardizer
     #: VehicleParams.to_dict() of the observer's vehicle (β_kin uses lf_m, lr_m).
@@ -179,9 +196,21 @@ class LearnedExport:
     config: Mapping[str, Any] = field(default_factory=dict)
     training: Mapping[str, Any] = field(default_factory=dict)
     n_train_samples: int | None = None
-    #: The calibrated σ model (four coefficients: learned observers have no own σ); None when
-    #: the observer was not calibrated (no σ output).
+    #: The calibrated σ model (four coefficients; five for an observer with its own σ, the
+    #: TCN); None when the observer was not calibrated (no σ output).
     sigma: SigmaModel | None = None
+    #: TCN: the names of the input columns after the channels (() for the MLP and GRU, whose
+    #: one extra column is ``extra_feature``).
+    feature_names: tuple[str, ...] = ()
+    #: TCN: (signs, source) of the mirror map S over all input columns
+    #: (:func:`sideslip.signals.mirror.mirror_columns`); None without the symmetry.
+    mirror: tuple[FloatArray, NDArray[np.int64]] | None = None
+    #: TCN: the inner EKF-DBM as its compiled loop runs it; ``filter_gated_bits``: the input
+    #: monitor's bits that gate its measurements; ``filter_features``: whether its outputs
+    #: are inputs and β̂ its correction (False: the filter only decides the validity).
+    filter: EKFSetup | None = None
+    filter_gated_bits: int = 0
+    filter_features: bool = False
 
 
 @dataclass(frozen=True, eq=False)

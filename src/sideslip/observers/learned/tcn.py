@@ -50,7 +50,7 @@ from ...errors import ConfigError
 from ...signals.derived import MIN_SPEED_MPS
 from ...signals.mirror import ODD_CHANNELS, mirror_columns, mirror_rows
 from ...signals.recording import Recording
-from ...training.config import TCN_PRESETS, TrainConfig
+from ...training.config import TCN_FINETUNE_PRESETS, TCN_PRESETS, TrainConfig
 from ...training.loop import SequenceData, TrainHistory, seed_everything, thread_limit
 from ...training.windows import train_windows
 from ...vehicle.presets import VehicleParams
@@ -101,18 +101,21 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
     ``channels`` (32), ``kernel`` (3), ``dilations`` ((1, 2, 4, 8, 16, 32)), ``head``
     ((32,)), ``window_len`` (384), ``symmetric`` (True), ``ekf_features`` (True), ``ekf``
     (keyword arguments of the inner :class:`~sideslip.observers.filters.ekf.EKFDBMObserver`),
-    ``min_speed_mps``, ``envelope_margin_sigma``.
+    ``min_speed_mps``, ``envelope_margin_sigma``; a warm start: ``init`` (a pre-trained
+    artifact of this observer to start from, None), ``init_statistics`` (``"refit"`` |
+    ``"keep"``), ``finetune`` (training overrides of :attr:`finetune_config`, {}).
     """
 
     name: ClassVar[str] = "hybrid-tcn"
     presets: ClassVar[dict[str, TrainConfig]] = TCN_PRESETS
+    finetune_presets: ClassVar[dict[str, TrainConfig]] = TCN_FINETUNE_PRESETS
     required_channels: ClassVar[tuple[tuple[tuple[str, ...], ...], ...]] = (
         (("steer_angle_rad",),), (("ay_mps2",),), (("yaw_rate_radps",),), SPEED_NEED)
     model_defaults: ClassVar[dict[str, Any]] = {
         "channels": 32, "kernel": 3, "dilations": (1, 2, 4, 8, 16, 32), "head": (32,),
         "window_len": 384, "symmetric": True, "ekf_features": True, "ekf": {"fit_starts": 1},
         "min_speed_mps": MIN_SPEED_MPS, "envelope_margin_sigma": 1.0,
-        "standardize_target": True,
+        "standardize_target": True, "init": None, "init_statistics": "refit", "finetune": {},
     }
     extra_feature: ClassVar[str] = "β_kin, β̇_kin and the EKF's outputs"
 
@@ -122,6 +125,10 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         o["dilations"] = tuple(int(d) for d in o["dilations"])
         o["head"] = tuple(int(h) for h in o["head"])
         o["ekf"] = dict(o["ekf"])
+        o["finetune"] = dict(o["finetune"] or {})
+        if o["init_statistics"] not in ("keep", "refit"):
+            raise ConfigError(f"{self.name}: init_statistics must be 'keep' or 'refit', got "
+                              f"{o['init_statistics']!r}")
         if int(o["kernel"]) < 1 or not o["dilations"] or any(d < 1 for d in o["dilations"]):
             raise ConfigError(f"{self.name}: kernel ≥ 1 and at least one dilation, each ≥ 1 "
                               f"(got kernel {o['kernel']}, dilations {o['dilations']})")
@@ -178,8 +185,20 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
     def _fit(self, train: Sequence[Recording],
              validation: Sequence[Recording] | None = None) -> None:
         """Fit the filter on ``train``, then the network on windows of the ``train`` pieces
-        (``validation``: its loss per epoch, and early stopping where configured)."""
-        self._channels, how = training_inputs(train, self.inputs)
+        (``validation``: its loss per epoch, and early stopping where configured).
+
+        With ``init`` (a pre-trained artifact of this observer) the network starts from its
+        weights, reads its channels, refits its standardisation on ``train``
+        (``init_statistics="refit"``, the default) or keeps it (``"keep"``), and trains with
+        :attr:`finetune_config`; the filter is refitted on ``train``."""
+        start = self._pretrained_state()
+        if start is not None:
+            self._set_state(*start)  # channels, statistics, filter, weights
+            self._fitted = False
+            pretrained = {k: v for k, v in self._info.items() if k != "history"}
+        self._channels, how = training_inputs(train, self._channels if start else self.inputs)
+        if start is not None:
+            how = "those of the pre-trained model (configuration key init)"
         missing = [c for c in ("ay_mps2", "yaw_rate_radps") if c not in self._channels]
         if missing:
             raise ConfigError(f"{self.name}: its inputs must include {', '.join(missing)} "
@@ -198,14 +217,17 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         x_all = np.concatenate([f[m] for f, m in zip(feats, masks, strict=True)])
         if x_all.shape[0] < 2:
             raise ConfigError(f"{self.name}: only {x_all.shape[0]} usable training samples")
-        signs, source = self._mirror()
-        self._in_stats = symmetric_standardizer(x_all, signs, source)
-        y_all = np.concatenate([y[m] for y, m in zip(resid, masks, strict=True)])
-        s = float(np.sqrt(np.mean(y_all**2)))  # mean 0: the target is odd under S
-        self._y_stats = Standardizer(np.zeros(1), np.array([max(s, 1e-6)]),
-                                     np.full(1, -np.inf), np.full(1, np.inf))
-        rng = seed_everything(self.train_config.seed)
-        self.model = self._new_model()
+        if start is None or self.options["init_statistics"] == "refit":
+            signs, source = self._mirror()
+            self._in_stats = symmetric_standardizer(x_all, signs, source)
+            y_all = np.concatenate([y[m] for y, m in zip(resid, masks, strict=True)])
+            s = float(np.sqrt(np.mean(y_all**2)))  # mean 0: the target is odd under S
+            self._y_stats = Standardizer(np.zeros(1), np.array([max(s, 1e-6)]),
+                                         np.full(1, -np.inf), np.full(1, np.inf))
+        config = self.train_config if start is None else self.finetune_config
+        rng = seed_everything(config.seed)
+        if start is None:
+            self.model = self._new_model()
         seqs = [self._sequence(f, y, m) for f, y, m in zip(feats, resid, masks, strict=True)]
         vseqs = []
         for r, bits in map(self._monitored_view, self._usable(validation)):
@@ -213,7 +235,8 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
             y = self._target(r, filt)
             vseqs.append(self._sequence(f, y, training_mask(r, f, self.min_speed_mps)
                                         & np.isfinite(y)))
-        self.history = train_windows(self.model, seqs, vseqs or None, self.train_config,
+        assert self.model is not None
+        self.history = train_windows(self.model, seqs, vseqs or None, config,
                                      window_len=int(self.options["window_len"]),
                                      burn_in=tcn_spec(self.model).receptive_field - 1,
                                      rng=rng, desc=self.name)
@@ -223,6 +246,10 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
                            "receptive_field_steps": self.receptive_field,
                            "ekf": self._ekf.describe(),
                            "history": self.history.to_dict()})
+        if start is not None:
+            self._info["init"] = {"artifact": str(self.options["init"]),
+                                  "statistics": self.options["init_statistics"],
+                                  "finetune": config.to_dict(), "pretrained": pretrained}
 
     def _target(self, rec: Recording, filt: ekf_kn.FilterOutputs) -> FloatArray:
         beta = np.asarray(rec["beta_ref_rad"], dtype=np.float64)
@@ -358,4 +385,25 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         self._info = {k: v for k, v in info.items()
                       if k not in ("channels", "ekf_params", "ekf_fit")}
         self._fitted = True
+
+    # ------------------------------------------------------------ export
+    def export_description(self) -> Any:
+        """The trained observer for export (:class:`~.spec.LearnedExport` of kind ``"tcn"``):
+        the network, its feature columns and statistics, the mirror map, the inner filter as
+        its compiled loop runs it (and the monitor bits that gate it), the warm-up of R − 1
+        steps, β̇_kin's options and the σ model with its own-σ coefficient."""
+        from dataclasses import replace
+
+        from ..filters.ekf import GATED_FAULTS
+        from .features import RATE_MIN_SPEED_MPS
+
+        n = len(self._channels)
+        return replace(
+            super().export_description(), kind="tcn", sigma=self.sigma_model,
+            warmup_steps=max(self.receptive_field - 1, 0),
+            rate={"small_angle": False, "min_speed_mps": RATE_MIN_SPEED_MPS},
+            feature_names=self.feature_names[n:],
+            mirror=self._mirror() if self.options["symmetric"] else None,
+            filter=self._ekf.setup(), filter_gated_bits=GATED_FAULTS,
+            filter_features=bool(self.options["ekf_features"]))
 

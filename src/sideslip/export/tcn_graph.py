@@ -1,0 +1,192 @@
+"""The hybrid TCN (:mod:`sideslip.observers.learned.tcn`) as a streaming ONNX graph: one step
+of N independent streams, the inner filter and the network's input histories as explicit
+state tensors::
+
+    inputs   measurements (N, C) raw SI;  t_s (N, 1) s;  faults (N, 1) int32, the input
+             monitor's bits of this sample (0 where nobody monitors);
+             filter_state_in (N, 25);  history{i}_in (N, B, L_i, C_i)    (zeros: a new drive)
+    graph    v      = measurements @ speed_weights                       (in-car speed)
+             β_kin, β̇_kin                               (:func:`.graph.kinematic_rate`)
+             filter = EKF-DBM step at u = (δ, v), z = (a_y, r), gated where faults has
+                      a bit of filter_gated_bits                       (:mod:`.ekf_graph`)
+             f      = [measurements, β_kin, β̇_kin, β̂_f, ln max(σ_f, 1e-6), C_f/C_f,nom,
+                       C_r/C_r,nom, ν_ay, ν_r (0 without an update), dynamic mode]
+             z      = nan_to_num((f − mean) / std);  z_m = signs ⊙ z[source]   (S·z)
+             layer i: window = [history_i, a] (the last L_i + 1 = (k − 1)·d + 1 inputs),
+                      a ← tanh([a_t, a_{t−d}, …, a_{t−(k−1)d}] W + b) (+ a: residual);
+                      history_i ← the window's last L_i rows
+             (μ, s)   = head(a) on z and z_m (the B = 2 rows of each stream; B = 1 without
+                        the symmetry): μ = (μ(z) − μ(z_m))/2, s = (s(z) + s(z_m))/2
+             β̂      = β̂_f + σ_Δ μ (without the filter's features: σ_Δ μ),
+             σ_own  = σ_Δ exp(s);  σ = the calibrated σ with σ_own   (:func:`.graph.sigma`)
+    outputs  beta_rad (N, 1) rad;  valid (N, 1) bool;  sigma_rad (N, 1) rad;
+             filter_state_out, history{i}_out (feed back at the next step)
+
+``valid`` is the envelope rule over every feature column, the speed, a finite β̂ and the
+filter in its dynamic mode; the first R − 1 steps after a reset (the receptive field's
+warm-up) are the consumer's to discard (``validity.warmup_steps`` in the metadata; the
+runtime counts them). The network is the :class:`~sideslip.observers.learned.spec.TCNNet`
+of the export description, the one the compiled kernels run (with ring buffers; the graph
+shifts its histories instead).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..observers.filters.kernels import MODE_DYNAMIC, N_STATE
+from ..observers.learned.spec import LearnedExport, TCNNet
+from .ekf_graph import ekf_step
+from .graph import GraphBuilder, envelope, inside, kinematic_rate, sigma, speed, standardise
+from .metadata import BETA, FAULTS, FILTER_STATE_IN, FILTER_STATE_OUT, MEASUREMENTS, T_S, VALID
+
+#: The floor of the filter's σ in its feature ln σ_f (as the observer's), rad.
+_SIGMA_FILTER_FLOOR_RAD = 1e-6
+
+
+class StateTensor(NamedTuple):
+    """A state the graph carries between steps: its input and output names and its shape
+    after the stream dimension N."""
+
+    input: str
+    output: str
+    shape: tuple[int, ...]
+    description: str
+
+
+def tcn_states(desc: LearnedExport) -> list[StateTensor]:
+    """The state tensors of the TCN graph of ``desc``: the filter's, then one input history
+    per layer that reads past steps."""
+    net = _network(desc)
+    branches = 2 if desc.mirror is not None else 1
+    out = [StateTensor(FILTER_STATE_IN, FILTER_STATE_OUT, (N_STATE,),
+                       "the EKF-DBM's carried state: x = (β, r, Cf/Cf_nom, Cr/Cr_nom), P "
+                       "(4×4 row-major), mode, previous δ and v, previous t, initialised "
+                       "flag")]
+    for i, layer in enumerate(net.layers):
+        if layer.history:
+            out.append(StateTensor(
+                f"history{i}_in", f"history{i}_out", (branches, layer.history, layer.n_in),
+                f"the last {layer.history} inputs of conv layer {i} (oldest first), for z"
+                + (" and S·z" if branches == 2 else "")))
+    return out
+
+
+def _network(desc: LearnedExport) -> TCNNet:
+    net = desc.network
+    if not isinstance(net, TCNNet) or desc.filter is None:
+        raise ConfigError(f"{desc.observer}: a TCN export needs a TCN description with its "
+                          f"filter, got {type(net).__name__}")
+    return net
+
+
+def _meas_ok(g: GraphBuilder, gated_bits: int) -> str:
+    """(N, 1) bool: no bit of ``gated_bits`` set in the int32 ``faults`` input (bit b of f is
+    ⌊f / 2^b⌋ mod 2: integer operators of every opset)."""
+    bits = [1 << b for b in range(31) if gated_bits >> b & 1]
+    if not bits:
+        return g.op("Equal", FAULTS, FAULTS)
+    set_ = g.op("Mod", g.op("Div", FAULTS, g.const("faults.bit_values", [bits], np.int32)),
+                g.const("faults.two", 2, np.int32))
+    return g.op("Equal", g.reduce("ReduceMax", set_, 1), g.const("faults.zero", 0, np.int32))
+
+
+def _selection(desc: LearnedExport, columns: list[str | np.ndarray]) -> np.ndarray:
+    """The (C, k) matrix whose product with the measurements gives ``columns`` (a channel
+    name: that channel; an array: those weights)."""
+    sel = np.zeros((len(desc.channels), len(columns)))
+    for j, col in enumerate(columns):
+        if isinstance(col, str):
+            sel[desc.channels.index(col), j] = 1.0
+        else:
+            sel[:, j] = col
+    return sel
+
+
+def tcn_graph(g: GraphBuilder, desc: LearnedExport, validity: bool,
+              with_sigma: bool) -> list[str]:
+    """Write the hybrid TCN of ``desc`` into ``g`` (with ``valid`` if ``validity``, with
+    ``sigma_rad`` if ``with_sigma``); returns its output names: beta_rad, valid, sigma_rad,
+    then the states' outputs (:func:`tcn_states`)."""
+    net = _network(desc)
+    assert desc.filter is not None
+    head = net.head.layers
+    if head[-1].tanh:
+        raise ConfigError(f"{desc.observer}: the TCN's output layer must be linear")
+    c = g.const
+    v = speed(g, desc)
+    rate, bk = kinematic_rate(g, desc, v)
+    u = g.op("MatMul", MEASUREMENTS, c("filter.u_select", _selection(
+        desc, ["steer_angle_rad", np.asarray(desc.speed_weights, dtype=np.float64)])))
+    z_meas = g.op("MatMul", MEASUREMENTS, c("filter.z_select", _selection(
+        desc, ["ay_mps2", "yaw_rate_radps"])))
+    filt = ekf_step(g, desc.filter, T_S, u, z_meas, bk, _meas_ok(g, desc.filter_gated_bits),
+                    FILTER_STATE_IN, FILTER_STATE_OUT)
+    cols = [MEASUREMENTS, bk, rate]
+    if desc.filter_features:
+        nom = c("filter.stiffness_nom", [desc.filter.model.stiffness_front_nom_npr,
+                                         desc.filter.model.stiffness_rear_nom_npr])
+        innov = filt.innovation
+        cols += [filt.beta,
+                 g.op("Log", g.op("Max", filt.sigma_filter,
+                                  c("filter.sigma_floor", _SIGMA_FILTER_FLOOR_RAD))),
+                 g.op("Div", g.op("Mul", filt.stiffness_rel, nom), nom),
+                 g.op("Where", g.op("Equal", g.op("Sub", innov, innov), g.shared("zero", 0.0)),
+                      innov, "zero")]
+    dynamic = g.op("Equal", filt.mode, c("filter.mode_dynamic", MODE_DYNAMIC))
+    if desc.filter_features:
+        cols.append(g.op("Cast", dynamic, to=g.elem))
+    xs = standardise(g, g.op("Concat", *cols, axis=1), desc)
+    # nan_to_num(nan=0, posinf=0, neginf=0), as the observer does before the network
+    zero = g.shared("zero", 0.0)
+    zs = g.op("Where", g.op("Equal", g.op("Sub", xs, xs), zero), xs, zero)
+    branches = 1
+    if desc.mirror is not None:
+        signs, source = desc.mirror
+        zm = g.op("Mul", g.op("Gather", zs, c("mirror.source", source, np.int64), axis=1),
+                  c("mirror.signs", signs[None, :]))
+        zs = g.op("Concat", zs, zm, axis=1)
+        branches = 2
+    a = g.reshape(zs, [-1, branches, 1, net.n_inputs])
+    for i, layer in enumerate(net.layers):
+        lags = a
+        if layer.history:
+            window = g.op("Concat", f"history{i}_in", a, axis=2)
+            g.op("Slice", window, c(f"history{i}.start", [1], np.int64),
+                 c(f"history{i}.end", [layer.history + 1], np.int64),
+                 c(f"history{i}.axis", [2], np.int64), name=f"history{i}_out")
+            index = [layer.history - lag * layer.dilation for lag in range(layer.kernel)]
+            lags = g.reshape(g.op("Gather", window, c(f"conv{i}.lags", index, np.int64),
+                                  axis=2), [0, 0, 1, -1])
+        y = g.op("Tanh", g.op("Add", g.op("MatMul", lags, c(f"conv{i}.weight", layer.weight)),
+                              c(f"conv{i}.bias", layer.bias)))
+        a = g.op("Add", a, y) if layer.residual else y
+    for i, dense in enumerate(head):
+        a = g.op("Add", g.op("MatMul", a, c(f"head.{i}.weight", dense.weight)),
+                 c(f"head.{i}.bias", dense.bias))
+        if dense.tanh:
+            a = g.op("Tanh", a)
+    out = g.reshape(a, [-1, 2 * branches])
+    if branches == 2:
+        # (μ − μ_m)/2 and (s + s_m)/2: products with ±½ and 0 are exact, one rounding each
+        out = g.op("MatMul", out, c("mirror.combine", [[0.5, 0.0], [0.0, 0.5], [-0.5, 0.0],
+                                                       [0.0, 0.5]]))
+    mu, log_s = g.op_n("Split", out, c("output.split", [1, 1], np.int64), n_out=2, axis=1)
+    scale = c("target.std", float(desc.target.std[0]))
+    corr = g.op("Mul", mu, scale, name=None if desc.filter_features else BETA)
+    if desc.filter_features:
+        g.op("Add", filt.beta, corr, name=BETA)
+    own = g.op("Mul", g.op("Exp", log_s), scale, name="sigma_own_rad")
+    outputs = [BETA]
+    if validity:
+        env = envelope(desc)
+        ok = inside(g, g.op("Concat", xs, v, axis=1), np.append(env.lo, env.min_speed_mps),
+                    np.append(env.hi, np.inf))
+        fin = g.op("Less", g.op("Abs", BETA), c("inf", np.inf))
+        outputs.append(g.op("And", g.op("And", ok, fin), dynamic, name=VALID))
+    if with_sigma:
+        outputs.append(sigma(g, desc, own))
+    return outputs + [s.output for s in tcn_states(desc)]

@@ -1,0 +1,140 @@
+"""Pre-training on the simulated twin of the car (``sideslip train … --pretrain sim``).
+
+A tiny twin (four 60 s runs of the quick simulated set, driven by the car's vehicle) is put
+in the twin cache of a temporary home, so every pre-training here takes seconds. The "car"
+is another simulated drive (another seed) that logs one vehicle speed instead of wheel
+speeds and no ax, with and without its reference.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from sideslip import sim
+from sideslip.artifacts import load_artifact
+from sideslip.cli import main
+from sideslip.commands.pretrain import SIGMA_FROM_TWIN, simulated_twin, twin_spec
+from sideslip.evaluation.split import training_split
+from sideslip.io import read, write_canonical
+from sideslip.observers import load_observer, make_observer
+from sideslip.signals.derived import vehicle_speed
+from sideslip.signals.schema import WHEEL_SPEEDS
+from sideslip.vehicle import get_vehicle
+
+CAR = get_vehicle("stadtpilot-a6")
+CAR_CHANNELS = ("ay_mps2", "yaw_rate_radps", "speed_mps", "steer_angle_rad")
+REFERENCES = ("beta_ref_rad", "vx_ref_mps", "vy_ref_mps")
+
+
+def _short(recs: list, n: int, seconds: float) -> list:
+    return [r.slice(0, int(seconds * r.meta.rate_hz)) for r in recs[:n]]
+
+
+@pytest.fixture(scope="module")
+def home(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A home whose twin cache holds the tiny twin of :data:`CAR`, and the car's logs."""
+    root = tmp_path_factory.mktemp("home")
+    car = []
+    for r in _short(sim.build_dataset("quick", seed=7), 3, 120.0):
+        car.append(r.with_channels(speed_mps=vehicle_speed(r, CAR)).without("ax_mps2",
+                                                                           *WHEEL_SPEEDS))
+    for name, recs in (("car", car), ("car-noref", [r.without(*REFERENCES) for r in car])):
+        (root / name).mkdir()
+        for i, r in enumerate(recs):
+            write_canonical(r, root / name / f"{i}.parquet")
+    spec = twin_spec(car, CAR, None, preset="quick")
+    assert spec.channels == CAR_CHANNELS  # the channels the car's log has
+    raw = _short(sim.build_dataset("quick", seed=0), 4, 60.0)
+    sim.write_dataset(raw, root / ".cache/sideslip/twin" / spec.key())
+    return root
+
+
+def _train(home: Path, monkeypatch: pytest.MonkeyPatch, *args: str) -> str:
+    monkeypatch.setenv("HOME", str(home))
+    out = CliRunner().invoke(main, ["train", "--observer", "hybrid-tcn", "--preset", "quick",
+                                    "--twin-preset", "quick", *args])
+    assert out.exit_code == 0, out.output
+    return out.output
+
+
+@pytest.fixture(scope="module")
+def pretrained(home: Path) -> tuple[Path, Path]:
+    """Twin-only models trained from the car's log with and without its reference."""
+    mp = pytest.MonkeyPatch()
+    try:
+        with_ref, no_ref = home / "with-ref.sideslip", home / "no-ref.sideslip"
+        _train(home, mp, str(home / "car"), "--pretrain", "sim", "--no-finetune",
+               "--out", str(with_ref))
+        text = _train(home, mp, str(home / "car-noref"), "--pretrain", "sim",
+                      "--out", str(no_ref))
+        assert "no beta_ref_rad" in text  # no labels: the twin-trained model, said so
+    finally:
+        mp.undo()
+    return with_ref, no_ref
+
+
+def test_no_finetune_uses_no_reference_of_the_car(pretrained: tuple[Path, Path],
+                                                   home: Path) -> None:
+    with_ref, no_ref = pretrained
+    a, b = load_artifact(with_ref), load_artifact(no_ref)
+    # the car's reference changes nothing: the same weights, statistics and σ model
+    assert set(a.arrays) == set(b.arrays)
+    for k in a.arrays:
+        np.testing.assert_array_equal(a.arrays[k], b.arrays[k], err_msg=k)
+    assert a.info["sigma"] == b.info["sigma"]
+    obs = load_observer(no_ref)
+    assert obs.input_channels() == CAR_CHANNELS
+    d = obs.describe()
+    assert d["pretraining"]["sigma"] == SIGMA_FROM_TWIN
+    assert d["sigma"]["n_samples"] > 0  # calibrated, on the twin
+    assert obs.training_info["fine_tuned"] is False
+    assert obs.training_info["data"].startswith("simulated twin of stadtpilot-a6")
+    out = CliRunner().invoke(main, ["estimate", "--model", str(no_ref), str(home / "car-noref"),
+                                    "--out", str(home / "beta.csv")])
+    assert out.exit_code == 0, out.output
+
+
+def test_finetune_starts_from_the_pretrained_weights(pretrained: tuple[Path, Path],
+                                                     home: Path) -> None:
+    """Fine-tuned on the twin's own training split (so the refitted filter is the pre-trained
+    one) with a step size of 1e-12 rad-scale (Adam moves each weight by at most that per
+    step), the estimate stays the pre-trained one; the same fit without ``init`` does not."""
+    init = pretrained[1]
+    car = read(home / "car")
+    twin = simulated_twin(twin_spec(car, CAR, None, preset="quick"),
+                          cache_dir=home / ".cache/sideslip/twin")
+    sp = training_split(twin)  # the split the pre-training used
+    drive = car[0]
+    want = load_observer(init).estimate(drive).beta_rad
+    config = {"preset": "quick", "inputs": list(CAR_CHANNELS), "epochs": 1, "lr": 1e-12}
+    warm = make_observer("hybrid-tcn", CAR, **config, init=str(init),
+                         finetune={"epochs": 1, "lr": 1e-12})
+    warm.fit(sp.train, sp.validation, calibrate=False)
+    np.testing.assert_allclose(warm.estimate(drive).beta_rad, want, rtol=0, atol=1e-9)
+    cold = make_observer("hybrid-tcn", CAR, **config)
+    cold.fit(sp.train, sp.validation, calibrate=False)
+    gap = np.max(np.abs(cold.estimate(drive).beta_rad - want))
+    assert gap > 1e-3
+
+
+def test_cli_finetune_and_refusals(pretrained: tuple[Path, Path], home: Path,
+                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    out_path = home / "tuned.sideslip"
+    _train(home, monkeypatch, str(home / "car"), "--pretrain", str(pretrained[0]),
+           "--out", str(out_path), "--labelled-every", "2")
+    tuned = load_observer(out_path)
+    assert tuned.training_info["fine_tuned"] is True
+    assert tuned.training_info["counts"]["labelled_runs"] == 1  # the 2nd of 3 recordings
+    assert Path(tuned.get_config()["init"]) == pretrained[0].resolve()
+    assert tuned.describe()["init"]["statistics"] == "refit"
+    runner = CliRunner()
+    refused = runner.invoke(main, ["train", "--observer", "hybrid-mlp", str(home / "car"),
+                                   "--pretrain", "sim", "--out", str(home / "m.sideslip")])
+    assert refused.exit_code == 2 and "hybrid-tcn" in refused.output
+    alone = runner.invoke(main, ["train", "--observer", "hybrid-tcn", str(home / "car"),
+                                 "--no-finetune", "--out", str(home / "m.sideslip")])
+    assert alone.exit_code == 2 and "--pretrain sim" in alone.output
