@@ -20,6 +20,21 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     refresh_kernel_cache()
 
 
+#: Python source that makes torch, numba and scipy unimportable, for a fresh interpreter that
+#: checks a consumer needs none of them (prepend it to the script run with ``python -c``).
+BLOCK_HEAVY_IMPORTS = """
+import sys
+
+class Blocked:
+    def find_spec(self, name, path=None, target=None):
+        if name.partition(".")[0] in ("torch", "numba", "scipy"):
+            raise ImportError(f"{name} is blocked in this test")
+        return None
+
+sys.meta_path.insert(0, Blocked())
+"""
+
+
 def shared_path(*parts: str) -> Path:
     """A path below ../shared/data, or skip the test with a message when it is absent."""
     p = SHARED_DATA.joinpath(*parts)

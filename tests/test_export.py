@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from tests.conftest import shared_path, turning_recording
+from tests.conftest import BLOCK_HEAVY_IMPORTS, shared_path, turning_recording
 
 from sideslip import __version__
 from sideslip.errors import (
@@ -580,16 +580,7 @@ def test_export_of_a_saved_artifact(fitted, tmp_path, drive):
 
 
 #: Run in a fresh interpreter: torch, numba and scipy cannot be imported there.
-_BLOCKED_RUN = """
-import sys
-
-class Blocked:
-    def find_spec(self, name, path=None, target=None):
-        if name.partition(".")[0] in ("torch", "numba", "scipy"):
-            raise ImportError(f"{name} is blocked in this test")
-        return None
-
-sys.meta_path.insert(0, Blocked())
+_BLOCKED_RUN = BLOCK_HEAVY_IMPORTS + """
 from sideslip.export.runtime import OnnxStepper
 from sideslip.export import OnnxStepper as Lazy
 assert Lazy is OnnxStepper

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 import torch
 from click.testing import CliRunner
+from tests.conftest import BLOCK_HEAVY_IMPORTS, turning_recording
 
-from conftest import turning_recording
 from sideslip.cli import main as cli_main
 from sideslip.errors import ConfigError
 from sideslip.evaluation.split import split_recordings
@@ -240,16 +240,8 @@ def test_the_pacejka_filter_is_refused(tcn, tmp_path):
         export_onnx(WithPacejka(), tmp_path / "p.onnx")
 
 
-_BLOCKED_RUN = """
-import json, sys
-
-class Blocked:
-    def find_spec(self, name, path=None, target=None):
-        if name.partition(".")[0] in ("torch", "numba", "scipy"):
-            raise ImportError(f"{name} is blocked in this test")
-        return None
-
-sys.meta_path.insert(0, Blocked())
+_BLOCKED_RUN = BLOCK_HEAVY_IMPORTS + """
+import json
 from sideslip.export.runtime import OnnxStepper
 s = OnnxStepper(sys.argv[1])
 print(json.dumps([s.step(x) for x in json.load(open(sys.argv[2]))]))
