@@ -117,16 +117,24 @@ def dense_chain_forward(theta, layout, inject, x, extra):  # noqa: ANN001, ANN20
             a = cat
         inputs.append(a)
         z = np.dot(a, w)
-        if layout[i, ACT]:
-            for r in range(nb):
-                for c in range(no):
-                    z[r, c] = tanh(z[r, c] + b[c])
-        else:
-            for r in range(nb):
-                for c in range(no):
-                    z[r, c] += b[c]
+        add_bias_activate(z, b, layout[i, ACT])
         a = z
     return a, inputs
+
+
+@numba.njit(cache=True, error_model="numpy")
+def add_bias_activate(z, b, act):  # noqa: ANN001, ANN201 - numba kernel
+    """The element-wise half of a dense layer, in place on ``z = a @ W`` (nb, n_out):
+    ``z + b``, then :func:`~.activations.tanh` where ``act`` is nonzero."""
+    nb, no = z.shape
+    if act:
+        for r in range(nb):
+            for c in range(no):
+                z[r, c] = tanh(z[r, c] + b[c])
+    else:
+        for r in range(nb):
+            for c in range(no):
+                z[r, c] += b[c]
 
 
 @numba.njit(cache=True, error_model="numpy")

@@ -17,7 +17,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from ...kernels.dense import PackedChain, dense_chain_forward, dense_chain_rows
+from ...kernels.dense import ACT, PackedChain, add_bias_activate, dense_chain_forward
 from ...kernels.gru import gru_scan
 from .spec import DenseChain, GRUNet, TCNNet
 
@@ -137,20 +137,23 @@ class PackedTCN:
         return np.zeros(int(self.hist_off[-1]) + 1)
 
     def run(self, x: FloatArray) -> FloatArray:
-        """The TCN over a whole sequence ``x`` (n, n_in) from zero history: (n, 2)."""
+        """The TCN over a whole sequence ``x`` (n, n_in) from zero history: (n, 2). Each conv
+        layer is its dense layer on the lag-stacked input, computed without stacking: the
+        product is the sum over the lags of the input shifted by lag·d times that lag's rows
+        of W (the streaming :func:`tcn_step` takes the same product in one row, so the two
+        agree to the rounding of the sums), then bias and tanh
+        (:func:`~sideslip.kernels.dense.add_bias_activate`)."""
         a = np.ascontiguousarray(x, dtype=np.float64)
         n = a.shape[0]
-        none = np.zeros(n)
-        for i in range(self.convs.n_layers):
+        for (w, b), i in zip(self.convs.weights(), range(self.convs.n_layers), strict=True):
             d, k = int(self.dilation[i]), int(self.kernel[i])
             c = a.shape[1]
-            stacked = np.zeros((n, k * c))
-            for lag in range(k):
+            y = a @ w[:c]
+            for lag in range(1, k):
                 s = lag * d
                 if s < n:
-                    stacked[s:, lag * c:(lag + 1) * c] = a[:n - s]
-            y = np.empty((n, int(self.convs.layout[i, 1])))
-            dense_chain_rows(self.convs.theta, self.convs.layout[i:i + 1], -1, stacked, none, y)
+                    y[s:] += a[:n - s] @ w[lag * c:(lag + 1) * c]
+            add_bias_activate(y, b, int(self.convs.layout[i, ACT]))
             a = a + y if self.residual[i] else y
         return self.head.forward(a)
 
