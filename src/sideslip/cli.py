@@ -13,7 +13,7 @@ from typing import Any
 import click
 
 from . import commands
-from .errors import SideslipError
+from .errors import ConfigError, SideslipError
 from .evaluation.seeds import BENCHMARK_SEEDS
 from .observers import observer_names, training_presets
 from .signals.derived import MIN_SPEED_MPS
@@ -279,19 +279,47 @@ def train(path: str, observer_name: str, out_path: str, vehicle: str | None,
 
 # ---------------------------------------------------------------------------------- estimate
 @main.command()
-@click.argument("path", type=click.Path(exists=True))
+@click.argument("paths", nargs=-1, required=True, metavar="LOGS...")
 @click.option("--model", type=click.Path(exists=True), help="A trained model artifact.")
 @click.option("--observer", "observer_name", help="A physics observer with preset parameters "
                                                   "(kinematic, ekf-dbm) instead of --model.")
 @click.option("--vehicle", help="Vehicle preset or TOML (with --observer; default: from the log).")
 @click.option("--mapping", type=click.Path(exists=True), help=_MAPPING_HELP)
 @click.option("--out", "out_path", required=True, type=click.Path(),
-              help="Output file, .parquet or .csv.")
-def estimate(path: str, model: str | None, observer_name: str | None, vehicle: str | None,
-             mapping: str | None, out_path: str) -> None:
-    """Run an observer over a log (no reference needed) and write β̂, σ and validity."""
-    done = commands.estimate(path, out_path=out_path, model=model, observer_name=observer_name,
-                             vehicle=vehicle, mapping=mapping)
+              help="Output file, .parquet or .csv; or a folder (DIR/, an existing folder, or "
+                   "several LOGS): one DIR/<drive>.parquet per drive and DIR/summary.json.")
+@click.option("--resume/--overwrite", default=True, show_default=True,
+              help="Folder output: skip the drives whose file exists, or redo them.")
+@click.option("--workers", type=click.IntRange(min=1), default=None,
+              help="Folder output: spread the drives over a local Dask cluster of N processes.")
+@click.option("--scheduler", default=None, metavar="tcp://HOST:PORT",
+              help="Folder output: spread the drives over a running Dask cluster (dask "
+                   "scheduler / dask worker; the paths must be the same on its workers).")
+def estimate(paths: tuple[str, ...], model: str | None, observer_name: str | None,
+             vehicle: str | None, mapping: str | None, out_path: str, resume: bool,
+             workers: int | None, scheduler: str | None) -> None:
+    """Run an observer over logs (no reference needed) and write β̂, σ and validity: into
+    one file, or one file per drive (a folder, or a glob such as 'logs/*.mf4')."""
+    if commands.is_fleet_output(out_path, len(paths)):
+        fleet = commands.estimate_fleet(paths, out_dir=out_path, model=model,
+                               observer_name=observer_name, vehicle=vehicle, mapping=mapping,
+                               resume=resume, workers=workers, scheduler=scheduler,
+                               log=_to_stderr)
+        failed = fleet.count("failed")
+        click.echo(f"wrote {fleet.count('done')} drive(s), skipped {fleet.count('skipped')} "
+                   f"done before, {failed} failed; {fleet.n_samples} samples in "
+                   f"{fleet.out_dir}/; summary {fleet.summary_path}")
+        if failed:
+            for d in fleet.drives:
+                if d.status == "failed":
+                    click.echo(f"failed: {d.source}: {d.reason}", err=True)
+            sys.exit(1)
+        return
+    if workers is not None or scheduler is not None:
+        raise ConfigError("--workers and --scheduler spread the drives of a fleet: give "
+                            "--out DIR/ (one file per drive)")
+    done = commands.estimate(paths[0], out_path=out_path, model=model,
+                             observer_name=observer_name, vehicle=vehicle, mapping=mapping)
     click.echo(f"wrote {done.path}: {done.n_samples} samples from {done.n_recordings} "
                f"recording(s), {done.n_flagged_invalid} flagged invalid")
 

@@ -79,11 +79,12 @@ def check_inputs(observer_name: str, inputs: Sequence[str] | None) -> None:
                           "reads fixed channels: drop --inputs")
 
 
-def load_trained(model: str | Path, recordings: Sequence[Recording],
-                 vehicle: str | None) -> tuple[Observer, list[Recording]]:
-    """A trained artifact, checked against every recording (the vehicle strictly unless one
-    was named), and the recordings calibrated for its vehicle."""
-    obs = load_observer(model)
+def load_trained(model: str | Path, recordings: Sequence[Recording], vehicle: str | None, *,
+                 load: Callable[[str | Path], Observer] = load_observer
+                 ) -> tuple[Observer, list[Recording]]:
+    """A trained artifact (read by ``load``), checked against every recording (the vehicle
+    strictly unless one was named), and the recordings calibrated for its vehicle."""
+    obs = load(model)
     recs = calibrated(recordings, obs.vehicle)
     for r in recs:
         check_compatible(obs, r, vehicle_strict=vehicle is None)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -15,7 +15,7 @@ from ..evaluation.protocol import EvaluationResult, ProtocolConfig
 from ..evaluation.seeds import SeededEvaluation, observer_seeds, seeded_config
 from ..evaluation.selection import TuneResult
 from ..evaluation.split import SplitConfig
-from ..observers import Monitored, load_observer, make_observer
+from ..observers import Monitored, Observer, load_observer, make_observer
 from ..signals.derived import MIN_SPEED_MPS
 from .common import (
     Log,
@@ -166,16 +166,17 @@ class Estimated:
 
 def estimate(path: str | Path, *, out_path: str | Path, model: str | None = None,
              observer_name: str | None = None, vehicle: str | None = None,
-             mapping: str | None = None) -> Estimated:
+             mapping: str | None = None,
+             load: Callable[[str | Path], Observer] = load_observer) -> Estimated:
     """Run a trained ``model`` or a physics observer over a log (no reference needed) and
-    write β̂, σ and validity (monitored, as the evaluation scores them)."""
+    write β̂, σ and validity (monitored, as the evaluation scores them) to one file.
+    ``load`` reads the artifact ``model`` (a fleet worker passes one that keeps it loaded)."""
     from ..io.estimates import write_estimates
 
-    if (observer_name is None) == (model is None):
-        raise ConfigError("give exactly one of --model FILE or --observer NAME")
+    check_estimate_source(model, observer_name)
     recs = read_logs(path, mapping, vehicle)
     if model is not None:
-        obs, recs = load_trained(model, recs, vehicle)
+        obs, recs = load_trained(model, recs, vehicle, load=load)
     else:
         assert observer_name is not None
         obs = make_observer(observer_name, vehicle_for(recs, vehicle))
@@ -190,6 +191,12 @@ def estimate(path: str | Path, *, out_path: str | Path, model: str | None = None
         assert e.valid is not None
         flagged += int(np.count_nonzero(~e.valid))
     return Estimated(p, sum(len(e) for e in ests), len(recs), flagged)
+
+
+def check_estimate_source(model: str | None, observer_name: str | None) -> None:
+    """ConfigError unless exactly one of ``model`` and ``observer_name`` is given."""
+    if (observer_name is None) == (model is None):
+        raise ConfigError("give exactly one of --model FILE or --observer NAME")
 
 
 # ---------------------------------------------------------------------------------- tune

@@ -84,13 +84,11 @@ def read(path: str | Path, *, mapping: str | Path | None = None, vehicle: str | 
 
         recs = read_mapped(p, mapping, interpolate_nan_s=interpolate_nan_s)
     else:  # folder of logs
-        files = sorted(f for f in p.iterdir() if f.is_file() and not f.name.startswith("."))
-        logs = [f for f in files if f.suffix.lower() in MAPPED_SUFFIXES or is_canonical(f)]
-        subdirs = sorted(d for d in p.iterdir() if d.is_dir() and is_stanford_dir(d))
-        if not logs and not subdirs:
+        entries = log_paths(p)
+        if not entries:
             raise ReaderError(f"{p}: the folder holds no readable log" + _subfolder_hint(p))
         recs = []
-        for f in [*logs, *subdirs]:
+        for f in entries:
             recs.extend(read(f, mapping=mapping, vehicle=vehicle,
                              interpolate_nan_s=interpolate_nan_s))
         return recs
@@ -98,6 +96,15 @@ def read(path: str | Path, *, mapping: str | Path | None = None, vehicle: str | 
         params = get_vehicle(vehicle)
         recs = [Recording(r.t_s, r.channels, r.meta.with_vehicle(params)) for r in recs]
     return recs
+
+
+def log_paths(folder: Path) -> list[Path]:
+    """What :func:`read` reads of a folder of logs, each one drive: its log files (a mapped
+    suffix, or canonical Parquet; hidden files skipped), then its subfolders of one-signal
+    text files (the Stanford layout), each sorted by name."""
+    files = sorted(f for f in folder.iterdir() if f.is_file() and not f.name.startswith("."))
+    logs = [f for f in files if f.suffix.lower() in MAPPED_SUFFIXES or is_canonical(f)]
+    return [*logs, *sorted(d for d in folder.iterdir() if d.is_dir() and is_stanford_dir(d))]
 
 
 def _subfolder_hint(folder: Path) -> str:
@@ -122,5 +129,5 @@ def load(path: str | Path, *, rate_hz: float = OBSERVER_RATE_HZ, mapping: str | 
     return [resample_recording(r, rate_hz) for r in recs]
 
 
-__all__ = ["OBSERVER_RATE_HZ", "detect_format", "load", "read", "read_canonical", "read_me227",
-           "read_stanford", "write_canonical"]
+__all__ = ["OBSERVER_RATE_HZ", "detect_format", "load", "log_paths", "read", "read_canonical",
+           "read_me227", "read_stanford", "write_canonical"]
