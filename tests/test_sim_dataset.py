@@ -84,3 +84,26 @@ def test_kinematic_observer_error_grows_with_lateral_acceleration(quick):
     assert high, "the quick set must have test samples above 0.5 g"
     assert min(high) > 2.0 * bins[0.0].mae_mrad
     assert res.scenarios["dynamic"].mae_mrad > res.scenarios["normal"].mae_mrad
+
+
+def test_simulate_repeat_writes_a_fleet_of_seeds_into_one_folder(tmp_path, quick):
+    """``sideslip simulate --repeat 2``: the data sets of seeds 0 and 1 in one folder that
+    ``sideslip.read`` reads as one fleet; seed 0's part is the single data set, bit for bit."""
+    from click.testing import CliRunner
+
+    from sideslip import io as sio
+    from sideslip.cli import main
+
+    res = CliRunner().invoke(main, ["simulate", "--preset", "quick", "--seed", "0",
+                                    "--repeat", "2", "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    folder = tmp_path / "quick-seed0-x2"
+    assert (folder / "s000_manifest.json").is_file() and (folder / "s001_manifest.json").is_file()
+    fleet = sio.read(folder)
+    one = build_dataset("quick", seed=1)
+    assert len(fleet) == len(quick) + len(one)
+    assert sum(len(r) for r in fleet) == sum(len(r) for r in quick) + sum(len(r) for r in one)
+    for a, b in zip(fleet[:len(quick)], quick, strict=True):  # files in name order: seed 0 first
+        np.testing.assert_array_equal(a["beta_ref_rad"], b["beta_ref_rad"])
+    # the two seeds are different drives
+    assert not np.array_equal(fleet[0]["ay_mps2"][:100], fleet[len(quick)]["ay_mps2"][:100])

@@ -410,9 +410,11 @@ def export(model: str, fmt: str, out_path: str, dtype: str | None, validity: boo
 @click.option("--preset", type=_DATA_PRESETS, default="paper", show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--out", "out_dir", type=click.Path(), default="data/simulated", show_default=True)
-def simulate(preset: str, seed: int, out_dir: str) -> None:
+@click.option("--repeat", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Write K data sets (seeds SEED … SEED+K−1) into one folder: a K× fleet.")
+def simulate(preset: str, seed: int, out_dir: str, repeat: int) -> None:
     """Build the simulated twin of the paper's data set and write it as canonical Parquet."""
-    done = commands.simulate(preset, seed, out_dir, log=click.echo)
+    done = commands.simulate(preset, seed, out_dir, repeat=repeat, log=click.echo)
     click.echo(f"wrote {done.n_recordings} recordings, {done.n_samples} samples "
                f"({done.duration_h:.2f} h) to {done.path} in {done.elapsed_s:.1f} s")
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SideslipError
+from ..errors import ConfigError, SideslipError
 from ..observers import missing_channels, observer_names
 from ..signals.recording import Recording
 from .common import Log, collecting_warnings, quiet, read_logs, vehicle_for
@@ -95,17 +95,34 @@ class Simulated:
 
 
 def simulate(preset: str = "paper", seed: int = 0, out_dir: str | Path = "data/simulated", *,
-             log: Log = quiet) -> Simulated:
+             repeat: int = 1, log: Log = quiet) -> Simulated:
     """Build the simulated twin of the paper's data set and write it as canonical Parquet
-    into ``out_dir/<preset>-seed<seed>``."""
+    into ``out_dir/<preset>-seed<seed>``; with ``repeat`` K > 1, K data sets of the seeds
+    ``seed`` … ``seed + K − 1`` into one folder ``out_dir/<preset>-seed<seed>-x<K>`` (files
+    and manifest of each prefixed ``s<seed>_``): a K× larger simulated fleet, built and
+    written one seed at a time, so memory holds one data set, not K."""
     from .. import sim
 
+    if repeat < 1:
+        raise ConfigError(f"--repeat must be at least 1, got {repeat}")
     t0 = time.perf_counter()
-    recs = collecting_warnings(lambda: sim.build_dataset(preset, seed=seed, progress=True),
-                               log, "")
-    p = sim.write_dataset(recs, Path(out_dir) / f"{preset}-seed{seed}")
-    return Simulated(p, len(recs), sum(len(r) for r in recs),
-                     sum(r.duration_s for r in recs) / 3600, time.perf_counter() - t0)
+    folder = Path(out_dir) / (f"{preset}-seed{seed}" if repeat == 1
+                              else f"{preset}-seed{seed}-x{repeat}")
+    n_rec = n_samples = 0
+    duration_s = 0.0
+    def build(s: int) -> list[Recording]:
+        return collecting_warnings(lambda: sim.build_dataset(preset, seed=s, progress=True),
+                                   log, "")
+
+    for s in range(seed, seed + repeat):
+        recs = build(s)
+        sim.write_dataset(recs, folder, prefix="" if repeat == 1 else f"s{s:03d}_")
+        n_rec += len(recs)
+        n_samples += sum(len(r) for r in recs)
+        duration_s += sum(r.duration_s for r in recs)
+        if repeat > 1:
+            log(f"seed {s}: {len(recs)} recordings written ({s - seed + 1}/{repeat})")
+    return Simulated(folder, n_rec, n_samples, duration_s / 3600, time.perf_counter() - t0)
 
 
 def plot_dataset(path: str | Path, mapping: str | None, out_dir: str | Path) -> list[Path]:

@@ -226,7 +226,7 @@ def build_dataset(preset: str = "paper", seed: int = 0, progress: bool = False, 
     return recs
 
 
-def _manifest(recordings: list[Recording]) -> dict[str, object]:
+def _manifest(recordings: list[Recording], files: list[str]) -> dict[str, object]:
     extra = dict(recordings[0].meta.extra) if recordings else {}
     by: dict[str, dict[str, float]] = {}
     for r in recordings:
@@ -241,21 +241,24 @@ def _manifest(recordings: list[Recording]) -> dict[str, object]:
         "n_recordings": len(recordings), "n_samples": int(sum(len(r) for r in recordings)),
         "duration_s": float(sum(len(r) for r in recordings) / IN_CAR_RATE_HZ),
         "scenarios": by,
-        "files": [f"{i:03d}_{r.meta.name}.parquet" for i, r in enumerate(recordings)],
+        "files": files,
     }
 
 
-def write_dataset(recordings: list[Recording], out_dir: str | Path) -> Path:
-    """Write canonical Parquet per recording plus ``manifest.json``; returns the folder."""
+def write_dataset(recordings: list[Recording], out_dir: str | Path, *,
+                  prefix: str = "") -> Path:
+    """Write canonical Parquet per recording (``<prefix><index>_<name>.parquet``) plus
+    ``<prefix>manifest.json``; returns the folder. Several data sets (seeds) can share a
+    folder under different prefixes: :func:`sideslip.io.read` reads it as one fleet."""
     from ..io import write_canonical
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    man = _manifest(list(recordings))
-    files = [f"{i:03d}_{r.meta.name}.parquet" for i, r in enumerate(recordings)]
+    files = [f"{prefix}{i:03d}_{r.meta.name}.parquet" for i, r in enumerate(recordings)]
+    man = _manifest(list(recordings), files)
     for name, r in zip(files, recordings, strict=True):
         write_canonical(r, out / name)
-    (out / "manifest.json").write_text(json.dumps(man, indent=2, sort_keys=True))
+    (out / f"{prefix}manifest.json").write_text(json.dumps(man, indent=2, sort_keys=True))
     return out
 
 
