@@ -78,15 +78,6 @@ class Estimate:
         return int(self.t_s.shape[0])
 
 
-class _Scored(NamedTuple):
-    """An (observer, recording) pair whose residuals σ is calibrated on, and the factor its
-    residuals are multiplied by (:meth:`Observer._out_of_fold_factor`)."""
-
-    observer: Observer
-    recording: Recording
-    factor: float = 1.0
-
-
 class _Residuals(NamedTuple):
     """Residuals β̂ − β_ref (rad) and the σ model's state (ay, speed, own σ) at them."""
 
@@ -167,22 +158,24 @@ class Observer(ABC):
         if not calibrate:
             self._sigma_note = "not calibrated (fitted with calibrate=False)"
             return self
-        held: list[_Scored] = [_Scored(self, r) for r in validation or ()]
-        fitted: list[_Scored] = []
+        val = self._residual_parts(self, validation or ())
+        held, fitted = list(val), []
         what = "validation recordings"
         if not self.learns_from_data:
-            held += [_Scored(self, r) for r in train]
+            held += self._residual_parts(self, train)
             what = "validation and training recordings (nothing is fitted on them)"
         else:
             if self.sigma_calibration_uses_train:
-                fitted = [_Scored(self, r) for r in train]
+                fitted = self._residual_parts(self, train)
                 what = "validation and training recordings"
             if _n_reference(validation or ()) < MIN_HELD_OUT_SAMPLES:
-                oof = self._out_of_fold(train, validation)
-                if oof:
+                folds = self._out_of_fold(train, validation)
+                if folds:
                     factor = (1.0 if self.sigma_calibration_uses_train
-                              else self._out_of_fold_factor(oof, validation or ()))
-                    held += [s._replace(factor=factor) for s in oof]
+                              else self._out_of_fold_factor(val, [c for c, _ in folds],
+                                                            validation or ()))
+                    held += [x._replace(e=factor * x.e) for copy, fold in folds
+                             for x in self._residual_parts(copy, fold)]
                     what += (f", out-of-fold residuals of the training recordings "
                              f"({SIGMA_FOLDS} folds, ×{factor:.3f}) for the scale")
         self._calibrate_sigma(held, fitted, what)
@@ -192,43 +185,45 @@ class Observer(ABC):
              validation: Sequence[Recording] | None) -> None:
         """Learn from ``train``. Default: nothing to learn."""
 
-    def _out_of_fold(self, train: Sequence[Recording],
-                     validation: Sequence[Recording] | None) -> list[_Scored]:
-        """(copy fitted without the piece, piece) for every training piece with a reference
-        (:meth:`fit`); none with fewer pieces than folds."""
+    def _out_of_fold(self, train: Sequence[Recording], validation: Sequence[Recording] | None
+                     ) -> list[tuple[Observer, list[Recording]]]:
+        """(copy fitted on the other folds, the fold's pieces) for each of the
+        :data:`~.uncertainty.SIGMA_FOLDS` interleaved folds of the training pieces with a
+        reference (:meth:`fit`); none with fewer pieces than folds."""
         pieces = [r for r in train if "beta_ref_rad" in r and len(r) >= 2]
         if len(pieces) < SIGMA_FOLDS:
             return []
         folds = [pieces[k::SIGMA_FOLDS] for k in range(SIGMA_FOLDS)]
-        out: list[_Scored] = []
+        out: list[tuple[Observer, list[Recording]]] = []
         for k, fold in enumerate(folds):
             copy = type(self)(self.vehicle, **self.get_config())
             copy._fit([p for j, f in enumerate(folds) if j != k for p in f], validation)
             copy._fitted = True
-            out += [_Scored(copy, r) for r in fold]
+            out.append((copy, fold))
         return out
 
-    def _out_of_fold_factor(self, oof: Sequence[_Scored],
+    def _out_of_fold_factor(self, mine: Sequence[_Residuals], copies: Sequence[Observer],
                             validation: Sequence[Recording]) -> float:
         """What a learned observer's out-of-fold residuals are multiplied by: each copy
         learned from (F − 1)/F of the training pieces, so it errs more than this observer; the
         factor is their RMS ratio on the validation recordings, which none of them learned
-        from, √(Σ e²_this / Σ e²_copies) (the block's own difficulty cancels in the ratio),
-        held in [0.5, 1.5];
-        1 without validation residuals. (An observer that fits a handful of parameters loses
-        little with fewer pieces; there one copy's divergence on the validation block would
-        only add noise, so its factor is 1: :meth:`fit`.)"""
-        mine = [x.e for r in validation if (x := self._residuals(self, r)) is not None]
-        copies = {id(s.observer): s.observer for s in oof}
-        theirs = [x.e for c in copies.values() for r in validation
-                  if (x := self._residuals(c, r)) is not None]
+        from, √(Σ e²_this / Σ e²_copies) (``mine``: this observer's residuals there; the
+        block's own difficulty cancels in the ratio), held in [0.5, 1.5]; 1 without
+        validation residuals. (An observer that fits a handful of parameters loses little with
+        fewer pieces; there one copy's divergence on the validation block would only add
+        noise, so its factor is 1: :meth:`fit`.)"""
+        theirs = [x.e for c in copies for x in self._residual_parts(c, validation)]
         if not mine or not theirs:
             return 1.0
-        e_m, e_c = np.concatenate(mine), np.concatenate(theirs)
+        e_m, e_c = np.concatenate([x.e for x in mine]), np.concatenate(theirs)
         if e_m.size < 2 or not np.any(e_c):
             return 1.0
         ratio = math.sqrt(float(np.mean(e_m**2)) / float(np.mean(e_c**2)))
         return min(max(ratio, 0.5), 1.5)
+
+    def _residual_parts(self, obs: Observer, recs: Sequence[Recording]) -> list[_Residuals]:
+        """:meth:`_residuals` of ``obs`` on each of ``recs`` that has any."""
+        return [x for r in recs if (x := self._residuals(obs, r)) is not None]
 
     def _residuals(self, obs: Observer, rec: Recording) -> _Residuals | None:
         """β̂ − β_ref of ``obs`` on the usable-reference samples of ``rec``, estimated as the
@@ -245,19 +240,13 @@ class Observer(ABC):
         return _Residuals((raw.beta_rad - sub["beta_ref_rad"])[m], ay[m], v[m],
                           None if raw.sigma_rad is None else raw.sigma_rad[m])
 
-    def _calibrate_sigma(self, held_out: Sequence[_Scored], fitted: Sequence[_Scored],
-                         what: str) -> None:
-        """Fit :attr:`sigma_model` to the residuals (:meth:`_residuals`, each times its
-        pair's factor) of the (observer, recording) pairs ``held_out`` and ``fitted`` (the
-        scale on ``held_out`` only; see :func:`~.uncertainty.calibrate_sigma`)."""
-        parts: list[_Residuals] = []
-        held: list[NDArray[np.bool_]] = []
-        for i, sc in enumerate([*held_out, *fitted]):
-            x = self._residuals(sc.observer, sc.recording)
-            if x is None:
-                continue
-            parts.append(x._replace(e=sc.factor * x.e))
-            held.append(np.full(x.e.size, i < len(held_out)))
+    def _calibrate_sigma(self, held_out: Sequence[_Residuals],
+                         fitted: Sequence[_Residuals], what: str) -> None:
+        """Fit :attr:`sigma_model` to the residuals ``held_out`` and ``fitted``
+        (:meth:`_residuals`; the scale on ``held_out`` only; see
+        :func:`~.uncertainty.calibrate_sigma`)."""
+        parts = [*held_out, *fitted]
+        held = [np.full(x.e.size, i < len(held_out)) for i, x in enumerate(parts)]
         if not parts:
             self._sigma_note = f"not calibrated: no {what} with a reference"
             return
