@@ -30,19 +30,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import time
 from pathlib import Path
 from typing import Any
 
-from sideslip.commands.common import calibrated, read_logs, vehicle_for
+from sideslip.commands.benchmarking import benchmark_recordings
 from sideslip.evaluation.protocol import ProtocolConfig, score
 from sideslip.evaluation.seeds import seeded_config
 from sideslip.evaluation.split import DatasetSplit, SplitConfig, split_recordings
 from sideslip.observers import Monitored, make_observer
 from sideslip.signals.recording import Recording
-from sideslip.vehicle.presets import VehicleParams, get_vehicle
+from sideslip.vehicle.presets import VehicleParams
 
 OBSERVER = "hybrid-tcn"
 #: Variant name -> (label, constructor keywords it changes).
@@ -60,17 +59,10 @@ SCORES = {"mae_mrad": ("overall", "mae_mrad"), "p95_mrad": ("overall", "p95_mrad
 
 def load_data(data: str | None, preset: str, split_seed: int,
               cache: str | None) -> tuple[list[Recording], VehicleParams, str]:
-    """The recordings, vehicle and a name of the data, as ``sideslip benchmark`` builds them."""
-    if data is None:
-        from sideslip import sim
-
-        base = Path(cache or os.environ.get("SIDESLIP_CACHE",
-                                            str(Path.home() / ".cache" / "sideslip")))
-        recs = sim.load_or_build(preset, split_seed, base)
-        veh = get_vehicle(recs[0].meta.vehicle or "stadtpilot-a6")
-        return calibrated(recs, veh), veh, f"sim-{preset}-seed{split_seed}"
-    recs = read_logs(data, None, None)
-    return recs, vehicle_for(recs, None), Path(data).name
+    """The recordings, vehicle and a name of the data, as ``sideslip benchmark`` builds them
+    (:func:`sideslip.commands.benchmarking.benchmark_recordings`)."""
+    recs, veh, _, _ = benchmark_recordings(preset, data, None, None, split_seed, cache)
+    return recs, veh, (f"sim-{preset}-seed{split_seed}" if data is None else Path(data).name)
 
 
 def fit_and_score(variant: str, seed: int, split: DatasetSplit, veh: VehicleParams,

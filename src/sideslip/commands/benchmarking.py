@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -13,8 +12,17 @@ from ..evaluation.protocol import ProtocolConfig
 from ..evaluation.seeds import BENCHMARK_SEEDS, observer_seeds
 from ..evaluation.split import SplitConfig
 from ..observers import observer_names, observer_traits
-from ..vehicle.presets import get_vehicle
-from .common import Log, calibrated, collecting_warnings, quiet, read_logs, vehicle_for
+from ..signals.recording import Recording
+from ..vehicle.presets import VehicleParams, get_vehicle
+from .common import (
+    Log,
+    cache_root,
+    calibrated,
+    collecting_warnings,
+    quiet,
+    read_logs,
+    vehicle_for,
+)
 
 
 @dataclass(frozen=True)
@@ -24,6 +32,30 @@ class BenchmarkRun:
     result: BenchmarkResult
     paths: dict[str, Path]
     elapsed_s: float
+
+
+def benchmark_recordings(preset: str, data_path: str | None, mapping: str | None,
+                         vehicle: str | None, seed: int, cache_dir: str | None,
+                         log: Log = quiet
+                         ) -> tuple[list[Recording], VehicleParams, dict[str, str], str]:
+    """The data of a benchmark run: (recordings calibrated for the vehicle, the vehicle, a
+    description of the source, the default report folder) — the simulated twin of preset
+    ``preset`` and seed ``seed`` (cached in :func:`~.common.cache_root`) or the logs at
+    ``data_path``."""
+    if data_path is None:
+        from .. import sim
+
+        cache = cache_root(cache_dir)
+        log(f"[data] simulated twin, preset {preset}, seed {seed} (cache {cache})")
+        recs = collecting_warnings(lambda: sim.load_or_build(preset, seed, cache), log,
+                                   "[data] ")
+        veh = get_vehicle(vehicle or recs[0].meta.vehicle or "stadtpilot-a6")
+        return (calibrated(recs, veh), veh,
+                {"source": f"simulated twin of the paper's data set (preset {preset}, seed "
+                           f"{seed})"}, f"report-{preset}")
+    recs = read_logs(data_path, mapping, vehicle)
+    return (recs, vehicle_for(recs, vehicle), {"source": str(data_path)},
+            f"report-{Path(data_path).name}")
 
 
 def benchmark(preset: str = "paper", *, data_path: str | None = None, vehicle: str | None = None,
@@ -45,23 +77,8 @@ def benchmark(preset: str = "paper", *, data_path: str | None = None, vehicle: s
 
     t_start = time.perf_counter()
     names = observer_names() if observers is None else tuple(observers)
-    if data_path is None:
-        from .. import sim
-
-        cache = Path(cache_dir or os.environ.get("SIDESLIP_CACHE",
-                                                 str(Path.home() / ".cache" / "sideslip")))
-        log(f"[data] simulated twin, preset {preset}, seed {seed} (cache {cache})")
-        recs = collecting_warnings(lambda: sim.load_or_build(preset, seed, cache), log,
-                                   "[data] ")
-        veh = get_vehicle(vehicle or recs[0].meta.vehicle or "stadtpilot-a6")
-        recs = calibrated(recs, veh)
-        info = {"source": f"simulated twin of the paper's data set (preset {preset}, seed {seed})"}
-        default_out = f"report-{preset}"
-    else:
-        recs = read_logs(data_path, mapping, vehicle)
-        veh = vehicle_for(recs, vehicle)
-        info = {"source": str(data_path)}
-        default_out = f"report-{Path(data_path).name}"
+    recs, veh, info, default_out = benchmark_recordings(preset, data_path, mapping, vehicle,
+                                                        seed, cache_dir, log)
     train = None
     if train_path is not None:
         train = calibrated(read_logs(train_path, train_mapping or mapping, vehicle), veh)

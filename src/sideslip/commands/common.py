@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -89,6 +90,14 @@ def load_trained(model: str | Path, recordings: Sequence[Recording], vehicle: st
     for r in recs:
         check_compatible(obs, r, vehicle_strict=vehicle is None)
     return obs, recs
+
+
+def cache_root(cache_dir: str | Path | None = None) -> Path:
+    """The cache folder of built data sets: ``cache_dir``, else ``$SIDESLIP_CACHE``, else
+    ``~/.cache/sideslip``."""
+    if cache_dir is not None:
+        return Path(cache_dir)
+    return Path(os.environ.get("SIDESLIP_CACHE", str(Path.home() / ".cache" / "sideslip")))
 
 
 def write_json(path: str | Path, document: dict[str, Any]) -> None:

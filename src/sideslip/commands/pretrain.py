@@ -16,7 +16,7 @@ the channels the car's log has:
   (:func:`~sideslip.signals.calibration.apply_steer_offset`).
 
 It is a pure function of (preset, seed, vehicle parameters, package version) and is cached
-(``~/.cache/sideslip/twin``).
+(``twin/`` in :func:`~.common.cache_root`).
 
 **Pre-training** (:func:`pretrain_on_twin`): the observer is fitted on every block of the twin,
 its validation part carved from them (:func:`~sideslip.evaluation.split.training_split`);
@@ -48,7 +48,7 @@ from ..signals.derived import vehicle_speed
 from ..signals.recording import Recording
 from ..signals.schema import IN_CAR
 from ..vehicle.presets import VehicleParams
-from .common import Log, Trained, collecting_warnings, labelled_pieces, quiet
+from .common import Log, Trained, cache_root, collecting_warnings, labelled_pieces, quiet
 
 #: Where the twin's ``speed_mps`` comes from (:attr:`TwinSpec.speed_from`), in words.
 SPEED_ORIGIN = {"reference": "reference vx", "wheels": "non-driven wheels"}
@@ -113,11 +113,11 @@ def _as_car_logs(rec: Recording, spec: TwinSpec) -> Recording:
 def simulated_twin(spec: TwinSpec, *, cache_dir: str | Path | None = None,
                    log: Log = quiet) -> list[Recording]:
     """The twin's recordings (module docstring), from ``cache_dir`` (default
-    ``~/.cache/sideslip/twin``) or built and cached there."""
+    ``twin/`` in :func:`~.common.cache_root`) or built and cached there."""
     from .. import sim
     from ..vehicle.dynamics import PlantParams
 
-    base = Path(cache_dir) if cache_dir is not None else Path.home() / ".cache/sideslip/twin"
+    base = Path(cache_dir) if cache_dir is not None else cache_root() / "twin"
     folder = base / spec.key()
     if (folder / "manifest.json").is_file():
         log(f"pre-training data: {spec.describe()}, from {folder}")
