@@ -30,6 +30,7 @@ from typing import Any, Literal
 from ..errors import ConfigError
 from ..observers import Observer, load_observer
 from .common import Log, quiet
+from .distributed import check_cluster, progress, run_units
 from .scoring import check_estimate_source, estimate
 
 #: The summary file in the output folder.
@@ -168,33 +169,13 @@ def _skipped(drive: str, source: Path, out: Path) -> DriveResult | None:
 def _run(jobs: list[tuple[str, str]], kw: dict[str, Any], workers: int | None,
          scheduler: str | None) -> Iterator[DriveResult]:
     """The results of :func:`estimate_drive` on ``jobs`` (source, output), as they finish."""
-    if workers is None and scheduler is None:
-        for source, out in jobs:
-            yield estimate_drive(source, out, **kw)
-        return
-    try:
-        from dask.distributed import Client, LocalCluster, as_completed
-    except ImportError:
-        raise ConfigError("--workers and --scheduler run on Dask: pip install -e '.[fleet]'") \
-            from None
-    cluster = (LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                            dashboard_address=None) if scheduler is None else None)
-    client = Client(cluster if cluster is not None else scheduler)
-    try:
-        futures = {client.submit(estimate_drive, source, out, pure=False, **kw): (source, out)
-                   for source, out in jobs}
-        for fut in as_completed(futures):
-            source, out = futures[fut]
-            try:
-                yield fut.result()
-            except Exception as e:  # the worker died (memory, killed): this drive failed
-                yield DriveResult(Path(out).name.removesuffix(".parquet"), source, "failed",
-                                  None, None, reason=f"{type(e).__name__}: {e}")
-            fut.release()
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    for i, r in run_units(estimate_drive, jobs, workers=workers, scheduler=scheduler,
+                          kwargs=kw):
+        if isinstance(r, BaseException):  # the worker died (memory, killed): this drive failed
+            source, out = jobs[i]
+            r = DriveResult(Path(out).name.removesuffix(".parquet"), source, "failed", None,
+                            None, reason=f"{type(r).__name__}: {r}")
+        yield r
 
 
 def estimate_fleet(inputs: Sequence[str | Path], *, out_dir: str | Path,
@@ -206,9 +187,7 @@ def estimate_fleet(inputs: Sequence[str | Path], *, out_dir: str | Path,
     drive (:func:`estimate_drive`), skipping those whose file exists where ``resume``; log a
     line per drive (with the drives and samples so far) and write ``summary.json``."""
     check_estimate_source(model, observer_name)
-    if workers is not None and scheduler is not None:
-        raise ConfigError("give --workers N (a local cluster) or --scheduler ADDRESS (a running "
-                          "one), not both")
+    check_cluster(workers, scheduler)
     drives = [d.resolve() for d in drive_paths(inputs)]
     if not drives:
         raise ConfigError(f"{', '.join(map(str, inputs))}: no drive to estimate")
@@ -242,11 +221,16 @@ def estimate_fleet(inputs: Sequence[str | Path], *, out_dir: str | Path,
     samples = sum(r.n_samples or 0 for r in results)
     if results:
         log(f"{len(results)} of {len(drives)} drive(s) done before ({samples} samples): skipped")
+    bar = progress(len(jobs), "estimate")
     for r in _run(jobs, kw, workers, scheduler):
         results.append(r)
         samples += r.n_samples or 0
+        bar.update(1)
+        bar.set_postfix(samples=samples)
         what = f"{r.n_samples} samples" if r.status == "done" else f"FAILED: {r.reason}"
-        log(f"[{len(results)}/{len(drives)} drives, {samples} samples] {r.drive}: {what}")
+        if bar.disable or r.status == "failed":
+            log(f"[{len(results)}/{len(drives)} drives, {samples} samples] {r.drive}: {what}")
+    bar.close()
     order = {n.removesuffix(".parquet"): i for i, n in enumerate(names)}
     results.sort(key=lambda r: order[r.drive])
     doc = {"out_dir": str(folder), "run": kw,

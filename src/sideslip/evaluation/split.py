@@ -156,25 +156,30 @@ def _take(n: int, fraction: float) -> int:
     return int(min(n - 1, max(1, round(fraction * n))))
 
 
-def split_recordings(recordings: Sequence[Recording],
-                     config: SplitConfig | None = None) -> DatasetSplit:
-    """Split recordings into train / validation / test by stratified contiguous blocks
-    (``test_fraction=0``: train and validation only)."""
+def block_layout(rec: Recording, config: SplitConfig | None = None
+                 ) -> tuple[NDArray[np.int32], NDArray[np.float64]]:
+    """The blocks of one recording: the block id of each sample and each block's max smoothed
+    |ay|, m/s² (what the stratified assignment reads; :func:`assign_blocks`)."""
     cfg = config or SplitConfig()
-    if not recordings:
-        raise ConfigError("nothing to split: no recordings")
-    # 1. blocks and their strata over the whole data set
-    blocks = [_blocks(r, cfg) for r in recordings]
-    keys: list[tuple[int, int]] = []  # (recording index, block id)
-    max_ay: list[float] = []
-    for ri, (r, b) in enumerate(zip(recordings, blocks, strict=True)):
-        for bid, a in enumerate(_block_max_ay(r, b)):
-            keys.append((ri, bid))
-            max_ay.append(float(a))
-    high = np.array(max_ay) > cfg.stratify_ay_mps2
-    # 2. seeded assignment within each stratum
+    block = _blocks(rec, cfg)
+    return block, _block_max_ay(rec, block)
+
+
+def assign_blocks(block_max_ay: Sequence[NDArray[np.float64]],
+                  config: SplitConfig | None = None) -> list[NDArray[np.int8]]:
+    """The part (TRAIN/TEST/VALIDATION) of every block of a data set, given each recording's
+    block max |ay| in the data set's order (:func:`block_layout`): within each stratum (max
+    |ay| above ``stratify_ay_mps2`` or not) a permutation seeded by ``seed`` over all blocks
+    of all recordings takes ``test_fraction`` for test and ``validation_fraction`` of the rest
+    for validation. Only the block maxima are needed, so a data set larger than memory is
+    assigned from a first pass over its recordings."""
+    cfg = config or SplitConfig()
+    sizes = [int(np.size(a)) for a in block_max_ay]
+    max_ay = (np.concatenate([np.asarray(a, dtype=np.float64) for a in block_max_ay])
+              if sizes else np.empty(0))
+    high = max_ay > cfg.stratify_ay_mps2
     rng = np.random.default_rng(cfg.seed)
-    assign = np.full(len(keys), TRAIN, dtype=np.int8)
+    assign = np.full(max_ay.size, TRAIN, dtype=np.int8)
     for stratum in (False, True):
         idx = np.flatnonzero(high == stratum)
         if idx.size == 0:
@@ -185,23 +190,40 @@ def split_recordings(recordings: Sequence[Recording],
         rest = perm[n_test:]
         n_val = _take(rest.size, cfg.validation_fraction) if cfg.validation_fraction > 0 else 0
         assign[rest[:n_val]] = VALIDATION
-    # 3. per-sample labels with guard bands at part changes
-    lookup = {k: i for i, k in enumerate(keys)}
-    out: list[RecordingSplit] = []
-    for ri, (r, b) in enumerate(zip(recordings, blocks, strict=True)):
-        nb = int(b.max()) + 1 if b.size else 0
-        bpart = np.array([assign[lookup[(ri, j)]] for j in range(nb)], dtype=np.int8)
-        part = bpart[b].astype(np.int8) if b.size else np.zeros(0, dtype=np.int8)
-        g = int(round(cfg.guard_s * r.meta.rate_hz))
-        if g > 0 and part.size:
-            change = np.flatnonzero(np.diff(part) != 0) + 1
-            guard = np.zeros(part.size, dtype=bool)
-            for c in change:
-                guard[max(0, c - g):min(part.size, c + g)] = True
-            part = np.where(guard, GUARD, part).astype(np.int8)
-        bmax = np.array([max_ay[lookup[(ri, j)]] for j in range(nb)])
-        out.append(RecordingSplit(r, part, b, bmax, bpart))
-    return DatasetSplit(cfg, out)
+    return np.split(assign, np.cumsum(sizes)[:-1]) if sizes else []
+
+
+def split_recording(rec: Recording, block: NDArray[np.int32],
+                    block_max_ay: NDArray[np.float64], block_part: NDArray[np.int8],
+                    config: SplitConfig | None = None) -> RecordingSplit:
+    """The per-sample labels of one recording from its blocks (:func:`block_layout`) and
+    their parts (:func:`assign_blocks`): each sample takes its block's part, and samples
+    within ``guard_s`` of a change of part are GUARD."""
+    cfg = config or SplitConfig()
+    bpart = np.asarray(block_part, dtype=np.int8)
+    part = bpart[block].astype(np.int8) if block.size else np.zeros(0, dtype=np.int8)
+    g = int(round(cfg.guard_s * rec.meta.rate_hz))
+    if g > 0 and part.size:
+        change = np.flatnonzero(np.diff(part) != 0) + 1
+        guard = np.zeros(part.size, dtype=bool)
+        for c in change:
+            guard[max(0, c - g):min(part.size, c + g)] = True
+        part = np.where(guard, GUARD, part).astype(np.int8)
+    return RecordingSplit(rec, part, block, np.asarray(block_max_ay, dtype=np.float64), bpart)
+
+
+def split_recordings(recordings: Sequence[Recording],
+                     config: SplitConfig | None = None) -> DatasetSplit:
+    """Split recordings into train / validation / test by stratified contiguous blocks
+    (``test_fraction=0``: train and validation only): :func:`block_layout` of each,
+    :func:`assign_blocks` over all, :func:`split_recording` of each."""
+    cfg = config or SplitConfig()
+    if not recordings:
+        raise ConfigError("nothing to split: no recordings")
+    layouts = [block_layout(r, cfg) for r in recordings]
+    parts = assign_blocks([bmax for _, bmax in layouts], cfg)
+    return DatasetSplit(cfg, [split_recording(r, b, bmax, bp, cfg) for r, (b, bmax), bp
+                              in zip(recordings, layouts, parts, strict=True)])
 
 
 def training_split(recordings: Sequence[Recording],
@@ -223,8 +245,7 @@ def scoring_split(recordings: Sequence[Recording],
         raise ConfigError("nothing to score: no recordings")
     out: list[RecordingSplit] = []
     for r in recordings:
-        b = _blocks(r, cfg)
-        bmax = _block_max_ay(r, b)
+        b, bmax = block_layout(r, cfg)
         nb = bmax.size
         out.append(RecordingSplit(r, np.full(len(r), TEST, dtype=np.int8), b, bmax,
                                   np.full(nb, TEST, dtype=np.int8)))
