@@ -78,7 +78,7 @@ class Estimate:
         return int(self.t_s.shape[0])
 
 
-class _Residuals(NamedTuple):
+class Residuals(NamedTuple):
     """Residuals β̂ − β_ref (rad) and the σ model's state (ay, speed, own σ) at them."""
 
     e: FloatArray
@@ -181,6 +181,22 @@ class Observer(ABC):
         self._calibrate_sigma(held, fitted, what)
         return self
 
+    def held_out_residuals(self, recordings: Sequence[Recording]) -> list[Residuals]:
+        """This fitted observer's residuals on held-out ``recordings`` (each that has a
+        reference), as :meth:`fit` computes them for the σ scale; small (four floats per
+        sample), so a data set larger than memory gives them drive by drive."""
+        self._check_fitted()
+        return self._residual_parts(self, recordings)
+
+    def calibrate(self, held_out: Sequence[Residuals], what: str) -> Self:
+        """Calibrate σ on ``held_out`` residuals only (:meth:`held_out_residuals` of
+        recordings this observer did not learn from; ``what`` says which, in words): what
+        :meth:`fit` does for a learned observer with a large validation part, for one
+        trained on a stream (:mod:`sideslip.training.stream`)."""
+        self._check_fitted()
+        self._calibrate_sigma(held_out, [], what)
+        return self
+
     def _fit(self, train: Sequence[Recording],  # noqa: B027
              validation: Sequence[Recording] | None) -> None:
         """Learn from ``train``. Default: nothing to learn."""
@@ -202,7 +218,7 @@ class Observer(ABC):
             out.append((copy, fold))
         return out
 
-    def _out_of_fold_factor(self, mine: Sequence[_Residuals], copies: Sequence[Observer],
+    def _out_of_fold_factor(self, mine: Sequence[Residuals], copies: Sequence[Observer],
                             validation: Sequence[Recording]) -> float:
         """What a learned observer's out-of-fold residuals are multiplied by: each copy
         learned from (F − 1)/F of the training pieces, so it errs more than this observer; the
@@ -221,11 +237,11 @@ class Observer(ABC):
         ratio = math.sqrt(float(np.mean(e_m**2)) / float(np.mean(e_c**2)))
         return min(max(ratio, 0.5), 1.5)
 
-    def _residual_parts(self, obs: Observer, recs: Sequence[Recording]) -> list[_Residuals]:
+    def _residual_parts(self, obs: Observer, recs: Sequence[Recording]) -> list[Residuals]:
         """:meth:`_residuals` of ``obs`` on each of ``recs`` that has any."""
         return [x for r in recs if (x := self._residuals(obs, r)) is not None]
 
-    def _residuals(self, obs: Observer, rec: Recording) -> _Residuals | None:
+    def _residuals(self, obs: Observer, rec: Recording) -> Residuals | None:
         """β̂ − β_ref of ``obs`` on the usable-reference samples of ``rec``, estimated as the
         monitored observer estimates them (samples with a non-finite input skipped), with the
         σ model's state there; None without a reference or samples."""
@@ -237,11 +253,11 @@ class Observer(ABC):
         raw = obs._estimate(sub, flags)
         m = usable_reference(sub, vehicle=self.vehicle) & np.isfinite(raw.beta_rad)
         ay, v = self._sigma_state(sub)
-        return _Residuals((raw.beta_rad - sub["beta_ref_rad"])[m], ay[m], v[m],
+        return Residuals((raw.beta_rad - sub["beta_ref_rad"])[m], ay[m], v[m],
                           None if raw.sigma_rad is None else raw.sigma_rad[m])
 
-    def _calibrate_sigma(self, held_out: Sequence[_Residuals],
-                         fitted: Sequence[_Residuals], what: str) -> None:
+    def _calibrate_sigma(self, held_out: Sequence[Residuals],
+                         fitted: Sequence[Residuals], what: str) -> None:
         """Fit :attr:`sigma_model` to the residuals ``held_out`` and ``fitted``
         (:meth:`_residuals`; the scale on ``held_out`` only; see
         :func:`~.uncertainty.calibrate_sigma`)."""

@@ -40,6 +40,7 @@ from ..errors import ConfigError
 from ..kernels.dense import PackedChain
 from .config import TrainConfig
 from .mlp_epoch import chain_sse, train_epoch
+from .stream import Chunk
 
 F32 = np.float32
 #: Adam's β1, β2 and ε: the defaults of ``torch.optim.Adam``.
@@ -176,7 +177,8 @@ DenseWeights = list[tuple[NDArray[np.float32], NDArray[np.float32]]]
 
 @dataclass(frozen=True)
 class MLPData:
-    """Standardised training (or validation) samples of the hybrid MLP."""
+    """Standardised training (or validation) samples of the hybrid MLP, in memory (a source
+    of :func:`train_mlp`, as :class:`~.stream.StreamedRows` is for rows on disk)."""
 
     x: NDArray[np.float32]  # (n, n_inputs)
     extra: NDArray[np.float32]  # (n, 1): β_kin
@@ -191,18 +193,39 @@ class MLPData:
     def __len__(self) -> int:
         return int(self.x.shape[0])
 
+    def epoch(self, rng: np.random.Generator) -> Iterator[Chunk]:
+        """Every row once, in one random permutation."""
+        perm = rng.permutation(len(self))
+        yield self.x[perm], self.extra[perm, 0], self.y[perm, 0]
+
+    def chunks(self) -> Iterator[Chunk]:
+        """Every row once, in stored order."""
+        yield self.x, self.extra[:, 0], self.y[:, 0]
+
+
+class RowSource(Protocol):
+    """Rows :func:`train_mlp` trains on: their number, an epoch's shuffled chunks (every row
+    once) and the unshuffled chunks (the validation loss). :class:`MLPData` (in memory) and
+    :class:`~.stream.StreamedRows` (Parquet files, a shuffle buffer) are sources."""
+
+    def __len__(self) -> int: ...
+
+    def epoch(self, rng: np.random.Generator) -> Iterator[Chunk]: ...
+
+    def chunks(self) -> Iterator[Chunk]: ...
+
 
 #: Rows per block when the validation loss is computed.
 _VALIDATION_BLOCK_ROWS = 8192
 
 
-def _mse(chain: PackedChain, data: MLPData) -> float:
-    sse = chain_sse(chain.theta, chain.layout, chain.inject, data.x, data.extra[:, 0],
-                    data.y[:, 0], _VALIDATION_BLOCK_ROWS)
-    return float(sse) / max(1, len(data))
+def _mse(chain: PackedChain, data: RowSource) -> float:
+    sse = sum(float(chain_sse(chain.theta, chain.layout, chain.inject, x, e, y,
+                              _VALIDATION_BLOCK_ROWS)) for x, e, y in data.chunks())
+    return sse / max(1, len(data))
 
 
-def train_mlp(net: DenseChainParams, train: MLPData, validation: MLPData | None,
+def train_mlp(net: DenseChainParams, train: RowSource, validation: RowSource | None,
               config: TrainConfig, *, rng: np.random.Generator | None = None,
               desc: str = "hybrid-mlp") -> tuple[DenseWeights, TrainHistory]:
     """Train the dense chain ``net`` (its weights are the initial values, not changed).
@@ -210,7 +233,8 @@ def train_mlp(net: DenseChainParams, train: MLPData, validation: MLPData | None,
     Minimises MSE(ŷ, y) with Adam (``config.lr``, L2 ``config.weight_decay`` as coupled
     weight decay) for ``config.epochs`` epochs of shuffled mini-batches of
     ``config.batch_size`` (the last one may be smaller), in float32, one compiled epoch at a
-    time (:func:`.mlp_epoch.train_epoch`). ``rng`` drives the shuffling (default: seeded from
+    time (:func:`.mlp_epoch.train_epoch`, once per chunk of the source: one chunk in memory,
+    one per shuffle buffer from disk). ``rng`` drives the shuffling (default: seeded from
     ``config.seed``). With early stopping, the best-validation weights are kept. Returns the
     trained ``[(weight, bias), ...]`` (float32, in the layout of ``net.layers``) and the
     history.
@@ -232,11 +256,12 @@ def train_mlp(net: DenseChainParams, train: MLPData, validation: MLPData | None,
         bar = tqdm(range(config.epochs_for(hist.n_train)), desc=desc,
                    disable=not config.progress, leave=False)
         for epoch in bar:
-            perm = rng.permutation(n)
-            xs, es, ys = train.x[perm], train.extra[perm, 0], train.y[perm, 0]
-            tot, t = train_epoch(theta, grad, m1, m2, t, config.lr,
-                                 *ADAM_BETAS, ADAM_EPS, config.weight_decay, chain.layout,
-                                 chain.inject, xs, es, ys, bs)
+            tot = 0.0
+            for xs, es, ys in train.epoch(rng):
+                part, t = train_epoch(theta, grad, m1, m2, t, config.lr,
+                                      *ADAM_BETAS, ADAM_EPS, config.weight_decay,
+                                      chain.layout, chain.inject, xs, es, ys, bs)
+                tot += part
             hist.train_loss.append(tot / n)
             post = {"loss": f"{tot / n:.4g}"}
             if validation is not None and len(validation):

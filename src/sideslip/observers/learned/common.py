@@ -18,7 +18,7 @@ feeding a wrong input vector; further channels of a log are ignored.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Collection, Iterable, Mapping, Sequence
 from typing import Any, ClassVar, Generic, TypeVar
 
 import numpy as np
@@ -40,16 +40,26 @@ from .spec import DenseChain, ExtraFeature, GRUNet, LearnedExport
 
 def training_inputs(recordings: Sequence[Recording],
                     inputs: tuple[str, ...] | None = None) -> tuple[tuple[str, ...], str]:
-    """The input channels to train on and a sentence saying how they were chosen.
+    """The input channels to train on and a sentence saying how they were chosen
+    (:func:`inputs_of_channel_sets` of the recordings' names and channels)."""
+    return inputs_of_channel_sets([(r.meta.name, frozenset(r.names)) for r in recordings],
+                                  inputs)
+
+
+def inputs_of_channel_sets(channel_sets: Sequence[tuple[str, Collection[str]]],
+                           inputs: tuple[str, ...] | None = None
+                           ) -> tuple[tuple[str, ...], str]:
+    """The input channels to train on, from each training recording's (name, channels), and a
+    sentence saying how they were chosen.
 
     ``inputs`` given: those, which every recording must have (else
     :class:`~sideslip.errors.ChannelMissingError` naming recording and channels). None: the
     automatic rule (:func:`~sideslip.signals.schema.input_channels`) over the in-car channels
-    all ``recordings`` have."""
-    if not recordings:
+    all recordings have."""
+    if not channel_sets:
         raise ConfigError("no training recordings")
     if inputs is not None:
-        lacking = {r.meta.name: [c for c in inputs if c not in r] for r in recordings}
+        lacking = {n: [c for c in inputs if c not in have] for n, have in channel_sets}
         lacking = {n: m for n, m in lacking.items() if m}
         if lacking:
             detail = "; ".join(f"{n} lacks {', '.join(m)}" for n, m in list(lacking.items())[:6])
@@ -57,16 +67,16 @@ def training_inputs(recordings: Sequence[Recording],
                                       f"(inputs {', '.join(inputs)}); choose inputs that "
                                       "every training log has, or inputs=None (automatic)")
         return inputs, "explicit (configuration key inputs)"
-    common = [c for c in IN_CAR if all(c in r for r in recordings)]
+    common = [c for c in IN_CAR if all(c in have for _, have in channel_sets)]
     try:
         chosen = schema_input_channels(common)
     except ChannelMissingError:
         sets = {}
-        for r in recordings:
+        for n, have in channel_sets:
             try:
-                sets[r.meta.name] = schema_input_channels(r.names)
+                sets[n] = schema_input_channels(have)
             except ChannelMissingError as e:
-                raise ChannelMissingError(f"{r.meta.name}: cannot train on it: {e}") from None
+                raise ChannelMissingError(f"{n}: cannot train on it: {e}") from None
         detail = "; ".join(f"{n}: {', '.join(c)}" for n, c in list(sets.items())[:6])
         raise ConfigError("training recordings have different input channel sets (some with "
                           "wheel speeds, some with speed_mps only) and no speed in common: "
@@ -76,10 +86,10 @@ def training_inputs(recordings: Sequence[Recording],
         return chosen, "automatic: the paper's measurement vector"
     absent = [c for c in PAPER_INPUTS if c not in chosen and not
               (c.startswith("wheel_speed") and "speed_mps" in chosen)]
-    where = [r.meta.name for r in recordings if any(c not in r for c in absent)]
+    where = [n for n, have in channel_sets if any(c not in have for c in absent)]
     return chosen, (f"automatic: the paper's measurement vector without {', '.join(absent)} "
-                    + ("(not in the training logs)" if len(where) == len(recordings) else
-                       f"(missing in {len(where)} of {len(recordings)} training recordings: "
+                    + ("(not in the training logs)" if len(where) == len(channel_sets) else
+                       f"(missing in {len(where)} of {len(channel_sets)} training recordings: "
                        f"{', '.join(where[:3])}{' …' if len(where) > 3 else ''})"))
 
 
@@ -326,11 +336,11 @@ class LearnedObserver(Observer, Generic[ModelT]):
         return (np.concatenate(xs) if xs else np.empty((0, n_cols)),
                 np.concatenate(ys) if ys else np.empty(0))
 
-    def _fit_statistics(self, train: Sequence[Recording]) -> tuple[NDArray[np.float64],
-                                                                   NDArray[np.float64]]:
-        """Fix the channel set, collect the training samples and fit the input (and, with
-        ``standardize_target``, target) standardisation on them; returns (features, β_ref)."""
-        self._channels, how = training_inputs(train, self.inputs)
+    def fix_inputs(self, channel_sets: Sequence[tuple[str, Collection[str]]]) -> None:
+        """Choose the input channels from each training recording's (name, channels)
+        (:func:`inputs_of_channel_sets`), before :meth:`training_rows` of a data set read
+        drive by drive."""
+        self._channels, how = inputs_of_channel_sets(channel_sets, self.inputs)
         lacking = [c for c in self._required_single() if c not in self._channels]
         if lacking:
             raise ChannelMissingError(
@@ -339,15 +349,34 @@ class LearnedObserver(Observer, Generic[ModelT]):
                 " map the channel or train another observer (hybrid-mlp needs only "
                 "steer_angle_rad and a speed)")
         self._info = {"inputs_chosen": how}
+
+    def training_rows(self, recording: Recording) -> tuple[NDArray[np.float64],
+                                                           NDArray[np.float64]]:
+        """The feature rows and β_ref of ``recording``'s samples usable for training (inputs
+        fixed by :meth:`fix_inputs` or a fit)."""
+        return self._training_samples([recording])
+
+    def _fit_statistics(self, train: Sequence[Recording]) -> tuple[NDArray[np.float64],
+                                                                   NDArray[np.float64]]:
+        """Fix the channel set, collect the training samples and fit the input (and, with
+        ``standardize_target``, target) standardisation on them; returns (features, β_ref)."""
+        self.fix_inputs([(r.meta.name, frozenset(r.names)) for r in train])
         x, y = self._training_samples(train)
-        if x.shape[0] < 2:
-            raise ConfigError(f"{self.name}: only {x.shape[0]} usable training samples (speed "
+        self._check_count(x.shape[0])
+        self._set_statistics(Standardizer.fit(x), Standardizer.fit(y))
+        return x, y
+
+    def _check_count(self, n: int) -> None:
+        if n < 2:
+            raise ConfigError(f"{self.name}: only {n} usable training samples (speed "
                               f"≥ {self.min_speed_mps} m/s with a finite reference)")
-        self._in_stats = Standardizer.fit(x)
-        self._y_stats = (Standardizer.fit(y) if self.options["standardize_target"] else
+
+    def _set_statistics(self, inputs: Standardizer, target: Standardizer) -> None:
+        """The input standardisation, and the target's where ``standardize_target``."""
+        self._in_stats = inputs
+        self._y_stats = (target if self.options["standardize_target"] else
                          Standardizer(np.zeros(1), np.ones(1), np.full(1, -np.inf),
                                       np.full(1, np.inf)))
-        return x, y
 
     # ------------------------------------------------------------ validity
     def _valid(self, xs: NDArray[np.float64], speed_mps: NDArray[np.float64],

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,6 +38,9 @@ from ...signals.recording import Recording
 from ...signals.schema import WHEEL_SPEEDS, speed_inputs
 from ...vehicle.presets import VehicleParams
 from ..kinematic import kinematic_sideslip_for
+
+if TYPE_CHECKING:
+    from ...training.stream import RunningMoments
 
 FloatArray = NDArray[np.float64]
 
@@ -168,6 +172,18 @@ class Standardizer:
         std = np.maximum(std, 1e-12 * (1.0 + np.abs(mean)))
         xs = (x - mean) / std
         return cls(mean, std, xs.min(axis=0), xs.max(axis=0))
+
+    @classmethod
+    def from_moments(cls, moments: RunningMoments) -> Standardizer:
+        """The statistics of :meth:`fit` from a first pass over rows that are not held
+        (:class:`~sideslip.training.stream.RunningMoments`): the same mean, std and range up
+        to rounding (the range maps the raw min/max, as x ↦ (x − mean)/std is monotone)."""
+        if moments.n < 2:
+            raise ConfigError(f"cannot compute standardisation statistics from {moments.n} "
+                              "training samples; need at least 2")
+        mean = moments.mean
+        std = np.maximum(moments.std, 1e-12 * (1.0 + np.abs(mean)))
+        return cls(mean, std, (moments.lo - mean) / std, (moments.hi - mean) / std)
 
     def transform(self, x: FloatArray) -> FloatArray:
         return (np.asarray(x, dtype=np.float64) - self.mean) / self.std

@@ -40,7 +40,7 @@ import math
 import operator
 import struct
 from collections.abc import Mapping, Sequence
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Self
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,12 +49,13 @@ from ...errors import ConfigError
 from ...signals.derived import MIN_SPEED_MPS
 from ...signals.recording import Recording
 from ...training.config import MLP_PRESETS, TrainConfig
-from ...training.loop import MLPData, TrainHistory, seed_everything, train_mlp
+from ...training.loop import MLPData, RowSource, TrainHistory, seed_everything, train_mlp
+from ...training.stream import Chunk, RowFiles
 from ...vehicle.presets import VehicleParams
 from ..base import Estimate, StepResult
 from ..kinematic import kinematic_sideslip_scalar
 from .common import LearnedObserver
-from .features import kinematic_input
+from .features import Standardizer, kinematic_input
 from .kernels import mlp_step_row, pack
 from .networks import PAPER_STAGE1, PAPER_STAGE2, HybridMLP, load_mlp_spec, mlp_spec
 from .spec import DenseChain
@@ -126,29 +127,57 @@ class HybridMLPObserver(LearnedObserver[HybridMLP]):
         """Train on the usable samples of ``train``; ``validation`` is only reported (and
         used for early stopping when ``early_stopping_patience`` is set)."""
         x, y = self._fit_statistics(train)
-        rng = seed_everything(self.train_config.seed)
-        self.model = self._new_model()
-        st, ys = self._in_stats, self._y_stats
-        assert st is not None and ys is not None
-        xs = st.transform(x)
-        data = MLPData.of(xs[:, :-1], xs[:, -1], ys.transform(y[:, None]))
+        data = MLPData.of(*self._standardised(x, y))
         val = None
         if validation:
             xv, yv = self._dataset(self._usable(validation))
             if xv.shape[0]:
-                xvs = st.transform(xv)
-                val = MLPData.of(xvs[:, :-1], xvs[:, -1], ys.transform(yv[:, None]))
+                val = MLPData.of(*self._standardised(xv, yv))
+        self._train_network(data, val, {"speed_source": sorted(
+            {r.meta.speed_source for r in train if r.meta.speed_source})})
+
+    def fit_streamed(self, train: RowFiles, validation: RowFiles | None = None, *,
+                     info: Mapping[str, Any] | None = None) -> Self:
+        """Train on feature rows on disk (:meth:`training_rows` of every training recording,
+        written by :func:`~sideslip.training.stream.write_rows`; inputs fixed by
+        :meth:`fix_inputs`), never holding them: the standardisation from a first pass
+        (:meth:`~sideslip.training.stream.RowFiles.moments`), then the epochs through a
+        shuffle buffer of ``train.buffer_rows`` rows. Where every row fits in one buffer this
+        trains what :meth:`fit` trains on the same rows (the standardisation equal up to
+        rounding). σ is not calibrated here: :meth:`calibrate` on held-out residuals."""
+        mx, my = train.moments()
+        self._check_count(mx.n)
+        self._set_statistics(Standardizer.from_moments(mx), Standardizer.from_moments(my))
+        self._train_network(train.stream(self._standardised),
+                            None if validation is None or not len(validation)
+                            else validation.stream(self._standardised),
+                            {**(info or {}), "buffer_rows": train.buffer_rows})
+        self._fitted = True
+        self._sigma_note = "not calibrated (trained on a stream; see calibrate)"
+        return self
+
+    def _standardised(self, x: NDArray[np.float64], y: NDArray[np.float64]) -> Chunk:
+        """Raw feature rows and β_ref → the float32 (inputs, β_kin, target) of training."""
+        st, ys = self._in_stats, self._y_stats
+        assert st is not None and ys is not None
+        xs = st.transform(x)
+        return (np.ascontiguousarray(xs[:, :-1], dtype=np.float32),
+                np.ascontiguousarray(xs[:, -1], dtype=np.float32),
+                np.ascontiguousarray(ys.transform(y[:, None])[:, 0], dtype=np.float32))
+
+    def _train_network(self, data: RowSource, val: RowSource | None,
+                       info: Mapping[str, Any]) -> None:
+        """A new network (initialised from the training seed) trained on ``data``."""
+        rng = seed_everything(self.train_config.seed)
+        self.model = self._new_model()
         chain = mlp_spec(self.model)
         weights, self.history = train_mlp(chain, data, val, self.train_config, rng=rng,
                                           desc=self.name)
         load_mlp_spec(self.model, chain.with_weights(weights))
         self.model.eval()
         self._refresh_inference()
-        self._info.update({"n_train": int(x.shape[0]),
-                           "n_validation": 0 if val is None else len(val),
-                           "speed_source": sorted({r.meta.speed_source for r in train
-                                                   if r.meta.speed_source}),
-                           "history": self.history.to_dict()})
+        self._info.update({"n_train": len(data), "n_validation": 0 if val is None else len(val),
+                           **info, "history": self.history.to_dict()})
 
     # ------------------------------------------------------------ estimation
     def _estimate(self, recording: Recording, faults: NDArray[np.int32]) -> Estimate:

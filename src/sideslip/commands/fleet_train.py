@@ -1,0 +1,252 @@
+"""``sideslip train --stream``: train on more drives than fit in memory, on Dask or here.
+
+Three passes over the drives (:func:`~.fleet.drive_paths`), each drive read, used and
+dropped by one worker (:func:`~.distributed.run_units`), so memory holds one drive per worker
+and the shuffle buffer, whatever the fleet's size:
+
+1. **survey** — each drive's recordings: name, channels, vehicle, and the max |ay| of each
+   block (:func:`~sideslip.evaluation.split.block_layout`). The split is then assigned over
+   all blocks of all drives at once (:func:`~sideslip.evaluation.split.assign_blocks`): the
+   same train/validation/test blocks as ``sideslip train`` on the same logs in memory.
+2. **rows** — each drive's training and validation samples as feature rows
+   (:meth:`~sideslip.observers.learned.common.LearnedObserver.training_rows`) in a Parquet
+   file per drive and part (:func:`~sideslip.training.stream.write_rows`), in a work folder.
+   The observer then trains on the rows as a stream
+   (:meth:`~sideslip.observers.learned.mlp.HybridMLPObserver.fit_streamed`: the
+   standardisation from a first pass, the epochs through a shuffle buffer).
+3. **σ** — each drive's validation residuals of the trained model (four floats per
+   sample), on which σ is calibrated (:meth:`~sideslip.observers.Observer.calibrate`).
+
+Every pass gives the same result in-process, on a local cluster or on a running one; the
+results are merged in the drives' order, so the artifact does not depend on where the work
+ran. The test blocks are never read beyond their block maxima.
+"""
+
+from __future__ import annotations
+
+import shutil
+import time
+import uuid
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import ConfigError, ReaderError, VehicleError
+from ..evaluation.seeds import seeded_config
+from ..evaluation.split import (
+    GUARD,
+    TEST,
+    TRAIN,
+    VALIDATION,
+    SplitConfig,
+    assign_blocks,
+    block_layout,
+    split_recording,
+)
+from ..observers import Observer, make_observer
+from ..observers.base import Residuals
+from ..observers.uncertainty import MIN_HELD_OUT_SAMPLES
+from ..signals.recording import Recording, recorded_vehicle
+from ..training.stream import BUFFER_ROWS, RowFiles, write_rows
+from ..vehicle.presets import VehicleParams, get_vehicle
+from .common import Log, Trained, cache_root, protocol_config, quiet, read_logs
+from .distributed import check_cluster, progress, run_units
+from .fleet import drive_paths, load_model
+
+
+@dataclass(frozen=True)
+class DriveSurvey:
+    """Pass 1 of one drive: per recording (name, channels, block max |ay| m/s²), the vehicle
+    the drive names (None: none), its samples and the sources of its speed channels."""
+
+    recordings: tuple[tuple[str, frozenset[str], NDArray[np.float64]], ...]
+    vehicle: VehicleParams | None
+    n_samples: int
+    speed_sources: frozenset[str]
+
+
+def survey_drive(source: str, split: SplitConfig, mapping: str | None,
+                 vehicle: str | None) -> DriveSurvey:
+    """Pass 1: read ``source`` and describe it (:class:`DriveSurvey`)."""
+    recs = read_logs(source, mapping, vehicle)
+    try:
+        veh = recorded_vehicle(recs)
+    except VehicleError:
+        veh = None
+    return DriveSurvey(tuple((r.meta.name, frozenset(r.names), block_layout(r, split)[1])
+                             for r in recs), veh, sum(len(r) for r in recs),
+                       frozenset(r.meta.speed_source for r in recs if r.meta.speed_source))
+
+
+def _split_drive(source: str, parts: Sequence[NDArray[np.int8]], split: SplitConfig,
+                 mapping: str | None, vehicle: str | None) -> list[Any]:
+    """The drive's recordings split with the block parts assigned over the fleet."""
+    recs = read_logs(source, mapping, vehicle)
+    if len(recs) != len(parts):
+        raise ReaderError(f"{source}: {len(recs)} recordings now, {len(parts)} when surveyed "
+                          "(the drive changed during training)")
+    out = []
+    for r, bp in zip(recs, parts, strict=True):
+        block, bmax = block_layout(r, split)
+        if bmax.size != bp.size:
+            raise ReaderError(f"{source}: {r.meta.name} has {bmax.size} blocks now, {bp.size} "
+                              "when surveyed (the drive changed during training)")
+        out.append(split_recording(r, block, bmax, bp, split))
+    return out
+
+
+def _pieces(splits: Sequence[Any], part: int) -> list[Recording]:
+    return [p for rs in splits for p in rs.pieces(part)]
+
+
+def write_drive_rows(source: str, parts: Sequence[NDArray[np.int8]], observer: Observer,
+                     train_path: str, validation_path: str, split: SplitConfig,
+                     mapping: str | None, vehicle: str | None) -> dict[str, int]:
+    """Pass 2: the training and validation feature rows of the drive ``source`` written to
+    ``train_path`` / ``validation_path`` (none where the part has no row); returns the
+    drive's sample counts per part and its rows."""
+    splits = _split_drive(source, parts, split, mapping, vehicle)
+    counts = {name: int(sum(np.sum(rs.part == code) for rs in splits))
+              for name, code in (("train", TRAIN), ("validation", VALIDATION), ("test", TEST),
+                                 ("guard", GUARD))}
+    for name, code, path in (("train", TRAIN, train_path),
+                             ("validation", VALIDATION, validation_path)):
+        rows = [observer.training_rows(p) for p in _pieces(splits, code)]  # type: ignore[attr-defined]
+        x = np.concatenate([r[0] for r in rows]) if rows else np.empty((0, 0))
+        counts[f"{name}_rows"] = int(x.shape[0])
+        if x.shape[0]:
+            write_rows(path, x, np.concatenate([r[1] for r in rows]))
+    return counts
+
+
+def drive_residuals(source: str, parts: Sequence[NDArray[np.int8]], model: str,
+                    split: SplitConfig, mapping: str | None,
+                    vehicle: str | None) -> list[Residuals]:
+    """Pass 3: the residuals of the trained ``model`` on the drive's validation pieces."""
+    splits = _split_drive(source, parts, split, mapping, vehicle)
+    return load_model(model).held_out_residuals(_pieces(splits, VALIDATION))
+
+
+def _gather(fn: Any, jobs: list[tuple[Any, ...]], what: str, workers: int | None,
+            scheduler: str | None, kwargs: dict[str, Any], log: Log) -> list[Any]:
+    """``fn`` over ``jobs`` (the first item a drive) on the engine, results in the jobs'
+    order; ConfigError naming every drive that failed (a fleet with a bad drive would train
+    on another split than asked)."""
+    out: list[Any] = [None] * len(jobs)
+    failed: list[str] = []
+    bar = progress(len(jobs), what)
+    for i, r in run_units(fn, jobs, workers=workers, scheduler=scheduler, kwargs=kwargs):
+        bar.update(1)
+        if isinstance(r, BaseException):
+            failed.append(f"{jobs[i][0]}: {type(r).__name__}: {r}")
+            log(f"{what}: FAILED {failed[-1]}")
+        out[i] = r
+    bar.close()
+    if failed:
+        raise ReaderError(f"{len(failed)} of {len(jobs)} drive(s) failed in the {what} pass; "
+                          "fix or remove them (training on the rest would change the split): "
+                          + "; ".join(failed[:10]) + (" …" if len(failed) > 10 else ""))
+    return out
+
+
+def _fleet_vehicle(surveys: Sequence[DriveSurvey], drives: Sequence[Path],
+                   vehicle: str | None) -> VehicleParams:
+    if vehicle:
+        return get_vehicle(vehicle)
+    named = {i: s.vehicle for i, s in enumerate(surveys)}
+    found = {v for v in named.values() if v is not None}
+    if not found:
+        raise VehicleError("the logs do not say which vehicle they are: pass --vehicle PRESET "
+                           "or --vehicle FILE.toml")
+    if len(found) > 1 or None in named.values():
+        which = sorted({getattr(v, "name", "none") if v is not None else "none"
+                        for v in named.values()})
+        raise VehicleError(f"the drives name different vehicles ({', '.join(map(str, which))}; "
+                           f"e.g. {drives[0].name}): train one model per vehicle, or pass "
+                           "--vehicle")
+    return found.pop()
+
+
+def train_fleet(inputs: Sequence[str | Path], *, observer_name: str, out_path: str | Path,
+                vehicle: str | None = None, mapping: str | None = None,
+                preset: str = "paper", split_by: str = "blocks", block_s: float = 30.0,
+                seed: int = 0, inputs_channels: Sequence[str] | None = None,
+                train_seed: int | None = None, workers: int | None = None,
+                scheduler: str | None = None, work_dir: str | Path | None = None,
+                buffer_rows: int = BUFFER_ROWS, keep_rows: bool = False,
+                log: Log = quiet) -> Trained:
+    """Train ``observer_name`` on the train split of the drives of ``inputs`` (a folder, a
+    glob, files) without holding them (module docstring) and write the model artifact to
+    ``out_path``. ``work_dir``: where the feature rows go (default: a fresh folder under the
+    cache root, removed at the end unless ``keep_rows``)."""
+    check_cluster(workers, scheduler)
+    drives = [d.resolve() for d in drive_paths(inputs)]
+    if not drives:
+        raise ConfigError(f"{', '.join(map(str, inputs))}: no drive to train on")
+    split = protocol_config(split_by, block_s, seed).split
+    config = seeded_config(observer_name, preset, inputs_channels, train_seed)
+    engine: dict[str, Any] = {"workers": workers, "scheduler": scheduler, "log": log}
+    io_kw: dict[str, Any] = {"mapping": mapping, "vehicle": vehicle}
+    t0 = time.perf_counter()
+    surveys: list[DriveSurvey] = _gather(survey_drive, [(str(d), split) for d in drives],
+                                         "survey", kwargs=io_kw, **engine)
+    veh = _fleet_vehicle(surveys, drives, vehicle)
+    obs = make_observer(observer_name, veh, **config)
+    if not hasattr(obs, "fit_streamed"):
+        raise ConfigError(f"{observer_name} does not train on a stream (it learns from "
+                          "sequences, read whole): stream-train hybrid-mlp or "
+                          "hybrid-mlp-stage1, or train it in memory without --stream")
+    block_parts = assign_blocks([b for s in surveys for _, _, b in s.recordings], split)
+    per_drive: list[list[NDArray[np.int8]]] = []
+    for s in surveys:
+        per_drive.append(block_parts[:len(s.recordings)])
+        block_parts = block_parts[len(s.recordings):]
+    obs.fix_inputs([(n, c) for s in surveys for n, c, _ in s.recordings])  # type: ignore[attr-defined]
+    log(f"{len(drives)} drive(s), {sum(s.n_samples for s in surveys)} samples surveyed; "
+        f"inputs: {', '.join(obs.input_channels())}")
+    folder = Path(work_dir) if work_dir is not None else (
+        cache_root() / "rows" / f"{observer_name}-{uuid.uuid4().hex[:12]}")
+    (folder / "train").mkdir(parents=True, exist_ok=True)
+    (folder / "validation").mkdir(parents=True, exist_ok=True)
+    try:
+        paths = {part: [folder / part / f"{i:06d}.parquet" for i in range(len(drives))]
+                 for part in ("train", "validation")}
+        row_jobs = [(str(d), p, obs, str(t), str(v), split) for d, p, t, v
+                    in zip(drives, per_drive, paths["train"], paths["validation"], strict=True)]
+        counts_per_drive = _gather(write_drive_rows, row_jobs, "rows", kwargs=io_kw, **engine)
+        counts = {k: sum(c[k] for c in counts_per_drive) for k in counts_per_drive[0]}
+        if counts["validation_rows"] < MIN_HELD_OUT_SAMPLES:
+            raise ConfigError(f"the validation part has {counts['validation_rows']} samples, "
+                              f"fewer than the {MIN_HELD_OUT_SAMPLES} σ is calibrated on from "
+                              "a stream: data this small train in memory (without --stream), "
+                              "where σ adds out-of-fold residuals")
+        files = {part: RowFiles(tuple(p for p in ps if p.is_file()), buffer_rows)
+                 for part, ps in paths.items()}
+        log(f"training {observer_name} on {counts['train_rows']} rows streamed from {folder} "
+            f"({counts['validation_rows']} validation; {counts['test']} test samples held "
+            f"out; shuffle buffer {buffer_rows} rows)")
+        obs.fit_streamed(files["train"], files["validation"],  # type: ignore[attr-defined]
+                         info={"speed_source": sorted(set().union(
+                             *(s.speed_sources for s in surveys)))})
+        staged = obs.save(folder / "model.sideslip")
+        residuals = _gather(drive_residuals, [(str(d), p, str(staged), split) for d, p
+                                              in zip(drives, per_drive, strict=True)],
+                            "sigma", kwargs=io_kw, **engine)
+        obs.calibrate([x for r in residuals for x in r],
+                      "validation recordings (read drive by drive)")
+        fit_s = time.perf_counter() - t0
+        training = {"data": (str(Path(inputs[0]).resolve()) if len(inputs) == 1
+                             else ", ".join(map(str, inputs))),
+                    "split": split.to_dict(), "counts": counts, "fit_s": fit_s,
+                    "preset": preset,
+                    "stream": {"drives": len(drives), "buffer_rows": buffer_rows,
+                               "workers": workers, "scheduler": scheduler}}
+        path = obs.save(out_path, training=training)
+    finally:
+        if not keep_rows:
+            shutil.rmtree(folder, ignore_errors=True)
+    return Trained(path, fit_s, obs.describe(), tuple(obs.input_channels()))

@@ -1,0 +1,214 @@
+"""Training samples that do not fit in memory: feature rows in Parquet files, read as a stream.
+
+A data set of feature rows (one Parquet file per drive, columns ``x0 … x{k−1}`` float64 and
+``y``, written by :func:`write_rows` in row groups of :data:`ROW_GROUP_ROWS`) is read by
+:class:`RowFiles`:
+
+* **first pass** — :meth:`RowFiles.moments`: count, mean, variance, min and max of every
+  column, merged group by group (Chan, Golub & LeVeque 1979: for parts A, B with counts
+  n_A, n_B, means μ, sums of squared deviations M, δ = μ_B − μ_A:
+  μ = μ_A + δ·n_B/n, M = M_A + M_B + δ²·n_A·n_B/n), so the standardisation is fitted without
+  holding the rows;
+* **epochs** — :meth:`RowFiles.stream` gives a source for :func:`~.loop.train_mlp`: each
+  epoch visits the row groups in a seeded random order, fills a shuffle buffer of at least
+  ``buffer_rows`` rows from consecutive groups, permutes the buffer and hands it to the
+  epoch kernel, then the next buffer. Memory is bounded by the buffer. Where every row fits
+  in one buffer, the groups keep their stored order and the one buffer is permuted by the
+  same draw as the in-memory path (:meth:`~.loop.MLPData.epoch`), so both visit the same
+  batches.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import ConfigError
+
+#: Rows per Parquet row group of a written file (the unit of reading).
+ROW_GROUP_ROWS = 65_536
+#: Default shuffle-buffer size, rows (≈ 90 MB of float64 rows of the hybrid MLP).
+BUFFER_ROWS = 1_000_000
+
+#: (x (m, k), extra (m,), y (m,)) float32 rows ready for the compiled epoch.
+Chunk = tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]
+#: Raw feature rows (m, k) float64 and targets (m,) → a :data:`Chunk` (the standardisation).
+Transform = Callable[[NDArray[np.float64], NDArray[np.float64]], Chunk]
+
+
+@dataclass(frozen=True)
+class RunningMoments:
+    """Count, mean, sum of squared deviations ``m2``, min and max per column of rows seen so
+    far; :meth:`merge` combines two parts exactly as one pass over both would (up to
+    rounding)."""
+
+    n: int
+    mean: NDArray[np.float64]
+    m2: NDArray[np.float64]
+    lo: NDArray[np.float64]
+    hi: NDArray[np.float64]
+
+    @classmethod
+    def of(cls, x: NDArray[np.floating]) -> RunningMoments:
+        """The moments of the rows of ``x`` (n, k) (or of a 1-D array as one column)."""
+        a = np.asarray(x, dtype=np.float64)
+        a = a[:, None] if a.ndim == 1 else a
+        if a.shape[0] == 0:
+            z = np.zeros(a.shape[1])
+            return cls(0, z, z.copy(), np.full(a.shape[1], np.inf), np.full(a.shape[1], -np.inf))
+        mean = a.mean(axis=0)
+        d = a - mean
+        return cls(int(a.shape[0]), mean, np.sum(d * d, axis=0), a.min(axis=0), a.max(axis=0))
+
+    def merge(self, other: RunningMoments) -> RunningMoments:
+        """The moments of both parts' rows."""
+        if other.n == 0:
+            return self
+        if self.n == 0:
+            return other
+        n = self.n + other.n
+        delta = other.mean - self.mean
+        return RunningMoments(n, self.mean + delta * (other.n / n),
+                              self.m2 + other.m2 + delta * delta * (self.n * other.n / n),
+                              np.minimum(self.lo, other.lo), np.maximum(self.hi, other.hi))
+
+    @property
+    def std(self) -> NDArray[np.float64]:
+        """Population standard deviation √(m2 / n) (as ``numpy.std``)."""
+        return np.sqrt(self.m2 / max(self.n, 1))
+
+
+def write_rows(path: str | Path, x: NDArray[np.floating], y: NDArray[np.floating]) -> Path:
+    """Write feature rows ``x`` (n, k) and targets ``y`` (n,) to the Parquet file ``path``
+    (columns ``x0 … x{k−1}``, ``y``; float64; row groups of :data:`ROW_GROUP_ROWS`), under a
+    temporary name first, then renamed: a reader never sees half a file."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    a = np.asarray(x, dtype=np.float64)
+    t = np.asarray(y, dtype=np.float64)
+    if a.ndim != 2 or t.shape != (a.shape[0],):
+        raise ConfigError(f"rows {a.shape} and targets {t.shape} do not match")
+    out = Path(path)
+    table = pa.table({**{f"x{j}": a[:, j] for j in range(a.shape[1])}, "y": t})
+    tmp = out.with_name(f".{out.name}.{uuid.uuid4().hex}.tmp")
+    pq.write_table(table, tmp, row_group_size=ROW_GROUP_ROWS)
+    os.replace(tmp, out)
+    return out
+
+
+@dataclass(frozen=True)
+class _Group:
+    path: Path
+    index: int
+    n_rows: int
+
+
+@dataclass(frozen=True)
+class RowFiles:
+    """Feature rows in Parquet files (:func:`write_rows`), read group by group."""
+
+    paths: tuple[Path, ...]
+    buffer_rows: int = BUFFER_ROWS
+
+    def __post_init__(self) -> None:
+        if self.buffer_rows < 1:
+            raise ConfigError(f"the shuffle buffer must hold at least one row, got "
+                              f"{self.buffer_rows}")
+
+    @cached_property
+    def _groups(self) -> tuple[_Group, ...]:
+        import pyarrow.parquet as pq
+
+        out = []
+        for p in self.paths:
+            meta = pq.read_metadata(p)
+            out += [_Group(Path(p), i, meta.row_group(i).num_rows)
+                    for i in range(meta.num_row_groups) if meta.row_group(i).num_rows]
+        return tuple(out)
+
+    def __len__(self) -> int:
+        return sum(g.n_rows for g in self._groups)
+
+    @cached_property
+    def n_columns(self) -> int:
+        """k, the feature columns (0 without rows)."""
+        import pyarrow.parquet as pq
+
+        if not self._groups:
+            return 0
+        return len(pq.read_schema(self._groups[0].path).names) - 1
+
+    def _read(self, groups: Sequence[_Group]) -> tuple[NDArray[np.float64],
+                                                       NDArray[np.float64]]:
+        import pyarrow.parquet as pq
+
+        xs, ys = [], []
+        for g in groups:
+            t = pq.ParquetFile(g.path).read_row_group(g.index)
+            xs.append(np.column_stack([t.column(f"x{j}").to_numpy()
+                                       for j in range(self.n_columns)]))
+            ys.append(t.column("y").to_numpy())
+        return np.concatenate(xs), np.concatenate(ys)
+
+    def _buffers(self, order: Sequence[int]) -> Iterator[tuple[NDArray[np.float64],
+                                                             NDArray[np.float64]]]:
+        """Consecutive groups of ``order`` read into buffers of ≥ ``buffer_rows`` rows."""
+        take: list[_Group] = []
+        rows = 0
+        for i in order:
+            take.append(self._groups[i])
+            rows += self._groups[i].n_rows
+            if rows >= self.buffer_rows:
+                yield self._read(take)
+                take, rows = [], 0
+        if take:
+            yield self._read(take)
+
+    def moments(self) -> tuple[RunningMoments, RunningMoments]:
+        """The first pass: moments of the feature columns and of the target, over every
+        row."""
+        mx = my = None
+        for x, y in self._buffers(range(len(self._groups))):
+            bx, by = RunningMoments.of(x), RunningMoments.of(y)
+            mx, my = (bx, by) if mx is None or my is None else (mx.merge(bx), my.merge(by))
+        if mx is None or my is None:
+            raise ConfigError("no training rows in the streamed data set")
+        return mx, my
+
+    def stream(self, transform: Transform) -> StreamedRows:
+        """These rows as a training source, each buffer mapped by ``transform``."""
+        return StreamedRows(self, transform)
+
+
+@dataclass(frozen=True)
+class StreamedRows:
+    """A source of :func:`~.loop.train_mlp` (``len``, ``epoch``, ``chunks``) over
+    :class:`RowFiles`."""
+
+    files: RowFiles
+    transform: Transform
+
+    def __len__(self) -> int:
+        return len(self.files)
+
+    def epoch(self, rng: np.random.Generator) -> Iterator[Chunk]:
+        """Every row once, in shuffle buffers (module docstring)."""
+        n_groups = len(self.files._groups)
+        one_buffer = len(self.files) <= self.files.buffer_rows
+        order = range(n_groups) if one_buffer else rng.permutation(n_groups).tolist()
+        for x, y in self.files._buffers(order):
+            perm = rng.permutation(x.shape[0])
+            yield self.transform(x[perm], y[perm])
+
+    def chunks(self) -> Iterator[Chunk]:
+        """Every row once, in stored order (the validation loss)."""
+        for x, y in self.files._buffers(range(len(self.files._groups))):
+            yield self.transform(x, y)
