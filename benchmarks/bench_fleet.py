@@ -1,12 +1,19 @@
-"""Fleet estimate: wall time in-process vs a local Dask cluster, and peak memory vs fleet size.
+"""Fleet commands: wall time in-process vs a local Dask cluster, and peak memory vs fleet size.
 
-Builds (or reuses) K× simulated fleets with ``sideslip simulate --repeat K`` and runs
-``sideslip estimate --observer ekf-dbm FLEET --out DIR/`` in a fresh process for each case,
-measuring its wall time and the peak resident memory of the command's process and of its
-largest Dask worker process (``resource.getrusage``). Prints a line per case and the ratios
-measured in the same run.
+Builds (or reuses) K× simulated fleets with ``sideslip simulate --repeat K`` and runs, each in
+a fresh process, measuring its wall time and the peak resident memory of the command's
+process and of its largest Dask worker process (``resource.getrusage``):
 
-    python benchmarks/bench_fleet.py --preset paper --sizes 1,10 --workers 2
+* ``estimate`` — ``sideslip estimate --observer ekf-dbm FLEET --out DIR/``;
+* ``train`` — the hybrid MLP: ``sideslip train`` in memory on the smallest fleet, and
+  ``sideslip train --stream`` on every fleet (in-process and with workers), with the time per
+  epoch of each (the training loop's own clock, reading the streamed rows included), and the
+  test-split MAE of the in-memory model beside the streamed ones on the smallest fleet (the
+  same split), with the default shuffle buffer and a small one (``--small-buffer``).
+
+Prints a line per case and the ratios measured in the same run.
+
+    python benchmarks/bench_fleet.py --preset paper --sizes 1,10 --workers 2 --what estimate,train
 """
 
 from __future__ import annotations
@@ -36,6 +43,66 @@ def _run(args: list[str]) -> tuple[float, float, float]:
     return wall, int(peaks[-1][0]) / 1024, int(peaks[-1][1]) / 1024
 
 
+def _fleet(preset: str, k: int, data: str) -> Path:
+    """The K× fleet of ``preset`` under ``data``, built where missing."""
+    fleet = Path(data) / (f"{preset}-seed0" + ("" if k == 1 else f"-x{k}"))
+    if not fleet.is_dir():
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "from sideslip.cli import main; main()",
+                        "simulate", "--preset", preset, "--repeat", str(k), "--out", data],
+                       check=True, capture_output=True)
+        print(f"built {fleet} in {time.perf_counter() - t0:.0f} s", flush=True)
+    return fleet
+
+
+def _epoch_s(model: Path) -> float:
+    """Seconds per epoch of the training loop that wrote ``model``."""
+    from sideslip.artifacts import load_artifact
+
+    hist = load_artifact(model).info["history"]
+    return float(hist["seconds"]) / max(1, len(hist["train_loss"]))
+
+
+def _test_mae(model: Path, fleet: Path) -> float:
+    """The model's overall MAE (mrad) on the test split it was trained with."""
+    from sideslip.commands import evaluate
+
+    return float(evaluate(fleet, model=str(model)).runs[0].scenarios["overall"].mae_mrad)
+
+
+def bench_train(args: argparse.Namespace) -> None:
+    """The hybrid MLP trained in memory (smallest fleet) and streamed (every fleet)."""
+    sizes = [int(s) for s in args.sizes.split(",")]
+    out = Path(args.out) / "models"
+    out.mkdir(parents=True, exist_ok=True)
+    base = ["train", "--observer", "hybrid-mlp", "--preset", args.train_preset]
+    small = _fleet(args.preset, sizes[0], args.data)
+    cases = [(sizes[0], "in memory", small, [])]
+    cases += [(sizes[0], f"stream, buffer {args.small_buffer}", small,
+               ["--stream", "--buffer-rows", str(args.small_buffer)])]
+    for k in sizes:
+        fleet = _fleet(args.preset, k, args.data)
+        cases += [(k, "stream", fleet, ["--stream"]),
+                  (k, f"stream --workers {args.workers}", fleet,
+                   ["--workers", str(args.workers)])]
+    res = {}
+    for k, mode, fleet, extra in cases:
+        model = out / f"x{k}-{mode.replace(' ', '_').replace(',', '')}.sideslip"
+        wall, peak, worker = _run([*base, str(fleet), "--out", str(model), *extra])
+        ep = _epoch_s(model)
+        mae = _test_mae(model, fleet) if k == sizes[0] else float("nan")
+        res[(k, mode)] = (wall, max(peak, worker), ep, mae)
+        print(f"train {k:3d}× fleet {mode:24s}: {wall:7.1f} s wall, {ep:6.2f} s/epoch, peak "
+              f"RSS {peak:6.0f} MB (command) {worker:6.0f} MB (largest worker)"
+              + (f", test MAE {mae:.3f} mrad" if mae == mae else ""), flush=True)
+    mem = res[(sizes[0], "in memory")]
+    for (k, mode), (_, peak, ep, mae) in res.items():
+        if mode != "in memory":
+            print(f"train {k}× {mode}: s/epoch vs in memory on {sizes[0]}×: {ep / mem[2]:.2f}; "
+                  f"peak RSS {peak:.0f} MB ({peak / mem[1]:.2f}× in memory)"
+                  + (f"; test MAE {mae - mem[3]:+.3f} mrad vs in memory" if mae == mae else ""))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--preset", default="paper")
@@ -43,18 +110,21 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--data", default="data/fleet", help="where the fleets are written")
     ap.add_argument("--out", default="data/fleet-estimates")
+    ap.add_argument("--what", default="estimate,train", help="estimate and/or train")
+    ap.add_argument("--train-preset", default="paper", help="training preset of the MLP")
+    ap.add_argument("--small-buffer", type=int, default=100_000,
+                    help="rows of the small shuffle buffer compared on the smallest fleet")
     args = ap.parse_args()
+    what = set(args.what.split(","))
+    if "train" in what:
+        bench_train(args)
+    if "estimate" not in what:
+        return
     rows = []
     warm = True
     for k in (int(s) for s in args.sizes.split(",")):
-        name = f"{args.preset}-seed0" + ("" if k == 1 else f"-x{k}")
-        fleet = Path(args.data) / name
-        if not fleet.is_dir():
-            t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-c", "from sideslip.cli import main; main()",
-                            "simulate", "--preset", args.preset, "--repeat", str(k), "--out",
-                            args.data], check=True, capture_output=True)
-            print(f"built {fleet} in {time.perf_counter() - t0:.0f} s", flush=True)
+        fleet = _fleet(args.preset, k, args.data)
+        name = fleet.name
         n = sum(1 for _ in fleet.glob("*.parquet"))
         if warm:  # the first command in a fresh machine loads the compiled kernels' caches
             _run(["estimate", "--observer", "ekf-dbm", str(fleet), "--out",

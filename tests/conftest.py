@@ -104,3 +104,59 @@ def turning_recording(n: int = 3000, rate_hz: float = 50.0, v_mps: float = 15.0,
 @pytest.fixture
 def turning() -> Recording:
     return turning_recording()
+
+
+@pytest.fixture(scope="session")
+def dask_scheduler(tmp_path_factory: pytest.TempPathFactory):
+    """The address of a Dask cluster started with Dask's own commands (``dask scheduler``, one
+    ``dask worker`` process of one thread), as a user starts one; stopped after the session.
+    Skips where the fleet extra or the ``dask`` command is missing, or the cluster does not
+    start within 30 s."""
+    pytest.importorskip("dask.distributed", reason="the fleet extra (dask) is not installed")
+    import re
+    import shutil
+    import signal
+    import subprocess
+    import time
+
+    from dask.distributed import Client
+
+    dask = shutil.which("dask")
+    if dask is None:
+        pytest.skip("the dask command is not on PATH")
+    logs = tmp_path_factory.mktemp("dask")
+
+    def start(cmd: list[str], name: str) -> subprocess.Popen:
+        return subprocess.Popen(cmd, stdout=(logs / name).open("w"), stderr=subprocess.STDOUT)
+
+    sched = start([dask, "scheduler", "--port", "0", "--no-dashboard", "--host", "127.0.0.1"],
+                  "scheduler.log")
+    worker = None
+    try:
+        address, deadline = None, time.monotonic() + 30
+        while address is None and time.monotonic() < deadline and sched.poll() is None:
+            m = re.search(r"Scheduler at:\s+(tcp://\S+)", (logs / "scheduler.log").read_text())
+            address = m.group(1) if m else None
+            time.sleep(0.2)
+        if address is None:
+            pytest.skip("dask scheduler did not start within 30 s: "
+                        + (logs / "scheduler.log").read_text()[-300:])
+        worker = start([dask, "worker", address, "--nworkers", "1", "--nthreads", "1",
+                        "--no-dashboard"], "worker.log")
+        with Client(address, timeout=30) as client:
+            try:
+                client.wait_for_workers(1, timeout=30)
+            except TimeoutError:
+                pytest.skip("dask worker did not start within 30 s: "
+                            + (logs / "worker.log").read_text()[-300:])
+        yield address
+    finally:
+        for p in (worker, sched):
+            if p is not None:
+                p.send_signal(signal.SIGINT)
+        for p in (worker, sched):
+            if p is not None:
+                try:
+                    p.wait(timeout=15)
+                except subprocess.TimeoutExpired:
+                    p.kill()

@@ -2,8 +2,6 @@
 
 import json
 import os
-import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -171,53 +169,13 @@ def test_killed_run_resumes_to_the_uninterrupted_files(tmp_path):
     assert all(s in ("done", "skipped") for s in statuses.values())
 
 
-def _start(cmd: list[str], log: Path) -> subprocess.Popen:
-    return subprocess.Popen(cmd, stdout=log.open("w"), stderr=subprocess.STDOUT)
-
-
 @pytest.mark.slow
-def test_scheduler_and_worker_started_with_dasks_own_commands(tmp_path):
-    pytest.importorskip("dask.distributed", reason="the fleet extra (dask) is not installed")
-    from dask.distributed import Client
-
+def test_scheduler_and_worker_started_with_dasks_own_commands(tmp_path, dask_scheduler):
     logs = tmp_path / "logs"
     _fleet(logs, 3)
-    dask = shutil.which("dask")
-    if dask is None:
-        pytest.skip("the dask command is not on PATH")
-    sched = _start([dask, "scheduler", "--port", "0", "--no-dashboard", "--host", "127.0.0.1"],
-                   tmp_path / "scheduler.log")
-    worker = None
-    try:
-        address, deadline = None, time.monotonic() + 30
-        while address is None and time.monotonic() < deadline and sched.poll() is None:
-            m = re.search(r"Scheduler at:\s+(tcp://\S+)", (tmp_path / "scheduler.log").read_text())
-            address = m.group(1) if m else None
-            time.sleep(0.2)
-        if address is None:
-            pytest.skip("dask scheduler did not start within 30 s: "
-                        + (tmp_path / "scheduler.log").read_text()[-300:])
-        worker = _start([dask, "worker", address,
-                         "--nworkers", "1", "--nthreads", "1", "--no-dashboard"],
-                        tmp_path / "worker.log")
-        with Client(address, timeout=30) as client:
-            try:
-                client.wait_for_workers(1, timeout=30)
-            except TimeoutError:
-                pytest.skip("dask worker did not start within 30 s: "
-                            + (tmp_path / "worker.log").read_text()[-300:])
-        code, output = _run(str(logs), "--out", f"{tmp_path / 'remote'}/", "--scheduler", address)
-        assert code == 0, output
-        assert _run(str(logs), "--out", f"{tmp_path / 'here'}/")[0] == 0
-        assert _files(tmp_path / "remote") == _files(tmp_path / "here")
-        assert len(_files(tmp_path / "here")) == 3
-    finally:
-        for p in (worker, sched):
-            if p is not None:
-                p.send_signal(signal.SIGINT if os.name == "posix" else signal.SIGTERM)
-        for p in (worker, sched):
-            if p is not None:
-                try:
-                    p.wait(timeout=15)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+    code, output = _run(str(logs), "--out", f"{tmp_path / 'remote'}/", "--scheduler",
+                        dask_scheduler)
+    assert code == 0, output
+    assert _run(str(logs), "--out", f"{tmp_path / 'here'}/")[0] == 0
+    assert _files(tmp_path / "remote") == _files(tmp_path / "here")
+    assert len(_files(tmp_path / "here")) == 3

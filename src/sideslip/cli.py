@@ -5,8 +5,9 @@ Errors print one line and exit with status 2; ``--debug`` shows the traceback.
 
 from __future__ import annotations
 
+import glob
 import json
-import math
+import os
 import sys
 from typing import Any
 
@@ -16,16 +17,14 @@ from . import commands
 from .errors import ConfigError, SideslipError
 from .evaluation.seeds import BENCHMARK_SEEDS
 from .observers import observer_names, training_presets
+from .report.console import benchmark_lines, result_lines
 from .signals.derived import MIN_SPEED_MPS
 from .sim.dataset import DATASET_PRESETS
+from .training.stream import BUFFER_ROWS
 
 
 class _Ctx:
     debug = False
-
-
-def _fmt(x: float | None, nd: int = 2) -> str:
-    return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{nd}f}"
 
 
 class SideslipGroup(click.Group):
@@ -57,101 +56,9 @@ def main(debug: bool) -> None:
     _Ctx.debug = debug
 
 
-# ---------------------------------------------------------------------------------- output
-def _cell(s: dict[str, Any], key: str, nd: int = 2) -> str:
-    """A score of ``s``: its value, and ``[min–max]`` over the seeds where ``s`` has a range."""
-    v = _fmt(s.get(key), nd)
-    lo_hi = (s.get("range") or {}).get(key)
-    return v if not lo_hi else f"{v} [{_fmt(lo_hi[0], nd)}–{_fmt(lo_hi[1], nd)}]"
-
-
-def _table(header: list[str], rows: list[list[str]]) -> list[str]:
-    """Lines of a plain-text table: the first column left-aligned, the others right-aligned."""
-    width = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
-    return ["  ".join(c.ljust(w) if i == 0 else c.rjust(w)
-                      for i, (c, w) in enumerate(zip(r, width, strict=True)))
-            for r in [header, *rows]]
-
-
-def _noise_floor_line(nf: dict[str, Any]) -> str:
-    if nf.get("sigma_mrad") is None:
-        return "reference noise floor: not estimated (too few usable reference samples)"
-    return (f"reference noise floor: sigma {_fmt(nf['sigma_mrad'])} mrad, MAE floor "
-            f"{_fmt(nf['mae_floor_mrad'])} mrad (residual of the reference against a "
-            f"{nf['window_s']:g} s local polynomial fit; sample-to-sample differences give "
-            f"sigma {_fmt(nf.get('sigma_difference_mrad'))} mrad, an upper bound)")
-
-
-def _seeds_line(d: dict[str, Any]) -> str | None:
-    """What the scores rest on: one deterministic run, one training seed, or several."""
-    if d.get("deterministic"):
-        return f"{d['observer']} is deterministic: one run"
-    seeds = d.get("seed_values") or []
-    if not seeds:
-        return None
-    if len(seeds) == 1:
-        return (f"one training seed ({seeds[0]}): no range over seeds (--seeds N trains with "
-                "the seeds 0..N-1)")
-    return (f"training seeds {', '.join(map(str, seeds))} (fixed before training): each score "
-            f"is the median over the seeds [min–max]")
-
-
-def _print_result(res: Any) -> None:
-    d = res.to_dict()
-    click.echo(f"observer {d['observer']} on {d['data']} ({d['part']} part)")
-    if d.get("trained_on"):
-        scored = "all of" if d["part"] == "all" else f"the {d['part']} part of"
-        click.echo(f"trained on {d['trained_on']}; scored {scored} {d['data']}")
-    if d.get("observer_info", {}).get("channels"):
-        click.echo("inputs: " + ", ".join(d["observer_info"]["channels"]))
-    if (line := _seeds_line(d)) is not None:
+def _echo(lines: list[str]) -> None:
+    for line in lines:
         click.echo(line)
-    header = ["scenario", "MAE mrad", "RMSE mrad", "P95 mrad", "max mrad", "MAE deg", "n",
-              "cov 1σ", "cov 2σ", "NLL"]
-    rows = [[name, _cell(s, "mae_mrad"), _cell(s, "rmse_mrad"), _cell(s, "p95_mrad"),
-             _cell(s, "max_mrad", 1), _cell(s, "mae_deg", 3), str(s["n"]),
-             _cell(s, "coverage_1sigma"), _cell(s, "coverage_2sigma"), _cell(s, "nll")]
-            for name, s in d["scenarios"].items()]
-    for line in _table(header, rows):
-        click.echo(line)
-    if d["scenarios"]["overall"].get("n_sigma") is None:
-        click.echo(f"{d['observer']} states no sigma: no coverage or NLL")
-    else:
-        click.echo("cov kσ: share of errors with |e| ≤ kσ (calibrated Gaussian σ: 0.683, 0.954); "
-                   "NLL: mean Gaussian negative log-likelihood of e given σ, nats (lower is "
-                   "better)")
-    click.echo(_noise_floor_line(d["noise_floor"]))
-    within = d.get("within_noise_floor")
-    if within is not None:
-        click.echo(f"overall MAE {'within' if within else 'above'} the reference's noise floor")
-    c = d["counts"]
-    click.echo(f"scored {c['n_scored']} samples; excluded {c['n_low_speed_excluded']} below the "
-               f"minimum speed and {c['n_guard']} in guard bands; "
-               f"{c['n_flagged_invalid']} scored samples flagged invalid by the observer")
-    if d.get("observer_info"):
-        click.echo("observer: " + json.dumps(d["observer_info"], default=float))
-
-
-def _print_benchmark(js: dict[str, Any]) -> None:
-    """The benchmark's summary table: MAE per scenario, tail errors and σ scores."""
-    n = js["seeds"]["n_seeds"]
-    header = ["observer", "MAE overall", "MAE normal", "MAE dynamic", "P95", "max", "cov 1σ",
-              "cov 2σ", "MAE ≤ floor"]
-    rows = []
-    for name, d in js["observers"].items():
-        o = d["overall"]
-        within = d.get("within_noise_floor")
-        rows.append([name, _cell(o, "mae_mrad"), _cell(d["normal"], "mae_mrad"),
-                     _cell(d["dynamic"], "mae_mrad"), _cell(o, "p95_mrad"),
-                     _cell(o, "max_mrad", 1), _cell(o, "coverage_1sigma"),
-                     _cell(o, "coverage_2sigma"),
-                     "—" if within is None else ("yes" if within else "no")])
-    for line in _table(header, rows):
-        click.echo(line)
-    click.echo("mrad; normal/dynamic: the single maneuvers; cov kσ: share of errors with "
-               "|e| ≤ kσ (— : no σ)" + (f"; learned observers: median [min–max] over training "
-                                        f"seeds 0..{n - 1}" if n > 1 else ""))
-    click.echo(_noise_floor_line(js["noise_floor"]))
 
 
 def _to_stderr(message: str) -> None:
@@ -187,7 +94,7 @@ def info(path: str, mapping: str | None) -> None:
 
 # ---------------------------------------------------------------------------------- evaluate
 @main.command()
-@click.argument("path", type=click.Path(exists=True))
+@click.argument("paths", nargs=-1, required=True, metavar="PATH...")
 @click.option("--observer", "observer_name", help="Observer to fit on the train split and score.")
 @click.option("--model", type=click.Path(exists=True), help="A trained model artifact.")
 @click.option("--vehicle", help="Vehicle preset name or TOML file (default: from the log).")
@@ -211,26 +118,66 @@ def info(path: str, mapping: str | None) -> None:
 @click.option("--seeds", "n_seeds", type=click.IntRange(min=1), default=1, show_default=True,
               help="Train a learned observer with the seeds 0..N-1 and report the median "
                    "and range over them (--observer only; physics observers run once).")
-def evaluate(path: str, observer_name: str | None, model: str | None, vehicle: str | None,
-             mapping: str | None, part: str, split_by: str, block_s: float, seed: int,
-             min_speed: float, preset: str, json_path: str | None, train_path: str | None,
-             train_mapping: str | None, inputs: str | None, n_seeds: int) -> None:
+@click.option("--per-drive", "per_drive", type=click.Path(), default=None,
+              help="Evaluate drive by drive (each log of a folder, each PATH, a glob such as "
+                   "'logs/*.mf4'; a --model, or a physics --observer with --split all) and "
+                   "write each drive's scores to FILE (.csv or .parquet); the pooled scores "
+                   "are those of all the drives evaluated at once.")
+@click.option("--workers", type=click.IntRange(min=1), default=None,
+              help="Drive by drive on a local Dask cluster of N processes.")
+@click.option("--scheduler", default=None, metavar="tcp://HOST:PORT",
+              help="Drive by drive on a running Dask cluster (dask scheduler / dask worker; "
+                   "the paths must be the same on its workers).")
+def evaluate(paths: tuple[str, ...], observer_name: str | None, model: str | None,
+             vehicle: str | None, mapping: str | None, part: str, split_by: str,
+             block_s: float, seed: int, min_speed: float, preset: str, json_path: str | None,
+             train_path: str | None, train_mapping: str | None, inputs: str | None,
+             n_seeds: int, per_drive: str | None, workers: int | None,
+             scheduler: str | None) -> None:
     """Score an observer on a log with the evaluation protocol: MAE, RMSE, P95 and max error
-    overall/normal/dynamic, and the coverage and NLL of its σ."""
+    overall/normal/dynamic, and the coverage and NLL of its σ. Several PATHs, a glob, --per-drive,
+    --workers or --scheduler: drive by drive, pooled."""
+    pattern = not os.path.exists(paths[0]) and glob.has_magic(paths[0])
+    if len(paths) > 1 or pattern or per_drive is not None or workers is not None \
+            or scheduler is not None:
+        if train_path is not None or inputs is not None or n_seeds != 1:
+            raise ConfigError("drive by drive (several PATHs, --per-drive, --workers, "
+                              "--scheduler), a trained --model or a physics --observer is "
+                              "scored: --train, --inputs and --seeds fit one here")
+        fleet = commands.evaluate_fleet(paths, model=model, observer_name=observer_name,
+                                        vehicle=vehicle, mapping=mapping, part=part,
+                                        split_by=split_by, block_s=block_s, seed=seed,
+                                        min_speed_mps=min_speed, table_path=per_drive,
+                                        json_path=json_path, workers=workers,
+                                        scheduler=scheduler, log=_to_stderr)
+        _echo(result_lines(fleet.result.to_dict()))
+        click.echo(f"{len(fleet.drives) - len(fleet.failed)} drive(s) scored, "
+                   f"{len(fleet.failed)} failed"
+                   + (f"; per-drive scores in {fleet.table_path}" if fleet.table_path else ""))
+        if json_path:
+            click.echo(f"wrote {json_path}")
+        for d in fleet.failed:
+            click.echo(f"failed: {d['source']}: {d['reason']}", err=True)
+        if fleet.failed:
+            sys.exit(1)
+        return
+    path = paths[0]
+    if not os.path.exists(path):
+        raise click.BadParameter(f"Path {path!r} does not exist.", param_hint="'PATH...'")
     res = commands.evaluate(path, observer_name=observer_name, model=model, vehicle=vehicle,
                             mapping=mapping, part=part, split_by=split_by, block_s=block_s,
                             seed=seed, min_speed_mps=min_speed, preset=preset,
                             json_path=json_path, train_path=train_path,
                             train_mapping=train_mapping, inputs=_names(inputs),
                             n_seeds=n_seeds, log=_to_stderr)
-    _print_result(res)
+    _echo(result_lines(res.to_dict()))
     if json_path:
         click.echo(f"wrote {json_path}")
 
 
 # ---------------------------------------------------------------------------------- train
 @main.command()
-@click.argument("path", type=click.Path(exists=True))
+@click.argument("paths", nargs=-1, required=True, metavar="LOGS...")
 @click.option("--observer", "observer_name", required=True, type=click.Choice(observer_names()))
 @click.option("--out", "out_path", required=True, type=click.Path(), help="Model artifact to write.")
 @click.option("--vehicle", help="Vehicle preset name or TOML file (default: from the log).")
@@ -258,17 +205,48 @@ def evaluate(path: str, observer_name: str | None, model: str | None, vehicle: s
                    "automatic where the log has no beta_ref_rad).")
 @click.option("--twin-preset", type=_DATA_PRESETS, default="paper", show_default=True,
               help="Size of the simulated twin for --pretrain sim (paper: 1.03 M samples).")
-def train(path: str, observer_name: str, out_path: str, vehicle: str | None,
+@click.option("--stream", is_flag=True, default=False,
+              help="Train on more data than memory: the drives are read one at a time (on "
+                   "Dask with --workers/--scheduler), their training samples streamed from "
+                   "Parquet through a shuffle buffer (hybrid-mlp, hybrid-mlp-stage1). Implied "
+                   "by several LOGS, --workers or --scheduler.")
+@click.option("--workers", type=click.IntRange(min=1), default=None,
+              help="With --stream: read the drives on a local Dask cluster of N processes.")
+@click.option("--scheduler", default=None, metavar="tcp://HOST:PORT",
+              help="With --stream: read the drives on a running Dask cluster (dask scheduler / "
+                   "dask worker; the paths must be the same on its workers).")
+@click.option("--buffer-rows", type=click.IntRange(min=1), default=BUFFER_ROWS,
+              show_default=True, help="With --stream: rows of the shuffle buffer (memory "
+                                      "≈ 100 bytes per row).")
+@click.option("--work-dir", type=click.Path(), default=None,
+              help="With --stream: where the training rows are written (default: a folder "
+                   "under the cache, removed at the end).")
+def train(paths: tuple[str, ...], observer_name: str, out_path: str, vehicle: str | None,
           mapping: str | None, preset: str, split_by: str, block_s: float, seed: int,
           inputs: str | None, train_seed: int | None, labelled_every: int | None,
-          pretrain: str | None, finetune: bool, twin_preset: str) -> None:
-    """Fit an observer on the train split of PATH and write a model artifact."""
-    done = commands.train(path, observer_name=observer_name, out_path=out_path,
-                          vehicle=vehicle, mapping=mapping, preset=preset, split_by=split_by,
-                          block_s=block_s, seed=seed, inputs=_names(inputs),
-                          train_seed=train_seed, labelled_every=labelled_every,
-                          pretrain=pretrain, finetune=finetune, twin_preset=twin_preset,
-                          log=_to_stderr)
+          pretrain: str | None, finetune: bool, twin_preset: str, stream: bool,
+          workers: int | None, scheduler: str | None, buffer_rows: int,
+          work_dir: str | None) -> None:
+    """Fit an observer on the train split of LOGS (a log or folder; several, a glob or
+    --stream: a fleet, read drive by drive) and write a model artifact."""
+    if stream or workers is not None or scheduler is not None or len(paths) > 1:
+        if labelled_every is not None or pretrain is not None:
+            raise ConfigError("--labelled-every and --pretrain train in memory: drop --stream, "
+                              "--workers, --scheduler (and give one log)")
+        done = commands.train_fleet(paths, observer_name=observer_name, out_path=out_path,
+                                    vehicle=vehicle, mapping=mapping, preset=preset,
+                                    split_by=split_by, block_s=block_s, seed=seed,
+                                    inputs_channels=_names(inputs), train_seed=train_seed,
+                                    workers=workers, scheduler=scheduler, work_dir=work_dir,
+                                    buffer_rows=buffer_rows, log=_to_stderr)
+    else:
+        done = commands.train(paths[0], observer_name=observer_name, out_path=out_path,
+                              vehicle=vehicle, mapping=mapping, preset=preset,
+                              split_by=split_by, block_s=block_s, seed=seed,
+                              inputs=_names(inputs), train_seed=train_seed,
+                              labelled_every=labelled_every,
+                              pretrain=pretrain, finetune=finetune,
+                              twin_preset=twin_preset, log=_to_stderr)
     click.echo(f"trained in {done.fit_s:.1f} s; wrote {done.path}"
                + "".join(f" and {p}" for p in done.also_wrote))
     if done.inputs:
@@ -467,7 +445,7 @@ def benchmark(preset: str, data_path: str | None, vehicle: str | None, mapping: 
     if js["data"].get("trained_on"):
         click.echo(f"trained on {js['data']['trained_on']}; scored all of "
                    f"{data_path or 'the simulated data set'}")
-    _print_benchmark(js)
+    _echo(benchmark_lines(js))
     click.echo(f"wrote {run.paths['markdown'].parent}/ (report.md, report.html, results.json, "
                f"{len(run.paths) - 3} figures) in {run.elapsed_s:.0f} s")
 

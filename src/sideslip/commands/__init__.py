@@ -10,11 +10,14 @@ from .benchmarking import BenchmarkRun, benchmark
 from .common import Log, Trained, protocol_config, read_logs, vehicle_for
 from .data import Identified, Simulated, data_summary, identify, plot_dataset, simulate
 from .fleet import DriveResult, FleetEstimated, estimate_fleet, is_fleet_output
+from .fleet_evaluate import FleetEvaluation, evaluate_fleet
+from .fleet_train import train_fleet
 from .scoring import Estimated, estimate, evaluate, export, train, tune
 
 __all__ = [
-    "BenchmarkRun", "DriveResult", "Estimated", "FleetEstimated", "Identified", "Log",
-    "Simulated", "Trained", "benchmark", "data_summary", "estimate", "estimate_fleet",
-    "evaluate", "export", "identify", "is_fleet_output", "plot_dataset", "protocol_config",
-    "read_logs", "simulate", "train", "tune", "vehicle_for",
+    "BenchmarkRun", "DriveResult", "Estimated", "FleetEstimated", "FleetEvaluation",
+    "Identified", "Log", "Simulated", "Trained", "benchmark", "data_summary", "estimate",
+    "estimate_fleet", "evaluate", "evaluate_fleet", "export", "identify", "is_fleet_output",
+    "plot_dataset", "protocol_config", "read_logs", "simulate", "train", "train_fleet", "tune",
+    "vehicle_for",
 ]

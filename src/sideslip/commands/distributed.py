@@ -2,7 +2,7 @@
 
 A *work unit* is a module-level function applied to one job (one drive, mostly) whose result
 is small; the fleet commands (:mod:`.fleet`, :mod:`.fleet_evaluate`, :mod:`.fleet_train`)
-hand their units to :func:`run_units`:
+hand their units to an :class:`Engine`:
 
 * neither ``workers`` nor ``scheduler``: one after the other in this process, in order;
 * ``workers`` = N: a local Dask cluster of N single-threaded worker processes, started and
@@ -36,43 +36,89 @@ def check_cluster(workers: int | None, scheduler: str | None) -> None:
         raise ConfigError(f"--workers must be at least 1, got {workers}")
 
 
-def run_units(fn: Callable[..., Any], jobs: Sequence[tuple[Any, ...]], *,
-              workers: int | None = None, scheduler: str | None = None,
-              kwargs: dict[str, Any] | None = None) -> Iterator[tuple[int, Any]]:
-    """``(i, fn(*jobs[i], **kwargs))`` for every job, as the units finish; where a unit raised
-    or its Dask worker died, ``(i, exception)``."""
-    check_cluster(workers, scheduler)
-    kw = dict(kwargs or {})
-    if workers is None and scheduler is None:
-        for i, job in enumerate(jobs):
+class Engine:
+    """The place the work units of one command run (module docstring); a context manager:
+    the Dask client (and the local cluster it started) is made at the first :meth:`map`, so
+    the passes of a command share one cluster, and closed on exit."""
+
+    def __init__(self, workers: int | None = None, scheduler: str | None = None) -> None:
+        check_cluster(workers, scheduler)
+        self.workers, self.scheduler = workers, scheduler
+        self._client: Any = None
+        self._cluster: Any = None
+
+    @property
+    def distributed(self) -> bool:
+        """Whether the units run on Dask."""
+        return self.workers is not None or self.scheduler is not None
+
+    def __enter__(self) -> Engine:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Close the client and the local cluster, where started."""
+        if self._client is not None:
+            self._client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+        self._client = self._cluster = None
+
+    def _dask(self) -> Any:
+        if self._client is None:
             try:
-                result = fn(*job, **kw)
-            except Exception as e:  # reported per job, as on a worker
-                result = e
-            yield i, result
-        return
-    try:
-        from dask.distributed import Client, LocalCluster, as_completed
-    except ImportError:
-        raise ConfigError("--workers and --scheduler run on Dask: pip install -e '.[fleet]'") \
-            from None
-    cluster = (LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                            dashboard_address=None) if scheduler is None else None)
-    client = Client(cluster if cluster is not None else scheduler)
-    try:
+                from dask.distributed import Client, LocalCluster
+            except ImportError:
+                raise ConfigError("--workers and --scheduler run on Dask: pip install -e "
+                                  "'.[fleet]'") from None
+            if self.scheduler is None:
+                self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
+                                             processes=True, dashboard_address=None)
+            self._client = Client(self._cluster if self._cluster is not None
+                                  else self.scheduler)
+        return self._client
+
+    def map(self, fn: Callable[..., Any], jobs: Sequence[tuple[Any, ...]],
+            kwargs: dict[str, Any] | None = None) -> Iterator[tuple[int, Any]]:
+        """``(i, fn(*jobs[i], **kwargs))`` for every job, as the units finish; where a unit
+        raised or its Dask worker died, ``(i, exception)``."""
+        kw = dict(kwargs or {})
+        if not self.distributed:
+            for i, job in enumerate(jobs):
+                try:
+                    result = fn(*job, **kw)
+                except Exception as e:  # reported per job, as on a worker
+                    result = e
+                yield i, result
+            return
+        from dask.distributed import as_completed
+
+        client = self._dask()
         futures = {client.submit(fn, *job, pure=False, **kw): i for i, job in enumerate(jobs)}
-        for fut in as_completed(futures):
-            i = futures[fut]
-            try:
-                result = fut.result()
-            except Exception as e:  # fn raised there, or the worker died
-                result = e
-            fut.release()
-            yield i, result
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        try:
+            for fut in as_completed(futures):
+                try:
+                    result = fut.result()
+                except Exception as e:  # fn raised there, or the worker died
+                    result = e
+                fut.release()
+                yield futures[fut], result
+        finally:
+            client.cancel(list(futures))  # a caller that stops early leaves no work behind
+
+    def gather(self, fn: Callable[..., Any], jobs: Sequence[tuple[Any, ...]], desc: str,
+               kwargs: dict[str, Any] | None = None) -> list[Any]:
+        """:meth:`map`'s results in the jobs' order (an exception where a unit failed), with
+        a progress bar of the drives."""
+        out: list[Any] = [None] * len(jobs)
+        bar = progress(len(jobs), desc)
+        for i, r in self.map(fn, jobs, kwargs):
+            out[i] = r
+            bar.update(1)
+        bar.close()
+        return out
 
 
 def progress(total: int, desc: str) -> Any:

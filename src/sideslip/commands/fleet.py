@@ -30,7 +30,7 @@ from typing import Any, Literal
 from ..errors import ConfigError
 from ..observers import Observer, load_observer
 from .common import Log, quiet
-from .distributed import check_cluster, progress, run_units
+from .distributed import Engine, check_cluster, progress
 from .scoring import check_estimate_source, estimate
 
 #: The summary file in the output folder.
@@ -169,8 +169,13 @@ def _skipped(drive: str, source: Path, out: Path) -> DriveResult | None:
 def _run(jobs: list[tuple[str, str]], kw: dict[str, Any], workers: int | None,
          scheduler: str | None) -> Iterator[DriveResult]:
     """The results of :func:`estimate_drive` on ``jobs`` (source, output), as they finish."""
-    for i, r in run_units(estimate_drive, jobs, workers=workers, scheduler=scheduler,
-                          kwargs=kw):
+    with Engine(workers, scheduler) as engine:
+        yield from _results(engine.map(estimate_drive, jobs, kw), jobs)
+
+
+def _results(done: Iterator[tuple[int, Any]], jobs: list[tuple[str, str]]
+             ) -> Iterator[DriveResult]:
+    for i, r in done:
         if isinstance(r, BaseException):  # the worker died (memory, killed): this drive failed
             source, out = jobs[i]
             r = DriveResult(Path(out).name.removesuffix(".parquet"), source, "failed", None,

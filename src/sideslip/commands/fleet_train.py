@@ -54,7 +54,7 @@ from ..signals.recording import Recording, recorded_vehicle
 from ..training.stream import BUFFER_ROWS, RowFiles, write_rows
 from ..vehicle.presets import VehicleParams, get_vehicle
 from .common import Log, Trained, cache_root, protocol_config, quiet, read_logs
-from .distributed import check_cluster, progress, run_units
+from .distributed import Engine
 from .fleet import drive_paths, load_model
 
 
@@ -131,21 +131,16 @@ def drive_residuals(source: str, parts: Sequence[NDArray[np.int8]], model: str,
     return load_model(model).held_out_residuals(_pieces(splits, VALIDATION))
 
 
-def _gather(fn: Any, jobs: list[tuple[Any, ...]], what: str, workers: int | None,
-            scheduler: str | None, kwargs: dict[str, Any], log: Log) -> list[Any]:
-    """``fn`` over ``jobs`` (the first item a drive) on the engine, results in the jobs'
-    order; ConfigError naming every drive that failed (a fleet with a bad drive would train
+def _gather(fn: Any, jobs: list[tuple[Any, ...]], what: str, engine: Engine,
+            kwargs: dict[str, Any], log: Log) -> list[Any]:
+    """``fn`` over ``jobs`` (the first item a drive) on ``engine``, results in the jobs'
+    order; ReaderError naming every drive that failed (a fleet with a bad drive would train
     on another split than asked)."""
-    out: list[Any] = [None] * len(jobs)
-    failed: list[str] = []
-    bar = progress(len(jobs), what)
-    for i, r in run_units(fn, jobs, workers=workers, scheduler=scheduler, kwargs=kwargs):
-        bar.update(1)
-        if isinstance(r, BaseException):
-            failed.append(f"{jobs[i][0]}: {type(r).__name__}: {r}")
-            log(f"{what}: FAILED {failed[-1]}")
-        out[i] = r
-    bar.close()
+    out = engine.gather(fn, jobs, what, kwargs)
+    failed = [f"{j[0]}: {type(r).__name__}: {r}" for j, r in zip(jobs, out, strict=True)
+              if isinstance(r, BaseException)]
+    for f in failed:
+        log(f"{what}: FAILED {f}")
     if failed:
         raise ReaderError(f"{len(failed)} of {len(jobs)} drive(s) failed in the {what} pass; "
                           "fix or remove them (training on the rest would change the split): "
@@ -183,23 +178,32 @@ def train_fleet(inputs: Sequence[str | Path], *, observer_name: str, out_path: s
     glob, files) without holding them (module docstring) and write the model artifact to
     ``out_path``. ``work_dir``: where the feature rows go (default: a fresh folder under the
     cache root, removed at the end unless ``keep_rows``)."""
-    check_cluster(workers, scheduler)
+    with Engine(workers, scheduler) as engine:
+        return _train_fleet(inputs, observer_name, out_path, vehicle, mapping, preset,
+                            protocol_config(split_by, block_s, seed).split,
+                            seeded_config(observer_name, preset, inputs_channels, train_seed),
+                            engine, work_dir, buffer_rows, keep_rows, log)
+
+
+def _train_fleet(inputs: Sequence[str | Path], observer_name: str, out_path: str | Path,
+                 vehicle: str | None, mapping: str | None, preset: str, split: SplitConfig,
+                 config: dict[str, Any], engine: Engine, work_dir: str | Path | None,
+                 buffer_rows: int, keep_rows: bool, log: Log) -> Trained:
     drives = [d.resolve() for d in drive_paths(inputs)]
     if not drives:
         raise ConfigError(f"{', '.join(map(str, inputs))}: no drive to train on")
-    split = protocol_config(split_by, block_s, seed).split
-    config = seeded_config(observer_name, preset, inputs_channels, train_seed)
-    engine: dict[str, Any] = {"workers": workers, "scheduler": scheduler, "log": log}
+    run: dict[str, Any] = {"engine": engine, "log": log}
     io_kw: dict[str, Any] = {"mapping": mapping, "vehicle": vehicle}
     t0 = time.perf_counter()
     surveys: list[DriveSurvey] = _gather(survey_drive, [(str(d), split) for d in drives],
-                                         "survey", kwargs=io_kw, **engine)
+                                         "survey", kwargs=io_kw, **run)
     veh = _fleet_vehicle(surveys, drives, vehicle)
     obs = make_observer(observer_name, veh, **config)
     if not hasattr(obs, "fit_streamed"):
-        raise ConfigError(f"{observer_name} does not train on a stream (it learns from "
-                          "sequences, read whole): stream-train hybrid-mlp or "
-                          "hybrid-mlp-stage1, or train it in memory without --stream")
+        raise ConfigError(f"{observer_name} does not train on a stream: it fits on whole "
+                          "recordings held in memory (sequences, or a filter's parameters). "
+                          "Streamed training reads independent samples: hybrid-mlp, "
+                          "hybrid-mlp-stage1; train it without --stream (one log or folder)")
     block_parts = assign_blocks([b for s in surveys for _, _, b in s.recordings], split)
     per_drive: list[list[NDArray[np.int8]]] = []
     for s in surveys:
@@ -217,7 +221,7 @@ def train_fleet(inputs: Sequence[str | Path], *, observer_name: str, out_path: s
                  for part in ("train", "validation")}
         row_jobs = [(str(d), p, obs, str(t), str(v), split) for d, p, t, v
                     in zip(drives, per_drive, paths["train"], paths["validation"], strict=True)]
-        counts_per_drive = _gather(write_drive_rows, row_jobs, "rows", kwargs=io_kw, **engine)
+        counts_per_drive = _gather(write_drive_rows, row_jobs, "rows", kwargs=io_kw, **run)
         counts = {k: sum(c[k] for c in counts_per_drive) for k in counts_per_drive[0]}
         if counts["validation_rows"] < MIN_HELD_OUT_SAMPLES:
             raise ConfigError(f"the validation part has {counts['validation_rows']} samples, "
@@ -235,7 +239,7 @@ def train_fleet(inputs: Sequence[str | Path], *, observer_name: str, out_path: s
         staged = obs.save(folder / "model.sideslip")
         residuals = _gather(drive_residuals, [(str(d), p, str(staged), split) for d, p
                                               in zip(drives, per_drive, strict=True)],
-                            "sigma", kwargs=io_kw, **engine)
+                            "sigma", kwargs=io_kw, **run)
         obs.calibrate([x for r in residuals for x in r],
                       "validation recordings (read drive by drive)")
         fit_s = time.perf_counter() - t0
@@ -244,7 +248,7 @@ def train_fleet(inputs: Sequence[str | Path], *, observer_name: str, out_path: s
                     "split": split.to_dict(), "counts": counts, "fit_s": fit_s,
                     "preset": preset,
                     "stream": {"drives": len(drives), "buffer_rows": buffer_rows,
-                               "workers": workers, "scheduler": scheduler}}
+                               "workers": engine.workers, "scheduler": engine.scheduler}}
         path = obs.save(out_path, training=training)
     finally:
         if not keep_rows:

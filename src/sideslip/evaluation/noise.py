@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -85,12 +86,8 @@ def robust_std(x: np.ndarray) -> float:
     return float(MAD_TO_STD * np.median(np.abs(x - np.median(x))))
 
 
-def noise_sigma(recordings: Sequence[Recording], min_speed_mps: float, *,
-                method: str = "smooth-fit", window_s: float = WINDOW_S,
-                order: int = ORDER) -> tuple[float, int]:
-    """σ_n of the reference, rad, and the number of residuals it rests on (NaN, n below
-    :data:`MIN_RESIDUALS`). ``method``: ``"smooth-fit"`` (residual against the local
-    polynomial) or ``"difference"`` (sample-to-sample differences)."""
+def _kernel_for(method: str, window_s: float, order: int) -> Callable[[float], np.ndarray]:
+    """The residual kernel of ``method`` per sampling rate."""
     if method == "smooth-fit":
         def kernel_for(rate_hz: float) -> np.ndarray:
             return smoothing_residual_kernel(rate_hz, window_s, order)
@@ -99,21 +96,59 @@ def noise_sigma(recordings: Sequence[Recording], min_speed_mps: float, *,
             return np.array([1.0, -1.0])
     else:
         raise ValueError(f"unknown noise-floor method {method!r}: smooth-fit or difference")
-    r = highpass_residuals(recordings, kernel_for, min_speed_mps)
-    if r.size < MIN_RESIDUALS:
-        return float("nan"), int(r.size)
-    return robust_std(r), int(r.size)
+    return kernel_for
 
 
-def reference_noise_floor(recordings: Sequence[Recording], min_speed_mps: float, *,
-                          window_s: float = WINDOW_S, order: int = ORDER) -> dict[str, Any]:
-    """The reference's noise floor over ``recordings``: ``sigma_mrad`` (σ_n from the residual
-    against the local smooth fit), ``mae_floor_mrad`` (σ_n·√(2/π), the MAE of a perfect
-    observer), ``sigma_difference_mrad`` (the cross-check from sample-to-sample differences,
-    an upper bound), ``window_s``, ``order``, ``n_residuals`` and ``method`` in words; the
-    numbers are None where there are too few usable reference samples."""
-    s, n = noise_sigma(recordings, min_speed_mps, window_s=window_s, order=order)
-    s_diff, _ = noise_sigma(recordings, min_speed_mps, method="difference")
+def _sigma(residuals: np.ndarray) -> tuple[float, int]:
+    """The robust std of ``residuals`` and their number (NaN below :data:`MIN_RESIDUALS`)."""
+    if residuals.size < MIN_RESIDUALS:
+        return float("nan"), int(residuals.size)
+    return robust_std(residuals), int(residuals.size)
+
+
+def noise_sigma(recordings: Sequence[Recording], min_speed_mps: float, *,
+                method: str = "smooth-fit", window_s: float = WINDOW_S,
+                order: int = ORDER) -> tuple[float, int]:
+    """σ_n of the reference, rad, and the number of residuals it rests on (NaN, n below
+    :data:`MIN_RESIDUALS`). ``method``: ``"smooth-fit"`` (residual against the local
+    polynomial) or ``"difference"`` (sample-to-sample differences)."""
+    return _sigma(highpass_residuals(recordings, _kernel_for(method, window_s, order),
+                                     min_speed_mps))
+
+
+@dataclass(frozen=True, eq=False)
+class NoiseResiduals:
+    """The high-pass residuals of one recording's reference (:func:`noise_residuals`), which
+    :func:`pooled_noise_floor` pools over a data set: against the local smooth fit of
+    ``window_s`` and ``order``, and the sample-to-sample differences, rad."""
+
+    smooth_fit_rad: np.ndarray
+    difference_rad: np.ndarray
+    window_s: float = WINDOW_S
+    order: int = ORDER
+
+
+def noise_residuals(recording: Recording, min_speed_mps: float, *,
+                    window_s: float = WINDOW_S, order: int = ORDER) -> NoiseResiduals:
+    """The residuals of one recording that its noise floor rests on
+    (:func:`highpass_residuals` with both kernels)."""
+    return NoiseResiduals(
+        highpass_residuals([recording], _kernel_for("smooth-fit", window_s, order),
+                           min_speed_mps),
+        highpass_residuals([recording], _kernel_for("difference", window_s, order),
+                           min_speed_mps), window_s, order)
+
+
+def pooled_noise_floor(parts: Sequence[NoiseResiduals], *, window_s: float = WINDOW_S,
+                       order: int = ORDER) -> dict[str, Any]:
+    """The reference's noise floor from the residuals of several recordings
+    (:func:`noise_residuals` with ``window_s`` and ``order``), pooled: the keys of
+    :func:`reference_noise_floor`."""
+    if any((p.window_s, p.order) != (window_s, order) for p in parts):
+        raise ValueError(f"residuals of other fits than window_s={window_s}, order={order}")
+    s, n = _sigma(np.concatenate([p.smooth_fit_rad for p in parts]) if parts else np.empty(0))
+    s_diff, _ = _sigma(np.concatenate([p.difference_rad for p in parts]) if parts
+                       else np.empty(0))
     if not math.isfinite(s):
         return {"sigma_mrad": None, "mae_floor_mrad": None, "sigma_difference_mrad": None,
                 "window_s": window_s, "order": order, "n_residuals": n,
@@ -124,6 +159,19 @@ def reference_noise_floor(recordings: Sequence[Recording], min_speed_mps: float,
             "method": (f"robust std of the reference's residual against a local degree-{order} "
                        f"polynomial fit over {window_s:g} s (Savitzky-Golay), corrected for "
                        "the fit's noise gain; MAE floor = sigma·sqrt(2/pi)")}
+
+
+def reference_noise_floor(recordings: Sequence[Recording], min_speed_mps: float, *,
+                          window_s: float = WINDOW_S, order: int = ORDER) -> dict[str, Any]:
+    """The reference's noise floor over ``recordings``: ``sigma_mrad`` (σ_n from the residual
+    against the local smooth fit), ``mae_floor_mrad`` (σ_n·√(2/π), the MAE of a perfect
+    observer), ``sigma_difference_mrad`` (the cross-check from sample-to-sample differences,
+    an upper bound), ``window_s``, ``order``, ``n_residuals`` and ``method`` in words; the
+    numbers are None where there are too few usable reference samples. The residuals of
+    each recording (:func:`noise_residuals`), pooled (:func:`pooled_noise_floor`)."""
+    return pooled_noise_floor([noise_residuals(r, min_speed_mps, window_s=window_s,
+                                               order=order) for r in recordings],
+                              window_s=window_s, order=order)
 
 
 def within_noise_floor(mae_mrad: float | None, floor: dict[str, Any]) -> bool | None:

@@ -16,6 +16,9 @@ Every observer goes through exactly this code, so that their numbers are compara
   (:func:`~.metrics.reliability`).
 * The result carries the reference's noise floor on the scored recordings
   (:func:`~.noise.reference_noise_floor`).
+* Scoring is per recording (:func:`score_recording`: small arrays over the scored samples),
+  then pooled (:func:`pool_scores`); :func:`score` is the two composed, so a data set scored
+  recording by recording elsewhere (a fleet) gives the same numbers.
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ from .split import (
     GUARD,
     TEST,
     DatasetSplit,
+    RecordingSplit,
     SplitConfig,
     scoring_split,
     split_recordings,
@@ -46,6 +50,11 @@ from .split import (
 )
 
 SCENARIOS = ("overall", "normal", "dynamic")
+#: The sample counts of a result (:attr:`EvaluationResult.counts`).
+_COUNT_KEYS = ("n_part", "n_scored", "n_low_speed_excluded", "n_guard", "n_flagged_invalid")
+#: What an observer scored on every sample was fitted on.
+PRESET_PARAMETERS = ("nothing (every sample is scored, so nothing is fitted: the observer "
+                     "runs with its preset parameters)")
 
 
 @dataclass(frozen=True)
@@ -111,65 +120,94 @@ class EvaluationResult:
         }
 
 
-def score(observer_name: str, split: DatasetSplit, estimates: Sequence[Estimate], *,
-          config: ProtocolConfig | None = None, part: str = "test", data: str = "",
-          timings: dict[str, float] | None = None,
-          observer_info: dict[str, Any] | None = None,
-          trained_on: str = "") -> EvaluationResult:
-    """Score estimates (one per recording of ``split``, same order) on ``part`` (test|all)."""
+@dataclass(frozen=True, eq=False)
+class ScoredRecording:
+    """What one recording contributes to a score (:func:`score_recording`): arrays over its
+    scored samples only, in time order, and its segments and counts. Small beside the
+    recording; :func:`pool_scores` pools them over a data set."""
+
+    recording: str
+    #: β̂ − β_ref, rad.
+    error_rad: np.ndarray
+    #: The stated σ of β̂, rad (NaN where the observer states none).
+    sigma_rad: np.ndarray
+    #: Smoothed |ay| (:func:`~sideslip.signals.derived.smoothed_abs_ay`), m/s².
+    abs_ay_mps2: np.ndarray
+    #: Block labels unique over the data set (the recording's index in the upper 32 bits).
+    block_label: np.ndarray
+    #: Whether the sample's block is dynamic (max |ay| above ``dynamic_ay_mps2``).
+    dynamic: np.ndarray
+    segments: tuple[SegmentResult, ...]
+    #: n_part, n_scored, n_low_speed_excluded, n_guard, n_flagged_invalid.
+    counts: dict[str, int]
+
+    def stats(self) -> ErrorStats:
+        """The error statistics of this recording's scored samples."""
+        return error_stats(self.error_rad, self.sigma_rad, self.block_label)
+
+
+def score_recording(observer_name: str, rs: RecordingSplit, est: Estimate, index: int, *,
+                    config: ProtocolConfig | None = None, part: str = "test"
+                    ) -> ScoredRecording:
+    """Score the estimate of one recording on ``part`` (test|guarded|all) of its split;
+    ``index`` is the recording's place in the data set (it makes its block labels unique)."""
     cfg = config or ProtocolConfig()
-    if len(estimates) != len(split.recordings):
-        raise SideslipError(f"{len(estimates)} estimates for {len(split.recordings)} recordings")
-    errors: list[np.ndarray] = []
-    sigmas: list[np.ndarray] = []
-    ays: list[np.ndarray] = []
+    rec = rs.recording
+    if len(est) != len(rec):
+        raise SideslipError(f"{observer_name}: estimate of {rec.meta.name} has {len(est)} "
+                            f"samples, the recording {len(rec)}")
+    in_part = (rs.part == TEST) if part == "test" else (rs.part != GUARD if part == "guarded"
+                                                        else np.ones(len(rec), dtype=bool))
+    usable = usable_reference(rec, cfg.min_speed_mps)
+    m = in_part & usable
+    beta = est.beta_rad
+    bad = m & ~np.isfinite(beta)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise SideslipError(f"{observer_name} returned a non-finite β̂ on {rec.meta.name} at "
+                            f"t={rec.t_s[i]:.3f} s ({int(bad.sum())} samples): an observer "
+                            "must always give a finite estimate (flag it invalid instead)")
+    assert est.valid is not None
+    e = beta - rec["beta_ref_rad"]
+    sig = np.full(len(rec), np.nan) if est.sigma_rad is None else est.sigma_rad
+    dynamic_block = rs.block_max_ay_mps2 > cfg.dynamic_ay_mps2
     segments: list[SegmentResult] = []
-    # (errors, σ, block labels unique over the recordings) per scenario
-    per_scenario: dict[str, list[tuple[np.ndarray, ...]]] = {s: [] for s in SCENARIOS}
-    counts = {"n_part": 0, "n_scored": 0, "n_low_speed_excluded": 0, "n_guard": 0,
-              "n_flagged_invalid": 0}
-    for ri, (rs, est) in enumerate(zip(split.recordings, estimates, strict=True)):
-        rec = rs.recording
-        if len(est) != len(rec):
-            raise SideslipError(f"{observer_name}: estimate of {rec.meta.name} has {len(est)} "
-                                f"samples, the recording {len(rec)}")
-        in_part = (rs.part == TEST) if part == "test" else (rs.part != GUARD if part == "guarded"
-                                                            else np.ones(len(rec), dtype=bool))
-        usable = usable_reference(rec, cfg.min_speed_mps)
-        counts["n_part"] += int(in_part.sum())
-        counts["n_guard"] += int(np.sum((rs.part == GUARD) & ~in_part))
-        counts["n_low_speed_excluded"] += int(np.sum(in_part & ~usable))
-        m = in_part & usable
-        beta = est.beta_rad
-        bad = m & ~np.isfinite(beta)
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            raise SideslipError(f"{observer_name} returned a non-finite β̂ on {rec.meta.name} at "
-                                f"t={rec.t_s[i]:.3f} s ({int(bad.sum())} samples): an observer "
-                                "must always give a finite estimate (flag it invalid instead)")
-        assert est.valid is not None
-        counts["n_flagged_invalid"] += int(np.sum(m & ~est.valid))
-        e = beta - rec["beta_ref_rad"]
-        sig = np.full(len(rec), np.nan) if est.sigma_rad is None else est.sigma_rad
-        ay = smoothed_abs_ay(rec)
-        errors.append(e[m])
-        sigmas.append(sig[m])
-        ays.append(ay[m])
-        per_scenario["overall"].append((e[m], sig[m], _block_labels(ri, rs.block[m])))
-        blocks_in_part = np.unique(rs.block[m])
-        for bid in blocks_in_part:
-            sel = m & (rs.block == bid)
-            max_ay = float(rs.block_max_ay_mps2[bid])
-            scen = "dynamic" if max_ay > cfg.dynamic_ay_mps2 else "normal"
-            per_scenario[scen].append((e[sel], sig[sel], _block_labels(ri, rs.block[sel])))
-            idx = np.flatnonzero(rs.block == bid)
-            segments.append(SegmentResult(rec.meta.name, int(bid), float(rec.t_s[idx[0]]),
-                                          float(rec.t_s[idx[-1]]), max_ay / G_MPS2, scen,
-                                          error_stats(e[sel], sig[sel])))
-    counts["n_scored"] = int(sum(x.size for x in errors))
+    for bid in np.unique(rs.block[m]):
+        sel = m & (rs.block == bid)
+        max_ay = float(rs.block_max_ay_mps2[bid])
+        idx = np.flatnonzero(rs.block == bid)
+        segments.append(SegmentResult(rec.meta.name, int(bid), float(rec.t_s[idx[0]]),
+                                      float(rec.t_s[idx[-1]]), max_ay / G_MPS2,
+                                      "dynamic" if dynamic_block[bid] else "normal",
+                                      error_stats(e[sel], sig[sel])))
+    counts = {"n_part": int(in_part.sum()), "n_scored": int(m.sum()),
+              "n_low_speed_excluded": int(np.sum(in_part & ~usable)),
+              "n_guard": int(np.sum((rs.part == GUARD) & ~in_part)),
+              "n_flagged_invalid": int(np.sum(m & ~est.valid))}
+    return ScoredRecording(rec.meta.name, e[m], sig[m], smoothed_abs_ay(rec)[m],
+                           _block_labels(index, rs.block[m]), dynamic_block[rs.block[m]],
+                           tuple(segments), counts)
+
+
+def pool_scores(observer_name: str, scored: Sequence[ScoredRecording], *,
+                config: ProtocolConfig | None = None, part: str = "test", data: str = "",
+                timings: dict[str, float] | None = None,
+                observer_info: dict[str, Any] | None = None,
+                trained_on: str = "") -> EvaluationResult:
+    """The result over the recordings of ``scored`` (:func:`score_recording`, in the data
+    set's order): scenarios, |ay| bins, segments, counts and reliability of the pooled
+    samples."""
+    cfg = config or ProtocolConfig()
+    counts = {k: sum(s.counts[k] for s in scored) for k in _COUNT_KEYS}
+    cols = [(s.error_rad, s.sigma_rad, s.block_label) for s in scored]
+    per_scenario = {"overall": cols,
+                    "normal": [tuple(c[~s.dynamic] for c in col)
+                               for s, col in zip(scored, cols, strict=True)],
+                    "dynamic": [tuple(c[s.dynamic] for c in col)
+                                for s, col in zip(scored, cols, strict=True)]}
     scen_stats = {s: error_stats(*_joined(v)) for s, v in per_scenario.items()}
-    e_all, s_all = _joined(list(zip(errors, sigmas, strict=True)))
-    ay_all = np.concatenate(ays) if ays else np.empty(0)
+    e_all, s_all = _joined([(s.error_rad, s.sigma_rad) for s in scored])
+    ay_all = np.concatenate([s.abs_ay_mps2 for s in scored]) if scored else np.empty(0)
     bins: list[dict[str, Any]] = []
     w = cfg.bin_width_g * G_MPS2
     if ay_all.size:
@@ -180,9 +218,25 @@ def score(observer_name: str, split: DatasetSplit, estimates: Sequence[Estimate]
                 bins.append({"ay_lo_g": round(b * cfg.bin_width_g, 6),
                              "ay_hi_g": round((b + 1) * cfg.bin_width_g, 6),
                              "stats": error_stats(e_all[sel], s_all[sel])})
-    return EvaluationResult(observer_name, data, part, scen_stats, bins, segments, counts,
+    return EvaluationResult(observer_name, data, part, scen_stats, bins,
+                            [seg for s in scored for seg in s.segments], counts,
                             dict(timings or {}), dict(observer_info or {}), trained_on,
                             reliability(e_all, s_all))
+
+
+def score(observer_name: str, split: DatasetSplit, estimates: Sequence[Estimate], *,
+          config: ProtocolConfig | None = None, part: str = "test", data: str = "",
+          timings: dict[str, float] | None = None,
+          observer_info: dict[str, Any] | None = None,
+          trained_on: str = "") -> EvaluationResult:
+    """Score estimates (one per recording of ``split``, same order) on ``part`` (test|all):
+    :func:`score_recording` of each recording, :func:`pool_scores` over them."""
+    if len(estimates) != len(split.recordings):
+        raise SideslipError(f"{len(estimates)} estimates for {len(split.recordings)} recordings")
+    scored = [score_recording(observer_name, rs, est, ri, config=config, part=part)
+              for ri, (rs, est) in enumerate(zip(split.recordings, estimates, strict=True))]
+    return pool_scores(observer_name, scored, config=config, part=part, data=data,
+                       timings=timings, observer_info=observer_info, trained_on=trained_on)
 
 
 def _joined(parts: Sequence[tuple[np.ndarray, ...]]) -> tuple[np.ndarray, ...]:
@@ -220,8 +274,7 @@ def run_protocol(observer: Observer | Monitored, recordings: Sequence[Recording]
                               "sample: nothing may be fitted on scored samples; score the test "
                               "split, or train on other drives (--train)")
         fit = False
-        trained_on = ("nothing (every sample is scored, so nothing is fitted: the observer "
-                      "runs with its preset parameters)")
+        trained_on = PRESET_PARAMETERS
     return _fit_and_score(monitored, sp if fit else None, sp, cfg, part, data, log, trained_on)
 
 

@@ -1,0 +1,335 @@
+"""``sideslip evaluate`` over a fleet: per-drive metrics and the pooled ones, drive by drive.
+
+The drives (:func:`~.fleet.drive_paths`) go through two passes on
+:class:`~.distributed.Engine` (Dask or in-process), each drive read by one worker:
+
+1. :func:`layout_drive`: each recording's block maxima of |ay|
+   (:func:`~sideslip.evaluation.split.block_layout`: a few numbers per block);
+2. here: the part of every block of the fleet
+   (:func:`~sideslip.evaluation.split.assign_blocks` with the model's stored split), the same
+   split that ``evaluate`` makes of all the recordings at once;
+3. :func:`score_drive`: the recordings split
+   (:func:`~sideslip.evaluation.split.split_recording`), estimated (monitored), scored
+   (:func:`~sideslip.evaluation.protocol.score_recording`) with the residuals of their
+   reference (:func:`~sideslip.evaluation.noise.noise_residuals`), and the drive's own row;
+4. here: the pooled result (:func:`~sideslip.evaluation.protocol.pool_scores`,
+   :func:`~sideslip.evaluation.noise.pooled_noise_floor`), the code ``evaluate`` scores with.
+
+Memory here holds the scored samples' errors, σ, |ay| and block labels and the reference's
+high-pass residuals (about 16 bytes per usable sample, what its exact robust spread needs),
+never a recording. A drive that fails in either pass is reported with its reason and left
+out; the others are scored.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigError, ReaderError, SideslipError
+from ..evaluation.noise import NoiseResiduals, noise_residuals, pooled_noise_floor
+from ..evaluation.protocol import (
+    PRESET_PARAMETERS,
+    ProtocolConfig,
+    ScoredRecording,
+    pool_scores,
+    score_recording,
+)
+from ..evaluation.seeds import SeededEvaluation
+from ..evaluation.split import SplitConfig, assign_blocks, block_layout, split_recording
+from ..observers import Monitored, Observer, make_observer, observer_traits
+from ..signals.derived import MIN_SPEED_MPS
+from ..signals.recording import Recording
+from .common import Log, load_trained, protocol_config, quiet, read_logs, vehicle_for, write_json
+from .distributed import Engine, check_cluster
+from .fleet import drive_paths, load_model, output_name
+from .scoring import check_estimate_source
+
+#: The columns of the per-drive table, in order.
+DRIVE_COLUMNS = ("drive", "source", "status", "reason", "n_recordings", "n_samples", "n",
+                 "mae_mrad", "rmse_mrad", "p95_mrad", "max_mrad", "bias_mrad",
+                 "coverage_1sigma", "coverage_2sigma", "nll", "n_sigma", "n_blocks",
+                 "mae_normal_mrad", "n_normal", "mae_dynamic_mrad", "n_dynamic",
+                 "n_low_speed_excluded", "n_guard", "n_flagged_invalid", "noise_sigma_mrad")
+#: Suffixes of the per-drive table and their formats.
+TABLE_FORMATS = {".csv": "csv", ".parquet": "parquet"}
+
+
+@dataclass(frozen=True)
+class DriveLayout:
+    """A drive's first pass (:func:`layout_drive`): per recording, each block's max smoothed
+    |ay|, m/s²."""
+
+    block_max_ay_mps2: tuple[np.ndarray, ...]
+
+
+@dataclass(frozen=True, eq=False)
+class DriveScores:
+    """A drive's second pass (:func:`score_drive`): what it adds to the pooled result, its
+    row of the table, and the observer it ran."""
+
+    scored: tuple[ScoredRecording, ...]
+    noise: tuple[NoiseResiduals, ...]
+    row: dict[str, Any]
+    observer: str
+    observer_info: dict[str, Any]
+    estimate_s: float
+    n_samples: int
+
+
+@dataclass(frozen=True)
+class FleetEvaluation:
+    """What ``sideslip evaluate --per-drive FILE`` did: the pooled result (the layout of
+    ``evaluate``'s), a row per drive (:data:`DRIVE_COLUMNS`, failed drives included) and the
+    files written."""
+
+    result: SeededEvaluation
+    drives: tuple[dict[str, Any], ...]
+    table_path: Path | None
+    json_path: Path | None
+
+    @property
+    def failed(self) -> tuple[dict[str, Any], ...]:
+        """The rows of the drives that could not be scored."""
+        return tuple(d for d in self.drives if d["status"] == "failed")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``--json`` document: ``evaluate``'s, plus ``drives`` (the rows),
+        ``drive_counts`` (scored, failed) and ``per_drive_table``."""
+        return {**self.result.to_dict(), "drives": list(self.drives),
+                "drive_counts": {"scored": len(self.drives) - len(self.failed),
+                                 "failed": len(self.failed)},
+                "per_drive_table": None if self.table_path is None else str(self.table_path)}
+
+
+def _recordings(source: str, model: str | None, observer_name: str | None,
+                vehicle: str | None, mapping: str | None) -> tuple[Observer, list[Recording]]:
+    """The observer and the recordings of one drive, read and calibrated as ``evaluate``
+    reads them."""
+    recs = read_logs(source, mapping, vehicle)
+    if model is not None:
+        return load_trained(model, recs, vehicle, load=load_model)
+    assert observer_name is not None
+    return make_observer(observer_name, vehicle_for(recs, vehicle)), recs
+
+
+def layout_drive(source: str, *, model: str | None, observer_name: str | None,
+                 vehicle: str | None, mapping: str | None, split: SplitConfig) -> DriveLayout:
+    """The first pass over one drive: read it (checked against ``model``) and take each
+    recording's block maxima."""
+    _, recs = _recordings(source, model, observer_name, vehicle, mapping)
+    return DriveLayout(tuple(block_layout(r, split)[1] for r in recs))
+
+
+def score_drive(source: str, block_parts: Sequence[np.ndarray], first_index: int, *,
+                model: str | None, observer_name: str | None, vehicle: str | None,
+                mapping: str | None, config: ProtocolConfig, part: str) -> DriveScores:
+    """The second pass over one drive: its recordings split with ``block_parts`` (the part of
+    each block, per recording), estimated and scored on ``part``; ``first_index`` is the
+    place of its first recording in the fleet."""
+    obs, recs = _recordings(source, model, observer_name, vehicle, mapping)
+    if len(recs) != len(block_parts):
+        raise SideslipError(f"{source} gave {len(recs)} recording(s), and {len(block_parts)} "
+                            "in the first pass: did it change meanwhile?")
+    monitored = Monitored.wrap(obs)
+    scored: list[ScoredRecording] = []
+    noise: list[NoiseResiduals] = []
+    estimate_s = 0.0
+    for k, (rec, bpart) in enumerate(zip(recs, block_parts, strict=True)):
+        block, bmax = block_layout(rec, config.split)
+        rs = split_recording(rec, block, bmax, bpart, config.split)
+        t0 = time.perf_counter()
+        est = monitored.estimate(rec)
+        estimate_s += time.perf_counter() - t0
+        scored.append(score_recording(monitored.name, rs, est, first_index + k, config=config,
+                                      part=part))
+        noise.append(noise_residuals(rec, config.min_speed_mps))
+    alone = pool_scores(monitored.name, scored, config=config, part=part)
+    row = {**_empty_row(source), "status": "scored", "n_recordings": len(recs),
+           "n_samples": sum(len(r) for r in recs),
+           **{k: v for k, v in alone.scenarios["overall"].to_dict().items() if k in DRIVE_COLUMNS},
+           "mae_normal_mrad": alone.scenarios["normal"].to_dict()["mae_mrad"],
+           "n_normal": alone.scenarios["normal"].n,
+           "mae_dynamic_mrad": alone.scenarios["dynamic"].to_dict()["mae_mrad"],
+           "n_dynamic": alone.scenarios["dynamic"].n,
+           **{k: alone.counts[k] for k in ("n_low_speed_excluded", "n_guard",
+                                            "n_flagged_invalid")},
+           "noise_sigma_mrad": pooled_noise_floor(noise)["sigma_mrad"]}
+    return DriveScores(tuple(scored), tuple(noise), row, monitored.name, monitored.describe(),
+                       estimate_s, row["n_samples"])
+
+
+def _empty_row(source: str, reason: str | None = None) -> dict[str, Any]:
+    """A drive's row with no scores (``failed`` with ``reason``)."""
+    row: dict[str, Any] = dict.fromkeys(DRIVE_COLUMNS)
+    row.update(drive=output_name(Path(source)).removesuffix(".parquet"), source=source,
+               status="failed", reason=reason)
+    return row
+
+
+def _trained_on_inputs(trained_on: str, inputs: Sequence[str | Path],
+                       drives: Sequence[Path]) -> bool:
+    """Whether the data a model was trained on is an input, or a drive lies in it."""
+    data = Path(trained_on).resolve()
+    return (any(Path(p).resolve() == data for p in inputs)
+            or any(d == data or data in d.parents for d in drives))
+
+
+def _table_format(table_path: str | Path | None) -> str | None:
+    if table_path is None:
+        return None
+    fmt = TABLE_FORMATS.get(Path(table_path).suffix.lower())
+    if fmt is None:
+        raise ConfigError(f"--per-drive {table_path}: give a .csv or .parquet file")
+    return fmt
+
+
+def write_table(rows: Sequence[dict[str, Any]], path: str | Path) -> Path:
+    """The per-drive rows as CSV or Parquet (by the suffix of ``path``; missing values
+    empty / null)."""
+    import pyarrow as pa
+
+    fmt = _table_format(path)
+    table = pa.Table.from_pylist([{k: r[k] for k in DRIVE_COLUMNS} for r in rows])
+    if fmt == "csv":
+        import pyarrow.csv as pcsv
+
+        pcsv.write_csv(table, path)
+    else:
+        import pyarrow.parquet as pq
+
+        pq.write_table(table, path)
+    return Path(path)
+
+
+def _failure(e: BaseException) -> str:
+    return f"{type(e).__name__}: {e}"
+
+
+def evaluate_fleet(inputs: Sequence[str | Path], *, model: str | None = None,
+                   observer_name: str | None = None, vehicle: str | None = None,
+                   mapping: str | None = None, part: str = "test", split_by: str = "blocks",
+                   block_s: float = 30.0, seed: int = 0,
+                   min_speed_mps: float = MIN_SPEED_MPS,
+                   table_path: str | Path | None = None, json_path: str | Path | None = None,
+                   workers: int | None = None, scheduler: str | None = None,
+                   log: Log = quiet) -> FleetEvaluation:
+    """Score a trained ``model`` on the drives of ``inputs`` (:func:`~.fleet.drive_paths`) on
+    the test split it was trained with (``part="test"``) or on every sample (``"all"``), or a
+    physics observer ``observer_name`` with its preset parameters on every sample; drive by
+    drive on ``workers`` / ``scheduler`` (:class:`~.distributed.Engine`). The pooled result
+    is what ``evaluate`` gives on the same recordings read together. Write the per-drive rows
+    to ``table_path`` (.csv or .parquet) and the result to ``json_path`` where given."""
+    check_estimate_source(model, observer_name)
+    check_cluster(workers, scheduler)
+    _table_format(table_path)
+    if part not in ("test", "all"):
+        raise ConfigError(f"part must be 'test' or 'all', got {part!r}")
+    drives = [d.resolve() for d in drive_paths(inputs)]
+    if not drives:
+        raise ConfigError(f"{', '.join(map(str, inputs))}: no drive to evaluate")
+    twice = sorted({str(d) for d in drives if drives.count(d) > 1})
+    if twice:
+        raise ConfigError(f"{', '.join(twice[:5])}: given more than once (its samples would "
+                          "count twice)")
+    cfg = protocol_config(split_by, block_s, seed, min_speed_mps)
+    trained_on = ""
+    if model is not None:
+        info = load_model(model).training_info  # a broken artifact fails here, once
+        data = info.get("data")
+        if part == "all" and data and _trained_on_inputs(data, inputs, drives):
+            raise ConfigError(f"{model} was trained on the train split of {data}: --split all "
+                              "would score its training samples; score its test split "
+                              "(--split test) or other drives")
+        if info.get("split"):  # the test split of the protocol the model was trained with
+            cfg = ProtocolConfig(split=SplitConfig.from_dict(info["split"]),
+                                 min_speed_mps=min_speed_mps)
+    else:
+        assert observer_name is not None
+        if observer_traits(observer_name).learned:
+            raise ConfigError(f"{observer_name} learns from data: train it (sideslip train) "
+                              "and evaluate the fleet with --model MODEL")
+        if part != "all":
+            raise ConfigError(f"over a fleet, {observer_name} runs with its preset parameters "
+                              "(nothing is fitted): score every sample (--split all)")
+        trained_on = PRESET_PARAMETERS
+    read_kw = {"model": None if model is None else str(Path(model).resolve()),
+               "observer_name": observer_name, "vehicle": vehicle,
+               "mapping": None if mapping is None else str(Path(mapping).resolve())}
+    sources = [str(d) for d in drives]
+    t_wall = time.perf_counter()
+
+    with Engine(workers, scheduler) as engine:
+        scores, failed = _two_passes(engine, sources, read_kw, cfg, part, log)
+    rows = tuple(scores[i].row if i in scores else _empty_row(sources[i], failed[i])
+                 for i in range(len(sources)))
+    if not scores:
+        raise SideslipError(f"no drive could be scored ({len(failed)} failed): "
+                            + "; ".join(f"{sources[i]}: {r}" for i, r in
+                                        sorted(failed.items())[:3]))
+    done = [scores[i] for i in sorted(scores)]
+    estimate_s = sum(d.estimate_s for d in done)
+    n_samples = sum(d.n_samples for d in done)
+    timings = {"estimate_s": estimate_s,
+               "estimate_samples_per_s": n_samples / estimate_s if estimate_s > 0
+               else float("inf"),
+               "wall_s": time.perf_counter() - t_wall}
+    pooled = pool_scores(done[0].observer, [s for d in done for s in d.scored], config=cfg,
+                         part=part, data=", ".join(map(str, inputs)), timings=timings,
+                         observer_info=done[0].observer_info, trained_on=trained_on)
+    pooled = replace(pooled, noise_floor=pooled_noise_floor([z for d in done for z in d.noise]))
+    trained_seed = done[0].observer_info.get("config", {}).get("seed")  # None: not learned
+    result = FleetEvaluation(
+        SeededEvaluation(pooled.observer, None if trained_seed is None or model is None
+                         else (int(trained_seed),), (pooled,)),
+        rows, None if table_path is None else write_table(rows, table_path),
+        None if json_path is None else Path(json_path))
+    if json_path is not None:
+        write_json(json_path, result.to_dict())
+    return result
+
+
+def _two_passes(engine: Engine, sources: list[str], read_kw: dict[str, Any],
+                cfg: ProtocolConfig, part: str, log: Log
+                ) -> tuple[dict[int, DriveScores], dict[int, str]]:
+    """Pass 1 (:func:`layout_drive`), the fleet's block assignment, pass 2
+    (:func:`score_drive`) on ``engine``: the scores and the failures (reason) by drive index.
+    With ``part="test"`` a drive that cannot be read stops the evaluation: the test split is
+    assigned over every drive the model was trained with, and leaving one out would move
+    blocks between the parts (training samples could be scored)."""
+    failed: dict[int, str] = {}
+    layouts: dict[int, DriveLayout] = {}
+    for i, r in enumerate(engine.gather(layout_drive, [(s,) for s in sources], "layout",
+                                        {**read_kw, "split": cfg.split})):
+        if isinstance(r, BaseException):
+            failed[i] = _failure(r)
+            log(f"{sources[i]}: FAILED: {failed[i]}")
+        else:
+            layouts[i] = r
+    if failed and part == "test":
+        raise ReaderError(f"{len(failed)} drive(s) cannot be read, so the model's test split "
+                          "(assigned over all its drives) cannot be rebuilt: "
+                          + "; ".join(f"{sources[i]}: {r}" for i, r in sorted(failed.items())[:5])
+                          + ". Fix them, or score other drives with --split all")
+    order = sorted(layouts)
+    parts = assign_blocks([b for i in order for b in layouts[i].block_max_ay_mps2], cfg.split)
+    jobs: list[tuple[str, list[np.ndarray], int]] = []
+    first = 0
+    for i in order:
+        n = len(layouts[i].block_max_ay_mps2)
+        jobs.append((sources[i], parts[first:first + n], first))
+        first += n
+    scores: dict[int, DriveScores] = {}
+    for j, r in enumerate(engine.gather(score_drive, jobs, "evaluate",
+                                        {**read_kw, "config": cfg, "part": part})):
+        if isinstance(r, BaseException):
+            failed[order[j]] = _failure(r)
+            log(f"{sources[order[j]]}: FAILED: {failed[order[j]]}")
+        else:
+            scores[order[j]] = r
+    return scores, failed
