@@ -11,36 +11,68 @@ process and of its largest Dask worker process (``resource.getrusage``):
   test-split MAE of the in-memory model beside the streamed ones on the smallest fleet (the
   same split), with the default shuffle buffer and a small one (``--small-buffer``).
 
+* ``evaluate`` — ``sideslip evaluate --observer ekf-dbm --split all FLEET --per-drive T.csv``
+  (every sample scored), in-process and with workers.
+
 Prints a line per case and the ratios measured in the same run.
 
-    python benchmarks/bench_fleet.py --preset paper --sizes 1,10 --workers 2 --what estimate,train
+    python benchmarks/bench_fleet.py --preset paper --sizes 1,10 --workers 2 \
+        --what estimate,train,evaluate
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 
+def _hwm_mb(pid: int) -> float:
+    """The peak resident memory (VmHWM, since the process's exec) of ``pid``, MB; 0 where it
+    is gone."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return 0.0
+
+
 def _run(args: list[str]) -> tuple[float, float, float]:
-    """(wall s, peak RSS MB of the command's process, of its largest worker process; 0
-    without workers) of ``sideslip args`` in a fresh interpreter."""
-    code = ("import resource, sys\nfrom sideslip.cli import main\n"
+    """(wall s, peak RSS MB of the command's process, of its largest descendant process: the
+    Dask workers; 0 without) of ``sideslip args`` in a fresh interpreter. The peaks are the
+    processes' own high-water marks (``VmHWM``, reset at exec; ``getrusage``'s ``ru_maxrss``
+    would inherit the forking parent's size), the workers' read every 0.1 s while they run,
+    the command's at its exit."""
+    import psutil
+
+    code = ("import sys\nfrom sideslip.cli import main\n"
             "try:\n    main(sys.argv[1:])\nfinally:\n"
-            "    me = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
-            "    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss\n"
-            "    print('PEAK_KB', me, kids, file=sys.stderr)\n")
+            "    hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM:')]\n"
+            "    print('PEAK_KB', hwm[0].split()[1], file=sys.stderr)\n")
     t0 = time.perf_counter()
-    p = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
+    p = subprocess.Popen([sys.executable, "-c", code, *args], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    me = psutil.Process(p.pid)
+    kids: dict[int, float] = {}
+    while p.poll() is None:
+        try:
+            for c in me.children(recursive=True):
+                kids[c.pid] = max(kids.get(c.pid, 0.0), _hwm_mb(c.pid))
+        except psutil.Error:
+            pass
+        time.sleep(0.1)
+    out, err = p.communicate()
     wall = time.perf_counter() - t0
-    peaks = [line.split()[1:] for line in p.stderr.splitlines() if line.startswith("PEAK_KB")]
+    peaks = [line.split()[1] for line in err.splitlines() if line.startswith("PEAK_KB")]
     if p.returncode != 0 or not peaks:
-        raise SystemExit(f"sideslip {' '.join(args)} failed:\n{p.stdout[-2000:]}"
-                         f"{p.stderr[-2000:]}")
-    return wall, int(peaks[-1][0]) / 1024, int(peaks[-1][1]) / 1024
+        raise SystemExit(f"sideslip {' '.join(args)} failed:\n{out[-2000:]}{err[-2000:]}")
+    return wall, int(peaks[-1]) / 1024, max(kids.values(), default=0.0)
 
 
 def _fleet(preset: str, k: int, data: str) -> Path:
@@ -56,18 +88,24 @@ def _fleet(preset: str, k: int, data: str) -> Path:
 
 
 def _epoch_s(model: Path) -> float:
-    """Seconds per epoch of the training loop that wrote ``model``."""
-    from sideslip.artifacts import load_artifact
-
-    hist = load_artifact(model).info["history"]
-    return float(hist["seconds"]) / max(1, len(hist["train_loss"]))
+    """Seconds per epoch of the training loop that wrote ``model`` (read in a fresh process:
+    this one stays small, its size would floor the next commands' memory)."""
+    code = ("import json, sys\nfrom sideslip.artifacts import load_artifact\n"
+            "h = load_artifact(sys.argv[1]).info['history']\n"
+            "print(h['seconds'] / max(1, len(h['train_loss'])))")
+    done = subprocess.run([sys.executable, "-c", code, str(model)], check=True,
+                          capture_output=True, text=True)
+    return float(done.stdout.split()[-1])
 
 
 def _test_mae(model: Path, fleet: Path) -> float:
-    """The model's overall MAE (mrad) on the test split it was trained with."""
-    from sideslip.commands import evaluate
-
-    return float(evaluate(fleet, model=str(model)).runs[0].scenarios["overall"].mae_mrad)
+    """The model's overall MAE (mrad) on the test split it was trained with (``sideslip
+    evaluate`` in a fresh process: this one stays small)."""
+    js = model.with_suffix(".test.json")
+    subprocess.run([sys.executable, "-c", "from sideslip.cli import main; main()", "evaluate",
+                    "--model", str(model), str(fleet), "--json", str(js)], check=True,
+                   capture_output=True)
+    return float(json.loads(js.read_text())["scenarios"]["overall"]["mae_mrad"])
 
 
 def bench_train(args: argparse.Namespace) -> None:
@@ -103,6 +141,27 @@ def bench_train(args: argparse.Namespace) -> None:
                   + (f"; test MAE {mae - mem[3]:+.3f} mrad vs in memory" if mae == mae else ""))
 
 
+def bench_evaluate(args: argparse.Namespace) -> None:
+    """Fleet evaluate of the preset EKF over every sample, in-process and on workers."""
+    res = {}
+    for k in (int(s) for s in args.sizes.split(",")):
+        fleet = _fleet(args.preset, k, args.data)
+        for mode, extra in (("in-process", []), (f"--workers {args.workers}",
+                                                  ["--workers", str(args.workers)])):
+            table = Path(args.out) / f"x{k}-{'local' if not extra else 'dask'}-drives.csv"
+            table.parent.mkdir(parents=True, exist_ok=True)
+            wall, peak, worker = _run(["evaluate", "--observer", "ekf-dbm", "--split", "all",
+                                       str(fleet), "--per-drive", str(table), *extra])
+            res[(k, mode)] = (wall, peak, worker)
+            print(f"evaluate {k:3d}× fleet {mode:12s}: {wall:7.1f} s wall, peak RSS "
+                  f"{peak:6.0f} MB (command) {worker:6.0f} MB (largest worker)", flush=True)
+    ks = sorted({k for k, _ in res})
+    for m in ("in-process", f"--workers {args.workers}"):
+        print(f"evaluate {m}: " + ", ".join(f"{k}× {res[(k, m)][0]:.1f} s" for k in ks)
+              + (f"; command peak RSS {ks[-1]}× / {ks[0]}×: "
+                 f"{res[(ks[-1], m)][1] / res[(ks[0], m)][1]:.2f}" if len(ks) > 1 else ""))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--preset", default="paper")
@@ -110,7 +169,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--data", default="data/fleet", help="where the fleets are written")
     ap.add_argument("--out", default="data/fleet-estimates")
-    ap.add_argument("--what", default="estimate,train", help="estimate and/or train")
+    ap.add_argument("--what", default="estimate,train,evaluate",
+                    help="which commands: estimate, train, evaluate (comma-separated)")
     ap.add_argument("--train-preset", default="paper", help="training preset of the MLP")
     ap.add_argument("--small-buffer", type=int, default=100_000,
                     help="rows of the small shuffle buffer compared on the smallest fleet")
@@ -118,6 +178,8 @@ def main() -> None:
     what = set(args.what.split(","))
     if "train" in what:
         bench_train(args)
+    if "evaluate" in what:
+        bench_evaluate(args)
     if "estimate" not in what:
         return
     rows = []
