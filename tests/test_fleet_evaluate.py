@@ -159,9 +159,12 @@ def test_two_local_workers_give_the_in_process_result(tmp_path, trained):
     pytest.importorskip("dask.distributed", reason="the fleet extra (dask) is not installed")
     model, logs = trained
     want = _in_process(tmp_path, "--model", str(model), str(logs))
+    (tmp_path / "wd").mkdir()
     _evaluate("--model", str(model), str(logs), "--workers", "2", "--per-drive",
-              str(tmp_path / "t.csv"), "--json", str(tmp_path / "fleet.json"))
+              str(tmp_path / "t.csv"), "--json", str(tmp_path / "fleet.json"), "--work-dir",
+              str(tmp_path / "wd"))
     assert _scores(tmp_path / "fleet.json") == want
+    assert not list((tmp_path / "wd").iterdir())  # the drives' scored samples are removed
     assert len(pcsv.read_csv(tmp_path / "t.csv").to_pylist()) == 4
 
 

@@ -94,7 +94,7 @@ def test_streamed_training_equals_in_memory_where_the_rows_fit_one_buffer(fleet,
     assert info["split"] == mem_info["split"]
     for k in ("train", "validation", "test", "guard"):
         assert info["counts"][k] == mem_info["counts"][k], k
-    assert not (tmp_path / "rows").exists()  # the rows are removed after training
+    assert not list((tmp_path / "rows").iterdir())  # the rows are removed after training
 
 
 def test_a_smaller_buffer_trains_a_close_model_and_the_test_blocks_are_never_used(

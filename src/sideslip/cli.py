@@ -128,18 +128,22 @@ def info(path: str, mapping: str | None) -> None:
 @click.option("--scheduler", default=None, metavar="tcp://HOST:PORT",
               help="Drive by drive on a running Dask cluster (dask scheduler / dask worker; "
                    "the paths must be the same on its workers).")
+@click.option("--work-dir", type=click.Path(), default=None,
+              help="Drive by drive: where each drive's scored samples are written, in a "
+                   "fresh folder removed at the end (default: under the cache; with "
+                   "--scheduler a folder the workers share).")
 def evaluate(paths: tuple[str, ...], observer_name: str | None, model: str | None,
              vehicle: str | None, mapping: str | None, part: str, split_by: str,
              block_s: float, seed: int, min_speed: float, preset: str, json_path: str | None,
              train_path: str | None, train_mapping: str | None, inputs: str | None,
              n_seeds: int, per_drive: str | None, workers: int | None,
-             scheduler: str | None) -> None:
+             scheduler: str | None, work_dir: str | None) -> None:
     """Score an observer on a log with the evaluation protocol: MAE, RMSE, P95 and max error
     overall/normal/dynamic, and the coverage and NLL of its σ. Several PATHs, a glob, --per-drive,
     --workers or --scheduler: drive by drive, pooled."""
     pattern = not os.path.exists(paths[0]) and glob.has_magic(paths[0])
     if len(paths) > 1 or pattern or per_drive is not None or workers is not None \
-            or scheduler is not None:
+            or scheduler is not None or work_dir is not None:
         if train_path is not None or inputs is not None or n_seeds != 1:
             raise ConfigError("drive by drive (several PATHs, --per-drive, --workers, "
                               "--scheduler), a trained --model or a physics --observer is "
@@ -149,7 +153,8 @@ def evaluate(paths: tuple[str, ...], observer_name: str | None, model: str | Non
                                         split_by=split_by, block_s=block_s, seed=seed,
                                         min_speed_mps=min_speed, table_path=per_drive,
                                         json_path=json_path, workers=workers,
-                                        scheduler=scheduler, log=_to_stderr)
+                                        scheduler=scheduler, work_dir=work_dir,
+                                        log=_to_stderr)
         _echo(result_lines(fleet.result.to_dict()))
         click.echo(f"{len(fleet.drives) - len(fleet.failed)} drive(s) scored, "
                    f"{len(fleet.failed)} failed"
@@ -219,8 +224,8 @@ def evaluate(paths: tuple[str, ...], observer_name: str | None, model: str | Non
               show_default=True, help="With --stream: rows of the shuffle buffer (memory "
                                       "≈ 100 bytes per row).")
 @click.option("--work-dir", type=click.Path(), default=None,
-              help="With --stream: where the training rows are written (default: a folder "
-                   "under the cache, removed at the end).")
+              help="With --stream: where the training rows are written, in a fresh folder "
+                   "removed at the end (default: under the cache).")
 def train(paths: tuple[str, ...], observer_name: str, out_path: str, vehicle: str | None,
           mapping: str | None, preset: str, split_by: str, block_s: float, seed: int,
           inputs: str | None, train_seed: int | None, labelled_every: int | None,

@@ -11,20 +11,26 @@ The drives (:func:`~.fleet.drive_paths`) go through two passes on
 3. :func:`score_drive`: the recordings split
    (:func:`~sideslip.evaluation.split.split_recording`), estimated (monitored), scored
    (:func:`~sideslip.evaluation.protocol.score_recording`) with the residuals of their
-   reference (:func:`~sideslip.evaluation.noise.noise_residuals`), and the drive's own row;
+   reference (:func:`~sideslip.evaluation.noise.noise_residuals`), written to a file per
+   drive in a work folder, and the drive's own row returned;
 4. here: the pooled result (:func:`~sideslip.evaluation.protocol.pool_scores`,
-   :func:`~sideslip.evaluation.noise.pooled_noise_floor`), the code ``evaluate`` scores with.
+   :func:`~sideslip.evaluation.noise.pooled_noise_floor`), the code ``evaluate`` scores
+   with, reading the drives' files back one at a time, a few times (sums, then the exact
+   percentiles and medians: :mod:`sideslip.evaluation.quantiles`).
 
-Memory here holds the scored samples' errors, σ, |ay| and block labels and the reference's
-high-pass residuals (about 16 bytes per usable sample, what its exact robust spread needs),
-never a recording. A drive that fails in either pass is reported with its reason and left
-out; the others are scored.
+Memory here holds one drive's scored samples at a time, the drives' rows and per block a few
+numbers (segments, the coverages' block counts), never a recording nor the fleet's samples.
+A drive that fails in either pass is reported with its reason and left out (with the
+model's test split, not: see :func:`_two_passes`); the others are scored.
 """
 
 from __future__ import annotations
 
+import os
+import shutil
 import time
-from collections.abc import Sequence
+import uuid
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -37,6 +43,7 @@ from ..evaluation.protocol import (
     PRESET_PARAMETERS,
     ProtocolConfig,
     ScoredRecording,
+    SegmentResult,
     pool_scores,
     score_recording,
 )
@@ -45,7 +52,16 @@ from ..evaluation.split import SplitConfig, assign_blocks, block_layout, split_r
 from ..observers import Monitored, Observer, make_observer, observer_traits
 from ..signals.derived import MIN_SPEED_MPS
 from ..signals.recording import Recording
-from .common import Log, load_trained, protocol_config, quiet, read_logs, vehicle_for, write_json
+from .common import (
+    Log,
+    cache_root,
+    load_trained,
+    protocol_config,
+    quiet,
+    read_logs,
+    vehicle_for,
+    write_json,
+)
 from .distributed import Engine, check_cluster
 from .fleet import drive_paths, load_model, output_name
 from .scoring import check_estimate_source
@@ -68,18 +84,68 @@ class DriveLayout:
     block_max_ay_mps2: tuple[np.ndarray, ...]
 
 
+#: The arrays of a :class:`~sideslip.evaluation.protocol.ScoredRecording`, in its order.
+SCORED_COLUMNS = ("error_rad", "sigma_rad", "abs_ay_mps2", "block_label", "dynamic")
+
+
 @dataclass(frozen=True, eq=False)
 class DriveScores:
-    """A drive's second pass (:func:`score_drive`): what it adds to the pooled result, its
-    row of the table, and the observer it ran."""
+    """A drive's second pass (:func:`score_drive`): its row of the table, the observer it
+    ran, and per recording the name, segments and counts; the scored samples' arrays and the
+    reference's residuals are in the file ``spill`` (:func:`_spill`), read back one drive at
+    a time by :class:`SpilledScores` and :class:`SpilledNoise`."""
 
-    scored: tuple[ScoredRecording, ...]
-    noise: tuple[NoiseResiduals, ...]
+    spill: str
+    recordings: tuple[tuple[str, tuple[SegmentResult, ...], dict[str, int]], ...]
     row: dict[str, Any]
     observer: str
     observer_info: dict[str, Any]
     estimate_s: float
     n_samples: int
+
+
+def _spill(path: Path, scored: Sequence[ScoredRecording],
+           noise: Sequence[NoiseResiduals]) -> None:
+    """The arrays of a drive's scored recordings and residuals in one ``.npz`` file, written
+    under a temporary name and renamed."""
+    arrays = {f"{k}.{c}": getattr(x, c) for k, x in enumerate(scored) for c in SCORED_COLUMNS}
+    for k, z in enumerate(noise):
+        arrays[f"{k}.smooth_fit_rad"], arrays[f"{k}.difference_rad"] = (z.smooth_fit_rad,
+                                                                        z.difference_rad)
+    tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex}.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+class SpilledScores:
+    """The scored recordings of the drives, read back from their files each time they are
+    iterated (what :func:`~sideslip.evaluation.protocol.pool_scores` reads, a few times):
+    one drive's arrays in memory at a time."""
+
+    def __init__(self, drives: Sequence[DriveScores]) -> None:
+        self.drives = drives
+
+    def __iter__(self) -> Iterator[ScoredRecording]:
+        for d in self.drives:
+            with np.load(d.spill) as z:
+                for k, (name, segments, counts) in enumerate(d.recordings):
+                    arrays = {c: z[f"{k}.{c}"] for c in SCORED_COLUMNS}
+                    yield ScoredRecording(recording=name, segments=segments, counts=counts,
+                                          **arrays)
+
+
+class SpilledNoise:
+    """The reference residuals of the drives, read back as :class:`SpilledScores` reads the
+    scores (for :func:`~sideslip.evaluation.noise.pooled_noise_floor`)."""
+
+    def __init__(self, drives: Sequence[DriveScores]) -> None:
+        self.drives = drives
+
+    def __iter__(self) -> Iterator[NoiseResiduals]:
+        for d in self.drives:
+            with np.load(d.spill) as z:
+                for k in range(len(d.recordings)):
+                    yield NoiseResiduals(z[f"{k}.smooth_fit_rad"], z[f"{k}.difference_rad"])
 
 
 @dataclass(frozen=True)
@@ -126,12 +192,14 @@ def layout_drive(source: str, *, model: str | None, observer_name: str | None,
     return DriveLayout(tuple(block_layout(r, split)[1] for r in recs))
 
 
-def score_drive(source: str, block_parts: Sequence[np.ndarray], first_index: int, *,
-                model: str | None, observer_name: str | None, vehicle: str | None,
-                mapping: str | None, config: ProtocolConfig, part: str) -> DriveScores:
+def score_drive(source: str, block_parts: Sequence[np.ndarray], first_index: int,
+                spill: str, *, model: str | None, observer_name: str | None,
+                vehicle: str | None, mapping: str | None, config: ProtocolConfig,
+                part: str) -> DriveScores:
     """The second pass over one drive: its recordings split with ``block_parts`` (the part of
     each block, per recording), estimated and scored on ``part``; ``first_index`` is the
-    place of its first recording in the fleet."""
+    place of its first recording in the fleet; the scored samples and residuals are written
+    to ``spill``."""
     obs, recs = _recordings(source, model, observer_name, vehicle, mapping)
     if len(recs) != len(block_parts):
         raise SideslipError(f"{source} gave {len(recs)} recording(s), and {len(block_parts)} "
@@ -160,8 +228,9 @@ def score_drive(source: str, block_parts: Sequence[np.ndarray], first_index: int
            **{k: alone.counts[k] for k in ("n_low_speed_excluded", "n_guard",
                                             "n_flagged_invalid")},
            "noise_sigma_mrad": pooled_noise_floor(noise)["sigma_mrad"]}
-    return DriveScores(tuple(scored), tuple(noise), row, monitored.name, monitored.describe(),
-                       estimate_s, row["n_samples"])
+    _spill(Path(spill), scored, noise)
+    return DriveScores(spill, tuple((x.recording, x.segments, x.counts) for x in scored), row,
+                       monitored.name, monitored.describe(), estimate_s, row["n_samples"])
 
 
 def _empty_row(source: str, reason: str | None = None) -> dict[str, Any]:
@@ -218,13 +287,18 @@ def evaluate_fleet(inputs: Sequence[str | Path], *, model: str | None = None,
                    min_speed_mps: float = MIN_SPEED_MPS,
                    table_path: str | Path | None = None, json_path: str | Path | None = None,
                    workers: int | None = None, scheduler: str | None = None,
+                   work_dir: str | Path | None = None,
                    log: Log = quiet) -> FleetEvaluation:
     """Score a trained ``model`` on the drives of ``inputs`` (:func:`~.fleet.drive_paths`) on
     the test split it was trained with (``part="test"``) or on every sample (``"all"``), or a
     physics observer ``observer_name`` with its preset parameters on every sample; drive by
     drive on ``workers`` / ``scheduler`` (:class:`~.distributed.Engine`). The pooled result
     is what ``evaluate`` gives on the same recordings read together. Write the per-drive rows
-    to ``table_path`` (.csv or .parquet) and the result to ``json_path`` where given."""
+    to ``table_path`` (.csv or .parquet) and the result to ``json_path`` where given. The
+    drives' scored samples go to files in a fresh folder in ``work_dir`` (default: under the
+    cache root; removed at the end) and are pooled from there, one drive at a time, so
+    memory does not grow with the fleet; with ``scheduler`` it must be a folder the workers
+    and this process share."""
     check_estimate_source(model, observer_name)
     check_cluster(workers, scheduler)
     _table_format(table_path)
@@ -264,8 +338,24 @@ def evaluate_fleet(inputs: Sequence[str | Path], *, model: str | None = None,
     sources = [str(d) for d in drives]
     t_wall = time.perf_counter()
 
-    with Engine(workers, scheduler) as engine:
-        scores, failed = _two_passes(engine, sources, read_kw, cfg, part, log)
+    spill_dir = (Path(work_dir) if work_dir is not None else cache_root() / "evaluate") / (
+        f"evaluate-{uuid.uuid4().hex[:12]}")
+    spill_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        with Engine(workers, scheduler) as engine:
+            scores, failed = _two_passes(engine, sources, read_kw, cfg, part, spill_dir, log)
+        return _pooled(inputs, sources, scores, failed, cfg, part, trained_on, model,
+                       table_path, json_path, t_wall)
+    finally:
+        shutil.rmtree(spill_dir, ignore_errors=True)
+
+
+def _pooled(inputs: Sequence[str | Path], sources: list[str], scores: dict[int, DriveScores],
+            failed: dict[int, str], cfg: ProtocolConfig, part: str, trained_on: str,
+            model: str | None, table_path: str | Path | None, json_path: str | Path | None,
+            t_wall: float) -> FleetEvaluation:
+    """The pooled result and the table from the drives' scores (read back from their
+    files)."""
     rows = tuple(scores[i].row if i in scores else _empty_row(sources[i], failed[i])
                  for i in range(len(sources)))
     if not scores:
@@ -279,10 +369,10 @@ def evaluate_fleet(inputs: Sequence[str | Path], *, model: str | None = None,
                "estimate_samples_per_s": n_samples / estimate_s if estimate_s > 0
                else float("inf"),
                "wall_s": time.perf_counter() - t_wall}
-    pooled = pool_scores(done[0].observer, [s for d in done for s in d.scored], config=cfg,
-                         part=part, data=", ".join(map(str, inputs)), timings=timings,
+    pooled = pool_scores(done[0].observer, SpilledScores(done), config=cfg, part=part,
+                         data=", ".join(map(str, inputs)), timings=timings,
                          observer_info=done[0].observer_info, trained_on=trained_on)
-    pooled = replace(pooled, noise_floor=pooled_noise_floor([z for d in done for z in d.noise]))
+    pooled = replace(pooled, noise_floor=pooled_noise_floor(SpilledNoise(done)))
     trained_seed = done[0].observer_info.get("config", {}).get("seed")  # None: not learned
     result = FleetEvaluation(
         SeededEvaluation(pooled.observer, None if trained_seed is None or model is None
@@ -295,7 +385,7 @@ def evaluate_fleet(inputs: Sequence[str | Path], *, model: str | None = None,
 
 
 def _two_passes(engine: Engine, sources: list[str], read_kw: dict[str, Any],
-                cfg: ProtocolConfig, part: str, log: Log
+                cfg: ProtocolConfig, part: str, spill_dir: Path, log: Log
                 ) -> tuple[dict[int, DriveScores], dict[int, str]]:
     """Pass 1 (:func:`layout_drive`), the fleet's block assignment, pass 2
     (:func:`score_drive`) on ``engine``: the scores and the failures (reason) by drive index.
@@ -318,11 +408,12 @@ def _two_passes(engine: Engine, sources: list[str], read_kw: dict[str, Any],
                           + ". Fix them, or score other drives with --split all")
     order = sorted(layouts)
     parts = assign_blocks([b for i in order for b in layouts[i].block_max_ay_mps2], cfg.split)
-    jobs: list[tuple[str, list[np.ndarray], int]] = []
+    jobs: list[tuple[str, list[np.ndarray], int, str]] = []
     first = 0
     for i in order:
         n = len(layouts[i].block_max_ay_mps2)
-        jobs.append((sources[i], parts[first:first + n], first))
+        jobs.append((sources[i], parts[first:first + n], first,
+                     str(spill_dir / f"{i:08d}.npz")))
         first += n
     scores: dict[int, DriveScores] = {}
     for j, r in enumerate(engine.gather(score_drive, jobs, "evaluate",

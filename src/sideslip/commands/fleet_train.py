@@ -176,8 +176,8 @@ def train_fleet(inputs: Sequence[str | Path], *, observer_name: str, out_path: s
                 log: Log = quiet) -> Trained:
     """Train ``observer_name`` on the train split of the drives of ``inputs`` (a folder, a
     glob, files) without holding them (module docstring) and write the model artifact to
-    ``out_path``. ``work_dir``: where the feature rows go (default: a fresh folder under the
-    cache root, removed at the end unless ``keep_rows``)."""
+    ``out_path``. ``work_dir``: where the feature rows go, in a fresh folder (default: under
+    the cache root), removed at the end unless ``keep_rows``."""
     with Engine(workers, scheduler) as engine:
         return _train_fleet(inputs, observer_name, out_path, vehicle, mapping, preset,
                             protocol_config(split_by, block_s, seed).split,
@@ -212,8 +212,8 @@ def _train_fleet(inputs: Sequence[str | Path], observer_name: str, out_path: str
     obs.fix_inputs([(n, c) for s in surveys for n, c, _ in s.recordings])  # type: ignore[attr-defined]
     log(f"{len(drives)} drive(s), {sum(s.n_samples for s in surveys)} samples surveyed; "
         f"inputs: {', '.join(obs.input_channels())}")
-    folder = Path(work_dir) if work_dir is not None else (
-        cache_root() / "rows" / f"{observer_name}-{uuid.uuid4().hex[:12]}")
+    folder = (Path(work_dir) if work_dir is not None else cache_root() / "rows") / (
+        f"{observer_name}-{uuid.uuid4().hex[:12]}")
     (folder / "train").mkdir(parents=True, exist_ok=True)
     (folder / "validation").mkdir(parents=True, exist_ok=True)
     try:

@@ -23,7 +23,7 @@ are used, and only windows that lie wholly inside a run of such samples.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Hashable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -32,6 +32,7 @@ from scipy.signal import savgol_coeffs
 
 from ..signals.derived import usable_reference
 from ..signals.recording import Recording
+from .quantiles import Chunks, median
 
 #: Length of the local polynomial fit, s.
 WINDOW_S = 0.2
@@ -83,7 +84,29 @@ def highpass_residuals(recordings: Sequence[Recording],
 
 def robust_std(x: np.ndarray) -> float:
     """1.4826 × the median absolute deviation of ``x`` (the standard deviation for a Gaussian)."""
-    return float(MAD_TO_STD * np.median(np.abs(x - np.median(x))))
+    return robust_stds(lambda: [{0: np.asarray(x, dtype=np.float64)}])[0][0]
+
+
+def robust_stds(chunks: Chunks) -> dict[Hashable, tuple[float, int]]:
+    """:func:`robust_std` and the number of values of every group of ``chunks`` (read a few
+    times, never held together: the medians by :func:`~.quantiles.median`, exactly)."""
+    n: dict[Hashable, int] = {}
+    rng: dict[Hashable, tuple[float, float]] = {}
+    for chunk in chunks():
+        for k, v in chunk.items():
+            if v.size:
+                lo, hi = rng.get(k, (math.inf, -math.inf))
+                rng[k] = (min(lo, float(v.min())), max(hi, float(v.max())))
+            n[k] = n.get(k, 0) + int(v.size)
+    mid = median(chunks, n, rng)
+
+    def deviations() -> Iterator[dict[Hashable, np.ndarray]]:
+        for chunk in chunks():
+            yield {k: np.abs(v - mid[k]) for k, v in chunk.items()}
+
+    spread = {k: (0.0, max(abs(lo - mid[k]), abs(hi - mid[k]))) for k, (lo, hi) in rng.items()}
+    mad = median(deviations, n, spread)
+    return {k: (float(MAD_TO_STD * mad[k]), n[k]) for k in n}
 
 
 def _kernel_for(method: str, window_s: float, order: int) -> Callable[[float], np.ndarray]:
@@ -101,9 +124,12 @@ def _kernel_for(method: str, window_s: float, order: int) -> Callable[[float], n
 
 def _sigma(residuals: np.ndarray) -> tuple[float, int]:
     """The robust std of ``residuals`` and their number (NaN below :data:`MIN_RESIDUALS`)."""
-    if residuals.size < MIN_RESIDUALS:
-        return float("nan"), int(residuals.size)
-    return robust_std(residuals), int(residuals.size)
+    return _enough(robust_std(residuals) if residuals.size else float("nan"),
+                   int(residuals.size))
+
+
+def _enough(sigma: float, n: int) -> tuple[float, int]:
+    return (float("nan") if n < MIN_RESIDUALS else sigma), n
 
 
 def noise_sigma(recordings: Sequence[Recording], min_speed_mps: float, *,
@@ -139,16 +165,21 @@ def noise_residuals(recording: Recording, min_speed_mps: float, *,
                            min_speed_mps), window_s, order)
 
 
-def pooled_noise_floor(parts: Sequence[NoiseResiduals], *, window_s: float = WINDOW_S,
+def pooled_noise_floor(parts: Iterable[NoiseResiduals], *, window_s: float = WINDOW_S,
                        order: int = ORDER) -> dict[str, Any]:
     """The reference's noise floor from the residuals of several recordings
     (:func:`noise_residuals` with ``window_s`` and ``order``), pooled: the keys of
     :func:`reference_noise_floor`."""
     if any((p.window_s, p.order) != (window_s, order) for p in parts):
         raise ValueError(f"residuals of other fits than window_s={window_s}, order={order}")
-    s, n = _sigma(np.concatenate([p.smooth_fit_rad for p in parts]) if parts else np.empty(0))
-    s_diff, _ = _sigma(np.concatenate([p.difference_rad for p in parts]) if parts
-                       else np.empty(0))
+
+    def chunks() -> Iterator[dict[Hashable, np.ndarray]]:
+        for p in parts:
+            yield {"smooth-fit": p.smooth_fit_rad, "difference": p.difference_rad}
+
+    got = robust_stds(chunks)
+    s, n = _enough(*got.get("smooth-fit", (float("nan"), 0)))
+    s_diff, _ = _enough(*got.get("difference", (float("nan"), 0)))
     if not math.isfinite(s):
         return {"sigma_mrad": None, "mae_floor_mrad": None, "sigma_difference_mrad": None,
                 "window_s": window_s, "order": order, "n_residuals": n,

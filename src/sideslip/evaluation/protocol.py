@@ -24,7 +24,7 @@ Every observer goes through exactly this code, so that their numbers are compara
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Hashable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -35,7 +35,7 @@ from ..observers import Estimate, Monitored, Observer
 from ..signals.derived import MIN_SPEED_MPS, smoothed_abs_ay, usable_reference
 from ..signals.recording import Recording
 from ..units import G_MPS2
-from .metrics import ErrorStats, error_stats, reliability
+from .metrics import ErrorStats, ErrorSums, error_stats, pooled_error_stats, pooled_reliability
 from .noise import reference_noise_floor, within_noise_floor
 from .split import (
     DYNAMIC_AY_MPS2,
@@ -189,39 +189,45 @@ def score_recording(observer_name: str, rs: RecordingSplit, est: Estimate, index
                            tuple(segments), counts)
 
 
-def pool_scores(observer_name: str, scored: Sequence[ScoredRecording], *,
+def pool_scores(observer_name: str, scored: Iterable[ScoredRecording], *,
                 config: ProtocolConfig | None = None, part: str = "test", data: str = "",
                 timings: dict[str, float] | None = None,
                 observer_info: dict[str, Any] | None = None,
                 trained_on: str = "") -> EvaluationResult:
     """The result over the recordings of ``scored`` (:func:`score_recording`, in the data
     set's order): scenarios, |ay| bins, segments, counts and reliability of the pooled
-    samples."""
+    samples. ``scored`` is read a few times, one recording at a time
+    (:func:`~.metrics.pooled_error_stats`), so it may be a collection that reads them back
+    from disk: the samples are never held together."""
     cfg = config or ProtocolConfig()
-    counts = {k: sum(s.counts[k] for s in scored) for k in _COUNT_KEYS}
-    cols = [(s.error_rad, s.sigma_rad, s.block_label) for s in scored]
-    per_scenario = {"overall": cols,
-                    "normal": [tuple(c[~s.dynamic] for c in col)
-                               for s, col in zip(scored, cols, strict=True)],
-                    "dynamic": [tuple(c[s.dynamic] for c in col)
-                                for s, col in zip(scored, cols, strict=True)]}
-    scen_stats = {s: error_stats(*_joined(v)) for s, v in per_scenario.items()}
-    e_all, s_all = _joined([(s.error_rad, s.sigma_rad) for s in scored])
-    ay_all = np.concatenate([s.abs_ay_mps2 for s in scored]) if scored else np.empty(0)
-    bins: list[dict[str, Any]] = []
     w = cfg.bin_width_g * G_MPS2
-    if ay_all.size:
-        k = np.floor(ay_all / w).astype(int)
-        for b in range(int(k.max()) + 1):
-            sel = k == b
-            if sel.any():
-                bins.append({"ay_lo_g": round(b * cfg.bin_width_g, 6),
-                             "ay_hi_g": round((b + 1) * cfg.bin_width_g, 6),
-                             "stats": error_stats(e_all[sel], s_all[sel])})
-    return EvaluationResult(observer_name, data, part, scen_stats, bins,
-                            [seg for s in scored for seg in s.segments], counts,
+    counts = dict.fromkeys(_COUNT_KEYS, 0)
+    segments: list[SegmentResult] = []
+    for s in scored:
+        counts = {k: counts[k] + s.counts[k] for k in _COUNT_KEYS}
+        segments += s.segments
+
+    def chunks() -> Iterator[dict[Hashable, tuple[Any, Any, Any]]]:
+        for s in scored:
+            cols = (s.error_rad, s.sigma_rad, s.block_label)
+            groups: dict[Hashable, tuple[Any, Any, Any]] = {
+                "overall": cols, "normal": tuple(c[~s.dynamic] for c in cols),
+                "dynamic": tuple(c[s.dynamic] for c in cols)}
+            k = np.floor(s.abs_ay_mps2 / w).astype(int)
+            for b in np.unique(k).tolist():
+                sel = k == b
+                groups[("bin", b)] = (s.error_rad[sel], s.sigma_rad[sel], None)
+            yield groups
+
+    stats = pooled_error_stats(chunks)
+    empty = ErrorSums().stats(float("nan"))
+    scen_stats = {name: stats.get(name, empty) for name in SCENARIOS}
+    bins = [{"ay_lo_g": round(b * cfg.bin_width_g, 6),
+             "ay_hi_g": round((b + 1) * cfg.bin_width_g, 6), "stats": stats[("bin", b)]}
+            for b in sorted(k[1] for k in stats if isinstance(k, tuple))]
+    return EvaluationResult(observer_name, data, part, scen_stats, bins, segments, counts,
                             dict(timings or {}), dict(observer_info or {}), trained_on,
-                            reliability(e_all, s_all))
+                            pooled_reliability((s.error_rad, s.sigma_rad) for s in scored))
 
 
 def score(observer_name: str, split: DatasetSplit, estimates: Sequence[Estimate], *,
@@ -237,14 +243,6 @@ def score(observer_name: str, split: DatasetSplit, estimates: Sequence[Estimate]
               for ri, (rs, est) in enumerate(zip(split.recordings, estimates, strict=True))]
     return pool_scores(observer_name, scored, config=config, part=part, data=data,
                        timings=timings, observer_info=observer_info, trained_on=trained_on)
-
-
-def _joined(parts: Sequence[tuple[np.ndarray, ...]]) -> tuple[np.ndarray, ...]:
-    """The arrays of ``parts`` (tuples of equally long arrays: errors, σ, …) concatenated
-    position by position (two empty arrays for none)."""
-    if not parts:
-        return np.empty(0), np.empty(0)
-    return tuple(np.concatenate(cols) for cols in zip(*parts, strict=True))
 
 
 def _block_labels(recording_index: int, block: np.ndarray) -> np.ndarray:
