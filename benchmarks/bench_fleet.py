@@ -26,6 +26,7 @@ import argparse
 import json
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -56,19 +57,23 @@ def _run(args: list[str]) -> tuple[float, float, float]:
             "    hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM:')]\n"
             "    print('PEAK_KB', hwm[0].split()[1], file=sys.stderr)\n")
     t0 = time.perf_counter()
-    p = subprocess.Popen([sys.executable, "-c", code, *args], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True)
-    me = psutil.Process(p.pid)
-    kids: dict[int, float] = {}
-    while p.poll() is None:
-        try:
-            for c in me.children(recursive=True):
-                kids[c.pid] = max(kids.get(c.pid, 0.0), _hwm_mb(c.pid))
-        except psutil.Error:
-            pass
-        time.sleep(0.1)
-    out, err = p.communicate()
-    wall = time.perf_counter() - t0
+    with tempfile.TemporaryFile("w+") as fo, tempfile.TemporaryFile("w+") as fe:
+        # files, not pipes: a pipe nobody reads while polling would block the command
+        p = subprocess.Popen([sys.executable, "-c", code, *args], stdout=fo, stderr=fe,
+                             text=True)
+        me = psutil.Process(p.pid)
+        kids: dict[int, float] = {}
+        while p.poll() is None:
+            try:
+                for c in me.children(recursive=True):
+                    kids[c.pid] = max(kids.get(c.pid, 0.0), _hwm_mb(c.pid))
+            except psutil.Error:
+                pass
+            time.sleep(0.1)
+        wall = time.perf_counter() - t0
+        fo.seek(0)
+        fe.seek(0)
+        out, err = fo.read(), fe.read()
     peaks = [line.split()[1] for line in err.splitlines() if line.startswith("PEAK_KB")]
     if p.returncode != 0 or not peaks:
         raise SystemExit(f"sideslip {' '.join(args)} failed:\n{out[-2000:]}{err[-2000:]}")

@@ -9,6 +9,7 @@ import glob
 import json
 import os
 import sys
+from collections.abc import Callable
 from typing import Any
 
 import click
@@ -54,6 +55,17 @@ class SideslipGroup(click.Group):
 def main(debug: bool) -> None:
     """Side-slip angle estimation: kinematic, EKF and hybrid learned observers."""
     _Ctx.debug = debug
+
+
+def _cluster_options(what: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """``--workers`` and ``--scheduler`` of a fleet command; ``what`` runs there."""
+    def add(f: Callable[..., Any]) -> Callable[..., Any]:
+        f = click.option("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                         help=f"{what} on a running Dask cluster (dask scheduler / dask "
+                              "worker; the paths must be the same on its workers).")(f)
+        return click.option("--workers", type=click.IntRange(min=1), default=None,
+                            help=f"{what} on a local Dask cluster of N processes.")(f)
+    return add
 
 
 def _echo(lines: list[str]) -> None:
@@ -123,11 +135,7 @@ def info(path: str, mapping: str | None) -> None:
                    "'logs/*.mf4'; a --model, or a physics --observer with --split all) and "
                    "write each drive's scores to FILE (.csv or .parquet); the pooled scores "
                    "are those of all the drives evaluated at once.")
-@click.option("--workers", type=click.IntRange(min=1), default=None,
-              help="Drive by drive on a local Dask cluster of N processes.")
-@click.option("--scheduler", default=None, metavar="tcp://HOST:PORT",
-              help="Drive by drive on a running Dask cluster (dask scheduler / dask worker; "
-                   "the paths must be the same on its workers).")
+@_cluster_options("Drive by drive")
 @click.option("--work-dir", type=click.Path(), default=None,
               help="Drive by drive: where each drive's scored samples are written, in a "
                    "fresh folder removed at the end (default: under the cache; with "
@@ -215,11 +223,7 @@ def evaluate(paths: tuple[str, ...], observer_name: str | None, model: str | Non
                    "Dask with --workers/--scheduler), their training samples streamed from "
                    "Parquet through a shuffle buffer (hybrid-mlp, hybrid-mlp-stage1). Implied "
                    "by several LOGS, --workers or --scheduler.")
-@click.option("--workers", type=click.IntRange(min=1), default=None,
-              help="With --stream: read the drives on a local Dask cluster of N processes.")
-@click.option("--scheduler", default=None, metavar="tcp://HOST:PORT",
-              help="With --stream: read the drives on a running Dask cluster (dask scheduler / "
-                   "dask worker; the paths must be the same on its workers).")
+@_cluster_options("With --stream: read the drives")
 @click.option("--buffer-rows", type=click.IntRange(min=1), default=BUFFER_ROWS,
               show_default=True, help="With --stream: rows of the shuffle buffer (memory "
                                       "≈ 100 bytes per row).")
@@ -273,11 +277,7 @@ def train(paths: tuple[str, ...], observer_name: str, out_path: str, vehicle: st
                    "several LOGS): one DIR/<drive>.parquet per drive and DIR/summary.json.")
 @click.option("--resume/--overwrite", default=True, show_default=True,
               help="Folder output: skip the drives whose file exists, or redo them.")
-@click.option("--workers", type=click.IntRange(min=1), default=None,
-              help="Folder output: spread the drives over a local Dask cluster of N processes.")
-@click.option("--scheduler", default=None, metavar="tcp://HOST:PORT",
-              help="Folder output: spread the drives over a running Dask cluster (dask "
-                   "scheduler / dask worker; the paths must be the same on its workers).")
+@_cluster_options("Folder output: the drives")
 def estimate(paths: tuple[str, ...], model: str | None, observer_name: str | None,
              vehicle: str | None, mapping: str | None, out_path: str, resume: bool,
              workers: int | None, scheduler: str | None) -> None:
