@@ -52,6 +52,7 @@ from ..evaluation.split import SplitConfig, assign_blocks, block_layout, split_r
 from ..observers import Monitored, Observer, make_observer, observer_traits
 from ..signals.derived import MIN_SPEED_MPS
 from ..signals.recording import Recording
+from ..vehicle.presets import VehicleParams
 from .common import (
     Log,
     cache_root,
@@ -99,7 +100,8 @@ class DriveScores:
     recordings: tuple[tuple[str, tuple[SegmentResult, ...], dict[str, int]], ...]
     row: dict[str, Any]
     observer: str
-    observer_info: dict[str, Any]
+    #: The vehicle the observer ran with (the driver describes the observer from it once).
+    vehicle: VehicleParams
     estimate_s: float
     n_samples: int
 
@@ -230,7 +232,7 @@ def score_drive(source: str, block_parts: Sequence[np.ndarray], first_index: int
            "noise_sigma_mrad": pooled_noise_floor(noise)["sigma_mrad"]}
     _spill(Path(spill), scored, noise)
     return DriveScores(spill, tuple((x.recording, x.segments, x.counts) for x in scored), row,
-                       monitored.name, monitored.describe(), estimate_s, row["n_samples"])
+                       monitored.name, obs.vehicle, estimate_s, row["n_samples"])
 
 
 def _empty_row(source: str, reason: str | None = None) -> dict[str, Any]:
@@ -345,15 +347,15 @@ def evaluate_fleet(inputs: Sequence[str | Path], *, model: str | None = None,
         with Engine(workers, scheduler) as engine:
             scores, failed = _two_passes(engine, sources, read_kw, cfg, part, spill_dir, log)
         return _pooled(inputs, sources, scores, failed, cfg, part, trained_on, model,
-                       table_path, json_path, t_wall)
+                       observer_name, table_path, json_path, t_wall)
     finally:
         shutil.rmtree(spill_dir, ignore_errors=True)
 
 
 def _pooled(inputs: Sequence[str | Path], sources: list[str], scores: dict[int, DriveScores],
             failed: dict[int, str], cfg: ProtocolConfig, part: str, trained_on: str,
-            model: str | None, table_path: str | Path | None, json_path: str | Path | None,
-            t_wall: float) -> FleetEvaluation:
+            model: str | None, observer_name: str | None, table_path: str | Path | None,
+            json_path: str | Path | None, t_wall: float) -> FleetEvaluation:
     """The pooled result and the table from the drives' scores (read back from their
     files)."""
     rows = tuple(scores[i].row if i in scores else _empty_row(sources[i], failed[i])
@@ -363,6 +365,9 @@ def _pooled(inputs: Sequence[str | Path], sources: list[str], scores: dict[int, 
                             + "; ".join(f"{sources[i]}: {r}" for i, r in
                                         sorted(failed.items())[:3]))
     done = [scores[i] for i in sorted(scores)]
+    # described once here, as the workers made it (the same for every drive)
+    info = Monitored.wrap(load_model(model) if model is not None else
+                          make_observer(str(observer_name), done[0].vehicle)).describe()
     estimate_s = sum(d.estimate_s for d in done)
     n_samples = sum(d.n_samples for d in done)
     timings = {"estimate_s": estimate_s,
@@ -371,9 +376,9 @@ def _pooled(inputs: Sequence[str | Path], sources: list[str], scores: dict[int, 
                "wall_s": time.perf_counter() - t_wall}
     pooled = pool_scores(done[0].observer, SpilledScores(done), config=cfg, part=part,
                          data=", ".join(map(str, inputs)), timings=timings,
-                         observer_info=done[0].observer_info, trained_on=trained_on)
+                         observer_info=info, trained_on=trained_on)
     pooled = replace(pooled, noise_floor=pooled_noise_floor(SpilledNoise(done)))
-    trained_seed = done[0].observer_info.get("config", {}).get("seed")  # None: not learned
+    trained_seed = info.get("config", {}).get("seed")  # None: not learned
     result = FleetEvaluation(
         SeededEvaluation(pooled.observer, None if trained_seed is None or model is None
                          else (int(trained_seed),), (pooled,)),
