@@ -147,7 +147,7 @@ def test_bad_drives_and_sequence_observers_are_refused_with_the_reason(fleet, tm
         train_fleet([logs], observer_name="hybrid-mlp", out_path=tmp_path / "x.sideslip",
                     preset="quick")
     with pytest.raises(ConfigError, match="does not train on a stream"):
-        train_fleet([fleet], observer_name="hybrid-gru", out_path=tmp_path / "g.sideslip",
+        train_fleet([fleet], observer_name="hybrid-tcn", out_path=tmp_path / "t.sideslip",
                     preset="quick")
     few = tmp_path / "few"
     _fleet(few, n=2, samples=3000)
@@ -164,3 +164,24 @@ def test_a_cluster_started_with_dasks_own_commands_gives_the_in_process_model(
                        preset="quick", scheduler=dask_scheduler)
     np.testing.assert_array_equal(_betas(load_observer(done.path), fleet),
                                   _betas(in_memory, fleet))
+
+
+@pytest.mark.slow
+def test_the_gru_streamed_in_whole_sequences_equals_its_in_memory_training(fleet, tmp_path):
+    train(fleet, observer_name="hybrid-gru", out_path=tmp_path / "mem.sideslip",
+          preset="quick")
+    one = train_fleet([fleet], observer_name="hybrid-gru", out_path=tmp_path / "s.sideslip",
+                      preset="quick")
+    mem, streamed = load_observer(tmp_path / "mem.sideslip"), load_observer(one.path)
+    np.testing.assert_array_equal(_betas(streamed, fleet), _betas(mem, fleet))
+    assert streamed.sigma_model.to_dict()["scale"] == mem.sigma_model.to_dict()["scale"]
+    # buffers of about two drives: other chunks each epoch, a model that still learned
+    small = load_observer(train_fleet([fleet], observer_name="hybrid-gru", preset="quick",
+                                      out_path=tmp_path / "b.sideslip",
+                                      buffer_rows=12_000).path)
+    recs = read_logs(fleet, None, None)
+    ref = np.concatenate([r["beta_ref_rad"] for r in recs])
+    kin = np.concatenate([make_observer("kinematic", mem.vehicle).estimate(r).beta_rad
+                          for r in recs])
+    assert not np.array_equal(_betas(small, fleet), _betas(mem, fleet))
+    assert np.mean(np.abs(_betas(small, fleet) - ref)) < 0.5 * np.mean(np.abs(kin - ref))

@@ -221,7 +221,8 @@ def evaluate(paths: tuple[str, ...], observer_name: str | None, model: str | Non
 @click.option("--stream", is_flag=True, default=False,
               help="Train on more data than memory: the drives are read one at a time (on "
                    "Dask with --workers/--scheduler), their training samples streamed from "
-                   "Parquet through a shuffle buffer (hybrid-mlp, hybrid-mlp-stage1). Implied "
+                   "Parquet through a shuffle buffer (hybrid-mlp, hybrid-mlp-stage1, "
+                   "hybrid-gru). Implied "
                    "by several LOGS, --workers or --scheduler.")
 @_cluster_options("With --stream: read the drives")
 @click.option("--buffer-rows", type=click.IntRange(min=1), default=BUFFER_ROWS,

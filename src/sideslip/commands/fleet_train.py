@@ -9,11 +9,12 @@ and the shuffle buffer, whatever the fleet's size:
    all blocks of all drives at once (:func:`~sideslip.evaluation.split.assign_blocks`): the
    same train/validation/test blocks as ``sideslip train`` on the same logs in memory.
 2. **rows** — each drive's training and validation samples as feature rows
-   (:meth:`~sideslip.observers.learned.common.LearnedObserver.training_rows`) in a Parquet
-   file per drive and part (:func:`~sideslip.training.stream.write_rows`), in a work folder.
-   The observer then trains on the rows as a stream
-   (:meth:`~sideslip.observers.learned.mlp.HybridMLPObserver.fit_streamed`: the
-   standardisation from a first pass, the epochs through a shuffle buffer).
+   (:meth:`~sideslip.observers.learned.common.LearnedObserver.training_rows`; the hybrid
+   GRU: whole sequences, ``training_sequence``) in a Parquet file per drive and part
+   (:mod:`sideslip.training.stream`), in a work folder. The observer then trains on them as
+   a stream (``fit_streamed`` of :class:`~sideslip.observers.learned.mlp.HybridMLPObserver`
+   and :class:`~sideslip.observers.learned.gru.HybridGRUObserver`: the standardisation from
+   a first pass, the epochs through a shuffle buffer).
 3. **σ** — each drive's validation residuals of the trained model (four floats per
    sample), on which σ is calibrated (:meth:`~sideslip.observers.Observer.calibrate`).
 
@@ -51,7 +52,7 @@ from ..observers import Observer, make_observer
 from ..observers.base import Residuals
 from ..observers.uncertainty import MIN_HELD_OUT_SAMPLES
 from ..signals.recording import Recording, recorded_vehicle
-from ..training.stream import BUFFER_ROWS, RowFiles, write_rows
+from ..training.stream import BUFFER_ROWS, RowFiles, SequenceFiles, write_rows, write_sequences
 from ..vehicle.presets import VehicleParams, get_vehicle
 from .common import Log, Trained, cache_root, protocol_config, quiet, read_logs
 from .distributed import Engine
@@ -106,16 +107,29 @@ def _pieces(splits: Sequence[Any], part: int) -> list[Recording]:
 def write_drive_rows(source: str, parts: Sequence[NDArray[np.int8]], observer: Observer,
                      train_path: str, validation_path: str, split: SplitConfig,
                      mapping: str | None, vehicle: str | None) -> dict[str, int]:
-    """Pass 2: the training and validation feature rows of the drive ``source`` written to
-    ``train_path`` / ``validation_path`` (none where the part has no row); returns the
-    drive's sample counts per part and its rows."""
+    """Pass 2: the training and validation samples of the drive ``source`` written to
+    ``train_path`` / ``validation_path`` (none where the part has no piece): feature rows
+    (:func:`~sideslip.training.stream.write_rows`) for an observer of independent samples,
+    whole sequences (:func:`~sideslip.training.stream.write_sequences`) for a sequence
+    observer (one that has ``training_sequence``); validation pieces lacking an input are left
+    out, as :meth:`fit` leaves them out. Returns the drive's samples per part and its rows
+    (masked-in samples of the sequences)."""
     splits = _split_drive(source, parts, split, mapping, vehicle)
     counts = {name: int(sum(np.sum(rs.part == code) for rs in splits))
               for name, code in (("train", TRAIN), ("validation", VALIDATION), ("test", TEST),
                                  ("guard", GUARD))}
+    inputs = observer.input_channels()
     for name, code, path in (("train", TRAIN, train_path),
                              ("validation", VALIDATION, validation_path)):
-        rows = [observer.training_rows(p) for p in _pieces(splits, code)]  # type: ignore[attr-defined]
+        pieces = [p for p in _pieces(splits, code)
+                  if code == TRAIN or all(c in p for c in inputs)]
+        if hasattr(observer, "training_sequence"):
+            seqs = [observer.training_sequence(p) for p in pieces]
+            counts[f"{name}_rows"] = int(sum(int(m.sum()) for _, _, m in seqs))
+            if seqs:
+                write_sequences(path, seqs)
+            continue
+        rows = [observer.training_rows(p) for p in pieces]  # type: ignore[attr-defined]
         x = np.concatenate([r[0] for r in rows]) if rows else np.empty((0, 0))
         counts[f"{name}_rows"] = int(x.shape[0])
         if x.shape[0]:
@@ -201,9 +215,9 @@ def _train_fleet(inputs: Sequence[str | Path], observer_name: str, out_path: str
     obs = make_observer(observer_name, veh, **config)
     if not hasattr(obs, "fit_streamed"):
         raise ConfigError(f"{observer_name} does not train on a stream: it fits on whole "
-                          "recordings held in memory (sequences, or a filter's parameters). "
-                          "Streamed training reads independent samples: hybrid-mlp, "
-                          "hybrid-mlp-stage1; train it without --stream (one log or folder)")
+                          "recordings held in memory (a filter fitted on all of them first). "
+                          "Streamed training: hybrid-mlp, hybrid-mlp-stage1, hybrid-gru; "
+                          "train it without --stream (one log or folder)")
     block_parts = assign_blocks([b for s in surveys for _, _, b in s.recordings], split)
     per_drive: list[list[NDArray[np.int8]]] = []
     for s in surveys:
@@ -228,7 +242,8 @@ def _train_fleet(inputs: Sequence[str | Path], observer_name: str, out_path: str
                               f"fewer than the {MIN_HELD_OUT_SAMPLES} σ is calibrated on from "
                               "a stream: data this small train in memory (without --stream), "
                               "where σ adds out-of-fold residuals")
-        files = {part: RowFiles(tuple(p for p in ps if p.is_file()), buffer_rows)
+        kind = SequenceFiles if hasattr(obs, "training_sequence") else RowFiles
+        files = {part: kind(tuple(p for p in ps if p.is_file()), buffer_rows)
                  for part, ps in paths.items()}
         log(f"training {observer_name} on {counts['train_rows']} rows streamed from {folder} "
             f"({counts['validation_rows']} validation; {counts['test']} test samples held "

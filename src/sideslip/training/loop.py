@@ -390,8 +390,9 @@ def _gru_forward(model: Any, x: torch.Tensor) -> torch.Tensor:
     return model(x)[0]
 
 
-def train_sequence(model: SequenceModel, train: Sequence[SequenceData],
-                   validation: Sequence[SequenceData] | None, config: TrainConfig, *,
+def train_sequence(model: SequenceModel, train: Sequence[SequenceData] | SequenceSource,
+                   validation: Sequence[SequenceData] | SequenceSource | None,
+                   config: TrainConfig, *,
                    chunk_len: int, burn_in: int = 0, rng: np.random.Generator | None = None,
                    desc: str = "hybrid-gru",
                    forward: Callable[[Any, torch.Tensor], torch.Tensor] = _gru_forward,
@@ -407,6 +408,11 @@ def train_sequence(model: SequenceModel, train: Sequence[SequenceData],
     (truncated BPTT), optional gradient-norm clip, Adam (coupled L2 ``weight_decay``).
     Validation: each validation sequence run whole from a zero state.
 
+    ``train`` and ``validation`` are lists of sequences in memory, or sources that give them
+    in buffers (:class:`SequenceSource`, e.g. :class:`~.stream.StreamedSequences` from
+    Parquet): each buffer is cut into chunks and shuffled on its own, so memory holds one
+    buffer; a list is one buffer (the same draws as a source whose sequences fit one).
+
     Other models: ``forward(model, x)`` gives the prediction whose ``loss(pred, y, mask)``
     (default: the masked MSE) is minimised, and ``validate(model, sequences)`` the validation
     loss (default: :func:`sequence_mse`).
@@ -414,8 +420,9 @@ def train_sequence(model: SequenceModel, train: Sequence[SequenceData],
     loss_of = loss or _masked_mse
     val_of = validate or sequence_mse
     rng = rng if rng is not None else np.random.default_rng(config.seed)
-    hist = TrainHistory(n_train=int(sum(int(s.mask.sum()) for s in train)),
-                        n_val=int(sum(int(s.mask.sum()) for s in validation or ())))
+    src = _sequence_source(train)
+    vsrc = _sequence_source(validation) if validation is not None and len(validation) else None
+    hist = TrainHistory(n_train=src.n_masked, n_val=vsrc.n_masked if vsrc is not None else 0)
     if hist.n_train == 0:
         raise ConfigError("no training samples (all below the minimum speed or non-finite?)")
     opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay,
@@ -429,28 +436,30 @@ def train_sequence(model: SequenceModel, train: Sequence[SequenceData],
                    disable=not config.progress, leave=False)
         for epoch in bar:
             model.train()
-            xc, yc, mc = make_chunks(train, chunk_len, rng)
-            if burn_in:
-                mc[:, :burn_in] = 0.0
-            perm = rng.permutation(xc.shape[0])
-            xt, yt, mt = (torch.from_numpy(np.ascontiguousarray(a[perm])) for a in (xc, yc, mc))
             tot, cnt = 0.0, 0.0
-            for s in range(0, xt.shape[0], config.batch_size):
-                xb, yb, mb = (a[s:s + config.batch_size] for a in (xt, yt, mt))
-                opt.zero_grad(set_to_none=True)
-                step_loss = loss_of(forward(model, xb), yb, mb)
-                step_loss.backward()
-                if config.grad_clip is not None:
-                    torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
-                opt.step()
-                w = float(mb.sum())
-                tot += float(step_loss.detach()) * w
-                cnt += w
-                n_seen += int(w)
+            for buffer in src.buffers(rng):
+                xc, yc, mc = make_chunks(buffer, chunk_len, rng)
+                if burn_in:
+                    mc[:, :burn_in] = 0.0
+                perm = rng.permutation(xc.shape[0])
+                xt, yt, mt = (torch.from_numpy(np.ascontiguousarray(a[perm]))
+                              for a in (xc, yc, mc))
+                for s in range(0, xt.shape[0], config.batch_size):
+                    xb, yb, mb = (a[s:s + config.batch_size] for a in (xt, yt, mt))
+                    opt.zero_grad(set_to_none=True)
+                    step_loss = loss_of(forward(model, xb), yb, mb)
+                    step_loss.backward()
+                    if config.grad_clip is not None:
+                        torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+                    opt.step()
+                    w = float(mb.sum())
+                    tot += float(step_loss.detach()) * w
+                    cnt += w
+                    n_seen += int(w)
             hist.train_loss.append(tot / max(cnt, 1.0))
             post = {"loss": f"{hist.train_loss[-1]:.4g}"}
-            if validation:
-                val = val_of(model, validation)
+            if vsrc is not None:
+                val = _validation_loss(val_of, model, vsrc)
                 hist.val_loss.append(val)
                 post["val"] = f"{val:.4g}"
                 improved, stop = stopper.update(epoch, val)
@@ -470,6 +479,52 @@ def train_sequence(model: SequenceModel, train: Sequence[SequenceData],
     hist.samples_per_s = n_seen / hist.seconds if hist.seconds > 0 else 0.0
     hist.best_epoch = stopper.best_epoch if hist.val_loss else len(hist.train_loss) - 1
     return hist
+
+
+class SequenceSource(Protocol):
+    """Sequences :func:`train_sequence` trains on, in buffers: their number, the masked-in
+    samples, and the buffers of an epoch (``rng``: the order; None: stored order)."""
+
+    @property
+    def n_masked(self) -> int: ...
+
+    def __len__(self) -> int: ...
+
+    def buffers(self, rng: np.random.Generator | None) -> Iterator[list[SequenceData]]: ...
+
+
+@dataclass(frozen=True)
+class _InMemory:
+    """A list of sequences as one buffer."""
+
+    seqs: Sequence[SequenceData]
+
+    @property
+    def n_masked(self) -> int:
+        return int(sum(int(s.mask.sum()) for s in self.seqs))
+
+    def __len__(self) -> int:
+        return len(self.seqs)
+
+    def buffers(self, rng: np.random.Generator | None) -> Iterator[list[SequenceData]]:
+        yield list(self.seqs)
+
+
+def _sequence_source(seqs: Sequence[SequenceData] | SequenceSource) -> SequenceSource:
+    return _InMemory(seqs) if isinstance(seqs, Sequence) else seqs
+
+
+def _validation_loss(val_of: Callable[[Any, Sequence[SequenceData]], float], model: Any,
+                     source: SequenceSource) -> float:
+    """``val_of`` over every sequence of ``source``: of the one buffer, or the buffers'
+    losses weighted by their masked-in samples (``val_of`` is a masked mean)."""
+    parts = []
+    for buf in source.buffers(None):
+        parts.append((val_of(model, buf), sum(int(s.mask.sum()) for s in buf)))
+    if len(parts) == 1:
+        return parts[0][0]
+    n = sum(w for _, w in parts)
+    return sum(v * w for v, w in parts) / max(n, 1)
 
 
 def sequence_mse(model: SequenceModel, seqs: Sequence[SequenceData],

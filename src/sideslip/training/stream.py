@@ -1,21 +1,27 @@
-"""Training samples that do not fit in memory: feature rows in Parquet files, read as a stream.
+"""Training samples that do not fit in memory: read from Parquet files as a stream.
 
-A data set of feature rows (one Parquet file per drive, columns ``x0 … x{k−1}`` float64 and
-``y``, written by :func:`write_rows` in row groups of :data:`ROW_GROUP_ROWS`) is read by
-:class:`RowFiles`:
+Two layouts, one Parquet file per drive, float64 columns ``x0 … x{k−1}`` and ``y``:
 
-* **first pass** — :meth:`RowFiles.moments`: count, mean, variance, min and max of every
-  column, merged group by group (Chan, Golub & LeVeque 1979: for parts A, B with counts
-  n_A, n_B, means μ, sums of squared deviations M, δ = μ_B − μ_A:
+* **rows** (:func:`write_rows`, :class:`RowFiles`) — independent samples (the hybrid MLP),
+  in row groups of :data:`ROW_GROUP_ROWS`;
+* **sequences** (:func:`write_sequences`, :class:`SequenceFiles`) — contiguous pieces (the
+  hybrid GRU) with a ``mask`` column (the samples in the loss), one row group per piece, so
+  a piece is always read whole.
+
+Both are read the same way:
+
+* **first pass** — ``moments()``: count, mean, variance, min and max of every column (of the
+  masked rows for sequences), a buffer at a time, merged (Chan, Golub & LeVeque 1979: for
+  parts A, B with counts n_A, n_B, means μ, sums of squared deviations M, δ = μ_B − μ_A:
   μ = μ_A + δ·n_B/n, M = M_A + M_B + δ²·n_A·n_B/n), so the standardisation is fitted without
   holding the rows;
-* **epochs** — :meth:`RowFiles.stream` gives a source for :func:`~.loop.train_mlp`: each
-  epoch visits the row groups in a seeded random order, fills a shuffle buffer of at least
-  ``buffer_rows`` rows from consecutive groups, permutes the buffer and hands it to the
-  epoch kernel, then the next buffer. Memory is bounded by the buffer. Where every row fits
-  in one buffer, the groups keep their stored order and the one buffer is permuted by the
-  same draw as the in-memory path (:meth:`~.loop.MLPData.epoch`), so both visit the same
-  batches.
+* **epochs** — each epoch visits the row groups in a seeded random order, fills a shuffle
+  buffer of at least ``buffer_rows`` rows from consecutive groups and hands it to the
+  training loop: rows permuted (:meth:`RowFiles.stream` for :func:`~.loop.train_mlp`), or
+  sequences cut into chunks and the chunks permuted (:meth:`SequenceFiles.sequences` for
+  :func:`~.loop.train_sequence`); then the next buffer. Memory is bounded by the buffer.
+  Where every row fits in one buffer, the groups keep their stored order and the one buffer
+  is shuffled by the same draws as the in-memory path, so both train the same model.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -85,6 +92,14 @@ class RunningMoments:
         return np.sqrt(self.m2 / max(self.n, 1))
 
 
+def _columns(x: NDArray[np.floating], y: NDArray[np.floating]) -> dict[str, NDArray[Any]]:
+    a = np.asarray(x, dtype=np.float64)
+    t = np.asarray(y, dtype=np.float64)
+    if a.ndim != 2 or t.shape != (a.shape[0],):
+        raise ConfigError(f"rows {a.shape} and targets {t.shape} do not match")
+    return {**{f"x{j}": a[:, j] for j in range(a.shape[1])}, "y": t}
+
+
 def write_rows(path: str | Path, x: NDArray[np.floating], y: NDArray[np.floating]) -> Path:
     """Write feature rows ``x`` (n, k) and targets ``y`` (n,) to the Parquet file ``path``
     (columns ``x0 … x{k−1}``, ``y``; float64; row groups of :data:`ROW_GROUP_ROWS`), under a
@@ -92,14 +107,37 @@ def write_rows(path: str | Path, x: NDArray[np.floating], y: NDArray[np.floating
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    a = np.asarray(x, dtype=np.float64)
-    t = np.asarray(y, dtype=np.float64)
-    if a.ndim != 2 or t.shape != (a.shape[0],):
-        raise ConfigError(f"rows {a.shape} and targets {t.shape} do not match")
     out = Path(path)
-    table = pa.table({**{f"x{j}": a[:, j] for j in range(a.shape[1])}, "y": t})
     tmp = out.with_name(f".{out.name}.{uuid.uuid4().hex}.tmp")
-    pq.write_table(table, tmp, row_group_size=ROW_GROUP_ROWS)
+    pq.write_table(pa.table(_columns(x, y)), tmp, row_group_size=ROW_GROUP_ROWS)
+    os.replace(tmp, out)
+    return out
+
+
+def write_sequences(path: str | Path,
+                    pieces: Sequence[tuple[NDArray[np.floating], NDArray[np.floating],
+                                           NDArray[np.bool_]]]) -> Path:
+    """Write contiguous sequences (features (n, k), targets (n,), loss mask (n,) each) to the
+    Parquet file ``path``, one row group per sequence (columns ``x0 … x{k−1}``, ``y``,
+    ``mask``), under a temporary name first, then renamed: :class:`SequenceFiles` reads them
+    back whole."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    out = Path(path)
+    tmp = out.with_name(f".{out.name}.{uuid.uuid4().hex}.tmp")
+    writer = None
+    try:
+        for x, y, mask in pieces:
+            table = pa.table({**_columns(x, y), "mask": np.asarray(mask, dtype=bool)})
+            if writer is None:
+                writer = pq.ParquetWriter(tmp, table.schema)
+            writer.write_table(table, row_group_size=max(1, table.num_rows))
+    finally:
+        if writer is not None:
+            writer.close()
+    if writer is None:
+        raise ConfigError(f"{out}: no sequence to write")
     os.replace(tmp, out)
     return out
 
@@ -144,19 +182,27 @@ class RowFiles:
 
         if not self._groups:
             return 0
-        return len(pq.read_schema(self._groups[0].path).names) - 1
+        return sum(n.startswith("x") for n in pq.read_schema(self._groups[0].path).names)
 
     def _read(self, groups: Sequence[_Group]) -> tuple[NDArray[np.float64],
                                                        NDArray[np.float64]]:
-        import pyarrow.parquet as pq
-
         xs, ys = [], []
         for g in groups:
-            t = pq.ParquetFile(g.path).read_row_group(g.index)
-            xs.append(np.column_stack([t.column(f"x{j}").to_numpy()
-                                       for j in range(self.n_columns)]))
-            ys.append(t.column("y").to_numpy())
+            x, y, _ = self._group(g)
+            xs.append(x)
+            ys.append(y)
         return np.concatenate(xs), np.concatenate(ys)
+
+    def _group(self, g: _Group) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                         NDArray[np.bool_] | None]:
+        """One row group: features, targets and (sequences) the loss mask."""
+        import pyarrow.parquet as pq
+
+        t = pq.ParquetFile(g.path).read_row_group(g.index)
+        x = np.column_stack([t.column(f"x{j}").to_numpy() for j in range(self.n_columns)])
+        mask = (t.column("mask").to_numpy(zero_copy_only=False).astype(bool)
+                if "mask" in t.column_names else None)
+        return x, t.column("y").to_numpy(), mask
 
     def _buffers(self, order: Sequence[int]) -> Iterator[tuple[NDArray[np.float64],
                                                              NDArray[np.float64]]]:
@@ -212,3 +258,85 @@ class StreamedRows:
         """Every row once, in stored order (the validation loss)."""
         for x, y in self.files._buffers(range(len(self.files._groups))):
             yield self.transform(x, y)
+
+
+#: Raw features (n, k), targets (n,) and loss mask (n,) of one sequence → what
+#: :func:`~.loop.train_sequence` trains on (its standardised ``SequenceData``).
+SequenceTransform = Callable[[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]], Any]
+
+
+@dataclass(frozen=True)
+class SequenceFiles(RowFiles):
+    """Contiguous training sequences in Parquet files (:func:`write_sequences`), a row group
+    each, read sequence by sequence; the moments are those of the masked rows (the samples
+    trained on), as an in-memory fit computes them."""
+
+    def moments(self) -> tuple[RunningMoments, RunningMoments]:
+        """The first pass over the masked rows, a buffer of sequences at a time (one buffer:
+        the moments of all rows at once, as an in-memory fit computes them)."""
+        mx = my = None
+        xs: list[NDArray[np.float64]] = []
+        ys: list[NDArray[np.float64]] = []
+        rows = 0
+        for i, g in enumerate(self._groups):
+            x, y, mask = self._group(g)
+            assert mask is not None
+            xs.append(x[mask])
+            ys.append(y[mask])
+            rows += g.n_rows
+            if rows >= self.buffer_rows or i == len(self._groups) - 1:
+                bx, by = RunningMoments.of(np.concatenate(xs)), RunningMoments.of(
+                    np.concatenate(ys))
+                mx, my = (bx, by) if mx is None or my is None else (mx.merge(bx),
+                                                                    my.merge(by))
+                xs, ys, rows = [], [], 0
+        if mx is None or my is None or mx.n == 0:
+            raise ConfigError("no training samples in the streamed sequences")
+        return mx, my
+
+    def sequences(self, transform: SequenceTransform) -> StreamedSequences:
+        """These sequences as a source of :func:`~.loop.train_sequence`."""
+        return StreamedSequences(self, transform)
+
+
+@dataclass(frozen=True)
+class StreamedSequences:
+    """A source of :func:`~.loop.train_sequence` over :class:`SequenceFiles`: each epoch the
+    sequences in a seeded random order (their stored order where all fit one buffer), whole,
+    in buffers of at least ``buffer_rows`` rows."""
+
+    files: SequenceFiles
+    transform: SequenceTransform
+
+    def __len__(self) -> int:
+        return len(self.files._groups)
+
+    @cached_property
+    def n_masked(self) -> int:
+        """The samples trained on (masked in)."""
+        import pyarrow.parquet as pq
+
+        n = 0
+        for p in self.files.paths:
+            n += int(np.count_nonzero(pq.read_table(p, columns=["mask"]).column(0)
+                                      .to_numpy(zero_copy_only=False)))
+        return n
+
+    def buffers(self, rng: np.random.Generator | None) -> Iterator[list[Any]]:
+        """The sequences, transformed, in buffers (``rng`` None: stored order)."""
+        groups = self.files._groups
+        one_buffer = len(self.files) <= self.files.buffer_rows
+        order = (range(len(groups)) if rng is None or one_buffer
+                 else rng.permutation(len(groups)).tolist())
+        buf: list[Any] = []
+        rows = 0
+        for i in order:
+            x, y, mask = self.files._group(groups[i])
+            assert mask is not None
+            buf.append(self.transform(x, y, mask))
+            rows += groups[i].n_rows
+            if rows >= self.files.buffer_rows:
+                yield buf
+                buf, rows = [], 0
+        if buf:
+            yield buf

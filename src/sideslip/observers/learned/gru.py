@@ -49,7 +49,7 @@ import math
 import operator
 import struct
 from collections.abc import Mapping, Sequence
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Self
 
 import numpy as np
 from numpy.typing import NDArray
@@ -58,11 +58,24 @@ from ...errors import ConfigError
 from ...signals.derived import MIN_SPEED_MPS
 from ...signals.recording import Recording
 from ...training.config import GRU_PRESETS, TrainConfig
-from ...training.loop import SequenceData, TrainHistory, seed_everything, train_sequence
+from ...training.loop import (
+    SequenceData,
+    SequenceSource,
+    TrainHistory,
+    seed_everything,
+    train_sequence,
+)
+from ...training.stream import SequenceFiles
 from ...vehicle.presets import VehicleParams
 from ..base import SPEED_NEED, Estimate, StepResult
 from .common import LearnedObserver
-from .features import RATE_MIN_SPEED_MPS, rate_input, sample_rate_input, training_mask
+from .features import (
+    RATE_MIN_SPEED_MPS,
+    Standardizer,
+    rate_input,
+    sample_rate_input,
+    training_mask,
+)
 from .kernels import PackedGRU, gru_step_row
 from .networks import HybridGRU, gru_spec
 from .spec import ExtraFeature, GRUNet
@@ -141,31 +154,71 @@ class HybridGRUObserver(LearnedObserver[HybridGRU]):
         self._with_ax = "ax_mps2" in self._channels
 
     def _sequence(self, rec: Recording) -> SequenceData:
-        assert self._in_stats is not None and self._y_stats is not None
         f = self._features(rec)
-        mask = training_mask(rec, f, self.min_speed_mps)
+        return self._standardised(f, np.asarray(rec["beta_ref_rad"], dtype=np.float64),
+                                  training_mask(rec, f, self.min_speed_mps))
+
+    def _standardised(self, f: NDArray[np.float64], beta_ref: NDArray[np.float64],
+                      mask: NDArray[np.bool_]) -> SequenceData:
+        """Raw features, β_ref and loss mask of a sequence → what training reads (non-finite
+        values 0: they are masked out of the loss)."""
+        assert self._in_stats is not None and self._y_stats is not None
         xs = np.nan_to_num(self._in_stats.transform(f), nan=0.0, posinf=0.0, neginf=0.0)
-        ys = np.nan_to_num(self._y_stats.transform(np.asarray(rec["beta_ref_rad"])[:, None])[:, 0])
+        ys = np.nan_to_num(self._y_stats.transform(beta_ref[:, None])[:, 0])
         return SequenceData(xs.astype(np.float32), ys.astype(np.float32), mask)
+
+    def training_sequence(self, recording: Recording) -> tuple[NDArray[np.float64],
+                                                               NDArray[np.float64],
+                                                               NDArray[np.bool_]]:
+        """The raw feature sequence, β_ref and loss mask of one contiguous training piece
+        (inputs fixed by :meth:`fix_inputs` or a fit), as :meth:`fit` trains on it."""
+        f = self._features(recording)
+        return (f, np.asarray(recording["beta_ref_rad"], dtype=np.float64),
+                training_mask(recording, f, self.min_speed_mps))
 
     # ------------------------------------------------------------ learning
     def _fit(self, train: Sequence[Recording],
              validation: Sequence[Recording] | None = None) -> None:
         """Train on chunks of the ``train`` pieces (each a contiguous recording)."""
-        x, _ = self._fit_statistics(train)
+        self._fit_statistics(train)
+        self._train_network([self._sequence(r) for r in train],
+                            [self._sequence(r) for r in self._usable(validation)] or None,
+                            {"speed_source": sorted({r.meta.speed_source for r in train
+                                                     if r.meta.speed_source})})
+
+    def fit_streamed(self, train: SequenceFiles, validation: SequenceFiles | None = None, *,
+                     info: Mapping[str, Any] | None = None) -> Self:
+        """Train on sequences on disk (:meth:`training_sequence` of every training piece,
+        written by :func:`~sideslip.training.stream.write_sequences`; inputs fixed by
+        :meth:`fix_inputs`), never holding them: the standardisation from a first pass over
+        their masked rows, then each epoch's chunks cut from buffers of ``train.buffer_rows``
+        rows of whole sequences. Where every sequence fits in one buffer this trains what
+        :meth:`fit` trains on the same pieces. σ is not calibrated here: :meth:`calibrate` on
+        held-out residuals."""
+        mx, my = train.moments()
+        self._check_count(mx.n)
+        self._set_statistics(Standardizer.from_moments(mx), Standardizer.from_moments(my))
+        self._train_network(train.sequences(self._standardised),
+                            None if validation is None or not len(validation)
+                            else validation.sequences(self._standardised),
+                            {**(info or {}), "buffer_rows": train.buffer_rows})
+        self._fitted = True
+        self._sigma_note = "not calibrated (trained on a stream; see calibrate)"
+        return self
+
+    def _train_network(self, seqs: Sequence[SequenceData] | SequenceSource,
+                       vseqs: Sequence[SequenceData] | SequenceSource | None,
+                       info: Mapping[str, Any]) -> None:
+        """A new network (initialised from the training seed) trained on ``seqs``."""
         rng = seed_everything(self.train_config.seed)
         self.model = self._new_model()
-        seqs = [self._sequence(r) for r in train]
-        vseqs = [self._sequence(r) for r in self._usable(validation)]
-        self.history = train_sequence(self.model, seqs, vseqs or None, self.train_config,
+        self.history = train_sequence(self.model, seqs, vseqs, self.train_config,
                                       chunk_len=int(self.options["chunk_len"]),
                                       burn_in=int(self.options["burn_in"]), rng=rng,
                                       desc=self.name)
         self._refresh_inference()
-        self._info.update({"n_train": int(x.shape[0]),
-                           "n_validation": int(sum(int(s.mask.sum()) for s in vseqs)),
-                           "speed_source": sorted({r.meta.speed_source for r in train
-                                                   if r.meta.speed_source}),
+        self._info.update({"n_train": self.history.n_train,
+                           "n_validation": self.history.n_val, **info,
                            "history": self.history.to_dict()})
 
     # ------------------------------------------------------------ estimation
