@@ -26,13 +26,8 @@ import torch
 
 from sideslip.observers.learned.networks import HybridGRU, HybridMLP, mlp_spec
 from sideslip.training.config import TrainConfig
-from sideslip.training.loop import (
-    MLPData,
-    SequenceData,
-    train_mlp,
-    train_mlp_autograd,
-    train_sequence,
-)
+from sideslip.training.loop import MLPData, train_mlp, train_mlp_autograd
+from sideslip.training.sequences import SequenceData, train_sequence
 
 PAPER_TRAIN_SAMPLES = int(0.8 * 1.03e6)  # paper Section IV: 1.03 M samples, 80 % training
 

@@ -13,7 +13,7 @@ from sideslip.observers import (
     stream,
 )
 from sideslip.observers.learned.features import rate_input
-from sideslip.training.loop import SequenceData, make_chunks
+from sideslip.training.sequences import SequenceData, make_chunks
 from sideslip.vehicle import get_vehicle
 
 VEHICLE = "stadtpilot-a6"

@@ -1,9 +1,13 @@
 """Training: a leaf that trains what satisfies a small protocol, knowing no observer.
 
 * :mod:`.config` — :class:`TrainConfig` and the ``"paper"`` / ``"quick"`` presets.
-* :mod:`.loop` — :func:`train_mlp` (a dense chain, :class:`DenseChainParams`),
-  :func:`train_sequence` (a recurrent torch module, :class:`SequenceModel`), thread policy,
-  seeding, the autograd reference loop.
+* :mod:`.loop` — :func:`train_mlp` (a dense chain, :class:`DenseChainParams`, rows from a
+  :class:`RowSource`), thread policy, seeding, history, the autograd reference loop.
+* :mod:`.sequences` — :func:`train_sequence` (a recurrent torch module,
+  :class:`SequenceModel`, on sequences in memory or from a :class:`SequenceSource`).
+* :mod:`.windows` — the hybrid TCN's windowed loss on :func:`train_sequence`.
+* :mod:`.stream` — training samples on disk: Parquet rows and sequences, first-pass
+  moments, shuffle buffers (:class:`RowFiles`, :class:`SequenceFiles`).
 * :mod:`.mlp_epoch` — the compiled epoch of :func:`train_mlp`: backward pass and Adam around
   the shared forward pass of :mod:`sideslip.kernels.dense`.
 """
@@ -18,14 +22,18 @@ from .._lazy import lazy_exports
 # choices) must not import torch.
 _EXPORTS: dict[str, str] = {
     **{n: ".config" for n in ("GRU_PRESETS", "MLP_PRESETS", "TrainConfig")},
-    **{n: ".loop" for n in ("DenseChainParams", "DenseLayerParams", "MLPData", "SequenceData",
-                            "SequenceModel", "TrainHistory", "seed_everything", "thread_limit",
-                            "train_mlp", "train_sequence")},
+    **{n: ".loop" for n in ("DenseChainParams", "DenseLayerParams", "MLPData", "RowSource",
+                            "TrainHistory", "seed_everything", "thread_limit", "train_mlp")},
+    **{n: ".sequences" for n in ("SequenceData", "SequenceModel", "SequenceSource",
+                                 "train_sequence")},
+    **{n: ".stream" for n in ("RowFiles", "RunningMoments", "SequenceFiles", "write_rows",
+                              "write_sequences")},
 }
 
 __all__ = ["DenseChainParams", "DenseLayerParams", "GRU_PRESETS", "MLPData", "MLP_PRESETS",
-    "SequenceData", "SequenceModel", "TrainConfig", "TrainHistory", "seed_everything",
-    "thread_limit", "train_mlp", "train_sequence"]
+    "RowFiles", "RowSource", "RunningMoments", "SequenceData", "SequenceFiles", "SequenceModel",
+    "SequenceSource", "TrainConfig", "TrainHistory", "seed_everything", "thread_limit",
+    "train_mlp", "train_sequence", "write_rows", "write_sequences"]
 
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
@@ -36,11 +44,11 @@ if TYPE_CHECKING:
         DenseChainParams,
         DenseLayerParams,
         MLPData,
-        SequenceData,
-        SequenceModel,
+        RowSource,
         TrainHistory,
         seed_everything,
         thread_limit,
         train_mlp,
-        train_sequence,
     )
+    from .sequences import SequenceData, SequenceModel, SequenceSource, train_sequence
+    from .stream import RowFiles, RunningMoments, SequenceFiles, write_rows, write_sequences

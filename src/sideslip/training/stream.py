@@ -19,7 +19,7 @@ Both are read the same way:
   buffer of at least ``buffer_rows`` rows from consecutive groups and hands it to the
   training loop: rows permuted (:meth:`RowFiles.stream` for :func:`~.loop.train_mlp`), or
   sequences cut into chunks and the chunks permuted (:meth:`SequenceFiles.sequences` for
-  :func:`~.loop.train_sequence`); then the next buffer. Memory is bounded by the buffer.
+  :func:`~.sequences.train_sequence`); then the next buffer. Memory is bounded by the buffer.
   Where every row fits in one buffer, the groups keep their stored order and the one buffer
   is shuffled by the same draws as the in-memory path, so both train the same model.
 """
@@ -194,38 +194,48 @@ class RowFiles:
         return np.concatenate(xs), np.concatenate(ys)
 
     def _group(self, g: _Group) -> tuple[NDArray[np.float64], NDArray[np.float64],
-                                         NDArray[np.bool_] | None]:
-        """One row group: features, targets and (sequences) the loss mask."""
+                                         NDArray[np.bool_]]:
+        """One row group: features, targets and the loss mask (every row of a rows file)."""
         import pyarrow.parquet as pq
 
         t = pq.ParquetFile(g.path).read_row_group(g.index)
         x = np.column_stack([t.column(f"x{j}").to_numpy() for j in range(self.n_columns)])
         mask = (t.column("mask").to_numpy(zero_copy_only=False).astype(bool)
-                if "mask" in t.column_names else None)
+                if "mask" in t.column_names else np.ones(t.num_rows, dtype=bool))
         return x, t.column("y").to_numpy(), mask
 
-    def _buffers(self, order: Sequence[int]) -> Iterator[tuple[NDArray[np.float64],
-                                                             NDArray[np.float64]]]:
-        """Consecutive groups of ``order`` read into buffers of ≥ ``buffer_rows`` rows."""
+    def _batches(self, order: Sequence[int]) -> Iterator[list[_Group]]:
+        """Consecutive groups of ``order`` in batches of ≥ ``buffer_rows`` rows (the last
+        one smaller)."""
         take: list[_Group] = []
         rows = 0
         for i in order:
             take.append(self._groups[i])
             rows += self._groups[i].n_rows
             if rows >= self.buffer_rows:
-                yield self._read(take)
+                yield take
                 take, rows = [], 0
         if take:
+            yield take
+
+    def _buffers(self, order: Sequence[int]) -> Iterator[tuple[NDArray[np.float64],
+                                                             NDArray[np.float64]]]:
+        """Consecutive groups of ``order`` read into buffers of ≥ ``buffer_rows`` rows."""
+        for take in self._batches(order):
             yield self._read(take)
 
     def moments(self) -> tuple[RunningMoments, RunningMoments]:
-        """The first pass: moments of the feature columns and of the target, over every
-        row."""
+        """The first pass: moments of the feature columns and of the target over every
+        row in the loss (all rows of a rows file; the masked-in ones of sequences), a buffer
+        at a time (one buffer: the moments of all rows at once, as an in-memory fit computes
+        them)."""
         mx = my = None
-        for x, y in self._buffers(range(len(self._groups))):
-            bx, by = RunningMoments.of(x), RunningMoments.of(y)
+        for take in self._batches(range(len(self._groups))):
+            parts = [self._group(g) for g in take]
+            bx = RunningMoments.of(np.concatenate([x[m] for x, _, m in parts]))
+            by = RunningMoments.of(np.concatenate([y[m] for _, y, m in parts]))
             mx, my = (bx, by) if mx is None or my is None else (mx.merge(bx), my.merge(by))
-        if mx is None or my is None:
+        if mx is None or my is None or mx.n == 0:
             raise ConfigError("no training rows in the streamed data set")
         return mx, my
 
@@ -261,47 +271,24 @@ class StreamedRows:
 
 
 #: Raw features (n, k), targets (n,) and loss mask (n,) of one sequence → what
-#: :func:`~.loop.train_sequence` trains on (its standardised ``SequenceData``).
+#: :func:`~.sequences.train_sequence` trains on (its standardised ``SequenceData``).
 SequenceTransform = Callable[[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]], Any]
 
 
 @dataclass(frozen=True)
 class SequenceFiles(RowFiles):
     """Contiguous training sequences in Parquet files (:func:`write_sequences`), a row group
-    each, read sequence by sequence; the moments are those of the masked rows (the samples
-    trained on), as an in-memory fit computes them."""
-
-    def moments(self) -> tuple[RunningMoments, RunningMoments]:
-        """The first pass over the masked rows, a buffer of sequences at a time (one buffer:
-        the moments of all rows at once, as an in-memory fit computes them)."""
-        mx = my = None
-        xs: list[NDArray[np.float64]] = []
-        ys: list[NDArray[np.float64]] = []
-        rows = 0
-        for i, g in enumerate(self._groups):
-            x, y, mask = self._group(g)
-            assert mask is not None
-            xs.append(x[mask])
-            ys.append(y[mask])
-            rows += g.n_rows
-            if rows >= self.buffer_rows or i == len(self._groups) - 1:
-                bx, by = RunningMoments.of(np.concatenate(xs)), RunningMoments.of(
-                    np.concatenate(ys))
-                mx, my = (bx, by) if mx is None or my is None else (mx.merge(bx),
-                                                                    my.merge(by))
-                xs, ys, rows = [], [], 0
-        if mx is None or my is None or mx.n == 0:
-            raise ConfigError("no training samples in the streamed sequences")
-        return mx, my
+    each, read sequence by sequence; :meth:`~RowFiles.moments` are those of the masked rows
+    (the samples trained on), as an in-memory fit computes them."""
 
     def sequences(self, transform: SequenceTransform) -> StreamedSequences:
-        """These sequences as a source of :func:`~.loop.train_sequence`."""
+        """These sequences as a source of :func:`~.sequences.train_sequence`."""
         return StreamedSequences(self, transform)
 
 
 @dataclass(frozen=True)
 class StreamedSequences:
-    """A source of :func:`~.loop.train_sequence` over :class:`SequenceFiles`: each epoch the
+    """A source of :func:`~.sequences.train_sequence` over :class:`SequenceFiles`: each epoch the
     sequences in a seeded random order (their stored order where all fit one buffer), whole,
     in buffers of at least ``buffer_rows`` rows."""
 
@@ -324,19 +311,9 @@ class StreamedSequences:
 
     def buffers(self, rng: np.random.Generator | None) -> Iterator[list[Any]]:
         """The sequences, transformed, in buffers (``rng`` None: stored order)."""
-        groups = self.files._groups
+        n_groups = len(self.files._groups)
         one_buffer = len(self.files) <= self.files.buffer_rows
-        order = (range(len(groups)) if rng is None or one_buffer
-                 else rng.permutation(len(groups)).tolist())
-        buf: list[Any] = []
-        rows = 0
-        for i in order:
-            x, y, mask = self.files._group(groups[i])
-            assert mask is not None
-            buf.append(self.transform(x, y, mask))
-            rows += groups[i].n_rows
-            if rows >= self.files.buffer_rows:
-                yield buf
-                buf, rows = [], 0
-        if buf:
-            yield buf
+        order = (range(n_groups) if rng is None or one_buffer
+                 else rng.permutation(n_groups).tolist())
+        for take in self.files._batches(order):
+            yield [self.transform(*self.files._group(g)) for g in take]

@@ -2,7 +2,7 @@
 
 The model maps standardised features (batch, time, f) to (batch, time, 2): the standardised
 mean μ and log σ of the target at every step. Each epoch cuts every training sequence into
-windows of ``window_len`` steps at a random offset (:func:`~.loop.make_chunks`); the first
+windows of ``window_len`` steps at a random offset (:func:`~.sequences.make_chunks`); the first
 ``burn_in`` steps of a window (the model's history there is padding, never seen at inference)
 are left out of the loss, which is, over the masked-in steps,
 
@@ -13,7 +13,7 @@ log-likelihood (a proper scoring rule) trains σ on the errors of the mean with 
 gradient stopped (sg), so that σ cannot buy likelihood by moving the mean. Adam with coupled
 L2 (``weight_decay``), optional gradient-norm clip; validation: the masked MSE of μ over whole
 sequences, which picks the epoch kept when ``early_stopping_patience`` is set. The loop is
-:func:`~.loop.train_sequence`'s.
+:func:`~.sequences.train_sequence`'s.
 """
 
 from __future__ import annotations
@@ -25,7 +25,8 @@ import torch
 
 from ..errors import ConfigError
 from .config import TrainConfig
-from .loop import SequenceData, TrainHistory, sequence_mse, train_sequence
+from .loop import TrainHistory
+from .sequences import SequenceData, sequence_mse, train_sequence
 
 
 def _loss(out: torch.Tensor, y: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
@@ -57,7 +58,7 @@ def train_windows(model: torch.nn.Module, train: Sequence[SequenceData],
                   window_len: int, burn_in: int, rng: np.random.Generator | None = None,
                   desc: str = "hybrid-tcn") -> TrainHistory:
     """Train ``model`` (module docstring) on windows of the training sequences: the loop of
-    :func:`~.loop.train_sequence` with this module's loss and validation."""
+    :func:`~.sequences.train_sequence` with this module's loss and validation."""
     if burn_in >= window_len:
         raise ConfigError(f"window_len ({window_len}) must exceed burn_in ({burn_in})")
     return train_sequence(model, train, validation, config, chunk_len=window_len,

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Collection, Iterable, Mapping, Sequence
-from typing import Any, ClassVar, Generic, TypeVar
+from typing import Any, ClassVar, Generic, Self, TypeVar
 
 import numpy as np
 import torch
@@ -32,6 +32,7 @@ from ...signals.recording import Recording
 from ...signals.schema import IN_CAR, PAPER_INPUTS, PAPER_INPUTS_SPEED, check_inputs
 from ...signals.schema import input_channels as schema_input_channels
 from ...training.config import TRAIN_FIELDS, TrainConfig, drop_retired, resolve
+from ...training.stream import RowFiles
 from ...vehicle.presets import VehicleParams
 from ..base import SPEED_NEED, Observer, check_compatible
 from .features import Standardizer, input_speed, input_speed_getter, training_mask
@@ -365,6 +366,28 @@ class LearnedObserver(Observer, Generic[ModelT]):
         self._check_count(x.shape[0])
         self._set_statistics(Standardizer.fit(x), Standardizer.fit(y))
         return x, y
+
+    def _fit_from_stream(self, train: RowFiles, validation: RowFiles | None,
+                         source: Callable[[Any], Any],
+                         info: Mapping[str, Any] | None) -> Self:
+        """What ``fit_streamed`` of a learned observer does: the standardisation from the
+        first pass over ``train`` (its moments), then :meth:`_train_network` on
+        ``source(train)`` (and ``source(validation)``): the files as the training loop reads
+        them."""
+        mx, my = train.moments()
+        self._check_count(mx.n)
+        self._set_statistics(Standardizer.from_moments(mx), Standardizer.from_moments(my))
+        self._train_network(source(train), None if validation is None or not len(validation)
+                            else source(validation),
+                            {**(info or {}), "buffer_rows": train.buffer_rows})
+        self._fitted = True
+        self._sigma_note = "not calibrated (trained on a stream; see calibrate)"
+        return self
+
+    def _train_network(self, data: Any, validation: Any, info: Mapping[str, Any]) -> None:
+        """A new network trained on ``data`` (a source of the observer's training loop),
+        recording ``info``."""
+        raise NotImplementedError(f"{self.name} does not train on a stream")
 
     def _check_count(self, n: int) -> None:
         if n < 2:

@@ -58,20 +58,14 @@ from ...errors import ConfigError
 from ...signals.derived import MIN_SPEED_MPS
 from ...signals.recording import Recording
 from ...training.config import GRU_PRESETS, TrainConfig
-from ...training.loop import (
-    SequenceData,
-    SequenceSource,
-    TrainHistory,
-    seed_everything,
-    train_sequence,
-)
+from ...training.loop import TrainHistory, seed_everything
+from ...training.sequences import SequenceData, SequenceSource, train_sequence
 from ...training.stream import SequenceFiles
 from ...vehicle.presets import VehicleParams
 from ..base import SPEED_NEED, Estimate, StepResult
 from .common import LearnedObserver
 from .features import (
     RATE_MIN_SPEED_MPS,
-    Standardizer,
     rate_input,
     sample_rate_input,
     training_mask,
@@ -195,16 +189,8 @@ class HybridGRUObserver(LearnedObserver[HybridGRU]):
         rows of whole sequences. Where every sequence fits in one buffer this trains what
         :meth:`fit` trains on the same pieces. σ is not calibrated here: :meth:`calibrate` on
         held-out residuals."""
-        mx, my = train.moments()
-        self._check_count(mx.n)
-        self._set_statistics(Standardizer.from_moments(mx), Standardizer.from_moments(my))
-        self._train_network(train.sequences(self._standardised),
-                            None if validation is None or not len(validation)
-                            else validation.sequences(self._standardised),
-                            {**(info or {}), "buffer_rows": train.buffer_rows})
-        self._fitted = True
-        self._sigma_note = "not calibrated (trained on a stream; see calibrate)"
-        return self
+        return self._fit_from_stream(train, validation,
+                                     lambda files: files.sequences(self._standardised), info)
 
     def _train_network(self, seqs: Sequence[SequenceData] | SequenceSource,
                        vseqs: Sequence[SequenceData] | SequenceSource | None,

@@ -55,7 +55,7 @@ from ...vehicle.presets import VehicleParams
 from ..base import Estimate, StepResult
 from ..kinematic import kinematic_sideslip_scalar
 from .common import LearnedObserver
-from .features import Standardizer, kinematic_input
+from .features import kinematic_input
 from .kernels import mlp_step_row, pack
 from .networks import PAPER_STAGE1, PAPER_STAGE2, HybridMLP, load_mlp_spec, mlp_spec
 from .spec import DenseChain
@@ -143,18 +143,10 @@ class HybridMLPObserver(LearnedObserver[HybridMLP]):
         :meth:`fix_inputs`), never holding them: the standardisation from a first pass
         (:meth:`~sideslip.training.stream.RowFiles.moments`), then the epochs through a
         shuffle buffer of ``train.buffer_rows`` rows. Where every row fits in one buffer this
-        trains what :meth:`fit` trains on the same rows (the standardisation equal up to
-        rounding). σ is not calibrated here: :meth:`calibrate` on held-out residuals."""
-        mx, my = train.moments()
-        self._check_count(mx.n)
-        self._set_statistics(Standardizer.from_moments(mx), Standardizer.from_moments(my))
-        self._train_network(train.stream(self._standardised),
-                            None if validation is None or not len(validation)
-                            else validation.stream(self._standardised),
-                            {**(info or {}), "buffer_rows": train.buffer_rows})
-        self._fitted = True
-        self._sigma_note = "not calibrated (trained on a stream; see calibrate)"
-        return self
+        trains what :meth:`fit` trains on the same rows. σ is not calibrated here:
+        :meth:`calibrate` on held-out residuals."""
+        return self._fit_from_stream(train, validation,
+                                     lambda files: files.stream(self._standardised), info)
 
     def _standardised(self, x: NDArray[np.float64], y: NDArray[np.float64]) -> Chunk:
         """Raw feature rows and β_ref → the float32 (inputs, β_kin, target) of training."""

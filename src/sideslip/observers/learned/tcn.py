@@ -51,7 +51,8 @@ from ...signals.derived import MIN_SPEED_MPS
 from ...signals.mirror import ODD_CHANNELS, mirror_columns, mirror_rows
 from ...signals.recording import Recording
 from ...training.config import TCN_FINETUNE_PRESETS, TCN_PRESETS, TrainConfig
-from ...training.loop import SequenceData, TrainHistory, seed_everything, thread_limit
+from ...training.loop import TrainHistory, seed_everything, thread_limit
+from ...training.sequences import SequenceData
 from ...training.windows import train_windows
 from ...vehicle.presets import VehicleParams
 from ..base import SPEED_NEED, Estimate, StepResult
