@@ -48,7 +48,7 @@ from ..evaluation.protocol import (
     score_recording,
 )
 from ..evaluation.seeds import SeededEvaluation
-from ..evaluation.split import SplitConfig, assign_blocks, block_layout, split_recording
+from ..evaluation.split import SplitConfig, assign_blocks, block_layout, split_assigned
 from ..observers import Monitored, Observer, make_observer, observer_traits
 from ..signals.derived import MIN_SPEED_MPS
 from ..signals.recording import Recording
@@ -203,16 +203,12 @@ def score_drive(source: str, block_parts: Sequence[np.ndarray], first_index: int
     place of its first recording in the fleet; the scored samples and residuals are written
     to ``spill``."""
     obs, recs = _recordings(source, model, observer_name, vehicle, mapping)
-    if len(recs) != len(block_parts):
-        raise SideslipError(f"{source} gave {len(recs)} recording(s), and {len(block_parts)} "
-                            "in the first pass: did it change meanwhile?")
+    splits = split_assigned(recs, block_parts, config.split, source=source)
     monitored = Monitored.wrap(obs)
     scored: list[ScoredRecording] = []
     noise: list[NoiseResiduals] = []
     estimate_s = 0.0
-    for k, (rec, bpart) in enumerate(zip(recs, block_parts, strict=True)):
-        block, bmax = block_layout(rec, config.split)
-        rs = split_recording(rec, block, bmax, bpart, config.split)
+    for k, (rec, rs) in enumerate(zip(recs, splits, strict=True)):
         t0 = time.perf_counter()
         est = monitored.estimate(rec)
         estimate_s += time.perf_counter() - t0

@@ -43,10 +43,11 @@ from ..evaluation.split import (
     TEST,
     TRAIN,
     VALIDATION,
+    RecordingSplit,
     SplitConfig,
     assign_blocks,
     block_layout,
-    split_recording,
+    split_assigned,
 )
 from ..observers import Observer, make_observer
 from ..observers.base import Residuals
@@ -84,23 +85,12 @@ def survey_drive(source: str, split: SplitConfig, mapping: str | None,
 
 
 def _split_drive(source: str, parts: Sequence[NDArray[np.int8]], split: SplitConfig,
-                 mapping: str | None, vehicle: str | None) -> list[Any]:
+                 mapping: str | None, vehicle: str | None) -> list[RecordingSplit]:
     """The drive's recordings split with the block parts assigned over the fleet."""
-    recs = read_logs(source, mapping, vehicle)
-    if len(recs) != len(parts):
-        raise ReaderError(f"{source}: {len(recs)} recordings now, {len(parts)} when surveyed "
-                          "(the drive changed during training)")
-    out = []
-    for r, bp in zip(recs, parts, strict=True):
-        block, bmax = block_layout(r, split)
-        if bmax.size != bp.size:
-            raise ReaderError(f"{source}: {r.meta.name} has {bmax.size} blocks now, {bp.size} "
-                              "when surveyed (the drive changed during training)")
-        out.append(split_recording(r, block, bmax, bp, split))
-    return out
+    return split_assigned(read_logs(source, mapping, vehicle), parts, split, source=source)
 
 
-def _pieces(splits: Sequence[Any], part: int) -> list[Recording]:
+def _pieces(splits: Sequence[RecordingSplit], part: int) -> list[Recording]:
     return [p for rs in splits for p in rs.pieces(part)]
 
 

@@ -19,7 +19,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import ConfigError
+from ..errors import ConfigError, ReaderError
 from ..signals.derived import smoothed_abs_ay
 from ..signals.recording import Recording
 from ..signals.validation import runs
@@ -210,6 +210,26 @@ def split_recording(rec: Recording, block: NDArray[np.int32],
             guard[max(0, c - g):min(part.size, c + g)] = True
         part = np.where(guard, GUARD, part).astype(np.int8)
     return RecordingSplit(rec, part, block, np.asarray(block_max_ay, dtype=np.float64), bpart)
+
+
+def split_assigned(recordings: Sequence[Recording], block_parts: Sequence[NDArray[np.int8]],
+                   config: SplitConfig | None = None, *, source: str = "") -> list[RecordingSplit]:
+    """The recordings of one drive split with the parts :func:`assign_blocks` gave their blocks
+    from a first pass over a larger data set (one array per recording, in order);
+    :class:`~sideslip.errors.ReaderError` naming ``source`` where the recordings or their
+    blocks are no longer those of the first pass (the drive changed in between)."""
+    cfg = config or SplitConfig()
+    if len(recordings) != len(block_parts):
+        raise ReaderError(f"{source}: {len(recordings)} recording(s) now, {len(block_parts)} "
+                          "in the first pass (the drive changed in between)")
+    out = []
+    for r, bp in zip(recordings, block_parts, strict=True):
+        block, bmax = block_layout(r, cfg)
+        if bmax.size != np.size(bp):
+            raise ReaderError(f"{source}: {r.meta.name} has {bmax.size} blocks now, "
+                              f"{np.size(bp)} in the first pass (the drive changed in between)")
+        out.append(split_recording(r, block, bmax, bp, cfg))
+    return out
 
 
 def split_recordings(recordings: Sequence[Recording],
