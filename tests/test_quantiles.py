@@ -81,3 +81,20 @@ def test_robust_std_of_chunks_equals_the_median_absolute_deviation():
     # a Gaussian's robust std is its σ (a known truth, to sampling error)
     z = np.random.default_rng(0).normal(0.0, 0.002, 200_000)
     assert robust_std(z) == pytest.approx(0.002, rel=0.01)
+
+
+def test_values_a_few_ulps_apart_and_many_times_each_are_resolved(monkeypatch):
+    monkeypatch.setattr(quantiles, "BINS", 4)
+    monkeypatch.setattr(quantiles, "COLLECT", 8)  # fewer than any value's repeats
+    a = 1.0
+    b = np.nextafter(a, 2.0)
+    c = np.nextafter(b, 2.0)
+    x = np.array([a] * 20 + [b] * 20 + [c] * 15)
+    np.random.default_rng(0).shuffle(x)
+
+    def chunks():
+        return ({"g": p} for p in np.array_split(x, 3))
+
+    for q in (0.0, 10.0, 40.0, 50.0, 60.0, 90.0, 100.0):
+        got = quantiles.percentile(chunks, q, {"g": x.size}, {"g": (x.min(), x.max())})["g"]
+        assert got == np.percentile(x, q), q

@@ -69,3 +69,20 @@ def test_split_by_files():
 def test_bad_config():
     with pytest.raises(ValueError, match="test_fraction"):
         SplitConfig(test_fraction=1.5)
+
+
+def test_a_drive_split_with_the_parts_of_a_first_pass_and_a_changed_drive_refused():
+    from sideslip.errors import ReaderError
+    from sideslip.evaluation.split import assign_blocks, block_layout, split_assigned
+
+    recs = [turning_recording(n=6000, seed=s, name=f"r{s}") for s in range(3)]
+    cfg = SplitConfig(block_s=10.0, seed=2)
+    parts = assign_blocks([block_layout(r, cfg)[1] for r in recs], cfg)
+    whole = split_recordings(recs, cfg)
+    for rs, r, bp in zip(whole.recordings, recs, parts, strict=True):  # drive by drive …
+        (one,) = split_assigned([r], [bp], cfg, source="drive")
+        np.testing.assert_array_equal(one.part, rs.part)  # … gives the split of all at once
+    with pytest.raises(ReaderError, match="drive: 1 recording"):
+        split_assigned(recs[:1], parts[:2], cfg, source="drive")
+    with pytest.raises(ReaderError, match="blocks now"):
+        split_assigned([recs[0].slice(0, 3000)], parts[:1], cfg, source="drive")
