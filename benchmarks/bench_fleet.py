@@ -5,7 +5,8 @@ a fresh process, measuring its wall time and the peak resident memory of the com
 process and of its largest Dask worker process (``resource.getrusage``):
 
 * ``estimate`` — ``sideslip estimate --observer ekf-dbm FLEET --out DIR/``;
-* ``train`` — the hybrid MLP: ``sideslip train`` in memory on the smallest fleet, and
+* ``train`` — a learned observer (``--observer``, default the hybrid MLP): ``sideslip
+  train`` in memory on the smallest fleet, and
   ``sideslip train --stream`` on every fleet (in-process and with workers), with the time per
   epoch of each (the training loop's own clock, reading the streamed rows included), and the
   test-split MAE of the in-memory model beside the streamed ones on the smallest fleet (the
@@ -114,11 +115,11 @@ def _test_mae(model: Path, fleet: Path) -> float:
 
 
 def bench_train(args: argparse.Namespace) -> None:
-    """The hybrid MLP trained in memory (smallest fleet) and streamed (every fleet)."""
+    """The learned observer trained in memory (smallest fleet) and streamed (every fleet)."""
     sizes = [int(s) for s in args.sizes.split(",")]
     out = Path(args.out) / "models"
     out.mkdir(parents=True, exist_ok=True)
-    base = ["train", "--observer", "hybrid-mlp", "--preset", args.train_preset]
+    base = ["train", "--observer", args.observer, "--preset", args.train_preset]
     small = _fleet(args.preset, sizes[0], args.data)
     cases = [(sizes[0], "in memory", small, [])]
     cases += [(sizes[0], f"stream, buffer {args.small_buffer}", small,
@@ -130,7 +131,7 @@ def bench_train(args: argparse.Namespace) -> None:
                    ["--workers", str(args.workers)])]
     res = {}
     for k, mode, fleet, extra in cases:
-        model = out / f"x{k}-{mode.replace(' ', '_').replace(',', '')}.sideslip"
+        model = out / f"{args.observer}-x{k}-{mode.replace(' ', '_').replace(',', '')}.sideslip"
         wall, peak, worker = _run([*base, str(fleet), "--out", str(model), *extra])
         ep = _epoch_s(model)
         mae = _test_mae(model, fleet) if k == sizes[0] else float("nan")
@@ -176,7 +177,9 @@ def main() -> None:
     ap.add_argument("--out", default="data/fleet-estimates")
     ap.add_argument("--what", default="estimate,train,evaluate",
                     help="which commands: estimate, train, evaluate (comma-separated)")
-    ap.add_argument("--train-preset", default="paper", help="training preset of the MLP")
+    ap.add_argument("--observer", default="hybrid-mlp",
+                    help="the learned observer trained (hybrid-mlp, hybrid-mlp-stage1, hybrid-gru)")
+    ap.add_argument("--train-preset", default="paper", help="its training preset")
     ap.add_argument("--small-buffer", type=int, default=100_000,
                     help="rows of the small shuffle buffer compared on the smallest fleet")
     args = ap.parse_args()
