@@ -121,6 +121,11 @@ class Engine:
         return out
 
 
+def failure_reason(error: BaseException) -> str:
+    """How a failed work unit is reported: the exception's type and message."""
+    return f"{type(error).__name__}: {error}"
+
+
 def progress(total: int, desc: str) -> Any:
     """A progress bar on stderr counting ``total`` drives, shown where stderr is a terminal
     (``disable=None``); the caller sets its postfix (samples so far)."""

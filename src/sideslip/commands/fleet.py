@@ -30,7 +30,7 @@ from typing import Any, Literal
 from ..errors import ConfigError
 from ..observers import Observer, load_observer
 from .common import Log, quiet
-from .distributed import Engine, check_cluster, progress
+from .distributed import Engine, check_cluster, failure_reason, progress
 from .scoring import check_estimate_source, estimate
 
 #: The summary file in the output folder.
@@ -149,7 +149,7 @@ def estimate_drive(source: str, out_path: str, *, model: str | None = None,
         os.replace(tmp, out)
     except Exception as e:  # any failure of one drive is reported, the others go on
         tmp.unlink(missing_ok=True)
-        return DriveResult(drive, source, "failed", None, None, reason=f"{type(e).__name__}: {e}")
+        return DriveResult(drive, source, "failed", None, None, reason=failure_reason(e))
     return DriveResult(drive, source, "done", str(out), done.n_samples, done.n_recordings,
                        done.n_flagged_invalid)
 
@@ -170,17 +170,12 @@ def _run(jobs: list[tuple[str, str]], kw: dict[str, Any], workers: int | None,
          scheduler: str | None) -> Iterator[DriveResult]:
     """The results of :func:`estimate_drive` on ``jobs`` (source, output), as they finish."""
     with Engine(workers, scheduler) as engine:
-        yield from _results(engine.map(estimate_drive, jobs, kw), jobs)
-
-
-def _results(done: Iterator[tuple[int, Any]], jobs: list[tuple[str, str]]
-             ) -> Iterator[DriveResult]:
-    for i, r in done:
-        if isinstance(r, BaseException):  # the worker died (memory, killed): this drive failed
-            source, out = jobs[i]
-            r = DriveResult(Path(out).name.removesuffix(".parquet"), source, "failed", None,
-                            None, reason=f"{type(r).__name__}: {r}")
-        yield r
+        for i, r in engine.map(estimate_drive, jobs, kw):
+            if isinstance(r, BaseException):  # the worker died (memory, killed): it failed
+                source, out = jobs[i]
+                r = DriveResult(Path(out).name.removesuffix(".parquet"), source, "failed",
+                                None, None, reason=failure_reason(r))
+            yield r
 
 
 def estimate_fleet(inputs: Sequence[str | Path], *, out_dir: str | Path,

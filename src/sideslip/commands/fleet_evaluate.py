@@ -63,7 +63,7 @@ from .common import (
     vehicle_for,
     write_json,
 )
-from .distributed import Engine, check_cluster
+from .distributed import Engine, check_cluster, failure_reason
 from .fleet import drive_paths, load_model, output_name
 from .scoring import check_estimate_source
 
@@ -274,10 +274,6 @@ def write_table(rows: Sequence[dict[str, Any]], path: str | Path) -> Path:
     return Path(path)
 
 
-def _failure(e: BaseException) -> str:
-    return f"{type(e).__name__}: {e}"
-
-
 def evaluate_fleet(inputs: Sequence[str | Path], *, model: str | None = None,
                    observer_name: str | None = None, vehicle: str | None = None,
                    mapping: str | None = None, part: str = "test", split_by: str = "blocks",
@@ -398,7 +394,7 @@ def _two_passes(engine: Engine, sources: list[str], read_kw: dict[str, Any],
     for i, r in enumerate(engine.gather(layout_drive, [(s,) for s in sources], "layout",
                                         {**read_kw, "split": cfg.split})):
         if isinstance(r, BaseException):
-            failed[i] = _failure(r)
+            failed[i] = failure_reason(r)
             log(f"{sources[i]}: FAILED: {failed[i]}")
         else:
             layouts[i] = r
@@ -420,7 +416,7 @@ def _two_passes(engine: Engine, sources: list[str], read_kw: dict[str, Any],
     for j, r in enumerate(engine.gather(score_drive, jobs, "evaluate",
                                         {**read_kw, "config": cfg, "part": part})):
         if isinstance(r, BaseException):
-            failed[order[j]] = _failure(r)
+            failed[order[j]] = failure_reason(r)
             log(f"{sources[order[j]]}: FAILED: {failed[order[j]]}")
         else:
             scores[order[j]] = r

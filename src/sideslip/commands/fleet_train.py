@@ -1,7 +1,7 @@
 """``sideslip train --stream``: train on more drives than fit in memory, on Dask or here.
 
 Three passes over the drives (:func:`~.fleet.drive_paths`), each drive read, used and
-dropped by one worker (:func:`~.distributed.run_units`), so memory holds one drive per worker
+dropped by one worker (:class:`~.distributed.Engine`), so memory holds one drive per worker
 and the shuffle buffer, whatever the fleet's size:
 
 1. **survey** — each drive's recordings: name, channels, vehicle, and the max |ay| of each
@@ -56,7 +56,7 @@ from ..signals.recording import Recording, recorded_vehicle
 from ..training.stream import BUFFER_ROWS, RowFiles, SequenceFiles, write_rows, write_sequences
 from ..vehicle.presets import VehicleParams, get_vehicle
 from .common import Log, Trained, cache_root, protocol_config, quiet, read_logs
-from .distributed import Engine
+from .distributed import Engine, failure_reason
 from .fleet import drive_paths, load_model
 
 
@@ -141,7 +141,7 @@ def _gather(fn: Any, jobs: list[tuple[Any, ...]], what: str, engine: Engine,
     order; ReaderError naming every drive that failed (a fleet with a bad drive would train
     on another split than asked)."""
     out = engine.gather(fn, jobs, what, kwargs)
-    failed = [f"{j[0]}: {type(r).__name__}: {r}" for j, r in zip(jobs, out, strict=True)
+    failed = [f"{j[0]}: {failure_reason(r)}" for j, r in zip(jobs, out, strict=True)
               if isinstance(r, BaseException)]
     for f in failed:
         log(f"{what}: FAILED {f}")
