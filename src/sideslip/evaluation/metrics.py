@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..kernels.exact import ExactSum, exact_sum
 from ..observers.uncertainty import gaussian_nll
 from ..units import DEG_PER_RAD
 from .quantiles import percentile
@@ -103,23 +104,26 @@ def clustered_share_se(hit: NDArray[np.bool_], groups: NDArray[Any]) -> float:
 def _clustered_se(hits: NDArray[np.float64], sizes: NDArray[np.float64]) -> float:
     """:func:`clustered_share_se` from each group's hits and size: Σ_{i∈j}(y_i − p) is
     h_j − n_j·p."""
-    j, n = hits.size, float(np.sum(sizes))
+    j, n = hits.size, exact_sum(sizes)
     if j < 2 or n == 0:
         return float("nan")
-    r = hits - sizes * (float(np.sum(hits)) / n)
-    return float(math.sqrt(j / (j - 1) * float(np.sum(r * r))) / n)
+    r = hits - sizes * (exact_sum(hits) / n)
+    return float(math.sqrt(j / (j - 1) * exact_sum(r * r)) / n)
 
 
 class ErrorSums:
     """What :class:`ErrorStats` is made of, summed chunk by chunk (:meth:`add`) over one group
     of samples: counts, sums of |e|, e², e and the NLL, the range of |e|, the hits of ±1σ/±2σ
     and, per block label, the σ-scored samples and hits. Adding chunks gives the statistics
-    of their union (sums up to rounding, counts exactly); the 95th percentile needs the values
-    again (:func:`pooled_error_stats`)."""
+    of their union exactly: counts are integers and the sums :class:`~sideslip.kernels.exact.
+    ExactSum`, rounded once, so the same samples give the same bits however they are chunked,
+    ordered or aligned (in one process or on many workers, on any CPU). The 95th percentile
+    needs the values again (:func:`pooled_error_stats`)."""
 
     def __init__(self) -> None:
         self.n = self.n_sigma = self.hit1 = self.hit2 = 0
-        self.sum_abs = self.sum_sq = self.sum_e = self.sum_nll = 0.0
+        self.sum_abs, self.sum_sq, self.sum_e, self.sum_nll = (ExactSum(), ExactSum(),
+                                                               ExactSum(), ExactSum())
         self.min_abs, self.max_abs = math.inf, -math.inf
         self.blocks: dict[int, NDArray[np.float64]] = {}
         self.grouped = False
@@ -133,9 +137,9 @@ class ErrorSums:
             return
         a = np.abs(e)
         self.n += int(e.size)
-        self.sum_abs += float(a.sum())
-        self.sum_sq += float(np.sum(e * e))
-        self.sum_e += float(e.sum())
+        self.sum_abs.add(a)
+        self.sum_sq.add(e * e)
+        self.sum_e.add(e)
         self.min_abs = min(self.min_abs, float(a.min()))
         self.max_abs = max(self.max_abs, float(a.max()))
         ok = scored_sigma(e, sigma_rad)
@@ -147,7 +151,7 @@ class ErrorSums:
         self.n_sigma += int(ok.sum())
         self.hit1 += int(in1.sum())
         self.hit2 += int(in2.sum())
-        self.sum_nll += float(np.sum(gaussian_nll(e[ok], s)))
+        self.sum_nll.add(gaussian_nll(e[ok], s))
         if groups is not None:
             self.grouped = True
             labels, inv = np.unique(np.asarray(groups)[ok], return_inverse=True)
@@ -167,18 +171,18 @@ class ErrorSums:
         if self.n_sigma:
             sigma = {"coverage_1sigma": self.hit1 / self.n_sigma,
                      "coverage_2sigma": self.hit2 / self.n_sigma,
-                     "nll": self.sum_nll / self.n_sigma, "n_sigma": self.n_sigma}
+                     "nll": self.sum_nll.value / self.n_sigma, "n_sigma": self.n_sigma}
             if self.grouped:
                 per = np.array([self.blocks[k] for k in sorted(self.blocks)])
                 sigma.update(coverage_1sigma_se=_clustered_se(per[:, 1], per[:, 0]),
                              coverage_2sigma_se=_clustered_se(per[:, 2], per[:, 0]),
                              n_blocks=len(self.blocks))
         return ErrorStats(
-            mae_mrad=self.sum_abs / self.n * 1e3,
-            rmse_mrad=math.sqrt(self.sum_sq / self.n) * 1e3,
+            mae_mrad=self.sum_abs.value / self.n * 1e3,
+            rmse_mrad=math.sqrt(self.sum_sq.value / self.n) * 1e3,
             p95_mrad=p95_rad * 1e3,
             max_mrad=self.max_abs * 1e3,
-            bias_mrad=self.sum_e / self.n * 1e3,
+            bias_mrad=self.sum_e.value / self.n * 1e3,
             n=self.n,
             **sigma,
         )

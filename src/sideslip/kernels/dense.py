@@ -10,8 +10,16 @@ Adam on that vector and a compiled kernel takes the whole chain as two arrays.
 :func:`dense_chain_forward` is used for every dense layer of every network: by the training
 epoch (which keeps the layer inputs for its backward pass), by batch inference in blocks of
 rows (:func:`dense_chain_rows`) and by the single-sample streaming kernels (a block of one
-row). The products go through the BLAS (``np.dot``) for any number of rows; the BLAS may sum
-in a different order for a block than for a single row, so the two can differ in the last bit.
+row). The products are :func:`product`, one name with two implementations chosen by numba
+from the arrays' type (as :func:`~.activations.tanh`):
+
+* **float32** (training): the BLAS (``np.dot``), for speed. Its order of summation depends on
+  the BLAS's thread count and the CPU's kernels, so a training run is reproducible bit for bit
+  on one machine with one BLAS configuration, not across machines (a documented dependence).
+* **float64** (inference): a fixed-order loop, z[r, j] = (((a[r,0]·W[0,j]) + a[r,1]·W[1,j]) + …),
+  each term rounded as IEEE 754 says (no fused multiply-add, no reassociation). The same rows
+  give the same bits in any block, on any thread count, process or x86-64 CPU, and in a
+  streaming step of one row: β̂ pooled over workers is β̂ computed in one process.
 """
 
 from __future__ import annotations
@@ -22,6 +30,8 @@ from typing import Any
 
 import numba
 import numpy as np
+from numba import types
+from numba.extending import overload
 from numpy.typing import DTypeLike, NDArray
 
 from .activations import tanh
@@ -100,7 +110,7 @@ def dense_chain_forward(theta, layout, inject, x, extra):  # noqa: ANN001, ANN20
     """The chain on the rows of ``x`` (nb, n_in); ``extra`` (nb,) joins layer ``inject``.
 
     Returns (output (nb, n_out), the input of every layer, for a backward pass): each layer
-    computes ``z = a @ W`` (BLAS), adds the bias, and applies :func:`~.activations.tanh` if
+    computes ``z = a @ W`` (:func:`product`), adds the bias, and applies :func:`~.activations.tanh` if
     its layout row says so.
     """
     nb = x.shape[0]
@@ -116,10 +126,60 @@ def dense_chain_forward(theta, layout, inject, x, extra):  # noqa: ANN001, ANN20
             cat[:, ni - 1] = extra
             a = cat
         inputs.append(a)
-        z = np.dot(a, w)
+        z = product(a, w)
         add_bias_activate(z, b, layout[i, ACT])
         a = z
     return a, inputs
+
+
+def product(a: NDArray[Any], w: NDArray[Any]) -> NDArray[Any]:
+    """``a @ w`` for 2-D (or ``a`` 1-D) float arrays (module docstring: the BLAS for float32,
+    a fixed-order loop for float64). Callable from compiled kernels and from Python."""
+    return _product_compiled(a, w)  # type: ignore[no-any-return]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def accumulate_product(a, w, out):  # noqa: ANN001, ANN201 - numba kernel
+    """``out += a @ w`` (a (nb, ni), w (ni, no), out (nb, no)) in a fixed order: for every
+    row, the terms a[r, k]·w[k, :] added for k = 0, 1, … (the inner loop over the outputs
+    vectorises without reordering any sum)."""
+    nb, ni = a.shape
+    no = w.shape[1]
+    for r in range(nb):
+        for k in range(ni):
+            ark = a[r, k]
+            for j in range(no):
+                out[r, j] += ark * w[k, j]
+
+
+def _product_f32(a, w):  # noqa: ANN001, ANN202 - compiled by numba through the overload
+    return np.dot(a, w)
+
+
+def _product_f64_2d(a, w):  # noqa: ANN001, ANN202 - compiled by numba through the overload
+    out = np.zeros((a.shape[0], w.shape[1]), dtype=np.float64)
+    accumulate_product(a, w, out)
+    return out
+
+
+def _product_f64_1d(a, w):  # noqa: ANN001, ANN202 - compiled by numba through the overload
+    out = np.zeros((1, w.shape[1]), dtype=np.float64)
+    accumulate_product(a.reshape((1, a.shape[0])), w, out)
+    return out[0]
+
+
+@overload(product, jit_options={"error_model": "numpy"})
+def _product_overload(a, w):  # noqa: ANN001, ANN202 - numba typing hook
+    if not (isinstance(a, types.Array) and isinstance(w, types.Array)):
+        return None
+    if a.dtype == types.float32:
+        return _product_f32
+    return _product_f64_1d if a.ndim == 1 else _product_f64_2d
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _product_compiled(a, w):  # noqa: ANN001, ANN202 - numba kernel
+    return product(a, w)
 
 
 @numba.njit(cache=True, error_model="numpy")

@@ -1,7 +1,7 @@
 """The GRU recurrence (PyTorch's gate order r, z, n), compiled, float64.
 
 Over precomputed input gates ``g = x W_i + b_i`` (a dense layer, :mod:`.dense`), with the
-recurrent product ``h W_h + b_h`` through the BLAS like every dense layer::
+recurrent product ``h W_h + b_h`` as every dense layer takes it (:func:`~.dense.product`)::
 
     r  = σ(g_r + h W_hr + b_hr),  z = σ(g_z + h W_hz + b_hz),  σ(u) = (1 + tanh(u/2))/2
     n  = tanh(g_n + r ⊙ (h W_hn + b_hn)),  h' = (1 − z) ⊙ n + z ⊙ h
@@ -16,6 +16,7 @@ import numba
 import numpy as np
 
 from .activations import tanh
+from .dense import product
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -27,7 +28,7 @@ def gru_scan(gi, h0, w_hh, b_hh):  # noqa: ANN001, ANN201 - numba kernel
     hs = np.empty((n, nh))
     h = np.ascontiguousarray(h0).copy()
     for k in range(n):
-        gh = np.dot(h, w_hh)
+        gh = product(h, w_hh)
         for j in range(h3):
             gh[j] += b_hh[j]
         for j in range(nh):

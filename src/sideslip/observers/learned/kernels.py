@@ -17,7 +17,14 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from ...kernels.dense import ACT, PackedChain, add_bias_activate, dense_chain_forward
+from ...kernels.dense import (
+    ACT,
+    PackedChain,
+    accumulate_product,
+    add_bias_activate,
+    dense_chain_forward,
+    product,
+)
 from ...kernels.gru import gru_scan
 from .spec import DenseChain, GRUNet, TCNNet
 
@@ -148,11 +155,11 @@ class PackedTCN:
         for (w, b), i in zip(self.convs.weights(), range(self.convs.n_layers), strict=True):
             d, k = int(self.dilation[i]), int(self.kernel[i])
             c = a.shape[1]
-            y = a @ w[:c]
+            y = product(a, w[:c])
             for lag in range(1, k):
                 s = lag * d
                 if s < n:
-                    y[s:] += a[:n - s] @ w[lag * c:(lag + 1) * c]
+                    accumulate_product(a[:n - s], w[lag * c:(lag + 1) * c], y[s:])
             add_bias_activate(y, b, int(self.convs.layout[i, ACT]))
             a = a + y if self.residual[i] else y
         return self.head.forward(a)
