@@ -23,6 +23,7 @@ give NaN; otherwise ±∞), independently of order.
 
 from __future__ import annotations
 
+import math
 from fractions import Fraction
 
 import numba
@@ -79,7 +80,10 @@ class ExactSum:
         """The sum, rounded once to the nearest float64."""
         if self._special != 0.0 or self._special != self._special:  # ±∞ or NaN
             return self._special
-        return float(Fraction(self._int, 1 << _SHIFT))
+        try:
+            return float(Fraction(self._int, 1 << _SHIFT))
+        except OverflowError:  # beyond float range: rounds to ±∞, as a float sum would end
+            return math.inf if self._int > 0 else -math.inf
 
 
 def exact_sum(values: ArrayLike) -> float:
