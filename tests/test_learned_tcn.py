@@ -21,7 +21,8 @@ from sideslip.vehicle.presets import get_vehicle
 
 VEH = get_vehicle("stadtpilot-a6")  # the vehicle of turning_recording
 SMALL = {"preset": "quick", "progress": False, "channels": 8, "dilations": (1, 2, 4),
-         "head": (8,), "window_len": 64, "ekf": {"fit_max_evals": 20}}
+         "head": (8,), "window_len": 64, "ekf": {"fit_max_evals": 20},
+         "correction_gain": 0.8}  # a gain below 1 exercised (auto: tests/test_support.py)
 
 
 def _drive(seed: int, n: int = 3000) -> Recording:

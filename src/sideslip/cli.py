@@ -127,6 +127,10 @@ def info(path: str, mapping: str | None) -> None:
 @click.option("--train-mapping", type=click.Path(exists=True),
               help="Mapping TOML for --train (default: --mapping).")
 @click.option("--inputs", "inputs", help=_INPUTS_HELP)
+@click.option("--labels", "labels_s", type=float, default=None, metavar="SECONDS",
+              help="With --train: fit on the first SECONDS of labelled driving there only "
+                   "(the drives in order, each from its start), as with a borrowed reference "
+                   "sensor.")
 @click.option("--seeds", "n_seeds", type=click.IntRange(min=1), default=1, show_default=True,
               help="Train a learned observer with the seeds 0..N-1 and report the median "
                    "and range over them (--observer only; physics observers run once).")
@@ -144,7 +148,7 @@ def evaluate(paths: tuple[str, ...], observer_name: str | None, model: str | Non
              vehicle: str | None, mapping: str | None, part: str, split_by: str,
              block_s: float, seed: int, min_speed: float, preset: str, json_path: str | None,
              train_path: str | None, train_mapping: str | None, inputs: str | None,
-             n_seeds: int, per_drive: str | None, workers: int | None,
+             labels_s: float | None, n_seeds: int, per_drive: str | None, workers: int | None,
              scheduler: str | None, work_dir: str | None) -> None:
     """Score an observer on a log with the evaluation protocol: MAE, RMSE, P95 and max error
     overall/normal/dynamic, and the coverage and NLL of its σ. Several PATHs, a glob, --per-drive,
@@ -152,7 +156,7 @@ def evaluate(paths: tuple[str, ...], observer_name: str | None, model: str | Non
     pattern = not os.path.exists(paths[0]) and glob.has_magic(paths[0])
     if len(paths) > 1 or pattern or per_drive is not None or workers is not None \
             or scheduler is not None or work_dir is not None:
-        if train_path is not None or inputs is not None or n_seeds != 1:
+        if train_path is not None or inputs is not None or n_seeds != 1 or labels_s:
             raise ConfigError("drive by drive (several PATHs, --per-drive, --workers, "
                               "--scheduler), a trained --model or a physics --observer is "
                               "scored: --train, --inputs and --seeds fit one here")
@@ -182,7 +186,7 @@ def evaluate(paths: tuple[str, ...], observer_name: str | None, model: str | Non
                             seed=seed, min_speed_mps=min_speed, preset=preset,
                             json_path=json_path, train_path=train_path,
                             train_mapping=train_mapping, inputs=_names(inputs),
-                            n_seeds=n_seeds, log=_to_stderr)
+                            n_seeds=n_seeds, labels_s=labels_s, log=_to_stderr)
     _echo(result_lines(res.to_dict()))
     if json_path:
         click.echo(f"wrote {json_path}")

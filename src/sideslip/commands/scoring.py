@@ -38,11 +38,14 @@ def evaluate(path: str | Path, *, observer_name: str | None = None, model: str |
              min_speed_mps: float = MIN_SPEED_MPS, preset: str = "paper",
              json_path: str | None = None, train_path: str | Path | None = None,
              train_mapping: str | None = None, inputs: Sequence[str] | None = None,
-             n_seeds: int = 1, log: Log = quiet) -> SeededEvaluation:
+             n_seeds: int = 1, labels_s: float | None = None,
+             log: Log = quiet) -> SeededEvaluation:
     """Score an observer on a log with the evaluation protocol: fitted on the train split
     here, or a trained ``model`` on the test split it was trained with, or (``train_path``)
     fitted on all of the logs at ``train_path`` (read with ``train_mapping``, default
-    ``mapping``) and scored on all of ``path``. ``part="all"`` fits nothing. A learned
+    ``mapping``) and scored on all of ``path``; ``labels_s``: only the first that many seconds
+    of labelled driving at ``train_path`` are used (:func:`~..evaluation.split.
+    first_labelled`). ``part="all"`` fits nothing. A learned
     ``observer_name`` is trained once per training seed 0…``n_seeds``−1 and its scores are
     the medians over the seeds (:mod:`~sideslip.evaluation.seeds`); a physics observer runs
     once. Write the result as JSON to ``json_path`` if given."""
@@ -79,6 +82,15 @@ def evaluate(path: str | Path, *, observer_name: str | None = None, model: str |
         check_inputs(observer_name, inputs)
         train_recs = ([] if train_path is None else
                       read_logs(train_path, train_mapping or mapping, vehicle))
+        if labels_s is not None:
+            from ..evaluation.split import first_labelled
+
+            if train_path is None:
+                raise ConfigError("--labels limits the labelled drives of --train: give "
+                                  "--train DATA")
+            train_recs = first_labelled(train_recs, labels_s, min_speed_mps)
+            log(f"training on the first {labels_s:g} s of labelled driving of {train_path}: "
+                + ", ".join(r.meta.name for r in train_recs))
         veh = vehicle_for([*train_recs, *recs], vehicle)
         seeds = observer_seeds(observer_name, n_seeds)
         if seeds is None and n_seeds > 1:

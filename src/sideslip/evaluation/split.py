@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ConfigError, ReaderError
-from ..signals.derived import smoothed_abs_ay
+from ..signals.derived import MIN_SPEED_MPS, smoothed_abs_ay, usable_reference
 from ..signals.recording import Recording
 from ..signals.validation import runs
 from ..units import G_MPS2
@@ -270,3 +270,34 @@ def scoring_split(recordings: Sequence[Recording],
         out.append(RecordingSplit(r, np.full(len(r), TEST, dtype=np.int8), b, bmax,
                                   np.full(nb, TEST, dtype=np.int8)))
     return DatasetSplit(dataclasses.replace(cfg, guard_s=0.0), out)
+
+
+def first_labelled(recordings: Sequence[Recording], seconds: float,
+                   min_speed_mps: float = MIN_SPEED_MPS) -> list[Recording]:
+    """The first ``seconds`` of labelled driving of ``recordings``: the recordings in their
+    order, each from its start, until the samples with a usable reference
+    (:func:`~sideslip.signals.derived.usable_reference`: finite, moving) add up to
+    ``seconds`` (the last one cut there, named ``name[first N s]``); what a user with a
+    borrowed reference sensor for ``seconds`` has. ConfigError where there is less."""
+    if not seconds > 0:
+        raise ConfigError(f"--labels must be a positive number of seconds, got {seconds}")
+    out: list[Recording] = []
+    left = float(seconds)
+    for r in recordings:
+        if "beta_ref_rad" not in r or len(r) < 2:
+            continue
+        dt = float(np.median(np.diff(r.t_s)))
+        count = np.cumsum(usable_reference(r, min_speed_mps))  # labelled samples so far
+        need = max(1, round(left / dt))
+        if count[-1] <= need:
+            out.append(r)
+            left -= float(count[-1]) * dt
+        else:
+            stop = int(np.searchsorted(count, need, side="left")) + 1
+            out.append(r.slice(0, stop, name=f"{r.meta.name}[first {seconds:g} s]"))
+            left = 0.0
+        if left < 0.5 * dt:  # within half a sample of the budget
+            return out
+    raise ConfigError(f"--labels {seconds:g} s: the training data hold only "
+                      f"{seconds - left:.1f} s of labelled driving (a reference at ≥ "
+                      f"{min_speed_mps:g} m/s); give at most that")

@@ -17,7 +17,8 @@ state tensors::
                       history_i ← the window's last L_i rows
              (μ, s)   = head(a) on z and z_m (the B = 2 rows of each stream; B = 1 without
                         the symmetry): μ = (μ(z) − μ(z_m))/2, s = (s(z) + s(z_m))/2
-             β̂      = β̂_f + σ_Δ μ (without the filter's features: σ_Δ μ),
+             β̂      = β̂_f + (σ_Δ g) μ, g the correction's gain (without the filter's
+                      features: σ_Δ μ, g = 1),
              σ_own  = σ_Δ exp(s);  σ = the calibrated σ with σ_own   (:func:`.graph.sigma`)
     outputs  beta_rad (N, 1) rad;  valid (N, 1) bool;  sigma_rad (N, 1) rad;
              filter_state_out, history{i}_out (feed back at the next step)
@@ -176,7 +177,9 @@ def tcn_graph(g: GraphBuilder, desc: LearnedExport, validity: bool,
                                                        [0.0, 0.5]]))
     mu, log_s = g.op_n("Split", out, c("output.split", [1, 1], np.int64), n_out=2, axis=1)
     scale = c("target.std", float(desc.target.std[0]))
-    corr = g.op("Mul", mu, scale, name=None if desc.filter_features else BETA)
+    # the correction's scale σ_Δ·g, one float64 product as the observer forms it
+    corr_scale = c("correction.scale", float(desc.target.std[0]) * float(desc.correction_gain))
+    corr = g.op("Mul", mu, corr_scale, name=None if desc.filter_features else BETA)
     if desc.filter_features:
         g.op("Add", filt.beta, corr, name=BETA)
     own = g.op("Mul", g.op("Exp", log_s), scale, name="sigma_own_rad")

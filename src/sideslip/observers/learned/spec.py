@@ -169,7 +169,8 @@ class LearnedExport:
     ``mirror`` = (signs, source), on S·z = signs · z[source]; with the outputs (μ, s) on z and
     (μ_m, s_m) on S·z (or μ, s alone without ``mirror``)::
 
-        β̂      = [β̂_filter +] target.std · (μ − μ_m)/2,   σ_own = target.std · exp((s + s_m)/2)
+        β̂      = [β̂_filter +] (target.std · correction_gain) · (μ − μ_m)/2,
+        σ_own  = target.std · exp((s + s_m)/2)
         σ      = the σ above · max(σ_own, 1e-4 rad)^c₄      (``sigma`` has five coefficients)
         valid  = as above, and the filter in its dynamic mode, and not in the first
                  ``warmup_steps`` (R − 1) steps after a reset
@@ -211,6 +212,9 @@ class LearnedExport:
     filter: EKFSetup | None = None
     filter_gated_bits: int = 0
     filter_features: bool = False
+    #: TCN: g of β̂ = β̂_filter + g·Δ̂, the learned correction's shrinkage toward the filter
+    #: (:mod:`~sideslip.observers.learned.support`); 1 without a filter.
+    correction_gain: float = 1.0
 
 
 @dataclass(frozen=True, eq=False)

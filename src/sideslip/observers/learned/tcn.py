@@ -8,7 +8,7 @@ filter::
     z_k   = standardise(f_k)                                   (mirror-consistent statistics)
     (μ, s) = TCN(z_{k−R+1…k})                                  causal, receptive field R
     μ_k   = (μ(z) − μ(S·z)) / 2,   s_k = (s(z) + s(S·z)) / 2   (odd and even under S)
-    β̂_k   = β̂_EKF,k + σ_Δ · μ_k,   σ_own,k = σ_Δ · exp(s_k)
+    β̂_k   = β̂_EKF,k + g · σ_Δ · μ_k,   σ_own,k = σ_Δ · exp(s_k)
 
 * **Physics as input**: the EKF-DBM (:mod:`~sideslip.observers.filters.ekf`, fitted on the
   training split first, from its default start only: ``ekf={"fit_starts": 1}``) runs
@@ -29,6 +29,12 @@ filter::
 * **Its own σ**: the second output is trained with the Gaussian NLL on the residuals of the
   mean; :meth:`Observer.fit <sideslip.observers.Observer.fit>` then calibrates it on the
   validation part like every observer's (:mod:`sideslip.observers.uncertainty`).
+* **A correction only as strong as its support** (:mod:`.support`): the gain g ∈ [0, 1]
+  shrinks the learned correction toward the filter. ``correction_gain="auto"`` chooses it on
+  whole training drives held out of training: cross-fitted over :data:`CROSSFIT_FOLDS` folds of
+  drives where the labelled data are small (≤ :data:`CROSSFIT_MAX_SAMPLES` samples: a few
+  minutes of labels get a g well below 1 when the network merely memorised them), else on the
+  validation part; a number fixes it (1: the correction as trained).
 * **Ablations** (configuration): ``kernel=1`` (no temporal context), ``ekf_features=False``
   (β_kin, β̇_kin only; the target is β itself), ``symmetric=False``.
 * **Validity**: inside the training envelope (``envelope_margin_sigma``), speed ≥ 3 m/s, a
@@ -47,7 +53,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import ConfigError
-from ...signals.derived import MIN_SPEED_MPS
+from ...signals.derived import MIN_SPEED_MPS, usable_reference
 from ...signals.mirror import ODD_CHANNELS, mirror_columns, mirror_rows
 from ...signals.recording import Recording
 from ...training.config import TCN_FINETUNE_PRESETS, TCN_PRESETS, TrainConfig
@@ -55,10 +61,11 @@ from ...training.loop import TrainHistory, seed_everything, thread_limit
 from ...training.sequences import SequenceData
 from ...training.windows import train_windows
 from ...vehicle.presets import VehicleParams
-from ..base import SPEED_NEED, Estimate, StepResult
+from ..base import SPEED_NEED, Estimate, Observer, StepResult
 from ..filters import kernels as ekf_kn
 from ..filters.ekf import EKFDBMObserver
 from ..kinematic import kinematic_sideslip_scalar
+from ..uncertainty import MIN_HELD_OUT_SAMPLES
 from .common import LearnedObserver, load_state_arrays, state_arrays, training_inputs
 from .features import (
     Standardizer,
@@ -69,12 +76,17 @@ from .features import (
 )
 from .kernels import PackedTCN, tcn_step_row
 from .networks import HybridTCN, tcn_spec
+from .support import best_gain, drive_folds, drive_of
 
 FloatArray = NDArray[np.float64]
 
 #: The filter's outputs used as inputs (names of the feature columns) and their parity.
 EKF_FEATURES = ("ekf_beta_rad", "ekf_log_sigma", "ekf_cf_rel", "ekf_cr_rel",
                 "ekf_innovation_ay_mps2", "ekf_innovation_yaw_rate_radps", "ekf_dynamic")
+#: "auto" gain: cross-fitted on folds of whole drives up to this many training samples (k
+#: more trainings; beyond, the paper twin's benchmark keeps its time), else on validation.
+CROSSFIT_MAX_SAMPLES = 300_000
+CROSSFIT_FOLDS = 3
 ODD_FEATURES = ODD_CHANNELS | {"beta_kin_rad", "beta_dot_kin_radps", "ekf_beta_rad",
                                "ekf_innovation_ay_mps2", "ekf_innovation_yaw_rate_radps"}
 
@@ -117,6 +129,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         "window_len": 384, "symmetric": True, "ekf_features": True, "ekf": {"fit_starts": 1},
         "min_speed_mps": MIN_SPEED_MPS, "envelope_margin_sigma": 1.0,
         "standardize_target": True, "init": None, "init_statistics": "refit", "finetune": {},
+        "correction_gain": "auto",
     }
     extra_feature: ClassVar[str] = "β_kin, β̇_kin and the EKF's outputs"
 
@@ -137,6 +150,15 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         self.history: TrainHistory | None = None
         self._packed: PackedTCN | None = None
         self._rf = 0
+        #: g of β̂ = β̂_EKF + g·Δ̂ (:mod:`.support`), set by fit or the artifact.
+        self._gain = 1.0
+        #: The cross-fitted copies and the held-out pieces each estimated (σ's out-of-fold
+        #: residuals reuse them); empty where the gain was not cross-fitted.
+        self._crossfit: list[tuple[HybridTCNObserver, list[Recording]]] = []
+        gain = o["correction_gain"]
+        if gain != "auto" and not (isinstance(gain, int | float) and 0.0 <= gain <= 1.0):
+            raise ConfigError(f"{self.name}: correction_gain must be 'auto' or a number in "
+                              f"[0, 1], got {gain!r}")
 
     # ------------------------------------------------------------ features
     @property
@@ -242,7 +264,10 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
                                      burn_in=tcn_spec(self.model).receptive_field - 1,
                                      rng=rng, desc=self.name)
         self._refresh_inference()
-        self._info.update({"n_train": int(x_all.shape[0]),
+        self._gain, gain_how = self._choose_gain(train, validation, int(x_all.shape[0]))
+        self._info.update({"correction_gain": self._gain, "correction_gain_chosen": gain_how,
+                           "drives": sorted({drive_of(p) for p in pieces}),
+                           "n_train": int(x_all.shape[0]),
                            "n_validation": int(sum(int(v.mask.sum()) for v in vseqs)),
                            "receptive_field_steps": self.receptive_field,
                            "ekf": self._ekf.describe(),
@@ -251,6 +276,69 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
             self._info["init"] = {"artifact": str(self.options["init"]),
                                   "statistics": self.options["init_statistics"],
                                   "finetune": config.to_dict(), "pretrained": pretrained}
+
+    # ------------------------------------------------------------ the correction's gain
+    def _choose_gain(self, train: Sequence[Recording], validation: Sequence[Recording] | None,
+                     n_train: int) -> tuple[float, str]:
+        """g of β̂ = β̂_EKF + g·Δ̂ (:mod:`.support`) and how it was chosen. ``"auto"``: where
+        the training recordings come from ≥ 2 drives and hold ≤ :data:`CROSSFIT_MAX_SAMPLES`
+        samples, cross-fitted on :data:`CROSSFIT_FOLDS` folds of whole drives (k more
+        trainings); else on the validation part where it holds ≥
+        :data:`~sideslip.observers.uncertainty.MIN_HELD_OUT_SAMPLES` reference samples;
+        else 1."""
+        self._crossfit = []
+        gain = self.options["correction_gain"]
+        if not self.options["ekf_features"]:
+            return 1.0, "1: no physics core to fall back to (ekf_features=False)"
+        if gain != "auto":
+            return float(gain), "configured (correction_gain)"
+        pieces = [r for r in train if "beta_ref_rad" in r and len(r) >= 2]
+        folds = drive_folds(pieces, CROSSFIT_FOLDS)
+        if len(folds) >= 2 and n_train <= CROSSFIT_MAX_SAMPLES:
+            config = {**self.get_config(), "correction_gain": 1.0}
+            true, hat = [], []
+            for k, fold in enumerate(folds):
+                copy = type(self)(self.vehicle, **config)
+                copy._fit([pieces[i] for j, f in enumerate(folds) if j != k for i in f], None)
+                copy._fitted = True
+                held = [pieces[i] for i in fold]
+                for t, h in (copy._deltas(r) for r in held):
+                    true.append(t)
+                    hat.append(h)
+                self._crossfit.append((copy, held))
+            g = best_gain(np.concatenate(true), np.concatenate(hat))
+            for copy, _ in self._crossfit:
+                copy._gain = g
+            n_drives = len({drive_of(p) for p in pieces})
+            return g, (f"cross-fitted: {len(folds)} folds of whole training drives "
+                       f"({n_drives} drives), each estimated by a copy trained on the others")
+        val = [self._deltas(r) for r in self._usable(validation)]
+        if sum(t.size for t, _ in val) >= MIN_HELD_OUT_SAMPLES:
+            return best_gain(np.concatenate([t for t, _ in val]),
+                             np.concatenate([h for _, h in val])), (
+                "chosen on the validation part (blocks of the training drives)")
+        return 1.0, ("1: too few drives and validation samples to choose it on held-out "
+                     "data")
+
+    def _deltas(self, rec: Recording) -> tuple[FloatArray, FloatArray]:
+        """(Δ = β_ref − β̂_EKF, Δ̂ = the correction at gain 1) on the usable reference samples
+        of ``rec``, estimated as the monitored observer estimates them."""
+        sub, flags = self._monitored_view(rec)
+        gain, self._gain = self._gain, 1.0
+        try:
+            est = self._estimate(sub, flags)
+        finally:
+            self._gain = gain
+        ekf = est.diagnostics["ekf_beta_rad"]
+        m = usable_reference(sub, self.min_speed_mps) & np.isfinite(est.beta_rad)
+        return (sub["beta_ref_rad"] - ekf)[m], (est.beta_rad - ekf)[m]
+
+    def _out_of_fold(self, train: Sequence[Recording], validation: Sequence[Recording] | None
+                     ) -> list[tuple[Observer, list[Recording]]]:
+        """The cross-fitted copies of :meth:`_choose_gain` (at the chosen gain) and the whole
+        drives each held out, where the gain was cross-fitted: σ's scale then rests on
+        unseen drives too; else the base class's interleaved folds."""
+        return list(self._crossfit) or super()._out_of_fold(train, validation)
 
     def _target(self, rec: Recording, filt: ekf_kn.FilterOutputs) -> FloatArray:
         beta = np.asarray(rec["beta_ref_rad"], dtype=np.float64)
@@ -298,7 +386,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
             mu = 0.5 * (out[..., 0] - out_m[..., 0])
             log_sigma = 0.5 * (out[..., 1] + out_m[..., 1])
         base = ekf_beta if self.options["ekf_features"] else 0.0
-        return base + s * mu, s * np.exp(log_sigma)
+        return base + (s * self._gain) * mu, s * np.exp(log_sigma)
 
     def _estimate(self, recording: Recording, faults: NDArray[np.int32]) -> Estimate:
         self._check_recording(recording)
@@ -379,6 +467,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         except (KeyError, TypeError) as e:
             raise ArtifactError(f"{self.name} artifact lacks or garbles {e}") from None
         self._ekf.fit_info = dict(info.get("ekf_fit", {}))
+        self._gain = float(info.get("correction_gain", 1.0))  # artifacts before it: 1
         self.model = self._new_model()
         load_state_arrays(self.model, arrays)
         self.model.eval()
@@ -406,5 +495,5 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
             feature_names=self.feature_names[n:],
             mirror=self._mirror() if self.options["symmetric"] else None,
             filter=self._ekf.setup(), filter_gated_bits=GATED_FAULTS,
-            filter_features=bool(self.options["ekf_features"]))
+            filter_features=bool(self.options["ekf_features"]), correction_gain=self._gain)
 

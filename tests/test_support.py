@@ -1,0 +1,110 @@
+"""Few labels: the first N seconds of labelled driving, folds of whole drives, and the hybrid
+TCN's correction gain chosen on drives held out of its training (never on scored drives)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import turning_recording
+
+from sideslip.errors import ConfigError
+from sideslip.evaluation.protocol import run_transfer
+from sideslip.evaluation.split import first_labelled, split_recordings
+from sideslip.observers import make_observer
+from sideslip.observers.learned.support import best_gain, drive_folds, drive_of
+from sideslip.vehicle.presets import get_vehicle
+
+VEH = get_vehicle("stadtpilot-a6")  # the vehicle of turning_recording
+SMALL = {"preset": "quick", "progress": False, "channels": 8, "dilations": (1, 2, 4),
+         "head": (8,), "window_len": 64, "ekf": {"fit_max_evals": 20}}
+
+
+def _drive(seed: int, n: int = 1500):
+    return turning_recording(n=n, seed=seed, name=f"drive{seed}", v_mps=10.0 + 2.0 * seed,
+                             amplitude_rad=0.05)
+
+
+def test_first_labelled_takes_the_drives_in_order_until_the_budget():
+    drives = [_drive(s, n=1000) for s in range(3)]  # 50 Hz: 20 s each, all moving
+    dt = float(np.diff(drives[0].t_s)[0])
+    got = first_labelled(drives, 30.0)
+    assert [drive_of(r) for r in got] == ["drive0", "drive1"]
+    assert len(got[0]) == 1000 and abs(len(got[1]) * dt - 10.0) <= dt
+    assert got[1].meta.name == "drive1[first 30 s]"
+    assert first_labelled(drives, 20.0)[0] is drives[0]
+    # samples without a usable reference do not count toward the budget
+    beta = drives[0]["beta_ref_rad"].copy()
+    beta[:500] = np.nan
+    half = drives[0].with_channels(beta_ref_rad=beta)
+    got = first_labelled([half, drives[1]], 15.0)
+    assert len(got) == 2 and abs(len(got[1]) * dt - 5.0) <= dt
+    with pytest.raises(ConfigError, match="only 60.0 s of labelled driving"):
+        first_labelled(drives, 90.0)
+    with pytest.raises(ConfigError, match="positive"):
+        first_labelled(drives, 0.0)
+
+
+def test_drive_folds_keep_each_drive_whole_and_balance_the_samples():
+    recs = [_drive(s, n=600 + 100 * s) for s in range(5)]
+    pieces = [p for p in split_recordings(recs).train]
+    folds = drive_folds(pieces, 3)
+    assert len(folds) == 3 and sorted(i for f in folds for i in f) == list(range(len(pieces)))
+    owner = {drive_of(pieces[i]): k for k, f in enumerate(folds) for i in f}
+    for k, f in enumerate(folds):
+        assert all(owner[drive_of(pieces[i])] == k for i in f)  # a drive in one fold only
+    sizes = [sum(len(pieces[i]) for i in f) for f in folds]
+    assert max(sizes) < 2 * min(sizes)
+    assert len(drive_folds(pieces[:1], 3)) == 1  # one drive: one fold (nothing to hold out)
+
+
+def test_best_gain_is_the_least_absolute_error_shrinkage():
+    rng = np.random.default_rng(0)
+    delta = rng.normal(0.0, 0.01, 4000)
+    assert best_gain(delta, delta) == 1.0  # a correction that is right: kept
+    assert best_gain(delta, 2.0 * delta) == 0.5  # twice too strong: halved
+    assert best_gain(delta, rng.normal(0.0, 0.01, 4000)) == 0.0  # unrelated: dropped
+    assert best_gain(delta, np.zeros(4000)) == 0.0  # no correction: ties go to the core
+
+
+@pytest.fixture(scope="module")
+def transfer():
+    """The hybrid TCN with its automatic gain, fitted on four drives and scored on two
+    others; and the same with the scored drives' references replaced."""
+    train = [_drive(s) for s in range(4)]
+    scored = [_drive(s) for s in (7, 8)]
+    changed = [r.with_channels(beta_ref_rad=np.full(len(r), 0.3)) for r in scored]
+    out = []
+    for sc in (scored, changed):
+        obs = make_observer("hybrid-tcn", VEH, **SMALL)
+        res = run_transfer(obs, train, sc)
+        out.append((obs, res))
+    return out
+
+
+@pytest.mark.slow
+def test_the_tcn_gain_is_cross_fitted_on_whole_training_drives(transfer):
+    (obs, res), _ = transfer
+    info = obs.describe()
+    assert 0.0 <= info["correction_gain"] <= 1.0
+    assert info["correction_gain_chosen"].startswith("cross-fitted: 3 folds of whole")
+    assert len(obs._crossfit) == 3
+    for copy, held in obs._crossfit:
+        assert copy._gain == info["correction_gain"]
+        held_drives = {drive_of(p) for p in held}
+        trained = set(copy.describe()["drives"])
+        assert trained and not held_drives & trained
+        assert trained | held_drives == set(info["drives"])
+    # σ's scale rests on those whole held-out drives (a short validation part)
+    assert "out-of-fold" in obs.describe()["sigma"]["note"]
+    assert res.scenarios["overall"].n > 0
+
+
+@pytest.mark.slow
+def test_nothing_is_chosen_on_the_scored_drives(transfer):
+    (a, ra), (b, rb) = transfer
+    assert a.describe()["correction_gain"] == b.describe()["correction_gain"]
+    for (k, x), (_, y) in zip(sorted(a._get_state()[0].items()),
+                              sorted(b._get_state()[0].items()), strict=True):
+        assert np.array_equal(x, y), k
+    assert a.sigma_model.to_dict() == b.sigma_model.to_dict()
+    assert ra.scenarios["overall"].mae_mrad != rb.scenarios["overall"].mae_mrad
