@@ -7,8 +7,11 @@ its validation part carved from TRAIN, every sample of SCORED scored; nothing is
 tuned or selected on SCORED). For the ME227 runs (``--data``, default ``../shared/data/me227-2021``):
 
 * ``unseen``  — TRAIN = the 21 runs of groups 1–9, SCORED = the 10 runs of groups 10–13;
-* ``2min``    — TRAIN = the first 120 s of labelled driving of groups 1–9 (``--labels 120``:
-  the two runs of group 1), SCORED = groups 10–13.
+* ``2min``    — TRAIN = the first 120 s of labelled driving (moving, with a reference) of
+  groups 1–9 (``--labels 120``: the two runs of group 1 and part of group 2's),
+  SCORED = groups 10–13;
+* ``group1``  — TRAIN = the two runs of group 1 (123 s of recording, 70 s of them moving with a
+  reference), SCORED = groups 10–13 (``--train`` a folder of those two runs).
 
 Variants of the hybrid TCN (constructor keywords): ``gain=auto`` (the default: its correction's
 gain chosen on whole held-out training drives, :mod:`sideslip.observers.learned.support`)
@@ -71,20 +74,24 @@ def main() -> None:
     args = ap.parse_args()
     data = Path(args.data)
     train_all, scored = _runs(data, range(1, 10)), _runs(data, range(10, 14))
-    cases = {"unseen": train_all, "2min": first_labelled(train_all, 120.0)}
+    cases = {"unseen": train_all, "2min": first_labelled(train_all, 120.0),
+             "group1": _runs(data, range(1, 2))}
     seeds = [int(s) for s in args.seeds.split(",")]
     out: list[dict[str, Any]] = []
     for case in args.cases.split(","):
         train = cases[case]
         vehicle = vehicle_for([*train, *scored], None)
         print(f"== {case}: {len(train)} training recordings "
-              f"({sum(len(r) for r in train)} samples), {len(scored)} scored", flush=True)
+              f"({sum(len(r) for r in train)} samples: "
+              f"{', '.join(r.meta.name for r in train[:4])}{' …' if len(train) > 4 else ''}), "
+              f"{len(scored)} scored", flush=True)
         for variant in args.variants.split(","):
             name, extra = VARIANTS[variant]
             maes = []
             for seed in (seeds if name != "ekf-dbm" else [None]):
+                quiet = {"progress": False} if name != "ekf-dbm" else {}
                 obs = make_observer(name, vehicle, **{**seeded_config(name, "paper", None, seed),
-                                                      **extra})
+                                                      **quiet, **extra})
                 t0 = time.perf_counter()
                 res = run_transfer(obs, train, scored, data="groups 10-13")
                 fit_s = time.perf_counter() - t0

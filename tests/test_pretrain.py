@@ -110,7 +110,10 @@ def test_finetune_starts_from_the_pretrained_weights(pretrained: tuple[Path, Pat
     sp = training_split(twin)  # the split the pre-training used
     drive = car[0]
     want = load_observer(init).estimate(drive).beta_rad
-    config = {"preset": "quick", "inputs": list(CAR_CHANNELS), "epochs": 1, "lr": 1e-12}
+    # the correction's gain as the pre-trained model's (auto would choose it again here)
+    gain = load_observer(init).describe()["correction_gain"]
+    config = {"preset": "quick", "inputs": list(CAR_CHANNELS), "epochs": 1, "lr": 1e-12,
+              "correction_gain": gain}
     warm = make_observer("hybrid-tcn", CAR, **config, init=str(init),
                          finetune={"epochs": 1, "lr": 1e-12})
     warm.fit(sp.train, sp.validation, calibrate=False)

@@ -117,8 +117,8 @@ def load_state_arrays(model: torch.nn.Module, arrays: Mapping[str, NDArray[Any]]
 
 #: Configuration keys of a warm start (the other model keys describe the network, which a
 #: pre-trained artifact must share): the artifact, its statistics kept or refitted, the
-#: fine-tune's training overrides.
-WARM_START_KEYS = frozenset({"init", "init_statistics", "finetune"})
+#: fine-tune's training overrides, the correction's gain (chosen again on the fine-tuning data).
+WARM_START_KEYS = frozenset({"init", "init_statistics", "finetune", "correction_gain"})
 
 
 #: The torch module (architecture and weights) of a learned observer.
