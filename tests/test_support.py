@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import turning_recording
 
+from conftest import turning_recording
 from sideslip.errors import ConfigError
 from sideslip.evaluation.protocol import run_transfer
 from sideslip.evaluation.split import first_labelled, split_recordings
