@@ -112,3 +112,25 @@ def test_train_estimate_file_round_trip_and_export(tmp_path):
     assert out.exit_code == 2 and "sequence=True exists for the hybrid GRU" in out.output
     out = runner.invoke(main, ["evaluate", "--model", str(model), str(d)])
     assert out.exit_code == 0 and "overall" in out.output
+
+
+def test_evaluate_with_the_first_seconds_of_labels_only(tmp_path):
+    for i in range(3):
+        write_canonical(turning_recording(n=1000, seed=i, name=f"d{i}"),
+                        tmp_path / "train" / f"d{i}.parquet")
+    write_canonical(turning_recording(n=1000, seed=9, name="s"), tmp_path / "s.parquet")
+    runner = CliRunner()
+    out = runner.invoke(main, ["evaluate", "--observer", "kinematic", "--train",
+                               str(tmp_path / "train"), "--labels", "30",
+                               str(tmp_path / "s.parquet"), "--json", str(tmp_path / "r.json")])
+    assert out.exit_code == 0, out.output
+    assert "first 30 s of labelled driving" in out.output and "d0, d1[first 30 s]" in out.output
+    doc = json.loads((tmp_path / "r.json").read_text())
+    assert doc["scenarios"]["overall"]["n"] > 0
+    refused = runner.invoke(main, ["evaluate", "--observer", "kinematic", "--labels", "30",
+                                   str(tmp_path / "s.parquet")])
+    assert refused.exit_code != 0 and "--train" in refused.output
+    too_many = runner.invoke(main, ["evaluate", "--observer", "kinematic", "--train",
+                                    str(tmp_path / "train"), "--labels", "100",
+                                    str(tmp_path / "s.parquet")])
+    assert too_many.exit_code != 0 and "only 60.0 s of labelled driving" in too_many.output
