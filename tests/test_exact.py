@@ -112,14 +112,14 @@ def test_the_mae_of_one_chunk_is_the_exactly_rounded_mean():
     assert got.rmse_mrad == math.sqrt(math.fsum((e * e).tolist()) / e.size) * 1e3
 
 
-@pytest.mark.parametrize("dtype", [np.float64])
-def test_inference_products_do_not_depend_on_blocks_rows_or_alignment(dtype):
+@pytest.mark.parametrize("n_out", [19, 3])  # the loop over outputs, and over rows (narrow)
+def test_inference_products_do_not_depend_on_blocks_rows_or_alignment(n_out):
     rng = np.random.default_rng(1)
-    a = rng.normal(size=(257, 37)).astype(dtype) * np.exp(rng.normal(size=(257, 37)))
-    w = rng.normal(size=(37, 19)).astype(dtype)
+    a = rng.normal(size=(257, 37)) * np.exp(rng.normal(size=(257, 37)))
+    w = rng.normal(size=(37, n_out))
     whole = product(a, w)
     # the fixed order: for every output, the terms added for k = 0, 1, ... (a known truth)
-    r, j = 100, 7
+    r, j = 100, 2
     acc = 0.0
     for k in range(a.shape[1]):
         acc = acc + float(a[r, k]) * float(w[k, j])

@@ -140,16 +140,27 @@ def product(a: NDArray[Any], w: NDArray[Any]) -> NDArray[Any]:
 
 @numba.njit(cache=True, error_model="numpy")
 def accumulate_product(a, w, out):  # noqa: ANN001, ANN201 - numba kernel
-    """``out += a @ w`` (a (nb, ni), w (ni, no), out (nb, no)) in a fixed order: for every
-    row, the terms a[r, k]·w[k, :] added for k = 0, 1, … (the inner loop over the outputs
-    vectorises without reordering any sum)."""
+    """``out += a @ w`` (a (nb, ni), w (ni, no), out (nb, no)) in a fixed order: every
+    out[r, j] gets its terms a[r, k]·w[k, j] added for k = 0, 1, … in turn. The innermost
+    loop runs over independent sums, so it vectorises without reordering any of them: over
+    the outputs j of a row, or, for a narrow layer (fewer than 8 outputs, e.g. the output
+    layer), over the rows of a block of 64 (the same bits either way)."""
     nb, ni = a.shape
     no = w.shape[1]
-    for r in range(nb):
+    if no >= 8:
+        for r in range(nb):
+            for k in range(ni):
+                ark = a[r, k]
+                for j in range(no):
+                    out[r, j] += ark * w[k, j]
+        return
+    for r0 in range(0, nb, 64):
+        r1 = min(nb, r0 + 64)
         for k in range(ni):
-            ark = a[r, k]
             for j in range(no):
-                out[r, j] += ark * w[k, j]
+                wkj = w[k, j]
+                for r in range(r0, r1):
+                    out[r, j] += a[r, k] * wkj
 
 
 def _product_f32(a, w):  # noqa: ANN001, ANN202 - compiled by numba through the overload
