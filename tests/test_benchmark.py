@@ -87,3 +87,18 @@ def test_the_benchmark_trains_three_seeds_unless_told_and_evaluate_one():
 
     assert default("benchmark") == BENCHMARK_SEEDS == 3
     assert default("evaluate") == 1
+
+
+@pytest.mark.slow
+def test_quick_benchmark_on_unseen_drives(tmp_path):
+    out = tmp_path / "report"
+    res = CliRunner().invoke(main, ["benchmark", "--preset", "quick", "--out", str(out),
+                                    "--cache", str(tmp_path / "cache"), "--seeds", "1",
+                                    "--observers", "kinematic", "--split-by", "files"])
+    assert res.exit_code == 0, res.output
+    js = json.loads((out / "results.json").read_text())
+    assert "whole drives held out" in js["data"]["trained_on"]
+    held = res.output.split("unseen drives: ")[1].split("\n")[0]
+    assert held.startswith("2 of 12 recordings held out whole")
+    assert js["observers"]["kinematic"]["overall"]["n"] > 0
+    assert "scored all of the held-out drives" in res.output

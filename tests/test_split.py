@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 from tests.conftest import turning_recording
 
+from sideslip.errors import ConfigError
 from sideslip.evaluation import GUARD, TEST, TRAIN, VALIDATION, SplitConfig, split_recordings
 from sideslip.units import G_MPS2
 
@@ -86,3 +87,20 @@ def test_a_drive_split_with_the_parts_of_a_first_pass_and_a_changed_drive_refuse
         split_assigned(recs[:1], parts[:2], cfg, source="drive")
     with pytest.raises(ReaderError, match="blocks now"):
         split_assigned([recs[0].slice(0, 3000)], parts[:1], cfg, source="drive")
+
+
+def test_held_out_drives_are_whole_disjoint_and_stratified():
+    from sideslip.evaluation.split import held_out_drives
+
+    recs = [turning_recording(n=800, seed=s, name=f"d{s}",
+                              amplitude_rad=0.02 if s % 2 else 0.12) for s in range(10)]
+    train, held = held_out_drives(recs, SplitConfig(seed=3))
+    names = [r.meta.name for r in held]
+    assert len(held) == 2 and not set(names) & {r.meta.name for r in train}
+    assert all(r is recs[int(n[1:])] for r, n in zip(held, names, strict=True))  # whole
+    assert len(train) + len(held) == len(recs)
+    # one held-out drive from each |ay| stratum (gentle: odd seeds, harsh: even seeds)
+    assert sorted(int(n[1:]) % 2 for n in names) == [0, 1]
+    assert held_out_drives(recs, SplitConfig(seed=3))[1] == held  # seeded
+    with pytest.raises(ConfigError, match="at least 2"):
+        held_out_drives(recs[:1])

@@ -440,21 +440,27 @@ def plot_dataset_cmd(path: str, mapping: str | None, out_dir: str) -> None:
               show_default=True, help="Train each learned observer with the seeds 0..N-1 "
                                       "(fixed before training) and report the median and "
                                       "range over them; physics observers run once.")
+@click.option("--split-by", type=click.Choice(["blocks", "files"]), default="blocks",
+              show_default=True,
+              help="blocks: test blocks of 30 s inside the drives (the paper's 80/20 split); "
+                   "files: unseen drives, 20 % of the recordings held out whole (stratified "
+                   "by max |ay|), every observer fitted on the others.")
 def benchmark(preset: str, data_path: str | None, vehicle: str | None, mapping: str | None,
               seed: int, observers: str, out_dir: str | None, cache_dir: str | None,
               train_path: str | None, train_mapping: str | None, inputs: str | None,
-              n_seeds: int) -> None:
+              n_seeds: int, split_by: str) -> None:
     """Re-run the paper's experiment end to end and write its tables and figures."""
     run = commands.benchmark(preset, data_path=data_path, vehicle=vehicle, mapping=mapping,
                              seed=seed, observers=_names(observers), out_dir=out_dir,
                              cache_dir=cache_dir, train_path=train_path,
                              train_mapping=train_mapping, inputs=_names(inputs),
-                             n_seeds=n_seeds, log=click.echo)
+                             n_seeds=n_seeds, split_by=split_by, log=click.echo)
     js = run.result.to_json()
     click.echo("")
     if js["data"].get("trained_on"):
-        click.echo(f"trained on {js['data']['trained_on']}; scored all of "
-                   f"{data_path or 'the simulated data set'}")
+        scored = ("the held-out drives" if split_by == "files"
+                  else data_path or "the simulated data set")
+        click.echo(f"trained on {js['data']['trained_on']}; scored all of {scored}")
     _echo(benchmark_lines(js))
     click.echo(f"wrote {run.paths['markdown'].parent}/ (report.md, report.html, results.json, "
                f"{len(run.paths) - 3} figures) in {run.elapsed_s:.0f} s")

@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..errors import ConfigError
 from ..evaluation.benchmark import BenchmarkResult
 from ..evaluation.protocol import ProtocolConfig
 from ..evaluation.seeds import BENCHMARK_SEEDS, observer_seeds
@@ -64,14 +65,18 @@ def benchmark(preset: str = "paper", *, data_path: str | None = None, vehicle: s
               out_dir: str | None = None, cache_dir: str | None = None,
               train_path: str | None = None, train_mapping: str | None = None,
               inputs: Sequence[str] | None = None, n_seeds: int = BENCHMARK_SEEDS,
-              log: Log = quiet) -> BenchmarkRun:
+              split_by: str = "blocks", log: Log = quiet) -> BenchmarkRun:
     """Re-run the paper's experiment end to end (on the simulated twin, or on the logs at
     ``data_path``) and write its report (tables, figures, results.json). ``observers``:
     names of registered observers (default: all). ``train_path``: fit every observer on all
     of these logs (read with ``train_mapping``, default ``mapping``) and score all of the
     data instead of its test split. ``inputs``: the input channels of the learned
     observers. ``n_seeds``: each learned observer is trained with the seeds 0…N−1 and
-    reported as the median over them with the range (physics observers run once)."""
+    reported as the median over them with the range (physics observers run once).
+    ``split_by="files"``: **unseen drives** — whole recordings held out
+    (:func:`~..evaluation.split.held_out_drives`: the test fraction of the drives,
+    stratified by max |ay|, seeded by ``seed``), every observer fitted on the others and
+    scored on every sample of the held-out ones, in blocks for the scenarios."""
     from ..evaluation.benchmark import BenchmarkConfig, run_benchmark
     from ..report.document import write_report
 
@@ -80,7 +85,23 @@ def benchmark(preset: str = "paper", *, data_path: str | None = None, vehicle: s
     recs, veh, info, default_out = benchmark_recordings(preset, data_path, mapping, vehicle,
                                                         seed, cache_dir, log)
     train = None
-    if train_path is not None:
+    if split_by not in ("blocks", "files"):
+        raise ConfigError(f"--split-by must be blocks or files, got {split_by!r}")
+    if split_by == "files":
+        from ..evaluation.split import held_out_drives
+
+        if train_path is not None:
+            raise ConfigError("--split-by files holds out whole drives of the data; --train "
+                              "names the training drives itself: give one of them")
+        train, recs = held_out_drives(recs, SplitConfig(seed=seed))
+        what = (f"the other {len(train)} drives of {info['source']} (whole drives held out: "
+                f"split by files, seed {seed}, stratified by max |ay|)")
+        info = {"source": f"{len(recs)} held-out drives of {info['source']} "
+                          f"({', '.join(r.meta.name for r in recs)})", "train_source": what}
+        log(f"[data] unseen drives: {len(recs)} of {len(recs) + len(train)} recordings held "
+            f"out whole ({', '.join(r.meta.name for r in recs)}); every observer is fitted "
+            "on the others")
+    elif train_path is not None:
         train = calibrated(read_logs(train_path, train_mapping or mapping, vehicle), veh)
         info = {"source": f"{info['source']} (all of it scored; trained on {train_path})",
                 "train_source": str(train_path)}

@@ -301,3 +301,23 @@ def first_labelled(recordings: Sequence[Recording], seconds: float,
     raise ConfigError(f"--labels {seconds:g} s: the training data hold only "
                       f"{seconds - left:.1f} s of labelled driving (a reference at ≥ "
                       f"{min_speed_mps:g} m/s); give at most that")
+
+
+def held_out_drives(recordings: Sequence[Recording], config: SplitConfig | None = None
+                    ) -> tuple[list[Recording], list[Recording]]:
+    """(training drives, held-out drives): the recordings assigned whole, by the split of
+    ``config`` with ``method="files"`` (each recording one block: ``test_fraction`` of them
+    held out, stratified by their max |ay|, seeded), so that no held-out drive shares a
+    sample, a driver's day or a sensor offset with training. ConfigError with fewer than two
+    recordings or where no drive is held out."""
+    cfg = dataclasses.replace(config or SplitConfig(), method="files")
+    if len(recordings) < 2:
+        raise ConfigError(f"holding out whole drives needs at least 2 recordings, got "
+                          f"{len(recordings)}")
+    sp = split_recordings(recordings, cfg)
+    held = [rs.recording for rs in sp.recordings if np.all(rs.block_part == TEST)]
+    train = [rs.recording for rs in sp.recordings if not np.all(rs.block_part == TEST)]
+    if not held or not train:
+        raise ConfigError(f"the split by files held out {len(held)} of {len(recordings)} "
+                          "recordings: need some on both sides")
+    return train, held
