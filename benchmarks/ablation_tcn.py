@@ -6,7 +6,9 @@ Variants (constructor keywords of ``hybrid-tcn`` on top of its benchmark configu
 * ``no-temporal``    — ``kernel=1``: every output sees one instant only;
 * ``no-ekf``         — ``ekf_features=False``: β_kin and β̇_kin are the only physics inputs and
   the target is β itself, not the correction to the EKF's β̂;
-* ``no-symmetry``    — ``symmetric=False``: no mirror symmetry by construction.
+* ``no-symmetry``    — ``symmetric=False``: no mirror symmetry by construction;
+* ``even-offset``    — ``even_offset=True``: symmetric, plus one learned constant even under
+  the mirror (an offset that does not change sign with the turn direction).
 
 The protocol is that of ``sideslip benchmark`` exactly: the same data (a log read and
 calibrated like ``--data``, or the cached simulated twin of ``--preset``), the same split
@@ -50,6 +52,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "no-temporal": ("no temporal context (kernel=1)", {"kernel": 1}),
     "no-ekf": ("no EKF features (ekf_features=False)", {"ekf_features": False}),
     "no-symmetry": ("no mirror symmetry (symmetric=False)", {"symmetric": False}),
+    "even-offset": ("symmetric, with an even offset (even_offset=True)", {"even_offset": True}),
 }
 #: Scores kept per fit: key in the output -> (scenario, score key).
 SCORES = {"mae_mrad": ("overall", "mae_mrad"), "p95_mrad": ("overall", "p95_mrad"),

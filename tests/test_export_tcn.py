@@ -32,7 +32,8 @@ ort = pytest.importorskip("onnxruntime", reason="ONNX export needs the 'export' 
 VEH = get_vehicle("stadtpilot-a6")  # the vehicle of turning_recording
 SMALL = {"preset": "quick", "progress": False, "channels": 8, "dilations": (1, 2, 4),
          "head": (8,), "window_len": 64, "epochs": 3, "ekf": {"fit_max_evals": 20},
-         "correction_gain": 0.7}  # the gain in the graph, below 1
+         "correction_gain": 0.7,  # the gain in the graph, below 1
+         "even_offset": True}  # and the symmetric network's even constant
 TOL_RAD = 1e-6
 #: Relative tolerance of σ against the observer's, per graph dtype (float32: the calibrated
 #: σ's exponent sums terms of several units, each rounded to float32).

@@ -71,6 +71,24 @@ def test_the_network_is_odd_in_the_mean_and_even_in_sigma() -> None:
     torch.testing.assert_close(b[..., 1], a[..., 1], rtol=0, atol=0)
 
 
+def test_an_even_offset_is_the_one_even_part_of_the_mean() -> None:
+    names = ("ay_mps2", "yaw_rate_radps", "ax_mps2")
+    mirror = mirror_columns(names, ODD_FEATURES)
+    torch.manual_seed(0)
+    net = HybridTCN(3, channels=6, dilations=(1, 2), head=(4,), mirror=mirror, even_offset=True)
+    with torch.no_grad():
+        net.output.bias[0] = 0.25
+    x = torch.randn(1, 40, 3)
+    xm = x[..., torch.as_tensor(mirror[1])] * torch.as_tensor(mirror[0], dtype=torch.float32)
+    with torch.no_grad():
+        a, b = net(x), net(xm)
+    torch.testing.assert_close(a[..., 0] + b[..., 0], torch.full((1, 40), 0.5), rtol=0,
+                               atol=1e-6)
+    assert tcn_spec(net).even_offset == 0.25
+    plain = HybridTCN(3, channels=6, dilations=(1, 2), head=(4,), mirror=mirror)
+    assert tcn_spec(plain).even_offset == 0.0  # without: the bias cancels, as before
+
+
 def test_the_packed_network_is_causal_with_the_receptive_field() -> None:
     """Changing the input at step t changes outputs at t … t + R − 1 only."""
     torch.manual_seed(1)

@@ -176,6 +176,9 @@ def tcn_graph(g: GraphBuilder, desc: LearnedExport, validity: bool,
         out = g.op("MatMul", out, c("mirror.combine", [[0.5, 0.0], [0.0, 0.5], [-0.5, 0.0],
                                                        [0.0, 0.5]]))
     mu, log_s = g.op_n("Split", out, c("output.split", [1, 1], np.int64), n_out=2, axis=1)
+    even = _network(desc).even_offset
+    if even:  # the symmetric network's even constant, after (μ − μ_m)/2
+        mu = g.op("Add", mu, c("output.even_offset", float(even)))
     scale = c("target.std", float(desc.target.std[0]))
     # the correction's scale σ_Δ·g, one float64 product as the observer forms it
     corr_scale = c("correction.scale", float(desc.target.std[0]) * float(desc.correction_gain))

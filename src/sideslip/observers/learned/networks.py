@@ -141,7 +141,10 @@ class HybridTCN(nn.Module):
     connection. The head (dense ``head`` tanh layers, linear output) gives (μ, log σ) per
     step. With ``mirror = (signs, source)`` (:func:`sideslip.signals.mirror.mirror_columns`
     over the input columns) the network f is made symmetric by construction: μ(x) =
-    (f_μ(x) − f_μ(S·x))/2 is odd, log σ(x) = (f_σ(x) + f_σ(S·x))/2 even.
+    (f_μ(x) − f_μ(S·x))/2 is odd, log σ(x) = (f_σ(x) + f_σ(S·x))/2 even. The bias of the μ
+    output cancels in that difference; with ``even_offset`` it is added back, μ + b_μ: one
+    learned constant that is even under S (an offset of the log that does not change sign
+    with the turn direction, which an odd network cannot carry).
     Returns (batch, time, 2).
     """
 
@@ -150,9 +153,11 @@ class HybridTCN(nn.Module):
 
     def __init__(self, n_inputs: int, channels: int = 32, kernel: int = 3,
                  dilations: Sequence[int] = (1, 2, 4, 8, 16, 32), head: Sequence[int] = (32,),
-                 mirror: tuple[NDArray[np.float64], NDArray[np.int64]] | None = None) -> None:
+                 mirror: tuple[NDArray[np.float64], NDArray[np.int64]] | None = None,
+                 even_offset: bool = False) -> None:
         super().__init__()
         self.n_inputs, self.kernel = int(n_inputs), int(kernel)
+        self.even_offset = bool(even_offset) and mirror is not None
         self.dilations = tuple(int(d) for d in dilations)
         if not self.dilations:
             raise ValueError("a TCN needs at least one dilation")
@@ -192,7 +197,10 @@ class HybridTCN(nn.Module):
         if not self.symmetric:
             return out
         mirrored = self._branch(x[..., self.mirror_source] * self.mirror_signs)
-        return torch.stack((0.5 * (out[..., 0] - mirrored[..., 0]),
+        mu = 0.5 * (out[..., 0] - mirrored[..., 0])
+        if self.even_offset:
+            mu = mu + self.output.bias[0]
+        return torch.stack((mu,
                             0.5 * (out[..., 1] + mirrored[..., 1])), dim=-1)
 
 
@@ -254,4 +262,5 @@ def tcn_spec(model: HybridTCN) -> TCNNet:
         assert bias is not None
         layers.append(CausalConvLayer(stacked, bias.detach().cpu().numpy().astype(np.float64),
                                       d, k, i > 0))
-    return TCNNet(tuple(layers), DenseChain(tuple(_chain(model.head, model.output))))
+    even = float(model.output.bias[0].detach().cpu()) if model.even_offset else 0.0
+    return TCNNet(tuple(layers), DenseChain(tuple(_chain(model.head, model.output))), even)

@@ -169,7 +169,7 @@ class LearnedExport:
     ``mirror`` = (signs, source), on S·z = signs · z[source]; with the outputs (μ, s) on z and
     (μ_m, s_m) on S·z (or μ, s alone without ``mirror``)::
 
-        β̂      = [β̂_filter +] (target.std · correction_gain) · (μ − μ_m)/2,
+        β̂      = [β̂_filter +] (target.std · correction_gain) · ((μ − μ_m)/2 + network.even_offset),
         σ_own  = target.std · exp((s + s_m)/2)
         σ      = the σ above · max(σ_own, 1e-4 rad)^c₄      (``sigma`` has five coefficients)
         valid  = as above, and the filter in its dynamic mode, and not in the first
@@ -265,6 +265,9 @@ class TCNNet:
 
     layers: tuple[CausalConvLayer, ...]
     head: DenseChain
+    #: Added to the mirror-combined mean, μ = (μ(z) − μ(S·z))/2 + even_offset (standardised
+    #: units; the μ output's bias, which the difference cancels); 0: none.
+    even_offset: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.layers:

@@ -34,7 +34,7 @@ filter::
   whole training drives held out of training: cross-fitted over :data:`CROSSFIT_FOLDS` folds of
   drives where the labelled data are small (≤ :data:`CROSSFIT_MAX_SAMPLES` samples: a few
   minutes of labels get a g well below 1 when the network merely memorised them), else on the
-  validation part; a number fixes it (1: the correction as trained).
+  validation part; a number fixes it (1: as trained). ``even_offset``: :class:`~.networks.HybridTCN`.
 * **Ablations** (configuration): ``kernel=1`` (no temporal context), ``ekf_features=False``
   (β_kin, β̇_kin only; the target is β itself), ``symmetric=False``.
 * **Validity**: inside the training envelope (``envelope_margin_sigma``), speed ≥ 3 m/s, a
@@ -129,7 +129,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         "window_len": 384, "symmetric": True, "ekf_features": True, "ekf": {"fit_starts": 1},
         "min_speed_mps": MIN_SPEED_MPS, "envelope_margin_sigma": 1.0,
         "standardize_target": True, "init": None, "init_statistics": "refit", "finetune": {},
-        "correction_gain": "auto",
+        "correction_gain": "auto", "even_offset": False,
     }
     extra_feature: ClassVar[str] = "β_kin, β̇_kin and the EKF's outputs"
 
@@ -151,7 +151,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         self._packed: PackedTCN | None = None
         self._rf = 0
         #: g of β̂ = β̂_EKF + g·Δ̂ (:mod:`.support`), set by fit or the artifact.
-        self._gain = 1.0
+        self._gain, self._even = 1.0, 0.0  # g; μ's even offset (HybridTCN), from the spec
         #: The cross-fitted copies and the held-out pieces each estimated (σ's out-of-fold
         #: residuals reuse them); empty where the gain was not cross-fitted.
         self._crossfit: list[tuple[HybridTCNObserver, list[Recording]]] = []
@@ -354,12 +354,13 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         o = self.options
         mirror = self._mirror() if o["symmetric"] else None
         return HybridTCN(len(self.feature_names), int(o["channels"]), int(o["kernel"]),
-                         o["dilations"], o["head"], mirror)
+                         o["dilations"], o["head"], mirror, bool(o["even_offset"]))
 
     def _refresh_inference(self) -> None:
         assert self.model is not None
         spec = tcn_spec(self.model)
         self._packed = PackedTCN.of(spec)
+        self._even = spec.even_offset
         self._rf = spec.receptive_field
         self._signs, self._source = self._mirror()
         n = len(self._channels)
@@ -383,7 +384,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         if out_m is None:
             mu, log_sigma = out[..., 0], out[..., 1]
         else:
-            mu = 0.5 * (out[..., 0] - out_m[..., 0])
+            mu = 0.5 * (out[..., 0] - out_m[..., 0]) + self._even
             log_sigma = 0.5 * (out[..., 1] + out_m[..., 1])
         base = ekf_beta if self.options["ekf_features"] else 0.0
         return base + (s * self._gain) * mu, s * np.exp(log_sigma)
