@@ -108,3 +108,20 @@ def test_nothing_is_chosen_on_the_scored_drives(transfer):
         assert np.array_equal(x, y), k
     assert a.sigma_model.to_dict() == b.sigma_model.to_dict()
     assert ra.scenarios["overall"].mae_mrad != rb.scenarios["overall"].mae_mrad
+
+
+def test_one_drive_chooses_the_gain_on_its_validation_part_or_keeps_it(monkeypatch):
+    """No second drive to hold out: the gain from the validation part where it is long
+    enough (here: the threshold lowered), else 1, and the observer says which."""
+    import sideslip.observers.learned.tcn as tcn
+
+    sp = split_recordings([_drive(3, n=9000)])  # six blocks: one of them validation
+    monkeypatch.setattr(tcn, "MIN_HELD_OUT_SAMPLES", 100)
+    obs = make_observer("hybrid-tcn", VEH, **SMALL).fit(sp.train, sp.validation)
+    info = obs.describe()
+    assert info["correction_gain_chosen"].startswith("chosen on the validation part")
+    assert 0.0 <= info["correction_gain"] <= 1.0 and not obs._crossfit
+    monkeypatch.setattr(tcn, "MIN_HELD_OUT_SAMPLES", 10**9)
+    obs = make_observer("hybrid-tcn", VEH, **SMALL).fit(sp.train, sp.validation)
+    assert obs.describe()["correction_gain"] == 1.0
+    assert obs.describe()["correction_gain_chosen"].startswith("1: too few drives")

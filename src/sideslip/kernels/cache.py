@@ -31,6 +31,7 @@ from pathlib import Path
 #: so that this module imports none of them until asked).
 KERNEL_MODULES: tuple[str, ...] = (
     "sideslip.units", "sideslip.kernels.activations", "sideslip.kernels.dense",
+    "sideslip.kernels.exact",
     "sideslip.kernels.gru", "sideslip.vehicle.tire_params", "sideslip.vehicle.tires",
     "sideslip.vehicle.dynamics", "sideslip.signals.monitor", "sideslip.sim.drivers",
     "sideslip.sim.scenarios", "sideslip.sim.integrate", "sideslip.sim.dataset",

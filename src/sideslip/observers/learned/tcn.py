@@ -264,6 +264,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
                                      burn_in=tcn_spec(self.model).receptive_field - 1,
                                      rng=rng, desc=self.name)
         self._refresh_inference()
+        self._fitted = True  # trained: the gain's held-out estimates run it
         self._gain, gain_how = self._choose_gain(train, validation, int(x_all.shape[0]))
         self._info.update({"correction_gain": self._gain, "correction_gain_chosen": gain_how,
                            "drives": sorted({drive_of(p) for p in pieces}),
@@ -336,8 +337,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
     def _out_of_fold(self, train: Sequence[Recording], validation: Sequence[Recording] | None
                      ) -> list[tuple[Observer, list[Recording]]]:
         """The cross-fitted copies of :meth:`_choose_gain` (at the chosen gain) and the whole
-        drives each held out, where the gain was cross-fitted: σ's scale then rests on
-        unseen drives too; else the base class's interleaved folds."""
+        drives each held out (σ's scale then rests on unseen drives); else the base's folds."""
         return list(self._crossfit) or super()._out_of_fold(train, validation)
 
     def _target(self, rec: Recording, filt: ekf_kn.FilterOutputs) -> FloatArray:
