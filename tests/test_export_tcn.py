@@ -130,13 +130,19 @@ def test_a_time_gap_restarts_the_filter_as_the_observers(tcn, files):
 
 
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
-def test_the_mirrored_drive_gives_the_negated_estimate(files, dtype):
+def test_the_mirrored_drive_gives_the_negated_estimate(tcn, files, dtype):
+    """β̂(S·x) = −β̂(x) + 2c, c the even constant (σ_Δ·g·even_offset: the fixture has one);
+    σ is even."""
     rec = turning_recording(n=800, seed=11, v_mps=14.0, amplitude_rad=0.05)
     st = OnnxStepper(files[dtype])
     beta, sigma = st.run_batch(rec, with_sigma=True)
     beta_m, sigma_m = st.run_batch(mirror_recording(rec), with_sigma=True)
     assert np.ptp(beta) > 1e-3
-    np.testing.assert_allclose(beta_m, -beta, rtol=0, atol=1e-15)
+    desc = tcn.export_description()
+    even = float(desc.target.std[0]) * desc.correction_gain * desc.network.even_offset
+    assert even != 0.0
+    np.testing.assert_allclose(beta_m + beta, 2.0 * even, rtol=0,
+                               atol=1e-15 if dtype == "float64" else 1e-7)
     np.testing.assert_allclose(sigma_m, sigma, rtol=1e-12)
 
 
