@@ -70,11 +70,6 @@ class ExactSum:
         self._special += other._special
         return self
 
-    def copy(self) -> ExactSum:
-        out = ExactSum()
-        out._int, out._special = self._int, self._special
-        return out
-
     @property
     def value(self) -> float:
         """The sum, rounded once to the nearest float64."""
