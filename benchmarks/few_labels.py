@@ -15,7 +15,9 @@ tuned or selected on SCORED). For the ME227 runs (``--data``, default ``../share
 
 Variants of the hybrid TCN (constructor keywords): ``gain=auto`` (the default: its correction's
 gain chosen on whole held-out training drives, :mod:`sideslip.observers.learned.support`)
-and ``gain=1`` (the correction as trained: the previous behaviour). The EKF-DBM runs once (it
+and ``gain=1`` (the correction as trained: the previous behaviour). The hybrid MLP and GRU as
+the paper defines them (``mlp``, ``gru``) and with an EKF-DBM as their physics core
+(``core=ekf``: β̂ = β̂_EKF + g·(β̂_net − β̂_EKF), g chosen as the TCN's). The EKF-DBM runs once (it
 is deterministic), each learned variant with the training seeds of ``--seeds``.
 
 Prints one line per fit (MAE, P95, max in mrad, share within ±1σ/±2σ with their block
@@ -46,6 +48,10 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "ekf-dbm": ("ekf-dbm", {}),
     "tcn gain=auto": ("hybrid-tcn", {}),
     "tcn gain=1": ("hybrid-tcn", {"correction_gain": 1.0}),
+    "mlp": ("hybrid-mlp", {}),
+    "mlp core=ekf": ("hybrid-mlp", {"physics_core": "ekf-dbm"}),
+    "gru": ("hybrid-gru", {}),
+    "gru core=ekf": ("hybrid-gru", {"physics_core": "ekf-dbm"}),
 }
 
 

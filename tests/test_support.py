@@ -1,5 +1,6 @@
-"""Few labels: the first N seconds of labelled driving, folds of whole drives, and the hybrid
-TCN's correction gain chosen on drives held out of its training (never on scored drives)."""
+"""Few labels: the first N seconds of labelled driving, folds of whole drives, and the hybrids'
+correction gain toward their physics core chosen on drives held out of their training (never on
+scored drives): the TCN's filter, the MLP's and GRU's ``physics_core="ekf-dbm"``."""
 
 from __future__ import annotations
 
@@ -10,13 +11,22 @@ from conftest import turning_recording
 from sideslip.errors import ConfigError
 from sideslip.evaluation.protocol import run_transfer
 from sideslip.evaluation.split import first_labelled, split_recordings
-from sideslip.observers import make_observer
+from sideslip.observers import Monitored, load_observer, make_observer, stream
 from sideslip.observers.learned.support import best_gain, drive_folds, drive_of
 from sideslip.vehicle.presets import get_vehicle
 
 VEH = get_vehicle("stadtpilot-a6")  # the vehicle of turning_recording
 SMALL = {"preset": "quick", "progress": False, "channels": 8, "dilations": (1, 2, 4),
          "head": (8,), "window_len": 64, "ekf": {"fit_max_evals": 20}}
+#: Small hybrids of each kind with their physics core (the TCN's is built in).
+CORED = {
+    "hybrid-tcn": SMALL,
+    "hybrid-mlp": {"preset": "quick", "progress": False, "epochs": 4, "stage1": (8, 8),
+                   "stage2": (8,), "physics_core": "ekf-dbm", "ekf": {"fit_max_evals": 20}},
+    "hybrid-gru": {"preset": "quick", "progress": False, "epochs": 3, "hidden": 8,
+                   "projection": 8, "head": (8,), "physics_core": "ekf-dbm",
+                   "ekf": {"fit_max_evals": 20}},
+}
 
 
 def _drive(seed: int, n: int = 1500):
@@ -66,23 +76,23 @@ def test_best_gain_is_the_least_absolute_error_shrinkage():
     assert best_gain(delta, np.zeros(4000)) == 0.0  # no correction: ties go to the core
 
 
-@pytest.fixture(scope="module")
-def transfer():
-    """The hybrid TCN with its automatic gain, fitted on four drives and scored on two
-    others; and the same with the scored drives' references replaced."""
+@pytest.fixture(scope="module", params=sorted(CORED))
+def transfer(request):
+    """A hybrid with its physics core and automatic gain, fitted on four drives and scored
+    on two others; and the same with the scored drives' references replaced."""
     train = [_drive(s) for s in range(4)]
     scored = [_drive(s) for s in (7, 8)]
     changed = [r.with_channels(beta_ref_rad=np.full(len(r), 0.3)) for r in scored]
     out = []
     for sc in (scored, changed):
-        obs = make_observer("hybrid-tcn", VEH, **SMALL)
+        obs = make_observer(request.param, VEH, **CORED[request.param])
         res = run_transfer(obs, train, sc)
         out.append((obs, res))
     return out
 
 
 @pytest.mark.slow
-def test_the_tcn_gain_is_cross_fitted_on_whole_training_drives(transfer):
+def test_the_gain_is_cross_fitted_on_whole_training_drives(transfer):
     (obs, res), _ = transfer
     info = obs.describe()
     assert 0.0 <= info["correction_gain"] <= 1.0
@@ -106,6 +116,7 @@ def test_nothing_is_chosen_on_the_scored_drives(transfer):
     for (k, x), (_, y) in zip(sorted(a._get_state()[0].items()),
                               sorted(b._get_state()[0].items()), strict=True):
         assert np.array_equal(x, y), k
+    assert a._core_state()["ekf_params"] == b._core_state()["ekf_params"]  # the core's fit
     assert a.sigma_model.to_dict() == b.sigma_model.to_dict()
     assert ra.scenarios["overall"].mae_mrad != rb.scenarios["overall"].mae_mrad
 
@@ -113,7 +124,7 @@ def test_nothing_is_chosen_on_the_scored_drives(transfer):
 def test_one_drive_chooses_the_gain_on_its_validation_part_or_keeps_it(monkeypatch):
     """No second drive to hold out: the gain from the validation part where it is long
     enough (here: the threshold lowered), else 1, and the observer says which."""
-    import sideslip.observers.learned.tcn as tcn
+    import sideslip.observers.learned.support as tcn
 
     sp = split_recordings([_drive(3, n=9000)])  # six blocks: one of them validation
     monkeypatch.setattr(tcn, "MIN_HELD_OUT_SAMPLES", 100)
@@ -125,3 +136,38 @@ def test_one_drive_chooses_the_gain_on_its_validation_part_or_keeps_it(monkeypat
     obs = make_observer("hybrid-tcn", VEH, **SMALL).fit(sp.train, sp.validation)
     assert obs.describe()["correction_gain"] == 1.0
     assert obs.describe()["correction_gain_chosen"].startswith("1: too few drives")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["hybrid-mlp", "hybrid-gru"])
+def test_a_physics_core_is_the_ekf_plus_the_shrunk_correction(name, tmp_path):
+    """β̂ = β̂_EKF + g·(β̂_net − β̂_EKF): g = 0 is the EKF fitted on the same drives, g = 1 the
+    network alone; streaming equals batch (also monitored) and the artifact keeps the
+    filter and the gain; a streamed fit and an export say they cannot."""
+    train = [_drive(s) for s in range(3)]
+    rec = _drive(9, n=600)
+    cfg = {**CORED[name], "correction_gain": 0.4}
+    obs = make_observer(name, VEH, **cfg).fit(train)
+    plain = make_observer(name, VEH, **{**cfg, "physics_core": None}).fit(train)
+    ekf = make_observer("ekf-dbm", VEH, fit_max_evals=20).fit(train)
+    est, net = obs.estimate(rec), plain.estimate(rec)
+    core = ekf.estimate(rec).beta_rad
+    np.testing.assert_array_equal(est.diagnostics["ekf_beta_rad"], core)
+    np.testing.assert_allclose(est.beta_rad, core + 0.4 * (net.beta_rad - core),
+                               rtol=0, atol=1e-15)
+    assert obs.describe()["correction_gain_chosen"] == "configured (correction_gain)"
+    assert not plain.has_physics_core and "correction_gain" not in plain.describe()
+    for o in (obs, Monitored(obs)):
+        batch, streamed = o.estimate(rec), stream(o, rec)
+        np.testing.assert_allclose(streamed.beta_rad, batch.beta_rad, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(streamed.valid, batch.valid)
+        np.testing.assert_allclose(streamed.sigma_rad, batch.sigma_rad, rtol=1e-12)
+    loaded = load_observer(obs.save(tmp_path / "m.sideslip"))
+    np.testing.assert_array_equal(loaded.estimate(rec).beta_rad, est.beta_rad)
+    assert loaded.describe()["correction_gain"] == 0.4
+    with pytest.raises(ConfigError, match="physics_core"):
+        obs.export_description()
+    with pytest.raises(ConfigError, match="physics_core must be"):
+        make_observer(name, VEH, physics_core="kalman")
+    with pytest.raises(ConfigError, match="correction_gain must be"):
+        make_observer(name, VEH, physics_core="ekf-dbm", correction_gain=1.5)

@@ -42,7 +42,8 @@ import numpy as np
 from ..errors import ConfigError
 from ..evaluation.split import SplitConfig, training_split
 from ..observers import load_observer, make_observer, observer_class, observer_names
-from ..observers.learned.common import LearnedObserver, training_inputs
+from ..observers.learned.common import LearnedObserver
+from ..observers.learned.inputs import training_inputs
 from ..signals.calibration import apply_steer_offset
 from ..signals.derived import vehicle_speed
 from ..signals.recording import Recording

@@ -409,7 +409,7 @@ class EKFDBMObserver(Observer):
         start = replace(self.default_params(), **self.noise_overrides)
         # a parameter the user set to 0 (frozen stiffness) stays 0: log-scale cannot move it
         names = [n for n in self._tuned_names() if getattr(start, n) > 0]
-        data = self._fit_data(train)
+        data = self._fit_data(train) if self.fit_max_evals else []
         if self.fit_max_evals == 0 or not data:
             self.set_params(start)
             self.fit_info = {"tuned": False, "reason": "fit_max_evals=0" if data else

@@ -1,6 +1,7 @@
-"""What the learned observers share: inputs, compatibility checks, statistics, validity.
+"""What the learned observers share: inputs, compatibility checks, statistics, validity, the
+physics core (:mod:`.support`).
 
-**Inputs.** The configuration key ``inputs`` chooses the measurement channels a learned
+**Inputs** (:mod:`.inputs`). The configuration key ``inputs`` chooses the measurement channels a learned
 observer reads. ``None`` (default): automatic, by
 :func:`~sideslip.signals.schema.input_channels` over the channels every training log has —
 the paper's eight measurements (or five with ``speed_mps`` where the logs have no wheel
@@ -29,96 +30,27 @@ from ...artifacts import load_artifact
 from ...errors import ArtifactError, ChannelMissingError, ConfigError
 from ...signals.derived import MIN_SPEED_MPS, speed_weights
 from ...signals.recording import Recording
-from ...signals.schema import IN_CAR, PAPER_INPUTS, PAPER_INPUTS_SPEED, check_inputs
-from ...signals.schema import input_channels as schema_input_channels
+from ...signals.schema import check_inputs
 from ...training.config import TRAIN_FIELDS, TrainConfig, drop_retired, resolve
 from ...training.stream import RowFiles
 from ...vehicle.presets import VehicleParams
 from ..base import SPEED_NEED, Observer, check_compatible
+from ..filters.ekf import EKFDBMObserver, NoiseParams
 from .features import Standardizer, input_speed, input_speed_getter, training_mask
+from .inputs import inputs_of_channel_sets
+from .networks import load_state_arrays, state_arrays
 from .spec import DenseChain, ExtraFeature, GRUNet, LearnedExport
-
-
-def training_inputs(recordings: Sequence[Recording],
-                    inputs: tuple[str, ...] | None = None) -> tuple[tuple[str, ...], str]:
-    """The input channels to train on and a sentence saying how they were chosen
-    (:func:`inputs_of_channel_sets` of the recordings' names and channels)."""
-    return inputs_of_channel_sets([(r.meta.name, frozenset(r.names)) for r in recordings],
-                                  inputs)
-
-
-def inputs_of_channel_sets(channel_sets: Sequence[tuple[str, Collection[str]]],
-                           inputs: tuple[str, ...] | None = None
-                           ) -> tuple[tuple[str, ...], str]:
-    """The input channels to train on, from each training recording's (name, channels), and a
-    sentence saying how they were chosen.
-
-    ``inputs`` given: those, which every recording must have (else
-    :class:`~sideslip.errors.ChannelMissingError` naming recording and channels). None: the
-    automatic rule (:func:`~sideslip.signals.schema.input_channels`) over the in-car channels
-    all recordings have."""
-    if not channel_sets:
-        raise ConfigError("no training recordings")
-    if inputs is not None:
-        lacking = {n: [c for c in inputs if c not in have] for n, have in channel_sets}
-        lacking = {n: m for n, m in lacking.items() if m}
-        if lacking:
-            detail = "; ".join(f"{n} lacks {', '.join(m)}" for n, m in list(lacking.items())[:6])
-            raise ChannelMissingError(f"training recordings lack configured inputs: {detail} "
-                                      f"(inputs {', '.join(inputs)}); choose inputs that "
-                                      "every training log has, or inputs=None (automatic)")
-        return inputs, "explicit (configuration key inputs)"
-    common = [c for c in IN_CAR if all(c in have for _, have in channel_sets)]
-    try:
-        chosen = schema_input_channels(common)
-    except ChannelMissingError:
-        sets = {}
-        for n, have in channel_sets:
-            try:
-                sets[n] = schema_input_channels(have)
-            except ChannelMissingError as e:
-                raise ChannelMissingError(f"{n}: cannot train on it: {e}") from None
-        detail = "; ".join(f"{n}: {', '.join(c)}" for n, c in list(sets.items())[:6])
-        raise ConfigError("training recordings have different input channel sets (some with "
-                          "wheel speeds, some with speed_mps only) and no speed in common: "
-                          f"{detail}. Train one model per channel set, or give inputs "
-                          "explicitly.") from None
-    if chosen in (PAPER_INPUTS, PAPER_INPUTS_SPEED):
-        return chosen, "automatic: the paper's measurement vector"
-    absent = [c for c in PAPER_INPUTS if c not in chosen and not
-              (c.startswith("wheel_speed") and "speed_mps" in chosen)]
-    where = [n for n, have in channel_sets if any(c not in have for c in absent)]
-    return chosen, (f"automatic: the paper's measurement vector without {', '.join(absent)} "
-                    + ("(not in the training logs)" if len(where) == len(channel_sets) else
-                       f"(missing in {len(where)} of {len(channel_sets)} training recordings: "
-                       f"{', '.join(where[:3])}{' …' if len(where) > 3 else ''})"))
-
-
-def state_arrays(model: torch.nn.Module, prefix: str = "net.") -> dict[str, NDArray[Any]]:
-    """The module's weights as NumPy arrays (what an artifact stores)."""
-    return {prefix + k: v.detach().cpu().numpy().copy() for k, v in model.state_dict().items()}
-
-
-def load_state_arrays(model: torch.nn.Module, arrays: Mapping[str, NDArray[Any]],
-                      prefix: str = "net.") -> None:
-    """Load weights stored by :func:`state_arrays`; ArtifactError on any mismatch."""
-    state = {k[len(prefix):]: torch.from_numpy(np.array(v)) for k, v in arrays.items()
-             if k.startswith(prefix)}
-    expected = model.state_dict()
-    missing = sorted(set(expected) - set(state))
-    extra = sorted(set(state) - set(expected))
-    bad = [f"{k}: {tuple(state[k].shape)} vs {tuple(v.shape)}" for k, v in expected.items()
-           if k in state and tuple(state[k].shape) != tuple(v.shape)]
-    if missing or extra or bad:
-        raise ArtifactError(f"artifact weights do not fit the configured network: missing "
-                            f"{missing}, unexpected {extra}, shape mismatches {bad}")
-    model.load_state_dict({k: v.to(expected[k].dtype) for k, v in state.items()})
-
+from .support import check_core, check_gain, choose_gain, drive_of
 
 #: Configuration keys of a warm start (the other model keys describe the network, which a
 #: pre-trained artifact must share): the artifact, its statistics kept or refitted, the
 #: fine-tune's training overrides, the correction's gain (chosen again on the fine-tuning data).
 WARM_START_KEYS = frozenset({"init", "init_statistics", "finetune", "correction_gain"})
+
+#: Configuration of the physics core a hybrid MLP or GRU falls back to (:mod:`.support`):
+#: none (the paper's network alone), or ``"ekf-dbm"`` with its constructor keywords ``ekf``
+#: and the gain of β̂ = β̂_EKF + g·(β̂_net − β̂_EKF).
+CORE_DEFAULTS: dict[str, Any] = {"physics_core": None, "correction_gain": "auto", "ekf": {}}
 
 
 #: The torch module (architecture and weights) of a learned observer.
@@ -166,6 +98,19 @@ class LearnedObserver(Observer, Generic[ModelT]):
         self._info: dict[str, Any] = {}
         self._checked_stream = False
         self._speed_get: Callable[[Mapping[str, float]], float] | None = None
+        #: The physics filter the correction falls back to (:mod:`.support`), or None.
+        self._core: EKFDBMObserver | None = None
+        #: g of β̂ = β̂_core + g·Δ̂, set by fit or the artifact (1 without a core).
+        self._gain = 1.0
+        #: The cross-fitted copies of the gain and the pieces each held out (σ reuses them).
+        self._crossfit: list[tuple[LearnedObserver[Any], list[Recording]]] = []
+        if "correction_gain" in self.options:
+            check_gain(self.name, self.options["correction_gain"])
+        if "physics_core" in self.options:
+            check_core(self.name, self.options["physics_core"])
+            self.options["ekf"] = dict(self.options["ekf"] or {})
+            if self.options["physics_core"] is not None:
+                self._core = EKFDBMObserver(vehicle, **self.options["ekf"])
 
     # ------------------------------------------------------------ warm start
     @classmethod
@@ -205,7 +150,8 @@ class LearnedObserver(Observer, Generic[ModelT]):
             raise ConfigError(f"init={path}: built for another vehicle ({'; '.join(diffs[:3])})")
         mine = self.get_config()
         arch = [k for k in self.model_defaults if k not in WARM_START_KEYS
-                and json.dumps(art.config.get(k), default=str) != json.dumps(mine[k], default=str)]
+                and json.dumps(art.config.get(k, self.model_defaults[k]), default=str)
+                != json.dumps(mine[k], default=str)]
         if arch:
             raise ConfigError(f"init={path}: its network differs from this configuration in "
                               + ", ".join(f"{k} ({art.config.get(k)!r} vs {mine[k]!r})"
@@ -261,6 +207,76 @@ class LearnedObserver(Observer, Generic[ModelT]):
                 **{k: v for k, v in self._info.items() if k != "history"},
                 "best_epoch": self._info.get("history", {}).get("best_epoch")}
 
+    # ------------------------------------------------------------ the physics core
+    @property
+    def has_physics_core(self) -> bool:
+        """Whether a physics filter runs beside the network and its correction has a gain."""
+        return self._core is not None
+
+    def _fit_core_and_gain(self, train: Sequence[Recording],
+                           validation: Sequence[Recording] | None, n_train: int) -> None:
+        """After the network is trained: fit the physics core on ``train`` (its own σ is
+        not used: ``calibrate=False``), then choose the gain (:func:`.support.choose_gain`)."""
+        if self._core is not None:
+            self._core.fit(train, validation, calibrate=False)
+            self._info["ekf"] = self._core.describe()
+        self._fitted = True  # trained: the gain's held-out estimates run it
+        self._gain, how, self._crossfit = choose_gain(self, train, validation, n_train)
+        if self.has_physics_core:
+            self._info.update({"correction_gain": self._gain, "correction_gain_chosen": how,
+                               "drives": sorted({drive_of(p) for p in train})})
+
+    def _refuse_core_on_stream(self) -> None:
+        if self._core is not None:
+            raise ConfigError(f"{self.name}: physics_core={self.options['physics_core']!r} "
+                              "fits its filter on recordings; a streamed fit (train --stream) "
+                              "trains the network alone: drop --stream, or physics_core")
+
+    def _out_of_fold(self, train: Sequence[Recording], validation: Sequence[Recording] | None
+                     ) -> list[tuple[Observer, list[Recording]]]:
+        """The cross-fitted copies of the gain (at the chosen gain) and the whole drives each
+        held out (σ's scale then rests on unseen drives); else the base's folds."""
+        return list(self._crossfit) or super()._out_of_fold(train, validation)
+
+    def _core_state(self) -> dict[str, Any]:
+        """What an artifact stores of the physics core (nothing without one)."""
+        if self._core is None:
+            return {}
+        return {"ekf_params": self._core.params.to_dict(), "ekf_fit": self._core.fit_info}
+
+    def _load_core_state(self, info: Mapping[str, Any]) -> None:
+        """The physics core's parameters and the gain from an artifact's ``info``."""
+        if self._core is not None:
+            try:
+                self._core.set_params(NoiseParams(**info["ekf_params"]))
+            except (KeyError, TypeError) as e:
+                raise ArtifactError(f"{self.name} artifact lacks or garbles {e}") from None
+            self._core.fit_info = dict(info.get("ekf_fit", {}))
+        self._gain = float(info.get("correction_gain", 1.0))  # artifacts before it: 1
+
+    def _with_core(self, beta_net: NDArray[np.float64], rec: Recording,
+                   faults: NDArray[np.int32], diagnostics: dict[str, Any]
+                   ) -> NDArray[np.float64]:
+        """β̂ = β̂_EKF + g·(β̂_net − β̂_EKF) over ``rec`` (the core's β̂ into ``diagnostics``
+        as ``ekf_beta_rad``); ``beta_net`` itself without a core."""
+        if self._core is None:
+            return beta_net
+        core = self._core.filter_outputs(rec, faults).beta_rad
+        diagnostics["ekf_beta_rad"] = core
+        return core + self._gain * (beta_net - core)
+
+    def _reset_core(self) -> None:
+        """Start of a drive for the core's streaming step."""
+        if self._core is not None:
+            self._core.reset()
+
+    def _step_core(self, beta_net: float, sample: Mapping[str, float], faults: int) -> float:
+        """:meth:`_with_core` of one sample (the core's streaming step)."""
+        if self._core is None:
+            return beta_net
+        core = float(self._core.filter_step(sample, faults)[0])
+        return core + self._gain * (beta_net - core)
+
     # ------------------------------------------------------------ export
     #: Kind of network and the extra input column, for :meth:`export_description`.
     export_kind: ClassVar[str] = "mlp"
@@ -278,6 +294,11 @@ class LearnedObserver(Observer, Generic[ModelT]):
         what a deployment target needs to reproduce :meth:`estimate` from raw measurements."""
         self._check_fitted()
         assert self._in_stats is not None and self._y_stats is not None
+        if self.options.get("physics_core") is not None:
+            raise ConfigError(f"{self.name} with physics_core={self.options['physics_core']!r}"
+                              ": its export (the filter beside the network) is not written "
+                              "yet; export a model trained without physics_core, or hybrid-tcn "
+                              "(its filter is in its graph)")
         v = self.vehicle
         return LearnedExport(
             observer=self.name, kind=self.export_kind,  # type: ignore[arg-type]
@@ -446,7 +467,7 @@ class LearnedObserver(Observer, Generic[ModelT]):
         assert self._y_stats is not None
         arrays = {**state_arrays(self.model), **self._in_stats.to_arrays("inputs"),
                   **self._y_stats.to_arrays("target")}
-        return arrays, {**self._info, "channels": list(self._channels)}
+        return arrays, {**self._info, "channels": list(self._channels), **self._core_state()}
 
     def _set_state(self, arrays: dict[str, NDArray[Any]], info: dict[str, Any]) -> None:
         try:
@@ -459,9 +480,11 @@ class LearnedObserver(Observer, Generic[ModelT]):
             raise ArtifactError(f"{self.name} artifact: input statistics for "
                                 f"{self._in_stats.mean.shape} columns, channels "
                                 f"{list(self._channels)} + {self.extra_feature}")
+        self._load_core_state(info)
         self.model = self._new_model()
         load_state_arrays(self.model, arrays)
         self.model.eval()
         self._refresh_inference()
-        self._info = {k: v for k, v in info.items() if k != "channels"}
+        self._info = {k: v for k, v in info.items()
+                      if k not in ("channels", "ekf_params", "ekf_fit")}
         self._fitted = True

@@ -63,7 +63,7 @@ from ...training.sequences import SequenceData, SequenceSource, train_sequence
 from ...training.stream import SequenceFiles
 from ...vehicle.presets import VehicleParams
 from ..base import SPEED_NEED, Estimate, StepResult
-from .common import LearnedObserver
+from .common import CORE_DEFAULTS, LearnedObserver
 from .features import (
     RATE_MIN_SPEED_MPS,
     rate_input,
@@ -82,7 +82,9 @@ class HybridGRUObserver(LearnedObserver[HybridGRU]):
     :class:`~sideslip.training.config.TrainConfig`, and ``hidden``, ``projection``, ``head``,
     ``inputs`` (None: automatic; or a list of in-car channels with a_y and ψ̇), ``chunk_len``,
     ``burn_in``, ``small_angle``, ``rate_min_speed_mps``,
-    ``standardize_target``, ``min_speed_mps``, ``envelope_margin_sigma``, ``warmup_steps``.
+    ``standardize_target``, ``min_speed_mps``, ``envelope_margin_sigma``, ``warmup_steps``,
+    and the physics core ``physics_core`` (None | ``"ekf-dbm"``), ``correction_gain``, ``ekf``
+    (as the hybrid MLP's: :mod:`.support`).
     """
 
     name: ClassVar[str] = "hybrid-gru"
@@ -97,7 +99,7 @@ class HybridGRUObserver(LearnedObserver[HybridGRU]):
         "hidden": 64, "projection": 64, "head": (32,), "chunk_len": 100, "burn_in": 10,
         "small_angle": False, "rate_min_speed_mps": RATE_MIN_SPEED_MPS,
         "standardize_target": True, "min_speed_mps": MIN_SPEED_MPS,
-        "envelope_margin_sigma": 1.0, "warmup_steps": 25,
+        "envelope_margin_sigma": 1.0, "warmup_steps": 25, **CORE_DEFAULTS,
     }
 
     def __init__(self, vehicle: VehicleParams, **config: Any) -> None:
@@ -174,11 +176,12 @@ class HybridGRUObserver(LearnedObserver[HybridGRU]):
     def _fit(self, train: Sequence[Recording],
              validation: Sequence[Recording] | None = None) -> None:
         """Train on chunks of the ``train`` pieces (each a contiguous recording)."""
-        self._fit_statistics(train)
+        x, _ = self._fit_statistics(train)
         self._train_network([self._sequence(r) for r in train],
                             [self._sequence(r) for r in self._usable(validation)] or None,
                             {"speed_source": sorted({r.meta.speed_source for r in train
                                                      if r.meta.speed_source})})
+        self._fit_core_and_gain(train, validation, int(x.shape[0]))
 
     def fit_streamed(self, train: SequenceFiles, validation: SequenceFiles | None = None, *,
                      info: Mapping[str, Any] | None = None) -> Self:
@@ -188,7 +191,8 @@ class HybridGRUObserver(LearnedObserver[HybridGRU]):
         their masked rows, then each epoch's chunks cut from buffers of ``train.buffer_rows``
         rows of whole sequences. Where every sequence fits in one buffer this trains what
         :meth:`fit` trains on the same pieces. σ is not calibrated here: :meth:`calibrate` on
-        held-out residuals."""
+        held-out residuals. Without a physics core only (its filter is fitted on recordings)."""
+        self._refuse_core_on_stream()
         return self._fit_from_stream(train, validation,
                                      lambda files: files.sequences(self._standardised), info)
 
@@ -219,17 +223,19 @@ class HybridGRUObserver(LearnedObserver[HybridGRU]):
         xs = self._in_stats.transform(f)
         inside = self._valid(xs, self._speed(recording), np.zeros(len(recording)))
         raw, _ = self._net.run(np.nan_to_num(xs, nan=0.0, posinf=0.0, neginf=0.0))
-        beta = self._out(raw)
+        diagnostics: dict[str, Any] = {"beta_dot_kin_radps": f[:, -1]}
+        beta = self._with_core(self._out(raw), recording, faults, diagnostics)
         valid = inside & np.isfinite(beta)
         valid[:int(self.options["warmup_steps"])] = False
-        return Estimate(recording.t_s, beta, None, valid,
-                        diagnostics={"beta_dot_kin_radps": f[:, -1]}, observer=self.name)
+        return Estimate(recording.t_s, beta, None, valid, diagnostics=diagnostics,
+                        observer=self.name)
 
     def _reset(self) -> None:
         self._checked_stream = False
         self._speed_get = None  # the stream's speed channels are looked up again
         self._h = np.zeros(int(self.options["hidden"]))
         self._k = 0
+        self._reset_core()
 
     def _step(self, sample: Mapping[str, float], faults: int) -> StepResult:
         """One sample in one compiled call (:func:`~.kernels.gru_step_row`) after β̇_kin:
@@ -252,6 +258,7 @@ class HybridGRUObserver(LearnedObserver[HybridGRU]):
             x, st.mean, st.std, st.lo, st.hi, float(self.options["envelope_margin_sigma"]),
             g.theta, g.layout, w.w_hh, w.b_hh, hd.theta, hd.layout, self._h,
             float(ys.mean[0]), float(ys.std[0]), speed, self.min_speed_mps)
-        valid = ok and self._k >= self.options["warmup_steps"]
+        beta = self._step_core(beta, sample, faults)
+        valid = ok and math.isfinite(beta) and self._k >= self.options["warmup_steps"]
         self._k += 1
         return StepResult(beta, math.nan, bool(valid))

@@ -24,6 +24,12 @@ Choices the paper leaves open, made here (all configurable):
   the measurements at the input of stage 1.
 * **Validity**: ``valid=False`` where a standardised input leaves the training range by more
   than ``envelope_margin_sigma`` (default 1 σ), or the in-car speed is below 3 m/s.
+* **Beyond the paper: a physics core** (``physics_core="ekf-dbm"``; default None, the paper's
+  network alone): an EKF-DBM fitted on the same training recordings runs beside the network,
+  and β̂ = β̂_EKF + g·(β̂_net − β̂_EKF), the gain g chosen on whole held-out training drives
+  (``correction_gain="auto"``) or configured (:mod:`.support`). Where the network has seen
+  too little (a few minutes of labels, a drive unlike the training ones) g falls toward the
+  filter.
 
 The network is described once (:func:`~.networks.mlp_spec`: the torch module's layers as a
 :class:`~.spec.DenseChain`) and runs on the one compiled dense-chain forward pass of
@@ -54,7 +60,7 @@ from ...training.stream import Chunk, RowFiles
 from ...vehicle.presets import VehicleParams
 from ..base import Estimate, StepResult
 from ..kinematic import kinematic_sideslip_scalar
-from .common import LearnedObserver
+from .common import CORE_DEFAULTS, LearnedObserver
 from .features import kinematic_input
 from .kernels import mlp_step_row, pack
 from .networks import PAPER_STAGE1, PAPER_STAGE2, HybridMLP, load_mlp_spec, mlp_spec
@@ -70,7 +76,8 @@ class HybridMLPObserver(LearnedObserver[HybridMLP]):
     and
     ``inputs`` (None: automatic; or a list of in-car channels, see :mod:`~.common`),
     ``stage1``, ``stage2`` (layer sizes), ``kin_stage`` (2 paper, 1 ablation),
-    ``standardize_target``, ``min_speed_mps``, ``envelope_margin_sigma``.
+    ``standardize_target``, ``min_speed_mps``, ``envelope_margin_sigma``, and the physics core
+    ``physics_core`` (None | ``"ekf-dbm"``), ``correction_gain``, ``ekf`` (module docstring).
     """
 
     name: ClassVar[str] = "hybrid-mlp"
@@ -78,6 +85,7 @@ class HybridMLPObserver(LearnedObserver[HybridMLP]):
     model_defaults: ClassVar[dict[str, Any]] = {
         "stage1": PAPER_STAGE1, "stage2": PAPER_STAGE2, "kin_stage": 2,
         "standardize_target": True, "min_speed_mps": MIN_SPEED_MPS, "envelope_margin_sigma": 1.0,
+        **CORE_DEFAULTS,
     }
 
     def __init__(self, vehicle: VehicleParams, **config: Any) -> None:
@@ -135,6 +143,7 @@ class HybridMLPObserver(LearnedObserver[HybridMLP]):
                 val = MLPData.of(*self._standardised(xv, yv))
         self._train_network(data, val, {"speed_source": sorted(
             {r.meta.speed_source for r in train if r.meta.speed_source})})
+        self._fit_core_and_gain(train, validation, len(data))
 
     def fit_streamed(self, train: RowFiles, validation: RowFiles | None = None, *,
                      info: Mapping[str, Any] | None = None) -> Self:
@@ -144,7 +153,9 @@ class HybridMLPObserver(LearnedObserver[HybridMLP]):
         (:meth:`~sideslip.training.stream.RowFiles.moments`), then the epochs through a
         shuffle buffer of ``train.buffer_rows`` rows. Where every row fits in one buffer this
         trains what :meth:`fit` trains on the same rows. σ is not calibrated here:
-        :meth:`calibrate` on held-out residuals."""
+        :meth:`calibrate` on held-out residuals. Without a physics core only (its filter is
+        fitted on recordings, not rows)."""
+        self._refuse_core_on_stream()
         return self._fit_from_stream(train, validation,
                                      lambda files: files.stream(self._standardised), info)
 
@@ -177,14 +188,16 @@ class HybridMLPObserver(LearnedObserver[HybridMLP]):
         assert self._in_stats is not None
         f = self._features(recording)
         xs = self._in_stats.transform(f)
-        beta = self._predict(xs)
+        diagnostics: dict[str, Any] = {"beta_kin_rad": f[:, -1]}
+        beta = self._with_core(self._predict(xs), recording, faults, diagnostics)
         valid = self._valid(xs, self._speed(recording), beta)
-        return Estimate(recording.t_s, beta, None, valid,
-                        diagnostics={"beta_kin_rad": f[:, -1]}, observer=self.name)
+        return Estimate(recording.t_s, beta, None, valid, diagnostics=diagnostics,
+                        observer=self.name)
 
     def _reset(self) -> None:
         self._checked_stream = False
         self._speed_get = None  # the stream's speed channels are looked up again
+        self._reset_core()
 
     def _step(self, sample: Mapping[str, float], faults: int) -> StepResult:
         """One sample in one compiled call (:func:`~.kernels.mlp_step_row`): the batch path's
@@ -200,7 +213,8 @@ class HybridMLPObserver(LearnedObserver[HybridMLP]):
             float(self.options.get("envelope_margin_sigma", 1.0)), pk.theta, pk.layout,
             pk.inject, float(ys.mean[0]), float(ys.std[0]), self._sample_speed(sample),
             self.min_speed_mps)
-        return StepResult(beta, math.nan, valid)
+        beta = self._step_core(beta, sample, faults)
+        return StepResult(beta, math.nan, valid and math.isfinite(beta))
 
 
 class HybridMLPStage1Observer(HybridMLPObserver):

@@ -20,13 +20,15 @@ Xavier init per gate block.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import torch
 from numpy.typing import NDArray
 from torch import nn
 
+from ...errors import ArtifactError
 from .spec import CausalConvLayer, DenseChain, DenseLayer, GRUNet, TCNNet
 
 #: The paper's layer sizes (Section V-B).
@@ -264,3 +266,24 @@ def tcn_spec(model: HybridTCN) -> TCNNet:
                                       d, k, i > 0))
     even = float(model.output.bias[0].detach().cpu()) if model.even_offset else 0.0
     return TCNNet(tuple(layers), DenseChain(tuple(_chain(model.head, model.output))), even)
+
+
+def state_arrays(model: torch.nn.Module, prefix: str = "net.") -> dict[str, NDArray[Any]]:
+    """The module's weights as NumPy arrays (what an artifact stores)."""
+    return {prefix + k: v.detach().cpu().numpy().copy() for k, v in model.state_dict().items()}
+
+
+def load_state_arrays(model: torch.nn.Module, arrays: Mapping[str, NDArray[Any]],
+                      prefix: str = "net.") -> None:
+    """Load weights stored by :func:`state_arrays`; ArtifactError on any mismatch."""
+    state = {k[len(prefix):]: torch.from_numpy(np.array(v)) for k, v in arrays.items()
+             if k.startswith(prefix)}
+    expected = model.state_dict()
+    missing = sorted(set(expected) - set(state))
+    extra = sorted(set(state) - set(expected))
+    bad = [f"{k}: {tuple(state[k].shape)} vs {tuple(v.shape)}" for k, v in expected.items()
+           if k in state and tuple(state[k].shape) != tuple(v.shape)]
+    if missing or extra or bad:
+        raise ArtifactError(f"artifact weights do not fit the configured network: missing "
+                            f"{missing}, unexpected {extra}, shape mismatches {bad}")
+    model.load_state_dict({k: v.to(expected[k].dtype) for k, v in state.items()})

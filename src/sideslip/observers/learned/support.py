@@ -17,19 +17,39 @@ other folds estimates each fold, and ``g`` minimises the mean absolute error of
 β̂_core + g·Δ̂ against the reference over all out-of-fold samples (:func:`best_gain`, a grid of
 step :data:`GAIN_STEP`). Each copy learned from (k − 1)/k of the drives, so the gain is, if
 anything, conservative for the model trained on all of them.
+
+**The physics core of every hybrid.** The hybrid TCN corrects the EKF-DBM it runs alongside
+(its filter features). The hybrid MLP and GRU estimate β itself (their model part is β_kin or
+β̇_kin, far from a filter); with ``physics_core="ekf-dbm"`` they run an EKF-DBM beside the
+network, fitted on the same training recordings, and the network's departure from it is the
+correction, Δ̂ = β̂_net − β̂_EKF, shrunk by the same gain: β̂ = β̂_EKF + g·(β̂_net − β̂_EKF).
+:func:`choose_gain` is the one rule for all of them.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ...errors import ConfigError
+from ...signals.derived import usable_reference
 from ...signals.recording import Recording
+from ..uncertainty import MIN_HELD_OUT_SAMPLES
+
+if TYPE_CHECKING:
+    from .common import LearnedObserver
 
 #: Step of the grid of gains searched by :func:`best_gain`.
 GAIN_STEP = 0.05
+#: "auto" gain: cross-fitted on folds of whole drives up to this many training samples (k
+#: more trainings; beyond, the paper twin's benchmark keeps its time), else on validation.
+CROSSFIT_MAX_SAMPLES = 300_000
+CROSSFIT_FOLDS = 3
+#: The physics cores a hybrid MLP or GRU can fall back to (configuration ``physics_core``).
+PHYSICS_CORES = (None, "ekf-dbm")
 
 
 def drive_of(recording: Recording) -> str:
@@ -62,3 +82,80 @@ def best_gain(delta_true: NDArray[np.float64], delta_hat: NDArray[np.float64]) -
     grid = np.round(np.arange(0.0, 1.0 + GAIN_STEP / 2, GAIN_STEP), 10)
     err = [float(np.mean(np.abs(delta_true - g * delta_hat))) for g in grid]
     return float(grid[int(np.argmin(err))])
+
+
+def check_gain(name: str, gain: object) -> None:
+    """ConfigError unless ``gain`` is ``"auto"`` or a number in [0, 1]."""
+    if gain != "auto" and not (isinstance(gain, int | float) and not isinstance(gain, bool)
+                               and 0.0 <= gain <= 1.0):
+        raise ConfigError(f"{name}: correction_gain must be 'auto' or a number in [0, 1], "
+                          f"got {gain!r}")
+
+
+def check_core(name: str, core: object) -> None:
+    """ConfigError unless ``core`` is one of :data:`PHYSICS_CORES`."""
+    if core not in PHYSICS_CORES:
+        raise ConfigError(f"{name}: physics_core must be None (no fallback: the network alone) "
+                          f"or 'ekf-dbm', got {core!r}")
+
+
+def gain_deltas(obs: LearnedObserver[Any], rec: Recording) -> tuple[NDArray[np.float64],
+                                                                   NDArray[np.float64]]:
+    """(Δ = β_ref − β̂_core, Δ̂ = the correction at gain 1) of the fitted ``obs`` on the usable
+    reference samples of ``rec``, estimated as the monitored observer estimates them (the
+    estimate's diagnostic ``ekf_beta_rad`` is the core's β̂)."""
+    sub, flags = obs._monitored_view(rec)
+    gain, obs._gain = obs._gain, 1.0
+    try:
+        est = obs._estimate(sub, flags)
+    finally:
+        obs._gain = gain
+    core = est.diagnostics["ekf_beta_rad"]
+    m = usable_reference(sub, obs.min_speed_mps) & np.isfinite(est.beta_rad)
+    return (sub["beta_ref_rad"] - core)[m], (est.beta_rad - core)[m]
+
+
+def choose_gain(obs: LearnedObserver[Any], train: Sequence[Recording],
+                validation: Sequence[Recording] | None, n_train: int
+                ) -> tuple[float, str, list[tuple[Any, list[Recording]]]]:
+    """g of β̂ = β̂_core + g·Δ̂ for the just-trained ``obs``, how it was chosen, and the
+    cross-fitted copies with the whole drives each held out (σ's out-of-fold residuals reuse
+    them; empty where it was not cross-fitted).
+
+    A configured number is taken as it is. ``"auto"``: where the training recordings come
+    from ≥ 2 drives and hold ≤ :data:`CROSSFIT_MAX_SAMPLES` samples, cross-fitted on
+    :data:`CROSSFIT_FOLDS` folds of whole drives (:func:`drive_folds`; k more trainings of a
+    copy at gain 1, each scoring the fold it did not see); else on the validation part where
+    it holds ≥ :data:`~sideslip.observers.uncertainty.MIN_HELD_OUT_SAMPLES` reference
+    samples; else 1."""
+    gain = obs.options["correction_gain"]
+    if not obs.has_physics_core:
+        return 1.0, "1: no physics core to fall back to", []
+    if gain != "auto":
+        return float(gain), "configured (correction_gain)", []
+    pieces = [r for r in train if "beta_ref_rad" in r and len(r) >= 2]
+    folds = drive_folds(pieces, CROSSFIT_FOLDS)
+    if len(folds) >= 2 and n_train <= CROSSFIT_MAX_SAMPLES:
+        config = {**obs.get_config(), "correction_gain": 1.0}
+        true, hat, copies = [], [], []
+        for k, fold in enumerate(folds):
+            copy = type(obs)(obs.vehicle, **config)
+            copy._fit([pieces[i] for j, f in enumerate(folds) if j != k for i in f], None)
+            copy._fitted = True
+            held = [pieces[i] for i in fold]
+            for t, h in (gain_deltas(copy, r) for r in held):
+                true.append(t)
+                hat.append(h)
+            copies.append((copy, held))
+        g = best_gain(np.concatenate(true), np.concatenate(hat))
+        for copy, _ in copies:
+            copy._gain = g
+        n_drives = len({drive_of(p) for p in pieces})
+        return g, (f"cross-fitted: {len(folds)} folds of whole training drives "
+                   f"({n_drives} drives), each estimated by a copy trained on the others"), copies
+    val = [gain_deltas(obs, r) for r in obs._usable(validation)]
+    if sum(t.size for t, _ in val) >= MIN_HELD_OUT_SAMPLES:
+        return best_gain(np.concatenate([t for t, _ in val]),
+                         np.concatenate([h for _, h in val])), (
+            "chosen on the validation part (blocks of the training drives)"), []
+    return 1.0, "1: too few drives and validation samples to choose it on held-out data", []

@@ -53,7 +53,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import ConfigError
-from ...signals.derived import MIN_SPEED_MPS, usable_reference
+from ...signals.derived import MIN_SPEED_MPS
 from ...signals.mirror import ODD_CHANNELS, mirror_columns, mirror_rows
 from ...signals.recording import Recording
 from ...training.config import TCN_FINETUNE_PRESETS, TCN_PRESETS, TrainConfig
@@ -61,12 +61,11 @@ from ...training.loop import TrainHistory, seed_everything, thread_limit
 from ...training.sequences import SequenceData
 from ...training.windows import train_windows
 from ...vehicle.presets import VehicleParams
-from ..base import SPEED_NEED, Estimate, Observer, StepResult
+from ..base import SPEED_NEED, Estimate, StepResult
 from ..filters import kernels as ekf_kn
 from ..filters.ekf import EKFDBMObserver
 from ..kinematic import kinematic_sideslip_scalar
-from ..uncertainty import MIN_HELD_OUT_SAMPLES
-from .common import LearnedObserver, load_state_arrays, state_arrays, training_inputs
+from .common import LearnedObserver
 from .features import (
     Standardizer,
     kinematic_input,
@@ -74,19 +73,17 @@ from .features import (
     sample_rate_input,
     training_mask,
 )
+from .inputs import training_inputs
 from .kernels import PackedTCN, tcn_step_row
-from .networks import HybridTCN, tcn_spec
-from .support import best_gain, drive_folds, drive_of
+from .networks import HybridTCN, load_state_arrays, state_arrays, tcn_spec
+from .support import CROSSFIT_FOLDS, CROSSFIT_MAX_SAMPLES, choose_gain, drive_of
 
 FloatArray = NDArray[np.float64]
 
 #: The filter's outputs used as inputs (names of the feature columns) and their parity.
 EKF_FEATURES = ("ekf_beta_rad", "ekf_log_sigma", "ekf_cf_rel", "ekf_cr_rel",
                 "ekf_innovation_ay_mps2", "ekf_innovation_yaw_rate_radps", "ekf_dynamic")
-#: "auto" gain: cross-fitted on folds of whole drives up to this many training samples (k
-#: more trainings; beyond, the paper twin's benchmark keeps its time), else on validation.
-CROSSFIT_MAX_SAMPLES = 300_000
-CROSSFIT_FOLDS = 3
+__all__ = ["CROSSFIT_FOLDS", "CROSSFIT_MAX_SAMPLES", "HybridTCNObserver"]
 ODD_FEATURES = ODD_CHANNELS | {"beta_kin_rad", "beta_dot_kin_radps", "ekf_beta_rad",
                                "ekf_innovation_ay_mps2", "ekf_innovation_yaw_rate_radps"}
 
@@ -147,18 +144,16 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
             raise ConfigError(f"{self.name}: kernel ≥ 1 and at least one dilation, each ≥ 1 "
                               f"(got kernel {o['kernel']}, dilations {o['dilations']})")
         self._ekf = EKFDBMObserver(vehicle, **o["ekf"])
+        self._core = self._ekf  # its parameters stored as every core's (LearnedObserver)
         self.history: TrainHistory | None = None
         self._packed: PackedTCN | None = None
         self._rf = 0
-        #: g of β̂ = β̂_EKF + g·Δ̂ (:mod:`.support`), set by fit or the artifact.
-        self._gain, self._even = 1.0, 0.0  # g; μ's even offset (HybridTCN), from the spec
-        #: The cross-fitted copies and the held-out pieces each estimated (σ's out-of-fold
-        #: residuals reuse them); empty where the gain was not cross-fitted.
-        self._crossfit: list[tuple[HybridTCNObserver, list[Recording]]] = []
-        gain = o["correction_gain"]
-        if gain != "auto" and not (isinstance(gain, int | float) and 0.0 <= gain <= 1.0):
-            raise ConfigError(f"{self.name}: correction_gain must be 'auto' or a number in "
-                              f"[0, 1], got {gain!r}")
+        self._even = 0.0  # μ's even offset (HybridTCN), from the spec
+
+    @property
+    def has_physics_core(self) -> bool:
+        """The filter runs always; its β̂ is the core of β̂ with its features only."""
+        return bool(self.options["ekf_features"])
 
     # ------------------------------------------------------------ features
     @property
@@ -265,7 +260,8 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
                                      rng=rng, desc=self.name)
         self._refresh_inference()
         self._fitted = True  # trained: the gain's held-out estimates run it
-        self._gain, gain_how = self._choose_gain(train, validation, int(x_all.shape[0]))
+        self._gain, gain_how, self._crossfit = choose_gain(self, train, validation,
+                                                           int(x_all.shape[0]))
         self._info.update({"correction_gain": self._gain, "correction_gain_chosen": gain_how,
                            "drives": sorted({drive_of(p) for p in pieces}),
                            "n_train": int(x_all.shape[0]),
@@ -277,68 +273,6 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
             self._info["init"] = {"artifact": str(self.options["init"]),
                                   "statistics": self.options["init_statistics"],
                                   "finetune": config.to_dict(), "pretrained": pretrained}
-
-    # ------------------------------------------------------------ the correction's gain
-    def _choose_gain(self, train: Sequence[Recording], validation: Sequence[Recording] | None,
-                     n_train: int) -> tuple[float, str]:
-        """g of β̂ = β̂_EKF + g·Δ̂ (:mod:`.support`) and how it was chosen. ``"auto"``: where
-        the training recordings come from ≥ 2 drives and hold ≤ :data:`CROSSFIT_MAX_SAMPLES`
-        samples, cross-fitted on :data:`CROSSFIT_FOLDS` folds of whole drives (k more
-        trainings); else on the validation part where it holds ≥
-        :data:`~sideslip.observers.uncertainty.MIN_HELD_OUT_SAMPLES` reference samples;
-        else 1."""
-        self._crossfit = []
-        gain = self.options["correction_gain"]
-        if not self.options["ekf_features"]:
-            return 1.0, "1: no physics core to fall back to (ekf_features=False)"
-        if gain != "auto":
-            return float(gain), "configured (correction_gain)"
-        pieces = [r for r in train if "beta_ref_rad" in r and len(r) >= 2]
-        folds = drive_folds(pieces, CROSSFIT_FOLDS)
-        if len(folds) >= 2 and n_train <= CROSSFIT_MAX_SAMPLES:
-            config = {**self.get_config(), "correction_gain": 1.0}
-            true, hat = [], []
-            for k, fold in enumerate(folds):
-                copy = type(self)(self.vehicle, **config)
-                copy._fit([pieces[i] for j, f in enumerate(folds) if j != k for i in f], None)
-                copy._fitted = True
-                held = [pieces[i] for i in fold]
-                for t, h in (copy._deltas(r) for r in held):
-                    true.append(t)
-                    hat.append(h)
-                self._crossfit.append((copy, held))
-            g = best_gain(np.concatenate(true), np.concatenate(hat))
-            for copy, _ in self._crossfit:
-                copy._gain = g
-            n_drives = len({drive_of(p) for p in pieces})
-            return g, (f"cross-fitted: {len(folds)} folds of whole training drives "
-                       f"({n_drives} drives), each estimated by a copy trained on the others")
-        val = [self._deltas(r) for r in self._usable(validation)]
-        if sum(t.size for t, _ in val) >= MIN_HELD_OUT_SAMPLES:
-            return best_gain(np.concatenate([t for t, _ in val]),
-                             np.concatenate([h for _, h in val])), (
-                "chosen on the validation part (blocks of the training drives)")
-        return 1.0, ("1: too few drives and validation samples to choose it on held-out "
-                     "data")
-
-    def _deltas(self, rec: Recording) -> tuple[FloatArray, FloatArray]:
-        """(Δ = β_ref − β̂_EKF, Δ̂ = the correction at gain 1) on the usable reference samples
-        of ``rec``, estimated as the monitored observer estimates them."""
-        sub, flags = self._monitored_view(rec)
-        gain, self._gain = self._gain, 1.0
-        try:
-            est = self._estimate(sub, flags)
-        finally:
-            self._gain = gain
-        ekf = est.diagnostics["ekf_beta_rad"]
-        m = usable_reference(sub, self.min_speed_mps) & np.isfinite(est.beta_rad)
-        return (sub["beta_ref_rad"] - ekf)[m], (est.beta_rad - ekf)[m]
-
-    def _out_of_fold(self, train: Sequence[Recording], validation: Sequence[Recording] | None
-                     ) -> list[tuple[Observer, list[Recording]]]:
-        """The cross-fitted copies of :meth:`_choose_gain` (at the chosen gain) and the whole
-        drives each held out (σ's scale then rests on unseen drives); else the base's folds."""
-        return list(self._crossfit) or super()._out_of_fold(train, validation)
 
     def _target(self, rec: Recording, filt: ekf_kn.FilterOutputs) -> FloatArray:
         beta = np.asarray(rec["beta_ref_rad"], dtype=np.float64)
@@ -452,23 +386,18 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         assert self._y_stats is not None
         arrays = {**state_arrays(self.model), **self._in_stats.to_arrays("inputs"),
                   **self._y_stats.to_arrays("target")}
-        return arrays, {**self._info, "channels": list(self._channels),
-                        "ekf_params": self._ekf.params.to_dict(),
-                        "ekf_fit": self._ekf.fit_info}
+        return arrays, {**self._info, "channels": list(self._channels), **self._core_state()}
 
     def _set_state(self, arrays: dict[str, NDArray[Any]], info: dict[str, Any]) -> None:
         from ...errors import ArtifactError
-        from ..filters.ekf import NoiseParams
 
         try:
             self._channels = tuple(info["channels"])
             self._in_stats = Standardizer.from_arrays(arrays, "inputs")
             self._y_stats = Standardizer.from_arrays(arrays, "target")
-            self._ekf.set_params(NoiseParams(**info["ekf_params"]))
-        except (KeyError, TypeError) as e:
-            raise ArtifactError(f"{self.name} artifact lacks or garbles {e}") from None
-        self._ekf.fit_info = dict(info.get("ekf_fit", {}))
-        self._gain = float(info.get("correction_gain", 1.0))  # artifacts before it: 1
+        except KeyError as e:
+            raise ArtifactError(f"{self.name} artifact lacks {e}") from None
+        self._load_core_state(info)
         self.model = self._new_model()
         load_state_arrays(self.model, arrays)
         self.model.eval()
