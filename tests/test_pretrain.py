@@ -141,3 +141,77 @@ def test_cli_finetune_and_refusals(pretrained: tuple[Path, Path], home: Path,
     alone = runner.invoke(main, ["train", "--observer", "hybrid-tcn", str(home / "car"),
                                  "--no-finetune", "--out", str(home / "m.sideslip")])
     assert alone.exit_code == 2 and "--pretrain sim" in alone.output
+
+
+def test_randomised_cars_vary_the_plant_reproducibly() -> None:
+    """Car 0 is the nominal plant; the others differ in what the vehicle file cannot say
+    (tyres, mass, …) within the stated ranges, the same for the same (seed, index)."""
+    from dataclasses import fields
+
+    from sideslip.sim.variation import DEFAULT_VARIATION, randomised_plant
+    from sideslip.vehicle.dynamics import PlantParams
+
+    assert randomised_plant(CAR, 0) == PlantParams(vehicle=CAR)
+    a, b, c = randomised_plant(CAR, 3), randomised_plant(CAR, 3), randomised_plant(CAR, 4)
+    assert a == b and a != c
+    nominal = PlantParams(vehicle=CAR)
+    lo, hi = DEFAULT_VARIATION.tyre_slip_stiffness
+    for p in (a, c):
+        assert lo <= p.tire_front.p_ky1 / nominal.tire_front.p_ky1 <= hi
+        assert p.tire_front.p_ky1 != p.tire_rear.p_ky1  # the axles drawn independently
+        assert p.vehicle.wheelbase_m == pytest.approx(CAR.wheelbase_m, rel=1e-12)
+        lo_m, hi_m = DEFAULT_VARIATION.mass
+        assert lo_m <= p.vehicle.mass_kg / CAR.mass_kg <= hi_m
+        # what is not varied stays the nominal plant's
+        assert p.drag_area_m2 == nominal.drag_area_m2
+        assert p.vehicle.steering_ratio == CAR.steering_ratio
+    assert len({round(randomised_plant(CAR, i).linear_understeer_gradient_rad_per_mps2(), 6)
+                for i in range(6)}) == 6
+    assert "tyre slip stiffness ×0.7–1.3" in DEFAULT_VARIATION.describe()
+    assert {f.name for f in fields(DEFAULT_VARIATION)} >= {"mass", "tyre_slip_stiffness"}
+
+
+def test_zero_label_ekf_is_fitted_on_a_randomised_twin(home: Path,
+                                                       monkeypatch: pytest.MonkeyPatch,
+                                                       tmp_path: Path) -> None:
+    """``train --observer ekf-dbm --pretrain sim --no-finetune --twin-cars 3``: the EKF tuned
+    on the twin of three cars (built into the cache, named car<i>:…), using no reference
+    sample of the car (the same artifact from the log with and without it); with
+    fine-tuning it is refused, naming the way that works."""
+    monkeypatch.setenv("HOME", str(tmp_path))
+    car = read(home / "car")
+    spec = twin_spec(car, CAR, None, preset="quick", cars=3)
+    assert "3 cars: the nominal one and 2 randomised" in spec.describe()
+    assert spec.key() != twin_spec(car, CAR, None, preset="quick").key()
+    # a tiny twin of three cars, built into the cache: the first 30 s of a run of each car
+    from sideslip.commands import pretrain as pt
+    from sideslip.sim.variation import randomised_plant
+
+    built = {}
+
+    def small(spec_: object, index: int, log: object) -> list:
+        built[index] = True
+        plant = randomised_plant(CAR, index, 0)
+        return _short(sim.build_dataset("quick", seed=index, plant=plant), 1, 30.0)
+
+    monkeypatch.setattr(pt, "_build_car", small)
+    runner = CliRunner()
+    outs = []
+    for name in ("car", "car-noref"):
+        out_path = tmp_path / f"ekf-{name}.sideslip"
+        res = runner.invoke(main, ["train", "--observer", "ekf-dbm", str(home / name),
+                                   "--pretrain", "sim", "--no-finetune", "--twin-preset",
+                                   "quick", "--twin-cars", "3", "--out", str(out_path)])
+        assert res.exit_code == 0, res.output
+        outs.append(out_path)
+    assert sorted(built) == [0, 1, 2]  # built once, then read from the cache
+    twin = simulated_twin(spec)
+    assert {r.meta.name.split(":")[0] for r in twin} == {"car0", "car1", "car2"}
+    ekf, other = load_observer(outs[0]), load_observer(outs[1])
+    assert ekf.params == other.params  # the car's reference changed nothing
+    assert ekf.sigma_model.to_dict() == other.sigma_model.to_dict()
+    assert ekf.params != make_observer("ekf-dbm", CAR).params  # tuned on the twin
+    assert ekf.training_info["data"].startswith("simulated twin of stadtpilot-a6")
+    refused = runner.invoke(main, ["train", "--observer", "ekf-dbm", str(home / "car"),
+                                   "--pretrain", "sim", "--out", str(tmp_path / "x.sideslip")])
+    assert refused.exit_code == 2 and "--no-finetune" in refused.output

@@ -215,13 +215,20 @@ def evaluate(paths: tuple[str, ...], observer_name: str | None, model: str | Non
               help="sim: pre-train on the simulated twin of the car (its vehicle's parameters, "
                    "the channels of this log), then fine-tune on the train split; or a model "
                    "pre-trained so (the *.pretrained.sideslip a run wrote) to fine-tune from. "
-                   "hybrid-tcn only.")
+                   "hybrid-tcn; ekf-dbm with --no-finetune (its tuning on the twin: an EKF "
+                   "without labels).")
 @click.option("--finetune/--no-finetune", default=True, show_default=True,
               help="With --pretrain sim: fine-tune on the log's labelled train split, or keep "
                    "the model trained on the twin alone (no reference sample of the car used; "
                    "automatic where the log has no beta_ref_rad).")
 @click.option("--twin-preset", type=_DATA_PRESETS, default="paper", show_default=True,
-              help="Size of the simulated twin for --pretrain sim (paper: 1.03 M samples).")
+              help="Size of the simulated twin for --pretrain sim (paper: 1.03 M samples), "
+                   "per car.")
+@click.option("--twin-cars", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Cars of the twin for --pretrain sim: 1 the car of the vehicle file; N > 1 "
+                   "adds N − 1 randomised ones (mass, inertia, CoG, tyres, steering "
+                   "compliance, roll: what the vehicle file cannot say), so that what is "
+                   "learned holds across them. E.g. --twin-cars 6 --twin-preset quick.")
 @click.option("--stream", is_flag=True, default=False,
               help="Train on more data than memory: the drives are read one at a time (on "
                    "Dask with --workers/--scheduler), their training samples streamed from "
@@ -238,7 +245,8 @@ def evaluate(paths: tuple[str, ...], observer_name: str | None, model: str | Non
 def train(paths: tuple[str, ...], observer_name: str, out_path: str, vehicle: str | None,
           mapping: str | None, preset: str, split_by: str, block_s: float, seed: int,
           inputs: str | None, train_seed: int | None, labelled_every: int | None,
-          pretrain: str | None, finetune: bool, twin_preset: str, stream: bool,
+          pretrain: str | None, finetune: bool, twin_preset: str, twin_cars: int,
+          stream: bool,
           workers: int | None, scheduler: str | None, buffer_rows: int,
           work_dir: str | None) -> None:
     """Fit an observer on the train split of LOGS (a log or folder; several, a glob or
@@ -260,7 +268,7 @@ def train(paths: tuple[str, ...], observer_name: str, out_path: str, vehicle: st
                               inputs=_names(inputs), train_seed=train_seed,
                               labelled_every=labelled_every,
                               pretrain=pretrain, finetune=finetune,
-                              twin_preset=twin_preset, log=_to_stderr)
+                              twin_preset=twin_preset, twin_cars=twin_cars, log=_to_stderr)
     click.echo(f"trained in {done.fit_s:.1f} s; wrote {done.path}"
                + "".join(f" and {p}" for p in done.also_wrote))
     if done.inputs:

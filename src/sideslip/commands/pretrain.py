@@ -15,13 +15,24 @@ the channels the car's log has:
   vehicle's steering zero offset is subtracted: it is marked so
   (:func:`~sideslip.signals.calibration.apply_steer_offset`).
 
-It is a pure function of (preset, seed, vehicle parameters, package version) and is cached
-(``twin/`` in :func:`~.common.cache_root`).
+**Randomised cars** (``cars`` N > 1, ``sideslip train --twin-cars N``): the data set is built
+N times, car 0 the nominal one and car i > 0 with the plant of
+:func:`sideslip.sim.variation.randomised_plant` (mass, inertia, CoG, both tyres' slip
+stiffness and shape, steering compliance, roll gradient varied over
+:data:`~sideslip.sim.variation.DEFAULT_VARIATION`), each with its own scenario seed; the
+recordings are named ``car<i>:<name>``. The car the estimator is built for stays the nominal
+one: what the network (or the EKF's tuning) learns must hold across the cars the vehicle file
+cannot tell apart, and σ, calibrated on them, carries that spread.
+
+It is a pure function of (preset, seed, cars, vehicle parameters, package version) and is
+cached (``twin/`` in :func:`~.common.cache_root`).
 
 **Pre-training** (:func:`pretrain_on_twin`): the observer is fitted on every block of the twin,
 its validation part carved from them (:func:`~sideslip.evaluation.split.training_split`);
-its σ is calibrated there. Nothing of the car but its channel names and vehicle parameters is
-used, so the pre-trained model is the estimator of a car without any reference sample.
+its σ is calibrated there. An observer that fits without being learned (``ekf-dbm``: its noise
+and initial stiffness tuned on the twin's reference) is pre-trained the same way and kept as
+it is (``--no-finetune``): the zero-label EKF. Nothing of the car but its channel names and
+vehicle parameters is used, so the pre-trained model is the estimator of a car without any reference sample.
 **Fine-tuning** starts the observer's ``fit`` on the car's labelled training split from the
 pre-trained artifact (the observer's ``init`` configuration).
 """
@@ -41,7 +52,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..evaluation.split import SplitConfig, training_split
-from ..observers import load_observer, make_observer, observer_class, observer_names
+from ..observers import Observer, load_observer, make_observer, observer_class, observer_names
 from ..observers.learned.common import LearnedObserver
 from ..observers.learned.inputs import training_inputs
 from ..signals.calibration import apply_steer_offset
@@ -66,26 +77,36 @@ class TwinSpec:
     speed_from: str | None
     preset: str = "paper"
     seed: int = 0
+    #: Cars of the twin: 1 the nominal car; N > 1 adds N − 1 randomised ones (module docstring).
+    cars: int = 1
 
     def describe(self) -> str:
         """The twin in words (what an artifact's ``training.data`` says)."""
+        from ..sim.variation import DEFAULT_VARIATION
+
         speed = ("" if self.speed_from is None else
                  f"; speed_mps from its {SPEED_ORIGIN[self.speed_from]}")
+        cars = ("" if self.cars == 1 else
+                f"; {self.cars} cars: the nominal one and {self.cars - 1} randomised "
+                f"({DEFAULT_VARIATION.describe()})")
         return (f"simulated twin of {self.vehicle.name} (sideslip.sim preset {self.preset}, "
-                f"seed {self.seed}; channels {', '.join(self.channels)}{speed})")
+                f"seed {self.seed}; channels {', '.join(self.channels)}{speed}{cars})")
 
     def key(self) -> str:
         """Cache folder of the simulated data (before the channels are chosen): preset, seed,
-        vehicle, a digest of its parameters and the package version."""
+        cars, vehicle, a digest of its parameters and the package version."""
         from .. import __version__
 
         doc = json.dumps(self.vehicle.to_dict(), sort_keys=True, default=str)
         digest = hashlib.sha256(doc.encode()).hexdigest()[:12]
-        return f"{self.preset}-seed{self.seed}-{self.vehicle.name}-{digest}-v{__version__}"
+        cars = "" if self.cars == 1 else f"-cars{self.cars}"
+        return (f"{self.preset}-seed{self.seed}{cars}-{self.vehicle.name}-{digest}"
+                f"-v{__version__}")
 
 
 def twin_spec(recordings: Sequence[Recording], vehicle: VehicleParams,
-              inputs: Sequence[str] | None, preset: str = "paper", seed: int = 0) -> TwinSpec:
+              inputs: Sequence[str] | None, preset: str = "paper", seed: int = 0,
+              cars: int = 1) -> TwinSpec:
     """The twin of the car whose log is ``recordings`` (module docstring): its channels are
     the inputs a learned observer would choose on the log
     (:func:`~sideslip.observers.learned.common.training_inputs`, or ``inputs``)."""
@@ -94,7 +115,9 @@ def twin_spec(recordings: Sequence[Recording], vehicle: VehicleParams,
     if "speed_mps" in channels:
         named = all("reference" in r.meta.speed_source.lower() for r in recordings)
         speed_from = "reference" if named else "wheels"
-    return TwinSpec(vehicle, tuple(channels), speed_from, preset, seed)
+    if cars < 1:
+        raise ConfigError(f"a twin has at least one car, got cars={cars}")
+    return TwinSpec(vehicle, tuple(channels), speed_from, preset, seed, int(cars))
 
 
 def _as_car_logs(rec: Recording, spec: TwinSpec) -> Recording:
@@ -111,28 +134,50 @@ def _as_car_logs(rec: Recording, spec: TwinSpec) -> Recording:
     return apply_steer_offset(rec.with_channels(meta, **new), spec.vehicle)
 
 
+def _build_car(spec: TwinSpec, car: int, log: Log) -> list[Recording]:
+    """The simulated data set of car ``car`` of the twin (module docstring)."""
+    from .. import sim
+    from ..sim.variation import randomised_plant
+
+    plant = randomised_plant(spec.vehicle, car, spec.seed)
+    seed = spec.seed if car == 0 else spec.seed * 1000 + car
+    where = "twin " if spec.cars == 1 else f"twin car {car} "
+    return collecting_warnings(lambda: sim.build_dataset(spec.preset, seed=seed, plant=plant),
+                               log, where)
+
+
 def simulated_twin(spec: TwinSpec, *, cache_dir: str | Path | None = None,
                    log: Log = quiet) -> list[Recording]:
     """The twin's recordings (module docstring), from ``cache_dir`` (default
     ``twin/`` in :func:`~.common.cache_root`) or built and cached there."""
     from .. import sim
-    from ..vehicle.dynamics import PlantParams
 
     base = Path(cache_dir) if cache_dir is not None else cache_root() / "twin"
     folder = base / spec.key()
-    if (folder / "manifest.json").is_file():
-        log(f"pre-training data: {spec.describe()}, from {folder}")
-        return [_as_car_logs(r, spec) for r in sim.read_dataset(folder)]
-    log(f"building the {spec.describe()}")
-    raw = collecting_warnings(
-        lambda: sim.build_dataset(spec.preset, seed=spec.seed,
-                                  plant=PlantParams(vehicle=spec.vehicle)), log, "twin ")
-    tmp = folder.with_name(folder.name + ".tmp")
-    sim.write_dataset(raw, tmp)
-    if folder.exists():  # an unfinished folder without its manifest
-        shutil.rmtree(folder)
-    tmp.rename(folder)
-    return [_as_car_logs(r, spec) for r in raw]
+    out: list[Recording] = []
+    if spec.cars > 1:
+        log(f"twin of {spec.cars} cars: {spec.describe()}")
+    for car in range(spec.cars):
+        where = folder if spec.cars == 1 else folder / f"car{car}"
+        if (where / "manifest.json").is_file():
+            if spec.cars == 1:
+                log(f"pre-training data: {spec.describe()}, from {where}")
+            raw = sim.read_dataset(where)
+        else:
+            if spec.cars == 1:
+                log(f"building the {spec.describe()}")
+            raw = _build_car(spec, car, log)
+            tmp = where.with_name(where.name + ".tmp")
+            sim.write_dataset(raw, tmp)
+            if where.exists():  # an unfinished folder without its manifest
+                shutil.rmtree(where)
+            tmp.rename(where)
+        recs = [_as_car_logs(r, spec) for r in raw]
+        if spec.cars > 1:
+            recs = [r.with_channels(r.meta.replace(name=f"car{car}:{r.meta.name}"))
+                    for r in recs]
+        out += recs
+    return out
 
 
 #: What a model trained on the twin alone says of its σ.
@@ -142,21 +187,23 @@ SIGMA_FROM_TWIN = ("calibrated on the validation part of the simulated twin: no 
 
 def pretrain_on_twin(observer_name: str, spec: TwinSpec, config: dict[str, Any],
                      split: SplitConfig, *, cache_dir: str | Path | None = None,
-                     log: Log = quiet) -> tuple[LearnedObserver[Any], dict[str, int]]:
-    """``observer_name`` (constructor keywords ``config``, its inputs the twin's channels)
-    fitted on every block of the twin of ``spec`` (validation part carved by ``split``), σ
-    calibrated on the twin's validation part; and the twin's sample counts."""
+                     log: Log = quiet) -> tuple[Observer, dict[str, int]]:
+    """``observer_name`` (constructor keywords ``config``; a learned one's inputs the twin's
+    channels) fitted on every block of the twin of ``spec`` (validation part carved by
+    ``split``), σ calibrated on the twin's validation part; and the twin's sample counts."""
     twin = simulated_twin(spec, cache_dir=cache_dir, log=log)
-    obs = make_observer(observer_name, spec.vehicle, **{**config, "inputs": list(spec.channels)})
-    assert isinstance(obs, LearnedObserver)
+    learned = issubclass(observer_class(observer_name), LearnedObserver)
+    extra = {"inputs": list(spec.channels)} if learned else {}
+    obs = make_observer(observer_name, spec.vehicle, **{**config, **extra})
     sp = training_split(twin, split)
     counts = sp.counts()
     log(f"pre-training {observer_name} on the twin: {counts['train']} samples "
         f"({counts['validation']} validation)")
     obs.fit(sp.train, sp.validation)
-    obs.record_training(pretraining={
-        "data": spec.describe(), "n_train": counts["train"],
-        "n_validation": counts["validation"], "sigma": SIGMA_FROM_TWIN})
+    if isinstance(obs, LearnedObserver):
+        obs.record_training(pretraining={
+            "data": spec.describe(), "n_train": counts["train"],
+            "n_validation": counts["validation"], "sigma": SIGMA_FROM_TWIN})
     return obs, counts
 
 
@@ -173,7 +220,8 @@ def train_from_twin(recordings: Sequence[Recording], data: str, *, observer_name
                     vehicle: VehicleParams, config: dict[str, Any], split: SplitConfig,
                     out_path: Path, pretrain: str, finetune: bool = True,
                     labelled_every: int | None = None, twin_preset: str = "paper",
-                    cache_dir: str | Path | None = None, log: Log = quiet) -> Trained:
+                    twin_cars: int = 1, cache_dir: str | Path | None = None,
+                    log: Log = quiet) -> Trained:
     """``sideslip train … --pretrain sim|FILE`` (module docstring) on the car's log
     ``recordings`` (read from ``data``).
 
@@ -185,12 +233,17 @@ def train_from_twin(recordings: Sequence[Recording], data: str, *, observer_name
     ``labelled_every``-th recording's) from the pre-trained artifact (``init``)."""
     from ..evaluation.split import split_recordings
 
-    if not _warm_startable(observer_name):
-        able = [n for n in observer_names(learned=True) if _warm_startable(n)]
-        raise ConfigError(f"--pretrain starts {observer_name} from a model pre-trained on the "
-                          f"simulated twin, which {observer_name} cannot do; observers that "
-                          f"can: {', '.join(able)}")
     labelled = all("beta_ref_rad" in r for r in recordings)
+    fits_on_twin = observer_class(observer_name).learns_from_data and not issubclass(
+        observer_class(observer_name), LearnedObserver) and pretrain == "sim"
+    if not _warm_startable(observer_name) and not (fits_on_twin and
+                                                   (not finetune or not labelled)):
+        able = [n for n in observer_names(learned=True) if _warm_startable(n)]
+        raise ConfigError(
+            f"--pretrain starts {observer_name} from a model pre-trained on the simulated "
+            f"twin, which {observer_name} cannot do; observers that can: {', '.join(able)}"
+            + ("; ekf-dbm is fitted on the twin alone with --pretrain sim --no-finetune "
+               "(or fitted on the log's labels without --pretrain)" if fits_on_twin else ""))
     if finetune and not labelled:
         log("the log has no beta_ref_rad reference: nothing to fine-tune on; the model "
             "pre-trained on the simulated twin alone is the estimator (as --no-finetune)")
@@ -198,7 +251,8 @@ def train_from_twin(recordings: Sequence[Recording], data: str, *, observer_name
     t0 = time.perf_counter()
     written: tuple[Path, ...] = ()
     if pretrain == "sim":
-        spec = twin_spec(recordings, vehicle, config.get("inputs"), preset=twin_preset)
+        spec = twin_spec(recordings, vehicle, config.get("inputs"), preset=twin_preset,
+                         cars=twin_cars)
         pre, twin_counts = pretrain_on_twin(observer_name, spec, config, split,
                                             cache_dir=cache_dir, log=log)
         source = {"pretrain": "sim", "twin": spec.describe(), "twin_counts": twin_counts}

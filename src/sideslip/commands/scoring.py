@@ -124,15 +124,16 @@ def train(path: str | Path, *, observer_name: str, out_path: str | Path,
           split_by: str = "blocks", block_s: float = 30.0, seed: int = 0,
           inputs: Sequence[str] | None = None, train_seed: int | None = None,
           labelled_every: int | None = None, pretrain: str | None = None,
-          finetune: bool = True, twin_preset: str = "paper",
+          finetune: bool = True, twin_preset: str = "paper", twin_cars: int = 1,
           cache_dir: str | Path | None = None, log: Log = quiet) -> Trained:
     """Fit an observer on the train split of ``path`` and write a model artifact (with the
     data, split and counts it was trained with). ``inputs``: the input channels of a learned
     observer (None: its default); ``train_seed``: its training seed (None: its preset's);
     ``labelled_every`` = N: train on every N-th recording's training pieces only
     (:func:`~.common.labelled_pieces`). ``pretrain`` (``"sim"`` or a pre-trained artifact):
-    pre-train on the simulated twin of the car first (:mod:`.pretrain`), then, with
-    ``finetune`` and a reference in the log, fine-tune on the training split."""
+    pre-train on the simulated twin of the car first (:mod:`.pretrain`; ``twin_cars`` N > 1:
+    the nominal car and N − 1 randomised ones), then, with ``finetune`` and a reference in the
+    log, fine-tune on the training split."""
     from ..evaluation.split import split_recordings
 
     check_inputs(observer_name, inputs)
@@ -150,7 +151,7 @@ def train(path: str | Path, *, observer_name: str, out_path: str | Path,
                                config=config, split=cfg.split, out_path=Path(out_path),
                                pretrain=pretrain, finetune=finetune,
                                labelled_every=labelled_every, twin_preset=twin_preset,
-                               cache_dir=cache_dir, log=log)
+                               twin_cars=twin_cars, cache_dir=cache_dir, log=log)
     train_part, validation, counts = labelled_pieces(split_recordings(recs, cfg.split),
                                                      labelled_every)
     obs = make_observer(observer_name, veh, **config)
