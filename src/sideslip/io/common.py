@@ -32,7 +32,12 @@ from ..errors import (
 )
 from ..signals.derived import with_reference_sideslip
 from ..signals.recording import Recording, RecordingMeta, time_stamp_problem
-from ..signals.resample import nan_runs_to_segments, resample_recording, to_uniform_grid
+from ..signals.resample import (
+    align_channels,
+    nan_runs_to_segments,
+    resample_recording,
+    to_uniform_grid,
+)
 from ..signals.validation import check_finite, check_steering_scale, runs, validate
 from .mapping import ColumnMapping
 
@@ -232,4 +237,85 @@ def finish(p: Path, m: ColumnMapping, t_s: FloatArray, raw: Mapping[str, FloatAr
         raise
     except (UnitError, NonFiniteError, TimeBaseError, SignalError, ReaderError) as e:
         raise with_context(e, p, m) from None
+    return recs
+
+
+# ---------------------------------------------------------------------- one time base per signal
+def check_stream_time(p: Path | str, what: str, t: FloatArray) -> None:
+    """Raise :class:`TimeBaseError` for a signal's own time base that is not strictly
+    increasing; ``what`` names the signal (``MDF channel 'X' (for ay_mps2)``)."""
+    problem = time_stamp_problem(t)
+    if problem is None:
+        return
+    kind, i, _ = problem
+    if kind == "non-finite":
+        raise TimeBaseError(f"{p}: {what} has a non-finite time stamp at sample {i}")
+    raise TimeBaseError(f"{p}: {what} has {kind} time stamps t={t[i]:.6g} s -> {t[i + 1]:.6g} s "
+                        f"at samples {i}-{i + 1}")
+
+
+def finish_streams(p: Path, m: ColumnMapping, streams: Mapping[str, tuple[FloatArray, FloatArray]],
+                   notes: list[str], interpolate_nan_s: float, *, label: str,
+                   item: str = "signal") -> list[Recording]:
+    """Recordings from signals that each carry their own time base (MDF, CAN, ROS 2).
+
+    ``streams`` maps channel -> ``(t_s, values in SI)``. The signals are brought onto one
+    uniform grid at ``[log].rate_hz`` or, by default, the rate of the fastest signal
+    (:func:`~sideslip.signals.resample.align_channels`: a faster signal is low-pass filtered
+    at 0.8 × the grid's Nyquist frequency before it is sampled, every signal is linearly
+    interpolated onto the grid, and gaps longer than 100 ms are left empty, which splits the
+    log into segments). The per-signal rates go into the notes and into
+    ``meta.extra["signal_rates_hz"]`` (``channel=rate`` pairs); ``label`` names the format
+    and ``item`` what it calls a signal, for the messages.
+    """
+    rates: dict[str, float] = {}
+    si: dict[str, tuple[FloatArray, FloatArray]] = {}
+    filled_spans: list[tuple[float, float]] = []
+    for ch, (t, vs) in streams.items():
+        what = f"{label} {item} {m.channels[ch].column!r} (for {ch})"
+        check_stream_time(p, what, t)
+        rates[ch] = native_rate_hz(t, f"{p}: {what}")
+        bad = ~np.isfinite(vs)
+        if bad.any():
+            if interpolate_nan_s > 0:
+                try:
+                    filled, fill_notes, spans = fill_short_nan_runs(t, {ch: vs},
+                                                                     interpolate_nan_s)
+                except ReaderError as e:
+                    raise with_context(e, p, m) from None
+                vs = filled[ch]
+                notes.extend(fill_notes)
+                filled_spans.extend(spans)
+            else:
+                r = runs(bad)
+                where = "; ".join(f"t={t[a]:.3f}-{t[b - 1]:.3f} s" for a, b in r[:3])
+                raise with_context(NonFiniteError(
+                    f"{p.stem}: channel {ch} has {int(bad.sum())} NaN/inf samples in {len(r)} "
+                    f"run(s): {where}. Fix the log, cut these spans, or pass interpolate_nan_s "
+                    "to fill short runs (the filled samples are reported)."), p, m) from None
+        si[ch] = (t, vs)
+    rate = m.rate_hz if m.rate_hz is not None else max(rates.values())
+    slower = sorted(ch for ch, r in rates.items() if r < 0.99 * rate)
+    notes.append(f"{label} signal rates: " + ", ".join(f"{ch} {r:g} Hz" for ch, r in rates.items())
+                 + f"; aligned on one {rate:g} Hz grid")
+    if slower:
+        notes.append(f"linearly interpolated up to {rate:g} Hz: {', '.join(slower)}")
+    try:
+        grid, aligned, align_notes = align_channels(si, rate)
+    except SideslipError as e:
+        raise with_context(e, p, m) from None
+    notes.extend(align_notes)
+    # NaN on the grid only where a signal has a gap > 100 ms: drop those grid points, and the
+    # common gridding splits the log there into segments (and says so).
+    ok = np.ones(grid.size, dtype=bool)
+    for v in aligned.values():
+        ok &= np.isfinite(v)
+    if ok.sum() < 2:
+        raise ReaderError(f"{p}: the mapped {label} signals have fewer than 2 common samples")
+    recs = finish(p, m, grid[ok], {k: v[ok] for k, v in aligned.items()}, converted=True,
+                  notes=notes, rate_hz=rate, interpolate_nan_s=0.0)
+    rates_extra = ("signal_rates_hz", ";".join(f"{ch}={r:g}" for ch, r in rates.items()))
+    recs = [r.with_meta(extra=tuple(sorted({*r.meta.extra, rates_extra}))) for r in recs]
+    if filled_spans:
+        recs = [r.with_meta(filled_spans=tuple(sorted(set(filled_spans)))) for r in recs]
     return recs

@@ -24,6 +24,10 @@ A mapping is a small TOML file (a documented example: ``examples/mapping-example
     unit = "km/h"
     source = "ESC vehicle speed"   # recorded as RecordingMeta.speed_source
 
+CAN logs (a DBC names each signal) and ROS 2 bags (a topic and a field path) are mapped with
+the same tables, naming ``signal`` or ``topic`` + ``field`` instead of ``column``
+(:mod:`sideslip.io.bus_mapping`); ``[log].dbc`` is the DBC file, relative to the mapping file.
+
 The conversion of a column to its channel, in SI (:func:`ColumnSpec.apply`):
 
     x_SI = sign · f_unit · (x_raw · scale + offset)     [ / i_s for a steering-wheel angle ]
@@ -51,12 +55,14 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import MappingError, UnitError, VehicleError
 from ..signals.schema import CHANNELS
 from ..units import canonical_unit, si_unit, to_si, units_for
+from .bus_mapping import CAN_KEYS, ROS_KEYS, CanSignal, RosField, frame_sign, parse_can, parse_ros
 
 #: Keys allowed in each table of a mapping file.
-LOG_KEYS = ("vehicle", "time", "rate_hz", "scenario", "name", "delimiter", "decimal")
+LOG_KEYS = ("vehicle", "time", "rate_hz", "scenario", "name", "delimiter", "decimal", "dbc",
+            "stamp", "frame")
 TIME_KEYS = ("column", "unit", "scale", "offset")
 CHANNEL_KEYS = ("column", "unit", "sign", "scale", "offset", "steering_wheel", "steering_ratio",
-                "source", "group")
+                "source", "group", "frame", *CAN_KEYS, *ROS_KEYS)
 TOP_KEYS = ("log", "channels")
 
 
@@ -137,9 +143,14 @@ class ColumnSpec:
     source: str = ""
     #: MDF only: the data group to take the channel from where its name occurs in several.
     group: int | None = None
+    #: CAN and ROS 2 logs: the DBC signal or the topic field (``column`` then describes it).
+    #: A CAN signal's ``unit`` may be "" in the file: the DBC's unit is used.
+    bus: CanSignal | RosField | None = None
 
     def describe(self) -> str:
-        s = f"column {self.column!r} [{self.unit}]"
+        where = f"column {self.column!r}" if self.bus is None else \
+            f"{'signal' if isinstance(self.bus, CanSignal) else 'topic'} {self.bus.describe()}"
+        s = f"{where} [{self.unit or 'unit of the DBC'}]"
         if self.scale != 1.0 or self.offset != 0.0:
             s += f" (raw·{self.scale:g}{self.offset:+g})"
         if self.sign < 0:
@@ -198,6 +209,8 @@ class ColumnMapping:
     decimal: str = "."
     #: Where the mapping came from (a file path, or "mapping").
     origin: str = "mapping"
+    #: CAN logs: the DBC file (resolved against the mapping file's folder).
+    dbc: str = ""
 
     def __post_init__(self) -> None:
         o = self.origin
@@ -210,7 +223,8 @@ class ColumnMapping:
                 self._reject_channel(name, o)
             if not isinstance(spec, ColumnSpec):
                 raise MappingError(f"{o}: channel {name}: expected a ColumnSpec, got {spec!r}")
-            _validate_unit(spec.unit, CHANNELS[name].unit, name, o)
+            if spec.unit or not isinstance(spec.bus, CanSignal):
+                _validate_unit(spec.unit, CHANNELS[name].unit, name, o)
             if spec.sign not in (1, -1):
                 raise MappingError(f"{o}: channel {name}: sign must be +1 or -1, got {spec.sign!r}"
                                    " (use scale for other factors)")
@@ -225,6 +239,10 @@ class ColumnMapping:
                 raise MappingError(f"{o}: channel {name}: steering_ratio {spec.steering_ratio!r} "
                                    "is implausible (a car's is about 10-25)")
             chans[name] = spec
+        kinds = {self._kind_of(sp) for sp in chans.values()}
+        if len(kinds) > 1:
+            raise MappingError(f"{o}: the channels mix {' and '.join(sorted(kinds))}; one mapping "
+                               "reads one kind of log")
         wheels = [n for n in chans if n.startswith("wheel_speed_")]
         if "speed_mps" in chans and len(wheels) == 4:
             raise MappingError(f"{o}: map speed_mps only where the log has no wheel speeds; this "
@@ -246,6 +264,18 @@ class ColumnMapping:
         object.__setattr__(self, "channels", {n: chans[n] for n in CHANNELS if n in chans})
 
     # ------------------------------------------------------------------ use
+    @staticmethod
+    def _kind_of(spec: ColumnSpec) -> str:
+        return ("CAN signals" if isinstance(spec.bus, CanSignal) else
+                "ROS topics" if isinstance(spec.bus, RosField) else "log columns")
+
+    @property
+    def kind(self) -> str:
+        """``columns``, ``can`` (DBC signals) or ``ros`` (ROS 2 topic fields)."""
+        bus = next(iter(self.channels.values())).bus
+        return "can" if isinstance(bus, CanSignal) else "ros" if isinstance(bus, RosField) \
+            else "columns"
+
     def vehicle_params(self):  # -> VehicleParams (import kept lazy: vehicle sits beside io)
         from ..vehicle.presets import get_vehicle
 
@@ -329,10 +359,7 @@ class ColumnMapping:
             if not isinstance(t, Mapping):
                 raise MappingError(f"{o}: {where} must be a table with column and unit")
             _check_keys(t, CHANNEL_KEYS, where, o)
-            for req in ("column", "unit"):
-                if req not in t:
-                    raise MappingError(f"{o}: {where} needs {req!r} (the channel's unit is "
-                                       f"{CHANNELS[name].unit!r}; say which unit the column is in)")
+            column, unit, bus = _source(t, name, where, o, log)
             sw = t.get("steering_wheel", False)
             if not isinstance(sw, bool):
                 raise MappingError(f"{o}: {where}.steering_wheel must be true or false")
@@ -345,13 +372,23 @@ class ColumnMapping:
             grp = t.get("group")
             if grp is not None and (isinstance(grp, bool) or not isinstance(grp, int) or grp < 0):
                 raise MappingError(f"{o}: {where}.group must be a data-group index ≥ 0")
+            sign = _number(t.get("sign", 1), "sign", where, o)
+            frame = t.get("frame", log.get("frame", "flu"))
+            if not isinstance(frame, str):
+                raise MappingError(f"{o}: {where}.frame must be a string such as \"flu\"")
             chans[name] = ColumnSpec(
-                column=_column(t["column"], where, o), unit=t["unit"],
-                sign=_number(t.get("sign", 1), "sign", where, o),
+                column=column, unit=unit, bus=bus,
+                sign=sign * frame_sign(name, frame, where if "frame" in t else "[log]", o),
                 scale=_number(t.get("scale", 1.0), "scale", where, o, nonzero=True),
                 offset=_number(t.get("offset", 0.0), "offset", where, o),
                 steering_wheel=sw, steering_ratio=ratio, source=src, group=grp)
-        return cls(channels=chans, time=time, vehicle=vehicle, rate_hz=rate, origin=o, **strs)
+        dbc = log.get("dbc", "")
+        if not isinstance(dbc, str):
+            raise MappingError(f"{o}: [log].dbc must be the path of a DBC file, got {dbc!r}")
+        if dbc and base_dir is not None and not Path(dbc).is_absolute():
+            dbc = str((base_dir / dbc).resolve())  # relative to the mapping file
+        return cls(channels=chans, time=time, vehicle=vehicle, rate_hz=rate, origin=o, dbc=dbc,
+                   **strs)
 
     @staticmethod
     def _reject_channel(name: str, origin: str) -> None:
@@ -361,6 +398,36 @@ class ColumnMapping:
         raise MappingError(f"{origin}: [channels.{name}]: {name!r} is not a channel of the schema"
                            f"{_did_you_mean(name, CHANNELS)} Known: "
                            f"{', '.join(n for n in CHANNELS if n != 't_s')}")
+
+
+def _source(t: Mapping[str, Any], name: str, where: str, o: str, log: Mapping[str, Any]
+            ) -> tuple[str, str, CanSignal | RosField | None]:
+    """``(column, unit, bus)`` of a channel table: a log column, a DBC signal (its unit may be
+    left to the DBC) or a ROS field (unit default: the channel's SI unit, as REP 103 states)."""
+    kinds = [k for k in ("column", "signal", "topic") if k in t]
+    if not kinds:
+        raise MappingError(f"{o}: {where} needs 'column' (a log column), or 'signal' (a DBC "
+                           "signal of a CAN log), or 'topic' and 'field' (a ROS 2 bag)")
+    if len(kinds) > 1:
+        raise MappingError(f"{o}: {where} names {' and '.join(kinds)}: give only one of them")
+    stray = [k for k in (*CAN_KEYS, *ROS_KEYS) if k in t
+             and k not in (CAN_KEYS if kinds[0] == "signal" else ROS_KEYS if kinds[0] == "topic"
+                           else ())]
+    if stray:
+        raise MappingError(f"{o}: {where}.{stray[0]} does not go with {kinds[0]} (CAN keys: "
+                           f"{', '.join(CAN_KEYS)}; ROS keys: {', '.join(ROS_KEYS)})")
+    bus: CanSignal | RosField | None
+    if kinds[0] == "signal":
+        bus = parse_can(t, where, o)
+        return bus.describe(), t.get("unit", ""), bus
+    if kinds[0] == "topic":
+        stamp = log.get("stamp", "header")
+        bus = parse_ros(t, where, o, stamp if isinstance(stamp, str) else "")
+        return bus.describe(), t.get("unit", CHANNELS[name].unit), bus
+    if "unit" not in t:
+        raise MappingError(f"{o}: {where} needs 'unit' (the channel's unit is "
+                           f"{CHANNELS[name].unit!r}; say which unit the column is in)")
+    return _column(t["column"], where, o), t["unit"], None
 
 
 def parse_mapping(text: str, *, origin: str = "mapping",

@@ -29,17 +29,12 @@ from numpy.typing import NDArray
 
 from ..errors import (
     MappingError,
-    NonFiniteError,
     ReaderError,
-    SideslipError,
-    TimeBaseError,
     UnitError,
 )
-from ..signals.recording import Recording, time_stamp_problem
-from ..signals.resample import align_channels
-from ..signals.validation import runs
+from ..signals.recording import Recording
 from ..units import canonical_unit
-from .common import convert_channels, fill_short_nan_runs, finish, native_rate_hz, with_context
+from .common import convert_channels, finish_streams
 from .mapping import ColumnMapping, as_mapping, missing_column_error
 
 FloatArray = NDArray[np.float64]
@@ -108,7 +103,9 @@ def read_mdf(path: str | Path, mapping: str | Path | ColumnMapping, *,
     if m.time is not None:
         notes.append(f"[log].time ({m.time.column!r}) not used: MDF signals carry their own "
                      "time base")
-    return _align_and_finish(p, m, streams, notes, interpolate_nan_s)
+    si = {ch: (t, convert_channels(m, {ch: v})[ch]) for ch, (t, v) in streams.items()}
+    return finish_streams(p, m, si, notes, interpolate_nan_s, label="MDF",
+                          item="channel")
 
 
 def _streams(p: Path, m: ColumnMapping, mdf: Any) -> tuple[dict[str, tuple[FloatArray, Any]],
@@ -157,72 +154,6 @@ def _check_unit(p: Path, ch: str, column: str, declared: str, in_file: str) -> N
         raise UnitError(f"{p}: channel {ch}: the MDF file says column {column!r} is in "
                         f"{in_file!r} but the mapping declares {declared!r}; fix the mapping's "
                         "unit (or its scale) so that both agree")
-
-
-def _check_stream_time(p: Path, ch: str, column: str, t: FloatArray) -> None:
-    problem = time_stamp_problem(t)
-    if problem is None:
-        return
-    kind, i, _ = problem
-    if kind == "non-finite":
-        raise TimeBaseError(f"{p}: MDF channel {column!r} (for {ch}) has a non-finite time stamp "
-                            f"at sample {i}")
-    raise TimeBaseError(f"{p}: MDF channel {column!r} (for {ch}) has {kind} time stamps "
-                        f"t={t[i]:.6g} s -> {t[i + 1]:.6g} s at samples {i}-{i + 1}")
-
-
-def _align_and_finish(p: Path, m: ColumnMapping, streams: dict[str, tuple[FloatArray, Any]],
-                      notes: list[str], interpolate_nan_s: float) -> list[Recording]:
-    rates: dict[str, float] = {}
-    si: dict[str, tuple[FloatArray, FloatArray]] = {}
-    filled_spans: list[tuple[float, float]] = []
-    for ch, (t, v) in streams.items():
-        col = m.channels[ch].column
-        _check_stream_time(p, ch, col, t)
-        rates[ch] = native_rate_hz(t, f"{p}: MDF channel {col!r}")
-        vs = convert_channels(m, {ch: v})[ch]
-        bad = ~np.isfinite(vs)
-        if bad.any():
-            if interpolate_nan_s > 0:
-                try:
-                    filled, fill_notes, spans = fill_short_nan_runs(t, {ch: vs},
-                                                                     interpolate_nan_s)
-                except ReaderError as e:
-                    raise with_context(e, p, m) from None
-                vs = filled[ch]
-                notes.extend(fill_notes)
-                filled_spans.extend(spans)
-            else:
-                r = runs(bad)
-                where = "; ".join(f"t={t[a]:.3f}-{t[b - 1]:.3f} s" for a, b in r[:3])
-                raise with_context(NonFiniteError(
-                    f"{p.stem}: channel {ch} has {int(bad.sum())} NaN/inf samples in {len(r)} "
-                    f"run(s): {where}. Fix the log, cut these spans, or pass interpolate_nan_s "
-                    "to fill short runs (the filled samples are reported)."), p, m) from None
-        si[ch] = (t, vs)
-    rate = m.rate_hz if m.rate_hz is not None else max(rates.values())
-    slower = sorted(ch for ch, r in rates.items() if r < 0.99 * rate)
-    notes.append("MDF signal rates: " + ", ".join(f"{ch} {r:g} Hz" for ch, r in rates.items())
-                 + f"; aligned on one {rate:g} Hz grid")
-    if slower:
-        notes.append(f"linearly interpolated up to {rate:g} Hz: {', '.join(slower)}")
-    try:
-        grid, aligned, align_notes = align_channels(si, rate)
-    except SideslipError as e:
-        raise with_context(e, p, m) from None
-    notes.extend(align_notes)
-    # NaN on the grid only where a signal has a gap > 100 ms: drop those grid points, and the
-    # common gridding splits the log there into segments (and says so).
-    ok = np.ones(grid.size, dtype=bool)
-    for v in aligned.values():
-        ok &= np.isfinite(v)
-    if ok.sum() < 2:
-        raise ReaderError(f"{p}: the mapped MDF signals have fewer than 2 common samples")
-    recs = finish(p, m, grid[ok], {k: v[ok] for k, v in aligned.items()}, converted=True,
-                  notes=notes, rate_hz=rate, interpolate_nan_s=0.0)
-    if filled_spans:
-        recs = [r.with_meta(filled_spans=tuple(sorted(set(filled_spans)))) for r in recs]
-    return recs
 
 
 __all__ = ["read_mdf"]
