@@ -56,6 +56,11 @@ def data_summary(path: str | Path, mapping: str | None) -> list[str]:
     if all("beta_ref_rad" in r for r in recs):
         lo, hi = rng([r["beta_ref_rad"] for r in recs])
         lines.append(f"beta_ref: {rad_to_deg(lo):.1f} to {rad_to_deg(hi):.1f} deg")
+    # readers of logs whose signals each have their own time base (MDF, CAN, ROS 2) record
+    # each signal's rate before they aligned them
+    for rates_hz in sorted({dict(r.meta.extra).get("signal_rates_hz", "") for r in recs} - {""})[:3]:
+        lines.append("signal rates as logged: " + ", ".join(
+            f"{ch} {hz} Hz" for ch, _, hz in (x.partition("=") for x in rates_hz.split(";"))))
     lines += observer_lines(recs)
     notes = sorted({note for r in recs for note in r.meta.notes})
     lines += [f"note: {note}" for note in notes[:10]]

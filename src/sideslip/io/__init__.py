@@ -14,6 +14,7 @@ folder of one-signal text files        :mod:`sideslip.io.stanford`
 ME227 MATLAB struct logs (.mat)        :mod:`sideslip.io.me227`
 CSV / Parquet / flat .mat + mapping    :mod:`sideslip.io.tabular` (:mod:`.mapping`)
 MDF4 + mapping                         :mod:`sideslip.io.mdf`
+CAN log (candump, ASC, BLF) + DBC      :mod:`sideslip.io.canlog`
 canonical Parquet (ours)               :mod:`sideslip.io.canonical`
 per-sample estimates (written, read)   :mod:`sideslip.io.estimates`
 =====================================  ==========================================
@@ -32,7 +33,8 @@ from .canonical import is_canonical, read_canonical, write_canonical
 from .me227 import is_me227_mat, read_me227
 from .stanford import is_stanford_dir, read_stanford
 
-MAPPED_SUFFIXES = (".csv", ".parquet", ".pq", ".mat", ".mf4", ".mdf", ".dat")
+MAPPED_SUFFIXES = (".csv", ".parquet", ".pq", ".mat", ".mf4", ".mdf", ".dat", ".log", ".asc",
+                   ".blf")
 
 
 def detect_format(path: str | Path) -> str:
@@ -49,8 +51,8 @@ def detect_format(path: str | Path) -> str:
     if p.suffix.lower() in MAPPED_SUFFIXES:
         return "mapped"
     raise ReaderError(f"{p}: unknown log format {p.suffix!r}; supported: a folder of one-signal "
-                      ".txt files, ME227 .mat, canonical .parquet, or CSV/Parquet/.mat/MDF4 with "
-                      "a mapping file (--mapping)")
+                      ".txt files, ME227 .mat, canonical .parquet, or CSV/Parquet/.mat/MDF4 or a "
+                      "CAN log (.log, .asc, .blf) with a mapping file (--mapping)")
 
 
 def read(path: str | Path, *, mapping: str | Path | None = None, vehicle: str | None = None,

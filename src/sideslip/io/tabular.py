@@ -9,7 +9,8 @@ with which sign. This module only gets the columns out of the file, loudly:
 * MATLAB ``.mat``: top-level variables are the columns, ``struct.field`` reaches into structs.
   v7.3 files are HDF5 and need the optional package ``h5py``; without it the error says to
   save with ``save(..., '-v7')`` or to install h5py;
-* MDF4 (``.mf4``, ``.mdf``, ``.dat``): :func:`sideslip.io.mdf.read_mdf` (asammdf, extra ``logs``).
+* MDF4 (``.mf4``, ``.mdf``, ``.dat``): :func:`sideslip.io.mdf.read_mdf` (asammdf, extra ``logs``);
+* CAN logs (candump ``.log``, ``.asc``, ``.blf``) with a DBC: :func:`sideslip.io.canlog.read_can`.
 
 Then :func:`sideslip.io.common.finish` converts to SI (:meth:`ColumnSpec.apply`, which calls
 :func:`sideslip.units.to_si`, the only place with unit factors) and hands the channels to
@@ -29,6 +30,7 @@ from numpy.typing import NDArray
 
 from ..errors import MappingError, ReaderError, TimeBaseError
 from ..signals.recording import Recording
+from .canlog import CAN_SUFFIXES, read_can
 from .common import finish
 from .mapping import ColumnMapping, as_mapping, missing_column_error
 from .mdf import read_mdf
@@ -64,6 +66,12 @@ def read_mapped(path: str | Path, mapping: str | Path | ColumnMapping, *,
     kind = file_kind(p)
     if kind == "mdf":
         return read_mdf(p, m, interpolate_nan_s=interpolate_nan_s)
+    if kind == "can":
+        return read_can(p, m, interpolate_nan_s=interpolate_nan_s)
+    if m.kind != "columns":
+        names = "DBC signals" if m.kind == "can" else "ROS topics"
+        raise MappingError(f"{m.origin}: the mapping names {names}, but {p} is a {p.suffix} "
+                           "table: map its columns (column = \"...\")")
     if m.time is None:
         raise MappingError(f"{m.origin}: a {p.suffix} log needs [log].time = {{ column = ..., "
                            "unit = \"s\" }} (only MDF signals carry their own time base)")
@@ -87,15 +95,16 @@ def read_mapped(path: str | Path, mapping: str | Path | ColumnMapping, *,
 
 
 def file_kind(p: Path) -> str:
-    """``csv``, ``parquet``, ``mat`` or ``mdf`` from the suffix (else :class:`ReaderError`)."""
+    """``csv``, ``parquet``, ``mat``, ``mdf`` or ``can`` from the suffix (else
+    :class:`ReaderError`)."""
     s = p.suffix.lower()
     for kind, suffixes in (("csv", CSV_SUFFIXES), ("parquet", PARQUET_SUFFIXES),
-                           ("mat", MAT_SUFFIXES), ("mdf", MDF_SUFFIXES)):
+                           ("mat", MAT_SUFFIXES), ("mdf", MDF_SUFFIXES), ("can", CAN_SUFFIXES)):
         if s in suffixes:
             return kind
     raise ReaderError(f"{p}: cannot tell the format from the suffix {p.suffix!r}; mapped logs "
                       f"are CSV {CSV_SUFFIXES}, Parquet {PARQUET_SUFFIXES}, MATLAB {MAT_SUFFIXES} "
-                      f"or MDF4 {MDF_SUFFIXES}")
+                      f", MDF4 {MDF_SUFFIXES} or CAN {CAN_SUFFIXES}")
 
 
 # ---------------------------------------------------------------------- column sources

@@ -1,0 +1,180 @@
+"""A simulated drive written as a car's CAN bus and a robot's ROS 2 bag record it.
+
+The DBC is written by the test (text, parsed back by cantools): an IMU message with ax, ay and
+the yaw rate as a magnitude plus a direction bit; the four wheel speeds in km/h on an extended,
+big-endian (Motorola) message; the steering-wheel angle in degrees; a multiplexed reference
+message carrying vx (mux 0) and vy (mux 1); and filler IDs no channel maps. Every message is
+sent at the drive's own time stamps (50 Hz), so that the values read back equal the drive's
+within the encoding's resolution (:data:`RESOLUTION`, SI).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+
+from sideslip.signals import Recording, RecordingMeta
+from sideslip.vehicle.presets import STADTPILOT_A6
+
+#: Absolute time of the drive's first sample (a CAN logger's epoch time stamps), s.
+T0_S = 1_700_000_000.0
+
+DBC = """VERSION ""
+
+NS_ :
+
+BS_:
+
+BU_: ESP GW
+
+BO_ 257 IMU_1: 8 ESP
+ SG_ AccX : 0|16@1- (0.001,0) [-32.768|32.767] "m/s^2" GW
+ SG_ AccY : 16|16@1- (0.001,0) [{ay_lo}|{ay_hi}] "m/s^2" GW
+ SG_ YawRateMag : 32|16@1+ (0.01,0) [0|655.35] "deg/s" GW
+ SG_ YawRateSign : 48|1@1+ (1,0) [0|1] "" GW
+
+BO_ 2566848770 WHEELS: 8 ESP
+ SG_ WhlSpdFL : 7|16@0+ (0.01,0) [0|655.35] "km/h" GW
+ SG_ WhlSpdFR : 23|16@0+ (0.01,0) [0|655.35] "km/h" GW
+ SG_ WhlSpdRL : 39|16@0+ (0.01,0) [0|655.35] "km/h" GW
+ SG_ WhlSpdRR : 55|16@0+ (0.01,0) [0|655.35] "km/h" GW
+
+BO_ 769 STEER: 4 ESP
+ SG_ SteerWheelAngle : 0|16@1- (0.1,0) [-3276.8|3276.7] "deg" GW
+
+BO_ 1025 REF: 8 GW
+ SG_ RefMux M : 0|8@1+ (1,0) [0|255] "" ESP
+ SG_ VelX m0 : 8|16@1- (0.001,0) [-32.768|32.767] "m/s" ESP
+ SG_ VelY m1 : 8|16@1- (0.001,0) [-32.768|32.767] "m/s" ESP
+
+BO_ 1536 FILLER: 8 GW
+ SG_ Counter : 0|8@1+ (1,0) [0|255] "" ESP
+"""
+
+#: The encoding's resolution of each channel, SI (half an LSB is the rounding error).
+RESOLUTION = {
+    "ax_mps2": 0.001, "ay_mps2": 0.001, "yaw_rate_radps": math.radians(0.01),
+    **{f"wheel_speed_{w}_mps": 0.01 / 3.6 for w in ("fl", "fr", "rl", "rr")},
+    "steer_angle_rad": math.radians(0.1) / STADTPILOT_A6.steering_ratio,
+    "vx_ref_mps": 0.001, "vy_ref_mps": 0.001,
+}
+
+MAPPING = """# car.toml: the CAN mapping of the test drive
+[log]
+vehicle = "stadtpilot-a6"
+dbc = "car.dbc"
+
+[channels.ax_mps2]
+message = "IMU_1"
+signal = "AccX"
+
+[channels.ay_mps2]
+signal = "AccY"
+
+[channels.yaw_rate_radps]
+message = "IMU_1"
+signal = "YawRateMag"
+sign_signal = "YawRateSign"
+sign_negative = 1
+
+[channels.wheel_speed_fl_mps]
+signal = "WhlSpdFL"
+[channels.wheel_speed_fr_mps]
+signal = "WhlSpdFR"
+[channels.wheel_speed_rl_mps]
+signal = "WhlSpdRL"
+[channels.wheel_speed_rr_mps]
+signal = "WhlSpdRR"
+
+[channels.steer_angle_rad]
+signal = "SteerWheelAngle"
+steering_wheel = true
+
+[channels.vx_ref_mps]
+message = "REF"
+signal = "VelX"
+mux = 0
+
+[channels.vy_ref_mps]
+message = "REF"
+signal = "VelY"
+mux = 1
+"""
+
+
+@cache
+def drive() -> Recording:
+    """20 s of simulated city driving at 50 Hz (the fixture of the low-excitation tests)."""
+    from tests.test_validation_low_excitation import gentle_city_drive
+
+    rec = gentle_city_drive()
+    return rec.with_meta(name="drive")
+
+
+def write_dbc(path: Path, ay_limit_mps2: float = 32.768) -> Path:
+    """The test DBC, with AccY's range ±``ay_limit_mps2``."""
+    path.write_text(DBC.format(ay_lo=f"{-ay_limit_mps2:g}", ay_hi=f"{ay_limit_mps2 - 0.001:g}"))
+    return path
+
+
+def frames(rec: Recording, db, *, t0_s: float = T0_S):  # noqa: ANN001, ANN201
+    """``(time, frame_id, extended, data)`` of the drive, in time order: every message at
+    every sample, plus a filler message no channel maps."""
+    ratio = STADTPILOT_A6.steering_ratio
+    imu, whl, st, ref, fill = (db.get_message_by_name(n)
+                               for n in ("IMU_1", "WHEELS", "STEER", "REF", "FILLER"))
+    ay_sig = imu.get_signal_by_name("AccY")
+    out = []
+    for i in range(len(rec)):
+        t = t0_s + float(rec.t_s[i])
+        r_dps = math.degrees(rec["yaw_rate_radps"][i])
+        ay = float(np.clip(rec["ay_mps2"][i], ay_sig.minimum, ay_sig.maximum))
+        out.append((t, imu, {"AccX": rec["ax_mps2"][i], "AccY": ay, "YawRateMag": abs(r_dps),
+                             "YawRateSign": int(r_dps < 0)}))
+        out.append((t, whl, {f"WhlSpd{w.upper()}": rec[f"wheel_speed_{w}_mps"][i] * 3.6
+                             for w in ("fl", "fr", "rl", "rr")}))
+        out.append((t, st, {"SteerWheelAngle": math.degrees(rec["steer_angle_rad"][i]) * ratio}))
+        out.append((t, ref, {"RefMux": 0, "VelX": rec["vx_ref_mps"][i]}))
+        out.append((t, ref, {"RefMux": 1, "VelY": rec["vy_ref_mps"][i]}))
+        out.append((t, fill, {"Counter": i % 256}))
+    return [(t, m.frame_id, m.is_extended_frame, m.encode(v)) for t, m, v in out]
+
+
+def write_can_log(path: Path, rec: Recording | None = None, *, dbc: Path | None = None,
+                  extra: list | None = None) -> Path:
+    """The drive as a CAN log in the format of ``path``'s suffix (candump .log, .asc, .blf),
+    written by python-can's writer; ``extra`` frames ``(t, id, extended, data)`` are added."""
+    import can
+    import cantools
+
+    rec = drive() if rec is None else rec
+    db = cantools.database.load_file(str(dbc or write_dbc(path.parent / "car.dbc")))
+    fr = sorted(frames(rec, db) + list(extra or []), key=lambda f: f[0])
+    writer = {".log": can.CanutilsLogWriter, ".asc": can.ASCWriter,
+              ".blf": can.BLFWriter}[path.suffix]
+    w = writer(str(path))
+    for t, fid, ext, data in fr:
+        w.on_message_received(can.Message(timestamp=t, arbitration_id=fid, is_extended_id=ext,
+                                          data=data, channel=0))
+    w.stop()
+    return path
+
+
+def write_mapping(folder: Path, text: str = MAPPING) -> Path:
+    (folder / "car.toml").write_text(text)
+    return folder / "car.toml"
+
+
+def canonical(rec: Recording, path: Path) -> Path:
+    """The drive as our canonical Parquet file."""
+    from sideslip.io import write_canonical
+
+    write_canonical(rec, path)
+    return path
+
+
+__all__ = ["DBC", "MAPPING", "RESOLUTION", "T0_S", "RecordingMeta", "canonical", "drive",
+           "frames", "write_can_log", "write_dbc", "write_mapping"]
