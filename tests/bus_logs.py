@@ -176,5 +176,137 @@ def canonical(rec: Recording, path: Path) -> Path:
     return path
 
 
-__all__ = ["DBC", "MAPPING", "RESOLUTION", "T0_S", "RecordingMeta", "canonical", "drive",
-           "frames", "write_can_log", "write_dbc", "write_mapping"]
+# ---------------------------------------------------------------------- ROS 2
+#: A vendor's wheel-speed message (float32, m/s) and steering report (no header, degrees at
+#: the steering wheel): types no ROS distribution knows.
+WHEEL_SPEEDS_MSG = "std_msgs/Header header\nfloat32[4] speeds\n"
+STEERING_MSG = "float64 steering_wheel_angle\nuint8 status\n"
+CUSTOM_TYPES = {"acme_msgs/msg/WheelSpeeds": WHEEL_SPEEDS_MSG,
+                "acme_msgs/msg/SteeringReport": STEERING_MSG}
+TOPICS = {"/imu/data": "sensor_msgs/msg/Imu", "/odom": "nav_msgs/msg/Odometry",
+          "/vehicle/wheel_speeds": "acme_msgs/msg/WheelSpeeds",
+          "/vehicle/steering": "acme_msgs/msg/SteeringReport"}
+#: Receive latency of the recorder for messages with a header: the header stamps are read.
+LATENCY_NS = 3_000_000
+#: What the bag's encoding changes: float32 wheel speeds (float64 everywhere else).
+ROS_RESOLUTION = {**{f"wheel_speed_{w}_mps": 2e-6 for w in ("fl", "fr", "rl", "rr")}}
+
+ROS_MAPPING = """# robot.toml: the ROS 2 mapping of the test drive
+[log]
+vehicle = "stadtpilot-a6"
+frame = "flu"          # REP 103 base_link: x forward, y left, z up (ISO 8855)
+stamp = "header"       # the header stamps where a message has one, else the receive time
+
+[channels.ax_mps2]
+topic = "/imu/data"
+field = "linear_acceleration.x"
+[channels.ay_mps2]
+topic = "/imu/data"
+field = "linear_acceleration.y"
+[channels.yaw_rate_radps]
+topic = "/imu/data"
+field = "angular_velocity.z"
+
+[channels.wheel_speed_fl_mps]
+topic = "/vehicle/wheel_speeds"
+field = "speeds[0]"
+[channels.wheel_speed_fr_mps]
+topic = "/vehicle/wheel_speeds"
+field = "speeds[1]"
+[channels.wheel_speed_rl_mps]
+topic = "/vehicle/wheel_speeds"
+field = "speeds[2]"
+[channels.wheel_speed_rr_mps]
+topic = "/vehicle/wheel_speeds"
+field = "speeds[3]"
+
+[channels.steer_angle_rad]
+topic = "/vehicle/steering"
+field = "steering_wheel_angle"
+unit = "deg"
+steering_wheel = true
+
+[channels.vx_ref_mps]
+topic = "/odom"
+field = "twist.twist.linear.x"
+[channels.vy_ref_mps]
+topic = "/odom"
+field = "twist.twist.linear.y"
+"""
+
+
+def typestore():  # noqa: ANN201
+    """rosbags' ROS 2 Humble types with the vendor types registered (for the writers only)."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    for name, text in CUSTOM_TYPES.items():
+        ts.register(get_types_from_msg(text, name))
+    return ts
+
+
+def msgdefs() -> dict[str, str]:
+    """Each topic's type and its full ROS 2 message definition (dependencies appended)."""
+    ts = typestore()
+    return {ty: ts.generate_msgdef(ty, ros_version=2)[0] for ty in TOPICS.values()}
+
+
+def ros_messages(rec: Recording, t0_ns: int = int(T0_S * 1e9)):  # noqa: ANN201
+    """``(topic, log_time_ns, message dict)`` of the drive, in time order."""
+    ratio = STADTPILOT_A6.steering_ratio
+    out = []
+    for i in range(len(rec)):
+        ns = t0_ns + round(float(rec.t_s[i]) * 1e9)
+        hdr = {"stamp": {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000},
+               "frame_id": "base_link"}
+        log = ns + LATENCY_NS
+        out.append(("/imu/data", log, {
+            "header": hdr, "orientation": {"w": 1.0},
+            "linear_acceleration": {"x": rec["ax_mps2"][i], "y": rec["ay_mps2"][i], "z": 9.81},
+            "angular_velocity": {"z": rec["yaw_rate_radps"][i]}}))
+        out.append(("/odom", log, {
+            "header": {**hdr, "frame_id": "odom"}, "child_frame_id": "base_link",
+            "twist": {"twist": {"linear": {"x": rec["vx_ref_mps"][i],
+                                           "y": rec["vy_ref_mps"][i]}}}}))
+        out.append(("/vehicle/wheel_speeds", log, {
+            "header": hdr, "speeds": [float(rec[f"wheel_speed_{w}_mps"][i])
+                                      for w in ("fl", "fr", "rl", "rr")]}))
+        out.append(("/vehicle/steering", ns, {
+            "steering_wheel_angle": math.degrees(rec["steer_angle_rad"][i]) * ratio,
+            "status": 1}))
+    return sorted(out, key=lambda m: m[1])
+
+
+def write_mcap(path: Path, rec: Recording | None = None) -> Path:
+    """The drive as an MCAP file, written by mcap-ros2's writer (schemas in the file)."""
+    from mcap_ros2.writer import Writer
+
+    defs = msgdefs()
+    with path.open("wb") as f:
+        w = Writer(f)
+        schemas = {ty: w.register_msgdef(ty, d) for ty, d in defs.items()}
+        for topic, log_ns, msg in ros_messages(drive() if rec is None else rec):
+            w.write_message(topic, schemas[TOPICS[topic]], msg, log_time=log_ns,
+                            publish_time=log_ns)
+        w.finish()
+    return path
+
+
+def write_rosbag2(path: Path, rec: Recording | None = None) -> Path:
+    """The drive as a rosbag2 SQLite bag (a folder), written by rosbags' writer; the messages
+    are CDR-serialised by mcap-ros2 from the same definitions."""
+    from mcap_ros2._dynamic import serialize_dynamic
+    from rosbags.rosbag2 import Writer
+
+    ts, defs = typestore(), msgdefs()
+    encoders = {ty: serialize_dynamic(ty, d)[ty] for ty, d in defs.items()}
+    with Writer(path, version=9) as w:
+        conns = {t: w.add_connection(t, ty, typestore=ts) for t, ty in TOPICS.items()}
+        for topic, log_ns, msg in ros_messages(drive() if rec is None else rec):
+            w.write(conns[topic], log_ns, encoders[TOPICS[topic]](msg))
+    return path
+
+
+__all__ = ["DBC", "MAPPING", "RESOLUTION", "ROS_MAPPING", "ROS_RESOLUTION", "T0_S", "TOPICS",
+           "RecordingMeta", "canonical", "drive", "frames", "msgdefs", "ros_messages",
+           "write_can_log", "write_dbc", "write_mapping", "write_mcap", "write_rosbag2"]

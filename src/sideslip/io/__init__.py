@@ -15,6 +15,7 @@ ME227 MATLAB struct logs (.mat)        :mod:`sideslip.io.me227`
 CSV / Parquet / flat .mat + mapping    :mod:`sideslip.io.tabular` (:mod:`.mapping`)
 MDF4 + mapping                         :mod:`sideslip.io.mdf`
 CAN log (candump, ASC, BLF) + DBC      :mod:`sideslip.io.canlog`
+ROS 2 bag (MCAP, rosbag2 SQLite)       :mod:`sideslip.io.rosbag`
 canonical Parquet (ours)               :mod:`sideslip.io.canonical`
 per-sample estimates (written, read)   :mod:`sideslip.io.estimates`
 =====================================  ==========================================
@@ -31,18 +32,22 @@ from ..signals.schema import OBSERVER_RATE_HZ
 from ..vehicle.presets import get_vehicle
 from .canonical import is_canonical, read_canonical, write_canonical
 from .me227 import is_me227_mat, read_me227
+from .rosbag import is_rosbag2_dir
 from .stanford import is_stanford_dir, read_stanford
 
 MAPPED_SUFFIXES = (".csv", ".parquet", ".pq", ".mat", ".mf4", ".mdf", ".dat", ".log", ".asc",
-                   ".blf")
+                   ".blf", ".mcap", ".db3")
 
 
 def detect_format(path: str | Path) -> str:
-    """``stanford``, ``me227``, ``canonical``, ``mapped`` or ``folder`` (raises if unknown)."""
+    """``stanford``, ``me227``, ``canonical``, ``mapped`` (a rosbag2 bag folder too) or
+    ``folder`` (raises if unknown)."""
     p = Path(path)
     if not p.exists():
         raise ReaderError(f"{p}: no such file or folder")
     if p.is_dir():
+        if is_rosbag2_dir(p):
+            return "mapped"
         return "stanford" if is_stanford_dir(p) else "folder"
     if is_canonical(p):
         return "canonical"
@@ -52,7 +57,8 @@ def detect_format(path: str | Path) -> str:
         return "mapped"
     raise ReaderError(f"{p}: unknown log format {p.suffix!r}; supported: a folder of one-signal "
                       ".txt files, ME227 .mat, canonical .parquet, or CSV/Parquet/.mat/MDF4 or a "
-                      "CAN log (.log, .asc, .blf) with a mapping file (--mapping)")
+                      "CAN log (.log, .asc, .blf) or a ROS 2 bag (.mcap, rosbag2 folder) with a "
+                      "mapping file (--mapping)")
 
 
 def read(path: str | Path, *, mapping: str | Path | None = None, vehicle: str | None = None,
@@ -103,10 +109,11 @@ def read(path: str | Path, *, mapping: str | Path | None = None, vehicle: str | 
 def log_paths(folder: Path) -> list[Path]:
     """What :func:`read` reads of a folder of logs, each one drive: its log files (a mapped
     suffix, or canonical Parquet; hidden files skipped), then its subfolders of one-signal
-    text files (the Stanford layout), each sorted by name."""
+    text files (the Stanford layout) and rosbag2 bag folders, each sorted by name."""
     files = sorted(f for f in folder.iterdir() if f.is_file() and not f.name.startswith("."))
     logs = [f for f in files if f.suffix.lower() in MAPPED_SUFFIXES or is_canonical(f)]
-    return [*logs, *sorted(d for d in folder.iterdir() if d.is_dir() and is_stanford_dir(d))]
+    return [*logs, *sorted(d for d in folder.iterdir()
+                           if d.is_dir() and (is_stanford_dir(d) or is_rosbag2_dir(d)))]
 
 
 def _subfolder_hint(folder: Path) -> str:

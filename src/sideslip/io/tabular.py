@@ -10,7 +10,8 @@ with which sign. This module only gets the columns out of the file, loudly:
   v7.3 files are HDF5 and need the optional package ``h5py``; without it the error says to
   save with ``save(..., '-v7')`` or to install h5py;
 * MDF4 (``.mf4``, ``.mdf``, ``.dat``): :func:`sideslip.io.mdf.read_mdf` (asammdf, extra ``logs``);
-* CAN logs (candump ``.log``, ``.asc``, ``.blf``) with a DBC: :func:`sideslip.io.canlog.read_can`.
+* CAN logs (candump ``.log``, ``.asc``, ``.blf``) with a DBC: :func:`sideslip.io.canlog.read_can`;
+* ROS 2 bags (``.mcap``, a rosbag2 folder or its ``.db3``): :func:`sideslip.io.rosbag.read_rosbag`.
 
 Then :func:`sideslip.io.common.finish` converts to SI (:meth:`ColumnSpec.apply`, which calls
 :func:`sideslip.units.to_si`, the only place with unit factors) and hands the channels to
@@ -34,6 +35,7 @@ from .canlog import CAN_SUFFIXES, read_can
 from .common import finish
 from .mapping import ColumnMapping, as_mapping, missing_column_error
 from .mdf import read_mdf
+from .rosbag import ROS_SUFFIXES, is_rosbag2_dir, read_rosbag
 
 FloatArray = NDArray[np.float64]
 
@@ -61,6 +63,8 @@ def read_mapped(path: str | Path, mapping: str | Path | ColumnMapping, *,
     m = as_mapping(mapping)
     if not p.exists():
         raise ReaderError(f"{p}: no such file")
+    if is_rosbag2_dir(p) or p.suffix.lower() in ROS_SUFFIXES:
+        return read_rosbag(p, m, interpolate_nan_s=interpolate_nan_s)
     if not p.is_file():
         raise ReaderError(f"{p}: not a file")
     kind = file_kind(p)
@@ -104,7 +108,7 @@ def file_kind(p: Path) -> str:
             return kind
     raise ReaderError(f"{p}: cannot tell the format from the suffix {p.suffix!r}; mapped logs "
                       f"are CSV {CSV_SUFFIXES}, Parquet {PARQUET_SUFFIXES}, MATLAB {MAT_SUFFIXES} "
-                      f", MDF4 {MDF_SUFFIXES} or CAN {CAN_SUFFIXES}")
+                      f", MDF4 {MDF_SUFFIXES}, CAN {CAN_SUFFIXES} or ROS 2 {ROS_SUFFIXES}")
 
 
 # ---------------------------------------------------------------------- column sources
