@@ -77,7 +77,7 @@ def _to_stderr(message: str) -> None:
     click.echo(message, err=True)
 
 
-_MAPPING_HELP = "Mapping TOML for CSV/Parquet/MAT/MDF4."
+_MAPPING_HELP = "Mapping TOML for CSV/Parquet/MAT/MDF4, CAN logs (with a DBC) and ROS 2 bags."
 _INPUTS_HELP = ("Comma-separated input channels of learned observers, e.g. "
                 "ay_mps2,yaw_rate_radps,speed_mps,steer_angle_rad (default: the paper's set "
                 "where the log has it).")
@@ -278,7 +278,8 @@ def train(paths: tuple[str, ...], observer_name: str, out_path: str, vehicle: st
 @click.option("--vehicle", help="Vehicle preset or TOML (with --observer; default: from the log).")
 @click.option("--mapping", type=click.Path(exists=True), help=_MAPPING_HELP)
 @click.option("--out", "out_path", required=True, type=click.Path(),
-              help="Output file, .parquet or .csv; or a folder (DIR/, an existing folder, or "
+              help="Output file, .parquet or .csv, or .mcap (a ROS 2 topic /sideslip/estimate "
+                   "at the drive's time stamps); or a folder (DIR/, an existing folder, or "
                    "several LOGS): one DIR/<drive>.parquet per drive and DIR/summary.json.")
 @click.option("--resume/--overwrite", default=True, show_default=True,
               help="Folder output: skip the drives whose file exists, or redo them.")

@@ -4,6 +4,13 @@ One row per sample, units in the column names (:data:`COLUMNS`, then ``beta_ref_
 recording has a reference and one ``diag_<name>`` column per per-sample diagnostic). Parquet
 (``.parquet``) or CSV (``.csv``, full float64 precision). Any object with the fields of
 :class:`sideslip.observers.Estimate` can be written (:class:`EstimateColumns`).
+
+Or a ROS 2 bag (``.mcap``, :func:`write_estimates_mcap`), to see β̂ beside the drive in
+Foxglove, PlotJuggler or rqt_bag: one message :data:`ESTIMATE_MSG` (``sideslip_msgs/msg/
+SideSlipEstimate``, its definition stored in the file) per sample on :data:`ESTIMATE_TOPIC`,
+stamped with the drive's own time: ``meta.extra["time_origin_ns"]`` (the absolute time of
+``t_s`` = 0 that the CAN and ROS 2 readers record) + ``t_s``; logs without an absolute time
+(CSV, Parquet…) are stamped with ``t_s`` since the epoch.
 """
 
 from __future__ import annotations
@@ -21,6 +28,33 @@ from ..signals.recording import Recording
 
 #: Columns of an estimate file (units in the names).
 COLUMNS = ("recording", "t_s", "beta_hat_rad", "sigma_rad", "valid")
+
+#: The ROS 2 topic and message type of estimates written as MCAP.
+ESTIMATE_TOPIC = "/sideslip/estimate"
+ESTIMATE_TYPE = "sideslip_msgs/msg/SideSlipEstimate"
+#: Its definition (ROS 2 .msg, with the types it uses appended as ``ros2 bag`` stores them).
+ESTIMATE_MSG = """\
+# The side-slip angle estimate of one sample of a drive (sideslip estimate --out X.mcap).
+# header.stamp: the drive's own time of the sample; header.frame_id: base_link.
+std_msgs/Header header
+# beta_hat = atan2(vy, vx) at the centre of gravity, rad; REP 103 / ISO 8855 axes
+# (x forward, y left): positive when the car slides to the left.
+float64 beta_rad
+# The observer's stated 1-sigma uncertainty of beta_rad, rad (NaN where it states none).
+float64 sigma_rad
+# False where the input monitor flagged the sample (do not trust beta_rad there).
+bool valid
+# The recording (segment of the log) the sample belongs to.
+string recording
+================================================================================
+MSG: std_msgs/Header
+builtin_interfaces/Time stamp
+string frame_id
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+"""
 
 
 class EstimateColumns(Protocol):
@@ -60,6 +94,8 @@ def write_estimates(recordings: Sequence[Recording], estimates: Sequence[Estimat
                     path: str | Path) -> Path:
     """Write estimates as Parquet (``.parquet``) or CSV (``.csv``), full float64 precision."""
     p = Path(path)
+    if p.suffix.lower() == ".mcap":
+        return write_estimates_mcap(recordings, estimates, p)
     df = estimates_frame(recordings, estimates)
     p.parent.mkdir(parents=True, exist_ok=True)
     if p.suffix.lower() == ".parquet":
@@ -67,7 +103,44 @@ def write_estimates(recordings: Sequence[Recording], estimates: Sequence[Estimat
     elif p.suffix.lower() == ".csv":
         df.to_csv(p, index=False, float_format="%.17g")
     else:
-        raise ConfigError(f"output {p}: use a .parquet or .csv file name")
+        raise ConfigError(f"output {p}: use a .parquet, .csv or .mcap file name")
+    return p
+
+
+def stamps_ns(recording: Recording) -> NDArray[np.int64]:
+    """The absolute time of each sample, ns: ``meta.extra["time_origin_ns"]`` + ``t_s``."""
+    origin = int(dict(recording.meta.extra).get("time_origin_ns", "0"))
+    return origin + np.round(recording.t_s * 1e9).astype(np.int64)
+
+
+def write_estimates_mcap(recordings: Sequence[Recording],
+                         estimates: Sequence[EstimateColumns], path: str | Path) -> Path:
+    """Write estimates as a ROS 2 MCAP file: :data:`ESTIMATE_TYPE` messages on
+    :data:`ESTIMATE_TOPIC` at the drive's time stamps (:func:`stamps_ns`; log and publish time
+    equal the header stamp). β̂ and σ are float64, so they read back to the bit."""
+    try:
+        from mcap_ros2.writer import Writer
+    except ImportError:
+        raise ConfigError("writing estimates as MCAP needs the packages mcap and "
+                          "mcap-ros2-support: pip install 'sideslip[logs]'") from None
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    with p.open("wb") as f:
+        w = Writer(f)
+        schema = w.register_msgdef(ESTIMATE_TYPE, ESTIMATE_MSG)
+        for rec, est in zip(recordings, estimates, strict=True):
+            sigma = est.sigma_rad if est.sigma_rad is not None else np.full(len(est), np.nan)
+            valid = np.asarray(est.valid, dtype=bool) if est.valid is not None else \
+                np.ones(len(est), dtype=bool)
+            for k, ns in enumerate(stamps_ns(rec).tolist()):
+                w.write_message(ESTIMATE_TOPIC, schema, {
+                    "header": {"stamp": {"sec": ns // 1_000_000_000,
+                                         "nanosec": ns % 1_000_000_000},
+                               "frame_id": "base_link"},
+                    "beta_rad": float(est.beta_rad[k]), "sigma_rad": float(sigma[k]),
+                    "valid": bool(valid[k]), "recording": rec.meta.name},
+                    log_time=ns, publish_time=ns, sequence=k)
+        w.finish()
     return p
 
 
@@ -77,4 +150,6 @@ def read_estimates(path: str | Path) -> pd.DataFrame:
     return pd.read_parquet(p) if p.suffix.lower() == ".parquet" else pd.read_csv(p)
 
 
-__all__ = ["COLUMNS", "EstimateColumns", "estimates_frame", "read_estimates", "write_estimates"]
+__all__ = ["COLUMNS", "ESTIMATE_MSG", "ESTIMATE_TOPIC", "ESTIMATE_TYPE", "EstimateColumns",
+           "estimates_frame", "read_estimates", "stamps_ns", "write_estimates",
+           "write_estimates_mcap"]
