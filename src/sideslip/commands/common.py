@@ -10,10 +10,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from ..errors import ConfigError, VehicleError
+from ..errors import ChannelMissingError, ConfigError, VehicleError
 from ..evaluation.protocol import ProtocolConfig
 from ..evaluation.split import DatasetSplit, SplitConfig
-from ..observers import Observer, check_compatible, load_observer, observer_traits
+from ..observers import (
+    Observer,
+    check_compatible,
+    load_observer,
+    missing_channels,
+    observer_traits,
+)
 from ..signals.calibration import apply_steer_offset
 from ..signals.derived import MIN_SPEED_MPS
 from ..signals.recording import Recording, recorded_vehicle
@@ -71,6 +77,23 @@ def protocol_config(split_by: str = "blocks", block_s: float = 30.0, seed: int =
     method: Literal["blocks", "files"] = "files" if split_by == "files" else "blocks"
     return ProtocolConfig(split=SplitConfig(method=method, block_s=block_s, seed=seed),
                           min_speed_mps=min_speed_mps)
+
+
+def cannot_run(observer_name: str, recordings: Sequence[Recording]) -> str | None:
+    """Why observer ``observer_name`` cannot run on (be trained on) every one of
+    ``recordings``, in the words ``sideslip info`` prints; None where it can. The one test
+    that ``info`` and ``evaluate`` share, so that they never disagree."""
+    common = set.intersection(*(set(r.names) for r in recordings)) if recordings else set()
+    lacks = missing_channels(observer_name, common)
+    return f"observer {observer_name} cannot run on this log: it lacks {'; '.join(lacks)}" \
+        if lacks else None
+
+
+def check_can_run(observer_name: str, recordings: Sequence[Recording]) -> None:
+    """:class:`ChannelMissingError` with :func:`cannot_run`'s line where it cannot run."""
+    why = cannot_run(observer_name, recordings)
+    if why is not None:
+        raise ChannelMissingError(why)
 
 
 def check_inputs(observer_name: str, inputs: Sequence[str] | None) -> None:

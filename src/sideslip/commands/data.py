@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, SideslipError
-from ..observers import missing_channels, observer_names
+from ..observers import observer_names
 from ..signals.recording import Recording
-from .common import Log, collecting_warnings, quiet, read_logs, vehicle_for
+from .common import Log, cannot_run, collecting_warnings, quiet, read_logs, vehicle_for
 
 
 # ---------------------------------------------------------------------------------- info
@@ -76,12 +76,11 @@ def data_summary(path: str | Path, mapping: str | None) -> list[str]:
 def observer_lines(recordings: list[Recording]) -> list[str]:
     """Which registered observers can run on every recording (learned ones: be trained on
     them), and for each that cannot, the channels it lacks."""
-    common = set.intersection(*(set(r.names) for r in recordings)) if recordings else set()
     can, cannot = [], []
     for name in observer_names():
-        lacks = missing_channels(name, common)
-        if lacks:
-            cannot.append(f"observer {name} cannot run on this log: it lacks {'; '.join(lacks)}")
+        why = cannot_run(name, recordings)
+        if why is not None:
+            cannot.append(why)
         else:
             can.append(name)
     return ["observers that can run on this log: " + (", ".join(can) or "none")] + cannot

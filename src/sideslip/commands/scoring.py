@@ -20,6 +20,7 @@ from ..signals.derived import MIN_SPEED_MPS
 from .common import (
     Log,
     Trained,
+    check_can_run,
     check_inputs,
     labelled_pieces,
     load_trained,
@@ -80,8 +81,11 @@ def evaluate(path: str | Path, *, observer_name: str | None = None, model: str |
     else:
         assert observer_name is not None
         check_inputs(observer_name, inputs)
+        check_can_run(observer_name, recs)
         train_recs = ([] if train_path is None else
                       read_logs(train_path, train_mapping or mapping, vehicle))
+        if train_recs:
+            check_can_run(observer_name, train_recs)
         if labels_s is not None:
             from ..evaluation.split import first_labelled
 

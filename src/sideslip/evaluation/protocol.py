@@ -10,7 +10,10 @@ Every observer goes through exactly this code, so that their numbers are compara
   (β = atan2(vy, vx) is undefined at standstill); how many is reported.
 * Scenarios (paper Section VI): *overall* = every scored sample; *normal* = samples of scored
   blocks whose smoothed |ay| stays below 0.5 g; *dynamic* = blocks whose |ay| exceeds 0.5 g.
-* Error per 0.1 g bin of the sample's smoothed |ay|.
+  A log without ay but with the yaw rate and a speed is classified by |v·r| instead
+  (:func:`~sideslip.signals.derived.lateral_acceleration`); the result says which
+  (:attr:`EvaluationResult.scenario_basis`, ``scenario_basis`` in the JSON).
+* Error per 0.1 g bin of the sample's smoothed |ay| (|v·r|).
 * Where the observer states σ, every score carries its coverage and NLL
   (:func:`~.metrics.error_stats`), and the result its reliability curve
   (:func:`~.metrics.reliability`).
@@ -32,7 +35,14 @@ import numpy as np
 
 from ..errors import ConfigError, SideslipError
 from ..observers import Estimate, Monitored, Observer
-from ..signals.derived import MIN_SPEED_MPS, smoothed_abs_ay, usable_reference
+from ..signals.derived import (
+    AY_BASIS,
+    MIN_SPEED_MPS,
+    VR_BASIS,
+    lateral_basis,
+    smoothed_abs_ay,
+    usable_reference,
+)
 from ..signals.recording import Recording
 from ..units import G_MPS2
 from .metrics import ErrorStats, ErrorSums, error_stats, pooled_error_stats, pooled_reliability
@@ -95,6 +105,8 @@ class EvaluationResult:
     #: The reference's noise floor on the scored recordings
     #: (:func:`~.noise.reference_noise_floor`); empty where the caller did not estimate it.
     noise_floor: dict[str, Any] = field(default_factory=dict)
+    #: What classified the scenarios and bins: ``|ay|``, or ``|v·r|`` for logs without ay.
+    scenario_basis: str = AY_BASIS
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -117,6 +129,7 @@ class EvaluationResult:
             "noise_floor": self.noise_floor,
             "within_noise_floor": within_noise_floor(self.scenarios["overall"].mae_mrad,
                                                      self.noise_floor),
+            "scenario_basis": self.scenario_basis,
         }
 
 
@@ -140,6 +153,8 @@ class ScoredRecording:
     segments: tuple[SegmentResult, ...]
     #: n_part, n_scored, n_low_speed_excluded, n_guard, n_flagged_invalid.
     counts: dict[str, int]
+    #: What ``abs_ay_mps2`` is: |ay|, or |v·r| where the recording has no ay.
+    scenario_basis: str = AY_BASIS
 
     def stats(self) -> ErrorStats:
         """The error statistics of this recording's scored samples."""
@@ -186,7 +201,7 @@ def score_recording(observer_name: str, rs: RecordingSplit, est: Estimate, index
               "n_flagged_invalid": int(np.sum(m & ~est.valid))}
     return ScoredRecording(rec.meta.name, e[m], sig[m], smoothed_abs_ay(rec)[m],
                            _block_labels(index, rs.block[m]), dynamic_block[rs.block[m]],
-                           tuple(segments), counts)
+                           tuple(segments), counts, lateral_basis(rec) or AY_BASIS)
 
 
 def pool_scores(observer_name: str, scored: Iterable[ScoredRecording], *,
@@ -203,9 +218,12 @@ def pool_scores(observer_name: str, scored: Iterable[ScoredRecording], *,
     w = cfg.bin_width_g * G_MPS2
     counts = dict.fromkeys(_COUNT_KEYS, 0)
     segments: list[SegmentResult] = []
+    bases: set[str] = set()
     for s in scored:
         counts = {k: counts[k] + s.counts[k] for k in _COUNT_KEYS}
         segments += s.segments
+        bases.add(s.scenario_basis)
+    basis = bases.pop() if len(bases) == 1 else f"{AY_BASIS} ({VR_BASIS} where a log has no ay)"
 
     def chunks() -> Iterator[dict[Hashable, tuple[Any, Any, Any]]]:
         for s in scored:
@@ -227,7 +245,8 @@ def pool_scores(observer_name: str, scored: Iterable[ScoredRecording], *,
             for b in sorted(k[1] for k in stats if isinstance(k, tuple))]
     return EvaluationResult(observer_name, data, part, scen_stats, bins, segments, counts,
                             dict(timings or {}), dict(observer_info or {}), trained_on,
-                            pooled_reliability((s.error_rad, s.sigma_rad) for s in scored))
+                            pooled_reliability((s.error_rad, s.sigma_rad) for s in scored),
+                            scenario_basis=basis)
 
 
 def score(observer_name: str, split: DatasetSplit, estimates: Sequence[Estimate], *,

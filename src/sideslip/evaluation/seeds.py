@@ -193,6 +193,7 @@ class SeededEvaluation:
             "reliability": self.reliability(),
             "noise_floor": med.noise_floor,
             "within_noise_floor": within_noise_floor(overall["mae_mrad"], med.noise_floor),
+            "scenario_basis": med.scenario_basis,
         }
 
 

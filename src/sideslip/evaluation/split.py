@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ConfigError, ReaderError
-from ..signals.derived import MIN_SPEED_MPS, smoothed_abs_ay, usable_reference
+from ..signals.derived import MIN_SPEED_MPS, lateral_basis, smoothed_abs_ay, usable_reference
 from ..signals.recording import Recording
 from ..signals.validation import runs
 from ..units import G_MPS2
@@ -143,8 +143,9 @@ def _blocks(rec: Recording, cfg: SplitConfig) -> NDArray[np.int32]:
 
 
 def _block_max_ay(rec: Recording, block: NDArray[np.int32]) -> NDArray[np.float64]:
-    """Per block id 0..max: the block's max smoothed |ay|, m/s² (0 without ay)."""
-    ay = smoothed_abs_ay(rec) if "ay_mps2" in rec else np.zeros(len(rec))
+    """Per block id 0..max: the block's max smoothed |ay| (|v·r| without ay), m/s² (0
+    without either: :func:`~sideslip.signals.derived.lateral_basis`)."""
+    ay = smoothed_abs_ay(rec) if lateral_basis(rec) is not None else np.zeros(len(rec))
     nb = int(block.max()) + 1 if block.size else 0
     return np.array([float(np.nanmax(ay[block == j])) if np.any(block == j) else 0.0
                      for j in range(nb)], dtype=np.float64)

@@ -62,6 +62,9 @@ def result_lines(d: dict[str, Any]) -> list[str]:
         out.append("inputs: " + ", ".join(d["observer_info"]["channels"]))
     if (line := seeds_line(d)) is not None:
         out.append(line)
+    if d.get("scenario_basis", "|ay|") != "|ay|":
+        out.append(f"scenarios and |ay| bins classified by {d['scenario_basis']}: yaw rate × "
+                   "speed stands for ay where a log has no ay_mps2")
     header = ["scenario", "MAE mrad", "RMSE mrad", "P95 mrad", "max mrad", "MAE deg", "n",
               "cov 1σ", "cov 2σ", "NLL"]
     rows = [[name, cell(s, "mae_mrad"), cell(s, "rmse_mrad"), cell(s, "p95_mrad"),

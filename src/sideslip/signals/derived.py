@@ -4,7 +4,8 @@
 * :func:`reference_speed` and :func:`usable_reference` — which samples can be scored.
 * :func:`with_reference_sideslip` — β_ref from the reference velocities where a log gives
   only those.
-* :func:`smoothed_abs_ay` — the |ay| used for scenario selection and binning.
+* :func:`lateral_acceleration` and :func:`smoothed_abs_ay` — the |ay| used for scenario
+  selection and binning (|v·r| where a log has no ay).
 """
 
 from __future__ import annotations
@@ -132,12 +133,41 @@ def usable_reference(rec: Recording, min_speed_mps: float = MIN_SPEED_MPS,
     return np.isfinite(rec["beta_ref_rad"]) & (reference_speed(rec, vehicle) >= min_speed_mps)
 
 
+#: What :func:`lateral_acceleration` returns, by what the recording holds.
+AY_BASIS, VR_BASIS = "|ay|", "|v·r|"
+
+
+def lateral_basis(rec: Recording) -> str | None:
+    """:data:`AY_BASIS` where ``rec`` holds ay, :data:`VR_BASIS` where it holds the yaw rate
+    and an in-car speed instead, else None."""
+    if "ay_mps2" in rec:
+        return AY_BASIS
+    if "yaw_rate_radps" in rec and (rec.has_wheel_speeds or "speed_mps" in rec):
+        return VR_BASIS
+    return None
+
+
+def lateral_acceleration(rec: Recording) -> NDArray[np.float64]:
+    """The lateral acceleration that classifies scenarios, m/s²: ``ay_mps2`` where logged,
+    else v·r (in-car speed :func:`vehicle_speed` × yaw rate: ay = v·(r + β̇), and β̇ is small
+    beside r except in fast transients, where v·r lags ay), as :func:`lateral_basis` says."""
+    basis = lateral_basis(rec)
+    if basis == AY_BASIS:
+        return np.asarray(rec["ay_mps2"], dtype=np.float64)
+    if basis == VR_BASIS:
+        return vehicle_speed(rec) * np.asarray(rec["yaw_rate_radps"], dtype=np.float64)
+    raise ChannelMissingError(
+        f"{rec.meta.name}: the scenarios need ay_mps2, or yaw_rate_radps and a speed ("
+        f"{', '.join(WHEEL_SPEEDS)} or speed_mps) for v·r; present: {', '.join(rec.names)}")
+
+
 def smoothed_abs_ay(rec: Recording, window_s: float = 0.5) -> NDArray[np.float64]:
-    """|ay| after a centred moving average of ``window_s``, m/s².
+    """|ay| after a centred moving average of ``window_s``, m/s² (|v·r| where the recording
+    has no ay: :func:`lateral_acceleration`).
 
     Scenario selection ("|ay| below 0.5 g") should not be decided by single noisy samples.
     """
-    ay = np.asarray(rec["ay_mps2"], dtype=np.float64)
+    ay = lateral_acceleration(rec)
     n = max(1, int(round(window_s * rec.meta.rate_hz)))
     if n == 1 or ay.size < n:
         return np.abs(ay)
