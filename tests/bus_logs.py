@@ -1,9 +1,10 @@
 """A simulated drive written as a car's CAN bus and a robot's ROS 2 bag record it.
 
-The DBC is written by the test (text, parsed back by cantools): an IMU message with ax, ay and
-the yaw rate as a magnitude plus a direction bit; the four wheel speeds in km/h on an extended,
-big-endian (Motorola) message; the steering-wheel angle in degrees; a multiplexed reference
-message carrying vx (mux 0) and vy (mux 1); and filler IDs no channel maps. Every message is
+The DBC (examples/can/car.dbc, written for these tests; copied into each test's folder and
+parsed by cantools) has an IMU message with ax, ay and the yaw rate as a magnitude plus a
+direction bit; the four wheel speeds in km/h on an extended, big-endian (Motorola) message;
+the steering-wheel angle in degrees; a multiplexed reference message carrying vx (mux 0) and
+vy (mux 1); and a filler ID no channel maps. Every message is
 sent at the drive's own time stamps (50 Hz), so that the values read back equal the drive's
 within the encoding's resolution (:data:`RESOLUTION`, SI).
 """
@@ -11,6 +12,7 @@ within the encoding's resolution (:data:`RESOLUTION`, SI).
 from __future__ import annotations
 
 import math
+import re
 from functools import cache
 from pathlib import Path
 
@@ -22,37 +24,9 @@ from sideslip.vehicle.presets import STADTPILOT_A6
 #: Absolute time of the drive's first sample (a CAN logger's epoch time stamps), s.
 T0_S = 1_700_000_000.0
 
-DBC = """VERSION ""
-
-NS_ :
-
-BS_:
-
-BU_: ESP GW
-
-BO_ 257 IMU_1: 8 ESP
- SG_ AccX : 0|16@1- (0.001,0) [-32.768|32.767] "m/s^2" GW
- SG_ AccY : 16|16@1- (0.001,0) [{ay_lo}|{ay_hi}] "m/s^2" GW
- SG_ YawRateMag : 32|16@1+ (0.01,0) [0|655.35] "deg/s" GW
- SG_ YawRateSign : 48|1@1+ (1,0) [0|1] "" GW
-
-BO_ 2566848770 WHEELS: 8 ESP
- SG_ WhlSpdFL : 7|16@0+ (0.01,0) [0|655.35] "km/h" GW
- SG_ WhlSpdFR : 23|16@0+ (0.01,0) [0|655.35] "km/h" GW
- SG_ WhlSpdRL : 39|16@0+ (0.01,0) [0|655.35] "km/h" GW
- SG_ WhlSpdRR : 55|16@0+ (0.01,0) [0|655.35] "km/h" GW
-
-BO_ 769 STEER: 4 ESP
- SG_ SteerWheelAngle : 0|16@1- (0.1,0) [-3276.8|3276.7] "deg" GW
-
-BO_ 1025 REF: 8 GW
- SG_ RefMux M : 0|8@1+ (1,0) [0|255] "" ESP
- SG_ VelX m0 : 8|16@1- (0.001,0) [-32.768|32.767] "m/s" ESP
- SG_ VelY m1 : 8|16@1- (0.001,0) [-32.768|32.767] "m/s" ESP
-
-BO_ 1536 FILLER: 8 GW
- SG_ Counter : 0|8@1+ (1,0) [0|255] "" ESP
-"""
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+#: The DBC of the examples (examples/can/car.dbc): the test bus.
+DBC_PATH = EXAMPLES / "can" / "car.dbc"
 
 #: The encoding's resolution of each channel, SI (half an LSB is the rounding error).
 RESOLUTION = {
@@ -62,47 +36,8 @@ RESOLUTION = {
     "vx_ref_mps": 0.001, "vy_ref_mps": 0.001,
 }
 
-MAPPING = """# car.toml: the CAN mapping of the test drive
-[log]
-vehicle = "stadtpilot-a6"
-dbc = "car.dbc"
-
-[channels.ax_mps2]
-message = "IMU_1"
-signal = "AccX"
-
-[channels.ay_mps2]
-signal = "AccY"
-
-[channels.yaw_rate_radps]
-message = "IMU_1"
-signal = "YawRateMag"
-sign_signal = "YawRateSign"
-sign_negative = 1
-
-[channels.wheel_speed_fl_mps]
-signal = "WhlSpdFL"
-[channels.wheel_speed_fr_mps]
-signal = "WhlSpdFR"
-[channels.wheel_speed_rl_mps]
-signal = "WhlSpdRL"
-[channels.wheel_speed_rr_mps]
-signal = "WhlSpdRR"
-
-[channels.steer_angle_rad]
-signal = "SteerWheelAngle"
-steering_wheel = true
-
-[channels.vx_ref_mps]
-message = "REF"
-signal = "VelX"
-mux = 0
-
-[channels.vy_ref_mps]
-message = "REF"
-signal = "VelY"
-mux = 1
-"""
+#: The CAN mapping of the examples (examples/can/car.toml), as the README shows it.
+MAPPING = (EXAMPLES / "can" / "car.toml").read_text()
 
 
 @cache
@@ -115,8 +50,13 @@ def drive() -> Recording:
 
 
 def write_dbc(path: Path, ay_limit_mps2: float = 32.768) -> Path:
-    """The test DBC, with AccY's range ±``ay_limit_mps2``."""
-    path.write_text(DBC.format(ay_lo=f"{-ay_limit_mps2:g}", ay_hi=f"{ay_limit_mps2 - 0.001:g}"))
+    """The DBC of the examples, with AccY's range [−``ay_limit_mps2``, ``ay_limit_mps2`` − 1
+    LSB]."""
+    text, n = re.subn(r"(SG_ AccY : .*?\[)[^]]*(\])",
+                      rf"\g<1>{-ay_limit_mps2:g}|{ay_limit_mps2 - 0.001:g}\g<2>",
+                      DBC_PATH.read_text())
+    assert n == 1
+    path.write_text(text)
     return path
 
 
@@ -191,48 +131,8 @@ LATENCY_NS = 3_000_000
 #: What the bag's encoding changes: float32 wheel speeds (float64 everywhere else).
 ROS_RESOLUTION = {**{f"wheel_speed_{w}_mps": 2e-6 for w in ("fl", "fr", "rl", "rr")}}
 
-ROS_MAPPING = """# robot.toml: the ROS 2 mapping of the test drive
-[log]
-vehicle = "stadtpilot-a6"
-frame = "flu"          # REP 103 base_link: x forward, y left, z up (ISO 8855)
-stamp = "header"       # the header stamps where a message has one, else the receive time
-
-[channels.ax_mps2]
-topic = "/imu/data"
-field = "linear_acceleration.x"
-[channels.ay_mps2]
-topic = "/imu/data"
-field = "linear_acceleration.y"
-[channels.yaw_rate_radps]
-topic = "/imu/data"
-field = "angular_velocity.z"
-
-[channels.wheel_speed_fl_mps]
-topic = "/vehicle/wheel_speeds"
-field = "speeds[0]"
-[channels.wheel_speed_fr_mps]
-topic = "/vehicle/wheel_speeds"
-field = "speeds[1]"
-[channels.wheel_speed_rl_mps]
-topic = "/vehicle/wheel_speeds"
-field = "speeds[2]"
-[channels.wheel_speed_rr_mps]
-topic = "/vehicle/wheel_speeds"
-field = "speeds[3]"
-
-[channels.steer_angle_rad]
-topic = "/vehicle/steering"
-field = "steering_wheel_angle"
-unit = "deg"
-steering_wheel = true
-
-[channels.vx_ref_mps]
-topic = "/odom"
-field = "twist.twist.linear.x"
-[channels.vy_ref_mps]
-topic = "/odom"
-field = "twist.twist.linear.y"
-"""
+#: The ROS 2 mapping of the examples (examples/ros2/robot.toml), as the README shows it.
+ROS_MAPPING = (EXAMPLES / "ros2" / "robot.toml").read_text()
 
 
 def typestore():  # noqa: ANN201
@@ -307,6 +207,6 @@ def write_rosbag2(path: Path, rec: Recording | None = None) -> Path:
     return path
 
 
-__all__ = ["DBC", "MAPPING", "RESOLUTION", "ROS_MAPPING", "ROS_RESOLUTION", "T0_S", "TOPICS",
+__all__ = ["DBC_PATH", "EXAMPLES", "MAPPING", "RESOLUTION", "ROS_MAPPING", "ROS_RESOLUTION", "T0_S", "TOPICS",
            "RecordingMeta", "canonical", "drive", "frames", "msgdefs", "ros_messages",
            "write_can_log", "write_dbc", "write_mapping", "write_mcap", "write_rosbag2"]
