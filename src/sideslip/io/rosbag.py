@@ -1,5 +1,5 @@
-"""ROS 2 bags: MCAP files (``mcap`` + ``mcap-ros2-support``) and rosbag2 SQLite bags
-(``rosbags``; a bag folder with ``metadata.yaml``, or its ``.db3`` file), extra ``logs``.
+"""ROS 2 bags: MCAP files (``mcap``) and rosbag2 SQLite bags (``rosbags``; a bag folder with
+``metadata.yaml``, or its ``.db3`` file), extra ``logs``.
 
 The message definitions are taken from the bag itself (MCAP schemas, the rosbag2
 ``message_definitions`` table), so vendor message types are read without a ROS install. The
@@ -15,6 +15,9 @@ topic and the field path (``linear_acceleration.y``, ``twist.twist.linear.x``, `
   time); ``stamp = "log"`` (per channel or in ``[log]``) takes the receive time for all. The
   notes say which each topic got. Messages are ordered by the chosen stamp. ``t_s`` = 0 at the
   first stamp of any mapped topic; ``meta.extra["time_origin_ns"]`` is that stamp in ns.
+* **Decoding**: MCAP records are read with ``mcap``; their CDR data are decoded with the
+  definitions of the file's schemas by rosbags' generated deserialisers (mcap-ros2-support's
+  decoder where rosbags is missing: 2-3 × slower).
 * **Time base**: the signals are brought onto one grid by
   :func:`sideslip.io.common.finish_streams` (anti-aliased where faster than the grid, linear
   interpolation; per-signal rates in the notes and in ``meta.extra["signal_rates_hz"]``).
@@ -115,10 +118,10 @@ def _mcap_messages(p: Path, topics: set[str]) -> tuple[dict[str, tuple[str, int 
     file."""
     try:
         from mcap.reader import make_reader
-        from mcap_ros2.decoder import DecoderFactory
     except ImportError:
-        raise ReaderError("reading MCAP bags needs the packages mcap and mcap-ros2-support: pip "
-                          "install 'sideslip[logs]'") from None
+        raise ReaderError("reading MCAP bags needs the packages mcap and rosbags (or "
+                          "mcap-ros2-support): pip install 'sideslip[logs]'") from None
+    decode = _cdr_decoder()
     size = p.stat().st_size
     with p.open("rb") as f:
         head = f.read(8)
@@ -132,7 +135,7 @@ def _mcap_messages(p: Path, topics: set[str]) -> tuple[dict[str, tuple[str, int 
                           "or recover it with `mcap recover`")
     f = p.open("rb")
     try:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        reader = make_reader(f)
         summary = reader.get_summary()
     except Exception as e:  # mcap raises assorted errors on corrupt files
         f.close()
@@ -156,9 +159,11 @@ def _mcap_messages(p: Path, topics: set[str]) -> tuple[dict[str, tuple[str, int 
 
     def messages() -> Iterator[Message]:
         try:
-            for schema, channel, msg, decoded in reader.iter_decoded_messages(
-                    topics=sorted(topics), log_time_order=False):
-                yield channel.topic, schema.name if schema else "?", msg.log_time, decoded
+            for schema, channel, msg in reader.iter_messages(topics=sorted(topics),
+                                                             log_time_order=False):
+                if schema is None:  # refused above for the mapped topics
+                    raise ReaderError(f"{p}: topic {channel.topic} has no schema")
+                yield channel.topic, schema.name, msg.log_time, decode(schema, msg.data)
         except ReaderError:
             raise
         except Exception as e:
@@ -166,6 +171,41 @@ def _mcap_messages(p: Path, topics: set[str]) -> tuple[dict[str, tuple[str, int 
                               f"{type(e).__name__}: {e}") from None
 
     return index, messages(), f.close
+
+
+def _cdr_decoder() -> Callable[[Any, bytes], Any]:
+    """``decode(schema, data)``: a CDR message of an MCAP file decoded with the definition in
+    its schema. rosbags' deserialisers (generated per type from the definition) where rosbags
+    is installed, as it is with the ``logs`` extra: 2-3 × faster than mcap-ros2-support's
+    interpreting decoder, which is the fallback (benchmarks/read_bag.py)."""
+    try:
+        from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+    except ImportError:
+        from mcap_ros2.decoder import DecoderFactory
+
+        factory = DecoderFactory()
+        decoders: dict[int, Callable[[bytes], Any]] = {}
+
+        def decode_mcap_ros2(schema: Any, data: bytes) -> Any:
+            if schema.id not in decoders:
+                fn = factory.decoder_for("cdr", schema)
+                assert fn is not None
+                decoders[schema.id] = fn
+            return decoders[schema.id](data)
+
+        return decode_mcap_ros2
+    store = get_typestore(Stores.EMPTY)
+    known: set[str] = set()
+
+    def decode(schema: Any, data: bytes) -> Any:
+        if schema.name not in known:
+            text = schema.data.decode()
+            store.register(get_types_from_idl(text) if schema.encoding == "ros2idl"
+                           else get_types_from_msg(text, schema.name))
+            known.add(schema.name)
+        return store.deserialize_cdr(data, schema.name)
+
+    return decode
 
 
 def _rosbags_messages(p: Path, topics: set[str]) -> tuple[dict[str, tuple[str, int | None]],
