@@ -134,3 +134,26 @@ def test_evaluate_with_the_first_seconds_of_labels_only(tmp_path):
                                     str(tmp_path / "train"), "--labels", "100",
                                     str(tmp_path / "s.parquet")])
     assert too_many.exit_code != 0 and "only 60.0 s of labelled driving" in too_many.output
+
+
+def test_set_passes_constructor_keywords_and_refuses_unknown_ones(tmp_path):
+    d = tmp_path / "data"
+    for i in range(2):
+        write_canonical(turning_recording(n=1500, seed=i, name=f"r{i}"), d / f"r{i}.parquet")
+    runner = CliRunner()
+    out = runner.invoke(main, ["train", "--observer", "ekf-dbm", str(d), "--out",
+                               str(tmp_path / "m.sideslip"), "--set", "stiffness=scale",
+                               "--set", "fit_max_evals=0", "--set", 'noise={"sigma_ay_mps2": 0.2}'])
+    assert out.exit_code == 0, out.output
+    desc = json.loads(out.output.split("observer: ", 1)[1])
+    assert desc["config"]["stiffness"] == "scale" and desc["config"]["fit_max_evals"] == 0
+    assert desc["params"]["sigma_ay_mps2"] == 0.2 and desc["fit"]["tuned"] is False
+    bad = runner.invoke(main, ["train", "--observer", "ekf-dbm", str(d), "--out",
+                               str(tmp_path / "b.sideslip"), "--set", "stifness=scale"])
+    assert bad.exit_code != 0 and "unknown configuration ['stifness']" in bad.output
+    assert "known: [" in bad.output and "'stiffness'" in bad.output
+    own = runner.invoke(main, ["evaluate", "--observer", "hybrid-mlp", str(d), "--set",
+                               "seed=3"])
+    assert own.exit_code != 0 and "seed: use --train-seed or --seeds" in own.output
+    form = runner.invoke(main, ["evaluate", "--observer", "kinematic", str(d), "--set", "x"])
+    assert form.exit_code != 0 and "'x' is not KEY=VALUE" in form.output

@@ -85,6 +85,26 @@ _TRAIN_HELP = ("Fit on all of this log or folder (its validation part carved fro
                "score all of the data instead of its test split.")
 
 
+_SET_HELP = ("KEY=VALUE: a constructor keyword of the observer on top of its preset "
+             "(repeatable; VALUE as JSON, else a string), e.g. --set physics_core=ekf-dbm "
+             "--set correction_gain=0.5; an unknown KEY is refused with the known ones.")
+
+
+def _settings(pairs: tuple[str, ...]) -> dict[str, Any]:
+    """``--set KEY=VALUE`` pairs as constructor keywords (VALUE parsed as JSON, else kept as
+    the string)."""
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, eq, value = pair.partition("=")
+        if not eq or not key.strip():
+            raise click.BadParameter(f"{pair!r} is not KEY=VALUE", param_hint="'--set'")
+        try:
+            out[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key.strip()] = value
+    return out
+
+
 def _names(spec: str | None) -> list[str] | None:
     """``"a, b,c"`` -> ``["a", "b", "c"]``; None stays None."""
     return None if spec is None else [n.strip() for n in spec.split(",") if n.strip()]
@@ -134,6 +154,7 @@ def info(path: str, mapping: str | None) -> None:
 @click.option("--seeds", "n_seeds", type=click.IntRange(min=1), default=1, show_default=True,
               help="Train a learned observer with the seeds 0..N-1 and report the median "
                    "and range over them (--observer only; physics observers run once).")
+@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help=_SET_HELP)
 @click.option("--per-drive", "per_drive", type=click.Path(), default=None,
               help="Evaluate drive by drive (each log of a folder, each PATH, a glob such as "
                    "'logs/*.mf4'; a --model, or a physics --observer with --split all) and "
@@ -148,7 +169,8 @@ def evaluate(paths: tuple[str, ...], observer_name: str | None, model: str | Non
              vehicle: str | None, mapping: str | None, part: str, split_by: str,
              block_s: float, seed: int, min_speed: float, preset: str, json_path: str | None,
              train_path: str | None, train_mapping: str | None, inputs: str | None,
-             labels_s: float | None, n_seeds: int, per_drive: str | None, workers: int | None,
+             labels_s: float | None, n_seeds: int, settings: tuple[str, ...],
+             per_drive: str | None, workers: int | None,
              scheduler: str | None, work_dir: str | None) -> None:
     """Score an observer on a log with the evaluation protocol: MAE, RMSE, P95 and max error
     overall/normal/dynamic, and the coverage and NLL of its σ. Several PATHs, a glob, --per-drive,
@@ -156,10 +178,11 @@ def evaluate(paths: tuple[str, ...], observer_name: str | None, model: str | Non
     pattern = not os.path.exists(paths[0]) and glob.has_magic(paths[0])
     if len(paths) > 1 or pattern or per_drive is not None or workers is not None \
             or scheduler is not None or work_dir is not None:
-        if train_path is not None or inputs is not None or n_seeds != 1 or labels_s:
+        if train_path is not None or inputs is not None or n_seeds != 1 or labels_s \
+                or settings:
             raise ConfigError("drive by drive (several PATHs, --per-drive, --workers, "
                               "--scheduler), a trained --model or a physics --observer is "
-                              "scored: --train, --inputs and --seeds fit one here")
+                              "scored: --train, --inputs, --seeds and --set fit one here")
         fleet = commands.evaluate_fleet(paths, model=model, observer_name=observer_name,
                                         vehicle=vehicle, mapping=mapping, part=part,
                                         split_by=split_by, block_s=block_s, seed=seed,
@@ -186,7 +209,8 @@ def evaluate(paths: tuple[str, ...], observer_name: str | None, model: str | Non
                             seed=seed, min_speed_mps=min_speed, preset=preset,
                             json_path=json_path, train_path=train_path,
                             train_mapping=train_mapping, inputs=_names(inputs),
-                            n_seeds=n_seeds, labels_s=labels_s, log=_to_stderr)
+                            n_seeds=n_seeds, labels_s=labels_s,
+                            settings=_settings(settings), log=_to_stderr)
     _echo(result_lines(res.to_dict()))
     if json_path:
         click.echo(f"wrote {json_path}")
@@ -208,6 +232,7 @@ def evaluate(paths: tuple[str, ...], observer_name: str | None, model: str | Non
 @click.option("--inputs", "inputs", help=_INPUTS_HELP)
 @click.option("--train-seed", type=int, default=None,
               help="Training seed of a learned observer (default: its preset's, 0).")
+@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help=_SET_HELP)
 @click.option("--labelled-every", type=click.IntRange(min=1), default=None,
               help="Train on the training blocks of every N-th recording only (the N-th, "
                    "2N-th, …: a 1/N share of the labelled runs); the test split is unchanged.")
@@ -244,17 +269,17 @@ def evaluate(paths: tuple[str, ...], observer_name: str | None, model: str | Non
                    "removed at the end (default: under the cache).")
 def train(paths: tuple[str, ...], observer_name: str, out_path: str, vehicle: str | None,
           mapping: str | None, preset: str, split_by: str, block_s: float, seed: int,
-          inputs: str | None, train_seed: int | None, labelled_every: int | None,
-          pretrain: str | None, finetune: bool, twin_preset: str, twin_cars: int,
+          inputs: str | None, train_seed: int | None, settings: tuple[str, ...],
+          labelled_every: int | None, pretrain: str | None, finetune: bool, twin_preset: str, twin_cars: int,
           stream: bool,
           workers: int | None, scheduler: str | None, buffer_rows: int,
           work_dir: str | None) -> None:
     """Fit an observer on the train split of LOGS (a log or folder; several, a glob or
     --stream: a fleet, read drive by drive) and write a model artifact."""
     if stream or workers is not None or scheduler is not None or len(paths) > 1:
-        if labelled_every is not None or pretrain is not None:
-            raise ConfigError("--labelled-every and --pretrain train in memory: drop --stream, "
-                              "--workers, --scheduler (and give one log)")
+        if labelled_every is not None or pretrain is not None or settings:
+            raise ConfigError("--labelled-every, --pretrain and --set train in memory: drop "
+                              "--stream, --workers, --scheduler (and give one log)")
         done = commands.train_fleet(paths, observer_name=observer_name, out_path=out_path,
                                     vehicle=vehicle, mapping=mapping, preset=preset,
                                     split_by=split_by, block_s=block_s, seed=seed,
@@ -268,7 +293,8 @@ def train(paths: tuple[str, ...], observer_name: str, out_path: str, vehicle: st
                               inputs=_names(inputs), train_seed=train_seed,
                               labelled_every=labelled_every,
                               pretrain=pretrain, finetune=finetune,
-                              twin_preset=twin_preset, twin_cars=twin_cars, log=_to_stderr)
+                              twin_preset=twin_preset, twin_cars=twin_cars,
+                              settings=_settings(settings), log=_to_stderr)
     click.echo(f"trained in {done.fit_s:.1f} s; wrote {done.path}"
                + "".join(f" and {p}" for p in done.also_wrote))
     if done.inputs:

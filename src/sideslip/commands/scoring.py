@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -40,13 +40,15 @@ def evaluate(path: str | Path, *, observer_name: str | None = None, model: str |
              json_path: str | None = None, train_path: str | Path | None = None,
              train_mapping: str | None = None, inputs: Sequence[str] | None = None,
              n_seeds: int = 1, labels_s: float | None = None,
+             settings: Mapping[str, Any] | None = None,
              log: Log = quiet) -> SeededEvaluation:
     """Score an observer on a log with the evaluation protocol: fitted on the train split
     here, or a trained ``model`` on the test split it was trained with, or (``train_path``)
     fitted on all of the logs at ``train_path`` (read with ``train_mapping``, default
     ``mapping``) and scored on all of ``path``; ``labels_s``: only the first that many seconds
     of labelled driving at ``train_path`` are used (:func:`~..evaluation.split.
-    first_labelled`). ``part="all"`` fits nothing. A learned
+    first_labelled`). ``settings``: constructor keywords of the observer on top of its
+    preset (:func:`observer_settings`). ``part="all"`` fits nothing. A learned
     ``observer_name`` is trained once per training seed 0…``n_seeds``−1 and its scores are
     the medians over the seeds (:mod:`~sideslip.evaluation.seeds`); a physics observer runs
     once. Write the result as JSON to ``json_path`` if given."""
@@ -54,9 +56,9 @@ def evaluate(path: str | Path, *, observer_name: str | None = None, model: str |
 
     if (observer_name is None) == (model is None):
         raise ConfigError("give exactly one of --observer NAME or --model FILE")
-    if model is not None and (train_path is not None or inputs is not None):
-        raise ConfigError("--train and --inputs fit an observer: use them with --observer NAME, "
-                          "not with --model (a model is trained already)")
+    if model is not None and (train_path is not None or inputs is not None or settings):
+        raise ConfigError("--train, --inputs and --set fit an observer: use them with "
+                          "--observer NAME, not with --model (a model is trained already)")
     if model is not None and n_seeds != 1:
         raise ConfigError(f"--seeds {n_seeds} trains the observer once per seed, and {model} "
                           "is trained already (with one seed): use --seeds with --observer "
@@ -103,8 +105,8 @@ def evaluate(path: str | Path, *, observer_name: str | None = None, model: str |
         for k in seeds or (None,):
             if k is not None and len(seeds or ()) > 1:
                 log(f"[{observer_name}] training seed {k}")
-            obs = make_observer(observer_name, veh,
-                                **seeded_config(observer_name, preset, inputs, k))
+            obs = make_observer(observer_name, veh, **observer_settings(
+                seeded_config(observer_name, preset, inputs, k), settings))
             if part == "all" and train_path is None and obs.needs_fit:
                 raise ConfigError(f"--split all scores every sample, so nothing may be fitted "
                                   f"on them, and {observer_name} learns from data: score its "
@@ -122,6 +124,24 @@ def evaluate(path: str | Path, *, observer_name: str | None = None, model: str |
     return res
 
 
+#: Constructor keywords that have options of their own (``--preset``, ``--inputs``,
+#: ``--train-seed``/``--seeds``): ``--set`` does not take them.
+OWN_OPTIONS = {"preset": "--preset", "inputs": "--inputs", "seed": "--train-seed or --seeds",
+               "init": "--pretrain"}
+
+
+def observer_settings(config: Mapping[str, Any],
+                      settings: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``config`` (an observer's preset keywords) with the user's ``settings`` (``--set
+    KEY=VALUE``) on top; a key that has an option of its own is refused with that option's
+    name. Unknown keys are refused by :func:`~sideslip.observers.make_observer`."""
+    settings = dict(settings or {})
+    own = sorted(k for k in settings if k in OWN_OPTIONS)
+    if own:
+        raise ConfigError("--set " + ", ".join(f"{k}: use {OWN_OPTIONS[k]}" for k in own))
+    return {**config, **settings}
+
+
 # ---------------------------------------------------------------------------------- train
 def train(path: str | Path, *, observer_name: str, out_path: str | Path,
           vehicle: str | None = None, mapping: str | None = None, preset: str = "paper",
@@ -129,6 +149,7 @@ def train(path: str | Path, *, observer_name: str, out_path: str | Path,
           inputs: Sequence[str] | None = None, train_seed: int | None = None,
           labelled_every: int | None = None, pretrain: str | None = None,
           finetune: bool = True, twin_preset: str = "paper", twin_cars: int = 1,
+          settings: Mapping[str, Any] | None = None,
           cache_dir: str | Path | None = None, log: Log = quiet) -> Trained:
     """Fit an observer on the train split of ``path`` and write a model artifact (with the
     data, split and counts it was trained with). ``inputs``: the input channels of a learned
@@ -137,7 +158,8 @@ def train(path: str | Path, *, observer_name: str, out_path: str | Path,
     (:func:`~.common.labelled_pieces`). ``pretrain`` (``"sim"`` or a pre-trained artifact):
     pre-train on the simulated twin of the car first (:mod:`.pretrain`; ``twin_cars`` N > 1:
     the nominal car and N − 1 randomised ones), then, with ``finetune`` and a reference in the
-    log, fine-tune on the training split."""
+    log, fine-tune on the training split. ``settings``: constructor keywords on top of the
+    preset (:func:`observer_settings`)."""
     from ..evaluation.split import split_recordings
 
     check_inputs(observer_name, inputs)
@@ -147,7 +169,8 @@ def train(path: str | Path, *, observer_name: str, out_path: str | Path,
     recs = read_logs(path, mapping, vehicle)
     cfg = protocol_config(split_by, block_s, seed)
     veh = vehicle_for(recs, vehicle)
-    config = seeded_config(observer_name, preset, inputs, train_seed)
+    config = observer_settings(seeded_config(observer_name, preset, inputs, train_seed),
+                               settings)
     if pretrain is not None:
         from .pretrain import train_from_twin
 

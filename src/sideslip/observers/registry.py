@@ -11,6 +11,7 @@ benchmark's list, the exporter's list and the report's labels are built from it.
 from __future__ import annotations
 
 import importlib
+import inspect
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -123,8 +124,17 @@ def observer_class(name: str) -> type[Observer]:
 
 
 def make_observer(name: str, vehicle: VehicleParams | str, **config: Any) -> Observer:
-    """Construct a registered observer by name."""
-    return observer_class(name)(get_vehicle(vehicle), **config)
+    """Construct a registered observer by name; a keyword it does not take is refused with
+    the ones it does (a learned observer checks its own ``options``)."""
+    cls = observer_class(name)
+    params = inspect.signature(cls.__init__).parameters
+    if not any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        known = sorted(n for n, p in params.items()
+                       if n not in ("self", "vehicle") and p.kind is p.KEYWORD_ONLY)
+        unknown = sorted(set(config) - set(known))
+        if unknown:
+            raise ConfigError(f"{name}: unknown configuration {unknown}; known: {known}")
+    return cls(get_vehicle(vehicle), **config)
 
 
 def observer_config(name: str, preset: str,
