@@ -12,7 +12,13 @@ from sideslip.errors import ConfigError
 from sideslip.evaluation.protocol import run_transfer
 from sideslip.evaluation.split import first_labelled, split_recordings
 from sideslip.observers import Monitored, load_observer, make_observer, stream
-from sideslip.observers.learned.support import best_gain, drive_folds, drive_of
+from sideslip.observers.learned.support import (
+    TWIN_CAR_KEY,
+    best_gain,
+    drive_folds,
+    drive_of,
+    held_out_unit,
+)
 from sideslip.vehicle.presets import get_vehicle
 
 VEH = get_vehicle("stadtpilot-a6")  # the vehicle of turning_recording
@@ -65,6 +71,21 @@ def test_drive_folds_keep_each_drive_whole_and_balance_the_samples():
     sizes = [sum(len(pieces[i]) for i in f) for f in folds]
     assert max(sizes) < 2 * min(sizes)
     assert len(drive_folds(pieces[:1], 3)) == 1  # one drive: one fold (nothing to hold out)
+
+
+def test_a_twin_of_several_cars_is_held_out_car_by_car():
+    """Drives of one randomised twin car share its plant: the folds keep each car whole."""
+    recs = []
+    for s in range(6):  # six drives, two per car
+        r = _drive(s, n=6000)
+        recs.append(r.with_channels(r.meta.replace(name=f"car{s // 2}:{r.meta.name}",
+                                                   extra=((TWIN_CAR_KEY, str(s // 2)),))))
+    pieces = split_recordings(recs).train
+    folds = drive_folds(pieces, 3)
+    assert len(folds) == 3
+    cars = [{held_out_unit(pieces[i]) for i in f} for f in folds]
+    assert sorted(c for f in cars for c in f) == ["car 0", "car 1", "car 2"]  # one car a fold
+    assert all(len({drive_of(pieces[i]) for i in f}) == 2 for f in folds)  # both its drives
 
 
 def test_best_gain_is_the_least_absolute_error_shrinkage():

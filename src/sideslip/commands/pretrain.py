@@ -20,7 +20,9 @@ N times, car 0 the nominal one and car i > 0 with the plant of
 :func:`sideslip.sim.variation.randomised_plant` (mass, inertia, CoG, both tyres' slip
 stiffness and shape, steering compliance, roll gradient varied over
 :data:`~sideslip.sim.variation.DEFAULT_VARIATION`), each with its own scenario seed; the
-recordings are named ``car<i>:<name>``. The car the estimator is built for stays the nominal
+recordings are named ``car<i>:<name>`` and carry the car's index (``extra``
+:data:`~sideslip.observers.learned.support.TWIN_CAR_KEY`): a correction's gain is then
+chosen on whole held-out cars. The car the estimator is built for stays the nominal
 one: what the network (or the EKF's tuning) learns must hold across the cars the vehicle file
 cannot tell apart, and σ, calibrated on them, carries that spread.
 
@@ -55,6 +57,7 @@ from ..evaluation.split import SplitConfig, training_split
 from ..observers import Observer, load_observer, make_observer, observer_class, observer_names
 from ..observers.learned.common import LearnedObserver
 from ..observers.learned.inputs import training_inputs
+from ..observers.learned.support import TWIN_CAR_KEY
 from ..signals.calibration import apply_steer_offset
 from ..signals.derived import vehicle_speed
 from ..signals.recording import Recording
@@ -174,8 +177,9 @@ def simulated_twin(spec: TwinSpec, *, cache_dir: str | Path | None = None,
             tmp.rename(where)
         recs = [_as_car_logs(r, spec) for r in raw]
         if spec.cars > 1:
-            recs = [r.with_channels(r.meta.replace(name=f"car{car}:{r.meta.name}"))
-                    for r in recs]
+            recs = [r.with_channels(r.meta.replace(
+                name=f"car{car}:{r.meta.name}",
+                extra=(*r.meta.extra, (TWIN_CAR_KEY, str(car))))) for r in recs]
         out += recs
     return out
 

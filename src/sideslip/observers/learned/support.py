@@ -57,13 +57,28 @@ def drive_of(recording: Recording) -> str:
     return recording.meta.name.split("[", 1)[0]
 
 
+#: ``RecordingMeta.extra`` key of the car a simulated twin's recording was driven by
+#: (:mod:`sideslip.commands.pretrain`, several randomised cars).
+TWIN_CAR_KEY = "twin_car"
+
+
+def held_out_unit(recording: Recording) -> str:
+    """What is held out whole when choosing on held-out data: the drive
+    (:func:`drive_of`), or, in a twin of several randomised cars, the car
+    (``extra[TWIN_CAR_KEY]``): its drives share its plant, so a gain chosen on drives of
+    cars seen in training would not say how the correction carries to another car."""
+    car = dict(recording.meta.extra).get(TWIN_CAR_KEY)
+    return drive_of(recording) if car is None else f"car {car}"
+
+
 def drive_folds(pieces: Sequence[Recording], k: int) -> list[list[int]]:
-    """The indices of ``pieces`` in ``k`` folds of whole drives (fewer where there are fewer
-    drives), balanced by sample count: the drives, largest first (ties by name), each to the
-    fold with the fewest samples so far. Deterministic."""
+    """The indices of ``pieces`` in ``k`` folds of whole drives (of whole cars of a twin:
+    :func:`held_out_unit`; fewer folds where there are fewer), balanced by sample count: the
+    units, largest first (ties by name), each to the fold with the fewest samples so far.
+    Deterministic."""
     drives: dict[str, list[int]] = {}
     for i, p in enumerate(pieces):
-        drives.setdefault(drive_of(p), []).append(i)
+        drives.setdefault(held_out_unit(p), []).append(i)
     sizes = {d: sum(len(pieces[i]) for i in idx) for d, idx in drives.items()}
     n = min(k, len(drives))
     folds: list[list[int]] = [[] for _ in range(n)]
@@ -150,9 +165,11 @@ def choose_gain(obs: LearnedObserver[Any], train: Sequence[Recording],
         g = best_gain(np.concatenate(true), np.concatenate(hat))
         for copy, _ in copies:
             copy._gain = g
-        n_drives = len({drive_of(p) for p in pieces})
-        return g, (f"cross-fitted: {len(folds)} folds of whole training drives "
-                   f"({n_drives} drives), each estimated by a copy trained on the others"), copies
+        units = {held_out_unit(p) for p in pieces}
+        what = ("twin cars" if all(TWIN_CAR_KEY in dict(p.meta.extra) for p in pieces)
+                else "training drives")
+        return g, (f"cross-fitted: {len(folds)} folds of whole {what} ({len(units)}), each "
+                   "estimated by a copy trained on the others"), copies
     val = [gain_deltas(obs, r) for r in obs._usable(validation)]
     if sum(t.size for t, _ in val) >= MIN_HELD_OUT_SAMPLES:
         return best_gain(np.concatenate([t for t, _ in val]),
