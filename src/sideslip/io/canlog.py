@@ -1,7 +1,8 @@
 """CAN logs with the car's DBC: candump (``.log``), Vector ASC (``.asc``) and BLF (``.blf``).
 
 The frames are read with python-can's log readers and decoded with the DBC through cantools
-(extra ``logs``). The mapping (:mod:`sideslip.io.mapping`, :class:`~.bus_mapping.CanSignal`)
+(extra ``logs``) by :class:`~.dbc.FrameDecoder`, the decode the live bus
+(:mod:`sideslip.io.live`) uses too. The mapping (:mod:`sideslip.io.mapping`, :class:`~.bus_mapping.CanSignal`)
 names, per channel, the DBC signal (and its message, frame ID, multiplexer value and direction
 signal where needed); ``[log].dbc`` is the DBC file, relative to the mapping file.
 
@@ -46,13 +47,11 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from ..errors import MappingError, ReaderError, UnitError
+from ..errors import ReaderError
 from ..signals.recording import Recording
-from ..signals.schema import CHANNELS
-from ..units import canonical_unit, si_unit
-from .bus_mapping import CanSignal
 from .common import finish_streams
-from .mapping import ColumnMapping, ColumnSpec, _close, as_mapping
+from .dbc import FrameDecoder, MappedSignal, _libs, load_dbc, resolve
+from .mapping import ColumnMapping, as_mapping
 
 CAN_SUFFIXES = (".log", ".asc", ".blf")
 
@@ -61,163 +60,15 @@ class CanLogWarning(UserWarning):
     """Frames of a CAN log that did not decode, or values at their DBC range limit."""
 
 
-def _libs() -> tuple[Any, Any]:
-    try:
-        import can
-        import cantools
-    except ImportError:
-        raise ReaderError("reading CAN logs needs the packages python-can and cantools: pip "
-                          "install 'sideslip[logs]'") from None
-    return can, cantools
-
-
 @dataclass
-class _Channel:
-    """One mapped channel, resolved against the DBC, and the values read for it."""
+class _Values:
+    """The values read for one mapped channel (its decoded signal's, direction applied)."""
 
-    name: str
-    spec: ColumnSpec
-    signal: str
-    mux_signal: str | None
-    mux: int | None
-    sign_signal: str | None
-    sign_negative: float
-    #: The DBC range [lo, hi] of the signal (None: not declared).
-    lo: float | None
-    hi: float | None
-    #: Half the signal's resolution (its DBC factor).
-    tol: float
+    signal: MappedSignal
     t: array.array = dataclasses.field(default_factory=lambda: array.array("d"))
     v: array.array = dataclasses.field(default_factory=lambda: array.array("d"))
     n_clipped: int = 0
     first_clipped_s: float = float("nan")
-
-    def __post_init__(self) -> None:
-        # A limit counts where the signal can clip there: an upper limit above 0, a lower one
-        # below 0 (a magnitude or a speed at its minimum 0 is not clipped); [0, 0] declares none.
-        lo, hi = self.lo, self.hi
-        declared = lo is not None and hi is not None and lo != hi
-        self.clip_hi = hi - self.tol if declared and hi is not None and hi > 0 else float("inf")
-        self.clip_lo = lo + self.tol if declared and lo is not None and lo < 0 else float("-inf")
-
-
-# ---------------------------------------------------------------------- DBC
-def load_dbc(m: ColumnMapping) -> Any:
-    """The cantools database of ``[log].dbc``."""
-    _, cantools = _libs()
-    if not m.dbc:
-        raise MappingError(f"{m.origin}: a CAN log needs the DBC file: [log].dbc = \"car.dbc\" "
-                           "(relative to the mapping file)")
-    p = Path(m.dbc)
-    if not p.is_file():
-        raise ReaderError(f"{m.origin}: [log].dbc: no such file {p}")
-    try:
-        return cantools.database.load_file(str(p), strict=False)
-    except Exception as e:  # cantools raises assorted parse errors
-        raise ReaderError(f"{p}: cannot read as a DBC file: {type(e).__name__}: "
-                          f"{str(e).splitlines()[0] if str(e) else ''}") from None
-
-
-def _message_for(db: Any, dbc: str, ch: str, cs: CanSignal) -> Any:
-    msgs = list(db.messages)
-    if cs.message is not None:
-        named = [x for x in msgs if x.name == cs.message]
-        if not named:
-            close = _close(cs.message, [x.name for x in msgs], n=5)
-            raise ReaderError(f"{dbc}: no message {cs.message!r} (for {ch})"
-                              + (f"; close names: {', '.join(close)}" if close else "")
-                              + f"; the DBC has {len(msgs)} messages")
-        msgs = named
-    if cs.frame_id is not None:
-        msgs = [x for x in msgs if x.frame_id == cs.frame_id]
-        if not msgs:
-            raise ReaderError(f"{dbc}: no message {cs.message or ''} with frame ID "
-                              f"0x{cs.frame_id:X} (for {ch})")
-    carrying = [x for x in msgs if any(s.name == cs.signal for s in x.signals)]
-    if not carrying:
-        if len(msgs) == 1:
-            sigs = [s.name for s in msgs[0].signals]
-            close = _close(cs.signal, sigs, n=3)
-            raise ReaderError(f"{dbc}: message {msgs[0].name!r} (ID 0x{msgs[0].frame_id:X}) has no "
-                              f"signal {cs.signal!r} (for {ch})"
-                              + (f"; close names: {', '.join(close)}" if close else "")
-                              + f"; its signals: {', '.join(sigs[:30])}")
-        every = sorted({s.name for x in msgs for s in x.signals})
-        close = _close(cs.signal, every, n=5)
-        raise ReaderError(f"{dbc}: no signal {cs.signal!r} (for {ch}) in any message"
-                          + (f"; close names: {', '.join(close)}" if close else ""))
-    if len(carrying) > 1:
-        raise ReaderError(f"{dbc}: signal {cs.signal!r} (for {ch}) is in messages "
-                          + ", ".join(f"{x.name} (ID 0x{x.frame_id:X})" for x in carrying)
-                          + f"; set message = \"...\" or frame_id = 0x... in [channels.{ch}]")
-    return carrying[0]
-
-
-def _unit(dbc: str, ch: str, spec: ColumnSpec, msg: Any, sig: Any, notes: list[str]) -> str:
-    dbc_unit = (sig.unit or "").strip()
-    where = f"[channels.{ch}]"
-    if spec.unit:
-        if dbc_unit and dbc_unit != spec.unit:
-            notes.append(f"{ch}: unit {spec.unit!r} of the mapping overrides {dbc_unit!r} of the "
-                         f"DBC signal {msg.name}.{sig.name}")
-        return spec.unit
-    if not dbc_unit:
-        raise UnitError(f"{dbc}: signal {msg.name}.{sig.name} (for {ch}) has no unit in the DBC; "
-                        f"set unit = \"...\" in {where} (the channel is in "
-                        f"{CHANNELS[ch].unit!r})")
-    try:
-        u = canonical_unit(dbc_unit)
-    except UnitError:
-        raise UnitError(f"{dbc}: signal {msg.name}.{sig.name} (for {ch}) is in {dbc_unit!r}, a "
-                        f"unit sideslip does not know; set unit = \"...\" in {where} (the "
-                        f"channel is in {CHANNELS[ch].unit!r})") from None
-    if si_unit(u) != CHANNELS[ch].unit:
-        raise UnitError(f"{dbc}: signal {msg.name}.{sig.name} is in {dbc_unit!r} but {ch} is in "
-                        f"{CHANNELS[ch].unit!r}: is it the right signal? (or set unit in {where})")
-    return dbc_unit
-
-
-def resolve(m: ColumnMapping, db: Any, notes: list[str]) -> tuple[ColumnMapping,
-                                                                  dict[int, tuple[Any, list[_Channel]]]]:
-    """The mapping with each channel's unit resolved from the DBC, and per frame ID the
-    cantools message and the channels it carries. Raises for a message, signal, multiplexer
-    value or direction signal the DBC lacks."""
-    if m.kind != "can":
-        raise MappingError(f"{m.origin}: a CAN log needs channels that name DBC signals "
-                           "(signal = \"...\"), not log columns or ROS topics")
-    by_id: dict[int, tuple[Any, list[_Channel]]] = {}
-    specs: dict[str, ColumnSpec] = {}
-    for ch, spec in m.channels.items():
-        cs = spec.bus
-        assert isinstance(cs, CanSignal)
-        msg = _message_for(db, m.dbc, ch, cs)
-        sig = msg.get_signal_by_name(cs.signal)
-        mux_signal = None
-        if sig.multiplexer_ids is not None:
-            if cs.mux is None:
-                raise ReaderError(f"{m.dbc}: signal {msg.name}.{sig.name} (for {ch}) is "
-                                  f"multiplexed: it is sent when {sig.multiplexer_signal} = "
-                                  f"{', '.join(map(str, sig.multiplexer_ids))}; set mux = N in "
-                                  f"[channels.{ch}]")
-            if cs.mux not in sig.multiplexer_ids:
-                raise ReaderError(f"{m.dbc}: signal {msg.name}.{sig.name} (for {ch}) is sent with "
-                                  f"{sig.multiplexer_signal} = "
-                                  f"{', '.join(map(str, sig.multiplexer_ids))}, not {cs.mux}")
-            mux_signal = sig.multiplexer_signal
-        elif cs.mux is not None:
-            raise ReaderError(f"{m.dbc}: signal {msg.name}.{sig.name} (for {ch}) is not "
-                              "multiplexed; remove mux")
-        if cs.sign_signal is not None and cs.sign_signal not in [s.name for s in msg.signals]:
-            raise ReaderError(f"{m.dbc}: message {msg.name!r} has no signal {cs.sign_signal!r} "
-                              f"(the sign_signal of {ch}); its signals: "
-                              f"{', '.join(s.name for s in msg.signals)}")
-        specs[ch] = dataclasses.replace(spec, unit=_unit(m.dbc, ch, spec, msg, sig, notes),
-                                        column=f"{msg.name}.{sig.name}")
-        entry = by_id.setdefault(msg.frame_id, (msg, []))
-        entry[1].append(_Channel(
-            ch, specs[ch], sig.name, mux_signal, cs.mux, cs.sign_signal, cs.sign_negative,
-            sig.minimum, sig.maximum, 0.5 * abs(float(sig.scale))))
-    return dataclasses.replace(m, channels=specs), by_id
 
 
 # ---------------------------------------------------------------------- frames
@@ -339,36 +190,36 @@ def read_can(path: str | Path, mapping: str | Path | ColumnMapping, *,
         raise ReaderError(f"{p}: no such file")
     if p.suffix.lower() not in CAN_SUFFIXES:
         raise ReaderError(f"{p}: a CAN log is candump .log, Vector .asc or .blf")
-    notes: list[str] = []
-    m, by_id = resolve(m, load_dbc(m), notes)
-    failed = _collect(p, by_id)
-    chans = [c for _, cs in by_id.values() for c in cs]
+    decoder = FrameDecoder(m)
+    m, notes = decoder.mapping, decoder.notes
+    chans = _collect(p, decoder)
     empty = [c for c in chans if len(c.t) < 2]
     if empty:
-        c = empty[0]
-        msg = next(x for x, cs in by_id.values() if c in cs)
+        c, s = empty[0], empty[0].signal
+        msg = decoder.message_of(s)
         raise ReaderError(f"{p}: {len(c.t)} frame(s) of {msg.name} (ID 0x{msg.frame_id:X}) carry "
-                          f"{c.signal}" + (f" with {c.mux_signal} = {c.mux}" if c.mux is not None
+                          f"{s.signal}" + (f" with {s.mux_signal} = {s.mux}" if s.mux is not None
                                            else "")
-                          + f" (for {c.name}); a channel needs at least 2: is it the right bus, "
+                          + f" (for {s.name}); a channel needs at least 2: is it the right bus, "
                           "message or multiplexer value?")
     origin = min(c.t[0] for c in chans)
-    if failed:
-        count, t_first, fid, reason = failed
-        text = (f"{p}: {count} frame(s) of mapped IDs could not be decoded and are left out "
-                f"(first at t={t_first - origin:.3f} s, ID 0x{fid:X}: {reason})")
+    if decoder.first_failure is not None:
+        t_first, fid, reason = decoder.first_failure
+        text = (f"{p}: {decoder.n_failed} frame(s) of mapped IDs could not be decoded and are "
+                f"left out (first at t={t_first - origin:.3f} s, ID 0x{fid:X}: {reason})")
         warnings.warn(text, CanLogWarning, stacklevel=2)
         notes.append(text)
     streams = {}
     clipped = []
     for c in chans:
+        s = c.signal
         t = np.frombuffer(c.t, dtype=np.float64) - origin
-        v = c.spec.apply(np.frombuffer(c.v, dtype=np.float64), c.name, m.steering_ratio)
-        streams[c.name] = (t, v)
+        v = s.spec.apply(np.frombuffer(c.v, dtype=np.float64), s.name, s.steering_ratio)
+        streams[s.name] = (t, v)
         if c.n_clipped:
-            clipped.append(f"{c.name}={c.n_clipped}@{c.first_clipped_s - origin:.3f}")
-            text = (f"{c.name}: {c.n_clipped} of {len(c.v)} values of {c.spec.column} at its DBC "
-                    f"range limit [{c.lo:g}, {c.hi:g}] {c.spec.unit} (first at "
+            clipped.append(f"{s.name}={c.n_clipped}@{c.first_clipped_s - origin:.3f}")
+            text = (f"{s.name}: {c.n_clipped} of {len(c.v)} values of {s.spec.column} at its DBC "
+                    f"range limit [{s.lo:g}, {s.hi:g}] {s.spec.unit} (first at "
                     f"t={c.first_clipped_s - origin:.3f} s): clipped")
             warnings.warn(f"{p}: {text}", CanLogWarning, stacklevel=2)
             notes.append(text)
@@ -379,40 +230,22 @@ def read_can(path: str | Path, mapping: str | Path | ColumnMapping, *,
     return [r.with_meta(extra=tuple(sorted({*r.meta.extra, *extra}))) for r in recs]
 
 
-def _collect(p: Path, by_id: dict[int, tuple[Any, list[_Channel]]]
-             ) -> tuple[int, float, int, str] | None:
-    """Decode the mapped frames into the channels' arrays; returns the decode failures as
-    ``(count, first time, first ID, first reason)``, or None."""
-    n_failed = 0
-    first: tuple[float, int, str] | None = None
-    for msg in _frames(p, set(by_id)):
-        entry = by_id.get(msg.arbitration_id)
-        if entry is None or msg.is_error_frame or msg.is_remote_frame:
-            continue
-        dbc_msg, chans = entry
-        if msg.is_extended_id != dbc_msg.is_extended_frame:
-            continue
-        try:
-            dec = dbc_msg.decode(msg.data, decode_choices=False)
-        except Exception as e:  # cantools DecodeError, or a short frame
-            n_failed += 1
-            if first is None:
-                first = (msg.timestamp, msg.arbitration_id, f"{type(e).__name__}: {e}")
-            continue
+def _collect(p: Path, decoder: FrameDecoder) -> list[_Values]:
+    """The mapped frames of the log decoded into each channel's arrays (decode failures are
+    counted by ``decoder``)."""
+    values = {s.name: _Values(s) for s in decoder.signals}
+    decode = decoder.decode
+    for msg in _frames(p, set(decoder.by_id)):
         ts = msg.timestamp
-        for c in chans:
-            if c.mux is not None and dec.get(c.mux_signal) != c.mux:
-                continue
-            x = float(dec[c.signal])
-            if x >= c.clip_hi or x <= c.clip_lo:
+        for s, x, clip in decode(msg):
+            c = values[s.name]
+            if clip:
                 c.n_clipped += 1
                 if c.n_clipped == 1:
                     c.first_clipped_s = ts
-            if c.sign_signal is not None and dec[c.sign_signal] == c.sign_negative:
-                x = -x
             c.t.append(ts)
             c.v.append(x)
-    return None if first is None else (n_failed, *first)
+    return list(values.values())
 
 
 __all__ = ["CAN_SUFFIXES", "CanLogWarning", "load_dbc", "read_can", "resolve"]
