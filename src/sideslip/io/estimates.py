@@ -10,7 +10,8 @@ Foxglove, PlotJuggler or rqt_bag: one message :data:`ESTIMATE_MSG` (``sideslip_m
 SideSlipEstimate``, its definition stored in the file) per sample on :data:`ESTIMATE_TOPIC`,
 stamped with the drive's own time: ``meta.extra["time_origin_ns"]`` (the absolute time of
 ``t_s`` = 0 that the CAN and ROS 2 readers record) + ``t_s``; logs without an absolute time
-(CSV, Parquet…) are stamped with ``t_s`` since the epoch.
+(CSV, Parquet…) are stamped with ``t_s`` since the epoch. :class:`McapEstimateWriter` writes
+them one at a time (``sideslip live --out``).
 """
 
 from __future__ import annotations
@@ -113,35 +114,71 @@ def stamps_ns(recording: Recording) -> NDArray[np.int64]:
     return origin + np.round(recording.t_s * 1e9).astype(np.int64)
 
 
+class McapEstimateWriter:
+    """Estimates written to a ROS 2 MCAP file message by message: :data:`ESTIMATE_TYPE` on
+    :data:`ESTIMATE_TOPIC` (log and publish time equal the header stamp).
+
+    ``chunk_size`` (bytes) is how much the file's writer collects before it compresses and
+    writes a chunk; every chunk written is flushed to the file at once, so a live run
+    (small chunks) leaves on disk all but its last chunk if it is killed, and a file that
+    :meth:`close` (or the ``with`` block) finishes with its index and summary."""
+
+    def __init__(self, path: str | Path, *, chunk_size: int = 1 << 20) -> None:
+        try:
+            from mcap_ros2.writer import Writer
+        except ImportError:
+            raise ConfigError("writing estimates as MCAP needs the packages mcap and "
+                              "mcap-ros2-support: pip install 'sideslip[logs]'") from None
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f = self.path.open("wb")
+        self._w = Writer(self._f, chunk_size=chunk_size)
+        self._schema = self._w.register_msgdef(ESTIMATE_TYPE, ESTIMATE_MSG)
+        self._closed = False
+
+    def write(self, stamp_ns: int, beta_rad: float, sigma_rad: float, valid: bool,
+              recording: str, sequence: int) -> None:
+        """One estimate at the absolute time ``stamp_ns`` (ns since the epoch)."""
+        self._w.write_message(ESTIMATE_TOPIC, self._schema, {
+            "header": {"stamp": {"sec": stamp_ns // 1_000_000_000,
+                                 "nanosec": stamp_ns % 1_000_000_000},
+                       "frame_id": "base_link"},
+            "beta_rad": beta_rad, "sigma_rad": sigma_rad, "valid": valid,
+            "recording": recording},
+            log_time=stamp_ns, publish_time=stamp_ns, sequence=sequence)
+        self._f.flush()  # a no-op until the writer has written a chunk
+
+    def close(self) -> Path:
+        """Finish the file (index, summary) and close it; again: nothing."""
+        if not self._closed:
+            self._closed = True
+            try:
+                self._w.finish()
+            finally:
+                self._f.close()
+        return self.path
+
+    def __enter__(self) -> McapEstimateWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 def write_estimates_mcap(recordings: Sequence[Recording],
                          estimates: Sequence[EstimateColumns], path: str | Path) -> Path:
     """Write estimates as a ROS 2 MCAP file: :data:`ESTIMATE_TYPE` messages on
     :data:`ESTIMATE_TOPIC` at the drive's time stamps (:func:`stamps_ns`; log and publish time
     equal the header stamp). β̂ and σ are float64, so they read back to the bit."""
-    try:
-        from mcap_ros2.writer import Writer
-    except ImportError:
-        raise ConfigError("writing estimates as MCAP needs the packages mcap and "
-                          "mcap-ros2-support: pip install 'sideslip[logs]'") from None
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    with p.open("wb") as f:
-        w = Writer(f)
-        schema = w.register_msgdef(ESTIMATE_TYPE, ESTIMATE_MSG)
+    with McapEstimateWriter(path) as w:
         for rec, est in zip(recordings, estimates, strict=True):
             sigma = est.sigma_rad if est.sigma_rad is not None else np.full(len(est), np.nan)
             valid = np.asarray(est.valid, dtype=bool) if est.valid is not None else \
                 np.ones(len(est), dtype=bool)
             for k, ns in enumerate(stamps_ns(rec).tolist()):
-                w.write_message(ESTIMATE_TOPIC, schema, {
-                    "header": {"stamp": {"sec": ns // 1_000_000_000,
-                                         "nanosec": ns % 1_000_000_000},
-                               "frame_id": "base_link"},
-                    "beta_rad": float(est.beta_rad[k]), "sigma_rad": float(sigma[k]),
-                    "valid": bool(valid[k]), "recording": rec.meta.name},
-                    log_time=ns, publish_time=ns, sequence=k)
-        w.finish()
-    return p
+                w.write(ns, float(est.beta_rad[k]), float(sigma[k]), bool(valid[k]),
+                        rec.meta.name, k)
+    return Path(path)
 
 
 def read_estimates(path: str | Path) -> pd.DataFrame:
@@ -151,5 +188,6 @@ def read_estimates(path: str | Path) -> pd.DataFrame:
 
 
 __all__ = ["COLUMNS", "ESTIMATE_MSG", "ESTIMATE_TOPIC", "ESTIMATE_TYPE", "EstimateColumns",
+           "McapEstimateWriter",
            "estimates_frame", "read_estimates", "stamps_ns", "write_estimates",
            "write_estimates_mcap"]
