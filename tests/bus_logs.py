@@ -4,7 +4,8 @@ The DBC (examples/can/car.dbc, written for these tests; copied into each test's 
 parsed by cantools) has an IMU message with ax, ay and the yaw rate as a magnitude plus a
 direction bit; the four wheel speeds in km/h on an extended, big-endian (Motorola) message;
 the steering-wheel angle in degrees; a multiplexed reference message carrying vx (mux 0) and
-vy (mux 1); and a filler ID no channel maps. Every message is
+vy (mux 1); a filler ID no channel maps; and SIDESLIP, the message ``sideslip live
+--publish-message`` sends the estimate in. Every message is
 sent at the drive's own time stamps (50 Hz), so that the values read back equal the drive's
 within the encoding's resolution (:data:`RESOLUTION`, SI).
 """
@@ -101,6 +102,36 @@ def write_can_log(path: Path, rec: Recording | None = None, *, dbc: Path | None 
                                           data=data, channel=0))
     w.stop()
     return path
+
+
+def replay(path: Path, channel: str, *, listeners: int = 1, skip=None):  # noqa: ANN001, ANN201
+    """A started thread that sends the frames of the CAN log ``path`` on python-can's
+    ``virtual`` bus ``channel``, as fast as it can, each with its own time stamp (the sending
+    bus has ``preserve_timestamps``: a virtual bus stamps a frame with the time it is sent
+    otherwise); it starts once ``listeners`` other buses are open on the channel. ``skip(msg)``
+    true: the frame is not sent."""
+    import threading
+    import time
+
+    import can
+    from can.interfaces import virtual
+
+    def run() -> None:
+        bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+        try:
+            deadline = time.monotonic() + 30.0
+            while len(virtual.channels.get(channel, ())) < listeners + 1:
+                assert time.monotonic() < deadline, "no one listens on the virtual bus"
+                time.sleep(0.002)
+            for msg in can.LogReader(str(path)):
+                if skip is None or not skip(msg):
+                    bus.send(msg)
+        finally:
+            bus.shutdown()
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    return thread
 
 
 def write_mapping(folder: Path, text: str = MAPPING) -> Path:
@@ -208,5 +239,5 @@ def write_rosbag2(path: Path, rec: Recording | None = None) -> Path:
 
 
 __all__ = ["DBC_PATH", "EXAMPLES", "MAPPING", "RESOLUTION", "ROS_MAPPING", "ROS_RESOLUTION", "T0_S", "TOPICS",
-           "RecordingMeta", "canonical", "drive", "frames", "msgdefs", "ros_messages",
+           "RecordingMeta", "canonical", "drive", "frames", "msgdefs", "replay", "ros_messages",
            "write_can_log", "write_dbc", "write_mapping", "write_mcap", "write_rosbag2"]

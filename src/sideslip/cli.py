@@ -15,6 +15,7 @@ from typing import Any
 import click
 
 from . import commands
+from .cli_live import live_command
 from .errors import ConfigError, SideslipError
 from .evaluation.seeds import BENCHMARK_SEEDS
 from .observers import observer_names, training_presets
@@ -38,8 +39,6 @@ class SideslipGroup(click.Group):
             click.echo(f"error: {e}", err=True)
             ctx.exit(2)
         except BrokenPipeError:  # output piped into `head` etc.: stop quietly
-            import os
-
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
             ctx.exit(0)
         except (OSError, MemoryError) as e:
@@ -501,5 +500,6 @@ def benchmark(preset: str, data_path: str | None, vehicle: str | None, mapping: 
                f"{len(run.paths) - 3} figures) in {run.elapsed_s:.0f} s")
 
 
+main.add_command(live_command)  # sideslip live: in cli_live.py (this module is full)
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

@@ -10,12 +10,14 @@ note), so that applying it again, or applying another vehicle's offset, corrects
 difference: the result is always "logged angle minus the vehicle's offset", whatever was applied
 before. Everything that hands recordings to observers (the commands, the evaluation of a log
 against a vehicle file) calls it once with the vehicle it runs; the observers themselves use
-``steer_angle_rad`` as they receive it.
+``steer_angle_rad`` as they receive it. A stream of samples (the live bus) is corrected sample
+by sample by :func:`apply_steer_offset_sample`, with the same arithmetic.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 from ..vehicle.presets import VehicleParams
 from .recording import Recording
@@ -49,3 +51,14 @@ def apply_steer_offset(recording: Recording, vehicle: VehicleParams) -> Recordin
         f"(road wheel) of vehicle {vehicle.name!r}"
         + (f", replacing {math.degrees(done):+.3f}° applied before" if done else ""))
     return recording.with_channels(meta, steer_angle_rad=recording["steer_angle_rad"] - (want - done))
+
+
+def apply_steer_offset_sample(sample: Mapping[str, float], vehicle: VehicleParams
+                              ) -> dict[str, float]:
+    """A streaming sample ``{channel: value}`` as read, with ``steer_angle_rad`` = logged
+    angle − ``vehicle.steer_offset_rad`` (the numbers :func:`apply_steer_offset` gives a
+    recording as read); a copy, unchanged where the sample has no steering angle."""
+    out = dict(sample)
+    if "steer_angle_rad" in out:
+        out["steer_angle_rad"] = out["steer_angle_rad"] - float(vehicle.steer_offset_rad)
+    return out
