@@ -168,9 +168,9 @@ def live(can: str, *, mapping: str | Path, model: str | None = None,
          log: Log = quiet, bus: Any = None) -> LiveRun:
     """Run a model on the bus ``can`` (``INTERFACE:CHANNEL``; or an open python-can ``bus``,
     which is left open) until ``duration_s`` (bus or wall time), ``max_frames`` or Ctrl-C;
-    each estimate goes to the MCAP file ``out_path`` (streamed, finished on any stop), to the
-    DBC message ``publish_message`` on the same bus (``publish_signals``:
-    ``beta=SIG[,sigma=SIG][,valid=SIG]``) and to ``on_step``, in that order. Age limits:
+    each estimate goes to the DBC message ``publish_message`` on the same bus
+    (``publish_signals``: ``beta=SIG[,sigma=SIG][,valid=SIG]``), to the MCAP file
+    ``out_path`` (streamed, finished on any stop) and to ``on_step``, in that order. Age limits:
     ``max_age_s`` per channel, ``every_age_s`` for the others, else the default rule
     (:mod:`sideslip.io.live`)."""
     from ..io.estimates import McapEstimateWriter
@@ -218,12 +218,12 @@ def live(can: str, *, mapping: str | Path, model: str | None = None,
                 run.n_invalid += not s.valid
                 for st in s.tick.stale:
                     run.n_stale[st.channel] = run.n_stale.get(st.channel, 0) + 1
+                if publisher is not None:  # first: the consumer on the bus waits for it
+                    bus.send(publisher.message(s.beta_rad, s.sigma_rad, s.valid))
+                    run.n_published += 1
                 if writer is not None:
                     writer.write(s.tick.stamp_ns, s.beta_rad, s.sigma_rad, s.valid, rec_name,
                                  s.tick.k)
-                if publisher is not None:
-                    bus.send(publisher.message(s.beta_rad, s.sigma_rad, s.valid))
-                    run.n_published += 1
                 if on_step is not None:
                     on_step(s)
             if not stated and sampler.rates_known():
