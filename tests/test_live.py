@@ -111,6 +111,8 @@ def test_live_on_the_virtual_bus_gives_the_estimates_of_estimate(bus, source):
     lines = [ln for ln in res.output.splitlines() if ln.startswith("t = ")]
     assert len(lines) == 1000 and lines[0].startswith("t =     0.000 s  β̂ = ")
     assert f"{np.count_nonzero(~got['valid'])} invalid" in res.output
+    # the age limits are stated once the rates are known
+    assert "age limits: ax_mps2 0.100 s (50 Hz), ay_mps2 0.100 s (50 Hz)" in res.output
     # the estimate sent on the bus as the DBC's SIDESLIP message, in degrees at 0.001°
     db = cantools.database.load_file(str(d / "car.dbc"))
     msg = db.get_message_by_name("SIDESLIP")

@@ -14,7 +14,8 @@ folder of one-signal text files        :mod:`sideslip.io.stanford`
 ME227 MATLAB struct logs (.mat)        :mod:`sideslip.io.me227`
 CSV / Parquet / flat .mat + mapping    :mod:`sideslip.io.tabular` (:mod:`.mapping`)
 MDF4 + mapping                         :mod:`sideslip.io.mdf`
-CAN log (candump, ASC, BLF) + DBC      :mod:`sideslip.io.canlog`
+CAN log (candump, ASC, BLF) + DBC      :mod:`sideslip.io.canlog` (decode: :mod:`.dbc`)
+live CAN bus (python-can) + DBC        :mod:`sideslip.io.live` (decode: :mod:`.dbc`)
 ROS 2 bag (MCAP, rosbag2 SQLite)       :mod:`sideslip.io.rosbag`
 canonical Parquet (ours)               :mod:`sideslip.io.canonical`
 per-sample estimates (written, read)   :mod:`sideslip.io.estimates`

@@ -17,12 +17,18 @@ samples (:class:`Tick`). :func:`open_bus` and :func:`receive` are the thin loop 
   at or before t_k + :data:`TICK_TOLERANCE_S`. At the end of a stream (:meth:`BusSampler.flush`)
   the ticks up to the last frame's time are closed. Times are relative to the first frame of
   a live channel (``time_origin_ns``), as the log reader's ``t_s``; so a log replayed whose
-  signals are all sent at the grid's times gives the samples the log reader's grid has.
+  signals are all sent at the grid's times gives the samples the log reader's grid has. Where
+  they are not, the numbers differ from the log's: the log reader interpolates between the
+  frames before and after a grid point and low-pass filters a signal faster than the grid
+  (zero phase: it needs the future), the bus holds the last value (causal); and the log's grid
+  starts at the first time every *mapped* channel (the reference too) has a frame.
 * **Age.** A channel is *stale* at a tick when its value is older than its age limit:
   ``max_age_s[channel]`` where given, else max(:data:`AGE_PERIODS` × its period,
   ``min_age_s`` = :data:`MIN_AGE_S`), its period being the median interval of its first
   :data:`RATE_INTERVALS` frames (until its second frame: :data:`UNKNOWN_RATE_AGE_S`).
-  :attr:`Tick.stale` names each stale channel with its age and limit.
+  :attr:`Tick.stale` names each stale channel with its age and limit; its held value is still
+  handed out (the caller decides: ``sideslip live`` steps the observer on it and flags the
+  step invalid).
 * **Clipping.** :attr:`Tick.clipped` names the channels whose held value is at its DBC range
   limit.
 """
