@@ -114,7 +114,7 @@ def live_estimator(mapping: str | Path, *, model: str | None = None,
     decoder = FrameDecoder(as_mapping(mapping))
     sampler = BusSampler(decoder, max_age_s=max_age_s, every_age_s=every_age_s,
                          min_age_s=min_age_s)
-    template = sampler.template(name)
+    template = sampler.template(decoder.mapping.name or name)
     if model is not None:
         obs, _ = load_trained(model, [template], vehicle, load=load)
     else:
@@ -183,8 +183,7 @@ def live(can: str, *, mapping: str | Path, model: str | None = None,
         raise ConfigError("--publish-signals names the signals of --publish-message NAME: "
                           "give the message too")
     est = live_estimator(mapping, model=model, observer_name=observer_name, vehicle=vehicle,
-                         max_age_s=max_age_s, every_age_s=every_age_s, min_age_s=min_age_s,
-                         name=as_mapping(mapping).name or "live")
+                         max_age_s=max_age_s, every_age_s=every_age_s, min_age_s=min_age_s)
     sampler = est.sampler
     publisher = None
     if publish_message:
