@@ -368,6 +368,23 @@ def test_nll_objective_needs_no_reference() -> None:
     assert obs.fit_info["objective_tuned"] <= obs.fit_info["objective_start"]
 
 
+def test_fit_stiffness_false_tunes_the_noise_and_keeps_the_vehicles_stiffness() -> None:
+    """A plant 30 % stiffer than the preset: the full fit moves the initial stiffnesses, the
+    noise-only fit keeps them at the vehicle's and still lowers its objective."""
+    train = simulate_linear_plant(20.0, cf=1.3 * VEH.cornering_stiffness_front_npr,
+                                  cr=1.3 * VEH.cornering_stiffness_rear_npr, seed=11)
+    full = make_observer("ekf-dbm", VEH, fit_max_evals=60, fit_starts=1).fit([train])
+    noise = make_observer("ekf-dbm", VEH, fit_max_evals=60, fit_starts=1,
+                          fit_stiffness=False).fit([train])
+    assert "stiffness_front_npr" in full.fit_info["tuned_parameters"]
+    assert full.params.stiffness_front_npr != VEH.cornering_stiffness_front_npr
+    assert not any(n.startswith("stiffness") for n in noise.fit_info["tuned_parameters"])
+    assert (noise.params.stiffness_front_npr, noise.params.stiffness_rear_npr) == (
+        VEH.cornering_stiffness_front_npr, VEH.cornering_stiffness_rear_npr)
+    assert noise.fit_info["objective_tuned"] < noise.fit_info["objective_start"]
+    assert noise.params.sigma_ay_mps2 != noise.default_params().sigma_ay_mps2
+
+
 def test_fit_respects_its_sample_budget() -> None:
     pieces = [simulate_linear_plant(10.0, seed=s) for s in range(6)]  # 6 × 500 samples
     obs = make_observer("ekf-dbm", VEH, fit_max_evals=10, fit_max_samples=1200).fit(pieces)
@@ -400,6 +417,7 @@ def test_fit_keeps_the_best_of_its_starts() -> None:
     ({"substeps": 0}, "substeps"),
     ({"fit_objective": "mse"}, "fit_objective"),
     ({"fit_starts": 0}, "fit_starts"),
+    ({"fit_stiffness": "no"}, "fit_stiffness"),
 ])
 def test_bad_configuration_is_rejected(kwargs: dict, match: str) -> None:
     with pytest.raises(ConfigError, match=match):

@@ -151,6 +151,11 @@ class EKFDBMObserver(Observer):
     fit_max_samples:
         At most this many training samples are used per objective evaluation (whole training
         pieces are taken, evenly spread over the list), to bound the cost of ``fit``.
+    fit_stiffness:
+        Whether :meth:`fit` tunes the initial stiffnesses (and µ) with the noise (default) or
+        the noise alone, the stiffnesses staying the vehicle's. Off where the training data are
+        not the car: on a twin of randomised cars whose stiffnesses are drawn on purpose
+        (``--pretrain sim``), a fitted stiffness is the cars' average, not the car's.
     noise:
         Overrides of :class:`NoiseParams` fields (e.g. ``{"sigma_ay_mps2": 0.3}``); what is not
         given comes from the defaults and the vehicle preset.
@@ -182,6 +187,7 @@ class EKFDBMObserver(Observer):
                  input_hold: str = "mean",
                  fit_objective: str = "mae", fit_max_evals: int = 600,
                  fit_max_samples: int = 200_000, fit_starts: int = 3,
+                 fit_stiffness: bool = True,
                  noise: Mapping[str, float] | None = None) -> None:
         super().__init__(vehicle)
         if tire not in TIRE_CODES:
@@ -220,6 +226,9 @@ class EKFDBMObserver(Observer):
             raise ConfigError(f"ekf-dbm: fit_starts must be an integer >= 1, got {fit_starts!r}")
         self.fit_starts = fit_starts
         self.fit_max_samples = int(fit_max_samples)
+        if not isinstance(fit_stiffness, bool):
+            raise ConfigError(f"ekf-dbm: fit_stiffness must be true or false, got {fit_stiffness!r}")
+        self.fit_stiffness = fit_stiffness
         self.noise_overrides = {k: float(v) for k, v in dict(noise or {}).items()}
         defaults = self.default_params()
         unknown = set(self.noise_overrides) - set(defaults.to_dict())
@@ -355,7 +364,10 @@ class EKFDBMObserver(Observer):
     # ------------------------------------------------------------ tuning
     def _tuned_names(self) -> list[str]:
         names = ["sigma_ay_mps2", "sigma_yaw_rate_radps", "q_beta_rad2ps", "q_yaw_rate_rad2ps3",
-                 "q_stiffness_rel_ps", "stiffness_front_npr"]
+                 "q_stiffness_rel_ps"]
+        if not self.fit_stiffness:
+            return names
+        names.append("stiffness_front_npr")
         if self.stiffness == "axle":
             names.append("stiffness_rear_npr")
         if self.tire == "pacejka":
@@ -365,7 +377,7 @@ class EKFDBMObserver(Observer):
     def _params_from_theta(self, base: NoiseParams, names: Sequence[str],
                            theta: FloatArray) -> NoiseParams:
         vals = {n: float(math.exp(t)) for n, t in zip(names, theta, strict=True)}
-        if self.stiffness == "scale":  # one factor on both axles
+        if self.stiffness == "scale" and "stiffness_front_npr" in vals:  # one factor, both axles
             vals["stiffness_rear_npr"] = (vals["stiffness_front_npr"]
                                           / self.vehicle.cornering_stiffness_front_npr
                                           * self.vehicle.cornering_stiffness_rear_npr)
@@ -469,7 +481,7 @@ class EKFDBMObserver(Observer):
                 "input_hold": self.input_hold,
                 "fit_objective": self.fit_objective, "fit_max_evals": self.fit_max_evals,
                 "fit_max_samples": self.fit_max_samples, "fit_starts": self.fit_starts,
-                "noise": dict(self.noise_overrides)}
+                "fit_stiffness": self.fit_stiffness, "noise": dict(self.noise_overrides)}
 
     def _get_state(self) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
         p = self.params.to_dict()
