@@ -21,13 +21,13 @@ import functools
 import glob
 import json
 import os
-import uuid
 from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Literal
 
 from ..errors import ConfigError
+from ..files import atomic_path
 from ..observers import Observer, load_observer
 from .common import Log, quiet
 from .distributed import Engine, check_cluster, failure_reason, progress
@@ -140,15 +140,11 @@ def estimate_drive(source: str, out_path: str, *, model: str | None = None,
     for stale in out.parent.glob(f".{glob.escape(drive)}.{'[0-9a-f]' * 32}{PARTIAL_SUFFIX}"):
         # left by a killed run
         stale.unlink(missing_ok=True)
-    tmp = out.with_name(f".{drive}.{uuid.uuid4().hex}{PARTIAL_SUFFIX}")
     try:
-        done = estimate(source, out_path=tmp, model=model, observer_name=observer_name,
-                        vehicle=vehicle, mapping=mapping, load=load_model)
-        with open(tmp, "rb") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, out)
+        with atomic_path(out, stem=drive, suffix=PARTIAL_SUFFIX, fsync=True) as tmp:
+            done = estimate(source, out_path=tmp, model=model, observer_name=observer_name,
+                            vehicle=vehicle, mapping=mapping, load=load_model)
     except Exception as e:  # any failure of one drive is reported, the others go on
-        tmp.unlink(missing_ok=True)
         return DriveResult(drive, source, "failed", None, None, reason=failure_reason(e))
     return DriveResult(drive, source, "done", str(out), done.n_samples, done.n_recordings,
                        done.n_flagged_invalid)
@@ -237,7 +233,6 @@ def estimate_fleet(inputs: Sequence[str | Path], *, out_dir: str | Path,
            "counts": {s: sum(r.status == s for r in results) for s in ("done", "skipped",
                                                                        "failed")},
            "n_samples": samples, "drives": [asdict(r) for r in results]}
-    tmp = summary.with_name(f".{SUMMARY_NAME}.{uuid.uuid4().hex}.tmp")
-    tmp.write_text(json.dumps(doc, indent=2))
-    os.replace(tmp, summary)
+    with atomic_path(summary) as tmp:
+        tmp.write_text(json.dumps(doc, indent=2))
     return FleetEstimated(folder, summary, tuple(results))

@@ -26,7 +26,6 @@ model's test split, not: see :func:`_two_passes`); the others are scored.
 
 from __future__ import annotations
 
-import os
 import shutil
 import time
 import uuid
@@ -49,6 +48,7 @@ from ..evaluation.protocol import (
 )
 from ..evaluation.seeds import SeededEvaluation
 from ..evaluation.split import SplitConfig, assign_blocks, block_layout, split_assigned
+from ..files import atomic_path
 from ..observers import Monitored, Observer, make_observer, observer_traits
 from ..signals.derived import MIN_SPEED_MPS
 from ..signals.recording import Recording
@@ -114,9 +114,8 @@ def _spill(path: Path, scored: Sequence[ScoredRecording],
     for k, z in enumerate(noise):
         arrays[f"{k}.smooth_fit_rad"], arrays[f"{k}.difference_rad"] = (z.smooth_fit_rad,
                                                                         z.difference_rad)
-    tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex}.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
+    with atomic_path(path, stem=path.stem, suffix=".npz") as tmp:  # savez keeps a .npz name
+        np.savez(tmp, **arrays)
 
 
 class SpilledScores:

@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import shutil
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -54,6 +53,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..evaluation.split import SplitConfig, training_split
+from ..files import atomic_folder
 from ..observers import Observer, load_observer, make_observer, observer_class, observer_names
 from ..observers.learned.common import LearnedObserver
 from ..observers.learned.inputs import training_inputs
@@ -170,11 +170,8 @@ def simulated_twin(spec: TwinSpec, *, cache_dir: str | Path | None = None,
             if spec.cars == 1:
                 log(f"building the {spec.describe()}")
             raw = _build_car(spec, car, log)
-            tmp = where.with_name(where.name + ".tmp")
-            sim.write_dataset(raw, tmp)
-            if where.exists():  # an unfinished folder without its manifest
-                shutil.rmtree(where)
-            tmp.rename(where)
+            with atomic_folder(where) as tmp:  # replaces a folder left without its manifest
+                sim.write_dataset(raw, tmp)
         recs = [_as_car_logs(r, spec) for r in raw]
         if spec.cars > 1:
             recs = [r.with_channels(r.meta.replace(

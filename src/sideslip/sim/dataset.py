@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, SimulationError
+from ..files import atomic_folder
 from ..signals.derived import MIN_SPEED_MPS, usable_reference
 from ..signals.recording import Recording, RecordingMeta
 from ..units import G_MPS2
@@ -286,13 +287,8 @@ def load_or_build(preset: str = "paper", seed: int = 0, cache_dir: str | Path | 
         except (OSError, ValueError, KeyError) as e:  # a broken cache is rebuilt
             log.warning("cached data set %s unreadable (%s); rebuilding", folder, e)
     recs = build_dataset(preset, seed, progress=progress)
-    tmp = folder.with_name(folder.name + ".tmp")
-    write_dataset(recs, tmp)
-    if folder.exists():
-        import shutil
-
-        shutil.rmtree(folder)
-    tmp.rename(folder)
+    with atomic_folder(folder) as tmp:
+        write_dataset(recs, tmp)
     return recs
 
 

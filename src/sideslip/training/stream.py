@@ -26,8 +26,6 @@ Both are read the same way:
 
 from __future__ import annotations
 
-import os
-import uuid
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -38,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ConfigError
+from ..files import atomic_path
 
 #: Rows per Parquet row group of a written file (the unit of reading).
 ROW_GROUP_ROWS = 65_536
@@ -108,9 +107,8 @@ def write_rows(path: str | Path, x: NDArray[np.floating], y: NDArray[np.floating
     import pyarrow.parquet as pq
 
     out = Path(path)
-    tmp = out.with_name(f".{out.name}.{uuid.uuid4().hex}.tmp")
-    pq.write_table(pa.table(_columns(x, y)), tmp, row_group_size=ROW_GROUP_ROWS)
-    os.replace(tmp, out)
+    with atomic_path(out) as tmp:
+        pq.write_table(pa.table(_columns(x, y)), tmp, row_group_size=ROW_GROUP_ROWS)
     return out
 
 
@@ -125,20 +123,19 @@ def write_sequences(path: str | Path,
     import pyarrow.parquet as pq
 
     out = Path(path)
-    tmp = out.with_name(f".{out.name}.{uuid.uuid4().hex}.tmp")
-    writer = None
-    try:
-        for x, y, mask in pieces:
-            table = pa.table({**_columns(x, y), "mask": np.asarray(mask, dtype=bool)})
-            if writer is None:
-                writer = pq.ParquetWriter(tmp, table.schema)
-            writer.write_table(table, row_group_size=max(1, table.num_rows))
-    finally:
-        if writer is not None:
-            writer.close()
-    if writer is None:
-        raise ConfigError(f"{out}: no sequence to write")
-    os.replace(tmp, out)
+    with atomic_path(out) as tmp:
+        writer = None
+        try:
+            for x, y, mask in pieces:
+                table = pa.table({**_columns(x, y), "mask": np.asarray(mask, dtype=bool)})
+                if writer is None:
+                    writer = pq.ParquetWriter(tmp, table.schema)
+                writer.write_table(table, row_group_size=max(1, table.num_rows))
+        finally:
+            if writer is not None:
+                writer.close()
+        if writer is None:
+            raise ConfigError(f"{out}: no sequence to write")
     return out
 
 
