@@ -419,8 +419,7 @@ class LearnedObserver(Observer, Generic[ModelT]):
         """The input standardisation, and the target's where ``standardize_target``."""
         self._in_stats = inputs
         self._y_stats = (target if self.options["standardize_target"] else
-                         Standardizer(np.zeros(1), np.ones(1), np.full(1, -np.inf),
-                                      np.full(1, np.inf)))
+                         Standardizer.scale_only())
 
     # ------------------------------------------------------------ validity
     def _valid(self, xs: NDArray[np.float64], speed_mps: NDArray[np.float64],

@@ -144,13 +144,28 @@ def training_mask(rec: Recording, features: FloatArray,
     return usable_reference(rec, min_speed_mps) & np.all(np.isfinite(features), axis=1)
 
 
+#: A column's std is floored at this share of (1 + |mean|): a constant column (a wheel speed
+#: stuck in a short test log) standardises to 0 instead of dividing by zero.
+STD_FLOOR_REL = 1e-12
+
+
+def floored_std(std: FloatArray, mean: FloatArray) -> FloatArray:
+    """``std`` floored at :data:`STD_FLOOR_REL`·(1 + |``mean``|), column by column."""
+    return np.maximum(std, STD_FLOOR_REL * (1.0 + np.abs(mean)))
+
+
+def finite_inputs(xs: FloatArray) -> FloatArray:
+    """The finite-input rule: standardised inputs with every NaN and ±inf set to 0 (the
+    training mean) — what every network of the package is fed, in training, batch
+    inference, streaming and the ONNX graphs (``nan_to_num``-equivalent nodes there)."""
+    return np.nan_to_num(xs, nan=0.0, posinf=0.0, neginf=0.0)
+
+
 @dataclass(frozen=True)
 class Standardizer:
     """x_s = (x − mean) / std per column; ``lo``/``hi``: range of x_s over the training data.
 
-    Fitted on training samples only. ``std`` is floored at 1e-12·(1 + |mean|) so that a
-    constant column (e.g. a wheel speed stuck in a short test log) standardises to 0 instead
-    of dividing by zero.
+    Fitted on training samples only; ``std`` floored by :func:`floored_std`.
     """
 
     mean: FloatArray
@@ -168,8 +183,7 @@ class Standardizer:
                               "training samples; need at least 2 (more training data, or a "
                               "lower min speed)")
         mean = x.mean(axis=0)
-        std = x.std(axis=0)
-        std = np.maximum(std, 1e-12 * (1.0 + np.abs(mean)))
+        std = floored_std(x.std(axis=0), mean)
         xs = (x - mean) / std
         return cls(mean, std, xs.min(axis=0), xs.max(axis=0))
 
@@ -182,8 +196,15 @@ class Standardizer:
             raise ConfigError(f"cannot compute standardisation statistics from {moments.n} "
                               "training samples; need at least 2")
         mean = moments.mean
-        std = np.maximum(moments.std, 1e-12 * (1.0 + np.abs(mean)))
+        std = floored_std(moments.std, mean)
         return cls(mean, std, (moments.lo - mean) / std, (moments.hi - mean) / std)
+
+    @classmethod
+    def scale_only(cls, std: float = 1.0) -> Standardizer:
+        """One column, mean 0 and ``std`` (1: the identity), no range limit: a target that is
+        not centred (odd under the mirror, or not standardised at all)."""
+        return cls(np.zeros(1), np.array([float(std)]), np.full(1, -np.inf),
+                   np.full(1, np.inf))
 
     def transform(self, x: FloatArray) -> FloatArray:
         return (np.asarray(x, dtype=np.float64) - self.mean) / self.std

@@ -66,6 +66,7 @@ from ..base import SPEED_NEED, Estimate, StepResult
 from .common import CORE_DEFAULTS, LearnedObserver
 from .features import (
     RATE_MIN_SPEED_MPS,
+    finite_inputs,
     rate_input,
     sample_rate_input,
     training_mask,
@@ -159,7 +160,7 @@ class HybridGRUObserver(LearnedObserver[HybridGRU]):
         """Raw features, β_ref and loss mask of a sequence → what training reads (non-finite
         values 0: they are masked out of the loss)."""
         assert self._in_stats is not None and self._y_stats is not None
-        xs = np.nan_to_num(self._in_stats.transform(f), nan=0.0, posinf=0.0, neginf=0.0)
+        xs = finite_inputs(self._in_stats.transform(f))
         ys = np.nan_to_num(self._y_stats.transform(beta_ref[:, None])[:, 0])
         return SequenceData(xs.astype(np.float32), ys.astype(np.float32), mask)
 
@@ -222,7 +223,7 @@ class HybridGRUObserver(LearnedObserver[HybridGRU]):
         f = self._features(recording)
         xs = self._in_stats.transform(f)
         inside = self._valid(xs, self._speed(recording), np.zeros(len(recording)))
-        raw, _ = self._net.run(np.nan_to_num(xs, nan=0.0, posinf=0.0, neginf=0.0))
+        raw, _ = self._net.run(finite_inputs(xs))
         diagnostics: dict[str, Any] = {"beta_dot_kin_radps": f[:, -1]}
         beta = self._with_core(self._out(raw), recording, faults, diagnostics)
         valid = inside & np.isfinite(beta)

@@ -68,6 +68,8 @@ from ..kinematic import kinematic_sideslip_scalar
 from .common import LearnedObserver
 from .features import (
     Standardizer,
+    finite_inputs,
+    floored_std,
     kinematic_input,
     rate_input,
     sample_rate_input,
@@ -98,7 +100,7 @@ def symmetric_standardizer(x: FloatArray, signs: FloatArray,
     mean = 0.5 * (m + mirror_rows(m, signs, source))
     var = np.mean((both - mean) ** 2, axis=0)
     std = np.sqrt(0.5 * (var + var[source]))
-    std = np.maximum(std, 1e-12 * (1.0 + np.abs(mean)))
+    std = floored_std(std, mean)
     zs = (both - mean) / std
     return Standardizer(mean, std, zs.min(axis=0), zs.max(axis=0))
 
@@ -197,7 +199,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
 
     def _standardised(self, f: FloatArray) -> FloatArray:
         assert self._in_stats is not None
-        return np.nan_to_num(self._in_stats.transform(f), nan=0.0, posinf=0.0, neginf=0.0)
+        return finite_inputs(self._in_stats.transform(f))
 
     # ------------------------------------------------------------ learning
     def _fit(self, train: Sequence[Recording],
@@ -240,8 +242,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
             self._in_stats = symmetric_standardizer(x_all, signs, source)
             y_all = np.concatenate([y[m] for y, m in zip(resid, masks, strict=True)])
             s = float(np.sqrt(np.mean(y_all**2)))  # mean 0: the target is odd under S
-            self._y_stats = Standardizer(np.zeros(1), np.array([max(s, 1e-6)]),
-                                         np.full(1, -np.inf), np.full(1, np.inf))
+            self._y_stats = Standardizer.scale_only(max(s, 1e-6))
         config = self.train_config if start is None else self.finetune_config
         rng = seed_everything(config.seed)
         if start is None:
