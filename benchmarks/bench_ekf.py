@@ -30,11 +30,12 @@ import numpy as np  # noqa: E402
 
 from sideslip import Recording, RecordingMeta, get_vehicle, make_observer  # noqa: E402
 from sideslip.observers import Monitored  # noqa: E402
+from sideslip.observers.filters.layout import N_X, N_Z  # noqa: E402
 from sideslip.observers.filters.models import (  # noqa: E402
-    dbm_derivative,
-    dbm_jacobian,
+    DYNAMIC_ROWS,
+    N_DYN,
     dbm_measurement,
-    dbm_measurement_jacobian,
+    dbm_rates,
 )
 
 VEHICLE = "me227-2021"
@@ -69,9 +70,7 @@ def filterpy_run(obs, rec: Recording) -> np.ndarray:
     from filterpy.kalman import ExtendedKalmanFilter
 
     model, prior, _ = obs.setup()
-    m, iz, lf, lr = model.mass_kg, model.yaw_inertia_kgm2, model.lf_m, model.lr_m
-    cfn, crn = model.stiffness_front_nom_npr, model.stiffness_rear_nom_npr
-    tire_args = (model.peak_front_n, model.peak_rear_n, model.pacejka_shape, model.tire)
+    lf, lr = model.lf_m, model.lr_m
     dt = 1.0 / rec.meta.rate_hz
     d, v = rec["steer_angle_rad"], rec["speed_mps"]
     z = np.column_stack([rec["ay_mps2"], rec["yaw_rate_radps"]])
@@ -79,21 +78,15 @@ def filterpy_run(obs, rec: Recording) -> np.ndarray:
 
     class DBM(ExtendedKalmanFilter):
         def predict_x(self, u=0):  # nonlinear state propagation (explicit Euler)
-            dk, vk = u
-            x = self.x[:, 0]
-            db, dr = dbm_derivative(x[0], x[1], x[2] * cfn, x[3] * crn, dk, vk, m, iz, lf, lr,
-                                    *tire_args)
-            self.x = np.array([[x[0] + dt * db], [x[1] + dt * dr], [x[2]], [x[3]]])
+            g = dbm_rates(self.x[:, 0].copy(), u, model)
+            for a, i in enumerate(DYNAMIC_ROWS):
+                self.x[i, 0] += dt * g[a]
 
     def hx(x, dk, vk):
-        ay, r = dbm_measurement(x[0, 0], x[1, 0], x[2, 0] * cfn, x[3, 0] * crn, dk, vk, m, lf,
-                                lr, *tire_args)
-        return np.array([[ay], [r]])
+        return np.array(dbm_measurement(x[:, 0].copy(), (dk, vk), model)[:N_Z]).reshape(N_Z, 1)
 
     def hjac(x, dk, vk):
-        h0, h1, h2, h3 = dbm_measurement_jacobian(x[0, 0], x[1, 0], x[2, 0] * cfn,
-                                                  x[3, 0] * crn, dk, vk, m, lf, lr, *tire_args)
-        return np.array([[h0, h1, h2 * cfn, h3 * crn], [0.0, 1.0, 0.0, 0.0]])
+        return np.array(dbm_measurement(x[:, 0].copy(), (dk, vk), model)[N_Z:]).reshape(N_Z, N_X)
 
     f = DBM(dim_x=4, dim_z=2)
     f.x = np.array([[beta_kin[0]], [z[0, 1]], [prior.stiffness_front_rel],
@@ -107,11 +100,9 @@ def filterpy_run(obs, rec: Recording) -> np.ndarray:
     out[0] = f.x[0, 0]
     for k in range(1, len(rec)):
         x = f.x[:, 0]
-        j = dbm_jacobian(x[0], x[1], x[2] * cfn, x[3] * crn, d[k - 1], v[k - 1], m, iz, lf, lr,
-                         *tire_args)
-        F = np.eye(4)
-        F[0] += dt * np.array([j[0], j[1], j[2] * cfn, j[3] * crn])
-        F[1] += dt * np.array([j[4], j[5], j[6] * cfn, j[7] * crn])
+        g = dbm_rates(x.copy(), (d[k - 1], v[k - 1]), model)
+        F = np.eye(N_X)
+        F[list(DYNAMIC_ROWS)] += dt * np.array(g[N_DYN:]).reshape(N_DYN, N_X)
         f.F = F
         f.predict(u=(d[k - 1], v[k - 1]))
         f.update(z[k].reshape(2, 1), hjac, hx, args=(d[k], v[k]), hx_args=(d[k], v[k]))

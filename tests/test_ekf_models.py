@@ -1,50 +1,46 @@
-"""The DBM process / measurement models of ekf-dbm: analytic Jacobians against numerical ones,
-the tire models against their defining properties, the generic EKF steps against the
-textbook matrix formulas, and the packing of the filter's description."""
+"""The DBM process / measurement models of ekf-dbm: the generated module against its symbolic
+description, derived Jacobians against numerical ones, the tire models against their defining
+properties, the generic EKF steps against the textbook matrix formulas, and the packing of the
+filter's description."""
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from sideslip import get_vehicle, make_observer
-from sideslip.observers.filters import kernels
+from sideslip.observers.filters import dbm_generated, kernels
 from sideslip.observers.filters.kalman import predict_covariance, update
+from sideslip.observers.filters.layout import N_X, N_Z, X_BETA, X_YAW_RATE
 from sideslip.observers.filters.models import (
-    TIRE_LINEAR,
-    TIRE_PACEJKA,
+    DYNAMIC_ROWS,
+    N_DYN,
     DBMParams,
-    dbm_derivative,
-    dbm_jacobian,
     dbm_measure,
     dbm_measurement,
-    dbm_measurement_and_jacobian,
-    dbm_measurement_jacobian,
-    dbm_rates_and_jacobian,
+    dbm_rates,
     dbm_transition,
-    static_axle_loads,
-    tire_force,
 )
-from sideslip.units import G_MPS2
 
 VEH = get_vehicle("revs-250lm")
-FZF, FZR = static_axle_loads(VEH.mass_kg, VEH.lf_m, VEH.lr_m, G_MPS2)
-SHAPE_C = 1.3
 
 
-def _model_args(tire: int) -> tuple:
-    return (VEH.mass_kg, VEH.yaw_inertia_kgm2, VEH.lf_m, VEH.lr_m, FZF, FZR, SHAPE_C, tire)
+def _dbm(tire: str = "pacejka", substeps: int = 3) -> DBMParams:
+    return make_observer("ekf-dbm", VEH, tire=tire, substeps=substeps).setup().model
 
 
-def _f(x: np.ndarray, u: np.ndarray, tire: int) -> np.ndarray:
-    return np.array(dbm_derivative(*x, *u, *_model_args(tire)))
+def _f(x: np.ndarray, u: np.ndarray, p: DBMParams) -> np.ndarray:
+    """The full rate vector ẋ (zeros for the random walks)."""
+    out = np.zeros(N_X)
+    out[list(DYNAMIC_ROWS)] = dbm_rates(x, (u[0], u[1]), p)[:N_DYN]
+    return out
 
 
-def _h(x: np.ndarray, u: np.ndarray, tire: int) -> np.ndarray:
-    m, _, lf, lr, pf, pr, c, t = _model_args(tire)
-    return np.array(dbm_measurement(*x, *u, m, lf, lr, pf, pr, c, t))
+def _h(x: np.ndarray, u: np.ndarray, p: DBMParams) -> np.ndarray:
+    return np.array(dbm_measurement(x, (u[0], u[1]), p)[:N_Z])
 
 
 def _numerical_jacobian(fun, x: np.ndarray) -> np.ndarray:
@@ -59,68 +55,66 @@ def _numerical_jacobian(fun, x: np.ndarray) -> np.ndarray:
 
 
 def _states(seed: int, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Random states and inputs, including slip angles beyond the Pacejka peak."""
+    """Random scaled states and inputs, including slip angles beyond the Pacejka peak."""
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(n):
-        x = np.array([rng.uniform(-0.15, 0.15), rng.uniform(-1.0, 1.0),
-                      VEH.cornering_stiffness_front_npr * rng.uniform(0.3, 2.0),
-                      VEH.cornering_stiffness_rear_npr * rng.uniform(0.3, 2.0)])
+        x = np.array([rng.uniform(-0.15, 0.15), rng.uniform(-1.0, 1.0), rng.uniform(0.3, 2.0),
+                      rng.uniform(0.3, 2.0)])
         u = np.array([rng.uniform(-0.3, 0.3), rng.uniform(3.0, 60.0)])
         out.append((x, u))
     return out
 
 
-@pytest.mark.parametrize("tire", [TIRE_LINEAR, TIRE_PACEJKA], ids=["linear", "pacejka"])
-def test_process_jacobian_matches_central_differences(tire: int) -> None:
+def test_the_generated_model_is_what_the_symbolic_description_generates() -> None:
+    """dbm_generated.py (committed) is the output of its generator: edit dbm_symbolic.py and
+    run ``python -m sideslip.observers.filters.dbm_symbolic``, never the generated file."""
+    pytest.importorskip("sympy", reason="the generator needs SymPy (the 'dev' extra)")
+    from sideslip.observers.filters import dbm_symbolic
+
+    assert Path(dbm_generated.__file__).read_text(encoding="utf-8") == dbm_symbolic.source()
+
+
+@pytest.mark.parametrize("tire", ["linear", "pacejka"])
+def test_process_jacobian_matches_central_differences(tire: str) -> None:
+    p = _dbm(tire)
     for x, u in _states(1, 50):
-        rows = np.array(dbm_jacobian(*x, *u, *_model_args(tire))).reshape(2, 4)
-        num = _numerical_jacobian(lambda s, u=u: _f(s, u, tire), x)
-        np.testing.assert_allclose(rows, num, rtol=1e-5, atol=1e-7 * np.abs(num).max())
+        g = dbm_rates(x, (u[0], u[1]), p)
+        rows = np.array(g[N_DYN:]).reshape(N_DYN, N_X)
+        num = _numerical_jacobian(lambda s, u=u: _f(s, u, p), x)
+        np.testing.assert_allclose(rows, num[list(DYNAMIC_ROWS)], rtol=1e-5,
+                                   atol=1e-7 * np.abs(num).max())
+        # the other rows (random walks) are zero
+        np.testing.assert_array_equal(np.delete(num, list(DYNAMIC_ROWS), axis=0), 0.0)
 
 
-@pytest.mark.parametrize("tire", [TIRE_LINEAR, TIRE_PACEJKA], ids=["linear", "pacejka"])
-def test_measurement_jacobian_matches_central_differences(tire: int) -> None:
-    m, _, lf, lr, pf, pr, c, t = _model_args(tire)
+@pytest.mark.parametrize("tire", ["linear", "pacejka"])
+def test_measurement_jacobian_matches_central_differences(tire: str) -> None:
+    p = _dbm(tire)
     for x, u in _states(2, 50):
-        row = np.array(dbm_measurement_jacobian(*x, *u, m, lf, lr, pf, pr, c, t))
-        num = _numerical_jacobian(lambda s, u=u: _h(s, u, tire), x)
-        np.testing.assert_allclose(row, num[0], rtol=1e-5, atol=1e-7 * np.abs(num[0]).max())
-        # the yaw-rate row is exactly [0, 1, 0, 0]
-        np.testing.assert_allclose(num[1], [0.0, 1.0, 0.0, 0.0], atol=1e-9)
-
-
-@pytest.mark.parametrize("tire", [TIRE_LINEAR, TIRE_PACEJKA], ids=["linear", "pacejka"])
-def test_fused_kernel_forms_equal_the_separate_functions(tire: int) -> None:
-    m, iz, lf, lr, pf, pr, c, t = _model_args(tire)
-    for x, u in _states(3, 20):
-        fused = dbm_rates_and_jacobian(*x, *u, *_model_args(tire))
-        assert fused == (*dbm_derivative(*x, *u, *_model_args(tire)),
-                         *dbm_jacobian(*x, *u, *_model_args(tire)))
-        fused_h = dbm_measurement_and_jacobian(*x, *u, m, lf, lr, pf, pr, c, t)
-        assert fused_h == (dbm_measurement(*x, *u, m, lf, lr, pf, pr, c, t)[0],
-                           *dbm_measurement_jacobian(*x, *u, m, lf, lr, pf, pr, c, t))
+        H = np.array(dbm_measurement(x, (u[0], u[1]), p)[N_Z:]).reshape(N_Z, N_X)
+        num = _numerical_jacobian(lambda s, u=u: _h(s, u, p), x)
+        np.testing.assert_allclose(H, num, rtol=1e-5, atol=1e-7 * np.abs(num).max())
+        # the yaw-rate row is exactly a unit row
+        np.testing.assert_array_equal(H[1], np.eye(N_X)[X_YAW_RATE])
 
 
 def test_pacejka_tire_has_the_stiffness_as_slope_and_saturates_at_mu_fz() -> None:
-    c_alpha, peak = 7.0e4, 4000.0
-    fy, dfda, dfdc = tire_force(0.0, c_alpha, peak, SHAPE_C, TIRE_PACEJKA)
-    assert fy == 0.0 and dfda == pytest.approx(c_alpha, rel=1e-12) and dfdc == 0.0
-    # small slip: sin(C·atan(Bα)) = C·Bα·(1 − (1/3 + C²/6)·(Bα)² + …): linear to 2nd order
-    a = 1e-4
-    ba = c_alpha / (SHAPE_C * peak) * a
-    rel = (1.0 / 3.0 + SHAPE_C**2 / 6.0) * ba**2
-    assert tire_force(a, c_alpha, peak, SHAPE_C, TIRE_PACEJKA)[0] == pytest.approx(
-        c_alpha * a * (1.0 - rel), rel=1e-10)
-    # the peak D = µ·Fz is reached at C·atan(B·α) = π/2 and never exceeded
-    alphas = np.linspace(-1.0, 1.0, 20001)
-    forces = np.array([tire_force(a, c_alpha, peak, SHAPE_C, TIRE_PACEJKA)[0] for a in alphas])
-    assert np.abs(forces).max() == pytest.approx(peak, rel=1e-6)
-    b = c_alpha / (SHAPE_C * peak)
-    alpha_peak = math.tan(math.pi / (2 * SHAPE_C)) / b
-    assert tire_force(alpha_peak, c_alpha, peak, SHAPE_C, TIRE_PACEJKA)[0] == pytest.approx(peak)
-    # linear tire: exactly Cα·α
-    assert tire_force(0.1, c_alpha, peak, SHAPE_C, TIRE_LINEAR) == (c_alpha * 0.1, c_alpha, 0.1)
+    """With β = r = 0 the rear slip is zero and m·ay/cos δ is the front axle's force at αf = δ:
+    slope Cf at zero slip, the peak D = µ·Fzf never exceeded, the linear tire exactly Cf·δ."""
+    p, lin = _dbm("pacejka"), _dbm("linear")
+    x = np.array([0.0, 0.0, 1.0, 1.0])
+
+    def fy(delta: float, q: DBMParams = p) -> float:
+        return _h(x, np.array([delta, 20.0]), q)[0] * q.mass_kg / math.cos(delta)
+
+    a = 1e-6
+    assert fy(a) / a == pytest.approx(p.stiffness_front_nom_npr, rel=1e-9)
+    deltas = np.linspace(-1.0, 1.0, 4001)
+    forces = np.array([fy(d) for d in deltas])
+    assert np.abs(forces).max() == pytest.approx(p.peak_front_n, rel=1e-5)
+    assert np.abs(forces).max() <= p.peak_front_n * (1 + 1e-12)
+    assert fy(0.1, lin) == pytest.approx(lin.stiffness_front_nom_npr * 0.1, rel=1e-12)
 
 
 def test_steady_state_cornering_matches_the_linear_bicycle_formula() -> None:
@@ -129,28 +123,27 @@ def test_steady_state_cornering_matches_the_linear_bicycle_formula() -> None:
     Steady-state yaw gain r/δ = v/(L + K·v²) with the understeer gradient K (Gillespie eq.
     6-15), and β = lr·r/v − m·v·lf·r/(Cr·L)  (Rajamani eq. 3.39 rearranged).
     """
+    p = _dbm("linear")
     v, delta = 20.0, 0.02
-    cf, cr = VEH.cornering_stiffness_front_npr, VEH.cornering_stiffness_rear_npr
+    cr = VEH.cornering_stiffness_rear_npr
     L, m = VEH.wheelbase_m, VEH.mass_kg
     K = VEH.understeer_gradient_rad_per_mps2
     r_ss = v * delta / (L + K * v * v)
     beta_ss = VEH.lr_m * r_ss / v - m * v * VEH.lf_m * r_ss / (cr * L)
-    deriv = _f(np.array([beta_ss, r_ss, cf, cr]), np.array([delta, v]), TIRE_LINEAR)
-    jac = np.array(dbm_jacobian(beta_ss, r_ss, cf, cr, delta, v,
-                                *_model_args(TIRE_LINEAR))).reshape(2, 4)[:, :2]
+    x = np.array([beta_ss, r_ss, 1.0, 1.0])
+    u = np.array([delta, v])
+    deriv = _f(x, u, p)[[X_BETA, X_YAW_RATE]]
+    g = dbm_rates(x, (delta, v), p)
+    jac = np.array(g[N_DYN:]).reshape(N_DYN, N_X)[:, [X_BETA, X_YAW_RATE]]
     # f is linear in (β, r): one Newton step from the textbook point reaches the model's fixed
     # point, which differs from the small-angle textbook only by cos δ = 0.9998
     fixed = np.array([beta_ss, r_ss]) - np.linalg.solve(jac, deriv)
     np.testing.assert_allclose(fixed, [beta_ss, r_ss], rtol=1e-3)
-    ay_ss = _h(np.array([*fixed, cf, cr]), np.array([delta, v]), TIRE_LINEAR)[0]
+    ay_ss = _h(np.array([*fixed, 1.0, 1.0]), u, p)[0]
     assert ay_ss == pytest.approx(v * fixed[1], rel=1e-9)  # steady state: ay = v·r
 
 
 # ------------------------------------------------------------------ the model on the scaled state
-def _dbm(tire: str = "pacejka", substeps: int = 3) -> DBMParams:
-    return make_observer("ekf-dbm", VEH, tire=tire, substeps=substeps).setup().model
-
-
 @pytest.mark.parametrize("tire", ["linear", "pacejka"])
 def test_transition_jacobian_matches_central_differences(tire: str) -> None:
     """F of the sub-stepped Euler transition is the derivative of the propagated state."""
@@ -158,38 +151,29 @@ def test_transition_jacobian_matches_central_differences(tire: str) -> None:
 
     def propagate(x: np.ndarray, u: np.ndarray) -> np.ndarray:
         y = np.array(x, dtype=np.float64)
-        dbm_transition(y, np.empty((4, 4)), u[0], u[1], 0.02, p)
+        dbm_transition(y, np.empty((N_X, N_X)), np.empty((N_X, N_X)), u[0], u[1], 0.02, p)
         return y
 
-    for x, u in _states(4, 20):
-        xs = np.array([x[0], x[1], x[2] / p.stiffness_front_nom_npr,
-                       x[3] / p.stiffness_rear_nom_npr])
-        F = np.empty((4, 4))
+    for xs, u in _states(4, 20):
+        F = np.empty((N_X, N_X))
         y = xs.copy()
-        dbm_transition(y, F, u[0], u[1], 0.02, p)
+        dbm_transition(y, F, np.empty((N_X, N_X)), u[0], u[1], 0.02, p)
         np.testing.assert_array_equal(y, propagate(xs, u))
         num = _numerical_jacobian(lambda s, u=u: propagate(s, u), xs)
         np.testing.assert_allclose(F, num, rtol=1e-5, atol=1e-8 * np.abs(num).max())
-        np.testing.assert_array_equal(F[2:], np.eye(4)[2:])
+        walks = [i for i in range(N_X) if i not in DYNAMIC_ROWS]
+        np.testing.assert_array_equal(F[walks], np.eye(N_X)[walks])
 
 
 @pytest.mark.parametrize("tire", ["linear", "pacejka"])
 def test_measurement_model_on_the_scaled_state(tire: str) -> None:
     p = _dbm(tire)
-    for x, u in _states(5, 20):
-        xs = np.array([x[0], x[1], x[2] / p.stiffness_front_nom_npr,
-                       x[3] / p.stiffness_rear_nom_npr])
-        H = np.empty((2, 4))
+    for xs, u in _states(5, 20):
+        H = np.empty((N_Z, N_X))
         z = np.array(dbm_measure(xs, H, u[0], u[1], p))
-        expected = dbm_measurement(*x, *u, p.mass_kg, p.lf_m, p.lr_m, p.peak_front_n,
-                                   p.peak_rear_n, p.pacejka_shape, p.tire)
-        np.testing.assert_allclose(z, expected, rtol=1e-12)
-
-        def h_scaled(s: np.ndarray, u: np.ndarray = u) -> np.ndarray:
-            return np.array(dbm_measure(s, np.empty((2, 4)), u[0], u[1], p))
-
-        num = _numerical_jacobian(h_scaled, xs)
-        np.testing.assert_allclose(H, num, rtol=1e-5, atol=1e-8 * np.abs(num).max())
+        g = dbm_measurement(xs, (u[0], u[1]), p)
+        np.testing.assert_array_equal(z, g[:N_Z])
+        np.testing.assert_array_equal(H.reshape(-1), g[N_Z:])
 
 
 # ------------------------------------------------------------------ the generic EKF steps

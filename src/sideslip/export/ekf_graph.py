@@ -35,8 +35,9 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import ConfigError
-from ..observers.filters.kernels import MODE_DYNAMIC, MODE_INIT, MODE_KINEMATIC, N_STATE, EKFSetup
-from ..observers.filters.models import N_X, TIRE_LINEAR
+from ..observers.filters.kernels import MODE_DYNAMIC, MODE_INIT, MODE_KINEMATIC, EKFSetup
+from ..observers.filters.layout import N_STATE, N_X
+from ..observers.filters.models import TIRE_LINEAR
 from .graph import GraphBuilder, all_columns
 
 #: Where the pieces of the carried state start (the kernel's layout), and their sizes.

@@ -4,7 +4,7 @@ state tensors::
 
     inputs   measurements (N, C) raw SI;  t_s (N, 1) s;  faults (N, 1) int32, the input
              monitor's bits of this sample (0 where nobody monitors);
-             filter_state_in (N, 25);  history{i}_in (N, B, L_i, C_i)    (zeros: a new drive)
+             filter_state_in (N, N_STATE);  history{i}_in (N, B, L_i, C_i)    (zeros: a new drive)
     graph    v      = measurements @ speed_weights                       (in-car speed)
              β_kin, β̇_kin                               (:func:`.graph.kinematic_rate`)
              filter = EKF-DBM step at u = (δ, v), z = (a_y, r), gated where faults has
@@ -38,7 +38,8 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import ConfigError
-from ..observers.filters.kernels import MODE_DYNAMIC, N_STATE
+from ..observers.filters.kernels import MODE_DYNAMIC
+from ..observers.filters.layout import N_STATE, describe_carried_state
 from ..observers.learned.spec import LearnedExport, TCNNet
 from .ekf_graph import ekf_step
 from .graph import GraphBuilder, envelope, inside, kinematic_rate, sigma, speed, standardise
@@ -63,10 +64,7 @@ def tcn_states(desc: LearnedExport) -> list[StateTensor]:
     per layer that reads past steps."""
     net = _network(desc)
     branches = 2 if desc.mirror is not None else 1
-    out = [StateTensor(FILTER_STATE_IN, FILTER_STATE_OUT, (N_STATE,),
-                       "the EKF-DBM's carried state: x = (β, r, Cf/Cf_nom, Cr/Cr_nom), P "
-                       "(4×4 row-major), mode, previous δ and v, previous t, initialised "
-                       "flag")]
+    out = [StateTensor(FILTER_STATE_IN, FILTER_STATE_OUT, (N_STATE,), describe_carried_state())]
     for i, layer in enumerate(net.layers):
         if layer.history:
             out.append(StateTensor(

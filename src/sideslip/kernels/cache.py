@@ -36,6 +36,7 @@ KERNEL_MODULES: tuple[str, ...] = (
     "sideslip.vehicle.dynamics", "sideslip.signals.monitor", "sideslip.sim.drivers",
     "sideslip.sim.scenarios", "sideslip.sim.integrate", "sideslip.sim.dataset",
     "sideslip.training.mlp_epoch", "sideslip.observers.kinematic",
+    "sideslip.observers.filters.layout", "sideslip.observers.filters.dbm_generated",
     "sideslip.observers.filters.models", "sideslip.observers.filters.kalman",
     "sideslip.observers.uncertainty",
     "sideslip.observers.filters.kernels", "sideslip.observers.learned.kernels",

@@ -63,6 +63,7 @@ from ...vehicle.presets import VehicleParams
 from ..base import SPEED_NEED, Estimate, Observer, StepResult
 from ..kinematic import kinematic_sideslip_for
 from . import kernels as kn
+from .layout import DIAGNOSTICS, N_IN, N_OUT
 from .models import TIRE_CODES, DBMParams, DBMPrior, static_axle_loads
 from .tuning import FitPiece, mean_error, multistart_nelder_mead, spread_within_budget
 
@@ -245,7 +246,7 @@ class EKFDBMObserver(Observer):
         self.fit_info: dict[str, Any] = {}
         self._prm = kn.pack(self.setup(self.params))
         self._stream = kn.new_state()
-        self._out1 = np.empty((kn.N_OUT, 1))
+        self._out1 = np.empty((N_OUT, 1))
 
     # ------------------------------------------------------------ parameters
     def default_params(self) -> NoiseParams:
@@ -339,16 +340,13 @@ class EKFDBMObserver(Observer):
     def _estimate(self, recording: Recording, faults: NDArray[np.int32]) -> Estimate:
         out = kn.run(self._inputs(recording, faults), self._prm)  # rows of a fresh array
         valid = (out.mode == kn.MODE_DYNAMIC) & np.isfinite(out.beta_rad)
-        diag = {k: getattr(out, k) for k in (
-            "mode", "yaw_rate_radps", "stiffness_front_npr", "stiffness_rear_npr",
-            "innovation_ay_mps2", "innovation_yaw_rate_radps", "nis", "log_det_s",
-            "sigma_filter_rad")}
+        diag = {k: getattr(out, k) for k in DIAGNOSTICS}
         return Estimate(recording.t_s, out.beta_rad, out.sigma_rad, valid, diag,
                         observer=self.name)
 
     def _reset(self) -> None:
         self._stream = kn.new_state()
-        self._inp1 = np.empty((7, 1))  # kn.ekf_step's one-sample input buffer
+        self._inp1 = np.empty((N_IN, 1))  # kn.ekf_step's one-sample input buffer
         self._speed: Callable[[Mapping[str, float]], float] | None = None
 
     def _step(self, sample: Mapping[str, float], faults: int) -> StepResult:

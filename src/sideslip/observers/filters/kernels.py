@@ -27,9 +27,44 @@ from numpy.typing import NDArray
 
 from ..kinematic import kinematic_sideslip_scalar
 from .kalman import predict_covariance, update
-from .models import (
+from .layout import (
+    I_AY,
+    I_BETA_KIN,
+    I_DELTA,
+    I_MEAS_OK,
+    I_SPEED,
+    I_T,
+    I_YAW_RATE,
+    N_OUT,
+    N_STATE,
     N_X,
     N_Z,
+    O_BETA,
+    O_INNOV_AY,
+    O_INNOV_YAW_RATE,
+    O_LOG_DET_S,
+    O_MODE,
+    O_NIS,
+    O_SIGMA,
+    O_SIGMA_FILTER,
+    O_STIFF_FRONT,
+    O_STIFF_REAR,
+    O_YAW_RATE,
+    S_DELTA,
+    S_INIT,
+    S_MODE,
+    S_P,
+    S_SPEED,
+    S_T,
+    S_X,
+    X_BETA,
+    X_STIFF_FRONT,
+    X_STIFF_REAR,
+    X_YAW_RATE,
+    FilterOutputs,
+    LogInputs,
+)
+from .models import (
     DBMParams,
     DBMPrior,
     dbm_constrain,
@@ -74,60 +109,10 @@ class EKFSetup(NamedTuple):
     loop: LoopConfig
 
 
-class FilterOutputs(NamedTuple):
-    """Per-sample outputs of :func:`ekf_run` (rows of its ``out`` array, in this order)."""
-
-    #: Side-slip angle estimate, rad.
-    beta_rad: NDArray[np.float64]
-    #: Its standard deviation, rad: √(P[0, 0] + the model's variance,
-    #: :func:`~.models.dbm_model_variance`) after an update of the dynamic mode, else √P[0, 0].
-    sigma_rad: NDArray[np.float64]
-    #: Yaw-rate estimate, rad/s.
-    yaw_rate_radps: NDArray[np.float64]
-    #: Axle cornering-stiffness estimates, N/rad.
-    stiffness_front_npr: NDArray[np.float64]
-    stiffness_rear_npr: NDArray[np.float64]
-    #: Innovations ``z − h(x)`` of ay (m/s²) and yaw rate (rad/s); NaN without an update.
-    innovation_ay_mps2: NDArray[np.float64]
-    innovation_yaw_rate_radps: NDArray[np.float64]
-    #: Normalised innovation squared νᵀ·S⁻¹·ν and ln det S; NaN without an update.
-    nis: NDArray[np.float64]
-    log_det_s: NDArray[np.float64]
-    #: ``MODE_*`` per sample.
-    mode: NDArray[np.float64]
-    #: The filter's own standard deviation √P[0, 0], rad.
-    sigma_filter_rad: NDArray[np.float64]
-
-
-class LogInputs(NamedTuple):
-    """The per-sample inputs of :func:`ekf_run` (contiguous float64 arrays of one length)."""
-
-    #: Sample times, s.
-    t_s: NDArray[np.float64]
-    #: Front road-wheel angle, rad.
-    delta_rad: NDArray[np.float64]
-    #: Vehicle speed, m/s.
-    speed_mps: NDArray[np.float64]
-    #: Measurements: lateral acceleration (m/s²) and yaw rate (rad/s).
-    ay_mps2: NDArray[np.float64]
-    yaw_rate_radps: NDArray[np.float64]
-    #: Kinematic side-slip angle β_kin(δ), rad.
-    beta_kin_rad: NDArray[np.float64]
-    #: 1.0 where the measurements may be used, 0.0 where they are gated.
-    meas_ok: NDArray[np.float64]
-
-
-N_OUT = len(FilterOutputs._fields)
 _N_MODEL = len(DBMParams._fields)
 _N_PRIOR = len(DBMPrior._fields)
 #: Length of the packed parameter vector.
 N_PRM = _N_MODEL + _N_PRIOR + len(LoopConfig._fields)
-
-# carried state between calls: x, P (row-major), mode, previous δ, v and t, initialised flag
-_S_P = N_X
-_S_MODE = _S_P + N_X * N_X
-_S_DELTA, _S_V, _S_T, _S_INIT = _S_MODE + 1, _S_MODE + 2, _S_MODE + 3, _S_MODE + 4
-N_STATE = _S_INIT + 1
 
 
 def pack(setup: EKFSetup) -> NDArray[np.float64]:
@@ -196,14 +181,14 @@ def ekf_run(t_s: np.ndarray, delta_rad: np.ndarray, speed_mps: np.ndarray, ay_mp
     K = np.empty((N_X, N_Z))
     r_ay, r_r = dbm_measurement_noise(p)
     for i in range(N_X):
-        x[i] = state[i]
+        x[i] = state[S_X + i]
         for j in range(N_X):
-            P[i, j] = state[_S_P + N_X * i + j]
-    mode = state[_S_MODE]
-    d_prev = state[_S_DELTA]
-    v_prev = state[_S_V]
-    t_prev = state[_S_T]
-    init = state[_S_INIT] != 0.0
+            P[i, j] = state[S_P + N_X * i + j]
+    mode = state[S_MODE]
+    d_prev = state[S_DELTA]
+    v_prev = state[S_SPEED]
+    t_prev = state[S_T]
+    init = state[S_INIT] != 0.0
     v_enter = cfg.v_enter_mps
     var_kin = cfg.sigma_kinematic_rad * cfg.sigma_kinematic_rad
     nan = math.nan
@@ -240,7 +225,7 @@ def ekf_run(t_s: np.ndarray, delta_rad: np.ndarray, speed_mps: np.ndarray, ay_mp
                     vp = v_prev
                 if vp < v_enter:  # the model's 1/v guarded
                     vp = v_enter
-                dbm_transition(x, F, du, vp, dt, p)
+                dbm_transition(x, F, G, du, vp, dt, p)
                 dbm_process_noise(Q, dt, p)
                 predict_covariance(P, F, Q, G)
                 ay_hat, r_hat = dbm_measure(x, H, dk, vk, p)
@@ -252,33 +237,33 @@ def ekf_run(t_s: np.ndarray, delta_rad: np.ndarray, speed_mps: np.ndarray, ay_mp
                     # numerical breakdown (should not happen): restart from the kinematic state
                     dbm_start(x, P, beta_kin_rad[k], yaw_rate_radps[k], p, prior, False)
                     out_mode = MODE_INIT
-        out[0, k] = x[0]
-        var_b = P[0, 0] if P[0, 0] > 0.0 else 0.0
-        out[10, k] = math.sqrt(var_b)
+        out[O_BETA, k] = x[X_BETA]
+        var_b = P[X_BETA, X_BETA] if P[X_BETA, X_BETA] > 0.0 else 0.0
+        out[O_SIGMA_FILTER, k] = math.sqrt(var_b)
         if out_mode == MODE_DYNAMIC:
-            var_b += dbm_model_variance(x[0], yaw_rate_radps[k], ay_mps2[k], vk, p, prior)
-        out[1, k] = math.sqrt(var_b)
-        out[2, k] = x[1]
-        out[3, k] = x[2] * p.stiffness_front_nom_npr
-        out[4, k] = x[3] * p.stiffness_rear_nom_npr
-        out[5, k] = innov_ay
-        out[6, k] = innov_r
-        out[7, k] = nis
-        out[8, k] = logdet
-        out[9, k] = out_mode
+            var_b += dbm_model_variance(x[X_BETA], yaw_rate_radps[k], ay_mps2[k], vk, p, prior)
+        out[O_SIGMA, k] = math.sqrt(var_b)
+        out[O_YAW_RATE, k] = x[X_YAW_RATE]
+        out[O_STIFF_FRONT, k] = x[X_STIFF_FRONT] * p.stiffness_front_nom_npr
+        out[O_STIFF_REAR, k] = x[X_STIFF_REAR] * p.stiffness_rear_nom_npr
+        out[O_INNOV_AY, k] = innov_ay
+        out[O_INNOV_YAW_RATE, k] = innov_r
+        out[O_NIS, k] = nis
+        out[O_LOG_DET_S, k] = logdet
+        out[O_MODE, k] = out_mode
         t_prev = tk
         d_prev = dk
         v_prev = vk
 
     for i in range(N_X):
-        state[i] = x[i]
+        state[S_X + i] = x[i]
         for j in range(N_X):
-            state[_S_P + N_X * i + j] = P[i, j]
-    state[_S_MODE] = mode
-    state[_S_DELTA] = d_prev
-    state[_S_V] = v_prev
-    state[_S_T] = t_prev
-    state[_S_INIT] = 1.0 if init else 0.0
+            state[S_P + N_X * i + j] = P[i, j]
+    state[S_MODE] = mode
+    state[S_DELTA] = d_prev
+    state[S_SPEED] = v_prev
+    state[S_T] = t_prev
+    state[S_INIT] = 1.0 if init else 0.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -286,15 +271,16 @@ def ekf_step(t_s: float, delta_rad: float, speed_mps: float, ay_mps2: float,
              yaw_rate_radps: float, meas_ok: float, prm: np.ndarray, state: np.ndarray,
              inp: np.ndarray, out: np.ndarray) -> tuple[float, float, float]:
     """One streaming sample: :func:`ekf_run` over it, β_kin computed here by the same compiled
-    function as the batch path's. ``inp`` (7, 1) and ``out`` (N_OUT, 1) are scratch buffers.
+    function as the batch path's. ``inp`` (N_IN, 1) and ``out`` (N_OUT, 1) are scratch buffers.
     Returns (β̂, σ_β, mode)."""
-    inp[0, 0] = t_s
-    inp[1, 0] = delta_rad
-    inp[2, 0] = speed_mps
-    inp[3, 0] = ay_mps2
-    inp[4, 0] = yaw_rate_radps
+    inp[I_T, 0] = t_s
+    inp[I_DELTA, 0] = delta_rad
+    inp[I_SPEED, 0] = speed_mps
+    inp[I_AY, 0] = ay_mps2
+    inp[I_YAW_RATE, 0] = yaw_rate_radps
     model = unpack(prm)[0]
-    inp[5, 0] = kinematic_sideslip_scalar(delta_rad, model.lf_m, model.lr_m)
-    inp[6, 0] = meas_ok
-    ekf_run(inp[0], inp[1], inp[2], inp[3], inp[4], inp[5], inp[6], prm, state, out)
-    return out[0, 0], out[1, 0], out[9, 0]
+    inp[I_BETA_KIN, 0] = kinematic_sideslip_scalar(delta_rad, model.lf_m, model.lr_m)
+    inp[I_MEAS_OK, 0] = meas_ok
+    ekf_run(inp[I_T], inp[I_DELTA], inp[I_SPEED], inp[I_AY], inp[I_YAW_RATE], inp[I_BETA_KIN],
+            inp[I_MEAS_OK], prm, state, out)
+    return out[O_BETA, 0], out[O_SIGMA, 0], out[O_MODE, 0]
