@@ -12,7 +12,7 @@ ISO 8855 (x forward, y left, z up); SI units.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Generic, NamedTuple, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -67,26 +67,29 @@ Z_YAW_RATE = DBMMeasurement._fields.index("yaw_rate_radps")
 assert X_MOTION == (0, 1) and X_STIFFNESS == (2, 3), "the runs the graph slices"
 
 
-class CarriedState(NamedTuple):
-    """The filter's state between calls as one float64 vector: the sizes of its pieces, in
-    this order (:data:`CARRIED`)."""
+T = TypeVar("T")
+
+
+class CarriedState(NamedTuple, Generic[T]):
+    """The filter's state between calls as one float64 vector, its pieces in this order: their
+    sizes (:data:`CARRIED`), or the pieces themselves (the ONNX graph's tensors)."""
 
     #: The state x (:class:`DBMState`).
-    x: int
+    x: T
     #: Its covariance P, row-major.
-    P: int
+    P: T
     #: The hysteresis mode (``MODE_*`` of :mod:`.kernels`).
-    mode: int
+    mode: T
     #: The previous sample's input u (:class:`DBMInput`).
-    u_prev: int
+    u_prev: T
     #: The previous sample's time, s.
-    t_prev: int
+    t_prev: T
     #: 1.0 once initialised, 0.0 for a fresh state (all zeros: a new drive).
-    initialised: int
+    initialised: T
 
 
 #: The sizes of the carried state's pieces.
-CARRIED = CarriedState(x=N_X, P=N_X * N_X, mode=1, u_prev=N_U, t_prev=1, initialised=1)
+CARRIED: CarriedState[int] = CarriedState(x=N_X, P=N_X * N_X, mode=1, u_prev=N_U, t_prev=1, initialised=1)
 _starts = np.cumsum((0, *CARRIED)).tolist()
 #: Where each piece of the carried state starts.
 S_X, S_P, S_MODE, S_U, S_T, S_INIT, N_STATE = (int(s) for s in _starts)
