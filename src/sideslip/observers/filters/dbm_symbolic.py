@@ -160,8 +160,8 @@ _X_CONST = ("BETA", "YAW_RATE", "STIFF_FRONT", "STIFF_REAR")
 _U_CONST = ("DELTA", "SPEED")
 
 
-def source() -> str:
-    """The text of :mod:`.dbm_generated`."""
+def source(tires: tuple[str, ...] = TIRES) -> str:
+    """The text of :mod:`.dbm_generated` (with the functions of ``tires``)."""
     rows = dynamic_rows()
     n_x = len(x_sym)
     out = ['"""The DBM of ``ekf-dbm``: its rates, measurement and their Jacobians.',
@@ -189,7 +189,7 @@ def source() -> str:
            f"DYNAMIC_ROWS = {rows!r}",
            "#: The tire models, in the order of their codes.",
            f"TIRES = {TIRES!r}"]
-    for tire in TIRES:
+    for tire in tires:
         f, h, inter = model(tire)
         jf = jacobian(f, inter)
         jh = jacobian(h, inter)
