@@ -4,10 +4,11 @@ The classical baseline of the paper (Bou Ghosn et al., Section II-A and Tables I
 G. Reina, A. Messina, "Vehicle dynamics estimation via augmented extended Kalman filtering",
 Measurement 133 (2019) 383-395. The motion states of a single-track model are augmented with
 the axle cornering stiffnesses (random walks), so that the filter adapts the tire model while
-it estimates β from the lateral acceleration and the yaw rate. The model (equations,
-Jacobians, noise, named parameters): :mod:`.models`; the filter's algebra: :mod:`.kalman`; the
-compiled loop: :mod:`.kernels`; the parameter search of :meth:`~EKFDBMObserver.fit`:
-:mod:`.tuning`.
+it estimates β from the lateral acceleration and the yaw rate. The model's equations, written
+once: :mod:`.dbm_symbolic` (generated into :mod:`.dbm_generated`); the model as the filter
+uses it (transition, noise, named parameters): :mod:`.models`; the vector layouts:
+:mod:`.layout`; the filter's algebra: :mod:`.kalman`; the compiled loop: :mod:`.kernels`; the
+parameter search of :meth:`~EKFDBMObserver.fit`: :mod:`.tuning`.
 
 Inputs and why
 --------------
