@@ -125,40 +125,38 @@ def rates_pacejka(x: Any, u: Any, p: Any) -> tuple[Any, ...]:
     pacejka_shape = p.pacejka_shape
     alpha_f = -beta_rad + delta_rad - lf_m*yaw_rate_radps/speed_mps
     alpha_r = -beta_rad + lr_m*yaw_rate_radps/speed_mps
+    b_alpha_f = alpha_f*stiffness_front_nom_npr*stiffness_front_rel/(pacejka_shape*peak_front_n)
+    b_alpha_r = alpha_r*stiffness_rear_nom_npr*stiffness_rear_rel/(pacejka_shape*peak_rear_n)
     t0 = 1/(mass_kg)
     t1 = 1/(speed_mps)
-    t2 = 1/(pacejka_shape)
-    t3 = stiffness_rear_nom_npr*stiffness_rear_rel
-    t4 = pacejka_shape*atan(alpha_r*t2*t3/peak_rear_n)
-    t5 = peak_rear_n*sin(t4)
-    t6 = cos(delta_rad)
-    t7 = stiffness_front_nom_npr*stiffness_front_rel
-    t8 = pacejka_shape*atan(alpha_f*t2*t7/peak_front_n)
-    t9 = peak_front_n*t6*sin(t8)
-    t10 = 1/(yaw_inertia_kgm2)
-    t11 = 1/(pacejka_shape*pacejka_shape)
-    t12 = 1/((alpha_r*alpha_r)*(stiffness_rear_nom_npr*stiffness_rear_nom_npr)*(stiffness_rear_rel*stiffness_rear_rel)*t11/(peak_rear_n*peak_rear_n) + 1.0)
-    t13 = cos(t4)
-    t14 = t12*t13
-    t15 = t14*t3
-    t16 = t6*cos(t8)/((alpha_f*alpha_f)*(stiffness_front_nom_npr*stiffness_front_nom_npr)*(stiffness_front_rel*stiffness_front_rel)*t11/(peak_front_n*peak_front_n) + 1.0)
-    t17 = t16*t7
-    t18 = t0*t1
-    t19 = 1/(speed_mps*speed_mps)
-    t20 = lf_m*t17
-    t21 = alpha_f*stiffness_front_nom_npr*t16
-    t22 = alpha_r*stiffness_rear_nom_npr*t14
+    t2 = pacejka_shape*atan(b_alpha_r)
+    t3 = peak_rear_n*sin(t2)
+    t4 = cos(delta_rad)
+    t5 = pacejka_shape*atan(b_alpha_f)
+    t6 = peak_front_n*t4*sin(t5)
+    t7 = 1/(yaw_inertia_kgm2)
+    t8 = 1/((b_alpha_r*b_alpha_r) + 1.0)
+    t9 = cos(t2)
+    t10 = stiffness_rear_nom_npr*t8*t9
+    t11 = stiffness_rear_rel*t10
+    t12 = stiffness_front_nom_npr*t4*cos(t5)/((b_alpha_f*b_alpha_f) + 1.0)
+    t13 = stiffness_front_rel*t12
+    t14 = t0*t1
+    t15 = 1/(speed_mps*speed_mps)
+    t16 = lf_m*t13
+    t17 = alpha_f*t12
+    t18 = alpha_r*t10
     return (
-        t0*t1*(t5 + t9) - yaw_rate_radps,
-        t10*(lf_m*t9 - lr_m*t5),
-        -t18*(t15 + t17),
-        lr_m*stiffness_rear_nom_npr*stiffness_rear_rel*t0*t12*t13*t19 - t0*t19*t20 - 1.0,
-        t18*t21,
-        t18*t22,
-        t10*(lr_m*stiffness_rear_nom_npr*stiffness_rear_rel*t12*t13 - t20),
-        -t1*t10*((lf_m*lf_m)*t17 + (lr_m*lr_m)*t15),
-        lf_m*t10*t21,
-        -lr_m*t10*t22,
+        t0*t1*(t3 + t6) - yaw_rate_radps,
+        t7*(lf_m*t6 - lr_m*t3),
+        -t14*(t11 + t13),
+        lr_m*stiffness_rear_nom_npr*stiffness_rear_rel*t0*t15*t8*t9 - t0*t15*t16 - 1.0,
+        t14*t17,
+        t14*t18,
+        t7*(lr_m*stiffness_rear_nom_npr*stiffness_rear_rel*t8*t9 - t16),
+        -t1*t7*((lf_m*lf_m)*t13 + (lr_m*lr_m)*t11),
+        lf_m*t17*t7,
+        -lr_m*t18*t7,
     )
 
 
@@ -180,26 +178,24 @@ def measurement_pacejka(x: Any, u: Any, p: Any) -> tuple[Any, ...]:
     pacejka_shape = p.pacejka_shape
     alpha_f = -beta_rad + delta_rad - lf_m*yaw_rate_radps/speed_mps
     alpha_r = -beta_rad + lr_m*yaw_rate_radps/speed_mps
+    b_alpha_f = alpha_f*stiffness_front_nom_npr*stiffness_front_rel/(pacejka_shape*peak_front_n)
+    b_alpha_r = alpha_r*stiffness_rear_nom_npr*stiffness_rear_rel/(pacejka_shape*peak_rear_n)
     t0 = 1/(mass_kg)
-    t1 = 1/(pacejka_shape)
-    t2 = stiffness_rear_nom_npr*stiffness_rear_rel
-    t3 = pacejka_shape*atan(alpha_r*t1*t2/peak_rear_n)
-    t4 = cos(delta_rad)
-    t5 = stiffness_front_nom_npr*stiffness_front_rel
-    t6 = pacejka_shape*atan(alpha_f*t1*t5/peak_front_n)
-    t7 = 1/(pacejka_shape*pacejka_shape)
-    t8 = 1/((alpha_r*alpha_r)*(stiffness_rear_nom_npr*stiffness_rear_nom_npr)*(stiffness_rear_rel*stiffness_rear_rel)*t7/(peak_rear_n*peak_rear_n) + 1.0)
-    t9 = cos(t3)
-    t10 = t8*t9
-    t11 = t4*cos(t6)/((alpha_f*alpha_f)*(stiffness_front_nom_npr*stiffness_front_nom_npr)*(stiffness_front_rel*stiffness_front_rel)*t7/(peak_front_n*peak_front_n) + 1.0)
-    t12 = t11*t5
+    t1 = pacejka_shape*atan(b_alpha_r)
+    t2 = cos(delta_rad)
+    t3 = pacejka_shape*atan(b_alpha_f)
+    t4 = 1/((b_alpha_r*b_alpha_r) + 1.0)
+    t5 = cos(t1)
+    t6 = stiffness_rear_nom_npr*t4*t5
+    t7 = stiffness_front_nom_npr*t2*cos(t3)/((b_alpha_f*b_alpha_f) + 1.0)
+    t8 = stiffness_front_rel*t7
     return (
-        t0*(peak_front_n*t4*sin(t6) + peak_rear_n*sin(t3)),
+        t0*(peak_front_n*t2*sin(t3) + peak_rear_n*sin(t1)),
         yaw_rate_radps,
-        -t0*(t10*t2 + t12),
-        t0*(-lf_m*t12 + lr_m*stiffness_rear_nom_npr*stiffness_rear_rel*t8*t9)/speed_mps,
-        alpha_f*stiffness_front_nom_npr*t0*t11,
-        alpha_r*stiffness_rear_nom_npr*t0*t10,
+        -t0*(stiffness_rear_rel*t6 + t8),
+        t0*(-lf_m*t8 + lr_m*stiffness_rear_nom_npr*stiffness_rear_rel*t4*t5)/speed_mps,
+        alpha_f*t0*t7,
+        alpha_r*t0*t6,
         0.0,
         1.0,
         0.0,

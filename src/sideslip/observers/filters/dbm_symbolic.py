@@ -57,13 +57,16 @@ u_sym = sp.symbols(DBMInput._fields, real=True)
 p_sym = dict(zip(PARAMS, sp.symbols(PARAMS, positive=True), strict=True))
 
 
-def tire_force(alpha: sp.Expr, c_alpha: sp.Expr, peak: sp.Expr, shape: sp.Expr,
-               tire: str) -> sp.Expr:
-    """Axle lateral force ``Fy(α)``, N."""
+def tire_force(alpha: sp.Expr, c_alpha: sp.Expr, peak: sp.Expr, shape: sp.Expr, tire: str,
+               axle: str, inter: list[tuple[sp.Symbol, sp.Expr]]) -> sp.Expr:
+    """Axle lateral force ``Fy(α)``, N; the Pacejka tire's normalised slip ``B·α`` is added
+    to ``inter`` as the intermediate ``b_alpha_<axle>`` (shared by the force and its
+    derivatives)."""
     if tire == "linear":
         return c_alpha * alpha
-    b = c_alpha / (shape * peak)
-    return peak * sp.sin(shape * sp.atan(b * alpha))
+    b_alpha = sp.Symbol(f"b_alpha_{axle}", real=True)
+    inter.append((b_alpha, c_alpha / (shape * peak) * alpha))
+    return peak * sp.sin(shape * sp.atan(b_alpha))
 
 
 #: The slip angles, intermediate symbols of the generated code (shared by f, h and the
@@ -74,7 +77,8 @@ alpha_sym = sp.symbols("alpha_f alpha_r", real=True)
 def model(tire: str) -> tuple[list[sp.Expr], list[sp.Expr], list[tuple[sp.Symbol, sp.Expr]]]:
     """``(f, h, intermediates)``: the rates ``ẋ`` (one per state, :class:`~.layout.DBMState`
     order) and the measurement (:class:`~.layout.DBMMeasurement` order), written in the
-    intermediate symbols ``(symbol, definition)`` (the slip angles)."""
+    intermediate symbols ``(symbol, definition)`` (the slip angles; the Pacejka tire's
+    normalised slips)."""
     beta, r, cf_rel, cr_rel = x_sym
     delta, v = u_sym
     p = p_sym
@@ -83,9 +87,9 @@ def model(tire: str) -> tuple[list[sp.Expr], list[sp.Expr], list[tuple[sp.Symbol
     alpha_f, alpha_r = alpha_sym
     slips = [(alpha_f, delta - beta - lf * r / v), (alpha_r, -beta + lr * r / v)]
     fyf = tire_force(alpha_f, cf_rel * p["stiffness_front_nom_npr"], p["peak_front_n"],
-                     c_shape, tire)
+                     c_shape, tire, "f", slips)
     fyr = tire_force(alpha_r, cr_rel * p["stiffness_rear_nom_npr"], p["peak_rear_n"],
-                     c_shape, tire)
+                     c_shape, tire, "r", slips)
     lateral = fyf * sp.cos(delta) + fyr  # Y, N
     f = [lateral / (m * v) - r, (lf * fyf * sp.cos(delta) - lr * fyr) / iz, sp.S.Zero,
          sp.S.Zero]

@@ -38,7 +38,6 @@ from .layout import (
     N_X,
     N_Z,
     X_BETA,
-    X_MOTION,
     X_STIFF_FRONT,
     X_STIFF_REAR,
     X_STIFFNESS,
@@ -61,14 +60,17 @@ TIRE_PACEJKA = TIRE_CODES["pacejka"]
 #: random walks, unit rows of F.
 DYNAMIC_ROWS = gen.DYNAMIC_ROWS
 N_DYN = len(DYNAMIC_ROWS)
+_IS_DYNAMIC = tuple(i in DYNAMIC_ROWS for i in range(N_X))
 
-_rates_linear = _jit(gen.rates_linear)
-_rates_pacejka = _jit(gen.rates_pacejka)
-_measurement_linear = _jit(gen.measurement_linear)
-_measurement_pacejka = _jit(gen.measurement_pacejka)
+# inlined into the loop (numba's IR inliner): the tuples they return then never leave
+# registers, and the loop over their entries has constant indices
+_rates_linear = _inline(gen.rates_linear)
+_rates_pacejka = _inline(gen.rates_pacejka)
+_measurement_linear = _inline(gen.measurement_linear)
+_measurement_pacejka = _inline(gen.measurement_pacejka)
 
 
-@_jit
+@_inline
 def dbm_rates(x: np.ndarray, u: tuple[float, float], p: DBMParams) -> tuple[float, ...]:
     """The generated rates and their Jacobian on the scaled state (``x``:
     :class:`~.layout.DBMState`, ``u``: :class:`~.layout.DBMInput`) for the tire of ``p``:
@@ -78,7 +80,7 @@ def dbm_rates(x: np.ndarray, u: tuple[float, float], p: DBMParams) -> tuple[floa
     return _rates_pacejka(x, u, p)
 
 
-@_jit
+@_inline
 def dbm_measurement(x: np.ndarray, u: tuple[float, float], p: DBMParams
                     ) -> tuple[float, ...]:
     """The generated measurement ``h(x, u)`` (:class:`~.layout.DBMMeasurement`), then its
@@ -165,15 +167,19 @@ def dbm_transition(x: np.ndarray, F: np.ndarray, W: np.ndarray, delta_rad: float
             F[i, j] = 1.0 if i == j else 0.0
     for _ in range(p.substeps):
         g = dbm_rates(x, u, p)
-        # the dynamic rows of (I + h·J)·F, sums in index order
+        # the dynamic rows of (I + h·J)·F, sums in index order; the other rows of F are unit
+        # rows (random walks), so their terms are h·J's entries themselves
         for a in range(N_DYN):
             for j in range(N_X):
                 s = 0.0
-                for m in range(N_X):
+                for b in range(N_DYN):
+                    m = DYNAMIC_ROWS[b]
                     e = hs * g[N_DYN + a * N_X + m]
                     if m == DYNAMIC_ROWS[a]:
                         e = 1.0 + e
                     s += e * F[m, j]
+                if not _IS_DYNAMIC[j]:
+                    s += hs * g[N_DYN + a * N_X + j]
                 W[a, j] = s
         for a in range(N_DYN):
             x[DYNAMIC_ROWS[a]] += hs * g[a]
@@ -190,10 +196,11 @@ def dbm_process_noise(Q: np.ndarray, dt_s: float, p: DBMParams) -> None:
     Q[X_BETA, X_BETA] = dt_s * p.q_beta_rad2ps
     Q[X_YAW_RATE, X_YAW_RATE] = dt_s * p.q_yaw_rate_rad2ps3
     qc = dt_s * p.q_stiffness_rel_ps
-    for i in X_STIFFNESS:
-        for j in X_STIFFNESS:
-            if i == j or p.stiffness_tied:
-                Q[i, j] = qc
+    Q[X_STIFF_FRONT, X_STIFF_FRONT] = qc
+    Q[X_STIFF_REAR, X_STIFF_REAR] = qc
+    if p.stiffness_tied:
+        Q[X_STIFF_FRONT, X_STIFF_REAR] = qc
+        Q[X_STIFF_REAR, X_STIFF_FRONT] = qc
 
 
 @_inline
@@ -217,7 +224,7 @@ def dbm_measure(x: np.ndarray, H: np.ndarray, delta_rad: float, v_mps: float,
 @_inline
 def dbm_constrain(x: np.ndarray, p: DBMParams) -> None:
     """Clip the relative stiffness states to ``[stiffness_min_rel, stiffness_max_rel]``."""
-    for i in X_STIFFNESS:
+    for i in range(X_STIFFNESS[0], X_STIFFNESS[-1] + 1):  # a contiguous run (layout)
         if x[i] < p.stiffness_min_rel:
             x[i] = p.stiffness_min_rel
         elif x[i] > p.stiffness_max_rel:
@@ -228,11 +235,8 @@ def dbm_constrain(x: np.ndarray, p: DBMParams) -> None:
 def dbm_healthy(x: np.ndarray, P: np.ndarray) -> bool:
     """A finite state with positive motion variances and non-negative stiffness variances
     (zero: frozen stiffness)."""
-    ok = True
-    for i in X_MOTION:
-        ok = ok and P[i, i] > 0.0
-    for i in X_STIFFNESS:
-        ok = ok and P[i, i] >= 0.0
+    ok = (P[X_BETA, X_BETA] > 0.0 and P[X_YAW_RATE, X_YAW_RATE] > 0.0
+          and P[X_STIFF_FRONT, X_STIFF_FRONT] >= 0.0 and P[X_STIFF_REAR, X_STIFF_REAR] >= 0.0)
     for i in range(N_X):
         ok = ok and math.isfinite(x[i])
     return ok
@@ -260,10 +264,11 @@ def dbm_start(x: np.ndarray, P: np.ndarray, beta_kin_rad: float, r_meas_radps: f
     P[X_BETA, X_BETA] = prior.var_beta_rad2
     P[X_YAW_RATE, X_YAW_RATE] = prior.var_yaw_rate_rad2ps2
     if not keep_stiffness:
-        for i in X_STIFFNESS:
-            for j in X_STIFFNESS:
-                if i == j or p.stiffness_tied:
-                    P[i, j] = prior.var_stiffness_rel
+        P[X_STIFF_FRONT, X_STIFF_FRONT] = prior.var_stiffness_rel
+        P[X_STIFF_REAR, X_STIFF_REAR] = prior.var_stiffness_rel
+        if p.stiffness_tied:
+            P[X_STIFF_FRONT, X_STIFF_REAR] = prior.var_stiffness_rel
+            P[X_STIFF_REAR, X_STIFF_FRONT] = prior.var_stiffness_rel
     x[X_BETA] = beta_kin_rad
     x[X_YAW_RATE] = r_meas_radps
 
@@ -275,10 +280,11 @@ def dbm_hold_kinematic(x: np.ndarray, P: np.ndarray, beta_kin_rad: float,
     their covariance ``diag(var_beta, σ_r²)`` decoupled from the stiffnesses, which are held."""
     x[X_BETA] = beta_kin_rad
     x[X_YAW_RATE] = r_meas_radps
-    for i in X_MOTION:
-        for j in range(N_X):
-            P[i, j] = 0.0
-            P[j, i] = 0.0
+    for j in range(N_X):
+        P[X_BETA, j] = 0.0
+        P[j, X_BETA] = 0.0
+        P[X_YAW_RATE, j] = 0.0
+        P[j, X_YAW_RATE] = 0.0
     P[X_BETA, X_BETA] = var_beta_rad2
     P[X_YAW_RATE, X_YAW_RATE] = p.var_yaw_rate_rad2ps2
 
