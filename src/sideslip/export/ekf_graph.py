@@ -196,22 +196,24 @@ def _predict_update(g: GraphBuilder, setup: EKFSetup, x: str, cov: str, u: str, 
     assert (U_DELTA, U_SPEED) == (0, 1)
     xs = columns(g, x, N_X)
     h = Column(g, g.op("Div", dt, c("ekf.substeps", float(p.substeps))))
-    f_mat = c("ekf.F0", np.eye(N_X)[None])
+    # I + h·J: its dynamic rows from the model (the random walks' rows of F stay unit rows)
+    eye = np.eye(N_X)
+    i_dyn = c("ekf.I_dynamic", eye[list(DYNAMIC_ROWS)].reshape(1, -1))
+    walks = [i for i in range(N_X) if i not in DYNAMIC_ROWS]
+    unit_rows = g.op("Expand", c("ekf.F_walks", eye[walks][None]),
+                     g.op("Concat", g.op("Shape", dt), c("ekf.F_walks_shape", [N_X], np.int64),
+                          axis=0))  # broadcast to (N, N_X − N_DYN, N_X)
+    assert DYNAMIC_ROWS == tuple(range(N_DYN)), "the dynamic rows come first (Concat below)"
+    f_mat = None
     for _ in range(p.substeps):
         rates = _rates(xs, u_bar_cols, p)
-        jac = rates[N_DYN:]
-        # I + h·J: the dynamic rows from the model, unit rows for the random walks
-        step: list[Column | float] = []
-        for i in range(N_X):
-            for m in range(N_X):
-                if i not in DYNAMIC_ROWS:
-                    step.append(1.0 if i == m else 0.0)
-                    continue
-                e = h * jac[DYNAMIC_ROWS.index(i) * N_X + m]
-                step.append(1.0 + e if i == m else e)
-        f_mat = g.op("MatMul", g.reshape(stack(g, step, h), [-1, N_X, N_X]), f_mat)
+        step = g.reshape(g.op("Add", g.op("Mul", h.name, stack(g, rates[N_DYN:], h)), i_dyn),
+                         [-1, N_DYN, N_X])
+        f_dyn = step if f_mat is None else g.op("MatMul", step, f_mat)  # A·I = A
+        f_mat = g.op("Concat", f_dyn, unit_rows, axis=1)
         for a, i in enumerate(DYNAMIC_ROWS):
             xs[i] = xs[i] + h * rates[a]
+    assert f_mat is not None
     x_pred = stack(g, xs, h)
     q_c = np.diag(_vector({X_BETA: p.q_beta_rad2ps, X_YAW_RATE: p.q_yaw_rate_rad2ps3,
                            X_STIFF_FRONT: p.q_stiffness_rel_ps,
@@ -221,7 +223,7 @@ def _predict_update(g: GraphBuilder, setup: EKFSetup, x: str, cov: str, u: str, 
     cov_pred = kalman_graph.predict_covariance(
         g, f_mat, cov, g.op("Mul", g.reshape(dt, [-1, 1, 1]), c("ekf.Q", q_c)))
     # the measurement model at u
-    meas = _measurement(columns(g, x_pred, N_X), [Column(g, delta), Column(g, v)], p)
+    meas = _measurement(xs, [Column(g, delta), Column(g, v)], p)
     hmat = g.reshape(stack(g, meas[N_Z:], h), [-1, N_Z, N_X])
     innov = g.op("Sub", z, stack(g, meas[:N_Z], h))
     x_new, cov_new = kalman_graph.update(

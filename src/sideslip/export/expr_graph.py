@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import types
+import weakref
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -19,6 +20,20 @@ import numpy as np
 
 from ..errors import ConfigError
 from .graph import GraphBuilder
+
+#: Per graph: the node already written for (operator, inputs), so that a subexpression the
+#: generated code repeats (the input's terms in every sub-step) is one node.
+_NODES: weakref.WeakKeyDictionary[GraphBuilder, dict[tuple[str, ...], str]] = \
+    weakref.WeakKeyDictionary()
+
+
+def node(g: GraphBuilder, op: str, *inputs: str) -> str:
+    """``g.op(op, *inputs)``, written once per graph for the same operator and inputs."""
+    cache = _NODES.setdefault(g, {})
+    key = (op, *inputs)
+    if key not in cache:
+        cache[key] = g.op(op, *inputs)
+    return cache[key]
 
 
 class Column:
@@ -38,7 +53,7 @@ class Column:
 
     def _op(self, op: str, other: Any, reflected: bool = False) -> Column:
         a, b = self.name, self._name(other)
-        return Column(self.g, self.g.op(op, *((b, a) if reflected else (a, b))))
+        return Column(self.g, node(self.g, op, *((b, a) if reflected else (a, b))))
 
     def __add__(self, o: Any) -> Column:
         return self._op("Add", o)
@@ -65,13 +80,13 @@ class Column:
         return self._op("Div", o, True)
 
     def __neg__(self) -> Column:
-        return Column(self.g, self.g.op("Neg", self.name))
+        return Column(self.g, node(self.g, "Neg", self.name))
 
 
 def _unary(op: str, scalar: Callable[[float], float]) -> Callable[[Any], Any]:
     def f(a: Any) -> Any:
         if isinstance(a, Column):
-            return Column(a.g, a.g.op(op, a.name))
+            return Column(a.g, node(a.g, op, a.name))
         return scalar(a)
     return f
 
@@ -101,14 +116,12 @@ def columns(g: GraphBuilder, x: str, n: int) -> list[Column]:
 
 def stack(g: GraphBuilder, values: Sequence[Any], like: Column, name: str | None = None) -> str:
     """The (N, k) tensor of ``values`` (columns, or floats broadcast to ``like``'s rows)."""
-    shape = None
     cols = []
     for v in values:
         if isinstance(v, Column):
             cols.append(v.name)
             continue
-        if shape is None:
-            shape = g.op("Shape", like.name)
         x = float(v)
-        cols.append(g.op("Expand", g.shared(f"model.col.{x!r}", np.full((1, 1), x)), shape))
+        cols.append(node(g, "Expand", g.shared(f"model.col.{x!r}", np.full((1, 1), x)),
+                         node(g, "Shape", like.name)))
     return g.op("Concat", *cols, axis=1, name=name)

@@ -58,18 +58,18 @@ def rates_linear(x: Any, u: Any, p: Any) -> tuple[Any, ...]:
     t9 = 1/(speed_mps*speed_mps)
     t10 = lf_m*t5
     t11 = alpha_f*t4
-    t12 = alpha_r*stiffness_rear_nom_npr
+    t12 = stiffness_rear_nom_npr*alpha_r
     return (
         t0*t1*(t3 + t6) - yaw_rate_radps,
         t7*(lf_m*t6 - lr_m*t3),
         -t8*(t2 + t5),
-        lr_m*stiffness_rear_nom_npr*stiffness_rear_rel*t0*t9 - t0*t10*t9 - 1.0,
+        lr_m*stiffness_rear_nom_npr*t0*stiffness_rear_rel*t9 - t0*t10*t9 - 1.0,
         t11*t8,
         t12*t8,
         t7*(lr_m*stiffness_rear_nom_npr*stiffness_rear_rel - t10),
-        -t1*t7*((lf_m*lf_m)*t5 + (lr_m*lr_m)*t2),
-        lf_m*t11*t7,
-        -lr_m*t12*t7,
+        -t7*t1*((lf_m*lf_m)*t5 + (lr_m*lr_m)*t2),
+        lf_m*t7*t11,
+        -lr_m*t7*t12,
     )
 
 
@@ -97,8 +97,8 @@ def measurement_linear(x: Any, u: Any, p: Any) -> tuple[Any, ...]:
         yaw_rate_radps,
         -t0*(t1 + t3),
         t0*(-lf_m*t3 + lr_m*stiffness_rear_nom_npr*stiffness_rear_rel)/speed_mps,
-        alpha_f*t0*t2,
-        alpha_r*stiffness_rear_nom_npr*t0,
+        t0*alpha_f*t2,
+        stiffness_rear_nom_npr*t0*alpha_r,
         0.0,
         1.0,
         0.0,
@@ -125,8 +125,8 @@ def rates_pacejka(x: Any, u: Any, p: Any) -> tuple[Any, ...]:
     pacejka_shape = p.pacejka_shape
     alpha_f = -beta_rad + delta_rad - lf_m*yaw_rate_radps/speed_mps
     alpha_r = -beta_rad + lr_m*yaw_rate_radps/speed_mps
-    b_alpha_f = alpha_f*stiffness_front_nom_npr*stiffness_front_rel/(pacejka_shape*peak_front_n)
-    b_alpha_r = alpha_r*stiffness_rear_nom_npr*stiffness_rear_rel/(pacejka_shape*peak_rear_n)
+    b_alpha_f = stiffness_front_nom_npr*alpha_f*stiffness_front_rel/(pacejka_shape*peak_front_n)
+    b_alpha_r = stiffness_rear_nom_npr*alpha_r*stiffness_rear_rel/(pacejka_shape*peak_rear_n)
     t0 = 1/(mass_kg)
     t1 = 1/(speed_mps)
     t2 = pacejka_shape*atan(b_alpha_r)
@@ -150,13 +150,13 @@ def rates_pacejka(x: Any, u: Any, p: Any) -> tuple[Any, ...]:
         t0*t1*(t3 + t6) - yaw_rate_radps,
         t7*(lf_m*t6 - lr_m*t3),
         -t14*(t11 + t13),
-        lr_m*stiffness_rear_nom_npr*stiffness_rear_rel*t0*t15*t8*t9 - t0*t15*t16 - 1.0,
+        lr_m*stiffness_rear_nom_npr*t0*stiffness_rear_rel*t15*t8*t9 - t0*t15*t16 - 1.0,
         t14*t17,
         t14*t18,
         t7*(lr_m*stiffness_rear_nom_npr*stiffness_rear_rel*t8*t9 - t16),
-        -t1*t7*((lf_m*lf_m)*t13 + (lr_m*lr_m)*t11),
-        lf_m*t17*t7,
-        -lr_m*t18*t7,
+        -t7*t1*((lf_m*lf_m)*t13 + (lr_m*lr_m)*t11),
+        lf_m*t7*t17,
+        -lr_m*t7*t18,
     )
 
 
@@ -178,8 +178,8 @@ def measurement_pacejka(x: Any, u: Any, p: Any) -> tuple[Any, ...]:
     pacejka_shape = p.pacejka_shape
     alpha_f = -beta_rad + delta_rad - lf_m*yaw_rate_radps/speed_mps
     alpha_r = -beta_rad + lr_m*yaw_rate_radps/speed_mps
-    b_alpha_f = alpha_f*stiffness_front_nom_npr*stiffness_front_rel/(pacejka_shape*peak_front_n)
-    b_alpha_r = alpha_r*stiffness_rear_nom_npr*stiffness_rear_rel/(pacejka_shape*peak_rear_n)
+    b_alpha_f = stiffness_front_nom_npr*alpha_f*stiffness_front_rel/(pacejka_shape*peak_front_n)
+    b_alpha_r = stiffness_rear_nom_npr*alpha_r*stiffness_rear_rel/(pacejka_shape*peak_rear_n)
     t0 = 1/(mass_kg)
     t1 = pacejka_shape*atan(b_alpha_r)
     t2 = cos(delta_rad)
@@ -194,8 +194,8 @@ def measurement_pacejka(x: Any, u: Any, p: Any) -> tuple[Any, ...]:
         yaw_rate_radps,
         -t0*(stiffness_rear_rel*t6 + t8),
         t0*(-lf_m*t8 + lr_m*stiffness_rear_nom_npr*stiffness_rear_rel*t4*t5)/speed_mps,
-        alpha_f*t0*t7,
-        alpha_r*t0*t6,
+        t0*alpha_f*t7,
+        t0*alpha_r*t6,
         0.0,
         1.0,
         0.0,

@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Any
 
 import sympy as sp
+from sympy.printing.precedence import PRECEDENCE
 from sympy.printing.pycode import PythonCodePrinter
 
 from .layout import DBMInput, DBMMeasurement, DBMState
@@ -129,6 +130,43 @@ class _Printer(PythonCodePrinter):
             return prod if e > 0 else f"1/{prod}"
         return super()._print_Pow(expr, rational)
 
+    def __init__(self, settings: dict[str, Any], constants: set[sp.Symbol]) -> None:
+        super().__init__(settings)
+        #: Symbols known to depend on parameters alone.
+        self.constants = constants
+
+    def _constant(self, e: sp.Expr) -> bool:
+        return bool(e.free_symbols <= self.constants)
+
+    def _print_Mul(self, expr: Any) -> str:
+        """A product with the factors of parameters alone first (then numba hoists them out
+        of the loop and the exporter folds them into one constant), divisors last."""
+        coeff, rest = expr.as_coeff_Mul()
+        num: list[sp.Expr] = []
+        den: list[sp.Expr] = []
+        for a in sp.Mul.make_args(rest):
+            if a.is_Pow and a.exp.is_Integer and a.exp < 0:
+                den.append(a.base ** (-a.exp))
+            else:
+                num.append(a)
+
+        def order(a: sp.Expr) -> tuple[bool, Any]:
+            return (not self._constant(a), sp.default_sort_key(a))
+
+        num.sort(key=order)
+        den.sort(key=order)
+        prec = PRECEDENCE["Mul"]
+        text = "*".join(self.parenthesize(a, prec) for a in num) if num else "1.0"
+        if den:
+            d = "*".join(self.parenthesize(a, prec) for a in den)
+            text += f"/{d}" if len(den) == 1 and not d.startswith("(") and "*" not in d \
+                else f"/({d})" if not (len(den) == 1 and d.startswith("(")) else f"/{d}"
+        if coeff == 1:
+            return text
+        if coeff == -1:
+            return f"-{text}"
+        return f"{self._print(coeff)}*{text}"
+
     def _print_Integer(self, expr: Any) -> str:
         return f"{int(expr)}.0"  # a float: every entry of a returned tuple is one type
 
@@ -140,9 +178,13 @@ class _Printer(PythonCodePrinter):
 def _function(name: str, doc: str, outputs: list[sp.Expr],
               inter: list[tuple[sp.Symbol, sp.Expr]]) -> list[str]:
     """The source lines of one generated function ``name(x, u, p) -> tuple``."""
-    printer = _Printer({"fully_qualified_modules": False, "standard": "python3"})
     used = set().union(*(e.free_symbols for e in outputs), *(e.free_symbols for _, e in inter))
     subs, reduced = sp.cse(outputs, symbols=sp.numbered_symbols("t"), optimizations="basic")
+    constants = set(p_sym.values())
+    for sym, expr in subs:
+        if expr.free_symbols <= constants:
+            constants.add(sym)
+    printer = _Printer({"fully_qualified_modules": False, "standard": "python3"}, constants)
     lines = [f"def {name}(x: Any, u: Any, p: Any) -> tuple[Any, ...]:", f'    """{doc}"""']
     names = [(s, f"x[X_{c}]") for s, c in zip(x_sym, _X_CONST, strict=True)]
     names += [(s, f"u[U_{c}]") for s, c in zip(u_sym, _U_CONST, strict=True)]
