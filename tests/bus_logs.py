@@ -208,13 +208,13 @@ def ros_messages(rec: Recording, t0_ns: int = int(T0_S * 1e9)):  # noqa: ANN201
     return sorted(out, key=lambda m: m[1])
 
 
-def write_mcap(path: Path, rec: Recording | None = None) -> Path:
+def write_mcap(path: Path, rec: Recording | None = None, chunk_size: int = 1 << 20) -> Path:
     """The drive as an MCAP file, written by mcap-ros2's writer (schemas in the file)."""
     from mcap_ros2.writer import Writer
 
     defs = msgdefs()
     with path.open("wb") as f:
-        w = Writer(f)
+        w = Writer(f, chunk_size=chunk_size)
         schemas = {ty: w.register_msgdef(ty, d) for ty, d in defs.items()}
         for topic, log_ns, msg in ros_messages(drive() if rec is None else rec):
             w.write_message(topic, schemas[TOPICS[topic]], msg, log_time=log_ns,

@@ -175,3 +175,31 @@ def test_truncated_bags_are_refused(bags, tmp_path):
     with pytest.raises(ReaderError, match=r"cut\.db3: (cannot open the rosbag2 bag|cannot read "
                        r"the bag's messages) \(corrupt or truncated\?\)"):
         sio.read(cutdb, mapping=bags["mapping"])
+
+
+def test_mcap_messages_sliced_by_the_message_index_equal_the_readers(tmp_path):
+    """The indexed path (only the mapped channels' messages sliced out of their chunks) gives
+    every message of mcap's own reader, bytes, times and order per channel, over many chunks
+    with other topics between them."""
+    from mcap.reader import make_reader
+
+    from sideslip.io.rosbag import _indexed_messages
+
+    path = write_mcap(tmp_path / "small_chunks.mcap", chunk_size=2048)
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None and len(summary.chunk_indexes) > 20
+        wanted = {cid: c.topic for cid, c in summary.channels.items()
+                  if c.topic in ("/imu/data", "/vehicle/steering")}
+        ours = list(_indexed_messages(f, summary.chunk_indexes, wanted))
+        theirs = [(ch.id, m.log_time, m.data) for _, ch, m in
+                  reader.iter_messages(topics=sorted(wanted.values()), log_time_order=False)]
+    assert len(ours) == len(theirs) > 100
+    for cid in wanted:
+        assert [m for m in ours if m[0] == cid] == [m for m in theirs if m[0] == cid]
+    (tmp_path / "robot.toml").write_text(ROS_MAPPING)
+    small = sio.read(path, mapping=tmp_path / "robot.toml")
+    one = sio.read(write_mcap(tmp_path / "one_chunk.mcap"), mapping=tmp_path / "robot.toml")
+    for name in one[0].names:
+        np.testing.assert_array_equal(small[0][name], one[0][name])

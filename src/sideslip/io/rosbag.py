@@ -30,7 +30,8 @@ fewer messages of a topic than its metadata say): one :class:`ReaderError` line.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Iterator
+import struct
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -157,8 +158,18 @@ def _mcap_messages(p: Path, topics: set[str]) -> tuple[dict[str, tuple[str, int 
                                   "stores them (ros2 bag record -s mcap does)")
             index[c.topic] = (schema.name if schema else "?", counts.get(cid))
 
+    wanted = {cid: (c.topic, sch) for cid, c in summary.channels.items()
+              if c.topic in topics and (sch := summary.schemas.get(c.schema_id)) is not None}
+    indexed = bool(summary.chunk_indexes) and all(ci.message_index_length > 0
+                                                  for ci in summary.chunk_indexes)
+
     def messages() -> Iterator[Message]:
         try:
+            if indexed:
+                for cid, log_ns, data in _indexed_messages(f, summary.chunk_indexes, wanted):
+                    topic, sch = wanted[cid]
+                    yield topic, sch.name, log_ns, decode(sch, data)
+                return
             for schema, channel, msg in reader.iter_messages(topics=sorted(topics),
                                                              log_time_order=False):
                 if schema is None:  # refused above for the mapped topics
@@ -171,6 +182,40 @@ def _mcap_messages(p: Path, topics: set[str]) -> tuple[dict[str, tuple[str, int 
                               f"{type(e).__name__}: {e}") from None
 
     return index, messages(), f.close
+
+
+#: An MCAP record's opcode (1 byte) and length (uint64) before its body; a Message body's
+#: channel id (uint16), sequence (uint32), log and publish time (uint64 each) before its data.
+_RECORD_HEAD, _MESSAGE_HEAD = 9, 22
+
+
+def _indexed_messages(f: Any, chunk_indexes: Sequence[Any], wanted: dict[int, Any]
+                      ) -> Iterator[tuple[int, int, bytes]]:
+    """``(channel id, log time ns, CDR bytes)`` of the ``wanted`` channels' messages, chunk by
+    chunk in file order, each channel's in its order in the chunk: only the chunks that hold a
+    wanted channel are decompressed (mcap's own records and decompression), and only the
+    wanted messages are sliced out of them, found by the chunk's message index (the format's
+    own index: mcap's reader parses every record of a chunk, unmapped topics included)."""
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import Chunk
+    from mcap.stream_reader import get_chunk_data_stream
+
+    for ci in sorted(chunk_indexes, key=lambda c: c.chunk_start_offset):
+        ids = [cid for cid in ci.message_index_offsets if cid in wanted]
+        if not ids:
+            continue
+        f.seek(ci.chunk_start_offset + _RECORD_HEAD)
+        stream, size = get_chunk_data_stream(Chunk.read(ReadDataStream(f)), validate_crc=True)
+        buf = stream.read(size)
+        for cid in ids:
+            f.seek(ci.message_index_offsets[cid])
+            (length,) = struct.unpack("<Q", f.read(_RECORD_HEAD)[1:])
+            body = f.read(length)
+            (n_bytes,) = struct.unpack_from("<I", body, 2)
+            entries = np.frombuffer(body, dtype="<u8", count=n_bytes // 8, offset=6).reshape(-1, 2)
+            for at in np.sort(entries[:, 1]).tolist():
+                (rec_len, _, _, log_ns) = struct.unpack_from("<QHIQ", buf, at + 1)
+                yield cid, log_ns, buf[at + _RECORD_HEAD + _MESSAGE_HEAD:at + _RECORD_HEAD + rec_len]
 
 
 def _cdr_decoder() -> Callable[[Any, bytes], Any]:
