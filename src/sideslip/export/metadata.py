@@ -153,9 +153,11 @@ def _numbers(fields: Mapping[str, Any]) -> dict[str, float]:
 
 def build_metadata(desc: LearnedExport, graph: str, dtype: str, validity: bool,
                    monitor_bits: int, sigma: bool,
-                   states: Sequence[Any] = ()) -> dict[str, Any]:
+                   states: Sequence[Any] = (), monitor: Mapping[str, Any] | None = None
+                   ) -> dict[str, Any]:
     """The metadata of a file holding ``desc`` as ``graph`` (one of :data:`GRAPHS`), with
-    ``monitor_bits`` the input-monitor bits that invalidate the observer's output; ``sigma``:
+    ``monitor_bits`` the input-monitor bits that invalidate the observer's output and
+    ``monitor`` the monitor's fitted limits (``MonitorThresholds.to_dict()``); ``sigma``:
     the file has the ``sigma_rad`` output (of ``desc.sigma``); ``states``: the TCN step's
     state tensors (``input``, ``output``, ``shape`` after N, ``description``), described in
     the key ``states``, its filter in the key ``filter``."""
@@ -212,6 +214,9 @@ def build_metadata(desc: LearnedExport, graph: str, dtype: str, validity: bool,
         # input-monitor fault bits (sideslip.signals.monitor) that invalidate this observer's
         # output; the monitor is causal code beside the graph, not in it
         "monitor_bits": int(monitor_bits),
+        # the monitor's limits fitted with the observer (sideslip.signals.redundancy), so that
+        # a monitored run of the file flags the samples the observer's own run flags
+        "monitor": None if monitor is None else dict(monitor),
         "training": dict(desc.training) or None,
         **extra,
     }

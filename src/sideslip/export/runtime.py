@@ -37,6 +37,7 @@ if TYPE_CHECKING:
     from ..observers.base import Estimate, StepResult
     from ..observers.monitoring import Monitored
     from ..signals.recording import Recording
+    from ..signals.redundancy import MonitorThresholds
     from ..vehicle.presets import VehicleParams
 
 FloatArray = NDArray[np.float64]
@@ -89,6 +90,8 @@ class OnnxGraph:
         self.hidden = int(meta["config"]["hidden"]) if self.is_gru else 0
         #: Input-monitor bits that invalidate the output (used by ``Monitored``).
         self.monitor_bits = int(meta.get("monitor_bits", 0))
+        #: The input monitor's fitted limits as stored (None: a file written before them).
+        self._monitor_limits: dict[str, Any] | None = meta.get("monitor")
         self.get_values = operator.itemgetter(*self.channels)
         n_c = len(self.channels)
         self._x = np.zeros((1, n_c), dtype=self.dtype)
@@ -134,6 +137,17 @@ class OnnxGraph:
         from ..vehicle.presets import VehicleParams
 
         return VehicleParams.from_dict(self.metadata["vehicle"], origin=str(self.path))
+
+    @functools.cached_property
+    def monitor_thresholds(self) -> MonitorThresholds:
+        """The input monitor's limits fitted with the observer (from the metadata; the
+        unfitted monitor for a file written before them). Read by ``Monitored`` only, so the
+        module imported here (numba) is not needed by a run without the monitor."""
+        from ..signals.redundancy import UNFITTED, MonitorThresholds
+
+        if self._monitor_limits is None:
+            return UNFITTED
+        return MonitorThresholds.from_dict(self._monitor_limits, f"{self.path}: monitor")
 
     def input_channels(self) -> tuple[str, ...]:
         return self.channels

@@ -35,7 +35,9 @@ from ..errors import ArtifactError, ChannelMissingError, NotFittedError
 from ..kernels.cache import refresh_kernel_cache
 from ..signals.derived import sample_speed_getter, usable_reference, vehicle_speed
 from ..signals.monitor import ALL_FAULTS, estimable_rows, input_faults, read_channels
+from ..signals.monitor_fit import fit_thresholds
 from ..signals.recording import Recording
+from ..signals.redundancy import UNFITTED, MonitorThresholds
 from ..signals.schema import WHEEL_SPEEDS
 from ..vehicle.presets import VehicleParams
 from .uncertainty import MIN_HELD_OUT_SAMPLES, SIGMA_FOLDS, SigmaModel, calibrate_sigma
@@ -135,6 +137,10 @@ class Observer(ABC):
         #: σ of β̂ (:mod:`.uncertainty`): the observer's own σ until :meth:`fit` calibrates it.
         self.sigma_model = SigmaModel.uncalibrated()
         self._sigma_note = "not calibrated (nothing fitted)"
+        #: The input monitor's fitted part (:mod:`sideslip.signals.redundancy`): set by
+        #: :meth:`fit` from the training drives, stored in the artifact, read by
+        #: :class:`~.monitoring.Monitored` in batch and streaming alike.
+        self.monitor_thresholds: MonitorThresholds = UNFITTED
         self._sigma_speed: Callable[[Mapping[str, float]], float] | None = None
 
     # ------------------------------------------------------------ learning
@@ -152,7 +158,12 @@ class Observer(ABC):
         training pieces add out-of-fold residuals: :data:`~.uncertainty.SIGMA_FOLDS`
         interleaved folds, each scored by a copy fitted on the others. Observers that fit a
         handful of parameters (:attr:`sigma_calibration_uses_train`) also give their in-sample
-        training residuals to the shape."""
+        training residuals to the shape.
+
+        First of all the input monitor's limits are fitted on ``train`` and ``validation``
+        (:func:`~sideslip.signals.monitor_fit.fit_thresholds`: clean drives), so that the
+        observer learns from the drives as it will see them."""
+        self.monitor_thresholds = fit_thresholds([*train, *(validation or ())], self.vehicle)
         self._fit(train, validation)
         self._fitted = True
         if not calibrate:
@@ -213,6 +224,7 @@ class Observer(ABC):
         out: list[tuple[Observer, list[Recording]]] = []
         for k, fold in enumerate(folds):
             copy = type(self)(self.vehicle, **self.get_config())
+            copy.monitor_thresholds = self.monitor_thresholds
             copy._fit([p for j, f in enumerate(folds) if j != k for p in f], validation)
             copy._fitted = True
             out.append((copy, fold))
@@ -282,7 +294,7 @@ class Observer(ABC):
         """``recording`` as :class:`~.monitoring.Monitored` gives it to this observer: the
         samples it is given (:func:`~sideslip.signals.monitor.estimable_rows`), with the input
         monitor's bits on them."""
-        flags = input_faults(self.vehicle, recording)
+        flags = input_faults(self.vehicle, recording, self.monitor_thresholds)
         keep = estimable_rows(flags, recording,
                               read_channels(self.input_channels(), recording.names))
         return (recording, flags) if keep.all() else (recording.select(keep), flags[keep])
@@ -378,7 +390,8 @@ class Observer(ABC):
         """A JSON-able summary of the configuration, of what was fitted (:meth:`_describe`)
         and of the σ model."""
         return {**self._describe(), "sigma": {**self.sigma_model.to_dict(),
-                                              "note": self._sigma_note}}
+                                              "note": self._sigma_note},
+                "monitor": self.monitor_thresholds.to_dict()}
 
     def _describe(self) -> dict[str, Any]:
         """The observer's own summary (default: nothing)."""
@@ -395,7 +408,8 @@ class Observer(ABC):
         """Write an artifact; ``training`` (data, split, timings) is stored beside the state."""
         self._check_fitted()
         arrays, info = self._get_state()
-        info = {**info, "sigma": {**self.sigma_model.to_dict(), "note": self._sigma_note}}
+        info = {**info, "sigma": {**self.sigma_model.to_dict(), "note": self._sigma_note},
+                "monitor": self.monitor_thresholds.to_dict()}
         if training is not None:
             info = {**info, "training": training}
         return save_artifact(path, observer=self.name, config=self.get_config(),
@@ -413,7 +427,7 @@ class Observer(ABC):
             raise ArtifactError(f"{origin}: artifact configuration does not fit observer "
                                 f"{art.observer!r}: {e}") from None
         obs._set_state(art.arrays, {k: v for k, v in art.info.items()
-                                    if k not in ("training", "sigma")})
+                                    if k not in ("training", "sigma", "monitor")})
         obs._fitted = True
         if "sigma" in art.info:
             obs.sigma_model = SigmaModel.from_dict(art.info["sigma"], origin)
@@ -421,6 +435,10 @@ class Observer(ABC):
         else:
             obs._sigma_note = "not calibrated (the artifact has no σ model: retrain for one)"
         obs.training_info = dict(art.info.get("training", {}))
+        # an artifact written before the monitor was fitted: the unfitted monitor, as then
+        if "monitor" in art.info:
+            obs.monitor_thresholds = MonitorThresholds.from_dict(art.info["monitor"],
+                                                                 f"{origin}: monitor")
         if tuple(art.channels) != tuple(obs.input_channels()):
             raise ArtifactError(f"{origin}: artifact channels {art.channels} do not match the "
                                 f"observer's {list(obs.input_channels())}")

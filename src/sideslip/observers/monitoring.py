@@ -4,7 +4,8 @@
 :class:`~sideslip.observers.Observer` (a Python observer, the ONNX runtime) and adds, in batch
 and streaming alike:
 
-* the input monitor (:mod:`sideslip.signals.monitor`): its fault bits per sample are passed
+* the input monitor (:mod:`sideslip.signals.monitor`), with the limits fitted with the
+  observer (its ``monitor_thresholds``): its fault bits per sample are passed
   to the wrapped observer as ``faults`` and returned in ``diagnostics["input_faults"]``
   (plus :data:`~sideslip.signals.monitor.FILLED` on samples a reader interpolated, batch
   only);
@@ -38,6 +39,7 @@ from ..signals.monitor import (
     read_channels,
 )
 from ..signals.recording import Recording
+from ..signals.redundancy import MonitorThresholds
 from ..signals.schema import OBSERVER_RATE_HZ
 from ..signals.validation import check_rate
 from ..streams import hold_last
@@ -56,6 +58,9 @@ class Monitorable(Protocol):
 
     @property
     def monitor_bits(self) -> int: ...
+
+    @property
+    def monitor_thresholds(self) -> MonitorThresholds: ...
 
     def input_channels(self) -> tuple[str, ...]: ...
 
@@ -125,6 +130,11 @@ class Monitored:
     def monitor_bits(self) -> int:
         return self._monitor_bits
 
+    @property
+    def monitor_thresholds(self) -> MonitorThresholds:
+        """The input monitor's fitted part, the wrapped observer's."""
+        return self.observer.monitor_thresholds
+
     def input_channels(self) -> tuple[str, ...]:
         return self.observer.input_channels()
 
@@ -174,7 +184,7 @@ class Monitored:
             raise not_fitted_error(self.name)
         check_rate(recording)
         self._check_steer_offset(recording)
-        flags = input_faults(self.vehicle, recording)
+        flags = input_faults(self.vehicle, recording, self.observer.monitor_thresholds)
         skip = ~estimable_rows(flags, recording, self._read_channels(recording.names))
         est = (self._estimate_skipping(recording, skip, flags) if skip.any()
                else self.observer.estimate(recording, flags))
@@ -262,8 +272,9 @@ class Monitored:
         the channels whose finiteness it does not check (tested here on every step)."""
         if not self.is_fitted:
             raise not_fitted_error(self.name)
-        mon: InputMonitor | _NoMonitor = (InputMonitor(self.vehicle, OBSERVER_RATE_HZ)
-                                          if monitored_channels(sample) else _NoMonitor())
+        mon: InputMonitor | _NoMonitor = (
+            InputMonitor(self.vehicle, OBSERVER_RATE_HZ, self.observer.monitor_thresholds)
+            if monitored_channels(sample) else _NoMonitor())
         seen = set(mon.prepare(sample))
         self._unchecked = tuple(c for c in self._read_channels(sample)
                                 if c in sample and c not in seen)

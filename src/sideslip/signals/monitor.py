@@ -44,6 +44,18 @@ from ..units import G_MPS2
 from ..vehicle.presets import VehicleParams
 from .derived import MIN_SPEED_MPS, speed_wheels, vehicle_speed
 from .recording import Recording
+from .redundancy import (
+    N_RESIDUALS,
+    P_T_CONS,
+    R_CONS,
+    UNFITTED,
+    WHEEL_SCALE,
+    YAW_RATE,
+    MonitorThresholds,
+    initial_state,
+    redundancy_bits,
+    wheel_outliers,
+)
 from .schema import IN_CAR, OBSERVER_RATE_HZ, WHEEL_SPEEDS
 
 NONFINITE, WHEEL_SPEED, STUCK, SPIKE, IMU_CONSISTENCY, STEERING = (1, 2, 4, 8, 16, 32)
@@ -51,19 +63,25 @@ NONFINITE, WHEEL_SPEED, STUCK, SPIKE, IMU_CONSISTENCY, STEERING = (1, 2, 4, 8, 1
 #: :attr:`sideslip.signals.RecordingMeta.filled_spans`); set by batch estimation only, since a
 #: live stream has no repaired samples.
 FILLED = 64
-ALL_FAULTS = NONFINITE | WHEEL_SPEED | STUCK | SPIKE | IMU_CONSISTENCY | STEERING | FILLED
+ALL_FAULTS = (NONFINITE | WHEEL_SPEED | STUCK | SPIKE | IMU_CONSISTENCY | STEERING | FILLED
+              | YAW_RATE | WHEEL_SCALE)
 FLAG_NAMES = {NONFINITE: "nonfinite", WHEEL_SPEED: "wheel_speed", STUCK: "stuck",
-              SPIKE: "spike", IMU_CONSISTENCY: "imu_consistency", STEERING: "steering"}
+              SPIKE: "spike", IMU_CONSISTENCY: "imu_consistency", STEERING: "steering",
+              YAW_RATE: "yaw_rate", WHEEL_SCALE: "wheel_scale"}
 
 # column layout of the kernel input
 _AX, _AY, _R, _D, _V, _W0 = 0, 1, 2, 3, 4, 5  # wheels at 5..8 (NaN where absent)
+#: The monitor's own state: previous ax, ay, r (0..2), their run lengths (3..5), the a_y/v
+#: and steering residuals (6, 7); the redundancy checks' state follows from _NSTATE on.
 _NSTATE = 8
 
 
 @numba.njit(cache=True)
 def _sample_flags(ax, ay, r, d, v, w0, w1, w2, w3, state, dt, wheelbase, understeer,  # noqa: ANN001, ANN201
-                  spike_mps2, min_speed_mps, has_wheels, has_ax):
-    """Fault bits of one sample; ``state`` (8,) carries the causal memory between samples.
+                  spike_mps2, min_speed_mps, has_wheels, has_ax, prm, res):
+    """Fault bits of one sample; ``state`` carries the causal memory between samples
+    (:func:`initial_state`), ``prm`` the fitted part (:meth:`MonitorThresholds.params`),
+    ``res`` receives the residuals (:data:`~sideslip.signals.redundancy.N_RESIDUALS`).
     "Moving" is v > ``min_speed_mps``; without ``has_ax`` the value of ``ax`` is ignored."""
     if not has_ax:
         ax = 0.0
@@ -73,17 +91,12 @@ def _sample_flags(ax, ay, r, d, v, w0, w1, w2, w3, state, dt, wheelbase, underst
         finite = finite and np.isfinite(w0) and np.isfinite(w1) and np.isfinite(w2) \
             and np.isfinite(w3)
     if not finite:
+        res[:] = np.nan
         return 1
     f = 0
     moving = v > min_speed_mps
-    if has_wheels and moving:
-        # median of four without allocating: the two middle values of the sorted four are
-        # max(min(w0, w1), min(w2, w3)) and min(max(w0, w1), max(w2, w3))
-        med = 0.5 * (max(min(w0, w1), min(w2, w3)) + min(max(w0, w1), max(w2, w3)))
-        tol = max(1.0, 0.15 * med)
-        if (abs(w0 - med) > tol or abs(w1 - med) > tol or abs(w2 - med) > tol
-                or abs(w3 - med) > tol):
-            f |= 2
+    if has_wheels and moving and wheel_outliers(w0, w1, w2, w3) != 0:
+        f |= 2
     # stuck: state[0..2] previous ax, ay, r; state[3..5] run lengths
     stuck_n = int(round(1.0 / dt))
     vals = (ax, ay, r)
@@ -98,36 +111,44 @@ def _sample_flags(ax, ay, r, d, v, w0, w1, w2, w3, state, dt, wheelbase, underst
     if abs(ay) > spike_mps2 or abs(ax) > spike_mps2:
         f |= 8
     # consistency and steering residuals, each a 2 s causal average: state[6], state[7]
+    cons = np.nan
     if moving:
         state[6] += dt / (2.0 + dt) * ((ay - v * r) - state[6])
-        if abs(state[6]) > 1.2:
+        cons = state[6]
+        if abs(state[6]) > prm[P_T_CONS]:
             f |= 16
         if abs(ay) < 2.0 and v > 5.0:
             state[7] += dt / (2.0 + dt) * ((d - wheelbase * r / v - understeer * ay) - state[7])
         if abs(state[7]) > 0.02:
             f |= 32
+    if has_wheels:
+        f |= redundancy_bits(ax, ay, r, d, v, w0, w1, w2, w3, moving, (f & 16) != 0,
+                             state[_NSTATE:], prm, res)
+    else:
+        res[:] = np.nan
+    res[R_CONS] = cons
     return f
 
 
 @numba.njit(cache=True)
 def _kernel(x, state, dt, wheelbase, understeer, spike_mps2, min_speed_mps,  # noqa: ANN001, ANN201
-            has_wheels, has_ax):
+            has_wheels, has_ax, prm, res):
     n = x.shape[0]
     out = np.zeros(n, dtype=np.int32)
     for i in range(n):
         out[i] = _sample_flags(x[i, _AX], x[i, _AY], x[i, _R], x[i, _D], x[i, _V],
                                x[i, _W0], x[i, _W0 + 1], x[i, _W0 + 2], x[i, _W0 + 3],
                                state, dt, wheelbase, understeer, spike_mps2, min_speed_mps,
-                               has_wheels, has_ax)
+                               has_wheels, has_ax, prm, res[i])
     return out
 
 
 @numba.njit(cache=True)
-def _step_kernel(x, state, prm):  # noqa: ANN001, ANN201
+def _step_kernel(x, state, prm, red, res):  # noqa: ANN001, ANN201
     """:func:`_sample_flags` of one streaming sample ``x`` = [ax, ay, r, δ, w_fl, w_fr, w_rl,
     w_rr] (or [ax, ay, r, δ, v]; without ax the same less its first entry); ``prm`` = [dt, L,
     K, spike, v_min, has_ax, n_speed_wheels, wheel indices]: the speed is the mean of the speed
-    wheels, summed in the order :func:`vehicle_speed` sums."""
+    wheels, summed in the order :func:`vehicle_speed` sums; ``red`` the fitted part."""
     has_ax = prm[5] != 0.0
     o = 1 if has_ax else 0
     ax = x[0] if has_ax else 0.0
@@ -135,12 +156,13 @@ def _step_kernel(x, state, prm):  # noqa: ANN001, ANN201
     if n_w == 0:
         return _sample_flags(ax, x[o], x[o + 1], x[o + 2], x[o + 3], np.nan, np.nan, np.nan,
                              np.nan, state, prm[0], prm[1], prm[2], prm[3], prm[4], False,
-                             has_ax)
+                             has_ax, red, res)
     s = 0.0
     for j in range(n_w):
         s += x[o + 3 + int(prm[7 + j])]
     return _sample_flags(ax, x[o], x[o + 1], x[o + 2], s / n_w, x[o + 3], x[o + 4], x[o + 5],
-                         x[o + 6], state, prm[0], prm[1], prm[2], prm[3], prm[4], True, has_ax)
+                         x[o + 6], state, prm[0], prm[1], prm[2], prm[3], prm[4], True, has_ax,
+                         red, res)
 
 
 @dataclass
@@ -149,11 +171,16 @@ class InputMonitor:
 
     vehicle: VehicleParams
     rate_hz: float = OBSERVER_RATE_HZ
+    #: The fitted part (wheel-scale priors, residual limits); :data:`UNFITTED` runs no
+    #: wheel-speed redundancy checks (:mod:`sideslip.signals.redundancy`).
+    thresholds: MonitorThresholds = UNFITTED
 
     def __post_init__(self) -> None:
         self._wheels = speed_wheels(self.vehicle)
         self._wheel_idx = [WHEEL_SPEEDS.index(k) for k in self._wheels]
         self._consts = self._params
+        self._red = self.thresholds.params(self.vehicle, self.rate_hz)
+        self._res = np.zeros(N_RESIDUALS)
         self.reset()
 
     @property
@@ -164,7 +191,7 @@ class InputMonitor:
                 self.vehicle.understeer_gradient_rad_per_mps2, spike, MIN_SPEED_MPS)
 
     def reset(self) -> None:
-        self._state = np.zeros(_NSTATE)
+        self._state = np.concatenate([np.zeros(_NSTATE), initial_state(self.thresholds)])
         self._state[:3] = np.nan
         self._pack: Callable[..., None] | None = None
 
@@ -181,12 +208,20 @@ class InputMonitor:
 
     def flags(self, rec: Recording) -> NDArray[np.int32]:
         """Fault bits per sample over a whole recording (from a fresh state)."""
+        return self.run(rec)[0]
+
+    def run(self, rec: Recording) -> tuple[NDArray[np.int32], NDArray[np.float64]]:
+        """Fault bits per sample and the residuals behind them ((n, N_RESIDUALS), columns
+        ``R_*`` of :mod:`sideslip.signals.redundancy`, NaN where undefined), from a fresh
+        state."""
         self.reset()
         has_wheels, has_ax = rec.has_wheel_speeds, "ax_mps2" in rec
         x = self._matrix(rec, has_wheels, has_ax)
         dt, L, K, spike, v_min = self._params
-        out = _kernel(x, self._state, dt, L, K, spike, v_min, has_wheels, has_ax)
-        return out
+        res = np.empty((len(rec), N_RESIDUALS))
+        out = _kernel(x, self._state, dt, L, K, spike, v_min, has_wheels, has_ax, self._red,
+                      res)
+        return out, res
 
     def step(self, sample: Mapping[str, float]) -> int:
         """Fault bits of one streaming sample (same numbers as :meth:`flags`).
@@ -202,7 +237,7 @@ class InputMonitor:
             self.prepare(sample)
             vals = self._get(sample)
         self._pack(self._buf_mv, 0, *vals)  # type: ignore[misc]  # set by prepare() above
-        return int(_step_kernel(self._buf, self._state, self._step_prm))
+        return int(_step_kernel(self._buf, self._state, self._step_prm, self._red, self._res))
 
     def prepare(self, sample: Mapping[str, float]) -> tuple[str, ...]:
         """Set up :meth:`step` for a stream whose samples have the keys of ``sample`` (done by
@@ -235,14 +270,16 @@ def monitored_channels(names: Iterable[str]) -> bool:
     return speed and {"ay_mps2", "yaw_rate_radps", "steer_angle_rad"} <= have
 
 
-def input_faults(vehicle: VehicleParams, recording: Recording) -> NDArray[np.int32]:
+def input_faults(vehicle: VehicleParams, recording: Recording,
+                 thresholds: MonitorThresholds = UNFITTED) -> NDArray[np.int32]:
     """The input monitor's fault bits per sample of ``recording`` (zeros where it lacks the
     monitored channels), with :data:`~sideslip.signals.monitor.FILLED` on samples a reader
-    interpolated."""
+    interpolated; ``thresholds``: the monitor's fitted part (an observer's
+    ``monitor_thresholds``)."""
     if not monitored_channels(recording.names):
         flags = np.zeros(len(recording), dtype=np.int32)
     else:
-        flags = InputMonitor(vehicle, recording.meta.rate_hz).flags(recording)
+        flags = InputMonitor(vehicle, recording.meta.rate_hz, thresholds).flags(recording)
     if recording.meta.filled_spans:
         flags = flags | np.where(recording.meta.filled_mask(recording.t_s), FILLED, 0)
     return flags.astype(np.int32)

@@ -375,7 +375,7 @@ class EKFDBMObserver(Observer):
         """``rec`` prepared once for any number of filter runs: inputs with the input
         monitor's gate, and the samples scored (usable reference for ``"mae"``, all for
         ``"nll"``)."""
-        inputs = self._inputs(rec, input_faults(self.vehicle, rec))
+        inputs = self._inputs(rec, input_faults(self.vehicle, rec, self.monitor_thresholds))
         if objective == "mae":
             return FitPiece(inputs, usable_reference(rec, vehicle=self.vehicle),
                           np.asarray(rec["beta_ref_rad"]))

@@ -157,7 +157,7 @@ class LearnedObserver(Observer, Generic[ModelT]):
                               + ", ".join(f"{k} ({art.config.get(k)!r} vs {mine[k]!r})"
                                           for k in arch))
         return dict(art.arrays), {k: v for k, v in art.info.items()
-                                  if k not in ("training", "sigma")}
+                                  if k not in ("training", "sigma", "monitor")}
 
     def record_training(self, **facts: Any) -> None:
         """Add ``facts`` (JSON-able) about how the observer was trained, e.g. its pre-training

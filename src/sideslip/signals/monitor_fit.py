@@ -1,0 +1,255 @@
+"""Fitting the input monitor's redundancy checks on clean training drives.
+
+:func:`fit_thresholds` runs the monitor (:class:`~sideslip.signals.monitor.InputMonitor`) over
+the training recordings twice, with every limit open:
+
+1. for the wheels' relative scales (:mod:`sideslip.signals.redundancy`): each drive's mean
+   of the calibration samples x_r, x_f, x_a; the priors are their medians over the drives,
+   and the priors' weight the ratio of the within-drive variance of one sample to the
+   variance between the drives' means (empirical Bayes: where every drive has the same tyres
+   the prior is worth many samples and the checks run from a drive's first metre; where the
+   drives differ, as the simulated set's do, each drive learns its own, and the checks wait
+   :data:`~sideslip.signals.redundancy.WARM_S`);
+2. with those priors, the residuals A, B, D, C, the calibrated scales' distance from the
+   priors and the a_y/v residual: each limit is :data:`MARGIN` × the :data:`QUANTILE`
+   quantile of the residual's magnitude over the training samples where it is defined, and
+   at least its floor (:data:`FLOORS`: sensor resolution and effects the training drives may
+   lack, such as a banked road).
+
+The wheel checks stay off where the training drives have no wheel speeds, too few samples
+where the residuals are defined, or a wheel yaw rate that does not follow the gyro
+(correlation below :data:`MIN_CORRELATION`: left and right or front and rear swapped, a wrong
+track), and the thresholds' ``note`` says why.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..vehicle.presets import VehicleParams
+from .derived import vehicle_speed
+from .monitor import InputMonitor, monitored_channels
+from .recording import Recording
+from .redundancy import (
+    CAL_WINDOW_S,
+    R_A,
+    R_B,
+    R_C,
+    R_CONS,
+    R_D,
+    R_DRHO_A,
+    R_DRHO_F,
+    R_DRHO_R,
+    R_RAW_F,
+    R_RAW_R,
+    R_VB_F,
+    R_VB_R,
+    R_XA,
+    R_XF,
+    R_XR,
+    UNFITTED,
+    V_CAL_MPS,
+    MonitorThresholds,
+    wheel_yaw_rates,
+)
+from .schema import WHEEL_SPEEDS
+
+#: Each limit is MARGIN × this quantile of the residual's magnitude on the training drives.
+QUANTILE = 0.9995
+MARGIN = 1.5
+#: Smallest limits: yaw residuals rad/s, relative speed and scales, a_y/v m/s².
+FLOORS = {"yaw_rear_radps": 0.01, "yaw_front_radps": 0.01, "axle_yaw_radps": 0.015,
+          "axle_speed": 0.004, "rho_rear_tol": 0.004, "rho_front_tol": 0.004,
+          "rho_axles_tol": 0.002, "consistency_mps2": 0.3}
+#: Fewest calibration samples for a drive's mean to enter the priors, s.
+MIN_DRIVE_CAL_S = 2.0
+#: Fewest training samples where a residual is defined for its limit, s.
+MIN_RESIDUAL_S = 60.0
+#: The wheels' yaw rate must follow the gyro this closely on the training drives.
+MIN_CORRELATION = 0.9
+
+_LIMITS = {"yaw_rear_radps": R_A, "yaw_front_radps": R_B, "axle_yaw_radps": R_D,
+           "axle_speed": R_C, "rho_rear_tol": R_DRHO_R, "rho_front_tol": R_DRHO_F,
+           "rho_axles_tol": R_DRHO_A}
+
+
+def _residuals(recs: Sequence[Recording], vehicle: VehicleParams,
+               thresholds: MonitorThresholds) -> list[NDArray[np.float64]]:
+    return [InputMonitor(vehicle, r.meta.rate_hz, thresholds).run(r)[1] for r in recs]
+
+
+def _limit(values: NDArray[np.float64], floor: float) -> float:
+    return max(floor, MARGIN * float(np.quantile(np.abs(values), QUANTILE)))
+
+
+def _drive_means(res: Sequence[NDArray[np.float64]], col: int, rate_hz: float
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Per drive with at least :data:`MIN_DRIVE_CAL_S` of them: the mean, variance and count
+    of the calibration samples in column ``col``."""
+    out = []
+    for x in res:
+        c = x[:, col]
+        c = c[np.isfinite(c)]
+        if len(c) >= MIN_DRIVE_CAL_S * rate_hz:
+            out.append((float(c.mean()), float(c.var()), float(len(c))))
+    a = np.array(out).reshape(-1, 3)
+    return a[:, 0], a[:, 1], a[:, 2]
+
+
+def _axle(res: Sequence[NDArray[np.float64]], gyro: Sequence[NDArray[np.float64]],
+          raw: int, vb: int, rate_hz: float
+          ) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
+    """One axle against the gyro on the clean training drives, where its residual is defined:
+    raw = (1 + κ)·r + ρ_i·vb (raw: its yaw rate with ρ = κ = 0, vb its regressor of ρ; ρ_i per
+    drive; no intercept: where the speed varies little an intercept and ρ are one, and the
+    checks online have none). κ from the variation within each drive (vb projected out, so a
+    drive that turns one way at one speed does not mistake its ρ_i for κ), the samples beyond
+    4 robust σ left out (wheel-speed glitches). Returns κ, and the ρ_i of the drives with at
+    least :data:`MIN_DRIVE_CAL_S` of samples with their sampling variances."""
+    parts = []
+    for x, g in zip(res, gyro, strict=True):
+        ok = np.isfinite(x[:, raw]) & np.isfinite(g)
+        if ok.sum() >= MIN_DRIVE_CAL_S * rate_hz:
+            parts.append((x[ok, raw] - g[ok], g[ok], x[ok, vb]))
+    if sum(p[0].size for p in parts) < MIN_RESIDUAL_S * rate_hz:
+        return 0.0, np.zeros(0), np.zeros(0)
+    keep = [np.ones(p[0].size, dtype=bool) for p in parts]
+    kappa = 0.0
+    for _ in range(2):
+        sxy = sxx = 0.0
+        for (y, g, v), k in zip(parts, keep, strict=True):
+            vv = float(v[k] @ v[k])
+            y_p = y[k] - v[k] * float(v[k] @ y[k]) / vv
+            g_p = g[k] - v[k] * float(v[k] @ g[k]) / vv
+            sxy += float(g_p @ y_p)
+            sxx += float(g_p @ g_p)
+        kappa = sxy / sxx if sxx > 0.0 else 0.0
+        e = [y - kappa * g - v * float(v @ (y - kappa * g)) / float(v @ v) for y, g, v in parts]
+        all_e = np.concatenate(e)
+        lim = 4.0 * 1.4826 * float(np.median(np.abs(all_e - np.median(all_e))))
+        keep = [np.abs(ei) <= lim for ei in e]
+    rho, var = [], []
+    for (y, g, v), k in zip(parts, keep, strict=True):
+        if k.sum() < MIN_DRIVE_CAL_S * rate_hz:
+            continue
+        z, vk = y[k] - kappa * g[k], v[k]
+        sxx_i = float(vk @ vk)
+        r_i = float(vk @ z) / sxx_i
+        rho.append(r_i)
+        var.append(float(np.var(z - r_i * vk)) / sxx_i)
+    return kappa, np.array(rho), np.array(var)
+
+
+def _online_variance(res: Sequence[NDArray[np.float64]], col: int) -> float:
+    """The variance of one online calibration sample (column ``col``) within a drive."""
+    parts = [x[np.isfinite(x[:, col]), col] for x in res]
+    parts = [p for p in parts if p.size >= 2]
+    if not parts:
+        return math.nan
+    return float(np.average([p.var() for p in parts], weights=[p.size for p in parts]))
+
+
+def _weight(rho: NDArray[np.float64], var: NDArray[np.float64], online_var: float) -> float | None:
+    """The prior's weight in online samples: one online sample's variance over the variance
+    of the scale between drives (that of their estimates less their sampling variance)."""
+    if rho.size < 2 or not math.isfinite(online_var):
+        return None
+    between = float(np.var(rho, ddof=1) - np.mean(var))
+    return online_var / max(between, 1e-12)
+
+
+def _priors(res: Sequence[NDArray[np.float64]], gyro: Sequence[NDArray[np.float64]],
+            rate_hz: float) -> dict[str, float]:
+    """The wheel-scale priors, track factors and the priors' weight (step 1 of the module
+    docstring; the left-right scales and the track factors against the gyro, on the clean
+    training drives; the front-rear scale from its online samples)."""
+    out: dict[str, float] = {}
+    weights = []
+    for side, raw, vb, col in (("rear", R_RAW_R, R_VB_R, R_XR), ("front", R_RAW_F, R_VB_F, R_XF)):
+        kappa, rho, var = _axle(res, gyro, raw, vb, rate_hz)
+        out[f"kappa_{side}"] = kappa
+        out[f"rho_{side}"] = float(np.median(rho)) if rho.size else 0.0
+        w = _weight(rho, var, _online_variance(res, col))
+        if w is not None:
+            weights.append(w)
+    xa = [x[np.isfinite(x[:, R_XA]), R_XA] for x in res]
+    xa = [p for p in xa if p.size >= MIN_DRIVE_CAL_S * rate_hz]
+    out["rho_axles"] = float(np.median([p.mean() for p in xa])) if xa else 0.0
+    if len(xa) >= 2:
+        w = _weight(np.array([p.mean() for p in xa]),
+                    np.array([p.var() / p.size for p in xa]), _online_variance(res, R_XA))
+        if w is not None:
+            weights.append(w)
+    out["prior_samples"] = float(min(min(weights), CAL_WINDOW_S * rate_hz)) if weights else 0.0
+    return out
+
+
+def _correlation(recs: Sequence[Recording], vehicle: VehicleParams) -> float:
+    """Correlation of the gyro with the rear wheels' yaw rate while moving (v > V_CAL)."""
+    g, w = [], []
+    for r in recs:
+        moving = vehicle_speed(r, vehicle) > V_CAL_MPS
+        rr, _ = wheel_yaw_rates(np.column_stack([r[k] for k in WHEEL_SPEEDS]),
+                                np.asarray(r["steer_angle_rad"]), vehicle)
+        ok = moving & np.isfinite(rr) & np.isfinite(r["yaw_rate_radps"])
+        g.append(np.asarray(r["yaw_rate_radps"])[ok])
+        w.append(rr[ok])
+    a, b = np.concatenate(g), np.concatenate(w)
+    if a.size < 3 or np.std(a) == 0 or np.std(b) == 0:
+        return math.nan
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+def fit_thresholds(recordings: Sequence[Recording], vehicle: VehicleParams) -> MonitorThresholds:
+    """The input monitor's fitted part from clean training ``recordings`` of ``vehicle``
+    (module docstring); :data:`~sideslip.signals.redundancy.UNFITTED` where none carries the
+    monitored channels."""
+    recs = [r for r in recordings if len(r) >= 2 and monitored_channels(r.names)]
+    if not recs:
+        return UNFITTED
+    rate = recs[0].meta.rate_hz
+    hours = sum(len(r) for r in recs) / rate / 3600.0
+    wheeled = [r for r in recs if r.has_wheel_speeds]
+    open_ = MonitorThresholds(wheels=bool(wheeled), consistency_mps2=math.inf)
+    cons_only = _residuals([r for r in recs if not r.has_wheel_speeds], vehicle, open_)
+    why = ""
+    if not wheeled:
+        why = "the training drives have no wheel speeds"
+    else:
+        corr = _correlation(wheeled, vehicle)
+        if not corr >= MIN_CORRELATION:
+            why = (f"the rear wheels' yaw rate follows the gyro with correlation {corr:.2f} on "
+                   f"the training drives (< {MIN_CORRELATION}): wheels swapped or track wrong?")
+    if why:
+        res = cons_only + _residuals(wheeled, vehicle, open_)
+        cons = _limit(np.concatenate([x[:, R_CONS] for x in res])[
+            np.isfinite(np.concatenate([x[:, R_CONS] for x in res]))], FLOORS["consistency_mps2"])
+        return MonitorThresholds(consistency_mps2=cons, note=(
+            f"fitted on {len(recs)} recordings ({hours:.2f} h): a_y/v limit only; wheel-speed "
+            f"checks off: {why}"))
+    priors = _priors(_residuals(wheeled, vehicle, open_),
+                     [np.asarray(r["yaw_rate_radps"]) for r in wheeled], rate)
+    primed = MonitorThresholds(wheels=True, consistency_mps2=math.inf, **priors)
+    res = _residuals(wheeled, vehicle, primed)
+    limits: dict[str, float] = {}
+    short = []
+    for name, col in _LIMITS.items():
+        v = np.concatenate([x[:, col] for x in res])
+        v = v[np.isfinite(v)]
+        if v.size < MIN_RESIDUAL_S * rate:
+            short.append(name)
+            limits[name] = math.inf
+        else:
+            limits[name] = _limit(v, FLOORS[name])
+    cons = np.concatenate([x[:, R_CONS] for x in [*res, *cons_only]])
+    limits["consistency_mps2"] = _limit(cons[np.isfinite(cons)], FLOORS["consistency_mps2"])
+    note = (f"fitted on {len(recs)} recordings ({hours:.2f} h): limits {MARGIN:g} × the "
+            f"{QUANTILE:g} quantile of the clean residuals; wheel-scale priors worth "
+            f"{priors['prior_samples']:.0f} samples")
+    if short:
+        note += f"; too few samples for {', '.join(short)} (those checks off)"
+    return MonitorThresholds(wheels=True, note=note, **priors, **limits)

@@ -1,0 +1,373 @@
+"""Analytical redundancy of the in-car sensors: the yaw rate three ways, each wheel against the
+others (the compiled per-sample part of the input monitor, :mod:`sideslip.signals.monitor`).
+
+Four wheel speeds measure the yaw rate a second way, independent of the gyro. A rigid body
+rolling without slip has, ISO 8855 (y left, r counter-clockwise)::
+
+    rear axle (not steered):  w_rr − w_rl = r·b_r                    → r_rear  = Δw_r / b_r
+    front axle (angle δ):     w_fr − w_fl = r·b_f·cos δ              → r_front = Δw_f / (b_f cos δ)
+    axle speeds:              ½(w_fl + w_fr)·cos δ = ½(w_rl + w_rr)  (= v_x, kinematic)
+
+(each wheel's velocity projected on its own heading; the front lateral terms (v_y + l_f r)
+sin δ cancel in the difference). The tyres' radii differ by a few per mille (wear, pressure),
+which adds (s_rr − s_rl)·v/b_r to r_rear: 0.04 rad/s at 10 m/s for a 0.4 % difference, as
+much as the faults sought. So the three relative scales ρ = (s_rr − s_rl, s_fr − s_fl,
+s̄_front − s̄_rear) are calibrated, per drive and causally, against a reference that is not the
+gyro: r_ref = a_y/v on gentle, straight-ish driving (|a_y| < :data:`AY_CAL_MPS2`, |δ| <
+:data:`DELTA_CAL_RAD`, v > :data:`V_CAL_MPS`, |a_x| < :data:`AX_CAL_MPS2`, no wheel or
+a_y fault flagged)::
+
+    x_r = (Δw_r − b_r·a_y/v) / w̄_r,   x_f = (Δw_f − b_f cos δ·a_y/v) / w̄_f,   x_a = w̄_f cos δ / w̄_r − 1
+
+each averaged from the fitted prior (weight :attr:`MonitorThresholds.prior_samples` samples)
+over the drive's first :data:`CAL_WINDOW_S` seconds of such samples, then a moving
+exponential mean of that length; every innovation clipped to ±:data:`CAL_CLIP`. A gyro bias
+never enters this calibration, so it cannot absorb one, from the drive's first second on; an
+a_y bias would (b_r·b_a/v² per sample) and is what the a_y/v check below is for.
+
+The residuals, each a causal exponential mean over :data:`TAU_FAST_S` of the samples where it
+is defined (v > :data:`V_MIN_MPS`, |a_y| < :data:`AY_MAX_MPS2` — lateral load transfer and
+slip —, |a_x| < :data:`AX_MAX_MPS2` — drive and brake slip —, the axle's wheels not flagged by
+the gross wheel check; front also |δ| < :data:`DELTA_MAX_RAD`), held elsewhere::
+
+    A = r − r_rear,   B = r − r_front,   D = r_front − r_rear,   C = x_a − ρ_a
+
+and their signatures (b_r ≈ b_f = b, v the speed)::
+
+    fault                   A         B          D           C
+    gyro bias b             b         b          0           0
+    RL scale +s            +s·v/b     0         +s·v/b      −s/2
+    RR scale +s            −s·v/b     0         −s·v/b      −s/2
+    FL scale +s             0        +s·v/b     −s·v/b      +s/2
+    FR scale +s             0        −s·v/b     +s·v/b      +s/2
+
+So :data:`YAW_RATE` is raised where |A| and |B| pass their thresholds while the wheels agree
+with each other (|D| and |C| within theirs); with one axle's wheel flagged by the gross check,
+the other axle alone decides. :data:`WHEEL_SCALE` is raised where the axles disagree (|D| or
+|C|), or where a calibrated ρ has left the range of the training drives (a scale fault
+present from the drive's start, which the calibration took in). No flag is raised before
+the calibration has seen :data:`WARM_S` seconds of samples (prior weight included).
+
+Every threshold is fitted on clean training drives (:mod:`sideslip.signals.monitor_fit`) and
+stored with the fitted observer (:class:`MonitorThresholds`); an unfitted monitor does not run
+these checks (its a_y/v limit is the fixed 1.2 m/s²).
+
+What they cannot see: a gyro bias below the yaw thresholds; without wheel speeds, a gyro bias
+below the a_y/v limit divided by the speed, and then not told apart from an a_y bias; a scale
+fault on both wheels of an axle alike (it moves the speed, C, but not the yaw rates), or on
+all four (only a GNSS speed shows it: :mod:`sideslip.identify`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import ConfigError
+from ..vehicle.presets import VehicleParams
+
+#: The yaw-rate bit of the input monitor: the gyro disagrees with the wheel speeds' yaw rate.
+YAW_RATE = 128
+#: One wheel's speed disagrees with what the other three imply (a scale fault of a few %).
+WHEEL_SCALE = 256
+
+#: Time constant of the residuals' causal mean, s.
+TAU_FAST_S = 1.0
+#: Length of the wheel scales' per-drive calibration (its running mean, then moving mean), s.
+CAL_WINDOW_S = 60.0
+#: Calibration time (prior included) before the wheel checks raise a flag, s.
+WARM_S = 10.0
+#: While the axles disagree (D or C beyond its limit) the calibration pauses, for at most this
+#: long, s: a fault is not taken in, and a disagreement of the calibration's own making
+#: does not lock it (a fault that lasts longer is taken in, and then left to the ρ limits).
+FREEZE_MAX_S = 30.0
+#: Largest innovation of one calibration sample (clipped beyond), relative.
+CAL_CLIP = 0.02
+#: Where the residuals are defined: speed, |a_lat| (the wheels' v·r), |a_x| (its causal mean
+#: over :data:`TAU_AX_S`: accelerometers of series cars are noisy), |δ|.
+V_MIN_MPS = 4.0
+AY_MAX_MPS2 = 4.0
+AX_MAX_MPS2 = 1.5
+DELTA_MAX_RAD = 0.35
+TAU_AX_S = 0.5
+#: Where the wheel scales are calibrated against a_y/v; the front-rear scale, and its
+#: residual C, only below :data:`AX_CAL_MPS2` (drive and brake slip).
+V_CAL_MPS = 5.0
+AY_CAL_MPS2 = 1.5
+AX_CAL_MPS2 = 1.0
+DELTA_CAL_RAD = 0.15
+
+# wheel bits of wheel_outliers (schema order fl, fr, rl, rr)
+_FL, _FR, _RL, _RR = 1, 2, 4, 8
+
+# ---- the state of the redundancy checks (a slice of the monitor's state), by field
+# S_SCALE counts the samples the axles have disagreed for; S_AX is the smoothed a_x
+S_RHO_R, S_RHO_F, S_RHO_A, S_N_CAL, S_A, S_B, S_D, S_C, S_SCALE, S_AX = range(10)
+N_STATE = 10
+
+# ---- the per-sample residual outputs (for fitting and diagnostics), by column; NaN where
+# the residual is not defined at that sample
+# the calibration samples x_r, x_f, x_a; where A (B) is defined, the axle's yaw rate with
+# neither scale nor track factor (ρ = κ = 0) and its regressor of ρ, w̄/b (w̄/(b cos δ)) (for
+# fitting the priors on clean training drives, against the gyro: online the gyro is never a
+# reference)
+(R_A, R_B, R_D, R_C, R_DRHO_R, R_DRHO_F, R_DRHO_A, R_CONS, R_XR, R_XF, R_XA, R_RAW_R,
+ R_RAW_F, R_VB_R, R_VB_F) = range(15)
+N_RESIDUALS = 15
+
+# ---- the parameter vector of the compiled checks, by field
+(P_ON, P_BR, P_BF, P_DT, P_RHO_R, P_RHO_F, P_RHO_A, P_N0, P_T_A, P_T_B, P_T_D, P_T_C,
+ P_T_RHO_R, P_T_RHO_F, P_T_RHO_A, P_T_CONS, P_KAPPA_R, P_KAPPA_F) = range(18)
+N_PARAMS = 18
+
+
+@dataclass(frozen=True)
+class MonitorThresholds:
+    """The input monitor's fitted part: wheel-scale priors and residual thresholds (SI).
+
+    Fitted on clean training drives by :func:`sideslip.signals.monitor_fit.fit_thresholds`,
+    stored with a fitted observer (artifact ``info["monitor"]``, ONNX metadata ``monitor``)
+    so that batch, streaming and an exported file flag the same samples."""
+
+    #: Whether the wheel-speed checks run (fitted on drives with four wheel speeds).
+    wheels: bool = False
+    #: Prior relative wheel scales: s_rr − s_rl, s_fr − s_fl, s̄_front − s̄_rear.
+    rho_rear: float = 0.0
+    rho_front: float = 0.0
+    rho_axles: float = 0.0
+    #: Weight of the priors, in calibration samples (0: learnt afresh on every drive).
+    prior_samples: float = 0.0
+    #: Effective track factors: Δw = b·(1 + κ)·r (tyre contact, the gyro's scale, load
+    #: transfer in turns), rear and front.
+    kappa_rear: float = 0.0
+    kappa_front: float = 0.0
+    #: Limits of the residuals A = r − r_rear, B = r − r_front, D = r_front − r_rear (rad/s).
+    yaw_rear_radps: float = math.inf
+    yaw_front_radps: float = math.inf
+    axle_yaw_radps: float = math.inf
+    #: Limit of C, the relative front-rear speed difference.
+    axle_speed: float = math.inf
+    #: Limits of the calibrated relative scales' distance from the priors.
+    rho_rear_tol: float = math.inf
+    rho_front_tol: float = math.inf
+    rho_axles_tol: float = math.inf
+    #: Limit of the 2 s mean of a_y − v·r, m/s² (the a_y/v check; 1.2 unfitted).
+    consistency_mps2: float = 1.2
+    #: Where the numbers come from, in words.
+    note: str = "not fitted: fixed a_y/v limit, no wheel-speed checks"
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able (infinite limits as None)."""
+        return {k: (None if isinstance(v, float) and math.isinf(v) else v)
+                for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], origin: str = "dict") -> MonitorThresholds:
+        known = {f.name: f for f in fields(cls)}
+        unknown = set(d) - set(known)
+        if unknown:
+            raise ConfigError(f"{origin}: unknown input-monitor field(s) {sorted(unknown)}; "
+                              f"known: {sorted(known)}")
+        kw: dict[str, Any] = {}
+        for k, v in d.items():
+            if k in ("wheels", "note"):
+                kw[k] = bool(v) if k == "wheels" else str(v)
+            else:
+                kw[k] = math.inf if v is None else float(v)
+        return cls(**kw)
+
+    def params(self, vehicle: VehicleParams, rate_hz: float) -> NDArray[np.float64]:
+        """The parameter vector of the compiled checks (fields ``P_*``)."""
+        p = np.zeros(N_PARAMS)
+        p[P_ON] = 1.0 if self.wheels else 0.0
+        p[P_BR], p[P_BF] = vehicle.track_rear_m, vehicle.track_front_m
+        p[P_DT] = 1.0 / rate_hz
+        p[P_RHO_R], p[P_RHO_F], p[P_RHO_A] = self.rho_rear, self.rho_front, self.rho_axles
+        p[P_N0] = self.prior_samples
+        p[P_T_A], p[P_T_B] = self.yaw_rear_radps, self.yaw_front_radps
+        p[P_T_D], p[P_T_C] = self.axle_yaw_radps, self.axle_speed
+        p[P_T_RHO_R], p[P_T_RHO_F] = self.rho_rear_tol, self.rho_front_tol
+        p[P_T_RHO_A] = self.rho_axles_tol
+        p[P_T_CONS] = self.consistency_mps2
+        p[P_KAPPA_R], p[P_KAPPA_F] = self.kappa_rear, self.kappa_front
+        return p
+
+
+#: The monitor of an observer that was not fitted.
+UNFITTED = MonitorThresholds()
+
+
+def initial_state(thresholds: MonitorThresholds) -> NDArray[np.float64]:
+    """The redundancy checks' state at the start of a drive (fields ``S_*``)."""
+    s = np.zeros(N_STATE)
+    s[S_RHO_R], s[S_RHO_F], s[S_RHO_A] = (thresholds.rho_rear, thresholds.rho_front,
+                                          thresholds.rho_axles)
+    return s
+
+
+@numba.njit(cache=True)
+def wheel_outliers(w_fl: float, w_fr: float, w_rl: float, w_rr: float) -> int:
+    """Wheels (bits 1 fl, 2 fr, 4 rl, 8 rr) that differ from the median of the four by more
+    than max(1 m/s, 15 %): frozen or dropped (the monitor's gross wheel check)."""
+    # median of four without allocating: the two middle values of the sorted four are
+    # max(min(w0, w1), min(w2, w3)) and min(max(w0, w1), max(w2, w3))
+    med = 0.5 * (max(min(w_fl, w_fr), min(w_rl, w_rr)) + min(max(w_fl, w_fr), max(w_rl, w_rr)))
+    tol = max(1.0, 0.15 * med)
+    out = 0
+    if abs(w_fl - med) > tol:
+        out |= _FL
+    if abs(w_fr - med) > tol:
+        out |= _FR
+    if abs(w_rl - med) > tol:
+        out |= _RL
+    if abs(w_rr - med) > tol:
+        out |= _RR
+    return out
+
+
+@numba.njit(cache=True)
+def rear_yaw_rate(w_rl: float, w_rr: float, rho: float, kappa: float, track_m: float) -> float:
+    """Yaw rate of the rear wheel speeds, rad/s: (w_rr − w_rl − ρ·w̄) / (b_r (1 + κ)), ρ =
+    s_rr − s_rl their relative scale, κ the track factor (module docstring)."""
+    return (w_rr - w_rl - rho * 0.5 * (w_rl + w_rr)) / (track_m * (1.0 + kappa))
+
+
+@numba.njit(cache=True)
+def front_yaw_rate(w_fl: float, w_fr: float, delta: float, rho: float, kappa: float,
+                   track_m: float) -> float:
+    """Yaw rate of the front wheel speeds at road-wheel angle δ, rad/s:
+    (w_fr − w_fl − ρ·w̄) / (b_f (1 + κ) cos δ), ρ = s_fr − s_fl."""
+    return (w_fr - w_fl - rho * 0.5 * (w_fl + w_fr)) / (track_m * (1.0 + kappa) * math.cos(delta))
+
+
+@numba.njit(cache=True)
+def _clip(x: float, lim: float) -> float:
+    return min(max(x, -lim), lim)
+
+
+@numba.njit(cache=True)
+def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa: PLR0913
+                    w_fl: float, w_fr: float, w_rl: float, w_rr: float, moving: bool,
+                    ay_suspect: bool, s: NDArray[np.float64], p: NDArray[np.float64],
+                    res: NDArray[np.float64]) -> int:
+    """:data:`YAW_RATE` and :data:`WHEEL_SCALE` of one finite sample with four wheel speeds
+    (the module docstring), advancing the state ``s`` (fields ``S_*``) with parameters ``p``
+    (``P_*``); ``ay_suspect``: the a_y/v check is raised (no calibration against a_y then).
+    Writes the residuals (``R_*``; NaN where undefined) into ``res``."""
+    res[:] = np.nan
+    if p[P_ON] == 0.0:
+        return 0
+    dt = p[P_DT]
+    alpha = dt / (TAU_FAST_S + dt)
+    n_cal_max = CAL_WINDOW_S / dt
+    bad = wheel_outliers(w_fl, w_fr, w_rl, w_rr) if moving else 0
+    front_ok = (bad & (_FL | _FR)) == 0
+    rear_ok = (bad & (_RL | _RR)) == 0
+    m_f = 0.5 * (w_fl + w_fr)
+    m_r = 0.5 * (w_rl + w_rr)
+    cd = math.cos(d)
+    r_rear = rear_yaw_rate(w_rl, w_rr, s[S_RHO_R], p[P_KAPPA_R], p[P_BR])
+    r_front = front_yaw_rate(w_fl, w_fr, d, s[S_RHO_F], p[P_KAPPA_F], p[P_BF])
+    # the gates read the lateral acceleration of the wheels, v·r_rear (v·r_front where a rear
+    # wheel is flagged): as clean as the wheel speeds, where a_y may be noisy, and not the gyro
+    a_lat = v * (r_rear if rear_ok else r_front)
+    s[S_AX] += dt / (TAU_AX_S + dt) * (ax - s[S_AX])
+    ax_s = abs(s[S_AX])
+    # ---- calibration of the relative scales against a_y/v (never against the gyro)
+    if (front_ok and rear_ok and v > V_CAL_MPS and abs(a_lat) < AY_CAL_MPS2
+            and ax_s < AX_MAX_MPS2 and abs(d) < DELTA_CAL_RAD and m_f > 0.0 and m_r > 0.0
+            and not ay_suspect and not 0.0 < s[S_SCALE] < FREEZE_MAX_S / dt):
+        r_ref = ay / v
+        xr = (w_rr - w_rl - p[P_BR] * (1.0 + p[P_KAPPA_R]) * r_ref) / m_r
+        xf = (w_fr - w_fl - p[P_BF] * (1.0 + p[P_KAPPA_F]) * cd * r_ref) / m_f
+        res[R_XR], res[R_XF] = xr, xf
+        s[S_N_CAL] += 1.0
+        k = min(p[P_N0] + s[S_N_CAL], n_cal_max)
+        s[S_RHO_R] += _clip(xr - s[S_RHO_R], CAL_CLIP) / k
+        s[S_RHO_F] += _clip(xf - s[S_RHO_F], CAL_CLIP) / k
+        if ax_s < AX_CAL_MPS2:
+            xa = m_f * cd / m_r - 1.0
+            res[R_XA] = xa
+            s[S_RHO_A] += _clip(xa - s[S_RHO_A], CAL_CLIP) / k
+    # ---- residuals: causal means over the samples where each is defined
+    usable = v > V_MIN_MPS and abs(a_lat) < AY_MAX_MPS2 and ax_s < AX_MAX_MPS2
+    rear = usable and rear_ok
+    front = usable and front_ok and abs(d) < DELTA_MAX_RAD and m_f > 0.0
+    r_rear = rear_yaw_rate(w_rl, w_rr, s[S_RHO_R], p[P_KAPPA_R], p[P_BR])
+    r_front = front_yaw_rate(w_fl, w_fr, d, s[S_RHO_F], p[P_KAPPA_F], p[P_BF])
+    if rear:
+        res[R_RAW_R] = rear_yaw_rate(w_rl, w_rr, 0.0, 0.0, p[P_BR])
+        res[R_VB_R] = m_r / p[P_BR]
+    if front:
+        res[R_RAW_F] = front_yaw_rate(w_fl, w_fr, d, 0.0, 0.0, p[P_BF])
+        res[R_VB_F] = m_f / (p[P_BF] * cd)
+    if rear:
+        s[S_A] += alpha * ((r - r_rear) - s[S_A])
+    if front:
+        s[S_B] += alpha * ((r - r_front) - s[S_B])
+    both = rear and front and m_r > 0.0
+    if both:
+        s[S_D] += alpha * ((r_front - r_rear) - s[S_D])
+    speeds = both and ax_s < AX_CAL_MPS2
+    if speeds:
+        s[S_C] += alpha * ((m_f * cd / m_r - 1.0 - s[S_RHO_A]) - s[S_C])
+    warm = p[P_N0] + s[S_N_CAL] >= WARM_S / dt
+    if warm:
+        if rear:
+            res[R_A] = s[S_A]
+        if front:
+            res[R_B] = s[S_B]
+        if both:
+            res[R_D] = s[S_D]
+        if speeds:
+            res[R_C] = s[S_C]
+        res[R_DRHO_R] = s[S_RHO_R] - p[P_RHO_R]
+        res[R_DRHO_F] = s[S_RHO_F] - p[P_RHO_F]
+        res[R_DRHO_A] = s[S_RHO_A] - p[P_RHO_A]
+    f = 0
+    scale = False
+    if warm and moving:
+        if front_ok and rear_ok:
+            scale = abs(s[S_D]) > p[P_T_D] or abs(s[S_C]) > p[P_T_C]
+            if abs(s[S_A]) > p[P_T_A] and not scale:
+                f |= YAW_RATE
+        elif rear_ok:
+            if abs(s[S_A]) > p[P_T_A]:
+                f |= YAW_RATE
+        elif front_ok and abs(s[S_B]) > p[P_T_B]:
+            f |= YAW_RATE
+        if (scale or abs(s[S_RHO_R] - p[P_RHO_R]) > p[P_T_RHO_R]
+                or abs(s[S_RHO_F] - p[P_RHO_F]) > p[P_T_RHO_F]
+                or abs(s[S_RHO_A] - p[P_RHO_A]) > p[P_T_RHO_A]):
+            f |= WHEEL_SCALE
+    s[S_SCALE] = s[S_SCALE] + 1.0 if scale else 0.0
+    return f
+
+
+@numba.njit(cache=True)
+def _wheel_yaw_rates(w: NDArray[np.float64], d: NDArray[np.float64], rho_r: float,
+                     rho_f: float, kappa_r: float, kappa_f: float, br: float, bf: float
+                     ) -> NDArray[np.float64]:
+    out = np.empty((w.shape[0], 2))
+    for i in range(w.shape[0]):
+        out[i, 0] = rear_yaw_rate(w[i, 2], w[i, 3], rho_r, kappa_r, br)
+        out[i, 1] = front_yaw_rate(w[i, 0], w[i, 1], d[i], rho_f, kappa_f, bf)
+    return out
+
+
+def wheel_yaw_rates(wheels: NDArray[np.float64], delta_rad: NDArray[np.float64],
+                    vehicle: VehicleParams, thresholds: MonitorThresholds = UNFITTED
+                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(r_rear, r_front), rad/s, per sample of ``wheels`` ((n, 4) m/s, schema order fl, fr,
+    rl, rr) and road-wheel angle ``delta_rad``, with the relative scales and track factors of
+    ``thresholds``' priors (:func:`rear_yaw_rate`, :func:`front_yaw_rate`)."""
+    out = _wheel_yaw_rates(np.ascontiguousarray(wheels, dtype=np.float64),
+                           np.ascontiguousarray(delta_rad, dtype=np.float64),
+                           thresholds.rho_rear, thresholds.rho_front, thresholds.kappa_rear,
+                           thresholds.kappa_front, vehicle.track_rear_m, vehicle.track_front_m)
+    return out[:, 0], out[:, 1]
