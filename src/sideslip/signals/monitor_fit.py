@@ -38,17 +38,14 @@ from .redundancy import (
     CAL_WINDOW_S,
     R_A,
     R_B,
-    R_C,
     R_CONS,
     R_D,
-    R_DRHO_A,
     R_DRHO_F,
     R_DRHO_R,
     R_RAW_F,
     R_RAW_R,
     R_VB_F,
     R_VB_R,
-    R_XA,
     R_XF,
     R_XR,
     UNFITTED,
@@ -61,10 +58,11 @@ from .schema import WHEEL_SPEEDS
 #: Each limit is MARGIN × this quantile of the residual's magnitude on the training drives.
 QUANTILE = 0.9995
 MARGIN = 1.5
-#: Smallest limits: yaw residuals rad/s, relative speed and scales, a_y/v m/s².
+#: Smallest limits: yaw residuals rad/s, relative speed and scales, a_y/v m/s². Tyres of one
+#: size and wear differ in rolling radius by well under 1 %; a relative scale 2 % off (1 %
+#: between the axles' means) is a wrong or deflated tyre, or a sensor's scale fault.
 FLOORS = {"yaw_rear_radps": 0.01, "yaw_front_radps": 0.01, "axle_yaw_radps": 0.015,
-          "axle_speed": 0.004, "rho_rear_tol": 0.004, "rho_front_tol": 0.004,
-          "rho_axles_tol": 0.002, "consistency_mps2": 0.3}
+          "rho_rear_tol": 0.02, "rho_front_tol": 0.02, "consistency_mps2": 0.3}
 #: Fewest calibration samples for a drive's mean to enter the priors, s.
 MIN_DRIVE_CAL_S = 2.0
 #: Fewest training samples where a residual is defined for its limit, s.
@@ -73,8 +71,7 @@ MIN_RESIDUAL_S = 60.0
 MIN_CORRELATION = 0.9
 
 _LIMITS = {"yaw_rear_radps": R_A, "yaw_front_radps": R_B, "axle_yaw_radps": R_D,
-           "axle_speed": R_C, "rho_rear_tol": R_DRHO_R, "rho_front_tol": R_DRHO_F,
-           "rho_axles_tol": R_DRHO_A}
+           "rho_rear_tol": R_DRHO_R, "rho_front_tol": R_DRHO_F}
 
 
 def _residuals(recs: Sequence[Recording], vehicle: VehicleParams,
@@ -174,14 +171,6 @@ def _priors(res: Sequence[NDArray[np.float64]], gyro: Sequence[NDArray[np.float6
         out[f"kappa_{side}"] = kappa
         out[f"rho_{side}"] = float(np.median(rho)) if rho.size else 0.0
         w = _weight(rho, var, _online_variance(res, col))
-        if w is not None:
-            weights.append(w)
-    xa = [x[np.isfinite(x[:, R_XA]), R_XA] for x in res]
-    xa = [p for p in xa if p.size >= MIN_DRIVE_CAL_S * rate_hz]
-    out["rho_axles"] = float(np.median([p.mean() for p in xa])) if xa else 0.0
-    if len(xa) >= 2:
-        w = _weight(np.array([p.mean() for p in xa]),
-                    np.array([p.var() / p.size for p in xa]), _online_variance(res, R_XA))
         if w is not None:
             weights.append(w)
     out["prior_samples"] = float(min(min(weights), CAL_WINDOW_S * rate_hz)) if weights else 0.0

@@ -86,29 +86,39 @@ WARM_S = 10.0
 #: long, s: a fault is not taken in, and a disagreement of the calibration's own making
 #: does not lock it (a fault that lasts longer is taken in, and then left to the ρ limits).
 FREEZE_MAX_S = 30.0
+#: Largest innovation of one sample in the yaw residuals' means (clipped beyond), rad/s: a
+#: wheel-speed glitch moves them little, a fault (a step) fully.
+YAW_CLIP_RADPS = 0.1
 #: Largest innovation of one calibration sample (clipped beyond), relative.
 CAL_CLIP = 0.02
 #: Where the residuals are defined: speed, |a_lat| (the wheels' v·r), |a_x| (its causal mean
-#: over :data:`TAU_AX_S`: accelerometers of series cars are noisy), |δ|.
+#: over :data:`TAU_AX_S`: accelerometers of series cars are noisy; below :data:`AX_MAX_MPS2`
+#: on a non-driven axle, :data:`AX_CAL_MPS2` on a driven one, whose wheels slip under drive
+#: as well), |δ|.
 V_MIN_MPS = 4.0
 AY_MAX_MPS2 = 4.0
-AX_MAX_MPS2 = 1.5
+AX_MAX_MPS2 = 4.0
 DELTA_MAX_RAD = 0.35
 TAU_AX_S = 0.5
+#: Decay time of the |a_lat| peak the gates read, s.
+TAU_PEAK_S = 2.0
 #: Where the wheel scales are calibrated against a_y/v; the front-rear scale, and its
-#: residual C, only below :data:`AX_CAL_MPS2` (drive and brake slip).
+#: residual C, only below :data:`AX_AXLES_MPS2` (drive and brake slip).
 V_CAL_MPS = 5.0
+#: The speed at which one calibration sample weighs one sample (weights (v/V_REF)⁴), m/s.
+V_REF_MPS = 10.0
 AY_CAL_MPS2 = 1.5
-AX_CAL_MPS2 = 1.0
+AX_CAL_MPS2 = 1.5
 DELTA_CAL_RAD = 0.15
 
 # wheel bits of wheel_outliers (schema order fl, fr, rl, rr)
 _FL, _FR, _RL, _RR = 1, 2, 4, 8
 
 # ---- the state of the redundancy checks (a slice of the monitor's state), by field
-# S_SCALE counts the samples the axles have disagreed for; S_AX is the smoothed a_x
-S_RHO_R, S_RHO_F, S_RHO_A, S_N_CAL, S_A, S_B, S_D, S_C, S_SCALE, S_AX = range(10)
-N_STATE = 10
+# S_SCALE counts the samples the axles have disagreed for; S_AX is the smoothed a_x, S_PEAK
+# the decaying peak of |a_lat|
+S_RHO_R, S_RHO_F, S_N_CAL, S_A, S_B, S_D, S_SCALE, S_AX, S_PEAK = range(9)
+N_STATE = 9
 
 # ---- the per-sample residual outputs (for fitting and diagnostics), by column; NaN where
 # the residual is not defined at that sample
@@ -116,14 +126,14 @@ N_STATE = 10
 # neither scale nor track factor (ρ = κ = 0) and its regressor of ρ, w̄/b (w̄/(b cos δ)) (for
 # fitting the priors on clean training drives, against the gyro: online the gyro is never a
 # reference)
-(R_A, R_B, R_D, R_C, R_DRHO_R, R_DRHO_F, R_DRHO_A, R_CONS, R_XR, R_XF, R_XA, R_RAW_R,
- R_RAW_F, R_VB_R, R_VB_F) = range(15)
-N_RESIDUALS = 15
+(R_A, R_B, R_D, R_DRHO_R, R_DRHO_F, R_CONS, R_XR, R_XF, R_RAW_R, R_RAW_F, R_VB_R,
+ R_VB_F) = range(12)
+N_RESIDUALS = 12
 
 # ---- the parameter vector of the compiled checks, by field
-(P_ON, P_BR, P_BF, P_DT, P_RHO_R, P_RHO_F, P_RHO_A, P_N0, P_T_A, P_T_B, P_T_D, P_T_C,
- P_T_RHO_R, P_T_RHO_F, P_T_RHO_A, P_T_CONS, P_KAPPA_R, P_KAPPA_F) = range(18)
-N_PARAMS = 18
+(P_ON, P_BR, P_BF, P_DT, P_RHO_R, P_RHO_F, P_N0, P_T_A, P_T_B, P_T_D, P_T_RHO_R,
+ P_T_RHO_F, P_T_CONS, P_KAPPA_R, P_KAPPA_F, P_AX_FRONT, P_AX_REAR) = range(17)
+N_PARAMS = 17
 
 
 @dataclass(frozen=True)
@@ -136,10 +146,9 @@ class MonitorThresholds:
 
     #: Whether the wheel-speed checks run (fitted on drives with four wheel speeds).
     wheels: bool = False
-    #: Prior relative wheel scales: s_rr − s_rl, s_fr − s_fl, s̄_front − s̄_rear.
+    #: Prior relative wheel scales: s_rr − s_rl, s_fr − s_fl.
     rho_rear: float = 0.0
     rho_front: float = 0.0
-    rho_axles: float = 0.0
     #: Weight of the priors, in calibration samples (0: learnt afresh on every drive).
     prior_samples: float = 0.0
     #: Effective track factors: Δw = b·(1 + κ)·r (tyre contact, the gyro's scale, load
@@ -150,12 +159,9 @@ class MonitorThresholds:
     yaw_rear_radps: float = math.inf
     yaw_front_radps: float = math.inf
     axle_yaw_radps: float = math.inf
-    #: Limit of C, the relative front-rear speed difference.
-    axle_speed: float = math.inf
     #: Limits of the calibrated relative scales' distance from the priors.
     rho_rear_tol: float = math.inf
     rho_front_tol: float = math.inf
-    rho_axles_tol: float = math.inf
     #: Limit of the 2 s mean of a_y − v·r, m/s² (the a_y/v check; 1.2 unfitted).
     consistency_mps2: float = 1.2
     #: Where the numbers come from, in words.
@@ -187,14 +193,16 @@ class MonitorThresholds:
         p[P_ON] = 1.0 if self.wheels else 0.0
         p[P_BR], p[P_BF] = vehicle.track_rear_m, vehicle.track_front_m
         p[P_DT] = 1.0 / rate_hz
-        p[P_RHO_R], p[P_RHO_F], p[P_RHO_A] = self.rho_rear, self.rho_front, self.rho_axles
+        p[P_RHO_R], p[P_RHO_F] = self.rho_rear, self.rho_front
         p[P_N0] = self.prior_samples
         p[P_T_A], p[P_T_B] = self.yaw_rear_radps, self.yaw_front_radps
-        p[P_T_D], p[P_T_C] = self.axle_yaw_radps, self.axle_speed
+        p[P_T_D] = self.axle_yaw_radps
         p[P_T_RHO_R], p[P_T_RHO_F] = self.rho_rear_tol, self.rho_front_tol
-        p[P_T_RHO_A] = self.rho_axles_tol
         p[P_T_CONS] = self.consistency_mps2
         p[P_KAPPA_R], p[P_KAPPA_F] = self.kappa_rear, self.kappa_front
+        # a driven axle's wheels slip under drive as well as under braking
+        p[P_AX_FRONT] = AX_CAL_MPS2 if vehicle.driven_axle in ("front", "all") else AX_MAX_MPS2
+        p[P_AX_REAR] = AX_CAL_MPS2 if vehicle.driven_axle in ("rear", "all") else AX_MAX_MPS2
         return p
 
 
@@ -205,8 +213,7 @@ UNFITTED = MonitorThresholds()
 def initial_state(thresholds: MonitorThresholds) -> NDArray[np.float64]:
     """The redundancy checks' state at the start of a drive (fields ``S_*``)."""
     s = np.zeros(N_STATE)
-    s[S_RHO_R], s[S_RHO_F], s[S_RHO_A] = (thresholds.rho_rear, thresholds.rho_front,
-                                          thresholds.rho_axles)
+    s[S_RHO_R], s[S_RHO_F] = thresholds.rho_rear, thresholds.rho_front
     return s
 
 
@@ -276,28 +283,32 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
     # the gates read the lateral acceleration of the wheels, v·r_rear (v·r_front where a rear
     # wheel is flagged): as clean as the wheel speeds, where a_y may be noisy, and not the gyro
     a_lat = v * (r_rear if rear_ok else r_front)
+    # a tyre that was near its limit a moment ago is still slipping: the gates read the peak
+    # of |a_lat|, decaying over TAU_PEAK_S
+    s[S_PEAK] = max(abs(a_lat), s[S_PEAK] * math.exp(-dt / TAU_PEAK_S))
+    peak = s[S_PEAK]
     s[S_AX] += dt / (TAU_AX_S + dt) * (ax - s[S_AX])
     ax_s = abs(s[S_AX])
     # ---- calibration of the relative scales against a_y/v (never against the gyro)
-    if (front_ok and rear_ok and v > V_CAL_MPS and abs(a_lat) < AY_CAL_MPS2
-            and ax_s < AX_MAX_MPS2 and abs(d) < DELTA_CAL_RAD and m_f > 0.0 and m_r > 0.0
+    if (front_ok and rear_ok and v > V_CAL_MPS and peak < AY_CAL_MPS2
+            and ax_s < AX_CAL_MPS2 and abs(d) < DELTA_CAL_RAD and m_f > 0.0 and m_r > 0.0
             and not ay_suspect and not 0.0 < s[S_SCALE] < FREEZE_MAX_S / dt):
         r_ref = ay / v
         xr = (w_rr - w_rl - p[P_BR] * (1.0 + p[P_KAPPA_R]) * r_ref) / m_r
         xf = (w_fr - w_fl - p[P_BF] * (1.0 + p[P_KAPPA_F]) * cd * r_ref) / m_f
         res[R_XR], res[R_XF] = xr, xf
-        s[S_N_CAL] += 1.0
+        # weighted by (v/V_REF)⁴, the inverse variance of x where an error e of a_y (a bias,
+        # a banked road, the roll's gravity) dominates: it adds b·e/v² to x; and the faster
+        # samples are where an error of ρ matters most (it adds ρ·v/b to the yaw rate)
+        wt = (v / V_REF_MPS) ** 4
+        s[S_N_CAL] += wt
         k = min(p[P_N0] + s[S_N_CAL], n_cal_max)
-        s[S_RHO_R] += _clip(xr - s[S_RHO_R], CAL_CLIP) / k
-        s[S_RHO_F] += _clip(xf - s[S_RHO_F], CAL_CLIP) / k
-        if ax_s < AX_CAL_MPS2:
-            xa = m_f * cd / m_r - 1.0
-            res[R_XA] = xa
-            s[S_RHO_A] += _clip(xa - s[S_RHO_A], CAL_CLIP) / k
+        s[S_RHO_R] += wt * _clip(xr - s[S_RHO_R], CAL_CLIP) / k
+        s[S_RHO_F] += wt * _clip(xf - s[S_RHO_F], CAL_CLIP) / k
     # ---- residuals: causal means over the samples where each is defined
-    usable = v > V_MIN_MPS and abs(a_lat) < AY_MAX_MPS2 and ax_s < AX_MAX_MPS2
-    rear = usable and rear_ok
-    front = usable and front_ok and abs(d) < DELTA_MAX_RAD and m_f > 0.0
+    usable = v > V_MIN_MPS and peak < AY_MAX_MPS2
+    rear = usable and rear_ok and ax_s < p[P_AX_REAR]
+    front = usable and front_ok and ax_s < p[P_AX_FRONT] and abs(d) < DELTA_MAX_RAD and m_f > 0.0
     r_rear = rear_yaw_rate(w_rl, w_rr, s[S_RHO_R], p[P_KAPPA_R], p[P_BR])
     r_front = front_yaw_rate(w_fl, w_fr, d, s[S_RHO_F], p[P_KAPPA_F], p[P_BF])
     if rear:
@@ -307,15 +318,12 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
         res[R_RAW_F] = front_yaw_rate(w_fl, w_fr, d, 0.0, 0.0, p[P_BF])
         res[R_VB_F] = m_f / (p[P_BF] * cd)
     if rear:
-        s[S_A] += alpha * ((r - r_rear) - s[S_A])
+        s[S_A] += alpha * _clip((r - r_rear) - s[S_A], YAW_CLIP_RADPS)
     if front:
-        s[S_B] += alpha * ((r - r_front) - s[S_B])
-    both = rear and front and m_r > 0.0
+        s[S_B] += alpha * _clip((r - r_front) - s[S_B], YAW_CLIP_RADPS)
+    both = rear and front
     if both:
-        s[S_D] += alpha * ((r_front - r_rear) - s[S_D])
-    speeds = both and ax_s < AX_CAL_MPS2
-    if speeds:
-        s[S_C] += alpha * ((m_f * cd / m_r - 1.0 - s[S_RHO_A]) - s[S_C])
+        s[S_D] += alpha * _clip((r_front - r_rear) - s[S_D], YAW_CLIP_RADPS)
     warm = p[P_N0] + s[S_N_CAL] >= WARM_S / dt
     if warm:
         if rear:
@@ -324,16 +332,13 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
             res[R_B] = s[S_B]
         if both:
             res[R_D] = s[S_D]
-        if speeds:
-            res[R_C] = s[S_C]
         res[R_DRHO_R] = s[S_RHO_R] - p[P_RHO_R]
         res[R_DRHO_F] = s[S_RHO_F] - p[P_RHO_F]
-        res[R_DRHO_A] = s[S_RHO_A] - p[P_RHO_A]
     f = 0
     scale = False
     if warm and moving:
         if front_ok and rear_ok:
-            scale = abs(s[S_D]) > p[P_T_D] or abs(s[S_C]) > p[P_T_C]
+            scale = abs(s[S_D]) > p[P_T_D]
             if abs(s[S_A]) > p[P_T_A] and not scale:
                 f |= YAW_RATE
         elif rear_ok:
@@ -342,8 +347,7 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
         elif front_ok and abs(s[S_B]) > p[P_T_B]:
             f |= YAW_RATE
         if (scale or abs(s[S_RHO_R] - p[P_RHO_R]) > p[P_T_RHO_R]
-                or abs(s[S_RHO_F] - p[P_RHO_F]) > p[P_T_RHO_F]
-                or abs(s[S_RHO_A] - p[P_RHO_A]) > p[P_T_RHO_A]):
+                or abs(s[S_RHO_F] - p[P_RHO_F]) > p[P_T_RHO_F]):
             f |= WHEEL_SCALE
     s[S_SCALE] = s[S_SCALE] + 1.0 if scale else 0.0
     return f
