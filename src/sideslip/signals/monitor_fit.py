@@ -57,11 +57,12 @@ from .schema import WHEEL_SPEEDS
 
 #: Each limit is MARGIN × this quantile of the residual's magnitude on the training drives.
 QUANTILE = 0.9995
-MARGIN = 1.5
-#: Smallest limits: yaw residuals rad/s, relative speed and scales, a_y/v m/s². Tyres of one
+MARGIN = 1.25
+#: Smallest limits: yaw residuals rad/s (0.02 ≈ 1.1°/s: an automotive gyro's bias over
+#: temperature and time, beside the wheels' own errors), relative scales, a_y/v m/s². Tyres of one
 #: size and wear differ in rolling radius by well under 1 %; a relative scale 2 % off (1 %
 #: between the axles' means) is a wrong or deflated tyre, or a sensor's scale fault.
-FLOORS = {"yaw_rear_radps": 0.01, "yaw_front_radps": 0.01, "axle_yaw_radps": 0.015,
+FLOORS = {"yaw_rear_radps": 0.02, "yaw_front_radps": 0.02, "axle_yaw_radps": 0.02,
           "rho_rear_tol": 0.02, "rho_front_tol": 0.02, "consistency_mps2": 0.3}
 #: Fewest calibration samples for a drive's mean to enter the priors, s.
 MIN_DRIVE_CAL_S = 2.0
