@@ -24,8 +24,10 @@ track), and the thresholds' ``note`` says why.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -161,11 +163,11 @@ def _weight(rho: NDArray[np.float64], var: NDArray[np.float64], online_var: floa
 
 
 def _priors(res: Sequence[NDArray[np.float64]], gyro: Sequence[NDArray[np.float64]],
-            rate_hz: float) -> dict[str, float]:
+            rate_hz: float) -> dict[str, Any]:
     """The wheel-scale priors, track factors and the priors' weight (step 1 of the module
     docstring; the left-right scales and the track factors against the gyro, on the clean
     training drives; the front-rear scale from its online samples)."""
-    out: dict[str, float] = {}
+    out: dict[str, Any] = {}  # float fields of MonitorThresholds
     weights = []
     for side, raw, vb, col in (("rear", R_RAW_R, R_VB_R, R_XR), ("front", R_RAW_F, R_VB_F, R_XF)):
         kappa, rho, var = _axle(res, gyro, raw, vb, rate_hz)
@@ -215,17 +217,15 @@ def fit_thresholds(recordings: Sequence[Recording], vehicle: VehicleParams) -> M
             why = (f"the rear wheels' yaw rate follows the gyro with correlation {corr:.2f} on "
                    f"the training drives (< {MIN_CORRELATION}): wheels swapped or track wrong?")
     if why:
-        res = cons_only + _residuals(wheeled, vehicle, open_)
-        cons = _limit(np.concatenate([x[:, R_CONS] for x in res])[
-            np.isfinite(np.concatenate([x[:, R_CONS] for x in res]))], FLOORS["consistency_mps2"])
-        return MonitorThresholds(consistency_mps2=cons, note=(
-            f"fitted on {len(recs)} recordings ({hours:.2f} h): a_y/v limit only; wheel-speed "
-            f"checks off: {why}"))
-    priors = _priors(_residuals(wheeled, vehicle, open_),
-                     [np.asarray(r["yaw_rate_radps"]) for r in wheeled], rate)
-    primed = MonitorThresholds(wheels=True, consistency_mps2=math.inf, **priors)
+        return MonitorThresholds(
+            consistency_mps2=_consistency_limit(cons_only + _residuals(wheeled, vehicle, open_)),
+            note=(f"fitted on {len(recs)} recordings ({hours:.2f} h): a_y/v limit only; "
+                  f"wheel-speed checks off: {why}"))
+    primed = dataclasses.replace(open_, **_priors(
+        _residuals(wheeled, vehicle, open_), [np.asarray(r["yaw_rate_radps"]) for r in wheeled],
+        rate))
     res = _residuals(wheeled, vehicle, primed)
-    limits: dict[str, float] = {}
+    limits: dict[str, Any] = {}  # float fields of MonitorThresholds
     short = []
     for name, col in _LIMITS.items():
         v = np.concatenate([x[:, col] for x in res])
@@ -235,11 +235,19 @@ def fit_thresholds(recordings: Sequence[Recording], vehicle: VehicleParams) -> M
             limits[name] = math.inf
         else:
             limits[name] = _limit(v, FLOORS[name])
-    cons = np.concatenate([x[:, R_CONS] for x in [*res, *cons_only]])
-    limits["consistency_mps2"] = _limit(cons[np.isfinite(cons)], FLOORS["consistency_mps2"])
+    limits["consistency_mps2"] = _consistency_limit([*res, *cons_only])
     note = (f"fitted on {len(recs)} recordings ({hours:.2f} h): limits {MARGIN:g} × the "
             f"{QUANTILE:g} quantile of the clean residuals; wheel-scale priors worth "
-            f"{priors['prior_samples']:.0f} samples")
+            f"{primed.prior_samples:.0f} samples")
     if short:
         note += f"; too few samples for {', '.join(short)} (those checks off)"
-    return MonitorThresholds(wheels=True, note=note, **priors, **limits)
+    return dataclasses.replace(primed, note=note, **limits)
+
+
+def _consistency_limit(res: Sequence[NDArray[np.float64]]) -> float:
+    """The a_y/v check's limit from the residuals ``res`` of the training drives."""
+    cons = np.concatenate([x[:, R_CONS] for x in res]) if res else np.zeros(0)
+    cons = cons[np.isfinite(cons)]
+    if cons.size == 0:
+        return UNFITTED.consistency_mps2
+    return _limit(cons, FLOORS["consistency_mps2"])
