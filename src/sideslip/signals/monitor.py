@@ -13,19 +13,32 @@ bit                    condition                                                
                        max(1 m/s, 15 %) while moving (frozen or dropped wheel)
 ``STUCK``              ax, ay or yaw rate exactly constant for ≥ 1 s while moving   IMU
 ``SPIKE``              |ay| or |ax| above 2 µ_max·g (no tire can give that)         IMU
-``IMU_CONSISTENCY``    2 s average of ay − v·r beyond 1.2 m/s² (bias step in ay or  IMU
-                       yaw rate: in a real turn ay = v·r + v·β̇, and β̇ averages out)
+``IMU_CONSISTENCY``    2 s average of ay − v·r beyond its limit (1.2 m/s² unfitted;  IMU
+                       bias step in ay or yaw rate: in a real turn ay = v·r + v·β̇,
+                       and β̇ averages out)
 ``STEERING``           2 s average of δ − L·r/v − K·ay beyond 0.02 rad while        steering
                        cornering gently (|ay| < 2 m/s², v > 5 m/s): an offset
+``YAW_RATE``           the gyro disagrees with the wheel speeds' yaw rate (the rear  gyro,
+                       axle's; the front's confirms the wheels agree), 1 s mean      wheels
+``WHEEL_SCALE``        the axles' yaw rates disagree (one wheel's scale off by a     wheels
+                       few %), or a wheel scale calibrated on the drive left the
+                       training drives' range
 =====================  ===========================================================  =======
 
 "While moving" is v > :data:`sideslip.signals.derived.MIN_SPEED_MPS`. A log without ax
 (many CAN exports) is monitored on the other channels: ax takes no part in NONFINITE, STUCK
-and SPIKE there. Thresholds are
+and SPIKE there. The first six checks' thresholds are fixed and
 deliberately loose (a flag is a strong statement). They were set on clean data: with them the
 shared real logs (race car at the limit, 27 501 samples; ME227 passenger car, 96 125 samples at
-50 Hz) raise no consistency or steering flag, and the simulated paper set 0.02 %. What they
-cannot see: a yaw-rate bias below ≈ 1.2 m/s² / v (0.15 rad/s at 8 m/s).
+50 Hz) raise no consistency or steering flag, and the simulated paper set 0.02 %. The last two,
+the wheel-speed redundancy checks of :mod:`sideslip.signals.redundancy`, and the a_y/v limit of
+``IMU_CONSISTENCY`` are fitted on an observer's clean training drives
+(:class:`~sideslip.signals.redundancy.MonitorThresholds`, stored with the observer); an
+unfitted monitor (:data:`~sideslip.signals.redundancy.UNFITTED`) runs no wheel-speed
+redundancy check and keeps the fixed 1.2 m/s². What they cannot see: a yaw-rate bias below
+the fitted yaw limit (never below 0.02 rad/s; the README gives the measured ones); without
+wheel speeds, one below the a_y/v limit over the speed (0.15 rad/s at 8 m/s unfitted), and
+then not told apart from an a_y bias.
 """
 
 from __future__ import annotations

@@ -1,61 +1,69 @@
-"""Analytical redundancy of the in-car sensors: the yaw rate three ways, each wheel against the
-others (the compiled per-sample part of the input monitor, :mod:`sideslip.signals.monitor`).
+"""Analytical redundancy of the in-car sensors: the yaw rate three ways (the compiled
+per-sample part of the input monitor, :mod:`sideslip.signals.monitor`).
 
 Four wheel speeds measure the yaw rate a second way, independent of the gyro. A rigid body
-rolling without slip has, ISO 8855 (y left, r counter-clockwise)::
+whose wheels roll without longitudinal slip has, ISO 8855 (y left, r counter-clockwise)::
 
-    rear axle (not steered):  w_rr − w_rl = r·b_r                    → r_rear  = Δw_r / b_r
-    front axle (angle δ):     w_fr − w_fl = r·b_f·cos δ              → r_front = Δw_f / (b_f cos δ)
-    axle speeds:              ½(w_fl + w_fr)·cos δ = ½(w_rl + w_rr)  (= v_x, kinematic)
+    rear axle (not steered):  w_rr − w_rl = r·b_r              → r_rear  = Δw_r / b_r
+    front axle (angle δ):     w_fr − w_fl = r·b_f·cos δ        → r_front = Δw_f / (b_f cos δ)
 
 (each wheel's velocity projected on its own heading; the front lateral terms (v_y + l_f r)
-sin δ cancel in the difference). The tyres' radii differ by a few per mille (wear, pressure),
-which adds (s_rr − s_rl)·v/b_r to r_rear: 0.04 rad/s at 10 m/s for a 0.4 % difference, as
-much as the faults sought. So the three relative scales ρ = (s_rr − s_rl, s_fr − s_fl,
-s̄_front − s̄_rear) are calibrated, per drive and causally, against a reference that is not the
-gyro: r_ref = a_y/v on gentle, straight-ish driving (|a_y| < :data:`AY_CAL_MPS2`, |δ| <
-:data:`DELTA_CAL_RAD`, v > :data:`V_CAL_MPS`, |a_x| < :data:`AX_CAL_MPS2`, no wheel or
-a_y fault flagged)::
+sin δ cancel in the difference; Ackermann and compliance angles do not, a little). Two
+corrections make the wheels a reference to a fraction of the faults sought:
 
-    x_r = (Δw_r − b_r·a_y/v) / w̄_r,   x_f = (Δw_f − b_f cos δ·a_y/v) / w̄_f,   x_a = w̄_f cos δ / w̄_r − 1
+* a track factor κ per axle, Δw = b·(1 + κ)·r: the effective track (tyre contact), the
+  gyro's scale, load transfer in turns; fitted once on the clean training drives against the
+  gyro (a factor of r cannot take in a constant bias);
+* the relative scale ρ of an axle's wheels (ρ_r = s_rr − s_rl, ρ_f = s_fr − s_fl): tyres of a
+  few per mille different radius add ρ·v/b to the wheels' yaw rate, 0.04 rad/s at 10 m/s for
+  0.6 %, as much as the faults sought. It is calibrated on every drive, causally, against a
+  reference that is not the gyro, r_ref = a_y/v, on gentle straight-ish driving (v >
+  :data:`V_CAL_MPS`, |a_lat| < :data:`AY_CAL_MPS2`, |δ| < :data:`DELTA_CAL_RAD`, |a_x| <
+  :data:`AX_CAL_MPS2`, no wheel or a_y fault flagged)::
 
-each averaged from the fitted prior (weight :attr:`MonitorThresholds.prior_samples` samples)
-over the drive's first :data:`CAL_WINDOW_S` seconds of such samples, then a moving
-exponential mean of that length; every innovation clipped to ±:data:`CAL_CLIP`. A gyro bias
-never enters this calibration, so it cannot absorb one, from the drive's first second on; an
-a_y bias would (b_r·b_a/v² per sample) and is what the a_y/v check below is for.
+      x_r = (Δw_r − b_r(1 + κ_r)·a_y/v) / w̄_r,     x_f = (Δw_f − b_f(1 + κ_f) cos δ·a_y/v) / w̄_f
 
-The residuals, each a causal exponential mean over :data:`TAU_FAST_S` of the samples where it
-is defined (v > :data:`V_MIN_MPS`, |a_y| < :data:`AY_MAX_MPS2` — lateral load transfer and
-slip —, |a_x| < :data:`AX_MAX_MPS2` — drive and brake slip —, the axle's wheels not flagged by
-the gross wheel check; front also |δ| < :data:`DELTA_MAX_RAD`), held elsewhere::
+  each a mean weighted by (v/:data:`V_REF_MPS`)⁴ (an a_y error e adds b·e/v² to x), from the
+  fitted prior (weight :attr:`MonitorThresholds.prior_samples`) over the drive's first
+  :data:`CAL_WINDOW_S` seconds of such samples, then a moving mean of that length; each
+  innovation clipped to ±:data:`CAL_CLIP`. A gyro bias never enters it, so it cannot absorb
+  one, from the drive's first metre on; an a_y bias would (b·b_a/v² per sample), which the
+  a_y/v check (``IMU_CONSISTENCY``) pauses it for.
 
-    A = r − r_rear,   B = r − r_front,   D = r_front − r_rear,   C = x_a − ρ_a
+The residuals, each a causal mean over :data:`TAU_FAST_S` (each sample's innovation clipped
+to ±:data:`YAW_CLIP_RADPS`: a wheel-speed glitch moves it little, a fault fully) of the samples
+where it is defined, held elsewhere::
 
-and their signatures (b_r ≈ b_f = b, v the speed)::
+    A = r − r_rear,     B = r − r_front,     D = r_front − r_rear
 
-    fault                   A         B          D           C
-    gyro bias b             b         b          0           0
-    RL scale +s            +s·v/b     0         +s·v/b      −s/2
-    RR scale +s            −s·v/b     0         −s·v/b      −s/2
-    FL scale +s             0        +s·v/b     −s·v/b      +s/2
-    FR scale +s             0        −s·v/b     +s·v/b      +s/2
+defined while v > :data:`V_MIN_MPS` and the tyres are far from slipping: the peak of |a_lat|
+(the wheels' v·r_rear, decaying over :data:`TAU_PEAK_S`) below :data:`AY_MAX_MPS2`, the
+smoothed |a_x| below :data:`AX_MAX_MPS2` on a non-driven axle and :data:`AX_CAL_MPS2` on a
+driven one; B and D also |δ| < :data:`DELTA_MAX_RAD`; an axle with a wheel flagged by the
+gross wheel check is left out. Their signatures (b_r ≈ b_f = b, v the speed)::
 
-So :data:`YAW_RATE` is raised where |A| and |B| pass their thresholds while the wheels agree
-with each other (|D| and |C| within theirs); with one axle's wheel flagged by the gross check,
-the other axle alone decides. :data:`WHEEL_SCALE` is raised where the axles disagree (|D| or
-|C|), or where a calibrated ρ has left the range of the training drives (a scale fault
-present from the drive's start, which the calibration took in). No flag is raised before
-the calibration has seen :data:`WARM_S` seconds of samples (prior weight included).
+    fault                    A          B          D
+    gyro bias c              c          c          0
+    RL (RR) scale +s        ±s·v/b      0         ±s·v/b
+    FL (FR) scale +s         0         ±s·v/b     ∓s·v/b
 
-Every threshold is fitted on clean training drives (:mod:`sideslip.signals.monitor_fit`) and
-stored with the fitted observer (:class:`MonitorThresholds`); an unfitted monitor does not run
-these checks (its a_y/v limit is the fixed 1.2 m/s²).
+So :data:`YAW_RATE` is raised where |A| passes its limit while the axles agree (|D| within
+its limit): the rear axle, which is not steered, is the reference, the front confirms the
+wheels are healthy; with a front wheel flagged by the gross check A alone decides, with a rear
+one B. :data:`WHEEL_SCALE` is raised where the axles disagree (|D|), or where a calibrated ρ
+has left the range of the training drives (a scale fault present from the drive's start,
+which the calibration took in); while |D| is beyond its limit the calibration pauses (for at
+most :data:`FREEZE_MAX_S`). No flag is raised before the calibration has gathered
+:data:`WARM_S` seconds of weight, prior included.
 
-What they cannot see: a gyro bias below the yaw thresholds; without wheel speeds, a gyro bias
-below the a_y/v limit divided by the speed, and then not told apart from an a_y bias; a scale
-fault on both wheels of an axle alike (it moves the speed, C, but not the yaw rates), or on
-all four (only a GNSS speed shows it: :mod:`sideslip.identify`).
+Every limit is fitted on clean training drives (:mod:`sideslip.signals.monitor_fit`) and
+stored with the fitted observer (:class:`MonitorThresholds`); an unfitted monitor runs none
+of these checks.
+
+What they cannot see: a gyro bias below the yaw limit; a fault while the car stands or
+drives at the limit (the residuals hold their value there); a scale fault on both wheels of
+an axle alike, or on all four (only a GNSS speed shows it: :mod:`sideslip.identify`); and
+which wheel of a disagreeing axle it is.
 """
 
 from __future__ import annotations
@@ -73,7 +81,8 @@ from ..vehicle.presets import VehicleParams
 
 #: The yaw-rate bit of the input monitor: the gyro disagrees with the wheel speeds' yaw rate.
 YAW_RATE = 128
-#: One wheel's speed disagrees with what the other three imply (a scale fault of a few %).
+#: One axle's wheels disagree with the other's (a wheel's scale off by a few %), or a wheel
+#: scale calibrated on the drive left the training drives' range.
 WHEEL_SCALE = 256
 
 #: Time constant of the residuals' causal mean, s.
@@ -82,7 +91,7 @@ TAU_FAST_S = 1.0
 CAL_WINDOW_S = 60.0
 #: Calibration time (prior included) before the wheel checks raise a flag, s.
 WARM_S = 10.0
-#: While the axles disagree (D or C beyond its limit) the calibration pauses, for at most this
+#: While the axles disagree (|D| beyond its limit) the calibration pauses, for at most this
 #: long, s: a fault is not taken in, and a disagreement of the calibration's own making
 #: does not lock it (a fault that lasts longer is taken in, and then left to the ρ limits).
 FREEZE_MAX_S = 30.0
@@ -102,8 +111,7 @@ DELTA_MAX_RAD = 0.35
 TAU_AX_S = 0.5
 #: Decay time of the |a_lat| peak the gates read, s.
 TAU_PEAK_S = 2.0
-#: Where the wheel scales are calibrated against a_y/v; the front-rear scale, and its
-#: residual C, only below :data:`AX_AXLES_MPS2` (drive and brake slip).
+#: Where the wheel scales are calibrated against a_y/v.
 V_CAL_MPS = 5.0
 #: The speed at which one calibration sample weighs one sample (weights (v/V_REF)⁴), m/s.
 V_REF_MPS = 10.0
