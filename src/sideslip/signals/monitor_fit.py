@@ -3,18 +3,20 @@
 :func:`fit_thresholds` runs the monitor (:class:`~sideslip.signals.monitor.InputMonitor`) over
 the training recordings twice, with every limit open:
 
-1. for the wheels' relative scales (:mod:`sideslip.signals.redundancy`): each drive's mean
-   of the calibration samples x_r, x_f, x_a; the priors are their medians over the drives,
-   and the priors' weight the ratio of the within-drive variance of one sample to the
-   variance between the drives' means (empirical Bayes: where every drive has the same tyres
-   the prior is worth many samples and the checks run from a drive's first metre; where the
-   drives differ, as the simulated set's do, each drive learns its own, and the checks wait
-   :data:`~sideslip.signals.redundancy.WARM_S`);
-2. with those priors, the residuals A, B, D, C, the calibrated scales' distance from the
+1. for each axle (:mod:`sideslip.signals.redundancy`), against the gyro of these clean
+   drives: the track factor κ (from the variation within each drive) and each drive's
+   relative scale ρ_i; the prior ρ is their median, and its weight the variance of one
+   online calibration sample (against a_y/v) over the variance of ρ between the drives
+   (empirical Bayes: where every drive has the same tyres the prior is worth many samples and
+   the checks run from a drive's first metre; where the drives differ, as the simulated
+   set's do, each drive learns its own, and the checks wait
+   :data:`~sideslip.signals.redundancy.WARM_S`). The gyro is a reference here only: online,
+   nothing is calibrated against it;
+2. with those priors, the residuals A, B, D, the calibrated scales' distance from the
    priors and the a_y/v residual: each limit is :data:`MARGIN` × the :data:`QUANTILE`
    quantile of the residual's magnitude over the training samples where it is defined, and
-   at least its floor (:data:`FLOORS`: sensor resolution and effects the training drives may
-   lack, such as a banked road).
+   at least its floor (:data:`FLOORS`: sensor drift and effects the training drives may
+   lack, such as a banked road); the a_y/v limit at most the unfitted 1.2 m/s².
 
 The wheel checks stay off where the training drives have no wheel speeds, too few samples
 where the residuals are defined, or a wheel yaw rate that does not follow the gyro
@@ -250,4 +252,6 @@ def _consistency_limit(res: Sequence[NDArray[np.float64]]) -> float:
     cons = cons[np.isfinite(cons)]
     if cons.size == 0:
         return UNFITTED.consistency_mps2
-    return _limit(cons, FLOORS["consistency_mps2"])
+    # never looser than the fixed limit, set on clean data of every shared log and the
+    # simulated set: a_y/v is the only check of a_y's bias
+    return min(_limit(cons, FLOORS["consistency_mps2"]), UNFITTED.consistency_mps2)
