@@ -222,3 +222,26 @@ def test_observer_fits_and_stores_the_limits(tmp_path, halves) -> None:
     mon = InputMonitor(VEHICLE, RATE, again.monitor_thresholds)
     np.testing.assert_array_equal(bits, [mon.step(s) for s in faulty.samples()])
     assert math.isfinite(again.describe()["monitor"]["yaw_rear_radps"])
+
+
+def test_an_exported_file_carries_the_limits(tmp_path, halves) -> None:
+    """The ONNX file holds the fitted limits: run monitored, it flags what the observer flags."""
+    pytest.importorskip("onnxruntime", reason="the export extra is not installed")
+    torch = pytest.importorskip("torch")
+    from sideslip.export import export_onnx
+    from sideslip.export.runtime import OnnxStepper
+    from sideslip.observers import Monitored, make_observer
+
+    torch.set_num_threads(1)
+    train, test = halves
+    obs = make_observer("hybrid-mlp", VEHICLE, preset="quick", epochs=2, progress=False)
+    obs.fit(train[:1], train[1:], calibrate=False)
+    graph = OnnxStepper(export_onnx(obs, tmp_path / "m.onnx")).graph
+    assert graph.monitor_thresholds == obs.monitor_thresholds and obs.monitor_thresholds.wheels
+    faulty = _add(test, "yaw_rate_radps", lambda v: v + 0.05)
+    mine = Monitored(obs).estimate(faulty)
+    theirs = Monitored(graph).estimate(faulty)
+    np.testing.assert_array_equal(mine.diagnostics["input_faults"],
+                                  theirs.diagnostics["input_faults"])
+    assert np.any(mine.diagnostics["input_faults"].astype(int) & YAW_RATE)
+    np.testing.assert_array_equal(mine.valid, theirs.valid)

@@ -153,11 +153,10 @@ def _numbers(fields: Mapping[str, Any]) -> dict[str, float]:
 
 def build_metadata(desc: LearnedExport, graph: str, dtype: str, validity: bool,
                    monitor_bits: int, sigma: bool,
-                   states: Sequence[Any] = (), monitor: Mapping[str, Any] | None = None
-                   ) -> dict[str, Any]:
+                   states: Sequence[Any] = ()) -> dict[str, Any]:
     """The metadata of a file holding ``desc`` as ``graph`` (one of :data:`GRAPHS`), with
-    ``monitor_bits`` the input-monitor bits that invalidate the observer's output and
-    ``monitor`` the monitor's fitted limits (``MonitorThresholds.to_dict()``); ``sigma``:
+    ``monitor_bits`` the input-monitor bits that invalidate the observer's output (its fitted
+    limits are ``desc.monitor``); ``sigma``:
     the file has the ``sigma_rad`` output (of ``desc.sigma``); ``states``: the TCN step's
     state tensors (``input``, ``output``, ``shape`` after N, ``description``), described in
     the key ``states``, its filter in the key ``filter``."""
@@ -216,7 +215,7 @@ def build_metadata(desc: LearnedExport, graph: str, dtype: str, validity: bool,
         "monitor_bits": int(monitor_bits),
         # the monitor's limits fitted with the observer (sideslip.signals.redundancy), so that
         # a monitored run of the file flags the samples the observer's own run flags
-        "monitor": None if monitor is None else dict(monitor),
+        "monitor": None if desc.monitor is None else dict(desc.monitor),
         "training": dict(desc.training) or None,
         **extra,
     }

@@ -173,7 +173,7 @@ def export_onnx(observer: Any, path: str | Path, *, opset: int = 17,
         **{st.output: (g.elem, [rows, *st.shape]) for st in states}}
     outputs = [helper.make_tensor_value_info(n, *shapes[n]) for n in out_names]
     meta = build_metadata(desc, graph, dtype, validity, int(observer.monitor_bits),
-                          with_sigma, states, observer.monitor_thresholds.to_dict())
+                          with_sigma, states)
     doc = (f"sideslip {name} observer for vehicle {desc.vehicle['name']}: raw SI "
            f"measurements ({', '.join(desc.channels)}) -> beta_rad (rad)"
            f"{' and its sigma_rad (rad)' if with_sigma else ''}. See "

@@ -310,7 +310,7 @@ class LearnedObserver(Observer, Generic[ModelT]):
             min_speed_mps=self.min_speed_mps, config=self.get_config(),
             training=dict(self.training_info), n_train_samples=self._info.get("n_train"),
             sigma=None if self.sigma_model.uses_own_sigma else self.sigma_model,
-            **self._export_extras())
+            monitor=self.monitor_thresholds.to_dict(), **self._export_extras())
 
     # ------------------------------------------------------------ compatibility
     def _missing_message(self, where: str, missing: Sequence[str], present: Iterable[str]) -> str:

@@ -215,6 +215,9 @@ class LearnedExport:
     #: TCN: g of β̂ = β̂_filter + g·Δ̂, the learned correction's shrinkage toward the filter
     #: (:mod:`~sideslip.observers.learned.support`); 1 without a filter.
     correction_gain: float = 1.0
+    #: The input monitor's limits fitted with the observer (``MonitorThresholds.to_dict()``
+    #: of :mod:`sideslip.signals.redundancy`); None: the unfitted monitor.
+    monitor: Mapping[str, Any] | None = None
 
 
 @dataclass(frozen=True, eq=False)
