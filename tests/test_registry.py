@@ -18,6 +18,7 @@ from sideslip.observers import (
     observer_traits,
     training_presets,
 )
+from sideslip.signals.redundancy import UNFITTED
 
 
 def test_names_in_the_order_of_the_paper_tables():
@@ -62,7 +63,8 @@ def test_make_observer_and_the_monitoring_wrapper_forward_what_callers_need():
     assert m.input_channels() == ("steer_angle_rad",) and m.monitor_bits == obs.monitor_bits
     assert m.is_fitted and not m.needs_fit
     assert m.describe() == {"sigma": {**obs.sigma_model.to_dict(),
-                                      "note": "not calibrated (nothing fitted)"}}
+                                      "note": "not calibrated (nothing fitted)"},
+                            "monitor": UNFITTED.to_dict()}
     assert Monitored.wrap(m) is m and Monitored.wrap(obs).observer is obs
 
 
