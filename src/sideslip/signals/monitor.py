@@ -19,7 +19,8 @@ bit                    condition                                                
 ``STEERING``           2 s average of δ − L·r/v − K·ay beyond 0.02 rad while        steering
                        cornering gently (|ay| < 2 m/s², v > 5 m/s): an offset
 ``YAW_RATE``           the gyro disagrees with the wheel speeds' yaw rate (the rear  gyro,
-                       axle's; the front's confirms the wheels agree), 1 s mean      wheels
+                       axle's, or the mean of both; the front's confirms the         wheels
+                       wheels agree), 1 s mean
 ``WHEEL_SCALE``        the axles' yaw rates disagree (one wheel's scale off by a     wheels
                        few %), or a wheel scale calibrated on the drive left the
                        training drives' range

@@ -12,7 +12,7 @@ the training recordings twice, with every limit open:
    set's do, each drive learns its own, and the checks wait
    :data:`~sideslip.signals.redundancy.WARM_S`). The gyro is a reference here only: online,
    nothing is calibrated against it;
-2. with those priors, the residuals A, B, D, the calibrated scales' distance from the
+2. with those priors, the residuals A, B, D, M, the calibrated scales' distance from the
    priors and the a_y/v residual: each limit is :data:`MARGIN` × the :data:`QUANTILE`
    quantile of the residual's magnitude over the training samples where it is defined, and
    at least its floor (:data:`FLOORS`: sensor drift and effects the training drives may
@@ -46,6 +46,7 @@ from .redundancy import (
     R_D,
     R_DRHO_F,
     R_DRHO_R,
+    R_M,
     R_RAW_F,
     R_RAW_R,
     R_VB_F,
@@ -67,6 +68,7 @@ MARGIN = 1.25
 #: size and wear differ in rolling radius by well under 1 %; a relative scale 2 % off (1 %
 #: between the axles' means) is a wrong or deflated tyre, or a sensor's scale fault.
 FLOORS = {"yaw_rear_radps": 0.02, "yaw_front_radps": 0.02, "axle_yaw_radps": 0.02,
+          "yaw_both_radps": 0.02,
           "rho_rear_tol": 0.02, "rho_front_tol": 0.02, "consistency_mps2": 0.3}
 #: Fewest calibration samples for a drive's mean to enter the priors, s.
 MIN_DRIVE_CAL_S = 2.0
@@ -76,6 +78,7 @@ MIN_RESIDUAL_S = 60.0
 MIN_CORRELATION = 0.9
 
 _LIMITS = {"yaw_rear_radps": R_A, "yaw_front_radps": R_B, "axle_yaw_radps": R_D,
+           "yaw_both_radps": R_M,
            "rho_rear_tol": R_DRHO_R, "rho_front_tol": R_DRHO_F}
 
 

@@ -34,7 +34,7 @@ The residuals, each a causal mean over :data:`TAU_FAST_S` (each sample's innovat
 to ±:data:`YAW_CLIP_RADPS`: a wheel-speed glitch moves it little, a fault fully) of the samples
 where it is defined, held elsewhere::
 
-    A = r − r_rear,     B = r − r_front,     D = r_front − r_rear
+    A = r − r_rear,     B = r − r_front,     D = r_front − r_rear     (M = (A + B)/2)
 
 defined while v > :data:`V_MIN_MPS` and the tyres are far from slipping: the peak of |a_lat|
 (the wheels' v·r_rear, decaying over :data:`TAU_PEAK_S`) below :data:`AY_MAX_MPS2`, the
@@ -47,11 +47,13 @@ gross wheel check is left out. Their signatures (b_r ≈ b_f = b, v the speed)::
     RL (RR) scale +s        ±s·v/b      0         ±s·v/b
     FL (FR) scale +s         0         ±s·v/b     ∓s·v/b
 
-So :data:`YAW_RATE` is raised where |A| passes its limit while the axles agree (|D| within
-its limit): the rear axle, which is not steered, is the reference, the front confirms the
-wheels are healthy; with a front wheel flagged by the gross check A alone decides, with a rear
-one B. :data:`WHEEL_SCALE` is raised where the axles disagree (|D|), or where a calibrated ρ
-has left the range of the training drives (a scale fault present from the drive's start,
+So :data:`YAW_RATE` is raised where |A| or |M|, M = (A + B)/2 the gyro against both axles
+(their errors partly independent, so its limit is lower), passes its limit while the axles
+agree (|D| within its limit): the rear axle, which is not steered, is the reference, the
+front confirms the wheels are healthy and, where both are defined, lowers the noise; with a
+front wheel flagged by the gross check A alone decides, with a rear one B.
+:data:`WHEEL_SCALE` is raised where the axles disagree (|D|), or where a calibrated ρ has
+left the range of the training drives (a scale fault present from the drive's start,
 which the calibration took in); while |D| is beyond its limit the calibration pauses (for at
 most :data:`FREEZE_MAX_S`). No flag is raised before the calibration has gathered
 :data:`WARM_S` seconds of weight, prior included.
@@ -135,13 +137,13 @@ N_STATE = 9
 # fitting the priors on clean training drives, against the gyro: online the gyro is never a
 # reference)
 (R_A, R_B, R_D, R_DRHO_R, R_DRHO_F, R_CONS, R_XR, R_XF, R_RAW_R, R_RAW_F, R_VB_R,
- R_VB_F) = range(12)
-N_RESIDUALS = 12
+ R_VB_F, R_M) = range(13)
+N_RESIDUALS = 13
 
 # ---- the parameter vector of the compiled checks, by field
 (P_ON, P_BR, P_BF, P_DT, P_RHO_R, P_RHO_F, P_N0, P_T_A, P_T_B, P_T_D, P_T_RHO_R,
- P_T_RHO_F, P_T_CONS, P_KAPPA_R, P_KAPPA_F, P_AX_FRONT, P_AX_REAR) = range(17)
-N_PARAMS = 17
+ P_T_RHO_F, P_T_CONS, P_KAPPA_R, P_KAPPA_F, P_AX_FRONT, P_AX_REAR, P_T_M) = range(18)
+N_PARAMS = 18
 
 
 @dataclass(frozen=True)
@@ -167,6 +169,8 @@ class MonitorThresholds:
     yaw_rear_radps: float = math.inf
     yaw_front_radps: float = math.inf
     axle_yaw_radps: float = math.inf
+    #: Limit of M = (A + B)/2, the gyro against both axles, rad/s.
+    yaw_both_radps: float = math.inf
     #: Limits of the calibrated relative scales' distance from the priors.
     rho_rear_tol: float = math.inf
     rho_front_tol: float = math.inf
@@ -205,6 +209,7 @@ class MonitorThresholds:
         p[P_N0] = self.prior_samples
         p[P_T_A], p[P_T_B] = self.yaw_rear_radps, self.yaw_front_radps
         p[P_T_D] = self.axle_yaw_radps
+        p[P_T_M] = self.yaw_both_radps
         p[P_T_RHO_R], p[P_T_RHO_F] = self.rho_rear_tol, self.rho_front_tol
         p[P_T_CONS] = self.consistency_mps2
         p[P_KAPPA_R], p[P_KAPPA_F] = self.kappa_rear, self.kappa_front
@@ -340,6 +345,7 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
             res[R_B] = s[S_B]
         if both:
             res[R_D] = s[S_D]
+            res[R_M] = 0.5 * (s[S_A] + s[S_B])
         res[R_DRHO_R] = s[S_RHO_R] - p[P_RHO_R]
         res[R_DRHO_F] = s[S_RHO_F] - p[P_RHO_F]
     f = 0
@@ -347,7 +353,8 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
     if warm and moving:
         if front_ok and rear_ok:
             scale = abs(s[S_D]) > p[P_T_D]
-            if abs(s[S_A]) > p[P_T_A] and not scale:
+            if (abs(s[S_A]) > p[P_T_A] or abs(0.5 * (s[S_A] + s[S_B])) > p[P_T_M]) \
+                    and not scale:
                 f |= YAW_RATE
         elif rear_ok:
             if abs(s[S_A]) > p[P_T_A]:
