@@ -117,18 +117,20 @@ def test_other_vehicle_is_rejected(trained):
 
 
 def test_inputs_outside_the_training_envelope_are_flagged(trained):
-    rec = turning_recording(n=400, seed=6)
+    rec = turning_recording(n=600, seed=6)
     ay = np.array(rec["ay_mps2"])
     ay[100:120] = 25.0  # ~2.5 g: far outside a training range of ±3.4 m/s²
     bad = rec.with_channels(ay_mps2=ay)
     est = Monitored(trained).estimate(bad)
     assert not est.valid[100:120].any()
     # the envelope check alone (the observer's own validity) clears right after the fault;
-    # the shared input monitor keeps flagging while its 2 s ay − v·r average decays
+    # the shared input monitor keeps flagging while its 2 s ay − v·r average decays below
+    # the limit fitted on the clean training drives (here its floor, 0.3 m/s²: about 5 s)
     own = trained.estimate(bad)
     assert not own.valid[100:120].any()
     assert own.valid[:100].all() and own.valid[130:].all()
-    assert est.valid[:100].all() and est.valid[300:].all()
+    assert trained.monitor_thresholds.consistency_mps2 >= 0.3
+    assert est.valid[:100].all() and est.valid[450:].all()
     assert est.diagnostics["input_faults"][120:130].any()
 
 
