@@ -48,7 +48,7 @@ from ..errors import ConfigError, ReaderError, UnitError
 from ..signals.recording import Recording, RecordingMeta
 from ..signals.schema import IN_CAR, OBSERVER_RATE_HZ
 from ..units import canonical_unit, factor_to_si, si_unit
-from .dbc import FrameDecoder, _libs
+from .dbc import Decoded, FrameDecoder, _libs
 from .mapping import _close
 
 #: A channel is stale when older than this many of its periods (or :data:`MIN_AGE_S`).
@@ -220,10 +220,9 @@ class BusSampler:
         """Take one frame: the ticks it closes (stamped before it), then its values held."""
         self.n_frames += 1
         ts = float(msg.timestamp)
+        mapped = msg.arbitration_id in self._ids
+        decoded = self.decoder.decode(msg) if mapped else []  # once per frame
         if self.origin_s != self.origin_s:  # no live frame yet: nothing to close
-            if msg.arbitration_id not in self._ids:
-                return []
-            decoded = self.decoder.decode(msg)
             if not any(s.name in self._held for s, _, _ in decoded):
                 return []
             self.origin_s = ts
@@ -231,8 +230,8 @@ class BusSampler:
         t = ts - self.origin_s
         ticks = self._close(t) if t > self._last_t else []
         self._last_t = max(self._last_t, t)
-        if msg.arbitration_id in self._ids:
-            self._hold(msg, t)
+        if mapped:
+            self._hold(decoded, t)
         return ticks
 
     def flush(self) -> list[Tick]:
@@ -246,9 +245,10 @@ class BusSampler:
             yield from push(msg)
         yield from self.flush()
 
-    def _hold(self, msg: Any, t: float) -> None:
+    def _hold(self, decoded: Sequence[Decoded], t: float) -> None:
+        """Hold the frame's decoded values ``(signal, raw value, clipped)`` at time ``t``."""
         held, frame, min_age = self._held, self.n_frames, self.min_age_s
-        for s, x, clipped in self.decoder.decode(msg):
+        for s, x, clipped in decoded:
             h = held.get(s.name)
             if h is None:
                 continue
