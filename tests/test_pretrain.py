@@ -215,3 +215,48 @@ def test_zero_label_ekf_is_fitted_on_a_randomised_twin(home: Path,
     refused = runner.invoke(main, ["train", "--observer", "ekf-dbm", str(home / "car"),
                                    "--pretrain", "sim", "--out", str(tmp_path / "x.sideslip")])
     assert refused.exit_code == 2 and "--no-finetune" in refused.output
+
+
+def test_self_supervised_finetune_reads_no_reference(home: Path,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    """``--set finetune_objective=self-supervised``: the twin model is fine-tuned on the car's
+    drives by the reference-free loss (:mod:`sideslip.training.self_supervised`). The same
+    drives without their references and with them scrambled give the same weights; the weights moved from the pre-trained ones; σ is the pre-trained model's."""
+    import json
+
+    out = {}
+    scrambled = home / "car-scrambled"
+    if not scrambled.exists():
+        scrambled.mkdir()
+        for i, r in enumerate(read(home / "car")):
+            write_canonical(r.with_channels(beta_ref_rad=-3.0 * r["beta_ref_rad"] + 0.1),
+                            scrambled / f"{i}.parquet")
+    start = "sim"  # then the model pre-trained so, for the same start
+    for name in ("car-noref", "car-scrambled"):
+        path = home / f"ssl-{name}.sideslip"
+        text = _train(home, monkeypatch, str(home / name), "--pretrain", start,
+                      "--set", "finetune_objective=self-supervised",
+                      "--set", 'finetune={"epochs": 2}', "--out", str(path))
+        assert "self-supervised (no reference read)" in text
+        out[name] = load_artifact(path)
+        start = str(home / "ssl-car-noref.pretrained.sideslip")
+    a = out["car-noref"]
+    for other in (out["car-scrambled"],):
+        assert set(a.arrays) == set(other.arrays)
+        for k in a.arrays:
+            np.testing.assert_array_equal(a.arrays[k], other.arrays[k], err_msg=k)
+        assert json.dumps(a.info["sigma"], sort_keys=True) == json.dumps(other.info["sigma"],
+                                                                        sort_keys=True)
+    pre = load_artifact(start)
+    moved = [k for k in a.arrays if k.startswith("net.")
+             and not np.array_equal(a.arrays[k], pre.arrays[k])]
+    assert moved, "the fine-tune changed no weight"
+    assert a.info["sigma"]["scale"] == pre.info["sigma"]["scale"]
+    assert "kept by the self-supervised fine-tune" in a.info["sigma"]["note"]
+    ssl = a.info["self_supervision"]
+    assert ssl["terms_before"]["identity_steps"] > 1000
+    assert a.info["training"]["self_supervised"] is True
+    obs = load_observer(home / "ssl-car-noref.sideslip")
+    rec = read(home / "car-noref")[0]
+    est = obs.estimate(rec)
+    assert np.all(np.isfinite(est.sigma_rad[est.valid])) and np.all(est.sigma_rad[est.valid] > 0)

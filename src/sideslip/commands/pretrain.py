@@ -61,7 +61,7 @@ from ..observers.learned.support import TWIN_CAR_KEY
 from ..signals.calibration import apply_steer_offset
 from ..signals.derived import vehicle_speed
 from ..signals.recording import Recording
-from ..signals.schema import IN_CAR
+from ..signals.schema import IN_CAR, REFERENCE
 from ..vehicle.presets import VehicleParams
 from .common import Log, Trained, cache_root, collecting_warnings, labelled_pieces, quiet
 
@@ -194,7 +194,9 @@ def pretrain_on_twin(observer_name: str, spec: TwinSpec, config: dict[str, Any],
     ``split``), σ calibrated on the twin's validation part; and the twin's sample counts."""
     twin = simulated_twin(spec, cache_dir=cache_dir, log=log)
     learned = issubclass(observer_class(observer_name), LearnedObserver)
-    extra = {"inputs": list(spec.channels)} if learned else {}
+    extra: dict[str, Any] = {"inputs": list(spec.channels)} if learned else {}
+    if "finetune_objective" in config:  # how the car's fine-tune trains, not the twin's
+        extra["finetune_objective"] = "supervised"
     obs = make_observer(observer_name, spec.vehicle, **{**config, **extra})
     sp = training_split(twin, split)
     counts = sp.counts()
@@ -235,6 +237,10 @@ def train_from_twin(recordings: Sequence[Recording], data: str, *, observer_name
     from ..evaluation.split import split_recordings
 
     labelled = all("beta_ref_rad" in r for r in recordings)
+    self_supervised = config.get("finetune_objective") == "self-supervised"
+    if self_supervised and not finetune:
+        raise ConfigError("finetune_objective=self-supervised fine-tunes the pre-trained model "
+                          "on the log's drives: drop --no-finetune")
     fits_on_twin = observer_class(observer_name).learns_from_data and not issubclass(
         observer_class(observer_name), LearnedObserver) and pretrain == "sim"
     if not _warm_startable(observer_name) and not (fits_on_twin and
@@ -245,7 +251,7 @@ def train_from_twin(recordings: Sequence[Recording], data: str, *, observer_name
             f"twin, which {observer_name} cannot do; observers that can: {', '.join(able)}"
             + ("; ekf-dbm is fitted on the twin alone with --pretrain sim --no-finetune "
                "(or fitted on the log's labels without --pretrain)" if fits_on_twin else ""))
-    if finetune and not labelled:
+    if finetune and not labelled and not self_supervised:
         log("the log has no beta_ref_rad reference: nothing to fine-tune on; the model "
             "pre-trained on the simulated twin alone is the estimator (as --no-finetune)")
         finetune = False
@@ -280,14 +286,25 @@ def train_from_twin(recordings: Sequence[Recording], data: str, *, observer_name
         source = {"pretrain": str(init),
                   **{k: v for k, v in load_observer(init).training_info.items()
                      if k in ("twin", "twin_counts")}}
-    train_part, validation, counts = labelled_pieces(split_recordings(recordings, split),
-                                                     labelled_every)
     obs = make_observer(observer_name, vehicle, **{**config, "init": str(init.resolve())})
-    log(f"fine-tuning {observer_name} on {counts['train']} samples "
-        f"({counts['validation']} validation, {counts['test']} test held out)")
-    obs.fit(train_part, validation)
+    if self_supervised:  # the references dropped: not one sample of them is read
+        parts = split_recordings([r.without(*REFERENCE) for r in recordings], split)
+        train_part, validation, counts = parts.train, parts.validation, parts.counts()
+        log(f"fine-tuning {observer_name} self-supervised (no reference read) on "
+            f"{counts['train']} samples ({counts['validation']} validation, {counts['test']} "
+            "test held out); σ stays the pre-trained model's")
+        obs.fit(train_part, validation, calibrate=False)
+        obs.adopt_sigma(load_observer(init), "kept by the self-supervised fine-tune: no "
+                        "reference on the car")
+    else:
+        train_part, validation, counts = labelled_pieces(split_recordings(recordings, split),
+                                                         labelled_every)
+        log(f"fine-tuning {observer_name} on {counts['train']} samples "
+            f"({counts['validation']} validation, {counts['test']} test held out)")
+        obs.fit(train_part, validation)
     fit_s = time.perf_counter() - t0
     training = {"data": data, "split": split.to_dict(), "counts": counts, "fit_s": fit_s,
-                "preset": config.get("preset"), "fine_tuned": True, **source}
+                "preset": config.get("preset"), "fine_tuned": True,
+                "self_supervised": self_supervised, **source}
     return Trained(obs.save(out_path, training=training), fit_s, obs.describe(),
                    tuple(obs.input_channels()), written)

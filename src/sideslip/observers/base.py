@@ -192,6 +192,13 @@ class Observer(ABC):
         self._calibrate_sigma(held, fitted, what)
         return self
 
+    def adopt_sigma(self, other: Observer, why: str) -> Self:
+        """Take ``other``'s σ model (an observer fine-tuned where no reference can calibrate
+        its own keeps that of the model it started from); ``why`` is said in its note."""
+        self.sigma_model = other.sigma_model
+        self._sigma_note = f"{other._sigma_note} ({why})"
+        return self
+
     def held_out_residuals(self, recordings: Sequence[Recording]) -> list[Residuals]:
         """This fitted observer's residuals on held-out ``recordings`` (each that has a
         reference), as :meth:`fit` computes them for the σ scale; small (four floats per

@@ -45,7 +45,8 @@ from .support import check_core, check_gain, choose_gain, drive_of
 #: Configuration keys of a warm start (the other model keys describe the network, which a
 #: pre-trained artifact must share): the artifact, its statistics kept or refitted, the
 #: fine-tune's training overrides, the correction's gain (chosen again on the fine-tuning data).
-WARM_START_KEYS = frozenset({"init", "init_statistics", "finetune", "correction_gain"})
+WARM_START_KEYS = frozenset({"init", "init_statistics", "finetune", "correction_gain",
+                             "finetune_objective", "self_supervision"})
 
 #: Configuration of the physics core a hybrid MLP or GRU falls back to (:mod:`.support`):
 #: none (the paper's network alone), or ``"ekf-dbm"`` with its constructor keywords ``ekf``

@@ -58,6 +58,7 @@ from ...signals.mirror import ODD_CHANNELS, mirror_columns, mirror_rows
 from ...signals.recording import Recording
 from ...training.config import TCN_FINETUNE_PRESETS, TCN_PRESETS, TrainConfig
 from ...training.loop import TrainHistory, seed_everything, thread_limit
+from ...training.self_supervised import SelfSupervision
 from ...training.sequences import SequenceData
 from ...training.windows import train_windows
 from ...vehicle.presets import VehicleParams
@@ -65,6 +66,7 @@ from ..base import SPEED_NEED, Estimate, StepResult
 from ..filters import kernels as ekf_kn
 from ..filters.ekf import EKFDBMObserver
 from ..kinematic import kinematic_sideslip_scalar
+from .adaptation import fit_self_supervised
 from .common import LearnedObserver
 from .features import (
     Standardizer,
@@ -129,6 +131,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         "min_speed_mps": MIN_SPEED_MPS, "envelope_margin_sigma": 1.0,
         "standardize_target": True, "init": None, "init_statistics": "refit", "finetune": {},
         "correction_gain": "auto", "even_offset": False,
+        "finetune_objective": "supervised", "self_supervision": {},
     }
     extra_feature: ClassVar[str] = "β_kin, β̇_kin and the EKF's outputs"
 
@@ -139,6 +142,11 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         o["head"] = tuple(int(h) for h in o["head"])
         o["ekf"] = dict(o["ekf"])
         o["finetune"] = dict(o["finetune"] or {})
+        o["self_supervision"] = dict(o["self_supervision"] or {})
+        if o["finetune_objective"] not in ("supervised", "self-supervised"):
+            raise ConfigError(f"{self.name}: finetune_objective must be 'supervised' or "
+                              f"'self-supervised', got {o['finetune_objective']!r}")
+        SelfSupervision(**o["self_supervision"])  # its ConfigError now, not after training
         if o["init_statistics"] not in ("keep", "refit"):
             raise ConfigError(f"{self.name}: init_statistics must be 'keep' or 'refit', got "
                               f"{o['init_statistics']!r}")
@@ -211,6 +219,9 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         weights, reads its channels, refits its standardisation on ``train``
         (``init_statistics="refit"``, the default) or keeps it (``"keep"``), and trains with
         :attr:`finetune_config`; the filter is refitted on ``train``."""
+        if self.options["finetune_objective"] == "self-supervised":
+            fit_self_supervised(self, train, validation)
+            return
         start = self._pretrained_state()
         if start is not None:
             self._set_state(*start)  # channels, statistics, filter, weights
