@@ -191,11 +191,14 @@ class SelfSupervisedHistory:
                 "history": self.history.to_dict()}
 
 
-def _terms(sums: Sequence[torch.Tensor]) -> dict[str, float]:
+def _terms(sums: Sequence[torch.Tensor], scale: float) -> dict[str, float]:
+    """The terms as RMS values: the identity's and β̂ − β_kin's in rad, the prior's in units of
+    the standardised correction."""
     e2, ne, k2, nk, p2, n = (float(v) for v in sums)
-    return {"identity_rms": float(np.sqrt(e2 / max(ne, 1.0))), "identity_steps": int(ne),
-            "kinematic_rms": float(np.sqrt(k2 / max(nk, 1.0))), "kinematic_steps": int(nk),
-            "prior_rms": float(np.sqrt(p2 / max(n, 1.0)))}
+    return {"identity_rms_rad": scale * float(np.sqrt(e2 / max(ne, 1.0))),
+            "identity_steps": int(ne),
+            "kinematic_rms_rad": scale * float(np.sqrt(k2 / max(nk, 1.0))),
+            "kinematic_steps": int(nk), "prior_rms": float(np.sqrt(p2 / max(n, 1.0)))}
 
 
 def train_self_supervised(model: torch.nn.Module, train: Sequence[SequenceData],
@@ -215,14 +218,14 @@ def train_self_supervised(model: torch.nn.Module, train: Sequence[SequenceData],
         raise ConfigError(f"self-supervision: the correction scale must be > 0, got {scale}")
     obj = _Objective(n_inputs, float(scale), horizon, settings)
     start = obj.totals(model, train)
-    before = _terms(start)
+    before = _terms(start, scale)
     if before["identity_steps"] == 0:
         raise ConfigError("self-supervision: no window of the training drives has the speed "
                           f"(≥ {settings.min_speed_mps} m/s) and finite inputs the rigid-body "
                           "identity needs")
-    obj.norm_rb = max(before["identity_rms"] ** 2, 1e-12)
-    obj.norm_kin = max(before["kinematic_rms"] ** 2, 1e-12)
+    obj.norm_rb = max((before["identity_rms_rad"] / scale) ** 2, 1e-12)
+    obj.norm_kin = max((before["kinematic_rms_rad"] / scale) ** 2, 1e-12)
     hist = train_sequence(model, train, validation, config, chunk_len=window_len,
                           burn_in=burn_in, rng=rng, desc=desc, forward=obj.forward,
                           loss=obj.loss, validate=obj.validate)
-    return SelfSupervisedHistory(hist, settings, horizon, before, _terms(obj.totals(model, train)))
+    return SelfSupervisedHistory(hist, settings, horizon, before, _terms(obj.totals(model, train), scale))
