@@ -26,6 +26,10 @@ Each row prints the MAE over every usable sample of the log (mrad) and the share
 ±1σ/±2σ; the reference is read only to score. The twin is cached under ``--cache``.
 
     python benchmarks/zero_label_ekf.py --data ../shared/data/me227-2021 --twin-cars 6
+
+``--vehicle FILE`` runs the rows with another vehicle file, e.g. the one ``sideslip identify``
+finds on the log with its reference removed (the identify-fed twin of issue 24): the log is
+read with that file's steering offset and the twin is driven by that vehicle.
 """
 
 from __future__ import annotations
@@ -71,12 +75,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", default="../shared/data/me227-2021")
     ap.add_argument("--rows", default=",".join(ROWS))
+    ap.add_argument("--vehicle", default=None,
+                    help="vehicle TOML (e.g. from sideslip identify on the log, its reference "
+                         "removed); default: the log's")
     ap.add_argument("--twin-cars", type=int, default=6)
     ap.add_argument("--twin-preset", default="quick")
     ap.add_argument("--cache", default=None, help="twin cache folder (default: sideslip's)")
     args = ap.parse_args()
-    real = read_logs(Path(args.data), None, None)
-    vehicle = vehicle_for(real, None)
+    real = read_logs(Path(args.data), None, args.vehicle)
+    vehicle = vehicle_for(real, args.vehicle)
     unlabelled = [r.with_channels(r.meta, beta_ref_rad=None) for r in real]
     rows = args.rows.split(",")
     twin: list[Recording] = []

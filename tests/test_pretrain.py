@@ -256,7 +256,15 @@ def test_self_supervised_finetune_reads_no_reference(home: Path,
     ssl = a.info["self_supervision"]
     assert ssl["terms_before"]["identity_steps"] > 1000
     assert a.info["training"]["self_supervised"] is True
-    obs = load_observer(home / "ssl-car-noref.sideslip")
-    rec = read(home / "car-noref")[0]
+    # the fine-tuned model runs as every TCN: batch == streaming == its ONNX file
+    from sideslip.export import OnnxStepper, export_onnx
+    from sideslip.observers import Monitored, stream
+
+    obs = Monitored(load_observer(home / "ssl-car-noref.sideslip"))
+    rec = read(home / "car-noref")[0].slice(0, 1500)
     est = obs.estimate(rec)
+    assert est.valid.sum() > 500
     assert np.all(np.isfinite(est.sigma_rad[est.valid])) and np.all(est.sigma_rad[est.valid] > 0)
+    np.testing.assert_allclose(stream(obs, rec).beta_rad, est.beta_rad, rtol=0, atol=1e-12)
+    beta = OnnxStepper(export_onnx(obs.observer, home / "ssl.onnx"), monitor=True).run_batch(rec)
+    assert np.max(np.abs(np.asarray(beta) - est.beta_rad)) < 1e-12
