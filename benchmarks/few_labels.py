@@ -18,7 +18,9 @@ gain chosen on whole held-out training drives, :mod:`sideslip.observers.learned.
 and ``gain=1`` (the correction as trained: the previous behaviour). The hybrid MLP and GRU as
 the paper defines them (``mlp``, ``gru``) and with an EKF-DBM as their physics core
 (``core=ekf``: β̂ = β̂_EKF + g·(β̂_net − β̂_EKF), g chosen as the TCN's). The EKF-DBM runs once (it
-is deterministic), each learned variant with the training seeds of ``--seeds``.
+is deterministic), each learned variant with the training seeds of ``--seeds``. Regularisation
+for little data: ``tcn small`` (8 channels, head 8: a tenth of the weights, the same 2.5 s
+receptive field) and ``wd=1e-3`` (an L2 weight decay 100 times the preset's).
 
 Prints one line per fit (MAE, P95, max in mrad, share within ±1σ/±2σ with their block
 standard errors, the gain and how it was chosen) and the median over the seeds.
@@ -52,6 +54,11 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "mlp core=ekf": ("hybrid-mlp", {"physics_core": "ekf-dbm"}),
     "gru": ("hybrid-gru", {}),
     "gru core=ekf": ("hybrid-gru", {"physics_core": "ekf-dbm"}),
+    # regularisation for little data (issue 24 item 2): a smaller network (the receptive
+    # field kept), a 100x stronger L2 on the weights
+    "tcn small": ("hybrid-tcn", {"channels": 8, "head": (8,)}),
+    "tcn wd=1e-3": ("hybrid-tcn", {"weight_decay": 1e-3}),
+    "gru core=ekf wd=1e-3": ("hybrid-gru", {"physics_core": "ekf-dbm", "weight_decay": 1e-3}),
 }
 
 

@@ -192,3 +192,37 @@ def test_a_physics_core_is_the_ekf_plus_the_shrunk_correction(name, tmp_path):
         make_observer(name, VEH, physics_core="kalman")
     with pytest.raises(ConfigError, match="correction_gain must be"):
         make_observer(name, VEH, physics_core="ekf-dbm", correction_gain=1.5)
+
+
+@pytest.mark.slow
+def test_capacity_auto_chooses_the_size_on_whole_held_out_drives(monkeypatch, tmp_path):
+    """``capacity="auto"``: each candidate size cross-fitted on folds of whole training
+    drives; the one with the lowest out-of-fold error is trained, and the gain reuses its
+    copies. With one drive there is nothing to hold out: the configured size, said so."""
+    import re
+
+    import sideslip.observers.learned.tcn as tcn
+
+    monkeypatch.setattr(tcn, "CAPACITIES", {"tiny": {"channels": 2, "head": (2,)},
+                                            "small": {"channels": 8, "head": (8,)}})
+    train = [_drive(s, n=600) for s in range(3)]
+    obs = make_observer("hybrid-tcn", VEH, **{**SMALL, "capacity": "auto"})
+    obs.fit(train, None)
+    info = obs.describe()
+    how = info["capacity_chosen"]
+    errs = {k: float(v) for k, v in re.findall(r"(tiny|small) ([0-9.]+) mrad", how)}
+    assert set(errs) == {"tiny", "small"}, how
+    chosen = how.split(":")[0]
+    assert chosen == min(errs, key=lambda k: errs[k])
+    width = tcn.CAPACITIES[chosen]["channels"]
+    assert obs.options["channels"] == width and obs.model.convs[0].out_channels == width
+    assert info["correction_gain_chosen"].startswith("cross-fitted: 3 folds")
+    assert all(c.options["channels"] == width for c, _ in obs._crossfit)
+    # the chosen size is the model's: saved and loaded, the same estimates
+    again = load_observer(obs.save(tmp_path / "auto.sideslip"))
+    rec = _drive(9, n=600)
+    np.testing.assert_array_equal(again.estimate(rec).beta_rad, obs.estimate(rec).beta_rad)
+    one = make_observer("hybrid-tcn", VEH, **{**SMALL, "capacity": "auto"})
+    one.fit([_drive(3, n=600)], None)
+    assert one.describe()["capacity_chosen"].startswith("as configured: not chosen")
+    assert one.options["channels"] == SMALL["channels"]

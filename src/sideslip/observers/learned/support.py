@@ -130,6 +130,59 @@ def gain_deltas(obs: LearnedObserver[Any], rec: Recording) -> tuple[NDArray[np.f
     return (sub["beta_ref_rad"] - core)[m], (est.beta_rad - core)[m]
 
 
+def crossfit_folds(train: Sequence[Recording]) -> tuple[list[Recording], list[list[int]]]:
+    """The labelled training pieces and their :data:`CROSSFIT_FOLDS` folds of whole drives."""
+    pieces = [r for r in train if "beta_ref_rad" in r and len(r) >= 2]
+    return pieces, drive_folds(pieces, CROSSFIT_FOLDS)
+
+
+def crossfit(obs: LearnedObserver[Any], config: dict[str, Any], pieces: Sequence[Recording],
+             folds: Sequence[Sequence[int]]
+             ) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                        list[tuple[Any, list[Recording]]]]:
+    """Out-of-fold (Δ, Δ̂) of copies of ``obs``'s class configured by ``config``, each trained
+    on the other folds of ``pieces`` (:func:`gain_deltas` on the fold it did not see), and the
+    copies with the pieces each held out."""
+    true, hat, copies = [], [], []
+    for k, fold in enumerate(folds):
+        copy = type(obs)(obs.vehicle, **config)
+        copy._fit([pieces[i] for j, f in enumerate(folds) if j != k for i in f], None)
+        copy._fitted = True
+        held = [pieces[i] for i in fold]
+        for t, h in (gain_deltas(copy, r) for r in held):
+            true.append(t)
+            hat.append(h)
+        copies.append((copy, held))
+    return np.concatenate(true), np.concatenate(hat), copies
+
+
+def choose_capacity(obs: LearnedObserver[Any], train: Sequence[Recording], n_train: int,
+                    candidates: dict[str, dict[str, Any]]) -> tuple[str | None, str]:
+    """The network size of ``candidates`` (name -> configuration keys) whose cross-fitted
+    copies (:func:`crossfit`, the folds of :func:`choose_gain`) give the lowest out-of-fold
+    mean |Δ − g·Δ̂| at their best gain g (ties: the first, the smallest); the result is kept
+    on ``obs`` for :func:`choose_gain` to reuse. None where there are not ≥ 2 drives and
+    ≤ :data:`CROSSFIT_MAX_SAMPLES` samples to cross-fit on, with the reason."""
+    pieces, folds = crossfit_folds(train)
+    if len(folds) < 2 or n_train > CROSSFIT_MAX_SAMPLES:
+        return None, (f"not chosen: {len(folds)} drive fold(s), {n_train} samples (cross-fit "
+                      f"needs ≥ 2 drives and ≤ {CROSSFIT_MAX_SAMPLES} samples)")
+    scores = {}
+    best: tuple[float, str, float, list[Any]] | None = None
+    for name, keys in candidates.items():
+        config = {**obs.get_config(), **keys, "capacity": None, "correction_gain": 1.0}
+        true, hat, copies = crossfit(obs, config, pieces, folds)
+        g = best_gain(true, hat)
+        err = float(np.mean(np.abs(true - g * hat)))
+        scores[name] = f"{1e3 * err:.3f} mrad at g {g:.2f}"
+        if best is None or err < best[0]:
+            best = (err, name, g, copies)
+    assert best is not None
+    obs._crossfit_result = (best[2], best[3])
+    return best[1], (f"cross-fitted on {len(folds)} folds of whole drives, out-of-fold MAE "
+                     + ", ".join(f"{k} {v}" for k, v in scores.items()))
+
+
 def choose_gain(obs: LearnedObserver[Any], train: Sequence[Recording],
                 validation: Sequence[Recording] | None, n_train: int
                 ) -> tuple[float, str, list[tuple[Any, list[Recording]]]]:
@@ -148,21 +201,15 @@ def choose_gain(obs: LearnedObserver[Any], train: Sequence[Recording],
         return 1.0, "1: no physics core to fall back to", []
     if gain != "auto":
         return float(gain), "configured (correction_gain)", []
-    pieces = [r for r in train if "beta_ref_rad" in r and len(r) >= 2]
-    folds = drive_folds(pieces, CROSSFIT_FOLDS)
+    pieces, folds = crossfit_folds(train)
     if len(folds) >= 2 and n_train <= CROSSFIT_MAX_SAMPLES:
-        config = {**obs.get_config(), "correction_gain": 1.0}
-        true, hat, copies = [], [], []
-        for k, fold in enumerate(folds):
-            copy = type(obs)(obs.vehicle, **config)
-            copy._fit([pieces[i] for j, f in enumerate(folds) if j != k for i in f], None)
-            copy._fitted = True
-            held = [pieces[i] for i in fold]
-            for t, h in (gain_deltas(copy, r) for r in held):
-                true.append(t)
-                hat.append(h)
-            copies.append((copy, held))
-        g = best_gain(np.concatenate(true), np.concatenate(hat))
+        chosen, obs._crossfit_result = obs._crossfit_result, None  # cross-fitted already?
+        if chosen is None:
+            true, hat, copies = crossfit(obs, {**obs.get_config(), "correction_gain": 1.0},
+                                         pieces, folds)
+            g = best_gain(true, hat)
+        else:
+            g, copies = chosen
         for copy, _ in copies:
             copy._gain = g
         units = {held_out_unit(p) for p in pieces}

@@ -35,6 +35,10 @@ filter::
   drives where the labelled data are small (≤ :data:`CROSSFIT_MAX_SAMPLES` samples: a few
   minutes of labels get a g well below 1 when the network merely memorised them), else on the
   validation part; a number fixes it (1: as trained). ``even_offset``: :class:`~.networks.HybridTCN`.
+  ``capacity="auto"`` chooses the network's size the same way (the smaller where a few minutes
+  of labels support no more).
+* **No labels**: pre-trained on the simulated twin, fine-tuned on the car's unlabelled drives
+  (``finetune_objective="self-supervised"``, :mod:`.adaptation`).
 * **Ablations** (configuration): ``kernel=1`` (no temporal context), ``ekf_features=False``
   (β_kin, β̇_kin only; the target is β itself), ``symmetric=False``.
 * **Validity**: inside the training envelope (``envelope_margin_sigma``), speed ≥ 3 m/s, a
@@ -80,7 +84,13 @@ from .features import (
 from .inputs import training_inputs
 from .kernels import PackedTCN, tcn_step_row
 from .networks import HybridTCN, load_state_arrays, state_arrays, tcn_spec
-from .support import CROSSFIT_FOLDS, CROSSFIT_MAX_SAMPLES, choose_gain, drive_of
+from .support import (
+    CROSSFIT_FOLDS,
+    CROSSFIT_MAX_SAMPLES,
+    choose_capacity,
+    choose_gain,
+    drive_of,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -88,6 +98,10 @@ FloatArray = NDArray[np.float64]
 EKF_FEATURES = ("ekf_beta_rad", "ekf_log_sigma", "ekf_cf_rel", "ekf_cr_rel",
                 "ekf_innovation_ay_mps2", "ekf_innovation_yaw_rate_radps", "ekf_dynamic")
 __all__ = ["CROSSFIT_FOLDS", "CROSSFIT_MAX_SAMPLES", "HybridTCNObserver"]
+#: The network sizes ``capacity="auto"`` chooses between (:func:`.support.choose_capacity`):
+#: the receptive field is the same, the weights ~1/10 in ``small``.
+CAPACITIES: dict[str, dict[str, Any]] = {"small": {"channels": 8, "head": (8,)},
+                                         "default": {"channels": 32, "head": (32,)}}
 ODD_FEATURES = ODD_CHANNELS | {"beta_kin_rad", "beta_dot_kin_radps", "ekf_beta_rad",
                                "ekf_innovation_ay_mps2", "ekf_innovation_yaw_rate_radps"}
 
@@ -131,7 +145,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         "min_speed_mps": MIN_SPEED_MPS, "envelope_margin_sigma": 1.0,
         "standardize_target": True, "init": None, "init_statistics": "refit", "finetune": {},
         "correction_gain": "auto", "even_offset": False,
-        "finetune_objective": "supervised", "self_supervision": {},
+        "finetune_objective": "supervised", "self_supervision": {}, "capacity": None,
     }
     extra_feature: ClassVar[str] = "β_kin, β̇_kin and the EKF's outputs"
 
@@ -143,6 +157,10 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         o["ekf"] = dict(o["ekf"])
         o["finetune"] = dict(o["finetune"] or {})
         o["self_supervision"] = dict(o["self_supervision"] or {})
+        if o["capacity"] not in (None, "auto"):
+            raise ConfigError(f"{self.name}: capacity must be None (channels and head as "
+                              f"configured) or 'auto' ({', '.join(CAPACITIES)}, chosen on "
+                              f"whole held-out training drives), got {o['capacity']!r}")
         if o["finetune_objective"] not in ("supervised", "self-supervised"):
             raise ConfigError(f"{self.name}: finetune_objective must be 'supervised' or "
                               f"'self-supervised', got {o['finetune_objective']!r}")
@@ -254,6 +272,11 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
             y_all = np.concatenate([y[m] for y, m in zip(resid, masks, strict=True)])
             s = float(np.sqrt(np.mean(y_all**2)))  # mean 0: the target is odd under S
             self._y_stats = Standardizer.scale_only(max(s, 1e-6))
+        self._crossfit_result = None
+        if self.options["capacity"] == "auto" and start is None:
+            size, how = choose_capacity(self, train, int(x_all.shape[0]), CAPACITIES)
+            self.options.update(CAPACITIES.get(size or "", {}))
+            self._info["capacity_chosen"] = f"{size or 'as configured'}: {how}"
         config = self.train_config if start is None else self.finetune_config
         rng = seed_everything(config.seed)
         if start is None:
