@@ -220,8 +220,9 @@ def test_zero_label_ekf_is_fitted_on_a_randomised_twin(home: Path,
 def test_self_supervised_finetune_reads_no_reference(home: Path,
                                                       monkeypatch: pytest.MonkeyPatch) -> None:
     """``--set finetune_objective=self-supervised``: the twin model is fine-tuned on the car's
-    drives by the reference-free loss (:mod:`sideslip.training.self_supervised`). The same
-    drives without their references and with them scrambled give the same weights; the weights moved from the pre-trained ones; σ is the pre-trained model's."""
+    drives by the reference-free loss (:mod:`sideslip.training.self_supervised`). The drives
+    without their references and with them scrambled give the same weights; the weights
+    moved from the pre-trained ones; σ is the pre-trained model's."""
     import json
 
     out = {}
