@@ -20,7 +20,9 @@ the paper defines them (``mlp``, ``gru``) and with an EKF-DBM as their physics c
 (``core=ekf``: β̂ = β̂_EKF + g·(β̂_net − β̂_EKF), g chosen as the TCN's). The EKF-DBM runs once (it
 is deterministic), each learned variant with the training seeds of ``--seeds``. Regularisation
 for little data: ``tcn small`` (8 channels, head 8: a tenth of the weights, the same 2.5 s
-receptive field) and ``wd=1e-3`` (an L2 weight decay 100 times the preset's).
+receptive field) and ``wd=1e-3`` (an L2 weight decay 100 times the preset's); ``tcn
+capacity=auto``: the size (small or the default) chosen by cross-fit on whole held-out training
+drives, as the gain is.
 
 Prints one line per fit (MAE, P95, max in mrad, share within ±1σ/±2σ with their block
 standard errors, the gain and how it was chosen) and the median over the seeds.
@@ -58,6 +60,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     # field kept), a 100x stronger L2 on the weights
     "tcn small": ("hybrid-tcn", {"channels": 8, "head": (8,)}),
     "tcn wd=1e-3": ("hybrid-tcn", {"weight_decay": 1e-3}),
+    "tcn capacity=auto": ("hybrid-tcn", {"capacity": "auto"}),
     "gru core=ekf wd=1e-3": ("hybrid-gru", {"physics_core": "ekf-dbm", "weight_decay": 1e-3}),
 }
 

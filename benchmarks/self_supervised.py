@@ -15,7 +15,9 @@ correction), then scored on drives of the same car:
 
 Rows: the twin model as it is, and the fine-tune of each ``--variants`` entry (``full``: the
 default loss; ``identity``: the rigid-body term and the prior only; ``kinematic``: the
-low-excitation term and the prior only; ``weak-prior``: the prior's weight 0.1) for each
+low-excitation term and the prior only; ``weak-prior``: the prior's weight 0.1;
+``identity-weak-prior`` / ``identity-free``: the identity with the prior's weight 0.1 / 0.01 and
+no low-excitation term) for each
 ``--seeds`` seed (the fine-tune's). The fine-tune's validation part (early stopping) is carved
 from the fine-tuning drives. Each row prints MAE, P95, max (mrad) and the share within
 ±1σ / ±2σ (σ: the twin model's, kept), and the loss terms before → after on the fine-tuning
@@ -33,16 +35,23 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+import torch
+
 from sideslip.commands.common import read_logs
 from sideslip.evaluation.protocol import run_protocol
 from sideslip.evaluation.split import SplitConfig, training_split
 from sideslip.observers import load_observer, make_observer
+from sideslip.observers.kinematic import kinematic_sideslip
+from sideslip.signals.derived import usable_reference
 from sideslip.signals.recording import Recording
 from sideslip.signals.schema import REFERENCE
+from sideslip.training.self_supervised import SelfSupervision, _parts, ssl_columns
 
 VARIANTS: dict[str, dict[str, float]] = {
     "full": {}, "identity": {"w_kinematic": 0.0}, "kinematic": {"w_identity": 0.0},
-    "weak-prior": {"w_prior": 0.1}}
+    "weak-prior": {"w_prior": 0.1}, "identity-weak-prior": {"w_kinematic": 0.0, "w_prior": 0.1},
+    "identity-free": {"w_kinematic": 0.0, "w_prior": 0.01}}
 
 
 def _group(rec: Recording) -> int:
@@ -67,6 +76,28 @@ def _cases(recs: list[Recording], names: list[str]
         else:
             raise SystemExit(f"unknown case {c!r}: unseen, halves, all")
     return out
+
+
+def _identity_floor(pre: Any, recs: list[Recording], horizon_s: float = 0.5
+                    ) -> tuple[float, float]:
+    """RMS of the identity's residual and of β − β_kin at low |a_y| (mrad) with the reference
+    β itself as the estimate: the floor no β̂ can go below, set by the sensors (read here for
+    scale only; the fine-tune never reads it). Speed as the model ``pre`` reads it."""
+    settings = SelfSupervision(horizon_s=horizon_s)
+    veh = pre.vehicle
+    sums = np.zeros(6)
+    for r in recs:
+        b = np.asarray(r["beta_ref_rad"], dtype=np.float64)
+        cols = ssl_columns(b, r["ay_mps2"], r["ax_mps2"] if "ax_mps2" in r else None,
+                           r["yaw_rate_radps"], pre._speed(r), r.dt_s,
+                           kinematic_sideslip(r["steer_angle_rad"], veh.lf_m, veh.lr_m),
+                           np.zeros(len(r)), settings)
+        pred = torch.from_numpy(np.concatenate([np.zeros((len(r), 2)), cols], axis=1)[None])
+        mask = torch.from_numpy(usable_reference(r).astype(np.float64))[None]
+        h = max(1, int(round(horizon_s / r.dt_s)))
+        sums += np.array([float(x) for x in _parts(pred, mask, 1.0, h)])
+    e2, ne, k2, nk, _, _ = sums
+    return 1e3 * float(np.sqrt(e2 / max(ne, 1))), 1e3 * float(np.sqrt(k2 / max(nk, 1)))
 
 
 def _row(obs: Any, scored: list[Recording]) -> dict[str, float]:
@@ -95,6 +126,9 @@ def main() -> None:
         print(f"== {case}: fine-tune on {len(adapt)} drive(s) ({sum(len(r) for r in adapt)} "
               f"samples, reference removed), score {len(scored)} "
               f"({sum(len(r) for r in scored)} samples)", flush=True)
+        floor = _identity_floor(pre, adapt)
+        print(f"  with the reference β as the estimate (the sensors' floor) on the fine-tuning "
+              f"drives: identity rms {floor[0]:.2f}, kin rms {floor[1]:.2f} mrad", flush=True)
         _print("twin model", _row(pre, scored))
         sp = training_split([r.without(*REFERENCE) for r in adapt], SplitConfig(seed=0))
         for variant in args.variants.split(","):
