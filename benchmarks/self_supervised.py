@@ -17,7 +17,7 @@ Rows: the twin model as it is, and the fine-tune of each ``--variants`` entry (`
 default loss; ``identity``: the rigid-body term and the prior only; ``kinematic``: the
 low-excitation term and the prior only; ``weak-prior``: the prior's weight 0.1;
 ``identity-weak-prior`` / ``identity-free``: the identity with the prior's weight 0.1 / 0.01 and
-no low-excitation term) for each
+no low-excitation term; ``identity-only``: the identity alone) for each
 ``--seeds`` seed (the fine-tune's). The fine-tune's validation part (early stopping) is carved
 from the fine-tuning drives. Each row prints MAE, P95, max (mrad) and the share within
 ±1σ / ±2σ (σ: the twin model's, kept), and the loss terms before → after on the fine-tuning
@@ -51,7 +51,8 @@ from sideslip.training.self_supervised import SelfSupervision, _parts, ssl_colum
 VARIANTS: dict[str, dict[str, float]] = {
     "full": {}, "identity": {"w_kinematic": 0.0}, "kinematic": {"w_identity": 0.0},
     "weak-prior": {"w_prior": 0.1}, "identity-weak-prior": {"w_kinematic": 0.0, "w_prior": 0.1},
-    "identity-free": {"w_kinematic": 0.0, "w_prior": 0.01}}
+    "identity-free": {"w_kinematic": 0.0, "w_prior": 0.01},
+    "identity-only": {"w_kinematic": 0.0, "w_prior": 0.0}}
 
 
 def _group(rec: Recording) -> int:
