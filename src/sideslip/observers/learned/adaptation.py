@@ -5,10 +5,10 @@ Where a car has no reference sensor, the TCN pre-trained on the simulated twin
 :mod:`sideslip.training.self_supervised` (``finetune_objective="self-supervised"``; its
 weights and windows: configuration ``self_supervision``, :class:`SelfSupervision`): the
 rigid-body identity over short windows, β → β_kin at low excitation, and a prior tying the
-correction to the pre-trained one. The drives' ``beta_ref_rad`` is dropped before anything is
-computed. The inner filter, the input statistics and the correction gain stay the
-pre-trained model's: there is no reference to refit them on; σ is the pre-trained model's
-too (the command that fine-tunes says so).
+correction to the pre-trained one. Every reference channel of the drives (``beta_ref_rad``,
+``vx_ref_mps``, ``vy_ref_mps``) is dropped before anything is computed. The inner filter, the
+input statistics and the correction gain stay the pre-trained model's: there is no reference
+to refit them on; σ is the pre-trained model's too (the command that fine-tunes says so).
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import torch
 
 from ...errors import ConfigError
 from ...signals.recording import Recording
+from ...signals.schema import REFERENCE
 from ...training.loop import seed_everything
 from ...training.self_supervised import SelfSupervision, ssl_columns, train_self_supervised
 from ...training.sequences import SequenceData
@@ -48,7 +49,7 @@ def fit_self_supervised(obs: HybridTCNObserver, train: Sequence[Recording],
     scale = float(obs._y_stats.std[0]) * obs._gain
 
     def sequence(rec: Recording) -> SequenceData | None:
-        rec, bits = obs._monitored_view(rec.without("beta_ref_rad"))
+        rec, bits = obs._monitored_view(rec.without(*REFERENCE))
         f, filt = obs._features_and_filter(rec, bits)
         z = obs._standardised(f).astype(np.float32)
         with torch.no_grad():
