@@ -1,5 +1,6 @@
 """Every package an extra of pyproject.toml declares is used: imported by the package, its
-tests or benchmarks, or run as a tool by CI (.ci/run); torch stays pinned exactly."""
+tests or benchmarks, run as a tool by CI (.ci/run), or named as the documentation site's theme
+or plugin in mkdocs.yml where CI builds the site; torch stays pinned exactly."""
 
 from __future__ import annotations
 
@@ -34,6 +35,9 @@ def test_every_declared_extra_is_used():
             modules_of.setdefault(d.lower().replace("_", "-"), set()).add(module)
     imported = _imported_modules()
     ci = (ROOT / ".ci" / "run").read_text()
+    # the site's theme and plugins are modules that mkdocs imports by the names mkdocs.yml gives
+    site = set(re.findall(r"[A-Za-z_]+", (ROOT / "mkdocs.yml").read_text())) if re.search(
+        r"(^|\s)mkdocs build", ci, re.MULTILINE) else set()
     unused = []
     for name, reqs in extras.items():
         for r in map(Requirement, reqs):
@@ -47,7 +51,7 @@ def test_every_declared_extra_is_used():
                                            "pip install -e '.[all]'")
             tool = re.search(rf"(^|\s){re.escape(key)}(\s|$)", ci) is not None or (
                 key == "import-linter" and "lint-imports" in ci)
-            if not (mods & imported or tool):
+            if not (mods & imported or tool or mods & site):
                 unused.append(f"{r.name} (extra {name}; modules {', '.join(sorted(mods))})")
     assert not unused, "declared but never imported nor run by CI: " + "; ".join(unused)
 

@@ -40,11 +40,13 @@ def read_logs(path: str | Path, mapping: str | None, vehicle: str | None,
 
     With ``calibrate`` and a vehicle known (``vehicle``, else the one the logs name) that
     carries a steering zero offset, ``steer_angle_rad`` is corrected by it
-    (:func:`~sideslip.signals.calibration.apply_steer_offset`)."""
+    (:func:`~sideslip.signals.calibration.apply_steer_offset`; the reader applies each
+    recording's own vehicle already, :func:`sideslip.io.read`; here the one vehicle of the run
+    is applied, once)."""
     from .. import io as sio
 
     kw: dict[str, Any] = {"mapping": mapping, "vehicle": vehicle,
-                          "interpolate_nan_s": interpolate_nan_s}
+                          "interpolate_nan_s": interpolate_nan_s, "calibrate": calibrate}
     recs = sio.read(path, **kw) if rate_hz is None else sio.load(path, rate_hz=rate_hz, **kw)
     if calibrate:
         try:

@@ -51,14 +51,33 @@ def _channel_doc(name: str) -> dict[str, str]:
     return {"channel": name, "unit": c.unit, "description": c.description}
 
 
+#: Where the vehicle's steering zero offset is applied (metadata key ``calibration``).
+CALIBRATION_HOME = (
+    "before the graph, by the reader: sideslip.io.read/load given the vehicle file (or a "
+    "mapping that names it), sideslip live and the sideslip commands subtract steer_offset_rad "
+    "from the logged steer_angle_rad (sideslip.signals.calibration.apply_steer_offset); the "
+    "graph does not subtract it. A consumer that reads the sensors itself subtracts it once.")
+
+
 def _steer_doc(doc: dict[str, str], desc: LearnedExport) -> dict[str, str]:
     """The steering column's doc, with the vehicle's steering zero offset where it has one:
-    the observer was trained on (and the graph expects) the logged angle minus that offset."""
+    the observer was trained on (and the graph expects) the logged angle minus that offset,
+    which the reader subtracts when it is given the vehicle file (:data:`CALIBRATION_HOME`)."""
     offset = float(desc.vehicle.get("steer_offset_rad", 0.0))
     if doc["channel"] != "steer_angle_rad" or offset == 0.0:
         return doc
-    return {**doc, "description": f"{doc['description']}; the logged angle minus the "
-            f"vehicle's steering zero offset steer_offset_rad = {offset!r} rad (subtract it)"}
+    return {**doc, "description": f"{doc['description']}; calibrated: the logged angle minus "
+            f"the vehicle's steering zero offset steer_offset_rad = {offset!r} rad, which "
+            "sideslip.io.read/load subtract when given the vehicle file (see the metadata key "
+            "calibration); the graph does not subtract it"}
+
+
+def _calibration_doc(desc: LearnedExport) -> dict[str, Any]:
+    """The ``calibration`` entry: the vehicle calibration the inputs carry and who applies it."""
+    return {"steer_offset_rad": float(desc.vehicle.get("steer_offset_rad", 0.0)),
+            "applied": CALIBRATION_HOME,
+            "inputs_are": "calibrated" if "steer_angle_rad" in desc.channels else
+                          "as logged (no steering input)"}
 
 
 def _interface(desc: LearnedExport, graph: str, dtype: str, validity: bool,
@@ -193,6 +212,8 @@ def build_metadata(desc: LearnedExport, graph: str, dtype: str, validity: bool,
         "graph": graph,
         "config": dict(desc.config),
         "vehicle": dict(desc.vehicle),
+        # the steering zero offset the measurements carry subtracted, and where it is applied
+        "calibration": _calibration_doc(desc),
         "channels": list(desc.channels),
         "inputs": inputs,
         "outputs": outputs,

@@ -1,7 +1,9 @@
 """ONNX export of the learned observers: :func:`export_onnx`.
 
-The file is a self-contained graph that a consumer (an ECU, a C++ node) feeds with **raw SI
-measurements**: everything between the sensors and β̂ is inside the graph (β_kin or β̇_kin,
+The file is a self-contained graph that a consumer (an ECU, a C++ node) feeds with **SI
+measurements** carrying the vehicle file's calibration (the steering angle minus the vehicle's
+``steer_offset_rad``, which the reader applies: :func:`sideslip.io.read` given the vehicle
+file; metadata key ``calibration``): everything else between the sensors and β̂ is inside the graph (β_kin or β̇_kin,
 both standardisations, the network, the validity flags, the calibrated σ of β̂). The
 exporter reads only the observer's public :meth:`export_description`
 (:class:`~sideslip.observers.learned.spec.LearnedExport`); the graphs are written by
@@ -55,6 +57,7 @@ from .graph import GraphBuilder
 from .gru_graph import gru_graph
 from .metadata import (
     BETA,
+    CALIBRATION_HOME,
     FAULTS,
     HIDDEN_IN,
     HIDDEN_OUT,
@@ -109,11 +112,19 @@ def export_onnx(observer: Any, path: str | Path, *, opset: int = 17,
         docstring). ``"auto"`` (default): where the observer has a σ model; ``True``: it
         must have one; ``False``: no σ (the graph interface of file format 2).
 
-    Returns the path written. Raises :class:`~sideslip.errors.ConfigError` for an observer
-    without a network, a bad ``opset``/``dtype``/``sigma``, or ``sigma=True`` for an
-    observer without a σ model; :class:`~sideslip.errors.NotFittedError` for an unfitted
-    one. The graph's interface is described in the file's metadata
-    (:func:`~.metadata.read_metadata`).
+    Returns
+    -------
+    Path
+        The path written. The graph's interface is described in the file's metadata
+        (:func:`~.metadata.read_metadata`).
+
+    Raises
+    ------
+    ConfigError
+        For an observer without a network, a bad ``opset``/``dtype``/``sigma``, or
+        ``sigma=True`` for an observer without a σ model.
+    NotFittedError
+        For an unfitted observer.
     """
     name = getattr(observer, "name", type(observer).__name__)
     exportable = exportable_observers()
@@ -159,7 +170,13 @@ def export_onnx(observer: Any, path: str | Path, *, opset: int = 17,
         out_names = gru_graph(g, desc, validity, sequence, with_sigma)
     rows, streams = ("T", 1) if sequence else ("N", "N")
     n_h = hidden_size(desc)
-    inputs = [helper.make_tensor_value_info(MEASUREMENTS, g.elem, [rows, len(desc.channels)])]
+    offset = float(desc.vehicle.get("steer_offset_rad", 0.0))
+    calib = (f" (steer_angle_rad minus the vehicle's steer_offset_rad = {offset!r} rad)"
+             if offset and "steer_angle_rad" in desc.channels else "")
+    inputs = [helper.make_tensor_value_info(
+        MEASUREMENTS, g.elem, [rows, len(desc.channels)],
+        doc_string=f"columns {', '.join(desc.channels)}, SI{calib}; "
+                   + (CALIBRATION_HOME if calib else "no calibration to apply"))]
     if graph.startswith("gru"):
         inputs.append(helper.make_tensor_value_info(HIDDEN_IN, g.elem, [1, streams, n_h]))
     if states:
@@ -174,8 +191,8 @@ def export_onnx(observer: Any, path: str | Path, *, opset: int = 17,
     outputs = [helper.make_tensor_value_info(n, *shapes[n]) for n in out_names]
     meta = build_metadata(desc, graph, dtype, validity, int(observer.monitor_bits),
                           with_sigma, states)
-    doc = (f"sideslip {name} observer for vehicle {desc.vehicle['name']}: raw SI "
-           f"measurements ({', '.join(desc.channels)}) -> beta_rad (rad)"
+    doc = (f"sideslip {name} observer for vehicle {desc.vehicle['name']}: SI "
+           f"measurements{calib} ({', '.join(desc.channels)}) -> beta_rad (rad)"
            f"{' and its sigma_rad (rad)' if with_sigma else ''}. See "
            f"metadata keys {META_PREFIX}*.")
     onnx_graph = helper.make_graph(g.nodes, f"sideslip_{name.replace('-', '_')}", inputs,

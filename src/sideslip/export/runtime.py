@@ -468,6 +468,7 @@ class OnnxStepper:
                      else est.sigma_rad)
             assert valid is not None
         else:
+            self._check_calibrated(recording)
             x = self.graph.matrix(recording)
             keep: BoolArray = np.asarray(np.isfinite(x).all(axis=1))
             if keep.all():
@@ -481,6 +482,25 @@ class OnnxStepper:
         if with_sigma:
             out.append(sigma)
         return beta if len(out) == 1 else tuple(out)
+
+    def _check_calibrated(self, recording: Recording) -> None:
+        """Raise unless the recording's ``steer_angle_rad`` carries the file's vehicle
+        calibration (metadata key ``calibration``: the reader subtracts the steering zero
+        offset when given the vehicle file; the graph does not)."""
+        # the caller holds a Recording: the signals package is imported already
+        from ..signals.calibration import steer_offset_applied_rad
+
+        offset = float(self.metadata.get("calibration", {}).get(
+            "steer_offset_rad", self.metadata["vehicle"].get("steer_offset_rad", 0.0)))
+        if "steer_angle_rad" not in self.channels or "steer_angle_rad" not in recording:
+            return
+        applied = steer_offset_applied_rad(recording)
+        if abs(applied - offset) > 1e-12:
+            raise ArtifactError(
+                f"{recording.meta.name}: {self.path.name} expects steer_angle_rad minus its "
+                f"vehicle's steering zero offset {offset!r} rad, but {applied!r} rad has been "
+                "subtracted from this recording's; read the log with the vehicle file "
+                "(sideslip.io.load(path, mapping=..., vehicle='car.toml'), which applies it)")
 
     @staticmethod
     def _held(keep: BoolArray, beta_kept: FloatArray, sigma_kept: FloatArray,

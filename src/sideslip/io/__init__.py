@@ -27,6 +27,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import ReaderError
+from ..signals.calibration import apply_steer_offset
 from ..signals.recording import Recording
 from ..signals.resample import resample_recording
 from ..signals.schema import OBSERVER_RATE_HZ
@@ -63,7 +64,7 @@ def detect_format(path: str | Path) -> str:
 
 
 def read(path: str | Path, *, mapping: str | Path | None = None, vehicle: str | None = None,
-         interpolate_nan_s: float = 0.0) -> list[Recording]:
+         interpolate_nan_s: float = 0.0, calibrate: bool = True) -> list[Recording]:
     """Read a log file or a folder of logs into validated recordings at their native rate.
 
     ``meta.rate_hz`` of each recording is that rate. The observers run at
@@ -72,7 +73,33 @@ def read(path: str | Path, *, mapping: str | Path | None = None, vehicle: str | 
     mapping file for CSV, Parquet, flat MATLAB and MDF4 logs. ``vehicle`` (a preset name or a
     vehicle TOML file) overrides the vehicle the recordings' metadata name: its name, and its
     parameters where they are not a preset's (:meth:`RecordingMeta.with_vehicle`).
+
+    With ``calibrate`` (the default) each recording gets the calibration its vehicle carries
+    (``vehicle``, else the vehicle file or preset the log or mapping names), applied here once
+    (:func:`~sideslip.signals.calibration.apply_steer_offset`): ``steer_angle_rad`` is the
+    logged angle minus the vehicle's ``steer_offset_rad`` (the one ``sideslip identify``
+    writes), which is what every observer, exported ONNX file and streaming step expects.
+    ``calibrate=False`` gives the angle as logged (what ``identify`` estimates the offset
+    from).
     """
+    recs = _read(path, mapping, vehicle, interpolate_nan_s)
+    return calibrated(recs) if calibrate else recs
+
+
+def calibrated(recordings: list[Recording]) -> list[Recording]:
+    """Each recording with its own vehicle's steering zero offset subtracted (once: a recording
+    already corrected by it is returned unchanged); a recording that names no known vehicle is
+    returned as read."""
+    out = []
+    for r in recordings:
+        params = r.meta.vehicle_parameters()
+        out.append(r if params is None else apply_steer_offset(r, params))
+    return out
+
+
+def _read(path: str | Path, mapping: str | Path | None, vehicle: str | None,
+          interpolate_nan_s: float) -> list[Recording]:
+    """:func:`read` without the calibration."""
     p = Path(path)
     fmt = detect_format(p)
     recs: list[Recording]
@@ -98,8 +125,7 @@ def read(path: str | Path, *, mapping: str | Path | None = None, vehicle: str | 
             raise ReaderError(f"{p}: the folder holds no readable log" + _subfolder_hint(p))
         recs = []
         for f in entries:
-            recs.extend(read(f, mapping=mapping, vehicle=vehicle,
-                             interpolate_nan_s=interpolate_nan_s))
+            recs.extend(_read(f, mapping, vehicle, interpolate_nan_s))
         return recs
     if vehicle is not None:
         params = get_vehicle(vehicle)
@@ -133,11 +159,14 @@ def _subfolder_hint(folder: Path) -> str:
 
 
 def load(path: str | Path, *, rate_hz: float = OBSERVER_RATE_HZ, mapping: str | Path | None = None,
-         vehicle: str | None = None, interpolate_nan_s: float = 0.0) -> list[Recording]:
-    """:func:`read`, then resample every recording to ``rate_hz`` (anti-aliased)."""
-    recs = read(path, mapping=mapping, vehicle=vehicle, interpolate_nan_s=interpolate_nan_s)
-    return [resample_recording(r, rate_hz) for r in recs]
+         vehicle: str | None = None, interpolate_nan_s: float = 0.0,
+         calibrate: bool = True) -> list[Recording]:
+    """:func:`read`, then resample every recording to ``rate_hz`` (anti-aliased); the
+    calibration (``calibrate``, as :func:`read`) is applied after resampling."""
+    recs = [resample_recording(r, rate_hz) for r in
+            _read(path, mapping, vehicle, interpolate_nan_s)]
+    return calibrated(recs) if calibrate else recs
 
 
-__all__ = ["OBSERVER_RATE_HZ", "detect_format", "load", "log_paths", "read", "read_canonical",
+__all__ = ["OBSERVER_RATE_HZ", "calibrated", "detect_format", "load", "log_paths", "read", "read_canonical",
            "read_me227", "read_stanford", "write_canonical"]
