@@ -38,16 +38,26 @@ def test_example_mapping_file_is_valid() -> None:
     assert m.origin == str(EXAMPLE)
 
 
-def test_readme_mapping_example_parses() -> None:
-    """The mapping shown in the README's 'Bring your own log' is valid (docs stay honest)."""
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    if "## Bring your own log" not in readme:
-        pytest.skip("README has no 'Bring your own log' section")
-    section = readme.split("## Bring your own log", 1)[1]
-    block = section.split("```toml", 1)[1].split("```", 1)[0]
+def test_site_mapping_example_parses(tmp_path, monkeypatch) -> None:
+    """The mapping shown in the site's 'Bring your own log' (docs/logs.md) is valid, and so is
+    its vehicle-file snippet (docs stay honest)."""
+    from tests.docs_blocks import blocks
+
+    shown = blocks("logs.md", "Bring your own log")
+    block = next(text for lang, text in shown if lang == "toml")
     vehicle_line = next(ln for ln in block.splitlines() if ln.strip().startswith("vehicle"))
     m = parse_mapping(block.replace(vehicle_line, 'vehicle = "stadtpilot-a6"'))
     assert "ay_mps2" in m.channels and m.time is not None
+    # the vehicle file written by the page's Python block is the preset with its changes
+    (code,) = [text for lang, text in shown if lang == "python"]
+    monkeypatch.chdir(tmp_path)
+    exec(compile(code, "logs.md", "exec"), {})
+    from sideslip.vehicle import get_vehicle
+
+    car = get_vehicle(str(tmp_path / "my-car.toml"))
+    assert car.name == "my-car" and car.mass_kg == 1720.0
+    assert car.replace(name="stadtpilot-a6", mass_kg=get_vehicle("stadtpilot-a6").mass_kg
+                       ) == get_vehicle("stadtpilot-a6")
 
 
 def test_conversion_equation_hand_computed() -> None:

@@ -8,7 +8,6 @@ from __future__ import annotations
 import itertools
 import math
 import re
-import shlex
 from pathlib import Path
 
 import numpy as np
@@ -255,28 +254,24 @@ def test_the_receive_loop_stops_on_bus_time(bus):
     assert len(list(receive(_InterruptedBus(bus["frames"]), max_frames=7))) == 7
 
 
-def _readme_live_section() -> tuple[str, list[list[str]]]:
-    from tests.test_readme_bus_logs import ROOT, section_blocks
+def _site_live_section() -> tuple[str, list[list[str]]]:
+    from tests.docs_blocks import bash_commands, section
 
-    text = (ROOT / "README.md").read_text()
-    start = text.index("\n### Live on the bus\n")
-    body = text[start:text.index("\n#", start + 5)]
-    cmds = [shlex.split(ln, comments=True) for lang, b in section_blocks("Live on the bus")
-            if lang == "bash" for ln in b.splitlines() if ln.strip()]
-    return body, [c for c in cmds if c]
+    title = "Live on the bus"
+    return section("logs.md", title), bash_commands("logs.md", title)
 
 
-def test_the_readme_live_command_runs_as_written_on_a_virtual_bus(bus, monkeypatch):
+def test_the_site_live_command_runs_as_written_on_a_virtual_bus(bus, monkeypatch):
     from sideslip.cli_live import live_command
     from sideslip.io.live import AGE_PERIODS, MIN_AGE_S
 
-    body, cmds = _readme_live_section()
+    body, cmds = _site_live_section()
     assert f"max({AGE_PERIODS:g} periods" in body and f"{MIN_AGE_S:g} s)" in body
     (cmd,) = [c for c in cmds if c[:2] == ["sideslip", "live"]]
     known = {o for p in live_command.params for o in p.opts}
     used = [a.split("=")[0] for a in cmd if a.startswith("--")]
     assert used and set(used) <= known, set(used) - known
-    # as written, but on a virtual bus instead of the README's
+    # as written, but on a virtual bus instead of the page's
     monkeypatch.chdir(bus["dir"])
     args = list(cmd[2:])
     for opt in ("--can", "--mapping"):  # _live gives a fresh virtual bus and the test mapping

@@ -3,8 +3,8 @@
 The file is a self-contained graph that a consumer (an ECU, a C++ node) feeds with **SI
 measurements** carrying the vehicle file's calibration (the steering angle minus the vehicle's
 ``steer_offset_rad``, which the reader applies: :func:`sideslip.io.read` given the vehicle
-file; metadata key ``calibration``): everything else between the sensors and β̂ is inside the graph (β_kin or β̇_kin,
-both standardisations, the network, the validity flags, the calibrated σ of β̂). The
+file; metadata key ``calibration``): everything else between the sensors and β̂ is inside
+the graph (β_kin or β̇_kin, both standardisations, the network, the validity flags, the calibrated σ of β̂). The
 exporter reads only the observer's public :meth:`export_description`
 (:class:`~sideslip.observers.learned.spec.LearnedExport`); the graphs are written by
 :mod:`.mlp_graph`, :mod:`.gru_graph` and :mod:`.tcn_graph` (with :mod:`.ekf_graph`), the

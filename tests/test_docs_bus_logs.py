@@ -1,4 +1,4 @@
-"""The README's CAN and ROS 2 mappings ("Bring your own log") run as written: their TOML
+"""The site's CAN and ROS 2 mappings (docs/logs.md) run as written: their TOML
 blocks are written to the file their first comment names, their commands run in order on a
 simulated drive written as that log (tests/bus_logs.py), and each mapping means what the
 example file in examples/ with every key explained means."""
@@ -12,30 +12,18 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 from tests.bus_logs import DBC_PATH, EXAMPLES, write_can_log, write_mcap
+from tests.docs_blocks import blocks
 
 from sideslip.cli import main
 from sideslip.io.mapping import load_mapping
 
-ROOT = Path(__file__).resolve().parents[1]
+#: The page that shows the mappings.
+PAGE = "logs.md"
 
 
 def section_blocks(title: str) -> list[tuple[str, str]]:
-    """(language, text) of the fenced code blocks of the README's subsection ``title``."""
-    text = (ROOT / "README.md").read_text()
-    start = text.index(f"\n### {title}\n")
-    end = min(i for i in (text.find("\n### ", start + 5), text.find("\n## ", start + 5))
-              if i > 0)
-    blocks, lang, lines = [], None, []
-    for line in text[start:end].splitlines():
-        if line.startswith("```"):
-            if lang is None:
-                lang, lines = line[3:].strip(), []
-            else:
-                blocks.append((lang, "\n".join(lines) + "\n"))
-                lang = None
-        elif lang is not None:
-            lines.append(line)
-    return blocks
+    """(language, text) of the fenced code blocks of the site page's subsection ``title``."""
+    return blocks(PAGE, title)
 
 
 def run_section(title: str, folder: Path) -> list[str]:
@@ -70,7 +58,7 @@ def _same_mapping(a: Path, b: Path) -> None:
     ("CAN logs with a DBC", "drive.log", "car.toml", EXAMPLES / "can" / "car.toml"),
     ("ROS 2 bags", "drive.mcap", "robot.toml", EXAMPLES / "ros2" / "robot.toml"),
 ])
-def test_the_readme_mapping_runs_as_written(tmp_path, monkeypatch, title, log, mapping,
+def test_the_site_mapping_runs_as_written(tmp_path, monkeypatch, title, log, mapping,
                                             example):
     monkeypatch.chdir(tmp_path)
     if log.endswith(".log"):
@@ -83,11 +71,11 @@ def test_the_readme_mapping_runs_as_written(tmp_path, monkeypatch, title, log, m
     assert "observers that can run on this log: kinematic, ekf-dbm" in info
     assert "observer kinematic on" in evaluate and "overall" in evaluate
     assert "wrote beta.mcap" in estimate and (tmp_path / "beta.mcap").stat().st_size > 0
-    # the README's mapping is the example's (which explains every key)
+    # the page's mapping is the example's (which explains every key)
     _same_mapping(tmp_path / mapping, example)
 
 
-def test_the_readme_estimate_schema_is_the_one_written():
+def test_the_site_estimate_schema_is_the_one_written():
     from sideslip.io.estimates import ESTIMATE_MSG, ESTIMATE_TYPE
 
     (lang, text), = [b for b in section_blocks("ROS 2 bags") if b[0] == "text"]
