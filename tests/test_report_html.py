@@ -68,6 +68,30 @@ def _odd_results(res, seeds: tuple[int, ...]) -> SeededEvaluation:
     return SeededEvaluation(ODD_OBSERVER, seeds, tuple(runs))
 
 
+#: (figure file, legend box, axes box) of every legend that overlaps an axes, over the builds.
+LEGEND_OVERLAPS: list[tuple[str, object, object]] = []
+#: Legends seen in the figures the builds wrote.
+LEGENDS_SEEN: list[str] = []
+
+
+def _checking_save(save):
+    """``figures._save`` that first checks the placement rule of every legend: its box lies
+    outside every axes of the figure (lines are clipped to their axes, so the legend covers
+    no plotted point)."""
+    def checked(fig, path):
+        fig.canvas.draw()
+        r = fig.canvas.get_renderer()
+        legends = [*fig.legends, *(a.get_legend() for a in fig.axes if a.get_legend())]
+        for leg in legends:
+            LEGENDS_SEEN.append(Path(path).name)
+            box = leg.get_window_extent(r)
+            for ax in fig.axes:
+                if box.overlaps(ax.get_window_extent(r)):
+                    LEGEND_OVERLAPS.append((Path(path).name, box, ax.get_window_extent(r)))
+        return save(fig, path)
+    return checked
+
+
 def _build(tmp: Path, dynamic_only: bool) -> tuple[Path, list[Path]]:
     cfg = BenchmarkConfig(preset="quick", observers=("kinematic",), n_seeds=2)
     res = run_benchmark(_recordings(dynamic_only), get_vehicle("stadtpilot-a6"), cfg,
@@ -82,7 +106,11 @@ def _build(tmp: Path, dynamic_only: bool) -> tuple[Path, list[Path]]:
         "fit": {"tuned": True, "tuned_parameters": ["stiffness_front_npr"],
                 "optimizer": "Nelder-Mead", "objective": "mae", "n_evaluations": 10}}
     out = tmp / "report"
-    write_report(res, out)
+    from sideslip.report import figures
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(figures, "_save", _checking_save(figures._save))
+        write_report(res, out)
     return out, sorted(out.glob("*.png"))
 
 
@@ -256,8 +284,17 @@ def test_tail_errors_and_sigma_scores_are_tabled_with_seed_ranges(report):
     lo, hi = odd["range"]["coverage_1sigma"]
     se = odd["coverage_1sigma_se"]
     assert odd["n_blocks"] >= 2 and 0 < se < 0.2
-    assert rows[ODD_OBSERVER]["cov 1σ"] == (f"{odd['coverage_1sigma']:.2f} [{lo:.2f}–{hi:.2f}]"
+    assert rows[ODD_OBSERVER]["cov 1σ"] == (f"{odd['coverage_1sigma']:.2f} [{lo:.2f}, {hi:.2f}]"
                                             f" ± {se:.2f}")
+    # a negative value and its range: the minus sign U+2212, the range [min, max]
+    nll = odd["nll"]
+    assert nll < 0 and re.fullmatch(r"−\d+\.\d\d \[−\d+\.\d\d, −\d+\.\d\d\]",
+                                    rows[ODD_OBSERVER]["NLL"]), rows[ODD_OBSERVER]["NLL"]
+    lo, hi = odd["range"]["nll"]
+    assert rows[ODD_OBSERVER]["NLL"] == f"−{-nll:.2f} [−{-lo:.2f}, −{-hi:.2f}]"
+    cells = [c for t in page.tables for r in t[1:] for c in r[1:]]
+    assert not [c for c in cells if re.search(r"(^|[\s\[(])-\d", c)], "a hyphen as minus"
+    assert not [c for c in cells if re.search(r"\d–[−\d]", c) and "[" in c], "a range with –"
     # a calibrated Gaussian σ over some 10⁴ samples covers 0.683 ± 0.02 at ±1σ
     assert abs(odd["coverage_1sigma"] - 0.683) < 0.02
     assert abs(odd["coverage_2sigma"] - 0.954) < 0.01
@@ -288,15 +325,75 @@ def test_a_bin_whose_coverage_misses_is_marked(report):
     assert "The reliability figure is not drawn" in md  # no figures were passed
 
 
+def test_every_legend_lies_outside_every_axes(report, dynamic_report):
+    # Figs. 6-9, the |ay| bins and the reliability figure of both builds have a legend
+    assert len(LEGENDS_SEEN) >= 10, LEGENDS_SEEN
+    assert not LEGEND_OVERLAPS, LEGEND_OVERLAPS
+
+
+def test_rows_without_test_samples_are_left_out_with_a_sentence(report):
+    out, _ = report
+    js = json.loads((out / "results.json").read_text())
+    first = next(iter(js["per_mu"]))
+    for n in js["per_mu"]:
+        assert "wet" not in js["per_mu"][n]  # the drives are dry and snow
+        js["per_mu"][n]["wet"] = {"mae_mrad": None, "n": 0}
+    js["bins"][first][-1]["n"] = 0
+    empty_bin = f"{js['bins'][first][-1]['ay_lo_g']:.1f}–{js['bins'][first][-1]['ay_hi_g']:.1f}"
+    md = markdown(js, {}, preset="quick")
+    assert not re.search(r"^\| wet \|", md, re.MULTILINE)
+    assert "Left out, no scored test sample (n = 0): the road surfaces wet." in md
+    assert not re.search(rf"^\| {empty_bin} \|", md, re.MULTILINE)
+    assert f"the \\|ay\\| bins {empty_bin} g." in md
+    # the surfaces with samples are still there
+    assert re.search(r"^\| dry \|", md, re.MULTILINE) and re.search(r"^\| snow \|", md,
+                                                                     re.MULTILINE)
+
+
+def test_every_observer_has_complete_settings_and_missing_paper_figures_are_named(report):
+    out, _ = report
+    js = json.loads((out / "results.json").read_text())
+    tcn = {"channels": ["ay_mps2"], "best_epoch": 3, "n_train": 10, "n_validation": 2,
+           "config": {"preset": "paper", "channels": 32, "kernel": 3,
+                      "dilations": [1, 2, 4, 8, 16, 32], "head": [32], "window_len": 384,
+                      "symmetric": True, "ekf_features": True, "epochs": 60, "lr": 0.002}}
+    js["observers"]["hybrid-tcn"] = js["observers"]["kinematic"]
+    js["observer_info"]["hybrid-tcn"] = tcn
+    for k in ("bins", "per_mu", "timings"):
+        js[k]["hybrid-tcn"] = js[k]["kinematic"]
+    md = markdown(js, {}, preset="quick")
+    settings = md[md.index("## Observer settings"):]
+    i = settings.index("### Kinematic")
+    kin = settings[i:settings.index("\n### ", i)]
+    assert "atan(l\\_r·tan δ / (l\\_f + l\\_r))" in kin and "steer\\_angle\\_rad" in kin
+    assert "| CoG to front axle l\\_f |" in kin and "| CoG to rear axle l\\_r |" in kin
+    assert "| m |" in kin
+    t = settings[settings.index("### hybrid-tcn"):]
+    for row in ("| conv kernel size | 3 |", "| conv dilations | 1, 2, 4, 8, 16, 32 | samples |",
+                "| conv channels | 32 |", "| training window | 384 | samples |",
+                "| receptive field (causal window) | 127 (2.54 s at 50 Hz) | samples |",
+                "| mirror-symmetric, β(S·x) = −β(x) | yes |", "| learning rate | 0.002 |"):
+        assert row in t, row
+    assert "Fig. 5" in md and "not results of data" in md
+
+
 # ------------------------------------------------------------------------ browser
 PROBE = """<script>
 window.addEventListener("load", () => {
   const imgs = Array.from(document.images, i => [i.alt, i.naturalWidth, i.naturalHeight]);
   const tables = Array.from(document.querySelectorAll("table"),
                             t => Array.from(t.rows, r => r.cells.length));
+  // the lines each value cell (every column but the first) takes: 1 unless it wraps
+  const wrapped = [];
+  for (const td of document.querySelectorAll("td:not(:first-child)")) {
+    const range = document.createRange();
+    range.selectNodeContents(td);
+    const tops = new Set(Array.from(range.getClientRects(), r => Math.round(r.top)));
+    if (tops.size > 1) wrapped.push(td.textContent);
+  }
   const pre = document.createElement("pre");
   pre.id = "probe";
-  pre.textContent = JSON.stringify({imgs, tables});
+  pre.textContent = JSON.stringify({imgs, tables, wrapped});
   document.body.appendChild(pre);
 });
 </script>"""
@@ -322,7 +419,8 @@ def test_chromium_shows_every_figure_and_rectangular_tables(report, tmp_path):
     probe = tmp_path / "probe.html"
     probe.write_text((out / "report.html").read_text(encoding="utf-8")
                      .replace("</body>", PROBE + "</body>"), encoding="utf-8")
-    run = _headless(browser, "--virtual-time-budget=20000", "--dump-dom", probe.as_uri())
+    run = _headless(browser, "--virtual-time-budget=20000", "--window-size=1280,4000",
+                    "--dump-dom", probe.as_uri())
     m = re.search(r'<pre id="probe">(.*?)</pre>', run.stdout, re.S)
     assert m, f"no probe output from Chromium: {run.stderr[-2000:]}"
     seen = json.loads(html.unescape(m.group(1)))
@@ -330,6 +428,7 @@ def test_chromium_shows_every_figure_and_rectangular_tables(report, tmp_path):
     assert all(w > 0 and h > 0 for w, h in sizes), seen["imgs"]
     assert sizes == sorted(_png_size(p.read_bytes()) for p in pngs)
     assert seen["tables"] and all(len(set(t)) == 1 for t in seen["tables"]), seen["tables"]
+    assert not seen["wrapped"], f"values wrapped inside their cell: {seen['wrapped']}"
 
     shot = out / "report-screenshot.png"
     run = _headless(browser, f"--screenshot={shot}", "--window-size=1280,4000",

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 from numba import njit
@@ -96,6 +96,16 @@ class KinematicObserver(Observer):
 
     def input_channels(self) -> tuple[str, ...]:
         return ("steer_angle_rad",)
+
+    def _describe(self) -> dict[str, Any]:
+        """What β_kin uses: the formula, the channel, the vehicle's geometry and what its σ
+        reads (nothing is fitted but the σ model)."""
+        v = self.vehicle
+        return {"formula": "β_kin = atan(l_r·tan δ / (l_f + l_r)) (paper eq. 1)",
+                "uses": "the road-wheel angle steer_angle_rad and the vehicle's geometry; "
+                        "ay_mps2 (where logged) and the speed enter its σ only",
+                "params": {"lf_m": float(v.lf_m), "lr_m": float(v.lr_m)},
+                "fit": {"tuned": False}}
 
     def _estimate(self, recording: Recording, faults: NDArray[np.int32]) -> Estimate:
         d = recording["steer_angle_rad"]

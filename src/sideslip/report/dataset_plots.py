@@ -81,14 +81,13 @@ def plot_friction_circle(recordings: Sequence[Recording], path: str | Path,
     mesh = ax.pcolormesh(edges, edges, h.T, norm=LogNorm(vmin=1, vmax=np.nanmax(h)), cmap="viridis",
                          shading="flat")
     th = np.linspace(0, 2 * np.pi, 361)
-    ax.plot(np.cos(th), np.sin(th), "k--", lw=0.8, label="1 g")
+    ax.plot(np.cos(th), np.sin(th), "k--", lw=0.8)  # named in the title: no legend on the data
     ax.set_xlabel(r"lateral acceleration $a_y$ / g")
     ax.set_ylabel(r"longitudinal acceleration $a_x$ / g")
     ax.set_aspect("equal")
     ax.set_xlim(-lim, lim)
     ax.set_ylim(-lim, lim)
-    ax.legend(loc="upper right", fontsize=8)
-    ax.set_title(f"friction circle, {n:,} samples")
+    ax.set_title(f"friction circle, {n:,} samples (dashed: 1 g)")
     fig.colorbar(mesh, ax=ax, label="number of samples (log)")
     fig.tight_layout()
     out = Path(path)

@@ -54,22 +54,32 @@ FIG_CAPTIONS = {
 COVERAGE_BANDS = {"coverage_1sigma": (0.63, 0.73), "coverage_2sigma": (0.90, 0.98)}
 #: Marks a coverage outside its band.
 MISS = "†"
+#: The paper's figures this report does not reproduce, and why.
+NOT_REPRODUCED = (
+    "Not reproduced: the paper's Figs. 1 and 2 (a photograph of its test vehicle and a top view "
+    "of the vehicle's sensors) and Fig. 5 (diagrams of the kinematic bicycle model and of the "
+    "proposed network): they are drawings, not results of data. The kinematic model is eq. 1; "
+    "each observer's architecture is listed under Observer settings.")
 #: Why a figure is absent: the maneuver it draws.
 FIG_NEEDS = {"fig6": "normal", "fig7": "dynamic", "fig8": "dynamic", "fig9": "dynamic or normal"}
+
+
+#: The minus sign of negative numbers (U+2212, not the hyphen: "−4.24", "[−4.24, −3.87]").
+MINUS = "\u2212"
 
 
 def _f(x: Any, nd: int = 2) -> str:
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "—"
-    return f"{x:.{nd}f}"
+    return f"{x:.{nd}f}".replace("-", MINUS)
 
 
 def _c(s: Mapping[str, Any], key: str, nd: int = 2) -> str:
     """A score as a Markdown cell: the value (the median over seeds) and, where ``s`` has a
-    range over seeds, ``[min–max]``."""
+    range over seeds, ``[min, max]``."""
     lo_hi = (s.get("range") or {}).get(key)
     v = _f(s.get(key), nd)
-    return escape(v if not lo_hi else f"{v} [{_f(lo_hi[0], nd)}–{_f(lo_hi[1], nd)}]")
+    return escape(v if not lo_hi else f"{v} [{_f(lo_hi[0], nd)}, {_f(lo_hi[1], nd)}]")
 
 
 def _c_se(s: Mapping[str, Any], key: str) -> str:
@@ -210,7 +220,7 @@ def _seeds_text(js: dict[str, Any], names: Sequence[str], labels: Mapping[str, s
     return [escape(f"Learned observers ({', '.join(learned)}) were each trained with the seeds "
                    f"0–{n - 1}, fixed before training, and scored on the same test samples; "
                    "each of their numbers is the median over the seeds, with the range "
-                   "[min–max]. Nothing was selected per seed on the test split. Physics "
+                   "[min, max]. Nothing was selected per seed on the test split. Physics "
                    "observers are deterministic and ran once."), ""]
 
 
@@ -256,10 +266,13 @@ def _error_tables(js: dict[str, Any], names: Sequence[str], labels: Mapping[str,
     ref = bins.get(names[0], [])
     rows = []
     for i, b in enumerate(ref):
-        rows.append([f"{b['ay_lo_g']:.1f}–{b['ay_hi_g']:.1f}",
+        if b["n"] == 0:
+            continue
+        rows.append([_bin_label(b),
                      *(_f(bins[n][i]["mae_mrad"] if i < len(bins.get(n, [])) else None)
                        for n in names), str(b["n"])])
     lines += table([escape("|ay| (g)"), *lab, "n"], rows)
+    lines += _left_out("|ay| bins", [_bin_label(b) + " g" for b in ref if b["n"] == 0])
     lines += _bin_coverage(js, names, labels)
     lines += ["## MAE per road surface (mrad)", ""]
     lines += _median_note(js)
@@ -269,15 +282,32 @@ def _error_tables(js: dict[str, Any], names: Sequence[str], labels: Mapping[str,
         lines += ["The road surface of these recordings is not known (no friction coefficient "
                   "recorded), so the errors cannot be split by surface.", ""]
     else:
+        def n_of(s: str) -> int:
+            return int(per_mu[names[0]].get(s, {}).get("n", 0))
+
         lines += table(["surface", *lab, "n"],
                        [[escape(s), *(_f(per_mu[n].get(s, {}).get("mae_mrad")) for n in names),
-                         str(per_mu[names[0]].get(s, {}).get("n", 0))] for s in surfaces])
+                         str(n_of(s))] for s in surfaces if n_of(s) > 0])
+        lines += _left_out("road surfaces", [s for s in surfaces if n_of(s) == 0])
     lines += ["## Timings", ""]
     tm = js["timings"]
     lines += table(["observer", "fit (s, all seeds)", "estimate (s, all seeds)", "samples/s"],
                    [[escape(labels[n]), f"{tm[n]['fit_s']:.1f}", f"{tm[n]['estimate_s']:.2f}",
                      f"{tm[n]['estimate_samples_per_s']:.3g}"] for n in names])
     return lines
+
+
+def _bin_label(b: Mapping[str, Any]) -> str:
+    return f"{b['ay_lo_g']:.1f}–{b['ay_hi_g']:.1f}"
+
+
+def _left_out(what: str, empty: Sequence[str]) -> list[str]:
+    """The sentence that names the rows left out of a table because no test sample falls in
+    them (n = 0); nothing where none is."""
+    if not empty:
+        return []
+    return [escape(f"Left out, no scored test sample (n = 0): the {what} {', '.join(empty)}."),
+            ""]
 
 
 def _median_note(js: dict[str, Any]) -> list[str]:
@@ -298,7 +328,9 @@ def _bin_coverage(js: dict[str, Any], names: Sequence[str], labels: Mapping[str,
     lines += _median_note(js)
     rows = []
     for i, b in enumerate(bins[with_sigma[0]]):
-        rows.append([f"{b['ay_lo_g']:.1f}–{b['ay_hi_g']:.1f}",
+        if b["n"] == 0:
+            continue
+        rows.append([_bin_label(b),
                      *(_coverage(bins[n][i]) if i < len(bins.get(n, [])) else "—"
                        for n in with_sigma), str(b["n"])])
     lines += [escape(f"{MISS}: outside {COVERAGE_BANDS['coverage_1sigma'][0]:.2f}–"
@@ -328,6 +360,7 @@ def _figures(figs: Mapping[str, Path], js: dict[str, Any]) -> list[str]:
                              f"{scen} maneuver, and this data set has none."), ""]
     if "reliability" not in figs:
         lines += ["The reliability figure is not drawn: no observer states σ.", ""]
+    lines += [escape(NOT_REPRODUCED), ""]
     return lines
 
 

@@ -24,7 +24,8 @@ REFERENCE_STYLE = {"color": "black", "lw": 2.0, "label": "Reference"}
 #: Line colours of the registered observers, in registry order.
 COLORS = ("tab:gray", "tab:orange", "tab:green", "tab:blue", "tab:purple", "tab:brown",
           "tab:pink", "tab:olive", "tab:cyan")
-FIGSIZE = (7.0, 3.6)
+#: Width and height, in: the plot and, right of it, its legend.
+FIGSIZE = (8.6, 3.6)
 DPI = 130
 
 
@@ -39,8 +40,28 @@ def _style(name: str) -> dict[str, Any]:
             "ls": "-" if observer_traits(name).learned else "--", "label": observer_label(name)}
 
 
+def _figure(figsize: tuple[float, float] = FIGSIZE) -> tuple[plt.Figure, Any]:
+    """A figure with one axes, laid out by matplotlib's constrained layout (which makes room
+    for a legend placed outside the axes: :func:`_legend`)."""
+    return plt.subplots(figsize=figsize, layout="constrained")
+
+
+def _legend(fig: plt.Figure, fontsize: float = 8) -> None:
+    """The legend of every line of the figure, placed outside the axes, at their upper right.
+
+    The placement rule that keeps a legend off the data: every line is clipped to its axes,
+    and the legend box lies outside every axes of the figure, so it covers no plotted point
+    (tests/test_report_html.py checks the boxes of every figure the report writes)."""
+    handles, labels = [], []
+    for ax in fig.axes:
+        h, lab = ax.get_legend_handles_labels()
+        handles += h
+        labels += lab
+    if handles:
+        fig.legend(handles, labels, loc="outside right upper", fontsize=fontsize)
+
+
 def _save(fig: plt.Figure, path: Path) -> Path:
-    fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return path
@@ -48,7 +69,7 @@ def _save(fig: plt.Figure, path: Path) -> Path:
 
 def _beta_plot(tr: ManeuverTrace, sl: slice, names: Sequence[str], title: str, path: Path,
                mark: int | None = None) -> Path:
-    fig, ax = plt.subplots(figsize=FIGSIZE)
+    fig, ax = _figure()
     t = tr.t_s[sl] - tr.t_s[0]
     ax.plot(t, rad_to_deg(tr.beta_ref_rad[sl]), **_style("reference"))
     for n in names:
@@ -61,7 +82,7 @@ def _beta_plot(tr: ManeuverTrace, sl: slice, names: Sequence[str], title: str, p
     ax.set_ylabel("side-slip angle β (deg)")
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, ncol=2)
+    _legend(fig)
     return _save(fig, path)
 
 
@@ -79,7 +100,7 @@ def fig7_dynamic_errors(res: BenchmarkResult, path: Path) -> Path | None:
     tr = res.traces.get("dynamic")
     if tr is None:
         return None
-    fig, ax = plt.subplots(figsize=FIGSIZE)
+    fig, ax = _figure()
     t = tr.t_s - tr.t_s[0]
     for n, b in tr.beta_hat_rad.items():
         e = np.where(tr.scored, np.abs(b - tr.beta_ref_rad), np.nan)
@@ -95,7 +116,7 @@ def fig7_dynamic_errors(res: BenchmarkResult, path: Path) -> Path | None:
     ax.set_title(f"Fig. 7: errors along the dynamic maneuver (max |ay| {tr.max_ay_g:.2f} g; "
                  "shaded: |ay|)", fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, ncol=2, loc="upper left")
+    _legend(fig)
     return _save(fig, path)
 
 
@@ -121,7 +142,7 @@ def fig9_kinematic_vs_hybrid(res: BenchmarkResult, path: Path) -> Path | None:
 
 
 def fig_bins(res: BenchmarkResult, path: Path) -> Path:
-    fig, ax = plt.subplots(figsize=FIGSIZE)
+    fig, ax = _figure()
     for n, r in res.results.items():
         bins = r.bins()
         if not bins:
@@ -134,7 +155,7 @@ def fig_bins(res: BenchmarkResult, path: Path) -> Path:
     ax.set_title("MAE per lateral-acceleration bin (test split; learned: median over seeds)",
                  fontsize=10)
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8, ncol=2)
+    _legend(fig)
     return _save(fig, path)
 
 
@@ -144,7 +165,7 @@ def fig_reliability(res: BenchmarkResult, path: Path) -> Path | None:
     curves = {n: c for n, r in res.results.items() if (c := r.reliability()) is not None}
     if not curves:
         return None
-    fig, ax = plt.subplots(figsize=(4.8, 4.4))
+    fig, ax = _figure((6.6, 4.4))
     ax.plot([0, 1], [0, 1], color="black", lw=0.8, ls=":", label="calibrated")
     for n, c in curves.items():
         ax.plot(c["nominal"], c["observed"], marker="o", ms=3, **_style(n))
@@ -159,7 +180,7 @@ def fig_reliability(res: BenchmarkResult, path: Path) -> Path | None:
     ax.set_ylabel("observed share of |e| ≤ z_p·σ (test split)")
     ax.set_title("Reliability of the stated σ", fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left")
+    _legend(fig, fontsize=7)
     return _save(fig, path)
 
 

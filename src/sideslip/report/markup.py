@@ -30,9 +30,11 @@ PAGE = """<!doctype html>
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <title>{title}</title>
 <style>
-body{{font-family:sans-serif;max-width:64em;margin:2em auto;padding:0 1em;line-height:1.4}}
-table{{border-collapse:collapse;margin:1em 0}}
+body{{font-family:sans-serif;max-width:90em;margin:2em auto;padding:0 1em;line-height:1.4}}
+table{{border-collapse:collapse;margin:1em 0;display:block;overflow-x:auto;max-width:100%}}
 td,th{{border:1px solid #bbb;padding:3px 8px}}
+td:not(:first-child){{white-space:nowrap}}
+p,ul{{max-width:64em}}
 th{{background:#f2f2f2}}
 img{{max-width:100%;height:auto;display:block;margin:1.5em 0 0.3em}}
 p > em:only-child{{color:#444}}

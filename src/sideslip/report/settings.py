@@ -37,16 +37,27 @@ _WORDS = {
     "max_samples_seen": "sample budget", "seed": "seed",
     "early_stopping_patience": "early-stopping patience",
     "envelope_margin_sigma": "validity envelope margin (σ)",
+    # by the full name: "lr" alone is the learning rate
+    "lf_m": "CoG to front axle l_f", "lr_m": "CoG to rear axle l_r",
+    "channels": "conv channels", "kernel": "conv kernel size", "dilations": "conv dilations",
+    "window_len": "training window", "symmetric": "mirror-symmetric, β(S·x) = −β(x)",
+    "ekf_features": "EKF outputs as inputs, learns the EKF's residual",
+    "receptive_field": "receptive field (causal window)", "correction_gain": "correction gain",
+    "physics_core": "physics core",
 }
 #: Units of settings whose names carry none.
 _PLAIN_UNITS = {"chunk_len": "samples", "burn_in": "samples", "max_samples_seen": "samples",
-                "early_stopping_patience": "epochs", "fit_max_evals": "evaluations"}
+                "early_stopping_patience": "epochs", "fit_max_evals": "evaluations",
+                "window_len": "samples", "dilations": "samples", "receptive_field": "samples"}
 #: Configuration entries shown in the table (the rest is in results.json).
 _SHOWN_CONFIG = ("tire", "stiffness", "v_kinematic_enter_mps", "v_kinematic_exit_mps",
                  "sigma_kinematic_rad", "substeps", "fit_objective", "fit_starts",
                  "fit_max_evals", "stage1", "stage2", "kin_stage", "hidden", "projection", "head",
+                 "channels", "kernel", "dilations", "receptive_field", "window_len", "symmetric",
+                 "ekf_features", "physics_core", "correction_gain",
                  "chunk_len", "burn_in", "epochs", "batch_size", "lr", "weight_decay",
-                 "grad_clip", "max_samples_seen", "early_stopping_patience", "seed", "envelope_margin_sigma")
+                 "grad_clip", "max_samples_seen", "early_stopping_patience", "seed",
+                 "envelope_margin_sigma")
 
 
 def split_unit(name: str) -> tuple[str, str]:
@@ -63,14 +74,15 @@ def _value(v: Any) -> str:
     if isinstance(v, float):
         return f"{v:.4g}"
     if isinstance(v, list | tuple):
-        return "–".join(str(x) for x in v) if v else "none"
+        return ", ".join(str(x) for x in v) if v else "none"
     return "—" if v is None else str(v)
 
 
 def _row(name: str, value: Any, how: str) -> list[str]:
     base, unit = split_unit(name)
     unit = unit or _PLAIN_UNITS.get(name, "")
-    return [escape(_WORDS.get(base, base)), escape(_value(value)), escape(unit or "—"),
+    return [escape(_WORDS.get(name, _WORDS.get(base, base))), escape(_value(value)),
+            escape(unit or "—"),
             escape(how)]
 
 
@@ -103,6 +115,19 @@ def _learned_sentence(info: Mapping[str, Any]) -> str:
     return s
 
 
+def _with_receptive_field(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """``cfg`` with, for a dilated causal convolution (``kernel`` and ``dilations``), its
+    receptive field R = 1 + (k − 1)·Σ d in samples: the window of past samples each output
+    sees."""
+    from ..signals.schema import OBSERVER_RATE_HZ
+
+    out = dict(cfg)
+    if "kernel" in cfg and cfg.get("dilations"):
+        r = 1 + (int(cfg["kernel"]) - 1) * sum(int(x) for x in cfg["dilations"])
+        out["receptive_field"] = f"{r} ({r / OBSERVER_RATE_HZ:.2f} s at {OBSERVER_RATE_HZ:g} Hz)"
+    return out
+
+
 def observer_settings(info: Mapping[str, Mapping[str, Any]], labels: Mapping[str, str],
                       order: Sequence[str]) -> list[str]:
     """Markdown of the "Observer settings" section (level-3 heading per observer)."""
@@ -126,7 +151,10 @@ def observer_settings(info: Mapping[str, Mapping[str, Any]], labels: Mapping[str
             lines += [escape(_fit_sentence(fit)), ""]
         elif "best_epoch" in d:
             lines += [escape(_learned_sentence(d)), ""]
-        cfg = d.get("config") or {}
+        if d.get("formula") or d.get("uses"):
+            lines += [escape(f"Closed form, {d.get('formula', '')}: uses {d.get('uses', '')}."),
+                      ""]
+        cfg = _with_receptive_field(d.get("config") or {})
         rows += [_row(k, cfg[k], "configuration" + (f" (preset {cfg['preset']})"
                                                     if "preset" in cfg else ""))
                  for k in _SHOWN_CONFIG if k in cfg]
