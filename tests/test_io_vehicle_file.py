@@ -183,3 +183,40 @@ def test_same_parameters_ignores_name_source_and_assumptions() -> None:
     assert MY_CAR.same_parameters(twin) and MY_CAR != twin
     assert MY_CAR.parameter_differences(MY_CAR.replace(driven_axle="rear")) == [
         "driven_axle 'front' != 'rear'"]
+
+
+def test_the_reader_applies_the_vehicle_files_steering_offset_once(tmp_path):
+    """The one home of the steering zero offset: read/load given the vehicle file (or a mapping
+    naming it) subtract steer_offset_rad from the logged angle, once, and say so in the
+    metadata; calibrate=False gives the angle as logged; an exported model's checks accept the
+    result (the angle the observers were trained on)."""
+    from sideslip.commands import read_logs
+    from sideslip.signals.calibration import apply_steer_offset, steer_offset_applied_rad
+
+    offset = 0.0135  # rad at the road wheel, as `sideslip identify` writes it
+    car = MY_CAR.replace(steer_offset_rad=offset)
+    car.to_toml(tmp_path / "car.toml")
+    MY_CAR.to_toml(tmp_path / "plain.toml")
+    log, mapping = write_drive(tmp_path / "a", 3, str(tmp_path / "plain.toml"))
+    (raw,) = sio.read(log, mapping=mapping, vehicle=str(tmp_path / "car.toml"), calibrate=False)
+    (cal,) = sio.read(log, mapping=mapping, vehicle=str(tmp_path / "car.toml"))
+    np.testing.assert_array_equal(raw["steer_angle_rad"] - offset, cal["steer_angle_rad"])
+    assert steer_offset_applied_rad(raw) == 0.0 and steer_offset_applied_rad(cal) == offset
+    assert any("steering zero offset" in n for n in cal.meta.notes)
+    # applied once: again by hand or by the commands' reader, nothing changes
+    assert apply_steer_offset(cal, car) is cal
+    (cmd,) = read_logs(log, str(mapping), str(tmp_path / "car.toml"), rate_hz=None)
+    np.testing.assert_array_equal(cmd["steer_angle_rad"], cal["steer_angle_rad"])
+    # the mapping naming the vehicle file is a vehicle given; a vehicle without an offset
+    # leaves the angle as logged
+    log2, mapping2 = write_drive(tmp_path / "b", 3, str(tmp_path / "car.toml"))
+    (by_map,) = sio.read(log2, mapping=mapping2)
+    np.testing.assert_array_equal(by_map["steer_angle_rad"], cal["steer_angle_rad"])
+    (plain,) = sio.read(log, mapping=mapping)
+    np.testing.assert_array_equal(plain["steer_angle_rad"], raw["steer_angle_rad"])
+    # load: resampled first, then calibrated (the commands' numbers)
+    (loaded,) = sio.load(log, mapping=mapping, vehicle=str(tmp_path / "car.toml"))
+    (loaded_raw,) = sio.load(log, mapping=mapping, vehicle=str(tmp_path / "car.toml"),
+                             calibrate=False)
+    np.testing.assert_array_equal(loaded_raw["steer_angle_rad"] - offset,
+                                  loaded["steer_angle_rad"])
