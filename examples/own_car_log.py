@@ -1,4 +1,4 @@
-"""Rewrite simulated logs into the shape of a foreign logger (the README's "Your own car in
+"""Rewrite simulated logs into the shape of a foreign logger (the site's "Your own car in
 five commands" runs on its output).
 
     python examples/own_car_log.py data/quick-seed7 drives/

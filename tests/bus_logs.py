@@ -37,7 +37,7 @@ RESOLUTION = {
     "vx_ref_mps": 0.001, "vy_ref_mps": 0.001,
 }
 
-#: The CAN mapping of the examples (examples/can/car.toml), as the README shows it.
+#: The CAN mapping of the examples (examples/can/car.toml), as docs/logs.md shows it.
 MAPPING = (EXAMPLES / "can" / "car.toml").read_text()
 
 
@@ -162,7 +162,7 @@ LATENCY_NS = 3_000_000
 #: What the bag's encoding changes: float32 wheel speeds (float64 everywhere else).
 ROS_RESOLUTION = {**{f"wheel_speed_{w}_mps": 2e-6 for w in ("fl", "fr", "rl", "rr")}}
 
-#: The ROS 2 mapping of the examples (examples/ros2/robot.toml), as the README shows it.
+#: The ROS 2 mapping of the examples (examples/ros2/robot.toml), as docs/logs.md shows it.
 ROS_MAPPING = (EXAMPLES / "ros2" / "robot.toml").read_text()
 
 

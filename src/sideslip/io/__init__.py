@@ -115,7 +115,7 @@ def _read(path: str | Path, mapping: str | Path | None, vehicle: str | None,
         if mapping is None:
             raise ReaderError(f"{p}: a {p.suffix} log needs a mapping file (--mapping FILE.toml) "
                               "that says which column is which channel, in which unit; see "
-                              "README, 'Bring your own log'")
+                              "docs/logs.md, 'Bring your own log'")
         from .tabular import read_mapped
 
         recs = read_mapped(p, mapping, interpolate_nan_s=interpolate_nan_s)

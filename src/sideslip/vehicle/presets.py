@@ -228,4 +228,4 @@ def get_vehicle(name_or_path: str | Path | VehicleParams) -> VehicleParams:
     if p.suffix == ".toml" or p.exists():
         return VehicleParams.from_toml(p)
     raise VehicleError(f"unknown vehicle {key!r}: use one of {', '.join(PRESETS)} or a path to a "
-                       "vehicle TOML file (see README, 'Bring your own log')")
+                       "vehicle TOML file (see docs/logs.md, 'Bring your own log')")
