@@ -207,9 +207,10 @@ class Monitored:
             raise ConfigError(
                 f"{recording.meta.name}: vehicle {self.vehicle.name!r} has a steering zero "
                 f"offset of {offset!r} rad, but this recording's steer_angle_rad has had "
-                f"{applied!r} rad subtracted; apply the vehicle's offset with "
-                "sideslip.signals.calibration.apply_steer_offset(recording, vehicle) (the "
-                "sideslip commands do it when they read a log with a vehicle)")
+                f"{applied!r} rad subtracted; read the log with the vehicle file "
+                "(sideslip.io.load(path, mapping=..., vehicle='car.toml') applies its offset, as "
+                "the sideslip commands do), or apply it with "
+                "sideslip.signals.calibration.apply_steer_offset(recording, vehicle)")
 
     def _estimate_skipping(self, recording: Recording, skip: NDArray[np.bool_],
                            flags: NDArray[np.int32]) -> Estimate:
