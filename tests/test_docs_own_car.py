@@ -7,10 +7,12 @@ steering offset, and nothing in the streaming script touches a channel."""
 
 import ast
 import math
+import os
 import re
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -33,6 +35,16 @@ def test_the_section_has_the_five_commands():
     assert ROOT / "examples" / "stream_onnx.py" in snippet_files("deployment.md")
 
 
+def _env() -> dict[str, str]:
+    """The environment of a script the page runs: this package (the one under test) first on
+    its path, wherever the script runs from."""
+    import sideslip
+
+    here = str(Path(sideslip.__file__).resolve().parents[1])
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [here, *filter(None, [os.environ.get("PYTHONPATH")])])}
+
+
 def _run_blocks(page_title: tuple[str, str], folder, outputs: list[str]) -> None:
     """Write the section's TOML blocks, then run its command lines in order in ``folder``."""
     for lang, block in blocks(*page_title):
@@ -53,7 +65,7 @@ def _run_blocks(page_title: tuple[str, str], folder, outputs: list[str]) -> None
         else:
             assert argv[0] == "python", line
             done = subprocess.run([sys.executable, *argv[1:]], capture_output=True, text=True,
-                                  cwd=folder)
+                                  cwd=folder, env=_env())
             assert done.returncode == 0, f"{line}\n{done.stdout}{done.stderr}"
             outputs.append(done.stdout)
 
@@ -103,3 +115,18 @@ def test_own_car_and_streaming_run_as_written(tmp_path, monkeypatch):
         stepper.reset()
         raw += [stepper.step(s) for s in rec.samples()]
     assert np.abs(np.asarray(raw) - beta["beta_hat_rad"].to_numpy()).max() > 1e-2
+    # the file says which: its input's doc and the metadata name the offset the reader applies
+    import onnx
+    import pytest
+
+    from sideslip.errors import ArtifactError
+    from sideslip.export.metadata import read_metadata
+
+    meta = read_metadata(tmp_path / "my_car.onnx")
+    assert meta["calibration"]["steer_offset_rad"] == car.steer_offset_rad
+    assert meta["calibration"]["inputs_are"] == "calibrated"
+    (doc,) = [i.doc_string for i in onnx.load(str(tmp_path / "my_car.onnx")).graph.input
+              if i.name == "measurements"]
+    assert repr(car.steer_offset_rad) in doc and "sideslip.io.read" in doc
+    with pytest.raises(ArtifactError, match="steering zero offset.*vehicle file"):
+        stepper.run_batch(rec)  # the last drive, read as logged
