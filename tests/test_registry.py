@@ -62,9 +62,15 @@ def test_make_observer_and_the_monitoring_wrapper_forward_what_callers_need():
     assert m.observer is obs and m.name == "kinematic" and m.vehicle is obs.vehicle
     assert m.input_channels() == ("steer_angle_rad",) and m.monitor_bits == obs.monitor_bits
     assert m.is_fitted and not m.needs_fit
+    v = obs.vehicle
     assert m.describe() == {"sigma": {**obs.sigma_model.to_dict(),
                                       "note": "not calibrated (nothing fitted)"},
-                            "monitor": UNFITTED.to_dict()}
+                            "monitor": UNFITTED.to_dict(),
+                            # what β_kin uses (the report's observer settings show it)
+                            "formula": "β_kin = atan(l_r·tan δ / (l_f + l_r)) (paper eq. 1)",
+                            "uses": obs.describe()["uses"],
+                            "params": {"lf_m": v.lf_m, "lr_m": v.lr_m}, "fit": {"tuned": False}}
+    assert "steer_angle_rad" in m.describe()["uses"]
     assert Monitored.wrap(m) is m and Monitored.wrap(obs).observer is obs
 
 
