@@ -161,6 +161,7 @@ def build_metadata(desc: LearnedExport, graph: str, dtype: str, validity: bool,
     state tensors (``input``, ``output``, ``shape`` after N, ``description``), described in
     the key ``states``, its filter in the key ``filter``."""
     from .. import __version__
+    from ..observers.monitoring import SUBSTITUTE_SIGMA_FACTOR
     from ..signals.schema import OBSERVER_RATE_HZ
 
     inputs, outputs = _interface(desc, graph, dtype, validity, sigma, states)
@@ -216,6 +217,17 @@ def build_metadata(desc: LearnedExport, graph: str, dtype: str, validity: bool,
         # the monitor's limits fitted with the observer (sideslip.signals.redundancy), so that
         # a monitored run of the file flags the samples the observer's own run flags
         "monitor": None if desc.monitor is None else dict(desc.monitor),
+        # graceful degradation: not in the graph; the runtime wrapper substitutes flagged
+        # inputs before the graph reads them, as the observer does
+        "degradation": {
+            "substitution": True,
+            "where": "runtime wrapper: sideslip.observers.monitoring.Monitored "
+                     "(OnnxStepper(path, monitor=True)), not the graph",
+            "what": "while the input monitor flags a wheel, the gyro (bit yaw_rate) or the "
+                    "steering offset, the graph is fed what the other channels imply "
+                    "(sideslip.signals.substitute); sigma_rad widened there by the factor "
+                    "given",
+            "sigma_factor": float(SUBSTITUTE_SIGMA_FACTOR)},
         "training": dict(desc.training) or None,
         **extra,
     }

@@ -90,6 +90,10 @@ class OnnxGraph:
         self.hidden = int(meta["config"]["hidden"]) if self.is_gru else 0
         #: Input-monitor bits that invalidate the output (used by ``Monitored``).
         self.monitor_bits = int(meta.get("monitor_bits", 0))
+        #: Whether the runtime wrapper substitutes flagged inputs (metadata ``degradation``;
+        #: the graph cannot: :class:`~sideslip.observers.monitoring.Monitored` does it beside
+        #: it, as for the observer the file was exported from; False for older files).
+        self.substitutes_inputs = bool((meta.get("degradation") or {}).get("substitution"))
         #: The input monitor's fitted limits as stored (None: a file written before them).
         self._monitor_limits: dict[str, Any] | None = meta.get("monitor")
         self.get_values = operator.itemgetter(*self.channels)

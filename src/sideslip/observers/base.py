@@ -115,6 +115,11 @@ class Observer(ABC):
     #: Input-monitor bits that make this observer's output invalid (see
     #: :mod:`sideslip.signals.monitor`); subclasses that read fewer inputs narrow it.
     monitor_bits: ClassVar[int] = ALL_FAULTS
+    #: Whether the monitored observer reads substitutes for flagged inputs (what the other
+    #: channels imply, :mod:`sideslip.signals.substitute`, done by
+    #: :class:`~sideslip.observers.monitoring.Monitored`): True for the learned observers, which
+    #: a flagged input leaves outside their training; a filter has its own fault handling.
+    substitutes_inputs: ClassVar[bool] = False
     #: What a log must hold for this observer to run: one entry per need, each a tuple of
     #: alternatives (channel sets, any one of which will do), e.g. :data:`SPEED_NEED`.
     required_channels: ClassVar[tuple[tuple[tuple[str, ...], ...], ...]] = ()

@@ -13,7 +13,16 @@ and streaming alike:
   ``monitor_bits`` is set;
 * non-finite inputs: a sample with a non-finite input is not given to the observer (its state
   does not advance over it); it holds the last estimate (0 before the first), σ NaN, invalid.
-  So batch and streaming agree, and a log with dropouts is still estimated in batch.
+  So batch and streaming agree, and a log with dropouts is still estimated in batch;
+* graceful degradation, for an observer whose ``substitutes_inputs`` is true (the learned
+  ones, and an ONNX file exported from one: metadata ``degradation``): while a bit names the
+  faulty channel, the observer reads what the other channels imply instead
+  (:mod:`sideslip.signals.substitute`: a dropped or frozen wheel from its partner and the
+  gyro, a biased gyro less the bias the wheel speeds see, δ less the offset the steering
+  check sees), batch and streaming alike; ``diagnostics["substituted_inputs"]`` holds the
+  substituted channels' bits (``SUB_*``), and σ on those samples is widened by
+  :data:`SUBSTITUTE_SIGMA_FACTOR` (the substitute's own error). The sample stays invalid
+  (its fault bit is still set): the estimate holds, it is not vouched for.
 
 :func:`stream` runs ``reset`` + ``step`` over every sample of a recording.
 """
@@ -39,12 +48,20 @@ from ..signals.monitor import (
     read_channels,
 )
 from ..signals.recording import Recording
+from ..signals.monitor import input_faults_and_residuals
 from ..signals.redundancy import MonitorThresholds
+from ..signals.substitute import Substitutor, substitute, unavailable
 from ..signals.schema import OBSERVER_RATE_HZ
 from ..signals.validation import check_rate
 from ..streams import hold_last
 from ..vehicle.presets import VehicleParams
 from .base import Estimate, FloatArray, Observer, StepResult, not_fitted_error
+
+
+#: σ on a sample whose inputs were substituted, as a multiple of the observer's σ there: the
+#: substitute's own error (a wheel from its partner and the gyro, a gyro less a 1 s mean of
+#: its bias) widens it; measured in benchmarks/bench_faults.py (README).
+SUBSTITUTE_SIGMA_FACTOR = 1.0
 
 
 class Monitorable(Protocol):
@@ -111,6 +128,9 @@ class Monitored:
         self._unchecked: tuple[str, ...] = ()
         self._observer_step = observer.step
         self._monitor_bits = observer.monitor_bits
+        #: Whether flagged inputs are substituted (module docstring).
+        self.substitutes_inputs = bool(getattr(observer, "substitutes_inputs", False))
+        self._substitutor: Substitutor | None = None  # made by the first step
 
     @classmethod
     def wrap(cls, observer: Monitorable | Monitored) -> Monitored:
@@ -184,7 +204,13 @@ class Monitored:
             raise not_fitted_error(self.name)
         check_rate(recording)
         self._check_steer_offset(recording)
-        flags = input_faults(self.vehicle, recording, self.observer.monitor_thresholds)
+        thresholds = self.observer.monitor_thresholds
+        sub = None
+        if self.substitutes_inputs:
+            flags, res = input_faults_and_residuals(self.vehicle, recording, thresholds)
+            recording, sub = substitute(recording, flags, res, self.vehicle, thresholds)
+        else:
+            flags = input_faults(self.vehicle, recording, thresholds)
         skip = ~estimable_rows(flags, recording, self._read_channels(recording.names))
         est = (self._estimate_skipping(recording, skip, flags) if skip.any()
                else self.observer.estimate(recording, flags))
@@ -192,8 +218,21 @@ class Monitored:
         assert est.valid is not None
         diags = dict(est.diagnostics)
         diags["input_faults"] = flags.astype(np.float64)
-        return Estimate(est.t_s, est.beta_rad, est.sigma_rad, est.valid & ~bad, diags,
+        sigma = est.sigma_rad
+        if sub is not None:
+            diags["substituted_inputs"] = sub.astype(np.float64)
+            if sigma is not None and sub.any():
+                sigma = np.where(sub != 0, SUBSTITUTE_SIGMA_FACTOR * sigma, sigma)
+        return Estimate(est.t_s, est.beta_rad, sigma, est.valid & ~bad, diags,
                         observer=est.observer or self.name)
+
+    def degradation(self, names: Iterable[str]) -> dict[str, str]:
+        """The substitutes a log with channels ``names`` cannot have, each with the reason
+        (:func:`sideslip.signals.substitute.unavailable`; all of them where the observer
+        substitutes nothing)."""
+        if not self.substitutes_inputs:
+            return {"*": f"{self.name} reads its inputs as logged (its own fault handling)"}
+        return unavailable(names)
 
     def _check_steer_offset(self, recording: Recording) -> None:
         """Raise unless ``steer_angle_rad`` has had exactly the vehicle's steering zero offset
@@ -242,6 +281,7 @@ class Monitored:
         """Reset the streaming state (observer and input monitor) to the start of a drive."""
         self.observer.reset()
         self._monitor = None
+        self._substitutor = None
         self._last_beta = 0.0
         self._t_first = math.nan
 
@@ -258,10 +298,15 @@ class Monitored:
         elif self._t_first == self._t_first:  # the second sample: the stream's rate
             self._check_period(sample)
         bits = mon.step(sample)
+        sub = 0
+        if self._substitutor is not None:
+            sample, sub = self._substitutor.step(sample, bits, mon.residuals)  # type: ignore[union-attr]
         if bits & NONFINITE or (self._unchecked and not self._sample_finite(sample)):
             return StepResult(self._last_beta, math.nan, False)
         out = self._observer_step(sample, bits)
         self._last_beta = out.beta_rad
+        if sub:
+            out = StepResult(out.beta_rad, SUBSTITUTE_SIGMA_FACTOR * out.sigma_rad, out.valid)
         if bits & self._monitor_bits:
             return StepResult(out.beta_rad, out.sigma_rad, False)
         return out if out.valid is True else StepResult(out.beta_rad, out.sigma_rad,
@@ -276,6 +321,8 @@ class Monitored:
             InputMonitor(self.vehicle, OBSERVER_RATE_HZ, self.observer.monitor_thresholds)
             if monitored_channels(sample) else _NoMonitor())
         seen = set(mon.prepare(sample))
+        if self.substitutes_inputs and isinstance(mon, InputMonitor):
+            self._substitutor = Substitutor(self.vehicle, self.observer.monitor_thresholds)
         self._unchecked = tuple(c for c in self._read_channels(sample)
                                 if c in sample and c not in seen)
         self._monitor = mon

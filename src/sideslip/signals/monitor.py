@@ -62,6 +62,7 @@ from .redundancy import (
     N_RESIDUALS,
     P_T_CONS,
     R_CONS,
+    R_STEER,
     UNFITTED,
     WHEEL_SCALE,
     YAW_RATE,
@@ -141,6 +142,7 @@ def _sample_flags(ax, ay, r, d, v, w0, w1, w2, w3, state, dt, wheelbase, underst
     else:
         res[:] = np.nan
     res[R_CONS] = cons
+    res[R_STEER] = state[7] if moving else np.nan
     return f
 
 
@@ -237,6 +239,12 @@ class InputMonitor:
                       res)
         return out, res
 
+    @property
+    def residuals(self) -> NDArray[np.float64]:
+        """The residuals of the last :meth:`step` (a row of :meth:`run`'s; the buffer is
+        reused by the next step)."""
+        return self._res
+
     def step(self, sample: Mapping[str, float]) -> int:
         """Fault bits of one streaming sample (same numbers as :meth:`flags`).
 
@@ -290,13 +298,22 @@ def input_faults(vehicle: VehicleParams, recording: Recording,
     monitored channels), with :data:`~sideslip.signals.monitor.FILLED` on samples a reader
     interpolated; ``thresholds``: the monitor's fitted part (an observer's
     ``monitor_thresholds``)."""
+    return input_faults_and_residuals(vehicle, recording, thresholds)[0]
+
+
+def input_faults_and_residuals(vehicle: VehicleParams, recording: Recording,
+                               thresholds: MonitorThresholds = UNFITTED
+                               ) -> tuple[NDArray[np.int32], NDArray[np.float64]]:
+    """:func:`input_faults` and the residuals behind them (:meth:`InputMonitor.run`; NaN
+    where the recording lacks the monitored channels)."""
     if not monitored_channels(recording.names):
         flags = np.zeros(len(recording), dtype=np.int32)
+        res = np.full((len(recording), N_RESIDUALS), np.nan)
     else:
-        flags = InputMonitor(vehicle, recording.meta.rate_hz, thresholds).flags(recording)
+        flags, res = InputMonitor(vehicle, recording.meta.rate_hz, thresholds).run(recording)
     if recording.meta.filled_spans:
         flags = flags | np.where(recording.meta.filled_mask(recording.t_s), FILLED, 0)
-    return flags.astype(np.int32)
+    return flags.astype(np.int32), res
 
 
 def finite_rows(recording: Recording, channels: Iterable[str]) -> NDArray[np.bool_]:

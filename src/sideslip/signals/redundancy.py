@@ -136,9 +136,11 @@ N_STATE = 9
 # neither scale nor track factor (ρ = κ = 0) and its regressor of ρ, w̄/b (w̄/(b cos δ)) (for
 # fitting the priors on clean training drives, against the gyro: online the gyro is never a
 # reference)
+# R_STEER: the steering check's 2 s mean of δ − L·r/v − K·a_y (the offset it sees), written
+# by the monitor while moving (the substitutes of :mod:`sideslip.signals.substitute` read it)
 (R_A, R_B, R_D, R_DRHO_R, R_DRHO_F, R_CONS, R_XR, R_XF, R_RAW_R, R_RAW_F, R_VB_R,
- R_VB_F, R_M) = range(13)
-N_RESIDUALS = 13
+ R_VB_F, R_M, R_STEER) = range(14)
+N_RESIDUALS = 14
 
 # ---- the parameter vector of the compiled checks, by field
 (P_ON, P_BR, P_BF, P_DT, P_RHO_R, P_RHO_F, P_N0, P_T_A, P_T_B, P_T_D, P_T_RHO_R,

@@ -62,6 +62,7 @@ class LearnedObserver(Observer, Generic[ModelT]):
 
     needs_fit = True
     sigma_calibration_uses_train = False
+    substitutes_inputs = True
     #: The least set of inputs (the ``inputs`` configuration chooses more).
     required_channels: ClassVar[tuple[tuple[tuple[str, ...], ...], ...]] = (
         (("steer_angle_rad",),), SPEED_NEED)

@@ -1,0 +1,265 @@
+"""Substitutes for flagged inputs: what the other channels imply while the monitor flags one.
+
+A learned observer fed a flagged channel as if it were healthy leaves everything it was
+trained on (a wheel that reads 0 while the car drives at 15 m/s). While the input monitor
+(:mod:`sideslip.signals.monitor`) raises a bit that names the faulty channel, the value the
+network reads is replaced, causally and sample by sample (batch and streaming alike), by what
+the healthy channels imply:
+
+==================  ============================================================  ===========
+monitor bit         substitute                                                    needs
+==================  ============================================================  ===========
+``WHEEL_SPEED``     the flagged wheel (:func:`~.redundancy.wheel_outliers`) from   4 wheels
+                    its axle partner and the gyro, Δw = b·(1 + κ)·r (·cos δ at the
+                    front), with the wheels' prior relative scale ρ; both wheels of
+                    an axle from the other axle's mean ± b·(1 + κ)·r/2
+``WHEEL_SCALE``     (no wheel flagged) the axle whose yaw rate is further from the  4 wheels
+                    gyro's is at fault, and of it the wheel further from what the
+                    other axle and the gyro predict: substituted as above
+``YAW_RATE``        (no wheel fault) the gyro less its bias as the wheel-speed      4 wheels
+                    check sees it: r − M̄ (M̄ the 1 s mean of the gyro against both
+                    axles), else r − Ā (rear axle), else r − B̄ (front axle)
+``STEERING``        δ less the offset the steering check sees (its 2 s mean of       δ, r, a_y
+                    δ − L·r/v − K·a_y)
+==================  ============================================================  ===========
+
+The residual means are the monitor's own (:data:`~.redundancy.R_M`, ``R_A``, ``R_B``,
+``R_STEER``), each held at its last defined value. Not substituted (the observer reads the
+channel as logged, flagged): a stuck, spiking or inconsistent IMU channel (``STUCK``,
+``SPIKE``, ``IMU_CONSISTENCY``: which channel or what value is not known), a yaw-rate bias
+while a wheel is flagged too, more than one faulty axle, and without wheel speeds any wheel
+or gyro fault (:func:`unavailable`). A substitute is exactly the logged value where nothing
+is flagged: a clean drive is untouched.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from ..vehicle.presets import VehicleParams
+from .monitor import NONFINITE, STEERING, WHEEL_SPEED
+from .recording import Recording
+from .redundancy import (
+    R_A,
+    R_B,
+    R_M,
+    R_STEER,
+    WHEEL_SCALE,
+    YAW_RATE,
+    MonitorThresholds,
+    wheel_outliers,
+)
+from .schema import WHEEL_SPEEDS
+
+#: Bits of the substituted channels (per sample, ``diagnostics["substituted_inputs"]``).
+SUB_FL, SUB_FR, SUB_RL, SUB_RR, SUB_YAW, SUB_STEER = 1, 2, 4, 8, 16, 32
+#: The channel each substitution bit replaces.
+SUB_CHANNELS = {SUB_FL: "wheel_speed_fl_mps", SUB_FR: "wheel_speed_fr_mps",
+                SUB_RL: "wheel_speed_rl_mps", SUB_RR: "wheel_speed_rr_mps",
+                SUB_YAW: "yaw_rate_radps", SUB_STEER: "steer_angle_rad"}
+SUB_WHEELS = SUB_FL | SUB_FR | SUB_RL | SUB_RR
+
+# the held residual means: M, A, B, steering
+_H_M, _H_A, _H_B, _H_STEER = range(4)
+N_HOLD = 4
+# parameters: effective rear / front track b·(1 + κ), prior relative scales ρ_r, ρ_f
+(_P_CR, _P_CF, _P_RHO_R, _P_RHO_F) = range(4)
+# the substituted values: r, δ, w_fl, w_fr, w_rl, w_rr
+N_OUT = 6
+
+
+def params(vehicle: VehicleParams, thresholds: MonitorThresholds) -> NDArray[np.float64]:
+    """The parameter vector of :func:`substitute_sample`."""
+    return np.array([vehicle.track_rear_m * (1.0 + thresholds.kappa_rear),
+                     vehicle.track_front_m * (1.0 + thresholds.kappa_front),
+                     thresholds.rho_rear, thresholds.rho_front], dtype=np.float64)
+
+
+def new_hold() -> NDArray[np.float64]:
+    """The held residual means at the start of a drive (none yet)."""
+    return np.full(N_HOLD, np.nan)
+
+
+@numba.njit(cache=True)
+def _left_from_right(w_right: float, c: float, r: float, rho: float) -> float:
+    """The left wheel of an axle from its right one: w_r − w_l − ρ·(w_l + w_r)/2 = c·r."""
+    return (w_right * (1.0 - 0.5 * rho) - c * r) / (1.0 + 0.5 * rho)
+
+
+@numba.njit(cache=True)
+def _right_from_left(w_left: float, c: float, r: float, rho: float) -> float:
+    return (w_left * (1.0 + 0.5 * rho) + c * r) / (1.0 - 0.5 * rho)
+
+
+@numba.njit(cache=True)
+def _axle(left: float, right: float, bad_l: bool, bad_r: bool, other_mean: float,
+          other_ok: bool, c: float, r: float, rho: float, out: NDArray[np.float64],
+          i_l: int, sub_l: int, sub_r: int) -> int:
+    """Substitute the flagged wheels of one axle into ``out[i_l]``, ``out[i_l + 1]``."""
+    if bad_l and bad_r:
+        if not other_ok:
+            return 0
+        out[i_l] = other_mean - 0.5 * c * r
+        out[i_l + 1] = other_mean + 0.5 * c * r
+        return sub_l | sub_r
+    if bad_l:
+        out[i_l] = _left_from_right(right, c, r, rho)
+        return sub_l
+    if bad_r:
+        out[i_l + 1] = _right_from_left(left, c, r, rho)
+        return sub_r
+    return 0
+
+
+@numba.njit(cache=True)
+def substitute_sample(bits: int, r: float, d: float, w_fl: float, w_fr: float,  # noqa: PLR0913
+                      w_rl: float, w_rr: float, has_wheels: bool, res: NDArray[np.float64],
+                      hold: NDArray[np.float64], p: NDArray[np.float64],
+                      out: NDArray[np.float64]) -> int:
+    """The substitutes of one sample (module docstring) into ``out`` = [r, δ, w_fl, w_fr,
+    w_rl, w_rr] (the logged values where nothing is substituted); returns the ``SUB_*`` bits.
+    ``res``: the monitor's residuals of the sample (``R_*``), ``hold``: the held residual
+    means (updated here, every sample), ``p``: :func:`params`."""
+    if math.isfinite(res[R_M]):
+        hold[_H_M] = res[R_M]
+    if math.isfinite(res[R_A]):
+        hold[_H_A] = res[R_A]
+    if math.isfinite(res[R_B]):
+        hold[_H_B] = res[R_B]
+    if math.isfinite(res[R_STEER]):
+        hold[_H_STEER] = res[R_STEER]
+    out[0], out[1], out[2], out[3], out[4], out[5] = r, d, w_fl, w_fr, w_rl, w_rr
+    if bits == 0 or bits & NONFINITE:
+        return 0
+    sub = 0
+    wheel_fault = has_wheels and (bits & (WHEEL_SPEED | WHEEL_SCALE)) != 0
+    if bits & YAW_RATE and not wheel_fault:
+        bias = hold[_H_M]
+        if not math.isfinite(bias):
+            bias = hold[_H_A] if math.isfinite(hold[_H_A]) else hold[_H_B]
+        if math.isfinite(bias):
+            out[0] = r - bias
+            sub |= SUB_YAW
+    if bits & STEERING and math.isfinite(hold[_H_STEER]):
+        out[1] = d - hold[_H_STEER]
+        sub |= SUB_STEER
+    if not wheel_fault:
+        return sub
+    bad = wheel_outliers(w_fl, w_fr, w_rl, w_rr) if bits & WHEEL_SPEED else 0
+    c_r, c_f = p[_P_CR], p[_P_CF] * math.cos(d)
+    m_f, m_r = 0.5 * (w_fl + w_fr), 0.5 * (w_rl + w_rr)
+    if bad == 0 and bits & WHEEL_SCALE:
+        a, b = hold[_H_A], hold[_H_B]
+        if not (math.isfinite(a) and math.isfinite(b)):
+            return sub
+        if abs(a) > abs(b):  # the rear axle's yaw rate is the one off: which of its wheels
+            bad = (4 if abs(w_rl - (m_f - 0.5 * c_r * r)) > abs(w_rr - (m_f + 0.5 * c_r * r))
+                   else 8)
+        else:
+            bad = (1 if abs(w_fl - (m_r - 0.5 * c_f * r)) > abs(w_fr - (m_r + 0.5 * c_f * r))
+                   else 2)
+    front_bad, rear_bad = (bad & 3) != 0, (bad & 12) != 0
+    if front_bad and rear_bad:
+        return sub
+    if front_bad:
+        sub |= _axle(w_fl, w_fr, (bad & 1) != 0, (bad & 2) != 0, m_r, True, c_f, r,
+                     p[_P_RHO_F], out, 2, SUB_FL, SUB_FR)
+    elif rear_bad:
+        sub |= _axle(w_rl, w_rr, (bad & 4) != 0, (bad & 8) != 0, m_f, True, c_r, r,
+                     p[_P_RHO_R], out, 4, SUB_RL, SUB_RR)
+    return sub
+
+
+@numba.njit(cache=True)
+def _kernel(bits: NDArray[np.int32], x: NDArray[np.float64], has_wheels: bool,  # noqa: PLR0913
+            res: NDArray[np.float64], hold: NDArray[np.float64], p: NDArray[np.float64],
+            out: NDArray[np.float64]) -> NDArray[np.int32]:
+    n = x.shape[0]
+    sub = np.zeros(n, dtype=np.int32)
+    for i in range(n):
+        sub[i] = substitute_sample(bits[i], x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4],
+                                   x[i, 5], has_wheels, res[i], hold, p, out[i])
+    return sub
+
+
+_COLUMNS = ("yaw_rate_radps", "steer_angle_rad", *WHEEL_SPEEDS)
+
+
+def substitute(recording: Recording, bits: NDArray[np.int32], residuals: NDArray[np.float64],
+               vehicle: VehicleParams, thresholds: MonitorThresholds
+               ) -> tuple[Recording, NDArray[np.int32]]:
+    """``recording`` with its flagged channels substituted (module docstring), and the
+    ``SUB_*`` bits per sample; ``bits``, ``residuals``: the input monitor's over it
+    (:meth:`~.monitor.InputMonitor.run`). The recording itself where nothing is substituted."""
+    n = len(recording)
+    if "yaw_rate_radps" not in recording or "steer_angle_rad" not in recording:
+        return recording, np.zeros(n, dtype=np.int32)
+    has_wheels = recording.has_wheel_speeds
+    x = np.full((n, N_OUT), np.nan)
+    for j, name in enumerate(_COLUMNS):
+        if name in recording:
+            x[:, j] = recording[name]
+    out = np.empty_like(x)
+    sub = _kernel(np.ascontiguousarray(bits, dtype=np.int32), x, has_wheels,
+                  np.ascontiguousarray(residuals, dtype=np.float64), new_hold(),
+                  params(vehicle, thresholds), out)
+    if not sub.any():
+        return recording, sub
+    changed = {name: out[:, j] for j, name in enumerate(_COLUMNS)
+               if name in recording and (sub & _bit_of(name)).any()}
+    return recording.with_channels(**changed), sub
+
+
+def _bit_of(name: str) -> int:
+    return next(b for b, c in SUB_CHANNELS.items() if c == name)
+
+
+class Substitutor:
+    """:func:`substitute` one streaming sample at a time (the same numbers)."""
+
+    def __init__(self, vehicle: VehicleParams, thresholds: MonitorThresholds) -> None:
+        self._p = params(vehicle, thresholds)
+        self._out = np.empty(N_OUT)
+        self.reset()
+
+    def reset(self) -> None:
+        self._hold = new_hold()
+
+    def step(self, sample: Mapping[str, float], bits: int, residuals: NDArray[np.float64]
+             ) -> tuple[Mapping[str, float], int]:
+        """(the sample with its substitutes, ``SUB_*`` bits); ``residuals``: the monitor's of
+        this sample. The sample itself where nothing is substituted."""
+        g = sample.get
+        nan = math.nan
+        has_wheels = all(k in sample for k in WHEEL_SPEEDS)
+        out = self._out
+        sub = int(substitute_sample(
+            bits, g("yaw_rate_radps", nan), g("steer_angle_rad", nan),
+            g(WHEEL_SPEEDS[0], nan), g(WHEEL_SPEEDS[1], nan), g(WHEEL_SPEEDS[2], nan),
+            g(WHEEL_SPEEDS[3], nan), has_wheels, residuals, self._hold, self._p, out))
+        if sub == 0:
+            return sample, 0
+        new = dict(sample)
+        for j, name in enumerate(_COLUMNS):
+            if sub & _bit_of(name):
+                new[name] = float(out[j])
+        return new, sub
+
+
+def unavailable(names: Iterable[str]) -> dict[str, str]:
+    """The substitutes a log with channels ``names`` cannot have, each with the reason (empty
+    where it has all: four wheel speeds, the gyro, δ and a_y)."""
+    have = set(names)
+    out: dict[str, str] = {}
+    if not set(WHEEL_SPEEDS) <= have:
+        why = "no wheel speeds: nothing measures the yaw rate or a wheel a second way"
+        out["yaw_rate_radps"] = why
+        out.update(dict.fromkeys(WHEEL_SPEEDS, why))
+    if not {"yaw_rate_radps", "ay_mps2", "steer_angle_rad"} <= have:
+        out["steer_angle_rad"] = "the steering check needs the yaw rate and a_y"
+    return out
