@@ -11,7 +11,8 @@ reference, moving) of the fault windows:
 * the input monitor's share (any fault bit), the share after the first 2 s of each window,
   and the detection delay (from the window's first scored sample to its first flagged one;
   median and largest over the windows flagged at all, and how many never were);
-* the MAE over the flagged samples, beside the EKF's over the same samples (with the fault).
+* the MAE over the flagged samples, beside the EKF's over the same samples (with the fault),
+  their ratio, and the share of the observer's errors there within its ±1σ (σ coverage).
 
 Above the table: the monitor's false alarms on the clean drives, episodes (flags less than
 1 s apart count as one) per hour of moving (> 3 m/s) driving, on the test blocks (held out
@@ -196,14 +197,21 @@ def main() -> None:  # noqa: PLR0915
           f"{alarms(old, moving)} ({alarms(old, moving) / max(hours_all, 1e-9):.1f}/h)")
     print("| fault | observer | MAE clean (mrad) | MAE with fault (mrad) | flagged invalid | "
           "monitor flagged | after 2 s | delay median / max (s; never) | MAE flagged (mrad) | "
-          "EKF MAE flagged (mrad) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "EKF MAE flagged (mrad) | ratio | within ±1σ (flagged) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     recs_ = [rs.recording for rs in sp.recordings]
 
     def mae(ests: list, masks: list[np.ndarray]) -> float:  # noqa: ANN001
         e = np.concatenate([(est.beta_rad - r["beta_ref_rad"])[m]
                             for est, r, m in zip(ests, recs_, masks, strict=True)])
         return float(np.mean(np.abs(e)) * 1e3) if e.size else float("nan")
+
+    def coverage(ests: list, masks: list[np.ndarray]) -> float:  # noqa: ANN001
+        hit = [np.abs(est.beta_rad - r["beta_ref_rad"])[m] <= est.sigma_rad[m]
+               for est, r, m in zip(ests, recs_, masks, strict=True)
+               if est.sigma_rad is not None]
+        c = np.concatenate(hit) if hit else np.empty(0)
+        return float(np.mean(c)) if c.size else float("nan")
 
     for fault in FAULTS:
         for name in a.observers.split(","):
@@ -220,7 +228,9 @@ def main() -> None:  # noqa: PLR0915
             print(f"| {fault} | {name} | {mae(results[name]['clean'], sel):.2f} | "
                   f"{mae(ests, sel):.2f} | {share_inv * 100:.0f} % | {share * 100:.0f} % | "
                   f"{after * 100:.0f} % | {d} | {mae(ests, flagged):.2f} | "
-                  f"{mae(results['ekf-dbm'][fault], flagged):.2f} |")
+                  f"{mae(results['ekf-dbm'][fault], flagged):.2f} | "
+                  f"{mae(ests, flagged) / mae(results['ekf-dbm'][fault], flagged):.2f} | "
+                  f"{coverage(ests, flagged):.2f} |")
     print(f"took {time.perf_counter() - t0:.0f} s")
 
 

@@ -11,7 +11,6 @@ import math
 
 import numpy as np
 import pytest
-from test_monitor_redundancy import FAULT_AT_S, RATE, VEHICLE, _add, halves, limits, sim_drive
 
 from sideslip.observers import Monitored, make_observer, stream
 from sideslip.signals.monitor import (
@@ -33,6 +32,7 @@ from sideslip.signals.substitute import (
     substitute,
     unavailable,
 )
+from test_monitor_redundancy import FAULT_AT_S, RATE, VEHICLE, _add, halves, limits, sim_drive
 
 __all__ = ["halves", "limits", "sim_drive"]  # the fixtures, shared with the monitor's tests
 

@@ -17,8 +17,9 @@ from sideslip.observers import (
     stream,
 )
 from sideslip.signals import Recording, RecordingMeta
-from sideslip.signals.monitor import NONFINITE, WHEEL_SPEED
+from sideslip.signals.monitor import NONFINITE, WHEEL_SPEED, input_faults_and_residuals
 from sideslip.signals.schema import PAPER_INPUTS
+from sideslip.signals.substitute import SUB_FL, substitute
 
 OBSERVERS = observer_names()
 
@@ -146,7 +147,9 @@ def test_streaming_applies_the_input_monitor(name):
     """A front-left wheel reading 30 % low on samples 150-249 (not a speed wheel of this
     front-driven car, so the speed and every other check are unaffected): the monitor flags
     exactly those samples; the monitored stream and batch mark them invalid (where the
-    observer's ``monitor_bits`` include the fault), a raw stream of the observer does not."""
+    observer's ``monitor_bits`` include the fault), a raw stream of the observer does not. A
+    learned observer reads the wheel rebuilt from its partner there (sideslip.signals.
+    substitute): its monitored stream is its raw stream of the substituted drive."""
     span = np.zeros(400, dtype=bool)
     span[150:250] = True
     rec = turning_recording(n=400, seed=3, v_mps=12.0)
@@ -163,7 +166,15 @@ def test_streaming_applies_the_input_monitor(name):
     expected = raw.valid & ~span if obs.monitor_bits & WHEEL_SPEED else raw.valid
     np.testing.assert_array_equal(streamed.valid, expected)
     np.testing.assert_array_equal(batch.valid, expected)
-    np.testing.assert_array_equal(streamed.beta_rad, raw.beta_rad)
+    if Monitored(obs).substitutes_inputs:
+        th = obs.monitor_thresholds
+        fixed, sub = substitute(rec, *input_faults_and_residuals(obs.vehicle, rec, th),
+                                obs.vehicle, th)
+        np.testing.assert_array_equal(sub != 0, span)
+        assert np.all(sub[span] == SUB_FL)
+        np.testing.assert_array_equal(streamed.beta_rad, stream(obs, fixed).beta_rad)
+    else:
+        np.testing.assert_array_equal(streamed.beta_rad, raw.beta_rad)
     assert raw.valid[span].any(), "the observer itself must not see this fault"
 
 

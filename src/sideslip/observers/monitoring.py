@@ -44,19 +44,18 @@ from ..signals.monitor import (
     InputMonitor,
     estimable_rows,
     input_faults,
+    input_faults_and_residuals,
     monitored_channels,
     read_channels,
 )
 from ..signals.recording import Recording
-from ..signals.monitor import input_faults_and_residuals
 from ..signals.redundancy import MonitorThresholds
-from ..signals.substitute import Substitutor, substitute, unavailable
 from ..signals.schema import OBSERVER_RATE_HZ
+from ..signals.substitute import Substitutor, substitute, unavailable
 from ..signals.validation import check_rate
 from ..streams import hold_last
 from ..vehicle.presets import VehicleParams
 from .base import Estimate, FloatArray, Observer, StepResult, not_fitted_error
-
 
 #: σ on a sample whose inputs were substituted, as a multiple of the observer's σ there: the
 #: substitute's own error (a wheel from its partner and the gyro, a gyro less a 1 s mean of

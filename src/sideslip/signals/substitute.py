@@ -210,9 +210,9 @@ def substitute(recording: Recording, bits: NDArray[np.int32], residuals: NDArray
                   params(vehicle, thresholds), out)
     if not sub.any():
         return recording, sub
-    changed = {name: out[:, j] for j, name in enumerate(_COLUMNS)
+    changed: dict[str, NDArray[np.float64]] = {name: out[:, j] for j, name in enumerate(_COLUMNS)
                if name in recording and (sub & _bit_of(name)).any()}
-    return recording.with_channels(**changed), sub
+    return recording.with_channels(None, **changed), sub
 
 
 def _bit_of(name: str) -> int:
