@@ -36,6 +36,7 @@ import numpy as np
 import sideslip.io as sio
 from sideslip.evaluation import TEST, split_recordings
 from sideslip.observers import Monitored, make_observer
+from sideslip.observers.monitoring import FLAGGED_SIGMA_FACTOR, WIDENING_BITS
 from sideslip.signals import Recording, runs, usable_reference
 from sideslip.signals.derived import MIN_SPEED_MPS, vehicle_speed
 from sideslip.signals.monitor import FILLED, FLAG_NAMES, WHEEL_SCALE, YAW_RATE
@@ -197,8 +198,8 @@ def main() -> None:  # noqa: PLR0915
           f"{alarms(old, moving)} ({alarms(old, moving) / max(hours_all, 1e-9):.1f}/h)")
     print("| fault | observer | MAE clean (mrad) | MAE with fault (mrad) | flagged invalid | "
           "monitor flagged | after 2 s | delay median / max (s; never) | MAE flagged (mrad) | "
-          "EKF MAE flagged (mrad) | ratio | within ±1σ (flagged) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "EKF MAE flagged (mrad) | ratio | within ±1σ (flagged) | σ not widened |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     recs_ = [rs.recording for rs in sp.recordings]
 
     def mae(ests: list, masks: list[np.ndarray]) -> float:  # noqa: ANN001
@@ -206,10 +207,18 @@ def main() -> None:  # noqa: PLR0915
                             for est, r, m in zip(ests, recs_, masks, strict=True)])
         return float(np.mean(np.abs(e)) * 1e3) if e.size else float("nan")
 
-    def coverage(ests: list, masks: list[np.ndarray]) -> float:  # noqa: ANN001
-        hit = [np.abs(est.beta_rad - r["beta_ref_rad"])[m] <= est.sigma_rad[m]
-               for est, r, m in zip(ests, recs_, masks, strict=True)
-               if est.sigma_rad is not None]
+    def coverage(ests: list, masks: list[np.ndarray], widened: bool = True) -> float:  # noqa: ANN001
+        """Share of the errors within ±1σ; ``widened=False``: σ as calibrated (without the
+        factor a substituting observer applies on flagged samples)."""
+        hit = []
+        for est, r, m in zip(ests, recs_, masks, strict=True):
+            if est.sigma_rad is None:
+                continue
+            sig = est.sigma_rad
+            if not widened and "substituted_inputs" in est.diagnostics:
+                bits = est.diagnostics["input_faults"].astype(np.int64)
+                sig = np.where(bits & WIDENING_BITS, sig / FLAGGED_SIGMA_FACTOR, sig)
+            hit.append(np.abs(est.beta_rad - r["beta_ref_rad"])[m] <= sig[m])
         c = np.concatenate(hit) if hit else np.empty(0)
         return float(np.mean(c)) if c.size else float("nan")
 
@@ -230,7 +239,7 @@ def main() -> None:  # noqa: PLR0915
                   f"{after * 100:.0f} % | {d} | {mae(ests, flagged):.2f} | "
                   f"{mae(results['ekf-dbm'][fault], flagged):.2f} | "
                   f"{mae(ests, flagged) / mae(results['ekf-dbm'][fault], flagged):.2f} | "
-                  f"{coverage(ests, flagged):.2f} |")
+                  f"{coverage(ests, flagged):.2f} | {coverage(ests, flagged, False):.2f} |")
     print(f"took {time.perf_counter() - t0:.0f} s")
 
 

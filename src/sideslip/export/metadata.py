@@ -161,7 +161,7 @@ def build_metadata(desc: LearnedExport, graph: str, dtype: str, validity: bool,
     state tensors (``input``, ``output``, ``shape`` after N, ``description``), described in
     the key ``states``, its filter in the key ``filter``."""
     from .. import __version__
-    from ..observers.monitoring import SUBSTITUTE_SIGMA_FACTOR
+    from ..observers.monitoring import FLAGGED_SIGMA_FACTOR
     from ..signals.schema import OBSERVER_RATE_HZ
 
     inputs, outputs = _interface(desc, graph, dtype, validity, sigma, states)
@@ -225,9 +225,9 @@ def build_metadata(desc: LearnedExport, graph: str, dtype: str, validity: bool,
                      "(OnnxStepper(path, monitor=True)), not the graph",
             "what": "while the input monitor flags a wheel, the gyro (bit yaw_rate) or the "
                     "steering offset, the graph is fed what the other channels imply "
-                    "(sideslip.signals.substitute); sigma_rad widened there by the factor "
-                    "given",
-            "sigma_factor": float(SUBSTITUTE_SIGMA_FACTOR)},
+                    "(sideslip.signals.substitute); sigma_rad on every flagged sample widened "
+                    "by sigma_factor",
+            "sigma_factor": float(FLAGGED_SIGMA_FACTOR)},
         "training": dict(desc.training) or None,
         **extra,
     }

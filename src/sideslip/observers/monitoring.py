@@ -20,9 +20,9 @@ and streaming alike:
   (:mod:`sideslip.signals.substitute`: a dropped or frozen wheel from its partner and the
   gyro, a biased gyro less the bias the wheel speeds see, δ less the offset the steering
   check sees), batch and streaming alike; ``diagnostics["substituted_inputs"]`` holds the
-  substituted channels' bits (``SUB_*``), and σ on those samples is widened by
-  :data:`SUBSTITUTE_SIGMA_FACTOR` (the substitute's own error). The sample stays invalid
-  (its fault bit is still set): the estimate holds, it is not vouched for.
+  substituted channels' bits (``SUB_*``), and σ on every flagged sample is widened by
+  :data:`FLAGGED_SIGMA_FACTOR` (the substitute's error, or the suspect input's). The sample
+  stays invalid (its fault bit is still set): the estimate holds, it is not vouched for.
 
 :func:`stream` runs ``reset`` + ``step`` over every sample of a recording.
 """
@@ -40,6 +40,8 @@ from numpy.typing import NDArray
 from ..errors import ConfigError, TimeBaseError
 from ..signals.calibration import steer_offset_applied_rad
 from ..signals.monitor import (
+    ALL_FAULTS,
+    FILLED,
     NONFINITE,
     InputMonitor,
     estimable_rows,
@@ -57,10 +59,14 @@ from ..streams import hold_last
 from ..vehicle.presets import VehicleParams
 from .base import Estimate, FloatArray, Observer, StepResult, not_fitted_error
 
-#: σ on a sample whose inputs were substituted, as a multiple of the observer's σ there: the
-#: substitute's own error (a wheel from its partner and the gyro, a gyro less a 1 s mean of
-#: its bias) widens it; measured in benchmarks/bench_faults.py (README).
-SUBSTITUTE_SIGMA_FACTOR = 1.0
+#: σ of an observer that substitutes (``substitutes_inputs``) on a sample the monitor flags
+#: (any sensor-fault bit of its ``monitor_bits``), as a multiple of its calibrated σ there: the
+#: inputs it reads are substitutes, or suspect where nothing substitutes them, and neither
+#: error is in the calibration (made on clean drives). 2: on ME227 its ±1σ then covers at
+#: least 0.6 of its errors on the flagged samples of every fault of bench_faults (README).
+FLAGGED_SIGMA_FACTOR = 2.0
+#: The bits after which σ is widened (sensor faults; not the reader's interpolation).
+WIDENING_BITS = ALL_FAULTS & ~FILLED
 
 
 class Monitorable(Protocol):
@@ -130,6 +136,7 @@ class Monitored:
         #: Whether flagged inputs are substituted (module docstring).
         self.substitutes_inputs = bool(getattr(observer, "substitutes_inputs", False))
         self._substitutor: Substitutor | None = None  # made by the first step
+        self._widening = WIDENING_BITS & self._monitor_bits
 
     @classmethod
     def wrap(cls, observer: Monitorable | Monitored) -> Monitored:
@@ -220,8 +227,9 @@ class Monitored:
         sigma = est.sigma_rad
         if sub is not None:
             diags["substituted_inputs"] = sub.astype(np.float64)
-            if sigma is not None and sub.any():
-                sigma = np.where(sub != 0, SUBSTITUTE_SIGMA_FACTOR * sigma, sigma)
+            wide = (flags & self._widening) != 0
+            if sigma is not None and wide.any():
+                sigma = np.where(wide, FLAGGED_SIGMA_FACTOR * sigma, sigma)
         return Estimate(est.t_s, est.beta_rad, sigma, est.valid & ~bad, diags,
                         observer=est.observer or self.name)
 
@@ -304,8 +312,8 @@ class Monitored:
             return StepResult(self._last_beta, math.nan, False)
         out = self._observer_step(sample, bits)
         self._last_beta = out.beta_rad
-        if sub:
-            out = StepResult(out.beta_rad, SUBSTITUTE_SIGMA_FACTOR * out.sigma_rad, out.valid)
+        if bits & self._widening and self._substitutor is not None:
+            out = StepResult(out.beta_rad, FLAGGED_SIGMA_FACTOR * out.sigma_rad, out.valid)
         if bits & self._monitor_bits:
             return StepResult(out.beta_rad, out.sigma_rad, False)
         return out if out.valid is True else StepResult(out.beta_rad, out.sigma_rad,

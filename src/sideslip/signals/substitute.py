@@ -13,9 +13,6 @@ monitor bit         substitute                                                  
                     its axle partner and the gyro, Δw = b·(1 + κ)·r (·cos δ at the
                     front), with the wheels' prior relative scale ρ; both wheels of
                     an axle from the other axle's mean ± b·(1 + κ)·r/2
-``WHEEL_SCALE``     (no wheel flagged) the axle whose yaw rate is further from the  4 wheels
-                    gyro's is at fault, and of it the wheel further from what the
-                    other axle and the gyro predict: substituted as above
 ``YAW_RATE``        (no wheel fault) the gyro less its bias as the wheel-speed      4 wheels
                     check sees it: r − M̄ (M̄ the 1 s mean of the gyro against both
                     axles), else r − Ā (rear axle), else r − B̄ (front axle)
@@ -26,9 +23,11 @@ monitor bit         substitute                                                  
 The residual means are the monitor's own (:data:`~.redundancy.R_M`, ``R_A``, ``R_B``,
 ``R_STEER``), each held at its last defined value. Not substituted (the observer reads the
 channel as logged, flagged): a stuck, spiking or inconsistent IMU channel (``STUCK``,
-``SPIKE``, ``IMU_CONSISTENCY``: which channel or what value is not known), a yaw-rate bias
-while a wheel is flagged too, more than one faulty axle, and without wheel speeds any wheel
-or gyro fault (:func:`unavailable`). A substitute is exactly the logged value where nothing
+``SPIKE``, ``IMU_CONSISTENCY``: which channel or what value is not known), a wheel whose
+scale is a few % off (``WHEEL_SCALE`` names the axles' disagreement, not the wheel), a
+yaw-rate bias while a wheel is flagged too (``WHEEL_SPEED`` or ``WHEEL_SCALE``), faulty
+wheels on both axles, and without wheel speeds any wheel or gyro fault
+(:func:`unavailable`). A substitute is exactly the logged value where nothing
 is flagged: a clean drive is untouched.
 """
 
@@ -98,12 +97,11 @@ def _right_from_left(w_left: float, c: float, r: float, rho: float) -> float:
 
 @numba.njit(cache=True)
 def _axle(left: float, right: float, bad_l: bool, bad_r: bool, other_mean: float,
-          other_ok: bool, c: float, r: float, rho: float, out: NDArray[np.float64],
+          c: float, r: float, rho: float, out: NDArray[np.float64],
           i_l: int, sub_l: int, sub_r: int) -> int:
-    """Substitute the flagged wheels of one axle into ``out[i_l]``, ``out[i_l + 1]``."""
+    """Substitute the flagged wheels of one axle into ``out[i_l]``, ``out[i_l + 1]`` (both:
+    from the other axle's mean ``other_mean``)."""
     if bad_l and bad_r:
-        if not other_ok:
-            return 0
         out[i_l] = other_mean - 0.5 * c * r
         out[i_l + 1] = other_mean + 0.5 * c * r
         return sub_l | sub_r
@@ -153,24 +151,19 @@ def substitute_sample(bits: int, r: float, d: float, w_fl: float, w_fr: float,  
     bad = wheel_outliers(w_fl, w_fr, w_rl, w_rr) if bits & WHEEL_SPEED else 0
     c_r, c_f = p[_P_CR], p[_P_CF] * math.cos(d)
     m_f, m_r = 0.5 * (w_fl + w_fr), 0.5 * (w_rl + w_rr)
-    if bad == 0 and bits & WHEEL_SCALE:
-        a, b = hold[_H_A], hold[_H_B]
-        if not (math.isfinite(a) and math.isfinite(b)):
-            return sub
-        if abs(a) > abs(b):  # the rear axle's yaw rate is the one off: which of its wheels
-            bad = (4 if abs(w_rl - (m_f - 0.5 * c_r * r)) > abs(w_rr - (m_f + 0.5 * c_r * r))
-                   else 8)
-        else:
-            bad = (1 if abs(w_fl - (m_r - 0.5 * c_f * r)) > abs(w_fr - (m_r + 0.5 * c_f * r))
-                   else 2)
+    # WHEEL_SCALE alone (no wheel off by the gross check's margin) names no wheel: a wheel
+    # chosen by what the other axle predicts was the wrong one often enough (the axles'
+    # speeds differ by drive slip and geometry by as much as a 3 % fault) that the learned
+    # observers erred more than with the wheel as logged (bench_faults, ME227: MLP 3.70 vs
+    # 2.08 mrad); it only keeps the gyro from being substituted
     front_bad, rear_bad = (bad & 3) != 0, (bad & 12) != 0
     if front_bad and rear_bad:
         return sub
     if front_bad:
-        sub |= _axle(w_fl, w_fr, (bad & 1) != 0, (bad & 2) != 0, m_r, True, c_f, r,
+        sub |= _axle(w_fl, w_fr, (bad & 1) != 0, (bad & 2) != 0, m_r, c_f, r,
                      p[_P_RHO_F], out, 2, SUB_FL, SUB_FR)
     elif rear_bad:
-        sub |= _axle(w_rl, w_rr, (bad & 4) != 0, (bad & 8) != 0, m_f, True, c_r, r,
+        sub |= _axle(w_rl, w_rr, (bad & 4) != 0, (bad & 8) != 0, m_f, c_r, r,
                      p[_P_RHO_R], out, 4, SUB_RL, SUB_RR)
     return sub
 
