@@ -96,11 +96,21 @@ def test_biased_gyro_less_the_bias_the_wheels_see(halves, limits) -> None:
     faulty = _add(test, "yaw_rate_radps", lambda v: v + 0.05)
     out, sub, bits = _substituted(faulty, limits)
     s = (sub & SUB_YAW) != 0
-    np.testing.assert_array_equal(s, (bits & YAW_RATE) != 0)
+    assert not np.any(s & ((bits & YAW_RATE) == 0))
     moving = test["wheel_speed_rl_mps"] > 4.0
     assert s[K0:][moving[K0:]].mean() > 0.8
     err = out["yaw_rate_radps"][s] - test["yaw_rate_radps"][s]
     assert abs(np.mean(err)) < 0.01 and np.mean(np.abs(err)) < 0.015
+
+
+def test_a_wheel_scale_fault_is_not_taken_for_a_gyro_bias(halves, limits) -> None:
+    """RL 5 % fast: the rear axle disagrees with the gyro and with the front axle; the gyro
+    is never substituted (nor is a wheel: the axle check names no wheel)."""
+    _, test = halves
+    faulty = _add(test, "wheel_speed_rl_mps", lambda v: 1.05 * v)
+    _, sub, bits = _substituted(faulty, limits)
+    assert np.any(bits & (WHEEL_SCALE | YAW_RATE))
+    assert not np.any(sub & (SUB_YAW | SUB_WHEELS))
 
 
 def test_steering_offset_less_the_offset_the_check_sees(halves, limits) -> None:

@@ -13,19 +13,23 @@ monitor bit         substitute                                                  
                     its axle partner and the gyro, Δw = b·(1 + κ)·r (·cos δ at the
                     front), with the wheels' prior relative scale ρ; both wheels of
                     an axle from the other axle's mean ± b·(1 + κ)·r/2
-``YAW_RATE``        (no wheel fault) the gyro less its bias as the wheel-speed      4 wheels
-                    check sees it: r − M̄ (M̄ the 1 s mean of the gyro against both
-                    axles), else r − Ā (rear axle), else r − B̄ (front axle)
+``YAW_RATE``        (no wheel fault, and the axles agree with each other: |D̄| <     4 wheels
+                    :data:`AXLES_AGREE`·min(|Ā|, |B̄|)) the gyro less its bias as
+                    the wheel-speed check sees it: r − M̄ (M̄ the 1 s mean of the
+                    gyro against both axles)
 ``STEERING``        δ less the offset the steering check sees (its 2 s mean of       δ, r, a_y
                     δ − L·r/v − K·a_y)
 ==================  ============================================================  ===========
 
 The residual means are the monitor's own (:data:`~.redundancy.R_M`, ``R_A``, ``R_B``,
-``R_STEER``), each held at its last defined value. Not substituted (the observer reads the
+``R_D``, ``R_STEER``), each held at its last defined value. Not substituted (the observer reads the
 channel as logged, flagged): a stuck, spiking or inconsistent IMU channel (``STUCK``,
 ``SPIKE``, ``IMU_CONSISTENCY``: which channel or what value is not known), a wheel whose
 scale is a few % off (``WHEEL_SCALE`` names the axles' disagreement, not the wheel), a
-yaw-rate bias while a wheel is flagged too (``WHEEL_SPEED`` or ``WHEEL_SCALE``), faulty
+yaw-rate bias while a wheel is flagged too (``WHEEL_SPEED`` or ``WHEEL_SCALE``) or one
+axle alone disagrees with the gyro (on ME227 a 3 % scale fault of a rear wheel raised
+``YAW_RATE`` before ``WHEEL_SCALE``; taken for a gyro bias, the learned observers erred
+more than with the gyro as logged: MLP 3.66 vs 2.08 mrad), faulty
 wheels on both axles, and without wheel speeds any wheel or gyro fault
 (:func:`unavailable`). A substitute is exactly the logged value where nothing
 is flagged: a clean drive is untouched.
@@ -46,6 +50,7 @@ from .recording import Recording
 from .redundancy import (
     R_A,
     R_B,
+    R_D,
     R_M,
     R_STEER,
     WHEEL_SCALE,
@@ -63,9 +68,13 @@ SUB_CHANNELS = {SUB_FL: "wheel_speed_fl_mps", SUB_FR: "wheel_speed_fr_mps",
                 SUB_YAW: "yaw_rate_radps", SUB_STEER: "steer_angle_rad"}
 SUB_WHEELS = SUB_FL | SUB_FR | SUB_RL | SUB_RR
 
-# the held residual means: M, A, B, steering
-_H_M, _H_A, _H_B, _H_STEER = range(4)
-N_HOLD = 4
+# the held residual means: M, A, B, steering, D
+_H_M, _H_A, _H_B, _H_STEER, _H_D = range(5)
+N_HOLD = 5
+#: The gyro is substituted only while the axles agree with each other better than this share
+#: of the smaller of their disagreements with it (|D̄| < 0.5·min(|Ā|, |B̄|)): a gyro bias
+#: moves A and B alike and leaves D, a wheel's fault moves one axle's residual and D.
+AXLES_AGREE = 0.5
 # parameters: effective rear / front track b·(1 + κ), prior relative scales ρ_r, ρ_f
 (_P_CR, _P_CF, _P_RHO_R, _P_RHO_F) = range(4)
 # the substituted values: r, δ, w_fl, w_fr, w_rl, w_rr
@@ -131,17 +140,18 @@ def substitute_sample(bits: int, r: float, d: float, w_fl: float, w_fr: float,  
         hold[_H_B] = res[R_B]
     if math.isfinite(res[R_STEER]):
         hold[_H_STEER] = res[R_STEER]
+    if math.isfinite(res[R_D]):
+        hold[_H_D] = res[R_D]
     out[0], out[1], out[2], out[3], out[4], out[5] = r, d, w_fl, w_fr, w_rl, w_rr
     if bits == 0 or bits & NONFINITE:
         return 0
     sub = 0
     wheel_fault = has_wheels and (bits & (WHEEL_SPEED | WHEEL_SCALE)) != 0
     if bits & YAW_RATE and not wheel_fault:
-        bias = hold[_H_M]
-        if not math.isfinite(bias):
-            bias = hold[_H_A] if math.isfinite(hold[_H_A]) else hold[_H_B]
-        if math.isfinite(bias):
-            out[0] = r - bias
+        a, b, dd = hold[_H_A], hold[_H_B], hold[_H_D]
+        # NaN comparisons are False: no substitute before both axles have been seen
+        if abs(dd) < AXLES_AGREE * min(abs(a), abs(b)):
+            out[0] = r - hold[_H_M]
             sub |= SUB_YAW
     if bits & STEERING and math.isfinite(hold[_H_STEER]):
         out[1] = d - hold[_H_STEER]
