@@ -27,9 +27,10 @@ Each row prints the MAE over every usable sample of the log (mrad) and the share
 
     python benchmarks/zero_label_ekf.py --data ../shared/data/me227-2021 --twin-cars 6
 
-``--vehicle FILE`` runs the rows with another vehicle file, e.g. the one ``sideslip identify``
-finds on the log with its reference removed (the identify-fed twin of issue 24): the log is
-read with that file's steering offset and the twin is driven by that vehicle.
+``--vehicle FILE`` runs the rows with another vehicle file; ``--identify`` with the one
+``sideslip identify`` finds on the log with its reference removed (the identify-fed twin of
+issue 24): the log is read with that file's steering offset and the twin is driven by that
+vehicle.
 """
 
 from __future__ import annotations
@@ -71,6 +72,22 @@ def _score(obs: Any, recs: list[Recording]) -> tuple[float, float, float]:
     return 1e3 * float(e.mean()), float((e <= s).mean()), float((e <= 2 * s).mean())
 
 
+def _identified(data: Path, vehicle: str | None) -> str:
+    """The vehicle ``sideslip identify`` finds on the log without its reference channels,
+    written to a temporary TOML (its path)."""
+    import tempfile
+
+    from sideslip.identify import identify_vehicle
+    from sideslip.signals.schema import REFERENCE
+
+    recs = read_logs(data, None, vehicle, calibrate=False)
+    found = identify_vehicle([r.without(*REFERENCE) for r in recs], vehicle_for(recs, vehicle))
+    print("\n".join(found.lines()))
+    out = Path(tempfile.mkdtemp()) / "identified.toml"
+    found.vehicle.to_toml(out)
+    return str(out)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", default="../shared/data/me227-2021")
@@ -78,10 +95,15 @@ def main() -> None:
     ap.add_argument("--vehicle", default=None,
                     help="vehicle TOML (e.g. from sideslip identify on the log, its reference "
                          "removed); default: the log's")
+    ap.add_argument("--identify", action="store_true",
+                    help="first identify the vehicle on the log with its reference removed (as "
+                         "sideslip identify would on an unlabelled log) and use it as --vehicle")
     ap.add_argument("--twin-cars", type=int, default=6)
     ap.add_argument("--twin-preset", default="quick")
     ap.add_argument("--cache", default=None, help="twin cache folder (default: sideslip's)")
     args = ap.parse_args()
+    if args.identify:
+        args.vehicle = _identified(Path(args.data), args.vehicle)
     real = read_logs(Path(args.data), None, args.vehicle)
     vehicle = vehicle_for(real, args.vehicle)
     unlabelled = [r.with_channels(r.meta, beta_ref_rad=None) for r in real]
