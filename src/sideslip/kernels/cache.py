@@ -34,6 +34,7 @@ KERNEL_MODULES: tuple[str, ...] = (
     "sideslip.kernels.exact",
     "sideslip.kernels.gru", "sideslip.vehicle.tire_params", "sideslip.vehicle.tires",
     "sideslip.vehicle.dynamics", "sideslip.signals.monitor", "sideslip.signals.redundancy",
+    "sideslip.signals.substitute",
     "sideslip.sim.drivers",
     "sideslip.sim.scenarios", "sideslip.sim.integrate", "sideslip.sim.dataset",
     "sideslip.training.mlp_epoch", "sideslip.observers.kinematic",
