@@ -20,8 +20,8 @@ SCORES = {"mae_mrad", "rmse_mrad", "p95_mrad", "max_mrad", "bias_mrad", "n", "co
 @pytest.mark.slow
 def test_quick_benchmark_writes_report(tmp_path):
     out = tmp_path / "report"
-    res = CliRunner().invoke(main, ["benchmark", "--preset", "quick", "--out", str(out),
-                                    "--cache", str(tmp_path / "cache"), "--seeds", "1"])
+    res = CliRunner().invoke(main, ["benchmark", "--data-preset", "quick", "--out", str(out),
+                                    "--cache", str(tmp_path / "cache"), "--n-seeds", "1"])
     assert res.exit_code == 0, res.output
     for f in ("report.md", "report.html", "results.json", "fig3_friction_circle.png",
               "fig4_beta_histogram.png", "fig6_normal_rise.png", "fig7_dynamic_errors.png",
@@ -54,8 +54,8 @@ def test_quick_benchmark_writes_report(tmp_path):
 @pytest.mark.slow
 def test_quick_benchmark_over_two_seeds(tmp_path):
     out = tmp_path / "report"
-    res = CliRunner().invoke(main, ["benchmark", "--preset", "quick", "--out", str(out),
-                                    "--cache", str(tmp_path / "cache"), "--seeds", "2",
+    res = CliRunner().invoke(main, ["benchmark", "--data-preset", "quick", "--out", str(out),
+                                    "--cache", str(tmp_path / "cache"), "--n-seeds", "2",
                                     "--observers", "kinematic,hybrid-mlp"])
     assert res.exit_code == 0, res.output
     assert "learned observers: 2 training seeds each" in res.output
@@ -92,8 +92,8 @@ def test_the_benchmark_trains_three_seeds_unless_told_and_evaluate_one():
 @pytest.mark.slow
 def test_quick_benchmark_on_unseen_drives(tmp_path):
     out = tmp_path / "report"
-    res = CliRunner().invoke(main, ["benchmark", "--preset", "quick", "--out", str(out),
-                                    "--cache", str(tmp_path / "cache"), "--seeds", "1",
+    res = CliRunner().invoke(main, ["benchmark", "--data-preset", "quick", "--out", str(out),
+                                    "--cache", str(tmp_path / "cache"), "--n-seeds", "1",
                                     "--observers", "kinematic", "--split-by", "files"])
     assert res.exit_code == 0, res.output
     js = json.loads((out / "results.json").read_text())

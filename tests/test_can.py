@@ -145,7 +145,7 @@ def test_a_mapping_the_dbc_does_not_fit_gives_one_line(logs, tmp_path, old, new,
     (tmp_path / "car.dbc").write_text((logs["mapping"].parent / "car.dbc").read_text())
     mp = _broken_mapping(tmp_path, old, new)
     out = _run("info", logs[".log"], "--mapping", mp)
-    assert out.exit_code == 2
+    assert out.exit_code == 1
     assert re.search(expected, out.output), out.output
     assert len(out.output.strip().splitlines()) == 1, out.output
 
@@ -167,7 +167,7 @@ def test_a_truncated_log_gives_one_line_and_no_partial_recording(logs, tmp_path,
         sio.read(bad, mapping=logs["mapping"])
     out = _run("evaluate", "--observer", "kinematic", "--split", "all", bad, "--mapping",
                logs["mapping"])
-    assert out.exit_code == 2 and str(bad) in out.output
+    assert out.exit_code == 1 and str(bad) in out.output
     assert len(out.output.strip().splitlines()) == 1, out.output
 
 

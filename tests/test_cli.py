@@ -45,11 +45,11 @@ def test_errors_are_one_line_without_traceback(tmp_path):
     bad = tmp_path / "x.csv"
     bad.write_text("a,b\n1,2\n")
     out = CliRunner().invoke(main, ["info", str(bad)])
-    assert out.exit_code == 2
+    assert out.exit_code == 1  # a failed run (2: a usage error)
     assert out.output.startswith("error: ") and "Traceback" not in out.output
     assert "mapping file" in out.output
     out = CliRunner().invoke(main, ["evaluate", "--observer", "nope", str(bad)])
-    assert out.exit_code == 2 and "error:" in out.output
+    assert out.exit_code == 2 and "Error: Invalid value for '--observer'" in out.output
 
 
 def test_info_on_race_log():
@@ -74,7 +74,7 @@ def test_train_estimate_file_round_trip_and_export(tmp_path):
         write_canonical(r, d / f"{r.meta.name}.parquet")
     runner = CliRunner()
     model = tmp_path / "mlp.sideslip"
-    out = runner.invoke(main, ["train", "--observer", "hybrid-mlp", "--preset", "quick", str(d),
+    out = runner.invoke(main, ["train", "--observer", "hybrid-mlp", "--train-preset", "quick", str(d),
                                "--out", str(model)])
     assert out.exit_code == 0, out.output
     obs = load_observer(model)
@@ -109,7 +109,7 @@ def test_train_estimate_file_round_trip_and_export(tmp_path):
     assert [o.name for o in m.graph.output] == ["beta_rad"]
     assert m.graph.output[0].type.tensor_type.elem_type == onnx.TensorProto.DOUBLE
     out = runner.invoke(main, ["export", "--model", str(model), "--out", str(lean), "--sequence"])
-    assert out.exit_code == 2 and "sequence=True exists for the hybrid GRU" in out.output
+    assert out.exit_code == 1 and "sequence=True exists for the hybrid GRU" in out.output
     out = runner.invoke(main, ["evaluate", "--model", str(model), str(d)])
     assert out.exit_code == 0 and "overall" in out.output
 
@@ -143,9 +143,10 @@ def test_set_passes_constructor_keywords_and_refuses_unknown_ones(tmp_path):
     runner = CliRunner()
     out = runner.invoke(main, ["train", "--observer", "ekf-dbm", str(d), "--out",
                                str(tmp_path / "m.sideslip"), "--set", "stiffness=scale",
-                               "--set", "fit_max_evals=0", "--set", 'noise={"sigma_ay_mps2": 0.2}'])
+                               "--set", "fit_max_evals=0", "--set", 'noise={"sigma_ay_mps2": 0.2}',
+                               "--json", str(tmp_path / "m.json")])
     assert out.exit_code == 0, out.output
-    desc = json.loads(out.output.split("observer: ", 1)[1])
+    desc = json.loads((tmp_path / "m.json").read_text())["description"]
     assert desc["config"]["stiffness"] == "scale" and desc["config"]["fit_max_evals"] == 0
     assert desc["params"]["sigma_ay_mps2"] == 0.2 and desc["fit"]["tuned"] is False
     bad = runner.invoke(main, ["train", "--observer", "ekf-dbm", str(d), "--out",
@@ -154,6 +155,6 @@ def test_set_passes_constructor_keywords_and_refuses_unknown_ones(tmp_path):
     assert "known: [" in bad.output and "'stiffness'" in bad.output
     own = runner.invoke(main, ["evaluate", "--observer", "hybrid-mlp", str(d), "--set",
                                "seed=3"])
-    assert own.exit_code != 0 and "seed: use --train-seed or --seeds" in own.output
+    assert own.exit_code != 0 and "seed: use --train-seed or --n-seeds" in own.output
     form = runner.invoke(main, ["evaluate", "--observer", "kinematic", str(d), "--set", "x"])
     assert form.exit_code != 0 and "'x' is not KEY=VALUE" in form.output

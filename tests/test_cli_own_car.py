@@ -6,6 +6,7 @@ checks that nothing is fitted on scored samples."""
 import importlib.util
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -49,7 +50,7 @@ def _example():
 def drives(tmp_path_factory):
     """(folder, simulate's output): drives/day1, drives/day2 and two mapping files."""
     d = tmp_path_factory.mktemp("own-car")
-    out = CliRunner().invoke(main, ["simulate", "--preset", "quick", "--seed", "7",
+    out = CliRunner().invoke(main, ["simulate", "--data-preset", "quick", "--data-seed", "7",
                                     "--out", str(d / "data")])
     assert out.exit_code == 0, out.output
     _example().rewrite(d / "data" / "quick-seed7", d / "drives")
@@ -65,9 +66,9 @@ def _run(*args):
 def test_info_names_the_subfolder_that_simulate_wrote(drives):
     d, sim_output = drives
     written = d / "data" / "quick-seed7"
-    assert f"to {written}" in sim_output
+    assert re.search(rf"wrote\s+{re.escape(str(written))}/", sim_output), sim_output
     out = _run("info", d / "data")
-    assert out.exit_code == 2
+    assert out.exit_code == 1
     assert "holds no readable log" in out.output and str(written) in out.output
 
 
@@ -101,14 +102,14 @@ def test_split_all_fits_nothing(drives, tmp_path):
     n_rows = sum(len(pd.read_csv(f)) for f in day1.glob("*.csv"))
     assert res["counts"]["n_scored"] + res["counts"]["n_low_speed_excluded"] == n_rows
     out = _run("evaluate", "--observer", "hybrid-mlp", "--split", "all", day1, "--mapping", mp)
-    assert out.exit_code == 2 and "nothing may be fitted" in out.output
+    assert out.exit_code == 1 and "nothing may be fitted" in out.output
 
 
 def test_train_on_some_drives_score_others(drives, tmp_path):
     d, _ = drives
     day1, day2, mp = d / "drives" / "day1", d / "drives" / "day2", d / "car_map.toml"
     j = tmp_path / "r.json"
-    out = _run("evaluate", "--observer", "hybrid-mlp", "--preset", "quick", "--train", day1,
+    out = _run("evaluate", "--observer", "hybrid-mlp", "--train-preset", "quick", "--train", day1,
                "--train-mapping", mp, day2, "--mapping", mp, "--json", j,
                "--inputs", "ay_mps2,yaw_rate_radps,speed_mps,steer_angle_rad")
     assert out.exit_code == 0, out.output
@@ -127,23 +128,23 @@ def test_train_on_some_drives_score_others(drives, tmp_path):
     # --inputs is for learned observers; --train needs --observer
     out = _run("evaluate", "--observer", "kinematic", "--inputs", "ay_mps2", day2, "--mapping",
                mp)
-    assert out.exit_code == 2 and "--inputs" in out.output
+    assert out.exit_code == 1 and "--inputs" in out.output
 
 
 def test_train_with_inputs_prints_and_stores_them(drives, tmp_path):
     d, _ = drives
     model = tmp_path / "m.sideslip"
-    out = _run("train", "--observer", "hybrid-mlp", "--preset", "quick", d / "drives" / "day1",
+    out = _run("train", "--observer", "hybrid-mlp", "--train-preset", "quick", d / "drives" / "day1",
                "--mapping", d / "car_map.toml", "--out", model,
                "--inputs", "yaw_rate_radps,speed_mps,steer_angle_rad")
     assert out.exit_code == 0, out.output
-    assert "inputs: yaw_rate_radps, speed_mps, steer_angle_rad" in out.output
+    assert re.search(r"inputs\s+yaw_rate_radps, speed_mps, steer_angle_rad", out.output)
     assert set(load_observer(model).input_channels()) == {"yaw_rate_radps", "speed_mps",
                                                           "steer_angle_rad"}
     # --split all would score the samples it was trained on; another day's drives it may
     out = _run("evaluate", "--model", model, "--split", "all", d / "drives" / "day1",
                "--mapping", d / "car_map.toml")
-    assert out.exit_code == 2 and "would score its training samples" in out.output
+    assert out.exit_code == 1 and "would score its training samples" in out.output
     out = _run("evaluate", "--model", model, "--split", "all", d / "drives" / "day2",
                "--mapping", d / "car_map.toml")
     assert out.exit_code == 0, out.output
@@ -155,7 +156,7 @@ def test_identify_writes_the_vehicle_and_its_offset_is_applied(drives, tmp_path)
     car = tmp_path / "car.toml"
     out = _run("identify", day1, "--mapping", mp, "--out", car)
     assert out.exit_code == 0, out.output
-    assert f"wrote {car}" in out.output and "steer_offset_rad" in out.output
+    assert re.search(rf"wrote\s+{re.escape(str(car))}", out.output) and "steer_offset_rad" in out.output
     from sideslip.vehicle import get_vehicle
 
     v = get_vehicle(str(car))
@@ -179,7 +180,7 @@ def test_benchmark_trains_on_some_drives_and_scores_others(drives, tmp_path):
     d, _ = drives
     day1, day2, mp = d / "drives" / "day1", d / "drives" / "day2", d / "car_map.toml"
     rep = tmp_path / "report"
-    out = _run("benchmark", "--preset", "quick", "--data", day2, "--mapping", mp,
+    out = _run("benchmark", "--data-preset", "quick", "--data", day2, "--mapping", mp,
                "--train", day1, "--observers", "kinematic,ekf-dbm,hybrid-mlp", "--out", rep)
     assert out.exit_code == 0, out.output
     assert f"trained on all of {day1}" in out.output and f"scored all of {day2}" in out.output

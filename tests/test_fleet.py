@@ -96,7 +96,7 @@ def test_resume_skips_done_drives_and_overwrite_redoes_them(tmp_path):
         assert (out / name).stat().st_mtime_ns == mtimes[name]
     other = CliRunner().invoke(main, ["estimate", "--observer", "kinematic", str(logs),
                                       "--out", f"{out}/"])
-    assert other.exit_code == 2 and "another run" in other.output  # not mixed with ekf-dbm's
+    assert other.exit_code == 1 and "another run" in other.output  # not mixed with ekf-dbm's
     assert _run(str(logs), "--out", f"{out}/", "--overwrite")[0] == 0
     assert all(v["status"] == "done" for v in _summary(out).values())
     for name in ("r0.parquet", "r2.parquet"):
@@ -123,7 +123,7 @@ def test_a_trained_model_over_a_fleet_in_process_and_on_two_workers(tmp_path):
     pytest.importorskip("dask.distributed", reason="the fleet extra (dask) is not installed")
     logs, model = tmp_path / "logs", tmp_path / "mlp.sideslip"
     drives = _fleet(logs, 3, samples=2000)
-    out = CliRunner().invoke(main, ["train", "--observer", "hybrid-mlp", "--preset", "quick",
+    out = CliRunner().invoke(main, ["train", "--observer", "hybrid-mlp", "--train-preset", "quick",
                                     str(logs), "--out", str(model)])
     assert out.exit_code == 0, out.output
     runner = CliRunner()

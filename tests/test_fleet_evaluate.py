@@ -34,7 +34,7 @@ def trained(tmp_path_factory) -> tuple[Path, Path]:
     root = tmp_path_factory.mktemp("fleet_eval")
     logs, model = root / "logs", root / "mlp.sideslip"
     _fleet(logs, range(4))
-    out = CliRunner().invoke(main, ["train", "--observer", "hybrid-mlp", "--preset", "quick",
+    out = CliRunner().invoke(main, ["train", "--observer", "hybrid-mlp", "--train-preset", "quick",
                                     "--block-s", "5", str(logs), "--out", str(model)])
     assert out.exit_code == 0, out.output
     return model, logs

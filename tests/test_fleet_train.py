@@ -129,7 +129,7 @@ def test_a_smaller_buffer_trains_a_close_model_and_the_test_blocks_are_never_use
 
 def test_workers_give_the_in_process_model(fleet, in_memory, tmp_path):
     pytest.importorskip("dask.distributed", reason="the fleet extra (dask) is not installed")
-    out = CliRunner().invoke(main, ["train", "--observer", "hybrid-mlp", "--preset", "quick",
+    out = CliRunner().invoke(main, ["train", "--observer", "hybrid-mlp", "--train-preset", "quick",
                                     str(fleet), "--out", str(tmp_path / "w.sideslip"),
                                     "--workers", "2"])
     assert out.exit_code == 0, out.output

@@ -209,7 +209,7 @@ def test_a_value_at_its_dbc_limit_makes_the_step_invalid(tmp_path):
 def test_what_cannot_run_is_refused_in_one_line(bus, args, expected):
     res = CliRunner().invoke(main, ["live", "--observer", "kinematic", "--mapping",
                                     str(bus["mapping"]), *args])
-    assert res.exit_code == 2, res.output
+    assert res.exit_code == 1, res.output  # a failed run: 2 is for usage errors
     assert re.search(expected, res.output), res.output
     assert len(res.output.strip().splitlines()) == 1, res.output
 

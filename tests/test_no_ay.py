@@ -64,7 +64,7 @@ def test_info_and_evaluate_agree_on_a_log_without_ay(logs, tmp_path):
     # every observer info refuses, evaluate refuses with info's own line
     for name, line in cannot.items():
         out = _run("evaluate", "--observer", name, log, "--block-s", "4")
-        assert out.exit_code == 2 and out.output.strip() == f"error: {line}", out.output
+        assert out.exit_code == 1 and out.output.strip() == f"error: {line}", out.output
     # the physics one info accepts evaluates, on every sample and on a split
     for part in ("all", "test"):
         j = tmp_path / f"{part}.json"
@@ -87,7 +87,7 @@ def test_a_log_with_ay_is_classified_by_ay(logs, tmp_path):
 
 def test_the_hybrid_mlp_info_accepts_trains_and_scores_without_ay(logs, tmp_path):
     j = tmp_path / "mlp.json"
-    out = _run("evaluate", "--observer", "hybrid-mlp", "--preset", "quick",
+    out = _run("evaluate", "--observer", "hybrid-mlp", "--train-preset", "quick",
                logs / "noay.parquet", "--block-s", "4", "--json", j)
     assert out.exit_code == 0, out.output
     doc = json.loads(j.read_text())

@@ -55,7 +55,7 @@ def home(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def _train(home: Path, monkeypatch: pytest.MonkeyPatch, *args: str) -> str:
     monkeypatch.setenv("HOME", str(home))
-    out = CliRunner().invoke(main, ["train", "--observer", "hybrid-tcn", "--preset", "quick",
+    out = CliRunner().invoke(main, ["train", "--observer", "hybrid-tcn", "--train-preset", "quick",
                                     "--twin-preset", "quick", *args])
     assert out.exit_code == 0, out.output
     return out.output
@@ -137,10 +137,10 @@ def test_cli_finetune_and_refusals(pretrained: tuple[Path, Path], home: Path,
     runner = CliRunner()
     refused = runner.invoke(main, ["train", "--observer", "hybrid-mlp", str(home / "car"),
                                    "--pretrain", "sim", "--out", str(home / "m.sideslip")])
-    assert refused.exit_code == 2 and "hybrid-tcn" in refused.output
+    assert refused.exit_code == 1 and "hybrid-tcn" in refused.output
     alone = runner.invoke(main, ["train", "--observer", "hybrid-tcn", str(home / "car"),
                                  "--no-finetune", "--out", str(home / "m.sideslip")])
-    assert alone.exit_code == 2 and "--pretrain sim" in alone.output
+    assert alone.exit_code == 1 and "--pretrain sim" in alone.output
 
 
 def test_randomised_cars_vary_the_plant_reproducibly() -> None:
@@ -214,4 +214,4 @@ def test_zero_label_ekf_is_fitted_on_a_randomised_twin(home: Path,
     assert ekf.training_info["data"].startswith("simulated twin of stadtpilot-a6")
     refused = runner.invoke(main, ["train", "--observer", "ekf-dbm", str(home / "car"),
                                    "--pretrain", "sim", "--out", str(tmp_path / "x.sideslip")])
-    assert refused.exit_code == 2 and "--no-finetune" in refused.output
+    assert refused.exit_code == 1 and "--no-finetune" in refused.output

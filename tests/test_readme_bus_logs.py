@@ -5,6 +5,7 @@ example file in examples/ with every key explained means."""
 
 from __future__ import annotations
 
+import re
 import shlex
 import shutil
 from pathlib import Path
@@ -82,7 +83,8 @@ def test_the_readme_mapping_runs_as_written(tmp_path, monkeypatch, title, log, m
     assert "signal rates as logged: ax_mps2 50 Hz" in info
     assert "observers that can run on this log: kinematic, ekf-dbm" in info
     assert "observer kinematic on" in evaluate and "overall" in evaluate
-    assert "wrote beta.mcap" in estimate and (tmp_path / "beta.mcap").stat().st_size > 0
+    assert re.search(r"wrote\s+beta\.mcap", estimate)
+    assert (tmp_path / "beta.mcap").stat().st_size > 0
     # the README's mapping is the example's (which explains every key)
     _same_mapping(tmp_path / mapping, example)
 

@@ -2,6 +2,7 @@
 from README.md and run in order in a temporary folder (TOML blocks are written to the file
 their first comment names)."""
 
+import re
 import shlex
 import shutil
 import subprocess
@@ -73,12 +74,12 @@ def test_readme_own_car_commands_run_as_written(tmp_path, monkeypatch):
     # every step did what the README says
     info, identify, train, estimate, evaluate = outputs[1:6]
     assert "observers that can run on this log: kinematic, ekf-dbm" in info
-    assert "steer_offset_rad" in identify and "wrote car.toml" in identify
+    assert "steer_offset_rad" in identify and re.search(r"wrote\s+car\.toml", identify)
     car = get_vehicle(str(tmp_path / "car.toml"))
     assert car.steer_offset_rad != 0.0
-    assert "inputs: ay_mps2, yaw_rate_radps, speed_mps, steer_angle_rad" in train
+    assert re.search(r"inputs\s+ay_mps2, yaw_rate_radps, speed_mps, steer_angle_rad", train)
     beta = pd.read_csv(tmp_path / "beta.csv")
     n_day2 = sum(len(pd.read_csv(f)) for f in (tmp_path / "drives" / "day2").glob("*.csv"))
     assert len(beta) == n_day2 and beta["beta_hat_rad"].notna().all()
-    assert "wrote beta.csv" in estimate
+    assert re.search(r"wrote\s+beta\.csv", estimate)
     assert "trained on all of drives/day1" in evaluate and "scored all of drives/day2" in evaluate

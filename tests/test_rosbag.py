@@ -123,7 +123,7 @@ def test_evaluate_on_a_bag_gives_the_parquet_mae(bags, tmp_path):
 def test_a_topic_or_field_that_is_not_there_gives_one_line(bags, tmp_path, kind, old, new,
                                                            expected):
     out = _run("info", bags[kind], "--mapping", _mapping(tmp_path, old, new))
-    assert out.exit_code == 2
+    assert out.exit_code == 1
     assert re.search(expected, out.output), out.output
     assert len(out.output.strip().splitlines()) == 1, out.output
 
@@ -147,7 +147,7 @@ def test_a_bag_without_message_definitions(bags, tmp_path):
     with sqlite3.connect(next(bag.glob("*.db3"))) as db:
         db.execute("DELETE FROM message_definitions")
     out = _run("info", bag, "--mapping", bags["mapping"])
-    assert out.exit_code == 2 and len(out.output.strip().splitlines()) == 1
+    assert out.exit_code == 1 and len(out.output.strip().splitlines()) == 1
     assert "nodefs_bag: the bag carries no message definitions" in out.output
 
 
@@ -166,7 +166,7 @@ def test_truncated_bags_are_refused(bags, tmp_path):
         db.execute("DELETE FROM messages WHERE id > 3000")
     out = _run("evaluate", "--observer", "kinematic", "--split", "all", bag, "--mapping",
                bags["mapping"])
-    assert out.exit_code == 2 and len(out.output.strip().splitlines()) == 1, out.output
+    assert out.exit_code == 1 and len(out.output.strip().splitlines()) == 1, out.output
     assert re.search(r"lost_bag: topic /\S+: \d+ messages read, the bag's index says 1000: the "
                      "bag is truncated", out.output), out.output
     # a .db3 file cut in the middle

@@ -113,8 +113,8 @@ def logs(tmp_path_factory: pytest.TempPathFactory):
 
 def test_evaluate_over_two_seeds_prints_median_and_range(logs, tmp_path):
     j = tmp_path / "mlp.json"
-    out = CliRunner().invoke(main, ["evaluate", "--observer", "hybrid-mlp", "--preset", "quick",
-                                    "--seeds", "2", str(logs), "--json", str(j)])
+    out = CliRunner().invoke(main, ["evaluate", "--observer", "hybrid-mlp", "--train-preset", "quick",
+                                    "--n-seeds", "2", str(logs), "--json", str(j)])
     assert out.exit_code == 0, out.output
     res = json.loads(j.read_text())
     assert res["n_seeds"] == 2 and res["seed_values"] == [0, 1]
@@ -138,12 +138,12 @@ def test_evaluate_over_two_seeds_prints_median_and_range(logs, tmp_path):
 
 def test_evaluate_seeds_with_a_physics_observer_or_a_model(logs, tmp_path):
     j = tmp_path / "kin.json"
-    out = CliRunner().invoke(main, ["evaluate", "--observer", "kinematic", "--seeds", "3",
+    out = CliRunner().invoke(main, ["evaluate", "--observer", "kinematic", "--n-seeds", "3",
                                     str(logs), "--json", str(j)])
     assert out.exit_code == 0, out.output
     assert "kinematic is deterministic" in out.output
     res = json.loads(j.read_text())
     assert res["deterministic"] and res["n_seeds"] == 1
     assert "seeds" not in res["scenarios"]["overall"]
-    out = CliRunner().invoke(main, ["evaluate", "--model", str(j), "--seeds", "2", str(logs)])
-    assert out.exit_code == 2 and "--seeds 2" in out.output and "trained already" in out.output
+    out = CliRunner().invoke(main, ["evaluate", "--model", str(j), "--n-seeds", "2", str(logs)])
+    assert out.exit_code == 1 and "--n-seeds 2" in out.output and "trained already" in out.output

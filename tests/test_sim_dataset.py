@@ -94,7 +94,7 @@ def test_simulate_repeat_writes_a_fleet_of_seeds_into_one_folder(tmp_path, quick
     from sideslip import io as sio
     from sideslip.cli import main
 
-    res = CliRunner().invoke(main, ["simulate", "--preset", "quick", "--seed", "0",
+    res = CliRunner().invoke(main, ["simulate", "--data-preset", "quick", "--data-seed", "0",
                                     "--repeat", "2", "--out", str(tmp_path)])
     assert res.exit_code == 0, res.output
     folder = tmp_path / "quick-seed0-x2"

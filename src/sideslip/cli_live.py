@@ -1,7 +1,7 @@
 """``sideslip live``: parse the options, call :func:`sideslip.commands.live.live`, show each step.
 
-A command of its own module beside :mod:`sideslip.cli` (which registers it), so that neither
-grows past 500 lines.
+A command of its own module beside the others (:mod:`sideslip.cli` registers it); its shared
+options from :mod:`.cli_options`.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ import sys
 
 import click
 
+from .cli_options import command, model_option, note, observer_option, vehicle_option
 from .commands.live import LiveStep, format_step, live
 from .errors import ConfigError
 from .io.live import AGE_PERIODS, MIN_AGE_S
@@ -38,16 +39,16 @@ def _max_ages(pairs: tuple[str, ...]) -> tuple[dict[str, float], float | None]:
     return per, every
 
 
-@click.command("live")
+@command("live")
 @click.option("--can", "can_spec", required=True, metavar="INTERFACE:CHANNEL",
               help="The bus, as a python-can interface and its channel: socketcan:can0, "
                    "virtual:vcan0, pcan:PCAN_USBBUS1, …")
 @click.option("--mapping", required=True, type=click.Path(exists=True),
-              help="CAN mapping TOML with its DBC ([log].dbc), as for a CAN log.")
-@click.option("--model", type=click.Path(exists=True), help="A trained model artifact.")
-@click.option("--observer", "observer_name", help="A physics observer with preset parameters "
-                                                  "(kinematic, ekf-dbm) instead of --model.")
-@click.option("--vehicle", help="Vehicle preset or TOML (default: the mapping's).")
+              help="Mapping TOML: a CAN mapping with its DBC ([log].dbc), as for a CAN log.")
+@model_option()
+@observer_option(learned=False, what="a physics observer with preset parameters, instead "
+                                     "of --model")
+@vehicle_option
 @click.option("--bitrate", type=click.IntRange(min=1), default=None, metavar="BIT/S",
               help="Bus bit rate, e.g. 500000 (default: the interface's setting).")
 @click.option("--out", "out_path", type=click.Path(), default=None,
@@ -59,9 +60,10 @@ def _max_ages(pairs: tuple[str, ...]) -> tuple[dict[str, float], float | None]:
               help="The signals of --publish-message that carry β̂ and σ (in their DBC "
                    "angle unit) and validity (1/0).")
 @click.option("--duration", "duration_s", type=float, default=None, metavar="SECONDS",
-              help="Stop after this long (bus time or wall time, whichever comes first).")
-@click.option("--max-frames", type=click.IntRange(min=1), default=None,
-              help="Stop after this many frames.")
+              help="Stop after this long, s (bus time or wall time, whichever comes first; "
+                   "default: no limit).")
+@click.option("--max-frames", type=click.IntRange(min=1), default=None, metavar="N",
+              help="Stop after this many frames (default: no limit).")
 @click.option("--max-age", "max_age", multiple=True, metavar="[CHANNEL=]SECONDS",
               help=f"Age limit of a channel (repeatable), or of every channel: older values "
                    f"make a step invalid. Default: max({AGE_PERIODS:g} periods of the "
@@ -106,7 +108,7 @@ def live_command(can_spec: str, mapping: str, model: str | None, observer_name: 
         if shown["line"]:
             click.echo("")
             shown["line"] = False
-        click.echo(message, err=True)
+        note(message)
 
     run = live(can_spec, mapping=mapping, model=model, observer_name=observer_name,
                vehicle=vehicle, bitrate=bitrate, out_path=out_path,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -10,9 +11,9 @@ from pathlib import Path
 from ..errors import ConfigError
 from ..evaluation.benchmark import BenchmarkResult
 from ..evaluation.protocol import ProtocolConfig
-from ..evaluation.seeds import BENCHMARK_SEEDS, observer_seeds
+from ..evaluation.seeds import default_seeds, observer_seeds
 from ..evaluation.split import SplitConfig
-from ..observers import observer_names, observer_traits
+from ..observers import observer_names
 from ..signals.recording import Recording
 from ..vehicle.presets import VehicleParams, get_vehicle
 from .common import (
@@ -33,6 +34,15 @@ class BenchmarkRun:
     result: BenchmarkResult
     paths: dict[str, Path]
     elapsed_s: float
+    #: The run time estimated before the fits (:func:`~..evaluation.runtime.estimate_s`).
+    estimated_s: float = float("nan")
+    #: Processes the fits ran in, and how many fits there were.
+    jobs: int = 1
+    n_fits: int = 0
+    #: Peak resident memory, MB: of the largest process, and a bound on all together
+    #: (this process + ``jobs`` × the largest worker).
+    peak_rss_mb: float = float("nan")
+    total_rss_mb: float = float("nan")
 
 
 def benchmark_recordings(preset: str, data_path: str | None, mapping: str | None,
@@ -60,28 +70,36 @@ def benchmark_recordings(preset: str, data_path: str | None, mapping: str | None
 
 
 def benchmark(preset: str = "paper", *, data_path: str | None = None, vehicle: str | None = None,
-              mapping: str | None = None, seed: int = 0,
+              mapping: str | None = None, seed: int = 0, split_seed: int | None = None,
               observers: Sequence[str] | None = None,
               out_dir: str | None = None, cache_dir: str | None = None,
               train_path: str | None = None, train_mapping: str | None = None,
-              inputs: Sequence[str] | None = None, n_seeds: int = BENCHMARK_SEEDS,
-              split_by: str = "blocks", log: Log = quiet) -> BenchmarkRun:
+              inputs: Sequence[str] | None = None, n_seeds: int | None = None,
+              split_by: str = "blocks", jobs: int | None = None,
+              log: Log = quiet) -> BenchmarkRun:
     """Re-run the paper's experiment end to end (on the simulated twin, or on the logs at
     ``data_path``) and write its report (tables, figures, results.json). ``observers``:
     names of registered observers (default: all). ``train_path``: fit every observer on all
     of these logs (read with ``train_mapping``, default ``mapping``) and score all of the
     data instead of its test split. ``inputs``: the input channels of the learned
     observers. ``n_seeds``: each learned observer is trained with the seeds 0…N−1 and
-    reported as the median over them with the range (physics observers run once).
+    reported as the median over them with the range (physics observers run once; None:
+    :func:`~..evaluation.seeds.default_seeds`). ``seed`` seeds the simulated data set,
+    ``split_seed`` the split (None: ``seed``). ``jobs``: the fits run in that many processes
+    (None: the cores), with the results of one.
     ``split_by="files"``: **unseen drives** — whole recordings held out
     (:func:`~..evaluation.split.held_out_drives`: the test fraction of the drives,
     stratified by max |ay|, seeded by ``seed``), every observer fitted on the others and
     scored on every sample of the held-out ones, in blocks for the scenarios."""
     from ..evaluation.benchmark import BenchmarkConfig, run_benchmark
+    from ..evaluation.runtime import calibrate_s, estimate_s, peak_rss_mb
     from ..report.document import write_report
 
     t_start = time.perf_counter()
     names = observer_names() if observers is None else tuple(observers)
+    split_seed = seed if split_seed is None else split_seed
+    n_seeds = default_seeds(preset, data_path) if n_seeds is None else n_seeds
+    jobs = (os.cpu_count() or 1) if jobs is None else jobs
     recs, veh, info, default_out = benchmark_recordings(preset, data_path, mapping, vehicle,
                                                         seed, cache_dir, log)
     train = None
@@ -93,9 +111,9 @@ def benchmark(preset: str = "paper", *, data_path: str | None = None, vehicle: s
         if train_path is not None:
             raise ConfigError("--split-by files holds out whole drives of the data; --train "
                               "names the training drives itself: give one of them")
-        train, recs = held_out_drives(recs, SplitConfig(seed=seed))
+        train, recs = held_out_drives(recs, SplitConfig(seed=split_seed))
         what = (f"the other {len(train)} drives of {info['source']} (whole drives held out: "
-                f"split by files, seed {seed}, stratified by max |ay|)")
+                f"split by files, seed {split_seed}, stratified by max |ay|)")
         info = {"source": f"{len(recs)} held-out drives of {info['source']} "
                           f"({', '.join(r.meta.name for r in recs)})", "train_source": what}
         log(f"[data] unseen drives: {len(recs)} of {len(recs) + len(train)} recordings held "
@@ -110,15 +128,19 @@ def benchmark(preset: str = "paper", *, data_path: str | None = None, vehicle: s
             f"scored data {data_path or 'the simulated twin'}: all of it")
     n = sum(len(r) for r in recs)
     n_all = n + sum(len(r) for r in train or ())
-    scale = 1.0 if preset == "paper" else 0.1
-    runs = {o: len(observer_seeds(o, n_seeds) or (None,)) for o in names}
-    est = sum(observer_traits(o).cost_s_per_sample * runs[o] for o in names) * n_all * 0.8 * scale
-    log(f"[data] {len(recs)} recordings, {n} samples; estimated run time "
-        f"{(est + 30) / 60:.0f} min on one core (learned observers: {n_seeds} training "
-        f"seed{'s' if n_seeds > 1 else ''} each)")
+    fits = [(o, s) for o in names for s in observer_seeds(o, n_seeds) or (None,)]
+    calib = calibrate_s()
+    est = estimate_s([o for o, _ in fits], n_all, preset, jobs, calib)
+    log(f"[data] {len(recs)} recordings, {n} samples; {len(fits)} fits (learned observers: "
+        f"{n_seeds} training seed{'s' if n_seeds > 1 else ''} each) in {min(jobs, len(fits))} "
+        f"process(es): estimated run time {est / 60:.1f} min (this machine's calibration "
+        f"{calib * 1e3:.0f} ms)")
     cfg = BenchmarkConfig(preset=preset, observers=names,
-                          protocol=ProtocolConfig(split=SplitConfig(seed=seed)),
+                          protocol=ProtocolConfig(split=SplitConfig(seed=split_seed)),
                           inputs=None if inputs is None else tuple(inputs), n_seeds=n_seeds)
-    res = run_benchmark(recs, veh, cfg, log=log, data_info=info, train=train)
+    res = run_benchmark(recs, veh, cfg, log=log, data_info=info, train=train, jobs=jobs)
     paths = write_report(res, Path(out_dir or default_out))
-    return BenchmarkRun(res, paths, time.perf_counter() - t_start)
+    own, child = peak_rss_mb()
+    used = min(jobs, len(fits))
+    return BenchmarkRun(res, paths, time.perf_counter() - t_start, est, used, len(fits),
+                        max(own, child), own + (used * child if used > 1 else 0.0))

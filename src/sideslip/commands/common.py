@@ -6,7 +6,7 @@ import json
 import os
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -150,6 +150,9 @@ class Trained:
     inputs: tuple[str, ...] = ()
     #: Further artifacts written (the pre-trained model of a fine-tuned one).
     also_wrote: tuple[Path, ...] = ()
+    #: Samples of the split it was trained on (``train``, ``validation``, ``test``,
+    #: ``guard``); the observer fits on those of them with a usable reference.
+    counts: dict[str, int] = field(default_factory=dict)
 
 
 def labelled_pieces(split: DatasetSplit, every: int | None

@@ -25,6 +25,7 @@ from typing import Any
 from tqdm.auto import tqdm
 
 from ..errors import ConfigError
+from ..progress import bar_disable
 
 
 def check_cluster(workers: int | None, scheduler: str | None) -> None:
@@ -130,4 +131,4 @@ def progress(total: int, desc: str) -> Any:
     """A progress bar on stderr counting ``total`` drives, shown where stderr is a terminal
     (``disable=None``); the caller sets its postfix (samples so far)."""
     return tqdm(total=total, desc=desc, unit="drive", file=sys.stderr, leave=False,
-                disable=None)
+                disable=bar_disable())

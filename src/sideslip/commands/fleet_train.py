@@ -258,4 +258,4 @@ def _train_fleet(inputs: Sequence[str | Path], observer_name: str, out_path: str
     finally:
         if not keep_rows:
             shutil.rmtree(folder, ignore_errors=True)
-    return Trained(path, fit_s, obs.describe(), tuple(obs.input_channels()))
+    return Trained(path, fit_s, obs.describe(), tuple(obs.input_channels()), counts=counts)

@@ -264,7 +264,7 @@ def train_from_twin(recordings: Sequence[Recording], data: str, *, observer_name
                         "preset": config.get("preset"), "car_data": data,
                         "fine_tuned": False, **source}
             return Trained(pre.save(out_path, training=training), fit_s, pre.describe(),
-                           tuple(pre.input_channels()))
+                           tuple(pre.input_channels()), counts=twin_counts)
         init = pre.save(_pretrained_path(out_path), training={
             "data": spec.describe(), "counts": twin_counts, **source,
             "fit_s": time.perf_counter() - t0})
@@ -290,4 +290,4 @@ def train_from_twin(recordings: Sequence[Recording], data: str, *, observer_name
     training = {"data": data, "split": split.to_dict(), "counts": counts, "fit_s": fit_s,
                 "preset": config.get("preset"), "fine_tuned": True, **source}
     return Trained(obs.save(out_path, training=training), fit_s, obs.describe(),
-                   tuple(obs.input_channels()), written)
+                   tuple(obs.input_channels()), written, counts=counts)

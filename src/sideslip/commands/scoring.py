@@ -60,8 +60,8 @@ def evaluate(path: str | Path, *, observer_name: str | None = None, model: str |
         raise ConfigError("--train, --inputs and --set fit an observer: use them with "
                           "--observer NAME, not with --model (a model is trained already)")
     if model is not None and n_seeds != 1:
-        raise ConfigError(f"--seeds {n_seeds} trains the observer once per seed, and {model} "
-                          "is trained already (with one seed): use --seeds with --observer "
+        raise ConfigError(f"--n-seeds {n_seeds} trains the observer once per seed, and {model} "
+                          "is trained already (with one seed): use --n-seeds with --observer "
                           "NAME, or drop it")
     recs = read_logs(path, mapping, vehicle)
     cfg = protocol_config(split_by, block_s, seed, min_speed_mps)
@@ -100,7 +100,7 @@ def evaluate(path: str | Path, *, observer_name: str | None = None, model: str |
         veh = vehicle_for([*train_recs, *recs], vehicle)
         seeds = observer_seeds(observer_name, n_seeds)
         if seeds is None and n_seeds > 1:
-            log(f"{observer_name} is deterministic: it runs once whatever --seeds")
+            log(f"{observer_name} is deterministic: it runs once whatever --n-seeds")
         runs: list[EvaluationResult] = []
         for k in seeds or (None,):
             if k is not None and len(seeds or ()) > 1:
@@ -124,9 +124,9 @@ def evaluate(path: str | Path, *, observer_name: str | None = None, model: str |
     return res
 
 
-#: Constructor keywords that have options of their own (``--preset``, ``--inputs``,
-#: ``--train-seed``/``--seeds``): ``--set`` does not take them.
-OWN_OPTIONS = {"preset": "--preset", "inputs": "--inputs", "seed": "--train-seed or --seeds",
+#: Constructor keywords that have options of their own (``--train-preset``, ``--inputs``,
+#: ``--train-seed``/``--n-seeds``): ``--set`` does not take them.
+OWN_OPTIONS = {"preset": "--train-preset", "inputs": "--inputs", "seed": "--train-seed or --n-seeds",
                "init": "--pretrain"}
 
 
@@ -182,15 +182,15 @@ def train(path: str | Path, *, observer_name: str, out_path: str | Path,
     train_part, validation, counts = labelled_pieces(split_recordings(recs, cfg.split),
                                                      labelled_every)
     obs = make_observer(observer_name, veh, **config)
-    log(f"training {observer_name} on {counts['train']} samples "
-        f"({counts['validation']} validation, {counts['test']} test held out)")
+    log(f"training {observer_name} on the train split ({counts['train']} samples; "
+        f"{counts['validation']} validation, {counts['test']} test held out)")
     t0 = time.perf_counter()
     obs.fit(train_part, validation)
     fit_s = time.perf_counter() - t0
     training = {"data": str(path), "split": cfg.split.to_dict(), "counts": counts,
                 "fit_s": fit_s, "preset": preset}
     return Trained(obs.save(out_path, training=training), fit_s, obs.describe(),
-                   tuple(obs.input_channels()))
+                   tuple(obs.input_channels()), counts=counts)
 
 
 # ---------------------------------------------------------------------------------- estimate

@@ -41,6 +41,7 @@ from ..vehicle.presets import VehicleParams
 from .metrics import error_stats
 from .noise import reference_noise_floor, within_noise_floor
 from .protocol import EvaluationResult, ProtocolConfig, SegmentResult, closest_segment, score
+from .runtime import fit_s
 from .seeds import (
     BENCHMARK_SEEDS,
     SCORE_KEYS,
@@ -198,60 +199,129 @@ def _trace(name: str, seg: SegmentResult | None, split: DatasetSplit,
     return None
 
 
-def _run_observer(name: str, vehicle: VehicleParams, cfg: BenchmarkConfig,
-                  fit_split: DatasetSplit, split: DatasetSplit, say: Callable[[str], None],
-                  score_info: dict[str, str]) -> tuple[SeededEvaluation, list[list[Estimate]]]:
-    """Fit observer ``name`` on ``fit_split`` once per training seed (once if it is
-    deterministic), estimate every recording of ``split`` and score its test part: the
-    results over the seeds and each seed's estimates."""
-    seeds = observer_seeds(name, cfg.n_seeds)
+@dataclass(frozen=True)
+class _Fit:
+    """One independent fit of the benchmark: observer ``name`` with training seed ``seed``
+    (None: a deterministic observer, run once)."""
+
+    name: str
+    seed: int | None
+
+
+#: What a worker process reads: (vehicle, config, fit split, scored split, score info), set
+#: once per process by :func:`_init_worker` so that the data cross the process boundary once.
+_WORKER: tuple[Any, ...] = ()
+
+
+def _init_worker(*state: Any) -> None:
+    global _WORKER
+    _WORKER = state
+
+
+def _fit_in_worker(job: _Fit) -> tuple[EvaluationResult, list[Estimate], list[str]]:
+    return _fit_one(job, *_WORKER)
+
+
+def _fit_one(job: _Fit, vehicle: VehicleParams, cfg: BenchmarkConfig, fit_split: DatasetSplit,
+             split: DatasetSplit, score_info: dict[str, str]
+             ) -> tuple[EvaluationResult, list[Estimate], list[str]]:
+    """Fit ``job``'s observer on ``fit_split``, estimate every recording of ``split`` and
+    score its test part: the result, the estimates (β̂, σ, validity: what the figures and
+    the per-surface table read) and the lines to log."""
+    name, seed = job.name, job.seed
+    tag = f"[{name}]" + ("" if seed is None else f" seed {seed}:")
+    lines: list[str] = []
+    obs = Monitored(make_observer(name, vehicle,
+                                  **seeded_config(name, cfg.preset, cfg.inputs, seed)))
+    t0 = time.perf_counter()
+    obs.fit(fit_split.train, fit_split.validation)
+    fit_s = time.perf_counter() - t0
+    if observer_traits(name).learned and seed in (None, 0):
+        lines.append(f"[{name}] inputs: {', '.join(obs.input_channels())}")
+    t0 = time.perf_counter()
+    ests = [obs.estimate(rs.recording) for rs in split.recordings]
+    est_s = time.perf_counter() - t0
     n_all = sum(len(rs.recording) for rs in split.recordings)
-    runs: list[EvaluationResult] = []
-    run_estimates: list[list[Estimate]] = []
-    for seed in seeds or (None,):
-        tag = f"[{name}]" + ("" if seeds is None else f" seed {seed}:")
-        say(f"{tag} fitting on the training " + ("data" if score_info["trained_on"]
-                                                   else "split"))
-        obs = Monitored(make_observer(name, vehicle,
-                                      **seeded_config(name, cfg.preset, cfg.inputs, seed)))
-        t0 = time.perf_counter()
-        obs.fit(fit_split.train, fit_split.validation)
-        fit_s = time.perf_counter() - t0
-        if observer_traits(name).learned and not runs:
-            say(f"[{name}] inputs: {', '.join(obs.input_channels())}")
-        t0 = time.perf_counter()
-        ests = [obs.estimate(rs.recording) for rs in split.recordings]
-        est_s = time.perf_counter() - t0
-        t = {"fit_s": fit_s, "estimate_s": est_s,
-             "estimate_samples_per_s": n_all / est_s if est_s > 0 else float("inf")}
-        res = score(name, split, ests, config=cfg.protocol, part="test",
-                    data=score_info["data"], timings=t, observer_info=obs.describe(),
-                    trained_on=score_info["trained_on"])
-        runs.append(res)
-        run_estimates.append(ests)
-        say(f"{tag} fit {fit_s:.1f} s, estimate {est_s:.1f} s; test MAE "
-            f"{res.scenarios['overall'].mae_mrad:.2f} mrad")
-    seeded = SeededEvaluation(name, seeds, tuple(runs))
+    t = {"fit_s": fit_s, "estimate_s": est_s,
+         "estimate_samples_per_s": n_all / est_s if est_s > 0 else float("inf")}
+    res = score(name, split, ests, config=cfg.protocol, part="test",
+                data=score_info["data"], timings=t, observer_info=obs.describe(),
+                trained_on=score_info["trained_on"])
+    lines.append(f"{tag} fitted on the training "
+                 + ("data" if score_info["trained_on"] else "split")
+                 + f" in {fit_s:.1f} s, estimated in {est_s:.1f} s; test MAE "
+                 f"{res.scenarios['overall'].mae_mrad:.2f} mrad")
+    kept = [Estimate(e.t_s, e.beta_rad, e.sigma_rad, e.valid, observer=e.observer)
+            for e in ests]
+    return res, kept, lines
+
+
+def _run_fits(jobs: Sequence[_Fit], n_jobs: int, state: tuple[Any, ...],
+              say: Callable[[str], None]
+              ) -> dict[_Fit, tuple[EvaluationResult, list[Estimate]]]:
+    """Every fit of ``jobs``: in this process (``n_jobs`` = 1) or in a pool of ``n_jobs``
+    processes, the costliest first. Each fit is seeded and single-threaded
+    (``num_threads`` = 1 in every training preset), so a fit gives the same numbers in
+    whichever process it runs; the results are keyed by job, so their order does not
+    depend on which finished first."""
+    out: dict[_Fit, tuple[EvaluationResult, list[Estimate]]] = {}
+    if n_jobs <= 1 or len(jobs) <= 1:
+        for job in jobs:
+            res, ests, lines = _fit_one(job, *state)
+            for line in lines:
+                say(line)
+            out[job] = (res, ests)
+        return out
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # fork: the workers share the parent's recordings copy-on-write (spawn elsewhere).
+    method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+    cfg = state[1]
+    n = sum(len(rs.recording) for rs in state[3].recordings)
+    order = sorted(jobs, key=lambda j: -fit_s(j.name, cfg.preset, n))
+    with ProcessPoolExecutor(max_workers=min(n_jobs, len(jobs)),
+                             mp_context=mp.get_context(method), initializer=_init_worker,
+                             initargs=state) as pool:
+        futures = {pool.submit(_fit_in_worker, job): job for job in order}
+        for fut in as_completed(futures):
+            res, ests, lines = fut.result()
+            for line in lines:
+                say(line)
+            out[futures[fut]] = (res, ests)
+    return out
+
+
+def _seeded(name: str, seeds: tuple[int, ...] | None,
+            fits: dict[_Fit, tuple[EvaluationResult, list[Estimate]]],
+            say: Callable[[str], None]) -> tuple[SeededEvaluation, list[list[Estimate]]]:
+    """Observer ``name``'s fits as one result over its seeds, and each seed's estimates."""
+    done = [fits[_Fit(name, s)] for s in seeds or (None,)]
+    seeded = SeededEvaluation(name, seeds, tuple(r for r, _ in done))
     if seeds is not None and len(seeds) > 1:
         ov = seeded.scenario("overall")
         lo, hi = ov["range"]["mae_mrad"]
         say(f"[{name}] test MAE over seeds {seeds[0]}..{seeds[-1]}: median "
             f"{ov['mae_mrad']:.2f} mrad, range {lo:.2f}–{hi:.2f} (figures: seed "
             f"{seeded.seed_info()['median_seed']}, the median)")
-    return seeded, run_estimates
+    return seeded, [e for _, e in done]
 
 
 def run_benchmark(recordings: Sequence[Recording], vehicle: VehicleParams,
                   config: BenchmarkConfig | None = None, *,
                   log: Callable[[str], None] | None = None,
                   data_info: dict[str, Any] | None = None,
-                  train: Sequence[Recording] | None = None) -> BenchmarkResult:
+                  train: Sequence[Recording] | None = None,
+                  jobs: int = 1) -> BenchmarkResult:
     """Run every observer through the protocol on ``recordings`` and collect the results.
 
     With ``train``: every observer is fitted on all of ``train`` (its validation part carved
     from it) and scored on every sample of ``recordings``
     (:func:`~.split.training_split`, :func:`~.split.scoring_split`); nothing is fitted or
-    tuned on ``recordings``."""
+    tuned on ``recordings``.
+
+    ``jobs``: the independent fits (observers × training seeds) run in that many processes
+    (1: in this one); the result is the same whatever ``jobs``."""
     cfg = config or BenchmarkConfig()
     say = log or (lambda s: None)
     pc = cfg.protocol
@@ -275,10 +345,15 @@ def run_benchmark(recordings: Sequence[Recording], vehicle: VehicleParams,
     estimates: dict[str, list[Estimate]] = {}
     per_mu: dict[str, dict[str, dict[str, Any]]] = {}
     n_all = sum(len(r) for r in recordings)
+    seeds = {name: observer_seeds(name, cfg.n_seeds) for name in cfg.observers}
+    for name, ss in seeds.items():
+        say(f"[{name}] fitting on the training " + ("data" if trained_on else "split")
+            + ("" if ss is None else f" with seeds {', '.join(map(str, ss))}"))
+    fits = _run_fits([_Fit(n, s) for n in cfg.observers for s in seeds[n] or (None,)], jobs,
+                     (vehicle, cfg, fit_split, split,
+                      {"data": str(data_info or ""), "trained_on": trained_on}), say)
     for name in cfg.observers:
-        seeded, run_estimates = _run_observer(name, vehicle, cfg, fit_split, split, say,
-                                              score_info={"data": str(data_info or ""),
-                                                          "trained_on": trained_on})
+        seeded, run_estimates = _seeded(name, seeds[name], fits, say)
         results[name] = seeded
         estimates[name] = run_estimates[seeded.median_index]
         per_mu[name] = _per_mu_over_seeds([_per_mu(split, e, pc) for e in run_estimates],

@@ -34,11 +34,18 @@ SCORE_KEYS = ("mae_mrad", "rmse_mrad", "p95_mrad", "max_mrad", "bias_mrad", "n",
               "coverage_2sigma_se", "n_blocks")
 
 
+def default_seeds(preset: str, data_path: str | None = None) -> int:
+    """Training seeds of ``sideslip benchmark`` unless told: :data:`BENCHMARK_SEEDS` for the
+    paper preset and for logs, 1 for the quick preset (a first look, ≤ 2 min on 2 cores:
+    its ranges over seeds would not be read)."""
+    return 1 if preset == "quick" and data_path is None else BENCHMARK_SEEDS
+
+
 def observer_seeds(name: str, n_seeds: int) -> tuple[int, ...] | None:
     """The training seeds of observer ``name``: 0…``n_seeds``−1 for a learned observer, None
     for a deterministic (physics) one, which runs once."""
     if n_seeds < 1:
-        raise ConfigError(f"--seeds must be at least 1, got {n_seeds}")
+        raise ConfigError(f"--n-seeds must be at least 1, got {n_seeds}")
     return tuple(range(n_seeds)) if observer_traits(name).learned else None
 
 

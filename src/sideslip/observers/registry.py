@@ -40,9 +40,11 @@ class ObserverTraits:
     #: "module:attribute" of its training presets (a dict name -> configuration); "" for
     #: observers without training presets.
     presets_target: str
-    #: Rough single-core cost of fitting and estimating, s per sample of the data set (for
-    #: the benchmark's up-front run-time estimate).
-    cost_s_per_sample: float = 1e-4
+    #: Seconds of one benchmark fit (fit, estimate, score) on the paper / quick data set
+    #: (1.03 M / 45 k samples, with the training preset of that name), measured on the
+    #: machine of :data:`sideslip.evaluation.runtime.REFERENCE_CALIBRATION_S` (for the
+    #: benchmark's up-front run-time estimate and the order of its parallel fits).
+    benchmark_fit_s: tuple[float, float] = (60.0, 5.0)
 
     @property
     def presets(self) -> tuple[str, ...]:
@@ -56,26 +58,26 @@ class ObserverTraits:
 _OBSERVERS: tuple[ObserverTraits, ...] = (
     ObserverTraits("kinematic", "sideslip.observers.kinematic:KinematicObserver",
                    "Kinematic (eq. 1)", learned=False, exportable=False, needs_fit=False,
-                   presets_target="", cost_s_per_sample=0.0),
+                   presets_target="", benchmark_fit_s=(10.0, 4.1)),
     ObserverTraits("ekf-dbm", "sideslip.observers.filters.ekf:EKFDBMObserver",
                    "DBM EKF [Reina]", learned=False, exportable=False, needs_fit=False,
-                   presets_target="", cost_s_per_sample=2e-5),
+                   presets_target="", benchmark_fit_s=(156.0, 57.5)),
     ObserverTraits("hybrid-gru", "sideslip.observers.learned.gru:HybridGRUObserver",
                    "Hybrid GRU [Graber]", learned=True, exportable=True, needs_fit=True,
                    presets_target="sideslip.training.config:GRU_PRESETS",
-                   cost_s_per_sample=1.5e-4),
+                   benchmark_fit_s=(156.0, 13.0)),
     ObserverTraits("hybrid-mlp", "sideslip.observers.learned.mlp:HybridMLPObserver",
                    "Hybrid MLP (ours)", learned=True, exportable=True, needs_fit=True,
                    presets_target="sideslip.training.config:MLP_PRESETS",
-                   cost_s_per_sample=3e-4),
+                   benchmark_fit_s=(33.0, 6.0)),
     ObserverTraits("hybrid-mlp-stage1", "sideslip.observers.learned.mlp:HybridMLPStage1Observer",
                    "Hybrid MLP, β_kin in stage 1", learned=True, exportable=True,
                    needs_fit=True, presets_target="sideslip.training.config:MLP_PRESETS",
-                   cost_s_per_sample=3e-4),
+                   benchmark_fit_s=(33.0, 2.4)),
     ObserverTraits("hybrid-tcn", "sideslip.observers.learned.tcn:HybridTCNObserver",
                    "Hybrid TCN on the EKF (ours)", learned=True, exportable=True,
                    needs_fit=True, presets_target="sideslip.training.config:TCN_PRESETS",
-                   cost_s_per_sample=3e-4),
+                   benchmark_fit_s=(182.0, 43.0)),
 )
 _BY_NAME = {t.name: t for t in _OBSERVERS}
 

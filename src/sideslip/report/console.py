@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from typing import Any
 
@@ -44,7 +43,7 @@ def seeds_line(d: dict[str, Any]) -> str | None:
     if not seeds:
         return None
     if len(seeds) == 1:
-        return (f"one training seed ({seeds[0]}): no range over seeds (--seeds N trains with "
+        return (f"one training seed ({seeds[0]}): no range over seeds (--n-seeds N trains with "
                 "the seeds 0..N-1)")
     return (f"training seeds {', '.join(map(str, seeds))} (fixed before training): each score "
             f"is the median over the seeds [min–max]")
@@ -87,7 +86,8 @@ def result_lines(d: dict[str, Any]) -> list[str]:
                f"minimum speed and {c['n_guard']} in guard bands; "
                f"{c['n_flagged_invalid']} scored samples flagged invalid by the observer")
     if d.get("observer_info"):
-        out.append("observer: " + json.dumps(d["observer_info"], default=float))
+        parts = ", ".join(k for k in d["observer_info"] if k != "observer")
+        out.append(f"observer settings ({parts}): in the JSON of --json FILE")
     return out
 
 

@@ -176,8 +176,10 @@ def build_dataset(preset: str = "paper", seed: int = 0, progress: bool = False, 
     if progress:
         from tqdm import tqdm
 
+        from ..progress import bar_disable
+
         bar = tqdm(total=round(sum(s.duration_s for s in scenarios)), unit="s sim",
-                   desc=f"simulating {preset}")
+                   desc=f"simulating {preset}", disable=bar_disable())
     numba.set_parallel_chunksize(1)
     try:
         for chunk in chunks:

@@ -39,6 +39,7 @@ from tqdm.auto import tqdm
 
 from ..errors import ConfigError
 from ..kernels.dense import PackedChain
+from ..progress import bar_disable
 from .config import TrainConfig
 from .mlp_epoch import chain_sse, train_epoch
 from .stream import Chunk
@@ -255,7 +256,7 @@ def train_mlp(net: DenseChainParams, train: RowSource, validation: RowSource | N
     t0 = time.perf_counter()
     with thread_limit(config.num_threads):
         bar = tqdm(range(config.epochs_for(hist.n_train)), desc=desc,
-                   disable=not config.progress, leave=False)
+                   disable=bar_disable(config.progress), leave=False)
         for epoch in bar:
             tot = 0.0
             for xs, es, ys in train.epoch(rng):

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from tqdm.auto import tqdm
 
 from ..errors import ConfigError
+from ..progress import bar_disable
 from .config import TrainConfig
 from .loop import F32, EarlyStopper, TrainHistory, thread_limit
 
@@ -136,7 +137,7 @@ def train_sequence(model: SequenceModel, train: Sequence[SequenceData] | Sequenc
     n_seen = 0
     with thread_limit(config.num_threads):
         bar = tqdm(range(config.epochs_for(hist.n_train)), desc=desc,
-                   disable=not config.progress, leave=False)
+                   disable=bar_disable(config.progress), leave=False)
         for epoch in bar:
             model.train()
             tot, cnt = 0.0, 0.0
