@@ -37,10 +37,11 @@ from .cli_options import (
     train_preset_option,
     vehicle_option,
     work_dir_option,
-    write_json,
 )
+from .commands.common import write_json
 from .errors import ConfigError
 from .report.console import result_lines
+from .signals.derived import MIN_SPEED_MPS
 from .sim.dataset import DATASET_PRESETS
 from .training.stream import BUFFER_ROWS
 
@@ -63,7 +64,7 @@ def fitted_rows(counts: dict[str, Any], n_fitted: int | None,
                         f", validated on {n_fitted_validation} of the "
                         f"{counts.get('validation', 0)}")))
         rows.append(("why fewer", "only samples with a usable reference are fitted: finite "
-                                  "beta_ref_rad at a reference speed ≥ 3 m/s"))
+                                  f"beta_ref_rad at a speed ≥ {MIN_SPEED_MPS:g} m/s"))
     return rows
 
 
@@ -151,7 +152,8 @@ def evaluate(paths: tuple[str, ...], observer_name: str | None, model: str | Non
         rows.append(("fitted", "nothing: preset parameters"))
     elif info.get("n_train_samples") is not None:
         rows.append(("fitted", f"on {where}: its {info['n_train_samples']} samples with a "
-                               "usable reference (finite beta_ref_rad, speed ≥ 3 m/s)"))
+                               f"usable reference (finite beta_ref_rad, speed ≥ "
+                               f"{MIN_SPEED_MPS:g} m/s)"))
     else:
         rows.append(("fitted", f"on {where}"))
     rows.append(("scored", f"{c['n_scored']} samples of the {d['part']} part (of "

@@ -139,11 +139,6 @@ def summary(rows: Sequence[tuple[str, Any]], title: str | None = None) -> None:
             click.echo(f"  {(k if j == 0 else ''):<{width}}  {item}")
 
 
-def write_json(path: str, document: dict[str, Any]) -> None:
-    with open(path, "w") as f:
-        json.dump(document, f, indent=2, default=float)
-
-
 def echo_lines(lines: Sequence[str]) -> None:
     for line in lines:
         click.echo(line)

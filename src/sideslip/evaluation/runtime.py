@@ -25,9 +25,9 @@ from ..observers import observer_traits
 REFERENCE_SAMPLES = {"paper": 1_026_541, "quick": 45_001}
 #: :func:`calibrate_s` on the machine ``benchmark_fit_s`` was measured on (the 2-core AMD
 #: EPYC VM of 2026-12-23, under the load of other sessions).
-REFERENCE_CALIBRATION_S = 0.20
+REFERENCE_CALIBRATION_S = 1.0
 #: Reading (cached) data, splitting, the report: seconds on the reference machine.
-FIXED_S = {"paper": 60.0, "quick": 15.0}
+FIXED_S = {"paper": 200.0, "quick": 21.0}
 
 
 def calibrate_s(repeats: int = 3) -> float:

@@ -99,9 +99,15 @@ class Identification:
     def lines(self) -> list[str]:
         """A human-readable summary: one line per estimate (degrees and kN/rad for people)."""
         out = [f"identified vehicle {self.vehicle.name!r} from the log (1σ in brackets):"]
+        fields = self.vehicle.to_dict()
         for name, e in self.estimates.items():
             scale, unit = _display(e.unit)
-            state = "identified" if e.excited else "NOT identified (kept)"
+            if not e.excited:
+                state = "NOT identified: base value kept"
+            elif name in fields:
+                state = "identified, in the vehicle TOML"
+            else:
+                state = f"identified, not in the vehicle TOML: {_NOT_WRITTEN.get(name, 'a check')}"
             sig = f" (± {e.sigma * scale:.3g})" if math.isfinite(e.sigma) else ""
             out.append(f"  {name}: {e.value * scale:.4g}{sig} {unit}  [{state}]"
                        + (f"  {e.note}" if e.note else ""))
@@ -109,6 +115,14 @@ class Identification:
         if self.vehicle.assumptions:
             out.append("not identified (assumptions): " + ", ".join(self.vehicle.assumptions))
         return out
+
+
+#: Why an estimate that is no vehicle parameter is shown.
+_NOT_WRITTEN = {
+    "yaw_rate_bias_radps": "a bias of this log's gyro (per recording), not of the car",
+    "understeer_gradient_rad_per_mps2": "it sets the cornering stiffnesses",
+    "steer_scale": "a check (a problem only where it is more than 5 % from 1: see the warning)",
+}
 
 
 def _display(unit: str) -> tuple[float, str]:
@@ -303,14 +317,16 @@ def identify_vehicle(recordings: Sequence[Recording], base: VehicleParams, *,
         est["steer_scale"] = Estimate(
             float(np.mean(g)), float(np.sqrt(np.mean(g_sig**2))), "1", bool(np.all(g_sig < 0.05)),
             f"δ_logged / atan(L·r/v) in turns, per recording {np.min(g):.3f}-{np.max(g):.3f} "
-            "(diagnostic; 1 = steering, yaw-rate and speed scales agree)")
+            "(1 = steering, yaw-rate and speed scales agree)")
         if np.all(g_sig < 0.05) and abs(float(np.mean(g)) - 1) > 0.05:
             warnings.append(f"the logged steering angle is {np.mean(g):.3f} × the kinematic angle "
                             "L/R in turns: check steering_ratio, or the scale of the steering, "
                             "yaw-rate or speed channel")
         lone = [recs[i].meta.name for i in used if not stands[i]]
         if lone:
-            warnings.append(f"{len(lone)} recording(s) never stand ({', '.join(lone[:3])}): their "
+            named = ", ".join(lone) if len(lone) <= 6 else \
+                f"{', '.join(lone[:5])} and {len(lone) - 5} more"
+            warnings.append(f"{len(lone)} recording(s) never stand ({named}): their "
                             "gyro bias is fitted with the cornering, which makes K less certain")
     else:
         t_tight = _duration_s(tight_masks, sigs)

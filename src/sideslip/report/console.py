@@ -53,7 +53,8 @@ def result_lines(d: dict[str, Any]) -> list[str]:
     """The lines ``sideslip evaluate`` prints of a result (``EvaluationResult.to_dict()`` or
     a seeded one's): header, the scenario table, σ legend, noise floor and counts."""
     out: list[str] = []
-    out.append(f"observer {d['observer']} on {d['data']} ({d['part']} part)")
+    part = "every sample" if d["part"] == "all" else f"its {d['part']} split"
+    out.append(f"observer {d['observer']} on {d['data']} ({part})")
     if d.get("trained_on"):
         scored = "all of" if d["part"] == "all" else f"the {d['part']} part of"
         out.append(f"trained on {d['trained_on']}; scored {scored} {d['data']}")
