@@ -132,7 +132,8 @@ def export(model: str, fmt: str, out_path: str, dtype: str | None, validity: boo
     summary([("read", model),
              ("exported", f"{fmt}, {used}" + ("" if dtype else " (the default for this "
                                                                 "model)") + f", opset {opset}"),
-             ("inputs", ", ".join(i.name for i in graph.input) + " (raw SI measurements)"),
+             ("inputs", ", ".join(i.name for i in graph.input) + " (raw SI measurements; "
+                        "the channel order in its metadata)"),
              ("outputs", outputs),
              ("wrote", f"{p} (names, units and statistics in its metadata)")])
 

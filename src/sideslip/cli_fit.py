@@ -59,12 +59,15 @@ def fitted_rows(counts: dict[str, Any], n_fitted: int | None,
                   f"{counts.get('test', 0)} test samples ({counts.get('guard', 0)} in guard "
                   "bands, unused)")]
     if n_fitted is not None:
+        fewer = n_fitted < counts.get("train", 0) or (
+            n_fitted_validation is not None and n_fitted_validation < counts.get("validation", 0))
         rows.append(("fitted on", f"{n_fitted} of the {counts.get('train', 0)} train samples"
                      + ("" if n_fitted_validation is None else
                         f", validated on {n_fitted_validation} of the "
                         f"{counts.get('validation', 0)}")))
-        rows.append(("why fewer", "only samples with a usable reference are fitted: finite "
-                                  f"beta_ref_rad at a speed ≥ {MIN_SPEED_MPS:g} m/s"))
+        if fewer:
+            rows.append(("why fewer", "only samples with a usable reference are fitted: finite "
+                                      f"beta_ref_rad at a speed ≥ {MIN_SPEED_MPS:g} m/s"))
     return rows
 
 

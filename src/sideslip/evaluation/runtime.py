@@ -31,16 +31,18 @@ FIXED_S = {"paper": 200.0, "quick": 21.0}
 
 
 def calibrate_s(repeats: int = 3) -> float:
-    """Seconds of a fixed workload (small dense layers, as the learned observers train,
-    in a Python loop, as the filters step): the best of ``repeats``."""
+    """Seconds of a fixed single-threaded workload (element-wise array arithmetic in a
+    Python loop, as the filters and the training epochs run it): the best of ``repeats``.
+    No BLAS call: a multi-threaded BLAS on small matrices measures the cores' contention,
+    not their speed (18.7 s instead of 1 s on 2 loaded cores)."""
     rng = np.random.default_rng(0)
-    w = (rng.standard_normal((64, 64)) * 0.1).astype(np.float32)
+    w = rng.standard_normal(4096) * 0.1
     best = float("inf")
     for _ in range(repeats):
-        a = rng.standard_normal((128, 64)).astype(np.float32)
+        a = rng.standard_normal(4096)
         t0 = time.perf_counter()
-        for _ in range(1500):
-            a = np.tanh(a @ w)
+        for _ in range(1000):
+            a = np.tanh(a * w + 0.01)
         best = min(best, time.perf_counter() - t0)
     return best
 
