@@ -190,3 +190,31 @@ def test_quiet_leaves_the_tables_and_the_summary(tmp_path: Path) -> None:
     assert [r.split()[0] for r in rows] == ["read", "fitted", "scored", "results"]
     starts = {len(r) - len(r[2:].lstrip(" ").split("  ", 1)[-1].lstrip()) for r in rows}
     assert len(starts) == 1, rows  # the values aligned in one column
+
+
+def test_progress_bars_only_on_a_terminal_and_never_with_quiet() -> None:
+    import io
+
+    from tqdm import tqdm
+
+    from sideslip.progress import bar_disable, set_quiet
+
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    log, tty = io.StringIO(), Terminal()
+    for stream in (log, tty):
+        for _ in tqdm(range(3), file=stream, disable=bar_disable()):
+            pass
+    assert log.getvalue() == ""  # a redirected log gets no carriage-return lines
+    assert "3/3" in tty.getvalue()
+    set_quiet(True)
+    try:
+        quiet = Terminal()
+        for _ in tqdm(range(3), file=quiet, disable=bar_disable()):
+            pass
+        assert quiet.getvalue() == ""
+    finally:
+        set_quiet(False)
+    assert bar_disable(wanted=False) is True
