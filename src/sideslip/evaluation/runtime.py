@@ -30,21 +30,22 @@ REFERENCE_CALIBRATION_S = 1.0
 FIXED_S = {"paper": 200.0, "quick": 21.0}
 
 
-def calibrate_s(repeats: int = 3) -> float:
+def calibrate_s(repeats: int = 5) -> float:
     """Seconds of a fixed single-threaded workload (element-wise array arithmetic in a
-    Python loop, as the filters and the training epochs run it): the best of ``repeats``.
-    No BLAS call: a multi-threaded BLAS on small matrices measures the cores' contention,
-    not their speed (18.7 s instead of 1 s on 2 loaded cores)."""
+    Python loop, as the filters and the training epochs run it): the median of ``repeats``,
+    which on a shared machine sees its load as the fits will (the minimum would see the
+    best moment). No BLAS call: a multi-threaded BLAS on small matrices measures the cores'
+    contention, not their speed (18.7 s instead of 1 s on 2 loaded cores)."""
     rng = np.random.default_rng(0)
     w = rng.standard_normal(4096) * 0.1
-    best = float("inf")
+    times = []
     for _ in range(repeats):
         a = rng.standard_normal(4096)
         t0 = time.perf_counter()
         for _ in range(1000):
             a = np.tanh(a * w + 0.01)
-        best = min(best, time.perf_counter() - t0)
-    return best
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
 
 
 def fit_s(name: str, preset: str, n_samples: int) -> float:
