@@ -62,9 +62,9 @@ def benchmark(preset: str, data_path: str | None, vehicle: str | None, mapping: 
     """Re-run the paper's experiment end to end and write its tables and figures.
 
     \b
-    Measured (2026-12-23, a 2-core AMD EPYC VM shared with other work): --data-preset
-    quick 1 min 40 s with its default one seed; paper (3 seeds) see the README. The run
-    prints its own estimate first, from a 0.2 s calibration of this machine.
+    Measured 2026-12-23 on a 2-core AMD EPYC VM shared with other work (load average 6-10),
+    --jobs 2: --data-preset quick (one seed) 2 min 4 s; paper (3 seeds) 55 min. On an idle
+    machine less: the run prints its own estimate first, from a short calibration.
     """
     run = commands.benchmark(preset, data_path=data_path, vehicle=vehicle, mapping=mapping,
                              seed=data_seed, split_seed=split_seed,

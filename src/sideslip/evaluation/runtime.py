@@ -23,11 +23,12 @@ from ..observers import observer_traits
 
 #: Samples of the paper and quick data sets (``benchmark_fit_s`` was measured on them).
 REFERENCE_SAMPLES = {"paper": 1_026_541, "quick": 45_001}
-#: :func:`calibrate_s` on the machine ``benchmark_fit_s`` was measured on (the 2-core AMD
-#: EPYC VM of 2026-12-23, under the load of other sessions).
-REFERENCE_CALIBRATION_S = 1.0
+#: :func:`calibrate_s` on the machine ``benchmark_fit_s`` was measured on: the 2-core AMD
+#: EPYC VM of 2026-12-23, shared with other sessions (load average 7-10), where the paper
+#: preset took 3323 s with --jobs 2 and the quick preset 172 s with --jobs 1.
+REFERENCE_CALIBRATION_S = 0.38
 #: Reading (cached) data, splitting, the report: seconds on the reference machine.
-FIXED_S = {"paper": 200.0, "quick": 21.0}
+FIXED_S = {"paper": 146.0, "quick": 21.0}
 
 
 def calibrate_s(repeats: int = 5) -> float:
