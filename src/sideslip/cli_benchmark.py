@@ -73,17 +73,17 @@ def benchmark(preset: str, data_path: str | None, vehicle: str | None, mapping: 
                              train_mapping=train_mapping, inputs=names_of(inputs),
                              n_seeds=n_seeds, split_by=split_by, jobs=jobs, log=note)
     js = run.result.to_json()
-    click.echo("")
-    echo_lines(benchmark_lines(js))
     d = js["data"]
-    c = d["split"]["counts"]
-    rows = [("read", f"{d['source']}: {d['n_recordings']} recordings, {d['n_samples']} "
-                     f"samples ({d['duration_h']:.2f} h)")]
+    click.echo("")
     if d.get("trained_on"):
         scored = ("the held-out drives" if split_by == "files"
                   else data_path or "the simulated data set")
-        rows.append(("trained on", f"{d['trained_on']}; scored all of {scored}"))
-    else:
+        click.echo(f"trained on {d['trained_on']}; scored all of {scored}")
+    echo_lines(benchmark_lines(js))
+    c = d["split"]["counts"]
+    rows = [("read", f"{d['source']}: {d['n_recordings']} recordings, {d['n_samples']} "
+                     f"samples ({d['duration_h']:.2f} h)")]
+    if not d.get("trained_on"):
         rows.append(("split", f"{c['train']} train, {c['validation']} validation, "
                               f"{c['test']} test samples ({c['guard']} in guard bands)"))
     rows += [("fits", f"{run.n_fits} ({len(js['observers'])} observers; learned ones × "
