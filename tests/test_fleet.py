@@ -75,10 +75,10 @@ def test_inputs_expand_to_drives_and_one_log_to_a_file_stays_as_before(tmp_path)
     assert code == 0, output
     assert sorted(_files(tmp_path / "two")) == ["r0.parquet", "r1.parquet"]
     code, output = _run(str(logs), "--out", str(tmp_path / "all.parquet"))  # one file
-    assert code == 0 and "4500 samples from 3 recording(s)" in output
+    assert code == 0 and "3 recording(s), 4500 samples" in output
     assert sorted(set(read_estimates(tmp_path / "all.parquet")["recording"])) == ["r0", "r1", "r2"]
     code, output = _run(str(logs), "--out", str(tmp_path / "x.parquet"), "--workers", "2")
-    assert code == 2 and "--out DIR/" in output
+    assert code == 1 and "--out DIR/" in output
 
 
 def test_resume_skips_done_drives_and_overwrite_redoes_them(tmp_path):
@@ -88,7 +88,7 @@ def test_resume_skips_done_drives_and_overwrite_redoes_them(tmp_path):
     mtimes = {p.name: p.stat().st_mtime_ns for p in out.glob("*.parquet")}
     (out / "r1.parquet").unlink()
     code, output = _run(str(logs), "--out", f"{out}/")
-    assert code == 0 and "skipped 2 done before" in output
+    assert code == 0 and "2 done before (skipped)" in output
     assert {k: v["status"] for k, v in _summary(out).items()} == {
         "r0": "skipped", "r1": "done", "r2": "skipped"}
     assert _summary(out)["r0"]["n_samples"] == 1500

@@ -104,7 +104,7 @@ def test_a_drives_row_is_that_drive_evaluated_alone(tmp_path, trained):
         assert got["mae_normal_mrad"] == alone["scenarios"]["normal"]["mae_mrad"]
     # its training data scored in full would count training samples: refused
     output = _evaluate("--model", str(model), "--split", "all", str(trained[1]),
-                       "--per-drive", str(tmp_path / "x.csv"), code=2)
+                       "--per-drive", str(tmp_path / "x.csv"), code=1)
     assert "training samples" in output
 
 
@@ -136,14 +136,14 @@ def test_what_a_fleet_refuses_and_one_log_as_before(tmp_path, trained):
     fleet = str(tmp_path / "logs")
     # fitting on the fleet's train split is `sideslip train`'s
     assert "--split all" in _evaluate("--observer", "ekf-dbm", fleet, "--per-drive",
-                                      str(tmp_path / "t.csv"), code=2)
+                                      str(tmp_path / "t.csv"), code=1)
     assert "--model" in _evaluate("--observer", "hybrid-mlp", "--split", "all", fleet,
-                                  "--per-drive", str(tmp_path / "t.csv"), code=2)
+                                  "--per-drive", str(tmp_path / "t.csv"), code=1)
     assert ".csv or .parquet" in _evaluate("--model", str(model), fleet, "--per-drive",
-                                           str(tmp_path / "t.txt"), code=2)
+                                           str(tmp_path / "t.txt"), code=1)
     assert "does not exist" in _evaluate("--model", str(model), str(tmp_path / "nope"), code=2)
     assert "more than once" in _evaluate("--model", str(model), str(logs / "r0.parquet"),
-                                         str(logs / "r*.parquet"), code=2)
+                                         str(logs / "r*.parquet"), code=1)
     # several LOGS, or a glob, without --per-drive: pooled over them
     _evaluate("--model", str(model), str(logs / "r0.parquet"), str(logs / "r1.parquet"),
               "--json", str(tmp_path / "two.json"))
@@ -184,5 +184,5 @@ def test_an_unreadable_drive_stops_the_test_split_of_a_model(tmp_path, trained):
     shutil.copytree(logs, bad)
     (bad / "r1.parquet").write_bytes(b"PAR1 not a parquet file")
     out = _evaluate("--model", str(model), str(bad), "--per-drive", str(tmp_path / "t.csv"),
-                    code=2)
+                    code=1)
     assert "r1.parquet" in out and "test split" in out
