@@ -203,6 +203,7 @@ def test_progress_bars_only_on_a_terminal_and_never_with_quiet() -> None:
         def isatty(self) -> bool:
             return True
 
+    set_quiet(False)  # as a command without --quiet leaves it
     log, tty = io.StringIO(), Terminal()
     for stream in (log, tty):
         for _ in tqdm(range(3), file=stream, disable=bar_disable()):
