@@ -8,6 +8,7 @@ from click.testing import CliRunner
 
 from sideslip.cli import main
 from sideslip.evaluation import BENCHMARK_SEEDS
+from sideslip.evaluation.seeds import default_seeds
 from sideslip.observers import observer_names
 
 OBSERVERS = observer_names()
@@ -85,7 +86,10 @@ def test_the_benchmark_trains_three_seeds_unless_told_and_evaluate_one():
     def default(command: str) -> object:
         return next(p.default for p in main.commands[command].params if p.name == "n_seeds")
 
-    assert default("benchmark") == BENCHMARK_SEEDS == 3
+    # benchmark: 3 for the paper preset and for logs, 1 for the quick preset (a first look)
+    assert default("benchmark") is None
+    assert default_seeds("paper") == default_seeds("quick", "logs/") == BENCHMARK_SEEDS == 3
+    assert default_seeds("quick") == 1
     assert default("evaluate") == 1
 
 
