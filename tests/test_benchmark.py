@@ -8,6 +8,7 @@ from click.testing import CliRunner
 
 from sideslip.cli import main
 from sideslip.evaluation import BENCHMARK_SEEDS
+from sideslip.evaluation.seeds import default_seeds
 from sideslip.observers import observer_names
 
 OBSERVERS = observer_names()
@@ -20,8 +21,8 @@ SCORES = {"mae_mrad", "rmse_mrad", "p95_mrad", "max_mrad", "bias_mrad", "n", "co
 @pytest.mark.slow
 def test_quick_benchmark_writes_report(tmp_path):
     out = tmp_path / "report"
-    res = CliRunner().invoke(main, ["benchmark", "--preset", "quick", "--out", str(out),
-                                    "--cache", str(tmp_path / "cache"), "--seeds", "1"])
+    res = CliRunner().invoke(main, ["benchmark", "--data-preset", "quick", "--out", str(out),
+                                    "--cache", str(tmp_path / "cache"), "--n-seeds", "1"])
     assert res.exit_code == 0, res.output
     for f in ("report.md", "report.html", "results.json", "fig3_friction_circle.png",
               "fig4_beta_histogram.png", "fig6_normal_rise.png", "fig7_dynamic_errors.png",
@@ -54,8 +55,8 @@ def test_quick_benchmark_writes_report(tmp_path):
 @pytest.mark.slow
 def test_quick_benchmark_over_two_seeds(tmp_path):
     out = tmp_path / "report"
-    res = CliRunner().invoke(main, ["benchmark", "--preset", "quick", "--out", str(out),
-                                    "--cache", str(tmp_path / "cache"), "--seeds", "2",
+    res = CliRunner().invoke(main, ["benchmark", "--data-preset", "quick", "--out", str(out),
+                                    "--cache", str(tmp_path / "cache"), "--n-seeds", "2",
                                     "--observers", "kinematic,hybrid-mlp"])
     assert res.exit_code == 0, res.output
     assert "learned observers: 2 training seeds each" in res.output
@@ -85,15 +86,18 @@ def test_the_benchmark_trains_three_seeds_unless_told_and_evaluate_one():
     def default(command: str) -> object:
         return next(p.default for p in main.commands[command].params if p.name == "n_seeds")
 
-    assert default("benchmark") == BENCHMARK_SEEDS == 3
+    # benchmark: 3 for the paper preset and for logs, 1 for the quick preset (a first look)
+    assert default("benchmark") is None
+    assert default_seeds("paper") == default_seeds("quick", "logs/") == BENCHMARK_SEEDS == 3
+    assert default_seeds("quick") == 1
     assert default("evaluate") == 1
 
 
 @pytest.mark.slow
 def test_quick_benchmark_on_unseen_drives(tmp_path):
     out = tmp_path / "report"
-    res = CliRunner().invoke(main, ["benchmark", "--preset", "quick", "--out", str(out),
-                                    "--cache", str(tmp_path / "cache"), "--seeds", "1",
+    res = CliRunner().invoke(main, ["benchmark", "--data-preset", "quick", "--out", str(out),
+                                    "--cache", str(tmp_path / "cache"), "--n-seeds", "1",
                                     "--observers", "kinematic", "--split-by", "files"])
     assert res.exit_code == 0, res.output
     js = json.loads((out / "results.json").read_text())

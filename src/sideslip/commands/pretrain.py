@@ -270,7 +270,7 @@ def train_from_twin(recordings: Sequence[Recording], data: str, *, observer_name
                         "preset": config.get("preset"), "car_data": data,
                         "fine_tuned": False, **source}
             return Trained(pre.save(out_path, training=training), fit_s, pre.describe(),
-                           tuple(pre.input_channels()))
+                           tuple(pre.input_channels()), counts=twin_counts)
         init = pre.save(_pretrained_path(out_path), training={
             "data": spec.describe(), "counts": twin_counts, **source,
             "fit_s": time.perf_counter() - t0})
@@ -307,4 +307,4 @@ def train_from_twin(recordings: Sequence[Recording], data: str, *, observer_name
                 "preset": config.get("preset"), "fine_tuned": True,
                 "self_supervised": self_supervised, **source}
     return Trained(obs.save(out_path, training=training), fit_s, obs.describe(),
-                   tuple(obs.input_channels()), written)
+                   tuple(obs.input_channels()), written, counts=counts)
