@@ -26,3 +26,16 @@ def hold_last(keep: NDArray[np.bool_], kept: NDArray[Any], fill: float = 0.0) ->
     held = last >= 0
     out[held] = kept[src[last[held]]]
     return out
+
+
+def held_results(keep: NDArray[np.bool_], beta_kept: NDArray[Any], sigma_kept: NDArray[Any],
+                 valid_kept: NDArray[np.bool_]
+                 ) -> tuple[NDArray[Any], NDArray[Any], NDArray[np.bool_]]:
+    """Per sample of a stream, from the results of its kept samples: β̂ held over a skipped
+    sample (:func:`hold_last`, 0 before the first kept one), σ NaN and valid False there."""
+    beta = hold_last(keep, beta_kept)
+    sigma = np.full(keep.shape[0], np.nan)
+    sigma[keep] = sigma_kept
+    valid = np.zeros(keep.shape[0], dtype=bool)
+    valid[keep] = valid_kept
+    return beta, sigma, valid

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ArtifactError, ChannelMissingError
-from ..streams import hold_last
+from ..streams import held_results
 from .metadata import (
     BETA,
     FAULTS,
@@ -478,7 +478,7 @@ class OnnxStepper:
             if keep.all():
                 beta, sigma, valid = self.graph.run_rows(x, recording.t_s)
             else:
-                beta, sigma, valid = self._held(keep, *self.graph.run_rows(
+                beta, sigma, valid = held_results(keep, *self.graph.run_rows(
                     x[keep], recording.t_s[keep]))
         out: list[NDArray[Any]] = [beta]
         if with_valid:
@@ -488,32 +488,11 @@ class OnnxStepper:
         return beta if len(out) == 1 else tuple(out)
 
     def _check_calibrated(self, recording: Recording) -> None:
-        """Raise unless the recording's ``steer_angle_rad`` carries the file's vehicle
-        calibration (metadata key ``calibration``: the reader subtracts the steering zero
-        offset when given the vehicle file; the graph does not)."""
-        # the caller holds a Recording: the signals package is imported already
-        from ..signals.calibration import steer_offset_applied_rad
+        """The recording's steering must carry the file's vehicle calibration (metadata key
+        ``calibration``; :func:`~sideslip.signals.calibration.check_steer_offset`)."""
+        from ..signals.calibration import check_steer_offset  # the caller holds a Recording
 
-        offset = float(self.metadata.get("calibration", {}).get(
-            "steer_offset_rad", self.metadata["vehicle"].get("steer_offset_rad", 0.0)))
-        if "steer_angle_rad" not in self.channels or "steer_angle_rad" not in recording:
-            return
-        applied = steer_offset_applied_rad(recording)
-        if abs(applied - offset) > 1e-12:
-            raise ArtifactError(
-                f"{recording.meta.name}: {self.path.name} expects steer_angle_rad minus its "
-                f"vehicle's steering zero offset {offset!r} rad, but {applied!r} rad has been "
-                "subtracted from this recording's; read the log with the vehicle file "
-                "(sideslip.io.load(path, mapping=..., vehicle='car.toml'), which applies it)")
-
-    @staticmethod
-    def _held(keep: BoolArray, beta_kept: FloatArray, sigma_kept: FloatArray,
-              valid_kept: BoolArray) -> tuple[FloatArray, FloatArray, BoolArray]:
-        """Per sample: the kept samples' results; a skipped one holds the last kept estimate
-        (0 before the first), invalid, σ NaN."""
-        beta = hold_last(keep, beta_kept)
-        sigma = np.full(keep.shape[0], np.nan)
-        sigma[keep] = sigma_kept
-        valid = np.zeros(keep.shape[0], dtype=bool)
-        valid[keep] = valid_kept
-        return beta, sigma, valid
+        if "steer_angle_rad" in self.channels:
+            check_steer_offset(recording, float(self.metadata.get("calibration", {}).get(
+                "steer_offset_rad", self.metadata["vehicle"].get("steer_offset_rad", 0.0))),
+                self.path.name)

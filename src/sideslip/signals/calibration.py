@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
+from ..errors import ArtifactError
 from ..vehicle.presets import VehicleParams
 from .recording import Recording
 
@@ -30,6 +31,21 @@ def steer_offset_applied_rad(recording: Recording) -> float:
     """The offset (rad) that :func:`apply_steer_offset` has subtracted from this recording's
     ``steer_angle_rad``; 0 for a recording as read."""
     return float(dict(recording.meta.extra).get(STEER_OFFSET_KEY, "0.0"))
+
+
+def check_steer_offset(recording: Recording, expected_rad: float, model: str) -> None:
+    """ArtifactError unless ``recording``'s ``steer_angle_rad`` has had ``expected_rad`` (the
+    steering zero offset of ``model``'s vehicle) subtracted, as the reader does when given the
+    vehicle file; nothing where the recording has no steering angle."""
+    if "steer_angle_rad" not in recording:
+        return
+    applied = steer_offset_applied_rad(recording)
+    if abs(applied - expected_rad) > 1e-12:
+        raise ArtifactError(
+            f"{recording.meta.name}: {model} expects steer_angle_rad minus its vehicle's "
+            f"steering zero offset {expected_rad!r} rad, but {applied!r} rad has been "
+            "subtracted from this recording's; read the log with the vehicle file "
+            "(sideslip.io.load(path, mapping=..., vehicle='car.toml'), which applies it)")
 
 
 def apply_steer_offset(recording: Recording, vehicle: VehicleParams) -> Recording:
