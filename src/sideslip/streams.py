@@ -1,6 +1,7 @@
 """Arithmetic on sample streams that every consumer of estimates shares (numpy only).
 
-:func:`hold_last` is the batch form of what a streaming observer does over a sample it skips
+:func:`hold_last` (and :func:`held_results`, β̂, σ and validity together) is the batch form of
+what a streaming observer does over a sample it skips
 (a non-finite input): it holds its last estimate. :class:`sideslip.observers.Monitored` and the
 ONNX runtime (:mod:`sideslip.export.runtime`, which must import without numba) both use it.
 """

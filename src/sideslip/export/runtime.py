@@ -495,4 +495,4 @@ class OnnxStepper:
         if "steer_angle_rad" in self.channels:
             check_steer_offset(recording, float(self.metadata.get("calibration", {}).get(
                 "steer_offset_rad", self.metadata["vehicle"].get("steer_offset_rad", 0.0))),
-                self.path.name)
+                f"the vehicle of {self.path.name}", ArtifactError)

@@ -37,8 +37,8 @@ from typing import Any, Protocol, Self
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import ConfigError, TimeBaseError
-from ..signals.calibration import steer_offset_applied_rad
+from ..errors import TimeBaseError
+from ..signals.calibration import check_steer_offset
 from ..signals.monitor import (
     ALL_FAULTS,
     FILLED,
@@ -55,7 +55,7 @@ from ..signals.redundancy import MonitorThresholds
 from ..signals.schema import OBSERVER_RATE_HZ
 from ..signals.substitute import Substitutor, substitute, unavailable
 from ..signals.validation import check_rate
-from ..streams import hold_last
+from ..streams import held_results
 from ..vehicle.presets import VehicleParams
 from .base import Estimate, FloatArray, Observer, StepResult, not_fitted_error
 
@@ -242,21 +242,9 @@ class Monitored:
         return unavailable(names)
 
     def _check_steer_offset(self, recording: Recording) -> None:
-        """Raise unless ``steer_angle_rad`` has had exactly the vehicle's steering zero offset
-        subtracted (:func:`~sideslip.signals.calibration.apply_steer_offset`): fitted on
-        corrected angles, an observer fed the logged ones would be off by the offset."""
-        if "steer_angle_rad" not in recording:
-            return
-        applied = steer_offset_applied_rad(recording)
-        offset = float(self.vehicle.steer_offset_rad)
-        if abs(applied - offset) > 1e-12:
-            raise ConfigError(
-                f"{recording.meta.name}: vehicle {self.vehicle.name!r} has a steering zero "
-                f"offset of {offset!r} rad, but this recording's steer_angle_rad has had "
-                f"{applied!r} rad subtracted; read the log with the vehicle file "
-                "(sideslip.io.load(path, mapping=..., vehicle='car.toml') applies its offset, as "
-                "the sideslip commands do), or apply it with "
-                "sideslip.signals.calibration.apply_steer_offset(recording, vehicle)")
+        """:func:`~sideslip.signals.calibration.check_steer_offset` against this vehicle's."""
+        check_steer_offset(recording, float(self.vehicle.steer_offset_rad),
+                           f"vehicle {self.vehicle.name!r}")
 
     def _estimate_skipping(self, recording: Recording, skip: NDArray[np.bool_],
                            flags: NDArray[np.int32]) -> Estimate:
@@ -271,12 +259,11 @@ class Monitored:
         diags: dict[str, Any] = {}
         if keep.any():
             sub = self.observer.estimate(recording.select(keep), flags[keep])
-            beta = hold_last(keep, sub.beta_rad)
             assert sub.valid is not None
-            valid[keep] = sub.valid
-            if sub.sigma_rad is not None:
-                sigma = np.full(n, np.nan)
-                sigma[keep] = sub.sigma_rad
+            beta, held_sigma, valid = held_results(
+                keep, sub.beta_rad, np.full(len(sub.beta_rad), np.nan)
+                if sub.sigma_rad is None else sub.sigma_rad, sub.valid)
+            sigma = None if sub.sigma_rad is None else held_sigma
             for k, v in sub.diagnostics.items():
                 if np.shape(v) == (int(keep.sum()),):
                     full = np.full(n, np.nan)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
-from ..errors import ArtifactError
+from ..errors import ConfigError, SideslipError
 from ..vehicle.presets import VehicleParams
 from .recording import Recording
 
@@ -33,19 +33,22 @@ def steer_offset_applied_rad(recording: Recording) -> float:
     return float(dict(recording.meta.extra).get(STEER_OFFSET_KEY, "0.0"))
 
 
-def check_steer_offset(recording: Recording, expected_rad: float, model: str) -> None:
-    """ArtifactError unless ``recording``'s ``steer_angle_rad`` has had ``expected_rad`` (the
-    steering zero offset of ``model``'s vehicle) subtracted, as the reader does when given the
-    vehicle file; nothing where the recording has no steering angle."""
+def check_steer_offset(recording: Recording, expected_rad: float, who: str,
+                       error: type[SideslipError] = ConfigError) -> None:
+    """``error`` unless ``recording``'s ``steer_angle_rad`` has had exactly ``expected_rad``
+    (the steering zero offset of ``who``'s vehicle) subtracted, as the reader does when given
+    the vehicle file (:func:`apply_steer_offset`): fitted on corrected angles, an observer fed
+    the logged ones would be off by the offset. Nothing where the recording has no steering."""
     if "steer_angle_rad" not in recording:
         return
     applied = steer_offset_applied_rad(recording)
     if abs(applied - expected_rad) > 1e-12:
-        raise ArtifactError(
-            f"{recording.meta.name}: {model} expects steer_angle_rad minus its vehicle's "
-            f"steering zero offset {expected_rad!r} rad, but {applied!r} rad has been "
-            "subtracted from this recording's; read the log with the vehicle file "
-            "(sideslip.io.load(path, mapping=..., vehicle='car.toml'), which applies it)")
+        raise error(
+            f"{recording.meta.name}: {who} has a steering zero offset of {expected_rad!r} rad, "
+            f"but this recording's steer_angle_rad has had {applied!r} rad subtracted; read the "
+            "log with the vehicle file (sideslip.io.load(path, mapping=..., vehicle='car.toml') "
+            "applies its offset, as the sideslip commands do), or apply it with "
+            "sideslip.signals.calibration.apply_steer_offset(recording, vehicle)")
 
 
 def apply_steer_offset(recording: Recording, vehicle: VehicleParams) -> Recording:
