@@ -106,8 +106,6 @@ class LearnedObserver(Observer, Generic[ModelT]):
         self._gain = 1.0
         #: The cross-fitted copies of the gain and the pieces each held out (σ reuses them).
         self._crossfit: list[tuple[LearnedObserver[Any], list[Recording]]] = []
-        #: (g, copies) of a cross-fit run before the gain's (:func:`.support.choose_capacity`).
-        self._crossfit_result: tuple[float, list[tuple[Any, list[Recording]]]] | None = None
         if "correction_gain" in self.options:
             check_gain(self.name, self.options["correction_gain"])
         if "physics_core" in self.options:

@@ -130,6 +130,10 @@ def gain_deltas(obs: LearnedObserver[Any], rec: Recording) -> tuple[NDArray[np.f
     return (sub["beta_ref_rad"] - core)[m], (est.beta_rad - core)[m]
 
 
+#: A cross-fit's best gain and its copies, each with the pieces it held out.
+Crossfitted = tuple[float, list[tuple[Any, list[Recording]]]]
+
+
 def crossfit_folds(train: Sequence[Recording]) -> tuple[list[Recording], list[list[int]]]:
     """The labelled training pieces and their :data:`CROSSFIT_FOLDS` folds of whole drives."""
     pieces = [r for r in train if "beta_ref_rad" in r and len(r) >= 2]
@@ -157,16 +161,17 @@ def crossfit(obs: LearnedObserver[Any], config: dict[str, Any], pieces: Sequence
 
 
 def choose_capacity(obs: LearnedObserver[Any], train: Sequence[Recording], n_train: int,
-                    candidates: dict[str, dict[str, Any]]) -> tuple[str | None, str]:
+                    candidates: dict[str, dict[str, Any]]
+                    ) -> tuple[str | None, str, Crossfitted | None]:
     """The network size of ``candidates`` (name -> configuration keys) whose cross-fitted
     copies (:func:`crossfit`, the folds of :func:`choose_gain`) give the lowest out-of-fold
-    mean |Δ − g·Δ̂| at their best gain g (ties: the first, the smallest); the result is kept
-    on ``obs`` for :func:`choose_gain` to reuse. None where there are not ≥ 2 drives and
-    ≤ :data:`CROSSFIT_MAX_SAMPLES` samples to cross-fit on, with the reason."""
+    mean |Δ − g·Δ̂| at their best gain g (ties: the first, the smallest), how it was chosen,
+    and that size's (g, copies) for :func:`choose_gain` to reuse. None where there are not
+    ≥ 2 drives and ≤ :data:`CROSSFIT_MAX_SAMPLES` samples to cross-fit on, with the reason."""
     pieces, folds = crossfit_folds(train)
     if len(folds) < 2 or n_train > CROSSFIT_MAX_SAMPLES:
         return None, (f"not chosen: {len(folds)} drive fold(s), {n_train} samples (cross-fit "
-                      f"needs ≥ 2 drives and ≤ {CROSSFIT_MAX_SAMPLES} samples)")
+                      f"needs ≥ 2 drives and ≤ {CROSSFIT_MAX_SAMPLES} samples)"), None
     scores = {}
     best: tuple[float, str, float, list[Any]] | None = None
     for name, keys in candidates.items():
@@ -178,17 +183,18 @@ def choose_capacity(obs: LearnedObserver[Any], train: Sequence[Recording], n_tra
         if best is None or err < best[0]:
             best = (err, name, g, copies)
     assert best is not None
-    obs._crossfit_result = (best[2], best[3])
     return best[1], (f"cross-fitted on {len(folds)} folds of whole drives, out-of-fold MAE "
-                     + ", ".join(f"{k} {v}" for k, v in scores.items()))
+                     + ", ".join(f"{k} {v}" for k, v in scores.items())), (best[2], best[3])
 
 
 def choose_gain(obs: LearnedObserver[Any], train: Sequence[Recording],
-                validation: Sequence[Recording] | None, n_train: int
+                validation: Sequence[Recording] | None, n_train: int,
+                crossfitted: Crossfitted | None = None
                 ) -> tuple[float, str, list[tuple[Any, list[Recording]]]]:
     """g of β̂ = β̂_core + g·Δ̂ for the just-trained ``obs``, how it was chosen, and the
     cross-fitted copies with the whole drives each held out (σ's out-of-fold residuals reuse
-    them; empty where it was not cross-fitted).
+    them; empty where it was not cross-fitted). ``crossfitted``: the (g, copies) of a
+    cross-fit of this configuration already run (:func:`choose_capacity`), reused.
 
     A configured number is taken as it is. ``"auto"``: where the training recordings come
     from ≥ 2 drives and hold ≤ :data:`CROSSFIT_MAX_SAMPLES` samples, cross-fitted on
@@ -203,13 +209,12 @@ def choose_gain(obs: LearnedObserver[Any], train: Sequence[Recording],
         return float(gain), "configured (correction_gain)", []
     pieces, folds = crossfit_folds(train)
     if len(folds) >= 2 and n_train <= CROSSFIT_MAX_SAMPLES:
-        chosen, obs._crossfit_result = obs._crossfit_result, None  # cross-fitted already?
-        if chosen is None:
+        if crossfitted is None:
             true, hat, copies = crossfit(obs, {**obs.get_config(), "correction_gain": 1.0},
                                          pieces, folds)
             g = best_gain(true, hat)
         else:
-            g, copies = chosen
+            g, copies = crossfitted
         for copy, _ in copies:
             copy._gain = g
         units = {held_out_unit(p) for p in pieces}

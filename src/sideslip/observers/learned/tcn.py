@@ -272,9 +272,10 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
             y_all = np.concatenate([y[m] for y, m in zip(resid, masks, strict=True)])
             s = float(np.sqrt(np.mean(y_all**2)))  # mean 0: the target is odd under S
             self._y_stats = Standardizer.scale_only(max(s, 1e-6))
-        self._crossfit_result = None
+        crossfitted = None
         if self.options["capacity"] == "auto" and start is None:
-            size, how = choose_capacity(self, train, int(x_all.shape[0]), CAPACITIES)
+            size, how, crossfitted = choose_capacity(self, train, int(x_all.shape[0]),
+                                                     CAPACITIES)
             self.options.update(CAPACITIES.get(size or "", {}))
             self._info["capacity_chosen"] = f"{size or 'as configured'}: {how}"
         config = self.train_config if start is None else self.finetune_config
@@ -296,7 +297,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         self._refresh_inference()
         self._fitted = True  # trained: the gain's held-out estimates run it
         self._gain, gain_how, self._crossfit = choose_gain(self, train, validation,
-                                                           int(x_all.shape[0]))
+                                                           int(x_all.shape[0]), crossfitted)
         self._info.update({"correction_gain": self._gain, "correction_gain_chosen": gain_how,
                            "drives": sorted({drive_of(p) for p in pieces}),
                            "n_train": int(x_all.shape[0]),
