@@ -60,3 +60,42 @@ def test_the_estimate_schedules_the_fits_longest_first() -> None:
     # a fit scales with the samples it reads
     assert fit_s("hybrid-gru", "paper", 2_000_000) == pytest.approx(
         2 * fit_s("hybrid-gru", "paper", 1_000_000))
+
+
+@pytest.mark.slow
+def test_the_tcn_reuses_the_ekfs_tuning_with_the_same_numbers(monkeypatch: pytest.MonkeyPatch
+                                                               ) -> None:
+    """The hybrid TCN tunes the EKF-DBM it runs on, as the benchmark's ekf-dbm does: it waits
+    for that fit and is handed its memoised searches (observers.filters.tuning), in one
+    process or two, and its numbers are those of a run that memoises nothing."""
+    from sideslip.observers.filters import tuning
+
+    recs = [turning_recording(n=1500, seed=i, name=f"r{i}", v_mps=8 + 2 * i,
+                              amplitude_rad=0.03 + 0.01 * i) for i in range(4)]
+    veh = get_vehicle("stadtpilot-a6")
+    cfg = BenchmarkConfig(preset="quick", n_seeds=1, observers=("hybrid-tcn", "ekf-dbm"))
+    lines: list[str] = []
+    tuning.clear_memo()
+    two = run_benchmark(recs, veh, cfg, jobs=2, log=lines.append).to_json()
+    tuning.clear_memo()
+    one = run_benchmark(recs, veh, cfg, jobs=1).to_json()
+    assert tuning.memo_entries()  # the serial run memoised its searches ...
+    tuning.clear_memo()
+    searches = []
+    real = tuning.multistart_nelder_mead
+
+    def unmemoised(*args: Any, **kwargs: Any) -> Any:
+        searches.append(kwargs.pop("memo_key"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr("sideslip.observers.filters.ekf.multistart_nelder_mead", unmemoised)
+    none = run_benchmark(recs, veh, cfg, jobs=1).to_json()
+    assert not tuning.memo_entries()
+    # ... a search came again (the TCN's seeds tune the EKF of the ekf-dbm fit), and the
+    # numbers are those of the run that recomputed it, to the last bit
+    assert len(searches) > len(set(searches))
+    assert _without_clock(one) == _without_clock(none)
+    assert _without_clock(two) == _without_clock(none)
+    # the ekf-dbm fit ended before any TCN fit in the pool
+    order = [ln.split("]")[0] for ln in lines if "fitted on the training split" in ln]
+    assert order.index("[ekf-dbm") < order.index("[hybrid-tcn")

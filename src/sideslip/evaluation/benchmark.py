@@ -34,6 +34,7 @@ from ..observers import (
     observer_names,
     observer_traits,
 )
+from ..observers.filters import tuning
 from ..signals.derived import smoothed_abs_ay, usable_reference
 from ..signals.recording import Recording
 from ..units import G_MPS2
@@ -218,8 +219,11 @@ def _init_worker(*state: Any) -> None:
     _WORKER = state
 
 
-def _fit_in_worker(job: _Fit) -> tuple[EvaluationResult, list[Estimate], list[str]]:
-    return _fit_one(job, *_WORKER)
+def _fit_in_worker(job: _Fit, memo: dict[str, Any]
+                   ) -> tuple[EvaluationResult, list[Estimate], list[str], dict[str, Any]]:
+    tuning.add_memo_entries(memo)
+    res, ests, lines = _fit_one(job, *_WORKER)
+    return res, ests, lines, tuning.memo_entries()
 
 
 def _fit_one(job: _Fit, vehicle: VehicleParams, cfg: BenchmarkConfig, fit_split: DatasetSplit,
@@ -260,35 +264,65 @@ def _run_fits(jobs: Sequence[_Fit], n_jobs: int, state: tuple[Any, ...],
               say: Callable[[str], None]
               ) -> dict[_Fit, tuple[EvaluationResult, list[Estimate]]]:
     """Every fit of ``jobs``: in this process (``n_jobs`` = 1) or in a pool of ``n_jobs``
-    processes, the costliest first. Each fit is seeded and single-threaded
-    (``num_threads`` = 1 in every training preset), so a fit gives the same numbers in
-    whichever process it runs; the results are keyed by job, so their order does not
-    depend on which finished first."""
+    processes, the costliest ready one first whenever a process is free (its cost: its own
+    time and that of the fits waiting for it). A fit that repeats
+    another's (:attr:`~sideslip.observers.registry.ObserverTraits.fit_repeats`: the hybrid
+    TCN tunes the EKF-DBM) is ready once that one is done, and is handed its memoised
+    searches. Each fit is seeded and single-threaded (``num_threads`` = 1 in every training
+    preset) and a memoised search returns what it would compute, so a fit gives the same
+    numbers in whichever process and order it runs; the results are keyed by job, so their
+    order does not depend on which finished first."""
+    cfg = state[1]
+    n = sum(len(rs.recording) for rs in state[3].recordings)
+    names = {j.name for j in jobs}
+
+    def weight(job: _Fit) -> float:
+        """Its time and that of every fit waiting for it (longest path first)."""
+        return fit_s(job.name, cfg.preset, n) + sum(
+            fit_s(k.name, cfg.preset, n) for k in jobs
+            if job.name in observer_traits(k.name).fit_repeats)
+
+    pending = sorted(jobs, key=lambda j: -weight(j))
     out: dict[_Fit, tuple[EvaluationResult, list[Estimate]]] = {}
+
+    def ready() -> _Fit | None:
+        """The costliest pending fit whose repeated observers' fits (in this run) are done."""
+        for j in pending:
+            waits = [r for r in observer_traits(j.name).fit_repeats if r in names]
+            if all(k in out for k in jobs if k.name in waits):
+                pending.remove(j)
+                return j
+        return None
+
     if n_jobs <= 1 or len(jobs) <= 1:
-        for job in jobs:
+        while (job := ready()) is not None:
             res, ests, lines = _fit_one(job, *state)
             for line in lines:
                 say(line)
             out[job] = (res, ests)
         return out
     import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 
     # fork: the workers share the parent's recordings copy-on-write (spawn elsewhere).
     method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-    cfg = state[1]
-    n = sum(len(rs.recording) for rs in state[3].recordings)
-    order = sorted(jobs, key=lambda j: -fit_s(j.name, cfg.preset, n))
+    memo: dict[str, Any] = {}
+    futures: dict[Future[Any], _Fit] = {}
     with ProcessPoolExecutor(max_workers=min(n_jobs, len(jobs)),
                              mp_context=mp.get_context(method), initializer=_init_worker,
                              initargs=state) as pool:
-        futures = {pool.submit(_fit_in_worker, job): job for job in order}
-        for fut in as_completed(futures):
-            res, ests, lines = fut.result()
-            for line in lines:
-                say(line)
-            out[futures[fut]] = (res, ests)
+        while pending or futures:
+            while len(futures) < n_jobs and (job := ready()) is not None:
+                futures[pool.submit(_fit_in_worker, job, dict(memo))] = job
+            if not futures:  # only if fit_repeats made a cycle
+                raise RuntimeError(f"fits waiting on each other: {pending}")
+            for fut in wait(list(futures), return_when=FIRST_COMPLETED).done:
+                job = futures.pop(fut)
+                res, ests, lines, entries = fut.result()
+                memo.update(entries)
+                for line in lines:
+                    say(line)
+                out[job] = (res, ests)
     return out
 
 

@@ -45,6 +45,10 @@ class ObserverTraits:
     #: machine of :data:`sideslip.evaluation.runtime.REFERENCE_CALIBRATION_S` (for the
     #: benchmark's up-front run-time estimate and the order of its parallel fits).
     benchmark_fit_s: tuple[float, float] = (60.0, 5.0)
+    #: Observers whose fit its own fit repeats (the hybrid TCN tunes the EKF-DBM it runs
+    #: on): the benchmark fits those first and hands their memoised searches over
+    #: (:mod:`sideslip.observers.filters.tuning`), which changes the time, never a number.
+    fit_repeats: tuple[str, ...] = ()
 
     @property
     def presets(self) -> tuple[str, ...]:
@@ -77,7 +81,7 @@ _OBSERVERS: tuple[ObserverTraits, ...] = (
     ObserverTraits("hybrid-tcn", "sideslip.observers.learned.tcn:HybridTCNObserver",
                    "Hybrid TCN on the EKF (ours)", learned=True, exportable=True,
                    needs_fit=True, presets_target="sideslip.training.config:TCN_PRESETS",
-                   benchmark_fit_s=(973.0, 33.4)),
+                   benchmark_fit_s=(973.0, 33.4), fit_repeats=("ekf-dbm",)),
 )
 _BY_NAME = {t.name: t for t in _OBSERVERS}
 

@@ -27,6 +27,7 @@ import contextlib
 import ctypes
 import math
 import re
+import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -51,8 +52,24 @@ ADAM_EPS = 1e-8
 
 
 # ------------------------------------------------------------------------------ threads
+#: :func:`_openblas_setters`' last answer, by the number of imported modules it was found at.
+_SETTERS: dict[int, list[tuple[Callable[[int], None], Callable[[], int]]]] = {}
+
+
 def _openblas_setters() -> list[tuple[Callable[[int], None], Callable[[], int]]]:
-    """set/get thread-count functions of every OpenBLAS loaded into this process (Linux)."""
+    """set/get thread-count functions of every OpenBLAS loaded into this process (Linux).
+
+    Found by scanning ``/proc/self/maps`` (milliseconds: the inference of every recording
+    holds a :func:`thread_limit`), so the answer is kept until the process imports another
+    module — the way a new OpenBLAS (NumPy's, SciPy's) comes in."""
+    key = len(sys.modules)
+    if key not in _SETTERS:
+        _SETTERS.clear()
+        _SETTERS[key] = _scan_openblas()
+    return _SETTERS[key]
+
+
+def _scan_openblas() -> list[tuple[Callable[[int], None], Callable[[], int]]]:
     out: list[tuple[Callable[[int], None], Callable[[], int]]] = []
     try:
         with open("/proc/self/maps") as f:

@@ -66,7 +66,13 @@ from ..kinematic import kinematic_sideslip_for
 from . import kernels as kn
 from .layout import DIAGNOSTICS, N_IN, N_OUT
 from .models import TIRE_CODES, DBMParams, DBMPrior, static_axle_loads
-from .tuning import FitPiece, mean_error, multistart_nelder_mead, spread_within_budget
+from .tuning import (
+    FitPiece,
+    mean_error,
+    multistart_nelder_mead,
+    search_key,
+    spread_within_budget,
+)
 
 #: Input-monitor faults during which the filter falls back to the kinematic model (the IMU is
 #: certainly wrong: stuck or spiking). The ay − v·r consistency flag is not among them: at the
@@ -441,10 +447,13 @@ class EKFDBMObserver(Observer):
             err = mean_error(data, kn.pack(self.setup(p)))
             return err if math.isfinite(err) else float("inf")
 
-        f0 = obj(theta0)
-        # the extra starts are seeded: fit() is reproducible
-        found = multistart_nelder_mead(obj, theta0, f0, lo, hi, starts=self.fit_starts,
-                                       max_evals=self.fit_max_evals, seed=0)
+        # the extra starts are seeded: fit() is reproducible, hence memoised (tuning's memo)
+        context = {"config": {k: v for k, v in self.get_config().items() if k != "fit_starts"},
+                   "vehicle": repr(self.vehicle), "names": names, "seed": 0}
+        key = search_key(data, context, kn.pack(self.setup(start)), theta0)
+        found = multistart_nelder_mead(obj, theta0, obj(theta0), lo, hi,
+                                       starts=self.fit_starts, max_evals=self.fit_max_evals,
+                                       seed=0, memo_key=key)
         tuned = self._params_from_theta(start, names, np.clip(found.theta, lo, hi))
         self.set_params(tuned)
         info: dict[str, Any] = {
@@ -452,7 +461,7 @@ class EKFDBMObserver(Observer):
             "tuned_parameters": names, "n_evaluations": found.n_evaluations,
             "n_train_pieces": len(data),
             "n_train_samples": int(sum(len(pc.inputs.t_s) for pc in data)),
-            "objective_start": f0, "objective_tuned": found.objective,
+            "objective_start": found.objective_start, "objective_tuned": found.objective,
             "objective_per_start": found.objective_per_start,
             "fit_s": time.perf_counter() - t0,
         }
