@@ -3,27 +3,32 @@
 A small benchmark (kinematic observer on synthetic drives, plus a copy of its results under
 an observer name full of Markdown and HTML syntax) is written with ``write_report``; then
 ``report.html`` is parsed (every PNG of the folder embedded once with its caption, every table
-rectangular, no Markdown syntax left in the text) and loaded in headless Chromium (every image
-decodes to the size of its PNG, every table row has its header's cell count; a screenshot of
-the page is written next to the report).
+rectangular, no Markdown syntax left in the text) and loaded in headless Chromium (every rule of
+tests/report_rules.py, the rendered ones included; a screenshot of the page is written next
+to the report).
 """
 
 from __future__ import annotations
 
 import base64
-import html
 import json
 import re
-import shutil
-import struct
-import subprocess
-from html.parser import HTMLParser
 from pathlib import Path
 
 import numpy as np
 import pytest
 from matplotlib.image import imread
 from tests.conftest import turning_recording
+from tests.report_rules import (
+    CAPTION_START,
+    Page,
+    check_report,
+    checking_save,
+    chromium,
+    headless,
+    png_size,
+    read_page,
+)
 
 from sideslip.evaluation import SeededEvaluation, score, split_recordings
 from sideslip.evaluation.benchmark import BenchmarkConfig, run_benchmark
@@ -34,10 +39,6 @@ from sideslip.vehicle.presets import get_vehicle
 #: Names that hold Markdown and HTML syntax: they must come out as plain text.
 ODD_RECORDING = "drive|1 *fast* _a_ <b>x</b> &amp; `c` [l](u) \\ # ~"
 ODD_OBSERVER = "odd|obs **b** <i>&lt;</i> `k` ![x](y)"
-#: Start of the caption of each figure file.
-CAPTION_START = {"fig3_": "Fig. 3", "fig4_": "Fig. 4", "fig6_": "Fig. 6", "fig7_": "Fig. 7",
-                 "fig8_": "Fig. 8", "fig9_": "Fig. 9", "mae_per_ay_bin": "MAE per",
-                 "reliability": "Reliability"}
 #: σ of the odd observer's errors, rad: its σ is calibrated by construction.
 ODD_SIGMA_RAD = 2e-3
 
@@ -74,24 +75,6 @@ LEGEND_OVERLAPS: list[tuple[str, object, object]] = []
 LEGENDS_SEEN: list[str] = []
 
 
-def _checking_save(save):
-    """``figures._save`` that first checks the placement rule of every legend: its box lies
-    outside every axes of the figure (lines are clipped to their axes, so the legend covers
-    no plotted point)."""
-    def checked(fig, path):
-        fig.canvas.draw()
-        r = fig.canvas.get_renderer()
-        legends = [*fig.legends, *(a.get_legend() for a in fig.axes if a.get_legend())]
-        for leg in legends:
-            LEGENDS_SEEN.append(Path(path).name)
-            box = leg.get_window_extent(r)
-            for ax in fig.axes:
-                if box.overlaps(ax.get_window_extent(r)):
-                    LEGEND_OVERLAPS.append((Path(path).name, box, ax.get_window_extent(r)))
-        return save(fig, path)
-    return checked
-
-
 def _build(tmp: Path, dynamic_only: bool) -> tuple[Path, list[Path]]:
     cfg = BenchmarkConfig(preset="quick", observers=("kinematic",), n_seeds=2)
     res = run_benchmark(_recordings(dynamic_only), get_vehicle("stadtpilot-a6"), cfg,
@@ -109,7 +92,7 @@ def _build(tmp: Path, dynamic_only: bool) -> tuple[Path, list[Path]]:
     from sideslip.report import figures
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(figures, "_save", _checking_save(figures._save))
+        mp.setattr(figures, "_save", checking_save(figures._save, LEGENDS_SEEN, LEGEND_OVERLAPS))
         write_report(res, out)
     return out, sorted(out.glob("*.png"))
 
@@ -125,71 +108,8 @@ def dynamic_report(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list
 
 
 # ------------------------------------------------------------------------ structure
-class Page(HTMLParser):
-    """report.html as images (with the caption that follows each), tables and text."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.images: list[dict[str, str]] = []
-        self.tables: list[list[list[str]]] = []
-        self.headings: list[str] = []
-        #: Text outside <script>/<style>/<title>.
-        self.text: list[str] = []
-        #: (kind, content) in document order: ("h2", title), ("table", index), ("p", text).
-        self.order: list[tuple[str, str]] = []
-        self._stack: list[str] = []
-        self._cell: list[str] | None = None
-        self._buf: list[str] = []
-
-    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
-        a = dict(attrs)
-        self._stack.append(tag)
-        if tag == "img":
-            self.images.append({"alt": a.get("alt") or "", "src": a.get("src") or "",
-                                "caption": ""})
-            self._stack.pop()
-        elif tag == "table":
-            self.tables.append([])
-            self.order.append(("table", str(len(self.tables) - 1)))
-        elif tag == "tr":
-            self.tables[-1].append([])
-        elif tag in ("td", "th"):
-            self._cell = []
-        elif tag in ("p", "h1", "h2", "h3", "li", "em"):
-            self._buf = []
-
-    def handle_endtag(self, tag: str) -> None:
-        if self._stack and self._stack[-1] == tag:
-            self._stack.pop()
-        if tag in ("td", "th") and self._cell is not None:
-            self.tables[-1][-1].append("".join(self._cell).strip())
-            self._cell = None
-        elif tag == "em" and self.images and not self.images[-1]["caption"]:
-            self.images[-1]["caption"] = "".join(self._buf).strip()
-        elif tag in ("h2", "h3"):
-            self.headings.append("".join(self._buf).strip())
-            self.order.append((tag, self.headings[-1]))
-        elif tag == "p":
-            self.order.append(("p", "".join(self._buf).strip()))
-
-    def handle_data(self, data: str) -> None:
-        if any(t in ("script", "style", "title") for t in self._stack):
-            return
-        self.text.append(data)
-        self._buf.append(data)
-        if self._cell is not None:
-            self._cell.append(data)
-
-
 def _page(out: Path) -> Page:
-    p = Page()
-    p.feed((out / "report.html").read_text(encoding="utf-8"))
-    return p
-
-
-def _png_size(data: bytes) -> tuple[int, int]:
-    assert data[:8] == b"\x89PNG\r\n\x1a\n"
-    return struct.unpack(">II", data[16:24])
+    return read_page(out)
 
 
 def test_every_png_of_the_folder_is_embedded_once_with_its_caption(report):
@@ -378,63 +298,26 @@ def test_every_observer_has_complete_settings_and_missing_paper_figures_are_name
 
 
 # ------------------------------------------------------------------------ browser
-PROBE = """<script>
-window.addEventListener("load", () => {
-  const imgs = Array.from(document.images, i => [i.alt, i.naturalWidth, i.naturalHeight]);
-  const tables = Array.from(document.querySelectorAll("table"),
-                            t => Array.from(t.rows, r => r.cells.length));
-  // the lines each value cell (every column but the first) takes: 1 unless it wraps
-  const wrapped = [];
-  for (const td of document.querySelectorAll("td:not(:first-child)")) {
-    const range = document.createRange();
-    range.selectNodeContents(td);
-    const tops = new Set(Array.from(range.getClientRects(), r => Math.round(r.top)));
-    if (tops.size > 1) wrapped.push(td.textContent);
-  }
-  const pre = document.createElement("pre");
-  pre.id = "probe";
-  pre.textContent = JSON.stringify({imgs, tables, wrapped});
-  document.body.appendChild(pre);
-});
-</script>"""
-
-
 def _chromium() -> str:
-    for name in ("chromium", "chromium-browser", "google-chrome"):
-        if (path := shutil.which(name)) is not None:
-            return path
-    pytest.skip("no Chromium on this machine (Debian: apt-get install chromium; .ci/run "
-                "installs it)")
-
-
-def _headless(browser: str, *args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([browser, "--headless", "--disable-gpu", "--no-sandbox",
-                           "--hide-scrollbars", *args], capture_output=True, text=True,
-                          timeout=120, check=False)
+    if (path := chromium()) is None:
+        pytest.skip("no Chromium on this machine (Debian: apt-get install chromium; .ci/run "
+                    "installs it)")
+    return path
 
 
 def test_chromium_shows_every_figure_and_rectangular_tables(report, tmp_path):
     browser = _chromium()
     out, pngs = report
-    probe = tmp_path / "probe.html"
-    probe.write_text((out / "report.html").read_text(encoding="utf-8")
-                     .replace("</body>", PROBE + "</body>"), encoding="utf-8")
-    run = _headless(browser, "--virtual-time-budget=20000", "--window-size=1280,4000",
-                    "--dump-dom", probe.as_uri())
-    m = re.search(r'<pre id="probe">(.*?)</pre>', run.stdout, re.S)
-    assert m, f"no probe output from Chromium: {run.stderr[-2000:]}"
-    seen = json.loads(html.unescape(m.group(1)))
-    sizes = sorted((w, h) for _, w, h in seen["imgs"])
-    assert all(w > 0 and h > 0 for w, h in sizes), seen["imgs"]
-    assert sizes == sorted(_png_size(p.read_bytes()) for p in pngs)
-    assert seen["tables"] and all(len(set(t)) == 1 for t in seen["tables"]), seen["tables"]
-    assert not seen["wrapped"], f"values wrapped inside their cell: {seen['wrapped']}"
+    # every rule of report_rules, the rendered ones included (images decode to their PNG's
+    # size, rendered tables rectangular, no value wrapping inside its cell)
+    assert check_report(out, browser) == []
+    assert len(pngs) == 8
 
     shot = out / "report-screenshot.png"
-    run = _headless(browser, f"--screenshot={shot}", "--window-size=1280,4000",
+    run = headless(browser, f"--screenshot={shot}", "--window-size=1280,4000",
                     (out / "report.html").as_uri())
     assert shot.is_file(), run.stderr[-2000:]
-    w, h = _png_size(shot.read_bytes())
+    w, h = png_size(shot.read_bytes())
     assert (w, h) == (1280, 4000)
     pixels = imread(shot)[..., :3]
     assert pixels.std() > 0.05, "the screenshot is a blank page"
