@@ -9,7 +9,7 @@ import pytest
 from tests.conftest import turning_recording
 
 from sideslip.evaluation.benchmark import BenchmarkConfig, run_benchmark
-from sideslip.evaluation.runtime import estimate_s, fit_s, makespan_s
+from sideslip.evaluation.runtime import estimate_s, fit_s, makespan_s, waits_for
 from sideslip.vehicle import get_vehicle
 
 #: What differs between two identical runs: wall times, and when and where they ran.
@@ -51,6 +51,12 @@ def test_the_estimate_schedules_the_fits_longest_first() -> None:
     assert makespan_s([3, 3, 2, 2, 2], 2) == 7  # 3+2+2 | 3+2
     assert makespan_s([3, 3, 2, 2, 2], 1) == 12
     assert makespan_s([5, 1, 1], 8) == 5
+    # a fit that waits for another (the TCN for the EKF it repeats) starts when that one ends,
+    # and the one waited for goes first though it is shorter
+    assert makespan_s([2, 1], 2, after=[[], [0]]) == 3
+    assert makespan_s([1, 4, 4, 4, 3, 3, 3], 2, after=[[], [0], [0], [0], [], [], []]) == 12
+    assert waits_for(["hybrid-tcn", "ekf-dbm", "hybrid-mlp"]) == [[1], [], []]
+    assert waits_for(["hybrid-tcn", "hybrid-mlp"]) == [[], []]
     fits = ["ekf-dbm", "hybrid-tcn", "hybrid-gru", "hybrid-mlp"]
     one = estimate_s(fits, 45_001, "quick", 1, calibration_s=0.2)
     two = estimate_s(fits, 45_001, "quick", 2, calibration_s=0.2)

@@ -42,7 +42,7 @@ from ..vehicle.presets import VehicleParams
 from .metrics import error_stats
 from .noise import reference_noise_floor, within_noise_floor
 from .protocol import EvaluationResult, ProtocolConfig, SegmentResult, closest_segment, score
-from .runtime import fit_s
+from .runtime import fit_order, fit_s, waits_for
 from .seeds import (
     BENCHMARK_SEEDS,
     SCORE_KEYS,
@@ -274,24 +274,16 @@ def _run_fits(jobs: Sequence[_Fit], n_jobs: int, state: tuple[Any, ...],
     order does not depend on which finished first."""
     cfg = state[1]
     n = sum(len(rs.recording) for rs in state[3].recordings)
-    names = {j.name for j in jobs}
-
-    def weight(job: _Fit) -> float:
-        """Its time and that of every fit waiting for it (longest path first)."""
-        return fit_s(job.name, cfg.preset, n) + sum(
-            fit_s(k.name, cfg.preset, n) for k in jobs
-            if job.name in observer_traits(k.name).fit_repeats)
-
-    pending = sorted(jobs, key=lambda j: -weight(j))
+    after = waits_for([j.name for j in jobs])
+    pending = fit_order([fit_s(j.name, cfg.preset, n) for j in jobs], after)
     out: dict[_Fit, tuple[EvaluationResult, list[Estimate]]] = {}
 
     def ready() -> _Fit | None:
-        """The costliest pending fit whose repeated observers' fits (in this run) are done."""
-        for j in pending:
-            waits = [r for r in observer_traits(j.name).fit_repeats if r in names]
-            if all(k in out for k in jobs if k.name in waits):
-                pending.remove(j)
-                return j
+        """The first pending fit of the order whose awaited fits are done."""
+        for i in pending:
+            if all(jobs[k] in out for k in after[i]):
+                pending.remove(i)
+                return jobs[i]
         return None
 
     if n_jobs <= 1 or len(jobs) <= 1:

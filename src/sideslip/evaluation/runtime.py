@@ -57,12 +57,45 @@ def fit_s(name: str, preset: str, n_samples: int) -> float:
     return ref * n_samples / REFERENCE_SAMPLES["quick" if preset == "quick" else "paper"]
 
 
-def makespan_s(durations: Sequence[float], jobs: int) -> float:
-    """When the last of ``durations`` ends, longest first on ``jobs`` processes."""
-    ends = [0.0] * max(1, min(jobs, len(durations)))
-    for d in sorted(durations, reverse=True):
-        heapq.heapreplace(ends, ends[0] + d)
-    return max(ends)
+def waits_for(names: Sequence[str]) -> list[list[int]]:
+    """For each fit of observer ``names[i]``, the fits it waits for: those of the observers
+    it repeats (:attr:`~sideslip.observers.registry.ObserverTraits.fit_repeats`)."""
+    return [[k for k, g in enumerate(names) if g in observer_traits(f).fit_repeats]
+            for f in names]
+
+
+def fit_order(durations: Sequence[float], after: Sequence[Sequence[int]]) -> list[int]:
+    """The order in which the benchmark offers its fits to a free process: costliest first,
+    a fit's cost its own time and that of the fits waiting for it (``after[k]``: those fit
+    ``k`` waits for)."""
+    n = len(durations)
+    weight = [durations[i] + sum(durations[k] for k in range(n) if i in after[k])
+              for i in range(n)]
+    return sorted(range(n), key=lambda i: (-weight[i], i))
+
+
+def makespan_s(durations: Sequence[float], jobs: int,
+               after: Sequence[Sequence[int]] | None = None) -> float:
+    """When the last of ``durations`` ends on ``jobs`` processes, as the benchmark schedules
+    them: whenever a process is free, the first ready fit of :func:`fit_order` (``after[i]``:
+    the fits that must end before fit ``i`` starts); a free process with no ready fit waits
+    for the next one to end."""
+    n = len(durations)
+    deps = [list(a) for a in after] if after is not None else [[] for _ in range(n)]
+    pending = fit_order(durations, deps)
+    free = [0.0] * max(1, min(jobs, n))
+    end: dict[int, float] = {}
+    while pending:
+        t = heapq.heappop(free)
+        ready = [i for i in pending if all(k in end and end[k] <= t for k in deps[i])]
+        if not ready:  # wait for the next fit to end
+            heapq.heappush(free, min(e for e in end.values() if e > t))
+            continue
+        i = ready[0]
+        pending.remove(i)
+        end[i] = t + durations[i]
+        heapq.heappush(free, end[i])
+    return max(end.values(), default=0.0)
 
 
 def estimate_s(fits: Sequence[str], n_samples: int, preset: str, jobs: int,
@@ -71,7 +104,8 @@ def estimate_s(fits: Sequence[str], n_samples: int, preset: str, jobs: int,
     scale = calibration_s / REFERENCE_CALIBRATION_S
     fixed = FIXED_S["quick" if preset == "quick" else "paper"]
     fixed *= n_samples / REFERENCE_SAMPLES["quick" if preset == "quick" else "paper"]
-    return scale * (fixed + makespan_s([fit_s(f, preset, n_samples) for f in fits], jobs))
+    return scale * (fixed + makespan_s([fit_s(f, preset, n_samples) for f in fits], jobs,
+                                       waits_for(fits)))
 
 
 def peak_rss_mb() -> tuple[float, float]:
