@@ -106,6 +106,14 @@ def turning() -> Recording:
     return turning_recording()
 
 
+#: The arguments of ``dask`` that start the session's cluster (:func:`dask_scheduler`): the
+#: scheduler, and after ``worker ADDRESS`` the worker. They are docs/fleet.md's two lines with
+#: a free port, this host, no dashboard and one worker process (tests/test_docs_commands.py
+#: holds the page to them).
+DASK_SCHEDULER_ARGS = ("scheduler", "--port", "0", "--no-dashboard", "--host", "127.0.0.1")
+DASK_WORKER_ARGS = ("--nworkers", "1", "--nthreads", "1", "--no-dashboard")
+
+
 @pytest.fixture(scope="session")
 def dask_scheduler(tmp_path_factory: pytest.TempPathFactory):
     """The address of a Dask cluster started with Dask's own commands (``dask scheduler``, one
@@ -129,8 +137,7 @@ def dask_scheduler(tmp_path_factory: pytest.TempPathFactory):
     def start(cmd: list[str], name: str) -> subprocess.Popen:
         return subprocess.Popen(cmd, stdout=(logs / name).open("w"), stderr=subprocess.STDOUT)
 
-    sched = start([dask, "scheduler", "--port", "0", "--no-dashboard", "--host", "127.0.0.1"],
-                  "scheduler.log")
+    sched = start([dask, *DASK_SCHEDULER_ARGS], "scheduler.log")
     worker = None
     try:
         address, deadline = None, time.monotonic() + 30
@@ -141,8 +148,7 @@ def dask_scheduler(tmp_path_factory: pytest.TempPathFactory):
         if address is None:
             pytest.skip("dask scheduler did not start within 30 s: "
                         + (logs / "scheduler.log").read_text()[-300:])
-        worker = start([dask, "worker", address, "--nworkers", "1", "--nthreads", "1",
-                        "--no-dashboard"], "worker.log")
+        worker = start([dask, "worker", address, *DASK_WORKER_ARGS], "worker.log")
         with Client(address, timeout=30) as client:
             try:
                 client.wait_for_workers(1, timeout=30)
