@@ -35,7 +35,9 @@ from tests.docs_layout import (
     needs_shared,
 )
 
+import sideslip.io as sio
 from sideslip.cli import main
+from sideslip.vehicle import get_vehicle
 
 PAGES = ["README.md", *sorted(p.name for p in (ROOT / "docs").glob("*.md"))]
 
@@ -274,8 +276,8 @@ def test_the_commands_page_runs_on_own_logs(layout, monkeypatch):
     monkeypatch.chdir(layout.cwd)
     out = _run_page("commands.md", layout.cwd, shared=False)
     assert len(out) == 7
-    car = tomllib.loads((layout.cwd / "car.toml").read_text())
-    assert abs(car.get("steer_offset_rad", 0.0)) > 0.005  # own_car_log's 12° at the wheel
+    car = get_vehicle(str(layout.cwd / "car.toml"))
+    assert abs(car.steer_offset_rad) > 0.005  # own_car_log's 12° at the steering wheel
     assert len(list((layout.cwd / "data" / "quick-seed0-x2").glob("s00[01]_*.parquet"))) > 2
     assert len(list((layout.cwd / "plots").glob("*.png"))) >= 2  # friction circle, β histogram
 
@@ -288,7 +290,8 @@ def test_the_commands_page_runs_on_the_shared_logs(layout, monkeypatch):
     assert len(out) == 8
     assert "observer kinematic on ../shared/data/stanford-250lm" in "".join(out.values())
     beta = pd.read_parquet(layout.cwd / "beta.parquet")
-    assert len(beta) == len(pd.read_parquet(layout.cwd / "my_drive.parquet"))
+    (drive,) = sio.load(layout.cwd / "my_drive.parquet")  # at the observers' 50 Hz
+    assert len(beta) == len(drive)
     assert beta["beta_hat_rad"].notna().any()
 
 
