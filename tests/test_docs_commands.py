@@ -208,9 +208,13 @@ def test_every_command_line_is_run_by_a_test():
     # the tests named exist and hold the section they run
     for (page, title), test in SECTIONS_ELSEWHERE.items():
         assert title in (ROOT / test).read_text(), f"{test} does not run {page}: {title!r}"
-    for test, _ in LINES_ELSEWHERE.values():
+    for line, (test, _) in LINES_ELSEWHERE.items():
         file, name = test.split("::")
-        assert re.search(rf"^def {name}\(", (ROOT / file).read_text(), re.MULTILINE), test
+        source = (ROOT / file).read_text()
+        m = re.search(rf"^def {name}\(.*?(?=^def |^@|\Z)", source, re.MULTILINE | re.DOTALL)
+        assert m, test
+        if line.startswith("sideslip "):  # the test runs the line's words
+            assert ", ".join(f'"{w}"' for w in line.split()[1:]) in m.group(0), (line, test)
     # what each sideslip line of this module writes is declared (or that it only prints)
     for line in RUN_HERE:
         assert not line.startswith("sideslip") or line in WRITES or line in PRINTS, line
