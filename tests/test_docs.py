@@ -3,7 +3,8 @@ what exists, every page is in the site's navigation, the README's set-up command
 CI runs, and every ``sideslip`` command line of the README and the site names a command and
 options the command line has (click introspection). The pages whose blocks run as written:
 tests/test_docs_own_car.py, tests/test_docs_bus_logs.py, tests/test_live.py,
-tests/test_io_mapping.py."""
+tests/test_io_mapping.py; every other command line: tests/test_docs_commands.py (which fails
+on a line no test runs)."""
 
 from __future__ import annotations
 

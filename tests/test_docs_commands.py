@@ -299,8 +299,36 @@ def test_the_commands_page_runs_on_the_shared_logs(layout, monkeypatch):
     assert beta["beta_hat_rad"].notna().any()
 
 
+def _on_dask(line: str) -> bool:
+    """Whether this module runs the fleet page's ``line`` on the session's Dask cluster."""
+    return line.startswith("dask ") or any(SCHEDULER in new for _, new in RUN_HERE[line].swap)
+
+
+def _run_fleet_lines(cwd: Path, *, dask: bool, scheduler: str = "") -> None:
+    for argv in bash_commands("fleet.md"):
+        line = line_text(argv)
+        if argv[0] != "sideslip" or _on_dask(line) != dask:
+            continue
+        _run(line, cwd, scheduler)
+        if "--out estimates/" in line:
+            summary = json.loads((cwd / "estimates" / "summary.json").read_text())
+            n = N_GLOB if "logs/" in line else N_FLEET
+            assert [d["status"] for d in summary["drives"]] == ["done"] * n, summary
+            assert len(list((cwd / "estimates").glob("*.parquet"))) == n
+        if "--per-drive" in line:
+            path = cwd / argv[argv.index("--per-drive") + 1]
+            table = pd.read_csv(path) if path.suffix == ".csv" else pd.read_parquet(path)
+            assert len(table) == N_FLEET and (table["status"] == "scored").all(), table
+
+
 @pytest.mark.slow
-def test_the_fleet_page_runs(layout, monkeypatch, dask_scheduler):
+def test_the_fleet_page_runs_in_process(layout, monkeypatch):
+    monkeypatch.chdir(layout.cwd)
+    _run_fleet_lines(layout.cwd, dask=False)
+
+
+@pytest.mark.slow
+def test_the_fleet_page_runs_on_dask(layout, monkeypatch, dask_scheduler):
     monkeypatch.chdir(layout.cwd)
     # the page's cluster lines are the ones the session's cluster was started with
     for argv in bash_commands("fleet.md"):
@@ -309,20 +337,7 @@ def test_the_fleet_page_runs(layout, monkeypatch, dask_scheduler):
             want = (["dask", *DASK_SCHEDULER_ARGS] if argv[1] == "scheduler" else
                     ["dask", "worker", dask_scheduler, *DASK_WORKER_ARGS])
             assert got[:2] == want[:2] and _options(got) == _options(want), (got, want)
-    for argv in bash_commands("fleet.md"):
-        line = line_text(argv)
-        if argv[0] != "sideslip":
-            continue
-        _run(line, layout.cwd, dask_scheduler)
-        if "--out estimates/" in line:
-            summary = json.loads((layout.cwd / "estimates" / "summary.json").read_text())
-            n = N_GLOB if "logs/" in line else N_FLEET
-            assert [d["status"] for d in summary["drives"]] == ["done"] * n, summary
-            assert len(list((layout.cwd / "estimates").glob("*.parquet"))) == n
-        if "--per-drive" in line:
-            path = layout.cwd / argv[argv.index("--per-drive") + 1]
-            table = pd.read_csv(path) if path.suffix == ".csv" else pd.read_parquet(path)
-            assert len(table) == N_FLEET and (table["status"] == "scored").all(), table
+    _run_fleet_lines(layout.cwd, dask=True, scheduler=dask_scheduler)
 
 
 def _options(argv: list[str]) -> tuple[list[str], dict[str, str | None]]:
