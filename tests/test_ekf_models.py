@@ -23,6 +23,7 @@ from sideslip.observers.filters.models import (
     dbm_measurement,
     dbm_rates,
     dbm_transition,
+    dbm_unpack,
 )
 
 VEH = get_vehicle("revs-250lm")
@@ -216,5 +217,6 @@ def test_the_packed_description_unpacks_to_the_same_named_fields() -> None:
     for config in ({}, {"tire": "pacejka", "stiffness": "scale", "input_hold": "zoh"}):
         setup = make_observer("ekf-dbm", VEH, **config).setup()
         vec = kernels.pack(setup)
-        assert vec.shape == (kernels.N_PRM,)
-        assert kernels.unpack(vec) == tuple(setup)
+        assert vec.shape == (kernels.PRM_MODEL + len(setup.model) + len(setup.prior),)
+        assert kernels.unpack_loop(vec) == setup.loop
+        assert dbm_unpack(vec, kernels.PRM_MODEL) == (setup.model, setup.prior)

@@ -64,8 +64,8 @@ from ...vehicle.presets import VehicleParams
 from ..base import SPEED_NEED, Estimate, Observer, StepResult
 from ..kinematic import kinematic_sideslip_for
 from . import kernels as kn
-from .layout import DIAGNOSTICS, N_IN, N_OUT
-from .models import TIRE_CODES, DBMParams, DBMPrior, static_axle_loads
+from .layout import DIAGNOSTICS, FilterOutputs, LogInputs
+from .models import DBM_LOOP, TIRE_CODES, DBMParams, DBMPrior, static_axle_loads
 from .tuning import FitPiece, mean_error, multistart_nelder_mead, spread_within_budget
 
 #: Input-monitor faults during which the filter falls back to the kinematic model (the IMU is
@@ -247,7 +247,7 @@ class EKFDBMObserver(Observer):
         self.fit_info: dict[str, Any] = {}
         self._prm = kn.pack(self.setup(self.params))
         self._stream = kn.new_state()
-        self._out1 = np.empty((N_OUT, 1))
+        self._inp1, self._out1 = DBM_LOOP.step_buffers()
 
     # ------------------------------------------------------------ parameters
     def default_params(self) -> NoiseParams:
@@ -264,7 +264,7 @@ class EKFDBMObserver(Observer):
             mu=v.mu_nominal,
         )
 
-    def setup(self, params: NoiseParams | None = None) -> kn.EKFSetup:
+    def setup(self, params: NoiseParams | None = None) -> kn.EKFSetup[DBMParams, DBMPrior]:
         """The filter's description with ``params`` (default: those in use): the model, its
         prior and the loop settings, as the compiled loop receives them (packed)."""
         p = params or self.params
@@ -306,12 +306,12 @@ class EKFDBMObserver(Observer):
         """Channels always read; the speed comes from wheel speeds or ``speed_mps``."""
         return ("steer_angle_rad", "ay_mps2", "yaw_rate_radps")
 
-    def _inputs(self, rec: Recording, faults: NDArray[np.int32]) -> kn.LogInputs:
+    def _inputs(self, rec: Recording, faults: NDArray[np.int32]) -> LogInputs:
         """The loop's inputs; the measurements are gated where ``faults`` has a
         :data:`GATED_FAULTS` bit."""
         rec.require(*self.input_channels())
         d = np.ascontiguousarray(rec["steer_angle_rad"], dtype=np.float64)
-        return kn.LogInputs(
+        return LogInputs(
             np.ascontiguousarray(rec.t_s, dtype=np.float64), d,
             np.ascontiguousarray(vehicle_speed(rec, self.vehicle), dtype=np.float64),
             np.ascontiguousarray(rec["ay_mps2"], dtype=np.float64),
@@ -320,18 +320,18 @@ class EKFDBMObserver(Observer):
             ((faults & GATED_FAULTS) == 0).astype(np.float64))
 
     def filter_outputs(self, recording: Recording,
-                       faults: NDArray[np.int32] | None = None) -> kn.FilterOutputs:
-        """The filter's per-sample outputs over ``recording`` (:class:`~.kernels.FilterOutputs`:
+                       faults: NDArray[np.int32] | None = None) -> FilterOutputs:
+        """The filter's per-sample outputs over ``recording`` (:class:`~.layout.FilterOutputs`:
         β̂, its σ, r̂, stiffnesses, innovations, NIS, mode) with the input monitor's bits
         ``faults`` (None: none); what :meth:`estimate` reports, for observers that build on
         the filter."""
         self._check_fitted()
         bits = np.zeros(len(recording), dtype=np.int32) if faults is None else faults
-        return kn.run(self._inputs(recording, bits), self._prm)  # rows of a fresh array
+        return DBM_LOOP.run(self._inputs(recording, bits), self._prm)  # rows of a fresh array
 
     def filter_step(self, sample: Mapping[str, float], faults: int = 0) -> NDArray[np.float64]:
         """One streaming sample of the filter: its outputs as one row in the order of
-        :class:`~.kernels.FilterOutputs` (a view, overwritten by the next step; :meth:`reset`
+        :class:`~.layout.FilterOutputs` (a view, overwritten by the next step; :meth:`reset`
         starts a drive). The same numbers as :meth:`filter_outputs`."""
         if not self._streaming:
             self.reset()
@@ -339,7 +339,7 @@ class EKFDBMObserver(Observer):
         return self._out1[:, 0]
 
     def _estimate(self, recording: Recording, faults: NDArray[np.int32]) -> Estimate:
-        out = kn.run(self._inputs(recording, faults), self._prm)  # rows of a fresh array
+        out = DBM_LOOP.run(self._inputs(recording, faults), self._prm)  # rows of a fresh array
         valid = (out.mode == kn.MODE_DYNAMIC) & np.isfinite(out.beta_rad)
         diag = {k: getattr(out, k) for k in DIAGNOSTICS}
         return Estimate(recording.t_s, out.beta_rad, out.sigma_rad, valid, diag,
@@ -347,13 +347,12 @@ class EKFDBMObserver(Observer):
 
     def _reset(self) -> None:
         self._stream = kn.new_state()
-        self._inp1 = np.empty((N_IN, 1))  # kn.ekf_step's one-sample input buffer
         self._speed: Callable[[Mapping[str, float]], float] | None = None
 
     def _step(self, sample: Mapping[str, float], faults: int) -> StepResult:
         if self._speed is None:
             self._speed = sample_speed_getter(sample, self.vehicle)
-        b, sigma, mode = kn.ekf_step(  # type: ignore[call-arg]  # numba
+        b, sigma, mode = DBM_LOOP.ekf_step(
             float(sample["t_s"]), float(sample["steer_angle_rad"]), self._speed(sample),
             float(sample["ay_mps2"]), float(sample["yaw_rate_radps"]),
             0.0 if faults & GATED_FAULTS else 1.0, self._prm, self._stream,

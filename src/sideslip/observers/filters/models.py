@@ -32,8 +32,11 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+from numba.np.unsafe.ndarray import to_fixed_tuple
 
+from ..kinematic import kinematic_sideslip_scalar
 from . import dbm_generated as gen
+from .kernels import FilterModel, make_loop
 from .layout import (
     N_X,
     N_Z,
@@ -165,7 +168,7 @@ def dbm_transition(x: np.ndarray, F: np.ndarray, W: np.ndarray, delta_rad: float
     for i in range(N_X):
         for j in range(N_X):
             F[i, j] = 1.0 if i == j else 0.0
-    for _ in range(p.substeps):
+    for _ in range(int(p.substeps)):  # a float in the packed vector
         g = dbm_rates(x, u, p)
         # the dynamic rows of (I + h·J)·F, sums in index order; the other rows of F are unit
         # rows (random walks), so their terms are h·J's entries themselves
@@ -303,3 +306,42 @@ def dbm_model_variance(beta_rad: float, r_meas_radps: float, ay_meas_mps2: float
     alpha_r = p.mass_kg * p.lf_m * ay_meas_mps2 / ((p.lf_m + p.lr_m) * c_r0)
     d = beta_rad - (p.lr_m * r_meas_radps / v_mps - alpha_r)
     return d * d + prior.var_stiffness_rel * alpha_r * alpha_r
+
+
+# ---------------------------------------------------------------- the model as the loop takes it
+_N_PARAMS = len(DBMParams._fields)
+_N_PRIOR = len(DBMPrior._fields)
+
+
+@_inline
+def dbm_unpack(v: np.ndarray, offset: int) -> tuple[DBMParams, DBMPrior]:
+    """:class:`DBMParams` then :class:`DBMPrior` from the packed vector ``v`` from
+    ``offset`` (fields in declaration order, as :func:`~.kernels.pack` writes them; in
+    compiled code the integer and flag fields are floats)."""
+    o = offset + _N_PARAMS
+    # numba's intrinsic (array, length known when compiling): mypy sees its typing stub
+    return (DBMParams(*to_fixed_tuple(v[offset:o], _N_PARAMS)),  # type: ignore[call-arg]
+            DBMPrior(*to_fixed_tuple(v[o:o + _N_PRIOR], _N_PRIOR)))  # type: ignore[call-arg]
+
+
+@_inline
+def dbm_stiffness_npr(x: np.ndarray, p: DBMParams) -> tuple[float, float]:
+    """The axle cornering stiffnesses of the scaled state, N/rad."""
+    return x[X_STIFF_FRONT] * p.stiffness_front_nom_npr, x[X_STIFF_REAR] * p.stiffness_rear_nom_npr
+
+
+@_inline
+def dbm_beta_kinematic(delta_rad: float, p: DBMParams) -> float:
+    """β_kin(δ) with the model's geometry (paper eq. 1, the one implementation)."""
+    return kinematic_sideslip_scalar(delta_rad, p.lf_m, p.lr_m)
+
+
+#: The DBM as the compiled loop of :mod:`.kernels` takes it.
+DBM_FILTER = FilterModel(
+    unpack=dbm_unpack, start=dbm_start, hold_kinematic=dbm_hold_kinematic,
+    transition=dbm_transition, process_noise=dbm_process_noise,
+    measurement_noise=dbm_measurement_noise, measure=dbm_measure, constrain=dbm_constrain,
+    healthy=dbm_healthy, model_variance=dbm_model_variance, stiffness_npr=dbm_stiffness_npr,
+    beta_kinematic=dbm_beta_kinematic)
+#: The loop compiled for the DBM (``ekf-dbm``'s batch and streaming kernels).
+DBM_LOOP = make_loop(DBM_FILTER, "dbm")

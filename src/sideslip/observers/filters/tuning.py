@@ -13,6 +13,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import kernels as kn
+from .layout import LogInputs
+from .models import DBM_LOOP
 
 FloatArray = NDArray[np.float64]
 
@@ -20,7 +22,7 @@ FloatArray = NDArray[np.float64]
 class FitPiece(NamedTuple):
     """One recording prepared for any number of filter runs (derived once per recording)."""
 
-    inputs: kn.LogInputs
+    inputs: LogInputs
     #: Samples scored.
     mask: NDArray[np.bool_]
     #: Reference β, rad (None for the NLL objective).
@@ -33,7 +35,7 @@ def mean_error(pieces: Sequence[FitPiece], prm: FloatArray) -> float:
     with the packed parameters ``prm``; NaN when nothing is scored."""
     total, count = 0.0, 0
     for pc in pieces:
-        out = kn.run(pc.inputs, prm)
+        out = DBM_LOOP.run(pc.inputs, prm)
         if pc.ref is not None:
             e = np.abs(out.beta_rad[pc.mask] - pc.ref[pc.mask])
         else:
