@@ -54,6 +54,7 @@ from ..signals.recording import Recording
 from ..signals.schema import WHEEL_SPEEDS
 from ..units import G_MPS2, rad_to_deg
 from ..vehicle.presets import VehicleParams
+from ..vehicle.steady_state import kinematic_steer_rad
 from . import steady
 from .steady import FloatArray, Signals
 
@@ -262,7 +263,7 @@ def identify_vehicle(recordings: Sequence[Recording], base: VehicleParams, *,
         m = steady.straight(s, b)
         masks.append(m)
         r = s.r_radps - b
-        y = s.delta_rad - steady.kinematic_steer(r, s.v_mps, L) - k0 * s.v_mps * r
+        y = s.delta_rad - kinematic_steer_rad(r, s.v_mps, L, False) - k0 * s.v_mps * r
         y_str += [y[sl] for sl in steady.contiguous(m)]
     t_straight = _duration_s(masks, sigs)
     offset = base.steer_offset_rad - applied_rad
@@ -287,7 +288,7 @@ def identify_vehicle(recordings: Sequence[Recording], base: VehicleParams, *,
     for i, (s, b) in enumerate(zip(sigs, biases, strict=True)):
         r = s.r_radps - b
         a = s.v_mps * r
-        kin = steady.kinematic_steer(r, s.v_mps, L)
+        kin = kinematic_steer_rad(r, s.v_mps, L, False)
         m = steady.quasi_steady(s, b) & (np.abs(a) <= LINEAR_LIMIT_MPS2)
         tight_masks.append(m & (np.abs(a) >= EXCITATION_MPS2)
                            & (np.abs(kin) > MAX_KINEMATIC_STEER_RAD))

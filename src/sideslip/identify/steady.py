@@ -16,6 +16,9 @@ left; Gillespie, *Fundamentals of Vehicle Dynamics*, eq. 6-15)::
 
     δ = δ_0 + L·r/v + K·a_y,        K = m/L · (l_r/C_f − l_f/C_r)
 
+(:mod:`sideslip.vehicle.steady_state`, the formula's home; identification takes its exact
+kinematic form atan(L·r/v))
+
 gives the steering offset δ_0 (straight driving, where the last two terms nearly vanish) and
 the understeer gradient K (least squares over quasi-steady samples). a_y is taken as v·r, the
 steady-state identity, rather than the accelerometer: a body-fixed accelerometer also reads
@@ -122,16 +125,6 @@ def quasi_steady(s: Signals, yaw_bias_radps: float) -> BoolArray:
         return ((s.v_mps >= MIN_SPEED_MPS) & (np.abs(s.rdot_radps2) < STEADY_YAW_ACC_RADPS2)
                 & (np.abs(jerk) < STEADY_JERK_MPS3) & (np.abs(s.vdot_mps2) < STEADY_ACCEL_MPS2)
                 & np.isfinite(s.delta_rad) & np.isfinite(a))
-
-
-def kinematic_steer(r_radps: FloatArray, v_mps: FloatArray, wheelbase_m: float) -> FloatArray:
-    """Steady-state kinematic steer angle of a path of curvature r/v: atan(L·r/v), rad.
-
-    The small-angle L/R of the linear model is 1 % too large already at L/R = 0.17 (a 16 m
-    junction turn), an error as large as the understeer term K·a_y there.
-    """
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.arctan(wheelbase_m * r_radps / v_mps)
 
 
 def correlation_factor(residuals: list[FloatArray], max_lag: int = 1000) -> float:

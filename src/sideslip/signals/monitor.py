@@ -56,6 +56,7 @@ from numpy.typing import NDArray
 
 from ..units import G_MPS2
 from ..vehicle.presets import VehicleParams
+from ..vehicle.steady_state import steer_residual_rad
 from .derived import MIN_SPEED_MPS, speed_wheels, vehicle_speed
 from .recording import Recording
 from .redundancy import (
@@ -133,7 +134,8 @@ def _sample_flags(ax, ay, r, d, v, w0, w1, w2, w3, state, dt, wheelbase, underst
         if abs(state[6]) > prm[P_T_CONS]:
             f |= 16
         if abs(ay) < 2.0 and v > 5.0:
-            state[7] += dt / (2.0 + dt) * ((d - wheelbase * r / v - understeer * ay) - state[7])
+            state[7] += dt / (2.0 + dt) * (steer_residual_rad(d, r, v, ay, wheelbase, understeer,
+                                                              True) - state[7])
         if abs(state[7]) > 0.02:
             f |= 32
     if has_wheels:

@@ -16,6 +16,7 @@ from ..errors import ChannelMissingError, NonFiniteError, SignalError, TimeBaseE
 from ..frames import sideslip_from_velocity, wrap_angle
 from ..units import G_MPS2
 from ..vehicle.presets import VehicleParams
+from ..vehicle.steady_state import kinematic_steer_rad
 from .derived import MIN_SPEED_MPS, reference_speed, vehicle_speed
 from .recording import Recording
 from .schema import CHANNELS, OBSERVER_RATE_HZ, WHEEL_SPEEDS
@@ -427,7 +428,8 @@ def check_steering_scale(rec: Recording, vehicle: VehicleParams, steering_ratio:
     """Raise :class:`UnitError` where the road-wheel angle is off the kinematic one by a factor.
 
     In a turn the road-wheel angle is near the kinematic (Ackermann) angle
-    δ_kin = L·r/v, larger by the understeer term K·ay (Gillespie, eq. 6-15). The median of
+    δ_kin = L·r/v, larger by the understeer term K·ay (Gillespie, eq. 6-15;
+    :mod:`sideslip.vehicle.steady_state`). The median of
     δ/δ_kin over at least ``min_cornering_s`` of cornering (|r| > 0.1 rad/s,
     v > :data:`~sideslip.signals.derived.MIN_SPEED_MPS`, |δ_kin| > 0.01 rad) must lie in
     :data:`STEER_SCALE_RANGE`. Measured on the real logs: 1.10 on each of the 31 ME227 runs,
@@ -442,7 +444,7 @@ def check_steering_scale(rec: Recording, vehicle: VehicleParams, steering_ratio:
     v = vehicle_speed(rec, vehicle)
     r = rec["yaw_rate_radps"]
     d = rec["steer_angle_rad"]
-    kin = vehicle.wheelbase_m * r / np.maximum(v, 0.1)
+    kin = kinematic_steer_rad(r, np.maximum(v, 0.1), vehicle.wheelbase_m, True)
     sel = (v > MIN_SPEED_MPS) & (np.abs(r) > 0.1) & (np.abs(kin) > 0.01) & np.isfinite(d)
     if sel.sum() < max(50, int(min_cornering_s * rec.meta.rate_hz)):
         return

@@ -36,6 +36,17 @@ PATH_DS_M = 0.5
 ND = 11
 
 
+#: The simulated car's linear understeer gradient as its drivers and the scenarios' steer
+#: tables assume it, rad/(m/s²): the plant's computed gradient
+#: (:meth:`~sideslip.vehicle.dynamics.PlantParams.linear_understeer_gradient_rad_per_mps2`,
+#: 0.0033244685811742274 with the A6 plant's effective axle stiffnesses; the preset's
+#: ``VehicleParams.understeer_gradient_rad_per_mps2`` is 0.0032525884955752226) rounded to two
+#: significant digits. Rounded on purpose: the simulated data sets (and so the results on
+#: them) were made with it, and the computed value changes every steer table; a test checks
+#: that this is the plant's value rounded.
+SIM_UNDERSTEER_GRADIENT_RAD_PER_MPS2 = 0.0033
+
+
 @dataclass(frozen=True)
 class DriverParams:
     """A driver's gains and limits (SI). Values are assumptions tuned for smooth tracking."""
@@ -46,7 +57,7 @@ class DriverParams:
     lookahead_min_m: float = 4.0
     lookahead_max_m: float = 45.0
     #: Understeer feed-forward K_drv, rad/(m/s²): the driver's estimate of the car's gradient.
-    understeer_feedforward_rad_per_mps2: float = 0.0033
+    understeer_feedforward_rad_per_mps2: float = SIM_UNDERSTEER_GRADIENT_RAD_PER_MPS2
     #: Speed controller gain, 1/s, and acceleration limits, m/s².
     speed_gain_per_s: float = 0.8
     accel_max_mps2: float = 2.0

@@ -30,7 +30,7 @@ from ..kernels.cache import refresh_kernel_cache
 from ..units import G_MPS2
 from ..vehicle.dynamics import initial_state
 from ..vehicle.presets import STADTPILOT_A6
-from .drivers import PATH_DS_M, DriverParams
+from .drivers import PATH_DS_M, SIM_UNDERSTEER_GRADIENT_RAD_PER_MPS2, DriverParams
 
 FloatArray = NDArray[np.float64]
 
@@ -38,7 +38,6 @@ MU_DRY, MU_WET, MU_SNOW = 1.0, 0.7, 0.3
 #: Sample rate of the steer and speed tables, Hz (the driver rate).
 TABLE_RATE_HZ = 100.0
 
-_K_US = 0.0033  # the car's linear understeer gradient, rad/(m/s²) (PlantParams default)
 _L = STADTPILOT_A6.wheelbase_m
 _RATIO = STADTPILOT_A6.steering_ratio
 
@@ -158,8 +157,14 @@ def _accel_limits(v: FloatArray, a_acc: float, a_dec: float, v0: float) -> Float
 
 
 def _steer_for_ay(ay_mps2: float, v_mps: float) -> float:
-    """Steering-wheel angle (rad) that gives ``ay`` in the linear range at speed ``v``."""
-    return _RATIO * (_L + _K_US * v_mps**2) * ay_mps2 / max(v_mps**2, 1.0)
+    """Steering-wheel angle (rad) that gives ``ay`` in the linear range at speed ``v``: the
+    ratio times the steady-state steer angle δ_ss = L·κ + K·a_y of
+    :func:`~sideslip.vehicle.steady_state.steady_state_steer_rad` (small-angle form) at the
+    curvature κ = a_y/v² (v² floored at 1 m²/s²), written as (L + K·v²)·a_y/v²: in this order
+    of operations the simulated data sets were made (a reordering moves the steer tables'
+    last bits)."""
+    k = SIM_UNDERSTEER_GRADIENT_RAD_PER_MPS2
+    return _RATIO * (_L + k * v_mps**2) * ay_mps2 / max(v_mps**2, 1.0)
 
 
 def _n_tab(duration_s: float) -> int:
