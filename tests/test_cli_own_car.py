@@ -145,6 +145,11 @@ def test_train_with_inputs_prints_and_stores_them(drives, tmp_path):
     out = _run("evaluate", "--model", model, "--split", "all", d / "drives" / "day1",
                "--mapping", d / "car_map.toml")
     assert out.exit_code == 1 and "would score its training samples" in out.output
+    # so would one of day1's drives on its own (the policy of the fleet command too)
+    one = sorted(p for p in (d / "drives" / "day1").iterdir() if p.is_file())[0]
+    out = _run("evaluate", "--model", model, "--split", "all", one, "--mapping",
+               d / "car_map.toml")
+    assert out.exit_code == 1 and "would score its training samples" in out.output
     out = _run("evaluate", "--model", model, "--split", "all", d / "drives" / "day2",
                "--mapping", d / "car_map.toml")
     assert out.exit_code == 0, out.output

@@ -106,6 +106,10 @@ def test_a_drives_row_is_that_drive_evaluated_alone(tmp_path, trained):
     output = _evaluate("--model", str(model), "--split", "all", str(trained[1]),
                        "--per-drive", str(tmp_path / "x.csv"), code=1)
     assert "training samples" in output
+    # one of its drives on its own too, and in the single command alike
+    one = sorted(p for p in Path(trained[1]).rglob("*") if p.is_file())[0]
+    output = _evaluate("--model", str(model), "--split", "all", str(one), code=1)
+    assert "training samples" in output
 
 
 def test_a_bad_drive_is_reported_and_the_others_scored(tmp_path):

@@ -114,7 +114,7 @@ def test_split_all_refuses_an_observer_that_must_learn():
     from sideslip.errors import ConfigError
     from sideslip.observers import make_observer
 
-    with pytest.raises(ConfigError, match="nothing may be fitted on scored samples"):
+    with pytest.raises(ConfigError, match="nothing may be fitted on them"):
         run_protocol(make_observer("hybrid-mlp", "stadtpilot-a6", preset="quick"), _recs()[:2],
                      part="all")
 

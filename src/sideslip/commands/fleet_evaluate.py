@@ -46,6 +46,7 @@ from ..evaluation.protocol import (
     pool_scores,
     score_recording,
 )
+from ..evaluation.provenance import Provenance, check_nothing_fitted
 from ..evaluation.seeds import SeededEvaluation
 from ..evaluation.split import SplitConfig, assign_blocks, block_layout, split_assigned
 from ..files import atomic_path
@@ -238,14 +239,6 @@ def _empty_row(source: str, reason: str | None = None) -> dict[str, Any]:
     return row
 
 
-def _trained_on_inputs(trained_on: str, inputs: Sequence[str | Path],
-                       drives: Sequence[Path]) -> bool:
-    """Whether the data a model was trained on is an input, or a drive lies in it."""
-    data = Path(trained_on).resolve()
-    return (any(Path(p).resolve() == data for p in inputs)
-            or any(d == data or data in d.parents for d in drives))
-
-
 def _table_format(table_path: str | Path | None) -> str | None:
     if table_path is None:
         return None
@@ -307,17 +300,13 @@ def evaluate_fleet(inputs: Sequence[str | Path], *, model: str | None = None,
     cfg = protocol_config(split_by, block_s, seed, min_speed_mps)
     trained_on = ""
     if model is not None:
-        info = load_model(model).training_info  # a broken artifact fails here, once
-        data = info.get("data")
-        if part == "all" and data and _trained_on_inputs(data, inputs, drives):
-            raise ConfigError(f"{model} was trained on the train split of {data}: --split all "
-                              "would score its training samples; score its test split "
-                              "(--split test) or other drives")
-        if info.get("split"):  # the test split of the protocol the model was trained with
-            cfg = ProtocolConfig(split=SplitConfig.from_dict(info["split"]),
-                                 min_speed_mps=min_speed_mps)
+        # a broken artifact fails here, once
+        provenance = Provenance.of(load_model(model).training_info)
+        provenance.check_scored(model, part, [*inputs, *drives])
+        cfg = ProtocolConfig(split=provenance.split_or(cfg.split), min_speed_mps=min_speed_mps)
     else:
         assert observer_name is not None
+        check_nothing_fitted(observer_name, observer_traits(observer_name).learned, part)
         if observer_traits(observer_name).learned:
             raise ConfigError(f"{observer_name} learns from data: train it (sideslip train) "
                               "and evaluate the fleet with --model MODEL")

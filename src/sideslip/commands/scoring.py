@@ -12,9 +12,9 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..evaluation.protocol import EvaluationResult, ProtocolConfig
+from ..evaluation.provenance import Provenance, check_nothing_fitted
 from ..evaluation.seeds import SeededEvaluation, observer_seeds, seeded_config
 from ..evaluation.selection import TuneResult
-from ..evaluation.split import SplitConfig
 from ..observers import Monitored, Observer, load_observer, make_observer
 from ..signals.derived import MIN_SPEED_MPS
 from .common import (
@@ -67,14 +67,9 @@ def evaluate(path: str | Path, *, observer_name: str | None = None, model: str |
     cfg = protocol_config(split_by, block_s, seed, min_speed_mps)
     if model is not None:
         obs, recs = load_trained(model, recs, vehicle)
-        trained_on = obs.training_info.get("data")
-        if part == "all" and trained_on and Path(trained_on).resolve() == Path(path).resolve():
-            raise ConfigError(f"{model} was trained on the train split of {path}: --split all "
-                              "would score its training samples; score its test split "
-                              "(--split test) or another log")
-        stored = obs.training_info.get("split")
-        if stored:  # the test split of the same protocol the model was trained with
-            cfg = ProtocolConfig(split=SplitConfig.from_dict(stored), min_speed_mps=min_speed_mps)
+        provenance = Provenance.of(obs.training_info)
+        provenance.check_scored(model, part, [path])
+        cfg = ProtocolConfig(split=provenance.split_or(cfg.split), min_speed_mps=min_speed_mps)
         run = run_protocol(obs, recs, config=cfg, part=part, fit=False, data=str(path),
                            log=log)
         trained_seed = obs.describe().get("config", {}).get("seed")  # None: not learned
@@ -107,11 +102,8 @@ def evaluate(path: str | Path, *, observer_name: str | None = None, model: str |
                 log(f"[{observer_name}] training seed {k}")
             obs = make_observer(observer_name, veh, **observer_settings(
                 seeded_config(observer_name, preset, inputs, k), settings))
-            if part == "all" and train_path is None and obs.needs_fit:
-                raise ConfigError(f"--split all scores every sample, so nothing may be fitted "
-                                  f"on them, and {observer_name} learns from data: score its "
-                                  "test split (--split test) or fit it on other drives "
-                                  "(--train DATA)")
+            if train_path is None:
+                check_nothing_fitted(observer_name, obs.needs_fit, part)
             if train_path is not None:
                 runs.append(run_transfer(obs, train_recs, recs, config=cfg, data=str(path),
                                          train_data=str(train_path), log=log))

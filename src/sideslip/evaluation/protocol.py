@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError, SideslipError
+from ..errors import SideslipError
 from ..observers import Estimate, Monitored, Observer
 from ..signals.derived import (
     AY_BASIS,
@@ -47,6 +47,7 @@ from ..signals.recording import Recording
 from ..units import G_MPS2
 from .metrics import ErrorStats, ErrorSums, error_stats, pooled_error_stats, pooled_reliability
 from .noise import reference_noise_floor, within_noise_floor
+from .provenance import nothing_fitted_error
 from .split import (
     DYNAMIC_AY_MPS2,
     GUARD,
@@ -287,9 +288,7 @@ def run_protocol(observer: Observer | Monitored, recordings: Sequence[Recording]
     trained_on = ""
     if part == "all" and fit:
         if not monitored.is_fitted:
-            raise ConfigError(f"{monitored.name} learns from data and part 'all' scores every "
-                              "sample: nothing may be fitted on scored samples; score the test "
-                              "split, or train on other drives (--train)")
+            raise nothing_fitted_error(monitored.name)
         fit = False
         trained_on = PRESET_PARAMETERS
     return _fit_and_score(monitored, sp if fit else None, sp, cfg, part, data, log, trained_on)
