@@ -2,7 +2,8 @@
 
 Implements Bou Ghosn, Nolte, Polack, de La Fortelle, "A Robust Hybrid Observer for Side-slip
 Angle Estimation": the hybrid MLP observer, its baselines (kinematic bicycle, EKF on the dynamic
-bicycle model, hybrid GRU) and the evaluation protocol, on simulated and real logs.
+bicycle model, hybrid GRU), a hybrid TCN correcting the EKF, and the evaluation protocol, on
+simulated and real logs.
 
 Data flow: sources (simulator, readers) -> :class:`Recording` -> observers (trained by the
 ``training`` leaf) -> evaluation -> report / CLI / export; see ``docs/architecture.md``.

@@ -70,8 +70,9 @@ from .tuning import FitPiece, mean_error, multistart_nelder_mead, spread_within_
 
 #: Input-monitor faults during which the filter falls back to the kinematic model (the IMU is
 #: certainly wrong: stuck or spiking). The ay − v·r consistency flag is not among them: at the
-#: limit ay − v·r = v·β̇ is large for real, and falling back there (tried) cost the EKF 13 mrad
-#: on the simulated 0.86 g maneuver; that flag only marks the output invalid.
+#: limit ay − v·r = v·β̇ is large for real, and falling back there (tried) cost the EKF
+#: accuracy on the simulated dynamic maneuver (the figure: docs/results.md, "Design choices
+#: as measured"); that flag only marks the output invalid.
 GATED_FAULTS = STUCK | SPIKE
 
 FloatArray = NDArray[np.float64]

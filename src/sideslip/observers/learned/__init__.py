@@ -1,4 +1,5 @@
-"""Learned observers: the paper's hybrid MLP (and its stage-1 ablation) and the hybrid GRU.
+"""Learned observers: the paper's hybrid MLP (and its stage-1 ablation), the hybrid GRU and
+the hybrid TCN (:mod:`.tcn`: a causal convolution correcting the EKF-DBM).
 
 Importing this package imports torch; the registry (:mod:`sideslip.observers.registry`)
 imports the observer modules lazily, so physics-only users never pay for it.

@@ -59,7 +59,8 @@ ModelT = TypeVar("ModelT", bound=torch.nn.Module)
 
 
 class LearnedObserver(Observer, Generic[ModelT]):
-    """Base of the hybrid MLP and GRU observers (configuration, channels, validity)."""
+    """Base of the hybrid MLP, GRU and TCN observers (configuration, channels, validity; the
+    TCN, :mod:`.tcn`, brings its own fit, state and export description)."""
 
     needs_fit = True
     sigma_calibration_uses_train = False

@@ -33,8 +33,8 @@ Choices the public description leaves open, made here (all configurable):
   epochs, gradient norm clipped at 1; no early stopping. Inputs and target standardised with
   training-split statistics, as for the MLP. The burn-in keeps the steps right after the
   artificial zero state (never seen at inference, where the state is warm) out of the loss;
-  on the validation parts it lowered the MAE from 8.76 to 8.32 mrad (race log) and from 2.11
-  to 1.92 mrad (me227), while chunks of 200 steps were worse (9.19, 2.45 mrad).
+  it lowered the validation MAE on both real logs, and longer chunks raised it (the figures:
+  docs/results.md, "Design choices as measured").
 * **Inference** carries the hidden state over the whole recording (batch and streaming alike,
   float64, the compiled kernels of :mod:`sideslip.kernels` through
   :class:`~.kernels.PackedGRU`: the input gates and the head on the dense-chain forward pass,
