@@ -4,19 +4,14 @@ state tensors::
 
     inputs   measurements (N, C) raw SI;  t_s (N, 1) s;  faults (N, 1) int32, the input
              monitor's bits of this sample (0 where nobody monitors);
-             filter_state_in (N, N_STATE);  history{i}_in (N, B, L_i, C_i)    (zeros: a new drive)
+             filter_state_in (N, N_STATE);  history{i}_in (N, L_i·B·C_i)  (zeros: a new drive)
     graph    v      = measurements @ speed_weights                       (in-car speed)
              β_kin, β̇_kin                               (:func:`.graph.kinematic_rate`)
              filter = EKF-DBM step at u = (δ, v), z = (a_y, r), gated where faults has
                       a bit of filter_gated_bits                       (:mod:`.ekf_graph`)
-             f      = [measurements, β_kin, β̇_kin, β̂_f, ln max(σ_f, 1e-6), C_f/C_f,nom,
-                       C_r/C_r,nom, ν_ay, ν_r (0 without an update), dynamic mode]
-             z      = nan_to_num((f − mean) / std);  z_m = signs ⊙ z[source]   (S·z)
-             layer i: window = [history_i, a] (the last L_i + 1 = (k − 1)·d + 1 inputs),
-                      a ← tanh([a_t, a_{t−d}, …, a_{t−(k−1)d}] W + b) (+ a: residual);
-                      history_i ← the window's last L_i rows
-             (μ, s)   = head(a) on z and z_m (the B = 2 rows of each stream; B = 1 without
-                        the symmetry): μ = (μ(z) − μ(z_m))/2, s = (s(z) + s(z_m))/2
+             f      = the features of :mod:`~sideslip.observers.learned.tcn_features`
+             z      = nan_to_num((f − mean) / std)
+             (μ, s) = the network on z and S·z, mirror-combined      (:func:`network`)
              β̂      = β̂_f + (σ_Δ g) μ, g the correction's gain (without the filter's
                       features: σ_Δ μ, g = 1),
              σ_own  = σ_Δ exp(s);  σ = the calibrated σ with σ_own   (:func:`.graph.sigma`)
@@ -27,8 +22,9 @@ state tensors::
 filter in its dynamic mode; the first R − 1 steps after a reset (the receptive field's
 warm-up) are the consumer's to discard (``validity.warmup_steps`` in the metadata; the
 runtime counts them). The network is the :class:`~sideslip.observers.learned.spec.TCNNet`
-of the export description, the one the compiled kernels run (with ring buffers; the graph
-shifts its histories instead).
+of the export description, its layers as its :class:`~sideslip.observers.learned.spec.
+TCNShape` describes them — the description the torch module and the compiled kernels read
+(which keep ring buffers; the graph shifts its histories instead).
 """
 
 from __future__ import annotations
@@ -40,13 +36,14 @@ import numpy as np
 from ..errors import ConfigError
 from ..observers.filters.kernels import MODE_DYNAMIC
 from ..observers.filters.layout import N_STATE, describe_carried_state
-from ..observers.learned.spec import LearnedExport, TCNNet
+from ..observers.learned.spec import LearnedExport, TCNNet, mirror_combine
+from ..observers.learned.tcn_features import SIGMA_FILTER_FLOOR_RAD, feature_names
 from .ekf_graph import ekf_step
 from .graph import GraphBuilder, envelope, inside, kinematic_rate, sigma, speed, standardise
 from .metadata import BETA, FAULTS, FILTER_STATE_IN, FILTER_STATE_OUT, MEASUREMENTS, T_S, VALID
 
-#: The floor of the filter's σ in its feature ln σ_f (as the observer's), rad.
-_SIGMA_FILTER_FLOOR_RAD = 1e-6
+#: The ONNX operator of each activation a TCN shape names.
+_ACTIVATIONS = {"tanh": "Tanh"}
 
 
 class StateTensor(NamedTuple):
@@ -61,24 +58,34 @@ class StateTensor(NamedTuple):
 
 def tcn_states(desc: LearnedExport) -> list[StateTensor]:
     """The state tensors of the TCN graph of ``desc``: the filter's, then one input history
-    per layer that reads past steps."""
+    per layer that reads past steps (:func:`network`)."""
     net = _network(desc)
-    branches = 2 if desc.mirror is not None else 1
+    branches = net.shape.branches
     out = [StateTensor(FILTER_STATE_IN, FILTER_STATE_OUT, (N_STATE,), describe_carried_state())]
-    for i, layer in enumerate(net.layers):
-        if layer.history:
+    for i, conv in enumerate(net.shape.convs):
+        if conv.history:
             out.append(StateTensor(
-                f"history{i}_in", f"history{i}_out", (branches, layer.history, layer.n_in),
-                f"the last {layer.history} inputs of conv layer {i} (oldest first), for z"
-                + (" and S·z" if branches == 2 else "")))
+                f"history{i}_in", f"history{i}_out", (conv.history * branches * conv.n_in,),
+                f"the last {conv.history} inputs of conv layer {i}, oldest first, each its "
+                f"{conv.n_in} values" + (" on z, then on S·z" if branches == 2 else "")))
     return out
 
 
 def _network(desc: LearnedExport) -> TCNNet:
+    """The TCN of ``desc``, checked against what the graph computes: its feature columns
+    (:mod:`~sideslip.observers.learned.tcn_features`), its mirror map iff it is symmetric, a
+    linear output layer."""
     net = desc.network
     if not isinstance(net, TCNNet) or desc.filter is None:
         raise ConfigError(f"{desc.observer}: a TCN export needs a TCN description with its "
                           f"filter, got {type(net).__name__}")
+    want = feature_names((), desc.filter_features)
+    if (desc.feature_names != want or net.shape.symmetric != (desc.mirror is not None)
+            or net.head.layers[-1].tanh):
+        raise ConfigError(f"{desc.observer}: the TCN graph computes the features {want}, a "
+                          f"mirror map iff the network is symmetric, and a linear output; got "
+                          f"{desc.feature_names}, mirror {desc.mirror is not None}, symmetric "
+                          f"{net.shape.symmetric}")
     return net
 
 
@@ -105,6 +112,72 @@ def _selection(desc: LearnedExport, columns: list[str | np.ndarray]) -> np.ndarr
     return sel
 
 
+def _branches(weight: np.ndarray, bias: np.ndarray, blocks: int, branches: int
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """A layer's weight (blocks·n_in, n_out) and bias for ``branches`` side-by-side copies
+    of its input: input rows ordered (block, branch, j), output columns (branch, o), each
+    branch's outputs from its own inputs only (exact zeros elsewhere)."""
+    n_in, n_out = weight.shape[0] // blocks, weight.shape[1]
+    wide = np.zeros((blocks, branches, n_in, branches, n_out))
+    for b in range(branches):
+        wide[:, b, :, b, :] = weight.reshape(blocks, n_in, n_out)
+    return wide.reshape(blocks * branches * n_in, branches * n_out), np.tile(bias, branches)
+
+
+def network(g: GraphBuilder, net: TCNNet, zs: str,
+            mirror: tuple[np.ndarray, np.ndarray] | None) -> str:
+    """The network on the standardised inputs ``zs`` (N, F), read from its description
+    ``net`` (its :class:`~sideslip.observers.learned.spec.TCNShape` and weights): (N, 2), the
+    mirror-combined (μ, s) with ``mirror`` (signs, source), else the outputs on z.
+
+    Both branches (z and S·z) run side by side in the rows' columns, a = [a(z), a(S·z)]
+    (N, 2·C), every layer one Gemm whose weight has the branch's weight twice on its
+    diagonal (:func:`_branches`). Layer i keeps the last L = (k − 1)·d values of its input a
+    in ``history{i}`` (N, L·W), W = B·n_in, oldest first::
+
+        window   = [history_i, a]                         (N, (L + 1)·W)
+        history_i ← window[:, W:]
+        a        ← act([a_{t−ℓ} for ℓ in lags] @ W_i + b_i)  (+ a: residual)
+
+    the lag-stacked input gathered from the window in one node (column (L − ℓ)·W + …)."""
+    c = g.const
+    branches = 2 if mirror is not None else 1
+    a = zs
+    if mirror is not None:
+        signs, source = mirror
+        # [z, S·z] = z @ [I, P], P[source[j], j] = signs[j]: one product a column, exact
+        both = np.zeros((net.n_inputs, 2 * net.n_inputs))
+        both[:, :net.n_inputs] = np.eye(net.n_inputs)
+        both[np.asarray(source), net.n_inputs + np.arange(net.n_inputs)] = signs
+        a = g.op("MatMul", zs, c("mirror.both", both))
+    act = _ACTIVATIONS[net.shape.activation]
+    for i, layer in enumerate(net.layers):
+        conv = layer.conv
+        width = branches * conv.n_in
+        lags = a
+        if conv.history:
+            window = g.op("Concat", f"history{i}_in", a, axis=1)
+            g.op("Slice", window, c(f"history{i}.start", [width], np.int64),
+                 c(f"history{i}.end", [(conv.history + 1) * width], np.int64),
+                 g.axis1(), name=f"history{i}_out")
+            index = [(conv.history - lag) * width + j for lag in conv.lags for j in range(width)]
+            lags = g.op("Gather", window, c(f"conv{i}.lags", index, np.int64), axis=1)
+        w, b = _branches(layer.weight, layer.bias, conv.kernel, branches)
+        y = g.op(act, g.op("Gemm", lags, c(f"conv{i}.weight", w), c(f"conv{i}.bias", b)))
+        a = g.op("Add", a, y) if conv.residual else y
+    for i, dense in enumerate(net.head.layers):
+        w, b = _branches(dense.weight, dense.bias, 1, branches)
+        a = g.dense(a, w, b, f"head.{i}", dense.tanh)
+    if mirror is None:
+        return a
+    # the combination (spec.mirror_combine) is linear: its matrix from the basis vectors;
+    # products with ±½ and 0 are exact, one rounding each
+    n_out = net.head.n_outputs
+    basis = np.eye(2 * n_out)
+    combine = np.column_stack(mirror_combine(basis[:, :n_out], basis[:, n_out:]))
+    return g.op("MatMul", a, c("mirror.combine", combine))
+
+
 def tcn_graph(g: GraphBuilder, desc: LearnedExport, validity: bool,
               with_sigma: bool) -> list[str]:
     """Write the hybrid TCN of ``desc`` into ``g`` (with ``valid`` if ``validity``, with
@@ -112,9 +185,6 @@ def tcn_graph(g: GraphBuilder, desc: LearnedExport, validity: bool,
     then the states' outputs (:func:`tcn_states`)."""
     net = _network(desc)
     assert desc.filter is not None
-    head = net.head.layers
-    if head[-1].tanh:
-        raise ConfigError(f"{desc.observer}: the TCN's output layer must be linear")
     c = g.const
     v = speed(g, desc)
     rate, bk = kinematic_rate(g, desc, v)
@@ -131,7 +201,7 @@ def tcn_graph(g: GraphBuilder, desc: LearnedExport, validity: bool,
         innov = filt.innovation
         cols += [filt.beta,
                  g.op("Log", g.op("Max", filt.sigma_filter,
-                                  c("filter.sigma_floor", _SIGMA_FILTER_FLOOR_RAD))),
+                                  c("filter.sigma_floor", SIGMA_FILTER_FLOOR_RAD))),
                  g.op("Div", g.op("Mul", filt.stiffness_rel, nom), nom),
                  g.op("Where", g.op("Equal", g.op("Sub", innov, innov), g.shared("zero", 0.0)),
                       innov, "zero")]
@@ -142,39 +212,9 @@ def tcn_graph(g: GraphBuilder, desc: LearnedExport, validity: bool,
     # nan_to_num(nan=0, posinf=0, neginf=0), as the observer does before the network
     zero = g.shared("zero", 0.0)
     zs = g.op("Where", g.op("Equal", g.op("Sub", xs, xs), zero), xs, zero)
-    branches = 1
-    if desc.mirror is not None:
-        signs, source = desc.mirror
-        zm = g.op("Mul", g.op("Gather", zs, c("mirror.source", source, np.int64), axis=1),
-                  c("mirror.signs", signs[None, :]))
-        zs = g.op("Concat", zs, zm, axis=1)
-        branches = 2
-    a = g.reshape(zs, [-1, branches, 1, net.n_inputs])
-    for i, layer in enumerate(net.layers):
-        lags = a
-        if layer.history:
-            window = g.op("Concat", f"history{i}_in", a, axis=2)
-            g.op("Slice", window, c(f"history{i}.start", [1], np.int64),
-                 c(f"history{i}.end", [layer.history + 1], np.int64),
-                 c(f"history{i}.axis", [2], np.int64), name=f"history{i}_out")
-            index = [layer.history - lag * layer.dilation for lag in range(layer.kernel)]
-            lags = g.reshape(g.op("Gather", window, c(f"conv{i}.lags", index, np.int64),
-                                  axis=2), [0, 0, 1, -1])
-        y = g.op("Tanh", g.op("Add", g.op("MatMul", lags, c(f"conv{i}.weight", layer.weight)),
-                              c(f"conv{i}.bias", layer.bias)))
-        a = g.op("Add", a, y) if layer.residual else y
-    for i, dense in enumerate(head):
-        a = g.op("Add", g.op("MatMul", a, c(f"head.{i}.weight", dense.weight)),
-                 c(f"head.{i}.bias", dense.bias))
-        if dense.tanh:
-            a = g.op("Tanh", a)
-    out = g.reshape(a, [-1, 2 * branches])
-    if branches == 2:
-        # (μ − μ_m)/2 and (s + s_m)/2: products with ±½ and 0 are exact, one rounding each
-        out = g.op("MatMul", out, c("mirror.combine", [[0.5, 0.0], [0.0, 0.5], [-0.5, 0.0],
-                                                       [0.0, 0.5]]))
+    out = network(g, net, zs, desc.mirror)
     mu, log_s = g.op_n("Split", out, c("output.split", [1, 1], np.int64), n_out=2, axis=1)
-    even = _network(desc).even_offset
+    even = net.even_offset
     if even:  # the symmetric network's even constant, after (μ − μ_m)/2
         mu = g.op("Add", mu, c("output.even_offset", float(even)))
     scale = c("target.std", float(desc.target.std[0]))

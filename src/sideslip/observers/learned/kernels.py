@@ -26,7 +26,7 @@ from ...kernels.dense import (
     product,
 )
 from ...kernels.gru import gru_scan
-from .spec import DenseChain, GRUNet, TCNNet
+from .spec import CausalConv, DenseChain, GRUNet, TCNNet
 
 FloatArray = NDArray[np.float64]
 
@@ -120,23 +120,30 @@ def gru_step_row(x, mean, std, lo, hi, margin, gates_theta, gates_layout, w_hh, 
 class PackedTCN:
     """A :class:`~.spec.TCNNet` for the compiled kernels: every conv layer a one-layer dense
     chain on its lag-stacked input (the rows of one :class:`PackedChain`, run one at a time),
-    the head a chain; per layer its dilation, kernel size, residual flag and the offset of its
-    input history in a stream's state (:meth:`new_state`)."""
+    the head a chain. The geometry is the net's :class:`~.spec.TCNShape`, read here only:
+    ``geometry`` its conv layers; for the compiled step, per layer its residual flag, the
+    offset of its input history in a stream's state (:meth:`new_state`, a ring of
+    history + 1 inputs) and, in ``lags`` from ``lag_off[i]`` on, the lags of its stacked input
+    (:attr:`~.spec.CausalConv.lags`)."""
 
+    geometry: tuple[CausalConv, ...]
     convs: PackedChain
-    dilation: NDArray[np.int64]
-    kernel: NDArray[np.int64]
+    lags: NDArray[np.int64]
+    lag_off: NDArray[np.int64]
     residual: NDArray[np.int64]
     hist_off: NDArray[np.int64]
     head: PackedChain
 
     @classmethod
     def of(cls, net: TCNNet) -> PackedTCN:
+        geometry = net.shape.convs
         convs = PackedChain.of([(layer.weight, layer.bias, True) for layer in net.layers])
-        sizes = [(layer.history + 1) * layer.n_in for layer in net.layers]
-        return cls(convs, np.array([layer.dilation for layer in net.layers], dtype=np.int64),
-                   np.array([layer.kernel for layer in net.layers], dtype=np.int64),
-                   np.array([int(layer.residual) for layer in net.layers], dtype=np.int64),
+        sizes = [(c.history + 1) * c.n_in for c in geometry]
+        offsets = np.cumsum([0] + [len(c.lags) for c in geometry])
+        return cls(geometry, convs,
+                   np.array([lag for c in geometry for lag in c.lags], dtype=np.int64),
+                   offsets.astype(np.int64),
+                   np.array([int(c.residual) for c in geometry], dtype=np.int64),
                    np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64), pack(net.head))
 
     def new_state(self) -> FloatArray:
@@ -146,52 +153,52 @@ class PackedTCN:
     def run(self, x: FloatArray) -> FloatArray:
         """The TCN over a whole sequence ``x`` (n, n_in) from zero history: (n, 2). Each conv
         layer is its dense layer on the lag-stacked input, computed without stacking: the
-        product is the sum over the lags of the input shifted by lag·d times that lag's rows
+        product is the sum over the lags of the input shifted by the lag times that lag's rows
         of W (the streaming :func:`tcn_step` takes the same product in one row, so the two
-        agree to the rounding of the sums), then bias and tanh
+        agree to the rounding of the sums), then bias and activation
         (:func:`~sideslip.kernels.dense.add_bias_activate`)."""
         a = np.ascontiguousarray(x, dtype=np.float64)
         n = a.shape[0]
-        for (w, b), i in zip(self.convs.weights(), range(self.convs.n_layers), strict=True):
-            d, k = int(self.dilation[i]), int(self.kernel[i])
-            c = a.shape[1]
+        for (w, b), conv, i in zip(self.convs.weights(), self.geometry,
+                                   range(self.convs.n_layers), strict=True):
+            c = conv.n_in
             y = product(a, w[:c])
-            for lag in range(1, k):
-                s = lag * d
+            for j, s in enumerate(conv.lags[1:], start=1):
                 if s < n:
-                    accumulate_product(a[:n - s], w[lag * c:(lag + 1) * c], y[s:])
+                    accumulate_product(a[:n - s], w[j * c:(j + 1) * c], y[s:])
             add_bias_activate(y, b, int(self.convs.layout[i, ACT]))
-            a = a + y if self.residual[i] else y
+            a = a + y if conv.residual else y
         return self.head.forward(a)
 
 
 @numba.njit(cache=True)
-def tcn_step(z, state, conv_theta, conv_layout, dilation, kernel, residual, hist_off,
+def tcn_step(z, state, conv_theta, conv_layout, lags, lag_off, residual, hist_off,
              head_theta, head_layout):  # noqa: ANN001, ANN201 - numba kernel
     """One streaming step of a :class:`PackedTCN` on the standardised input row ``z``:
-    each layer's input goes into its ring of the last (k − 1)·d + 1 inputs in ``state``
-    (updated in place; its last entry counts the steps), the lag-stacked row through the
-    layer's dense chain row (:func:`~sideslip.kernels.dense.dense_chain_forward`, as
-    :meth:`PackedTCN.run` uses it), then the head. Returns the (2,) outputs."""
+    each layer's input goes into its ring of the last history + 1 inputs in ``state``
+    (updated in place; its last entry counts the steps), the lag-stacked row (block j: the
+    input ``lags[lag_off[i] + j]`` steps back) through the layer's dense chain row
+    (:func:`~sideslip.kernels.dense.dense_chain_forward`, as :meth:`PackedTCN.run` uses it),
+    then the head. Returns the (2,) outputs."""
     t = int(state[-1])
     a = np.empty((1, z.shape[0]))
     a[0, :] = z
     none = np.empty(1)
     for i in range(conv_layout.shape[0]):
         c = a.shape[1]
-        d, k = dilation[i], kernel[i]
-        length = (k - 1) * d + 1
+        k = lag_off[i + 1] - lag_off[i]
+        length = lags[lag_off[i + 1] - 1] + 1
         off = hist_off[i]
         slot = t % length
         for j in range(c):
             state[off + slot * c + j] = a[0, j]
         stacked = np.zeros((1, k * c))
-        for lag in range(k):
-            back = lag * d
+        for tap in range(k):
+            back = lags[lag_off[i] + tap]
             if back <= t:
                 src = off + ((t - back) % length) * c
                 for j in range(c):
-                    stacked[0, lag * c + j] = state[src + j]
+                    stacked[0, tap * c + j] = state[src + j]
         y, _ = dense_chain_forward(conv_theta, conv_layout[i:i + 1], -1, stacked, none)
         if residual[i]:
             for j in range(y.shape[1]):
@@ -204,7 +211,7 @@ def tcn_step(z, state, conv_theta, conv_layout, dilation, kernel, residual, hist
 
 @numba.njit(cache=True)
 def tcn_step_row(x, mean, std, lo, hi, margin, signs, source, symmetric, state, state_m,
-                 conv_theta, conv_layout, dilation, kernel, residual, hist_off, head_theta,
+                 conv_theta, conv_layout, lags, lag_off, residual, hist_off, head_theta,
                  head_layout):  # noqa: ANN001, ANN201 - numba kernel
     """One streaming sample of the hybrid TCN's network in one compiled call: standardise the
     raw feature row ``x`` and test the envelope (:func:`_standardise_row`), zero non-finite
@@ -216,13 +223,13 @@ def tcn_step_row(x, mean, std, lo, hi, margin, signs, source, symmetric, state, 
     for j in range(z.shape[0]):
         if not math.isfinite(z[j]):
             z[j] = 0.0
-    out = tcn_step(z, state, conv_theta, conv_layout, dilation, kernel, residual, hist_off,
+    out = tcn_step(z, state, conv_theta, conv_layout, lags, lag_off, residual, hist_off,
                    head_theta, head_layout)
-    out_m = np.zeros(2)
+    out_m = np.zeros_like(out)  # unused without the symmetry
     if symmetric:
         zm = np.empty(z.shape[0])
         for j in range(z.shape[0]):
             zm[j] = signs[j] * z[source[j]]
-        out_m = tcn_step(zm, state_m, conv_theta, conv_layout, dilation, kernel, residual,
+        out_m = tcn_step(zm, state_m, conv_theta, conv_layout, lags, lag_off, residual,
                          hist_off, head_theta, head_layout)
     return out, out_m, inside

@@ -29,11 +29,22 @@ from numpy.typing import NDArray
 from torch import nn
 
 from ...errors import ArtifactError
-from .spec import CausalConvLayer, DenseChain, DenseLayer, GRUNet, TCNNet
+from .spec import (
+    CausalConv,
+    CausalConvLayer,
+    DenseChain,
+    DenseLayer,
+    GRUNet,
+    TCNNet,
+    TCNShape,
+    mirror_combine,
+)
 
 #: The paper's layer sizes (Section V-B).
 PAPER_STAGE1: tuple[int, ...] = (16, 32, 64, 128)
 PAPER_STAGE2: tuple[int, ...] = (32, 16)
+#: The torch function of each activation a :class:`~.spec.TCNShape` names.
+_ACTIVATIONS = {"tanh": torch.tanh}
 
 
 def xavier_init_(module: nn.Module) -> None:
@@ -135,46 +146,51 @@ class HybridGRU(nn.Module):
 
 
 class HybridTCN(nn.Module):
-    """A causal dilated TCN with a two-output head, optionally mirror-symmetric.
+    """A causal dilated TCN with a two-output head, optionally mirror-symmetric: the torch
+    reading of a :class:`~.spec.TCNShape` (:attr:`shape`; :meth:`of` builds one from it).
 
-    ``forward(x)``: ``x`` (batch, time, n_inputs) standardised features. Layer i is a Conv1d
-    of kernel ``kernel`` and dilation ``dilations[i]`` padded (k − 1)·d on the left only (the
-    output at t sees t and earlier), then tanh; from the second layer on with a residual
-    connection. The head (dense ``head`` tanh layers, linear output) gives (μ, log σ) per
-    step. With ``mirror = (signs, source)`` (:func:`sideslip.signals.mirror.mirror_columns`
-    over the input columns) the network f is made symmetric by construction: μ(x) =
-    (f_μ(x) − f_μ(S·x))/2 is odd, log σ(x) = (f_σ(x) + f_σ(S·x))/2 even. The bias of the μ
-    output cancels in that difference; with ``even_offset`` it is added back, μ + b_μ: one
-    learned constant that is even under S (an offset of the log that does not change sign
-    with the turn direction, which an odd network cannot carry).
+    ``forward(x)``: ``x`` (batch, time, n_inputs) standardised features. Conv layer i
+    (:attr:`TCNShape.convs <.spec.TCNShape.convs>`) is a Conv1d of its kernel and dilation
+    padded by its history (k − 1)·d on the left only (the output at t sees t and earlier),
+    then the activation, plus its input where it is residual. The head (:attr:`TCNShape.dense
+    <.spec.TCNShape.dense>`) gives (μ, log σ) per step. With ``mirror = (signs, source)``
+    (:func:`sideslip.signals.mirror.mirror_columns` over the input columns) the network f is
+    made symmetric by construction, :func:`~.spec.mirror_combine`: μ(x) = (f_μ(x) −
+    f_μ(S·x))/2 is odd, log σ(x) = (f_σ(x) + f_σ(S·x))/2 even. The bias of the μ output cancels
+    in that difference; with ``even_offset`` it is added back, μ + b_μ: one learned constant
+    that is even under S (an offset of the log that does not change sign with the turn
+    direction, which an odd network cannot carry).
     Returns (batch, time, 2).
     """
 
     mirror_signs: torch.Tensor
     mirror_source: torch.Tensor
 
-    def __init__(self, n_inputs: int, channels: int = 32, kernel: int = 3,
-                 dilations: Sequence[int] = (1, 2, 4, 8, 16, 32), head: Sequence[int] = (32,),
+    def __init__(self, n_inputs: int | TCNShape,
                  mirror: tuple[NDArray[np.float64], NDArray[np.int64]] | None = None,
-                 even_offset: bool = False) -> None:
+                 **shape: Any) -> None:
+        """``n_inputs``: the whole :class:`~.spec.TCNShape`, or its number of inputs and, in
+        ``shape``, its other fields (their defaults where not given; ``symmetric`` is whether
+        there is a ``mirror`` map)."""
         super().__init__()
-        self.n_inputs, self.kernel = int(n_inputs), int(kernel)
-        self.even_offset = bool(even_offset) and mirror is not None
-        self.dilations = tuple(int(d) for d in dilations)
-        if not self.dilations:
-            raise ValueError("a TCN needs at least one dilation")
-        convs: list[nn.Conv1d] = []
-        n = self.n_inputs
-        for d in self.dilations:
-            convs.append(nn.Conv1d(n, int(channels), self.kernel, dilation=d))
-            n = int(channels)
+        if not isinstance(n_inputs, TCNShape):
+            n_inputs = TCNShape(int(n_inputs), symmetric=mirror is not None, **shape)
+        self.shape = n_inputs
+        if self.shape.symmetric != (mirror is not None):
+            raise ValueError(f"a {'symmetric' if self.shape.symmetric else 'plain'} TCN shape "
+                             f"needs {'a' if self.shape.symmetric else 'no'} mirror map")
+        if any(not act for _, _, act in self.shape.dense[:-1]):
+            raise ValueError(f"HybridTCN: every head layer but the output has the activation, "
+                             f"not {self.shape}")
+        sh = self.shape
+        self.act = _ACTIVATIONS[sh.activation]
+        convs = [nn.Conv1d(c.n_in, c.n_out, c.kernel, dilation=c.dilation) for c in sh.convs]
         self.convs = nn.ModuleList(convs)
         self._conv_list = convs
-        self.head, n = _dense_tanh(head, n)
-        self.output = nn.Linear(n, 2)
-        self.symmetric = mirror is not None
-        signs, source = mirror if mirror is not None else (np.ones(n_inputs),
-                                                           np.arange(n_inputs))
+        self.head, _ = _dense_tanh(sh.head, sh.channels)
+        self.output = nn.Linear(*sh.dense[-1][:2])
+        n = sh.n_inputs
+        signs, source = mirror if mirror is not None else (np.ones(n), np.arange(n))
         self.register_buffer("mirror_signs", torch.as_tensor(signs, dtype=torch.float32))
         self.register_buffer("mirror_source", torch.as_tensor(source, dtype=torch.long))
         xavier_init_(self)
@@ -183,27 +199,33 @@ class HybridTCN(nn.Module):
             if c.bias is not None:
                 nn.init.zeros_(c.bias)
 
+    @property
+    def symmetric(self) -> bool:
+        return self.shape.symmetric
+
+    @property
+    def even_offset(self) -> bool:
+        return self.shape.even_offset
+
     def _branch(self, x: torch.Tensor) -> torch.Tensor:
         a = x.transpose(1, 2)  # (batch, channels, time)
-        for i, (conv, d) in enumerate(zip(self._conv_list, self.dilations, strict=True)):
-            y = torch.tanh(conv(nn.functional.pad(a, ((self.kernel - 1) * d, 0))))
-            a = a + y if i > 0 else y
+        for conv, geometry in zip(self._conv_list, self.shape.convs, strict=True):
+            y = self.act(conv(nn.functional.pad(a, (geometry.history, 0))))
+            a = a + y if geometry.residual else y
         return self.output(self.head(a.transpose(1, 2)))
 
-    def conv_layers(self) -> list[tuple[nn.Conv1d, int]]:
-        """The conv layers with their dilations, in order."""
-        return list(zip(self._conv_list, self.dilations, strict=True))
+    def conv_layers(self) -> list[tuple[nn.Conv1d, CausalConv]]:
+        """The conv layers with their geometry (:attr:`TCNShape.convs <.spec.TCNShape.convs>`),
+        in order."""
+        return list(zip(self._conv_list, self.shape.convs, strict=True))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         out = self._branch(x)
         if not self.symmetric:
             return out
         mirrored = self._branch(x[..., self.mirror_source] * self.mirror_signs)
-        mu = 0.5 * (out[..., 0] - mirrored[..., 0])
-        if self.even_offset:
-            mu = mu + self.output.bias[0]
-        return torch.stack((mu,
-                            0.5 * (out[..., 1] + mirrored[..., 1])), dim=-1)
+        return torch.stack(mirror_combine(out, mirrored, self.output.bias[0]
+                                          if self.even_offset else None), dim=-1)
 
 
 # ------------------------------------------------------------------ the one description
@@ -254,18 +276,21 @@ def gru_spec(model: HybridGRU) -> GRUNet:
 
 def tcn_spec(model: HybridTCN) -> TCNNet:
     """The :class:`~.spec.TCNNet` of a :class:`HybridTCN` (one branch; the mirror is the
-    observer's): Conv1d weight (out, in, k), tap j at lag (k − 1 − j)·d, stacked lag-major."""
+    observer's): its shape, and each Conv1d weight (out, in, k) stacked by the geometry's
+    lags — Conv1d tap j multiplies the input at lag (k − 1 − j)·d."""
     layers = []
-    for i, (conv, d) in enumerate(model.conv_layers()):
+    for conv, geometry in model.conv_layers():
         w = conv.weight.detach().cpu().numpy().astype(np.float64)  # (out, in, k)
-        k = w.shape[2]
-        stacked = np.concatenate([w[:, :, k - 1 - lag].T for lag in range(k)], axis=0)
+        k = geometry.kernel
+        stacked = np.concatenate([w[:, :, k - 1 - lag // geometry.dilation].T
+                                  for lag in geometry.lags], axis=0)
         bias = conv.bias
         assert bias is not None
-        layers.append(CausalConvLayer(stacked, bias.detach().cpu().numpy().astype(np.float64),
-                                      d, k, i > 0))
+        layers.append(CausalConvLayer(geometry, stacked,
+                                      bias.detach().cpu().numpy().astype(np.float64)))
     even = float(model.output.bias[0].detach().cpu()) if model.even_offset else 0.0
-    return TCNNet(tuple(layers), DenseChain(tuple(_chain(model.head, model.output))), even)
+    return TCNNet(model.shape, tuple(layers),
+                  DenseChain(tuple(_chain(model.head, model.output))), even)
 
 
 def state_arrays(model: torch.nn.Module, prefix: str = "net.") -> dict[str, NDArray[Any]]:

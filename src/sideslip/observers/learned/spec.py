@@ -220,52 +220,144 @@ class LearnedExport:
     monitor: Mapping[str, Any] | None = None
 
 
-@dataclass(frozen=True, eq=False)
-class CausalConvLayer:
-    """One causal dilated convolution as a dense layer on lagged inputs::
+#: The TCN's outputs per step and their parity under the mirror map S: the standardised mean μ
+#: of the residual target is odd (it changes sign with the turn), its log-σ s even.
+TCN_OUTPUTS: tuple[str, ...] = ("mu", "log_sigma")
+TCN_OUTPUT_PARITY: tuple[int, ...] = (-1, 1)
+#: The activations a TCN layer may have (each backend maps the name to its own function).
+TCN_ACTIVATIONS: tuple[str, ...] = ("tanh",)
 
-        y_t = tanh([x_t, x_{t−d}, …, x_{t−(k−1)d}] @ weight + bias)   (+ x_t if residual)
 
-    ``weight`` (k·n_in, n_out): rows ``ℓ·n_in … (ℓ+1)·n_in − 1`` multiply x_{t−ℓ·d}; inputs
-    before the start of a drive are zeros."""
+def mirror_combine(out: Any, out_m: Any, even_offset: Any = None) -> tuple[Any, ...]:
+    """The mirror-symmetric outputs (μ, s) from the network's outputs ``out`` on z and
+    ``out_m`` on S·z (arrays or tensors, outputs on the last axis), by their parity
+    (:data:`TCN_OUTPUT_PARITY`)::
 
-    weight: FloatArray
-    bias: FloatArray
-    dilation: int
+        μ = (μ(z) − μ(S·z))/2 [+ even_offset],   s = (s(z) + s(S·z))/2
+
+    — odd and even under S by construction. The one statement of the combination: the torch
+    module, the observer and (as the matrix of this linear map) the ONNX graph use it."""
+    cols = [0.5 * (out[..., j] + out_m[..., j]) if parity > 0
+            else 0.5 * (out[..., j] - out_m[..., j])
+            for j, parity in enumerate(TCN_OUTPUT_PARITY)]
+    if even_offset is not None:
+        cols[0] = cols[0] + even_offset
+    return tuple(cols)
+
+
+@dataclass(frozen=True)
+class CausalConv:
+    """The geometry of one causal dilated convolution as a dense layer on lagged inputs::
+
+        y_t = act([x_{t−ℓ₀}, x_{t−ℓ₁}, …] @ W + b)   (+ x_t if residual),   ℓ_j = j·d
+
+    the lag-stacked input's rows ``j·n_in … (j+1)·n_in − 1`` hold x_{t−ℓ_j} (:attr:`lags`);
+    inputs before the start of a drive are zeros."""
+
+    n_in: int
+    n_out: int
     kernel: int
+    dilation: int
     residual: bool
 
-    def __post_init__(self) -> None:
-        w = np.ascontiguousarray(self.weight, dtype=np.float64)
-        b = np.ascontiguousarray(self.bias, dtype=np.float64).reshape(-1)
-        if (w.ndim != 2 or b.shape != (w.shape[1],) or self.kernel < 1 or self.dilation < 1
-                or w.shape[0] % self.kernel or (self.residual and w.shape[0] // self.kernel
-                                                 != w.shape[1])):
-            raise ValueError(f"causal conv layer: weight {w.shape}, bias {b.shape}, kernel "
-                             f"{self.kernel}, dilation {self.dilation}, residual "
-                             f"{self.residual} do not fit")
-        object.__setattr__(self, "weight", w)
-        object.__setattr__(self, "bias", b)
-
     @property
-    def n_in(self) -> int:
-        return int(self.weight.shape[0]) // self.kernel
-
-    @property
-    def n_out(self) -> int:
-        return int(self.weight.shape[1])
+    def lags(self) -> tuple[int, ...]:
+        """The lag of each block of the stacked input, in steps (j·d, j = 0 … k − 1)."""
+        return tuple(j * self.dilation for j in range(self.kernel))
 
     @property
     def history(self) -> int:
         """Past steps the layer reads, (k − 1)·d."""
-        return (self.kernel - 1) * self.dilation
+        return self.lags[-1]
+
+
+@dataclass(frozen=True)
+class TCNShape:
+    """The architecture of the hybrid TCN, described once and read by every backend: the torch
+    module (:class:`~.networks.HybridTCN`), the compiled inference (:class:`~.kernels.
+    PackedTCN`, :func:`~.kernels.tcn_step`) and the ONNX graph (:mod:`sideslip.export.
+    tcn_graph`).
+
+    Conv layer i (:attr:`convs`): kernel ``kernel``, dilation ``dilations[i]``, ``channels``
+    outputs, then ``activation``; from the second layer on with a residual connection. The head:
+    dense ``head`` layers with the activation, then a linear layer to the outputs
+    :data:`TCN_OUTPUTS`. ``symmetric``: the network runs on z and S·z and combines the two by
+    :func:`mirror_combine`; ``even_offset`` (symmetric only): the μ output's bias, which the
+    combination cancels, is added back."""
+
+    n_inputs: int
+    channels: int = 32
+    kernel: int = 3
+    dilations: tuple[int, ...] = (1, 2, 4, 8, 16, 32)
+    head: tuple[int, ...] = (32,)
+    activation: str = "tanh"
+    symmetric: bool = False
+    even_offset: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "dilations", tuple(int(d) for d in self.dilations))
+        object.__setattr__(self, "head", tuple(int(h) for h in self.head))
+        object.__setattr__(self, "even_offset", bool(self.even_offset and self.symmetric))
+        if (self.n_inputs < 1 or self.channels < 1 or self.kernel < 1 or not self.dilations
+                or any(d < 1 for d in self.dilations) or any(h < 1 for h in self.head)):
+            raise ValueError(f"a TCN needs inputs, channels, kernel ≥ 1 and at least one "
+                             f"dilation, each ≥ 1: got {self}")
+        if self.activation not in TCN_ACTIVATIONS:
+            raise ValueError(f"TCN activation {self.activation!r}: one of {TCN_ACTIVATIONS}")
+
+    @property
+    def convs(self) -> tuple[CausalConv, ...]:
+        """The conv layers in order."""
+        n_in = [self.n_inputs] + [self.channels] * (len(self.dilations) - 1)
+        return tuple(CausalConv(n, self.channels, self.kernel, d, i > 0)
+                     for i, (n, d) in enumerate(zip(n_in, self.dilations, strict=True)))
+
+    @property
+    def dense(self) -> tuple[tuple[int, int, bool], ...]:
+        """The head's layers as (n_in, n_out, activation), the linear output layer last."""
+        sizes = (self.channels, *self.head, len(TCN_OUTPUTS))
+        return tuple((a, b, i < len(self.head))
+                     for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)))
+
+    @property
+    def receptive_field(self) -> int:
+        """Steps that one output depends on, 1 + Σ (k − 1)·d."""
+        return 1 + sum(conv.history for conv in self.convs)
+
+    @property
+    def branches(self) -> int:
+        """Network evaluations per step: 2 (z and S·z) when symmetric, else 1."""
+        return 2 if self.symmetric else 1
+
+
+@dataclass(frozen=True, eq=False)
+class CausalConvLayer:
+    """The weights of one conv layer of geometry ``conv`` (:class:`CausalConv`): ``weight``
+    (k·n_in, n_out), rows stacked as :attr:`CausalConv.lags` orders them, ``bias`` (n_out,)."""
+
+    conv: CausalConv
+    weight: FloatArray
+    bias: FloatArray
+
+    def __post_init__(self) -> None:
+        w = np.ascontiguousarray(self.weight, dtype=np.float64)
+        b = np.ascontiguousarray(self.bias, dtype=np.float64).reshape(-1)
+        c = self.conv
+        if w.shape != (c.kernel * c.n_in, c.n_out) or b.shape != (c.n_out,):
+            raise ValueError(f"causal conv layer {c}: weight {w.shape}, bias {b.shape} do not "
+                             f"fit (expected {(c.kernel * c.n_in, c.n_out)} and {(c.n_out,)})")
+        object.__setattr__(self, "weight", w)
+        object.__setattr__(self, "bias", b)
 
 
 @dataclass(frozen=True, eq=False)
 class TCNNet:
-    """A causal temporal convolutional network: conv layers, then a dense head with two
-    outputs per step (the standardised mean and the log-σ of the residual target)."""
+    """A trained TCN: its :class:`TCNShape`, the weights of its conv layers (one
+    :class:`CausalConvLayer` per :attr:`TCNShape.convs`, in order) and its head (the dense
+    chain of :attr:`TCNShape.dense`, two outputs per step: the standardised mean and the log-σ
+    of the residual target)."""
 
+    shape: TCNShape
     layers: tuple[CausalConvLayer, ...]
     head: DenseChain
     #: Added to the mirror-combined mean, μ = (μ(z) − μ(S·z))/2 + even_offset (standardised
@@ -273,21 +365,17 @@ class TCNNet:
     even_offset: float = 0.0
 
     def __post_init__(self) -> None:
-        if not self.layers:
-            raise ValueError("a TCN needs at least one layer")
-        for i in range(1, len(self.layers)):
-            if self.layers[i].n_in != self.layers[i - 1].n_out:
-                raise ValueError(f"TCN layer {i} takes {self.layers[i].n_in} inputs, layer "
-                                 f"{i - 1} gives {self.layers[i - 1].n_out}")
-        if self.head.n_inputs != self.layers[-1].n_out or self.head.has_extra \
-                or self.head.n_outputs != 2:
-            raise ValueError("the TCN head must map the last layer's outputs to 2 outputs")
+        convs = tuple(layer.conv for layer in self.layers)
+        dense = tuple((d.n_in, d.n_out, d.tanh) for d in self.head.layers)
+        if convs != self.shape.convs or dense != self.shape.dense or self.head.has_extra:
+            raise ValueError(f"TCN weights do not fit its shape {self.shape}: conv layers "
+                             f"{convs}, head {dense}")
 
     @property
     def n_inputs(self) -> int:
-        return self.layers[0].n_in
+        return self.shape.n_inputs
 
     @property
     def receptive_field(self) -> int:
-        """Steps that one output depends on, 1 + Σ (k − 1)·d."""
-        return 1 + sum(layer.history for layer in self.layers)
+        """Steps that one output depends on (:attr:`TCNShape.receptive_field`)."""
+        return self.shape.receptive_field

@@ -51,6 +51,7 @@ import math
 import operator
 import struct
 from collections.abc import Mapping, Sequence
+from dataclasses import fields
 from typing import Any, ClassVar
 
 import numpy as np
@@ -58,7 +59,7 @@ from numpy.typing import NDArray
 
 from ...errors import ConfigError
 from ...signals.derived import MIN_SPEED_MPS
-from ...signals.mirror import ODD_CHANNELS, mirror_columns, mirror_rows
+from ...signals.mirror import mirror_columns, mirror_rows
 from ...signals.recording import Recording
 from ...training.config import TCN_FINETUNE_PRESETS, TCN_PRESETS, TrainConfig
 from ...training.loop import TrainHistory, seed_everything, thread_limit
@@ -84,6 +85,7 @@ from .features import (
 from .inputs import training_inputs
 from .kernels import PackedTCN, tcn_step_row
 from .networks import HybridTCN, load_state_arrays, state_arrays, tcn_spec
+from .spec import TCNShape, mirror_combine
 from .support import (
     CROSSFIT_FOLDS,
     CROSSFIT_MAX_SAMPLES,
@@ -91,19 +93,17 @@ from .support import (
     choose_gain,
     drive_of,
 )
+from .tcn_features import ODD_FEATURES, SIGMA_FILTER_FLOOR_RAD, feature_names
 
 FloatArray = NDArray[np.float64]
 
-#: The filter's outputs used as inputs (names of the feature columns) and their parity.
-EKF_FEATURES = ("ekf_beta_rad", "ekf_log_sigma", "ekf_cf_rel", "ekf_cr_rel",
-                "ekf_innovation_ay_mps2", "ekf_innovation_yaw_rate_radps", "ekf_dynamic")
 __all__ = ["CROSSFIT_FOLDS", "CROSSFIT_MAX_SAMPLES", "HybridTCNObserver"]
+#: The configuration keys that are :class:`~.spec.TCNShape` fields (its defaults), in order.
+_SHAPE_OPTIONS = ("channels", "kernel", "dilations", "head")
 #: The network sizes ``capacity="auto"`` chooses between (:func:`.support.choose_capacity`):
 #: the receptive field is the same, the weights ~1/10 in ``small``.
 CAPACITIES: dict[str, dict[str, Any]] = {"small": {"channels": 8, "head": (8,)},
                                          "default": {"channels": 32, "head": (32,)}}
-ODD_FEATURES = ODD_CHANNELS | {"beta_kin_rad", "beta_dot_kin_radps", "ekf_beta_rad",
-                               "ekf_innovation_ay_mps2", "ekf_innovation_yaw_rate_radps"}
 
 
 def symmetric_standardizer(x: FloatArray, signs: FloatArray,
@@ -140,7 +140,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
     required_channels: ClassVar[tuple[tuple[tuple[str, ...], ...], ...]] = (
         (("steer_angle_rad",),), (("ay_mps2",),), (("yaw_rate_radps",),), SPEED_NEED)
     model_defaults: ClassVar[dict[str, Any]] = {
-        "channels": 32, "kernel": 3, "dilations": (1, 2, 4, 8, 16, 32), "head": (32,),
+        **{f.name: f.default for f in fields(TCNShape) if f.name in _SHAPE_OPTIONS},
         "window_len": 384, "symmetric": True, "ekf_features": True, "ekf": {"fit_starts": 1},
         "min_speed_mps": MIN_SPEED_MPS, "envelope_margin_sigma": 1.0,
         "standardize_target": True, "init": None, "init_statistics": "refit", "finetune": {},
@@ -168,9 +168,10 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         if o["init_statistics"] not in ("keep", "refit"):
             raise ConfigError(f"{self.name}: init_statistics must be 'keep' or 'refit', got "
                               f"{o['init_statistics']!r}")
-        if int(o["kernel"]) < 1 or not o["dilations"] or any(d < 1 for d in o["dilations"]):
-            raise ConfigError(f"{self.name}: kernel ≥ 1 and at least one dilation, each ≥ 1 "
-                              f"(got kernel {o['kernel']}, dilations {o['dilations']})")
+        try:  # the shape's own rules, over any number of inputs
+            TCNShape(1, *(o[k] for k in _SHAPE_OPTIONS))
+        except ValueError as e:
+            raise ConfigError(f"{self.name}: {e}") from None
         self._ekf = EKFDBMObserver(vehicle, **o["ekf"])
         self._core = self._ekf  # its parameters stored as every core's (LearnedObserver)
         self.history: TrainHistory | None = None
@@ -187,8 +188,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
     @property
     def feature_names(self) -> tuple[str, ...]:
         """The columns of f (module docstring) in order."""
-        ekf = EKF_FEATURES if self.options["ekf_features"] else ()
-        return (*self._channels, "beta_kin_rad", "beta_dot_kin_radps", *ekf)
+        return feature_names(self._channels, bool(self.options["ekf_features"]))
 
     @property
     def receptive_field(self) -> int:
@@ -200,12 +200,12 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         return mirror_columns(self.feature_names, ODD_FEATURES)
 
     def _ekf_columns(self, out: NDArray[np.float64] | ekf_kn.FilterOutputs) -> list[Any]:
-        """The EKF feature columns (:data:`EKF_FEATURES`) from the filter's outputs (rows of
+        """The EKF feature columns (:data:`.tcn_features.EKF_FEATURES`) from the filter's outputs (rows of
         :class:`FilterOutputs`, or one row of them): stiffnesses over the vehicle's, innovations
         0 where there was no update."""
         o = ekf_kn.FilterOutputs(*out)
         v = self.vehicle
-        return [o.beta_rad, np.log(np.maximum(o.sigma_filter_rad, 1e-6)),
+        return [o.beta_rad, np.log(np.maximum(o.sigma_filter_rad, SIGMA_FILTER_FLOOR_RAD)),
                 o.stiffness_front_npr / v.cornering_stiffness_front_npr,
                 o.stiffness_rear_npr / v.cornering_stiffness_rear_npr,
                 np.where(np.isfinite(o.innovation_ay_mps2), o.innovation_ay_mps2, 0.0),
@@ -320,11 +320,17 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         return SequenceData(self._standardised(f).astype(np.float32), ys.astype(np.float32),
                             mask)
 
-    def _new_model(self) -> HybridTCN:
+    def network_shape(self) -> TCNShape:
+        """The network's architecture as configured (:class:`~.spec.TCNShape`), over the
+        feature columns of the chosen inputs."""
         o = self.options
-        mirror = self._mirror() if o["symmetric"] else None
-        return HybridTCN(len(self.feature_names), int(o["channels"]), int(o["kernel"]),
-                         o["dilations"], o["head"], mirror, bool(o["even_offset"]))
+        return TCNShape(len(self.feature_names), int(o["channels"]), int(o["kernel"]),
+                        o["dilations"], o["head"], symmetric=bool(o["symmetric"]),
+                        even_offset=bool(o["even_offset"]))
+
+    def _new_model(self) -> HybridTCN:
+        shape = self.network_shape()
+        return HybridTCN(shape, self._mirror() if shape.symmetric else None)
 
     def _refresh_inference(self) -> None:
         assert self.model is not None
@@ -354,8 +360,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         if out_m is None:
             mu, log_sigma = out[..., 0], out[..., 1]
         else:
-            mu = 0.5 * (out[..., 0] - out_m[..., 0]) + self._even
-            log_sigma = 0.5 * (out[..., 1] + out_m[..., 1])
+            mu, log_sigma = mirror_combine(out, out_m, self._even)
         base = ekf_beta if self.options["ekf_features"] else 0.0
         return base + (s * self._gain) * mu, s * np.exp(log_sigma)
 
@@ -406,8 +411,8 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         out, out_m, inside = tcn_step_row(
             x, st.mean, st.std, st.lo, st.hi, float(self.options["envelope_margin_sigma"]),
             self._signs, self._source, bool(self.options["symmetric"]), self._state,
-            self._state_m, pk.convs.theta, pk.convs.layout, pk.dilation, pk.kernel,
-            pk.residual, pk.hist_off, pk.head.theta, pk.head.layout)
+            self._state_m, pk.convs.theta, pk.convs.layout, pk.lags, pk.lag_off, pk.residual,
+            pk.hist_off, pk.head.theta, pk.head.layout)
         filt = ekf_kn.FilterOutputs(*row)
         beta, sigma = self._combine(out, out_m if self.options["symmetric"] else None,
                                     float(filt.beta_rad))
