@@ -21,6 +21,7 @@ from sideslip.errors import ConfigError
 from sideslip.evaluation.split import split_recordings
 from sideslip.export import OnnxStepper, export_onnx, read_metadata
 from sideslip.observers import Monitored, load_observer, make_observer, stream
+from sideslip.observers.learned.spec import TCNShape
 from sideslip.signals import Recording
 from sideslip.signals.mirror import mirror_recording
 from sideslip.signals.monitor import STUCK
@@ -266,3 +267,87 @@ def test_the_runtime_runs_without_torch_numba_and_scipy(files, tmp_path):
     assert run.returncode == 0, run.stderr
     want = OnnxStepper(files["float64"]).run_batch(rec)
     np.testing.assert_array_equal(json.loads(run.stdout), want)
+
+
+@pytest.mark.parametrize("shape", [
+    # kernel 2, dilations (1, 3), two head layers, symmetric with the even constant
+    TCNShape(4, channels=5, kernel=2, dilations=(1, 3), head=(6, 3), symmetric=True,
+             even_offset=True),
+    # kernel 3, one dilation 2, no head layer, no symmetry
+    TCNShape(4, channels=3, kernel=3, dilations=(2,), head=()),
+    # kernel 1: no history at all
+    TCNShape(4, channels=4, kernel=1, dilations=(1, 1), head=(4,), symmetric=True),
+], ids=["k2-d13-sym", "k3-d2-plain", "k1-sym"])
+def test_torch_compiled_and_graph_read_the_one_shape(shape):
+    """The torch module, the compiled batch and streaming inference and the ONNX network are
+    each built from one TCNShape and agree in float64 to 1e-9; the receptive field is the
+    shape's in all of them."""
+    from onnx import TensorProto, helper
+
+    from sideslip.export.graph import GraphBuilder
+    from sideslip.export.tcn_graph import history_states, network
+    from sideslip.observers.learned.kernels import PackedTCN, tcn_step
+    from sideslip.observers.learned.networks import HybridTCN, tcn_spec
+    from sideslip.observers.learned.spec import mirror_combine
+    from sideslip.observers.learned.tcn_features import ODD_FEATURES
+    from sideslip.signals.mirror import mirror_columns, mirror_rows
+
+    names = ("ay_mps2", "wheel_speed_fl_mps", "wheel_speed_fr_mps", "yaw_rate_radps")
+    mirror = mirror_columns(names, ODD_FEATURES) if shape.symmetric else None
+    torch.manual_seed(3)
+    module = HybridTCN(shape, mirror).double()
+    with torch.no_grad():  # non-zero biases (zero at initialisation), the even one included
+        for p in module.parameters():
+            if p.ndim == 1:
+                p.copy_(0.3 * torch.randn_like(p))
+    net = tcn_spec(module)
+    assert net.shape == module.shape == shape and len(net.layers) == len(shape.dilations)
+    x = np.random.default_rng(4).normal(size=(50, shape.n_inputs))
+    with torch.no_grad():
+        ref = module(torch.from_numpy(x)[None])[0].numpy()
+
+    def combined(out, out_m):
+        if mirror is None:
+            return out
+        return np.column_stack(mirror_combine(out, out_m, net.even_offset))
+
+    pk = PackedTCN.of(net)
+    xm = mirror_rows(x, *mirror) if mirror is not None else x
+    np.testing.assert_allclose(combined(pk.run(x), pk.run(xm)), ref, rtol=0, atol=1e-9)
+    states = [pk.new_state(), pk.new_state()]
+    steps = np.array([combined(*(tcn_step(row, st, pk.convs.theta, pk.convs.layout, pk.lags,
+                                          pk.lag_off, pk.residual, pk.hist_off, pk.head.theta,
+                                          pk.head.layout)[None]
+                                 for row, st in zip(rows, states, strict=True)))[0]
+                      for rows in zip(x, xm, strict=True)])
+    np.testing.assert_allclose(steps, ref, rtol=0, atol=1e-9)
+
+    g = GraphBuilder("float64", 17)
+    out = network(g, net, "z", mirror)
+    hist = history_states(net)
+    dbl = TensorProto.DOUBLE
+    graph = helper.make_graph(
+        g.nodes, "tcn", [helper.make_tensor_value_info("z", dbl, ["N", shape.n_inputs])]
+        + [helper.make_tensor_value_info(s.input, dbl, ["N", *s.shape]) for s in hist],
+        [helper.make_tensor_value_info(out, dbl, ["N", 2])]
+        + [helper.make_tensor_value_info(s.output, dbl, ["N", *s.shape]) for s in hist], g.inits)
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    sess = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
+    carried = {s.input: np.zeros((1, *s.shape)) for s in hist}
+    rows = []
+    for row in x:
+        res = sess.run(None, {"z": row[None], **carried})
+        rows.append(res[0][0])
+        carried = {s.input: r for s, r in zip(hist, res[1:], strict=True)}
+    np.testing.assert_allclose(np.array(rows), ref, rtol=0, atol=1e-9)
+
+    # causal with the shape's receptive field: an input at t reaches t … t + R − 1 only
+    r = shape.receptive_field
+    assert r == 1 + sum((shape.kernel - 1) * d for d in shape.dilations)
+    y = x.copy()
+    y[10] += 1.0
+    with torch.no_grad():
+        moved = module(torch.from_numpy(y)[None])[0].numpy()
+    changed = np.flatnonzero(np.any(moved != ref, axis=1))
+    assert changed.min() == 10 and changed.max() == 10 + r - 1

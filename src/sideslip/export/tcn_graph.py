@@ -59,16 +59,19 @@ class StateTensor(NamedTuple):
 def tcn_states(desc: LearnedExport) -> list[StateTensor]:
     """The state tensors of the TCN graph of ``desc``: the filter's, then one input history
     per layer that reads past steps (:func:`network`)."""
-    net = _network(desc)
+    return [StateTensor(FILTER_STATE_IN, FILTER_STATE_OUT, (N_STATE,),
+                        describe_carried_state()), *history_states(_network(desc))]
+
+
+def history_states(net: TCNNet) -> list[StateTensor]:
+    """The input history of each conv layer of ``net`` that reads past steps, as
+    :func:`network` carries it."""
     branches = net.shape.branches
-    out = [StateTensor(FILTER_STATE_IN, FILTER_STATE_OUT, (N_STATE,), describe_carried_state())]
-    for i, conv in enumerate(net.shape.convs):
-        if conv.history:
-            out.append(StateTensor(
-                f"history{i}_in", f"history{i}_out", (conv.history * branches * conv.n_in,),
-                f"the last {conv.history} inputs of conv layer {i}, oldest first, each its "
-                f"{conv.n_in} values" + (" on z, then on S·z" if branches == 2 else "")))
-    return out
+    return [StateTensor(f"history{i}_in", f"history{i}_out",
+                        (conv.history * branches * conv.n_in,),
+                        f"the last {conv.history} inputs of conv layer {i}, oldest first, each "
+                        f"its {conv.n_in} values" + (" on z, then on S·z" if branches == 2 else ""))
+            for i, conv in enumerate(net.shape.convs) if conv.history]
 
 
 def _network(desc: LearnedExport) -> TCNNet:
@@ -128,7 +131,8 @@ def network(g: GraphBuilder, net: TCNNet, zs: str,
             mirror: tuple[np.ndarray, np.ndarray] | None) -> str:
     """The network on the standardised inputs ``zs`` (N, F), read from its description
     ``net`` (its :class:`~sideslip.observers.learned.spec.TCNShape` and weights): (N, 2), the
-    mirror-combined (μ, s) with ``mirror`` (signs, source), else the outputs on z.
+    mirror-combined (μ, s) with ``mirror`` (signs, source) (:func:`~sideslip.observers.
+    learned.spec.mirror_combine`, the even offset included), else the outputs on z.
 
     Both branches (z and S·z) run side by side in the rows' columns, a = [a(z), a(S·z)]
     (N, 2·C), every layer one Gemm whose weight has the branch's weight twice on its
@@ -175,7 +179,12 @@ def network(g: GraphBuilder, net: TCNNet, zs: str,
     n_out = net.head.n_outputs
     basis = np.eye(2 * n_out)
     combine = np.column_stack(mirror_combine(basis[:, :n_out], basis[:, n_out:]))
-    return g.op("MatMul", a, c("mirror.combine", combine))
+    out = g.op("MatMul", a, c("mirror.combine", combine))
+    if not net.even_offset:
+        return out
+    # the symmetric network's even constant, after (μ − μ_m)/2 (+ 0 leaves s as it is)
+    offset = mirror_combine(np.zeros((1, n_out)), np.zeros((1, n_out)), net.even_offset)
+    return g.op("Add", out, c("output.even_offset", np.column_stack(offset)))
 
 
 def tcn_graph(g: GraphBuilder, desc: LearnedExport, validity: bool,
@@ -214,9 +223,6 @@ def tcn_graph(g: GraphBuilder, desc: LearnedExport, validity: bool,
     zs = g.op("Where", g.op("Equal", g.op("Sub", xs, xs), zero), xs, zero)
     out = network(g, net, zs, desc.mirror)
     mu, log_s = g.op_n("Split", out, c("output.split", [1, 1], np.int64), n_out=2, axis=1)
-    even = net.even_offset
-    if even:  # the symmetric network's even constant, after (μ − μ_m)/2
-        mu = g.op("Add", mu, c("output.even_offset", float(even)))
     scale = c("target.std", float(desc.target.std[0]))
     # the correction's scale σ_Δ·g, one float64 product as the observer forms it
     corr_scale = c("correction.scale", float(desc.target.std[0]) * float(desc.correction_gain))

@@ -237,8 +237,9 @@ def _dense(linear: nn.Linear, tanh: bool) -> DenseLayer:
 def _chain(seq: nn.Sequential, output: nn.Linear | None) -> list[DenseLayer]:
     """The ``Linear`` layers of a ``[Linear, Tanh]*`` sequence (tanh), then ``output`` (linear)."""
     mods = list(seq)
+    nexts = [*mods[1:], None][:len(mods)]  # an empty sequence (no hidden layer): none
     layers = [_dense(m, isinstance(nxt, nn.Tanh))
-              for m, nxt in zip(mods, [*mods[1:], None], strict=True) if isinstance(m, nn.Linear)]
+              for m, nxt in zip(mods, nexts, strict=True) if isinstance(m, nn.Linear)]
     if output is not None:
         layers.append(_dense(output, False))
     return layers
