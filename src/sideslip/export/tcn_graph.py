@@ -166,7 +166,7 @@ def network(g: GraphBuilder, net: TCNNet, zs: str,
                  g.axis1(), name=f"history{i}_out")
             index = [(conv.history - lag) * width + j for lag in conv.lags for j in range(width)]
             lags = g.op("Gather", window, c(f"conv{i}.lags", index, np.int64), axis=1)
-        w, b = _branches(layer.weight, layer.bias, conv.kernel, branches)
+        w, b = _branches(layer.dense.weight, layer.dense.bias, conv.kernel, branches)
         y = g.op(act, g.op("Gemm", lags, c(f"conv{i}.weight", w), c(f"conv{i}.bias", b)))
         a = g.op("Add", a, y) if conv.residual else y
     for i, dense in enumerate(net.head.layers):

@@ -137,7 +137,8 @@ class PackedTCN:
     @classmethod
     def of(cls, net: TCNNet) -> PackedTCN:
         geometry = net.shape.convs
-        convs = PackedChain.of([(layer.weight, layer.bias, True) for layer in net.layers])
+        # each layer a chain of its own (the stacked inputs do not chain): one row each
+        convs = PackedChain.of([(c.weight, c.bias, c.tanh) for c in (x.dense for x in net.layers)])
         sizes = [(c.history + 1) * c.n_in for c in geometry]
         offsets = np.cumsum([0] + [len(c.lags) for c in geometry])
         return cls(geometry, convs,

@@ -199,14 +199,6 @@ class HybridTCN(nn.Module):
             if c.bias is not None:
                 nn.init.zeros_(c.bias)
 
-    @property
-    def symmetric(self) -> bool:
-        return self.shape.symmetric
-
-    @property
-    def even_offset(self) -> bool:
-        return self.shape.even_offset
-
     def _branch(self, x: torch.Tensor) -> torch.Tensor:
         a = x.transpose(1, 2)  # (batch, channels, time)
         for conv, geometry in zip(self._conv_list, self.shape.convs, strict=True):
@@ -221,11 +213,11 @@ class HybridTCN(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         out = self._branch(x)
-        if not self.symmetric:
+        if not self.shape.symmetric:
             return out
         mirrored = self._branch(x[..., self.mirror_source] * self.mirror_signs)
         return torch.stack(mirror_combine(out, mirrored, self.output.bias[0]
-                                          if self.even_offset else None), dim=-1)
+                                          if self.shape.even_offset else None), dim=-1)
 
 
 # ------------------------------------------------------------------ the one description
@@ -287,9 +279,9 @@ def tcn_spec(model: HybridTCN) -> TCNNet:
                                   for lag in geometry.lags], axis=0)
         bias = conv.bias
         assert bias is not None
-        layers.append(CausalConvLayer(geometry, stacked,
-                                      bias.detach().cpu().numpy().astype(np.float64)))
-    even = float(model.output.bias[0].detach().cpu()) if model.even_offset else 0.0
+        layers.append(CausalConvLayer(geometry, DenseLayer(
+            stacked, bias.detach().cpu().numpy().astype(np.float64), True)))
+    even = float(model.output.bias[0].detach().cpu()) if model.shape.even_offset else 0.0
     return TCNNet(model.shape, tuple(layers),
                   DenseChain(tuple(_chain(model.head, model.output))), even)
 

@@ -332,22 +332,18 @@ class TCNShape:
 
 @dataclass(frozen=True, eq=False)
 class CausalConvLayer:
-    """The weights of one conv layer of geometry ``conv`` (:class:`CausalConv`): ``weight``
-    (k·n_in, n_out), rows stacked as :attr:`CausalConv.lags` orders them, ``bias`` (n_out,)."""
+    """The weights of one conv layer of geometry ``conv`` (:class:`CausalConv`): the dense
+    layer on its lag-stacked input, ``weight`` (k·n_in, n_out) with its rows stacked as
+    :attr:`CausalConv.lags` orders them."""
 
     conv: CausalConv
-    weight: FloatArray
-    bias: FloatArray
+    dense: DenseLayer
 
     def __post_init__(self) -> None:
-        w = np.ascontiguousarray(self.weight, dtype=np.float64)
-        b = np.ascontiguousarray(self.bias, dtype=np.float64).reshape(-1)
         c = self.conv
-        if w.shape != (c.kernel * c.n_in, c.n_out) or b.shape != (c.n_out,):
-            raise ValueError(f"causal conv layer {c}: weight {w.shape}, bias {b.shape} do not "
-                             f"fit (expected {(c.kernel * c.n_in, c.n_out)} and {(c.n_out,)})")
-        object.__setattr__(self, "weight", w)
-        object.__setattr__(self, "bias", b)
+        if (self.dense.n_in, self.dense.n_out) != (c.kernel * c.n_in, c.n_out):
+            raise ValueError(f"causal conv layer {c}: a dense layer of {self.dense.n_in} "
+                             f"inputs and {self.dense.n_out} outputs does not fit")
 
 
 @dataclass(frozen=True, eq=False)
