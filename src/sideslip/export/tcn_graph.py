@@ -4,7 +4,7 @@ state tensors::
 
     inputs   measurements (N, C) raw SI;  t_s (N, 1) s;  faults (N, 1) int32, the input
              monitor's bits of this sample (0 where nobody monitors);
-             filter_state_in (N, N_STATE);  history{i}_in (N, L_i·B·C_i)  (zeros: a new drive)
+             filter_state_in (N, N_STATE);  history{i}_in (N, B, L_i·C_i)  (zeros: a new drive)
     graph    v      = measurements @ speed_weights                       (in-car speed)
              β_kin, β̇_kin                               (:func:`.graph.kinematic_rate`)
              filter = EKF-DBM step at u = (δ, v), z = (a_y, r), gated where faults has
@@ -68,9 +68,9 @@ def history_states(net: TCNNet) -> list[StateTensor]:
     :func:`network` carries it."""
     branches = net.shape.branches
     return [StateTensor(f"history{i}_in", f"history{i}_out",
-                        (conv.history * branches * conv.n_in,),
+                        (branches, conv.history * conv.n_in),
                         f"the last {conv.history} inputs of conv layer {i}, oldest first, each "
-                        f"its {conv.n_in} values" + (" on z, then on S·z" if branches == 2 else ""))
+                        f"its {conv.n_in} values" + (" (rows: z, S·z)" if branches == 2 else ""))
             for i, conv in enumerate(net.shape.convs) if conv.history]
 
 
@@ -115,18 +115,6 @@ def _selection(desc: LearnedExport, columns: list[str | np.ndarray]) -> np.ndarr
     return sel
 
 
-def _branches(weight: np.ndarray, bias: np.ndarray, blocks: int, branches: int
-              ) -> tuple[np.ndarray, np.ndarray]:
-    """A layer's weight (blocks·n_in, n_out) and bias for ``branches`` side-by-side copies
-    of its input: input rows ordered (block, branch, j), output columns (branch, o), each
-    branch's outputs from its own inputs only (exact zeros elsewhere)."""
-    n_in, n_out = weight.shape[0] // blocks, weight.shape[1]
-    wide = np.zeros((blocks, branches, n_in, branches, n_out))
-    for b in range(branches):
-        wide[:, b, :, b, :] = weight.reshape(blocks, n_in, n_out)
-    return wide.reshape(blocks * branches * n_in, branches * n_out), np.tile(bias, branches)
-
-
 def network(g: GraphBuilder, net: TCNNet, zs: str,
             mirror: tuple[np.ndarray, np.ndarray] | None) -> str:
     """The network on the standardised inputs ``zs`` (N, F), read from its description
@@ -134,44 +122,48 @@ def network(g: GraphBuilder, net: TCNNet, zs: str,
     mirror-combined (μ, s) with ``mirror`` (signs, source) (:func:`~sideslip.observers.
     learned.spec.mirror_combine`, the even offset included), else the outputs on z.
 
-    Both branches (z and S·z) run side by side in the rows' columns, a = [a(z), a(S·z)]
-    (N, 2·C), every layer one Gemm whose weight has the branch's weight twice on its
-    diagonal (:func:`_branches`). Layer i keeps the last L = (k − 1)·d values of its input a
-    in ``history{i}`` (N, L·W), W = B·n_in, oldest first::
+    The B branches of a stream (z and S·z; z alone without the symmetry) are its B rows,
+    a (N, B, C). Layer i keeps the last L = (k − 1)·d values of its input a in ``history{i}``
+    (N, B, L·n_in), oldest first::
 
-        window   = [history_i, a]                         (N, (L + 1)·W)
-        history_i ← window[:, W:]
+        window   = [history_i, a]                         (N, B, (L + 1)·n_in)
+        history_i ← window[..., n_in:]
         a        ← act([a_{t−ℓ} for ℓ in lags] @ W_i + b_i)  (+ a: residual)
 
-    the lag-stacked input gathered from the window in one node (column (L − ℓ)·W + …)."""
+    the lag-stacked input gathered from the window in one node (block ℓ: the values at
+    position L − ℓ)."""
     c = g.const
-    branches = 2 if mirror is not None else 1
-    a = zs
-    if mirror is not None:
+    n = net.n_inputs
+    if mirror is None:
+        a = g.reshape(zs, [-1, 1, n])
+    else:
         signs, source = mirror
         # [z, S·z] = z @ [I, P], P[source[j], j] = signs[j]: one product a column, exact
-        both = np.zeros((net.n_inputs, 2 * net.n_inputs))
-        both[:, :net.n_inputs] = np.eye(net.n_inputs)
-        both[np.asarray(source), net.n_inputs + np.arange(net.n_inputs)] = signs
-        a = g.op("MatMul", zs, c("mirror.both", both))
+        both = np.zeros((n, 2 * n))
+        both[:, :n] = np.eye(n)
+        both[np.asarray(source), n + np.arange(n)] = signs
+        a = g.reshape(g.op("MatMul", zs, c("mirror.both", both)), [-1, 2, n])
     act = _ACTIVATIONS[net.shape.activation]
     for i, layer in enumerate(net.layers):
         conv = layer.conv
-        width = branches * conv.n_in
         lags = a
         if conv.history:
-            window = g.op("Concat", f"history{i}_in", a, axis=1)
-            g.op("Slice", window, c(f"history{i}.start", [width], np.int64),
-                 c(f"history{i}.end", [(conv.history + 1) * width], np.int64),
-                 g.axis1(), name=f"history{i}_out")
-            index = [(conv.history - lag) * width + j for lag in conv.lags for j in range(width)]
-            lags = g.op("Gather", window, c(f"conv{i}.lags", index, np.int64), axis=1)
-        w, b = _branches(layer.dense.weight, layer.dense.bias, conv.kernel, branches)
-        y = g.op(act, g.op("Gemm", lags, c(f"conv{i}.weight", w), c(f"conv{i}.bias", b)))
+            window = g.op("Concat", f"history{i}_in", a, axis=2)
+            g.op("Slice", window, c(f"history{i}.start", [conv.n_in], np.int64),
+                 c(f"history{i}.end", [(conv.history + 1) * conv.n_in], np.int64),
+                 g.shared("axis2", [2], np.int64), name=f"history{i}_out")
+            index = [(conv.history - lag) * conv.n_in + j for lag in conv.lags
+                     for j in range(conv.n_in)]
+            lags = g.op("Gather", window, c(f"conv{i}.lags", index, np.int64), axis=2)
+        y = g.op(act, g.op("Add", g.op("MatMul", lags, c(f"conv{i}.weight", layer.dense.weight)),
+                           c(f"conv{i}.bias", layer.dense.bias)))
         a = g.op("Add", a, y) if conv.residual else y
     for i, dense in enumerate(net.head.layers):
-        w, b = _branches(dense.weight, dense.bias, 1, branches)
-        a = g.dense(a, w, b, f"head.{i}", dense.tanh)
+        a = g.op("Add", g.op("MatMul", a, c(f"head.{i}.weight", dense.weight)),
+                 c(f"head.{i}.bias", dense.bias))
+        if dense.tanh:
+            a = g.op(act, a)
+    a = g.reshape(a, [-1, net.shape.branches * net.head.n_outputs])
     if mirror is None:
         return a
     # the combination (spec.mirror_combine) is linear: its matrix from the basis vectors;
