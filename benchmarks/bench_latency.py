@@ -37,7 +37,8 @@ validity flags with a bool ReduceMin; "input monitor" runs the file inside ``Mon
 is float32, opset 17, with validity and σ; the hybrid TCN's is float64 (its rows: "float64
 +valid", the default file, and "float32 +valid"); its file steps the EKF-DBM and the network
 in one graph, batch runs step it sample by sample (over the first :data:`STEPPED_BATCH_N`
-samples, as the GRU cell).
+samples, as the GRU cell). Its rows "N streams a call" step N independent streams (the
+graph's N rows) in each onnxruntime call and give µs per stream and sample.
 """
 
 from __future__ import annotations
@@ -79,6 +80,9 @@ _TCN_ORT = "hybrid-tcn (onnxruntime, float64 +valid)"
 TARGET_STEP_US = {**dict.fromkeys(_MLP_ORT, 20.0), "ekf-dbm": 10.0, "hybrid-tcn": 50.0,
                   _TCN_ORT: 50.0}
 TARGET_BATCH = dict.fromkeys(_MLP_ORT, 1e6)
+#: Streams one call of the TCN step file steps in its "N streams a call" rows (µs per stream
+#: and sample: the graph's N rows share each node's fixed cost).
+TCN_STREAMS_PER_CALL = (4, 8)
 #: Samples of the batch runs of the files that step sample by sample (GRU cell, TCN).
 STEPPED_BATCH_N = 20_000
 #: The single-sample figure of a similar plain MLP via onnxruntime that the step target was
@@ -218,7 +222,65 @@ def _onnx_rows(obs: LearnedObserver, stem: Path, samples: list[dict[str, float]]
         brec = rec.slice(0, STEPPED_BATCH_N) if stepped else rec
         thr = _throughput(functools.partial(runner.run_batch, brec), len(brec), repeats)
         rows.append((f"{name} (onnxruntime, {label})", *us, *thr))
+        if runner.is_tcn and not opts and not monitor:
+            for n in TCN_STREAMS_PER_CALL:
+                rows.append((f"{name} (onnxruntime, {label}, {n} streams a call)",
+                             *_streams_per_call(runner, samples, n, repeats), float("nan"),
+                             float("nan")))
     return rows
+
+
+def _streams_per_call(runner: Any, samples: list[dict[str, float]], n_streams: int,
+                      repeats: int) -> tuple[float, float]:
+    """µs per stream and sample (wall, thread-CPU) of a TCN step file stepping
+    ``n_streams`` independent streams in one onnxruntime call (the graph's N rows; stream j
+    reads the samples from offset j·len/n on, cyclically), by IOBinding as OnnxStepper
+    binds one stream: inputs read in place, each state's two buffers swapped every step."""
+    from sideslip.export.metadata import BETA, FAULTS, MEASUREMENTS, SIGMA, T_S, VALID
+
+    sess, dt = runner.session, runner.dtype
+    vals = np.array([runner.values(s) for s in samples], dtype=dt)
+    ts = np.array([s["t_s"] for s in samples], dtype=dt)
+    shift = [j * len(samples) // n_streams for j in range(n_streams)]
+    xs = np.stack([np.roll(vals, -k, axis=0) for k in shift], axis=1)  # (steps, N, C)
+    # a shifted stream's times restart at its first sample: a time gap restarts its filter
+    tt = np.stack([np.roll(ts, -k) for k in shift], axis=1)[..., None]
+    x, t = np.zeros(xs.shape[1:], dt), np.zeros((n_streams, 1), dt)
+    faults = np.zeros((n_streams, 1), np.int32)
+    outs = [np.zeros((n_streams, 1), dtype=bool if n == VALID else dt) for n in (BETA, VALID,
+                                                                               SIGMA)]
+    states = [[np.zeros((n_streams, *shape[1:]), dt) for _ in range(2)]
+              for _, _, shape in runner.states]
+    bindings = []
+    for i in range(2):
+        b = sess.io_binding()
+        for name, arr in ((MEASUREMENTS, x), (T_S, t), (FAULTS, faults)):
+            b.bind_input(name, "cpu", 0, arr.dtype, list(arr.shape), arr.ctypes.data)
+        for name, arr in zip((BETA, VALID, SIGMA), outs, strict=True):
+            b.bind_output(name, "cpu", 0, arr.dtype, list(arr.shape), arr.ctypes.data)
+        for (name_in, name_out, _), pair in zip(runner.states, states, strict=True):
+            b.bind_input(name_in, "cpu", 0, dt, list(pair[i].shape), pair[i].ctypes.data)
+            b.bind_output(name_out, "cpu", 0, dt, list(pair[1 - i].shape),
+                          pair[1 - i].ctypes.data)
+        bindings.append(b)
+    import onnxruntime as ort
+
+    run_options = ort.RunOptions()
+    run_options.add_run_config_entry("gpu_graph_id", "-1")  # as OnnxStepper
+
+    def run() -> None:
+        for pair in states:
+            for buf in pair:
+                buf[...] = 0.0
+        run_with = sess.run_with_iobinding
+        for k in range(len(xs)):
+            x[...] = xs[k]
+            t[...] = tt[k]
+            run_with(bindings[k & 1], run_options)
+
+    wall, cpu = _timed(run, repeats)
+    per = len(samples) * n_streams
+    return wall / per * 1e6, cpu / per * 1e6
 
 
 def main() -> None:

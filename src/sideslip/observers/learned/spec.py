@@ -1,9 +1,12 @@
 """The one description of each learned network, and of a trained learned observer for export.
 
 A network is defined once, as a torch ``nn.Module`` in :mod:`.networks` (the architecture and
-the autograd reference). :func:`~.networks.mlp_spec` / :func:`~.networks.gru_spec` read such a
-module (its ``state_dict`` layout is parsed there and nowhere else) into the plain-array
-descriptions below, from which everything else is generated:
+the autograd reference). :func:`~.networks.mlp_spec` / :func:`~.networks.gru_spec` /
+:func:`~.networks.tcn_spec` read such a module (its ``state_dict`` layout is parsed there and
+nowhere else) into the plain-array descriptions below, from which everything else is
+generated. The TCN's architecture itself is described here first (:class:`TCNShape`: its
+conv layers' geometry, head, activation, receptive field, and the outputs' mirror parity with
+their combination :func:`mirror_combine`), and the torch module is built from it too:
 
 * the compiled forward pass (:mod:`sideslip.kernels.dense`, packed by :func:`.kernels.pack`),
   used by training and inference alike;
