@@ -238,8 +238,9 @@ def _streams_per_call(runner: Any, samples: list[dict[str, float]], n_streams: i
     binds one stream: inputs read in place, each state's two buffers swapped every step."""
     from sideslip.export.metadata import BETA, FAULTS, MEASUREMENTS, SIGMA, T_S, VALID
 
-    sess, dt = runner.session, runner.dtype
-    vals = np.array([runner.values(s) for s in samples], dtype=dt)
+    graph = runner.graph  # the file's session and its states, under OnnxStepper
+    sess, dt = graph.session, graph.dtype
+    vals = np.array([graph.values(s) for s in samples], dtype=dt)
     ts = np.array([s["t_s"] for s in samples], dtype=dt)
     shift = [j * len(samples) // n_streams for j in range(n_streams)]
     xs = np.stack([np.roll(vals, -k, axis=0) for k in shift], axis=1)  # (steps, N, C)
@@ -250,7 +251,7 @@ def _streams_per_call(runner: Any, samples: list[dict[str, float]], n_streams: i
     outs = [np.zeros((n_streams, 1), dtype=bool if n == VALID else dt) for n in (BETA, VALID,
                                                                                SIGMA)]
     states = [[np.zeros((n_streams, *shape[1:]), dt) for _ in range(2)]
-              for _, _, shape in runner.states]
+              for _, _, shape in graph.states]
     bindings = []
     for i in range(2):
         b = sess.io_binding()
@@ -258,7 +259,7 @@ def _streams_per_call(runner: Any, samples: list[dict[str, float]], n_streams: i
             b.bind_input(name, "cpu", 0, arr.dtype, list(arr.shape), arr.ctypes.data)
         for name, arr in zip((BETA, VALID, SIGMA), outs, strict=True):
             b.bind_output(name, "cpu", 0, arr.dtype, list(arr.shape), arr.ctypes.data)
-        for (name_in, name_out, _), pair in zip(runner.states, states, strict=True):
+        for (name_in, name_out, _), pair in zip(graph.states, states, strict=True):
             b.bind_input(name_in, "cpu", 0, dt, list(pair[i].shape), pair[i].ctypes.data)
             b.bind_output(name_out, "cpu", 0, dt, list(pair[1 - i].shape),
                           pair[1 - i].ctypes.data)
