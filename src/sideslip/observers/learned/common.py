@@ -463,6 +463,11 @@ class LearnedObserver(Observer, Generic[ModelT]):
     def _refresh_inference(self) -> None:
         raise NotImplementedError
 
+    @property
+    def n_input_columns(self) -> int:
+        """Columns of the standardised input: the channels and the extra feature."""
+        return len(self._channels) + 1
+
     def _get_state(self) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
         assert self.model is not None and self._in_stats is not None
         assert self._y_stats is not None
@@ -477,7 +482,7 @@ class LearnedObserver(Observer, Generic[ModelT]):
             self._y_stats = Standardizer.from_arrays(arrays, "target")
         except KeyError as e:
             raise ArtifactError(f"{self.name} artifact lacks {e}") from None
-        if self._in_stats.mean.shape != (len(self._channels) + 1,):
+        if self._in_stats.mean.shape != (self.n_input_columns,):
             raise ArtifactError(f"{self.name} artifact: input statistics for "
                                 f"{self._in_stats.mean.shape} columns, channels "
                                 f"{list(self._channels)} + {self.extra_feature}")

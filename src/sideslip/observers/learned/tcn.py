@@ -84,7 +84,7 @@ from .features import (
 )
 from .inputs import training_inputs
 from .kernels import PackedTCN, tcn_step_row
-from .networks import HybridTCN, load_state_arrays, state_arrays, tcn_spec
+from .networks import HybridTCN, tcn_spec
 from .spec import TCNShape, mirror_combine
 from .support import (
     CROSSFIT_FOLDS,
@@ -422,30 +422,10 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         return StepResult(float(beta), float(sigma), bool(valid))
 
     # ------------------------------------------------------------ persistence
-    def _get_state(self) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
-        assert self.model is not None and self._in_stats is not None
-        assert self._y_stats is not None
-        arrays = {**state_arrays(self.model), **self._in_stats.to_arrays("inputs"),
-                  **self._y_stats.to_arrays("target")}
-        return arrays, {**self._info, "channels": list(self._channels), **self._core_state()}
-
-    def _set_state(self, arrays: dict[str, NDArray[Any]], info: dict[str, Any]) -> None:
-        from ...errors import ArtifactError
-
-        try:
-            self._channels = tuple(info["channels"])
-            self._in_stats = Standardizer.from_arrays(arrays, "inputs")
-            self._y_stats = Standardizer.from_arrays(arrays, "target")
-        except KeyError as e:
-            raise ArtifactError(f"{self.name} artifact lacks {e}") from None
-        self._load_core_state(info)
-        self.model = self._new_model()
-        load_state_arrays(self.model, arrays)
-        self.model.eval()
-        self._refresh_inference()
-        self._info = {k: v for k, v in info.items()
-                      if k not in ("channels", "ekf_params", "ekf_fit")}
-        self._fitted = True
+    @property
+    def n_input_columns(self) -> int:
+        """Columns of the standardised input: the features (:attr:`feature_names`)."""
+        return len(self.feature_names)
 
     # ------------------------------------------------------------ export
     def export_description(self) -> Any:
