@@ -171,9 +171,8 @@ def test_metadata_documents_the_interface(tcn, files):
     assert meta["observer"] == "hybrid-tcn" and meta["config"] == tcn.get_config()
     n_f = len(tcn.feature_names)  # 8 channels, β_kin, β̇_kin, 7 of the filter's outputs
     assert n_f == 17
-    # the filter's state; per layer (k − 1)·d past inputs of z and S·z, oldest first
-    assert [s["shape"] for s in meta["states"]] == [[25], [2, 2 * n_f], [2, 4 * 8],
-                                                    [2, 8 * 8]]
+    # the filter's state; per layer (k − 1)·d past inputs of z and S·z
+    assert [s["shape"] for s in meta["states"]] == [[25], [2, 2, n_f], [2, 4, 8], [2, 8, 8]]
     assert meta["standardisation"]["input_columns"] == list(tcn.feature_names)
     assert meta["filter"]["gated_bits"] == tcn.export_description().filter_gated_bits != 0
     assert meta["filter"]["model"]["mass_kg"] == VEH.mass_kg

@@ -4,7 +4,7 @@ state tensors::
 
     inputs   measurements (N, C) raw SI;  t_s (N, 1) s;  faults (N, 1) int32, the input
              monitor's bits of this sample (0 where nobody monitors);
-             filter_state_in (N, N_STATE);  history{i}_in (N, B, L_i·C_i)  (zeros: a new drive)
+             filter_state_in (N, N_STATE);  history{i}_in (N, B, L_i, C_i)  (zeros: a new drive)
     graph    v      = measurements @ speed_weights                       (in-car speed)
              β_kin, β̇_kin                               (:func:`.graph.kinematic_rate`)
              filter = EKF-DBM step at u = (δ, v), z = (a_y, r), gated where faults has
@@ -68,7 +68,7 @@ def history_states(net: TCNNet) -> list[StateTensor]:
     :func:`network` carries it."""
     branches = net.shape.branches
     return [StateTensor(f"history{i}_in", f"history{i}_out",
-                        (branches, conv.history * conv.n_in),
+                        (branches, conv.history, conv.n_in),
                         f"the last {conv.history} inputs of conv layer {i}, oldest first, each "
                         f"its {conv.n_in} values" + (" (rows: z, S·z)" if branches == 2 else ""))
             for i, conv in enumerate(net.shape.convs) if conv.history]
@@ -123,38 +123,39 @@ def network(g: GraphBuilder, net: TCNNet, zs: str,
     learned.spec.mirror_combine`, the even offset included), else the outputs on z.
 
     The B branches of a stream (z and S·z; z alone without the symmetry) are its B rows,
-    a (N, B, C). Layer i keeps the last L = (k − 1)·d values of its input a in ``history{i}``
-    (N, B, L·n_in), oldest first::
+    a (N, B, 1, C). Layer i keeps its last L = (k − 1)·d inputs in ``history{i}``
+    (N, B, L, n_in), oldest first::
 
-        window   = [history_i, a]                         (N, B, (L + 1)·n_in)
-        history_i ← window[..., n_in:]
+        window   = [history_i, a]                         (N, B, L + 1, n_in)
+        history_i ← window[:, :, 1:]
         a        ← act([a_{t−ℓ} for ℓ in lags] @ W_i + b_i)  (+ a: residual)
 
-    the lag-stacked input gathered from the window in one node (block ℓ: the values at
+    the lag-stacked input gathered from the window in one node (block ℓ: the row at
     position L − ℓ)."""
     c = g.const
     n = net.n_inputs
     if mirror is None:
-        a = g.reshape(zs, [-1, 1, n])
+        a = g.reshape(zs, [-1, 1, 1, n])
     else:
         signs, source = mirror
         # [z, S·z] = z @ [I, P], P[source[j], j] = signs[j]: one product a column, exact
         both = np.zeros((n, 2 * n))
         both[:, :n] = np.eye(n)
         both[np.asarray(source), n + np.arange(n)] = signs
-        a = g.reshape(g.op("MatMul", zs, c("mirror.both", both)), [-1, 2, n])
+        a = g.reshape(g.op("MatMul", zs, c("mirror.both", both)), [-1, 2, 1, n])
     act = _ACTIVATIONS[net.shape.activation]
     for i, layer in enumerate(net.layers):
         conv = layer.conv
         lags = a
         if conv.history:
             window = g.op("Concat", f"history{i}_in", a, axis=2)
-            g.op("Slice", window, c(f"history{i}.start", [conv.n_in], np.int64),
-                 c(f"history{i}.end", [(conv.history + 1) * conv.n_in], np.int64),
+            g.op("Slice", window, c(f"history{i}.start", [1], np.int64),
+                 c(f"history{i}.end", [conv.history + 1], np.int64),
                  g.shared("axis2", [2], np.int64), name=f"history{i}_out")
-            index = [(conv.history - lag) * conv.n_in + j for lag in conv.lags
-                     for j in range(conv.n_in)]
-            lags = g.op("Gather", window, c(f"conv{i}.lags", index, np.int64), axis=2)
+            # whole rows (a step's n_in values each): faster than gathering single values
+            index = [conv.history - lag for lag in conv.lags]
+            lags = g.reshape(g.op("Gather", window, c(f"conv{i}.lags", index, np.int64),
+                                  axis=2), [0, 0, 1, -1])
         y = g.op(act, g.op("Add", g.op("MatMul", lags, c(f"conv{i}.weight", layer.dense.weight)),
                            c(f"conv{i}.bias", layer.dense.bias)))
         a = g.op("Add", a, y) if conv.residual else y
