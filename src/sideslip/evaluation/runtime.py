@@ -24,11 +24,13 @@ from ..observers import observer_traits
 #: Samples of the paper and quick data sets (``benchmark_fit_s`` was measured on them).
 REFERENCE_SAMPLES = {"paper": 1_026_541, "quick": 45_001}
 #: :func:`calibrate_s` on the machine ``benchmark_fit_s`` was measured on: the 2-core AMD
-#: EPYC VM of 2026-12-23, shared with other sessions (load average 7-10), where the paper
-#: preset took 3323 s with --jobs 2 and the quick preset 172 s with --jobs 1.
-REFERENCE_CALIBRATION_S = 0.38
+#: EPYC VM of 2026-12-24 with nothing else running, where the paper preset took 735 s with
+#: --jobs 2 (calibration 59 ms) and the quick preset 62 s (its calibration 110 ms: its
+#: constants are scaled to 59 ms). The calibration of that idle VM read 59-110 ms within
+#: 15 minutes: the estimate is as good as that.
+REFERENCE_CALIBRATION_S = 0.059
 #: Reading (cached) data, splitting, the report: seconds on the reference machine.
-FIXED_S = {"paper": 146.0, "quick": 21.0}
+FIXED_S = {"paper": 15.0, "quick": 3.7}
 
 
 def calibrate_s(repeats: int = 5) -> float:
