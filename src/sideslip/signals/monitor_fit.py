@@ -49,6 +49,7 @@ from .redundancy import (
     R_M,
     R_RAW_F,
     R_RAW_R,
+    R_STEP,
     R_VB_F,
     R_VB_R,
     R_XF,
@@ -68,7 +69,7 @@ MARGIN = 1.25
 #: size and wear differ in rolling radius by well under 1 %; a relative scale 2 % off (1 %
 #: between the axles' means) is a wrong or deflated tyre, or a sensor's scale fault.
 FLOORS = {"yaw_rear_radps": 0.02, "yaw_front_radps": 0.02, "axle_yaw_radps": 0.02,
-          "yaw_both_radps": 0.02,
+          "yaw_both_radps": 0.02, "yaw_step_radps": 0.015,
           "rho_rear_tol": 0.02, "rho_front_tol": 0.02, "consistency_mps2": 0.3}
 #: Fewest calibration samples for a drive's mean to enter the priors, s.
 MIN_DRIVE_CAL_S = 2.0
@@ -78,7 +79,7 @@ MIN_RESIDUAL_S = 60.0
 MIN_CORRELATION = 0.9
 
 _LIMITS = {"yaw_rear_radps": R_A, "yaw_front_radps": R_B, "axle_yaw_radps": R_D,
-           "yaw_both_radps": R_M,
+           "yaw_both_radps": R_M, "yaw_step_radps": R_STEP,
            "rho_rear_tol": R_DRHO_R, "rho_front_tol": R_DRHO_F}
 
 

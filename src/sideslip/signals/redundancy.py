@@ -120,6 +120,18 @@ V_REF_MPS = 10.0
 AY_CAL_MPS2 = 1.5
 AX_CAL_MPS2 = 1.5
 DELTA_CAL_RAD = 0.15
+#: The step check (module docstring): the baseline's memory, s; the noise of one second of
+#: the rear residual y, rad/s (each second of samples one independent measurement); the
+#: priors of the baseline, c ~ N(0, :data:`STEP_SD_C_RADPS`²) (gyro bias and track factor
+#: left over) and ρ_r ~ N(prior, :data:`STEP_SD_RHO`²) (the spread of tyres' radii, 0.4 %
+#: a wheel); its largest standard error at the sample's speed for the check to count, rad/s;
+#: and the share of the limit beyond which a sample no longer enters the baseline.
+TAU_BASE_S = 60.0
+STEP_NOISE_RADPS = 0.01
+STEP_SD_C_RADPS = 0.01
+STEP_SD_RHO = 0.0058
+STEP_SE_MAX_RADPS = 0.008
+STEP_GUARD = 0.5
 
 # wheel bits of wheel_outliers (schema order fl, fr, rl, rr)
 _FL, _FR, _RL, _RR = 1, 2, 4, 8
@@ -127,8 +139,11 @@ _FL, _FR, _RL, _RR = 1, 2, 4, 8
 # ---- the state of the redundancy checks (a slice of the monitor's state), by field
 # S_SCALE counts the samples the axles have disagreed for; S_AX is the smoothed a_x, S_PEAK
 # the decaying peak of |a_lat|
-S_RHO_R, S_RHO_F, S_N_CAL, S_A, S_B, S_D, S_SCALE, S_AX, S_PEAK = range(9)
-N_STATE = 9
+# S_S1 .. S_SUY the step check's baseline sums (weight, Σu, Σu², Σy, Σu·y), S_STEP its
+# statistic, S_N_STEP the samples it has been beyond its limit for
+(S_RHO_R, S_RHO_F, S_N_CAL, S_A, S_B, S_D, S_SCALE, S_AX, S_PEAK, S_S1, S_SU, S_SUU, S_SY,
+ S_SUY, S_STEP, S_N_STEP) = range(16)
+N_STATE = 16
 
 # ---- the per-sample residual outputs (for fitting and diagnostics), by column; NaN where
 # the residual is not defined at that sample
@@ -138,14 +153,15 @@ N_STATE = 9
 # reference)
 # R_STEER: the steering check's 2 s mean of δ − L·r/v − K·a_y (the offset it sees), written
 # by the monitor while moving (the substitutes of :mod:`sideslip.signals.substitute` read it)
+# R_STEP: the step check's statistic, where its baseline is determined at the sample's speed
 (R_A, R_B, R_D, R_DRHO_R, R_DRHO_F, R_CONS, R_XR, R_XF, R_RAW_R, R_RAW_F, R_VB_R,
- R_VB_F, R_M, R_STEER) = range(14)
-N_RESIDUALS = 14
+ R_VB_F, R_M, R_STEER, R_STEP) = range(15)
+N_RESIDUALS = 15
 
 # ---- the parameter vector of the compiled checks, by field
 (P_ON, P_BR, P_BF, P_DT, P_RHO_R, P_RHO_F, P_N0, P_T_A, P_T_B, P_T_D, P_T_RHO_R,
- P_T_RHO_F, P_T_CONS, P_KAPPA_R, P_KAPPA_F, P_AX_FRONT, P_AX_REAR, P_T_M) = range(18)
-N_PARAMS = 18
+ P_T_RHO_F, P_T_CONS, P_KAPPA_R, P_KAPPA_F, P_AX_FRONT, P_AX_REAR, P_T_M, P_T_STEP) = range(19)
+N_PARAMS = 19
 
 
 @dataclass(frozen=True)
@@ -173,6 +189,9 @@ class MonitorThresholds:
     axle_yaw_radps: float = math.inf
     #: Limit of M = (A + B)/2, the gyro against both axles, rad/s.
     yaw_both_radps: float = math.inf
+    #: Limit of the step check's statistic (the gyro against the rear axle, less the drive's
+    #: own baseline of that residual), rad/s.
+    yaw_step_radps: float = math.inf
     #: Limits of the calibrated relative scales' distance from the priors.
     rho_rear_tol: float = math.inf
     rho_front_tol: float = math.inf
@@ -212,6 +231,7 @@ class MonitorThresholds:
         p[P_T_A], p[P_T_B] = self.yaw_rear_radps, self.yaw_front_radps
         p[P_T_D] = self.axle_yaw_radps
         p[P_T_M] = self.yaw_both_radps
+        p[P_T_STEP] = self.yaw_step_radps
         p[P_T_RHO_R], p[P_T_RHO_F] = self.rho_rear_tol, self.rho_front_tol
         p[P_T_CONS] = self.consistency_mps2
         p[P_KAPPA_R], p[P_KAPPA_F] = self.kappa_rear, self.kappa_front
@@ -367,7 +387,55 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
                 or abs(s[S_RHO_F] - p[P_RHO_F]) > p[P_T_RHO_F]):
             f |= WHEEL_SCALE
     s[S_SCALE] = s[S_SCALE] + 1.0 if scale else 0.0
+    if rear and _yaw_step(r, rear_yaw_rate(w_rl, w_rr, 0.0, p[P_KAPPA_R], p[P_BR]),
+                          m_r / (p[P_BR] * (1.0 + p[P_KAPPA_R])), s, p, res) \
+            and moving and not scale:
+        f |= YAW_RATE
+    elif not rear and s[S_N_STEP] > 0.0 and moving and not scale:
+        f |= YAW_RATE  # held where the residual is not defined, as A is
     return f
+
+
+@numba.njit(cache=True)
+def _yaw_step(r: float, r_rear0: float, u: float, s: NDArray[np.float64],
+              p: NDArray[np.float64], res: NDArray[np.float64]) -> bool:
+    """The step check of one sample where the rear residual is defined (module docstring):
+    y = r − r_rear0 (r_rear0 the rear axle's yaw rate with ρ = 0), u = w̄_r/(b_r(1 + κ_r)),
+    y = c − ρ_r·u; advances the baseline sums and the statistic in ``s``; whether it is
+    beyond its limit."""
+    dt = p[P_DT]
+    y = r - r_rear0
+    wgt = dt  # one independent measurement a second, of variance STEP_NOISE_RADPS²
+    pc = (STEP_NOISE_RADPS / STEP_SD_C_RADPS) ** 2
+    pr = (STEP_NOISE_RADPS / STEP_SD_RHO) ** 2
+    # the baseline, weighted least squares of (c, ρ) with the priors: H θ = g
+    a11 = s[S_S1] + pc
+    a12 = -s[S_SU]
+    a22 = s[S_SUU] + pr
+    b1 = s[S_SY]
+    b2 = -s[S_SUY] + pr * p[P_RHO_R]
+    det = a11 * a22 - a12 * a12
+    c = (a22 * b1 - a12 * b2) / det
+    rho = (a11 * b2 - a12 * b1) / det
+    # its standard error at this u: σ·√(x H⁻¹ xᵀ), x = (1, −u)
+    se = STEP_NOISE_RADPS * math.sqrt((a22 + 2.0 * u * a12 + u * u * a11) / det)
+    s[S_STEP] += dt / (TAU_FAST_S + dt) * _clip(y - (c - rho * u) - s[S_STEP], YAW_CLIP_RADPS)
+    lim = p[P_T_STEP]
+    determined = se < STEP_SE_MAX_RADPS
+    beyond = determined and abs(s[S_STEP]) > lim
+    # a sample already half-way to the limit does not enter the baseline (a fault is not
+    # taken in while it builds up), nor do those of a flag, for at most FREEZE_MAX_S
+    if (not beyond and abs(s[S_STEP]) < STEP_GUARD * lim) or s[S_N_STEP] * dt > FREEZE_MAX_S:
+        lam = math.exp(-dt / TAU_BASE_S)
+        s[S_S1] = lam * s[S_S1] + wgt
+        s[S_SU] = lam * s[S_SU] + wgt * u
+        s[S_SUU] = lam * s[S_SUU] + wgt * u * u
+        s[S_SY] = lam * s[S_SY] + wgt * y
+        s[S_SUY] = lam * s[S_SUY] + wgt * u * y
+    s[S_N_STEP] = s[S_N_STEP] + 1.0 if beyond else 0.0
+    if determined:
+        res[R_STEP] = s[S_STEP]
+    return beyond
 
 
 @numba.njit(cache=True)
