@@ -50,6 +50,7 @@ from .redundancy import (
     R_RAW_F,
     R_RAW_R,
     R_STEP,
+    R_STEP_TURN,
     R_VB_F,
     R_VB_R,
     R_XF,
@@ -69,7 +70,7 @@ MARGIN = 1.25
 #: size and wear differ in rolling radius by well under 1 %; a relative scale 2 % off (1 %
 #: between the axles' means) is a wrong or deflated tyre, or a sensor's scale fault.
 FLOORS = {"yaw_rear_radps": 0.02, "yaw_front_radps": 0.02, "axle_yaw_radps": 0.02,
-          "yaw_both_radps": 0.02, "yaw_step_radps": 0.015,
+          "yaw_both_radps": 0.02, "yaw_step_radps": 0.01, "yaw_step_turn_radps": 0.01,
           "rho_rear_tol": 0.02, "rho_front_tol": 0.02, "consistency_mps2": 0.3}
 #: Fewest calibration samples for a drive's mean to enter the priors, s.
 MIN_DRIVE_CAL_S = 2.0
@@ -80,6 +81,7 @@ MIN_CORRELATION = 0.9
 
 _LIMITS = {"yaw_rear_radps": R_A, "yaw_front_radps": R_B, "axle_yaw_radps": R_D,
            "yaw_both_radps": R_M, "yaw_step_radps": R_STEP,
+           "yaw_step_turn_radps": R_STEP_TURN,
            "rho_rear_tol": R_DRHO_R, "rho_front_tol": R_DRHO_F}
 
 

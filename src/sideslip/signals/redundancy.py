@@ -131,7 +131,10 @@ STEP_NOISE_RADPS = 0.01
 STEP_SD_C_RADPS = 0.01
 STEP_SD_RHO = 0.0058
 STEP_SE_MAX_RADPS = 0.008
-STEP_GUARD = 0.5
+STEP_GUARD = 1.0
+#: The step check's gentle limit holds once its mean has held gentle samples only: this long
+#: after the last sample of a turn or of braking, s.
+CALM_S = 2.0 * TAU_FAST_S
 
 # wheel bits of wheel_outliers (schema order fl, fr, rl, rr)
 _FL, _FR, _RL, _RR = 1, 2, 4, 8
@@ -140,10 +143,12 @@ _FL, _FR, _RL, _RR = 1, 2, 4, 8
 # S_SCALE counts the samples the axles have disagreed for; S_AX is the smoothed a_x, S_PEAK
 # the decaying peak of |a_lat|
 # S_S1 .. S_SUY the step check's baseline sums (weight, Σu, Σu², Σy, Σu·y), S_STEP its
-# statistic, S_N_STEP the samples it has been beyond its limit for
+# statistic, S_N_STEP the samples it has been beyond its limit for, S_CALM the samples since
+# the last one of a turn or of braking (the |a_lat| peak beyond AY_CAL_MPS2, |a_x| beyond
+# AX_CAL_MPS2)
 (S_RHO_R, S_RHO_F, S_N_CAL, S_A, S_B, S_D, S_SCALE, S_AX, S_PEAK, S_S1, S_SU, S_SUU, S_SY,
- S_SUY, S_STEP, S_N_STEP) = range(16)
-N_STATE = 16
+ S_SUY, S_STEP, S_N_STEP, S_CALM) = range(17)
+N_STATE = 17
 
 # ---- the per-sample residual outputs (for fitting and diagnostics), by column; NaN where
 # the residual is not defined at that sample
@@ -153,15 +158,17 @@ N_STATE = 16
 # reference)
 # R_STEER: the steering check's 2 s mean of δ − L·r/v − K·a_y (the offset it sees), written
 # by the monitor while moving (the substitutes of :mod:`sideslip.signals.substitute` read it)
-# R_STEP: the step check's statistic, where its baseline is determined at the sample's speed
+# R_STEP, R_STEP_TURN: the step check's statistic where its baseline is determined at the
+# sample's speed, on gentle driving (the |a_lat| peak below AY_CAL_MPS2) and in turns
 (R_A, R_B, R_D, R_DRHO_R, R_DRHO_F, R_CONS, R_XR, R_XF, R_RAW_R, R_RAW_F, R_VB_R,
- R_VB_F, R_M, R_STEER, R_STEP) = range(15)
-N_RESIDUALS = 15
+ R_VB_F, R_M, R_STEER, R_STEP, R_STEP_TURN) = range(16)
+N_RESIDUALS = 16
 
 # ---- the parameter vector of the compiled checks, by field
 (P_ON, P_BR, P_BF, P_DT, P_RHO_R, P_RHO_F, P_N0, P_T_A, P_T_B, P_T_D, P_T_RHO_R,
- P_T_RHO_F, P_T_CONS, P_KAPPA_R, P_KAPPA_F, P_AX_FRONT, P_AX_REAR, P_T_M, P_T_STEP) = range(19)
-N_PARAMS = 19
+ P_T_RHO_F, P_T_CONS, P_KAPPA_R, P_KAPPA_F, P_AX_FRONT, P_AX_REAR, P_T_M, P_T_STEP,
+ P_T_STEP_TURN) = range(20)
+N_PARAMS = 20
 
 
 @dataclass(frozen=True)
@@ -189,9 +196,11 @@ class MonitorThresholds:
     axle_yaw_radps: float = math.inf
     #: Limit of M = (A + B)/2, the gyro against both axles, rad/s.
     yaw_both_radps: float = math.inf
-    #: Limit of the step check's statistic (the gyro against the rear axle, less the drive's
-    #: own baseline of that residual), rad/s.
+    #: Limits of the step check's statistic (the gyro against the rear axle, less the drive's
+    #: own baseline of that residual), rad/s: on gentle driving (the |a_lat| peak below
+    #: AY_CAL_MPS2) and in turns (the tyres' slip and load transfer add to the residual).
     yaw_step_radps: float = math.inf
+    yaw_step_turn_radps: float = math.inf
     #: Limits of the calibrated relative scales' distance from the priors.
     rho_rear_tol: float = math.inf
     rho_front_tol: float = math.inf
@@ -232,6 +241,7 @@ class MonitorThresholds:
         p[P_T_D] = self.axle_yaw_radps
         p[P_T_M] = self.yaw_both_radps
         p[P_T_STEP] = self.yaw_step_radps
+        p[P_T_STEP_TURN] = self.yaw_step_turn_radps
         p[P_T_RHO_R], p[P_T_RHO_F] = self.rho_rear_tol, self.rho_front_tol
         p[P_T_CONS] = self.consistency_mps2
         p[P_KAPPA_R], p[P_KAPPA_F] = self.kappa_rear, self.kappa_front
@@ -324,6 +334,7 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
     peak = s[S_PEAK]
     s[S_AX] += dt / (TAU_AX_S + dt) * (ax - s[S_AX])
     ax_s = abs(s[S_AX])
+    s[S_CALM] = s[S_CALM] + 1.0 if peak < AY_CAL_MPS2 and ax_s < AX_CAL_MPS2 else 0.0
     # ---- calibration of the relative scales against a_y/v (never against the gyro)
     if (front_ok and rear_ok and v > V_CAL_MPS and peak < AY_CAL_MPS2
             and ax_s < AX_CAL_MPS2 and abs(d) < DELTA_CAL_RAD and m_f > 0.0 and m_r > 0.0
@@ -341,7 +352,7 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
         s[S_RHO_R] += wt * _clip(xr - s[S_RHO_R], CAL_CLIP) / k
         s[S_RHO_F] += wt * _clip(xf - s[S_RHO_F], CAL_CLIP) / k
     # ---- residuals: causal means over the samples where each is defined
-    usable = v > V_MIN_MPS and peak < AY_MAX_MPS2
+    usable = v > V_MIN_MPS and math.hypot(peak, ax_s) < AY_MAX_MPS2
     rear = usable and rear_ok and ax_s < p[P_AX_REAR]
     front = usable and front_ok and ax_s < p[P_AX_FRONT] and abs(d) < DELTA_MAX_RAD and m_f > 0.0
     r_rear = rear_yaw_rate(w_rl, w_rr, s[S_RHO_R], p[P_KAPPA_R], p[P_BR])
@@ -420,7 +431,8 @@ def _yaw_step(r: float, r_rear0: float, u: float, s: NDArray[np.float64],
     # its standard error at this u: σ·√(x H⁻¹ xᵀ), x = (1, −u)
     se = STEP_NOISE_RADPS * math.sqrt((a22 + 2.0 * u * a12 + u * u * a11) / det)
     s[S_STEP] += dt / (TAU_FAST_S + dt) * _clip(y - (c - rho * u) - s[S_STEP], YAW_CLIP_RADPS)
-    lim = p[P_T_STEP]
+    gentle = s[S_CALM] * dt >= CALM_S
+    lim = p[P_T_STEP] if gentle else p[P_T_STEP_TURN]
     determined = se < STEP_SE_MAX_RADPS
     beyond = determined and abs(s[S_STEP]) > lim
     # a sample already half-way to the limit does not enter the baseline (a fault is not
@@ -434,7 +446,7 @@ def _yaw_step(r: float, r_rear0: float, u: float, s: NDArray[np.float64],
         s[S_SUY] = lam * s[S_SUY] + wgt * u * y
     s[S_N_STEP] = s[S_N_STEP] + 1.0 if beyond else 0.0
     if determined:
-        res[R_STEP] = s[S_STEP]
+        res[R_STEP if gentle else R_STEP_TURN] = s[S_STEP]
     return beyond
 
 
