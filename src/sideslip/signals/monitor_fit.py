@@ -42,6 +42,7 @@ from .redundancy import (
     CAL_WINDOW_S,
     R_A,
     R_B,
+    R_CALM,
     R_CONS,
     R_D,
     R_DRHO_F,
@@ -50,7 +51,6 @@ from .redundancy import (
     R_RAW_F,
     R_RAW_R,
     R_STEP,
-    R_STEP_TURN,
     R_VB_F,
     R_VB_R,
     R_XF,
@@ -70,6 +70,7 @@ MARGIN = 1.25
 #: size and wear differ in rolling radius by well under 1 %; a relative scale 2 % off (1 %
 #: between the axles' means) is a wrong or deflated tyre, or a sensor's scale fault.
 FLOORS = {"yaw_rear_radps": 0.02, "yaw_front_radps": 0.02, "axle_yaw_radps": 0.02,
+          "axle_yaw_turn_radps": 0.02,
           "yaw_both_radps": 0.02, "yaw_step_radps": 0.01, "yaw_step_turn_radps": 0.01,
           "rho_rear_tol": 0.02, "rho_front_tol": 0.02, "consistency_mps2": 0.3}
 #: Fewest calibration samples for a drive's mean to enter the priors, s.
@@ -79,10 +80,16 @@ MIN_RESIDUAL_S = 60.0
 #: The wheels' yaw rate must follow the gyro this closely on the training drives.
 MIN_CORRELATION = 0.9
 
-_LIMITS = {"yaw_rear_radps": R_A, "yaw_front_radps": R_B, "axle_yaw_radps": R_D,
-           "yaw_both_radps": R_M, "yaw_step_radps": R_STEP,
-           "yaw_step_turn_radps": R_STEP_TURN,
-           "rho_rear_tol": R_DRHO_R, "rho_front_tol": R_DRHO_F}
+#: Each fitted limit: its residual's column, and where it holds (True: on gentle samples,
+#: R_CALM = 1; False: in turns or braking; None: on every sample)
+_LIMITS: dict[str, tuple[int, bool | None]] = {
+    "yaw_rear_radps": (R_A, None), "yaw_front_radps": (R_B, None),
+    "axle_yaw_radps": (R_D, True), "axle_yaw_turn_radps": (R_D, False),
+    "yaw_both_radps": (R_M, None), "yaw_step_radps": (R_STEP, True),
+    "yaw_step_turn_radps": (R_STEP, False),
+    "rho_rear_tol": (R_DRHO_R, None), "rho_front_tol": (R_DRHO_F, None)}
+#: The limits apart for gentle samples and for turns (gentle, turn).
+_GENTLE_TURN = (("axle_yaw_radps", "axle_yaw_turn_radps"), ("yaw_step_radps", "yaw_step_turn_radps"))
 
 
 def _residuals(recs: Sequence[Recording], vehicle: VehicleParams,
@@ -235,14 +242,21 @@ def fit_thresholds(recordings: Sequence[Recording], vehicle: VehicleParams) -> M
     res = _residuals(wheeled, vehicle, primed)
     limits: dict[str, Any] = {}  # float fields of MonitorThresholds
     short = []
-    for name, col in _LIMITS.items():
-        v = np.concatenate([x[:, col] for x in res])
+    for name, (col, calm) in _LIMITS.items():
+        v = np.concatenate([x[:, col] if calm is None else
+                            np.where((x[:, R_CALM] == 1.0) == calm, x[:, col], np.nan)
+                            for x in res])
         v = v[np.isfinite(v)]
         if v.size < MIN_RESIDUAL_S * rate:
             short.append(name)
             limits[name] = math.inf
         else:
             limits[name] = _limit(v, FLOORS[name])
+    for gentle, turn in _GENTLE_TURN:
+        # a gentle sample is no noisier than one of a turn: too few of them take the turn's
+        if math.isinf(limits[gentle]) and math.isfinite(limits[turn]):
+            limits[gentle] = limits[turn]
+            short.remove(gentle)
     limits["consistency_mps2"] = _consistency_limit([*res, *cons_only])
     note = (f"fitted on {len(recs)} recordings ({hours:.2f} h): limits {MARGIN:g} × the "
             f"{QUANTILE:g} quantile of the clean residuals; wheel-scale priors worth "

@@ -158,17 +158,18 @@ N_STATE = 17
 # reference)
 # R_STEER: the steering check's 2 s mean of δ − L·r/v − K·a_y (the offset it sees), written
 # by the monitor while moving (the substitutes of :mod:`sideslip.signals.substitute` read it)
-# R_STEP, R_STEP_TURN: the step check's statistic where its baseline is determined at the
-# sample's speed, on gentle driving (the |a_lat| peak below AY_CAL_MPS2) and in turns
+# R_STEP: the step check's statistic where its baseline is determined at the sample's speed;
+# R_CALM: 1 where the sample is gentle (no turn or braking for CALM_S: the gentle limits
+# hold), 0 where not
 (R_A, R_B, R_D, R_DRHO_R, R_DRHO_F, R_CONS, R_XR, R_XF, R_RAW_R, R_RAW_F, R_VB_R,
- R_VB_F, R_M, R_STEER, R_STEP, R_STEP_TURN) = range(16)
+ R_VB_F, R_M, R_STEER, R_STEP, R_CALM) = range(16)
 N_RESIDUALS = 16
 
 # ---- the parameter vector of the compiled checks, by field
 (P_ON, P_BR, P_BF, P_DT, P_RHO_R, P_RHO_F, P_N0, P_T_A, P_T_B, P_T_D, P_T_RHO_R,
  P_T_RHO_F, P_T_CONS, P_KAPPA_R, P_KAPPA_F, P_AX_FRONT, P_AX_REAR, P_T_M, P_T_STEP,
- P_T_STEP_TURN) = range(20)
-N_PARAMS = 20
+ P_T_STEP_TURN, P_T_D_TURN) = range(21)
+N_PARAMS = 21
 
 
 @dataclass(frozen=True)
@@ -190,10 +191,13 @@ class MonitorThresholds:
     #: transfer in turns), rear and front.
     kappa_rear: float = 0.0
     kappa_front: float = 0.0
-    #: Limits of the residuals A = r − r_rear, B = r − r_front, D = r_front − r_rear (rad/s).
+    #: Limits of the residuals A = r − r_rear, B = r − r_front, D = r_front − r_rear (rad/s);
+    #: D's on gentle driving, and in turns (a steered, driven front axle slips and its wheels
+    #: turn at angles apart from δ).
     yaw_rear_radps: float = math.inf
     yaw_front_radps: float = math.inf
     axle_yaw_radps: float = math.inf
+    axle_yaw_turn_radps: float = math.inf
     #: Limit of M = (A + B)/2, the gyro against both axles, rad/s.
     yaw_both_radps: float = math.inf
     #: Limits of the step check's statistic (the gyro against the rear axle, less the drive's
@@ -239,6 +243,7 @@ class MonitorThresholds:
         p[P_N0] = self.prior_samples
         p[P_T_A], p[P_T_B] = self.yaw_rear_radps, self.yaw_front_radps
         p[P_T_D] = self.axle_yaw_radps
+        p[P_T_D_TURN] = self.axle_yaw_turn_radps
         p[P_T_M] = self.yaw_both_radps
         p[P_T_STEP] = self.yaw_step_radps
         p[P_T_STEP_TURN] = self.yaw_step_turn_radps
@@ -335,6 +340,8 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
     s[S_AX] += dt / (TAU_AX_S + dt) * (ax - s[S_AX])
     ax_s = abs(s[S_AX])
     s[S_CALM] = s[S_CALM] + 1.0 if peak < AY_CAL_MPS2 and ax_s < AX_CAL_MPS2 else 0.0
+    calm = s[S_CALM] * dt >= CALM_S
+    res[R_CALM] = 1.0 if calm else 0.0
     # ---- calibration of the relative scales against a_y/v (never against the gyro)
     if (front_ok and rear_ok and v > V_CAL_MPS and peak < AY_CAL_MPS2
             and ax_s < AX_CAL_MPS2 and abs(d) < DELTA_CAL_RAD and m_f > 0.0 and m_r > 0.0
@@ -385,7 +392,7 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
     scale = False
     if warm and moving:
         if front_ok and rear_ok:
-            scale = abs(s[S_D]) > p[P_T_D]
+            scale = abs(s[S_D]) > (p[P_T_D] if calm else p[P_T_D_TURN])
             if (abs(s[S_A]) > p[P_T_A] or abs(0.5 * (s[S_A] + s[S_B])) > p[P_T_M]) \
                     and not scale:
                 f |= YAW_RATE
@@ -431,8 +438,7 @@ def _yaw_step(r: float, r_rear0: float, u: float, s: NDArray[np.float64],
     # its standard error at this u: σ·√(x H⁻¹ xᵀ), x = (1, −u)
     se = STEP_NOISE_RADPS * math.sqrt((a22 + 2.0 * u * a12 + u * u * a11) / det)
     s[S_STEP] += dt / (TAU_FAST_S + dt) * _clip(y - (c - rho * u) - s[S_STEP], YAW_CLIP_RADPS)
-    gentle = s[S_CALM] * dt >= CALM_S
-    lim = p[P_T_STEP] if gentle else p[P_T_STEP_TURN]
+    lim = p[P_T_STEP] if s[S_CALM] * dt >= CALM_S else p[P_T_STEP_TURN]
     determined = se < STEP_SE_MAX_RADPS
     beyond = determined and abs(s[S_STEP]) > lim
     # a sample already half-way to the limit does not enter the baseline (a fault is not
@@ -446,7 +452,7 @@ def _yaw_step(r: float, r_rear0: float, u: float, s: NDArray[np.float64],
         s[S_SUY] = lam * s[S_SUY] + wgt * u * y
     s[S_N_STEP] = s[S_N_STEP] + 1.0 if beyond else 0.0
     if determined:
-        res[R_STEP if gentle else R_STEP_TURN] = s[S_STEP]
+        res[R_STEP] = s[S_STEP]
     return beyond
 
 
