@@ -108,6 +108,7 @@ CAL_CLIP = 0.02
 #: as well), |δ|.
 V_MIN_MPS = 4.0
 AY_MAX_MPS2 = 4.0
+AY_FRONT_MAX_MPS2 = 3.0
 AX_MAX_MPS2 = 4.0
 DELTA_MAX_RAD = 0.35
 TAU_AX_S = 0.5
@@ -375,7 +376,10 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
     if front:
         s[S_B] += alpha * _clip((r - r_front) - s[S_B], YAW_CLIP_RADPS)
     both = rear and front
-    if both:
+    # the axles' disagreement only within a tighter friction circle: the steered front
+    # wheels' slip angles and Ackermann angles grow with |a_lat| and part them from the rear
+    axles = both and math.hypot(peak, ax_s) < AY_FRONT_MAX_MPS2
+    if axles:
         s[S_D] += alpha * _clip((r_front - r_rear) - s[S_D], YAW_CLIP_RADPS)
     warm = p[P_N0] + s[S_N_CAL] >= WARM_S / dt
     if warm:
@@ -383,8 +387,9 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
             res[R_A] = s[S_A]
         if front:
             res[R_B] = s[S_B]
-        if both:
+        if axles:
             res[R_D] = s[S_D]
+        if both:
             res[R_M] = 0.5 * (s[S_A] + s[S_B])
         res[R_DRHO_R] = s[S_RHO_R] - p[P_RHO_R]
         res[R_DRHO_F] = s[S_RHO_F] - p[P_RHO_F]
