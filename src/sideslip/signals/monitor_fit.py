@@ -39,6 +39,7 @@ from .derived import vehicle_speed
 from .monitor import InputMonitor, monitored_channels
 from .recording import Recording
 from .redundancy import (
+    AY_MAX_MPS2,
     CAL_WINDOW_S,
     R_A,
     R_B,
@@ -240,6 +241,10 @@ def fit_thresholds(recordings: Sequence[Recording], vehicle: VehicleParams) -> M
         _residuals(wheeled, vehicle, open_), [np.asarray(r["yaw_rate_radps"]) for r in wheeled],
         rate))
     res = _residuals(wheeled, vehicle, primed)
+    if sum(int(np.isfinite(x[:, R_D]).sum()) for x in res) < MIN_RESIDUAL_S * rate:
+        # too few samples of the axles' disagreement within the tighter friction circle
+        primed = dataclasses.replace(primed, axles_max_mps2=AY_MAX_MPS2)
+        res = _residuals(wheeled, vehicle, primed)
     limits: dict[str, Any] = {}  # float fields of MonitorThresholds
     short = []
     for name, (col, calm) in _LIMITS.items():

@@ -169,8 +169,8 @@ N_RESIDUALS = 16
 # ---- the parameter vector of the compiled checks, by field
 (P_ON, P_BR, P_BF, P_DT, P_RHO_R, P_RHO_F, P_N0, P_T_A, P_T_B, P_T_D, P_T_RHO_R,
  P_T_RHO_F, P_T_CONS, P_KAPPA_R, P_KAPPA_F, P_AX_FRONT, P_AX_REAR, P_T_M, P_T_STEP,
- P_T_STEP_TURN, P_T_D_TURN) = range(21)
-N_PARAMS = 21
+ P_T_STEP_TURN, P_T_D_TURN, P_AXLES_MAX) = range(22)
+N_PARAMS = 22
 
 
 @dataclass(frozen=True)
@@ -199,6 +199,10 @@ class MonitorThresholds:
     yaw_front_radps: float = math.inf
     axle_yaw_radps: float = math.inf
     axle_yaw_turn_radps: float = math.inf
+    #: D is defined within this friction circle, hypot(|a_lat| peak, |a_x|) < it, m/s²:
+    #: :data:`AY_FRONT_MAX_MPS2`, or :data:`AY_MAX_MPS2` where the training drives hold too
+    #: few samples within the tighter one (a car driven at its limit).
+    axles_max_mps2: float = AY_FRONT_MAX_MPS2
     #: Limit of M = (A + B)/2, the gyro against both axles, rad/s.
     yaw_both_radps: float = math.inf
     #: Limits of the step check's statistic (the gyro against the rear axle, less the drive's
@@ -245,6 +249,7 @@ class MonitorThresholds:
         p[P_T_A], p[P_T_B] = self.yaw_rear_radps, self.yaw_front_radps
         p[P_T_D] = self.axle_yaw_radps
         p[P_T_D_TURN] = self.axle_yaw_turn_radps
+        p[P_AXLES_MAX] = self.axles_max_mps2
         p[P_T_M] = self.yaw_both_radps
         p[P_T_STEP] = self.yaw_step_radps
         p[P_T_STEP_TURN] = self.yaw_step_turn_radps
@@ -378,7 +383,7 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
     both = rear and front
     # the axles' disagreement only within a tighter friction circle: the steered front
     # wheels' slip angles and Ackermann angles grow with |a_lat| and part them from the rear
-    axles = both and math.hypot(peak, ax_s) < AY_FRONT_MAX_MPS2
+    axles = both and math.hypot(peak, ax_s) < p[P_AXLES_MAX]
     if axles:
         s[S_D] += alpha * _clip((r_front - r_rear) - s[S_D], YAW_CLIP_RADPS)
     warm = p[P_N0] + s[S_N_CAL] >= WARM_S / dt
