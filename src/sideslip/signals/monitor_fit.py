@@ -82,15 +82,16 @@ MIN_RESIDUAL_S = 60.0
 MIN_CORRELATION = 0.9
 
 #: Each fitted limit: its residual's column, and where it holds (True: on gentle samples,
-#: R_CALM = 1; False: in turns or braking; None: on every sample)
+#: R_CALM = 1; False: in turns or braking; None: on every sample); where the drives hold too
+#: few samples of that part, the limit of every sample (D: as it was before the parts), or
+#: none (the step check in turns: its gentle samples say nothing of the tyres' slip)
 _LIMITS: dict[str, tuple[int, bool | None]] = {
     "yaw_rear_radps": (R_A, None), "yaw_front_radps": (R_B, None),
     "axle_yaw_radps": (R_D, True), "axle_yaw_turn_radps": (R_D, False),
     "yaw_both_radps": (R_M, None), "yaw_step_radps": (R_STEP, True),
     "yaw_step_turn_radps": (R_STEP, False),
     "rho_rear_tol": (R_DRHO_R, None), "rho_front_tol": (R_DRHO_F, None)}
-#: The limits apart for gentle samples and for turns (gentle, turn).
-_GENTLE_TURN = (("axle_yaw_radps", "axle_yaw_turn_radps"), ("yaw_step_radps", "yaw_step_turn_radps"))
+_NO_FALLBACK = ("yaw_step_turn_radps",)
 
 
 def _residuals(recs: Sequence[Recording], vehicle: VehicleParams,
@@ -248,20 +249,20 @@ def fit_thresholds(recordings: Sequence[Recording], vehicle: VehicleParams) -> M
     limits: dict[str, Any] = {}  # float fields of MonitorThresholds
     short = []
     for name, (col, calm) in _LIMITS.items():
-        v = np.concatenate([x[:, col] if calm is None else
-                            np.where((x[:, R_CALM] == 1.0) == calm, x[:, col], np.nan)
-                            for x in res])
+        v = np.concatenate([x[:, col] for x in res])
+        if calm is not None:
+            # the limits of gentle samples and of turns apart, where the drives hold enough
+            # of each; else the one of every sample for both
+            part = np.concatenate([(x[:, R_CALM] == 1.0) == calm for x in res])
+            if (np.isfinite(v[part]).sum() >= MIN_RESIDUAL_S * rate
+                    or name in _NO_FALLBACK):
+                v = v[part]
         v = v[np.isfinite(v)]
         if v.size < MIN_RESIDUAL_S * rate:
             short.append(name)
             limits[name] = math.inf
         else:
             limits[name] = _limit(v, FLOORS[name])
-    for gentle, turn in _GENTLE_TURN:
-        # a gentle sample is no noisier than one of a turn: too few of them take the turn's
-        if math.isinf(limits[gentle]) and math.isfinite(limits[turn]):
-            limits[gentle] = limits[turn]
-            short.remove(gentle)
     limits["consistency_mps2"] = _consistency_limit([*res, *cons_only])
     note = (f"fitted on {len(recs)} recordings ({hours:.2f} h): limits {MARGIN:g} × the "
             f"{QUANTILE:g} quantile of the clean residuals; wheel-scale priors worth "

@@ -133,6 +133,8 @@ STEP_SD_C_RADPS = 0.01
 STEP_SD_RHO = 0.0058
 STEP_SE_MAX_RADPS = 0.008
 STEP_GUARD = 1.0
+#: The step check flags the gyro only while |D| is below this share of its statistic.
+STEP_AGREE = 0.5
 #: The step check's gentle limit holds once its mean has held gentle samples only: this long
 #: after the last sample of a turn or of braking, s.
 CALM_S = 2.0 * TAU_FAST_S
@@ -146,10 +148,10 @@ _FL, _FR, _RL, _RR = 1, 2, 4, 8
 # S_S1 .. S_SUY the step check's baseline sums (weight, Σu, Σu², Σy, Σu·y), S_STEP its
 # statistic, S_N_STEP the samples it has been beyond its limit for, S_CALM the samples since
 # the last one of a turn or of braking (the |a_lat| peak beyond AY_CAL_MPS2, |a_x| beyond
-# AX_CAL_MPS2)
+# AX_CAL_MPS2), S_PEAK_MIN the decaying peak of the smaller axle's |a_lat|
 (S_RHO_R, S_RHO_F, S_N_CAL, S_A, S_B, S_D, S_SCALE, S_AX, S_PEAK, S_S1, S_SU, S_SUU, S_SY,
- S_SUY, S_STEP, S_N_STEP, S_CALM) = range(17)
-N_STATE = 17
+ S_SUY, S_STEP, S_N_STEP, S_CALM, S_PEAK_MIN) = range(18)
+N_STATE = 18
 
 # ---- the per-sample residual outputs (for fitting and diagnostics), by column; NaN where
 # the residual is not defined at that sample
@@ -339,13 +341,19 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
     # the gates read the lateral acceleration of the wheels, v·r_rear (v·r_front where a rear
     # wheel is flagged): as clean as the wheel speeds, where a_y may be noisy, and not the gyro
     a_lat = v * (r_rear if rear_ok else r_front)
+    # the axles' comparison and the choice of the gentle limits read the axle that reads the
+    # smaller: one wheel's scale fault (3 % at 14 m/s reads as 0.26 rad/s, 3.7 m/s²) must not
+    # close the gates of the check that is to see it
+    a_min = v * min(abs(r_rear), abs(r_front)) if rear_ok and front_ok else abs(a_lat)
     # a tyre that was near its limit a moment ago is still slipping: the gates read the peak
     # of |a_lat|, decaying over TAU_PEAK_S
     s[S_PEAK] = max(abs(a_lat), s[S_PEAK] * math.exp(-dt / TAU_PEAK_S))
     peak = s[S_PEAK]
+    s[S_PEAK_MIN] = max(a_min, s[S_PEAK_MIN] * math.exp(-dt / TAU_PEAK_S))
+    peak_min = s[S_PEAK_MIN]
     s[S_AX] += dt / (TAU_AX_S + dt) * (ax - s[S_AX])
     ax_s = abs(s[S_AX])
-    s[S_CALM] = s[S_CALM] + 1.0 if peak < AY_CAL_MPS2 and ax_s < AX_CAL_MPS2 else 0.0
+    s[S_CALM] = s[S_CALM] + 1.0 if peak_min < AY_CAL_MPS2 and ax_s < AX_CAL_MPS2 else 0.0
     calm = s[S_CALM] * dt >= CALM_S
     res[R_CALM] = 1.0 if calm else 0.0
     # ---- calibration of the relative scales against a_y/v (never against the gyro)
@@ -383,7 +391,7 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
     both = rear and front
     # the axles' disagreement only within a tighter friction circle: the steered front
     # wheels' slip angles and Ackermann angles grow with |a_lat| and part them from the rear
-    axles = both and math.hypot(peak, ax_s) < p[P_AXLES_MAX]
+    axles = both and math.hypot(peak_min, ax_s) < p[P_AXLES_MAX]
     if axles:
         s[S_D] += alpha * _clip((r_front - r_rear) - s[S_D], YAW_CLIP_RADPS)
     warm = p[P_N0] + s[S_N_CAL] >= WARM_S / dt
@@ -415,12 +423,14 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
                 or abs(s[S_RHO_F] - p[P_RHO_F]) > p[P_T_RHO_F]):
             f |= WHEEL_SCALE
     s[S_SCALE] = s[S_SCALE] + 1.0 if scale else 0.0
-    if rear and _yaw_step(r, rear_yaw_rate(w_rl, w_rr, 0.0, p[P_KAPPA_R], p[P_BR]),
-                          m_r / (p[P_BR] * (1.0 + p[P_KAPPA_R])), s, p, res) \
-            and moving and not scale:
+    step = _yaw_step(r, rear_yaw_rate(w_rl, w_rr, 0.0, p[P_KAPPA_R], p[P_BR]),
+                     m_r / (p[P_BR] * (1.0 + p[P_KAPPA_R])), s, p, res) if rear \
+        else s[S_N_STEP] > 0.0  # held where the residual is not defined, as A is
+    # a gyro step moves A and B alike and leaves D; a rear wheel's fault moves D as much as
+    # A: the step is the gyro's only while the axles agree (where both have been seen)
+    agree = not (front_ok and rear_ok) or abs(s[S_D]) < STEP_AGREE * abs(s[S_STEP])
+    if step and moving and not scale and agree:
         f |= YAW_RATE
-    elif not rear and s[S_N_STEP] > 0.0 and moving and not scale:
-        f |= YAW_RATE  # held where the residual is not defined, as A is
     return f
 
 
