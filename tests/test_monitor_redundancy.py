@@ -6,6 +6,7 @@ and the fitted limits carried by an observer's artifact."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -21,7 +22,12 @@ from sideslip.signals.monitor import (
 )
 from sideslip.signals.monitor_fit import fit_thresholds
 from sideslip.signals.recording import Recording, RecordingMeta
-from sideslip.signals.redundancy import UNFITTED, MonitorThresholds, wheel_yaw_rates
+from sideslip.signals.redundancy import (
+    R_CALM,
+    UNFITTED,
+    MonitorThresholds,
+    wheel_yaw_rates,
+)
 from sideslip.signals.schema import WHEEL_SPEEDS
 from sideslip.sim import TRUTH_COLUMNS, SensorConfig, measure, simulate
 from sideslip.sim.scenarios import city
@@ -135,6 +141,53 @@ def test_yaw_rate_bias_from_the_drive_start_is_flagged(halves, limits) -> None:
     faulty = _add(test, "yaw_rate_radps", lambda v: v + 0.05, start_s=0.0)
     flags = InputMonitor(VEHICLE, RATE, limits).flags(faulty)
     assert _check(flags, YAW_RATE, faulty, start_s=0.0) <= DELAY_S
+
+
+def _step_only(limits: MonitorThresholds) -> MonitorThresholds:
+    """``limits`` with the absolute yaw checks (A, B, M) open: only the step check flags the
+    gyro."""
+    return dataclasses.replace(limits, yaw_rear_radps=math.inf, yaw_front_radps=math.inf,
+                               yaw_both_radps=math.inf)
+
+
+def test_step_check_fitted_below_the_absolute_limits(limits) -> None:
+    """The drive's own baseline takes in the tyres' scales and the gyro's bias: the step
+    check's gentle limit is below the absolute ones (whose floor is 0.02 rad/s)."""
+    assert 0.005 <= limits.yaw_step_radps < limits.yaw_rear_radps
+
+
+def test_step_check_alone_flags_a_yaw_rate_step(halves, limits) -> None:
+    """The step check alone: +0.05 rad/s from 40 s flagged within the delay and on every
+    gentle moving sample from the delay on (its limit in turns needs more turns than the
+    150 s of training hold: off here, and the fit says so); +0.02 rad/s, below every absolute
+    limit, flagged too, later and on part of them; the clean drive not flagged."""
+    _, test = halves
+    mon = InputMonitor(VEHICLE, RATE, _step_only(limits))
+    assert "yaw_step_turn_radps" in limits.note
+    clean = mon.flags(test)
+    assert not np.any(clean & (YAW_RATE | WHEEL_SCALE))
+    k = int(FAULT_AT_S * RATE)
+    moving = test["wheel_speed_rl_mps"] > 4.0
+    for bias, delay_s, share_min in ((0.05, 0.5, 0.99), (0.02, DELAY_S, 0.25)):
+        flags, res = mon.run(_add(test, "yaw_rate_radps", lambda v, c=bias: v + c))
+        assert not np.any(flags[:k] & (YAW_RATE | WHEEL_SCALE))
+        hit = np.flatnonzero(flags[k:] & YAW_RATE)
+        assert hit.size and hit[0] / RATE <= delay_s, bias
+        gentle = moving & (res[:, R_CALM] == 1.0)
+        gentle[:k + int(DELAY_S * RATE)] = False
+        assert gentle.sum() > 20 * RATE
+        share = float(np.mean((flags[gentle] & YAW_RATE) != 0))
+        assert share >= share_min, (bias, share)
+        assert not np.any(flags & WHEEL_SCALE), "a gyro fault is not a wheel fault"
+
+
+def test_streaming_equals_batch_through_a_gyro_step(halves, limits) -> None:
+    _, test = halves
+    faulty = _add(test, "yaw_rate_radps", lambda v: v + 0.05)
+    mon = InputMonitor(VEHICLE, RATE, limits)
+    batch = mon.flags(faulty)
+    mon.reset()
+    np.testing.assert_array_equal(batch, [mon.step(s) for s in faulty.samples()])
 
 
 def test_wheel_scale_fault_flagged_and_not_taken_for_the_gyro(halves, limits) -> None:

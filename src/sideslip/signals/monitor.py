@@ -20,7 +20,8 @@ bit                    condition                                                
                        cornering gently (|ay| < 2 m/s², v > 5 m/s): an offset
 ``YAW_RATE``           the gyro disagrees with the wheel speeds' yaw rate (the rear  gyro,
                        axle's, or the mean of both; the front's confirms the         wheels
-                       wheels agree), 1 s mean
+                       wheels agree), 1 s mean; or it stepped away from the
+                       drive's own baseline of that residual (the step check)
 ``WHEEL_SCALE``        the axles' yaw rates disagree (one wheel's scale off by a     wheels
                        few %), or a wheel scale calibrated on the drive left the
                        training drives' range

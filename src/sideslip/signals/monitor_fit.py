@@ -12,11 +12,14 @@ the training recordings twice, with every limit open:
    set's do, each drive learns its own, and the checks wait
    :data:`~sideslip.signals.redundancy.WARM_S`). The gyro is a reference here only: online,
    nothing is calibrated against it;
-2. with those priors, the residuals A, B, D, M, the calibrated scales' distance from the
-   priors and the a_y/v residual: each limit is :data:`MARGIN` × the :data:`QUANTILE`
-   quantile of the residual's magnitude over the training samples where it is defined, and
+2. with those priors, the residuals A, B, D, M, the step check's statistic, the calibrated
+   scales' distance from the priors and the a_y/v residual: each limit is :data:`MARGIN` ×
+   the :data:`QUANTILE` quantile of the residual's magnitude over the training samples where
+   it is defined (D's and the step check's apart for gentle samples and for turns), and
    at least its floor (:data:`FLOORS`: sensor drift and effects the training drives may
-   lack, such as a banked road); the a_y/v limit at most the unfitted 1.2 m/s².
+   lack, such as a banked road); the a_y/v limit at most the unfitted 1.2 m/s². D's friction
+   circle is the tighter one unless the drives hold under :data:`MIN_RESIDUAL_S` of D
+   within it (a car driven at its limit).
 
 The wheel checks stay off where the training drives have no wheel speeds, too few samples
 where the residuals are defined, or a wheel yaw rate that does not follow the gyro
@@ -69,7 +72,9 @@ MARGIN = 1.25
 #: Smallest limits: yaw residuals rad/s (0.02 ≈ 1.1°/s: an automotive gyro's bias over
 #: temperature and time, beside the wheels' own errors), relative scales, a_y/v m/s². Tyres of one
 #: size and wear differ in rolling radius by well under 1 %; a relative scale 2 % off (1 %
-#: between the axles' means) is a wrong or deflated tyre, or a sensor's scale fault.
+#: between the axles' means) is a wrong or deflated tyre, or a sensor's scale fault. The step
+#: check's 0.01 rad/s: it sees a change within a drive, which a gyro's drift over temperature
+#: does not make in seconds.
 FLOORS = {"yaw_rear_radps": 0.02, "yaw_front_radps": 0.02, "axle_yaw_radps": 0.02,
           "axle_yaw_turn_radps": 0.02,
           "yaw_both_radps": 0.02, "yaw_step_radps": 0.01, "yaw_step_turn_radps": 0.01,

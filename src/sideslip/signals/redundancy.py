@@ -36,11 +36,15 @@ where it is defined, held elsewhere::
 
     A = r − r_rear,     B = r − r_front,     D = r_front − r_rear     (M = (A + B)/2)
 
-defined while v > :data:`V_MIN_MPS` and the tyres are far from slipping: the peak of |a_lat|
-(the wheels' v·r_rear, decaying over :data:`TAU_PEAK_S`) below :data:`AY_MAX_MPS2`, the
+defined while v > :data:`V_MIN_MPS` and the tyres are far from slipping: within a friction
+circle, hypot(peak of |a_lat|, smoothed |a_x|) < :data:`AY_MAX_MPS2` (the peak of the wheels'
+v·r_rear, decaying over :data:`TAU_PEAK_S`: braking in a turn slips the rear wheels apart), the
 smoothed |a_x| below :data:`AX_MAX_MPS2` on a non-driven axle and :data:`AX_CAL_MPS2` on a
-driven one; B and D also |δ| < :data:`DELTA_MAX_RAD`; an axle with a wheel flagged by the
-gross wheel check is left out. Their signatures (b_r ≈ b_f = b, v the speed)::
+driven one; B and D also |δ| < :data:`DELTA_MAX_RAD`, D within a tighter circle
+(:attr:`MonitorThresholds.axles_max_mps2`, read on the axle with the smaller |a_lat|, so
+that a wheel's own scale fault does not close it: the steered front wheels' slip and
+Ackermann angles part the axles in turns); an axle with a wheel flagged by the gross wheel
+check is left out. Their signatures (b_r ≈ b_f = b, v the speed)::
 
     fault                    A          B          D
     gyro bias c              c          c          0
@@ -55,14 +59,37 @@ front wheel flagged by the gross check A alone decides, with a rear one B.
 :data:`WHEEL_SCALE` is raised where the axles disagree (|D|), or where a calibrated ρ has
 left the range of the training drives (a scale fault present from the drive's start,
 which the calibration took in); while |D| is beyond its limit the calibration pauses (for at
-most :data:`FREEZE_MAX_S`). No flag is raised before the calibration has gathered
-:data:`WARM_S` seconds of weight, prior included.
+most :data:`FREEZE_MAX_S`). No flag of A, B, M or D is raised before the calibration has
+gathered :data:`WARM_S` seconds of weight, prior included.
+
+**The step check** sees a change of the gyro from the drive's first seconds, before the
+calibration is warm (the simulated set draws every run's tyres afresh: a relative scale 0.6 %
+off reads as 0.07 rad/s at 20 m/s, so A waits for the calibration). On the rear axle, with
+u = w̄_r/(b_r(1 + κ_r)) and y = r − Δw_r/(b_r(1 + κ_r)), a healthy drive has::
+
+    y = c − ρ_r·u + noise        (c the gyro's bias and what κ leaves; ρ_r the tyres' scale)
+
+both constant over a drive. A baseline fits (c, ρ_r) by weighted least squares over the
+drive's own past (exponential memory :data:`TAU_BASE_S`; each second one measurement of
+variance :data:`STEP_NOISE_RADPS`²; priors c ~ N(0, :data:`STEP_SD_C_RADPS`²), ρ_r ~
+N(prior, :data:`STEP_SD_RHO`²)); the statistic is the causal :data:`TAU_FAST_S` mean of the
+innovation y − (ĉ − ρ̂_r·u), counted only where the baseline's standard error at this u is
+below :data:`STEP_SE_MAX_RADPS` (enough data at this speed: no extrapolation from a start at
+walking pace to 15 m/s). A sample beyond the limit does not enter the baseline (for at most
+:data:`FREEZE_MAX_S`), so a fault is not taken in. It raises :data:`YAW_RATE` beyond its
+limit while the axles agree (|D| < :data:`STEP_AGREE` × the statistic, where both axles are
+seen: a rear wheel's fault moves D as much as A; a gyro step leaves D). Its limit is
+fitted apart for gentle samples (:data:`CALM_S` after the last one of a turn or of braking:
+|a_lat| peak ≥ :data:`AY_CAL_MPS2` or |a_x| ≥ :data:`AX_CAL_MPS2`) and for turns, whose
+residual the tyres' slip and load transfer widen; so is D's. It cannot see a bias present
+from the drive's start (the baseline's c takes it in): that is the calibrated A's part.
 
 Every limit is fitted on clean training drives (:mod:`sideslip.signals.monitor_fit`) and
 stored with the fitted observer (:class:`MonitorThresholds`); an unfitted monitor runs none
 of these checks.
 
-What they cannot see: a gyro bias below the yaw limit; a fault while the car stands or
+What they cannot see: a gyro bias below the yaw limits (a step below the step check's, a
+bias present from the start below A's and M's); a fault while the car stands or
 drives at the limit (the residuals hold their value there); a scale fault on both wheels of
 an axle alike, or on all four (only a GNSS speed shows it: :mod:`sideslip.identify`); and
 which wheel of a disagreeing axle it is.
@@ -102,10 +129,11 @@ FREEZE_MAX_S = 30.0
 YAW_CLIP_RADPS = 0.1
 #: Largest innovation of one calibration sample (clipped beyond), relative.
 CAL_CLIP = 0.02
-#: Where the residuals are defined: speed, |a_lat| (the wheels' v·r), |a_x| (its causal mean
-#: over :data:`TAU_AX_S`: accelerometers of series cars are noisy; below :data:`AX_MAX_MPS2`
-#: on a non-driven axle, :data:`AX_CAL_MPS2` on a driven one, whose wheels slip under drive
-#: as well), |δ|.
+#: Where the residuals are defined: speed, the friction circle hypot(|a_lat|, |a_x|) (the
+#: wheels' v·r; |a_x| its causal mean over :data:`TAU_AX_S`: accelerometers of series cars
+#: are noisy; below :data:`AX_MAX_MPS2` on a non-driven axle, :data:`AX_CAL_MPS2` on a driven
+#: one, whose wheels slip under drive as well), |δ|; D within the tighter circle
+#: :data:`AY_FRONT_MAX_MPS2` (unless the training drives have too few samples there).
 V_MIN_MPS = 4.0
 AY_MAX_MPS2 = 4.0
 AY_FRONT_MAX_MPS2 = 3.0
