@@ -193,7 +193,10 @@ def main() -> None:  # noqa: PLR0915
           f"{alarms(NEW_BITS, tests)} in {hours_test:.2f} h of test blocks "
           f"({alarms(NEW_BITS, tests) / max(hours_test, 1e-9):.1f}/h), "
           f"{alarms(NEW_BITS, moving)} in {hours_all:.2f} h of all blocks "
-          f"({alarms(NEW_BITS, moving) / max(hours_all, 1e-9):.1f}/h); the other checks "
+          f"({alarms(NEW_BITS, moving) / max(hours_all, 1e-9):.1f}/h), of them yaw_rate alone "
+          f"{alarms(YAW_RATE, tests)} ({alarms(YAW_RATE, tests) / max(hours_test, 1e-9):.1f}/h) "
+          f"and {alarms(YAW_RATE, moving)} ({alarms(YAW_RATE, moving) / max(hours_all, 1e-9):.1f}"
+          f"/h); the other checks "
           f"{alarms(old, tests)} ({alarms(old, tests) / max(hours_test, 1e-9):.1f}/h) and "
           f"{alarms(old, moving)} ({alarms(old, moving) / max(hours_all, 1e-9):.1f}/h)")
     print("| fault | observer | MAE clean (mrad) | MAE with fault (mrad) | flagged invalid | "

@@ -176,7 +176,7 @@ _FL, _FR, _RL, _RR = 1, 2, 4, 8
 # S_S1 .. S_SUY the step check's baseline sums (weight, Σu, Σu², Σy, Σu·y), S_STEP its
 # statistic, S_N_STEP the samples it has been beyond its limit for, S_CALM the samples since
 # the last one of a turn or of braking (the |a_lat| peak beyond AY_CAL_MPS2, |a_x| beyond
-# AX_CAL_MPS2), S_PEAK_MIN the decaying peak of the smaller axle's |a_lat|
+# AX_CAL_MPS2), S_PEAK_MIN the decaying peak of the median of three |a_lat| (the axles', a_y)
 (S_RHO_R, S_RHO_F, S_N_CAL, S_A, S_B, S_D, S_SCALE, S_AX, S_PEAK, S_S1, S_SU, S_SUU, S_SY,
  S_SUY, S_STEP, S_N_STEP, S_CALM, S_PEAK_MIN) = range(18)
 N_STATE = 18
@@ -369,10 +369,15 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
     # the gates read the lateral acceleration of the wheels, v·r_rear (v·r_front where a rear
     # wheel is flagged): as clean as the wheel speeds, where a_y may be noisy, and not the gyro
     a_lat = v * (r_rear if rear_ok else r_front)
-    # the axles' comparison and the choice of the gentle limits read the axle that reads the
-    # smaller: one wheel's scale fault (3 % at 14 m/s reads as 0.26 rad/s, 3.7 m/s²) must not
-    # close the gates of the check that is to see it
-    a_min = v * min(abs(r_rear), abs(r_front)) if rear_ok and front_ok else abs(a_lat)
+    # the axles' comparison and the choice of the gentle limits read the median of three
+    # measures of |a_lat|, each axle's v·r and a_y: one wheel's scale fault (3 % at 14 m/s
+    # reads as 0.26 rad/s, 3.7 m/s²) must not close the gates of the check that is to see it,
+    # nor a front axle that reads low at the tyres' limit (understeer) open them
+    if rear_ok and front_ok:
+        a1, a2, a3 = abs(v * r_rear), abs(v * r_front), abs(ay)
+        a_min = max(min(a1, a2), min(max(a1, a2), a3))
+    else:
+        a_min = abs(a_lat)
     # a tyre that was near its limit a moment ago is still slipping: the gates read the peak
     # of |a_lat|, decaying over TAU_PEAK_S
     s[S_PEAK] = max(abs(a_lat), s[S_PEAK] * math.exp(-dt / TAU_PEAK_S))
