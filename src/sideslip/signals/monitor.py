@@ -37,10 +37,11 @@ the wheel-speed redundancy checks of :mod:`sideslip.signals.redundancy`, and the
 ``IMU_CONSISTENCY`` are fitted on an observer's clean training drives
 (:class:`~sideslip.signals.redundancy.MonitorThresholds`, stored with the observer); an
 unfitted monitor (:data:`~sideslip.signals.redundancy.UNFITTED`) runs no wheel-speed
-redundancy check and keeps the fixed 1.2 m/s². What they cannot see: a yaw-rate bias below
-the fitted yaw limit (never below 0.02 rad/s; docs/observers.md gives the measured ones); without
-wheel speeds, one below the a_y/v limit over the speed (0.15 rad/s at 8 m/s unfitted), and
-then not told apart from an a_y bias.
+redundancy check and keeps the fixed 1.2 m/s². What they cannot see: a yaw-rate step below
+the step check's fitted limit (never below 0.01 rad/s), a bias present from the drive's start
+below the calibrated yaw limits (never below 0.02 rad/s; docs/observers.md gives the measured
+ones); without wheel speeds, one below the a_y/v limit over the speed (0.15 rad/s at 8 m/s
+unfitted), and then not told apart from an a_y bias.
 """
 
 from __future__ import annotations
