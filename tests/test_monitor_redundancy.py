@@ -298,3 +298,17 @@ def test_an_exported_file_carries_the_limits(tmp_path, halves) -> None:
                                   theirs.diagnostics["input_faults"])
     assert np.any(mine.diagnostics["input_faults"].astype(int) & YAW_RATE)
     np.testing.assert_array_equal(mine.valid, theirs.valid)
+
+
+def test_limits_stored_before_the_step_check_keep_their_meaning() -> None:
+    """Limits stored without the step check's and D's turn fields (an older artifact) run as
+    they were fitted: no step check, D's one limit in turns too, within the wide circle."""
+    new = MonitorThresholds(wheels=True, axle_yaw_radps=0.03, yaw_step_radps=0.01,
+                            yaw_step_turn_radps=0.02)
+    old = {k: v for k, v in new.to_dict().items()
+           if k not in ("axle_yaw_turn_radps", "axles_max_mps2", "yaw_step_radps",
+                        "yaw_step_turn_radps")}
+    got = MonitorThresholds.from_dict(old)
+    assert got.axle_yaw_turn_radps == 0.03 and got.axles_max_mps2 == 4.0
+    assert math.isinf(got.yaw_step_radps) and math.isinf(got.yaw_step_turn_radps)
+    assert MonitorThresholds.from_dict(new.to_dict()) == new

@@ -261,6 +261,11 @@ class MonitorThresholds:
             raise ConfigError(f"{origin}: unknown input-monitor field(s) {sorted(unknown)}; "
                               f"known: {sorted(known)}")
         kw: dict[str, Any] = {}
+        if "axle_yaw_radps" in d and "axle_yaw_turn_radps" not in d:
+            # fitted before D had a limit of its own in turns, and a circle of its own
+            kw["axle_yaw_turn_radps"] = math.inf if d["axle_yaw_radps"] is None \
+                else float(d["axle_yaw_radps"])
+            kw["axles_max_mps2"] = AY_MAX_MPS2
         for k, v in d.items():
             if k in ("wheels", "note"):
                 kw[k] = bool(v) if k == "wheels" else str(v)
