@@ -41,9 +41,9 @@ circle, hypot(peak of |a_lat|, smoothed |a_x|) < :data:`AY_MAX_MPS2` (the peak o
 v·r_rear, decaying over :data:`TAU_PEAK_S`: braking in a turn slips the rear wheels apart), the
 smoothed |a_x| below :data:`AX_MAX_MPS2` on a non-driven axle and :data:`AX_CAL_MPS2` on a
 driven one; B and D also |δ| < :data:`DELTA_MAX_RAD`, D within a tighter circle
-(:attr:`MonitorThresholds.axles_max_mps2`, read on the axle with the smaller |a_lat|, so
-that a wheel's own scale fault does not close it: the steered front wheels' slip and
-Ackermann angles part the axles in turns); an axle with a wheel flagged by the gross wheel
+(:attr:`MonitorThresholds.axles_max_mps2`, read on the median of three |a_lat|, each
+axle's v·r and a_y, so that a wheel's own scale fault does not close it: the steered front
+wheels' slip and Ackermann angles part the axles in turns); an axle with a wheel flagged by the gross wheel
 check is left out. Their signatures (b_r ≈ b_f = b, v the speed)::
 
     fault                    A          B          D
