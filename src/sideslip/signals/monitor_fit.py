@@ -12,11 +12,14 @@ the training recordings twice, with every limit open:
    set's do, each drive learns its own, and the checks wait
    :data:`~sideslip.signals.redundancy.WARM_S`). The gyro is a reference here only: online,
    nothing is calibrated against it;
-2. with those priors, the residuals A, B, D, M, the calibrated scales' distance from the
-   priors and the a_y/v residual: each limit is :data:`MARGIN` × the :data:`QUANTILE`
-   quantile of the residual's magnitude over the training samples where it is defined, and
+2. with those priors, the residuals A, B, D, M, the step check's statistic, the calibrated
+   scales' distance from the priors and the a_y/v residual: each limit is :data:`MARGIN` ×
+   the :data:`QUANTILE` quantile of the residual's magnitude over the training samples where
+   it is defined (D's and the step check's apart for gentle samples and for turns), and
    at least its floor (:data:`FLOORS`: sensor drift and effects the training drives may
-   lack, such as a banked road); the a_y/v limit at most the unfitted 1.2 m/s².
+   lack, such as a banked road); the a_y/v limit at most the unfitted 1.2 m/s². D's friction
+   circle is the tighter one unless the drives hold under :data:`MIN_RESIDUAL_S` of D
+   within it (a car driven at its limit).
 
 The wheel checks stay off where the training drives have no wheel speeds, too few samples
 where the residuals are defined, or a wheel yaw rate that does not follow the gyro
@@ -39,9 +42,11 @@ from .derived import vehicle_speed
 from .monitor import InputMonitor, monitored_channels
 from .recording import Recording
 from .redundancy import (
+    AY_MAX_MPS2,
     CAL_WINDOW_S,
     R_A,
     R_B,
+    R_CALM,
     R_CONS,
     R_D,
     R_DRHO_F,
@@ -49,6 +54,7 @@ from .redundancy import (
     R_M,
     R_RAW_F,
     R_RAW_R,
+    R_STEP,
     R_VB_F,
     R_VB_R,
     R_XF,
@@ -66,9 +72,12 @@ MARGIN = 1.25
 #: Smallest limits: yaw residuals rad/s (0.02 ≈ 1.1°/s: an automotive gyro's bias over
 #: temperature and time, beside the wheels' own errors), relative scales, a_y/v m/s². Tyres of one
 #: size and wear differ in rolling radius by well under 1 %; a relative scale 2 % off (1 %
-#: between the axles' means) is a wrong or deflated tyre, or a sensor's scale fault.
+#: between the axles' means) is a wrong or deflated tyre, or a sensor's scale fault. The step
+#: check's 0.01 rad/s: it sees a change within a drive, which a gyro's drift over temperature
+#: does not make in seconds.
 FLOORS = {"yaw_rear_radps": 0.02, "yaw_front_radps": 0.02, "axle_yaw_radps": 0.02,
-          "yaw_both_radps": 0.02,
+          "axle_yaw_turn_radps": 0.02,
+          "yaw_both_radps": 0.02, "yaw_step_radps": 0.01, "yaw_step_turn_radps": 0.01,
           "rho_rear_tol": 0.02, "rho_front_tol": 0.02, "consistency_mps2": 0.3}
 #: Fewest calibration samples for a drive's mean to enter the priors, s.
 MIN_DRIVE_CAL_S = 2.0
@@ -77,9 +86,17 @@ MIN_RESIDUAL_S = 60.0
 #: The wheels' yaw rate must follow the gyro this closely on the training drives.
 MIN_CORRELATION = 0.9
 
-_LIMITS = {"yaw_rear_radps": R_A, "yaw_front_radps": R_B, "axle_yaw_radps": R_D,
-           "yaw_both_radps": R_M,
-           "rho_rear_tol": R_DRHO_R, "rho_front_tol": R_DRHO_F}
+#: Each fitted limit: its residual's column, and where it holds (True: on gentle samples,
+#: R_CALM = 1; False: in turns or braking; None: on every sample); where the drives hold too
+#: few samples of that part, the limit of every sample (D: as it was before the parts), or
+#: none (the step check in turns: its gentle samples say nothing of the tyres' slip)
+_LIMITS: dict[str, tuple[int, bool | None]] = {
+    "yaw_rear_radps": (R_A, None), "yaw_front_radps": (R_B, None),
+    "axle_yaw_radps": (R_D, True), "axle_yaw_turn_radps": (R_D, False),
+    "yaw_both_radps": (R_M, None), "yaw_step_radps": (R_STEP, True),
+    "yaw_step_turn_radps": (R_STEP, False),
+    "rho_rear_tol": (R_DRHO_R, None), "rho_front_tol": (R_DRHO_F, None)}
+_NO_FALLBACK = ("yaw_step_turn_radps",)
 
 
 def _residuals(recs: Sequence[Recording], vehicle: VehicleParams,
@@ -230,10 +247,21 @@ def fit_thresholds(recordings: Sequence[Recording], vehicle: VehicleParams) -> M
         _residuals(wheeled, vehicle, open_), [np.asarray(r["yaw_rate_radps"]) for r in wheeled],
         rate))
     res = _residuals(wheeled, vehicle, primed)
+    if sum(int(np.isfinite(x[:, R_D]).sum()) for x in res) < MIN_RESIDUAL_S * rate:
+        # too few samples of the axles' disagreement within the tighter friction circle
+        primed = dataclasses.replace(primed, axles_max_mps2=AY_MAX_MPS2)
+        res = _residuals(wheeled, vehicle, primed)
     limits: dict[str, Any] = {}  # float fields of MonitorThresholds
     short = []
-    for name, col in _LIMITS.items():
+    for name, (col, calm) in _LIMITS.items():
         v = np.concatenate([x[:, col] for x in res])
+        if calm is not None:
+            # the limits of gentle samples and of turns apart, where the drives hold enough
+            # of each; else the one of every sample for both
+            part = np.concatenate([(x[:, R_CALM] == 1.0) == calm for x in res])
+            if (np.isfinite(v[part]).sum() >= MIN_RESIDUAL_S * rate
+                    or name in _NO_FALLBACK):
+                v = v[part]
         v = v[np.isfinite(v)]
         if v.size < MIN_RESIDUAL_S * rate:
             short.append(name)

@@ -36,11 +36,15 @@ where it is defined, held elsewhere::
 
     A = r − r_rear,     B = r − r_front,     D = r_front − r_rear     (M = (A + B)/2)
 
-defined while v > :data:`V_MIN_MPS` and the tyres are far from slipping: the peak of |a_lat|
-(the wheels' v·r_rear, decaying over :data:`TAU_PEAK_S`) below :data:`AY_MAX_MPS2`, the
+defined while v > :data:`V_MIN_MPS` and the tyres are far from slipping: within a friction
+circle, hypot(peak of |a_lat|, smoothed |a_x|) < :data:`AY_MAX_MPS2` (the peak of the wheels'
+v·r_rear, decaying over :data:`TAU_PEAK_S`: braking in a turn slips the rear wheels apart), the
 smoothed |a_x| below :data:`AX_MAX_MPS2` on a non-driven axle and :data:`AX_CAL_MPS2` on a
-driven one; B and D also |δ| < :data:`DELTA_MAX_RAD`; an axle with a wheel flagged by the
-gross wheel check is left out. Their signatures (b_r ≈ b_f = b, v the speed)::
+driven one; B and D also |δ| < :data:`DELTA_MAX_RAD`, D within a tighter circle
+(:attr:`MonitorThresholds.axles_max_mps2`, read on the median of three |a_lat|, each
+axle's v·r and a_y, so that a wheel's own scale fault does not close it: the steered front
+wheels' slip and Ackermann angles part the axles in turns); an axle with a wheel flagged by the gross wheel
+check is left out. Their signatures (b_r ≈ b_f = b, v the speed)::
 
     fault                    A          B          D
     gyro bias c              c          c          0
@@ -55,14 +59,37 @@ front wheel flagged by the gross check A alone decides, with a rear one B.
 :data:`WHEEL_SCALE` is raised where the axles disagree (|D|), or where a calibrated ρ has
 left the range of the training drives (a scale fault present from the drive's start,
 which the calibration took in); while |D| is beyond its limit the calibration pauses (for at
-most :data:`FREEZE_MAX_S`). No flag is raised before the calibration has gathered
-:data:`WARM_S` seconds of weight, prior included.
+most :data:`FREEZE_MAX_S`). No flag of A, B, M or D is raised before the calibration has
+gathered :data:`WARM_S` seconds of weight, prior included.
+
+**The step check** sees a change of the gyro from the drive's first seconds, before the
+calibration is warm (the simulated set draws every run's tyres afresh: a relative scale 0.6 %
+off reads as 0.07 rad/s at 20 m/s, so A waits for the calibration). On the rear axle, with
+u = w̄_r/(b_r(1 + κ_r)) and y = r − Δw_r/(b_r(1 + κ_r)), a healthy drive has::
+
+    y = c − ρ_r·u + noise        (c the gyro's bias and what κ leaves; ρ_r the tyres' scale)
+
+both constant over a drive. A baseline fits (c, ρ_r) by weighted least squares over the
+drive's own past (exponential memory :data:`TAU_BASE_S`; each second one measurement of
+variance :data:`STEP_NOISE_RADPS`²; priors c ~ N(0, :data:`STEP_SD_C_RADPS`²), ρ_r ~
+N(prior, :data:`STEP_SD_RHO`²)); the statistic is the causal :data:`TAU_FAST_S` mean of the
+innovation y − (ĉ − ρ̂_r·u), counted only where the baseline's standard error at this u is
+below :data:`STEP_SE_MAX_RADPS` (enough data at this speed: no extrapolation from a start at
+walking pace to 15 m/s). A sample beyond the limit does not enter the baseline (for at most
+:data:`FREEZE_MAX_S`), so a fault is not taken in. It raises :data:`YAW_RATE` beyond its
+limit while the axles agree (|D| < :data:`STEP_AGREE` × the statistic, where both axles are
+seen: a rear wheel's fault moves D as much as A; a gyro step leaves D). Its limit is
+fitted apart for gentle samples (:data:`CALM_S` after the last one of a turn or of braking:
+|a_lat| peak ≥ :data:`AY_CAL_MPS2` or |a_x| ≥ :data:`AX_CAL_MPS2`) and for turns, whose
+residual the tyres' slip and load transfer widen; so is D's. It cannot see a bias present
+from the drive's start (the baseline's c takes it in): that is the calibrated A's part.
 
 Every limit is fitted on clean training drives (:mod:`sideslip.signals.monitor_fit`) and
 stored with the fitted observer (:class:`MonitorThresholds`); an unfitted monitor runs none
 of these checks.
 
-What they cannot see: a gyro bias below the yaw limit; a fault while the car stands or
+What they cannot see: a gyro bias below the yaw limits (a step below the step check's, a
+bias present from the start below A's and M's); a fault while the car stands or
 drives at the limit (the residuals hold their value there); a scale fault on both wheels of
 an axle alike, or on all four (only a GNSS speed shows it: :mod:`sideslip.identify`); and
 which wheel of a disagreeing axle it is.
@@ -102,12 +129,14 @@ FREEZE_MAX_S = 30.0
 YAW_CLIP_RADPS = 0.1
 #: Largest innovation of one calibration sample (clipped beyond), relative.
 CAL_CLIP = 0.02
-#: Where the residuals are defined: speed, |a_lat| (the wheels' v·r), |a_x| (its causal mean
-#: over :data:`TAU_AX_S`: accelerometers of series cars are noisy; below :data:`AX_MAX_MPS2`
-#: on a non-driven axle, :data:`AX_CAL_MPS2` on a driven one, whose wheels slip under drive
-#: as well), |δ|.
+#: Where the residuals are defined: speed, the friction circle hypot(|a_lat|, |a_x|) (the
+#: wheels' v·r; |a_x| its causal mean over :data:`TAU_AX_S`: accelerometers of series cars
+#: are noisy; below :data:`AX_MAX_MPS2` on a non-driven axle, :data:`AX_CAL_MPS2` on a driven
+#: one, whose wheels slip under drive as well), |δ|; D within the tighter circle
+#: :data:`AY_FRONT_MAX_MPS2` (unless the training drives have too few samples there).
 V_MIN_MPS = 4.0
 AY_MAX_MPS2 = 4.0
+AY_FRONT_MAX_MPS2 = 3.0
 AX_MAX_MPS2 = 4.0
 DELTA_MAX_RAD = 0.35
 TAU_AX_S = 0.5
@@ -120,6 +149,23 @@ V_REF_MPS = 10.0
 AY_CAL_MPS2 = 1.5
 AX_CAL_MPS2 = 1.5
 DELTA_CAL_RAD = 0.15
+#: The step check (module docstring): the baseline's memory, s; the noise of one second of
+#: the rear residual y, rad/s (each second of samples one independent measurement); the
+#: priors of the baseline, c ~ N(0, :data:`STEP_SD_C_RADPS`²) (gyro bias and track factor
+#: left over) and ρ_r ~ N(prior, :data:`STEP_SD_RHO`²) (the spread of tyres' radii, 0.4 %
+#: a wheel); its largest standard error at the sample's speed for the check to count, rad/s;
+#: and the share of the limit beyond which a sample no longer enters the baseline.
+TAU_BASE_S = 60.0
+STEP_NOISE_RADPS = 0.01
+STEP_SD_C_RADPS = 0.01
+STEP_SD_RHO = 0.0058
+STEP_SE_MAX_RADPS = 0.008
+STEP_GUARD = 1.0
+#: The step check flags the gyro only while |D| is below this share of its statistic.
+STEP_AGREE = 0.5
+#: The step check's gentle limit holds once its mean has held gentle samples only: this long
+#: after the last sample of a turn or of braking, s.
+CALM_S = 2.0 * TAU_FAST_S
 
 # wheel bits of wheel_outliers (schema order fl, fr, rl, rr)
 _FL, _FR, _RL, _RR = 1, 2, 4, 8
@@ -127,8 +173,13 @@ _FL, _FR, _RL, _RR = 1, 2, 4, 8
 # ---- the state of the redundancy checks (a slice of the monitor's state), by field
 # S_SCALE counts the samples the axles have disagreed for; S_AX is the smoothed a_x, S_PEAK
 # the decaying peak of |a_lat|
-S_RHO_R, S_RHO_F, S_N_CAL, S_A, S_B, S_D, S_SCALE, S_AX, S_PEAK = range(9)
-N_STATE = 9
+# S_S1 .. S_SUY the step check's baseline sums (weight, Σu, Σu², Σy, Σu·y), S_STEP its
+# statistic, S_N_STEP the samples it has been beyond its limit for, S_CALM the samples since
+# the last one of a turn or of braking (the |a_lat| peak beyond AY_CAL_MPS2, |a_x| beyond
+# AX_CAL_MPS2), S_PEAK_MIN the decaying peak of the median of three |a_lat| (the axles', a_y)
+(S_RHO_R, S_RHO_F, S_N_CAL, S_A, S_B, S_D, S_SCALE, S_AX, S_PEAK, S_S1, S_SU, S_SUU, S_SY,
+ S_SUY, S_STEP, S_N_STEP, S_CALM, S_PEAK_MIN) = range(18)
+N_STATE = 18
 
 # ---- the per-sample residual outputs (for fitting and diagnostics), by column; NaN where
 # the residual is not defined at that sample
@@ -138,14 +189,18 @@ N_STATE = 9
 # reference)
 # R_STEER: the steering check's 2 s mean of δ − L·r/v − K·a_y (the offset it sees), written
 # by the monitor while moving (the substitutes of :mod:`sideslip.signals.substitute` read it)
+# R_STEP: the step check's statistic where its baseline is determined at the sample's speed;
+# R_CALM: 1 where the sample is gentle (no turn or braking for CALM_S: the gentle limits
+# hold), 0 where not
 (R_A, R_B, R_D, R_DRHO_R, R_DRHO_F, R_CONS, R_XR, R_XF, R_RAW_R, R_RAW_F, R_VB_R,
- R_VB_F, R_M, R_STEER) = range(14)
-N_RESIDUALS = 14
+ R_VB_F, R_M, R_STEER, R_STEP, R_CALM) = range(16)
+N_RESIDUALS = 16
 
 # ---- the parameter vector of the compiled checks, by field
 (P_ON, P_BR, P_BF, P_DT, P_RHO_R, P_RHO_F, P_N0, P_T_A, P_T_B, P_T_D, P_T_RHO_R,
- P_T_RHO_F, P_T_CONS, P_KAPPA_R, P_KAPPA_F, P_AX_FRONT, P_AX_REAR, P_T_M) = range(18)
-N_PARAMS = 18
+ P_T_RHO_F, P_T_CONS, P_KAPPA_R, P_KAPPA_F, P_AX_FRONT, P_AX_REAR, P_T_M, P_T_STEP,
+ P_T_STEP_TURN, P_T_D_TURN, P_AXLES_MAX) = range(22)
+N_PARAMS = 22
 
 
 @dataclass(frozen=True)
@@ -167,12 +222,24 @@ class MonitorThresholds:
     #: transfer in turns), rear and front.
     kappa_rear: float = 0.0
     kappa_front: float = 0.0
-    #: Limits of the residuals A = r − r_rear, B = r − r_front, D = r_front − r_rear (rad/s).
+    #: Limits of the residuals A = r − r_rear, B = r − r_front, D = r_front − r_rear (rad/s);
+    #: D's on gentle driving, and in turns (a steered, driven front axle slips and its wheels
+    #: turn at angles apart from δ).
     yaw_rear_radps: float = math.inf
     yaw_front_radps: float = math.inf
     axle_yaw_radps: float = math.inf
+    axle_yaw_turn_radps: float = math.inf
+    #: D is defined within this friction circle, hypot(|a_lat| peak, |a_x|) < it, m/s²:
+    #: :data:`AY_FRONT_MAX_MPS2`, or :data:`AY_MAX_MPS2` where the training drives hold too
+    #: few samples within the tighter one (a car driven at its limit).
+    axles_max_mps2: float = AY_FRONT_MAX_MPS2
     #: Limit of M = (A + B)/2, the gyro against both axles, rad/s.
     yaw_both_radps: float = math.inf
+    #: Limits of the step check's statistic (the gyro against the rear axle, less the drive's
+    #: own baseline of that residual), rad/s: on gentle driving (the |a_lat| peak below
+    #: AY_CAL_MPS2) and in turns (the tyres' slip and load transfer add to the residual).
+    yaw_step_radps: float = math.inf
+    yaw_step_turn_radps: float = math.inf
     #: Limits of the calibrated relative scales' distance from the priors.
     rho_rear_tol: float = math.inf
     rho_front_tol: float = math.inf
@@ -194,6 +261,11 @@ class MonitorThresholds:
             raise ConfigError(f"{origin}: unknown input-monitor field(s) {sorted(unknown)}; "
                               f"known: {sorted(known)}")
         kw: dict[str, Any] = {}
+        if "axle_yaw_radps" in d and "axle_yaw_turn_radps" not in d:
+            # fitted before D had a limit of its own in turns, and a circle of its own
+            kw["axle_yaw_turn_radps"] = math.inf if d["axle_yaw_radps"] is None \
+                else float(d["axle_yaw_radps"])
+            kw["axles_max_mps2"] = AY_MAX_MPS2
         for k, v in d.items():
             if k in ("wheels", "note"):
                 kw[k] = bool(v) if k == "wheels" else str(v)
@@ -211,7 +283,11 @@ class MonitorThresholds:
         p[P_N0] = self.prior_samples
         p[P_T_A], p[P_T_B] = self.yaw_rear_radps, self.yaw_front_radps
         p[P_T_D] = self.axle_yaw_radps
+        p[P_T_D_TURN] = self.axle_yaw_turn_radps
+        p[P_AXLES_MAX] = self.axles_max_mps2
         p[P_T_M] = self.yaw_both_radps
+        p[P_T_STEP] = self.yaw_step_radps
+        p[P_T_STEP_TURN] = self.yaw_step_turn_radps
         p[P_T_RHO_R], p[P_T_RHO_F] = self.rho_rear_tol, self.rho_front_tol
         p[P_T_CONS] = self.consistency_mps2
         p[P_KAPPA_R], p[P_KAPPA_F] = self.kappa_rear, self.kappa_front
@@ -298,12 +374,26 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
     # the gates read the lateral acceleration of the wheels, v·r_rear (v·r_front where a rear
     # wheel is flagged): as clean as the wheel speeds, where a_y may be noisy, and not the gyro
     a_lat = v * (r_rear if rear_ok else r_front)
+    # the axles' comparison and the choice of the gentle limits read the median of three
+    # measures of |a_lat|, each axle's v·r and a_y: one wheel's scale fault (3 % at 14 m/s
+    # reads as 0.26 rad/s, 3.7 m/s²) must not close the gates of the check that is to see it,
+    # nor a front axle that reads low at the tyres' limit (understeer) open them
+    if rear_ok and front_ok:
+        a1, a2, a3 = abs(v * r_rear), abs(v * r_front), abs(ay)
+        a_min = max(min(a1, a2), min(max(a1, a2), a3))
+    else:
+        a_min = abs(a_lat)
     # a tyre that was near its limit a moment ago is still slipping: the gates read the peak
     # of |a_lat|, decaying over TAU_PEAK_S
     s[S_PEAK] = max(abs(a_lat), s[S_PEAK] * math.exp(-dt / TAU_PEAK_S))
     peak = s[S_PEAK]
+    s[S_PEAK_MIN] = max(a_min, s[S_PEAK_MIN] * math.exp(-dt / TAU_PEAK_S))
+    peak_min = s[S_PEAK_MIN]
     s[S_AX] += dt / (TAU_AX_S + dt) * (ax - s[S_AX])
     ax_s = abs(s[S_AX])
+    s[S_CALM] = s[S_CALM] + 1.0 if peak_min < AY_CAL_MPS2 and ax_s < AX_CAL_MPS2 else 0.0
+    calm = s[S_CALM] * dt >= CALM_S
+    res[R_CALM] = 1.0 if calm else 0.0
     # ---- calibration of the relative scales against a_y/v (never against the gyro)
     if (front_ok and rear_ok and v > V_CAL_MPS and peak < AY_CAL_MPS2
             and ax_s < AX_CAL_MPS2 and abs(d) < DELTA_CAL_RAD and m_f > 0.0 and m_r > 0.0
@@ -321,7 +411,7 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
         s[S_RHO_R] += wt * _clip(xr - s[S_RHO_R], CAL_CLIP) / k
         s[S_RHO_F] += wt * _clip(xf - s[S_RHO_F], CAL_CLIP) / k
     # ---- residuals: causal means over the samples where each is defined
-    usable = v > V_MIN_MPS and peak < AY_MAX_MPS2
+    usable = v > V_MIN_MPS and math.hypot(peak, ax_s) < AY_MAX_MPS2
     rear = usable and rear_ok and ax_s < p[P_AX_REAR]
     front = usable and front_ok and ax_s < p[P_AX_FRONT] and abs(d) < DELTA_MAX_RAD and m_f > 0.0
     r_rear = rear_yaw_rate(w_rl, w_rr, s[S_RHO_R], p[P_KAPPA_R], p[P_BR])
@@ -337,7 +427,10 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
     if front:
         s[S_B] += alpha * _clip((r - r_front) - s[S_B], YAW_CLIP_RADPS)
     both = rear and front
-    if both:
+    # the axles' disagreement only within a tighter friction circle: the steered front
+    # wheels' slip angles and Ackermann angles grow with |a_lat| and part them from the rear
+    axles = both and math.hypot(peak_min, ax_s) < p[P_AXLES_MAX]
+    if axles:
         s[S_D] += alpha * _clip((r_front - r_rear) - s[S_D], YAW_CLIP_RADPS)
     warm = p[P_N0] + s[S_N_CAL] >= WARM_S / dt
     if warm:
@@ -345,8 +438,9 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
             res[R_A] = s[S_A]
         if front:
             res[R_B] = s[S_B]
-        if both:
+        if axles:
             res[R_D] = s[S_D]
+        if both:
             res[R_M] = 0.5 * (s[S_A] + s[S_B])
         res[R_DRHO_R] = s[S_RHO_R] - p[P_RHO_R]
         res[R_DRHO_F] = s[S_RHO_F] - p[P_RHO_F]
@@ -354,7 +448,7 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
     scale = False
     if warm and moving:
         if front_ok and rear_ok:
-            scale = abs(s[S_D]) > p[P_T_D]
+            scale = abs(s[S_D]) > (p[P_T_D] if calm else p[P_T_D_TURN])
             if (abs(s[S_A]) > p[P_T_A] or abs(0.5 * (s[S_A] + s[S_B])) > p[P_T_M]) \
                     and not scale:
                 f |= YAW_RATE
@@ -367,7 +461,57 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
                 or abs(s[S_RHO_F] - p[P_RHO_F]) > p[P_T_RHO_F]):
             f |= WHEEL_SCALE
     s[S_SCALE] = s[S_SCALE] + 1.0 if scale else 0.0
+    step = _yaw_step(r, rear_yaw_rate(w_rl, w_rr, 0.0, p[P_KAPPA_R], p[P_BR]),
+                     m_r / (p[P_BR] * (1.0 + p[P_KAPPA_R])), s, p, res) if rear \
+        else s[S_N_STEP] > 0.0  # held where the residual is not defined, as A is
+    # a gyro step moves A and B alike and leaves D; a rear wheel's fault moves D as much as
+    # A: the step is the gyro's only while the axles agree (where both have been seen)
+    agree = not (front_ok and rear_ok) or abs(s[S_D]) < STEP_AGREE * abs(s[S_STEP])
+    if step and moving and not scale and agree:
+        f |= YAW_RATE
     return f
+
+
+@numba.njit(cache=True)
+def _yaw_step(r: float, r_rear0: float, u: float, s: NDArray[np.float64],
+              p: NDArray[np.float64], res: NDArray[np.float64]) -> bool:
+    """The step check of one sample where the rear residual is defined (module docstring):
+    y = r − r_rear0 (r_rear0 the rear axle's yaw rate with ρ = 0), u = w̄_r/(b_r(1 + κ_r)),
+    y = c − ρ_r·u; advances the baseline sums and the statistic in ``s``; whether it is
+    beyond its limit."""
+    dt = p[P_DT]
+    y = r - r_rear0
+    wgt = dt  # one independent measurement a second, of variance STEP_NOISE_RADPS²
+    pc = (STEP_NOISE_RADPS / STEP_SD_C_RADPS) ** 2
+    pr = (STEP_NOISE_RADPS / STEP_SD_RHO) ** 2
+    # the baseline, weighted least squares of (c, ρ) with the priors: H θ = g
+    a11 = s[S_S1] + pc
+    a12 = -s[S_SU]
+    a22 = s[S_SUU] + pr
+    b1 = s[S_SY]
+    b2 = -s[S_SUY] + pr * p[P_RHO_R]
+    det = a11 * a22 - a12 * a12
+    c = (a22 * b1 - a12 * b2) / det
+    rho = (a11 * b2 - a12 * b1) / det
+    # its standard error at this u: σ·√(x H⁻¹ xᵀ), x = (1, −u)
+    se = STEP_NOISE_RADPS * math.sqrt((a22 + 2.0 * u * a12 + u * u * a11) / det)
+    s[S_STEP] += dt / (TAU_FAST_S + dt) * _clip(y - (c - rho * u) - s[S_STEP], YAW_CLIP_RADPS)
+    lim = p[P_T_STEP] if s[S_CALM] * dt >= CALM_S else p[P_T_STEP_TURN]
+    determined = se < STEP_SE_MAX_RADPS
+    beyond = determined and abs(s[S_STEP]) > lim
+    # a sample already half-way to the limit does not enter the baseline (a fault is not
+    # taken in while it builds up), nor do those of a flag, for at most FREEZE_MAX_S
+    if (not beyond and abs(s[S_STEP]) < STEP_GUARD * lim) or s[S_N_STEP] * dt > FREEZE_MAX_S:
+        lam = math.exp(-dt / TAU_BASE_S)
+        s[S_S1] = lam * s[S_S1] + wgt
+        s[S_SU] = lam * s[S_SU] + wgt * u
+        s[S_SUU] = lam * s[S_SUU] + wgt * u * u
+        s[S_SY] = lam * s[S_SY] + wgt * y
+        s[S_SUY] = lam * s[S_SUY] + wgt * u * y
+    s[S_N_STEP] = s[S_N_STEP] + 1.0 if beyond else 0.0
+    if determined:
+        res[R_STEP] = s[S_STEP]
+    return beyond
 
 
 @numba.njit(cache=True)
