@@ -62,10 +62,10 @@ def benchmark(preset: str, data_path: str | None, vehicle: str | None, mapping: 
     """Re-run the paper's experiment end to end and write its tables and figures.
 
     \b
-    Measured 2026-12-23 on a 2-core AMD EPYC VM, --jobs 2: paper (3 seeds) 12 min 44 s with
-    nothing else running (printed estimate 9.3 min, peak 1.6 GB), 55 min at load 7-10;
-    --data-preset quick (one seed) 54 s at load 1-2.5, 2 min 4 s at load 6. The run prints
-    its own estimate first, from a short calibration (a rough one on a loaded machine).
+    Measured 2026-12-24 on a 2-core AMD EPYC VM with nothing else running, --jobs 2: paper
+    (3 seeds) 12 min 18 s wall (printed estimate 8.5 min, peak 1.7 GB in the largest
+    process); --data-preset quick (one seed) 66-74 s. --jobs 1 at load 3-8: 63 min. The run
+    prints its own estimate first, from a short calibration (a rough one on a loaded machine).
     """
     run = commands.benchmark(preset, data_path=data_path, vehicle=vehicle, mapping=mapping,
                              seed=data_seed, split_seed=split_seed,
