@@ -142,7 +142,9 @@ def multistart_nelder_mead(objective: Callable[[FloatArray], float], theta0: Flo
         else:
             k = search_key((), {"search": memo_key, "max_evals": max_evals, "f0": repr(f0)},
                            s0, lo, hi)
-            local = _MEMO.get(k) or _MEMO.setdefault(k, from_start(s0))
+            if k not in _MEMO:
+                _MEMO[k] = from_start(s0)
+            local = _MEMO[k]
         nfev += local.n_evaluations
         per_start.append(local.objective)
         if local.objective < fbest:
