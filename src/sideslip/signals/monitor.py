@@ -60,6 +60,7 @@ from ..units import G_MPS2
 from ..vehicle.presets import VehicleParams
 from ..vehicle.steady_state import steer_residual_rad
 from .derived import MIN_SPEED_MPS, speed_wheels, vehicle_speed
+from .memo import RecordingMemo
 from .recording import Recording
 from .redundancy import (
     N_RESIDUALS,
@@ -309,7 +310,23 @@ def input_faults_and_residuals(vehicle: VehicleParams, recording: Recording,
                                thresholds: MonitorThresholds = UNFITTED
                                ) -> tuple[NDArray[np.int32], NDArray[np.float64]]:
     """:func:`input_faults` and the residuals behind them (:meth:`InputMonitor.run`; NaN
-    where the recording lacks the monitored channels)."""
+    where the recording lacks the monitored channels). Read-only arrays, computed once per
+    recording, vehicle and limits in a process (:data:`FAULTS_MEMO`)."""
+    return FAULTS_MEMO.get((recording,), (repr(vehicle), repr(thresholds)),
+                           lambda: _input_faults_and_residuals(vehicle, recording, thresholds))
+
+
+#: The monitor's bits and residuals per recording (:mod:`.memo`): every observer fitted or
+#: scored on a recording asks for them, with the same limits where they were fitted on the
+#: same drives. 16 float64 residuals per sample, besides the recordings the memo holds: the
+#: paper's 1.03 M samples take 0.3 GB of the 0.75 GB.
+FAULTS_MEMO: RecordingMemo[tuple[NDArray[np.int32], NDArray[np.float64]]] = RecordingMemo(
+    "input faults", 3 << 28)
+
+
+def _input_faults_and_residuals(vehicle: VehicleParams, recording: Recording,
+                                thresholds: MonitorThresholds
+                                ) -> tuple[NDArray[np.int32], NDArray[np.float64]]:
     if not monitored_channels(recording.names):
         flags = np.zeros(len(recording), dtype=np.int32)
         res = np.full((len(recording), N_RESIDUALS), np.nan)

@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 
 from ..vehicle.presets import VehicleParams
 from .derived import vehicle_speed
+from .memo import RecordingMemo
 from .monitor import InputMonitor, monitored_channels
 from .recording import Recording
 from .redundancy import (
@@ -221,7 +222,20 @@ def _correlation(recs: Sequence[Recording], vehicle: VehicleParams) -> float:
 def fit_thresholds(recordings: Sequence[Recording], vehicle: VehicleParams) -> MonitorThresholds:
     """The input monitor's fitted part from clean training ``recordings`` of ``vehicle``
     (module docstring); :data:`~sideslip.signals.redundancy.UNFITTED` where none carries the
-    monitored channels."""
+    monitored channels. Computed once per set of recordings and vehicle in a process
+    (:data:`THRESHOLDS_MEMO`)."""
+    return THRESHOLDS_MEMO.get(recordings, repr(vehicle),
+                               lambda: _fit_thresholds(recordings, vehicle))
+
+
+#: :func:`fit_thresholds` per set of training drives (:mod:`.memo`): every observer fitted
+#: on the same split fits the same limits (small values, but the entries hold their drives).
+THRESHOLDS_MEMO: RecordingMemo[MonitorThresholds] = RecordingMemo("monitor limits", 3 << 28,
+                                                                  max_entries=2)
+
+
+def _fit_thresholds(recordings: Sequence[Recording], vehicle: VehicleParams
+                    ) -> MonitorThresholds:
     recs = [r for r in recordings if len(r) >= 2 and monitored_channels(r.names)]
     if not recs:
         return UNFITTED
