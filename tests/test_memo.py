@@ -10,8 +10,8 @@ import dataclasses
 
 import numpy as np
 import pytest
-from conftest import turning_recording
 
+from conftest import turning_recording
 from sideslip.signals import monitor, monitor_fit
 from sideslip.signals.memo import RecordingMemo
 from sideslip.signals.monitor import FAULTS_MEMO, input_faults_and_residuals

@@ -12,8 +12,9 @@ they are the same arrays.
 and on a key of everything else the computation reads (the vehicle, the monitor's limits:
 their ``repr``, which writes every float exactly). It holds the recordings of each entry, so
 that no identity can be reused by a new object while the entry lives, and forgets the least
-recently used entries beyond its byte budget, which counts the recordings it holds. What it hands out is read-only (an array the
-memo gives twice must not be changed by the first caller).
+recently used entries beyond its byte budget (which counts the recordings it holds). What it
+hands out is read-only (an array the memo gives twice must not be changed by the first
+caller).
 """
 
 from __future__ import annotations
