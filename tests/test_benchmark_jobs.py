@@ -9,12 +9,20 @@ import pytest
 from tests.conftest import turning_recording
 
 from sideslip.evaluation.benchmark import BenchmarkConfig, run_benchmark
-from sideslip.evaluation.runtime import estimate_s, fit_s, makespan_s, waits_for
+from sideslip.evaluation.runtime import (
+    DataSize,
+    calibrate_s,
+    estimate_s,
+    fit_s,
+    fit_work,
+    makespan_s,
+    waits_for,
+)
 from sideslip.vehicle import get_vehicle
 
 #: What differs between two identical runs: wall times, and when and where they ran.
 CLOCK = {"fit_s", "estimate_s", "estimate_samples_per_s", "date", "machine", "seconds",
-         "elapsed_s", "epoch_s", "time_s", "timings"}
+         "elapsed_s", "epoch_s", "time_s", "timings", "run_time"}
 
 
 def _without_clock(x: Any) -> Any:
@@ -58,14 +66,42 @@ def test_the_estimate_schedules_the_fits_longest_first() -> None:
     assert waits_for(["hybrid-tcn", "ekf-dbm", "hybrid-mlp"]) == [[1], [], []]
     assert waits_for(["hybrid-tcn", "hybrid-mlp"]) == [[], []]
     fits = ["ekf-dbm", "hybrid-tcn", "hybrid-gru", "hybrid-mlp"]
-    one = estimate_s(fits, 45_001, "quick", 1, calibration_s=0.2)
-    two = estimate_s(fits, 45_001, "quick", 2, calibration_s=0.2)
+    quick = DataSize(32_050, 3_544, 45_001)
+    one = estimate_s(fits, quick, "quick", 1, calibration_s=0.2)
+    two = estimate_s(fits, quick, "quick", 2, calibration_s=0.2)
     assert two < one
     # a machine twice as slow in the calibration: twice the time
-    assert estimate_s(fits, 45_001, "quick", 2, calibration_s=0.4) == pytest.approx(2 * two)
-    # a fit scales with the samples it reads
-    assert fit_s("hybrid-gru", "paper", 2_000_000) == pytest.approx(
-        2 * fit_s("hybrid-gru", "paper", 1_000_000))
+    assert estimate_s(fits, quick, "quick", 2, calibration_s=0.4) == pytest.approx(2 * two)
+
+
+def test_a_fits_work_is_its_training_sample_steps_with_the_out_of_fold_copies() -> None:
+    """The part of a fit that grows with the data, counted as training runs it: samples ×
+    epochs (the GRU's capped by its budget of sample-steps), and the σ calibration's three
+    copies, each on two thirds of the samples, where the validation part is too small."""
+    paper = DataSize(728_005, 78_403, 1_026_541)
+    assert fit_work("hybrid-mlp", "paper", paper) == 30 * 728_005
+    assert fit_work("hybrid-gru", "paper", paper) == (6_000_000 // 728_005) * 728_005
+    assert fit_work("hybrid-tcn", "paper", paper) == (12_000_000 // 728_005) * 728_005
+    race = DataSize(19_651, 1_450, 27_501)  # validation < 5000 reference samples
+    fold = 19_651 * 2 // 3
+    assert fit_work("hybrid-mlp", "paper", race) == 30 * 19_651 + 3 * 30 * fold
+    assert fit_work("ekf-dbm", "paper", race) == 19_651  # a physics observer: its samples
+    # the fit's time grows with its work and with the samples it estimates
+    big = DataSize(2 * 728_005, 78_403, 1_026_541)
+    assert fit_s("hybrid-mlp", "paper", big) > fit_s("hybrid-mlp", "paper", paper)
+    assert fit_s("kinematic", "paper", DataSize(728_005, 78_403, 2 * 1_026_541)) > fit_s(
+        "kinematic", "paper", paper)
+    # the sizes before the split: 70 % train, 10 % validation of the blocks
+    assert DataSize.planned(1000, 0, test_fraction=0.2, validation_fraction=0.1) == DataSize(
+        700, 100, 1000)
+    # trained on other drives: their 90 % / 10 %; every sample of both read
+    assert DataSize.planned(1000, 500, test_fraction=0.2, validation_fraction=0.1) == DataSize(
+        900, 100, 1500)
+
+
+def test_the_calibration_is_a_positive_duration_of_a_few_milliseconds() -> None:
+    c = calibrate_s(rounds=3)
+    assert 1e-4 < c < 1.0
 
 
 @pytest.mark.slow

@@ -7,6 +7,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from ..errors import ConfigError
 from ..evaluation.benchmark import BenchmarkResult
@@ -92,7 +93,7 @@ def benchmark(preset: str = "paper", *, data_path: str | None = None, vehicle: s
     stratified by max |ay|, seeded by ``seed``), every observer fitted on the others and
     scored on every sample of the held-out ones, in blocks for the scenarios."""
     from ..evaluation.benchmark import BenchmarkConfig, run_benchmark
-    from ..evaluation.runtime import calibrate_s, estimate_s, peak_rss_mb
+    from ..evaluation.runtime import DataSize, calibrate_s, estimate_s, peak_rss_mb
     from ..report.document import write_report
 
     t_start = time.perf_counter()
@@ -127,18 +128,25 @@ def benchmark(preset: str = "paper", *, data_path: str | None = None, vehicle: s
             f"{sum(len(r) for r in train)} samples (all for training and validation); "
             f"scored data {data_path or 'the simulated twin'}: all of it")
     n = sum(len(r) for r in recs)
-    n_all = n + sum(len(r) for r in train or ())
+    n_train = sum(len(r) for r in train or ())
+    split_cfg = SplitConfig(seed=split_seed)
+    size = (DataSize.planned(n, 0, test_fraction=split_cfg.test_fraction,
+                             validation_fraction=split_cfg.validation_fraction) if train is None
+            else DataSize.planned(n_train, n, test_fraction=0.0,
+                                  validation_fraction=split_cfg.validation_fraction))
     fits = [(o, s) for o in names for s in observer_seeds(o, n_seeds) or (None,)]
     calib = calibrate_s()
-    est = estimate_s([o for o, _ in fits], n_all, preset, jobs, calib)
+    est = estimate_s([o for o, _ in fits], size, preset, jobs, calib)
+    data_info: dict[str, Any] = {**info, "run_time": {
+        "calibration_s": calib, "estimated_s": est, "jobs": jobs, "preset": preset}}
     log(f"[data] {len(recs)} recordings, {n} samples; {len(fits)} fits (learned observers: "
         f"{n_seeds} training seed{'s' if n_seeds > 1 else ''} each) in {min(jobs, len(fits))} "
         f"process(es): estimated run time {est / 60:.1f} min (this machine's calibration "
         f"{calib * 1e3:.0f} ms)")
     cfg = BenchmarkConfig(preset=preset, observers=names,
-                          protocol=ProtocolConfig(split=SplitConfig(seed=split_seed)),
+                          protocol=ProtocolConfig(split=split_cfg),
                           inputs=None if inputs is None else tuple(inputs), n_seeds=n_seeds)
-    res = run_benchmark(recs, veh, cfg, log=log, data_info=info, train=train, jobs=jobs)
+    res = run_benchmark(recs, veh, cfg, log=log, data_info=data_info, train=train, jobs=jobs)
     paths = write_report(res, Path(out_dir or default_out))
     own, child = peak_rss_mb()
     used = min(jobs, len(fits))

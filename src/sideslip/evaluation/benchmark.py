@@ -42,7 +42,7 @@ from ..vehicle.presets import VehicleParams
 from .metrics import error_stats
 from .noise import reference_noise_floor, within_noise_floor
 from .protocol import EvaluationResult, ProtocolConfig, SegmentResult, closest_segment, score
-from .runtime import fit_order, fit_s, waits_for
+from .runtime import DataSize, fit_order, fit_s, waits_for
 from .seeds import (
     BENCHMARK_SEEDS,
     SCORE_KEYS,
@@ -272,10 +272,12 @@ def _run_fits(jobs: Sequence[_Fit], n_jobs: int, state: tuple[Any, ...],
     preset) and a memoised search returns what it would compute, so a fit gives the same
     numbers in whichever process and order it runs; the results are keyed by job, so their
     order does not depend on which finished first."""
-    cfg = state[1]
-    n = sum(len(rs.recording) for rs in state[3].recordings)
+    cfg, fit_split, split = state[1], state[2], state[3]
+    counts = fit_split.counts()
+    size = DataSize(counts["train"], counts["validation"],
+                    sum(len(rs.recording) for rs in split.recordings))
     after = waits_for([j.name for j in jobs])
-    pending = fit_order([fit_s(j.name, cfg.preset, n) for j in jobs], after)
+    pending = fit_order([fit_s(j.name, cfg.preset, size) for j in jobs], after)
     out: dict[_Fit, tuple[EvaluationResult, list[Estimate]]] = {}
 
     def ready() -> _Fit | None:

@@ -1,12 +1,18 @@
-"""The benchmark's run time before it runs: the measured seconds of each fit on a reference
+"""The benchmark's run time before it runs: a cost model of each fit measured on a reference
 machine, scaled by a short calibration of this one and scheduled on the processes.
 
-A fit's time is :attr:`~sideslip.observers.registry.ObserverTraits.benchmark_fit_s` (measured
-on the paper and quick data sets), scaled linearly with the samples for other data and by
-``calibration / REFERENCE_CALIBRATION_S`` for this machine (its load included: the
-calibration runs under it). The fits are scheduled longest first on ``jobs`` processes (as
-:func:`~.benchmark.run_benchmark` submits them); the run is the last to finish plus the
-fixed cost of reading the data and writing the report.
+A fit of observer ``name`` costs, on the reference machine,
+``a + b · work + c · n_all`` seconds (its
+:attr:`~sideslip.observers.registry.ObserverTraits.fit_cost`): a fixed part (the fit's own
+start, the monitor's limits, the tuning searches of a fixed size), a part per unit of
+:func:`fit_work` (what grows with the data: the samples a physics observer runs over, the
+sample-steps a network trains for, its out-of-fold copies included) and the estimate of
+every sample read. The constants were fitted to the fits of idle runs of the paper and quick
+presets and of the two shared real logs (:data:`REFERENCE_CALIBRATION_S`). This machine's
+speed, its load included, is ``calibration / REFERENCE_CALIBRATION_S`` (:func:`calibrate_s`
+runs under that load). The fits are scheduled as :func:`~.benchmark.run_benchmark` submits
+them (:func:`makespan_s`); the run is the last to finish plus the fixed cost of reading the
+data and writing the report (:data:`FIXED_COST`).
 """
 
 from __future__ import annotations
@@ -16,47 +22,99 @@ import resource
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..observers import observer_traits
+from ..observers.uncertainty import MIN_HELD_OUT_SAMPLES, SIGMA_FOLDS
 
-#: Samples of the paper and quick data sets (``benchmark_fit_s`` was measured on them).
-REFERENCE_SAMPLES = {"paper": 1_026_541, "quick": 45_001}
-#: :func:`calibrate_s` on the machine ``benchmark_fit_s`` was measured on: the 2-core AMD
-#: EPYC VM of 2026-12-24 with nothing else running, where the paper preset took 735 s with
-#: --jobs 2 (calibration 59 ms) and the quick preset 62 s (its calibration 110 ms: its
-#: constants are scaled to 59 ms). The calibration of that idle VM read 59-110 ms within
-#: 15 minutes: the estimate is as good as that.
-REFERENCE_CALIBRATION_S = 0.059
-#: Reading (cached) data, splitting, the report: seconds on the reference machine.
-FIXED_S = {"paper": 15.0, "quick": 3.7}
+#: :func:`calibrate_s` on the machine the costs were measured on: the 2-core AMD EPYC VM,
+#: with nothing else running (2026-12-24).
+REFERENCE_CALIBRATION_S = 0.0135
+#: Reading (cached) data, splitting, the report on the reference machine: seconds, fixed
+#: and per sample read.
+FIXED_COST = (4.0, 1.0e-5)
 
 
-def calibrate_s(repeats: int = 5) -> float:
-    """Seconds of a fixed single-threaded workload (element-wise array arithmetic in a
-    Python loop, as the filters and the training epochs run it): the median of ``repeats``,
-    which on a shared machine sees its load as the fits will (the minimum would see the
-    best moment). No BLAS call: a multi-threaded BLAS on small matrices measures the cores'
-    contention, not their speed (18.7 s instead of 1 s on 2 loaded cores)."""
+@dataclass(frozen=True)
+class DataSize:
+    """What a benchmark's fits read: the samples they train and validate on (the split's
+    train and validation parts) and every sample they estimate."""
+
+    n_train: int
+    n_validation: int
+    n_all: int
+
+    @classmethod
+    def planned(cls, n_fit: int, n_scored: int, *, test_fraction: float,
+                validation_fraction: float) -> DataSize:
+        """The sizes before the split is drawn: ``n_fit`` samples to split (a test part
+        among them where ``n_scored`` is 0) and ``n_scored`` others scored whole."""
+        test = test_fraction if n_scored == 0 else 0.0
+        return cls(round(n_fit * (1.0 - test - validation_fraction)),
+                   round(n_fit * validation_fraction), n_fit + n_scored)
+
+
+def calibrate_s(rounds: int = 21) -> float:
+    """Seconds of a fixed single-threaded workload of the kinds the fits run: in each of
+    ``rounds`` rounds, the compiled float64 forward pass of a chain of the paper's MLP's
+    shape over 512 rows (:func:`~sideslip.kernels.dense.dense_chain_rows`: fixed-order loops
+    and the package's own tanh, as the compiled filters and epochs run) and 2000 small array
+    operations called from Python (the interpreter and the array library's dispatch, as the
+    torch-trained networks step); the median round, after one round not counted (the compiled
+    code loaded, the caches warm). About 0.3 s on the reference machine.
+
+    The median, not the minimum: on a shared machine it sees the load as the fits will. Many
+    short rounds, not a few long ones: a burst on the machine that takes a few rounds leaves
+    the median where it was (five 60 ms repeats read 59-110 ms on the idle reference VM within
+    40 minutes, whose run times did not change). No library's vectorised transcendental
+    (NumPy's tanh runs a SIMD kernel on some CPUs and the C library's on others: a factor of
+    several that the fits do not see) and no BLAS call (a multi-threaded BLAS on small
+    matrices measures the cores' contention, not their speed: 18.7 s instead of 1 s on 2
+    loaded cores)."""
+    from ..kernels.dense import PackedChain, dense_chain_rows
+
     rng = np.random.default_rng(0)
-    w = rng.standard_normal(4096) * 0.1
+    sizes = (8, 16, 32, 64, 128, 32, 16, 1)
+    chain = PackedChain.of([(rng.standard_normal((n_in, n_out)) / np.sqrt(n_in),
+                             np.zeros(n_out), k < len(sizes) - 2) for k, (n_in, n_out) in
+                            enumerate(zip(sizes[:-1], sizes[1:], strict=True))])
+    x, extra, out = rng.standard_normal((512, sizes[0])), np.zeros(512), np.empty((512, 1))
+    a, w, b = rng.standard_normal(64), rng.standard_normal(64), np.empty(64)
     times = []
-    for _ in range(repeats):
-        a = rng.standard_normal(4096)
+    for _ in range(rounds + 1):
         t0 = time.perf_counter()
+        dense_chain_rows(chain.theta, chain.layout, chain.inject, x, extra, out)
         for _ in range(1000):
-            a = np.tanh(a * w + 0.01)
+            np.multiply(a, w, out=b)
+            np.add(b, a, out=b)
         times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+    return float(np.median(times[1:]))
 
 
-def fit_s(name: str, preset: str, n_samples: int) -> float:
-    """Seconds of one fit of observer ``name`` on the reference machine, for ``n_samples``
-    (the samples the run reads: fitted and scored)."""
-    paper, quick = observer_traits(name).benchmark_fit_s
-    ref = quick if preset == "quick" else paper
-    return ref * n_samples / REFERENCE_SAMPLES["quick" if preset == "quick" else "paper"]
+def fit_work(name: str, preset: str, size: DataSize) -> float:
+    """The part of a fit of observer ``name`` that grows with the data: the training
+    sample-steps of a learned observer with training preset ``preset`` (samples × epochs,
+    :meth:`~sideslip.training.config.TrainConfig.epochs_for`; with
+    :data:`~sideslip.observers.uncertainty.SIGMA_FOLDS` copies on the other folds where the
+    validation part is too small to calibrate σ on), the training samples of any other."""
+    config = observer_traits(name).training_config(preset)
+    if config is None:
+        return float(size.n_train)
+    n = max(size.n_train, 1)
+    steps = config.epochs_for(n) * n
+    if size.n_validation < MIN_HELD_OUT_SAMPLES:
+        fold = n * (SIGMA_FOLDS - 1) // SIGMA_FOLDS
+        steps += SIGMA_FOLDS * config.epochs_for(fold) * fold
+    return float(steps)
+
+
+def fit_s(name: str, preset: str, size: DataSize) -> float:
+    """Seconds of one benchmark fit of observer ``name`` (fit, estimate of every sample,
+    scores) on the reference machine."""
+    a, b, c = observer_traits(name).fit_cost
+    return a + b * fit_work(name, preset, size) + c * size.n_all
 
 
 def waits_for(names: Sequence[str]) -> list[list[int]]:
@@ -100,13 +158,12 @@ def makespan_s(durations: Sequence[float], jobs: int,
     return max(end.values(), default=0.0)
 
 
-def estimate_s(fits: Sequence[str], n_samples: int, preset: str, jobs: int,
+def estimate_s(fits: Sequence[str], size: DataSize, preset: str, jobs: int,
                calibration_s: float) -> float:
     """Estimated wall time of a benchmark with one fit per name in ``fits``."""
     scale = calibration_s / REFERENCE_CALIBRATION_S
-    fixed = FIXED_S["quick" if preset == "quick" else "paper"]
-    fixed *= n_samples / REFERENCE_SAMPLES["quick" if preset == "quick" else "paper"]
-    return scale * (fixed + makespan_s([fit_s(f, preset, n_samples) for f in fits], jobs,
+    fixed = FIXED_COST[0] + FIXED_COST[1] * size.n_all
+    return scale * (fixed + makespan_s([fit_s(f, preset, size) for f in fits], jobs,
                                        waits_for(fits)))
 
 

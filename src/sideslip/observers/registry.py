@@ -19,6 +19,7 @@ from typing import Any
 
 from ..artifacts import load_artifact
 from ..errors import ConfigError
+from ..training.config import TrainConfig
 from ..vehicle.presets import VehicleParams, get_vehicle
 from .base import Observer
 
@@ -40,15 +41,24 @@ class ObserverTraits:
     #: "module:attribute" of its training presets (a dict name -> configuration); "" for
     #: observers without training presets.
     presets_target: str
-    #: Seconds of one benchmark fit (fit, estimate, score) on the paper / quick data set
-    #: (1.03 M / 45 k samples, with the training preset of that name), measured on the
-    #: machine of :data:`sideslip.evaluation.runtime.REFERENCE_CALIBRATION_S` (for the
-    #: benchmark's up-front run-time estimate and the order of its parallel fits).
-    benchmark_fit_s: tuple[float, float] = (60.0, 5.0)
+    #: The cost of one benchmark fit (fit, estimate, score) on the machine of
+    #: :data:`sideslip.evaluation.runtime.REFERENCE_CALIBRATION_S`: (a, b, c) of
+    #: ``a + b · work + c · samples estimated`` seconds, ``work`` as
+    #: :func:`sideslip.evaluation.runtime.fit_work` counts it (for the benchmark's up-front
+    #: run-time estimate and the order of its parallel fits).
+    fit_cost: tuple[float, float, float] = (10.0, 1e-5, 1e-5)
     #: Observers whose fit its own fit repeats (the hybrid TCN tunes the EKF-DBM it runs
     #: on): the benchmark fits those first and hands their memoised searches over
     #: (:mod:`sideslip.observers.filters.tuning`), which changes the time, never a number.
     fit_repeats: tuple[str, ...] = ()
+
+    def training_config(self, preset: str) -> TrainConfig | None:
+        """Its training preset ``preset`` (None: an observer without training presets)."""
+        if not self.presets_target:
+            return None
+        presets: dict[str, TrainConfig] = _resolve(self.presets_target,
+                                                   f"the presets of {self.name!r}")
+        return presets[preset]
 
     @property
     def presets(self) -> tuple[str, ...]:
@@ -62,26 +72,26 @@ class ObserverTraits:
 _OBSERVERS: tuple[ObserverTraits, ...] = (
     ObserverTraits("kinematic", "sideslip.observers.kinematic:KinematicObserver",
                    "Kinematic (eq. 1)", learned=False, exportable=False, needs_fit=False,
-                   presets_target="", benchmark_fit_s=(1.9, 0.05)),
+                   presets_target="", fit_cost=(0.0, 2.6e-6, 3e-7)),
     ObserverTraits("ekf-dbm", "sideslip.observers.filters.ekf:EKFDBMObserver",
                    "DBM EKF [Reina]", learned=False, exportable=False, needs_fit=False,
-                   presets_target="", benchmark_fit_s=(74.4, 22.6)),
+                   presets_target="", fit_cost=(39.0, 5.9e-5, 9e-7)),
     ObserverTraits("hybrid-gru", "sideslip.observers.learned.gru:HybridGRUObserver",
                    "Hybrid GRU [Graber]", learned=True, exportable=True, needs_fit=True,
                    presets_target="sideslip.training.config:GRU_PRESETS",
-                   benchmark_fit_s=(166.8, 4.6)),
+                   fit_cost=(0.5, 2.8e-5, 6.8e-6)),
     ObserverTraits("hybrid-mlp", "sideslip.observers.learned.mlp:HybridMLPObserver",
                    "Hybrid MLP (ours)", learned=True, exportable=True, needs_fit=True,
                    presets_target="sideslip.training.config:MLP_PRESETS",
-                   benchmark_fit_s=(52.2, 0.75)),
+                   fit_cost=(0.4, 2.1e-6, 5.6e-6)),
     ObserverTraits("hybrid-mlp-stage1", "sideslip.observers.learned.mlp:HybridMLPStage1Observer",
                    "Hybrid MLP, β_kin in stage 1", learned=True, exportable=True,
                    needs_fit=True, presets_target="sideslip.training.config:MLP_PRESETS",
-                   benchmark_fit_s=(51.4, 0.64)),
+                   fit_cost=(0.3, 2.0e-6, 5.0e-6)),
     ObserverTraits("hybrid-tcn", "sideslip.observers.learned.tcn:HybridTCNObserver",
                    "Hybrid TCN on the EKF (ours)", learned=True, exportable=True,
                    needs_fit=True, presets_target="sideslip.training.config:TCN_PRESETS",
-                   benchmark_fit_s=(181.1, 6.9), fit_repeats=("ekf-dbm",)),
+                   fit_cost=(9.0, 1.4e-5, 1.07e-5), fit_repeats=("ekf-dbm",)),
 )
 _BY_NAME = {t.name: t for t in _OBSERVERS}
 
