@@ -49,9 +49,9 @@ from ..evaluation.split import (
     block_layout,
     split_assigned,
 )
+from ..kernels.cache import refresh_kernel_cache
 from ..observers import Observer, make_observer
-from ..observers.base import Residuals
-from ..observers.uncertainty import MIN_HELD_OUT_SAMPLES
+from ..observers.uncertainty import SIGMA_CALIBRATION, Residuals
 from ..signals.recording import Recording, recorded_vehicle
 from ..training.stream import BUFFER_ROWS, RowFiles, SequenceFiles, write_rows, write_sequences
 from ..vehicle.presets import VehicleParams, get_vehicle
@@ -104,6 +104,8 @@ def write_drive_rows(source: str, parts: Sequence[NDArray[np.int8]], observer: O
     observer (one that has ``training_sequence``); validation pieces lacking an input are left
     out, as :meth:`fit` leaves them out. Returns the drive's samples per part and its rows
     (masked-in samples of the sequences)."""
+    # the feature rows are compiled code; a worker's observer was unpickled, not fitted
+    refresh_kernel_cache()
     splits = _split_drive(source, parts, split, mapping, vehicle)
     counts = {name: int(sum(np.sum(rs.part == code) for rs in splits))
               for name, code in (("train", TRAIN), ("validation", VALIDATION), ("test", TEST),
@@ -227,11 +229,11 @@ def _train_fleet(inputs: Sequence[str | Path], observer_name: str, out_path: str
                     in zip(drives, per_drive, paths["train"], paths["validation"], strict=True)]
         counts_per_drive = _gather(write_drive_rows, row_jobs, "rows", kwargs=io_kw, **run)
         counts = {k: sum(c[k] for c in counts_per_drive) for k in counts_per_drive[0]}
-        if counts["validation_rows"] < MIN_HELD_OUT_SAMPLES:
+        if counts["validation_rows"] < SIGMA_CALIBRATION.min_held_out_samples:
             raise ConfigError(f"the validation part has {counts['validation_rows']} samples, "
-                              f"fewer than the {MIN_HELD_OUT_SAMPLES} σ is calibrated on from "
-                              "a stream: data this small train in memory (without --stream), "
-                              "where σ adds out-of-fold residuals")
+                              f"fewer than the {SIGMA_CALIBRATION.min_held_out_samples} σ is "
+                              "calibrated on from a stream: data this small train in memory "
+                              "(without --stream), where σ adds out-of-fold residuals")
         kind = SequenceFiles if hasattr(obs, "training_sequence") else RowFiles
         files = {part: kind(tuple(p for p in ps if p.is_file()), buffer_rows)
                  for part, ps in paths.items()}
@@ -245,8 +247,10 @@ def _train_fleet(inputs: Sequence[str | Path], observer_name: str, out_path: str
         residuals = _gather(drive_residuals, [(str(d), p, str(staged), split) for d, p
                                               in zip(drives, per_drive, strict=True)],
                             "sigma", kwargs=io_kw, **run)
-        obs.calibrate([x for r in residuals for x in r],
-                      "validation recordings (read drive by drive)")
+        # σ from the validation residuals alone (enough of them, checked above): the
+        # held-out case of the calibration Observer.fit runs
+        obs.set_sigma(SIGMA_CALIBRATION.from_residuals(
+            [x for r in residuals for x in r], what="validation recordings (read drive by drive)"))
         fit_s = time.perf_counter() - t0
         training = {"data": (str(Path(inputs[0]).resolve()) if len(inputs) == 1
                              else ", ".join(map(str, inputs))),

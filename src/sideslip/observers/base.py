@@ -3,7 +3,8 @@
 * configured at construction (constructors only store configuration, scikit-learn style);
 * ``fit(train, validation=None)`` learns from training recordings (a no-op for physics
   observers that need nothing), then calibrates σ on held-out residuals
-  (:mod:`.uncertainty`);
+  (:class:`~.uncertainty.SigmaCalibration`, which reaches the observer through this public
+  interface only);
 * ``estimate(recording, faults=None) -> Estimate``: β̂ per sample, its σ (the observer's own
   physics σ through its σ model; see :mod:`.uncertainty`), validity, diagnostics;
 * streaming ``reset()`` / ``step(sample, faults=0) -> StepResult`` giving the same numbers as
@@ -40,7 +41,7 @@ from ..signals.recording import Recording
 from ..signals.redundancy import UNFITTED, MonitorThresholds
 from ..signals.schema import WHEEL_SPEEDS
 from ..vehicle.presets import VehicleParams
-from .uncertainty import MIN_HELD_OUT_SAMPLES, SIGMA_FOLDS, SigmaModel, calibrate_sigma
+from .uncertainty import SIGMA_CALIBRATION, CalibratedSigma, Residuals, SigmaModel
 
 FloatArray = NDArray[np.float64]
 
@@ -80,23 +81,8 @@ class Estimate:
         return int(self.t_s.shape[0])
 
 
-class Residuals(NamedTuple):
-    """Residuals β̂ − β_ref (rad) and the σ model's state (ay, speed, own σ) at them."""
-
-    e: FloatArray
-    ay: FloatArray
-    v: FloatArray
-    own: FloatArray | None
-
-
 def _no_speed(sample: Mapping[str, float]) -> float:
     return math.nan
-
-
-def _n_reference(recordings: Sequence[Recording]) -> int:
-    """Samples of ``recordings`` with a usable reference."""
-    return sum(int(usable_reference(r).sum()) for r in recordings
-               if "beta_ref_rad" in r and len(r) >= 2)
 
 
 def not_fitted_error(name: str) -> NotFittedError:
@@ -123,6 +109,9 @@ class Observer(ABC):
     #: What a log must hold for this observer to run: one entry per need, each a tuple of
     #: alternatives (channel sets, any one of which will do), e.g. :data:`SPEED_NEED`.
     required_channels: ClassVar[tuple[tuple[tuple[str, ...], ...], ...]] = ()
+    # The two facts σ's calibration (:class:`~.uncertainty.SigmaCalibration`) reads: facts of
+    # how the observer fits, declared by its class as needs_fit is (pretrain reads
+    # learns_from_data too), not a policy of σ's.
     #: Whether σ is calibrated on the training recordings as well as on the validation ones:
     #: True for observers that fit a handful of parameters (their training residuals are as
     #: honest as held-out ones), False for learned ones (validation residuals only).
@@ -132,7 +121,8 @@ class Observer(ABC):
     learns_from_data: ClassVar[bool] = True
 
     def __init__(self, vehicle: VehicleParams) -> None:
-        refresh_kernel_cache()  # once per process, before any compiled call of an observer
+        # configuration only: numba's cache is refreshed by the entry points that compute
+        # (fit, held_out_residuals, estimate, reset, from_artifact; kernels.cache)
         self.vehicle = vehicle
         self._fitted = not self.needs_fit
         #: Whether :meth:`reset` started a stream (the first :meth:`step` starts one if not).
@@ -150,51 +140,36 @@ class Observer(ABC):
 
     # ------------------------------------------------------------ learning
     def fit(self, train: Sequence[Recording],
-            validation: Sequence[Recording] | None = None, *, calibrate: bool = True) -> Self:
+            validation: Sequence[Recording] | None = None, *, calibrate: bool = True,
+            monitor_thresholds: MonitorThresholds | None = None) -> Self:
         """Learn from ``train`` (:meth:`_fit`; ``validation`` is held out), then calibrate σ
-        (``calibrate=False``: not, for an observer used inside another one whose σ nobody
-        reads; :func:`~.uncertainty.calibrate_sigma`): the shape on every residual at hand,
-        the scale on held-out ones only.
-
-        Held out are the residuals of ``validation`` and, for an observer that learns nothing
-        (:attr:`learns_from_data` False), those of ``train`` too. Where the validation part
-        holds fewer than :data:`~.uncertainty.MIN_HELD_OUT_SAMPLES` reference samples (one or
-        two blocks: its errors say more about those blocks than about the next drive), the
-        training pieces add out-of-fold residuals: :data:`~.uncertainty.SIGMA_FOLDS`
-        interleaved folds, each scored by a copy fitted on the others. Observers that fit a
-        handful of parameters (:attr:`sigma_calibration_uses_train`) also give their in-sample
-        training residuals to the shape.
+        (:data:`~.uncertainty.SIGMA_CALIBRATION`, a :class:`~.uncertainty.SigmaCalibration`:
+        which residuals, out-of-fold copies where the validation part is short;
+        ``calibrate=False``: not, for an observer used inside another one whose σ nobody
+        reads, or a copy σ's calibration fits).
 
         First of all the input monitor's limits are fitted on ``train`` and ``validation``
         (:func:`~sideslip.signals.monitor_fit.fit_thresholds`: clean drives), so that the
-        observer learns from the drives as it will see them."""
-        self.monitor_thresholds = fit_thresholds([*train, *(validation or ())], self.vehicle)
+        observer learns from the drives as it will see them; ``monitor_thresholds`` given:
+        those instead (an out-of-fold copy keeps the limits of all the training drives)."""
+        refresh_kernel_cache()  # once per process, before any compiled call of an observer
+        self.monitor_thresholds = (
+            fit_thresholds([*train, *(validation or ())], self.vehicle)
+            if monitor_thresholds is None else monitor_thresholds)
         self._fit(train, validation)
         self._fitted = True
         if not calibrate:
             self._sigma_note = "not calibrated (fitted with calibrate=False)"
             return self
-        val = self._residual_parts(self, validation or ())
-        held, fitted = list(val), []
-        what = "validation recordings"
-        if not self.learns_from_data:
-            held += self._residual_parts(self, train)
-            what = "validation and training recordings (nothing is fitted on them)"
-        else:
-            if self.sigma_calibration_uses_train:
-                fitted = self._residual_parts(self, train)
-                what = "validation and training recordings"
-            if _n_reference(validation or ()) < MIN_HELD_OUT_SAMPLES:
-                folds = self._out_of_fold(train, validation)
-                if folds:
-                    factor = (1.0 if self.sigma_calibration_uses_train
-                              else self._out_of_fold_factor(val, [c for c, _ in folds],
-                                                            validation or ()))
-                    held += [x._replace(e=factor * x.e) for copy, fold in folds
-                             for x in self._residual_parts(copy, fold)]
-                    what += (f", out-of-fold residuals of the training recordings "
-                             f"({SIGMA_FOLDS} folds, ×{factor:.3f}) for the scale")
-        self._calibrate_sigma(held, fitted, what)
+        return self.set_sigma(SIGMA_CALIBRATION.calibrate(self, train, validation))
+
+    def set_sigma(self, calibrated: CalibratedSigma) -> Self:
+        """Take the outcome of a σ calibration (:class:`~.uncertainty.SigmaCalibration`):
+        its model (none fitted: the σ model stays as it is) and its note."""
+        self._check_fitted()
+        if calibrated.model is not None:
+            self.sigma_model = calibrated.model
+        self._sigma_note = calibrated.note
         return self
 
     def adopt_sigma(self, other: Observer, why: str) -> Self:
@@ -205,102 +180,40 @@ class Observer(ABC):
         return self
 
     def held_out_residuals(self, recordings: Sequence[Recording]) -> list[Residuals]:
-        """This fitted observer's residuals on held-out ``recordings`` (each that has a
-        reference), as :meth:`fit` computes them for the σ scale; small (four floats per
-        sample), so a data set larger than memory gives them drive by drive."""
+        """This fitted observer's residuals on ``recordings`` (each that has a reference), as
+        σ's calibration reads them (:class:`~.uncertainty.SigmaCalibration`: held-out ones for
+        the scale, a handful-of-parameters observer's training ones for the shape); small
+        (four floats per sample), so a data set larger than memory gives them drive by
+        drive."""
+        refresh_kernel_cache()
         self._check_fitted()
-        return self._residual_parts(self, recordings)
+        return [x for r in recordings if (x := self._residuals(r)) is not None]
 
-    def calibrate(self, held_out: Sequence[Residuals], what: str) -> Self:
-        """Calibrate σ on ``held_out`` residuals only (:meth:`held_out_residuals` of
-        recordings this observer did not learn from; ``what`` says which, in words): what
-        :meth:`fit` does for a learned observer with a large validation part, for one
-        trained on a stream (:mod:`sideslip.training.stream`)."""
-        self._check_fitted()
-        self._calibrate_sigma(held_out, [], what)
-        return self
+    def out_of_fold_copies(self) -> Sequence[tuple[Observer, Sequence[Recording]]]:
+        """Copies of this observer that its own fit made, each fitted without some training
+        pieces, with the pieces it did not see: σ's out-of-fold residuals reuse them
+        (:meth:`~.uncertainty.SigmaCalibration.out_of_fold`). Default: none (σ's calibration
+        fits its own copies)."""
+        return ()
 
     def _fit(self, train: Sequence[Recording],  # noqa: B027
              validation: Sequence[Recording] | None) -> None:
         """Learn from ``train``. Default: nothing to learn."""
 
-    def _out_of_fold(self, train: Sequence[Recording], validation: Sequence[Recording] | None
-                     ) -> list[tuple[Observer, list[Recording]]]:
-        """(copy fitted on the other folds, the fold's pieces) for each of the
-        :data:`~.uncertainty.SIGMA_FOLDS` interleaved folds of the training pieces with a
-        reference (:meth:`fit`); none with fewer pieces than folds."""
-        pieces = [r for r in train if "beta_ref_rad" in r and len(r) >= 2]
-        if len(pieces) < SIGMA_FOLDS:
-            return []
-        folds = [pieces[k::SIGMA_FOLDS] for k in range(SIGMA_FOLDS)]
-        out: list[tuple[Observer, list[Recording]]] = []
-        for k, fold in enumerate(folds):
-            copy = type(self)(self.vehicle, **self.get_config())
-            copy.monitor_thresholds = self.monitor_thresholds
-            copy._fit([p for j, f in enumerate(folds) if j != k for p in f], validation)
-            copy._fitted = True
-            out.append((copy, fold))
-        return out
-
-    def _out_of_fold_factor(self, mine: Sequence[Residuals], copies: Sequence[Observer],
-                            validation: Sequence[Recording]) -> float:
-        """What a learned observer's out-of-fold residuals are multiplied by: each copy
-        learned from (F − 1)/F of the training pieces, so it errs more than this observer; the
-        factor is their RMS ratio on the validation recordings, which none of them learned
-        from, √(Σ e²_this / Σ e²_copies) (``mine``: this observer's residuals there; the
-        block's own difficulty cancels in the ratio), held in [0.5, 1.5]; 1 without
-        validation residuals. (An observer that fits a handful of parameters loses little with
-        fewer pieces; there one copy's divergence on the validation block would only add
-        noise, so its factor is 1: :meth:`fit`.)"""
-        theirs = [x.e for c in copies for x in self._residual_parts(c, validation)]
-        if not mine or not theirs:
-            return 1.0
-        e_m, e_c = np.concatenate([x.e for x in mine]), np.concatenate(theirs)
-        if e_m.size < 2 or not np.any(e_c):
-            return 1.0
-        ratio = math.sqrt(float(np.mean(e_m**2)) / float(np.mean(e_c**2)))
-        return min(max(ratio, 0.5), 1.5)
-
-    def _residual_parts(self, obs: Observer, recs: Sequence[Recording]) -> list[Residuals]:
-        """:meth:`_residuals` of ``obs`` on each of ``recs`` that has any."""
-        return [x for r in recs if (x := self._residuals(obs, r)) is not None]
-
-    def _residuals(self, obs: Observer, rec: Recording) -> Residuals | None:
-        """β̂ − β_ref of ``obs`` on the usable-reference samples of ``rec``, estimated as the
-        monitored observer estimates them (samples with a non-finite input skipped), with the
-        σ model's state there; None without a reference or samples."""
+    def _residuals(self, rec: Recording) -> Residuals | None:
+        """β̂ − β_ref on the usable-reference samples of ``rec``, estimated as the monitored
+        observer estimates them (samples with a non-finite input skipped), with the σ model's
+        state there; None without a reference or samples."""
         if "beta_ref_rad" not in rec or len(rec) < 2:
             return None
-        sub, flags = obs._monitored_view(rec)
+        sub, flags = self._monitored_view(rec)
         if len(sub) < 2:
             return None
-        raw = obs._estimate(sub, flags)
+        raw = self._estimate(sub, flags)
         m = usable_reference(sub, vehicle=self.vehicle) & np.isfinite(raw.beta_rad)
         ay, v = self._sigma_state(sub)
         return Residuals((raw.beta_rad - sub["beta_ref_rad"])[m], ay[m], v[m],
                           None if raw.sigma_rad is None else raw.sigma_rad[m])
-
-    def _calibrate_sigma(self, held_out: Sequence[Residuals],
-                         fitted: Sequence[Residuals], what: str) -> None:
-        """Fit :attr:`sigma_model` to the residuals ``held_out`` and ``fitted``
-        (:meth:`_residuals`; the scale on ``held_out`` only; see
-        :func:`~.uncertainty.calibrate_sigma`)."""
-        parts = [*held_out, *fitted]
-        held = [np.full(x.e.size, i < len(held_out)) for i, x in enumerate(parts)]
-        if not parts:
-            self._sigma_note = f"not calibrated: no {what} with a reference"
-            return
-        own_parts = [x.own for x in parts if x.own is not None]
-        own = np.concatenate(own_parts) if len(own_parts) == len(parts) else None
-        model = calibrate_sigma(np.concatenate([x.e for x in parts]),
-                                np.concatenate([x.ay for x in parts]),
-                                np.concatenate([x.v for x in parts]), own, what,
-                                np.concatenate(held))
-        if model is None:
-            self._sigma_note = f"not calibrated: too few usable samples in the {what}"
-            return
-        self.sigma_model = model
-        self._sigma_note = f"calibrated on {model.n_samples} samples of the {what}"
 
     def _monitored_view(self, recording: Recording) -> tuple[Recording, NDArray[np.int32]]:
         """``recording`` as :class:`~.monitoring.Monitored` gives it to this observer: the
@@ -345,6 +258,7 @@ class Observer(ABC):
                  faults: NDArray[np.int32] | None = None) -> Estimate:
         """β̂ over a whole recording. ``faults``: the input monitor's bits per sample (None:
         no monitor, all zeros)."""
+        refresh_kernel_cache()
         self._check_fitted()
         bits = np.zeros(len(recording), dtype=np.int32) if faults is None else faults
         est = self._estimate(recording, bits)
@@ -358,7 +272,8 @@ class Observer(ABC):
                         est.valid, diags, est.observer)
 
     def reset(self) -> None:
-        """Reset the streaming state to the start of a drive."""
+        """Reset the streaming state to the start of a drive (the first :meth:`step` does)."""
+        refresh_kernel_cache()
         self._streaming = True
         self._sigma_speed = None
         self._reset()
@@ -432,6 +347,7 @@ class Observer(ABC):
     def from_artifact(cls, art: Artifact, origin: str) -> Self:
         """Rebuild a fitted observer from an artifact written by :meth:`save` (``origin``:
         where it was read from, for messages)."""
+        refresh_kernel_cache()  # before _set_state, which may compile
         try:
             vehicle = VehicleParams.from_dict(art.vehicle, origin=origin)
             obs = cls(vehicle, **art.config)

@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import TimeBaseError
+from ..kernels.cache import refresh_kernel_cache
 from ..signals.calibration import check_steer_offset
 from ..signals.monitor import (
     ALL_FAULTS,
@@ -208,6 +209,7 @@ class Monitored:
         :meth:`step` skips them."""
         if not self.is_fitted:
             raise not_fitted_error(self.name)
+        self._refresh_kernels()
         check_rate(recording)
         self._check_steer_offset(recording)
         thresholds = self.observer.monitor_thresholds
@@ -271,6 +273,13 @@ class Monitored:
                     diags[k] = full
         return Estimate(recording.t_s, beta, sigma, valid, diags, observer=self.name)
 
+    def _refresh_kernels(self) -> None:
+        """numba's cache refreshed before the monitor's first compiled call
+        (:func:`~sideslip.kernels.cache.refresh_kernel_cache`) where the observer is one of
+        the package's (an ONNX runner imports neither numba's kernels nor torch for it)."""
+        if isinstance(self.observer, Observer):
+            refresh_kernel_cache()
+
     # ------------------------------------------------------------ streaming
     def reset(self) -> None:
         """Reset the streaming state (observer and input monitor) to the start of a drive."""
@@ -312,6 +321,7 @@ class Monitored:
         the channels whose finiteness it does not check (tested here on every step)."""
         if not self.is_fitted:
             raise not_fitted_error(self.name)
+        self._refresh_kernels()
         mon: InputMonitor | _NoMonitor = (
             InputMonitor(self.vehicle, OBSERVER_RATE_HZ, self.observer.monitor_thresholds)
             if monitored_channels(sample) else _NoMonitor())

@@ -13,9 +13,10 @@ grow with |ay| and shrink with speed, and the physics σ says where the model it
 * **Uncalibrated** (an observer used with its preset parameters, nothing fitted): σ = σ_own
   (w = (0, 0, 0, 0, 1), c = 1); an observer without an own σ (the learned ones, before fitting)
   has none.
-* **Calibrated** (:func:`calibrate_sigma`, run by :meth:`Observer.fit
-  <sideslip.observers.Observer.fit>` on held-out residuals e = β̂ − β_ref — of the validation
-  part, and where that is short, out-of-fold residuals of the training part): w minimises the
+* **Calibrated** (:func:`calibrate_sigma`, on held-out residuals e = β̂ − β_ref — of the
+  validation part, and where that is short, out-of-fold residuals of the training part, as
+  :class:`SigmaCalibration` chooses them for :meth:`Observer.fit
+  <sideslip.observers.Observer.fit>` and the fleet trainer alike): w minimises the
   mean Gaussian negative log-likelihood ½ ln(2πσ²) + e²/(2σ²) (a proper scoring rule; convex
   in w, solved by Newton's method) with a small ridge on w₁… (the intercept is free); then, on
   the held-out residuals only (those of the validation part), the one factor c for which the
@@ -31,16 +32,22 @@ operators (:mod:`sideslip.export.graph`).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from statistics import NormalDist
-from typing import Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ArtifactError
+from ..signals.derived import usable_reference
+from ..signals.recording import Recording
 from ..units import G_MPS2
+
+if TYPE_CHECKING:
+    from .base import Observer
 
 FloatArray = NDArray[np.float64]
 
@@ -275,3 +282,152 @@ def calibrate_sigma(error_rad: FloatArray, ay_mps2: FloatArray, speed_mps: Float
     e, s = error_rad[held], c * s[held]
     return SigmaModel(shape.coef, c, calibrated_on, int(ok.sum()), coverage(e, s, 1.0),
                       coverage(e, s, 2.0), float(np.mean(gaussian_nll(e, s))), **bounds)
+
+
+# ------------------------------------------------------------------ which residuals calibrate σ
+class Residuals(NamedTuple):
+    """Residuals β̂ − β_ref (rad) and the σ model's state (ay, speed, own σ) at them."""
+
+    e: FloatArray
+    ay: FloatArray
+    v: FloatArray
+    own: FloatArray | None
+
+
+@dataclass(frozen=True)
+class CalibratedSigma:
+    """What a σ calibration gives an observer (:meth:`Observer.set_sigma
+    <sideslip.observers.Observer.set_sigma>`): its σ model, or None where none could be fitted
+    (the observer keeps the σ it has), and the note that says on what, in words."""
+
+    model: SigmaModel | None
+    note: str
+
+
+def n_reference(recordings: Sequence[Recording]) -> int:
+    """Samples of ``recordings`` with a usable reference."""
+    return sum(int(usable_reference(r).sum()) for r in recordings
+               if "beta_ref_rad" in r and len(r) >= 2)
+
+
+@dataclass(frozen=True)
+class SigmaCalibration:
+    """The policy that chooses the residuals σ is calibrated on, and the calibration
+    (:func:`calibrate_sigma`): the shape on every residual at hand, the scale on held-out ones
+    only. Like scikit-learn's ``CalibratedClassifierCV`` it reaches the observer only through
+    its public interface: :meth:`Observer.held_out_residuals
+    <sideslip.observers.Observer.held_out_residuals>`, and, for out-of-fold copies, the
+    constructor with :meth:`~sideslip.observers.Observer.get_config` and
+    :meth:`~sideslip.observers.Observer.fit` (``calibrate=False``, with the observer's own
+    input-monitor limits). It reads two facts the observer declares:
+    ``learns_from_data`` (False: its training residuals are as held out as the validation
+    ones) and ``sigma_calibration_uses_train`` (True: it fits a handful of parameters, its
+    in-sample training residuals may shape σ).
+
+    Held out are the residuals of the validation recordings and, for an observer that learns
+    nothing, those of the training ones too. Where the validation part holds fewer than
+    ``min_held_out_samples`` reference samples (one or two blocks: its errors say more about
+    those blocks than about the next drive), the training pieces add out-of-fold residuals:
+    the copies the observer's own fit cross-fitted
+    (:meth:`~sideslip.observers.Observer.out_of_fold_copies`), else ``folds`` interleaved
+    folds, each scored by a copy fitted on the others."""
+
+    #: Fewest held-out reference samples before out-of-fold residuals are added.
+    min_held_out_samples: int = MIN_HELD_OUT_SAMPLES
+    #: Folds of the out-of-fold copies σ makes itself.
+    folds: int = SIGMA_FOLDS
+
+    def calibrate(self, observer: Observer, train: Sequence[Recording],
+                  validation: Sequence[Recording] | None) -> CalibratedSigma:
+        """σ of the fitted ``observer``, which learned from ``train`` (``validation`` held
+        out), by the policy of the class docstring."""
+        val = observer.held_out_residuals(validation or ())
+        held: list[Residuals] = list(val)
+        fitted: list[Residuals] = []
+        what = "validation recordings"
+        if not observer.learns_from_data:
+            held += observer.held_out_residuals(train)
+            what = "validation and training recordings (nothing is fitted on them)"
+        else:
+            if observer.sigma_calibration_uses_train:
+                fitted = observer.held_out_residuals(train)
+                what = "validation and training recordings"
+            if n_reference(validation or ()) < self.min_held_out_samples:
+                folds = self.out_of_fold(observer, train, validation)
+                if folds:
+                    factor = (1.0 if observer.sigma_calibration_uses_train
+                              else self.out_of_fold_factor(val, [c for c, _ in folds],
+                                                           validation or ()))
+                    held += [x._replace(e=factor * x.e) for copy, fold in folds
+                             for x in copy.held_out_residuals(fold)]
+                    what += (f", out-of-fold residuals of the training recordings "
+                             f"({self.folds} folds, ×{factor:.3f}) for the scale")
+        return self.from_residuals(held, fitted, what)
+
+    def from_residuals(self, held_out: Sequence[Residuals], fitted: Sequence[Residuals] = (),
+                       what: str = "validation recordings") -> CalibratedSigma:
+        """σ fitted to the residuals ``held_out`` (of recordings the observer did not learn
+        from) and ``fitted`` (in-sample; the shape only), :func:`calibrate_sigma`; ``what``
+        says which recordings, in words. The fleet trainer calls it with the validation
+        residuals it gathered drive by drive."""
+        parts = [*held_out, *fitted]
+        if not parts:
+            return CalibratedSigma(None, f"not calibrated: no {what} with a reference")
+        held = [np.full(x.e.size, i < len(held_out)) for i, x in enumerate(parts)]
+        own_parts = [x.own for x in parts if x.own is not None]
+        own = np.concatenate(own_parts) if len(own_parts) == len(parts) else None
+        model = calibrate_sigma(np.concatenate([x.e for x in parts]),
+                                np.concatenate([x.ay for x in parts]),
+                                np.concatenate([x.v for x in parts]), own, what,
+                                np.concatenate(held))
+        if model is None:
+            return CalibratedSigma(None, f"not calibrated: too few usable samples in the {what}")
+        return CalibratedSigma(model, f"calibrated on {model.n_samples} samples of the {what}")
+
+    def out_of_fold(self, observer: Observer, train: Sequence[Recording],
+                    validation: Sequence[Recording] | None
+                    ) -> list[tuple[Observer, Sequence[Recording]]]:
+        """(copy fitted without them, pieces) of the out-of-fold residuals: the observer's own
+        :meth:`~sideslip.observers.Observer.out_of_fold_copies` where its fit made any, else
+        one per :attr:`folds` interleaved fold of the training pieces with a reference, each
+        copy (its constructor from ``get_config()``) fitted on the other folds with the
+        observer's input-monitor limits (those of all its training drives, as the observer
+        sees them); none with fewer pieces than folds."""
+        own = list(observer.out_of_fold_copies())
+        if own:
+            return own
+        pieces = [r for r in train if "beta_ref_rad" in r and len(r) >= 2]
+        if len(pieces) < self.folds:
+            return []
+        folds = [pieces[k::self.folds] for k in range(self.folds)]
+        out: list[tuple[Observer, Sequence[Recording]]] = []
+        for k, fold in enumerate(folds):
+            copy = type(observer)(observer.vehicle, **observer.get_config())
+            copy.fit([p for j, f in enumerate(folds) if j != k for p in f], validation,
+                     calibrate=False, monitor_thresholds=observer.monitor_thresholds)
+            out.append((copy, fold))
+        return out
+
+    def out_of_fold_factor(self, mine: Sequence[Residuals], copies: Sequence[Observer],
+                           validation: Sequence[Recording]) -> float:
+        """What a learned observer's out-of-fold residuals are multiplied by: each copy
+        learned from (F − 1)/F of the training pieces, so it errs more than the observer; the
+        factor is their RMS ratio on the validation recordings, which none of them learned
+        from, √(Σ e²_observer / Σ e²_copies) (``mine``: the observer's residuals there; the
+        block's own difficulty cancels in the ratio), held in [0.5, 1.5]; 1 without
+        validation residuals. (An observer that fits a handful of parameters loses little with
+        fewer pieces; there one copy's divergence on the validation block would only add
+        noise, so its factor is 1: :meth:`calibrate`.)"""
+        theirs = [x.e for c in copies for x in c.held_out_residuals(validation)]
+        if not mine or not theirs:
+            return 1.0
+        e_m, e_c = np.concatenate([x.e for x in mine]), np.concatenate(theirs)
+        if e_m.size < 2 or not np.any(e_c):
+            return 1.0
+        ratio = math.sqrt(float(np.mean(e_m**2)) / float(np.mean(e_c**2)))
+        return min(max(ratio, 0.5), 1.5)
+
+
+#: The σ calibration of :meth:`Observer.fit <sideslip.observers.Observer.fit>` and of the
+#: fleet trainer (:mod:`sideslip.commands.fleet_train`).
+SIGMA_CALIBRATION = SigmaCalibration()

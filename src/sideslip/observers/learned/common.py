@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 
 from ...artifacts import load_artifact
 from ...errors import ArtifactError, ChannelMissingError, ConfigError
+from ...kernels.cache import refresh_kernel_cache
 from ...signals.derived import MIN_SPEED_MPS, speed_weights
 from ...signals.recording import Recording
 from ...signals.schema import check_inputs
@@ -235,11 +236,11 @@ class LearnedObserver(Observer, Generic[ModelT]):
                               "fits its filter on recordings; a streamed fit (train --stream) "
                               "trains the network alone: drop --stream, or physics_core")
 
-    def _out_of_fold(self, train: Sequence[Recording], validation: Sequence[Recording] | None
-                     ) -> list[tuple[Observer, list[Recording]]]:
+    def out_of_fold_copies(self) -> Sequence[tuple[Observer, Sequence[Recording]]]:
         """The cross-fitted copies of the gain (at the chosen gain) and the whole drives each
-        held out (σ's scale then rests on unseen drives); else the base's folds."""
-        return list(self._crossfit) or super()._out_of_fold(train, validation)
+        held out (σ's scale then rests on unseen drives); none where the gain was not
+        cross-fitted (σ's calibration then makes its own folds)."""
+        return list(self._crossfit)
 
     def _core_state(self) -> dict[str, Any]:
         """What an artifact stores of the physics core (nothing without one)."""
@@ -398,6 +399,7 @@ class LearnedObserver(Observer, Generic[ModelT]):
         first pass over ``train`` (its moments), then :meth:`_train_network` on
         ``source(train)`` (and ``source(validation)``): the files as the training loop reads
         them."""
+        refresh_kernel_cache()  # before the training loop's first compiled call
         mx, my = train.moments()
         self._check_count(mx.n)
         self._set_statistics(Standardizer.from_moments(mx), Standardizer.from_moments(my))
