@@ -76,3 +76,86 @@ def test_the_numba_cache_dir_folder_is_the_one_numba_uses(tmp_path: Path,
     src = kernel_sources()[-1]
     expected = tmp_path / "numba-cache" / locator.get_suitable_cache_subpath(str(src))
     assert cache_folders(src) == [src.parent / "__pycache__", expected]
+
+
+# ------------------------------------------------------------------ who refreshes, and when
+def test_constructing_any_registered_observer_touches_no_file(monkeypatch: pytest.MonkeyPatch
+                                                             ) -> None:
+    """Constructors only store configuration: not even the once-per-process cache refresh
+    (the entry points that compute run it, below)."""
+    import builtins
+    import io
+    import os
+
+    from sideslip.kernels import cache
+    from sideslip.observers.registry import make_observer, observer_class, observer_names
+    from sideslip.vehicle.presets import get_vehicle
+
+    vehicle = get_vehicle("stadtpilot-a6")
+    for name in observer_names():
+        observer_class(name)  # imported before the file system is closed
+
+    def touched(*args: object, **kwargs: object) -> None:
+        raise AssertionError(f"a constructor touched the file system: {args}")
+
+    monkeypatch.setattr(cache, "_refreshed", False)
+    monkeypatch.setattr(cache, "drop_stale_cache", touched)
+    for module, attr in ((builtins, "open"), (io, "open"), (os, "open"), (os, "mkdir"),
+                         (os, "unlink"), (os, "replace")):
+        monkeypatch.setattr(module, attr, touched)
+    built = [make_observer(name, vehicle) for name in observer_names()]
+    monkeypatch.undo()
+    assert [o.name for o in built] == list(observer_names())
+
+
+@pytest.mark.parametrize("entry", ["fit", "estimate", "step", "monitored estimate",
+                                   "monitored step", "load"])
+def test_the_entry_points_refresh_the_cache_before_their_first_compiled_call(
+        entry: str, monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """Each public entry point that computes refreshes numba's cache before the first
+    compiled call it makes: the input monitor's (fit's limits, the monitored view, the
+    monitor's batch and streaming kernels) or the observer's own computation."""
+    from conftest import turning_recording
+    from sideslip.kernels import cache
+    from sideslip.observers import Monitored, base, load_observer, make_observer, monitoring
+    from sideslip.observers.kinematic import KinematicObserver
+
+    rec = turning_recording(n=600)
+    sample = {k: float(rec[k][0]) for k in rec.names} | {"t_s": float(rec.t_s[0])}
+    fitted = make_observer("kinematic", "stadtpilot-a6").fit([rec])
+    path = fitted.save(tmp_path / "k.sideslip")
+    events: list[str] = []
+    monkeypatch.setattr(cache, "drop_stale_cache", lambda sources: events.append("refresh") or [])
+    monkeypatch.setattr(cache, "_refreshed", False)
+
+    def compiled(module: object, attr: str) -> None:
+        real = getattr(module, attr)
+
+        def spy(*args: object, **kwargs: object) -> object:
+            events.append(attr)
+            return real(*args, **kwargs)
+        monkeypatch.setattr(module, attr, spy)
+
+    compiled(base, "fit_thresholds")
+    compiled(base, "input_faults")
+    compiled(monitoring, "input_faults")
+    compiled(monitoring, "input_faults_and_residuals")
+    compiled(monitoring, "InputMonitor")
+    compiled(KinematicObserver, "_estimate")
+    compiled(KinematicObserver, "_step")
+    fresh = make_observer("kinematic", "stadtpilot-a6")
+    assert events == []  # the constructor refreshes nothing
+    if entry == "fit":
+        fresh.fit([rec])
+    elif entry == "estimate":
+        fitted.estimate(rec)
+    elif entry == "step":
+        fitted.step(sample)
+    elif entry == "monitored estimate":
+        Monitored(fitted).estimate(rec)
+    elif entry == "monitored step":
+        Monitored(fitted).step(sample)
+    else:
+        load_observer(path).estimate(rec)
+    assert events[0] == "refresh" and events.count("refresh") == 1, events
+    assert len(events) > 1, events  # and it did compute

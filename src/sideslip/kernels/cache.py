@@ -11,9 +11,17 @@ the others would silently run the old code.
 
 :func:`refresh_kernel_cache` keeps a SHA-256 of these sources next to their cache and, where it
 differs, removes their cache files; numba rebuilds them on first use. It has to run before the
-first compiled call of the process, since a kernel loaded from a stale cache stays loaded:
-:class:`sideslip.observers.Observer`'s constructor, :func:`sideslip.sim.integrate.simulate` and
-:meth:`sideslip.sim.scenarios.PathBuilder.build` call it, and the test session calls it first.
+first compiled call of the process, since a kernel loaded from a stale cache stays loaded. The
+entry points that compute call it first (constructors only store configuration, so an observer
+built and never used touches no file): :meth:`sideslip.observers.Observer.fit`,
+:meth:`~sideslip.observers.Observer.estimate`, :meth:`~sideslip.observers.Observer.reset` (and
+so the first :meth:`~sideslip.observers.Observer.step`),
+:meth:`~sideslip.observers.Observer.held_out_residuals` and
+:meth:`~sideslip.observers.Observer.from_artifact` (loading); the EKF's ``filter_outputs``;
+:class:`sideslip.observers.Monitored`'s ``estimate`` and first ``step`` (the input monitor is
+compiled); a learned observer's streamed fit and the fleet trainer's row writer (a worker's
+observer is unpickled, not fitted); :func:`sideslip.sim.integrate.simulate` and
+:meth:`sideslip.sim.scenarios.PathBuilder.build`; and the test session first of all.
 An installed release is not affected (all its files are new together); this is for a checkout
 that is being edited.
 """

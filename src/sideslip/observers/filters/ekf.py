@@ -56,6 +56,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import ConfigError
+from ...kernels.cache import refresh_kernel_cache
 from ...signals.derived import sample_speed_getter, usable_reference, vehicle_speed
 from ...signals.monitor import SPIKE, STUCK, input_faults
 from ...signals.recording import Recording
@@ -252,7 +253,10 @@ class EKFDBMObserver(Observer):
         #: The parameters in use: defaults + overrides, replaced by :meth:`fit`.
         self.params: NoiseParams = replace(defaults, **self.noise_overrides)
         self.fit_info: dict[str, Any] = {}
-        self._prm = kn.pack(self.setup(self.params))
+        #: The compiled loop's parameter vector of :attr:`params` (:attr:`_prm`), packed on
+        #: first use: :meth:`setup` runs compiled code, and a constructor only stores its
+        #: configuration.
+        self._packed: NDArray[np.float64] | None = None
         self._stream = kn.new_state()
         self._inp1, self._out1 = DBM_LOOP.step_buffers()
 
@@ -306,7 +310,14 @@ class EKFDBMObserver(Observer):
     def set_params(self, params: NoiseParams) -> None:
         """Use ``params`` from now on (what :meth:`fit` does with the tuned values)."""
         self.params = params
-        self._prm = kn.pack(self.setup(params))
+        self._packed = kn.pack(self.setup(params))
+
+    @property
+    def _prm(self) -> NDArray[np.float64]:
+        """The packed :meth:`setup` of :attr:`params`, as the compiled loop takes it."""
+        if self._packed is None:
+            self._packed = kn.pack(self.setup(self.params))
+        return self._packed
 
     # ------------------------------------------------------------ estimation
     def input_channels(self) -> tuple[str, ...]:
@@ -332,6 +343,7 @@ class EKFDBMObserver(Observer):
         β̂, its σ, r̂, stiffnesses, innovations, NIS, mode) with the input monitor's bits
         ``faults`` (None: none); what :meth:`estimate` reports, for observers that build on
         the filter."""
+        refresh_kernel_cache()
         self._check_fitted()
         bits = np.zeros(len(recording), dtype=np.int32) if faults is None else faults
         return DBM_LOOP.run(self._inputs(recording, bits), self._prm)  # rows of a fresh array
