@@ -88,8 +88,12 @@ def test_streamed_training_equals_in_memory_where_the_rows_fit_one_buffer(fleet,
                        work_dir=tmp_path / "rows")
     streamed = load_observer(done.path)
     np.testing.assert_array_equal(_betas(streamed, fleet), _betas(in_memory, fleet))
-    assert streamed.sigma_model.to_dict()["coef"] == in_memory.sigma_model.to_dict()["coef"]
-    assert streamed.sigma_model.to_dict()["scale"] == in_memory.sigma_model.to_dict()["scale"]
+    # the same σ model: one calibration (observers.uncertainty.SIGMA_CALIBRATION) on the same
+    # validation residuals, gathered drive by drive or held in memory; only the words differ
+    sigma, mem_sigma = streamed.sigma_model.to_dict(), in_memory.sigma_model.to_dict()
+    assert sigma.pop("calibrated_on") == "validation recordings (read drive by drive)"
+    assert mem_sigma.pop("calibrated_on") == "validation recordings"
+    assert sigma == mem_sigma
     info, mem_info = streamed.training_info, in_memory.training_info
     assert info["split"] == mem_info["split"]
     for k in ("train", "validation", "test", "guard"):
