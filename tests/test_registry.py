@@ -131,3 +131,101 @@ def test_declared_needs_are_what_the_observer_needs_to_run(name):
                 if cls.needs_fit:
                     fresh.fit([short])
                 Monitored(fresh).estimate(short)
+
+
+@pytest.mark.parametrize("name", observer_names())
+def test_the_traits_of_training_agree_with_the_class(name):
+    """streamable, warm start and the grid are the registry's facts; the classes agree."""
+    from sideslip.observers.learned.common import LearnedObserver
+    from sideslip.observers.learned.streamable import StreamableObserver
+
+    cls = observer_class(name)
+    t = observer_traits(name)
+    assert t.help and "\n" not in t.help
+    assert t.streamable == issubclass(cls, StreamableObserver)
+    assert t.warm_start == (issubclass(cls, LearnedObserver) and cls.can_warm_start())
+    assert bool(t.grid) == t.learned
+    if t.streamable:
+        assert name in observer_names(streamable=True)
+
+
+def test_the_learned_base_has_abstract_hooks_not_stubs():
+    """Every hook a learned observer must fill is abstract: a subclass lacking one cannot be
+    built, and the bases raise no NotImplementedError."""
+    import inspect
+
+    from sideslip.observers.learned import common, streamable, warm_start
+
+    assert {"_fit_network", "_new_model", "_refresh_inference", "_network_spec",
+            "_estimate", "_step", "_reset"} <= common.LearnedObserver.__abstractmethods__
+    assert {"_features", "_train_network", "_training_data", "fit_streamed"} <= (
+        streamable.StreamableObserver.__abstractmethods__)
+    for module in (common, streamable, warm_start):
+        assert "NotImplementedError" not in inspect.getsource(module), module.__name__
+
+    class Partial(streamable.StreamableObserver):  # no hook filled
+        name = "partial"
+
+    with pytest.raises(TypeError, match="abstract"):
+        Partial(make_observer("kinematic", "stadtpilot-a6").vehicle)
+
+
+def _named_observers(path):
+    """(line, what) of every registered observer name in the Python source ``path``: in a
+    string that is not a docstring (any name, as a word: ``"hybrid-mlp"``, ``f"…kinematic…"``),
+    as an identifier (``hybrid_mlp``), or anywhere in the text for names that are no English
+    word (``hybrid-gru`` in a docstring or comment)."""
+    import ast
+    import re
+
+    text = path.read_text()
+    tree = ast.parse(text)
+    docstrings = {id(n.body[0].value) for n in ast.walk(tree)
+                  if isinstance(n, ast.Module | ast.ClassDef | ast.FunctionDef
+                                | ast.AsyncFunctionDef)
+                  and n.body and isinstance(n.body[0], ast.Expr)
+                  and isinstance(n.body[0].value, ast.Constant)}
+    names = observer_names()
+    word = {n: re.compile(rf"(?<![\w.\-/:]){re.escape(n)}(?![\w\-])") for n in names}
+    found = []
+    for node in ast.walk(tree):
+        if (isinstance(node, ast.Constant) and isinstance(node.value, str)
+                and id(node) not in docstrings):
+            found += [(node.lineno, f"string naming {n}") for n in names
+                      if word[n].search(node.value)]
+        elif isinstance(node, ast.Name | ast.Attribute | ast.arg | ast.FunctionDef
+                        | ast.ClassDef):
+            ident = getattr(node, "id", None) or getattr(node, "attr", None) or getattr(
+                node, "arg", None) or getattr(node, "name", "")
+            found += [(node.lineno, f"identifier {ident}") for n in names if "-" in n
+                      and n.replace("-", "_") in ident.lower()]
+    for n in names:
+        if "-" in n:
+            found += [(text.count("\n", 0, m.start()) + 1, f"text naming {n}")
+                      for m in word[n].finditer(text)]
+    return found
+
+
+def test_training_and_kernels_name_no_observer():
+    """training/ and kernels/ train and compute whatever satisfies their protocols: no
+    registered observer's name in their code (strings, identifiers) nor in their text."""
+    from pathlib import Path
+
+    import sideslip
+
+    root = Path(sideslip.__file__).parent
+    hits = [f"{p.relative_to(root)}:{line}: {what}"
+            for folder in ("training", "kernels") for p in sorted((root / folder).glob("*.py"))
+            for line, what in _named_observers(p)]
+    assert not hits, hits
+
+
+def test_the_name_finder_finds_names(tmp_path):
+    """The finder of the test above is not blind: code and text naming observers."""
+    p = tmp_path / "m.py"
+    p.write_text('"""Trains the hybrid-gru."""\n\nDESC = "hybrid-mlp"\nhybrid_tcn_x = 1\n'
+                 'x = f"the {DESC} and kinematic"\nMOD = "sideslip.observers.kinematic"\n')
+    whats = [w for _, w in _named_observers(p)]
+    assert "text naming hybrid-gru" in whats and "string naming hybrid-mlp" in whats
+    assert "identifier hybrid_tcn_x" in whats and "string naming kinematic" in whats
+    assert len([w for w in whats if "kinematic" in w]) == 1  # a module path is no name

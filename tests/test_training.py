@@ -8,14 +8,14 @@ from tests.conftest import turning_recording
 
 from sideslip.errors import ConfigError
 from sideslip.evaluation.selection import (
-    PAPER_GRID,
     default_grid,
     grid_points,
     grid_search,
     parse_grid,
 )
 from sideslip.observers.learned.features import Standardizer, kinematic_sideslip_rate
-from sideslip.training.config import GRU_PRESETS, MLP_PRESETS, TrainConfig, resolve
+from sideslip.observers.learned_presets import GRU_PRESETS, MLP_PRESETS, PAPER_GRID
+from sideslip.training.config import TrainConfig, resolve
 from sideslip.training.loop import thread_limit
 
 

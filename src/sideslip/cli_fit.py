@@ -40,6 +40,7 @@ from .cli_options import (
 )
 from .commands.common import write_json
 from .errors import ConfigError
+from .observers import observer_names
 from .report.console import result_lines
 from .signals.derived import MIN_SPEED_MPS
 from .sim.dataset import DATASET_PRESETS
@@ -190,8 +191,9 @@ def evaluate(paths: tuple[str, ...], observer_name: str | None, model: str | Non
               help="sim: pre-train on the simulated twin of the car (its vehicle's parameters, "
                    "the channels of this log), then fine-tune on the train split; or a model "
                    "pre-trained so (the *.pretrained.sideslip a run wrote) to fine-tune from. "
-                   "hybrid-tcn; ekf-dbm with --no-finetune (its tuning on the twin: an EKF "
-                   "without labels).")
+                   f"{', '.join(observer_names(warm_start=True))}; with --no-finetune "
+                   "also a physics observer that is fitted (its tuning on the twin, without "
+                   "labels).")
 @click.option("--finetune/--no-finetune", default=True, show_default=True,
               help="With --pretrain sim: fine-tune on the log's labelled train split, or keep "
                    "the model trained on the twin alone (no reference sample of the car used; "
@@ -207,8 +209,8 @@ def evaluate(paths: tuple[str, ...], observer_name: str | None, model: str | Non
 @click.option("--stream", is_flag=True, default=False,
               help="Train on more data than memory: the drives are read one at a time (on "
                    "Dask with --workers/--scheduler), their training samples streamed from "
-                   "Parquet through a shuffle buffer (hybrid-mlp, hybrid-mlp-stage1, "
-                   "hybrid-gru). Implied by several LOGS, --workers or --scheduler.")
+                   f"Parquet through a shuffle buffer ({', '.join(observer_names(streamable=True))}"
+                   "). Implied by several LOGS, --workers or --scheduler.")
 @cluster_options("with --stream, the drives are read")
 @click.option("--buffer-rows", type=click.IntRange(min=1), default=BUFFER_ROWS,
               show_default=True, help="With --stream: rows of the shuffle buffer (memory "

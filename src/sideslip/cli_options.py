@@ -19,7 +19,7 @@ import click
 from click import _textwrap
 
 from .evaluation.seeds import BENCHMARK_SEEDS
-from .observers import observer_names, training_presets
+from .observers import observer_help, observer_names, training_presets
 from .progress import set_quiet
 from .signals.derived import MIN_SPEED_MPS
 from .sim.dataset import DATASET_PRESETS
@@ -169,7 +169,7 @@ def observer_option(*, required: bool = False, default: str | None = None,
     return click.option("--observer", "observer_name", required=required, default=default,
                         show_default=default is not None, type=click.Choice(names),
                         help="Observer (a registered name)" + (f": {what}" if what else "")
-                        + ".")
+                        + f" ({observer_help(names)}).")
 
 
 def observers_option(f: F) -> F:

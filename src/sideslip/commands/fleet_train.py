@@ -9,12 +9,13 @@ and the shuffle buffer, whatever the fleet's size:
    all blocks of all drives at once (:func:`~sideslip.evaluation.split.assign_blocks`): the
    same train/validation/test blocks as ``sideslip train`` on the same logs in memory.
 2. **rows** — each drive's training and validation samples as feature rows
-   (:meth:`~sideslip.observers.learned.common.LearnedObserver.training_rows`; the hybrid
-   GRU: whole sequences, ``training_sequence``) in a Parquet file per drive and part
+   (:meth:`~sideslip.observers.learned.streamable.StreamableObserver.write_training`: rows, or
+   whole sequences for a sequence model) in a Parquet file per drive and part
    (:mod:`sideslip.training.stream`), in a work folder. The observer then trains on them as
-   a stream (``fit_streamed`` of :class:`~sideslip.observers.learned.mlp.HybridMLPObserver`
-   and :class:`~sideslip.observers.learned.gru.HybridGRUObserver`: the standardisation from
-   a first pass, the epochs through a shuffle buffer).
+   a stream (``fit_streamed`` of a
+   :class:`~sideslip.observers.learned.streamable.StreamableObserver`, the observers whose
+   registry trait ``streamable`` is set: the standardisation from a first pass, the epochs
+   through a shuffle buffer).
 3. **σ** — each drive's validation residuals of the trained model (four floats per
    sample), on which σ is calibrated (:meth:`~sideslip.observers.Observer.calibrate`).
 
@@ -49,11 +50,12 @@ from ..evaluation.split import (
     block_layout,
     split_assigned,
 )
-from ..observers import Observer, make_observer
+from ..observers import make_observer, observer_names, observer_traits
 from ..observers.base import Residuals
+from ..observers.learned.streamable import StreamableObserver
 from ..observers.uncertainty import MIN_HELD_OUT_SAMPLES
 from ..signals.recording import Recording, recorded_vehicle
-from ..training.stream import BUFFER_ROWS, RowFiles, SequenceFiles, write_rows, write_sequences
+from ..training.stream import BUFFER_ROWS
 from ..vehicle.presets import VehicleParams, get_vehicle
 from .common import Log, Trained, cache_root, protocol_config, quiet, read_logs
 from .distributed import Engine, failure_reason
@@ -94,14 +96,15 @@ def _pieces(splits: Sequence[RecordingSplit], part: int) -> list[Recording]:
     return [p for rs in splits for p in rs.pieces(part)]
 
 
-def write_drive_rows(source: str, parts: Sequence[NDArray[np.int8]], observer: Observer,
+def write_drive_rows(source: str, parts: Sequence[NDArray[np.int8]],
+                     observer: StreamableObserver[Any],
                      train_path: str, validation_path: str, split: SplitConfig,
                      mapping: str | None, vehicle: str | None) -> dict[str, int]:
     """Pass 2: the training and validation samples of the drive ``source`` written to
     ``train_path`` / ``validation_path`` (none where the part has no piece): feature rows
-    (:func:`~sideslip.training.stream.write_rows`) for an observer of independent samples,
-    whole sequences (:func:`~sideslip.training.stream.write_sequences`) for a sequence
-    observer (one that has ``training_sequence``); validation pieces lacking an input are left
+    for an observer of independent samples, whole sequences for a sequence observer
+    (:meth:`~sideslip.observers.learned.streamable.StreamableObserver.write_training`);
+    validation pieces lacking an input are left
     out, as :meth:`fit` leaves them out. Returns the drive's samples per part and its rows
     (masked-in samples of the sequences)."""
     splits = _split_drive(source, parts, split, mapping, vehicle)
@@ -113,17 +116,7 @@ def write_drive_rows(source: str, parts: Sequence[NDArray[np.int8]], observer: O
                              ("validation", VALIDATION, validation_path)):
         pieces = [p for p in _pieces(splits, code)
                   if code == TRAIN or all(c in p for c in inputs)]
-        if hasattr(observer, "training_sequence"):
-            seqs = [observer.training_sequence(p) for p in pieces]
-            counts[f"{name}_rows"] = int(sum(int(m.sum()) for _, _, m in seqs))
-            if seqs:
-                write_sequences(path, seqs)
-            continue
-        rows = [observer.training_rows(p) for p in pieces]  # type: ignore[attr-defined]
-        x = np.concatenate([r[0] for r in rows]) if rows else np.empty((0, 0))
-        counts[f"{name}_rows"] = int(x.shape[0])
-        if x.shape[0]:
-            write_rows(path, x, np.concatenate([r[1] for r in rows]))
+        counts[f"{name}_rows"] = observer.write_training(path, pieces)
     return counts
 
 
@@ -203,17 +196,18 @@ def _train_fleet(inputs: Sequence[str | Path], observer_name: str, out_path: str
                                          "survey", kwargs=io_kw, **run)
     veh = _fleet_vehicle(surveys, drives, vehicle)
     obs = make_observer(observer_name, veh, **config)
-    if not hasattr(obs, "fit_streamed"):
+    if not observer_traits(observer_name).streamable or not isinstance(obs,
+                                                                        StreamableObserver):
         raise ConfigError(f"{observer_name} does not train on a stream: it fits on whole "
-                          "recordings held in memory (a filter fitted on all of them first). "
-                          "Streamed training: hybrid-mlp, hybrid-mlp-stage1, hybrid-gru; "
+                          "recordings held in memory. Streamed training: "
+                          f"{', '.join(observer_names(streamable=True))}; "
                           "train it without --stream (one log or folder)")
     block_parts = assign_blocks([b for s in surveys for _, _, b in s.recordings], split)
     per_drive: list[list[NDArray[np.int8]]] = []
     for s in surveys:
         per_drive.append(block_parts[:len(s.recordings)])
         block_parts = block_parts[len(s.recordings):]
-    obs.fix_inputs([(n, c) for s in surveys for n, c, _ in s.recordings])  # type: ignore[attr-defined]
+    obs.fix_inputs([(n, c) for s in surveys for n, c, _ in s.recordings])
     log(f"{len(drives)} drive(s), {sum(s.n_samples for s in surveys)} samples surveyed; "
         f"inputs: {', '.join(obs.input_channels())}")
     folder = (Path(work_dir) if work_dir is not None else cache_root() / "rows") / (
@@ -232,13 +226,13 @@ def _train_fleet(inputs: Sequence[str | Path], observer_name: str, out_path: str
                               f"fewer than the {MIN_HELD_OUT_SAMPLES} σ is calibrated on from "
                               "a stream: data this small train in memory (without --stream), "
                               "where σ adds out-of-fold residuals")
-        kind = SequenceFiles if hasattr(obs, "training_sequence") else RowFiles
+        kind = obs.stream_files
         files = {part: kind(tuple(p for p in ps if p.is_file()), buffer_rows)
                  for part, ps in paths.items()}
         log(f"training {observer_name} on {counts['train_rows']} rows streamed from {folder} "
             f"({counts['validation_rows']} validation; {counts['test']} test samples held "
             f"out; shuffle buffer {buffer_rows} rows)")
-        obs.fit_streamed(files["train"], files["validation"],  # type: ignore[attr-defined]
+        obs.fit_streamed(files["train"], files["validation"],
                          info={"speed_source": sorted(set().union(
                              *(s.speed_sources for s in surveys)))})
         staged = obs.save(folder / "model.sideslip")

@@ -54,7 +54,14 @@ import numpy as np
 from ..errors import ConfigError
 from ..evaluation.split import SplitConfig, training_split
 from ..files import atomic_folder
-from ..observers import Observer, load_observer, make_observer, observer_class, observer_names
+from ..observers import (
+    Observer,
+    load_observer,
+    make_observer,
+    observer_class,
+    observer_names,
+    observer_traits,
+)
 from ..observers.learned.common import LearnedObserver
 from ..observers.learned.inputs import training_inputs
 from ..observers.learned.support import TWIN_CAR_KEY
@@ -211,8 +218,7 @@ def pretrain_on_twin(observer_name: str, spec: TwinSpec, config: dict[str, Any],
 
 
 def _warm_startable(observer_name: str) -> bool:
-    cls = observer_class(observer_name)
-    return issubclass(cls, LearnedObserver) and cls.can_warm_start()
+    return observer_traits(observer_name).warm_start
 
 
 def _pretrained_path(out_path: Path) -> Path:
@@ -245,11 +251,11 @@ def train_from_twin(recordings: Sequence[Recording], data: str, *, observer_name
         observer_class(observer_name), LearnedObserver) and pretrain == "sim"
     if not _warm_startable(observer_name) and not (fits_on_twin and
                                                    (not finetune or not labelled)):
-        able = [n for n in observer_names(learned=True) if _warm_startable(n)]
+        able = observer_names(warm_start=True)
         raise ConfigError(
             f"--pretrain starts {observer_name} from a model pre-trained on the simulated "
             f"twin, which {observer_name} cannot do; observers that can: {', '.join(able)}"
-            + ("; ekf-dbm is fitted on the twin alone with --pretrain sim --no-finetune "
+            + (f"; {observer_name} is fitted on the twin alone with --pretrain sim --no-finetune "
                "(or fitted on the log's labels without --pretrain)" if fits_on_twin else ""))
     if finetune and not labelled and not self_supervised:
         log("the log has no beta_ref_rad reference: nothing to fine-tune on; the model "

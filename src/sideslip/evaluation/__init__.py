@@ -2,6 +2,7 @@
 observer goes through, results over training seeds, the reference's noise floor, and model
 selection (grid search on the validation part)."""
 
+from ..observers.learned_presets import PAPER_GRID
 from .metrics import RELIABILITY_LEVELS, ErrorStats, error_stats, gaussian_nll, reliability
 from .noise import noise_sigma, reference_noise_floor, within_noise_floor
 from .protocol import (
@@ -22,7 +23,7 @@ from .seeds import (
     over_seeds,
     seeded_config,
 )
-from .selection import PAPER_GRID, TuneResult, grid_search, parse_grid
+from .selection import TuneResult, grid_search, parse_grid
 from .split import (
     DYNAMIC_AY_MPS2,
     GUARD,

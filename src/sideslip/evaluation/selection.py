@@ -12,8 +12,9 @@ seen. Backends:
   machines running the same call share one study and split the grid between them; the result
   lists every completed trial in the study.
 
-The paper does not publish its grid; :data:`PAPER_GRID` spans its chosen sizes with smaller,
-larger and shallower alternatives.
+The paper does not publish its grid; :data:`~sideslip.observers.learned_presets.PAPER_GRID`
+spans its chosen sizes with smaller, larger and shallower alternatives. Each observer's default
+grid is named in its registry traits (:func:`default_grid`).
 """
 
 from __future__ import annotations
@@ -27,35 +28,22 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
-from ..observers import Monitored, Observer, make_observer
+from ..observers import Monitored, Observer, make_observer, observer_names, observer_traits
 from ..signals.derived import MIN_SPEED_MPS, usable_reference
 from ..signals.recording import Recording
 from ..vehicle.presets import VehicleParams, get_vehicle
 
-#: Layer-size grid around the paper's choice (stage 1 16-32-64-128, stage 2 32-16).
-PAPER_GRID: dict[str, list[tuple[int, ...]]] = {
-    "stage1": [(16, 32, 64, 128), (32, 64, 128), (16, 32, 64), (32, 64, 128, 256),
-               (64, 64, 64, 64)],
-    "stage2": [(32, 16), (64, 32), (16,), (32, 16, 8)],
-}
-#: The default grid of each learned observer: the paper's layer sizes for the MLPs, the
-#: recurrent size of the GRU, the width and the receptive field of the TCN.
-DEFAULT_GRIDS: dict[str, dict[str, list[Any]]] = {
-    "hybrid-mlp": dict(PAPER_GRID), "hybrid-mlp-stage1": dict(PAPER_GRID),
-    "hybrid-gru": {"hidden": [32, 64, 128]},
-    "hybrid-tcn": {"channels": [16, 32, 48],
-                   "dilations": [(1, 2, 4, 8, 16), (1, 2, 4, 8, 16, 32),
-                                 (1, 2, 4, 8, 16, 32, 64)]},
-}
-
 
 def default_grid(observer: str) -> dict[str, list[Any]]:
-    """:data:`DEFAULT_GRIDS` of ``observer``; ConfigError for one without a grid."""
-    try:
-        return dict(DEFAULT_GRIDS[observer])
-    except KeyError:
+    """The default tuning grid of ``observer`` (its registry traits' ``grid``: the paper's
+    layer sizes for the MLPs, the recurrent size of the GRU, the width and the receptive
+    field of the TCN); ConfigError for one without a grid."""
+    grid = observer_traits(observer).grid
+    if not grid:
+        have = [n for n in observer_names() if observer_traits(n).grid_target]
         raise ConfigError(f"no default grid for {observer!r}: give one (--grid KEY=V1,V2;…), "
-                          f"defaults exist for {', '.join(DEFAULT_GRIDS)}") from None
+                          f"defaults exist for {', '.join(have)}")
+    return grid
 
 
 @dataclass(frozen=True)

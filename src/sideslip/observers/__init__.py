@@ -11,6 +11,7 @@ from .registry import (
     missing_channels,
     observer_class,
     observer_config,
+    observer_help,
     observer_label,
     observer_names,
     observer_traits,
@@ -21,5 +22,5 @@ __all__ = [
     "Estimate", "KinematicObserver", "Monitored", "Observer", "ObserverTraits", "StepResult",
     "check_compatible", "input_faults", "kinematic_sideslip", "kinematic_sideslip_for",
     "load_observer", "make_observer", "missing_channels", "observer_class", "observer_config",
-    "observer_label", "observer_names", "observer_traits", "stream", "training_presets",
+    "observer_help", "observer_label", "observer_names", "observer_traits", "stream", "training_presets",
 ]

@@ -2,10 +2,14 @@
 
 Each observer is named here once, with what the rest of the package needs to know about it
 without importing it (torch is heavy and not needed for physics): the class ("module:Class",
-imported on first use), its label in reports, whether it is learned, exportable to ONNX or needs
-fitting and its training presets; the channels it needs are declared by its class
-(``required_channels``, read by :func:`missing_channels`). The command line's choices, the
-benchmark's list, the exporter's list and the report's labels are built from it.
+imported on first use), its label in reports and its line in the command line's help, whether
+it is learned, exportable to ONNX, needs fitting, trains from a stream of drives
+(``train --stream``) or from a pre-trained model (``train --pretrain``), its training presets
+and its tuning grid (:mod:`.learned_presets`: plain data, no torch); the channels it needs are
+declared by its class (``required_channels``, read by :func:`missing_channels`). The command
+line's choices and help, the benchmark's list, the exporter's list, the grid search's default
+grid and the report's labels are built from it: nothing outside this module and the observer's
+own names an observer to know a fact about it.
 """
 
 from __future__ import annotations
@@ -45,6 +49,17 @@ class ObserverTraits:
     #: machine of :data:`sideslip.evaluation.runtime.REFERENCE_CALIBRATION_S` (for the
     #: benchmark's up-front run-time estimate and the order of its parallel fits).
     benchmark_fit_s: tuple[float, float] = (60.0, 5.0)
+    #: Its line in the command line's help (what it is, in a few words).
+    help: str = ""
+    #: Whether it trains on a stream of drives (``train --stream``: ``fix_inputs``,
+    #: ``training_rows`` or ``training_sequence``, ``fit_streamed``).
+    streamable: bool = False
+    #: Whether its fit can start from a pre-trained artifact (its configuration ``init``:
+    #: ``train --pretrain``).
+    warm_start: bool = False
+    #: "module:attribute" of its default tuning grid (a dict keyword -> values, for
+    #: ``sideslip tune``); "" for observers without one.
+    grid_target: str = ""
     #: Observers whose fit its own fit repeats (the hybrid TCN tunes the EKF-DBM it runs
     #: on): the benchmark fits those first and hands their memoised searches over
     #: (:mod:`sideslip.observers.filters.tuning`), which changes the time, never a number.
@@ -57,31 +72,49 @@ class ObserverTraits:
             return ()
         return tuple(_resolve(self.presets_target, f"the presets of {self.name!r}"))
 
+    @property
+    def grid(self) -> dict[str, list[Any]]:
+        """Its default tuning grid (a copy), keyword -> values; {} for observers without one."""
+        if not self.grid_target:
+            return {}
+        return dict(_resolve(self.grid_target, f"the tuning grid of {self.name!r}"))
+
+
+#: The module of the learned observers' presets and grids (plain data, no torch).
+_PRESETS = "sideslip.observers.learned_presets"
 
 #: In the order of the paper's tables, then our additions.
 _OBSERVERS: tuple[ObserverTraits, ...] = (
     ObserverTraits("kinematic", "sideslip.observers.kinematic:KinematicObserver",
                    "Kinematic (eq. 1)", learned=False, exportable=False, needs_fit=False,
-                   presets_target="", benchmark_fit_s=(1.9, 0.05)),
+                   presets_target="", benchmark_fit_s=(1.9, 0.05),
+                   help="β_kin from the steering angle alone (paper eq. 1)"),
     ObserverTraits("ekf-dbm", "sideslip.observers.filters.ekf:EKFDBMObserver",
                    "DBM EKF [Reina]", learned=False, exportable=False, needs_fit=False,
-                   presets_target="", benchmark_fit_s=(74.4, 22.6)),
+                   presets_target="", benchmark_fit_s=(74.4, 22.6),
+                   help="extended Kalman filter on the dynamic bicycle model"),
     ObserverTraits("hybrid-gru", "sideslip.observers.learned.gru:HybridGRUObserver",
                    "Hybrid GRU [Graber]", learned=True, exportable=True, needs_fit=True,
-                   presets_target="sideslip.training.config:GRU_PRESETS",
-                   benchmark_fit_s=(166.8, 4.6)),
+                   presets_target=f"{_PRESETS}:GRU_PRESETS", benchmark_fit_s=(166.8, 4.6),
+                   help="recurrent network on the measurements and β̇_kin (Graber 2019)",
+                   streamable=True, grid_target=f"{_PRESETS}:GRU_GRID"),
     ObserverTraits("hybrid-mlp", "sideslip.observers.learned.mlp:HybridMLPObserver",
                    "Hybrid MLP (ours)", learned=True, exportable=True, needs_fit=True,
-                   presets_target="sideslip.training.config:MLP_PRESETS",
-                   benchmark_fit_s=(52.2, 0.75)),
+                   presets_target=f"{_PRESETS}:MLP_PRESETS", benchmark_fit_s=(52.2, 0.75),
+                   help="the paper's network on the measurements, β_kin in stage 2",
+                   streamable=True, grid_target=f"{_PRESETS}:PAPER_GRID"),
     ObserverTraits("hybrid-mlp-stage1", "sideslip.observers.learned.mlp:HybridMLPStage1Observer",
                    "Hybrid MLP, β_kin in stage 1", learned=True, exportable=True,
-                   needs_fit=True, presets_target="sideslip.training.config:MLP_PRESETS",
-                   benchmark_fit_s=(51.4, 0.64)),
+                   needs_fit=True, presets_target=f"{_PRESETS}:MLP_PRESETS",
+                   benchmark_fit_s=(51.4, 0.64),
+                   help="the paper's ablation: β_kin fed into stage 1",
+                   streamable=True, grid_target=f"{_PRESETS}:PAPER_GRID"),
     ObserverTraits("hybrid-tcn", "sideslip.observers.learned.tcn:HybridTCNObserver",
                    "Hybrid TCN on the EKF (ours)", learned=True, exportable=True,
-                   needs_fit=True, presets_target="sideslip.training.config:TCN_PRESETS",
-                   benchmark_fit_s=(181.1, 6.9), fit_repeats=("ekf-dbm",)),
+                   needs_fit=True, presets_target=f"{_PRESETS}:TCN_PRESETS",
+                   benchmark_fit_s=(181.1, 6.9), fit_repeats=("ekf-dbm",),
+                   help="causal temporal network correcting the EKF, with its own σ",
+                   warm_start=True, grid_target=f"{_PRESETS}:TCN_GRID"),
 )
 _BY_NAME = {t.name: t for t in _OBSERVERS}
 
@@ -94,13 +127,22 @@ def _resolve(target: str, what: str) -> Any:
         raise ConfigError(f"{what} is not available in this installation: {e}") from e
 
 
-def observer_names(*, learned: bool | None = None,
-                   exportable: bool | None = None) -> tuple[str, ...]:
+def observer_names(*, learned: bool | None = None, exportable: bool | None = None,
+                   streamable: bool | None = None,
+                   warm_start: bool | None = None) -> tuple[str, ...]:
     """Names of the registered observers (in the order of the paper's tables), optionally only
-    those that are (not) learned or (not) exportable."""
+    those that are (not) learned, exportable, streamable or warm-start capable."""
     return tuple(t.name for t in _OBSERVERS
                  if (learned is None or t.learned == learned)
-                 and (exportable is None or t.exportable == exportable))
+                 and (exportable is None or t.exportable == exportable)
+                 and (streamable is None or t.streamable == streamable)
+                 and (warm_start is None or t.warm_start == warm_start))
+
+
+def observer_help(names: Iterable[str]) -> str:
+    """The command line's help for a choice of ``names``: each with its help line."""
+    return "; ".join(f"{n}: {_BY_NAME[n].help}" if n in _BY_NAME and _BY_NAME[n].help else n
+                     for n in names)
 
 
 def observer_traits(name: str) -> ObserverTraits:

@@ -1,11 +1,13 @@
 """Training: a leaf that trains what satisfies a small protocol, knowing no observer.
 
-* :mod:`.config` — :class:`TrainConfig` and the ``"paper"`` / ``"quick"`` presets.
+* :mod:`.config` — :class:`TrainConfig` and :func:`~.config.resolve` (a preset of a table
+  of them, with overrides; the tables belong to the observers).
 * :mod:`.loop` — :func:`train_mlp` (a dense chain, :class:`DenseChainParams`, rows from a
   :class:`RowSource`), thread policy, seeding, history, the autograd reference loop.
 * :mod:`.sequences` — :func:`train_sequence` (a recurrent torch module,
   :class:`SequenceModel`, on sequences in memory or from a :class:`SequenceSource`).
-* :mod:`.windows` — the hybrid TCN's windowed loss on :func:`train_sequence`.
+* :mod:`.windows` — a windowed loss (a burn-in that only warms the history) on
+  :func:`train_sequence`.
 * :mod:`.stream` — training samples on disk: Parquet rows and sequences, first-pass
   moments, shuffle buffers (:class:`RowFiles`, :class:`SequenceFiles`).
 * :mod:`.mlp_epoch` — the compiled epoch of :func:`train_mlp`: backward pass and Adam around
@@ -18,10 +20,10 @@ from typing import TYPE_CHECKING
 
 from .._lazy import lazy_exports
 
-# Imported on first use (PEP 562): reading the presets of .config (the registry, the CLI's
+# Imported on first use (PEP 562): reading .config (the registry's presets, the CLI's
 # choices) must not import torch.
 _EXPORTS: dict[str, str] = {
-    **{n: ".config" for n in ("GRU_PRESETS", "MLP_PRESETS", "TrainConfig")},
+    **{n: ".config" for n in ("TrainConfig",)},
     **{n: ".loop" for n in ("DenseChainParams", "DenseLayerParams", "MLPData", "RowSource",
                             "TrainHistory", "seed_everything", "thread_limit", "train_mlp")},
     **{n: ".sequences" for n in ("SequenceData", "SequenceModel", "SequenceSource",
@@ -30,7 +32,7 @@ _EXPORTS: dict[str, str] = {
                               "write_sequences")},
 }
 
-__all__ = ["DenseChainParams", "DenseLayerParams", "GRU_PRESETS", "MLPData", "MLP_PRESETS",
+__all__ = ["DenseChainParams", "DenseLayerParams", "MLPData",
     "RowFiles", "RowSource", "RunningMoments", "SequenceData", "SequenceFiles", "SequenceModel",
     "SequenceSource", "TrainConfig", "TrainHistory", "seed_everything", "thread_limit",
     "train_mlp", "train_sequence", "write_rows", "write_sequences"]
@@ -39,7 +41,7 @@ __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
 
 if TYPE_CHECKING:
-    from .config import GRU_PRESETS, MLP_PRESETS, TrainConfig
+    from .config import TrainConfig
     from .loop import (
         DenseChainParams,
         DenseLayerParams,

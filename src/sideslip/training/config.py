@@ -1,14 +1,8 @@
-"""Training configuration: one frozen dataclass, named presets, nothing global.
+"""Training configuration: one frozen dataclass, nothing global.
 
-Presets (``preset="paper"`` or ``"quick"`` in the observers' constructors; every field can be
-overridden by a keyword argument):
-
-* ``"paper"`` — hybrid MLP as in the paper (Section V-B): Adam, 30 epochs, batch 64, L2 rate
-  1e-5; learning rate 1e-3 (Adam's default: the paper gives none); no early stopping.
-* ``"quick"`` — a few epochs, for tests and quick benchmarks.
-
-The hybrid GRU has its own presets (:data:`GRU_PRESETS`): the paper does not say how it trained
-its GRU baseline, so the values are ours (see :mod:`sideslip.observers.learned.gru`).
+A preset is a named :class:`TrainConfig`; :func:`resolve` picks one from a table of them and
+applies overrides. The tables belong to what is trained: the observers name theirs in the
+registry (:mod:`sideslip.observers.learned_presets`), so this module knows no observer.
 """
 
 from __future__ import annotations
@@ -26,7 +20,7 @@ class TrainConfig:
 
     #: Passes over the training samples.
     epochs: int = 30
-    #: Samples (MLP) or chunks (GRU) per optimiser step.
+    #: Rows, chunks or windows per optimiser step (whatever the loop trains on).
     batch_size: int = 64
     #: Adam step size.
     lr: float = 1e-3
@@ -40,12 +34,11 @@ class TrainConfig:
     #: Stop when the validation loss has not improved for this many epochs (None: never; the
     #: best-validation weights are restored when it stops).
     early_stopping_patience: int | None = None
-    #: Global gradient-norm clip (None: none). Used by the GRU.
+    #: Global gradient-norm clip (None: none). Used by the sequence loops.
     grad_clip: float | None = None
     #: Training budget in sample-steps (samples × epochs); the number of epochs is reduced
-    #: to fit it on large data sets (None: no budget). Used by the GRU, whose epochs are
-    #: costly: the budget keeps the paper-sized benchmark within its time limit while leaving
-    #: the small real logs at their full epoch count.
+    #: to fit it on large data sets (None: no budget). Used by the sequence loops, whose
+    #: epochs are costly.
     max_samples_seen: int | None = None
     #: Show a tqdm progress bar with the loss.
     progress: bool = True
@@ -98,34 +91,6 @@ def drop_retired(config: dict[str, Any]) -> dict[str, Any]:
                               f"runs the compiled float32 kernel); remove {key} from the "
                               "configuration")
     return {k: v for k, v in config.items() if k not in RETIRED_FIELDS}
-
-MLP_PRESETS: dict[str, TrainConfig] = {
-    "paper": TrainConfig(epochs=30, batch_size=64, lr=1e-3, weight_decay=1e-5),
-    "quick": TrainConfig(epochs=4, batch_size=64, lr=2e-3, weight_decay=1e-5),
-}
-
-GRU_PRESETS: dict[str, TrainConfig] = {
-    "paper": TrainConfig(epochs=40, batch_size=16, lr=2e-3, weight_decay=1e-5, grad_clip=1.0,
-                         max_samples_seen=6_000_000),
-    "quick": TrainConfig(epochs=3, batch_size=16, lr=3e-3, weight_decay=1e-5, grad_clip=1.0),
-}
-
-
-#: The hybrid TCN (:mod:`sideslip.observers.learned.tcn`): windows per optimiser step.
-TCN_PRESETS: dict[str, TrainConfig] = {
-    "paper": TrainConfig(epochs=60, batch_size=32, lr=2e-3, weight_decay=1e-5, grad_clip=1.0,
-                         max_samples_seen=12_000_000),
-    "quick": TrainConfig(epochs=3, batch_size=32, lr=3e-3, weight_decay=1e-5, grad_clip=1.0),
-}
-
-#: The hybrid TCN fine-tuned from a pre-trained model (its ``init``) on the car's labelled
-#: training split: fewer passes, a quarter of the step size, so that the car's few labels
-#: correct the pre-trained network rather than replace it.
-TCN_FINETUNE_PRESETS: dict[str, TrainConfig] = {
-    "paper": TrainConfig(epochs=20, batch_size=32, lr=5e-4, weight_decay=1e-5, grad_clip=1.0,
-                         max_samples_seen=3_000_000),
-    "quick": TrainConfig(epochs=2, batch_size=32, lr=1e-3, weight_decay=1e-5, grad_clip=1.0),
-}
 
 
 def resolve(presets: dict[str, TrainConfig], preset: str,

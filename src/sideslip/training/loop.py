@@ -5,7 +5,7 @@ Training is a leaf of the package: it trains anything that satisfies a small pro
 :func:`~.sequences.train_sequence`) and knows no observer. Two loops share one configuration
 (:class:`~.config.TrainConfig`), and this module's seeding, thread policy and history:
 
-* :func:`train_mlp` — a chain of dense layers (the hybrid MLP). The net is tiny, so at batch
+* :func:`train_mlp` — a chain of dense layers (rows of independent samples). The net is tiny, so at batch
   64 an eager autograd step is dominated by per-operation overhead. This loop instead runs
   one compiled function per epoch (:func:`.mlp_epoch.train_epoch`: the shared float32 forward
   pass of :mod:`sideslip.kernels.dense`, a hand-written backward pass and Adam on one flat
@@ -13,7 +13,7 @@ Training is a leaf of the package: it trains anything that satisfies a small pro
   computes what autograd and ``torch.optim.Adam(weight_decay=λ)`` compute (tested against
   :func:`train_mlp_autograd`, the reference loop); see ``benchmarks/bench_training.py`` for
   the speed against the DataLoader baseline.
-* :func:`~.sequences.train_sequence` — the hybrid GRU (and TCN), eager PyTorch autograd on
+* :func:`~.sequences.train_sequence` — recurrent or windowed modules, eager PyTorch autograd on
   contiguous chunks with a loss at every (valid) step, truncated back-propagation through
   time, fused Adam.
 
@@ -246,7 +246,7 @@ def _mse(chain: PackedChain, data: RowSource) -> float:
 
 def train_mlp(net: DenseChainParams, train: RowSource, validation: RowSource | None,
               config: TrainConfig, *, rng: np.random.Generator | None = None,
-              desc: str = "hybrid-mlp") -> tuple[DenseWeights, TrainHistory]:
+              desc: str = "training") -> tuple[DenseWeights, TrainHistory]:
     """Train the dense chain ``net`` (its weights are the initial values, not changed).
 
     Minimises MSE(ŷ, y) with Adam (``config.lr``, L2 ``config.weight_decay`` as coupled

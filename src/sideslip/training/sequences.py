@@ -1,8 +1,8 @@
 """The sequence training loop: a recurrent (or windowed) torch module on chunks of contiguous
 sequences, eager PyTorch autograd, truncated back-propagation through time, fused Adam.
 
-:func:`train_sequence` trains the hybrid GRU (and, through :mod:`.windows`, the hybrid TCN)
-on standardised sequences (:class:`SequenceData`) held in memory or given in buffers by a
+:func:`train_sequence` trains a recurrent module (and, through :mod:`.windows`, a windowed
+one) on standardised sequences (:class:`SequenceData`) held in memory or given in buffers by a
 :class:`SequenceSource` (e.g. :class:`~.stream.StreamedSequences`, from Parquet). Seeding,
 thread policy and history are those of :mod:`.loop`.
 """
@@ -98,7 +98,7 @@ def train_sequence(model: SequenceModel, train: Sequence[SequenceData] | Sequenc
                    validation: Sequence[SequenceData] | SequenceSource | None,
                    config: TrainConfig, *,
                    chunk_len: int, burn_in: int = 0, rng: np.random.Generator | None = None,
-                   desc: str = "hybrid-gru",
+                   desc: str = "training",
                    forward: Callable[[Any, torch.Tensor], torch.Tensor] = _gru_forward,
                    loss: Callable[[torch.Tensor, torch.Tensor, torch.Tensor],
                                   torch.Tensor] | None = None,

@@ -56,7 +56,7 @@ def window_mse(model: torch.nn.Module, seqs: Sequence[SequenceData]) -> float:
 def train_windows(model: torch.nn.Module, train: Sequence[SequenceData],
                   validation: Sequence[SequenceData] | None, config: TrainConfig, *,
                   window_len: int, burn_in: int, rng: np.random.Generator | None = None,
-                  desc: str = "hybrid-tcn") -> TrainHistory:
+                  desc: str = "training") -> TrainHistory:
     """Train ``model`` (module docstring) on windows of the training sequences: the loop of
     :func:`~.sequences.train_sequence` with this module's loss and validation."""
     if burn_in >= window_len:

@@ -37,13 +37,10 @@ def fit_self_supervised(obs: HybridTCNObserver, train: Sequence[Recording],
     excitation, a prior on the pre-trained correction). Nothing of ``beta_ref_rad`` is
     read; the filter, the statistics and the correction gain stay the pre-trained ones
     (no reference to refit them on)."""
-    start = obs._pretrained_state()
-    if start is None or not obs.finetune_presets:
+    pretrained = obs._warm_start() if obs.finetune_presets else None
+    if pretrained is None:
         raise ConfigError(f"{obs.name}: finetune_objective='self-supervised' fine-tunes a "
                           "pre-trained model: set init (e.g. sideslip train --pretrain sim)")
-    obs._set_state(*start)
-    obs._fitted = False
-    pretrained = {k: v for k, v in obs._info.items() if k != "history"}
     settings = SelfSupervision(**obs.options["self_supervision"])
     assert obs.model is not None and obs._y_stats is not None
     scale = float(obs._y_stats.std[0]) * obs._gain

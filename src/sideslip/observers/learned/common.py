@@ -1,5 +1,13 @@
-"""What the learned observers share: inputs, compatibility checks, statistics, validity, the
-physics core (:mod:`.support`).
+"""What every learned observer is: configuration, inputs and their checks, validity, the
+physics core (:mod:`.support`), the fit's outline, export and persistence.
+
+The base is split by concern: this module (what a learned observer is, its fit in outline,
+its artifact state), :mod:`.warm_start` (its fit from a pre-trained artifact) and
+:mod:`.streamable` (observers trained on their own feature rows or sequences, in memory or
+streamed from disk). A subclass implements the hooks marked abstract here
+(:meth:`LearnedObserver._fit_network`, :meth:`LearnedObserver._new_model`,
+:meth:`LearnedObserver._refresh_inference`, :meth:`LearnedObserver._network_spec`) and
+those of :class:`~sideslip.observers.base.Observer`.
 
 **Inputs** (:mod:`.inputs`). The configuration key ``inputs`` chooses the measurement channels a learned
 observer reads. ``None`` (default): automatic, by
@@ -18,35 +26,27 @@ feeding a wrong input vector; further channels of a log are ignored.
 
 from __future__ import annotations
 
-import json
-from collections.abc import Callable, Collection, Iterable, Mapping, Sequence
-from typing import Any, ClassVar, Generic, Self, TypeVar
+from abc import abstractmethod
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any, ClassVar, Generic, TypeVar
 
 import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from ...artifacts import load_artifact
-from ...errors import ArtifactError, ChannelMissingError, ConfigError
+from ...errors import ArtifactError, ConfigError
 from ...signals.derived import MIN_SPEED_MPS, speed_weights
 from ...signals.recording import Recording
 from ...signals.schema import check_inputs
 from ...training.config import TRAIN_FIELDS, TrainConfig, drop_retired, resolve
-from ...training.stream import RowFiles
 from ...vehicle.presets import VehicleParams
 from ..base import SPEED_NEED, Observer, check_compatible
 from ..filters.ekf import EKFDBMObserver, NoiseParams
-from .features import Standardizer, input_speed, input_speed_getter, training_mask
-from .inputs import inputs_of_channel_sets
+from .features import Standardizer, input_speed, input_speed_getter
 from .networks import load_state_arrays, state_arrays
-from .spec import DenseChain, ExtraFeature, GRUNet, LearnedExport
-from .support import check_core, check_gain, choose_gain, drive_of
-
-#: Configuration keys of a warm start (the other model keys describe the network, which a
-#: pre-trained artifact must share): the artifact, its statistics kept or refitted, the
-#: fine-tune's training overrides, the correction's gain (chosen again on the fine-tuning data).
-WARM_START_KEYS = frozenset({"init", "init_statistics", "finetune", "correction_gain",
-                             "finetune_objective", "self_supervision"})
+from .spec import DenseChain, ExtraFeature, GRUNet, LearnedExport, TCNNet
+from .support import Crossfitted, check_core, check_gain, choose_gain, drive_of
+from .warm_start import WarmStart
 
 #: Configuration of the physics core a hybrid MLP or GRU falls back to (:mod:`.support`):
 #: none (the paper's network alone), or ``"ekf-dbm"`` with its constructor keywords ``ekf``
@@ -58,9 +58,10 @@ CORE_DEFAULTS: dict[str, Any] = {"physics_core": None, "correction_gain": "auto"
 ModelT = TypeVar("ModelT", bound=torch.nn.Module)
 
 
-class LearnedObserver(Observer, Generic[ModelT]):
-    """Base of the hybrid MLP, GRU and TCN observers (configuration, channels, validity; the
-    TCN, :mod:`.tcn`, brings its own fit, state and export description)."""
+class LearnedObserver(Observer, WarmStart, Generic[ModelT]):
+    """Base of the learned observers: a network (``ModelT``, its torch module) on standardised
+    inputs, beside an optional physics core; configuration, channels, validity, the fit's
+    outline (:meth:`_fit`), export description and artifact state (module docstring)."""
 
     needs_fit = True
     sigma_calibration_uses_train = False
@@ -74,9 +75,6 @@ class LearnedObserver(Observer, Generic[ModelT]):
     model_defaults: ClassVar[dict[str, Any]] = {}
     #: Name of the model-derived input appended to the measurements (in messages).
     extra_feature: ClassVar[str] = "β_kin"
-    #: Fine-tune presets (:meth:`finetune_config`) of observers whose ``fit`` can start from
-    #: a pre-trained artifact (configuration ``init``); empty: it cannot.
-    finetune_presets: ClassVar[dict[str, TrainConfig]] = {}
 
     def __init__(self, vehicle: VehicleParams, *, preset: str = "paper",
                  inputs: Sequence[str] | None = None, **config: Any) -> None:
@@ -114,53 +112,6 @@ class LearnedObserver(Observer, Generic[ModelT]):
             self.options["ekf"] = dict(self.options["ekf"] or {})
             if self.options["physics_core"] is not None:
                 self._core = EKFDBMObserver(vehicle, **self.options["ekf"])
-
-    # ------------------------------------------------------------ warm start
-    @classmethod
-    def can_warm_start(cls) -> bool:
-        """Whether ``fit`` can start from a pre-trained artifact (configuration ``init``)."""
-        return bool(cls.finetune_presets)
-
-    @property
-    def finetune_config(self) -> TrainConfig:
-        """How a fit from ``init`` trains: the fine-tune preset of the observer's preset name,
-        with its seed, threads and progress, and the overrides of the ``finetune``
-        configuration (a dict of :class:`~sideslip.training.config.TrainConfig` fields)."""
-        changes = dict(self.options.get("finetune") or {})
-        unknown = sorted(set(changes) - TRAIN_FIELDS)
-        if unknown:
-            raise ConfigError(f"{self.name}: finetune={changes}: unknown training fields "
-                              f"{unknown}; known: {sorted(TRAIN_FIELDS)}")
-        tc = self.train_config
-        base = resolve(self.finetune_presets, self.preset, {})
-        return base.replace(**{"seed": tc.seed, "num_threads": tc.num_threads,
-                               "progress": tc.progress, **changes})
-
-    def _pretrained_state(self) -> tuple[dict[str, NDArray[Any]], dict[str, Any]] | None:
-        """The fitted state of the artifact named by the configuration ``init`` (None where it
-        names none), which must be of this observer, vehicle and architecture (ConfigError
-        naming what differs)."""
-        path = self.options.get("init")
-        if path is None:
-            return None
-        art = load_artifact(path)
-        if art.observer != self.name:
-            raise ConfigError(f"init={path}: a {art.observer} model; {self.name} starts only "
-                              f"from a {self.name} model")
-        diffs = self.vehicle.parameter_differences(VehicleParams.from_dict(art.vehicle,
-                                                                           origin=str(path)))
-        if diffs:
-            raise ConfigError(f"init={path}: built for another vehicle ({'; '.join(diffs[:3])})")
-        mine = self.get_config()
-        arch = [k for k in self.model_defaults if k not in WARM_START_KEYS
-                and json.dumps(art.config.get(k, self.model_defaults[k]), default=str)
-                != json.dumps(mine[k], default=str)]
-        if arch:
-            raise ConfigError(f"init={path}: its network differs from this configuration in "
-                              + ", ".join(f"{k} ({art.config.get(k)!r} vs {mine[k]!r})"
-                                          for k in arch))
-        return dict(art.arrays), {k: v for k, v in art.info.items()
-                                  if k not in ("training", "sigma", "monitor")}
 
     def record_training(self, **facts: Any) -> None:
         """Add ``facts`` (JSON-able) about how the observer was trained, e.g. its pre-training
@@ -210,30 +161,42 @@ class LearnedObserver(Observer, Generic[ModelT]):
                 **{k: v for k, v in self._info.items() if k != "history"},
                 "best_epoch": self._info.get("history", {}).get("best_epoch")}
 
+    # ------------------------------------------------------------ fit
+    def _fit(self, train: Sequence[Recording],
+             validation: Sequence[Recording] | None = None) -> None:
+        """The outline of every learned observer's fit: a warm start from ``init`` where
+        configured (:meth:`~.warm_start.WarmStart._warm_start`), the network trained
+        (:meth:`_fit_network`: inputs, statistics, the physics core, weights), then the gain
+        of the correction chosen on held-out training drives (:meth:`_choose_gain`)."""
+        pretrained = self._warm_start()
+        n_train, crossfitted = self._fit_network(train, validation, pretrained)
+        self._choose_gain(train, validation, n_train, crossfitted)
+
+    @abstractmethod
+    def _fit_network(self, train: Sequence[Recording], validation: Sequence[Recording] | None,
+                     pretrained: dict[str, Any] | None) -> tuple[int, Crossfitted | None]:
+        """Choose the inputs, fit the statistics and the physics core, train the network on
+        ``train`` (``validation``: its loss per epoch, early stopping); ``pretrained``: what
+        the warm start's artifact says of its training (its state is loaded), None for a
+        fresh network. Returns the training samples' number and the cross-fitted copies
+        already trained (:func:`.support.choose_capacity`; None: none)."""
+
+    def _choose_gain(self, train: Sequence[Recording], validation: Sequence[Recording] | None,
+                     n_train: int, crossfitted: Crossfitted | None = None) -> None:
+        """After the network is trained: the gain of β̂ = β̂_core + g·Δ̂
+        (:func:`.support.choose_gain`), recorded where there is a core."""
+        self._fitted = True  # trained: the gain's held-out estimates run it
+        self._gain, how, self._crossfit = choose_gain(self, train, validation, n_train,
+                                                      crossfitted)
+        if self._core is not None:
+            self._info.update({"correction_gain": self._gain, "correction_gain_chosen": how,
+                               "drives": sorted({drive_of(p) for p in train})})
+
     # ------------------------------------------------------------ the physics core
     @property
     def has_physics_core(self) -> bool:
         """Whether a physics filter runs beside the network and its correction has a gain."""
         return self._core is not None
-
-    def _fit_core_and_gain(self, train: Sequence[Recording],
-                           validation: Sequence[Recording] | None, n_train: int) -> None:
-        """After the network is trained: fit the physics core on ``train`` (its own σ is
-        not used: ``calibrate=False``), then choose the gain (:func:`.support.choose_gain`)."""
-        if self._core is not None:
-            self._core.fit(train, validation, calibrate=False)
-            self._info["ekf"] = self._core.describe()
-        self._fitted = True  # trained: the gain's held-out estimates run it
-        self._gain, how, self._crossfit = choose_gain(self, train, validation, n_train)
-        if self.has_physics_core:
-            self._info.update({"correction_gain": self._gain, "correction_gain_chosen": how,
-                               "drives": sorted({drive_of(p) for p in train})})
-
-    def _refuse_core_on_stream(self) -> None:
-        if self._core is not None:
-            raise ConfigError(f"{self.name}: physics_core={self.options['physics_core']!r} "
-                              "fits its filter on recordings; a streamed fit (train --stream) "
-                              "trains the network alone: drop --stream, or physics_core")
 
     def _out_of_fold(self, train: Sequence[Recording], validation: Sequence[Recording] | None
                      ) -> list[tuple[Observer, list[Recording]]]:
@@ -285,8 +248,9 @@ class LearnedObserver(Observer, Generic[ModelT]):
     export_kind: ClassVar[str] = "mlp"
     export_extra: ClassVar[ExtraFeature] = "beta_kin_rad"
 
-    def _network_spec(self) -> DenseChain | GRUNet:
-        raise NotImplementedError
+    @abstractmethod
+    def _network_spec(self) -> DenseChain | GRUNet | TCNNet:
+        """The trained network's description (:mod:`.spec`), for export."""
 
     def _export_extras(self) -> dict[str, Any]:
         """Observer-specific fields of :class:`~.spec.LearnedExport` (warm-up, rate options)."""
@@ -344,86 +308,6 @@ class LearnedObserver(Observer, Generic[ModelT]):
         out)."""
         return [r for r in recordings or () if all(c in r for c in self._channels)]
 
-    def _features(self, rec: Recording) -> NDArray[np.float64]:
-        raise NotImplementedError
-
-    def _training_samples(self, recs: Sequence[Recording]) -> tuple[NDArray[np.float64],
-                                                                    NDArray[np.float64]]:
-        """Feature rows and β_ref of the samples usable for training (:func:`training_mask`),
-        over all ``recs``."""
-        xs, ys = [], []
-        for r in recs:
-            f = self._features(r)
-            m = training_mask(r, f, self.min_speed_mps)
-            xs.append(f[m])
-            ys.append(np.asarray(r["beta_ref_rad"])[m])
-        n_cols = len(self._channels) + 1
-        return (np.concatenate(xs) if xs else np.empty((0, n_cols)),
-                np.concatenate(ys) if ys else np.empty(0))
-
-    def fix_inputs(self, channel_sets: Sequence[tuple[str, Collection[str]]]) -> None:
-        """Choose the input channels from each training recording's (name, channels)
-        (:func:`inputs_of_channel_sets`), before :meth:`training_rows` of a data set read
-        drive by drive."""
-        self._channels, how = inputs_of_channel_sets(channel_sets, self.inputs)
-        lacking = [c for c in self._required_single() if c not in self._channels]
-        if lacking:
-            raise ChannelMissingError(
-                f"{self.name}: the training logs lack {', '.join(lacking)}, which its "
-                f"{self.extra_feature} input needs (inputs found: {', '.join(self._channels)});"
-                " map the channel or train another observer (hybrid-mlp needs only "
-                "steer_angle_rad and a speed)")
-        self._info = {"inputs_chosen": how}
-
-    def training_rows(self, recording: Recording) -> tuple[NDArray[np.float64],
-                                                           NDArray[np.float64]]:
-        """The feature rows and β_ref of ``recording``'s samples usable for training (inputs
-        fixed by :meth:`fix_inputs` or a fit)."""
-        return self._training_samples([recording])
-
-    def _fit_statistics(self, train: Sequence[Recording]) -> tuple[NDArray[np.float64],
-                                                                   NDArray[np.float64]]:
-        """Fix the channel set, collect the training samples and fit the input (and, with
-        ``standardize_target``, target) standardisation on them; returns (features, β_ref)."""
-        self.fix_inputs([(r.meta.name, frozenset(r.names)) for r in train])
-        x, y = self._training_samples(train)
-        self._check_count(x.shape[0])
-        self._set_statistics(Standardizer.fit(x), Standardizer.fit(y))
-        return x, y
-
-    def _fit_from_stream(self, train: RowFiles, validation: RowFiles | None,
-                         source: Callable[[Any], Any],
-                         info: Mapping[str, Any] | None) -> Self:
-        """What ``fit_streamed`` of a learned observer does: the standardisation from the
-        first pass over ``train`` (its moments), then :meth:`_train_network` on
-        ``source(train)`` (and ``source(validation)``): the files as the training loop reads
-        them."""
-        mx, my = train.moments()
-        self._check_count(mx.n)
-        self._set_statistics(Standardizer.from_moments(mx), Standardizer.from_moments(my))
-        self._train_network(source(train), None if validation is None or not len(validation)
-                            else source(validation),
-                            {**(info or {}), "buffer_rows": train.buffer_rows})
-        self._fitted = True
-        self._sigma_note = "not calibrated (trained on a stream; see calibrate)"
-        return self
-
-    def _train_network(self, data: Any, validation: Any, info: Mapping[str, Any]) -> None:
-        """A new network trained on ``data`` (a source of the observer's training loop),
-        recording ``info``."""
-        raise NotImplementedError(f"{self.name} does not train on a stream")
-
-    def _check_count(self, n: int) -> None:
-        if n < 2:
-            raise ConfigError(f"{self.name}: only {n} usable training samples (speed "
-                              f"≥ {self.min_speed_mps} m/s with a finite reference)")
-
-    def _set_statistics(self, inputs: Standardizer, target: Standardizer) -> None:
-        """The input standardisation, and the target's where ``standardize_target``."""
-        self._in_stats = inputs
-        self._y_stats = (target if self.options["standardize_target"] else
-                         Standardizer.scale_only())
-
     # ------------------------------------------------------------ validity
     def _valid(self, xs: NDArray[np.float64], speed_mps: NDArray[np.float64],
                beta: NDArray[np.float64]) -> NDArray[np.bool_]:
@@ -458,11 +342,15 @@ class LearnedObserver(Observer, Generic[ModelT]):
         return self._speed_get(sample)
 
     # ------------------------------------------------------------ persistence
+    @abstractmethod
     def _new_model(self) -> ModelT:
-        raise NotImplementedError
+        """A fresh network (initialised from the global torch seed) for the configuration and
+        the chosen inputs."""
 
+    @abstractmethod
     def _refresh_inference(self) -> None:
-        raise NotImplementedError
+        """Rebuild what inference runs (packed weights, streaming buffers) from
+        :attr:`model`, after training or loading."""
 
     @property
     def n_input_columns(self) -> int:
@@ -477,6 +365,12 @@ class LearnedObserver(Observer, Generic[ModelT]):
         return arrays, {**self._info, "channels": list(self._channels), **self._core_state()}
 
     def _set_state(self, arrays: dict[str, NDArray[Any]], info: dict[str, Any]) -> None:
+        self._load_state(arrays, info)
+        self._fitted = True
+
+    def _load_state(self, arrays: dict[str, NDArray[Any]], info: dict[str, Any]) -> None:
+        """An artifact's fitted state (channels, statistics, physics core, weights) loaded,
+        the observer not marked fitted (:meth:`_set_state` does; a warm start fits on)."""
         try:
             self._channels = tuple(info["channels"])
             self._in_stats = Standardizer.from_arrays(arrays, "inputs")
@@ -494,4 +388,3 @@ class LearnedObserver(Observer, Generic[ModelT]):
         self._refresh_inference()
         self._info = {k: v for k, v in info.items()
                       if k not in ("channels", "ekf_params", "ekf_fit")}
-        self._fitted = True

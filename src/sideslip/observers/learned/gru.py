@@ -57,13 +57,14 @@ from numpy.typing import NDArray
 from ...errors import ConfigError
 from ...signals.derived import MIN_SPEED_MPS
 from ...signals.recording import Recording
-from ...training.config import GRU_PRESETS, TrainConfig
+from ...training.config import TrainConfig
 from ...training.loop import TrainHistory, seed_everything
 from ...training.sequences import SequenceData, SequenceSource, train_sequence
-from ...training.stream import SequenceFiles
+from ...training.stream import SequenceFiles, write_sequences
 from ...vehicle.presets import VehicleParams
 from ..base import SPEED_NEED, Estimate, StepResult
-from .common import CORE_DEFAULTS, LearnedObserver
+from ..learned_presets import GRU_PRESETS
+from .common import CORE_DEFAULTS
 from .features import (
     RATE_MIN_SPEED_MPS,
     finite_inputs,
@@ -74,9 +75,10 @@ from .features import (
 from .kernels import PackedGRU, gru_step_row
 from .networks import HybridGRU, gru_spec
 from .spec import ExtraFeature, GRUNet
+from .streamable import StreamableObserver
 
 
-class HybridGRUObserver(LearnedObserver[HybridGRU]):
+class HybridGRUObserver(StreamableObserver[HybridGRU]):
     """The hybrid GRU of Graber et al. (2019); see the module docstring.
 
     Keyword arguments: ``preset`` (``"paper"`` | ``"quick"``), the training fields of
@@ -96,6 +98,7 @@ class HybridGRUObserver(LearnedObserver[HybridGRU]):
     export_kind: ClassVar[str] = "gru"
     export_extra: ClassVar[ExtraFeature] = "beta_dot_kin_radps"
     presets: ClassVar[dict[str, TrainConfig]] = GRU_PRESETS
+    stream_files = SequenceFiles
     model_defaults: ClassVar[dict[str, Any]] = {
         "hidden": 64, "projection": 64, "head": (32,), "chunk_len": 100, "burn_in": 10,
         "small_angle": False, "rate_min_speed_mps": RATE_MIN_SPEED_MPS,
@@ -174,15 +177,22 @@ class HybridGRUObserver(LearnedObserver[HybridGRU]):
                 training_mask(recording, f, self.min_speed_mps))
 
     # ------------------------------------------------------------ learning
-    def _fit(self, train: Sequence[Recording],
-             validation: Sequence[Recording] | None = None) -> None:
-        """Train on chunks of the ``train`` pieces (each a contiguous recording)."""
-        x, _ = self._fit_statistics(train)
-        self._train_network([self._sequence(r) for r in train],
-                            [self._sequence(r) for r in self._usable(validation)] or None,
-                            {"speed_source": sorted({r.meta.speed_source for r in train
-                                                     if r.meta.speed_source})})
-        self._fit_core_and_gain(train, validation, int(x.shape[0]))
+    def _training_data(self, train: Sequence[Recording], validation: Sequence[Recording] | None,
+                       x: NDArray[np.float64], y: NDArray[np.float64]
+                       ) -> tuple[list[SequenceData], list[SequenceData] | None]:
+        """The ``train`` pieces (each a contiguous recording) as standardised sequences, to
+        cut chunks from; those of ``validation`` that hold every input."""
+        return ([self._sequence(r) for r in train],
+                [self._sequence(r) for r in self._usable(validation)] or None)
+
+    def write_training(self, path: str, pieces: Sequence[Recording]) -> int:
+        """Write ``pieces`` as whole sequences (:meth:`training_sequence`,
+        :func:`~sideslip.training.stream.write_sequences`; nothing where there is none).
+        Returns the masked-in samples written."""
+        seqs = [self.training_sequence(p) for p in pieces]
+        if seqs:
+            write_sequences(path, seqs)
+        return int(sum(int(m.sum()) for _, _, m in seqs))
 
     def fit_streamed(self, train: SequenceFiles, validation: SequenceFiles | None = None, *,
                      info: Mapping[str, Any] | None = None) -> Self:

@@ -54,20 +54,22 @@ from numpy.typing import NDArray
 from ...errors import ConfigError
 from ...signals.derived import MIN_SPEED_MPS
 from ...signals.recording import Recording
-from ...training.config import MLP_PRESETS, TrainConfig
+from ...training.config import TrainConfig
 from ...training.loop import MLPData, RowSource, TrainHistory, seed_everything, train_mlp
 from ...training.stream import Chunk, RowFiles
 from ...vehicle.presets import VehicleParams
 from ..base import Estimate, StepResult
 from ..kinematic import kinematic_sideslip_scalar
-from .common import CORE_DEFAULTS, LearnedObserver
+from ..learned_presets import MLP_PRESETS
+from .common import CORE_DEFAULTS
 from .features import kinematic_input
 from .kernels import mlp_step_row, pack
 from .networks import PAPER_STAGE1, PAPER_STAGE2, HybridMLP, load_mlp_spec, mlp_spec
 from .spec import DenseChain
+from .streamable import StreamableObserver
 
 
-class HybridMLPObserver(LearnedObserver[HybridMLP]):
+class HybridMLPObserver(StreamableObserver[HybridMLP]):
     """The hybrid MLP of the paper; see the module docstring.
 
     Keyword arguments: ``preset`` (``"paper"`` | ``"quick"``), the training fields of
@@ -130,20 +132,19 @@ class HybridMLPObserver(LearnedObserver[HybridMLP]):
                                                            NDArray[np.float64]]:
         return self._training_samples(recs)
 
-    def _fit(self, train: Sequence[Recording],
-             validation: Sequence[Recording] | None = None) -> None:
-        """Train on the usable samples of ``train``; ``validation`` is only reported (and
-        used for early stopping when ``early_stopping_patience`` is set)."""
-        x, y = self._fit_statistics(train)
+    def _training_data(self, train: Sequence[Recording], validation: Sequence[Recording] | None,
+                       x: NDArray[np.float64], y: NDArray[np.float64]
+                       ) -> tuple[MLPData, MLPData | None]:
+        """The usable samples of ``train`` (``x``, ``y``), standardised; those of
+        ``validation`` are only reported (and used for early stopping when
+        ``early_stopping_patience`` is set)."""
         data = MLPData.of(*self._standardised(x, y))
         val = None
         if validation:
             xv, yv = self._dataset(self._usable(validation))
             if xv.shape[0]:
                 val = MLPData.of(*self._standardised(xv, yv))
-        self._train_network(data, val, {"speed_source": sorted(
-            {r.meta.speed_source for r in train if r.meta.speed_source})})
-        self._fit_core_and_gain(train, validation, len(data))
+        return data, val
 
     def fit_streamed(self, train: RowFiles, validation: RowFiles | None = None, *,
                      info: Mapping[str, Any] | None = None) -> Self:

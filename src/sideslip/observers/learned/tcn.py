@@ -61,7 +61,7 @@ from ...errors import ConfigError
 from ...signals.derived import MIN_SPEED_MPS
 from ...signals.mirror import mirror_columns, mirror_rows
 from ...signals.recording import Recording
-from ...training.config import TCN_FINETUNE_PRESETS, TCN_PRESETS, TrainConfig
+from ...training.config import TrainConfig
 from ...training.loop import TrainHistory, seed_everything, thread_limit
 from ...training.self_supervised import SelfSupervision
 from ...training.sequences import SequenceData
@@ -71,6 +71,7 @@ from ..base import SPEED_NEED, Estimate, StepResult
 from ..filters import kernels as ekf_kn
 from ..filters.ekf import EKFDBMObserver
 from ..kinematic import kinematic_sideslip_scalar
+from ..learned_presets import TCN_FINETUNE_PRESETS, TCN_PRESETS
 from .adaptation import fit_self_supervised
 from .common import LearnedObserver
 from .features import (
@@ -85,13 +86,12 @@ from .features import (
 from .inputs import training_inputs
 from .kernels import PackedTCN, tcn_step_row
 from .networks import HybridTCN, tcn_spec
-from .spec import TCNShape, mirror_combine
+from .spec import TCNNet, TCNShape, mirror_combine
 from .support import (
     CROSSFIT_FOLDS,
     CROSSFIT_MAX_SAMPLES,
+    Crossfitted,
     choose_capacity,
-    choose_gain,
-    drive_of,
 )
 from .tcn_features import ODD_FEATURES, SIGMA_FILTER_FLOOR_RAD, feature_names
 
@@ -230,23 +230,27 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
     # ------------------------------------------------------------ learning
     def _fit(self, train: Sequence[Recording],
              validation: Sequence[Recording] | None = None) -> None:
-        """Fit the filter on ``train``, then the network on windows of the ``train`` pieces
-        (``validation``: its loss per epoch, and early stopping where configured).
-
-        With ``init`` (a pre-trained artifact of this observer) the network starts from its
-        weights, reads its channels, refits its standardisation on ``train``
-        (``init_statistics="refit"``, the default) or keeps it (``"keep"``), and trains with
-        :attr:`finetune_config`; the filter is refitted on ``train``."""
+        """The learned observers' fit (:meth:`~.common.LearnedObserver._fit`); with
+        ``finetune_objective="self-supervised"`` the fine-tune on unlabelled drives of
+        :func:`.adaptation.fit_self_supervised` instead."""
         if self.options["finetune_objective"] == "self-supervised":
             fit_self_supervised(self, train, validation)
             return
-        start = self._pretrained_state()
-        if start is not None:
-            self._set_state(*start)  # channels, statistics, filter, weights
-            self._fitted = False
-            pretrained = {k: v for k, v in self._info.items() if k != "history"}
+        super()._fit(train, validation)
+
+    def _fit_network(self, train: Sequence[Recording], validation: Sequence[Recording] | None,
+                     pretrained: dict[str, Any] | None
+                     ) -> tuple[int, Crossfitted | None]:
+        """Fit the filter on ``train``, then the network on windows of the ``train`` pieces
+        (``validation``: its loss per epoch, and early stopping where configured).
+
+        From a warm start (``pretrained``: ``init``'s state loaded) the network starts from
+        its weights, reads its channels, refits its standardisation on ``train``
+        (``init_statistics="refit"``, the default) or keeps it (``"keep"``), and trains with
+        :attr:`finetune_config`; the filter is refitted on ``train``."""
+        start = pretrained is not None
         self._channels, how = training_inputs(train, self._channels if start else self.inputs)
-        if start is not None:
+        if start:
             how = "those of the pre-trained model (configuration key init)"
         missing = [c for c in ("ay_mps2", "yaw_rate_radps") if c not in self._channels]
         if missing:
@@ -266,21 +270,21 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         x_all = np.concatenate([f[m] for f, m in zip(feats, masks, strict=True)])
         if x_all.shape[0] < 2:
             raise ConfigError(f"{self.name}: only {x_all.shape[0]} usable training samples")
-        if start is None or self.options["init_statistics"] == "refit":
+        if not start or self.options["init_statistics"] == "refit":
             signs, source = self._mirror()
             self._in_stats = symmetric_standardizer(x_all, signs, source)
             y_all = np.concatenate([y[m] for y, m in zip(resid, masks, strict=True)])
             s = float(np.sqrt(np.mean(y_all**2)))  # mean 0: the target is odd under S
             self._y_stats = Standardizer.scale_only(max(s, 1e-6))
         crossfitted = None
-        if self.options["capacity"] == "auto" and start is None:
+        if self.options["capacity"] == "auto" and not start:
             size, how, crossfitted = choose_capacity(self, train, int(x_all.shape[0]),
                                                      CAPACITIES)
             self.options.update(CAPACITIES.get(size or "", {}))
             self._info["capacity_chosen"] = f"{size or 'as configured'}: {how}"
-        config = self.train_config if start is None else self.finetune_config
+        config = self.finetune_config if start else self.train_config
         rng = seed_everything(config.seed)
-        if start is None:
+        if not start:
             self.model = self._new_model()
         seqs = [self._sequence(f, y, m) for f, y, m in zip(feats, resid, masks, strict=True)]
         vseqs = []
@@ -295,20 +299,16 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
                                      burn_in=tcn_spec(self.model).receptive_field - 1,
                                      rng=rng, desc=self.name)
         self._refresh_inference()
-        self._fitted = True  # trained: the gain's held-out estimates run it
-        self._gain, gain_how, self._crossfit = choose_gain(self, train, validation,
-                                                           int(x_all.shape[0]), crossfitted)
-        self._info.update({"correction_gain": self._gain, "correction_gain_chosen": gain_how,
-                           "drives": sorted({drive_of(p) for p in pieces}),
-                           "n_train": int(x_all.shape[0]),
+        self._info.update({"n_train": int(x_all.shape[0]),
                            "n_validation": int(sum(int(v.mask.sum()) for v in vseqs)),
                            "receptive_field_steps": self.receptive_field,
                            "ekf": self._ekf.describe(),
                            "history": self.history.to_dict()})
-        if start is not None:
+        if pretrained is not None:
             self._info["init"] = {"artifact": str(self.options["init"]),
                                   "statistics": self.options["init_statistics"],
                                   "finetune": config.to_dict(), "pretrained": pretrained}
+        return int(x_all.shape[0]), crossfitted
 
     def _target(self, rec: Recording, filt: ekf_kn.FilterOutputs) -> FloatArray:
         beta = np.asarray(rec["beta_ref_rad"], dtype=np.float64)
@@ -347,7 +347,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         self._with_ax = "ax_mps2" in self._channels
         self._i_delta = self._channels.index("steer_angle_rad")
 
-    def _network_spec(self) -> Any:
+    def _network_spec(self) -> TCNNet:
         assert self.model is not None
         return tcn_spec(self.model)
 
