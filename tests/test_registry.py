@@ -229,3 +229,63 @@ def test_the_name_finder_finds_names(tmp_path):
     assert "text naming hybrid-gru" in whats and "string naming hybrid-mlp" in whats
     assert "identifier hybrid_tcn_x" in whats and "string naming kinematic" in whats
     assert len([w for w in whats if "kinematic" in w]) == 1  # a module path is no name
+
+
+#: The configuration keys saved artifacts have always stored (besides preset, inputs and the
+#: training fields): the typed configurations must keep them, or old artifacts stop loading.
+_ARTIFACT_KEYS = {
+    "hybrid-mlp": {"stage1", "stage2", "kin_stage", "standardize_target", "min_speed_mps",
+                   "envelope_margin_sigma", "physics_core", "correction_gain", "ekf"},
+    "hybrid-gru": {"hidden", "projection", "head", "chunk_len", "burn_in", "small_angle",
+                   "rate_min_speed_mps", "standardize_target", "min_speed_mps",
+                   "envelope_margin_sigma", "warmup_steps", "physics_core", "correction_gain",
+                   "ekf"},
+    "hybrid-tcn": {"channels", "kernel", "dilations", "head", "window_len", "symmetric",
+                   "ekf_features", "ekf", "min_speed_mps", "envelope_margin_sigma",
+                   "standardize_target", "init", "init_statistics", "finetune",
+                   "correction_gain", "even_offset", "finetune_objective", "self_supervision",
+                   "capacity"},
+}
+_ARTIFACT_KEYS["hybrid-mlp-stage1"] = _ARTIFACT_KEYS["hybrid-mlp"]
+
+
+@pytest.mark.parametrize("name", observer_names(learned=True))
+def test_a_learned_observer_is_configured_by_one_frozen_dataclass(name):
+    """Defaults declared once (the dataclass), validated at construction, normalised, frozen;
+    get_config writes the keys artifacts have always stored."""
+    import dataclasses
+
+    from sideslip.observers.learned.configs import LearnedConfig
+    from sideslip.training.config import TRAIN_FIELDS
+
+    cls = observer_class(name)
+    assert issubclass(cls.config_type, LearnedConfig)
+    assert cls.model_defaults == cls.config_type.defaults()
+    assert set(cls.model_defaults) == _ARTIFACT_KEYS[name]
+    obs = make_observer(name, "stadtpilot-a6", preset="quick")
+    assert isinstance(obs.config, cls.config_type) and obs.options == obs.config.options()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        obs.config.min_speed_mps = 1.0  # type: ignore[misc]
+    cfg = obs.get_config()
+    assert set(cfg) == _ARTIFACT_KEYS[name] | TRAIN_FIELDS | {"preset"}
+    again = make_observer(name, "stadtpilot-a6", **cfg)  # what from_artifact does
+    assert again.config == obs.config and again.get_config() == cfg
+
+
+@pytest.mark.parametrize(("name", "bad", "match"), [
+    ("hybrid-mlp", {"kin_stage": 3}, "hybrid-mlp: kin_stage must be 1 or 2, got 3"),
+    ("hybrid-gru", {"chunk_len": 10, "burn_in": 10}, "hybrid-gru: chunk_len must be ≥ 2"),
+    ("hybrid-tcn", {"capacity": "huge"}, "hybrid-tcn: capacity must be None"),
+    ("hybrid-tcn", {"init_statistics": "both"}, "hybrid-tcn: init_statistics must be"),
+    ("hybrid-tcn", {"finetune_objective": "x"}, "hybrid-tcn: finetune_objective must be"),
+])
+def test_a_learned_configuration_is_validated_naming_the_observer(name, bad, match):
+    with pytest.raises(ConfigError, match=match):
+        make_observer(name, "stadtpilot-a6", **bad)
+
+
+def test_layer_sizes_are_normalised_to_tuples_of_int():
+    obs = make_observer("hybrid-mlp", "stadtpilot-a6", stage1=[8.0, 4], stage2=[2])
+    assert obs.config.stage1 == (8, 4) and obs.config.stage2 == (2,)
+    tcn = make_observer("hybrid-tcn", "stadtpilot-a6", dilations=[1, 2], head=[4])
+    assert tcn.config.dilations == (1, 2) and tcn.options["head"] == (4,)

@@ -26,6 +26,7 @@ feeding a wrong input vector; further channels of a log are ignored.
 
 from __future__ import annotations
 
+import dataclasses
 from abc import abstractmethod
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any, ClassVar, Generic, TypeVar
@@ -42,17 +43,12 @@ from ...training.config import TRAIN_FIELDS, TrainConfig, drop_retired, resolve
 from ...vehicle.presets import VehicleParams
 from ..base import SPEED_NEED, Observer, check_compatible
 from ..filters.ekf import EKFDBMObserver, NoiseParams
+from .configs import LearnedConfig
 from .features import Standardizer, input_speed, input_speed_getter
 from .networks import load_state_arrays, state_arrays
 from .spec import DenseChain, ExtraFeature, GRUNet, LearnedExport, TCNNet
 from .support import Crossfitted, check_core, check_gain, choose_gain, drive_of
 from .warm_start import WarmStart
-
-#: Configuration of the physics core a hybrid MLP or GRU falls back to (:mod:`.support`):
-#: none (the paper's network alone), or ``"ekf-dbm"`` with its constructor keywords ``ekf``
-#: and the gain of β̂ = β̂_EKF + g·(β̂_net − β̂_EKF).
-CORE_DEFAULTS: dict[str, Any] = {"physics_core": None, "correction_gain": "auto", "ekf": {}}
-
 
 #: The torch module (architecture and weights) of a learned observer.
 ModelT = TypeVar("ModelT", bound=torch.nn.Module)
@@ -71,8 +67,16 @@ class LearnedObserver(Observer, WarmStart, Generic[ModelT]):
         (("steer_angle_rad",),), SPEED_NEED)
     #: Training presets of this observer family.
     presets: ClassVar[dict[str, TrainConfig]] = {}
-    #: Architecture/feature keyword arguments and their defaults (besides training fields).
-    model_defaults: ClassVar[dict[str, Any]] = {}
+    #: The typed configuration (:mod:`.configs`): its fields are the architecture/feature
+    #: keyword arguments (besides ``preset``, ``inputs`` and the training fields).
+    config_type: ClassVar[type[LearnedConfig]] = LearnedConfig
+    #: Those keywords and their defaults (:meth:`~.configs.LearnedConfig.defaults` of
+    #: :attr:`config_type`, set for each subclass).
+    model_defaults: ClassVar[dict[str, Any]] = LearnedConfig.defaults()
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.model_defaults = cls.config_type.defaults()
     #: Name of the model-derived input appended to the measurements (in messages).
     extra_feature: ClassVar[str] = "β_kin"
 
@@ -89,9 +93,14 @@ class LearnedObserver(Observer, WarmStart, Generic[ModelT]):
             None if inputs is None else self._checked_inputs(inputs))
         self.preset = preset
         self.train_config = resolve(self.presets, preset, config)
-        self.options: dict[str, Any] = {**self.model_defaults,
-                                        **{k: v for k, v in config.items()
-                                           if k in self.model_defaults}}
+        try:
+            #: The typed configuration (:attr:`config_type`), validated.
+            self.config = self.config_type(**{k: v for k, v in config.items()
+                                              if k in self.model_defaults})
+        except ConfigError as e:
+            raise ConfigError(f"{self.name}: {e}") from None
+        #: :attr:`config`'s fields by name (what :meth:`get_config` writes).
+        self.options: dict[str, Any] = self.config.options()
         self.model: ModelT | None = None
         self._channels: tuple[str, ...] = ()
         self._in_stats: Standardizer | None = None
@@ -109,7 +118,6 @@ class LearnedObserver(Observer, WarmStart, Generic[ModelT]):
             check_gain(self.name, self.options["correction_gain"])
         if "physics_core" in self.options:
             check_core(self.name, self.options["physics_core"])
-            self.options["ekf"] = dict(self.options["ekf"] or {})
             if self.options["physics_core"] is not None:
                 self._core = EKFDBMObserver(vehicle, **self.options["ekf"])
 
@@ -133,6 +141,11 @@ class LearnedObserver(Observer, WarmStart, Generic[ModelT]):
             return check_inputs(inputs, required=cls._required_single())
         except ConfigError as e:
             raise ConfigError(f"{cls.name}: {e}") from None
+
+    def _configure(self, **changes: Any) -> None:
+        """:attr:`config` (and :attr:`options`) with ``changes`` (e.g. a size chosen at fit)."""
+        self.config = dataclasses.replace(self.config, **changes)
+        self.options = self.config.options()
 
     def get_config(self) -> dict[str, Any]:
         opts = {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.options.items()}

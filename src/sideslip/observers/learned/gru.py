@@ -54,8 +54,6 @@ from typing import Any, ClassVar, Self
 import numpy as np
 from numpy.typing import NDArray
 
-from ...errors import ConfigError
-from ...signals.derived import MIN_SPEED_MPS
 from ...signals.recording import Recording
 from ...training.config import TrainConfig
 from ...training.loop import TrainHistory, seed_everything
@@ -64,9 +62,8 @@ from ...training.stream import SequenceFiles, write_sequences
 from ...vehicle.presets import VehicleParams
 from ..base import SPEED_NEED, Estimate, StepResult
 from ..learned_presets import GRU_PRESETS
-from .common import CORE_DEFAULTS
+from .configs import GRUConfig, LearnedConfig
 from .features import (
-    RATE_MIN_SPEED_MPS,
     finite_inputs,
     rate_input,
     sample_rate_input,
@@ -99,20 +96,10 @@ class HybridGRUObserver(StreamableObserver[HybridGRU]):
     export_extra: ClassVar[ExtraFeature] = "beta_dot_kin_radps"
     presets: ClassVar[dict[str, TrainConfig]] = GRU_PRESETS
     stream_files = SequenceFiles
-    model_defaults: ClassVar[dict[str, Any]] = {
-        "hidden": 64, "projection": 64, "head": (32,), "chunk_len": 100, "burn_in": 10,
-        "small_angle": False, "rate_min_speed_mps": RATE_MIN_SPEED_MPS,
-        "standardize_target": True, "min_speed_mps": MIN_SPEED_MPS,
-        "envelope_margin_sigma": 1.0, "warmup_steps": 25, **CORE_DEFAULTS,
-    }
+    config_type: ClassVar[type[LearnedConfig]] = GRUConfig
 
     def __init__(self, vehicle: VehicleParams, **config: Any) -> None:
         super().__init__(vehicle, **config)
-        o = self.options
-        o["head"] = tuple(int(s) for s in o["head"])
-        if int(o["chunk_len"]) < 2 or not 0 <= int(o["burn_in"]) < int(o["chunk_len"]):
-            raise ConfigError(f"chunk_len must be ≥ 2 and 0 ≤ burn_in < chunk_len, got "
-                              f"{o['chunk_len']}, {o['burn_in']}")
         self._net: PackedGRU | None = None
         self.history: TrainHistory | None = None
         self._h = np.zeros(0)

@@ -52,7 +52,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import ConfigError
-from ...signals.derived import MIN_SPEED_MPS
 from ...signals.recording import Recording
 from ...training.config import TrainConfig
 from ...training.loop import MLPData, RowSource, TrainHistory, seed_everything, train_mlp
@@ -61,10 +60,10 @@ from ...vehicle.presets import VehicleParams
 from ..base import Estimate, StepResult
 from ..kinematic import kinematic_sideslip_scalar
 from ..learned_presets import MLP_PRESETS
-from .common import CORE_DEFAULTS
+from .configs import LearnedConfig, MLPConfig, MLPStage1Config
 from .features import kinematic_input
 from .kernels import mlp_step_row, pack
-from .networks import PAPER_STAGE1, PAPER_STAGE2, HybridMLP, load_mlp_spec, mlp_spec
+from .networks import HybridMLP, load_mlp_spec, mlp_spec
 from .spec import DenseChain
 from .streamable import StreamableObserver
 
@@ -84,18 +83,10 @@ class HybridMLPObserver(StreamableObserver[HybridMLP]):
 
     name: ClassVar[str] = "hybrid-mlp"
     presets: ClassVar[dict[str, TrainConfig]] = MLP_PRESETS
-    model_defaults: ClassVar[dict[str, Any]] = {
-        "stage1": PAPER_STAGE1, "stage2": PAPER_STAGE2, "kin_stage": 2,
-        "standardize_target": True, "min_speed_mps": MIN_SPEED_MPS, "envelope_margin_sigma": 1.0,
-        **CORE_DEFAULTS,
-    }
+    config_type: ClassVar[type[LearnedConfig]] = MLPConfig
 
     def __init__(self, vehicle: VehicleParams, **config: Any) -> None:
         super().__init__(vehicle, **config)
-        self.options["stage1"] = tuple(int(s) for s in self.options["stage1"])
-        self.options["stage2"] = tuple(int(s) for s in self.options["stage2"])
-        if self.options["kin_stage"] not in (1, 2):
-            raise ConfigError(f"kin_stage must be 1 or 2, got {self.options['kin_stage']!r}")
         self.history: TrainHistory | None = None
 
     # ------------------------------------------------------------ model
@@ -222,8 +213,7 @@ class HybridMLPStage1Observer(HybridMLPObserver):
     """The paper's ablation: β_kin fed into stage 1 together with the measurements."""
 
     name: ClassVar[str] = "hybrid-mlp-stage1"
-    model_defaults: ClassVar[dict[str, Any]] = {**HybridMLPObserver.model_defaults,
-                                                "kin_stage": 1}
+    config_type: ClassVar[type[LearnedConfig]] = MLPStage1Config
 
     def __init__(self, vehicle: VehicleParams, **config: Any) -> None:
         if config.get("kin_stage", 1) != 1:

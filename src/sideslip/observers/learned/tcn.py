@@ -51,19 +51,16 @@ import math
 import operator
 import struct
 from collections.abc import Mapping, Sequence
-from dataclasses import fields
 from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import ConfigError
-from ...signals.derived import MIN_SPEED_MPS
 from ...signals.mirror import mirror_columns, mirror_rows
 from ...signals.recording import Recording
 from ...training.config import TrainConfig
 from ...training.loop import TrainHistory, seed_everything, thread_limit
-from ...training.self_supervised import SelfSupervision
 from ...training.sequences import SequenceData
 from ...training.windows import train_windows
 from ...vehicle.presets import VehicleParams
@@ -74,6 +71,7 @@ from ..kinematic import kinematic_sideslip_scalar
 from ..learned_presets import TCN_FINETUNE_PRESETS, TCN_PRESETS
 from .adaptation import fit_self_supervised
 from .common import LearnedObserver
+from .configs import LearnedConfig, TCNConfig
 from .features import (
     Standardizer,
     finite_inputs,
@@ -98,8 +96,6 @@ from .tcn_features import ODD_FEATURES, SIGMA_FILTER_FLOOR_RAD, feature_names
 FloatArray = NDArray[np.float64]
 
 __all__ = ["CROSSFIT_FOLDS", "CROSSFIT_MAX_SAMPLES", "HybridTCNObserver"]
-#: The configuration keys that are :class:`~.spec.TCNShape` fields (its defaults), in order.
-_SHAPE_OPTIONS = ("channels", "kernel", "dilations", "head")
 #: The network sizes ``capacity="auto"`` chooses between (:func:`.support.choose_capacity`):
 #: the receptive field is the same, the weights ~1/10 in ``small``.
 CAPACITIES: dict[str, dict[str, Any]] = {"small": {"channels": 8, "head": (8,)},
@@ -139,40 +135,12 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
     finetune_presets: ClassVar[dict[str, TrainConfig]] = TCN_FINETUNE_PRESETS
     required_channels: ClassVar[tuple[tuple[tuple[str, ...], ...], ...]] = (
         (("steer_angle_rad",),), (("ay_mps2",),), (("yaw_rate_radps",),), SPEED_NEED)
-    model_defaults: ClassVar[dict[str, Any]] = {
-        **{f.name: f.default for f in fields(TCNShape) if f.name in _SHAPE_OPTIONS},
-        "window_len": 384, "symmetric": True, "ekf_features": True, "ekf": {"fit_starts": 1},
-        "min_speed_mps": MIN_SPEED_MPS, "envelope_margin_sigma": 1.0,
-        "standardize_target": True, "init": None, "init_statistics": "refit", "finetune": {},
-        "correction_gain": "auto", "even_offset": False,
-        "finetune_objective": "supervised", "self_supervision": {}, "capacity": None,
-    }
+    config_type: ClassVar[type[LearnedConfig]] = TCNConfig
     extra_feature: ClassVar[str] = "β_kin, β̇_kin and the EKF's outputs"
 
     def __init__(self, vehicle: VehicleParams, **config: Any) -> None:
         super().__init__(vehicle, **config)
-        o = self.options
-        o["dilations"] = tuple(int(d) for d in o["dilations"])
-        o["head"] = tuple(int(h) for h in o["head"])
-        o["ekf"] = dict(o["ekf"])
-        o["finetune"] = dict(o["finetune"] or {})
-        o["self_supervision"] = dict(o["self_supervision"] or {})
-        if o["capacity"] not in (None, "auto"):
-            raise ConfigError(f"{self.name}: capacity must be None (channels and head as "
-                              f"configured) or 'auto' ({', '.join(CAPACITIES)}, chosen on "
-                              f"whole held-out training drives), got {o['capacity']!r}")
-        if o["finetune_objective"] not in ("supervised", "self-supervised"):
-            raise ConfigError(f"{self.name}: finetune_objective must be 'supervised' or "
-                              f"'self-supervised', got {o['finetune_objective']!r}")
-        SelfSupervision(**o["self_supervision"])  # its ConfigError now, not after training
-        if o["init_statistics"] not in ("keep", "refit"):
-            raise ConfigError(f"{self.name}: init_statistics must be 'keep' or 'refit', got "
-                              f"{o['init_statistics']!r}")
-        try:  # the shape's own rules, over any number of inputs
-            TCNShape(1, *(o[k] for k in _SHAPE_OPTIONS))
-        except ValueError as e:
-            raise ConfigError(f"{self.name}: {e}") from None
-        self._ekf = EKFDBMObserver(vehicle, **o["ekf"])
+        self._ekf = EKFDBMObserver(vehicle, **self.options["ekf"])
         self._core = self._ekf  # its parameters stored as every core's (LearnedObserver)
         self.history: TrainHistory | None = None
         self._packed: PackedTCN | None = None
@@ -280,7 +248,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         if self.options["capacity"] == "auto" and not start:
             size, how, crossfitted = choose_capacity(self, train, int(x_all.shape[0]),
                                                      CAPACITIES)
-            self.options.update(CAPACITIES.get(size or "", {}))
+            self._configure(**CAPACITIES.get(size or "", {}))
             self._info["capacity_chosen"] = f"{size or 'as configured'}: {how}"
         config = self.finetune_config if start else self.train_config
         rng = seed_everything(config.seed)
