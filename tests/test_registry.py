@@ -289,3 +289,12 @@ def test_layer_sizes_are_normalised_to_tuples_of_int():
     assert obs.config.stage1 == (8, 4) and obs.config.stage2 == (2,)
     tcn = make_observer("hybrid-tcn", "stadtpilot-a6", dilations=[1, 2], head=[4])
     assert tcn.config.dilations == (1, 2) and tcn.options["head"] == (4,)
+
+
+def test_presets_and_grids_are_read_without_torch():
+    """The CLI's choices and the grid search's defaults come from the traits alone."""
+    code = ("import sys, sideslip.observers as o; "
+            "[(t.presets, t.grid) for t in map(o.observer_traits, o.observer_names())]; "
+            "o.training_presets(); print('torch' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
