@@ -2,10 +2,14 @@
 
 Each observer is named here once, with what the rest of the package needs to know about it
 without importing it (torch is heavy and not needed for physics): the class ("module:Class",
-imported on first use), its label in reports, whether it is learned, exportable to ONNX or needs
-fitting and its training presets; the channels it needs are declared by its class
-(``required_channels``, read by :func:`missing_channels`). The command line's choices, the
-benchmark's list, the exporter's list and the report's labels are built from it.
+imported on first use), its label in reports and its line in the command line's help, whether
+it is learned, exportable to ONNX, needs fitting, trains from a stream of drives
+(``train --stream``) or from a pre-trained model (``train --pretrain``), its training presets
+and its tuning grid (:mod:`.learned_presets`: plain data, no torch); the channels it needs are
+declared by its class (``required_channels``, read by :func:`missing_channels`). The command
+line's choices and help, the benchmark's list, the exporter's list, the grid search's default
+grid and the report's labels are built from it: nothing outside this module and the observer's
+own names an observer to know a fact about it.
 """
 
 from __future__ import annotations
@@ -47,6 +51,17 @@ class ObserverTraits:
     #: :func:`sideslip.evaluation.runtime.fit_work` counts it (for the benchmark's up-front
     #: run-time estimate and the order of its parallel fits).
     fit_cost: tuple[float, float, float] = (10.0, 1e-5, 1e-5)
+    #: Its line in the command line's help (what it is, in a few words).
+    help: str = ""
+    #: Whether it trains on a stream of drives (``train --stream``: ``fix_inputs``,
+    #: ``training_rows`` or ``training_sequence``, ``fit_streamed``).
+    streamable: bool = False
+    #: Whether its fit can start from a pre-trained artifact (its configuration ``init``:
+    #: ``train --pretrain``).
+    warm_start: bool = False
+    #: "module:attribute" of its default tuning grid (a dict keyword -> values, for
+    #: ``sideslip tune``); "" for observers without one.
+    grid_target: str = ""
     #: Observers whose fit its own fit repeats (the hybrid TCN tunes the EKF-DBM it runs
     #: on): the benchmark fits those first and hands their memoised searches over
     #: (:mod:`sideslip.observers.filters.tuning`), which changes the time, never a number.
@@ -67,31 +82,49 @@ class ObserverTraits:
             return ()
         return tuple(_resolve(self.presets_target, f"the presets of {self.name!r}"))
 
+    @property
+    def grid(self) -> dict[str, list[Any]]:
+        """Its default tuning grid (a copy), keyword -> values; {} for observers without one."""
+        if not self.grid_target:
+            return {}
+        return dict(_resolve(self.grid_target, f"the tuning grid of {self.name!r}"))
+
+
+#: The module of the learned observers' presets and grids (plain data, no torch).
+_PRESETS = "sideslip.observers.learned_presets"
 
 #: In the order of the paper's tables, then our additions.
 _OBSERVERS: tuple[ObserverTraits, ...] = (
     ObserverTraits("kinematic", "sideslip.observers.kinematic:KinematicObserver",
                    "Kinematic (eq. 1)", learned=False, exportable=False, needs_fit=False,
-                   presets_target="", fit_cost=(0.0, 2.6e-6, 3e-7)),
+                   presets_target="", fit_cost=(0.0, 2.6e-6, 3e-7),
+                   help="β_kin from the steering angle alone (paper eq. 1)"),
     ObserverTraits("ekf-dbm", "sideslip.observers.filters.ekf:EKFDBMObserver",
                    "DBM EKF [Reina]", learned=False, exportable=False, needs_fit=False,
-                   presets_target="", fit_cost=(39.0, 5.9e-5, 9e-7)),
+                   presets_target="", fit_cost=(39.0, 5.9e-5, 9e-7),
+                   help="extended Kalman filter on the dynamic bicycle model"),
     ObserverTraits("hybrid-gru", "sideslip.observers.learned.gru:HybridGRUObserver",
                    "Hybrid GRU [Graber]", learned=True, exportable=True, needs_fit=True,
-                   presets_target="sideslip.training.config:GRU_PRESETS",
-                   fit_cost=(0.5, 2.8e-5, 6.8e-6)),
+                   presets_target=f"{_PRESETS}:GRU_PRESETS", fit_cost=(0.5, 2.8e-5, 6.8e-6),
+                   help="recurrent network on the measurements and β̇_kin (Graber 2019)",
+                   streamable=True, grid_target=f"{_PRESETS}:GRU_GRID"),
     ObserverTraits("hybrid-mlp", "sideslip.observers.learned.mlp:HybridMLPObserver",
                    "Hybrid MLP (ours)", learned=True, exportable=True, needs_fit=True,
-                   presets_target="sideslip.training.config:MLP_PRESETS",
-                   fit_cost=(0.4, 2.1e-6, 5.6e-6)),
+                   presets_target=f"{_PRESETS}:MLP_PRESETS", fit_cost=(0.4, 2.1e-6, 5.6e-6),
+                   help="the paper's network on the measurements, β_kin in stage 2",
+                   streamable=True, grid_target=f"{_PRESETS}:PAPER_GRID"),
     ObserverTraits("hybrid-mlp-stage1", "sideslip.observers.learned.mlp:HybridMLPStage1Observer",
                    "Hybrid MLP, β_kin in stage 1", learned=True, exportable=True,
-                   needs_fit=True, presets_target="sideslip.training.config:MLP_PRESETS",
-                   fit_cost=(0.3, 2.0e-6, 5.0e-6)),
+                   needs_fit=True, presets_target=f"{_PRESETS}:MLP_PRESETS",
+                   fit_cost=(0.3, 2.0e-6, 5.0e-6),
+                   help="the paper's ablation: β_kin fed into stage 1",
+                   streamable=True, grid_target=f"{_PRESETS}:PAPER_GRID"),
     ObserverTraits("hybrid-tcn", "sideslip.observers.learned.tcn:HybridTCNObserver",
                    "Hybrid TCN on the EKF (ours)", learned=True, exportable=True,
-                   needs_fit=True, presets_target="sideslip.training.config:TCN_PRESETS",
-                   fit_cost=(9.0, 1.4e-5, 1.07e-5), fit_repeats=("ekf-dbm",)),
+                   needs_fit=True, presets_target=f"{_PRESETS}:TCN_PRESETS",
+                   fit_cost=(9.0, 1.4e-5, 1.07e-5), fit_repeats=("ekf-dbm",),
+                   help="causal temporal network correcting the EKF, with its own σ",
+                   warm_start=True, grid_target=f"{_PRESETS}:TCN_GRID"),
 )
 _BY_NAME = {t.name: t for t in _OBSERVERS}
 
@@ -104,13 +137,22 @@ def _resolve(target: str, what: str) -> Any:
         raise ConfigError(f"{what} is not available in this installation: {e}") from e
 
 
-def observer_names(*, learned: bool | None = None,
-                   exportable: bool | None = None) -> tuple[str, ...]:
+def observer_names(*, learned: bool | None = None, exportable: bool | None = None,
+                   streamable: bool | None = None,
+                   warm_start: bool | None = None) -> tuple[str, ...]:
     """Names of the registered observers (in the order of the paper's tables), optionally only
-    those that are (not) learned or (not) exportable."""
+    those that are (not) learned, exportable, streamable or warm-start capable."""
     return tuple(t.name for t in _OBSERVERS
                  if (learned is None or t.learned == learned)
-                 and (exportable is None or t.exportable == exportable))
+                 and (exportable is None or t.exportable == exportable)
+                 and (streamable is None or t.streamable == streamable)
+                 and (warm_start is None or t.warm_start == warm_start))
+
+
+def observer_help(names: Iterable[str]) -> str:
+    """The command line's help for a choice of ``names``: each with its help line."""
+    return "; ".join(f"{n}: {_BY_NAME[n].help}" if n in _BY_NAME and _BY_NAME[n].help else n
+                     for n in names)
 
 
 def observer_traits(name: str) -> ObserverTraits:

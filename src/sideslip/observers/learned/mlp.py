@@ -52,22 +52,23 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import ConfigError
-from ...signals.derived import MIN_SPEED_MPS
 from ...signals.recording import Recording
-from ...training.config import MLP_PRESETS, TrainConfig
+from ...training.config import TrainConfig
 from ...training.loop import MLPData, RowSource, TrainHistory, seed_everything, train_mlp
 from ...training.stream import Chunk, RowFiles
 from ...vehicle.presets import VehicleParams
 from ..base import Estimate, StepResult
 from ..kinematic import kinematic_sideslip_scalar
-from .common import CORE_DEFAULTS, LearnedObserver
+from ..learned_presets import MLP_PRESETS
+from .configs import LearnedConfig, MLPConfig, MLPStage1Config
 from .features import kinematic_input
 from .kernels import mlp_step_row, pack
-from .networks import PAPER_STAGE1, PAPER_STAGE2, HybridMLP, load_mlp_spec, mlp_spec
+from .networks import HybridMLP, load_mlp_spec, mlp_spec
 from .spec import DenseChain
+from .streamable import StreamableObserver
 
 
-class HybridMLPObserver(LearnedObserver[HybridMLP]):
+class HybridMLPObserver(StreamableObserver[HybridMLP]):
     """The hybrid MLP of the paper; see the module docstring.
 
     Keyword arguments: ``preset`` (``"paper"`` | ``"quick"``), the training fields of
@@ -82,18 +83,10 @@ class HybridMLPObserver(LearnedObserver[HybridMLP]):
 
     name: ClassVar[str] = "hybrid-mlp"
     presets: ClassVar[dict[str, TrainConfig]] = MLP_PRESETS
-    model_defaults: ClassVar[dict[str, Any]] = {
-        "stage1": PAPER_STAGE1, "stage2": PAPER_STAGE2, "kin_stage": 2,
-        "standardize_target": True, "min_speed_mps": MIN_SPEED_MPS, "envelope_margin_sigma": 1.0,
-        **CORE_DEFAULTS,
-    }
+    config_type: ClassVar[type[LearnedConfig]] = MLPConfig
 
     def __init__(self, vehicle: VehicleParams, **config: Any) -> None:
         super().__init__(vehicle, **config)
-        self.options["stage1"] = tuple(int(s) for s in self.options["stage1"])
-        self.options["stage2"] = tuple(int(s) for s in self.options["stage2"])
-        if self.options["kin_stage"] not in (1, 2):
-            raise ConfigError(f"kin_stage must be 1 or 2, got {self.options['kin_stage']!r}")
         self.history: TrainHistory | None = None
 
     # ------------------------------------------------------------ model
@@ -130,20 +123,19 @@ class HybridMLPObserver(LearnedObserver[HybridMLP]):
                                                            NDArray[np.float64]]:
         return self._training_samples(recs)
 
-    def _fit(self, train: Sequence[Recording],
-             validation: Sequence[Recording] | None = None) -> None:
-        """Train on the usable samples of ``train``; ``validation`` is only reported (and
-        used for early stopping when ``early_stopping_patience`` is set)."""
-        x, y = self._fit_statistics(train)
+    def _training_data(self, train: Sequence[Recording], validation: Sequence[Recording] | None,
+                       x: NDArray[np.float64], y: NDArray[np.float64]
+                       ) -> tuple[MLPData, MLPData | None]:
+        """The usable samples of ``train`` (``x``, ``y``), standardised; those of
+        ``validation`` are only reported (and used for early stopping when
+        ``early_stopping_patience`` is set)."""
         data = MLPData.of(*self._standardised(x, y))
         val = None
         if validation:
             xv, yv = self._dataset(self._usable(validation))
             if xv.shape[0]:
                 val = MLPData.of(*self._standardised(xv, yv))
-        self._train_network(data, val, {"speed_source": sorted(
-            {r.meta.speed_source for r in train if r.meta.speed_source})})
-        self._fit_core_and_gain(train, validation, len(data))
+        return data, val
 
     def fit_streamed(self, train: RowFiles, validation: RowFiles | None = None, *,
                      info: Mapping[str, Any] | None = None) -> Self:
@@ -221,8 +213,7 @@ class HybridMLPStage1Observer(HybridMLPObserver):
     """The paper's ablation: β_kin fed into stage 1 together with the measurements."""
 
     name: ClassVar[str] = "hybrid-mlp-stage1"
-    model_defaults: ClassVar[dict[str, Any]] = {**HybridMLPObserver.model_defaults,
-                                                "kin_stage": 1}
+    config_type: ClassVar[type[LearnedConfig]] = MLPStage1Config
 
     def __init__(self, vehicle: VehicleParams, **config: Any) -> None:
         if config.get("kin_stage", 1) != 1:

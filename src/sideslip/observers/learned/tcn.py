@@ -51,19 +51,16 @@ import math
 import operator
 import struct
 from collections.abc import Mapping, Sequence
-from dataclasses import fields
 from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import ConfigError
-from ...signals.derived import MIN_SPEED_MPS
 from ...signals.mirror import mirror_columns, mirror_rows
 from ...signals.recording import Recording
-from ...training.config import TCN_FINETUNE_PRESETS, TCN_PRESETS, TrainConfig
+from ...training.config import TrainConfig
 from ...training.loop import TrainHistory, seed_everything, thread_limit
-from ...training.self_supervised import SelfSupervision
 from ...training.sequences import SequenceData
 from ...training.windows import train_windows
 from ...vehicle.presets import VehicleParams
@@ -71,8 +68,10 @@ from ..base import SPEED_NEED, Estimate, StepResult
 from ..filters import kernels as ekf_kn
 from ..filters.ekf import EKFDBMObserver
 from ..kinematic import kinematic_sideslip_scalar
+from ..learned_presets import TCN_FINETUNE_PRESETS, TCN_PRESETS
 from .adaptation import fit_self_supervised
 from .common import LearnedObserver
+from .configs import LearnedConfig, TCNConfig
 from .features import (
     Standardizer,
     finite_inputs,
@@ -85,21 +84,18 @@ from .features import (
 from .inputs import training_inputs
 from .kernels import PackedTCN, tcn_step_row
 from .networks import HybridTCN, tcn_spec
-from .spec import TCNShape, mirror_combine
+from .spec import TCNNet, TCNShape, mirror_combine
 from .support import (
     CROSSFIT_FOLDS,
     CROSSFIT_MAX_SAMPLES,
+    Crossfitted,
     choose_capacity,
-    choose_gain,
-    drive_of,
 )
 from .tcn_features import ODD_FEATURES, SIGMA_FILTER_FLOOR_RAD, feature_names
 
 FloatArray = NDArray[np.float64]
 
 __all__ = ["CROSSFIT_FOLDS", "CROSSFIT_MAX_SAMPLES", "HybridTCNObserver"]
-#: The configuration keys that are :class:`~.spec.TCNShape` fields (its defaults), in order.
-_SHAPE_OPTIONS = ("channels", "kernel", "dilations", "head")
 #: The network sizes ``capacity="auto"`` chooses between (:func:`.support.choose_capacity`):
 #: the receptive field is the same, the weights ~1/10 in ``small``.
 CAPACITIES: dict[str, dict[str, Any]] = {"small": {"channels": 8, "head": (8,)},
@@ -139,40 +135,12 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
     finetune_presets: ClassVar[dict[str, TrainConfig]] = TCN_FINETUNE_PRESETS
     required_channels: ClassVar[tuple[tuple[tuple[str, ...], ...], ...]] = (
         (("steer_angle_rad",),), (("ay_mps2",),), (("yaw_rate_radps",),), SPEED_NEED)
-    model_defaults: ClassVar[dict[str, Any]] = {
-        **{f.name: f.default for f in fields(TCNShape) if f.name in _SHAPE_OPTIONS},
-        "window_len": 384, "symmetric": True, "ekf_features": True, "ekf": {"fit_starts": 1},
-        "min_speed_mps": MIN_SPEED_MPS, "envelope_margin_sigma": 1.0,
-        "standardize_target": True, "init": None, "init_statistics": "refit", "finetune": {},
-        "correction_gain": "auto", "even_offset": False,
-        "finetune_objective": "supervised", "self_supervision": {}, "capacity": None,
-    }
+    config_type: ClassVar[type[LearnedConfig]] = TCNConfig
     extra_feature: ClassVar[str] = "β_kin, β̇_kin and the EKF's outputs"
 
     def __init__(self, vehicle: VehicleParams, **config: Any) -> None:
         super().__init__(vehicle, **config)
-        o = self.options
-        o["dilations"] = tuple(int(d) for d in o["dilations"])
-        o["head"] = tuple(int(h) for h in o["head"])
-        o["ekf"] = dict(o["ekf"])
-        o["finetune"] = dict(o["finetune"] or {})
-        o["self_supervision"] = dict(o["self_supervision"] or {})
-        if o["capacity"] not in (None, "auto"):
-            raise ConfigError(f"{self.name}: capacity must be None (channels and head as "
-                              f"configured) or 'auto' ({', '.join(CAPACITIES)}, chosen on "
-                              f"whole held-out training drives), got {o['capacity']!r}")
-        if o["finetune_objective"] not in ("supervised", "self-supervised"):
-            raise ConfigError(f"{self.name}: finetune_objective must be 'supervised' or "
-                              f"'self-supervised', got {o['finetune_objective']!r}")
-        SelfSupervision(**o["self_supervision"])  # its ConfigError now, not after training
-        if o["init_statistics"] not in ("keep", "refit"):
-            raise ConfigError(f"{self.name}: init_statistics must be 'keep' or 'refit', got "
-                              f"{o['init_statistics']!r}")
-        try:  # the shape's own rules, over any number of inputs
-            TCNShape(1, *(o[k] for k in _SHAPE_OPTIONS))
-        except ValueError as e:
-            raise ConfigError(f"{self.name}: {e}") from None
-        self._ekf = EKFDBMObserver(vehicle, **o["ekf"])
+        self._ekf = EKFDBMObserver(vehicle, **self.options["ekf"])
         self._core = self._ekf  # its parameters stored as every core's (LearnedObserver)
         self.history: TrainHistory | None = None
         self._packed: PackedTCN | None = None
@@ -230,23 +198,27 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
     # ------------------------------------------------------------ learning
     def _fit(self, train: Sequence[Recording],
              validation: Sequence[Recording] | None = None) -> None:
-        """Fit the filter on ``train``, then the network on windows of the ``train`` pieces
-        (``validation``: its loss per epoch, and early stopping where configured).
-
-        With ``init`` (a pre-trained artifact of this observer) the network starts from its
-        weights, reads its channels, refits its standardisation on ``train``
-        (``init_statistics="refit"``, the default) or keeps it (``"keep"``), and trains with
-        :attr:`finetune_config`; the filter is refitted on ``train``."""
+        """The learned observers' fit (:meth:`~.common.LearnedObserver._fit`); with
+        ``finetune_objective="self-supervised"`` the fine-tune on unlabelled drives of
+        :func:`.adaptation.fit_self_supervised` instead."""
         if self.options["finetune_objective"] == "self-supervised":
             fit_self_supervised(self, train, validation)
             return
-        start = self._pretrained_state()
-        if start is not None:
-            self._set_state(*start)  # channels, statistics, filter, weights
-            self._fitted = False
-            pretrained = {k: v for k, v in self._info.items() if k != "history"}
+        super()._fit(train, validation)
+
+    def _fit_network(self, train: Sequence[Recording], validation: Sequence[Recording] | None,
+                     pretrained: dict[str, Any] | None
+                     ) -> tuple[int, Crossfitted | None]:
+        """Fit the filter on ``train``, then the network on windows of the ``train`` pieces
+        (``validation``: its loss per epoch, and early stopping where configured).
+
+        From a warm start (``pretrained``: ``init``'s state loaded) the network starts from
+        its weights, reads its channels, refits its standardisation on ``train``
+        (``init_statistics="refit"``, the default) or keeps it (``"keep"``), and trains with
+        :attr:`finetune_config`; the filter is refitted on ``train``."""
+        start = pretrained is not None
         self._channels, how = training_inputs(train, self._channels if start else self.inputs)
-        if start is not None:
+        if start:
             how = "those of the pre-trained model (configuration key init)"
         missing = [c for c in ("ay_mps2", "yaw_rate_radps") if c not in self._channels]
         if missing:
@@ -266,21 +238,21 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         x_all = np.concatenate([f[m] for f, m in zip(feats, masks, strict=True)])
         if x_all.shape[0] < 2:
             raise ConfigError(f"{self.name}: only {x_all.shape[0]} usable training samples")
-        if start is None or self.options["init_statistics"] == "refit":
+        if not start or self.options["init_statistics"] == "refit":
             signs, source = self._mirror()
             self._in_stats = symmetric_standardizer(x_all, signs, source)
             y_all = np.concatenate([y[m] for y, m in zip(resid, masks, strict=True)])
             s = float(np.sqrt(np.mean(y_all**2)))  # mean 0: the target is odd under S
             self._y_stats = Standardizer.scale_only(max(s, 1e-6))
         crossfitted = None
-        if self.options["capacity"] == "auto" and start is None:
+        if self.options["capacity"] == "auto" and not start:
             size, how, crossfitted = choose_capacity(self, train, int(x_all.shape[0]),
                                                      CAPACITIES)
-            self.options.update(CAPACITIES.get(size or "", {}))
+            self._configure(**CAPACITIES.get(size or "", {}))
             self._info["capacity_chosen"] = f"{size or 'as configured'}: {how}"
-        config = self.train_config if start is None else self.finetune_config
+        config = self.finetune_config if start else self.train_config
         rng = seed_everything(config.seed)
-        if start is None:
+        if not start:
             self.model = self._new_model()
         seqs = [self._sequence(f, y, m) for f, y, m in zip(feats, resid, masks, strict=True)]
         vseqs = []
@@ -295,20 +267,16 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
                                      burn_in=tcn_spec(self.model).receptive_field - 1,
                                      rng=rng, desc=self.name)
         self._refresh_inference()
-        self._fitted = True  # trained: the gain's held-out estimates run it
-        self._gain, gain_how, self._crossfit = choose_gain(self, train, validation,
-                                                           int(x_all.shape[0]), crossfitted)
-        self._info.update({"correction_gain": self._gain, "correction_gain_chosen": gain_how,
-                           "drives": sorted({drive_of(p) for p in pieces}),
-                           "n_train": int(x_all.shape[0]),
+        self._info.update({"n_train": int(x_all.shape[0]),
                            "n_validation": int(sum(int(v.mask.sum()) for v in vseqs)),
                            "receptive_field_steps": self.receptive_field,
                            "ekf": self._ekf.describe(),
                            "history": self.history.to_dict()})
-        if start is not None:
+        if pretrained is not None:
             self._info["init"] = {"artifact": str(self.options["init"]),
                                   "statistics": self.options["init_statistics"],
                                   "finetune": config.to_dict(), "pretrained": pretrained}
+        return int(x_all.shape[0]), crossfitted
 
     def _target(self, rec: Recording, filt: ekf_kn.FilterOutputs) -> FloatArray:
         beta = np.asarray(rec["beta_ref_rad"], dtype=np.float64)
@@ -347,7 +315,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         self._with_ax = "ax_mps2" in self._channels
         self._i_delta = self._channels.index("steer_angle_rad")
 
-    def _network_spec(self) -> Any:
+    def _network_spec(self) -> TCNNet:
         assert self.model is not None
         return tcn_spec(self.model)
 
