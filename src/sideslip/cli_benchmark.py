@@ -63,9 +63,9 @@ def benchmark(preset: str, data_path: str | None, vehicle: str | None, mapping: 
 
     \b
     Measured 2026-12-24 on a 2-core AMD EPYC VM with nothing else running, --jobs 2: paper
-    (3 seeds) 12 min 18 s and 12 min 20 s wall in two runs (peak 1.7 GB in the largest
-    process); --data-preset quick (one seed) 61-74 s. --jobs 1 at load 3-8: 63 min. The run
-    prints its own estimate first, from a short calibration (a rough one on a loaded machine).
+    (3 seeds) 12 min 15 s and, an hour later on the slower VM, 13 min 41 s (peak 2.0 GB in
+    the largest process); --data-preset quick (one seed) 64-72 s. The run prints its own
+    estimate first: a cost model of each fit, scaled by a 1.5 s calibration of this machine.
     """
     run = commands.benchmark(preset, data_path=data_path, vehicle=vehicle, mapping=mapping,
                              seed=data_seed, split_seed=split_seed,

@@ -97,6 +97,9 @@ def benchmark(preset: str = "paper", *, data_path: str | None = None, vehicle: s
     from ..report.document import write_report
 
     t_start = time.perf_counter()
+    # this machine's speed before anything of this run computes: nothing of ours is running
+    # yet (compiled parallel loops of the data's reading leave threads that spin a while)
+    calib = calibrate_s()
     names = observer_names() if observers is None else tuple(observers)
     split_seed = seed if split_seed is None else split_seed
     n_seeds = default_seeds(preset, data_path) if n_seeds is None else n_seeds
@@ -135,14 +138,13 @@ def benchmark(preset: str = "paper", *, data_path: str | None = None, vehicle: s
             else DataSize.planned(n_train, n, test_fraction=0.0,
                                   validation_fraction=split_cfg.validation_fraction))
     fits = [(o, s) for o in names for s in observer_seeds(o, n_seeds) or (None,)]
-    calib = calibrate_s()
     est = estimate_s([o for o, _ in fits], size, preset, jobs, calib)
     data_info: dict[str, Any] = {**info, "run_time": {
         "calibration_s": calib, "estimated_s": est, "jobs": jobs, "preset": preset}}
     log(f"[data] {len(recs)} recordings, {n} samples; {len(fits)} fits (learned observers: "
         f"{n_seeds} training seed{'s' if n_seeds > 1 else ''} each) in {min(jobs, len(fits))} "
         f"process(es): estimated run time {est / 60:.1f} min (this machine's calibration "
-        f"{calib * 1e3:.0f} ms)")
+        f"{calib * 1e3:.1f} ms)")
     cfg = BenchmarkConfig(preset=preset, observers=names,
                           protocol=ProtocolConfig(split=split_cfg),
                           inputs=None if inputs is None else tuple(inputs), n_seeds=n_seeds)

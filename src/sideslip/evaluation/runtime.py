@@ -1,18 +1,21 @@
 """The benchmark's run time before it runs: a cost model of each fit measured on a reference
 machine, scaled by a short calibration of this one and scheduled on the processes.
 
-A fit of observer ``name`` costs, on the reference machine,
-``a + b · work + c · n_all`` seconds (its
-:attr:`~sideslip.observers.registry.ObserverTraits.fit_cost`): a fixed part (the fit's own
-start, the monitor's limits, the tuning searches of a fixed size), a part per unit of
+A fit of observer ``name`` costs, on the reference machine, ``a + b · work + c · n_all``
+seconds (its :attr:`~sideslip.observers.registry.ObserverTraits.fit_cost`): a fixed part
+(the fit's own start, the tuning searches of a fixed size), a part per unit of
 :func:`fit_work` (what grows with the data: the samples a physics observer runs over, the
 sample-steps a network trains for, its out-of-fold copies included) and the estimate of
-every sample read. The constants were fitted to the fits of idle runs of the paper and quick
-presets and of the two shared real logs (:data:`REFERENCE_CALIBRATION_S`). This machine's
-speed, its load included, is ``calibration / REFERENCE_CALIBRATION_S`` (:func:`calibrate_s`
-runs under that load). The fits are scheduled as :func:`~.benchmark.run_benchmark` submits
-them (:func:`makespan_s`); the run is the last to finish plus the fixed cost of reading the
-data and writing the report (:data:`FIXED_COST`).
+every sample read. This machine's speed, its load included, is
+``calibration / REFERENCE_CALIBRATION_S`` (:func:`calibrate_s`). The fits are scheduled as
+:func:`~.benchmark.run_benchmark` submits them (:func:`makespan_s`); the run is the last to
+finish plus the fixed cost of reading the data and writing the report (:data:`FIXED_COST`).
+
+On the runs the constants were fitted to, the model gives the paper preset's 821 s within
+1 %, the quick preset's 69-70 s 7-8 % under, the race log's 200 s 21 % over and ME227's
+619 s 57 % under: on its 31 short drives the GRU and the TCN take about 2.5 times the paper
+set's seconds per training sample-step, which the model does not count. The calibration
+adds its own spread: 3.3-4.6 ms on the idle reference VM (±20 % about its mean).
 """
 
 from __future__ import annotations
@@ -30,11 +33,14 @@ from ..observers import observer_traits
 from ..observers.uncertainty import MIN_HELD_OUT_SAMPLES, SIGMA_FOLDS
 
 #: :func:`calibrate_s` on the machine the costs were measured on: the 2-core AMD EPYC VM,
-#: with nothing else running (2026-12-24).
-REFERENCE_CALIBRATION_S = 0.0135
+#: with nothing else running (2026-12-24 04:47-05:20 UTC: the paper preset, the quick one
+#: twice, the race log and ME227's unseen drives, fitted by ``benchmarks/runtime_constants.py
+#: --as-measured``); six calibrations there at 05:40 read 3.3-4.6 ms, mean 3.7.
+REFERENCE_CALIBRATION_S = 0.0037
 #: Reading (cached) data, splitting, the report on the reference machine: seconds, fixed
-#: and per sample read.
-FIXED_COST = (4.0, 1.0e-5)
+#: and per sample read (the runs above: 2.5-6.9 s besides their fits, not growing with the
+#: samples).
+FIXED_COST = (4.6, 0.0)
 
 
 @dataclass(frozen=True)
@@ -56,23 +62,25 @@ class DataSize:
                    round(n_fit * validation_fraction), n_fit + n_scored)
 
 
-def calibrate_s(rounds: int = 21) -> float:
+def calibrate_s(rounds: int = 300) -> float:
     """Seconds of a fixed single-threaded workload of the kinds the fits run: in each of
     ``rounds`` rounds, the compiled float64 forward pass of a chain of the paper's MLP's
     shape over 512 rows (:func:`~sideslip.kernels.dense.dense_chain_rows`: fixed-order loops
     and the package's own tanh, as the compiled filters and epochs run) and 2000 small array
     operations called from Python (the interpreter and the array library's dispatch, as the
-    torch-trained networks step); the median round, after one round not counted (the compiled
-    code loaded, the caches warm). About 0.3 s on the reference machine.
+    torch-trained networks step); the mean round, after one not counted (the compiled code
+    loaded) and without the slowest 5 % (the scheduler's hiccups). About 1.5 s on the
+    reference machine.
 
-    The median, not the minimum: on a shared machine it sees the load as the fits will. Many
-    short rounds, not a few long ones: a burst on the machine that takes a few rounds leaves
-    the median where it was (five 60 ms repeats read 59-110 ms on the idle reference VM within
-    40 minutes, whose run times did not change). No library's vectorised transcendental
-    (NumPy's tanh runs a SIMD kernel on some CPUs and the C library's on others: a factor of
-    several that the fits do not see) and no BLAS call (a multi-threaded BLAS on small
-    matrices measures the cores' contention, not their speed: 18.7 s instead of 1 s on 2
-    loaded cores)."""
+    The mean over 1.5 s, not a median or minimum of a few: the idle reference VM runs this
+    workload in two states, 3.3 and 5.5 ms a round, switching every second or so (the host's
+    other tenants), and the fits run through both; a short calibration caught one of them
+    (five 60 ms repeats read 59-110 ms there within 40 minutes, whose run times did not
+    change). On a loaded machine the mean sees the load as the fits will. No library's
+    vectorised transcendental (NumPy's tanh runs a SIMD kernel on some CPUs and the C
+    library's on others: a factor of several that the fits do not see) and no BLAS call (a
+    multi-threaded BLAS on small matrices measures the cores' contention, not their speed:
+    18.7 s instead of 1 s on 2 loaded cores)."""
     from ..kernels.dense import PackedChain, dense_chain_rows
 
     rng = np.random.default_rng(0)
@@ -90,7 +98,8 @@ def calibrate_s(rounds: int = 21) -> float:
             np.multiply(a, w, out=b)
             np.add(b, a, out=b)
         times.append(time.perf_counter() - t0)
-    return float(np.median(times[1:]))
+    kept = np.sort(times[1:])[: max(1, int(round(0.95 * rounds)))]
+    return float(np.mean(kept))
 
 
 def fit_work(name: str, preset: str, size: DataSize) -> float:
