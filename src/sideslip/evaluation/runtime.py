@@ -11,11 +11,8 @@ every sample read. This machine's speed, its load included, is
 :func:`~.benchmark.run_benchmark` submits them (:func:`makespan_s`); the run is the last to
 finish plus the fixed cost of reading the data and writing the report (:data:`FIXED_COST`).
 
-On the runs the constants were fitted to, the model gives the paper preset's 821 s within
-1 %, the quick preset's 69-70 s 7-8 % under, the race log's 200 s 21 % over and ME227's
-619 s 57 % under: on its 31 short drives the GRU and the TCN take about 2.5 times the paper
-set's seconds per training sample-step, which the model does not count. The calibration
-adds its own spread: 3.3-4.6 ms on the idle reference VM (±20 % about its mean).
+How close it comes on the runs it was fitted to, and what limits it, is measured and dated
+in docs/benchmark.md (figures in a docstring would rot).
 """
 
 from __future__ import annotations
