@@ -97,9 +97,7 @@ def benchmark(preset: str = "paper", *, data_path: str | None = None, vehicle: s
     from ..report.document import write_report
 
     t_start = time.perf_counter()
-    # this machine's speed before anything of this run computes: nothing of ours is running
-    # yet (compiled parallel loops of the data's reading leave threads that spin a while)
-    calib = calibrate_s()
+    calib = calibrate_s()  # this machine's speed, before this run's own work starts
     names = observer_names() if observers is None else tuple(observers)
     split_seed = seed if split_seed is None else split_seed
     n_seeds = default_seeds(preset, data_path) if n_seeds is None else n_seeds
@@ -133,10 +131,9 @@ def benchmark(preset: str = "paper", *, data_path: str | None = None, vehicle: s
     n = sum(len(r) for r in recs)
     n_train = sum(len(r) for r in train or ())
     split_cfg = SplitConfig(seed=split_seed)
-    size = (DataSize.planned(n, 0, test_fraction=split_cfg.test_fraction,
-                             validation_fraction=split_cfg.validation_fraction) if train is None
-            else DataSize.planned(n_train, n, test_fraction=0.0,
-                                  validation_fraction=split_cfg.validation_fraction))
+    size = DataSize.planned(n if train is None else n_train, 0 if train is None else n,
+                            test_fraction=split_cfg.test_fraction,
+                            validation_fraction=split_cfg.validation_fraction)
     fits = [(o, s) for o in names for s in observer_seeds(o, n_seeds) or (None,)]
     est = estimate_s([o for o, _ in fits], size, preset, jobs, calib)
     data_info: dict[str, Any] = {**info, "run_time": {
