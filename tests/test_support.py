@@ -121,6 +121,10 @@ def test_the_gain_is_cross_fitted_on_whole_training_drives(transfer):
     assert len(obs._crossfit) == 3
     for copy, held in obs._crossfit:
         assert copy._gain == info["correction_gain"]
+        # fitted through the public fit, seeing the inputs as the observer does: with the
+        # input monitor's limits of all its training drives, not unfitted ones
+        assert copy.monitor_thresholds is obs.monitor_thresholds
+        assert copy._sigma_note == "not calibrated (fitted with calibrate=False)"
         held_drives = {drive_of(p) for p in held}
         trained = set(copy.describe()["drives"])
         assert trained and not held_drives & trained

@@ -36,7 +36,7 @@ import torch
 from numpy.typing import NDArray
 
 from ...errors import ArtifactError, ConfigError
-from ...signals.derived import MIN_SPEED_MPS, speed_weights
+from ...signals.derived import MIN_SPEED_MPS, speed_weights, usable_reference
 from ...signals.recording import Recording
 from ...signals.schema import check_inputs
 from ...training.config import TRAIN_FIELDS, TrainConfig, drop_retired, resolve
@@ -216,6 +216,23 @@ class LearnedObserver(Observer, WarmStart, Generic[ModelT]):
         held out (σ's scale then rests on unseen drives); none where the gain was not
         cross-fitted (σ's calibration then makes its own folds)."""
         return list(self._crossfit)
+
+    def correction_deltas(self, recording: Recording
+                          ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(Δ = β_ref − β̂_core, Δ̂ = the correction at gain 1) of this fitted observer on the
+        usable reference samples of ``recording``, estimated as the monitored observer
+        estimates them (the estimate's diagnostic ``ekf_beta_rad`` is the core's β̂): what the
+        gain of the correction is chosen on (:func:`.support.choose_gain`)."""
+        self._check_fitted()
+        sub, flags = self._monitored_view(recording)
+        gain, self._gain = self._gain, 1.0
+        try:
+            est = self._estimate(sub, flags)
+        finally:
+            self._gain = gain
+        core = est.diagnostics["ekf_beta_rad"]
+        m = usable_reference(sub, self.min_speed_mps) & np.isfinite(est.beta_rad)
+        return (sub["beta_ref_rad"] - core)[m], (est.beta_rad - core)[m]
 
     def _core_state(self) -> dict[str, Any]:
         """What an artifact stores of the physics core (nothing without one)."""

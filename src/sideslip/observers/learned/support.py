@@ -35,7 +35,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import ConfigError
-from ...signals.derived import usable_reference
 from ...signals.recording import Recording
 from ..uncertainty import MIN_HELD_OUT_SAMPLES
 
@@ -114,22 +113,6 @@ def check_core(name: str, core: object) -> None:
                           f"or 'ekf-dbm', got {core!r}")
 
 
-def gain_deltas(obs: LearnedObserver[Any], rec: Recording) -> tuple[NDArray[np.float64],
-                                                                   NDArray[np.float64]]:
-    """(Δ = β_ref − β̂_core, Δ̂ = the correction at gain 1) of the fitted ``obs`` on the usable
-    reference samples of ``rec``, estimated as the monitored observer estimates them (the
-    estimate's diagnostic ``ekf_beta_rad`` is the core's β̂)."""
-    sub, flags = obs._monitored_view(rec)
-    gain, obs._gain = obs._gain, 1.0
-    try:
-        est = obs._estimate(sub, flags)
-    finally:
-        obs._gain = gain
-    core = est.diagnostics["ekf_beta_rad"]
-    m = usable_reference(sub, obs.min_speed_mps) & np.isfinite(est.beta_rad)
-    return (sub["beta_ref_rad"] - core)[m], (est.beta_rad - core)[m]
-
-
 #: A cross-fit's best gain and its copies, each with the pieces it held out.
 Crossfitted = tuple[float, list[tuple[Any, list[Recording]]]]
 
@@ -144,16 +127,19 @@ def crossfit(obs: LearnedObserver[Any], config: dict[str, Any], pieces: Sequence
              folds: Sequence[Sequence[int]]
              ) -> tuple[NDArray[np.float64], NDArray[np.float64],
                         list[tuple[Any, list[Recording]]]]:
-    """Out-of-fold (Δ, Δ̂) of copies of ``obs``'s class configured by ``config``, each trained
-    on the other folds of ``pieces`` (:func:`gain_deltas` on the fold it did not see), and the
-    copies with the pieces each held out."""
+    """Out-of-fold (Δ, Δ̂) of copies of ``obs``'s class configured by ``config``, each fitted
+    through its public :meth:`~sideslip.observers.Observer.fit` on the other folds of
+    ``pieces`` (no σ; the input monitor's limits ``obs`` fitted on all its training drives, as
+    σ's own out-of-fold copies keep them) and scored on the fold it did not see
+    (:meth:`~.common.LearnedObserver.correction_deltas`), and the copies with the pieces each
+    held out."""
     true, hat, copies = [], [], []
     for k, fold in enumerate(folds):
         copy = type(obs)(obs.vehicle, **config)
-        copy._fit([pieces[i] for j, f in enumerate(folds) if j != k for i in f], None)
-        copy._fitted = True
+        copy.fit([pieces[i] for j, f in enumerate(folds) if j != k for i in f], None,
+                 calibrate=False, monitor_thresholds=obs.monitor_thresholds)
         held = [pieces[i] for i in fold]
-        for t, h in (gain_deltas(copy, r) for r in held):
+        for t, h in (copy.correction_deltas(r) for r in held):
             true.append(t)
             hat.append(h)
         copies.append((copy, held))
@@ -222,7 +208,7 @@ def choose_gain(obs: LearnedObserver[Any], train: Sequence[Recording],
                 else "training drives")
         return g, (f"cross-fitted: {len(folds)} folds of whole {what} ({len(units)}), each "
                    "estimated by a copy trained on the others"), copies
-    val = [gain_deltas(obs, r) for r in obs._usable(validation)]
+    val = [obs.correction_deltas(r) for r in obs._usable(validation)]
     if sum(t.size for t, _ in val) >= MIN_HELD_OUT_SAMPLES:
         return best_gain(np.concatenate([t for t, _ in val]),
                          np.concatenate([h for _, h in val])), (
