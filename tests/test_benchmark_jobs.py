@@ -3,6 +3,7 @@ estimate schedules them as they run."""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import pytest
@@ -11,6 +12,7 @@ from tests.conftest import turning_recording
 from sideslip.evaluation.benchmark import BenchmarkConfig, run_benchmark
 from sideslip.evaluation.runtime import (
     DataSize,
+    Pace,
     calibrate_s,
     estimate_s,
     fit_s,
@@ -53,6 +55,10 @@ def test_two_processes_give_the_results_of_one() -> None:
     # every fit reported once, in whichever order they finished
     done = [ln for ln in lines if "fitted on the training split" in ln]
     assert len(done) == 1 + 1 + 2 + 2
+    # and after each, where the run stands at the fits' own pace
+    progress = [ln for ln in lines if ln.startswith("[run] ")]
+    assert [ln.split()[1] for ln in progress] == [f"{k}/6" for k in range(1, 7)]
+    assert "the fits end in about" in progress[0] and "fits done in" in progress[-1]
 
 
 def test_the_estimate_schedules_the_fits_longest_first() -> None:
@@ -97,6 +103,22 @@ def test_a_fits_work_is_its_training_sample_steps_with_the_out_of_fold_copies() 
     # trained on other drives: their 90 % / 10 %; every sample of both read
     assert DataSize.planned(1000, 500, test_fraction=0.2, validation_fraction=0.1) == DataSize(
         900, 100, 1500)
+
+
+def test_the_pace_rescales_the_schedule_by_the_finished_fits() -> None:
+    """Fits of 4, 2, 2 reference seconds on 2 processes: a schedule of 4 s. The first two
+    took 1.5× their modelled time: the fits end at 1.5 × 4 = 6 s, 3 s after the 3 s gone."""
+    pace = Pace([4.0, 2.0, 2.0], [[], [], []], 2)
+    assert pace.makespan_ref_s == 4.0
+    assert math.isnan(pace.ratio)
+    pace.done(1, 3.0)
+    pace.done(2, 3.0)
+    assert pace.ratio == 1.5
+    assert pace.to_go_s(3.0) == 3.0
+    assert pace.to_go_s(7.0) == 0.0  # past the projection: nothing left, not negative
+    assert "2/3 fits done" in pace.line(3.0) and "×1.50" in pace.line(3.0)
+    pace.done(0, 6.0)
+    assert pace.line(6.0) == "[run] 3/3 fits done in 0.1 min"
 
 
 def test_the_calibration_is_a_positive_duration_of_a_few_milliseconds() -> None:

@@ -42,7 +42,7 @@ from ..vehicle.presets import VehicleParams
 from .metrics import error_stats
 from .noise import reference_noise_floor, within_noise_floor
 from .protocol import EvaluationResult, ProtocolConfig, SegmentResult, closest_segment, score
-from .runtime import DataSize, fit_order, fit_s, waits_for
+from .runtime import DataSize, Pace, fit_order, fit_s, waits_for
 from .seeds import (
     BENCHMARK_SEEDS,
     SCORE_KEYS,
@@ -277,8 +277,11 @@ def _run_fits(jobs: Sequence[_Fit], n_jobs: int, state: tuple[Any, ...],
     size = DataSize(counts["train"], counts["validation"],
                     sum(len(rs.recording) for rs in split.recordings))
     after = waits_for([j.name for j in jobs])
-    pending = fit_order([fit_s(j.name, cfg.preset, size) for j in jobs], after)
+    modelled = [fit_s(j.name, cfg.preset, size) for j in jobs]
+    pending = fit_order(modelled, after)
     out: dict[_Fit, tuple[EvaluationResult, list[Estimate]]] = {}
+    pace = Pace(modelled, after, n_jobs)
+    t_start = time.perf_counter()
 
     def ready() -> _Fit | None:
         """The first pending fit of the order whose awaited fits are done."""
@@ -290,8 +293,10 @@ def _run_fits(jobs: Sequence[_Fit], n_jobs: int, state: tuple[Any, ...],
 
     if n_jobs <= 1 or len(jobs) <= 1:
         while (job := ready()) is not None:
+            t0 = time.perf_counter()
             res, ests, lines = _fit_one(job, *state)
-            for line in lines:
+            pace.done(jobs.index(job), time.perf_counter() - t0)
+            for line in (*lines, pace.line(time.perf_counter() - t_start)):
                 say(line)
             out[job] = (res, ests)
         return out
@@ -302,19 +307,22 @@ def _run_fits(jobs: Sequence[_Fit], n_jobs: int, state: tuple[Any, ...],
     method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
     memo: dict[str, Any] = {}
     futures: dict[Future[Any], _Fit] = {}
+    started: dict[_Fit, float] = {}
     with ProcessPoolExecutor(max_workers=min(n_jobs, len(jobs)),
                              mp_context=mp.get_context(method), initializer=_init_worker,
                              initargs=state) as pool:
         while pending or futures:
             while len(futures) < n_jobs and (job := ready()) is not None:
+                started[job] = time.perf_counter()
                 futures[pool.submit(_fit_in_worker, job, dict(memo))] = job
             if not futures:  # only if fit_repeats made a cycle
                 raise RuntimeError(f"fits waiting on each other: {pending}")
             for fut in wait(list(futures), return_when=FIRST_COMPLETED).done:
                 job = futures.pop(fut)
                 res, ests, lines, entries = fut.result()
+                pace.done(jobs.index(job), time.perf_counter() - started[job])
                 memo.update(entries)
-                for line in lines:
+                for line in (*lines, pace.line(time.perf_counter() - t_start)):
                     say(line)
                 out[job] = (res, ests)
     return out

@@ -173,6 +173,51 @@ def estimate_s(fits: Sequence[str], size: DataSize, preset: str, jobs: int,
                                        waits_for(fits)))
 
 
+class Pace:
+    """How fast this run's fits go: the seconds the finished ones took over what the cost
+    model gives them on the reference machine (:func:`fit_s`), and when the fits end at that
+    pace. The start's estimate (:func:`estimate_s`) rests on a calibration of 1.5 s; this
+    one on the fits themselves, so it corrects the estimate where the calibration caught the
+    machine faster or slower than the run finds it.
+
+    ``modelled_s``: each fit's :func:`fit_s`; ``after``: what each waits for
+    (:func:`waits_for`); ``jobs``: the processes."""
+
+    def __init__(self, modelled_s: Sequence[float], after: Sequence[Sequence[int]],
+                 jobs: int) -> None:
+        self.modelled_s = list(modelled_s)
+        self.makespan_ref_s = makespan_s(self.modelled_s, jobs, after)
+        self._measured = 0.0
+        self._modelled = 0.0
+        self.n_done = 0
+
+    def done(self, i: int, measured_s: float) -> None:
+        """Fit ``i`` took ``measured_s`` seconds."""
+        self._measured += measured_s
+        self._modelled += self.modelled_s[i]
+        self.n_done += 1
+
+    @property
+    def ratio(self) -> float:
+        """Seconds of this run per second of the reference machine, over the finished fits
+        (NaN before the first)."""
+        return self._measured / self._modelled if self._modelled > 0 else float("nan")
+
+    def to_go_s(self, elapsed_s: float) -> float:
+        """Seconds until the last fit ends, ``elapsed_s`` after the first started: the
+        schedule's length at :attr:`ratio`, less what has passed (0 once it is past)."""
+        return max(0.0, self.ratio * self.makespan_ref_s - elapsed_s)
+
+    def line(self, elapsed_s: float) -> str:
+        """The progress line the benchmark prints after each fit."""
+        n = len(self.modelled_s)
+        if self.n_done >= n:
+            return f"[run] {n}/{n} fits done in {elapsed_s / 60:.1f} min"
+        return (f"[run] {self.n_done}/{n} fits done in {elapsed_s / 60:.1f} min; at their pace "
+                f"(×{self.ratio:.2f} the reference machine) the fits end in about "
+                f"{self.to_go_s(elapsed_s) / 60:.1f} min")
+
+
 def peak_rss_mb() -> tuple[float, float]:
     """Peak resident memory, MB, of this process and of its largest finished child."""
     unit = 1.0 if sys.platform == "darwin" else 1024.0  # ru_maxrss: bytes there, KiB here
