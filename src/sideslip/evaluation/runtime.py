@@ -69,15 +69,14 @@ def calibrate_s(rounds: int = 300) -> float:
     loaded) and without the slowest 5 % (the scheduler's hiccups). About 1.5 s on the
     reference machine.
 
-    The mean over 1.5 s, not a median or minimum of a few: the idle reference VM runs this
-    workload in two states, 3.3 and 5.5 ms a round, switching every second or so (the host's
-    other tenants), and the fits run through both; a short calibration caught one of them
-    (five 60 ms repeats read 59-110 ms there within 40 minutes, whose run times did not
-    change). On a loaded machine the mean sees the load as the fits will. No library's
-    vectorised transcendental (NumPy's tanh runs a SIMD kernel on some CPUs and the C
-    library's on others: a factor of several that the fits do not see) and no BLAS call (a
-    multi-threaded BLAS on small matrices measures the cores' contention, not their speed:
-    18.7 s instead of 1 s on 2 loaded cores)."""
+    The mean over 1.5 s, not a median or minimum of a few: a shared VM's speed can switch
+    between states every second or so (the host's other tenants), and the fits run through
+    all of them (what this gives on the reference VM, and how far it can be off there:
+    docs/benchmark.md). On a loaded machine the mean sees the load as the fits will. No
+    library's vectorised transcendental (NumPy's tanh runs a SIMD kernel on some CPUs and the
+    C library's on others, a factor of several that the fits do not see) and no BLAS call (a
+    multi-threaded BLAS on small matrices measures the cores' contention, not their
+    speed)."""
     from ..kernels.dense import PackedChain, dense_chain_rows
 
     rng = np.random.default_rng(0)
