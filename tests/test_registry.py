@@ -263,7 +263,7 @@ def test_a_learned_observer_is_configured_by_one_frozen_dataclass(name):
     assert cls.model_defaults == cls.config_type.defaults()
     assert set(cls.model_defaults) == _ARTIFACT_KEYS[name]
     obs = make_observer(name, "stadtpilot-a6", preset="quick")
-    assert isinstance(obs.config, cls.config_type) and obs.options == obs.config.options()
+    assert isinstance(obs.config, cls.config_type) and not hasattr(obs, "options")
     with pytest.raises(dataclasses.FrozenInstanceError):
         obs.config.min_speed_mps = 1.0  # type: ignore[misc]
     cfg = obs.get_config()
@@ -288,7 +288,7 @@ def test_layer_sizes_are_normalised_to_tuples_of_int():
     obs = make_observer("hybrid-mlp", "stadtpilot-a6", stage1=[8.0, 4], stage2=[2])
     assert obs.config.stage1 == (8, 4) and obs.config.stage2 == (2,)
     tcn = make_observer("hybrid-tcn", "stadtpilot-a6", dilations=[1, 2], head=[4])
-    assert tcn.config.dilations == (1, 2) and tcn.options["head"] == (4,)
+    assert tcn.config.dilations == (1, 2) and tcn.config.head == (4,)
 
 
 def test_presets_and_grids_are_read_without_torch():

@@ -219,9 +219,9 @@ def test_capacity_auto_chooses_the_size_on_whole_held_out_drives(monkeypatch, tm
     chosen = how.split(":")[0]
     assert chosen == min(errs, key=lambda k: errs[k])
     width = tcn.CAPACITIES[chosen]["channels"]
-    assert obs.options["channels"] == width and obs.model.convs[0].out_channels == width
+    assert obs.config.channels == width and obs.model.convs[0].out_channels == width
     assert info["correction_gain_chosen"].startswith("cross-fitted: 3 folds")
-    assert all(c.options["channels"] == width for c, _ in obs._crossfit)
+    assert all(c.config.channels == width for c, _ in obs._crossfit)
     # the chosen size is the model's: saved and loaded, the same estimates
     again = load_observer(obs.save(tmp_path / "auto.sideslip"))
     rec = _drive(9, n=600)
@@ -229,4 +229,4 @@ def test_capacity_auto_chooses_the_size_on_whole_held_out_drives(monkeypatch, tm
     one = make_observer("hybrid-tcn", VEH, **{**SMALL, "capacity": "auto"})
     one.fit([_drive(3, n=600)], None)
     assert one.describe()["capacity_chosen"].startswith("as configured: not chosen")
-    assert one.options["channels"] == SMALL["channels"]
+    assert one.config.channels == SMALL["channels"]

@@ -183,7 +183,8 @@ def observer_class(name: str) -> type[Observer]:
 
 def make_observer(name: str, vehicle: VehicleParams | str, **config: Any) -> Observer:
     """Construct a registered observer by name; a keyword it does not take is refused with
-    the ones it does (a learned observer checks its own ``options``)."""
+    the ones it does (a learned observer checks its own configuration,
+    :attr:`~.learned.common.LearnedObserver.config_type`)."""
     cls = observer_class(name)
     params = inspect.signature(cls.__init__).parameters
     if not any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):

@@ -41,7 +41,7 @@ def fit_self_supervised(obs: HybridTCNObserver, train: Sequence[Recording],
     if pretrained is None:
         raise ConfigError(f"{obs.name}: finetune_objective='self-supervised' fine-tunes a "
                           "pre-trained model: set init (e.g. sideslip train --pretrain sim)")
-    settings = SelfSupervision(**obs.options["self_supervision"])
+    settings = SelfSupervision(**obs.config.self_supervision)
     assert obs.model is not None and obs._y_stats is not None
     scale = float(obs._y_stats.std[0]) * obs._gain
 
@@ -71,7 +71,7 @@ def fit_self_supervised(obs: HybridTCNObserver, train: Sequence[Recording],
     ssl = train_self_supervised(
         obs.model, seqs, vseqs or None, config, n_inputs=len(obs.feature_names),
         scale=scale, rate_hz=1.0 / float(np.median([r.dt_s for r in train])),
-        settings=settings, window_len=int(obs.options["window_len"]),
+        settings=settings, window_len=obs.config.window_len,
         burn_in=obs.receptive_field - 1, rng=seed_everything(config.seed),
         desc=f"{obs.name} self-supervised")
     obs.history = ssl.history
@@ -85,5 +85,5 @@ def fit_self_supervised(obs: HybridTCNObserver, train: Sequence[Recording],
                   "n_validation": int(sum(int(s.mask.sum()) for s in vseqs)),
                   "receptive_field_steps": obs.receptive_field,
                   "ekf": obs._ekf.describe(),
-                  "init": {"artifact": str(obs.options["init"]), "statistics": "keep",
+                  "init": {"artifact": str(obs.config.init), "statistics": "keep",
                            "finetune": config.to_dict(), "pretrained": pretrained}}

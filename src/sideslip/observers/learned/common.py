@@ -36,14 +36,14 @@ import torch
 from numpy.typing import NDArray
 
 from ...errors import ArtifactError, ConfigError
-from ...signals.derived import MIN_SPEED_MPS, speed_weights, usable_reference
+from ...signals.derived import speed_weights, usable_reference
 from ...signals.recording import Recording
 from ...signals.schema import check_inputs
 from ...training.config import TRAIN_FIELDS, TrainConfig, drop_retired, resolve
 from ...vehicle.presets import VehicleParams
 from ..base import SPEED_NEED, Observer, check_compatible
 from ..filters.ekf import EKFDBMObserver, NoiseParams
-from .configs import LearnedConfig
+from .configs import CoreConfig, LearnedConfig, TCNConfig
 from .features import Standardizer, input_speed, input_speed_getter
 from .networks import load_state_arrays, state_arrays
 from .spec import DenseChain, ExtraFeature, GRUNet, LearnedExport, TCNNet
@@ -73,6 +73,9 @@ class LearnedObserver(Observer, WarmStart, Generic[ModelT]):
     #: Those keywords and their defaults (:meth:`~.configs.LearnedConfig.defaults` of
     #: :attr:`config_type`, set for each subclass).
     model_defaults: ClassVar[dict[str, Any]] = LearnedConfig.defaults()
+    #: The typed configuration (an instance of :attr:`config_type`, validated); each
+    #: subclass declares its own type, which is what its code reads hyper-parameters from.
+    config: LearnedConfig
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -94,13 +97,10 @@ class LearnedObserver(Observer, WarmStart, Generic[ModelT]):
         self.preset = preset
         self.train_config = resolve(self.presets, preset, config)
         try:
-            #: The typed configuration (:attr:`config_type`), validated.
             self.config = self.config_type(**{k: v for k, v in config.items()
                                               if k in self.model_defaults})
         except ConfigError as e:
             raise ConfigError(f"{self.name}: {e}") from None
-        #: :attr:`config`'s fields by name (what :meth:`get_config` writes).
-        self.options: dict[str, Any] = self.config.options()
         self.model: ModelT | None = None
         self._channels: tuple[str, ...] = ()
         self._in_stats: Standardizer | None = None
@@ -114,12 +114,13 @@ class LearnedObserver(Observer, WarmStart, Generic[ModelT]):
         self._gain = 1.0
         #: The cross-fitted copies of the gain and the pieces each held out (σ reuses them).
         self._crossfit: list[tuple[LearnedObserver[Any], list[Recording]]] = []
-        if "correction_gain" in self.options:
-            check_gain(self.name, self.options["correction_gain"])
-        if "physics_core" in self.options:
-            check_core(self.name, self.options["physics_core"])
-            if self.options["physics_core"] is not None:
-                self._core = EKFDBMObserver(vehicle, **self.options["ekf"])
+        c = self.config
+        if isinstance(c, CoreConfig | TCNConfig):
+            check_gain(self.name, c.correction_gain)
+        if isinstance(c, CoreConfig):
+            check_core(self.name, c.physics_core)
+            if c.physics_core is not None:
+                self._core = EKFDBMObserver(vehicle, **c.ekf)
 
     def record_training(self, **facts: Any) -> None:
         """Add ``facts`` (JSON-able) about how the observer was trained, e.g. its pre-training
@@ -143,12 +144,12 @@ class LearnedObserver(Observer, WarmStart, Generic[ModelT]):
             raise ConfigError(f"{cls.name}: {e}") from None
 
     def _configure(self, **changes: Any) -> None:
-        """:attr:`config` (and :attr:`options`) with ``changes`` (e.g. a size chosen at fit)."""
+        """:attr:`config` with ``changes`` (e.g. a size chosen at fit)."""
         self.config = dataclasses.replace(self.config, **changes)
-        self.options = self.config.options()
 
     def get_config(self) -> dict[str, Any]:
-        opts = {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.options.items()}
+        opts = {k: (list(v) if isinstance(v, tuple) else v)
+                for k, v in self.config.options().items()}
         # inputs only where configured: None is the default, and configurations (artifacts)
         # written before the key existed stay as they were
         chosen = {} if self.inputs is None else {"inputs": list(self.inputs)}
@@ -161,7 +162,25 @@ class LearnedObserver(Observer, WarmStart, Generic[ModelT]):
 
     @property
     def min_speed_mps(self) -> float:
-        return float(self.options.get("min_speed_mps", MIN_SPEED_MPS))
+        return float(self.config.min_speed_mps)
+
+    @property
+    def envelope_margin_sigma(self) -> float:
+        """k of the training envelope (:meth:`_valid`)."""
+        return float(self.config.envelope_margin_sigma)
+
+    @property
+    def physics_core(self) -> str | None:
+        """The configured physics core (None: none, or a configuration without one)."""
+        c = self.config
+        return c.physics_core if isinstance(c, CoreConfig) else None
+
+    @property
+    def configured_gain(self) -> float | str:
+        """The configured ``correction_gain`` (``"auto"`` or a number; 1 where the
+        configuration has none: the network as trained)."""
+        c = self.config
+        return c.correction_gain if isinstance(c, CoreConfig | TCNConfig) else 1.0
 
     def _describe(self) -> dict[str, Any]:
         """Configuration and what was fitted; ``channels`` are the inputs it uses and
@@ -291,8 +310,8 @@ class LearnedObserver(Observer, WarmStart, Generic[ModelT]):
         what a deployment target needs to reproduce :meth:`estimate` from raw measurements."""
         self._check_fitted()
         assert self._in_stats is not None and self._y_stats is not None
-        if self.options.get("physics_core") is not None:
-            raise ConfigError(f"{self.name} with physics_core={self.options['physics_core']!r}"
+        if self.physics_core is not None:
+            raise ConfigError(f"{self.name} with physics_core={self.physics_core!r}"
                               ": its export (the filter beside the network) is not written "
                               "yet; export a model trained without physics_core, or hybrid-tcn "
                               "(its filter is in its graph)")
@@ -303,7 +322,7 @@ class LearnedObserver(Observer, WarmStart, Generic[ModelT]):
             network=self._network_spec(), inputs=self._in_stats, target=self._y_stats,
             vehicle=v.to_dict(), lf_m=float(v.lf_m), lr_m=float(v.lr_m),
             speed_weights=speed_weights(self._channels, v),
-            envelope_margin_sigma=float(self.options.get("envelope_margin_sigma", 1.0)),
+            envelope_margin_sigma=self.envelope_margin_sigma,
             min_speed_mps=self.min_speed_mps, config=self.get_config(),
             training=dict(self.training_info), n_train_samples=self._info.get("n_train"),
             sigma=None if self.sigma_model.uses_own_sigma else self.sigma_model,
@@ -347,9 +366,8 @@ class LearnedObserver(Observer, WarmStart, Generic[ModelT]):
         signed speed below it, reversing included, is outside what they saw), and a finite
         output."""
         assert self._in_stats is not None
-        margin = float(self.options.get("envelope_margin_sigma", 1.0))
-        return (self._in_stats.inside(xs, margin) & (speed_mps >= self.min_speed_mps)
-                & np.isfinite(beta))
+        return (self._in_stats.inside(xs, self.envelope_margin_sigma)
+                & (speed_mps >= self.min_speed_mps) & np.isfinite(beta))
 
     def _speed(self, rec: Recording) -> NDArray[np.float64]:
         return input_speed(rec, self._channels, self.vehicle)

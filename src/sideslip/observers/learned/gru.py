@@ -97,6 +97,7 @@ class HybridGRUObserver(StreamableObserver[HybridGRU]):
     presets: ClassVar[dict[str, TrainConfig]] = GRU_PRESETS
     stream_files = SequenceFiles
     config_type: ClassVar[type[LearnedConfig]] = GRUConfig
+    config: GRUConfig
 
     def __init__(self, vehicle: VehicleParams, **config: Any) -> None:
         super().__init__(vehicle, **config)
@@ -107,8 +108,8 @@ class HybridGRUObserver(StreamableObserver[HybridGRU]):
 
     # ------------------------------------------------------------ features
     def _rate(self, rec: Recording) -> NDArray[np.float64]:
-        return rate_input(rec, self.vehicle, small_angle=bool(self.options["small_angle"]),
-                          min_speed_mps=float(self.options["rate_min_speed_mps"]),
+        return rate_input(rec, self.vehicle, small_angle=self.config.small_angle,
+                          min_speed_mps=float(self.config.rate_min_speed_mps),
                           channels=self._channels)
 
     def _features(self, rec: Recording) -> NDArray[np.float64]:
@@ -120,15 +121,14 @@ class HybridGRUObserver(StreamableObserver[HybridGRU]):
         return gru_spec(self.model)
 
     def _export_extras(self) -> dict[str, Any]:
-        o = self.options
-        return {"warmup_steps": int(o["warmup_steps"]),
-                "rate": {"small_angle": bool(o["small_angle"]),
-                         "min_speed_mps": float(o["rate_min_speed_mps"])}}
+        c = self.config
+        return {"warmup_steps": c.warmup_steps,
+                "rate": {"small_angle": c.small_angle,
+                         "min_speed_mps": float(c.rate_min_speed_mps)}}
 
     def _new_model(self) -> HybridGRU:
-        o = self.options
-        return HybridGRU(len(self._channels) + 1, int(o["hidden"]), int(o["projection"]),
-                         o["head"])
+        c = self.config
+        return HybridGRU(len(self._channels) + 1, c.hidden, c.projection, c.head)
 
     def _refresh_inference(self) -> None:
         assert self.model is not None
@@ -201,8 +201,8 @@ class HybridGRUObserver(StreamableObserver[HybridGRU]):
         rng = seed_everything(self.train_config.seed)
         self.model = self._new_model()
         self.history = train_sequence(self.model, seqs, vseqs, self.train_config,
-                                      chunk_len=int(self.options["chunk_len"]),
-                                      burn_in=int(self.options["burn_in"]), rng=rng,
+                                      chunk_len=self.config.chunk_len,
+                                      burn_in=self.config.burn_in, rng=rng,
                                       desc=self.name)
         self._refresh_inference()
         self._info.update({"n_train": self.history.n_train,
@@ -224,14 +224,14 @@ class HybridGRUObserver(StreamableObserver[HybridGRU]):
         diagnostics: dict[str, Any] = {"beta_dot_kin_radps": f[:, -1]}
         beta = self._with_core(self._out(raw), recording, faults, diagnostics)
         valid = inside & np.isfinite(beta)
-        valid[:int(self.options["warmup_steps"])] = False
+        valid[:self.config.warmup_steps] = False
         return Estimate(recording.t_s, beta, None, valid, diagnostics=diagnostics,
                         observer=self.name)
 
     def _reset(self) -> None:
         self._checked_stream = False
         self._speed_get = None  # the stream's speed channels are looked up again
-        self._h = np.zeros(int(self.options["hidden"]))
+        self._h = np.zeros(self.config.hidden)
         self._k = 0
         self._reset_core()
 
@@ -248,15 +248,15 @@ class HybridGRUObserver(StreamableObserver[HybridGRU]):
         self._pack_row(self._x1_mv, 0, *self._get_row(sample))
         speed = self._sample_speed(sample)
         x[-1] = sample_rate_input(sample, self.vehicle,
-                                  small_angle=bool(self.options["small_angle"]),
-                                  min_speed_mps=float(self.options["rate_min_speed_mps"]),
+                                  small_angle=self.config.small_angle,
+                                  min_speed_mps=float(self.config.rate_min_speed_mps),
                                   speed_mps=speed, with_ax=self._with_ax)
         g, hd = w.gates, w.head
         beta, ok = gru_step_row(
-            x, st.mean, st.std, st.lo, st.hi, float(self.options["envelope_margin_sigma"]),
+            x, st.mean, st.std, st.lo, st.hi, self.envelope_margin_sigma,
             g.theta, g.layout, w.w_hh, w.b_hh, hd.theta, hd.layout, self._h,
             float(ys.mean[0]), float(ys.std[0]), speed, self.min_speed_mps)
         beta = self._step_core(beta, sample, faults)
-        valid = ok and math.isfinite(beta) and self._k >= self.options["warmup_steps"]
+        valid = ok and math.isfinite(beta) and self._k >= self.config.warmup_steps
         self._k += 1
         return StepResult(beta, math.nan, bool(valid))

@@ -84,6 +84,7 @@ class HybridMLPObserver(StreamableObserver[HybridMLP]):
     name: ClassVar[str] = "hybrid-mlp"
     presets: ClassVar[dict[str, TrainConfig]] = MLP_PRESETS
     config_type: ClassVar[type[LearnedConfig]] = MLPConfig
+    config: MLPConfig
 
     def __init__(self, vehicle: VehicleParams, **config: Any) -> None:
         super().__init__(vehicle, **config)
@@ -91,8 +92,8 @@ class HybridMLPObserver(StreamableObserver[HybridMLP]):
 
     # ------------------------------------------------------------ model
     def _new_model(self) -> HybridMLP:
-        return HybridMLP(len(self._channels), self.options["stage1"], self.options["stage2"],
-                         self.options["kin_stage"])
+        c = self.config
+        return HybridMLP(len(self._channels), c.stage1, c.stage2, c.kin_stage)
 
     def _refresh_inference(self) -> None:
         assert self.model is not None
@@ -202,7 +203,7 @@ class HybridMLPObserver(StreamableObserver[HybridMLP]):
         x[-1] = kinematic_sideslip_scalar(x[self._i_delta], v.lf_m, v.lr_m)
         beta, valid = mlp_step_row(
             x, st.mean, st.std, st.lo, st.hi,
-            float(self.options.get("envelope_margin_sigma", 1.0)), pk.theta, pk.layout,
+            self.envelope_margin_sigma, pk.theta, pk.layout,
             pk.inject, float(ys.mean[0]), float(ys.std[0]), self._sample_speed(sample),
             self.min_speed_mps)
         beta = self._step_core(beta, sample, faults)

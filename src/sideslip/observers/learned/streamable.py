@@ -162,12 +162,12 @@ class StreamableObserver(LearnedObserver[ModelT]):
     def _set_statistics(self, inputs: Standardizer, target: Standardizer) -> None:
         """The input standardisation, and the target's where ``standardize_target``."""
         self._in_stats = inputs
-        self._y_stats = (target if self.options["standardize_target"] else
+        self._y_stats = (target if self.config.standardize_target else
                          Standardizer.scale_only())
 
     def _refuse_core_on_stream(self) -> None:
         if self._core is not None:
-            raise ConfigError(f"{self.name}: physics_core={self.options['physics_core']!r} "
+            raise ConfigError(f"{self.name}: physics_core={self.physics_core!r} "
                               "fits its filter on recordings; a streamed fit (train --stream) "
                               "trains the network alone: drop --stream, or physics_core")
 

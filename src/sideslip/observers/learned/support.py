@@ -188,7 +188,7 @@ def choose_gain(obs: LearnedObserver[Any], train: Sequence[Recording],
     copy at gain 1, each scoring the fold it did not see); else on the validation part where
     it holds ≥ :data:`~sideslip.observers.uncertainty.MIN_HELD_OUT_SAMPLES` reference
     samples; else 1."""
-    gain = obs.options["correction_gain"]
+    gain = obs.configured_gain
     if not obs.has_physics_core:
         return 1.0, "1: no physics core to fall back to", []
     if gain != "auto":

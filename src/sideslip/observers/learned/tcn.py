@@ -136,11 +136,12 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
     required_channels: ClassVar[tuple[tuple[tuple[str, ...], ...], ...]] = (
         (("steer_angle_rad",),), (("ay_mps2",),), (("yaw_rate_radps",),), SPEED_NEED)
     config_type: ClassVar[type[LearnedConfig]] = TCNConfig
+    config: TCNConfig
     extra_feature: ClassVar[str] = "β_kin, β̇_kin and the EKF's outputs"
 
     def __init__(self, vehicle: VehicleParams, **config: Any) -> None:
         super().__init__(vehicle, **config)
-        self._ekf = EKFDBMObserver(vehicle, **self.options["ekf"])
+        self._ekf = EKFDBMObserver(vehicle, **self.config.ekf)
         self._core = self._ekf  # its parameters stored as every core's (LearnedObserver)
         self.history: TrainHistory | None = None
         self._packed: PackedTCN | None = None
@@ -150,13 +151,13 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
     @property
     def has_physics_core(self) -> bool:
         """The filter runs always; its β̂ is the core of β̂ with its features only."""
-        return bool(self.options["ekf_features"])
+        return self.config.ekf_features
 
     # ------------------------------------------------------------ features
     @property
     def feature_names(self) -> tuple[str, ...]:
         """The columns of f (module docstring) in order."""
-        return feature_names(self._channels, bool(self.options["ekf_features"]))
+        return feature_names(self._channels, self.config.ekf_features)
 
     @property
     def receptive_field(self) -> int:
@@ -187,7 +188,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         filt = self._ekf.filter_outputs(rec, faults)
         cols = [rec.matrix(self._channels), kinematic_input(rec, self.vehicle)[:, None],
                 rate_input(rec, self.vehicle, channels=self._channels)[:, None]]
-        if self.options["ekf_features"]:
+        if self.config.ekf_features:
             cols.append(np.column_stack(self._ekf_columns(filt)))
         return np.column_stack(cols), filt
 
@@ -201,7 +202,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         """The learned observers' fit (:meth:`~.common.LearnedObserver._fit`); with
         ``finetune_objective="self-supervised"`` the fine-tune on unlabelled drives of
         :func:`.adaptation.fit_self_supervised` instead."""
-        if self.options["finetune_objective"] == "self-supervised":
+        if self.config.finetune_objective == "self-supervised":
             fit_self_supervised(self, train, validation)
             return
         super()._fit(train, validation)
@@ -238,14 +239,14 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         x_all = np.concatenate([f[m] for f, m in zip(feats, masks, strict=True)])
         if x_all.shape[0] < 2:
             raise ConfigError(f"{self.name}: only {x_all.shape[0]} usable training samples")
-        if not start or self.options["init_statistics"] == "refit":
+        if not start or self.config.init_statistics == "refit":
             signs, source = self._mirror()
             self._in_stats = symmetric_standardizer(x_all, signs, source)
             y_all = np.concatenate([y[m] for y, m in zip(resid, masks, strict=True)])
             s = float(np.sqrt(np.mean(y_all**2)))  # mean 0: the target is odd under S
             self._y_stats = Standardizer.scale_only(max(s, 1e-6))
         crossfitted = None
-        if self.options["capacity"] == "auto" and not start:
+        if self.config.capacity == "auto" and not start:
             size, how, crossfitted = choose_capacity(self, train, int(x_all.shape[0]),
                                                      CAPACITIES)
             self._configure(**CAPACITIES.get(size or "", {}))
@@ -263,7 +264,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
                                         & np.isfinite(y)))
         assert self.model is not None
         self.history = train_windows(self.model, seqs, vseqs or None, config,
-                                     window_len=int(self.options["window_len"]),
+                                     window_len=self.config.window_len,
                                      burn_in=tcn_spec(self.model).receptive_field - 1,
                                      rng=rng, desc=self.name)
         self._refresh_inference()
@@ -273,14 +274,14 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
                            "ekf": self._ekf.describe(),
                            "history": self.history.to_dict()})
         if pretrained is not None:
-            self._info["init"] = {"artifact": str(self.options["init"]),
-                                  "statistics": self.options["init_statistics"],
+            self._info["init"] = {"artifact": str(self.config.init),
+                                  "statistics": self.config.init_statistics,
                                   "finetune": config.to_dict(), "pretrained": pretrained}
         return int(x_all.shape[0]), crossfitted
 
     def _target(self, rec: Recording, filt: ekf_kn.FilterOutputs) -> FloatArray:
         beta = np.asarray(rec["beta_ref_rad"], dtype=np.float64)
-        return beta - filt.beta_rad if self.options["ekf_features"] else beta
+        return beta - filt.beta_rad if self.config.ekf_features else beta
 
     def _sequence(self, f: FloatArray, y: FloatArray, mask: NDArray[np.bool_]) -> SequenceData:
         assert self._y_stats is not None
@@ -291,10 +292,9 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
     def network_shape(self) -> TCNShape:
         """The network's architecture as configured (:class:`~.spec.TCNShape`), over the
         feature columns of the chosen inputs."""
-        o = self.options
-        return TCNShape(len(self.feature_names), int(o["channels"]), int(o["kernel"]),
-                        o["dilations"], o["head"], symmetric=bool(o["symmetric"]),
-                        even_offset=bool(o["even_offset"]))
+        c = self.config
+        return TCNShape(len(self.feature_names), c.channels, c.kernel, c.dilations, c.head,
+                        symmetric=c.symmetric, even_offset=c.even_offset)
 
     def _new_model(self) -> HybridTCN:
         shape = self.network_shape()
@@ -329,7 +329,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
             mu, log_sigma = out[..., 0], out[..., 1]
         else:
             mu, log_sigma = mirror_combine(out, out_m, self._even)
-        base = ekf_beta if self.options["ekf_features"] else 0.0
+        base = ekf_beta if self.config.ekf_features else 0.0
         return base + (s * self._gain) * mu, s * np.exp(log_sigma)
 
     def _estimate(self, recording: Recording, faults: NDArray[np.int32]) -> Estimate:
@@ -340,7 +340,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         with thread_limit(1):  # small products: one BLAS thread, none competing
             out = self._packed.run(z)
             out_m = (self._packed.run(mirror_rows(z, self._signs, self._source))
-                     if self.options["symmetric"] else None)
+                     if self.config.symmetric else None)
         beta, sigma = self._combine(out, out_m, filt.beta_rad)
         assert self._in_stats is not None
         valid = (self._valid(self._in_stats.transform(f), self._speed(recording), beta)
@@ -374,15 +374,15 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
         speed = self._sample_speed(sample)
         x[n + 1] = sample_rate_input(sample, v, speed_mps=speed, with_ax=self._with_ax)
         row = self._ekf.filter_step(sample, faults)
-        if self.options["ekf_features"]:
+        if self.config.ekf_features:
             x[n + 2:] = self._ekf_columns(row)
         out, out_m, inside = tcn_step_row(
-            x, st.mean, st.std, st.lo, st.hi, float(self.options["envelope_margin_sigma"]),
-            self._signs, self._source, bool(self.options["symmetric"]), self._state,
+            x, st.mean, st.std, st.lo, st.hi, self.envelope_margin_sigma,
+            self._signs, self._source, self.config.symmetric, self._state,
             self._state_m, pk.convs.theta, pk.convs.layout, pk.lags, pk.lag_off, pk.residual,
             pk.hist_off, pk.head.theta, pk.head.layout)
         filt = ekf_kn.FilterOutputs(*row)
-        beta, sigma = self._combine(out, out_m if self.options["symmetric"] else None,
+        beta, sigma = self._combine(out, out_m if self.config.symmetric else None,
                                     float(filt.beta_rad))
         valid = (inside and speed >= self.min_speed_mps and math.isfinite(beta)
                  and filt.mode == ekf_kn.MODE_DYNAMIC and self._k >= self.receptive_field - 1)
@@ -412,7 +412,7 @@ class HybridTCNObserver(LearnedObserver[HybridTCN]):
             warmup_steps=max(self.receptive_field - 1, 0),
             rate={"small_angle": False, "min_speed_mps": RATE_MIN_SPEED_MPS},
             feature_names=self.feature_names[n:],
-            mirror=self._mirror() if self.options["symmetric"] else None,
+            mirror=self._mirror() if self.config.symmetric else None,
             filter=self._ekf.setup(), filter_gated_bits=GATED_FAULTS,
-            filter_features=bool(self.options["ekf_features"]), correction_gain=self._gain)
+            filter_features=self.config.ekf_features, correction_gain=self._gain)
 

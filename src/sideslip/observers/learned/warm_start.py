@@ -19,6 +19,7 @@ from ...artifacts import load_artifact
 from ...errors import ConfigError
 from ...training.config import TRAIN_FIELDS, TrainConfig, resolve
 from ...vehicle.presets import VehicleParams
+from .configs import LearnedConfig, TCNConfig
 
 #: Configuration keys of a warm start (the other model keys describe the network, which a
 #: pre-trained artifact must share): the artifact, its statistics kept or refitted, the
@@ -38,7 +39,7 @@ class WarmStart:
         name: ClassVar[str]
         model_defaults: ClassVar[dict[str, Any]]
         vehicle: VehicleParams
-        options: dict[str, Any]
+        config: LearnedConfig
         preset: str
         train_config: TrainConfig
         _info: dict[str, Any]
@@ -58,7 +59,8 @@ class WarmStart:
         """How a fit from ``init`` trains: the fine-tune preset of the observer's preset name,
         with its seed, threads and progress, and the overrides of the ``finetune``
         configuration (a dict of :class:`~sideslip.training.config.TrainConfig` fields)."""
-        changes = dict(self.options.get("finetune") or {})
+        c = self.config
+        changes = dict(c.finetune) if isinstance(c, TCNConfig) else {}
         unknown = sorted(set(changes) - TRAIN_FIELDS)
         if unknown:
             raise ConfigError(f"{self.name}: finetune={changes}: unknown training fields "
@@ -72,7 +74,8 @@ class WarmStart:
         """The fitted state of the artifact named by the configuration ``init`` (None where it
         names none), which must be of this observer, vehicle and architecture (ConfigError
         naming what differs)."""
-        path = self.options.get("init")
+        c = self.config
+        path = c.init if isinstance(c, TCNConfig) else None
         if path is None:
             return None
         art = load_artifact(path)
