@@ -119,7 +119,7 @@ class GRUConfig(CoreConfig):
                               f"{self.chunk_len}, {self.burn_in}")
 
 
-#: The TCN's network sizes as configured: the :class:`~.spec.TCNShape` fields of the options.
+#: The TCN's network sizes as configured: the :class:`~.spec.TCNShape` fields of its configuration.
 TCN_SHAPE_OPTIONS = ("channels", "kernel", "dilations", "head")
 _SHAPE: dict[str, Any] = {f.name: f.default for f in dataclasses.fields(TCNShape)}
 
