@@ -278,6 +278,11 @@ def test_a_learned_observer_is_configured_by_one_frozen_dataclass(name):
     ("hybrid-tcn", {"capacity": "huge"}, "hybrid-tcn: capacity must be None"),
     ("hybrid-tcn", {"init_statistics": "both"}, "hybrid-tcn: init_statistics must be"),
     ("hybrid-tcn", {"finetune_objective": "x"}, "hybrid-tcn: finetune_objective must be"),
+    # the scalar fields' types, checked where the configuration is built
+    ("hybrid-gru", {"hidden": 64.5}, "hybrid-gru: hidden must be a whole number, got 64.5"),
+    ("hybrid-gru", {"hidden": "64"}, "hybrid-gru: hidden must be a whole number"),
+    ("hybrid-tcn", {"symmetric": 1}, "hybrid-tcn: symmetric must be true or false, got 1"),
+    ("hybrid-mlp", {"min_speed_mps": "3"}, "hybrid-mlp: min_speed_mps must be a number"),
 ])
 def test_a_learned_configuration_is_validated_naming_the_observer(name, bad, match):
     with pytest.raises(ConfigError, match=match):
@@ -287,6 +292,8 @@ def test_a_learned_configuration_is_validated_naming_the_observer(name, bad, mat
 def test_layer_sizes_are_normalised_to_tuples_of_int():
     obs = make_observer("hybrid-mlp", "stadtpilot-a6", stage1=[8.0, 4], stage2=[2])
     assert obs.config.stage1 == (8, 4) and obs.config.stage2 == (2,)
+    gru = make_observer("hybrid-gru", "stadtpilot-a6", hidden=32.0, min_speed_mps=3)
+    assert type(gru.config.hidden) is int and type(gru.config.min_speed_mps) is float
     tcn = make_observer("hybrid-tcn", "stadtpilot-a6", dilations=[1, 2], head=[4])
     assert tcn.config.dilations == (1, 2) and tcn.config.head == (4,)
 

@@ -17,12 +17,19 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from ...errors import ConfigError
 from ...signals.derived import MIN_SPEED_MPS
 from ...training.self_supervised import SelfSupervision
 from .features import RATE_MIN_SPEED_MPS
 from .networks import PAPER_STAGE1, PAPER_STAGE2
 from .spec import TCNShape
+
+#: The scalar field types :meth:`LearnedConfig.__post_init__` checks, by their annotation
+#: (``float | str`` and the like, which take either, are not checked there).
+_SCALAR: dict[str, type] = {"int": int, "bool": bool, "float": float, "int | None": int,
+                            "float | None": float}
 
 
 def _ints(values: Any) -> tuple[int, ...]:
@@ -39,6 +46,29 @@ class LearnedConfig:
     min_speed_mps: float = MIN_SPEED_MPS
     #: k of the training envelope [min − k, max + k] of every standardised input.
     envelope_margin_sigma: float = 1.0
+
+    def __post_init__(self) -> None:
+        """Each scalar field of a declared ``int``, ``bool`` or ``float`` type checked (an
+        integral float for an ``int`` field taken as that int): a wrong type is a
+        ConfigError naming the field here, not a TypeError deep inside a network's
+        construction."""
+        for f in dataclasses.fields(self):
+            kind, value = _SCALAR.get(str(f.type)), getattr(self, f.name)
+            if kind is None or value is None:
+                continue
+            if kind is bool and not isinstance(value, bool | np.bool_):
+                raise ConfigError(f"{f.name} must be true or false, got {value!r}")
+            if kind is int:
+                if isinstance(value, bool) or not isinstance(value, int | float | np.number) \
+                        or not float(value).is_integer():
+                    raise ConfigError(f"{f.name} must be a whole number, got {value!r}")
+                self._set(f.name, int(value))
+            if kind is float:
+                if isinstance(value, bool) or not isinstance(value, int | float | np.number):
+                    raise ConfigError(f"{f.name} must be a number, got {value!r}")
+                self._set(f.name, float(value))
+            if kind is bool:
+                self._set(f.name, bool(value))
 
     def _set(self, name: str, value: Any) -> None:
         """Normalise a field in ``__post_init__`` (the dataclass is frozen)."""
@@ -66,6 +96,7 @@ class CoreConfig(LearnedConfig):
     ekf: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         self._set("ekf", dict(self.ekf or {}))
 
 
@@ -155,6 +186,7 @@ class TCNConfig(LearnedConfig):
     capacity: str | None = None
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         self._set("dilations", _ints(self.dilations))
         self._set("head", _ints(self.head))
         self._set("ekf", dict(self.ekf))
