@@ -82,7 +82,7 @@ TARGET_STEP_US = {**dict.fromkeys(_MLP_ORT, 20.0), "ekf-dbm": 10.0, "hybrid-tcn"
 TARGET_BATCH = dict.fromkeys(_MLP_ORT, 1e6)
 #: Streams one call of the TCN step file steps in its "N streams a call" rows (µs per stream
 #: and sample: the graph's N rows share each node's fixed cost).
-TCN_STREAMS_PER_CALL = (4, 8)
+TCN_STREAMS_PER_CALL = (4, 8, 16)
 #: Samples of the batch runs of the files that step sample by sample (GRU cell, TCN).
 STEPPED_BATCH_N = 20_000
 #: The single-sample figure of a similar plain MLP via onnxruntime that the step target was
