@@ -20,6 +20,7 @@ from sideslip.evaluation.runtime import (
     makespan_s,
     waits_for,
 )
+from sideslip.signals.monitor import FAULTS_MEMO
 from sideslip.vehicle import get_vehicle
 
 #: What differs between two identical runs: wall times, and when and where they ran.
@@ -43,7 +44,10 @@ def test_two_processes_give_the_results_of_one() -> None:
     cfg = BenchmarkConfig(preset="quick", n_seeds=2,
                           observers=("kinematic", "ekf-dbm", "hybrid-mlp", "hybrid-gru"))
     lines: list[str] = []
+    hits = FAULTS_MEMO.hits
     one = run_benchmark(recs, veh, cfg, jobs=1).to_json()
+    # the fits shared the monitor's work, and the memo let it go after them
+    assert FAULTS_MEMO.hits > hits and len(FAULTS_MEMO) == 0
     two = run_benchmark(recs, veh, cfg, jobs=2, log=lines.append).to_json()
     assert one["observers"]["hybrid-mlp"]["n_seeds"] == 2
     # a learned observer's seeds differ from one another (each really trained) ...

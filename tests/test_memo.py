@@ -7,13 +7,14 @@ entry keeps its recordings, so that no identity is reused while it lives."""
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
 
 from conftest import turning_recording
 from sideslip.signals import monitor, monitor_fit
-from sideslip.signals.memo import RecordingMemo
+from sideslip.signals.memo import RecordingMemo, is_memoising, memoising
 from sideslip.signals.monitor import FAULTS_MEMO, input_faults_and_residuals
 from sideslip.signals.monitor_fit import THRESHOLDS_MEMO, fit_thresholds
 from sideslip.signals.recording import Recording
@@ -21,9 +22,32 @@ from sideslip.vehicle.presets import STADTPILOT_A6
 
 
 @pytest.fixture(autouse=True)
-def _empty_memos() -> None:
+def _empty_memos(request: pytest.FixtureRequest) -> Iterator[None]:
+    """Empty memos, and a memoising scope (as the benchmark's fits run in) unless the test
+    is about what happens outside one."""
     FAULTS_MEMO.clear()
     THRESHOLDS_MEMO.clear()
+    if "outside" in request.node.name:
+        yield
+        return
+    with memoising():
+        yield
+
+
+def test_outside_a_scope_nothing_is_kept_and_the_outermost_scope_forgets_on_leaving(
+        ) -> None:
+    rec = turning_recording(n=2000, seed=3)
+    assert not is_memoising()
+    first = input_faults_and_residuals(STADTPILOT_A6, rec)
+    assert input_faults_and_residuals(STADTPILOT_A6, rec)[1] is not first[1]
+    assert len(FAULTS_MEMO) == 0  # nothing holds the recording
+    np.testing.assert_array_equal(input_faults_and_residuals(STADTPILOT_A6, rec)[0], first[0])
+    with memoising():
+        kept = input_faults_and_residuals(STADTPILOT_A6, rec)
+        with memoising():  # a nested scope keeps what the outer one holds
+            assert input_faults_and_residuals(STADTPILOT_A6, rec)[1] is kept[1]
+        assert len(FAULTS_MEMO) == 1
+    assert len(FAULTS_MEMO) == 0 and not is_memoising()
 
 
 def _copy(rec: Recording) -> Recording:

@@ -36,6 +36,7 @@ from ..observers import (
 )
 from ..observers.filters import tuning
 from ..signals.derived import smoothed_abs_ay, usable_reference
+from ..signals.memo import memoising, memoising_forever
 from ..signals.recording import Recording
 from ..units import G_MPS2
 from ..vehicle.presets import VehicleParams
@@ -217,6 +218,7 @@ _WORKER: tuple[Any, ...] = ()
 def _init_worker(*state: Any) -> None:
     global _WORKER
     _WORKER = state
+    memoising_forever()  # the worker's fits share the monitor's work; it ends with the pool
 
 
 def _fit_in_worker(job: _Fit, memo: dict[str, Any]
@@ -263,6 +265,17 @@ def _fit_one(job: _Fit, vehicle: VehicleParams, cfg: BenchmarkConfig, fit_split:
 def _run_fits(jobs: Sequence[_Fit], n_jobs: int, state: tuple[Any, ...],
               say: Callable[[str], None]
               ) -> dict[_Fit, tuple[EvaluationResult, list[Estimate]]]:
+    """:func:`_fits` inside a :func:`~sideslip.signals.memo.memoising` scope: every fit of a
+    process asks for the input monitor's limits on the same training drives and its bits on
+    the same recordings, computed once per process (the memos are forgotten after the
+    fits)."""
+    with memoising():
+        return _fits(jobs, n_jobs, state, say)
+
+
+def _fits(jobs: Sequence[_Fit], n_jobs: int, state: tuple[Any, ...],
+          say: Callable[[str], None]
+          ) -> dict[_Fit, tuple[EvaluationResult, list[Estimate]]]:
     """Every fit of ``jobs``: in this process (``n_jobs`` = 1) or in a pool of ``n_jobs``
     processes, the costliest ready one first whenever a process is free (its cost: its own
     time and that of the fits waiting for it). A fit that repeats

@@ -15,13 +15,21 @@ that no identity can be reused by a new object while the entry lives, and forget
 recently used entries beyond its byte budget (which counts the recordings it holds). What it
 hands out is read-only (an array the memo gives twice must not be changed by the first
 caller).
+
+The memos keep answers only inside :func:`memoising` (the benchmark's fits: in its process
+and in each of its workers); elsewhere ``get`` computes and keeps nothing, so that a
+long-lived process that reads each drive once (a fleet worker, a live stream, a command over
+a folder of logs) holds no recording for an answer nobody asks for again. Leaving the
+outermost scope forgets every entry.
 """
 
 from __future__ import annotations
 
 import threading
+import weakref
 from collections import OrderedDict
-from collections.abc import Callable, Hashable, Sequence
+from collections.abc import Callable, Hashable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any, Generic, TypeVar
 
 import numpy as np
@@ -50,6 +58,44 @@ def _read_only(value: T) -> T:
     return value
 
 
+#: Every memo of the process (cleared when the outermost :func:`memoising` scope ends).
+_MEMOS: weakref.WeakSet[RecordingMemo[Any]] = weakref.WeakSet()
+#: Open :func:`memoising` scopes of the process (> 0: the memos keep their answers).
+_depth = 0
+_depth_lock = threading.Lock()
+
+
+@contextmanager
+def memoising() -> Iterator[None]:
+    """A scope in which the process's memos keep their answers; the outermost one forgets
+    them all when it ends (nested scopes, e.g. a benchmark inside a test's, keep them)."""
+    global _depth
+    with _depth_lock:
+        _depth += 1
+    try:
+        yield
+    finally:
+        with _depth_lock:
+            _depth -= 1
+            last = _depth == 0
+        if last:
+            for memo in list(_MEMOS):
+                memo.clear()
+
+
+def memoising_forever() -> None:
+    """Open a :func:`memoising` scope for the rest of the process (a benchmark's worker
+    process, which ends with the pool)."""
+    global _depth
+    with _depth_lock:
+        _depth += 1
+
+
+def is_memoising() -> bool:
+    """Whether a :func:`memoising` scope is open in this process."""
+    return _depth > 0
+
+
 class RecordingMemo(Generic[T]):
     """Results of one computation on recordings: at most ``max_entries`` of them and
     ``max_bytes`` of arrays (the least recently used go first; an entry larger than that is
@@ -65,11 +111,15 @@ class RecordingMemo(Generic[T]):
         self._lock = threading.Lock()
         self.hits = 0
         self.misses = 0
+        _MEMOS.add(self)
 
     def get(self, recordings: Sequence[Recording], key: Hashable,
             compute: Callable[[], T]) -> T:
         """What ``compute()`` returns for ``recordings`` and ``key``: computed on the first
-        call, the same (read-only) object on the next ones."""
+        call, the same (read-only) object on the next ones, inside a :func:`memoising`
+        scope; outside one, computed each time and not kept."""
+        if not is_memoising():
+            return _read_only(compute())
         recs = tuple(recordings)
         full = (tuple(id(r) for r in recs), key)
         with self._lock:
@@ -101,4 +151,4 @@ class RecordingMemo(Generic[T]):
         return len(self._entries)
 
 
-__all__ = ["RecordingMemo"]
+__all__ = ["RecordingMemo", "is_memoising", "memoising", "memoising_forever"]
