@@ -65,7 +65,7 @@ def benchmark(preset: str, data_path: str | None, vehicle: str | None, mapping: 
     Measured 2026-12-24 on a 2-core AMD EPYC VM with nothing else running, --jobs 2: paper
     (3 seeds) 12 min 15 s and, an hour later on the slower VM, 13 min 41 s (peak 2.0 GB in
     the largest process); --data-preset quick (one seed) 64-72 s. The run prints its own
-    estimate first: a cost model of each fit, scaled by a 1.5 s calibration of this machine.
+    estimate first: a cost model of each fit, scaled by a 3 s calibration of this machine.
     """
     run = commands.benchmark(preset, data_path=data_path, vehicle=vehicle, mapping=mapping,
                              seed=data_seed, split_seed=split_seed,

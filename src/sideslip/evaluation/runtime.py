@@ -59,17 +59,17 @@ class DataSize:
                    round(n_fit * validation_fraction), n_fit + n_scored)
 
 
-def calibrate_s(rounds: int = 300) -> float:
+def calibrate_s(rounds: int = 600) -> float:
     """Seconds of a fixed single-threaded workload of the kinds the fits run: in each of
     ``rounds`` rounds, the compiled float64 forward pass of a chain of the paper's MLP's
     shape over 512 rows (:func:`~sideslip.kernels.dense.dense_chain_rows`: fixed-order loops
     and the package's own tanh, as the compiled filters and epochs run) and 2000 small array
     operations called from Python (the interpreter and the array library's dispatch, as the
     torch-trained networks step); the mean round, after one not counted (the compiled code
-    loaded) and without the slowest 5 % (the scheduler's hiccups). About 1.5 s on the
+    loaded) and without the slowest 5 % (the scheduler's hiccups). About 3 s on the
     reference machine.
 
-    The mean over 1.5 s, not a median or minimum of a few: a shared VM's speed can switch
+    The mean over 3 s, not a median or minimum of a few: a shared VM's speed can switch
     between states every second or so (the host's other tenants), and the fits run through
     all of them (what this gives on the reference VM, and how far it can be off there:
     docs/benchmark.md). On a loaded machine the mean sees the load as the fits will. No
@@ -175,7 +175,7 @@ def estimate_s(fits: Sequence[str], size: DataSize, preset: str, jobs: int,
 class Pace:
     """How fast this run's fits go: the seconds the finished ones took over what the cost
     model gives them on the reference machine (:func:`fit_s`), and when the fits end at that
-    pace. The start's estimate (:func:`estimate_s`) rests on a calibration of 1.5 s; this
+    pace. The start's estimate (:func:`estimate_s`) rests on a calibration of 3 s; this
     one on the fits themselves, so it corrects the estimate where the calibration caught the
     machine faster or slower than the run finds it.
 
