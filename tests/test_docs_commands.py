@@ -70,7 +70,7 @@ LINES_ELSEWHERE: dict[str, tuple[str, str]] = {
         "as written, with --out and --cache in the test's folder"),
     "sideslip benchmark": (
         "tests/test_benchmark.py::test_quick_benchmark_writes_report",
-        "REDUCED with --data-preset quick (the paper preset's 1.03 M samples take 13 min on "
+        "REDUCED with --data-preset quick (the paper preset's 1.03 M samples take 12-14 min on "
         "2 cores; benchmarks/docs_commands.py runs it as written): then it is the line above"),
 }
 
