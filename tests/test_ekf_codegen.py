@@ -14,14 +14,19 @@ from numba import njit
 
 from sideslip import get_vehicle, make_observer
 from sideslip.observers.filters import dbm_generated
-from sideslip.observers.filters.layout import N_U, N_X, X_YAW_RATE
+from sideslip.observers.filters.layout import N_U, N_X, N_Z, X_YAW_RATE
 from sideslip.observers.filters.models import DYNAMIC_ROWS, N_DYN
 
 sp = pytest.importorskip("sympy", reason="the generator needs SymPy (the 'dev' extra)")
 onnx = pytest.importorskip("onnx", reason="ONNX export needs the 'export' extra")
 ort = pytest.importorskip("onnxruntime", reason="ONNX export needs the 'export' extra")
 
-from sideslip.export.expr_graph import columns, on_graph, stack  # noqa: E402
+from sideslip.export.expr_graph import (  # noqa: E402
+    coefficient_matrix,
+    columns,
+    on_graph,
+    polynomial_rows,
+)
 from sideslip.export.graph import GraphBuilder  # noqa: E402
 from sideslip.observers.filters import dbm_symbolic as ds  # noqa: E402
 
@@ -69,23 +74,41 @@ def _reference(p):
     return lambda x, u: np.array(fun(*x, *u, *params), dtype=float)
 
 
-def _onnx_rates(fn, p, xs: np.ndarray, us: np.ndarray) -> np.ndarray:
-    """``fn`` (a generated rates function) as an ONNX graph over rows of (x, u)."""
+def _onnx_rows(mod, p, xs: np.ndarray, us: np.ndarray, measurement: bool = False
+               ) -> np.ndarray:
+    """The rates (or the measurement) of the generated module ``mod`` and their Jacobian as
+    the exporter writes them (:mod:`sideslip.export.ekf_graph`: the polynomial form,
+    :func:`~sideslip.export.expr_graph.coefficient_matrix` and
+    :func:`~sideslip.export.expr_graph.polynomial_rows`), an ONNX graph over rows of (x, u):
+    (N, rows, 1 + N_X), each row's value then its gradient."""
     from onnx import TensorProto, helper
 
     g = GraphBuilder("float64", 17)
-    xc, uc = columns(g, "x", N_X), columns(g, "u", N_U)
-    stack(g, on_graph(fn)(xc, uc, p), xc[0], name="out")
-    n_out = N_DYN * (1 + N_X)
+    uc = columns(g, "u", N_U)
+    n_rows = N_Z if measurement else N_DYN
+    weights = (mod.measurement_weights_linear if measurement else mod.rate_weights_linear)(
+        None, None, p)
+    coef = coefficient_matrix(g, on_graph(mod.coefficient_atoms_linear)(None, uc, None),
+                              mod.COEFFICIENT_EXPONENTS_LINEAR, weights,
+                              (n_rows, len(mod.MONOMIALS_LINEAR)), uc[0])
+    rows = polynomial_rows(g, coef, mod.MONOMIALS_LINEAR, ["x"], uc[0])
+    g.op("Identity", rows, name="out")
     graph = helper.make_graph(
         g.nodes, "rates",
         [helper.make_tensor_value_info("x", TensorProto.DOUBLE, [None, N_X]),
          helper.make_tensor_value_info("u", TensorProto.DOUBLE, [None, N_U])],
-        [helper.make_tensor_value_info("out", TensorProto.DOUBLE, [None, n_out])], g.inits)
+        [helper.make_tensor_value_info("out", TensorProto.DOUBLE, [None, n_rows, 1 + N_X])],
+        g.inits)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
     model.ir_version = 8
     sess = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
     return sess.run(["out"], {"x": xs, "u": us})[0]
+
+
+def _flat(rows: np.ndarray) -> np.ndarray:
+    """(rows, 1 + N_X) as the generated scalar functions return them: values, then the
+    Jacobian row-major."""
+    return np.concatenate([rows[:, 0], rows[:, 1:].reshape(-1)])
 
 
 def _points(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -101,11 +124,12 @@ def test_a_changed_coefficient_reaches_numba_and_onnx_alike(perturbed) -> None:
     ref = _reference(p)
     compiled = njit(error_model="numpy")(perturbed.rates_linear)
     xs, us = _points(40)
-    from_onnx = _onnx_rates(perturbed.rates_linear, p, xs, us)
+    from_onnx = _onnx_rows(perturbed, p, xs, us)
     for k, (x, u) in enumerate(zip(xs, us, strict=True)):
         got = np.array(compiled(x, (u[0], u[1]), p))
-        # the two backends run the same expressions: equal to rounding
-        np.testing.assert_allclose(from_onnx[k], got, rtol=1e-13, atol=1e-13)
+        # the two backends run the same description (the graph in its polynomial form, in
+        # its own order of operations): equal to rounding
+        np.testing.assert_allclose(_flat(from_onnx[k]), got, rtol=1e-12, atol=1e-13)
         # the rates are the changed description's
         want = ref(x, u)
         np.testing.assert_allclose(got[:N_DYN], want[list(DYNAMIC_ROWS)], rtol=1e-12,
@@ -123,3 +147,19 @@ def test_a_changed_coefficient_reaches_numba_and_onnx_alike(perturbed) -> None:
         assert np.allclose(got[N_DYN + row * N_X:N_DYN + (row + 1) * N_X],
                            SCALE * base[N_DYN + row * N_X:N_DYN + (row + 1) * N_X],
                            rtol=1e-12)
+
+
+def test_the_graphs_polynomial_form_is_the_committed_models() -> None:
+    """The exporter's form of the committed model (coefficients on the state's monomials)
+    gives the compiled rates, measurement and their Jacobians, to rounding."""
+    p = make_observer("ekf-dbm", get_vehicle("stadtpilot-a6"), tire="linear").setup().model
+    xs, us = _points(200)
+    rates = _onnx_rows(dbm_generated, p, xs, us)
+    meas = _onnx_rows(dbm_generated, p, xs, us, measurement=True)
+    for k, (x, u) in enumerate(zip(xs, us, strict=True)):
+        np.testing.assert_allclose(_flat(rates[k]),
+                                   dbm_generated.rates_linear(x, (u[0], u[1]), p),
+                                   rtol=1e-12, atol=1e-13)
+        np.testing.assert_allclose(_flat(meas[k]),
+                                   dbm_generated.measurement_linear(x, (u[0], u[1]), p),
+                                   rtol=1e-12, atol=1e-13)

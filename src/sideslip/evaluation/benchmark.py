@@ -294,6 +294,7 @@ def _fits(jobs: Sequence[_Fit], n_jobs: int, state: tuple[Any, ...],
     pending = fit_order(modelled, after)
     out: dict[_Fit, tuple[EvaluationResult, list[Estimate]]] = {}
     pace = Pace(modelled, after, n_jobs)
+    index = {job: i for i, job in enumerate(jobs)}
     t_start = time.perf_counter()
 
     def ready() -> _Fit | None:
@@ -308,7 +309,7 @@ def _fits(jobs: Sequence[_Fit], n_jobs: int, state: tuple[Any, ...],
         while (job := ready()) is not None:
             t0 = time.perf_counter()
             res, ests, lines = _fit_one(job, *state)
-            pace.done(jobs.index(job), time.perf_counter() - t0)
+            pace.done(index[job], time.perf_counter() - t0)
             for line in (*lines, pace.line(time.perf_counter() - t_start)):
                 say(line)
             out[job] = (res, ests)
@@ -333,7 +334,7 @@ def _fits(jobs: Sequence[_Fit], n_jobs: int, state: tuple[Any, ...],
             for fut in wait(list(futures), return_when=FIRST_COMPLETED).done:
                 job = futures.pop(fut)
                 res, ests, lines, entries = fut.result()
-                pace.done(jobs.index(job), time.perf_counter() - started[job])
+                pace.done(index[job], time.perf_counter() - started[job])
                 memo.update(entries)
                 for line in (*lines, pace.line(time.perf_counter() - t_start)):
                     say(line)

@@ -21,15 +21,20 @@ previous t, initialised flag) — zeros at the start of a drive. Per stream and 
 
 f, h and their Jacobians are the generated model (:mod:`~sideslip.observers.filters.
 dbm_generated`, from the one symbolic description :mod:`~sideslip.observers.filters.
-dbm_symbolic`), the same functions numba compiles, run here on graph tensors
-(:mod:`.expr_graph`); every position in x, u, z and the carried state comes from
-:mod:`~sideslip.observers.filters.layout`.
+dbm_symbolic`) in the polynomial form the generator derives with the scalar functions numba
+compiles: each rate and measurement a sum of coefficients (weights of the parameters times
+powers of the input's atoms δ, v, cos δ) on the state's monomials. The coefficients are
+formed once per step (:func:`~.expr_graph.coefficient_matrix`: one Pow, one ReduceProd, one
+MatMul); each sub-step gathers the monomials and their derivatives from x and weights them in
+one MatMul (:func:`~.expr_graph.polynomial_rows`), giving [h·f | I + h·∂f/∂x] at once, so a
+sub-step is a dozen nodes whatever the number of terms. Every position in x, u, z and the
+carried state comes from :mod:`~sideslip.observers.filters.layout`.
 
 Every branch is computed and the taken one selected (``Where``), so a value a branch does
 not use may be inf or NaN without reaching the outputs. The arithmetic is the kernel's
-equations, not its operation order (matrix products sum in onnxruntime's order, the
-linear-tire rates are written as A·x + b): float64 agrees with it to rounding. The linear
-tire only (the Pacejka tire's atan has no float64 kernel in onnxruntime).
+equations, not its operation order (matrix products sum in onnxruntime's order, v⁻² is a
+Pow): float64 agrees with it to rounding. The linear tire only (the Pacejka tire is no
+polynomial in the state, and its atan has no float64 kernel in onnxruntime).
 """
 
 from __future__ import annotations
@@ -59,11 +64,25 @@ from ..observers.filters.layout import (
 )
 from ..observers.filters.models import DYNAMIC_ROWS, N_DYN, TIRE_LINEAR
 from . import kalman_graph
-from .expr_graph import Column, columns, on_graph, stack
+from .expr_graph import (
+    Column,
+    coefficient_matrix,
+    on_graph,
+    polynomial_rows,
+)
 from .graph import GraphBuilder, all_columns
 
-_rates = on_graph(dbm_generated.rates_linear)
-_measurement = on_graph(dbm_generated.measurement_linear)
+_atoms = on_graph(dbm_generated.coefficient_atoms_linear)
+MONOMIALS_LINEAR = dbm_generated.MONOMIALS_LINEAR
+
+
+def _coefficients(g: GraphBuilder, weights: tuple[float, ...], n_rows: int, u: list[Column],
+                  like: Column) -> str:
+    """(N, n_rows, len(MONOMIALS_LINEAR)): the coefficients of the rates or the measurement
+    at input ``u`` (:func:`~.expr_graph.coefficient_matrix`)."""
+    return coefficient_matrix(g, _atoms(None, u, None),
+                              dbm_generated.COEFFICIENT_EXPONENTS_LINEAR, weights,
+                              (n_rows, len(MONOMIALS_LINEAR)), like)
 
 
 def _run(start: int, stop: int) -> tuple[int, int]:
@@ -194,27 +213,34 @@ def _predict_update(g: GraphBuilder, setup: EKFSetup, x: str, cov: str, u: str, 
     v_bar = g.op("Max", ub[U_SPEED], c("ekf.v_floor_mps", cfg.v_enter_mps))
     u_bar_cols = [Column(g, ub[U_DELTA]), Column(g, v_bar)]  # DBMInput order
     assert (U_DELTA, U_SPEED) == (0, 1)
-    xs = columns(g, x, N_X)
     h = Column(g, g.op("Div", dt, c("ekf.substeps", float(p.substeps))))
     # I + h·J: its dynamic rows from the model (the random walks' rows of F stay unit rows)
     eye = np.eye(N_X)
-    i_dyn = c("ekf.I_dynamic", eye[list(DYNAMIC_ROWS)].reshape(1, -1))
     walks = [i for i in range(N_X) if i not in DYNAMIC_ROWS]
     unit_rows = g.op("Expand", c("ekf.F_walks", eye[walks][None]),
                      g.op("Concat", g.op("Shape", dt), c("ekf.F_walks_shape", [N_X], np.int64),
                           axis=0))  # broadcast to (N, N_X − N_DYN, N_X)
     assert DYNAMIC_ROWS == tuple(range(N_DYN)), "the dynamic rows come first (Concat below)"
+    # the rates' coefficients on the monomials of the state: functions of ū, the same in
+    # every sub-step
+    coef = _coefficients(g, dbm_generated.rate_weights_linear(None, None, p), N_DYN,
+                         u_bar_cols, h)
+    h3 = g.reshape(h.name, [-1, 1, 1])
+    # per sub-step: [h·f | I + h·∂f/∂x] from the polynomial rows; x's random walks held
+    step_offset = c("ekf.step_offset", np.concatenate(
+        [np.zeros((1, N_DYN, 1)), eye[list(DYNAMIC_ROWS)][None]], axis=2))
+    walks_x = g.slice(x, N_DYN, N_X, 1)
+    x_dyn = g.slice(x, 0, N_DYN, 1)
     f_mat = None
     for _ in range(p.substeps):
-        rates = _rates(xs, u_bar_cols, p)
-        step = g.reshape(g.op("Add", g.op("Mul", h.name, stack(g, rates[N_DYN:], h)), i_dyn),
-                         [-1, N_DYN, N_X])
+        rows = polynomial_rows(g, coef, MONOMIALS_LINEAR, [x_dyn, walks_x], h)
+        z_step = g.op("Add", g.op("Mul", rows, h3), step_offset)
+        step = g.slice(z_step, 1, 1 + N_X, 2)  # I + h·∂f/∂x, its dynamic rows
         f_dyn = step if f_mat is None else g.op("MatMul", step, f_mat)  # A·I = A
         f_mat = g.op("Concat", f_dyn, unit_rows, axis=1)
-        for a, i in enumerate(DYNAMIC_ROWS):
-            xs[i] = xs[i] + h * rates[a]
+        x_dyn = g.op("Add", x_dyn, g.reshape(g.slice(z_step, 0, 1, 2), [-1, N_DYN]))
     assert f_mat is not None
-    x_pred = stack(g, xs, h)
+    x_pred = g.op("Concat", x_dyn, walks_x, axis=1)
     q_c = np.diag(_vector({X_BETA: p.q_beta_rad2ps, X_YAW_RATE: p.q_yaw_rate_rad2ps3,
                            X_STIFF_FRONT: p.q_stiffness_rel_ps,
                            X_STIFF_REAR: p.q_stiffness_rel_ps}))
@@ -223,9 +249,12 @@ def _predict_update(g: GraphBuilder, setup: EKFSetup, x: str, cov: str, u: str, 
     cov_pred = kalman_graph.predict_covariance(
         g, f_mat, cov, g.op("Mul", g.reshape(dt, [-1, 1, 1]), c("ekf.Q", q_c)))
     # the measurement model at u
-    meas = _measurement(xs, [Column(g, delta), Column(g, v)], p)
-    hmat = g.reshape(stack(g, meas[N_Z:], h), [-1, N_Z, N_X])
-    innov = g.op("Sub", z, stack(g, meas[:N_Z], h))
+    meas_coef = _coefficients(g, dbm_generated.measurement_weights_linear(None, None, p), N_Z,
+                              [Column(g, delta), Column(g, v)], h)
+    # (N, N_Z, 1 + N_X): h and ∂h/∂x
+    meas = polynomial_rows(g, meas_coef, MONOMIALS_LINEAR, [x_dyn, walks_x], h)
+    hmat = g.slice(meas, 1, 1 + N_X, 2)
+    innov = g.op("Sub", z, g.reshape(g.slice(meas, 0, 1, 2), [-1, N_Z]))
     x_new, cov_new = kalman_graph.update(
         g, x_pred, cov_pred, hmat, (p.var_ay_m2ps4, p.var_yaw_rate_rad2ps2), innov, N_X, "ekf")
     lo = _vector({i: p.stiffness_min_rel for i in X_STIFFNESS})

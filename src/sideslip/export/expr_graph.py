@@ -1,11 +1,13 @@
-"""Generated scalar model code run on ONNX tensors: each ``+ − · /`` and ``cos``/``sin`` of
-a function of :mod:`sideslip.observers.filters.dbm_generated` becomes a graph node.
+"""The generated model code (:mod:`sideslip.observers.filters.dbm_generated`) on ONNX tensors.
 
-The generated functions are plain Python (``x``, ``u`` indexable, ``p`` with attributes); run
-with :class:`Column` entries in ``x`` and ``u`` and plain floats in ``p``, the arithmetic on
-parameters alone is done once here in float64 (as numba does it at run time: the same
-operations in the same order), and the rest is written into the graph in the generated
-order, so that the graph computes the compiled model's expressions, operation for operation.
+Two forms. A generated scalar function run on :class:`Column` entries in ``x`` and ``u``
+(plain floats in ``p``) writes each ``+ − · /`` and ``cos``/``sin`` as a graph node, in the
+generated order, the arithmetic on parameters alone done once here in float64: the graph
+computes those expressions operation for operation (:func:`on_graph`; the exporter uses it
+for the input's atoms of the coefficients). The polynomial form the generator also writes
+(rows Σ_k C[i, k]·x^m_k, each coefficient Σ_j w_j(p)·φ_j(u)) becomes a few larger nodes:
+:func:`coefficient_matrix` and :func:`polynomial_rows`, the EKF's graph per sub-step
+(:mod:`.ekf_graph`).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from __future__ import annotations
 import math
 import types
 import weakref
+import zlib
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -116,12 +119,70 @@ def columns(g: GraphBuilder, x: str, n: int) -> list[Column]:
 
 def stack(g: GraphBuilder, values: Sequence[Any], like: Column, name: str | None = None) -> str:
     """The (N, k) tensor of ``values`` (columns, or floats broadcast to ``like``'s rows)."""
-    cols = []
-    for v in values:
-        if isinstance(v, Column):
-            cols.append(v.name)
-            continue
-        x = float(v)
-        cols.append(node(g, "Expand", g.shared(f"model.col.{x!r}", np.full((1, 1), x)),
-                         node(g, "Shape", like.name)))
+    cols = [v.name if isinstance(v, Column) else constant_column(g, v, like) for v in values]
     return g.op("Concat", *cols, axis=1, name=name)
+
+
+def constant_column(g: GraphBuilder, value: float, like: Column) -> str:
+    """The (N, 1) tensor of ``value``, N the rows of ``like`` (one node per value)."""
+    x = float(value)
+    return node(g, "Expand", g.shared(f"model.col.{x!r}", np.full((1, 1), x)),
+                node(g, "Shape", like.name))
+
+
+def polynomial_rows(g: GraphBuilder, coef: str, monomials: Sequence[Sequence[int]],
+                    pieces: Sequence[str], like: Column) -> str:
+    """The rows of polynomials in the state and their gradients: ``coef`` (N, R, M) holds
+    row i's coefficient of monomial k, ``x^monomials[k]``, x the concatenation of ``pieces``
+    ((N, ·) tensors along axis 1, n entries in all); returns (N, R, 1 + n): row i's value
+    Σ_k coef[i, k]·x^m_k in column 0, its derivative in x_j in column 1 + j.
+
+    Every entry of the (M, 1 + n) table of the monomials and their derivatives is a number
+    times a product of at most D entries of x (D the largest degree): it is gathered D
+    times from [x, 1, 0] and multiplied, then weighted by ``coef`` in one MatMul, a few nodes
+    whatever the number of terms. ``like``: a column with the rows N."""
+    n = len(monomials[0]) if monomials else 0
+    one, zero = n, n + 1  # positions in the table [x, 1, 0]
+    rows: list[list[int]] = []
+    factors: list[float] = []
+    for m in monomials:
+        m = tuple(int(k) for k in m)
+        for j in (None, *range(n)):
+            if j is not None and m[j] == 0:
+                rows.append([zero])
+                factors.append(0.0)
+                continue
+            e = m if j is None else tuple(k - (i == j) for i, k in enumerate(m))
+            rows.append([i for i, k in enumerate(e) for _ in range(k)])
+            factors.append(1.0 if j is None else float(m[j]))
+    degree = max(1, max(len(r) for r in rows))
+    table = g.op("Concat", *pieces, constant_column(g, 1.0, like), constant_column(g, 0.0, like),
+                 axis=1)
+    key = f"poly.{zlib.crc32(repr((tuple(map(tuple, monomials)), n)).encode()):08x}"
+    product = None
+    for q in range(degree):
+        index = [r[q] if q < len(r) else one for r in rows]
+        picked = g.op("Gather", table, g.shared(f"{key}.index{q}", index, np.int64), axis=1)
+        product = picked if product is None else g.op("Mul", product, picked)
+    assert product is not None
+    product = g.reshape(product, [-1, len(monomials), 1 + n])
+    scale = np.array(factors).reshape(len(monomials), 1 + n)
+    if np.any((scale != 1.0) & (scale != 0.0)):
+        product = g.op("Mul", product, g.shared(key + ".factor", scale))
+    return g.op("MatMul", coef, product)
+
+
+def coefficient_matrix(g: GraphBuilder, atoms: Sequence[Any], exponents: Sequence[Sequence[int]],
+                       weights: Sequence[float], shape: tuple[int, int], like: Column) -> str:
+    """(N, R, M) coefficients C[i, k] = Σ_j weights[j, i·M + k]·φ_j, φ_j = Π_a
+    atoms[a]^exponents[j][a] (``atoms`` columns of the input, or floats; ``weights`` j-major,
+    floats of the parameters alone), ``shape`` = (R, M): the powers in one Pow, their
+    products in one ReduceProd and the weighted sums in one MatMul."""
+    n_terms, n_atoms = len(exponents), len(atoms)
+    key = f"coef.{zlib.crc32(repr((tuple(map(tuple, exponents)), tuple(weights))).encode()):08x}"
+    phi = g.reduce("ReduceProd", g.op("Pow", g.reshape(stack(g, atoms, like), [-1, 1, n_atoms]),
+                                      g.shared(key + ".exponents", np.array(exponents, float))),
+                   axis=2)
+    w = np.array(weights, dtype=float).reshape(n_terms, shape[0] * shape[1])
+    return g.reshape(g.op("MatMul", g.reshape(phi, [-1, 1, n_terms]),
+                          g.shared(key + ".weights", w)), [-1, *shape])

@@ -6,8 +6,9 @@ description of the model (:mod:`.dbm_symbolic`); do not edit by hand.
 Every function takes the state ``x`` (:class:`~.layout.DBMState`, scaled stiffnesses),
 the input ``u`` (:class:`~.layout.DBMInput`) and the parameters ``p`` (fields of
 :class:`~.models.DBMParams`) and returns a flat tuple. Plain Python on ``+ − · /``
-and ``cos``/``sin``/``atan``: numba compiles it, the ONNX exporter runs it on graph
-tensors (with its own ``cos``, ``sin``, ``atan`` in the namespace)."""
+and ``cos``/``sin``/``atan``: numba compiles the scalar functions; the ONNX exporter
+builds its graph from the polynomial form at the end (with its own ``cos`` in the
+namespace)."""
 
 # ruff: noqa: E501  (generated expressions are not wrapped)
 from __future__ import annotations
@@ -198,6 +199,253 @@ def measurement_pacejka(x: Any, u: Any, p: Any) -> tuple[Any, ...]:
         t0*alpha_r*t6,
         0.0,
         1.0,
+        0.0,
+        0.0,
+    )
+
+
+#: The linear tire's rates (DYNAMIC_ROWS, then the measurement) as polynomials in
+#: the state, the form the ONNX graph steps in (a few matrix products in place of the
+#: scalar operations of :func:`rates_linear`): row i is Σ_k C[i, k]·x^MONOMIALS_LINEAR[k]
+#: (exponents of x), and each coefficient C[i, k] = Σ_j w_j(p)·φ_j(u) with
+#: φ_j = Π_a atom_a^COEFFICIENT_EXPONENTS_LINEAR[j][a] (:func:`coefficient_atoms_linear`)
+#: and the weights of :func:`rate_weights_linear` / :func:`measurement_weights_linear`
+#: (j-major: row j holds C's entries row-major).
+MONOMIALS_LINEAR = ((0, 1, 0, 0), (0, 0, 1, 0), (1, 0, 1, 0), (1, 0, 0, 1), (0, 1, 1, 0), (0, 1, 0, 1))
+COEFFICIENT_EXPONENTS_LINEAR = ((0, -2, 0), (0, -2, 1), (0, -1, 0), (0, -1, 1), (0, 0, 0), (0, 0, 1), (1, -1, 1), (1, 0, 1))
+
+
+def coefficient_atoms_linear(x: Any, u: Any, p: Any) -> tuple[Any, ...]:
+    """linear tire: the input's atoms of the coefficients (COEFFICIENT_EXPONENTS_LINEAR)."""
+    delta_rad = u[U_DELTA]
+    speed_mps = u[U_SPEED]
+    return (
+        delta_rad,
+        speed_mps,
+        cos(delta_rad),
+    )
+
+
+def rate_weights_linear(x: Any, u: Any, p: Any) -> tuple[Any, ...]:
+    """linear tire: w_j of the rates' coefficients (j-major, then row-major over DYNAMIC_ROWS × MONOMIALS_LINEAR)."""
+    mass_kg = p.mass_kg
+    yaw_inertia_kgm2 = p.yaw_inertia_kgm2
+    lf_m = p.lf_m
+    lr_m = p.lr_m
+    stiffness_front_nom_npr = p.stiffness_front_nom_npr
+    stiffness_rear_nom_npr = p.stiffness_rear_nom_npr
+    t0 = 1/(mass_kg)
+    t1 = stiffness_rear_nom_npr*t0
+    t2 = stiffness_front_nom_npr*t0
+    t3 = 1/(yaw_inertia_kgm2)
+    t4 = stiffness_rear_nom_npr*t3
+    t5 = stiffness_front_nom_npr*t3
+    t6 = lf_m*t5
+    return (
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        lr_m*t1,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        -lf_m*t2,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        -t1,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        -(lr_m*lr_m)*t4,
+        0.0,
+        0.0,
+        -t2,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        -(lf_m*lf_m)*t5,
+        0.0,
+        -1.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        lr_m*t4,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        -t6,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        t2,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        t6,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+    )
+
+
+def measurement_weights_linear(x: Any, u: Any, p: Any) -> tuple[Any, ...]:
+    """linear tire: w_j of the measurement's coefficients (j-major, then row-major over the measurements × MONOMIALS_LINEAR)."""
+    mass_kg = p.mass_kg
+    lf_m = p.lf_m
+    lr_m = p.lr_m
+    stiffness_front_nom_npr = p.stiffness_front_nom_npr
+    stiffness_rear_nom_npr = p.stiffness_rear_nom_npr
+    t0 = 1/(mass_kg)
+    t1 = stiffness_rear_nom_npr*t0
+    t2 = stiffness_front_nom_npr*t0
+    return (
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        lr_m*t1,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        -lf_m*t2,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        -t1,
+        0.0,
+        0.0,
+        1.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        -t2,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        t2,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
         0.0,
         0.0,
     )

@@ -6,8 +6,11 @@ them, with common subexpressions shared (``sympy.cse``), into the plain-Python m
 :mod:`.dbm_generated` (``math`` only), committed and readable, which both backends run:
 
 * numba compiles it into the filter's loop (:mod:`.models`, :mod:`.kernels`);
-* the ONNX exporter executes the same functions on graph tensors, each ``+ − · /`` and
-  ``cos`` becoming a node (:mod:`sideslip.export.ekf_graph`).
+* the ONNX exporter builds its graph from the polynomial form written beside them (the
+  linear tire's rates and measurement as coefficients on the state's monomials,
+  :func:`polynomial`; each coefficient the parameters' weights of powers of the input's
+  atoms, :func:`separate`): a few matrix products per sub-step, not a node per scalar
+  operation (:mod:`sideslip.export.ekf_graph`).
 
 Why ahead of time and not at import: the runtime (the compiled filter and the exporter, and
 the numba cache keyed on its sources) needs no SymPy, the generated code is reviewed in diffs
@@ -202,6 +205,63 @@ def _function(name: str, doc: str, outputs: list[sp.Expr],
     return lines
 
 
+def polynomial(exprs: list[sp.Expr], inter: list[tuple[sp.Symbol, sp.Expr]],
+               monomials: tuple[tuple[int, ...], ...] | None = None
+               ) -> tuple[tuple[tuple[int, ...], ...], list[sp.Expr]]:
+    """``exprs`` (written in the intermediates ``inter``) as polynomials in the state:
+    ``exprs[i] = Σ_k C[i][k]·x^monomials[k]`` (exponents in :class:`~.layout.DBMState`
+    order), the coefficients functions of the input and the parameters alone. Returns
+    ``monomials`` (by default those of ``exprs``, by degree then exponents) and ``C``
+    row-major. Raises ``sympy.PolynomialError`` where an expression is not a polynomial in
+    the state (the Pacejka tire)."""
+    polys = []
+    for e in exprs:
+        for a, d in reversed(inter):
+            e = e.subs(a, d)
+        polys.append(sp.Poly(sp.expand(e), *x_sym))
+    if monomials is None:
+        found = {m for q in polys for m in q.monoms()}
+        monomials = tuple(sorted(found, key=lambda m: (sum(m), tuple(-k for k in m))))
+    coefs = [sp.factor_terms(q.coeff_monomial(m)) for q in polys for m in monomials]
+    return monomials, coefs
+
+
+def separate(coefs: list[sp.Expr]
+             ) -> tuple[tuple[sp.Expr, ...], tuple[tuple[int, ...], ...], list[list[sp.Expr]]]:
+    """The coefficients (functions of the input and the parameters) as sums of the
+    parameters' weights times products of powers of the input's atoms: ``coefs[e] =
+    Σ_j weights[j][e]·Π_a atoms[a]^exponents[j][a]``. Raises ``ValueError`` where a term is
+    not such a product (a sum or a non-integer power of the input)."""
+    params = set(p_sym.values())
+    table: dict[tuple[int, ...], dict[int, sp.Expr]] = {}
+    found: list[sp.Expr] = []
+    for e, c in enumerate(coefs):
+        for t in sp.Add.make_args(sp.expand(c)):
+            weight, powers = sp.S.One, {}
+            for fac in sp.Mul.make_args(t):
+                if fac.free_symbols <= params:
+                    weight *= fac
+                    continue
+                base, k = fac.as_base_exp()
+                if not (k.is_Integer and base.free_symbols and not base.is_Add):
+                    raise ValueError(f"coefficient {c}: factor {fac} is not a power of an atom")
+                if base not in found:
+                    found.append(base)
+                powers[base] = powers.get(base, 0) + int(k)
+            key = tuple(sorted(powers.items(), key=lambda kv: sp.default_sort_key(kv[0])))
+            table.setdefault(key, {})  # type: ignore[arg-type]
+            cell = table[key]  # type: ignore[index]
+            cell[e] = cell.get(e, sp.S.Zero) + weight
+    atoms = tuple(sorted(found, key=sp.default_sort_key))
+    exponents, weights = [], []
+    for key, cell in table.items():
+        powers = dict(key)  # type: ignore[arg-type]
+        exponents.append(tuple(int(powers.get(a, 0)) for a in atoms))
+        weights.append([sp.factor_terms(cell.get(e, sp.S.Zero)) for e in range(len(coefs))])
+    order = sorted(range(len(exponents)), key=lambda j: exponents[j])
+    return atoms, tuple(exponents[j] for j in order), [weights[j] for j in order]
+
+
 _X_CONST = ("BETA", "YAW_RATE", "STIFF_FRONT", "STIFF_REAR")
 _U_CONST = ("DELTA", "SPEED")
 
@@ -218,8 +278,9 @@ def source(tires: tuple[str, ...] = TIRES) -> str:
            "Every function takes the state ``x`` (:class:`~.layout.DBMState`, scaled stiffnesses),",
            "the input ``u`` (:class:`~.layout.DBMInput`) and the parameters ``p`` (fields of",
            ":class:`~.models.DBMParams`) and returns a flat tuple. Plain Python on ``+ − · /``",
-           "and ``cos``/``sin``/``atan``: numba compiles it, the ONNX exporter runs it on graph",
-           'tensors (with its own ``cos``, ``sin``, ``atan`` in the namespace)."""',
+           "and ``cos``/``sin``/``atan``: numba compiles the scalar functions; the ONNX exporter",
+           "builds its graph from the polynomial form at the end (with its own ``cos`` in the",
+           'namespace)."""',
            "",
            "# ruff: noqa: E501  (generated expressions are not wrapped)",
            "from __future__ import annotations",
@@ -249,6 +310,32 @@ def source(tires: tuple[str, ...] = TIRES) -> str:
             f"measurement_{tire}",
             f"{tire} tire: ``h[i]`` for each measurement, then ``∂h[i]/∂x[j]`` (row-major).",
             meas, inter)
+    f, h, inter = model("linear")
+    monomials, coefs = polynomial([f[i] for i in rows] + list(h), inter)
+    atoms, exponents, weights = separate(coefs)
+    n_w = len(rows) * len(monomials)
+    out += ["", "",
+            "#: The linear tire's rates (DYNAMIC_ROWS, then the measurement) as polynomials in",
+            "#: the state, the form the ONNX graph steps in (a few matrix products in place of the",
+            "#: scalar operations of :func:`rates_linear`): row i is Σ_k C[i, k]·x^MONOMIALS_LINEAR[k]",
+            "#: (exponents of x), and each coefficient C[i, k] = Σ_j w_j(p)·φ_j(u) with",
+            "#: φ_j = Π_a atom_a^COEFFICIENT_EXPONENTS_LINEAR[j][a] (:func:`coefficient_atoms_linear`)",
+            "#: and the weights of :func:`rate_weights_linear` / :func:`measurement_weights_linear`",
+            "#: (j-major: row j holds C's entries row-major).",
+            f"MONOMIALS_LINEAR = {monomials!r}",
+            f"COEFFICIENT_EXPONENTS_LINEAR = {exponents!r}"]
+    out += ["", ""] + _function(
+        "coefficient_atoms_linear",
+        "linear tire: the input's atoms of the coefficients (COEFFICIENT_EXPONENTS_LINEAR).",
+        list(atoms), [])
+    out += ["", ""] + _function(
+        "rate_weights_linear",
+        "linear tire: w_j of the rates' coefficients (j-major, then row-major over "
+        "DYNAMIC_ROWS × MONOMIALS_LINEAR).", [w for row in weights for w in row[:n_w]], [])
+    out += ["", ""] + _function(
+        "measurement_weights_linear",
+        "linear tire: w_j of the measurement's coefficients (j-major, then row-major over "
+        "the measurements × MONOMIALS_LINEAR).", [w for row in weights for w in row[n_w:]], [])
     return "\n".join(out) + "\n"
 
 

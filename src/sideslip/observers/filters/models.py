@@ -8,8 +8,9 @@ and the tire parameters together from lateral acceleration and yaw rate.
 
 The equations (f, h; linear and Pacejka tire) are written once, symbolically, in
 :mod:`.dbm_symbolic`; their Jacobians are derived there, and the code numba compiles here is
-generated from it (:mod:`.dbm_generated`; the ONNX exporter runs the same generated code on
-graph tensors). The layouts of x, u and z are named once in :mod:`.layout`.
+generated from it (:mod:`.dbm_generated`; the ONNX exporter builds its graph from the
+polynomial form generated beside it, :mod:`sideslip.export.ekf_graph`). The layouts of x, u
+and z are named once in :mod:`.layout`.
 
 Discretisation (:func:`dbm_transition`): one predict/update per sample interval; the
 prediction integrates ``ẋ = f(x, ū)`` with n explicit-Euler sub-steps of ``h = Δt/n``::

@@ -43,7 +43,7 @@ from ...training.config import TRAIN_FIELDS, TrainConfig, drop_retired, resolve
 from ...vehicle.presets import VehicleParams
 from ..base import SPEED_NEED, Observer, check_compatible
 from ..filters.ekf import EKFDBMObserver, NoiseParams
-from .configs import CoreConfig, LearnedConfig, TCNConfig
+from .configs import CoreConfig, GainConfig, LearnedConfig
 from .features import Standardizer, input_speed, input_speed_getter
 from .networks import load_state_arrays, state_arrays
 from .spec import DenseChain, ExtraFeature, GRUNet, LearnedExport, TCNNet
@@ -115,7 +115,7 @@ class LearnedObserver(Observer, WarmStart, Generic[ModelT]):
         #: The cross-fitted copies of the gain and the pieces each held out (σ reuses them).
         self._crossfit: list[tuple[LearnedObserver[Any], list[Recording]]] = []
         c = self.config
-        if isinstance(c, CoreConfig | TCNConfig):
+        if isinstance(c, GainConfig):
             check_gain(self.name, c.correction_gain)
         if isinstance(c, CoreConfig):
             check_core(self.name, c.physics_core)
@@ -162,12 +162,12 @@ class LearnedObserver(Observer, WarmStart, Generic[ModelT]):
 
     @property
     def min_speed_mps(self) -> float:
-        return float(self.config.min_speed_mps)
+        return self.config.min_speed_mps
 
     @property
     def envelope_margin_sigma(self) -> float:
         """k of the training envelope (:meth:`_valid`)."""
-        return float(self.config.envelope_margin_sigma)
+        return self.config.envelope_margin_sigma
 
     @property
     def physics_core(self) -> str | None:
@@ -180,7 +180,7 @@ class LearnedObserver(Observer, WarmStart, Generic[ModelT]):
         """The configured ``correction_gain`` (``"auto"`` or a number; 1 where the
         configuration has none: the network as trained)."""
         c = self.config
-        return c.correction_gain if isinstance(c, CoreConfig | TCNConfig) else 1.0
+        return c.correction_gain if isinstance(c, GainConfig) else 1.0
 
     def _describe(self) -> dict[str, Any]:
         """Configuration and what was fitted; ``channels`` are the inputs it uses and

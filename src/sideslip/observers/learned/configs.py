@@ -85,13 +85,21 @@ class LearnedConfig:
 
 
 @dataclass(frozen=True)
-class CoreConfig(LearnedConfig):
+class GainConfig(LearnedConfig):
+    """A learned observer whose correction of a physics filter is scaled by a gain
+    (:mod:`.support`)."""
+
+    #: g of β̂ = β̂_filter + g·(β̂_net − β̂_filter): ``"auto"`` (chosen on held-out training
+    #: drives) or a number in [0, 1].
+    correction_gain: float | str = "auto"
+
+
+@dataclass(frozen=True)
+class CoreConfig(GainConfig):
     """A learned observer with an optional physics core (:mod:`.support`)."""
 
     #: None (the network alone) or ``"ekf-dbm"``.
     physics_core: str | None = None
-    #: g of β̂ = β̂_EKF + g·(β̂_net − β̂_EKF): ``"auto"`` or a number in [0, 1].
-    correction_gain: float | str = "auto"
     #: Keyword arguments of the core's :class:`~sideslip.observers.filters.ekf.EKFDBMObserver`.
     ekf: Mapping[str, Any] = field(default_factory=dict)
 
@@ -156,7 +164,7 @@ _SHAPE: dict[str, Any] = {f.name: f.default for f in dataclasses.fields(TCNShape
 
 
 @dataclass(frozen=True)
-class TCNConfig(LearnedConfig):
+class TCNConfig(GainConfig):
     """The hybrid TCN (:mod:`.tcn`); the network's sizes default to :class:`~.spec.TCNShape`'s."""
 
     channels: int = _SHAPE["channels"]
@@ -175,8 +183,6 @@ class TCNConfig(LearnedConfig):
     init: str | None = None
     init_statistics: str = "refit"
     finetune: Mapping[str, Any] = field(default_factory=dict)
-    #: g of the correction: ``"auto"`` or a number in [0, 1].
-    correction_gain: float | str = "auto"
     #: μ's even offset (:class:`~.networks.HybridTCN`).
     even_offset: bool = False
     #: ``"supervised"`` | ``"self-supervised"`` fine-tune, and the latter's settings.

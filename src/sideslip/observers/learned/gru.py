@@ -109,7 +109,7 @@ class HybridGRUObserver(StreamableObserver[HybridGRU]):
     # ------------------------------------------------------------ features
     def _rate(self, rec: Recording) -> NDArray[np.float64]:
         return rate_input(rec, self.vehicle, small_angle=self.config.small_angle,
-                          min_speed_mps=float(self.config.rate_min_speed_mps),
+                          min_speed_mps=self.config.rate_min_speed_mps,
                           channels=self._channels)
 
     def _features(self, rec: Recording) -> NDArray[np.float64]:
@@ -124,7 +124,7 @@ class HybridGRUObserver(StreamableObserver[HybridGRU]):
         c = self.config
         return {"warmup_steps": c.warmup_steps,
                 "rate": {"small_angle": c.small_angle,
-                         "min_speed_mps": float(c.rate_min_speed_mps)}}
+                         "min_speed_mps": c.rate_min_speed_mps}}
 
     def _new_model(self) -> HybridGRU:
         c = self.config
@@ -249,7 +249,7 @@ class HybridGRUObserver(StreamableObserver[HybridGRU]):
         speed = self._sample_speed(sample)
         x[-1] = sample_rate_input(sample, self.vehicle,
                                   small_angle=self.config.small_angle,
-                                  min_speed_mps=float(self.config.rate_min_speed_mps),
+                                  min_speed_mps=self.config.rate_min_speed_mps,
                                   speed_mps=speed, with_ax=self._with_ax)
         g, hd = w.gates, w.head
         beta, ok = gru_step_row(
