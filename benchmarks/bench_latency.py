@@ -5,7 +5,11 @@ step ≤ 10 µs; hybrid TCN step ≤ 50 µs (the observer and its ONNX file). Pr
 several repeats and the ratio against each target measured in the same run.
 
     python benchmarks/bench_latency.py [--repeats 5] [--steps 2000] [--batch-n 200000]
-                                       [--observers hybrid-tcn,...]
+                                       [--observers hybrid-tcn,...] [--unfitted-monitor]
+
+``--unfitted-monitor`` runs every input monitor unfitted (no wheel-speed redundancy checks,
+:data:`~sideslip.signals.redundancy.UNFITTED`), in its rows and in the files it exports: the
+difference to a default run is what those checks cost per sample.
 
 Every figure is given twice: wall-clock time and the CPU time of the benchmarking thread
 (``time.thread_time``; onnxruntime runs with one intra-op thread, i.e. in the calling thread,
@@ -72,6 +76,7 @@ from sideslip.observers import (  # noqa: E402
 from sideslip.observers.learned.common import LearnedObserver  # noqa: E402
 from sideslip.observers.learned.mlp import HybridMLPObserver  # noqa: E402
 from sideslip.signals import Recording  # noqa: E402
+from sideslip.signals.redundancy import UNFITTED  # noqa: E402
 
 torch.set_num_threads(1)
 _MLP_ORT = ("hybrid-mlp (onnxruntime, +valid)", "hybrid-mlp (onnxruntime, +valid, no σ)",
@@ -291,6 +296,9 @@ def main() -> None:
     ap.add_argument("--batch-n", type=int, default=200_000)
     ap.add_argument("--observers", default="",
                     help="comma-separated names (default: every registered observer)")
+    ap.add_argument("--unfitted-monitor", action="store_true",
+                    help="run every observer's input monitor unfitted (UNFITTED: without the "
+                         "wheel-speed redundancy checks), to tell their cost from the rest")
     a = ap.parse_args()
     names = [n for n in a.observers.split(",") if n] or list(observer_names())
     train = [turning_recording(n=3000, seed=i, v_mps=8 + 3 * i) for i in range(4)]
@@ -309,6 +317,8 @@ def main() -> None:
         except (ConfigError, ImportError) as e:
             notes.append(f"{name}: skipped, not importable here ({e})")
             continue
+        if a.unfitted_monitor:
+            obs.monitor_thresholds = UNFITTED
         mon = Monitored(obs)
         step_us = _per_step(mon.step, mon.reset, samples, a.repeats)
         mon.estimate(rec.slice(0, 1000))  # warm-up (JIT)
@@ -353,6 +363,9 @@ def main() -> None:
         if row is not None:
             print(f"  {name:<50} {row[2]:.1f} µs cpu ≤ {t * factor_cpu:.1f} µs "
                   f"({row[2] / (t * factor_cpu):.2f}×)")
+    if a.unfitted_monitor:
+        notes.append("every input monitor ran unfitted (--unfitted-monitor): no wheel-speed "
+                     "redundancy checks")
     for n in notes:
         print("note:", n)
 

@@ -163,3 +163,25 @@ def test_the_graphs_polynomial_form_is_the_committed_models() -> None:
         np.testing.assert_allclose(_flat(meas[k]),
                                    dbm_generated.measurement_linear(x, (u[0], u[1]), p),
                                    rtol=1e-12, atol=1e-13)
+
+
+def test_the_polynomial_form_is_refused_where_the_model_is_no_polynomial_in_the_state() -> None:
+    """The Pacejka tire's rates are not polynomials in the state: the generator says so
+    rather than writing a wrong form (the graph has the linear tire only)."""
+    f, _, inter = ds.model("pacejka")
+    with pytest.raises(sp.PolynomialError):
+        ds.polynomial([f[i] for i in DYNAMIC_ROWS], inter)
+
+
+def test_the_coefficients_separate_into_weights_and_atoms() -> None:
+    """Σ_j w_j(p)·Π_a atom_a^e_ja gives back every coefficient of the polynomial form."""
+    f, h, inter = ds.model("linear")
+    _, coefs = ds.polynomial([f[i] for i in DYNAMIC_ROWS] + list(h), inter)
+    atoms, exponents, weights = ds.separate(coefs)
+    for e, c in enumerate(coefs):
+        rebuilt = sum((weights[j][e] * sp.Mul(*(a ** k for a, k in zip(atoms, exponents[j],
+                                                                        strict=True)))
+                       for j in range(len(exponents))), sp.S.Zero)
+        assert sp.simplify(rebuilt - c) == 0
+    with pytest.raises(ValueError, match="not a power of an atom"):
+        ds.separate([1 / (ds.u_sym[1] + 1)])

@@ -64,6 +64,7 @@ from .memo import RecordingMemo
 from .recording import Recording
 from .redundancy import (
     N_RESIDUALS,
+    P_ON,
     P_T_CONS,
     R_CONS,
     R_STEER,
@@ -141,10 +142,10 @@ def _sample_flags(ax, ay, r, d, v, w0, w1, w2, w3, state, dt, wheelbase, underst
                                                               True) - state[7])
         if abs(state[7]) > 0.02:
             f |= 32
-    if has_wheels:
+    if has_wheels and prm[P_ON] != 0.0:
         f |= redundancy_bits(ax, ay, r, d, v, w0, w1, w2, w3, moving, (f & 16) != 0,
                              state[_NSTATE:], prm, res)
-    else:
+    else:  # no wheels, or the checks off (unfitted): what redundancy_bits gives then
         res[:] = np.nan
     res[R_CONS] = cons
     res[R_STEER] = state[7] if moving else np.nan
