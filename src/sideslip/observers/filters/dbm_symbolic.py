@@ -179,8 +179,9 @@ class _Printer(PythonCodePrinter):
 
 
 def _function(name: str, doc: str, outputs: list[sp.Expr],
-              inter: list[tuple[sp.Symbol, sp.Expr]]) -> list[str]:
-    """The source lines of one generated function ``name(x, u, p) -> tuple``."""
+              inter: list[tuple[sp.Symbol, sp.Expr]], per_line: int = 1) -> list[str]:
+    """The source lines of one generated function ``name(x, u, p) -> tuple`` (its outputs
+    ``per_line`` to a line: a table's rows)."""
     used = set().union(*(e.free_symbols for e in outputs), *(e.free_symbols for _, e in inter))
     subs, reduced = sp.cse(outputs, symbols=sp.numbered_symbols("t"), optimizations="basic")
     constants = set(p_sym.values())
@@ -200,7 +201,9 @@ def _function(name: str, doc: str, outputs: list[sp.Expr],
     for sym, expr in subs:
         lines.append(f"    {sym.name} = {printer.doprint(expr)}")
     lines.append("    return (")
-    lines += [f"        {printer.doprint(e)}," for e in reduced]
+    texts = [printer.doprint(e) for e in reduced]
+    lines += ["        " + " ".join(f"{t}," for t in texts[k:k + per_line])
+              for k in range(0, len(texts), per_line)]
     lines.append("    )")
     return lines
 
@@ -331,11 +334,12 @@ def source(tires: tuple[str, ...] = TIRES) -> str:
     out += ["", ""] + _function(
         "rate_weights_linear",
         "linear tire: w_j of the rates' coefficients (j-major, then row-major over "
-        "DYNAMIC_ROWS × MONOMIALS_LINEAR).", [w for row in weights for w in row[:n_w]], [])
+        "DYNAMIC_ROWS × MONOMIALS_LINEAR).", [w for row in weights for w in row[:n_w]], [], n_w)
     out += ["", ""] + _function(
         "measurement_weights_linear",
         "linear tire: w_j of the measurement's coefficients (j-major, then row-major over "
-        "the measurements × MONOMIALS_LINEAR).", [w for row in weights for w in row[n_w:]], [])
+        "the measurements × MONOMIALS_LINEAR).", [w for row in weights for w in row[n_w:]], [],
+        len(weights[0]) - n_w)
     return "\n".join(out) + "\n"
 
 
