@@ -236,11 +236,12 @@ def separate(coefs: list[sp.Expr]
     Σ_j weights[j][e]·Π_a atoms[a]^exponents[j][a]``. Raises ``ValueError`` where a term is
     not such a product (a sum or a non-integer power of the input)."""
     params = set(p_sym.values())
-    table: dict[tuple[int, ...], dict[int, sp.Expr]] = {}
+    table: dict[tuple[tuple[sp.Expr, int], ...], dict[int, sp.Expr]] = {}
     found: list[sp.Expr] = []
     for e, c in enumerate(coefs):
         for t in sp.Add.make_args(sp.expand(c)):
-            weight, powers = sp.S.One, {}
+            weight: sp.Expr = sp.S.One
+            powers: dict[sp.Expr, int] = {}
             for fac in sp.Mul.make_args(t):
                 if fac.free_symbols <= params:
                     weight *= fac
@@ -252,14 +253,14 @@ def separate(coefs: list[sp.Expr]
                     found.append(base)
                 powers[base] = powers.get(base, 0) + int(k)
             key = tuple(sorted(powers.items(), key=lambda kv: sp.default_sort_key(kv[0])))
-            table.setdefault(key, {})  # type: ignore[arg-type]
-            cell = table[key]  # type: ignore[index]
+            cell = table.setdefault(key, {})
             cell[e] = cell.get(e, sp.S.Zero) + weight
     atoms = tuple(sorted(found, key=sp.default_sort_key))
-    exponents, weights = [], []
+    exponents: list[tuple[int, ...]] = []
+    weights: list[list[sp.Expr]] = []
     for key, cell in table.items():
-        powers = dict(key)  # type: ignore[arg-type]
-        exponents.append(tuple(int(powers.get(a, 0)) for a in atoms))
+        of = dict(key)
+        exponents.append(tuple(int(of.get(a, 0)) for a in atoms))
         weights.append([sp.factor_terms(cell.get(e, sp.S.Zero)) for e in range(len(coefs))])
     order = sorted(range(len(exponents)), key=lambda j: exponents[j])
     return atoms, tuple(exponents[j] for j in order), [weights[j] for j in order]
