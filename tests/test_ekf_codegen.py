@@ -90,8 +90,8 @@ def _onnx_rows(mod, p, xs: np.ndarray, us: np.ndarray, measurement: bool = False
         None, None, p)
     coef = coefficient_matrix(g, on_graph(mod.coefficient_atoms_linear)(None, uc, None),
                               mod.COEFFICIENT_EXPONENTS_LINEAR, weights,
-                              (n_rows, len(mod.MONOMIALS_LINEAR)), uc[0])
-    rows = polynomial_rows(g, coef, mod.MONOMIALS_LINEAR, ["x"], uc[0])
+                              (n_rows, len(mod.MONOMIALS_LINEAR)), uc[0], "coef")
+    rows = polynomial_rows(g, coef, mod.MONOMIALS_LINEAR, ["x"], uc[0], "poly")
     g.op("Identity", rows, name="out")
     graph = helper.make_graph(
         g.nodes, "rates",

@@ -77,12 +77,12 @@ MONOMIALS_LINEAR = dbm_generated.MONOMIALS_LINEAR
 
 
 def _coefficients(g: GraphBuilder, weights: tuple[float, ...], n_rows: int, u: list[Column],
-                  like: Column) -> str:
+                  like: Column, name: str) -> str:
     """(N, n_rows, len(MONOMIALS_LINEAR)): the coefficients of the rates or the measurement
     at input ``u`` (:func:`~.expr_graph.coefficient_matrix`)."""
     return coefficient_matrix(g, _atoms(None, u, None),
                               dbm_generated.COEFFICIENT_EXPONENTS_LINEAR, weights,
-                              (n_rows, len(MONOMIALS_LINEAR)), like)
+                              (n_rows, len(MONOMIALS_LINEAR)), like, name)
 
 
 def _run(start: int, stop: int) -> tuple[int, int]:
@@ -224,7 +224,7 @@ def _predict_update(g: GraphBuilder, setup: EKFSetup, x: str, cov: str, u: str, 
     # the rates' coefficients on the monomials of the state: functions of ū, the same in
     # every sub-step
     coef = _coefficients(g, dbm_generated.rate_weights_linear(None, None, p), N_DYN,
-                         u_bar_cols, h)
+                         u_bar_cols, h, "ekf.rate_coef")
     h3 = g.reshape(h.name, [-1, 1, 1])
     # per sub-step: [h·f | I + h·∂f/∂x] from the polynomial rows; x's random walks held
     step_offset = c("ekf.step_offset", np.concatenate(
@@ -233,7 +233,7 @@ def _predict_update(g: GraphBuilder, setup: EKFSetup, x: str, cov: str, u: str, 
     x_dyn = g.slice(x, 0, N_DYN, 1)
     f_mat = None
     for _ in range(p.substeps):
-        rows = polynomial_rows(g, coef, MONOMIALS_LINEAR, [x_dyn, walks_x], h)
+        rows = polynomial_rows(g, coef, MONOMIALS_LINEAR, [x_dyn, walks_x], h, "ekf.poly")
         z_step = g.op("Add", g.op("Mul", rows, h3), step_offset)
         step = g.slice(z_step, 1, 1 + N_X, 2)  # I + h·∂f/∂x, its dynamic rows
         f_dyn = step if f_mat is None else g.op("MatMul", step, f_mat)  # A·I = A
@@ -250,9 +250,9 @@ def _predict_update(g: GraphBuilder, setup: EKFSetup, x: str, cov: str, u: str, 
         g, f_mat, cov, g.op("Mul", g.reshape(dt, [-1, 1, 1]), c("ekf.Q", q_c)))
     # the measurement model at u
     meas_coef = _coefficients(g, dbm_generated.measurement_weights_linear(None, None, p), N_Z,
-                              [Column(g, delta), Column(g, v)], h)
+                              [Column(g, delta), Column(g, v)], h, "ekf.meas_coef")
     # (N, N_Z, 1 + N_X): h and ∂h/∂x
-    meas = polynomial_rows(g, meas_coef, MONOMIALS_LINEAR, [x_dyn, walks_x], h)
+    meas = polynomial_rows(g, meas_coef, MONOMIALS_LINEAR, [x_dyn, walks_x], h, "ekf.poly")
     hmat = g.slice(meas, 1, 1 + N_X, 2)
     innov = g.op("Sub", z, g.reshape(g.slice(meas, 0, 1, 2), [-1, N_Z]))
     x_new, cov_new = kalman_graph.update(

@@ -15,7 +15,6 @@ from __future__ import annotations
 import math
 import types
 import weakref
-import zlib
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -131,7 +130,7 @@ def constant_column(g: GraphBuilder, value: float, like: Column) -> str:
 
 
 def polynomial_rows(g: GraphBuilder, coef: str, monomials: Sequence[Sequence[int]],
-                    pieces: Sequence[str], like: Column) -> str:
+                    pieces: Sequence[str], like: Column, name: str) -> str:
     """The rows of polynomials in the state and their gradients: ``coef`` (N, R, M) holds
     row i's coefficient of monomial k, ``x^monomials[k]``, x the concatenation of ``pieces``
     ((N, ·) tensors along axis 1, n entries in all); returns (N, R, 1 + n): row i's value
@@ -140,7 +139,8 @@ def polynomial_rows(g: GraphBuilder, coef: str, monomials: Sequence[Sequence[int
     Every entry of the (M, 1 + n) table of the monomials and their derivatives is a number
     times a product of at most D entries of x (D the largest degree): it is gathered D
     times from [x, 1, 0] and multiplied, then weighted by ``coef`` in one MatMul, a few nodes
-    whatever the number of terms. ``like``: a column with the rows N."""
+    whatever the number of terms. ``like``: a column with the rows N; ``name``: the prefix of
+    the constants (the calls with one name share them: give one name per monomial set)."""
     n = len(monomials[0]) if monomials else 0
     one, zero = n, n + 1  # positions in the table [x, 1, 0]
     rows: list[list[int]] = []
@@ -158,31 +158,31 @@ def polynomial_rows(g: GraphBuilder, coef: str, monomials: Sequence[Sequence[int
     degree = max(1, max(len(r) for r in rows))
     table = g.op("Concat", *pieces, constant_column(g, 1.0, like), constant_column(g, 0.0, like),
                  axis=1)
-    key = f"poly.{zlib.crc32(repr((tuple(map(tuple, monomials)), n)).encode()):08x}"
     product = None
     for q in range(degree):
         index = [r[q] if q < len(r) else one for r in rows]
-        picked = g.op("Gather", table, g.shared(f"{key}.index{q}", index, np.int64), axis=1)
+        picked = g.op("Gather", table, g.shared(f"{name}.index{q}", index, np.int64), axis=1)
         product = picked if product is None else g.op("Mul", product, picked)
     assert product is not None
     product = g.reshape(product, [-1, len(monomials), 1 + n])
     scale = np.array(factors).reshape(len(monomials), 1 + n)
     if np.any((scale != 1.0) & (scale != 0.0)):
-        product = g.op("Mul", product, g.shared(key + ".factor", scale))
+        product = g.op("Mul", product, g.shared(f"{name}.factor", scale))
     return g.op("MatMul", coef, product)
 
 
 def coefficient_matrix(g: GraphBuilder, atoms: Sequence[Any], exponents: Sequence[Sequence[int]],
-                       weights: Sequence[float], shape: tuple[int, int], like: Column) -> str:
+                       weights: Sequence[float], shape: tuple[int, int], like: Column,
+                       name: str) -> str:
     """(N, R, M) coefficients C[i, k] = Σ_j weights[j, i·M + k]·φ_j, φ_j = Π_a
     atoms[a]^exponents[j][a] (``atoms`` columns of the input, or floats; ``weights`` j-major,
     floats of the parameters alone), ``shape`` = (R, M): the powers in one Pow, their
-    products in one ReduceProd and the weighted sums in one MatMul."""
+    products in one ReduceProd and the weighted sums in one MatMul; ``name``: the prefix of
+    its constants (one per call)."""
     n_terms, n_atoms = len(exponents), len(atoms)
-    key = f"coef.{zlib.crc32(repr((tuple(map(tuple, exponents)), tuple(weights))).encode()):08x}"
     phi = g.reduce("ReduceProd", g.op("Pow", g.reshape(stack(g, atoms, like), [-1, 1, n_atoms]),
-                                      g.shared(key + ".exponents", np.array(exponents, float))),
+                                      g.shared(f"{name}.exponents", np.array(exponents, float))),
                    axis=2)
     w = np.array(weights, dtype=float).reshape(n_terms, shape[0] * shape[1])
     return g.reshape(g.op("MatMul", g.reshape(phi, [-1, 1, n_terms]),
-                          g.shared(key + ".weights", w)), [-1, *shape])
+                          g.const(f"{name}.weights", w)), [-1, *shape])

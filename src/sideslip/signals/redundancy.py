@@ -356,10 +356,10 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
     """:data:`YAW_RATE` and :data:`WHEEL_SCALE` of one finite sample with four wheel speeds
     (the module docstring), advancing the state ``s`` (fields ``S_*``) with parameters ``p``
     (``P_*``); ``ay_suspect``: the a_y/v check is raised (no calibration against a_y then).
-    Writes the residuals (``R_*``; NaN where undefined) into ``res``."""
+    Writes the residuals (``R_*``; NaN where undefined) into ``res``. Called where the
+    checks are on (``p[P_ON]``, a fitted monitor): the monitor decides that, and writes NaN
+    residuals where they are off."""
     res[:] = np.nan
-    if p[P_ON] == 0.0:
-        return 0
     dt = p[P_DT]
     alpha = dt / (TAU_FAST_S + dt)
     n_cal_max = CAL_WINDOW_S / dt

@@ -208,23 +208,21 @@ def _function(name: str, doc: str, outputs: list[sp.Expr],
     return lines
 
 
-def polynomial(exprs: list[sp.Expr], inter: list[tuple[sp.Symbol, sp.Expr]],
-               monomials: tuple[tuple[int, ...], ...] | None = None
+def polynomial(exprs: list[sp.Expr], inter: list[tuple[sp.Symbol, sp.Expr]]
                ) -> tuple[tuple[tuple[int, ...], ...], list[sp.Expr]]:
     """``exprs`` (written in the intermediates ``inter``) as polynomials in the state:
     ``exprs[i] = Σ_k C[i][k]·x^monomials[k]`` (exponents in :class:`~.layout.DBMState`
-    order), the coefficients functions of the input and the parameters alone. Returns
-    ``monomials`` (by default those of ``exprs``, by degree then exponents) and ``C``
-    row-major. Raises ``sympy.PolynomialError`` where an expression is not a polynomial in
-    the state (the Pacejka tire)."""
+    order), the coefficients functions of the input and the parameters alone. Returns the
+    monomials of ``exprs`` (by degree, then exponents) and ``C`` row-major. Raises
+    ``sympy.PolynomialError`` where an expression is not a polynomial in the state (the
+    Pacejka tire)."""
     polys = []
     for e in exprs:
         for a, d in reversed(inter):
             e = e.subs(a, d)
         polys.append(sp.Poly(sp.expand(e), *x_sym))
-    if monomials is None:
-        found = {m for q in polys for m in q.monoms()}
-        monomials = tuple(sorted(found, key=lambda m: (sum(m), tuple(-k for k in m))))
+    found = {m for q in polys for m in q.monoms()}
+    monomials = tuple(sorted(found, key=lambda m: (sum(m), tuple(-k for k in m))))
     coefs = [sp.factor_terms(q.coeff_monomial(m)) for q in polys for m in monomials]
     return monomials, coefs
 
