@@ -220,6 +220,27 @@ def test_streaming_equals_batch_with_fitted_limits(halves, limits) -> None:
     np.testing.assert_array_equal(batch, [mon.step(s) for s in faulty.samples()])
 
 
+def test_bits_alone_equal_the_bits_with_residuals_and_streaming_holds_them(halves,
+                                                                         limits) -> None:
+    """``flags`` (the kernel compiled without its residual writes) gives ``run``'s bits; the
+    streaming monitor's held residuals are ``run``'s rows, each held at its last finite
+    value, sample by sample (what the substitutes read)."""
+    _, test = halves
+    faulty = _add(test, "yaw_rate_radps", lambda v: v + 0.05)
+    mon = InputMonitor(VEHICLE, RATE, limits)
+    bits, res = mon.run(faulty)
+    assert np.any(bits & YAW_RATE)
+    np.testing.assert_array_equal(mon.flags(faulty), bits)
+    assert np.isfinite(res).any() and np.isnan(res).any()
+    mon.reset()
+    held = np.full(res.shape[1], np.nan)
+    for i, sample in enumerate(faulty.samples()):
+        assert mon.step(sample) == bits[i]
+        np.testing.assert_array_equal(mon.residuals, res[i])
+        held = np.where(np.isfinite(res[i]), res[i], held)
+        np.testing.assert_array_equal(mon.held_residuals, held)
+
+
 def test_log_without_wheel_speeds_gets_the_ay_check_only(halves) -> None:
     """Without wheel speeds only a_y/v checks the gyro: the fit says the wheel checks are off
     and why, a large gyro bias is flagged as an a_y/v inconsistency (not told apart from an

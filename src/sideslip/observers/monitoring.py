@@ -302,9 +302,8 @@ class Monitored:
         elif self._t_first == self._t_first:  # the second sample: the stream's rate
             self._check_period(sample)
         bits = mon.step(sample)
-        sub = 0
-        if self._substitutor is not None:
-            sample, sub = self._substitutor.step(sample, bits, mon.residuals)  # type: ignore[union-attr]
+        if bits and self._substitutor is not None:  # a clean sample substitutes nothing
+            sample, _ = self._substitutor.step(sample, bits, mon.held_residuals)  # type: ignore[union-attr]
         if bits & NONFINITE or (self._unchecked and not self._sample_finite(sample)):
             return StepResult(self._last_beta, math.nan, False)
         out = self._observer_step(sample, bits)

@@ -46,6 +46,7 @@ unfitted), and then not told apart from an a_y bias.
 
 from __future__ import annotations
 
+import math
 import operator
 import struct
 from collections.abc import Callable, Iterable, Mapping
@@ -60,7 +61,7 @@ from ..units import G_MPS2
 from ..vehicle.presets import VehicleParams
 from ..vehicle.steady_state import steer_residual_rad
 from .derived import MIN_SPEED_MPS, speed_wheels, vehicle_speed
-from .memo import RecordingMemo
+from .memo import RecordingMemo, is_memoising
 from .recording import Recording
 from .redundancy import (
     N_RESIDUALS,
@@ -72,7 +73,9 @@ from .redundancy import (
     WHEEL_SCALE,
     YAW_RATE,
     MonitorThresholds,
+    clear_residuals,
     initial_state,
+    put_residual,
     redundancy_bits,
     wheel_outliers,
 )
@@ -98,10 +101,11 @@ _NSTATE = 8
 
 @numba.njit(cache=True)
 def _sample_flags(ax, ay, r, d, v, w0, w1, w2, w3, state, dt, wheelbase, understeer,  # noqa: ANN001, ANN201
-                  spike_mps2, min_speed_mps, has_wheels, has_ax, prm, res):
+                  spike_mps2, min_speed_mps, has_wheels, has_ax, prm, res, row):
     """Fault bits of one sample; ``state`` carries the causal memory between samples
     (:func:`initial_state`), ``prm`` the fitted part (:meth:`MonitorThresholds.params`),
-    ``res`` receives the residuals (:data:`~sideslip.signals.redundancy.N_RESIDUALS`).
+    row ``row`` of ``res`` receives the residuals
+    (:data:`~sideslip.signals.redundancy.N_RESIDUALS`).
     "Moving" is v > ``min_speed_mps``; without ``has_ax`` the value of ``ax`` is ignored."""
     if not has_ax:
         ax = 0.0
@@ -111,7 +115,7 @@ def _sample_flags(ax, ay, r, d, v, w0, w1, w2, w3, state, dt, wheelbase, underst
         finite = finite and np.isfinite(w0) and np.isfinite(w1) and np.isfinite(w2) \
             and np.isfinite(w3)
     if not finite:
-        res[:] = np.nan
+        clear_residuals(res, row)
         return 1
     f = 0
     moving = v > min_speed_mps
@@ -144,47 +148,62 @@ def _sample_flags(ax, ay, r, d, v, w0, w1, w2, w3, state, dt, wheelbase, underst
             f |= 32
     if has_wheels and prm[P_ON] != 0.0:
         f |= redundancy_bits(ax, ay, r, d, v, w0, w1, w2, w3, moving, (f & 16) != 0,
-                             state[_NSTATE:], prm, res)
+                             state[_NSTATE:], prm, res, row)
     else:  # no wheels, or the checks off (unfitted): what redundancy_bits gives then
-        res[:] = np.nan
-    res[R_CONS] = cons
-    res[R_STEER] = state[7] if moving else np.nan
+        clear_residuals(res, row)
+    put_residual(res, row, R_CONS, cons)
+    put_residual(res, row, R_STEER, state[7] if moving else np.nan)
     return f
 
 
 @numba.njit(cache=True)
 def _kernel(x, state, dt, wheelbase, understeer, spike_mps2, min_speed_mps,  # noqa: ANN001, ANN201
             has_wheels, has_ax, prm, res):
+    """The bits of every row of ``x``; the residuals into ``res`` (n, N_RESIDUALS), or none
+    where it is None (the bits alone: that compiled kernel writes none)."""
     n = x.shape[0]
     out = np.zeros(n, dtype=np.int32)
     for i in range(n):
         out[i] = _sample_flags(x[i, _AX], x[i, _AY], x[i, _R], x[i, _D], x[i, _V],
                                x[i, _W0], x[i, _W0 + 1], x[i, _W0 + 2], x[i, _W0 + 3],
                                state, dt, wheelbase, understeer, spike_mps2, min_speed_mps,
-                               has_wheels, has_ax, prm, res[i])
+                               has_wheels, has_ax, prm, res, i)
     return out
 
 
 @numba.njit(cache=True)
-def _step_kernel(x, state, prm, red, res):  # noqa: ANN001, ANN201
+def hold_finite(res: NDArray[np.float64], held: NDArray[np.float64]) -> None:
+    """``held``: each residual of ``res`` where it is finite (else its last finite value,
+    NaN before the first), one sample's update."""
+    for j in range(res.shape[0]):
+        if math.isfinite(res[j]):
+            held[j] = res[j]
+
+
+@numba.njit(cache=True)
+def _step_kernel(x, state, prm, red, res, held):  # noqa: ANN001, ANN201
     """:func:`_sample_flags` of one streaming sample ``x`` = [ax, ay, r, δ, w_fl, w_fr, w_rl,
     w_rr] (or [ax, ay, r, δ, v]; without ax the same less its first entry); ``prm`` = [dt, L,
     K, spike, v_min, has_ax, n_speed_wheels, wheel indices]: the speed is the mean of the speed
-    wheels, summed in the order :func:`vehicle_speed` sums; ``red`` the fitted part."""
+    wheels, summed in the order :func:`vehicle_speed` sums; ``red`` the fitted part; the
+    residuals into ``res`` (1, N_RESIDUALS) and ``held`` (:func:`hold_finite`)."""
     has_ax = prm[5] != 0.0
     o = 1 if has_ax else 0
     ax = x[0] if has_ax else 0.0
     n_w = int(prm[6])
     if n_w == 0:
-        return _sample_flags(ax, x[o], x[o + 1], x[o + 2], x[o + 3], np.nan, np.nan, np.nan,
-                             np.nan, state, prm[0], prm[1], prm[2], prm[3], prm[4], False,
-                             has_ax, red, res)
-    s = 0.0
-    for j in range(n_w):
-        s += x[o + 3 + int(prm[7 + j])]
-    return _sample_flags(ax, x[o], x[o + 1], x[o + 2], s / n_w, x[o + 3], x[o + 4], x[o + 5],
-                         x[o + 6], state, prm[0], prm[1], prm[2], prm[3], prm[4], True, has_ax,
-                         red, res)
+        f = _sample_flags(ax, x[o], x[o + 1], x[o + 2], x[o + 3], np.nan, np.nan, np.nan,
+                          np.nan, state, prm[0], prm[1], prm[2], prm[3], prm[4], False,
+                          has_ax, red, res, 0)
+    else:
+        s = 0.0
+        for j in range(n_w):
+            s += x[o + 3 + int(prm[7 + j])]
+        f = _sample_flags(ax, x[o], x[o + 1], x[o + 2], s / n_w, x[o + 3], x[o + 4], x[o + 5],
+                          x[o + 6], state, prm[0], prm[1], prm[2], prm[3], prm[4], True, has_ax,
+                          red, res, 0)
+    hold_finite(res[0], held)
+    return f
 
 
 @dataclass
@@ -202,7 +221,7 @@ class InputMonitor:
         self._wheel_idx = [WHEEL_SPEEDS.index(k) for k in self._wheels]
         self._consts = self._params
         self._red = self.thresholds.params(self.vehicle, self.rate_hz)
-        self._res = np.zeros(N_RESIDUALS)
+        self._res = np.zeros((1, N_RESIDUALS))
         self.reset()
 
     @property
@@ -215,6 +234,7 @@ class InputMonitor:
     def reset(self) -> None:
         self._state = np.concatenate([np.zeros(_NSTATE), initial_state(self.thresholds)])
         self._state[:3] = np.nan
+        self._held = np.full(N_RESIDUALS, np.nan)
         self._pack: Callable[..., None] | None = None
 
     def _matrix(self, rec: Recording, has_wheels: bool, has_ax: bool) -> NDArray[np.float64]:
@@ -229,27 +249,37 @@ class InputMonitor:
         return x
 
     def flags(self, rec: Recording) -> NDArray[np.int32]:
-        """Fault bits per sample over a whole recording (from a fresh state)."""
-        return self.run(rec)[0]
+        """Fault bits per sample over a whole recording (from a fresh state; the same as
+        :meth:`run`'s, without writing its residuals)."""
+        return self._run(rec, None)
 
     def run(self, rec: Recording) -> tuple[NDArray[np.int32], NDArray[np.float64]]:
         """Fault bits per sample and the residuals behind them ((n, N_RESIDUALS), columns
         ``R_*`` of :mod:`sideslip.signals.redundancy`, NaN where undefined), from a fresh
         state."""
+        res = np.empty((len(rec), N_RESIDUALS))
+        return self._run(rec, res), res
+
+    def _run(self, rec: Recording, res: NDArray[np.float64] | None) -> NDArray[np.int32]:
         self.reset()
         has_wheels, has_ax = rec.has_wheel_speeds, "ax_mps2" in rec
         x = self._matrix(rec, has_wheels, has_ax)
         dt, L, K, spike, v_min = self._params
-        res = np.empty((len(rec), N_RESIDUALS))
-        out = _kernel(x, self._state, dt, L, K, spike, v_min, has_wheels, has_ax, self._red,
-                      res)
-        return out, res
+        out: NDArray[np.int32] = _kernel(x, self._state, dt, L, K, spike, v_min, has_wheels,
+                                         has_ax, self._red, res)
+        return out
 
     @property
     def residuals(self) -> NDArray[np.float64]:
         """The residuals of the last :meth:`step` (a row of :meth:`run`'s; the buffer is
         reused by the next step)."""
-        return self._res
+        return self._res[0]
+
+    @property
+    def held_residuals(self) -> NDArray[np.float64]:
+        """Each residual's last finite value up to the last :meth:`step` (NaN before the
+        first; :func:`hold_finite` over :meth:`run`'s rows; the buffer is updated in place)."""
+        return self._held
 
     def step(self, sample: Mapping[str, float]) -> int:
         """Fault bits of one streaming sample (same numbers as :meth:`flags`).
@@ -265,7 +295,8 @@ class InputMonitor:
             self.prepare(sample)
             vals = self._get(sample)
         self._pack(self._buf_mv, 0, *vals)  # type: ignore[misc]  # set by prepare() above
-        return int(_step_kernel(self._buf, self._state, self._step_prm, self._red, self._res))
+        return int(_step_kernel(self._buf, self._state, self._step_prm, self._red, self._res,
+                                self._held))
 
     def prepare(self, sample: Mapping[str, float]) -> tuple[str, ...]:
         """Set up :meth:`step` for a stream whose samples have the keys of ``sample`` (done by
@@ -303,8 +334,12 @@ def input_faults(vehicle: VehicleParams, recording: Recording,
     """The input monitor's fault bits per sample of ``recording`` (zeros where it lacks the
     monitored channels), with :data:`~sideslip.signals.monitor.FILLED` on samples a reader
     interpolated; ``thresholds``: the monitor's fitted part (an observer's
-    ``monitor_thresholds``)."""
-    return input_faults_and_residuals(vehicle, recording, thresholds)[0]
+    ``monitor_thresholds``). Inside a :func:`~.memo.memoising` scope this is the entry of
+    :func:`input_faults_and_residuals` (computed once for every observer that asks); outside
+    one only the bits are computed."""
+    if is_memoising():
+        return input_faults_and_residuals(vehicle, recording, thresholds)[0]
+    return _input_faults_and_residuals(vehicle, recording, thresholds, residuals=False)[0]
 
 
 def input_faults_and_residuals(vehicle: VehicleParams, recording: Recording,
@@ -326,13 +361,18 @@ FAULTS_MEMO: RecordingMemo[tuple[NDArray[np.int32], NDArray[np.float64]]] = Reco
 
 
 def _input_faults_and_residuals(vehicle: VehicleParams, recording: Recording,
-                                thresholds: MonitorThresholds
+                                thresholds: MonitorThresholds, *, residuals: bool = True
                                 ) -> tuple[NDArray[np.int32], NDArray[np.float64]]:
+    """The bits and residuals of ``recording``; without ``residuals`` the bits alone (the
+    residuals then one row of NaN)."""
     if not monitored_channels(recording.names):
         flags = np.zeros(len(recording), dtype=np.int32)
-        res = np.full((len(recording), N_RESIDUALS), np.nan)
-    else:
+        res = np.full((len(recording) if residuals else 1, N_RESIDUALS), np.nan)
+    elif residuals:
         flags, res = InputMonitor(vehicle, recording.meta.rate_hz, thresholds).run(recording)
+    else:
+        res = np.full((1, N_RESIDUALS), np.nan)
+        flags = InputMonitor(vehicle, recording.meta.rate_hz, thresholds).flags(recording)
     if recording.meta.filled_spans:
         flags = flags | np.where(recording.meta.filled_mask(recording.t_s), FILLED, 0)
     return flags.astype(np.int32), res

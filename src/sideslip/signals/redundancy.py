@@ -349,17 +349,34 @@ def _clip(x: float, lim: float) -> float:
 
 
 @numba.njit(cache=True)
+def put_residual(res: NDArray[np.float64] | None, row: int, j: int, value: float) -> None:
+    """``res[row, j] = value``; nothing where ``res`` is None (compiled away there: numba
+    prunes the branch for a None argument, so the bits-only kernels write no residual)."""
+    if res is not None:
+        res[row, j] = value
+
+
+@numba.njit(cache=True)
+def clear_residuals(res: NDArray[np.float64] | None, row: int) -> None:
+    """Row ``row`` of ``res`` NaN (nothing where ``res`` is None)."""
+    if res is not None:
+        for j in range(res.shape[1]):
+            res[row, j] = np.nan
+
+
+@numba.njit(cache=True)
 def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa: PLR0913
                     w_fl: float, w_fr: float, w_rl: float, w_rr: float, moving: bool,
                     ay_suspect: bool, s: NDArray[np.float64], p: NDArray[np.float64],
-                    res: NDArray[np.float64]) -> int:
+                    res: NDArray[np.float64] | None, row: int) -> int:
     """:data:`YAW_RATE` and :data:`WHEEL_SCALE` of one finite sample with four wheel speeds
     (the module docstring), advancing the state ``s`` (fields ``S_*``) with parameters ``p``
     (``P_*``); ``ay_suspect``: the a_y/v check is raised (no calibration against a_y then).
-    Writes the residuals (``R_*``; NaN where undefined) into ``res``. Called where the
+    Writes the residuals (``R_*``; NaN where undefined) into row ``row`` of ``res``
+    (:func:`put_residual`; None: the bits alone). Called where the
     checks are on (``p[P_ON]``, a fitted monitor): the monitor decides that, and writes NaN
     residuals where they are off."""
-    res[:] = np.nan
+    clear_residuals(res, row)
     dt = p[P_DT]
     alpha = dt / (TAU_FAST_S + dt)
     n_cal_max = CAL_WINDOW_S / dt
@@ -393,7 +410,7 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
     ax_s = abs(s[S_AX])
     s[S_CALM] = s[S_CALM] + 1.0 if peak_min < AY_CAL_MPS2 and ax_s < AX_CAL_MPS2 else 0.0
     calm = s[S_CALM] * dt >= CALM_S
-    res[R_CALM] = 1.0 if calm else 0.0
+    put_residual(res, row, R_CALM, 1.0 if calm else 0.0)
     # ---- calibration of the relative scales against a_y/v (never against the gyro)
     if (front_ok and rear_ok and v > V_CAL_MPS and peak < AY_CAL_MPS2
             and ax_s < AX_CAL_MPS2 and abs(d) < DELTA_CAL_RAD and m_f > 0.0 and m_r > 0.0
@@ -401,7 +418,8 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
         r_ref = ay / v
         xr = (w_rr - w_rl - p[P_BR] * (1.0 + p[P_KAPPA_R]) * r_ref) / m_r
         xf = (w_fr - w_fl - p[P_BF] * (1.0 + p[P_KAPPA_F]) * cd * r_ref) / m_f
-        res[R_XR], res[R_XF] = xr, xf
+        put_residual(res, row, R_XR, xr)
+        put_residual(res, row, R_XF, xf)
         # weighted by (v/V_REF)⁴, the inverse variance of x where an error e of a_y (a bias,
         # a banked road, the roll's gravity) dominates: it adds b·e/v² to x; and the faster
         # samples are where an error of ρ matters most (it adds ρ·v/b to the yaw rate)
@@ -417,11 +435,11 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
     r_rear = rear_yaw_rate(w_rl, w_rr, s[S_RHO_R], p[P_KAPPA_R], p[P_BR])
     r_front = front_yaw_rate(w_fl, w_fr, d, s[S_RHO_F], p[P_KAPPA_F], p[P_BF])
     if rear:
-        res[R_RAW_R] = rear_yaw_rate(w_rl, w_rr, 0.0, 0.0, p[P_BR])
-        res[R_VB_R] = m_r / p[P_BR]
+        put_residual(res, row, R_RAW_R, rear_yaw_rate(w_rl, w_rr, 0.0, 0.0, p[P_BR]))
+        put_residual(res, row, R_VB_R, m_r / p[P_BR])
     if front:
-        res[R_RAW_F] = front_yaw_rate(w_fl, w_fr, d, 0.0, 0.0, p[P_BF])
-        res[R_VB_F] = m_f / (p[P_BF] * cd)
+        put_residual(res, row, R_RAW_F, front_yaw_rate(w_fl, w_fr, d, 0.0, 0.0, p[P_BF]))
+        put_residual(res, row, R_VB_F, m_f / (p[P_BF] * cd))
     if rear:
         s[S_A] += alpha * _clip((r - r_rear) - s[S_A], YAW_CLIP_RADPS)
     if front:
@@ -435,15 +453,15 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
     warm = p[P_N0] + s[S_N_CAL] >= WARM_S / dt
     if warm:
         if rear:
-            res[R_A] = s[S_A]
+            put_residual(res, row, R_A, s[S_A])
         if front:
-            res[R_B] = s[S_B]
+            put_residual(res, row, R_B, s[S_B])
         if axles:
-            res[R_D] = s[S_D]
+            put_residual(res, row, R_D, s[S_D])
         if both:
-            res[R_M] = 0.5 * (s[S_A] + s[S_B])
-        res[R_DRHO_R] = s[S_RHO_R] - p[P_RHO_R]
-        res[R_DRHO_F] = s[S_RHO_F] - p[P_RHO_F]
+            put_residual(res, row, R_M, 0.5 * (s[S_A] + s[S_B]))
+        put_residual(res, row, R_DRHO_R, s[S_RHO_R] - p[P_RHO_R])
+        put_residual(res, row, R_DRHO_F, s[S_RHO_F] - p[P_RHO_F])
     f = 0
     scale = False
     if warm and moving:
@@ -462,7 +480,7 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
             f |= WHEEL_SCALE
     s[S_SCALE] = s[S_SCALE] + 1.0 if scale else 0.0
     step = _yaw_step(r, rear_yaw_rate(w_rl, w_rr, 0.0, p[P_KAPPA_R], p[P_BR]),
-                     m_r / (p[P_BR] * (1.0 + p[P_KAPPA_R])), s, p, res) if rear \
+                     m_r / (p[P_BR] * (1.0 + p[P_KAPPA_R])), s, p, res, row) if rear \
         else s[S_N_STEP] > 0.0  # held where the residual is not defined, as A is
     # a gyro step moves A and B alike and leaves D; a rear wheel's fault moves D as much as
     # A: the step is the gyro's only while the axles agree (where both have been seen)
@@ -474,7 +492,7 @@ def redundancy_bits(ax: float, ay: float, r: float, d: float, v: float,  # noqa:
 
 @numba.njit(cache=True)
 def _yaw_step(r: float, r_rear0: float, u: float, s: NDArray[np.float64],
-              p: NDArray[np.float64], res: NDArray[np.float64]) -> bool:
+              p: NDArray[np.float64], res: NDArray[np.float64] | None, row: int) -> bool:
     """The step check of one sample where the rear residual is defined (module docstring):
     y = r − r_rear0 (r_rear0 the rear axle's yaw rate with ρ = 0), u = w̄_r/(b_r(1 + κ_r)),
     y = c − ρ_r·u; advances the baseline sums and the statistic in ``s``; whether it is
@@ -510,7 +528,7 @@ def _yaw_step(r: float, r_rear0: float, u: float, s: NDArray[np.float64],
         s[S_SUY] = lam * s[S_SUY] + wgt * u * y
     s[S_N_STEP] = s[S_N_STEP] + 1.0 if beyond else 0.0
     if determined:
-        res[R_STEP] = s[S_STEP]
+        put_residual(res, row, R_STEP, s[S_STEP])
     return beyond
 
 

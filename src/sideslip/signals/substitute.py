@@ -22,7 +22,9 @@ monitor bit         substitute                                                  
 ==================  ============================================================  ===========
 
 The residual means are the monitor's own (:data:`~.redundancy.R_M`, ``R_A``, ``R_B``,
-``R_D``, ``R_STEER``), each held at its last defined value. Not substituted (the observer reads the
+``R_D``, ``R_STEER``), each held at its last defined value (:func:`~.monitor.hold_finite`; a
+streaming monitor holds them itself, :attr:`~.monitor.InputMonitor.held_residuals`, so a clean
+sample costs the substitution nothing). Not substituted (the observer reads the
 channel as logged, flagged): a stuck, spiking or inconsistent IMU channel (``STUCK``,
 ``SPIKE``, ``IMU_CONSISTENCY``: which channel or what value is not known), a wheel whose
 scale is a few % off (``WHEEL_SCALE`` names the axles' disagreement, not the wheel), a
@@ -45,7 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..vehicle.presets import VehicleParams
-from .monitor import NONFINITE, STEERING, WHEEL_SPEED
+from .monitor import NONFINITE, STEERING, WHEEL_SPEED, hold_finite
 from .recording import Recording
 from .redundancy import (
     R_A,
@@ -68,9 +70,6 @@ SUB_CHANNELS = {SUB_FL: "wheel_speed_fl_mps", SUB_FR: "wheel_speed_fr_mps",
                 SUB_YAW: "yaw_rate_radps", SUB_STEER: "steer_angle_rad"}
 SUB_WHEELS = SUB_FL | SUB_FR | SUB_RL | SUB_RR
 
-# the held residual means: M, A, B, steering, D
-_H_M, _H_A, _H_B, _H_STEER, _H_D = range(5)
-N_HOLD = 5
 #: The gyro is substituted only while the axles agree with each other better than this share
 #: of the smaller of their disagreements with it (|D̄| < 0.5·min(|Ā|, |B̄|)): a gyro bias
 #: moves A and B alike and leaves D, a wheel's fault moves one axle's residual and D.
@@ -86,11 +85,6 @@ def params(vehicle: VehicleParams, thresholds: MonitorThresholds) -> NDArray[np.
     return np.array([vehicle.track_rear_m * (1.0 + thresholds.kappa_rear),
                      vehicle.track_front_m * (1.0 + thresholds.kappa_front),
                      thresholds.rho_rear, thresholds.rho_front], dtype=np.float64)
-
-
-def new_hold() -> NDArray[np.float64]:
-    """The held residual means at the start of a drive (none yet)."""
-    return np.full(N_HOLD, np.nan)
 
 
 @numba.njit(cache=True)
@@ -125,36 +119,26 @@ def _axle(left: float, right: float, bad_l: bool, bad_r: bool, other_mean: float
 
 @numba.njit(cache=True)
 def substitute_sample(bits: int, r: float, d: float, w_fl: float, w_fr: float,  # noqa: PLR0913
-                      w_rl: float, w_rr: float, has_wheels: bool, res: NDArray[np.float64],
-                      hold: NDArray[np.float64], p: NDArray[np.float64],
+                      w_rl: float, w_rr: float, has_wheels: bool, held: NDArray[np.float64],
+                      p: NDArray[np.float64],
                       out: NDArray[np.float64]) -> int:
     """The substitutes of one sample (module docstring) into ``out`` = [r, δ, w_fl, w_fr,
     w_rl, w_rr] (the logged values where nothing is substituted); returns the ``SUB_*`` bits.
-    ``res``: the monitor's residuals of the sample (``R_*``), ``hold``: the held residual
-    means (updated here, every sample), ``p``: :func:`params`."""
-    if math.isfinite(res[R_M]):
-        hold[_H_M] = res[R_M]
-    if math.isfinite(res[R_A]):
-        hold[_H_A] = res[R_A]
-    if math.isfinite(res[R_B]):
-        hold[_H_B] = res[R_B]
-    if math.isfinite(res[R_STEER]):
-        hold[_H_STEER] = res[R_STEER]
-    if math.isfinite(res[R_D]):
-        hold[_H_D] = res[R_D]
+    ``held``: the monitor's residuals held up to this sample (``R_*``,
+    :func:`~.monitor.hold_finite`), ``p``: :func:`params`."""
     out[0], out[1], out[2], out[3], out[4], out[5] = r, d, w_fl, w_fr, w_rl, w_rr
     if bits == 0 or bits & NONFINITE:
         return 0
     sub = 0
     wheel_fault = has_wheels and (bits & (WHEEL_SPEED | WHEEL_SCALE)) != 0
     if bits & YAW_RATE and not wheel_fault:
-        a, b, dd = hold[_H_A], hold[_H_B], hold[_H_D]
+        a, b, dd = held[R_A], held[R_B], held[R_D]
         # NaN comparisons are False: no substitute before both axles have been seen
         if abs(dd) < AXLES_AGREE * min(abs(a), abs(b)):
-            out[0] = r - hold[_H_M]
+            out[0] = r - held[R_M]
             sub |= SUB_YAW
-    if bits & STEERING and math.isfinite(hold[_H_STEER]):
-        out[1] = d - hold[_H_STEER]
+    if bits & STEERING and math.isfinite(held[R_STEER]):
+        out[1] = d - held[R_STEER]
         sub |= SUB_STEER
     if not wheel_fault:
         return sub
@@ -179,14 +163,16 @@ def substitute_sample(bits: int, r: float, d: float, w_fl: float, w_fr: float,  
 
 
 @numba.njit(cache=True)
-def _kernel(bits: NDArray[np.int32], x: NDArray[np.float64], has_wheels: bool,  # noqa: PLR0913
-            res: NDArray[np.float64], hold: NDArray[np.float64], p: NDArray[np.float64],
+def _kernel(bits: NDArray[np.int32], x: NDArray[np.float64], has_wheels: bool,
+            res: NDArray[np.float64], p: NDArray[np.float64],
             out: NDArray[np.float64]) -> NDArray[np.int32]:
     n = x.shape[0]
     sub = np.zeros(n, dtype=np.int32)
+    held = np.full(res.shape[1], np.nan)
     for i in range(n):
+        hold_finite(res[i], held)
         sub[i] = substitute_sample(bits[i], x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4],
-                                   x[i, 5], has_wheels, res[i], hold, p, out[i])
+                                   x[i, 5], has_wheels, held, p, out[i])
     return sub
 
 
@@ -209,7 +195,7 @@ def substitute(recording: Recording, bits: NDArray[np.int32], residuals: NDArray
             x[:, j] = recording[name]
     out = np.empty_like(x)
     sub = _kernel(np.ascontiguousarray(bits, dtype=np.int32), x, has_wheels,
-                  np.ascontiguousarray(residuals, dtype=np.float64), new_hold(),
+                  np.ascontiguousarray(residuals, dtype=np.float64),
                   params(vehicle, thresholds), out)
     if not sub.any():
         return recording, sub
@@ -223,20 +209,21 @@ def _bit_of(name: str) -> int:
 
 
 class Substitutor:
-    """:func:`substitute` one streaming sample at a time (the same numbers)."""
+    """:func:`substitute` one streaming sample at a time (the same numbers), beside the
+    stream's :class:`~.monitor.InputMonitor`, which holds the residual means."""
 
     def __init__(self, vehicle: VehicleParams, thresholds: MonitorThresholds) -> None:
         self._p = params(vehicle, thresholds)
         self._out = np.empty(N_OUT)
-        self.reset()
 
-    def reset(self) -> None:
-        self._hold = new_hold()
-
-    def step(self, sample: Mapping[str, float], bits: int, residuals: NDArray[np.float64]
+    def step(self, sample: Mapping[str, float], bits: int, held: NDArray[np.float64]
              ) -> tuple[Mapping[str, float], int]:
-        """(the sample with its substitutes, ``SUB_*`` bits); ``residuals``: the monitor's of
-        this sample. The sample itself where nothing is substituted."""
+        """(the sample with its substitutes, ``SUB_*`` bits); ``bits``: the monitor's of this
+        sample, ``held``: its :attr:`~.monitor.InputMonitor.held_residuals` after it. The sample
+        itself where nothing is substituted (always where ``bits`` is 0: a caller may skip
+        the call there)."""
+        if bits == 0:
+            return sample, 0
         g = sample.get
         nan = math.nan
         has_wheels = all(k in sample for k in WHEEL_SPEEDS)
@@ -244,7 +231,7 @@ class Substitutor:
         sub = int(substitute_sample(
             bits, g("yaw_rate_radps", nan), g("steer_angle_rad", nan),
             g(WHEEL_SPEEDS[0], nan), g(WHEEL_SPEEDS[1], nan), g(WHEEL_SPEEDS[2], nan),
-            g(WHEEL_SPEEDS[3], nan), has_wheels, residuals, self._hold, self._p, out))
+            g(WHEEL_SPEEDS[3], nan), has_wheels, held, self._p, out))
         if sub == 0:
             return sample, 0
         new = dict(sample)
