@@ -9,7 +9,9 @@ Prints samples/s (median of ``--runs`` runs) of
 * ``dataloader``— the plain baseline: ``DataLoader(TensorDataset, shuffle=True)`` + autograd;
 
 and the ratios against the DataLoader baseline, all measured in this run. Optionally
-(``--gru``) the hybrid GRU loop in samples (time steps) per second.
+(``--gru``) the hybrid GRU loop in samples (time steps) per second, with the compiled step the
+observer trains with (:mod:`sideslip.training.gru_step`) and with eager autograd through
+``torch.nn.GRU`` (interleaved runs, medians).
 
     python benchmarks/bench_training.py
     python benchmarks/bench_training.py --quick    # fewer samples and runs
@@ -24,8 +26,15 @@ import time
 import numpy as np
 import torch
 
-from sideslip.observers.learned.networks import HybridGRU, HybridMLP, mlp_spec
+from sideslip.observers.learned.networks import (
+    HybridGRU,
+    HybridMLP,
+    gru_spec,
+    load_gru_weights,
+    mlp_spec,
+)
 from sideslip.training.config import TrainConfig
+from sideslip.training.gru_step import CompiledGRU
 from sideslip.training.loop import MLPData, train_mlp, train_mlp_autograd
 from sideslip.training.sequences import SequenceData, train_sequence
 
@@ -54,14 +63,18 @@ def bench_autograd(data: MLPData, cfg: TrainConfig, dataloader: bool, steps: int
     return n / (time.perf_counter() - t0)
 
 
-def bench_gru(n_seq: int, cfg: TrainConfig) -> float:
+def bench_gru(n_seq: int, cfg: TrainConfig, compiled: bool) -> float:
+    """The hybrid GRU loop in samples (time steps) per second: the compiled step the observer
+    trains with (:class:`~sideslip.training.gru_step.CompiledGRU`), or eager autograd."""
     rng = np.random.default_rng(0)
     seqs = [SequenceData(rng.standard_normal((5000, 9)).astype(np.float32),
                          rng.standard_normal(5000).astype(np.float32), np.ones(5000, bool))
             for _ in range(n_seq)]
     torch.manual_seed(0)
     model = HybridGRU(9)
-    hist = train_sequence(model, seqs, None, cfg, chunk_len=100)
+    step = (CompiledGRU(gru_spec(model), cfg, lambda w: load_gru_weights(model, *w))
+            if compiled else None)
+    hist = train_sequence(model, seqs, None, cfg, chunk_len=100, compiled=step)
     return hist.samples_per_s
 
 
@@ -94,8 +107,16 @@ def main() -> None:
     print(f"  paper-sized training (0.82 M samples x 30 epochs) at the compiled rate: "
           f"{mins:.1f} min")
     if args.gru:
-        g = bench_gru(4, TrainConfig(epochs=2, batch_size=16, progress=False, grad_clip=1.0))
-        print(f"hybrid GRU (hidden 64, chunks of 100, batch 16): {g / 1e3:.1f} k samples/s")
+        gcfg = TrainConfig(epochs=2, batch_size=16, progress=False, grad_clip=1.0)
+        bench_gru(1, TrainConfig(epochs=1, batch_size=16, progress=False), True)  # JIT
+        g: dict[str, list[float]] = {"compiled": [], "eager": []}
+        for _ in range(args.runs):
+            g["compiled"].append(bench_gru(4, gcfg, True))
+            g["eager"].append(bench_gru(4, gcfg, False))
+        gm = {k: statistics.median(v) for k, v in g.items()}
+        for k in g:
+            print(f"hybrid GRU {k} (hidden 64, chunks of 100, batch 16): {gm[k] / 1e3:.1f} "
+                  f"k samples/s  x{gm[k] / gm['eager']:.2f} vs eager")
 
 
 if __name__ == "__main__":

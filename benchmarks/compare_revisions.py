@@ -37,7 +37,8 @@ ROOT = Path(__file__).resolve().parents[1]
 _LATENCY_ROW = re.compile(r"^(\S.*?)\s{2,}(\d+\.\d+)\s+(\d+\.\d+)\s+(\S+)\s+(\S+)")
 #: A bench_training row: label, k samples/s.
 _TRAINING_ROW = re.compile(r"^\s{2}(\w+)\s+(\d+\.\d+) k samples/s")
-_GRU_ROW = re.compile(r"^(hybrid GRU .*?): (\d+\.\d+) k samples/s")
+#: A bench_training GRU row (before the compiled step there was one, the eager loop's).
+_GRU_ROW = re.compile(r"^hybrid GRU(?: (\w+))? \(hidden.*?: (\d+\.\d+) k samples/s")
 
 BENCHES = {
     "latency": ("bench_latency.py", ["--repeats", "3", "--steps", "1000", "--batch-n", "50000"]),
@@ -85,10 +86,10 @@ def parse(bench: str, text: str) -> dict[str, Figure]:
             batch = float(m.group(5)) if m.group(5) != "nan" else float("nan")
             if batch == batch:
                 add(m.group(1).strip() + " [batch /s]", batch, True)
-        else:
-            m = _TRAINING_ROW.match(line) or _GRU_ROW.match(line)
-            if m is not None:
-                add(m.group(1).strip(), float(m.group(2)), True)
+        elif (m := _TRAINING_ROW.match(line)) is not None:
+            add(m.group(1).strip(), float(m.group(2)), True)
+        elif (m := _GRU_ROW.match(line)) is not None:
+            add(f"hybrid GRU {m.group(1) or 'eager'}", float(m.group(2)), True)
     return rows
 
 

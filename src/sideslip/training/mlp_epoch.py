@@ -32,7 +32,6 @@ def train_epoch(theta, grad, m1, m2, t, lr, b1, b2, eps, wd,  # noqa: ANN001, AN
                 layout, inject, x, e, y, bs):
     """One pass over (x (n, n_in), e (n,), y (n,)) in batches of ``bs``, updating ``theta``
     and the Adam moments ``m1``, ``m2`` in place; returns (Σ batch MSE · B, steps t)."""
-    n_layers = layout.shape[0]
     n = x.shape[0]
     total = 0.0
     for s in range(0, n, bs):
@@ -47,43 +46,65 @@ def train_epoch(theta, grad, m1, m2, t, lr, b1, b2, eps, wd,  # noqa: ANN001, AN
             sq += float(diff) * float(diff)
             d[r, 0] = diff * np.float32(2.0 / nb)
         total += sq
-        for i in range(n_layers - 1, -1, -1):
-            ni, no = layout[i, N_IN], layout[i, N_OUT]
-            wo, bo = layout[i, W_OFF], layout[i, B_OFF]
-            a_in = ins[i]
-            gw = grad[wo:wo + ni * no].reshape((ni, no))
-            np.dot(a_in.T, d, gw)
-            gb = grad[bo:bo + no]
-            for c in range(no):
-                acc = np.float32(0.0)
-                for r in range(nb):
-                    acc += d[r, c]
-                gb[c] = acc
-            if i == 0:
-                break
-            w = theta[wo:wo + ni * no].reshape((ni, no))
-            keep = ni - 1 if i == inject else ni  # the extra column gets no gradient
-            da = np.dot(d, w[:keep].T)
-            if layout[i - 1, ACT]:
-                for r in range(nb):
-                    for c in range(keep):
-                        h = a_in[r, c]
-                        da[r, c] = da[r, c] * (np.float32(1.0) - h * h)
-            d = da
-        # ---------------------------------------------------------- Adam (coupled L2)
-        t += 1
-        bc1 = 1.0 - b1 ** t
-        bc2 = 1.0 - b2 ** t
-        step = np.float32(lr / bc1)
-        inv = np.float32(1.0 / np.sqrt(bc2))
-        fb1, fb2 = np.float32(b1), np.float32(b2)
-        fwd, feps = np.float32(wd), np.float32(eps)
-        for k in range(theta.size):
-            g = grad[k] + fwd * theta[k]
-            m1[k] = fb1 * m1[k] + (np.float32(1.0) - fb1) * g
-            m2[k] = fb2 * m2[k] + (np.float32(1.0) - fb2) * g * g
-            theta[k] -= step * m1[k] / (np.sqrt(m2[k]) * inv + feps)
+        dense_chain_backward(theta, grad, layout, inject, ins, d, False)
+        t = adam_update(theta, grad, m1, m2, t, lr, b1, b2, eps, wd)
     return total, t
+
+
+@numba.njit(cache=True, error_model="numpy")
+def dense_chain_backward(theta, grad, layout, inject, ins, d, need_input):  # noqa: ANN001, ANN201, PLR0913
+    """The backward pass of a dense chain (module docstring) from ``d``, the gradient of the
+    loss w.r.t. its last layer's output (a linear layer), ``ins`` the layer inputs its forward
+    pass kept: each layer's weight and bias gradients into ``grad`` (at the chain's offsets);
+    returns the gradient w.r.t. the chain's input where ``need_input`` (else ``d`` of the
+    first layer)."""
+    n_layers = layout.shape[0]
+    nb = d.shape[0]
+    for i in range(n_layers - 1, -1, -1):
+        ni, no = layout[i, N_IN], layout[i, N_OUT]
+        wo, bo = layout[i, W_OFF], layout[i, B_OFF]
+        a_in = ins[i]
+        gw = grad[wo:wo + ni * no].reshape((ni, no))
+        np.dot(a_in.T, d, gw)
+        gb = grad[bo:bo + no]
+        for c in range(no):
+            acc = np.float32(0.0)
+            for r in range(nb):
+                acc += d[r, c]
+            gb[c] = acc
+        w = theta[wo:wo + ni * no].reshape((ni, no))
+        if i == 0:
+            if need_input:
+                return np.dot(d, w.T)
+            break
+        keep = ni - 1 if i == inject else ni  # the extra column gets no gradient
+        da = np.dot(d, w[:keep].T)
+        if layout[i - 1, ACT]:
+            for r in range(nb):
+                for c in range(keep):
+                    h = a_in[r, c]
+                    da[r, c] = da[r, c] * (np.float32(1.0) - h * h)
+        d = da
+    return d
+
+
+@numba.njit(cache=True, error_model="numpy")
+def adam_update(theta, grad, m1, m2, t, lr, b1, b2, eps, wd):  # noqa: ANN001, ANN201, PLR0913
+    """Adam step ``t + 1`` with coupled L2 (module docstring) on the flat float32 ``theta``,
+    moments ``m1``, ``m2`` in place; returns ``t + 1``."""
+    t += 1
+    bc1 = 1.0 - b1 ** t
+    bc2 = 1.0 - b2 ** t
+    step = np.float32(lr / bc1)
+    inv = np.float32(1.0 / np.sqrt(bc2))
+    fb1, fb2 = np.float32(b1), np.float32(b2)
+    fwd, feps = np.float32(wd), np.float32(eps)
+    for k in range(theta.size):
+        g = grad[k] + fwd * theta[k]
+        m1[k] = fb1 * m1[k] + (np.float32(1.0) - fb1) * g
+        m2[k] = fb2 * m2[k] + (np.float32(1.0) - fb2) * g * g
+        theta[k] -= step * m1[k] / (np.sqrt(m2[k]) * inv + feps)
+    return t
 
 
 @numba.njit(cache=True, error_model="numpy")

@@ -86,6 +86,18 @@ def make_chunks(seqs: Sequence[SequenceData], chunk_len: int, rng: np.random.Gen
     return np.concatenate(xs), np.concatenate(ys), np.concatenate(ms)
 
 
+class CompiledStep(Protocol):
+    """An optimiser step that replaces autograd in :func:`train_sequence` (e.g.
+    :class:`~.gru_step.CompiledGRU`): it holds the weights and the optimiser state, minimises
+    the masked MSE (with the clip and Adam of the loop's configuration), and writes its
+    weights into the module being trained on :meth:`write`."""
+
+    def step(self, x: NDArray[np.float32], y: NDArray[np.float32],
+             m: NDArray[np.float32]) -> float: ...
+
+    def write(self) -> None: ...
+
+
 def _masked_mse(pred: torch.Tensor, y: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
     return torch.sum(m * (pred - y) ** 2) / torch.clamp(torch.sum(m), min=1.0)
 
@@ -102,8 +114,8 @@ def train_sequence(model: SequenceModel, train: Sequence[SequenceData] | Sequenc
                    forward: Callable[[Any, torch.Tensor], torch.Tensor] = _gru_forward,
                    loss: Callable[[torch.Tensor, torch.Tensor, torch.Tensor],
                                   torch.Tensor] | None = None,
-                   validate: Callable[[Any, Sequence[SequenceData]], float] | None = None
-                   ) -> TrainHistory:
+                   validate: Callable[[Any, Sequence[SequenceData]], float] | None = None,
+                   compiled: CompiledStep | None = None) -> TrainHistory:
     """Train a recurrent model ``model(x) -> (ŷ, h)`` on chunks of the training sequences.
 
     Each epoch: new random chunk offsets (:func:`make_chunks`), shuffled chunks, batches of
@@ -120,7 +132,15 @@ def train_sequence(model: SequenceModel, train: Sequence[SequenceData] | Sequenc
     Other models: ``forward(model, x)`` gives the prediction whose ``loss(pred, y, mask)``
     (default: the masked MSE) is minimised, and ``validate(model, sequences)`` the validation
     loss (default: :func:`sequence_mse`).
+
+    ``compiled``: the optimiser steps are its (:class:`CompiledStep`, which minimises the
+    default masked MSE; the epochs, chunks, batches, validation and early stopping are this
+    loop's), the module receives its weights after every epoch; None: eager autograd and
+    ``torch.optim.Adam`` (fused) on ``model``.
     """
+    if compiled is not None and (loss is not None or forward is not _gru_forward):
+        raise ConfigError("train_sequence: a compiled step minimises the masked MSE of the "
+                          "model's own forward pass, not a given loss or forward")
     loss_of = loss or _masked_mse
     val_of = validate or sequence_mse
     rng = rng if rng is not None else np.random.default_rng(config.seed)
@@ -129,8 +149,8 @@ def train_sequence(model: SequenceModel, train: Sequence[SequenceData] | Sequenc
     hist = TrainHistory(n_train=src.n_masked, n_val=vsrc.n_masked if vsrc is not None else 0)
     if hist.n_train == 0:
         raise ConfigError("no training samples (all below the minimum speed or non-finite?)")
-    opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay,
-                           fused=True)
+    opt = None if compiled is not None else torch.optim.Adam(
+        model.parameters(), lr=config.lr, weight_decay=config.weight_decay, fused=True)
     stopper = EarlyStopper(config.early_stopping_patience)
     best = {k: v.detach().clone() for k, v in model.state_dict().items()}
     t0 = time.perf_counter()
@@ -146,20 +166,28 @@ def train_sequence(model: SequenceModel, train: Sequence[SequenceData] | Sequenc
                 if burn_in:
                     mc[:, :burn_in] = 0.0
                 perm = rng.permutation(xc.shape[0])
-                xt, yt, mt = (torch.from_numpy(np.ascontiguousarray(a[perm]))
-                              for a in (xc, yc, mc))
+                xs, ys, ms = (np.ascontiguousarray(a[perm]) for a in (xc, yc, mc))
+                xt, yt, mt = (torch.from_numpy(a) for a in (xs, ys, ms))
                 for s in range(0, xt.shape[0], config.batch_size):
-                    xb, yb, mb = (a[s:s + config.batch_size] for a in (xt, yt, mt))
-                    opt.zero_grad(set_to_none=True)
-                    step_loss = loss_of(forward(model, xb), yb, mb)
-                    step_loss.backward()
-                    if config.grad_clip is not None:
-                        torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
-                    opt.step()
-                    w = float(mb.sum())
-                    tot += float(step_loss.detach()) * w
+                    batch = slice(s, s + config.batch_size)
+                    w = float(mt[batch].sum())
+                    if compiled is not None:
+                        value = compiled.step(xs[batch], ys[batch], ms[batch])
+                    else:
+                        assert opt is not None
+                        opt.zero_grad(set_to_none=True)
+                        step_loss = loss_of(forward(model, xt[batch]), yt[batch], mt[batch])
+                        step_loss.backward()
+                        if config.grad_clip is not None:
+                            torch.nn.utils.clip_grad_norm_(model.parameters(),
+                                                           config.grad_clip)
+                        opt.step()
+                        value = float(step_loss.detach())
+                    tot += value * w
                     cnt += w
                     n_seen += int(w)
+            if compiled is not None:
+                compiled.write()
             hist.train_loss.append(tot / max(cnt, 1.0))
             post = {"loss": f"{hist.train_loss[-1]:.4g}"}
             if vsrc is not None:

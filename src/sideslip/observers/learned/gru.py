@@ -56,6 +56,7 @@ from numpy.typing import NDArray
 
 from ...signals.recording import Recording
 from ...training.config import TrainConfig
+from ...training.gru_step import CompiledGRU
 from ...training.loop import TrainHistory, seed_everything
 from ...training.sequences import SequenceData, SequenceSource, train_sequence
 from ...training.stream import SequenceFiles, write_sequences
@@ -70,7 +71,7 @@ from .features import (
     training_mask,
 )
 from .kernels import PackedGRU, gru_step_row
-from .networks import HybridGRU, gru_spec
+from .networks import HybridGRU, gru_spec, load_gru_weights
 from .spec import ExtraFeature, GRUNet
 from .streamable import StreamableObserver
 
@@ -199,11 +200,14 @@ class HybridGRUObserver(StreamableObserver[HybridGRU]):
                        info: Mapping[str, Any]) -> None:
         """A new network (initialised from the training seed) trained on ``seqs``."""
         rng = seed_everything(self.train_config.seed)
-        self.model = self._new_model()
-        self.history = train_sequence(self.model, seqs, vseqs, self.train_config,
+        model = self._new_model()
+        self.model = model
+        step = CompiledGRU(gru_spec(model), self.train_config,
+                           lambda weights: load_gru_weights(model, *weights))
+        self.history = train_sequence(model, seqs, vseqs, self.train_config,
                                       chunk_len=self.config.chunk_len,
                                       burn_in=self.config.burn_in, rng=rng,
-                                      desc=self.name)
+                                      desc=self.name, compiled=step)
         self._refresh_inference()
         self._info.update({"n_train": self.history.n_train,
                            "n_validation": self.history.n_val, **info,

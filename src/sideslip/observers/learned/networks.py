@@ -267,6 +267,32 @@ def gru_spec(model: HybridGRU) -> GRUNet:
                   head=DenseChain(tuple(_chain(model.head, model.output))))
 
 
+def load_gru_weights(model: HybridGRU, gates: Sequence[tuple[NDArray[Any], NDArray[Any]]],
+                     w_hh: NDArray[Any], b_hh: NDArray[Any],
+                     head: Sequence[tuple[NDArray[Any], NDArray[Any]]]) -> None:
+    """Write weights in :func:`gru_spec`'s layout (e.g. after compiled training: ``gates`` =
+    [projection, input gates], each (W (n_in, n_out), b), ``w_hh`` (H, 3H), the ``head``'s
+    layers then the output) into ``model``."""
+    proj = [m for m in model.projection if isinstance(m, nn.Linear)]
+    heads = [m for m in model.head if isinstance(m, nn.Linear)] + [model.output]
+    if len(gates) != len(proj) + 1 or len(head) != len(heads):
+        raise ValueError(f"GRU weights of {len(gates)} gate and {len(head)} head layers for "
+                         f"a network of {len(proj) + 1} and {len(heads)}")
+
+    def put(dst: torch.Tensor, src: NDArray[Any]) -> None:
+        dst.copy_(torch.from_numpy(np.ascontiguousarray(src)).to(dst.dtype))
+
+    with torch.no_grad():
+        for lin, (w, b) in zip(proj + heads, [*gates[:-1], *head], strict=True):
+            put(lin.weight, np.asarray(w).T)
+            put(lin.bias, b)
+        g = model.gru
+        put(g.weight_ih_l0, np.asarray(gates[-1][0]).T)
+        put(g.bias_ih_l0, gates[-1][1])
+        put(g.weight_hh_l0, np.asarray(w_hh).T)
+        put(g.bias_hh_l0, b_hh)
+
+
 def tcn_spec(model: HybridTCN) -> TCNNet:
     """The :class:`~.spec.TCNNet` of a :class:`HybridTCN` (one branch; the mirror is the
     observer's): its shape, and each Conv1d weight (out, in, k) stacked by the geometry's
