@@ -286,11 +286,11 @@ def load_gru_weights(model: HybridGRU, gates: Sequence[tuple[NDArray[Any], NDArr
         for lin, (w, b) in zip(proj + heads, [*gates[:-1], *head], strict=True):
             put(lin.weight, np.asarray(w).T)
             put(lin.bias, b)
-        g = model.gru
-        put(g.weight_ih_l0, np.asarray(gates[-1][0]).T)
-        put(g.bias_ih_l0, gates[-1][1])
-        put(g.weight_hh_l0, np.asarray(w_hh).T)
-        put(g.bias_hh_l0, b_hh)
+        g = model.gru.get_parameter
+        put(g("weight_ih_l0"), np.asarray(gates[-1][0]).T)
+        put(g("bias_ih_l0"), gates[-1][1])
+        put(g("weight_hh_l0"), np.asarray(w_hh).T)
+        put(g("bias_hh_l0"), b_hh)
 
 
 def tcn_spec(model: HybridTCN) -> TCNNet:
