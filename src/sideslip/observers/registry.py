@@ -103,9 +103,11 @@ _OBSERVERS: tuple[ObserverTraits, ...] = (
                    "DBM EKF [Reina]", learned=False, exportable=False, needs_fit=False,
                    presets_target="", fit_cost=(43.2, 5.58e-5, 1.08e-6),
                    help="extended Kalman filter on the dynamic bicycle model"),
+    # hybrid-gru's cost refitted for its compiled training step on the runs of 2026-12-24
+    # 13:07-13:30 UTC (paper, quick, race log, ME227; benchmarks/runtime_constants.py)
     ObserverTraits("hybrid-gru", "sideslip.observers.learned.gru:HybridGRUObserver",
                    "Hybrid GRU [Graber]", learned=True, exportable=True, needs_fit=True,
-                   presets_target=f"{_PRESETS}:GRU_PRESETS", fit_cost=(0.75, 3.08e-5, 7.86e-6),
+                   presets_target=f"{_PRESETS}:GRU_PRESETS", fit_cost=(1.89, 1.16e-5, 9.36e-6),
                    help="recurrent network on the measurements and β̇_kin (Graber 2019)",
                    streamable=True, grid_target=f"{_PRESETS}:GRU_GRID"),
     ObserverTraits("hybrid-mlp", "sideslip.observers.learned.mlp:HybridMLPObserver",
