@@ -63,8 +63,8 @@ def benchmark(preset: str, data_path: str | None, vehicle: str | None, mapping: 
 
     \b
     Measured 2026-12-24 on a 2-core AMD EPYC VM with nothing else running, --jobs 2: paper
-    (3 seeds) 11 min 52 s to 13 min 41 s by the hour (the VM's speed varies; peak 2.0 GB
-    in the largest process); --data-preset quick (one seed) 58-72 s. The run prints its
+    (3 seeds) 9 min 29 s (13:10 UTC; the VM's speed varies by about 25 % by the hour; peak
+    1.9 GB in the largest process); --data-preset quick (one seed) 58-77 s. The run prints its
     own estimate first (a cost model of each fit, scaled by a 3 s calibration of this
     machine) and, after each fit, when the fits end at the pace of those done.
     """
