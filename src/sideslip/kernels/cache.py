@@ -46,7 +46,7 @@ KERNEL_MODULES: tuple[str, ...] = (
     "sideslip.signals.substitute",
     "sideslip.sim.drivers",
     "sideslip.sim.scenarios", "sideslip.sim.integrate", "sideslip.sim.dataset",
-    "sideslip.training.mlp_epoch", "sideslip.observers.kinematic",
+    "sideslip.training.mlp_epoch", "sideslip.training.gru_step", "sideslip.observers.kinematic",
     "sideslip.observers.filters.layout", "sideslip.observers.filters.dbm_generated",
     "sideslip.observers.filters.models", "sideslip.observers.filters.kalman",
     "sideslip.observers.uncertainty",

@@ -12,6 +12,8 @@
   moments, shuffle buffers (:class:`RowFiles`, :class:`SequenceFiles`).
 * :mod:`.mlp_epoch` — the compiled epoch of :func:`train_mlp`: backward pass and Adam around
   the shared forward pass of :mod:`sideslip.kernels.dense`.
+* :mod:`.gru_step` — the compiled optimiser step of a GRU network (:class:`~.gru_step.CompiledGRU`),
+  which :func:`train_sequence` runs in place of autograd for the hybrid GRU.
 """
 
 from __future__ import annotations
