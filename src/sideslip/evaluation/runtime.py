@@ -29,15 +29,17 @@ import numpy as np
 from ..observers import observer_traits
 from ..observers.uncertainty import MIN_HELD_OUT_SAMPLES, SIGMA_FOLDS
 
-#: :func:`calibrate_s` on the machine the costs were measured on: the 2-core AMD EPYC VM,
-#: with nothing else running (2026-12-24 04:47-05:20 UTC: the paper preset, the quick one
-#: twice, the race log and ME227's unseen drives, fitted by ``benchmarks/runtime_constants.py
-#: --as-measured``); six calibrations there at 05:40 read 3.3-4.6 ms, mean 3.7.
+#: :func:`calibrate_s` on the machine the costs are given for: the 2-core AMD EPYC VM with
+#: nothing else running (six calibrations there on 2026-12-24 05:40 read 3.3-4.6 ms, mean
+#: 3.7). The costs were fitted by ``benchmarks/runtime_constants.py`` to the runs of
+#: 2026-12-24 13:07-14:04 UTC (the paper preset, the quick one twice, the race log and
+#: ME227's unseen drives; the GRU's compiled training step), each brought to this
+#: calibration by its own (2.8-3.3 ms).
 REFERENCE_CALIBRATION_S = 0.0037
 #: Reading (cached) data, splitting, the report on the reference machine: seconds, fixed
-#: and per sample read (the runs above: 2.5-6.9 s besides their fits, not growing with the
+#: and per sample read (the runs above: 5-18 s besides their fits, not growing with the
 #: samples).
-FIXED_COST = (4.6, 0.0)
+FIXED_COST = (10.2, 0.0)
 
 
 @dataclass(frozen=True)
