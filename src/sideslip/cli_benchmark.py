@@ -63,8 +63,8 @@ def benchmark(preset: str, data_path: str | None, vehicle: str | None, mapping: 
 
     \b
     Measured 2026-12-24 on a 2-core AMD EPYC VM with nothing else running, --jobs 2: paper
-    (3 seeds) 9 min 29 s (13:10 UTC; the VM's speed varies by about 25 % by the hour; peak
-    1.9 GB in the largest process); --data-preset quick (one seed) 58-77 s. The run prints its
+    (3 seeds) 9 min 29 s to 11 min 8 s (the VM's speed varies by the hour; peak 2.1 GB in
+    the largest process); --data-preset quick (one seed) 58-81 s. The run prints its
     own estimate first (a cost model of each fit, scaled by a 3 s calibration of this
     machine) and, after each fit, when the fits end at the pace of those done.
     """
